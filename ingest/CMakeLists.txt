@@ -1,0 +1,7 @@
+# ingest/: source readers (TFDS/RLDS, robomimic HDF5), subset registry, streaming pipeline.
+rold_add_library(rold_ingest
+  SOURCES
+    src/tfds_writer.cc
+  PUBLIC_DEPS rold_normalize rold_shards
+  PRIVATE_DEPS yaml-cpp HDF5::HDF5 ZLIB::ZLIB
+)
