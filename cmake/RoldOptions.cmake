@@ -1,0 +1,21 @@
+# Compiler flags shared by every rold target, applied through rold_options.
+add_library(rold_options INTERFACE)
+configure_file(${CMAKE_CURRENT_LIST_DIR}/version.h.in ${PROJECT_BINARY_DIR}/generated/rold/version.h)
+target_include_directories(rold_options INTERFACE ${PROJECT_BINARY_DIR}/generated)
+target_compile_options(rold_options INTERFACE -Wall -Wextra -Wpedantic -Wno-missing-field-initializers)
+if(ROLD_WERROR)
+  target_compile_options(rold_options INTERFACE -Werror)
+endif()
+if(ROLD_SANITIZE)
+  target_compile_options(rold_options INTERFACE -fsanitize=${ROLD_SANITIZE} -fno-omit-frame-pointer -fno-sanitize-recover=all)
+  target_link_options(rold_options INTERFACE -fsanitize=${ROLD_SANITIZE})
+endif()
+
+# rold_add_library(NAME folder SOURCES ... DEPS ...): one library per top-level folder,
+# public headers under <folder>/include/rold/<folder>/.
+function(rold_add_library name)
+  cmake_parse_arguments(ARG "" "" "SOURCES;PUBLIC_DEPS;PRIVATE_DEPS" ${ARGN})
+  add_library(${name} STATIC ${ARG_SOURCES})
+  target_include_directories(${name} PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+  target_link_libraries(${name} PUBLIC rold_options ${ARG_PUBLIC_DEPS} PRIVATE ${ARG_PRIVATE_DEPS})
+endfunction()

@@ -1,0 +1,18 @@
+# shards/: the record format, index, manifest, writer and reader (FORMAT.md), and the few
+# primitives every layer uses (Status, file I/O with atomic finalize). No project deps.
+rold_add_library(rold_shards
+  SOURCES
+    src/status.cc
+    src/crc32c.cc
+    src/file_io.cc
+    src/record.cc
+    src/example.cc
+    src/episode.cc
+    src/index.cc
+    src/manifest.cc
+    src/writer.cc
+    src/reader.cc
+    src/verify.cc
+    src/synthetic.cc
+  PUBLIC_DEPS nlohmann_json::nlohmann_json
+)

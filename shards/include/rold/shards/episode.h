@@ -1,0 +1,110 @@
+// The episode as rold stores it: one tf.train.Example per episode with RLDS-style
+// flattened keys (FORMAT.md, "Episode keys"), and the per-subset schema derived from it.
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "rold/shards/example.h"
+#include "rold/shards/status.h"
+
+namespace rold::shards {
+
+// One camera view: encoded images and/or frozen-encoder features, one per step.
+struct EpisodeView {
+  std::string name;                 // [a-z0-9_]+, e.g. "image", "wrist_image"
+  std::vector<std::string> jpeg;    // T encoded images, or empty when not kept
+  int feature_dim = 0;              // F, 0 when no features
+  std::vector<uint16_t> feature;    // T x F IEEE float16 bits, row-major
+};
+
+struct Episode {
+  // episode_metadata/*
+  std::string subset;
+  std::string source_file;
+  int64_t source_episode_index = 0;
+  std::string embodiment;
+
+  int64_t num_steps = 0;  // T
+  int action_dim = 7;     // A (7 for the unified action)
+  std::vector<float> action;          // T x A
+  std::vector<uint8_t> action_mask;   // T x A, 1 where the dimension is real
+  int state_dim = 0;                  // S, 0 when absent
+  std::vector<float> state;           // T x S
+  std::vector<float> reward;          // T, or empty
+  std::vector<std::string> language_instruction;  // T (RLDS repeats it per step), or empty
+  int language_embedding_dim = 0;     // E, 0 when absent
+  std::vector<float> language_embedding;          // T x E
+  std::vector<EpisodeView> views;
+
+  // Checks internal consistency (sizes against T and the dims, view names); the error
+  // names the offending key.
+  Status validate() const;
+};
+
+// Key names, shared by writer, reader and tools.
+namespace keys {
+inline constexpr std::string_view kSubset = "episode_metadata/subset";
+inline constexpr std::string_view kSourceFile = "episode_metadata/source_file";
+inline constexpr std::string_view kSourceEpisodeIndex = "episode_metadata/source_episode_index";
+inline constexpr std::string_view kEmbodiment = "episode_metadata/embodiment";
+inline constexpr std::string_view kNumSteps = "episode_metadata/num_steps";
+inline constexpr std::string_view kIsFirst = "steps/is_first";
+inline constexpr std::string_view kIsLast = "steps/is_last";
+inline constexpr std::string_view kIsTerminal = "steps/is_terminal";
+inline constexpr std::string_view kAction = "steps/action";
+inline constexpr std::string_view kActionMask = "steps/action_mask";
+inline constexpr std::string_view kState = "steps/observation/state";
+inline constexpr std::string_view kReward = "steps/reward";
+inline constexpr std::string_view kLanguageInstruction = "steps/language_instruction";
+inline constexpr std::string_view kLanguageEmbedding = "steps/language_embedding";
+std::string view_jpeg(std::string_view view);     // steps/observation/<view>/jpeg
+std::string view_feature(std::string_view view);  // steps/observation/<view>/feature
+}  // namespace keys
+
+// One key of a subset's schema: how it is stored and its per-step (or per-episode) shape.
+struct KeySpec {
+  std::string key;
+  std::string dtype;         // float32, int64, bool, string, jpeg, float16
+  FeatureKind kind;          // the tf.train.Feature list it is stored in
+  std::vector<int64_t> shape;  // per step for steps/*, per episode for episode_metadata/*
+  bool per_step = true;
+  bool operator==(const KeySpec&) const = default;
+};
+using Schema = std::vector<KeySpec>;  // sorted by key
+
+Schema episode_schema(const Episode& e);
+nlohmann::json schema_to_json(const Schema& s);
+Result<Schema> schema_from_json(const nlohmann::json& j);
+// Describes how b differs from a (first difference), or "" when equal.
+std::string schema_difference(const Schema& a, const Schema& b);
+
+// Serializes episodes as tf.train.Examples; keeps its scratch buffers between calls.
+class EpisodeEncoder {
+ public:
+  // Replaces *out with the Example of e, which must validate().
+  void encode(const Episode& e, std::string* out);
+
+ private:
+  ExampleBuilder builder_;
+  std::vector<int64_t> first_, last_, mask_, scalars_;
+  std::vector<std::string_view> strings_, blobs_;
+  std::vector<std::string> view_keys_;
+};
+
+// Decodes a parsed Example into *e (reusing its buffers). Errors are DataError naming the key.
+Status decode_episode(const ExampleView& ex, Episode* e);
+
+// A JSON description of e: metadata, and every array as dtype, shape, min/max/mean and
+// its first `preview` values (images as count and byte sizes).
+nlohmann::json describe_episode(const Episode& e, int preview = 8);
+
+// IEEE binary16 conversions (round to nearest even), for features.
+uint16_t float_to_half(float f);
+float half_to_float(uint16_t h);
+
+}  // namespace rold::shards

@@ -1,0 +1,15 @@
+# tools/: the `rold` binary (main + command modules) and the libraries only tools use
+# (the MuJoCo simulation under tools/sim, t-SNE and plots). Nothing depends on tools/.
+foreach(lib sim)
+  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${lib}/CMakeLists.txt)
+    add_subdirectory(${lib})
+  endif()
+endforeach()
+
+add_executable(rold
+  src/main.cc
+  src/cmd_shards.cc
+  src/cmd_demo.cc
+  src/cmd_bench.cc
+)
+target_link_libraries(rold PRIVATE rold_shards CLI11::CLI11 ${OpenCV_LIBS})

@@ -1,0 +1,36 @@
+// The command modules of the `rold` binary. Each adds its subcommands to the root app and,
+// when one of them is chosen, stores what to run in *action. Commands stay thin: they parse
+// flags, call a library, and map its Status to an exit code.
+#pragma once
+
+#include <functional>
+#include <string>
+
+#include <CLI/CLI.hpp>
+
+#include "rold/shards/status.h"
+
+namespace rold::tools {
+
+// Exit codes of every rold command (also in README and `rold --help`).
+enum ExitCode : int {
+  kExitOk = 0,
+  kExitUsage = 1,        // bad flags or arguments
+  kExitDataError = 2,    // input data is corrupt, truncated or not what was expected
+  kExitIoError = 3,      // the system refused: missing file, permission, disk full
+  kExitInternal = 4,     // a bug in rold
+  kExitInterrupted = 130 // stopped by SIGINT/SIGTERM before finishing
+};
+
+// Maps a failed Status to an exit code after printing "rold <command>: <status>" to stderr.
+int report_failure(const std::string& command, const Status& status);
+int exit_code_for(const Status& status);
+
+using Action = std::function<int()>;
+
+void add_inspect_command(CLI::App& root, Action* action);
+void add_verify_command(CLI::App& root, Action* action);
+void add_bench_command(CLI::App& root, Action* action);
+void add_demo_command(CLI::App& root, Action* action);
+
+}  // namespace rold::tools

@@ -1,0 +1,61 @@
+// rold: one binary, git-style subcommands (see `rold --help`).
+#include <cstdio>
+
+#include "commands.h"
+#include "rold/version.h"
+
+namespace rold::tools {
+
+int exit_code_for(const Status& status) {
+  switch (status.code()) {
+    case StatusCode::kOk: return kExitOk;
+    case StatusCode::kInvalidArgument: return kExitUsage;
+    case StatusCode::kNotFound:
+    case StatusCode::kAlreadyExists:
+    case StatusCode::kIoError: return kExitIoError;
+    case StatusCode::kDataLoss:
+    case StatusCode::kDataError:
+    case StatusCode::kUnimplemented: return kExitDataError;
+    case StatusCode::kCancelled: return kExitInterrupted;
+    case StatusCode::kInternal: return kExitInternal;
+  }
+  return kExitInternal;
+}
+
+int report_failure(const std::string& command, const Status& status) {
+  std::fprintf(stderr, "rold %s: %s\n", command.c_str(), status.to_string().c_str());
+  return exit_code_for(status);
+}
+
+}  // namespace rold::tools
+
+int main(int argc, char** argv) {
+  using namespace rold::tools;
+  CLI::App app{"rold: robot-trajectory data processing and latent-diffusion pre-training", "rold"};
+  app.require_subcommand(1);
+  app.set_version_flag("--version", std::string("rold ") + ROLD_VERSION);
+  app.footer(
+      "Exit codes: 0 ok, 1 usage error, 2 data error (corrupt or unexpected input),\n"
+      "3 I/O error (missing file, permission, disk), 4 internal error, 130 interrupted.\n"
+      "Run `rold <command> --help` for a command's flags.");
+
+  Action action;
+  add_demo_command(app, &action);
+  add_inspect_command(app, &action);
+  add_verify_command(app, &action);
+  add_bench_command(app, &action);
+
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    int rc = app.exit(e);
+    return rc == 0 ? kExitOk : kExitUsage;
+  }
+  if (!action) return kExitInternal;
+  try {
+    return action();
+  } catch (const std::exception& e) {  // the one boundary where exceptions stop
+    std::fprintf(stderr, "rold: internal error: %s\n", e.what());
+    return kExitInternal;
+  }
+}
