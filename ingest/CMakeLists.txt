@@ -2,6 +2,7 @@
 rold_add_library(rold_ingest
   SOURCES
     src/tfds_writer.cc
+    src/tfds.cc
   PUBLIC_DEPS rold_normalize rold_shards
   PRIVATE_DEPS yaml-cpp HDF5::HDF5 ZLIB::ZLIB
 )
