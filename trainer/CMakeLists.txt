@@ -1,6 +1,16 @@
-# trainer/: Eigen numeric core, models, diffusion, checkpoints, training daemon.
-# No sources yet (issue: numeric core and models).
-add_library(rold_trainer INTERFACE)
-target_include_directories(rold_trainer INTERFACE ${CMAKE_CURRENT_SOURCE_DIR}/include)
-target_link_libraries(rold_trainer INTERFACE rold_normalize rold_shards Eigen3::Eigen
-                      SUNDIALS::cvode_shared SUNDIALS::arkode_shared)
+# trainer/: Eigen numeric core (layers as forward/backward pairs), models (ATA, LPG,
+# baselines), diffusion (DDPM, DDIM, SUNDIALS ODE sampler), optimizer, safetensors
+# checkpoints.
+rold_add_library(rold_trainer
+  SOURCES
+    src/tensor.cc
+    src/layers.cc
+    src/blocks.cc
+    src/models.cc
+    src/diffusion.cc
+    src/optim.cc
+    src/safetensors.cc
+    src/checkpoint.cc
+  PUBLIC_DEPS rold_shards Eigen3::Eigen
+  PRIVATE_DEPS SUNDIALS::arkode_shared SUNDIALS::nvecserial_shared nlohmann_json::nlohmann_json
+)

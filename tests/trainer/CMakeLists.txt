@@ -1,0 +1,16 @@
+# Trainer tests: gradient checks, fast-vs-naive kernels, models, diffusion, optimizer,
+# safetensors, checkpoints, and equivalence with committed PyTorch fixtures.
+rold_add_test(trainer_test
+  SOURCES
+    layers_test.cc
+    blocks_test.cc
+    models_test.cc
+    diffusion_test.cc
+    optim_test.cc
+    safetensors_test.cc
+    checkpoint_test.cc
+  LIBS rold_trainer
+  LABEL trainer
+)
+target_compile_definitions(trainer_test PRIVATE
+  ROLD_TRAINER_FIXTURES="${CMAKE_CURRENT_SOURCE_DIR}/fixtures")

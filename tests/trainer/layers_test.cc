@@ -1,0 +1,237 @@
+// Kernels of trainer/src/layers.cc: finite-difference gradients (double), fast vs naive.
+#include "rold/trainer/layers.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <vector>
+
+#include "trainer/grad_check.h"
+
+namespace rold::trainer {
+namespace {
+
+using testing::check_buffer;
+using testing::dot;
+using testing::GradCheck;
+using testing::random_vec;
+
+TEST(Linear, GradientMatchesFiniteDifferences) {
+  Rng rng(1);
+  const int N = 5, I = 7, O = 4;
+  auto x = random_vec(rng, N * I), w = random_vec(rng, O * I), b = random_vec(rng, O);
+  auto r = random_vec(rng, N * O);
+  std::vector<double> y(N * O);
+  auto loss = [&] {
+    linear_forward(y.data(), x.data(), w.data(), b.data(), N, I, O);
+    return dot(y.data(), r.data(), y.size());
+  };
+  std::vector<double> dx(N * I, 0), dw(O * I, 0), db(O, 0);
+  loss();
+  linear_backward(dx.data(), dw.data(), db.data(), r.data(), x.data(), w.data(), N, I, O);
+  GradCheck g;
+  check_buffer(g, "x", x.data(), dx.data(), x.size(), loss, 100);
+  check_buffer(g, "w", w.data(), dw.data(), w.size(), loss, 100);
+  check_buffer(g, "b", b.data(), db.data(), b.size(), loss, 100);
+  EXPECT_LT(g.max_err, 1e-7) << g.worst;
+}
+
+TEST(Linear, BackwardAddsIntoGradients) {
+  const int N = 2, I = 3, O = 2;
+  std::vector<float> x(N * I, 1.f), w(O * I, 1.f), dout(N * O, 1.f);
+  std::vector<float> dx(N * I, 5.f), dw(O * I, 5.f), db(O, 5.f);
+  linear_backward(dx.data(), dw.data(), db.data(), dout.data(), x.data(), w.data(), N, I, O);
+  for (float v : dx) EXPECT_FLOAT_EQ(v, 5.f + 2.f);
+  for (float v : dw) EXPECT_FLOAT_EQ(v, 5.f + 2.f);
+  for (float v : db) EXPECT_FLOAT_EQ(v, 5.f + 2.f);
+}
+
+TEST(Linear, FastMatchesNaive) {
+  Rng rng(2);
+  const int N = 37, I = 64, O = 48;
+  std::vector<float> x(N * I), w(O * I), b(O), g(N * O);
+  for (auto* v : {&x, &w, &b, &g})
+    for (auto& e : *v) e = float(rng.normal());
+  std::vector<float> y1(N * O), y2(N * O);
+  linear_forward(y1.data(), x.data(), w.data(), b.data(), N, I, O);
+  linear_forward_naive(y2.data(), x.data(), w.data(), b.data(), N, I, O);
+  for (size_t i = 0; i < y1.size(); ++i) ASSERT_NEAR(y1[i], y2[i], 1e-4f * (1 + std::abs(y2[i])));
+  std::vector<float> dx1(N * I, 0), dw1(O * I, 0), db1(O, 0), dx2(N * I, 0), dw2(O * I, 0), db2(O, 0);
+  linear_backward(dx1.data(), dw1.data(), db1.data(), g.data(), x.data(), w.data(), N, I, O);
+  linear_backward_naive(dx2.data(), dw2.data(), db2.data(), g.data(), x.data(), w.data(), N, I, O);
+  for (size_t i = 0; i < dx1.size(); ++i) ASSERT_NEAR(dx1[i], dx2[i], 1e-4f * (1 + std::abs(dx2[i])));
+  for (size_t i = 0; i < dw1.size(); ++i) ASSERT_NEAR(dw1[i], dw2[i], 1e-4f * (1 + std::abs(dw2[i])));
+  for (size_t i = 0; i < db1.size(); ++i) ASSERT_NEAR(db1[i], db2[i], 1e-4f * (1 + std::abs(db2[i])));
+}
+
+TEST(LayerNorm, ForwardNormalizesWithBiasedVariance) {
+  std::vector<double> x{1, 2, 3, 4}, w{1, 1, 1, 1}, b{0, 0, 0, 0}, y(4), m(1), s(1);
+  layernorm_forward(y.data(), m.data(), s.data(), x.data(), w.data(), b.data(), 1, 4);
+  EXPECT_DOUBLE_EQ(m[0], 2.5);
+  EXPECT_NEAR(s[0], 1.0 / std::sqrt(1.25 + 1e-5), 1e-12);
+  EXPECT_NEAR(y[0], -1.5 / std::sqrt(1.25 + 1e-5), 1e-12);
+}
+
+TEST(LayerNorm, GradientMatchesFiniteDifferences) {
+  Rng rng(3);
+  const int N = 4, C = 9;
+  auto x = random_vec(rng, N * C), w = random_vec(rng, C), b = random_vec(rng, C);
+  auto r = random_vec(rng, N * C);
+  std::vector<double> y(N * C), m(N), s(N);
+  auto loss = [&] {
+    layernorm_forward(y.data(), m.data(), s.data(), x.data(), w.data(), b.data(), N, C);
+    return dot(y.data(), r.data(), y.size());
+  };
+  loss();
+  std::vector<double> dx(N * C, 0), dw(C, 0), db(C, 0);
+  layernorm_backward(dx.data(), dw.data(), db.data(), r.data(), x.data(), w.data(), m.data(), s.data(), N, C);
+  GradCheck g;
+  check_buffer(g, "x", x.data(), dx.data(), x.size(), loss, 100);
+  check_buffer(g, "w", w.data(), dw.data(), w.size(), loss, 100);
+  check_buffer(g, "b", b.data(), db.data(), b.size(), loss, 100);
+  EXPECT_LT(g.max_err, 1e-6) << g.worst;
+}
+
+TEST(Elementwise, GeluIsTheErfFormAndItsGradientChecks) {
+  std::vector<double> x{-3, -1, -0.5, 0, 0.5, 1, 3}, y(7);
+  gelu_forward(y.data(), x.data(), 7);
+  EXPECT_NEAR(y[5], 0.8413447460685429, 1e-12);   // 1 * Phi(1)
+  EXPECT_NEAR(y[1], -0.15865525393145707, 1e-12);  // tanh form gives -0.158808
+  Rng rng(4);
+  auto r = random_vec(rng, 7);
+  auto loss = [&] {
+    gelu_forward(y.data(), x.data(), 7);
+    return dot(y.data(), r.data(), 7);
+  };
+  std::vector<double> dx(7, 0);
+  gelu_backward(dx.data(), r.data(), x.data(), 7);
+  GradCheck g;
+  check_buffer(g, "x", x.data(), dx.data(), 7, loss, 7);
+  EXPECT_LT(g.max_err, 1e-7) << g.worst;
+}
+
+TEST(Elementwise, LeakyReluSlopeAndGradient) {
+  std::vector<double> x{-2, -0.3, 0.4, 2}, y(4), r{1, 2, 3, 4}, dx(4, 0);
+  leaky_relu_forward(y.data(), x.data(), 4);
+  EXPECT_DOUBLE_EQ(y[0], -0.02);
+  EXPECT_DOUBLE_EQ(y[3], 2);
+  auto loss = [&] {
+    leaky_relu_forward(y.data(), x.data(), 4);
+    return dot(y.data(), r.data(), 4);
+  };
+  leaky_relu_backward(dx.data(), r.data(), x.data(), 4);
+  GradCheck g;
+  check_buffer(g, "x", x.data(), dx.data(), 4, loss, 4);
+  EXPECT_LT(g.max_err, 1e-7) << g.worst;
+}
+
+TEST(Elementwise, DropoutIsDeterministicAndScaled) {
+  const size_t n = 20000;
+  std::vector<float> x(n, 1.f), y1(n), y2(n), s1(n), s2(n);
+  Rng a(7), b(7);
+  dropout_forward(y1.data(), s1.data(), x.data(), n, 0.1, a);
+  dropout_forward(y2.data(), s2.data(), x.data(), n, 0.1, b);
+  EXPECT_EQ(y1, y2);
+  size_t zeros = 0;
+  for (float v : y1) {
+    if (v == 0.f) ++zeros;
+    else EXPECT_FLOAT_EQ(v, 1.f / 0.9f);
+  }
+  EXPECT_NEAR(double(zeros) / n, 0.1, 0.01);
+  std::vector<float> dx(n, 0.f);
+  dropout_backward(dx.data(), x.data(), s1.data(), n);
+  EXPECT_EQ(dx, y1);
+}
+
+AttnShape shape(int B, int Tq, int Tk, int D, int H, int sq, int sk, int sv) {
+  return AttnShape{B, Tq, Tk, D, H, sq, sk, sv};
+}
+
+TEST(Attention, FastMatchesNaive) {
+  Rng rng(5);
+  const int B = 3, Tq = 5, Tk = 7, D = 16, H = 4;
+  std::vector<float> q(B * Tq * 3 * D), kv(B * Tk * 2 * D);
+  for (auto& v : q) v = float(rng.normal());
+  for (auto& v : kv) v = float(rng.normal());
+  const AttnShape s = shape(B, Tq, Tk, D, H, 3 * D, 2 * D, 2 * D);
+  std::vector<float> c1(B * Tq * D), c2(B * Tq * D), p1(B * H * Tq * Tk), p2(B * H * Tq * Tk);
+  attention_forward(c1.data(), p1.data(), q.data(), kv.data(), kv.data() + D, s);
+  attention_forward_naive(c2.data(), p2.data(), q.data(), kv.data(), kv.data() + D, s);
+  for (size_t i = 0; i < c1.size(); ++i) ASSERT_NEAR(c1[i], c2[i], 1e-5f);
+  for (size_t i = 0; i < p1.size(); ++i) ASSERT_NEAR(p1[i], p2[i], 1e-6f);
+}
+
+TEST(Attention, GradientMatchesFiniteDifferences) {
+  Rng rng(6);
+  const int B = 2, Tq = 3, Tk = 4, D = 8, H = 2;
+  auto q = random_vec(rng, B * Tq * D), k = random_vec(rng, B * Tk * D), v = random_vec(rng, B * Tk * D);
+  auto r = random_vec(rng, B * Tq * D);
+  const AttnShape s = shape(B, Tq, Tk, D, H, D, D, D);
+  std::vector<double> ctx(B * Tq * D), p(B * H * Tq * Tk), scratch(Tq * Tk);
+  auto loss = [&] {
+    attention_forward(ctx.data(), p.data(), q.data(), k.data(), v.data(), s);
+    return dot(ctx.data(), r.data(), ctx.size());
+  };
+  loss();
+  std::vector<double> dq(q.size(), 0), dk(k.size(), 0), dv(v.size(), 0);
+  attention_backward(dq.data(), dk.data(), dv.data(), r.data(), p.data(), q.data(), k.data(), v.data(), s,
+                     scratch.data());
+  GradCheck g;
+  check_buffer(g, "q", q.data(), dq.data(), q.size(), loss, 100);
+  check_buffer(g, "k", k.data(), dk.data(), k.size(), loss, 100);
+  check_buffer(g, "v", v.data(), dv.data(), v.size(), loss, 100);
+  EXPECT_LT(g.max_err, 1e-6) << g.worst;
+}
+
+TEST(Embeddings, PositionEmbeddingFormula) {
+  const int P = 8, d = 6;
+  std::vector<double> pe(P * d);
+  position_embedding(pe.data(), P, d);
+  for (int p = 0; p < P; ++p)
+    for (int i = 0; 2 * i < d; ++i) {
+      const double w = std::exp(-2.0 * i * std::log(10000.0) / d);
+      EXPECT_NEAR(pe[p * d + 2 * i], std::sin(p * w), 1e-5);
+      EXPECT_NEAR(pe[p * d + 2 * i + 1], std::cos(p * w), 1e-5);
+    }
+}
+
+TEST(Embeddings, TimestepEmbeddingFormula) {
+  const int d = 8, half = 4;
+  std::vector<double> e(d);
+  timestep_embedding(e.data(), 37.0, d);
+  for (int j = 0; j < half; ++j) {
+    const double f = std::exp(-j * std::log(10000.0) / (half - 1));
+    EXPECT_NEAR(e[j], std::sin(37.0 * f), 1e-5);
+    EXPECT_NEAR(e[half + j], std::cos(37.0 * f), 1e-5);
+  }
+}
+
+TEST(Losses, MaskedMseAndKlGradients) {
+  Rng rng(8);
+  const int n = 12;
+  auto p = random_vec(rng, n), t = random_vec(rng, n);
+  std::vector<double> mask(n, 1.0);
+  mask[3] = mask[7] = 0.0;
+  std::vector<double> dp(n, 0);
+  const double l = mse_loss(p.data(), t.data(), mask.data(), n, dp.data(), 1.0);
+  double ref = 0;
+  for (int i = 0; i < n; ++i) ref += mask[i] * (p[i] - t[i]) * (p[i] - t[i]);
+  EXPECT_NEAR(l, ref / 10.0, 1e-12);
+  EXPECT_EQ(dp[3], 0.0);
+  GradCheck g;
+  auto mse = [&] { return mse_loss(p.data(), t.data(), mask.data(), n, static_cast<double*>(nullptr), 1.0); };
+  check_buffer(g, "mse", p.data(), dp.data(), n, mse, n);
+  const int B = 3, dz = 4;
+  auto m = random_vec(rng, B * dz), lv = random_vec(rng, B * dz);
+  std::vector<double> dm(B * dz, 0), dl(B * dz, 0);
+  kl_loss(m.data(), lv.data(), B, dz, dm.data(), dl.data(), 1.0);
+  auto kl = [&] { return kl_loss(m.data(), lv.data(), B, dz, static_cast<double*>(nullptr), static_cast<double*>(nullptr), 1.0); };
+  check_buffer(g, "kl.mean", m.data(), dm.data(), m.size(), kl, 100);
+  check_buffer(g, "kl.logvar", lv.data(), dl.data(), lv.size(), kl, 100);
+  EXPECT_LT(g.max_err, 1e-7) << g.worst;
+  std::vector<double> zero(B * dz, 0.0);
+  EXPECT_DOUBLE_EQ(kl_loss(zero.data(), zero.data(), B, dz, static_cast<double*>(nullptr), static_cast<double*>(nullptr), 1.0), 0.0);
+}
+
+}  // namespace
+}  // namespace rold::trainer

@@ -1,0 +1,28 @@
+// Model and optimizer checkpoints as safetensors. The model file holds every parameter and
+// buffer under its PyTorch state_dict name (F32) and the model config as JSON under
+// __metadata__["config"]; the optimizer file holds Adam's moments per parameter
+// ("exp_avg.<name>", "exp_avg_sq.<name>") and the step count and options in metadata.
+#pragma once
+
+#include <memory>
+#include <string>
+
+#include "rold/shards/status.h"
+#include "rold/trainer/models.h"
+#include "rold/trainer/optim.h"
+#include "rold/trainer/safetensors.h"
+
+namespace rold::trainer {
+
+Status save_model(const std::string& path, const Model<float>& model);
+// Copies a parsed file's tensors into model; every missing, unexpected, wrongly shaped or
+// wrongly typed tensor is listed in one data_error Status (nothing is copied on error).
+Status load_weights(const SafetensorsFile& file, Model<float>& model);
+// Rebuilds the model from __metadata__["config"], then loads its weights.
+Result<std::unique_ptr<Model<float>>> load_model(const std::string& path);
+
+Status save_optimizer(const std::string& path, const ParamStore<float>& ps, const Adam& adam);
+// adam is resized to ps's trainable size; names and shapes must match ps.
+Status load_optimizer(const std::string& path, const ParamStore<float>& ps, Adam* adam);
+
+}  // namespace rold::trainer

@@ -1,0 +1,71 @@
+// Diffusion on latents (LPG) or action chunks (dp): the DDPM noise schedule, DDPM and DDIM
+// samplers, and an adaptive probability-flow ODE sampler integrated by SUNDIALS ARKODE.
+#pragma once
+
+#include <cstdint>
+#include <functional>
+#include <vector>
+
+#include "rold/shards/status.h"
+#include "rold/trainer/tensor.h"
+
+namespace rold::trainer {
+
+// ---- schedule ----------------------------------------------------------------------------
+// betas linear in [beta_start, beta_end] over num_steps (diffusers "linear"), alpha_bar the
+// cumulative product of 1 - beta.
+class NoiseSchedule {
+ public:
+  static NoiseSchedule linear(int num_steps = 1000, double beta_start = 1e-4,
+                              double beta_end = 0.02);
+  int num_steps() const { return static_cast<int>(betas_.size()); }
+  double beta(int t) const { return betas_[t]; }
+  double alpha_bar(int t) const { return t < 0 ? 1.0 : alpha_bar_[t]; }
+  // Linear interpolation of log(sigma) between integer timesteps, sigma^2 = (1-ab)/ab;
+  // t in [0, num_steps - 1].
+  double sigma(double t) const;
+  // The inverse of sigma(t) on [sigma(0), sigma(num_steps - 1)].
+  double t_of_sigma(double sigma) const;
+
+ private:
+  std::vector<double> betas_, alpha_bar_, log_sigma_;
+};
+
+// The network: eps[B*n] = f(x_t[B*n], t) for one timestep shared by the whole batch.
+using EpsFn = std::function<void(const float* x_t, float t, float* eps)>;
+
+// ---- DDPM ----------------------------------------------------------------------------------
+struct DdpmOptions {
+  bool clip_sample = false;  // clip predicted x0 to [-clip_range, clip_range]
+  double clip_range = 1.0;
+};
+// One reverse step t -> t-1 (diffusers DDPMScheduler, epsilon prediction, "fixed_small"
+// variance): x is updated in place; noise [n] is used when t > 0.
+void ddpm_step(const NoiseSchedule& s, int t, const float* eps, const float* noise, float* x,
+               size_t n, const DdpmOptions& opt);
+// Full ancestral sampling from x (initial noise, updated in place); returns evaluations.
+int ddpm_sample(const NoiseSchedule& s, const EpsFn& f, float* x, size_t n, Rng& rng,
+                const DdpmOptions& opt);
+
+// ---- DDIM -----------------------------------------------------------------------------------
+// diffusers "leading" spacing: step_ratio = T / steps, timesteps (steps-1..0) * step_ratio.
+std::vector<int> ddim_timesteps(const NoiseSchedule& s, int steps);
+// Deterministic (eta = 0) update t -> prev_t (prev_t < 0 means alpha_bar = 1).
+void ddim_step(const NoiseSchedule& s, int t, int prev_t, const float* eps, float* x, size_t n,
+               const DdpmOptions& opt);
+int ddim_sample(const NoiseSchedule& s, const EpsFn& f, float* x, size_t n, int steps,
+                const DdpmOptions& opt);
+
+// ---- probability-flow ODE -------------------------------------------------------------------
+// In y = x / sqrt(alpha_bar), sigma = sqrt((1 - ab) / ab) the ODE is dy/dsigma = eps(x, t);
+// integrated from sigma(T-1) to sigma(0) by ARKODE's adaptive explicit Runge-Kutta
+// (Bogacki-Shampine 3(2)) with relative/absolute tolerance tol, then one final step to
+// sigma = 0. x holds the initial noise on input and the sample on output.
+struct OdeStats {
+  long network_evals = 0;
+  long steps = 0;
+};
+Result<OdeStats> ode_sample(const NoiseSchedule& s, const EpsFn& f, float* x, size_t n,
+                            double tol);
+
+}  // namespace rold::trainer

@@ -1,0 +1,96 @@
+// Layer kernels as forward/backward pairs (llm.c style), on row-major buffers whose rows
+// are batch x tokens. Every backward ADDS into its gradient outputs; a gradient pointer
+// may be nullptr when that gradient is not wanted (frozen parameter, input of the graph).
+// The *_naive versions are plain loops kept as references for the fast (Eigen) kernels.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+
+#include "rold/trainer/tensor.h"
+
+namespace rold::trainer {
+
+inline constexpr double kLayerNormEps = 1e-5;
+inline constexpr double kLeakySlope = 0.01;
+
+// ---- Linear: out[N,O] = in[N,I] W[O,I]^T + b[O] -----------------------------------------
+template <class T>
+void linear_forward(T* out, const T* in, const T* w, const T* b, int N, int I, int O);
+template <class T>
+void linear_forward_naive(T* out, const T* in, const T* w, const T* b, int N, int I, int O);
+// din[N,I] += dout W; dw[O,I] += dout^T in; db[O] += sum_rows dout.
+template <class T>
+void linear_backward(T* din, T* dw, T* db, const T* dout, const T* in, const T* w, int N, int I,
+                     int O);
+template <class T>
+void linear_backward_naive(T* din, T* dw, T* db, const T* dout, const T* in, const T* w, int N,
+                           int I, int O);
+
+// ---- LayerNorm over the last dim C (biased variance, eps 1e-5) --------------------------
+// mean[N], rstd[N] are saved for backward.
+template <class T>
+void layernorm_forward(T* out, T* mean, T* rstd, const T* in, const T* w, const T* b, int N,
+                       int C);
+template <class T>
+void layernorm_backward(T* din, T* dw, T* db, const T* dout, const T* in, const T* w,
+                        const T* mean, const T* rstd, int N, int C);
+
+// ---- element-wise ---------------------------------------------------------------------------
+// Exact GELU: 0.5 x (1 + erf(x / sqrt 2)).
+template <class T>
+void gelu_forward(T* out, const T* in, size_t n);
+template <class T>
+void gelu_backward(T* din, const T* dout, const T* in, size_t n);
+// LeakyReLU with slope 0.01.
+template <class T>
+void leaky_relu_forward(T* out, const T* in, size_t n);
+template <class T>
+void leaky_relu_backward(T* din, const T* dout, const T* in, size_t n);
+// Inverted dropout: scale[i] = 0 or 1/(1-p), drawn from rng; out = in * scale.
+template <class T>
+void dropout_forward(T* out, T* scale, const T* in, size_t n, double p, Rng& rng);
+template <class T>
+void dropout_backward(T* din, const T* dout, const T* scale, size_t n);
+// out[i] += a[i]
+template <class T>
+void add_inplace(T* out, const T* a, size_t n);
+
+// ---- scaled dot-product attention core -------------------------------------------------------
+// q rows are B*Tq tokens with row stride sq, k/v rows B*Tk tokens with strides sk/sv; head hd
+// of a row occupies columns [hd*D/H, (hd+1)*D/H). Scores scaled by 1/sqrt(D/H), softmax over
+// keys, no mask. probs[B,H,Tq,Tk] is saved for backward; ctx[B*Tq, D] is the concatenation.
+struct AttnShape {
+  int B, Tq, Tk, D, H;
+  int sq, sk, sv;
+};
+template <class T>
+void attention_forward(T* ctx, T* probs, const T* q, const T* k, const T* v, const AttnShape& s);
+template <class T>
+void attention_forward_naive(T* ctx, T* probs, const T* q, const T* k, const T* v,
+                             const AttnShape& s);
+// dq/dk/dv use the same strides as q/k/v and are added into; scratch holds Tq*Tk values.
+template <class T>
+void attention_backward(T* dq, T* dk, T* dv, const T* dctx, const T* probs, const T* q,
+                        const T* k, const T* v, const AttnShape& s, T* scratch);
+
+// ---- embeddings ------------------------------------------------------------------------------
+// pe[P, d]: pe[p, 2i] = sin(p w_i), pe[p, 2i+1] = cos(p w_i), w_i = exp(-2i ln(10000) / d).
+template <class T>
+void position_embedding(T* pe, int P, int d);
+// emb[d] = [sin(t f_j), cos(t f_j)], f_j = exp(-j ln(10000) / (d/2 - 1)), j < d/2.
+template <class T>
+void timestep_embedding(T* emb, double t, int d);
+
+// ---- losses ----------------------------------------------------------------------------------
+// Masked MSE: sum(mask (pred - target)^2) / sum(mask) (mask nullptr = all ones). Adds
+// scale * dloss/dpred into dpred when dpred is not nullptr. Returns the loss.
+template <class T>
+double mse_loss(const T* pred, const T* target, const T* mask, size_t n, T* dpred, double scale);
+// KL(N(mean, exp(logvar)) || N(0, 1)) = 0.5 sum_dz(mean^2 + exp(logvar) - 1 - logvar),
+// averaged over the B rows. Adds scale * gradients into dmean/dlogvar when not nullptr.
+template <class T>
+double kl_loss(const T* mean, const T* logvar, int B, int dz, T* dmean, T* dlogvar,
+               double scale);
+
+}  // namespace rold::trainer

@@ -1,0 +1,182 @@
+#include "rold/trainer/diffusion.h"
+
+#include <algorithm>
+#include <cmath>
+#include <vector>
+
+#include <arkode/arkode_erkstep.h>
+#include <nvector/nvector_serial.h>
+#include <sundials/sundials_context.h>
+
+namespace rold::trainer {
+
+// ---- schedule ----------------------------------------------------------------------------------
+NoiseSchedule NoiseSchedule::linear(int num_steps, double beta_start, double beta_end) {
+  NoiseSchedule s;
+  s.betas_.resize(num_steps);
+  s.alpha_bar_.resize(num_steps);
+  s.log_sigma_.resize(num_steps);
+  double ab = 1.0;
+  for (int t = 0; t < num_steps; ++t) {
+    const double b =
+        num_steps == 1 ? beta_start : beta_start + (beta_end - beta_start) * t / (num_steps - 1);
+    s.betas_[t] = b;
+    ab *= 1.0 - b;
+    s.alpha_bar_[t] = ab;
+    s.log_sigma_[t] = 0.5 * std::log((1.0 - ab) / ab);
+  }
+  return s;
+}
+
+double NoiseSchedule::sigma(double t) const {
+  const int n = num_steps();
+  t = std::clamp(t, 0.0, double(n - 1));
+  const int i = std::min(int(t), n - 2);
+  const double w = t - i;
+  return std::exp((1 - w) * log_sigma_[i] + w * log_sigma_[i + 1]);
+}
+
+double NoiseSchedule::t_of_sigma(double sigma) const {
+  const double ls = std::log(sigma);
+  const int n = num_steps();
+  if (ls <= log_sigma_[0]) return 0.0;
+  if (ls >= log_sigma_[n - 1]) return double(n - 1);
+  const int i = int(std::upper_bound(log_sigma_.begin(), log_sigma_.end(), ls) - log_sigma_.begin()) - 1;
+  return i + (ls - log_sigma_[i]) / (log_sigma_[i + 1] - log_sigma_[i]);
+}
+
+// ---- DDPM ---------------------------------------------------------------------------------------
+void ddpm_step(const NoiseSchedule& s, int t, const float* eps, const float* noise, float* x,
+               size_t n, const DdpmOptions& opt) {
+  const double ab = s.alpha_bar(t), ab_prev = s.alpha_bar(t - 1);
+  const double beta = 1.0 - ab / ab_prev;  // = beta_t
+  const double c0 = std::sqrt(ab_prev) * beta / (1.0 - ab);
+  const double ct = std::sqrt(1.0 - beta) * (1.0 - ab_prev) / (1.0 - ab);
+  const double var = std::max((1.0 - ab_prev) / (1.0 - ab) * beta, 1e-20);
+  for (size_t i = 0; i < n; ++i) {
+    double x0 = (x[i] - std::sqrt(1.0 - ab) * eps[i]) / std::sqrt(ab);
+    if (opt.clip_sample) x0 = std::clamp(x0, -opt.clip_range, opt.clip_range);
+    double m = c0 * x0 + ct * x[i];
+    if (t > 0) m += std::sqrt(var) * noise[i];
+    x[i] = float(m);
+  }
+}
+
+int ddpm_sample(const NoiseSchedule& s, const EpsFn& f, float* x, size_t n, Rng& rng,
+                const DdpmOptions& opt) {
+  std::vector<float> eps(n), noise(n);
+  int evals = 0;
+  for (int t = s.num_steps() - 1; t >= 0; --t) {
+    f(x, float(t), eps.data());
+    ++evals;
+    for (auto& z : noise) z = float(rng.normal());
+    ddpm_step(s, t, eps.data(), noise.data(), x, n, opt);
+  }
+  return evals;
+}
+
+// ---- DDIM ----------------------------------------------------------------------------------------
+std::vector<int> ddim_timesteps(const NoiseSchedule& s, int steps) {
+  const int ratio = s.num_steps() / steps;
+  std::vector<int> ts(steps);
+  for (int i = 0; i < steps; ++i) ts[i] = (steps - 1 - i) * ratio;
+  return ts;
+}
+
+void ddim_step(const NoiseSchedule& s, int t, int prev_t, const float* eps, float* x, size_t n,
+               const DdpmOptions& opt) {
+  const double ab = s.alpha_bar(t), ab_prev = s.alpha_bar(prev_t);
+  for (size_t i = 0; i < n; ++i) {
+    double x0 = (x[i] - std::sqrt(1.0 - ab) * eps[i]) / std::sqrt(ab);
+    double e = eps[i];
+    if (opt.clip_sample) {
+      x0 = std::clamp(x0, -opt.clip_range, opt.clip_range);
+      e = (x[i] - std::sqrt(ab) * x0) / std::sqrt(1.0 - ab);
+    }
+    x[i] = float(std::sqrt(ab_prev) * x0 + std::sqrt(1.0 - ab_prev) * e);
+  }
+}
+
+int ddim_sample(const NoiseSchedule& s, const EpsFn& f, float* x, size_t n, int steps,
+                const DdpmOptions& opt) {
+  const std::vector<int> ts = ddim_timesteps(s, steps);
+  const int ratio = s.num_steps() / steps;
+  std::vector<float> eps(n);
+  for (int t : ts) {
+    f(x, float(t), eps.data());
+    ddim_step(s, t, t - ratio, eps.data(), x, n, opt);
+  }
+  return steps;
+}
+
+// ---- probability-flow ODE ----------------------------------------------------------------------
+namespace {
+struct OdeData {
+  const NoiseSchedule* s;
+  const EpsFn* f;
+  std::vector<float> x, eps;
+  long evals = 0;
+};
+
+int ode_rhs(sunrealtype sigma, N_Vector y, N_Vector ydot, void* user) {
+  auto* d = static_cast<OdeData*>(user);
+  const sunrealtype* yv = N_VGetArrayPointer(y);
+  sunrealtype* dv = N_VGetArrayPointer(ydot);
+  const double sg = std::max(double(sigma), 1e-12);
+  const double t = d->s->t_of_sigma(sg);
+  const double scale = 1.0 / std::sqrt(1.0 + sg * sg);  // sqrt(alpha_bar)
+  for (size_t i = 0; i < d->x.size(); ++i) d->x[i] = float(yv[i] * scale);
+  (*d->f)(d->x.data(), float(t), d->eps.data());
+  ++d->evals;
+  for (size_t i = 0; i < d->x.size(); ++i) dv[i] = d->eps[i];
+  return 0;
+}
+}  // namespace
+
+Result<OdeStats> ode_sample(const NoiseSchedule& s, const EpsFn& f, float* x, size_t n,
+                            double tol) {
+  if (!(tol > 0)) return invalid_argument("ODE tolerance must be positive");
+  SUNContext ctx = nullptr;
+  if (SUNContext_Create(nullptr, &ctx) != 0) return internal_error("SUNContext_Create failed");
+  OdeData data{&s, &f, std::vector<float>(n), std::vector<float>(n)};
+  const double sig_max = s.sigma(s.num_steps() - 1), sig_min = s.sigma(0);
+  N_Vector y = N_VNew_Serial(static_cast<sunindextype>(n), ctx);
+  sunrealtype* yv = N_VGetArrayPointer(y);
+  const double a0 = std::sqrt(1.0 + sig_max * sig_max);  // 1 / sqrt(alpha_bar)
+  for (size_t i = 0; i < n; ++i) yv[i] = x[i] * a0;
+  void* mem = ERKStepCreate(ode_rhs, sig_max, y, ctx);
+  Status st;
+  OdeStats stats;
+  if (!mem) {
+    st = internal_error("ERKStepCreate failed");
+  } else {
+    ERKStepSetUserData(mem, &data);
+    ERKStepSetTableNum(mem, ARKODE_BOGACKI_SHAMPINE_4_2_3);
+    ERKStepSStolerances(mem, tol, tol);
+    ERKStepSetMaxNumSteps(mem, 100000);
+    ERKStepSetStopTime(mem, sig_min);
+    sunrealtype tret = sig_max;
+    const int flag = ERKStepEvolve(mem, sig_min, y, &tret, ARK_NORMAL);
+    if (flag < 0) {
+      st = internal_error("ARKODE ERKStepEvolve failed with flag " + std::to_string(flag));
+    } else {
+      // last Euler step from sigma_min to 0: x0 = y - sigma_min * eps(x, t=0)
+      const double scale = 1.0 / std::sqrt(1.0 + sig_min * sig_min);
+      for (size_t i = 0; i < n; ++i) data.x[i] = float(yv[i] * scale);
+      f(data.x.data(), 0.0f, data.eps.data());
+      ++data.evals;
+      for (size_t i = 0; i < n; ++i) x[i] = float(yv[i] - sig_min * data.eps[i]);
+      long nst = 0;
+      ERKStepGetNumSteps(mem, &nst);
+      stats.steps = nst;
+      stats.network_evals = data.evals;
+    }
+    ERKStepFree(&mem);
+  }
+  N_VDestroy(y);
+  SUNContext_Free(&ctx);
+  if (!st.ok()) return st;
+  return stats;
+}
+
+}  // namespace rold::trainer

@@ -1,0 +1,320 @@
+#include "rold/trainer/layers.h"
+
+#include <algorithm>
+#include <cmath>
+#include <numbers>
+#include <vector>
+
+namespace rold::trainer {
+
+// ---- Linear ------------------------------------------------------------------------------
+template <class T>
+void linear_forward(T* out, const T* in, const T* w, const T* b, int N, int I, int O) {
+  MatMap<T> y(out, N, O);
+  y.noalias() = CMatMap<T>(in, N, I) * CMatMap<T>(w, O, I).transpose();
+  if (b) y.rowwise() += CVecMap<T>(b, O).transpose();
+}
+
+template <class T>
+void linear_forward_naive(T* out, const T* in, const T* w, const T* b, int N, int I, int O) {
+  for (int n = 0; n < N; ++n)
+    for (int o = 0; o < O; ++o) {
+      double acc = b ? static_cast<double>(b[o]) : 0.0;
+      for (int i = 0; i < I; ++i)
+        acc += static_cast<double>(in[size_t(n) * I + i]) * w[size_t(o) * I + i];
+      out[size_t(n) * O + o] = static_cast<T>(acc);
+    }
+}
+
+template <class T>
+void linear_backward(T* din, T* dw, T* db, const T* dout, const T* in, const T* w, int N, int I,
+                     int O) {
+  CMatMap<T> g(dout, N, O);
+  if (din) MatMap<T>(din, N, I).noalias() += g * CMatMap<T>(w, O, I);
+  if (dw) MatMap<T>(dw, O, I).noalias() += g.transpose() * CMatMap<T>(in, N, I);
+  if (db) VecMap<T>(db, O) += g.colwise().sum().transpose();
+}
+
+template <class T>
+void linear_backward_naive(T* din, T* dw, T* db, const T* dout, const T* in, const T* w, int N,
+                           int I, int O) {
+  for (int n = 0; n < N; ++n)
+    for (int o = 0; o < O; ++o) {
+      const T g = dout[size_t(n) * O + o];
+      if (db) db[o] += g;
+      for (int i = 0; i < I; ++i) {
+        if (din) din[size_t(n) * I + i] += g * w[size_t(o) * I + i];
+        if (dw) dw[size_t(o) * I + i] += g * in[size_t(n) * I + i];
+      }
+    }
+}
+
+// ---- LayerNorm --------------------------------------------------------------------------------
+template <class T>
+void layernorm_forward(T* out, T* mean, T* rstd, const T* in, const T* w, const T* b, int N,
+                       int C) {
+  for (int n = 0; n < N; ++n) {
+    const T* x = in + size_t(n) * C;
+    T* y = out + size_t(n) * C;
+    T m = 0;
+    for (int c = 0; c < C; ++c) m += x[c];
+    m /= C;
+    T v = 0;
+    for (int c = 0; c < C; ++c) v += (x[c] - m) * (x[c] - m);
+    v /= C;
+    const T s = T(1) / std::sqrt(v + T(kLayerNormEps));
+    for (int c = 0; c < C; ++c) y[c] = (x[c] - m) * s * w[c] + b[c];
+    mean[n] = m;
+    rstd[n] = s;
+  }
+}
+
+template <class T>
+void layernorm_backward(T* din, T* dw, T* db, const T* dout, const T* in, const T* w,
+                        const T* mean, const T* rstd, int N, int C) {
+  for (int n = 0; n < N; ++n) {
+    const T* x = in + size_t(n) * C;
+    const T* g = dout + size_t(n) * C;
+    const T m = mean[n], s = rstd[n];
+    T dnorm_mean = 0, dnorm_norm_mean = 0;
+    for (int c = 0; c < C; ++c) {
+      const T norm = (x[c] - m) * s;
+      const T dnorm = g[c] * w[c];
+      dnorm_mean += dnorm;
+      dnorm_norm_mean += dnorm * norm;
+      if (dw) dw[c] += g[c] * norm;
+      if (db) db[c] += g[c];
+    }
+    dnorm_mean /= C;
+    dnorm_norm_mean /= C;
+    if (din) {
+      T* dx = din + size_t(n) * C;
+      for (int c = 0; c < C; ++c) {
+        const T norm = (x[c] - m) * s;
+        dx[c] += s * (g[c] * w[c] - dnorm_mean - norm * dnorm_norm_mean);
+      }
+    }
+  }
+}
+
+// ---- element-wise -------------------------------------------------------------------------
+template <class T>
+void gelu_forward(T* out, const T* in, size_t n) {
+  const T r2 = T(1) / std::sqrt(T(2));
+  for (size_t i = 0; i < n; ++i) out[i] = T(0.5) * in[i] * (T(1) + std::erf(in[i] * r2));
+}
+
+template <class T>
+void gelu_backward(T* din, const T* dout, const T* in, size_t n) {
+  const T r2 = T(1) / std::sqrt(T(2));
+  const T rpi = T(1) / std::sqrt(T(2) * T(std::numbers::pi));
+  for (size_t i = 0; i < n; ++i) {
+    const T x = in[i];
+    const T cdf = T(0.5) * (T(1) + std::erf(x * r2));
+    const T pdf = std::exp(T(-0.5) * x * x) * rpi;
+    din[i] += dout[i] * (cdf + x * pdf);
+  }
+}
+
+template <class T>
+void leaky_relu_forward(T* out, const T* in, size_t n) {
+  for (size_t i = 0; i < n; ++i) out[i] = in[i] > T(0) ? in[i] : T(kLeakySlope) * in[i];
+}
+
+template <class T>
+void leaky_relu_backward(T* din, const T* dout, const T* in, size_t n) {
+  for (size_t i = 0; i < n; ++i) din[i] += in[i] > T(0) ? dout[i] : T(kLeakySlope) * dout[i];
+}
+
+template <class T>
+void dropout_forward(T* out, T* scale, const T* in, size_t n, double p, Rng& rng) {
+  const T keep = T(1.0 / (1.0 - p));
+  for (size_t i = 0; i < n; ++i) {
+    scale[i] = rng.uniform() < p ? T(0) : keep;
+    out[i] = in[i] * scale[i];
+  }
+}
+
+template <class T>
+void dropout_backward(T* din, const T* dout, const T* scale, size_t n) {
+  for (size_t i = 0; i < n; ++i) din[i] += dout[i] * scale[i];
+}
+
+template <class T>
+void add_inplace(T* out, const T* a, size_t n) {
+  for (size_t i = 0; i < n; ++i) out[i] += a[i];
+}
+
+// ---- attention -----------------------------------------------------------------------------
+template <class T>
+void attention_forward(T* ctx, T* probs, const T* q, const T* k, const T* v, const AttnShape& s) {
+  const int hs = s.D / s.H;
+  const T scale = T(1) / std::sqrt(T(hs));
+  for (int b = 0; b < s.B; ++b)
+    for (int h = 0; h < s.H; ++h) {
+      CStrMap<T> Q(q + size_t(b) * s.Tq * s.sq + h * hs, s.Tq, hs, Eigen::OuterStride<>(s.sq));
+      CStrMap<T> K(k + size_t(b) * s.Tk * s.sk + h * hs, s.Tk, hs, Eigen::OuterStride<>(s.sk));
+      CStrMap<T> V(v + size_t(b) * s.Tk * s.sv + h * hs, s.Tk, hs, Eigen::OuterStride<>(s.sv));
+      MatMap<T> P(probs + (size_t(b) * s.H + h) * s.Tq * s.Tk, s.Tq, s.Tk);
+      P.noalias() = (Q * K.transpose()) * scale;
+      for (int i = 0; i < s.Tq; ++i) {
+        auto row = P.row(i);
+        const T mx = row.maxCoeff();
+        row = (row.array() - mx).exp();
+        row /= row.sum();
+      }
+      StrMap<T> O(ctx + size_t(b) * s.Tq * s.D + h * hs, s.Tq, hs, Eigen::OuterStride<>(s.D));
+      O.noalias() = P * V;
+    }
+}
+
+template <class T>
+void attention_forward_naive(T* ctx, T* probs, const T* q, const T* k, const T* v,
+                             const AttnShape& s) {
+  const int hs = s.D / s.H;
+  const double scale = 1.0 / std::sqrt(double(hs));
+  for (int b = 0; b < s.B; ++b)
+    for (int h = 0; h < s.H; ++h)
+      for (int i = 0; i < s.Tq; ++i) {
+        const T* qi = q + (size_t(b) * s.Tq + i) * s.sq + h * hs;
+        T* p = probs + ((size_t(b) * s.H + h) * s.Tq + i) * s.Tk;
+        double mx = -1e300;
+        std::vector<double> sc(s.Tk);
+        for (int j = 0; j < s.Tk; ++j) {
+          const T* kj = k + (size_t(b) * s.Tk + j) * s.sk + h * hs;
+          double acc = 0;
+          for (int c = 0; c < hs; ++c) acc += double(qi[c]) * kj[c];
+          sc[j] = acc * scale;
+          mx = std::max(mx, sc[j]);
+        }
+        double sum = 0;
+        for (int j = 0; j < s.Tk; ++j) sum += (sc[j] = std::exp(sc[j] - mx));
+        for (int j = 0; j < s.Tk; ++j) p[j] = T(sc[j] / sum);
+        T* o = ctx + (size_t(b) * s.Tq + i) * s.D + h * hs;
+        for (int c = 0; c < hs; ++c) {
+          double acc = 0;
+          for (int j = 0; j < s.Tk; ++j)
+            acc += (sc[j] / sum) * v[(size_t(b) * s.Tk + j) * s.sv + h * hs + c];
+          o[c] = T(acc);
+        }
+      }
+}
+
+template <class T>
+void attention_backward(T* dq, T* dk, T* dv, const T* dctx, const T* probs, const T* q,
+                        const T* k, const T* v, const AttnShape& s, T* scratch) {
+  const int hs = s.D / s.H;
+  const T scale = T(1) / std::sqrt(T(hs));
+  MatMap<T> dP(scratch, s.Tq, s.Tk);
+  for (int b = 0; b < s.B; ++b)
+    for (int h = 0; h < s.H; ++h) {
+      CStrMap<T> Q(q + size_t(b) * s.Tq * s.sq + h * hs, s.Tq, hs, Eigen::OuterStride<>(s.sq));
+      CStrMap<T> K(k + size_t(b) * s.Tk * s.sk + h * hs, s.Tk, hs, Eigen::OuterStride<>(s.sk));
+      CStrMap<T> V(v + size_t(b) * s.Tk * s.sv + h * hs, s.Tk, hs, Eigen::OuterStride<>(s.sv));
+      StrMap<T> dQ(dq + size_t(b) * s.Tq * s.sq + h * hs, s.Tq, hs, Eigen::OuterStride<>(s.sq));
+      StrMap<T> dK(dk + size_t(b) * s.Tk * s.sk + h * hs, s.Tk, hs, Eigen::OuterStride<>(s.sk));
+      StrMap<T> dV(dv + size_t(b) * s.Tk * s.sv + h * hs, s.Tk, hs, Eigen::OuterStride<>(s.sv));
+      CMatMap<T> P(probs + (size_t(b) * s.H + h) * s.Tq * s.Tk, s.Tq, s.Tk);
+      CStrMap<T> dO(dctx + size_t(b) * s.Tq * s.D + h * hs, s.Tq, hs, Eigen::OuterStride<>(s.D));
+      dV.noalias() += P.transpose() * dO;
+      dP.noalias() = dO * V.transpose();
+      // softmax backward: dS = P * (dP - rowsum(P * dP)), then the score scale
+      for (int i = 0; i < s.Tq; ++i) {
+        const T dot = P.row(i).dot(dP.row(i));
+        dP.row(i) = (P.row(i).array() * (dP.row(i).array() - dot) * scale).matrix();
+      }
+      dQ.noalias() += dP * K;
+      dK.noalias() += dP.transpose() * Q;
+    }
+}
+
+// ---- embeddings ------------------------------------------------------------------------------
+template <class T>
+void position_embedding(T* pe, int P, int d) {
+  for (int p = 0; p < P; ++p)
+    for (int i = 0; 2 * i < d; ++i) {
+      // float32 arithmetic as torch computes it: exp(arange(0, d, 2) * (-ln(10000) / d))
+      const float w = std::exp(float(2 * i) * (-std::log(10000.0f) / float(d)));
+      const float arg = float(p) * w;
+      pe[size_t(p) * d + 2 * i] = T(std::sin(arg));
+      if (2 * i + 1 < d) pe[size_t(p) * d + 2 * i + 1] = T(std::cos(arg));
+    }
+}
+
+template <class T>
+void timestep_embedding(T* emb, double t, int d) {
+  // float32 arithmetic as the PyTorch reference computes it.
+  const int half = d / 2;
+  const float c = float(std::log(10000.0) / double(half - 1));
+  for (int j = 0; j < half; ++j) {
+    const float f = std::exp(float(j) * -c);
+    const float arg = float(t) * f;
+    emb[j] = T(std::sin(arg));
+    emb[half + j] = T(std::cos(arg));
+  }
+}
+
+// ---- losses ------------------------------------------------------------------------------------
+template <class T>
+double mse_loss(const T* pred, const T* target, const T* mask, size_t n, T* dpred, double scale) {
+  double count = 0, acc = 0;
+  for (size_t i = 0; i < n; ++i) {
+    const double m = mask ? double(mask[i]) : 1.0;
+    const double e = double(pred[i]) - double(target[i]);
+    acc += m * e * e;
+    count += m;
+  }
+  if (count <= 0) return 0.0;
+  if (dpred)
+    for (size_t i = 0; i < n; ++i) {
+      const double m = mask ? double(mask[i]) : 1.0;
+      dpred[i] += T(scale * 2.0 * m * (double(pred[i]) - double(target[i])) / count);
+    }
+  return acc / count;
+}
+
+template <class T>
+double kl_loss(const T* mean, const T* logvar, int B, int dz, T* dmean, T* dlogvar,
+               double scale) {
+  double acc = 0;
+  const size_t n = size_t(B) * dz;
+  for (size_t i = 0; i < n; ++i) {
+    const double m = mean[i], lv = logvar[i];
+    acc += 0.5 * (m * m + std::exp(lv) - 1.0 - lv);
+    if (dmean) dmean[i] += T(scale * m / B);
+    if (dlogvar) dlogvar[i] += T(scale * 0.5 * (std::exp(lv) - 1.0) / B);
+  }
+  return acc / B;
+}
+
+#define ROLD_INSTANTIATE(T)                                                                     \
+  template void linear_forward<T>(T*, const T*, const T*, const T*, int, int, int);              \
+  template void linear_forward_naive<T>(T*, const T*, const T*, const T*, int, int, int);        \
+  template void linear_backward<T>(T*, T*, T*, const T*, const T*, const T*, int, int, int);     \
+  template void linear_backward_naive<T>(T*, T*, T*, const T*, const T*, const T*, int, int,     \
+                                         int);                                                  \
+  template void layernorm_forward<T>(T*, T*, T*, const T*, const T*, const T*, int, int);        \
+  template void layernorm_backward<T>(T*, T*, T*, const T*, const T*, const T*, const T*,        \
+                                      const T*, int, int);                                      \
+  template void gelu_forward<T>(T*, const T*, size_t);                                           \
+  template void gelu_backward<T>(T*, const T*, const T*, size_t);                                \
+  template void leaky_relu_forward<T>(T*, const T*, size_t);                                     \
+  template void leaky_relu_backward<T>(T*, const T*, const T*, size_t);                          \
+  template void dropout_forward<T>(T*, T*, const T*, size_t, double, Rng&);                      \
+  template void dropout_backward<T>(T*, const T*, const T*, size_t);                             \
+  template void add_inplace<T>(T*, const T*, size_t);                                            \
+  template void attention_forward<T>(T*, T*, const T*, const T*, const T*, const AttnShape&);    \
+  template void attention_forward_naive<T>(T*, T*, const T*, const T*, const T*,                 \
+                                           const AttnShape&);                                    \
+  template void attention_backward<T>(T*, T*, T*, const T*, const T*, const T*, const T*,        \
+                                      const T*, const AttnShape&, T*);                           \
+  template void position_embedding<T>(T*, int, int);                                             \
+  template void timestep_embedding<T>(T*, double, int);                                          \
+  template double mse_loss<T>(const T*, const T*, const T*, size_t, T*, double);                 \
+  template double kl_loss<T>(const T*, const T*, int, int, T*, T*, double);
+
+ROLD_INSTANTIATE(float)
+ROLD_INSTANTIATE(double)
+#undef ROLD_INSTANTIATE
+
+}  // namespace rold::trainer

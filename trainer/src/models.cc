@@ -1,0 +1,601 @@
+#include "rold/trainer/models.h"
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <cstring>
+
+#include <nlohmann/json.hpp>
+
+#include "rold/trainer/diffusion.h"
+
+namespace rold::trainer {
+
+// ---- configuration ------------------------------------------------------------------------
+std::string ModelConfig::to_json() const {
+  nlohmann::json j = {{"kind", kind},          {"preset", preset},
+                      {"d", d},                {"heads", heads},
+                      {"enc_layers", enc_layers}, {"cond_layers", cond_layers},
+                      {"dec_layers", dec_layers}, {"den_layers", den_layers},
+                      {"dz", dz},              {"h", h},
+                      {"A", A},                {"F", F},
+                      {"T", T},                {"S", S},
+                      {"n_img", n_img},        {"task_aware", task_aware},
+                      {"obs_agnostic", obs_agnostic}, {"dropout", dropout},
+                      {"kl_weight", kl_weight}};
+  return j.dump();
+}
+
+Result<ModelConfig> ModelConfig::from_json(const std::string& text) {
+  nlohmann::json j = nlohmann::json::parse(text, nullptr, /*allow_exceptions=*/false);
+  if (j.is_discarded() || !j.is_object()) return data_error("model config is not a JSON object");
+  ModelConfig c;
+  auto get_int = [&](const char* k, int& v) -> Status {
+    if (!j.contains(k)) return Status();
+    if (!j[k].is_number_integer()) return data_error(std::string("config '") + k + "' is not an integer");
+    v = j[k].get<int>();
+    return Status();
+  };
+  auto get_bool = [&](const char* k, bool& v) -> Status {
+    if (!j.contains(k)) return Status();
+    if (!j[k].is_boolean()) return data_error(std::string("config '") + k + "' is not a boolean");
+    v = j[k].get<bool>();
+    return Status();
+  };
+  auto get_num = [&](const char* k, double& v) -> Status {
+    if (!j.contains(k)) return Status();
+    if (!j[k].is_number()) return data_error(std::string("config '") + k + "' is not a number");
+    v = j[k].get<double>();
+    return Status();
+  };
+  auto get_str = [&](const char* k, std::string& v) -> Status {
+    if (!j.contains(k)) return Status();
+    if (!j[k].is_string()) return data_error(std::string("config '") + k + "' is not a string");
+    v = j[k].get<std::string>();
+    return Status();
+  };
+  ROLD_RETURN_IF_ERROR(get_str("kind", c.kind));
+  ROLD_RETURN_IF_ERROR(get_str("preset", c.preset));
+  for (auto [k, p] : std::initializer_list<std::pair<const char*, int*>>{
+           {"d", &c.d}, {"heads", &c.heads}, {"enc_layers", &c.enc_layers},
+           {"cond_layers", &c.cond_layers}, {"dec_layers", &c.dec_layers},
+           {"den_layers", &c.den_layers}, {"dz", &c.dz}, {"h", &c.h}, {"A", &c.A},
+           {"F", &c.F}, {"T", &c.T}, {"S", &c.S}, {"n_img", &c.n_img}})
+    ROLD_RETURN_IF_ERROR(get_int(k, *p));
+  ROLD_RETURN_IF_ERROR(get_bool("task_aware", c.task_aware));
+  ROLD_RETURN_IF_ERROR(get_bool("obs_agnostic", c.obs_agnostic));
+  ROLD_RETURN_IF_ERROR(get_num("dropout", c.dropout));
+  ROLD_RETURN_IF_ERROR(get_num("kl_weight", c.kl_weight));
+  ROLD_RETURN_IF_ERROR(c.validate());
+  return c;
+}
+
+Status ModelConfig::validate() const {
+  static const char* kinds[] = {"ata", "act", "lpg", "lpg_regress", "dp"};
+  if (std::none_of(std::begin(kinds), std::end(kinds), [&](const char* k) { return kind == k; }))
+    return invalid_argument("unknown model kind '" + kind + "' (ata, act, lpg, lpg_regress, dp)");
+  if (d <= 0 || heads <= 0 || d % heads != 0)
+    return invalid_argument("d must be a positive multiple of heads");
+  if (d % 2 != 0 || d < 4) return invalid_argument("d must be even and >= 4");
+  if (F <= 0 || F % 4 != 0) return invalid_argument("F must be a positive multiple of 4");
+  if (dz <= 0 || h <= 0 || A <= 0 || T <= 0 || S < 0 || n_img < 0)
+    return invalid_argument("dz, h, A, T must be positive; S, n_img non-negative");
+  if (enc_layers < 1 || cond_layers < 1 || dec_layers < 1 || den_layers < 1)
+    return invalid_argument("layer counts must be >= 1");
+  if (dropout < 0 || dropout >= 1) return invalid_argument("dropout must be in [0, 1)");
+  if (kind == "act" && !task_aware) return invalid_argument("act is a task-aware CVAE");
+  return Status();
+}
+
+Result<ModelConfig> ModelConfig::preset_config(const std::string& preset, const std::string& kind) {
+  ModelConfig c;
+  c.kind = kind;
+  c.preset = preset;
+  if (preset == "paper") {
+    c.d = 512;
+    c.heads = 8;
+  } else if (preset == "small") {
+    c.d = 256;
+    c.heads = 8;
+  } else if (preset == "tiny") {
+    c.d = 128;
+    c.heads = 4;
+  } else {
+    return invalid_argument("unknown preset '" + preset + "' (paper, small, tiny)");
+  }
+  if (kind == "act") c.task_aware = true;
+  ROLD_RETURN_IF_ERROR(c.validate());
+  return c;
+}
+
+namespace {
+template <class T>
+void fill_pe(ParamStore<T>& ps, typename ParamStore<T>::Id id, int P, int d) {
+  position_embedding(ps.value(id), P, d);
+}
+}  // namespace
+
+// ---- observation tokens ----------------------------------------------------------------------
+template <class T>
+void ObsM<T>::declare(ParamStore<T>& ps, const std::string& prefix, const ModelConfig& cfg,
+                      bool trainable) {
+  n_img = cfg.n_img;
+  S = cfg.S;
+  d = cfg.d;
+  img_emb.declare(ps, prefix + "img_emb", cfg.F, cfg.d, trainable);
+  if (S > 0) low_dim_emb.declare(ps, prefix + "low_dim_emb", S, cfg.d, trainable);
+}
+
+template <class T>
+T* ObsM<T>::forward(Ctx<T>& c, const Inputs<T>& in) {
+  B = in.B;
+  img_tok = img_emb.forward(c, in.img, B * n_img);  // [B, n_img, d]
+  if (S == 0) return img_tok;
+  low_tok = low_dim_emb.forward(c, in.state, B);  // [B, d]
+  const std::array<Seg<T>, 2> segs{Seg<T>{img_tok, nullptr, n_img, false},
+                                   Seg<T>{low_tok, nullptr, 1, false}};
+  T* out = c.arena->alloc(size_t(B) * (n_img + 1) * d);
+  cat_tokens<T>(out, segs, B, d);
+  return out;
+}
+
+template <class T>
+void ObsM<T>::backward(Ctx<T>& c, const T* dobs) {
+  if (S == 0) {
+    img_emb.backward(c, nullptr, dobs);
+    return;
+  }
+  T* dimg = c.arena->alloc_zero(size_t(B) * n_img * d);
+  T* dlow = c.arena->alloc_zero(size_t(B) * d);
+  const std::array<Seg<T>, 2> segs{Seg<T>{img_tok, dimg, n_img, false},
+                                   Seg<T>{low_tok, dlow, 1, false}};
+  cat_tokens_backward<T>(segs, dobs, B, d);
+  img_emb.backward(c, nullptr, dimg);
+  low_dim_emb.backward(c, nullptr, dlow);
+}
+
+// ---- ATA --------------------------------------------------------------------------------------
+template <class T>
+void AtaNet<T>::declare(ParamStore<T>& ps, const ModelConfig& config, const std::string& pfx,
+                        bool trainable) {
+  cfg = config;
+  prefix = pfx;
+  const int d = cfg.d;
+  action_emb.declare(ps, pfx + "action_emb", cfg.A, d, trainable);
+  cls = ps.declare(pfx + "cls", {1, d}, trainable);
+  z_encoder.declare(ps, pfx + "z_encoder", d, cfg.heads, cfg.enc_layers, trainable);
+  z_down.declare(ps, pfx + "z_down", d, 2 * cfg.dz, trainable);
+  z_up.declare(ps, pfx + "z_up", cfg.dz, d, trainable);
+  conditioner.declare(ps, pfx + "conditioner", d, cfg.heads, cfg.cond_layers, trainable);
+  decoder.declare(ps, pfx + "decoder", d, cfg.heads, cfg.dec_layers, trainable);
+  action_head.declare(ps, pfx + "action_head", d, cfg.A, trainable);
+  if (!cfg.obs_agnostic) obs.declare(ps, pfx, cfg, trainable);
+  if (cfg.task_aware) language_emb.declare(ps, pfx + "language_emb", cfg.T, d, trainable);
+  pe = ps.declare(pfx + "pe", {1, 2 * cfg.h, d}, /*trainable=*/false);
+}
+
+template <class T>
+void AtaNet<T>::fill_buffers(ParamStore<T>& ps) const {
+  fill_pe(ps, pe, 2 * cfg.h, cfg.d);
+}
+
+template <class T>
+void AtaNet<T>::condition_forward(Ctx<T>& c, const Inputs<T>& in) {
+  B = in.B;
+  obs_tok = cfg.obs_agnostic ? nullptr : obs.forward(c, in);
+  lang_tok = cfg.task_aware ? language_emb.forward(c, in.lang, B) : nullptr;
+}
+
+template <class T>
+void AtaNet<T>::encode_forward(Ctx<T>& c, const Inputs<T>& in) {
+  const int d = cfg.d, h = cfg.h, dz = cfg.dz, no = cfg.n_obs();
+  T* act = action_emb.forward(c, in.actions, B * h);  // [B, h, d]
+  const T* pe_v = c.ps->value(pe);
+  for (int b = 0; b < B; ++b) add_inplace(act + size_t(b) * h * d, pe_v, size_t(h) * d);
+  const std::array<Seg<T>, 3> segs{Seg<T>{c.ps->value(cls), nullptr, 1, true},
+                                   Seg<T>{act, nullptr, h, false},
+                                   Seg<T>{obs_tok, nullptr, no, false}};
+  const std::span<const Seg<T>> sp(segs.data(), no > 0 ? 3 : 2);
+  const int Te = total_tokens(sp);
+  T* x = c.arena->alloc(size_t(B) * Te * d);  // [B, Te, d]
+  cat_tokens(x, sp, B, d);
+  T* y = z_encoder.forward(c, x, B, Te);
+  T* first = c.arena->alloc(size_t(B) * d);  // [B, d] output at the cls position
+  for (int b = 0; b < B; ++b) std::memcpy(first + size_t(b) * d, y + size_t(b) * Te * d, d * sizeof(T));
+  T* ml = z_down.forward(c, first, B);  // [B, 2dz]
+  mean = c.arena->alloc(size_t(B) * dz);
+  logvar = c.arena->alloc(size_t(B) * dz);
+  logvar_raw = c.arena->alloc(size_t(B) * dz);
+  for (int b = 0; b < B; ++b)
+    for (int j = 0; j < dz; ++j) {
+      mean[size_t(b) * dz + j] = ml[size_t(b) * 2 * dz + j];
+      const T lv = ml[size_t(b) * 2 * dz + dz + j];
+      logvar_raw[size_t(b) * dz + j] = lv;
+      logvar[size_t(b) * dz + j] = std::clamp(lv, T(-30), T(20));
+    }
+}
+
+template <class T>
+T* AtaNet<T>::decode_forward(Ctx<T>& c, const T* z_in) {
+  const int d = cfg.d, h = cfg.h, no = cfg.n_obs();
+  z = const_cast<T*>(z_in);
+  T* zt = z_up.forward(c, z_in, B);  // [B, d]
+  std::array<Seg<T>, 3> segs{};
+  int ns = 0;
+  if (lang_tok) segs[ns++] = Seg<T>{lang_tok, nullptr, 1, false};
+  if (no > 0) segs[ns++] = Seg<T>{obs_tok, nullptr, no, false};
+  segs[ns++] = Seg<T>{zt, nullptr, 1, false};
+  const std::span<const Seg<T>> sp(segs.data(), ns);
+  const int Tc = total_tokens(sp);
+  T* x = c.arena->alloc(size_t(B) * Tc * d);
+  cat_tokens(x, sp, B, d);
+  T* mem = conditioner.forward(c, x, B, Tc);  // [B, Tc, d]
+  T* q = c.arena->alloc(size_t(B) * h * d);   // queries pe[0:h] for every sample
+  for (int b = 0; b < B; ++b) std::memcpy(q + size_t(b) * h * d, c.ps->value(pe), size_t(h) * d * sizeof(T));
+  T* y = decoder.forward(c, q, mem, B, h, Tc);
+  pred = action_head.forward(c, y, B * h);  // [B, h, A]
+  return pred;
+}
+
+template <class T>
+double AtaNet<T>::loss(Ctx<T>& c, const Inputs<T>& in, const T* noise, bool backward,
+                       double* mse_out, double* kl_out) {
+  const int d = cfg.d, h = cfg.h, dz = cfg.dz, A = cfg.A, no = cfg.n_obs();
+  condition_forward(c, in);
+  encode_forward(c, in);
+  T* zs = c.arena->alloc(size_t(B) * dz);
+  for (size_t i = 0; i < size_t(B) * dz; ++i)
+    zs[i] = c.training ? mean[i] + std::exp(logvar[i] / T(2)) * noise[i] : mean[i];
+  decode_forward(c, zs);
+  const size_t na = size_t(B) * h * A;
+  T* dpred = backward ? c.arena->alloc_zero(na) : nullptr;
+  const double mse = mse_loss(pred, in.actions, in.mask, na, dpred, 1.0);
+  T* dmean = backward ? c.arena->alloc_zero(size_t(B) * dz) : nullptr;
+  T* dlogvar = backward ? c.arena->alloc_zero(size_t(B) * dz) : nullptr;
+  const double kl = kl_loss(mean, logvar, B, dz, dmean, dlogvar, cfg.kl_weight);
+  if (mse_out) *mse_out = mse;
+  if (kl_out) *kl_out = kl;
+  if (!backward) return mse + cfg.kl_weight * kl;
+
+  // decoder side
+  T* dy = c.arena->alloc_zero(size_t(B) * h * d);
+  action_head.backward(c, dy, dpred);
+  const int Tc = (lang_tok ? 1 : 0) + no + 1;
+  T* dmem = c.arena->alloc_zero(size_t(B) * Tc * d);
+  decoder.backward(c, nullptr, dmem, dy);
+  T* dx = c.arena->alloc_zero(size_t(B) * Tc * d);
+  conditioner.backward(c, dx, dmem);
+  T* dobs = no > 0 ? c.arena->alloc_zero(size_t(B) * no * d) : nullptr;
+  T* dlang = lang_tok ? c.arena->alloc_zero(size_t(B) * d) : nullptr;
+  T* dzt = c.arena->alloc_zero(size_t(B) * d);
+  {
+    std::array<Seg<T>, 3> segs{};
+    int ns = 0;
+    if (lang_tok) segs[ns++] = Seg<T>{lang_tok, dlang, 1, false};
+    if (no > 0) segs[ns++] = Seg<T>{obs_tok, dobs, no, false};
+    segs[ns++] = Seg<T>{nullptr, dzt, 1, false};
+    cat_tokens_backward<T>(std::span<const Seg<T>>(segs.data(), ns), dx, B, d);
+  }
+  T* dzs = c.arena->alloc_zero(size_t(B) * dz);
+  z_up.backward(c, dzs, dzt);
+  // reparameterization and clamp
+  T* dml = c.arena->alloc_zero(size_t(B) * 2 * dz);
+  for (int b = 0; b < B; ++b)
+    for (int j = 0; j < dz; ++j) {
+      const size_t i = size_t(b) * dz + j;
+      T gm = dmean[i] + dzs[i];
+      T gl = dlogvar[i];
+      if (c.training) gl += dzs[i] * noise[i] * T(0.5) * std::exp(logvar[i] / T(2));
+      const T raw = logvar_raw[i];
+      if (raw < T(-30) || raw > T(20)) gl = 0;
+      dml[size_t(b) * 2 * dz + j] = gm;
+      dml[size_t(b) * 2 * dz + dz + j] = gl;
+    }
+  // encoder side
+  T* dfirst = c.arena->alloc_zero(size_t(B) * d);
+  z_down.backward(c, dfirst, dml);
+  const int Te = 1 + h + no;
+  T* dyenc = c.arena->alloc_zero(size_t(B) * Te * d);
+  for (int b = 0; b < B; ++b)
+    std::memcpy(dyenc + size_t(b) * Te * d, dfirst + size_t(b) * d, d * sizeof(T));
+  T* dxenc = c.arena->alloc_zero(size_t(B) * Te * d);
+  z_encoder.backward(c, dxenc, dyenc);
+  T* dact = c.arena->alloc_zero(size_t(B) * h * d);
+  {
+    const std::array<Seg<T>, 3> segs{Seg<T>{nullptr, c.ps->grad(cls), 1, true},
+                                     Seg<T>{nullptr, dact, h, false},
+                                     Seg<T>{nullptr, dobs, no, false}};
+    cat_tokens_backward<T>(std::span<const Seg<T>>(segs.data(), no > 0 ? 3 : 2), dxenc, B, d);
+  }
+  action_emb.backward(c, nullptr, dact);
+  if (no > 0) obs.backward(c, dobs);
+  if (lang_tok) language_emb.backward(c, nullptr, dlang);
+  return mse + cfg.kl_weight * kl;
+}
+
+// ---- LPG ------------------------------------------------------------------------------------
+template <class T>
+void LpgNet<T>::declare(ParamStore<T>& ps, const ModelConfig& config) {
+  cfg = config;
+  const int d = cfg.d;
+  z_up.declare(ps, "z_up", cfg.dz, d, true);
+  denoiser.declare(ps, "denoiser", d, cfg.heads, cfg.den_layers, true);
+  z_down.declare(ps, "z_down", d, cfg.dz, true);
+  language_emb.declare(ps, "language_emb", cfg.T, d, true);
+  ModelConfig oc = cfg;
+  oc.obs_agnostic = false;
+  obs.declare(ps, "", oc, true);
+  pe = ps.declare("pe", {1, 2 * cfg.h, d}, false);
+}
+
+template <class T>
+void LpgNet<T>::fill_buffers(ParamStore<T>& ps) const {
+  fill_pe(ps, pe, 2 * cfg.h, cfg.d);
+}
+
+template <class T>
+T* LpgNet<T>::forward(Ctx<T>& c, const Inputs<T>& in, const T* z_t, const T* t) {
+  const int d = cfg.d;
+  B = in.B;
+  const int no = cfg.n_img + (cfg.S > 0 ? 1 : 0);
+  T* temb = c.arena->alloc(size_t(B) * d);  // [B, d]
+  for (int b = 0; b < B; ++b) timestep_embedding(temb + size_t(b) * d, double(t[b]), d);
+  T* lang = language_emb.forward(c, in.lang, B);
+  T* o = obs.forward(c, in);
+  T* zt = z_up.forward(c, z_t, B);
+  const std::array<Seg<T>, 4> segs{Seg<T>{temb, nullptr, 1, false}, Seg<T>{lang, nullptr, 1, false},
+                                   Seg<T>{o, nullptr, no, false}, Seg<T>{zt, nullptr, 1, false}};
+  Tt = total_tokens<T>(segs);
+  T* x = c.arena->alloc(size_t(B) * Tt * d);
+  cat_tokens<T>(x, segs, B, d);
+  out_full = denoiser.forward(c, x, B, Tt);
+  T* last = c.arena->alloc(size_t(B) * d);
+  for (int b = 0; b < B; ++b)
+    std::memcpy(last + size_t(b) * d, out_full + (size_t(b) * Tt + Tt - 1) * d, d * sizeof(T));
+  return z_down.forward(c, last, B);  // [B, dz]
+}
+
+template <class T>
+void LpgNet<T>::backward(Ctx<T>& c, const T* deps) {
+  const int d = cfg.d;
+  const int no = cfg.n_img + (cfg.S > 0 ? 1 : 0);
+  T* dlast = c.arena->alloc_zero(size_t(B) * d);
+  z_down.backward(c, dlast, deps);
+  T* dy = c.arena->alloc_zero(size_t(B) * Tt * d);
+  for (int b = 0; b < B; ++b)
+    std::memcpy(dy + (size_t(b) * Tt + Tt - 1) * d, dlast + size_t(b) * d, d * sizeof(T));
+  T* dx = c.arena->alloc_zero(size_t(B) * Tt * d);
+  denoiser.backward(c, dx, dy);
+  T* dlang = c.arena->alloc_zero(size_t(B) * d);
+  T* dobs = c.arena->alloc_zero(size_t(B) * no * d);
+  T* dzt = c.arena->alloc_zero(size_t(B) * d);
+  const std::array<Seg<T>, 4> segs{Seg<T>{nullptr, nullptr, 1, false}, Seg<T>{nullptr, dlang, 1, false},
+                                   Seg<T>{nullptr, dobs, no, false}, Seg<T>{nullptr, dzt, 1, false}};
+  cat_tokens_backward<T>(segs, dx, B, d);
+  z_up.backward(c, nullptr, dzt);
+  obs.backward(c, dobs);
+  language_emb.backward(c, nullptr, dlang);
+}
+
+// ---- dp ---------------------------------------------------------------------------------------
+template <class T>
+void DpNet<T>::declare(ParamStore<T>& ps, const ModelConfig& config) {
+  cfg = config;
+  const int d = cfg.d;
+  action_emb.declare(ps, "action_emb", cfg.A, d, true);
+  denoiser.declare(ps, "denoiser", d, cfg.heads, cfg.den_layers, true);
+  action_head.declare(ps, "action_head", d, cfg.A, true);
+  language_emb.declare(ps, "language_emb", cfg.T, d, true);
+  ModelConfig oc = cfg;
+  oc.obs_agnostic = false;
+  obs.declare(ps, "", oc, true);
+  pe = ps.declare("pe", {1, 2 * cfg.h, d}, false);
+}
+
+template <class T>
+void DpNet<T>::fill_buffers(ParamStore<T>& ps) const {
+  fill_pe(ps, pe, 2 * cfg.h, cfg.d);
+}
+
+template <class T>
+T* DpNet<T>::forward(Ctx<T>& c, const Inputs<T>& in, const T* x_t, const T* t) {
+  const int d = cfg.d, h = cfg.h;
+  B = in.B;
+  const int no = cfg.n_img + (cfg.S > 0 ? 1 : 0);
+  T* temb = c.arena->alloc(size_t(B) * d);
+  for (int b = 0; b < B; ++b) timestep_embedding(temb + size_t(b) * d, double(t[b]), d);
+  T* lang = language_emb.forward(c, in.lang, B);
+  T* o = obs.forward(c, in);
+  T* act = action_emb.forward(c, x_t, B * h);
+  const T* pe_v = c.ps->value(pe);
+  for (int b = 0; b < B; ++b) add_inplace(act + size_t(b) * h * d, pe_v, size_t(h) * d);
+  const std::array<Seg<T>, 4> segs{Seg<T>{temb, nullptr, 1, false}, Seg<T>{lang, nullptr, 1, false},
+                                   Seg<T>{o, nullptr, no, false}, Seg<T>{act, nullptr, h, false}};
+  Tt = total_tokens<T>(segs);
+  T* x = c.arena->alloc(size_t(B) * Tt * d);
+  cat_tokens<T>(x, segs, B, d);
+  T* y = denoiser.forward(c, x, B, Tt);
+  T* last = c.arena->alloc(size_t(B) * h * d);
+  for (int b = 0; b < B; ++b)
+    std::memcpy(last + size_t(b) * h * d, y + (size_t(b) * Tt + Tt - h) * d, size_t(h) * d * sizeof(T));
+  return action_head.forward(c, last, B * h);  // [B, h, A]
+}
+
+template <class T>
+void DpNet<T>::backward(Ctx<T>& c, const T* deps) {
+  const int d = cfg.d, h = cfg.h;
+  const int no = cfg.n_img + (cfg.S > 0 ? 1 : 0);
+  T* dlast = c.arena->alloc_zero(size_t(B) * h * d);
+  action_head.backward(c, dlast, deps);
+  T* dy = c.arena->alloc_zero(size_t(B) * Tt * d);
+  for (int b = 0; b < B; ++b)
+    std::memcpy(dy + (size_t(b) * Tt + Tt - h) * d, dlast + size_t(b) * h * d, size_t(h) * d * sizeof(T));
+  T* dx = c.arena->alloc_zero(size_t(B) * Tt * d);
+  denoiser.backward(c, dx, dy);
+  T* dlang = c.arena->alloc_zero(size_t(B) * d);
+  T* dobs = c.arena->alloc_zero(size_t(B) * no * d);
+  T* dact = c.arena->alloc_zero(size_t(B) * h * d);
+  const std::array<Seg<T>, 4> segs{Seg<T>{nullptr, nullptr, 1, false}, Seg<T>{nullptr, dlang, 1, false},
+                                   Seg<T>{nullptr, dobs, no, false}, Seg<T>{nullptr, dact, h, false}};
+  cat_tokens_backward<T>(segs, dx, B, d);
+  action_emb.backward(c, nullptr, dact);
+  obs.backward(c, dobs);
+  language_emb.backward(c, nullptr, dlang);
+}
+
+// ---- Model -------------------------------------------------------------------------------------
+template <class T>
+Result<std::unique_ptr<Model<T>>> Model<T>::create(const ModelConfig& cfg, uint64_t seed) {
+  ROLD_RETURN_IF_ERROR(cfg.validate());
+  std::unique_ptr<Model<T>> m(new Model<T>(cfg));
+  const bool is_lpg = cfg.kind == "lpg" || cfg.kind == "lpg_regress";
+  if (cfg.kind == "ata" || cfg.kind == "act") {
+    m->ata_.declare(m->ps_, cfg, "", true);
+  } else if (is_lpg) {
+    m->lpg_.declare(m->ps_, cfg);
+    m->ata_.declare(m->ps_, cfg, "autoencoder.", false);
+  } else {
+    m->dp_.declare(m->ps_, cfg);
+  }
+  m->ps_.finalize();
+  Rng rng(seed);
+  init_parameters(m->ps_, rng);
+  if (cfg.kind == "ata" || cfg.kind == "act" || is_lpg) m->ata_.fill_buffers(m->ps_);
+  if (is_lpg) m->lpg_.fill_buffers(m->ps_);
+  if (cfg.kind == "dp") m->dp_.fill_buffers(m->ps_);
+  return m;
+}
+
+template <class T>
+Ctx<T> Model<T>::ctx(bool training, Rng* rng) {
+  Ctx<T> c;
+  c.ps = &ps_;
+  c.arena = &arena_;
+  c.training = training;
+  c.dropout = cfg_.dropout;
+  c.rng = rng;
+  return c;
+}
+
+template <class T>
+void Model<T>::ata_encode(const Inputs<T>& in, T* mean, T* logvar) {
+  arena_.reset();
+  Ctx<T> c = ctx(false, nullptr);
+  ata_.condition_forward(c, in);
+  ata_.encode_forward(c, in);
+  const size_t n = size_t(in.B) * cfg_.dz;
+  if (mean) std::memcpy(mean, ata_.mean, n * sizeof(T));
+  if (logvar) std::memcpy(logvar, ata_.logvar, n * sizeof(T));
+}
+
+template <class T>
+void Model<T>::ata_decode(const Inputs<T>& in, const T* z, T* actions) {
+  arena_.reset();
+  Ctx<T> c = ctx(false, nullptr);
+  ata_.condition_forward(c, in);
+  const T* p = ata_.decode_forward(c, z);
+  std::memcpy(actions, p, size_t(in.B) * cfg_.h * cfg_.A * sizeof(T));
+}
+
+template <class T>
+double Model<T>::ata_loss(const Inputs<T>& in, const T* noise, bool training, bool backward,
+                          Rng* rng, double* mse, double* kl) {
+  arena_.reset();
+  Ctx<T> c = ctx(training, rng);
+  return ata_.loss(c, in, noise, backward, mse, kl);
+}
+
+template <class T>
+void Model<T>::lpg_epsilon(const Inputs<T>& in, const T* z_t, const T* t, T* eps) {
+  arena_.reset();
+  Ctx<T> c = ctx(false, nullptr);
+  if (cfg_.kind == "lpg_regress") {  // the regressor sees no latent and no timestep
+    T* zero = arena_.alloc_zero(size_t(in.B) * cfg_.dz);
+    T* t0 = arena_.alloc_zero(size_t(in.B));
+    z_t = zero;
+    t = t0;
+  }
+  const T* e = lpg_.forward(c, in, z_t, t);
+  std::memcpy(eps, e, size_t(in.B) * cfg_.dz * sizeof(T));
+}
+
+template <class T>
+double Model<T>::lpg_loss(const Inputs<T>& in, const T* z, const T* t, const T* eps,
+                          bool training, bool backward, Rng* rng) {
+  arena_.reset();
+  Ctx<T> c = ctx(training, rng);
+  const int dz = cfg_.dz;
+  const size_t n = size_t(in.B) * dz;
+  T* zt = arena_.alloc(n);
+  T* tt = arena_.alloc(in.B);
+  const bool regress = cfg_.kind == "lpg_regress";
+  static const NoiseSchedule sched = NoiseSchedule::linear();
+  for (int b = 0; b < in.B; ++b) {
+    const int ti = regress ? 0 : std::clamp(int(t[b]), 0, sched.num_steps() - 1);
+    tt[b] = regress ? T(0) : t[b];
+    const double ab = sched.alpha_bar(ti);
+    for (int j = 0; j < dz; ++j) {
+      const size_t i = size_t(b) * dz + j;
+      zt[i] = regress ? T(0) : T(std::sqrt(ab) * z[i] + std::sqrt(1 - ab) * eps[i]);
+    }
+  }
+  const T* pred = lpg_.forward(c, in, zt, tt);
+  T* dpred = backward ? arena_.alloc_zero(n) : nullptr;
+  const double l = mse_loss(pred, regress ? z : eps, static_cast<const T*>(nullptr), n, dpred, 1.0);
+  if (backward) lpg_.backward(c, dpred);
+  return l;
+}
+
+template <class T>
+void Model<T>::lpg_encode(const Inputs<T>& in, T* mean) {
+  ata_encode(in, mean, nullptr);
+}
+
+template <class T>
+void Model<T>::lpg_decode(const Inputs<T>& in, const T* z, T* actions) {
+  ata_decode(in, z, actions);
+}
+
+template <class T>
+void Model<T>::dp_epsilon(const Inputs<T>& in, const T* x_t, const T* t, T* eps) {
+  arena_.reset();
+  Ctx<T> c = ctx(false, nullptr);
+  const T* e = dp_.forward(c, in, x_t, t);
+  std::memcpy(eps, e, size_t(in.B) * cfg_.h * cfg_.A * sizeof(T));
+}
+
+template <class T>
+double Model<T>::dp_loss(const Inputs<T>& in, const T* x0, const T* t, const T* eps,
+                         bool training, bool backward, Rng* rng) {
+  arena_.reset();
+  Ctx<T> c = ctx(training, rng);
+  const int ha = cfg_.h * cfg_.A;
+  const size_t n = size_t(in.B) * ha;
+  static const NoiseSchedule sched = NoiseSchedule::linear();
+  T* xt = arena_.alloc(n);
+  for (int b = 0; b < in.B; ++b) {
+    const double ab = sched.alpha_bar(std::clamp(int(t[b]), 0, sched.num_steps() - 1));
+    for (int j = 0; j < ha; ++j) {
+      const size_t i = size_t(b) * ha + j;
+      xt[i] = T(std::sqrt(ab) * x0[i] + std::sqrt(1 - ab) * eps[i]);
+    }
+  }
+  const T* pred = dp_.forward(c, in, xt, t);
+  T* dpred = backward ? arena_.alloc_zero(n) : nullptr;
+  const double l = mse_loss(pred, eps, in.mask, n, dpred, 1.0);
+  if (backward) dp_.backward(c, dpred);
+  return l;
+}
+
+template struct ObsM<float>;
+template struct ObsM<double>;
+template struct AtaNet<float>;
+template struct AtaNet<double>;
+template struct LpgNet<float>;
+template struct LpgNet<double>;
+template struct DpNet<float>;
+template struct DpNet<double>;
+template class Model<float>;
+template class Model<double>;
+
+}  // namespace rold::trainer
