@@ -9,6 +9,7 @@ rold_add_test(trainer_test
     optim_test.cc
     safetensors_test.cc
     checkpoint_test.cc
+    torch_equivalence_test.cc
   LIBS rold_trainer
   LABEL trainer
 )
