@@ -1,0 +1,69 @@
+// Frozen encoders run at ingest. Image: a built-in deterministic CNN (fixed weights drawn
+// from a documented seed, spatially pooled to 512 floats) or a user's ONNX export through
+// OpenCV cv::dnn ("onnx:PATH"). Text: a built-in hashed n-gram embedding (768-D,
+// L2-normalized) or a table file (instruction -> vector). Outputs are stored as float16.
+// An encoder object is not thread-safe: make one per worker.
+#pragma once
+
+#include <cstdint>
+#include <map>
+#include <memory>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "rold/shards/status.h"
+
+namespace rold::normalize {
+
+// ---- images -----------------------------------------------------------------------
+
+inline constexpr uint64_t kBuiltinImageSeed = 0x524f4c44;  // "ROLD"
+
+class ImageEncoder {
+ public:
+  virtual ~ImageEncoder() = default;
+  virtual int dim() const = 0;
+  virtual std::string name() const = 0;  // recorded in the manifest, e.g. "builtin-cnn:seed=1380928580"
+  // Encodes one 8-bit BGR image (any size) into dim() float values.
+  virtual Status encode(const cv::Mat& bgr, float* out) = 0;
+};
+
+// The built-in CNN: input resized to 64x64 (INTER_AREA), RGB scaled to [-2, 2];
+// conv3x3/2 3->32, ReLU; conv3x3/2 32->64, ReLU; conv3x3/2 64->128, ReLU; conv1x1 128->512,
+// ReLU; global average pool -> 512. Weights He-uniform from splitmix64(seed), biases 0.
+std::unique_ptr<ImageEncoder> make_builtin_image_encoder(uint64_t seed = kBuiltinImageSeed);
+
+// "builtin", "builtin:SEED", or "onnx:PATH" (the net's output is flattened; a 4-D output
+// is average-pooled over its spatial dimensions). Input to ONNX nets: 224x224 RGB in
+// [0, 1], NCHW.
+Result<std::unique_ptr<ImageEncoder>> make_image_encoder(const std::string& spec);
+
+// ---- text -------------------------------------------------------------------------
+
+class TextEncoder {
+ public:
+  virtual ~TextEncoder() = default;
+  virtual int dim() const = 0;
+  virtual std::string name() const = 0;
+  virtual Status encode(std::string_view text, float* out) = 0;
+};
+
+// Lower-cased word unigrams, word bigrams and character trigrams, signed-hashed (FNV-1a 64)
+// into dim buckets, then L2-normalized; empty text gives the zero vector.
+std::unique_ptr<TextEncoder> make_hashed_text_encoder(int dim = 768);
+
+// A JSON table {"dim": D, "embeddings": {"<instruction>": [D floats], ...}}; an instruction
+// missing from the table is an error naming it.
+Result<std::unique_ptr<TextEncoder>> load_table_text_encoder(const std::string& path);
+
+// "hashed", "hashed:DIM" or "table:PATH". ("source", the dataset's own embedding, is
+// handled by the caller.)
+Result<std::unique_ptr<TextEncoder>> make_text_encoder(const std::string& spec);
+
+// float -> IEEE binary16 bits for a whole vector.
+void to_half(const float* in, size_t n, uint16_t* out);
+
+}  // namespace rold::normalize

@@ -1,0 +1,294 @@
+#include "rold/normalize/encoder.h"
+
+#include <algorithm>
+#include <cctype>
+#include <cmath>
+#include <cstring>
+
+#include <Eigen/Core>
+#include <nlohmann/json.hpp>
+#include <opencv2/dnn.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "rold/shards/episode.h"
+#include "rold/shards/file_io.h"
+
+namespace rold::normalize {
+namespace {
+
+using RowMat = Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+
+uint64_t splitmix64(uint64_t* state) {
+  uint64_t z = (*state += 0x9e3779b97f4a7c15ull);
+  z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ull;
+  z = (z ^ (z >> 27)) * 0x94d049bb133111ebull;
+  return z ^ (z >> 31);
+}
+
+struct Conv {
+  int k, stride, cin, cout;
+  RowMat w;  // (k*k*cin) x cout
+};
+
+class BuiltinCnn final : public ImageEncoder {
+ public:
+  explicit BuiltinCnn(uint64_t seed) : seed_(seed) {
+    const int spec[4][4] = {{3, 2, 3, 32}, {3, 2, 32, 64}, {3, 2, 64, 128}, {1, 1, 128, 512}};
+    uint64_t state = seed;
+    for (const auto& s : spec) {
+      Conv c{s[0], s[1], s[2], s[3], RowMat(s[0] * s[0] * s[2], s[3])};
+      float bound = std::sqrt(6.0f / static_cast<float>(c.k * c.k * c.cin));
+      for (int i = 0; i < c.w.rows(); ++i)
+        for (int j = 0; j < c.w.cols(); ++j) {
+          double u = static_cast<double>(splitmix64(&state) >> 11) * (1.0 / 9007199254740992.0);  // [0, 1)
+          c.w(i, j) = static_cast<float>((2.0 * u - 1.0) * bound);
+        }
+      layers_.push_back(std::move(c));
+    }
+  }
+  int dim() const override { return 512; }
+  std::string name() const override { return "builtin-cnn:seed=" + std::to_string(seed_); }
+
+  Status encode(const cv::Mat& bgr, float* out) override {
+    if (bgr.empty() || bgr.type() != CV_8UC3) return invalid_argument("builtin encoder needs an 8-bit BGR image");
+    cv::resize(bgr, small_, cv::Size(kInput, kInput), 0, 0, cv::INTER_AREA);
+    int h = kInput, w = kInput;
+    act_.resize(h * w, 3);
+    for (int y = 0; y < h; ++y) {
+      const auto* row = small_.ptr<cv::Vec3b>(y);
+      for (int x = 0; x < w; ++x)
+        for (int c = 0; c < 3; ++c)  // RGB order, (v / 255 - 0.5) / 0.25
+          act_(y * w + x, c) = (static_cast<float>(row[x][2 - c]) / 255.0f - 0.5f) * 4.0f;
+    }
+    for (const Conv& c : layers_) {
+      int pad = c.k / 2;
+      int ho = (h + 2 * pad - c.k) / c.stride + 1, wo = (w + 2 * pad - c.k) / c.stride + 1;
+      if (c.k == 1 && c.stride == 1) {
+        next_.noalias() = act_ * c.w;
+      } else {
+        col_.setZero(ho * wo, c.k * c.k * c.cin);
+        for (int oy = 0; oy < ho; ++oy)
+          for (int ox = 0; ox < wo; ++ox) {
+            float* dst = col_.row(oy * wo + ox).data();
+            for (int ky = 0; ky < c.k; ++ky) {
+              int iy = oy * c.stride + ky - pad;
+              if (iy < 0 || iy >= h) continue;
+              for (int kx = 0; kx < c.k; ++kx) {
+                int ix = ox * c.stride + kx - pad;
+                if (ix < 0 || ix >= w) continue;
+                std::memcpy(dst + (ky * c.k + kx) * c.cin, act_.row(iy * w + ix).data(), sizeof(float) * c.cin);
+              }
+            }
+          }
+        next_.noalias() = col_ * c.w;
+      }
+      next_ = next_.cwiseMax(0.0f);
+      std::swap(act_, next_);
+      h = ho;
+      w = wo;
+    }
+    Eigen::RowVectorXf pooled = act_.colwise().mean();
+    std::memcpy(out, pooled.data(), sizeof(float) * 512);
+    return {};
+  }
+
+ private:
+  static constexpr int kInput = 64;
+  uint64_t seed_;
+  std::vector<Conv> layers_;
+  cv::Mat small_;
+  RowMat act_, next_, col_;
+};
+
+class OnnxEncoder final : public ImageEncoder {
+ public:
+  OnnxEncoder(cv::dnn::Net net, std::string path, int dim) : net_(std::move(net)), path_(std::move(path)), dim_(dim) {}
+  int dim() const override { return dim_; }
+  std::string name() const override { return "onnx:" + path_; }
+  Status encode(const cv::Mat& bgr, float* out) override {
+    std::vector<float> v;
+    ROLD_RETURN_IF_ERROR(run(net_, bgr, &v));
+    if (static_cast<int>(v.size()) != dim_)
+      return data_error("ONNX encoder output has " + std::to_string(v.size()) + " values, expected " +
+                        std::to_string(dim_));
+    std::copy(v.begin(), v.end(), out);
+    return {};
+  }
+  static Status run(cv::dnn::Net& net, const cv::Mat& bgr, std::vector<float>* out) {
+    try {
+      cv::Mat blob = cv::dnn::blobFromImage(bgr, 1.0 / 255.0, cv::Size(224, 224), cv::Scalar(), /*swapRB=*/true,
+                                            /*crop=*/false, CV_32F);
+      net.setInput(blob);
+      cv::Mat o = net.forward();
+      out->clear();
+      if (o.dims == 4) {  // N x C x H x W -> average over H x W
+        int c = o.size[1], hw = o.size[2] * o.size[3];
+        const float* p = o.ptr<float>();
+        for (int i = 0; i < c; ++i) {
+          double s = 0;
+          for (int j = 0; j < hw; ++j) s += p[i * hw + j];
+          out->push_back(static_cast<float>(s / hw));
+        }
+      } else {
+        cv::Mat flat = o.reshape(1, 1);
+        out->assign(flat.ptr<float>(), flat.ptr<float>() + flat.total());
+      }
+    } catch (const cv::Exception& e) {
+      return data_error(std::string("ONNX encoder failed: ") + e.what());
+    }
+    return {};
+  }
+
+ private:
+  cv::dnn::Net net_;
+  std::string path_;
+  int dim_;
+};
+
+uint64_t fnv1a(std::string_view s, uint64_t salt) {
+  uint64_t h = 1469598103934665603ull ^ salt;
+  for (unsigned char c : s) {
+    h ^= c;
+    h *= 1099511628211ull;
+  }
+  return h;
+}
+
+class HashedText final : public TextEncoder {
+ public:
+  explicit HashedText(int dim) : dim_(dim) {}
+  int dim() const override { return dim_; }
+  std::string name() const override { return "hashed-ngrams:dim=" + std::to_string(dim_); }
+  Status encode(std::string_view text, float* out) override {
+    std::fill(out, out + dim_, 0.f);
+    std::vector<std::string> words;
+    std::string cur;
+    for (char ch : text) {
+      unsigned char c = static_cast<unsigned char>(ch);
+      if (std::isalnum(c) || c >= 0x80) {
+        cur.push_back(static_cast<char>(std::tolower(c)));
+      } else if (!cur.empty()) {
+        words.push_back(std::move(cur));
+        cur.clear();
+      }
+    }
+    if (!cur.empty()) words.push_back(std::move(cur));
+    auto add = [&](std::string_view feature, uint64_t salt, float weight) {
+      uint64_t h = fnv1a(feature, salt);
+      out[h % static_cast<uint64_t>(dim_)] += (h >> 63) ? -weight : weight;
+    };
+    for (size_t i = 0; i < words.size(); ++i) {
+      add(words[i], 1, 1.0f);
+      if (i + 1 < words.size()) add(words[i] + " " + words[i + 1], 2, 0.7f);
+      std::string padded = "#" + words[i] + "#";
+      for (size_t j = 0; j + 3 <= padded.size(); ++j) add(std::string_view(padded).substr(j, 3), 3, 0.5f);
+    }
+    double n = 0;
+    for (int i = 0; i < dim_; ++i) n += static_cast<double>(out[i]) * out[i];
+    if (n > 0) {
+      float inv = static_cast<float>(1.0 / std::sqrt(n));
+      for (int i = 0; i < dim_; ++i) out[i] *= inv;
+    }
+    return {};
+  }
+
+ private:
+  int dim_;
+};
+
+class TableText final : public TextEncoder {
+ public:
+  TableText(std::string path, int dim, std::map<std::string, std::vector<float>, std::less<>> table)
+      : path_(std::move(path)), dim_(dim), table_(std::move(table)) {}
+  int dim() const override { return dim_; }
+  std::string name() const override { return "table:" + path_; }
+  Status encode(std::string_view text, float* out) override {
+    auto it = table_.find(text);
+    if (it == table_.end())
+      return not_found("instruction '" + std::string(text) + "' is not in the embedding table").at_file(path_);
+    std::copy(it->second.begin(), it->second.end(), out);
+    return {};
+  }
+
+ private:
+  std::string path_;
+  int dim_;
+  std::map<std::string, std::vector<float>, std::less<>> table_;
+};
+
+}  // namespace
+
+std::unique_ptr<ImageEncoder> make_builtin_image_encoder(uint64_t seed) { return std::make_unique<BuiltinCnn>(seed); }
+
+Result<std::unique_ptr<ImageEncoder>> make_image_encoder(const std::string& spec) {
+  if (spec == "builtin") return make_builtin_image_encoder();
+  if (spec.rfind("builtin:", 0) == 0) {
+    char* end = nullptr;
+    uint64_t seed = std::strtoull(spec.c_str() + 8, &end, 10);
+    if (*end != '\0' || spec.size() == 8) return invalid_argument("bad image encoder seed in '" + spec + "'");
+    return make_builtin_image_encoder(seed);
+  }
+  if (spec.rfind("onnx:", 0) == 0) {
+    std::string path = spec.substr(5);
+    cv::dnn::Net net;
+    try {
+      net = cv::dnn::readNetFromONNX(path);
+    } catch (const cv::Exception& e) {
+      return data_error(std::string("cannot load ONNX model: ") + e.what()).at_file(path);
+    }
+    if (net.empty()) return data_error("cannot load ONNX model").at_file(path);
+    // Probe the output size once.
+    std::vector<float> probe;
+    cv::Mat grey(224, 224, CV_8UC3, cv::Scalar(128, 128, 128));
+    Status st = OnnxEncoder::run(net, grey, &probe);
+    if (!st.ok()) return std::move(st).at_file(path);
+    if (probe.empty()) return data_error("ONNX model has an empty output").at_file(path);
+    return std::unique_ptr<ImageEncoder>(new OnnxEncoder(std::move(net), path, static_cast<int>(probe.size())));
+  }
+  return invalid_argument("unknown image encoder '" + spec + "' (expected builtin, builtin:SEED or onnx:PATH)");
+}
+
+std::unique_ptr<TextEncoder> make_hashed_text_encoder(int dim) { return std::make_unique<HashedText>(dim); }
+
+Result<std::unique_ptr<TextEncoder>> load_table_text_encoder(const std::string& path) {
+  ROLD_ASSIGN_OR_RETURN(std::string text, shards::read_file(path));
+  auto j = nlohmann::json::parse(text, nullptr, false);
+  if (j.is_discarded() || !j.is_object() || !j.contains("embeddings") || !j["embeddings"].is_object())
+    return data_error("embedding table: expected {\"dim\": D, \"embeddings\": {text: [D floats]}}").at_file(path);
+  int dim = j.value("dim", 0);
+  std::map<std::string, std::vector<float>, std::less<>> table;
+  for (auto it = j["embeddings"].begin(); it != j["embeddings"].end(); ++it) {
+    if (!it->is_array()) return data_error("embedding table: value is not an array").at_file(path).at_key(it.key());
+    std::vector<float> v;
+    for (const auto& x : *it) {
+      if (!x.is_number()) return data_error("embedding table: non-number").at_file(path).at_key(it.key());
+      v.push_back(x.get<float>());
+    }
+    if (dim == 0) dim = static_cast<int>(v.size());
+    if (static_cast<int>(v.size()) != dim)
+      return data_error("embedding table: vector has " + std::to_string(v.size()) + " values, expected " +
+                        std::to_string(dim))
+          .at_file(path)
+          .at_key(it.key());
+    table.emplace(it.key(), std::move(v));
+  }
+  if (dim <= 0) return data_error("embedding table is empty").at_file(path);
+  return std::unique_ptr<TextEncoder>(new TableText(path, dim, std::move(table)));
+}
+
+Result<std::unique_ptr<TextEncoder>> make_text_encoder(const std::string& spec) {
+  if (spec == "hashed") return make_hashed_text_encoder();
+  if (spec.rfind("hashed:", 0) == 0) {
+    int dim = std::atoi(spec.c_str() + 7);
+    if (dim <= 0) return invalid_argument("bad text embedding size in '" + spec + "'");
+    return make_hashed_text_encoder(dim);
+  }
+  if (spec.rfind("table:", 0) == 0) return load_table_text_encoder(spec.substr(6));
+  return invalid_argument("unknown text encoder '" + spec + "' (expected hashed, hashed:DIM, table:PATH or source)");
+}
+
+void to_half(const float* in, size_t n, uint16_t* out) {
+  for (size_t i = 0; i < n; ++i) out[i] = shards::float_to_half(in[i]);
+}
+
+}  // namespace rold::normalize

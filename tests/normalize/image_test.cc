@@ -1,0 +1,94 @@
+#include "rold/normalize/image.h"
+
+#include <gtest/gtest.h>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "rold/normalize/encoder.h"
+
+namespace rold::normalize {
+namespace {
+
+TEST(Image, CenterCropGeometry) {
+  EXPECT_EQ(center_crop_rect(320, 256), (CropRect{32, 0, 256}));
+  EXPECT_EQ(center_crop_rect(256, 320), (CropRect{0, 32, 256}));
+  EXPECT_EQ(center_crop_rect(640, 480), (CropRect{80, 0, 480}));
+  EXPECT_EQ(center_crop_rect(5, 2), (CropRect{1, 0, 2}));
+  EXPECT_EQ(center_crop_rect(7, 7), (CropRect{0, 0, 7}));
+}
+
+TEST(Image, CropKeepsTheCenterUndistorted) {
+  // 40 x 20 image: left quarter red, middle half green, right quarter blue.
+  cv::Mat img(20, 40, CV_8UC3, cv::Scalar(0, 0, 255));
+  img(cv::Rect(10, 0, 20, 20)).setTo(cv::Scalar(0, 255, 0));
+  img(cv::Rect(30, 0, 10, 20)).setTo(cv::Scalar(255, 0, 0));
+  cv::Mat out = center_crop_resize(img, 10);
+  ASSERT_EQ(out.rows, 10);
+  ASSERT_EQ(out.cols, 10);
+  for (int y = 0; y < 10; ++y)
+    for (int x = 0; x < 10; ++x) EXPECT_EQ(out.at<cv::Vec3b>(y, x), cv::Vec3b(0, 255, 0));
+}
+
+TEST(Image, DecodeAndErrors) {
+  cv::Mat img(6, 8, CV_8UC3, cv::Scalar(10, 20, 30));
+  std::vector<uint8_t> png;
+  cv::imencode(".png", img, png);
+  std::string s(png.begin(), png.end());
+  auto d = decode_image(s, "png", 6, 8);
+  ASSERT_TRUE(d.ok());
+  EXPECT_EQ(d->at<cv::Vec3b>(2, 2), cv::Vec3b(10, 20, 30));
+  EXPECT_EQ(decode_image(s, "png", 5, 8).status().message(), "image is 6x8, features.json says 5x8");
+  EXPECT_EQ(decode_image("\xff\xd8\xff garbage", "jpeg").status().message(),
+            "undecodable image (11 bytes, declared jpeg)");
+  std::string raw = {1, 2, 3, 4, 5, 6};  // 1 x 2 RGB
+  auto r = decode_image(raw, "raw", 1, 2, 3);
+  ASSERT_TRUE(r.ok());
+  EXPECT_EQ(r->at<cv::Vec3b>(0, 1), cv::Vec3b(6, 5, 4));  // stored RGB -> BGR
+  auto j = encode_jpeg(*d, 90);
+  ASSERT_TRUE(j.ok());
+  EXPECT_EQ(static_cast<uint8_t>((*j)[0]), 0xFF);
+}
+
+TEST(Encoder, BuiltinIsDeterministicAndDiscriminative) {
+  auto e1 = make_builtin_image_encoder();
+  auto e2 = make_builtin_image_encoder();
+  auto e3 = make_builtin_image_encoder(99);
+  cv::Mat a(224, 224, CV_8UC3), b(224, 224, CV_8UC3);
+  cv::randu(a, 0, 255);
+  cv::randu(b, 0, 255);
+  cv::GaussianBlur(b, b, cv::Size(9, 9), 3);
+  std::vector<float> fa1(512), fa2(512), fb(512), fa3(512);
+  ASSERT_TRUE(e1->encode(a, fa1.data()).ok());
+  ASSERT_TRUE(e2->encode(a, fa2.data()).ok());
+  ASSERT_TRUE(e1->encode(b, fb.data()).ok());
+  ASSERT_TRUE(e3->encode(a, fa3.data()).ok());
+  EXPECT_EQ(fa1, fa2);
+  EXPECT_NE(fa1, fb);
+  EXPECT_NE(fa1, fa3);
+  EXPECT_EQ(e1->dim(), 512);
+  EXPECT_EQ(e1->name(), "builtin-cnn:seed=1380928580");
+  int nonzero = 0;
+  for (float v : fa1) nonzero += v > 0;
+  EXPECT_GT(nonzero, 100);
+}
+
+TEST(Encoder, HashedText) {
+  auto t = make_hashed_text_encoder();
+  std::vector<float> a(768), b(768), c(768);
+  ASSERT_TRUE(t->encode("Pick up the red block", a.data()).ok());
+  ASSERT_TRUE(t->encode("pick up the red  block!", b.data()).ok());
+  ASSERT_TRUE(t->encode("open the drawer", c.data()).ok());
+  EXPECT_EQ(a, b);  // case and punctuation do not matter
+  double norm = 0, dot = 0;
+  for (int i = 0; i < 768; ++i) {
+    norm += a[i] * a[i];
+    dot += a[i] * c[i];
+  }
+  EXPECT_NEAR(norm, 1.0, 1e-5);
+  EXPECT_LT(dot, 0.5);
+  EXPECT_EQ(make_text_encoder("bert").status().message(),
+            "unknown text encoder 'bert' (expected hashed, hashed:DIM, table:PATH or source)");
+}
+
+}  // namespace
+}  // namespace rold::normalize
