@@ -1,0 +1,49 @@
+# tests/cli: end-to-end tests of the `rold` binary (label cli). One ctest test per case of
+# cli_test.py; corruptions are made by the script, outside the project, and located with
+# the independent decoder tfrecord_decode.py (stdlib-only TFRecord + tf.train.Example).
+
+# Without Python, at least the version and usage contract of the binary.
+add_test(NAME cli.version_plain COMMAND rold --version)
+set_tests_properties(cli.version_plain PROPERTIES LABELS cli PASS_REGULAR_EXPRESSION "^rold ${PROJECT_VERSION}\n$")
+add_test(NAME cli.no_command_is_usage_error COMMAND rold)
+set_tests_properties(cli.no_command_is_usage_error PROPERTIES LABELS cli WILL_FAIL TRUE)
+
+if(NOT Python3_EXECUTABLE)
+  message(STATUS "tests/cli: no python3, only the plain cli tests")
+  return()
+endif()
+
+# The interpreter itself, not a wrapper (a pyenv shim costs a second per start).
+execute_process(COMMAND ${Python3_EXECUTABLE} -c "import sys; print(sys.executable)"
+                OUTPUT_VARIABLE ROLD_CLI_PYTHON OUTPUT_STRIP_TRAILING_WHITESPACE RESULT_VARIABLE rc)
+if(NOT rc EQUAL 0 OR NOT EXISTS "${ROLD_CLI_PYTHON}")
+  set(ROLD_CLI_PYTHON ${Python3_EXECUTABLE})
+endif()
+set(ROLD_CLI_WORK ${CMAKE_CURRENT_BINARY_DIR}/work)
+set(ROLD_CLI_DRIVER ${ROLD_CLI_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/cli_test.py
+    --rold $<TARGET_FILE:rold> --work ${ROLD_CLI_WORK} --version ${PROJECT_VERSION})
+
+# The pristine demo set the cases copy (each case also makes it itself when run alone).
+add_test(NAME cli.fixture COMMAND ${ROLD_CLI_DRIVER} --make-fixture)
+set_tests_properties(cli.fixture PROPERTIES LABELS cli FIXTURES_SETUP rold_cli_demo_set TIMEOUT 120)
+
+set(ROLD_CLI_CASES
+  version help_root help_commands usage_errors missing_inputs
+  demo_verify_decode inspect_episode_matches_decoder
+  corrupt_length_bitflip corrupt_length_high_bit corrupt_header_crc corrupt_payload
+  corrupt_payload_first_and_last_byte corrupt_footer_crc forged_bad_example
+  truncate_at_every_boundary truncate_inside_header truncate_inside_payload appended_garbage
+  removed_shard removed_index index_bitflip
+  manifest_edit_unsealed manifest_edit_resealed_crc manifest_edit_resealed_size
+  manifest_edit_resealed_episodes manifest_names_missing_file
+  unlisted_shard verify_all_lists_every_problem decoder_detects_corruption)
+foreach(case IN LISTS ROLD_CLI_CASES)
+  add_test(NAME cli.${case} COMMAND ${ROLD_CLI_DRIVER} ${case})
+  set_tests_properties(cli.${case} PROPERTIES LABELS cli FIXTURES_REQUIRED rold_cli_demo_set TIMEOUT 120)
+endforeach()
+
+# Every case of the script is registered above (a case added there but not here fails).
+add_test(NAME cli.cases_registered
+         COMMAND ${CMAKE_COMMAND} -DPYTHON=${ROLD_CLI_PYTHON} -DSCRIPT=${CMAKE_CURRENT_SOURCE_DIR}/cli_test.py
+                 "-DCASES=${ROLD_CLI_CASES}" -P ${CMAKE_CURRENT_SOURCE_DIR}/check_cases.cmake)
+set_tests_properties(cli.cases_registered PROPERTIES LABELS cli)
