@@ -3,6 +3,9 @@ rold_add_library(rold_ingest
   SOURCES
     src/tfds_writer.cc
     src/tfds.cc
+    src/registry.cc
+    src/robomimic.cc
+    src/pipeline.cc
   PUBLIC_DEPS rold_normalize rold_shards
-  PRIVATE_DEPS yaml-cpp HDF5::HDF5 ZLIB::ZLIB
+  PRIVATE_DEPS yaml-cpp HDF5::HDF5 ZLIB::ZLIB Threads::Threads
 )

@@ -61,6 +61,25 @@ nlohmann::json ActionStats::to_json() const {
   return {{"steps", steps_}, {"dims", dims}};
 }
 
+Result<ActionStats> ActionStats::from_json(const nlohmann::json& j) {
+  if (!j.is_object() || !j.contains("dims") || !j["dims"].is_array() || j["dims"].size() != kActionDim)
+    return data_error("action statistics: expected {steps, dims[7]}");
+  ActionStats s;
+  s.steps_ = j.value("steps", uint64_t{0});
+  for (int d = 0; d < kActionDim; ++d) {
+    const auto& x = j["dims"][d];
+    DimStats& o = s.dims_[d];
+    o.count = x.value("count", uint64_t{0});
+    o.sum = x.value("sum", 0.0);
+    o.sum_sq = x.value("sum_sq", 0.0);
+    o.min = x.value("min", 0.0);
+    o.max = x.value("max", 0.0);
+    if (!x.contains("sketch")) return data_error("action statistics: dimension without a sketch");
+    ROLD_ASSIGN_OR_RETURN(o.sketch, QuantileSketch::from_json(x["sketch"]));
+  }
+  return s;
+}
+
 Normalization compute_normalization(const ActionStats& stats, const NormalizationOptions& opt) {
   Normalization n;
   n.mode = opt.downstream ? "downstream" : "pretrain";

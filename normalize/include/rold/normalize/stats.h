@@ -34,6 +34,7 @@ class ActionStats {
   const DimStats& dim(int d) const { return dims_[d]; }
   uint64_t steps() const { return steps_; }
   nlohmann::json to_json() const;  // includes the sketches (for a later merge)
+  static Result<ActionStats> from_json(const nlohmann::json& j);
 
  private:
   std::array<DimStats, kActionDim> dims_;

@@ -1,0 +1,49 @@
+// The streaming ingest: every selected subset of a registry, read from --input (TFDS
+// directories or robomimic HDF5 files), checked, mapped to the unified action, images
+// cropped/resized/encoded, and written as a shard set in one pass. Parallel stages with
+// bounded queues (one reader, N workers, one writer) so memory is flat in the input
+// size; output independent of the worker count; the unit of work is one source shard,
+// and each finished unit is committed (shards + manifest), so a killed run started again
+// with the same command skips finished units and ends with the same shards.
+#pragma once
+
+#include <cstdint>
+#include <cstdio>
+#include <functional>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "rold/shards/status.h"
+
+namespace rold::ingest {
+
+struct IngestOptions {
+  std::string registry;             // path of the YAML registry
+  std::string input, output;        // directories
+  std::vector<std::string> subsets; // restrict to these (all when empty); unknown names are errors
+  int workers = 0;                  // 0 = hardware threads
+  size_t queue_episodes = 0;        // episodes in flight (0 = 2 x workers + 2)
+  uint64_t target_shard_bytes = 256ull << 20;
+  // Overrides of the registry defaults ("" = keep).
+  std::string image_encoder, text_encoder;
+  int image_size = 0;
+  // Progress: a rewritten line on a TTY, a plain line every `progress_seconds` otherwise;
+  // nullptr = no progress.
+  std::FILE* progress = nullptr;
+  double progress_seconds = 10.0;
+  // Stop after committing this many units (tests of resume); 0 = no limit.
+  uint64_t stop_after_units = 0;
+};
+
+// Runs the ingest. On success returns the report (also written to <output>/report.json):
+// per subset episodes in/out, drops by reason with examples, clipped share per dimension,
+// time; totals and rates. A source that cannot be read at all, or a registry entry that
+// does not fit its data, is an error naming the file, subset and key.
+Result<nlohmann::json> run_ingest(const IngestOptions& options);
+
+// A human summary of a report (a few lines per subset).
+std::string summarize_report(const nlohmann::json& report);
+
+}  // namespace rold::ingest

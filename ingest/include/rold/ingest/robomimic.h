@@ -1,0 +1,48 @@
+// robomimic HDF5 (formats.md 6.1): data/demo_N/{actions, obs/*, rewards, dones},
+// mask/<filter key> lists of demo names, data attributes env_args (JSON) and total. Each
+// demo is read on its own (one dataset at a time, never the whole file) into the same
+// RawEpisode form the TFDS reader produces, with leaves "steps/actions", "steps/rewards",
+// "steps/dones", "steps/obs/<key>"; uint8 H x W x C observations are images ("raw").
+// HDF5 is not thread-safe here: use one file object from one thread.
+#pragma once
+
+#include <map>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "rold/ingest/tfds.h"
+#include "rold/shards/status.h"
+
+namespace rold::ingest {
+
+class RobomimicFile {
+ public:
+  static Result<std::unique_ptr<RobomimicFile>> open(const std::string& path);
+  ~RobomimicFile();
+
+  const std::string& path() const { return path_; }
+  // The leaves of demo 0 (every demo must have the same keys and per-step shapes).
+  const FeatureSpec& features() const { return spec_; }
+  // Demo names in numeric order (demo_0, demo_1, demo_2, ..., demo_10).
+  const std::vector<std::string>& demos() const { return demos_; }
+  // env_args parsed (an empty object when absent); filter keys -> demo names.
+  const nlohmann::json& env_args() const { return env_args_; }
+  const std::map<std::string, std::vector<std::string>>& masks() const { return masks_; }
+
+  // Reads demo i; errors name the file and the dataset.
+  Status read_demo(size_t i, RawEpisode* out);
+
+ private:
+  RobomimicFile() = default;
+  std::string path_;
+  long long file_ = -1;  // hid_t
+  FeatureSpec spec_;
+  std::vector<std::string> demos_;
+  nlohmann::json env_args_ = nlohmann::json::object();
+  std::map<std::string, std::vector<std::string>> masks_;
+};
+
+}  // namespace rold::ingest

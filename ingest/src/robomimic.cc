@@ -1,0 +1,274 @@
+#include "rold/ingest/robomimic.h"
+
+#include <hdf5.h>
+
+#include <algorithm>
+#include <cstdlib>
+#include <cstring>
+
+namespace rold::ingest {
+namespace {
+
+// RAII for HDF5 identifiers.
+struct Hid {
+  hid_t id = -1;
+  herr_t (*close)(hid_t) = nullptr;
+  Hid() = default;
+  Hid(hid_t i, herr_t (*c)(hid_t)) : id(i), close(c) {}
+  Hid(const Hid&) = delete;
+  Hid& operator=(const Hid&) = delete;
+  Hid(Hid&& o) noexcept : id(o.id), close(o.close) { o.id = -1; }
+  ~Hid() {
+    if (id >= 0 && close) close(id);
+  }
+  bool ok() const { return id >= 0; }
+};
+
+struct Silence {  // HDF5 prints its error stack by default; we report our own errors
+  H5E_auto2_t func = nullptr;
+  void* data = nullptr;
+  Silence() {
+    H5Eget_auto2(H5E_DEFAULT, &func, &data);
+    H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
+  }
+  ~Silence() { H5Eset_auto2(H5E_DEFAULT, func, data); }
+};
+
+Status h5_error(const std::string& file, const std::string& what, const std::string& key = "") {
+  Status s = data_error(what).at_file(file);
+  if (!key.empty()) s.at_key(key);
+  return s;
+}
+
+Result<std::string> read_string_attr(hid_t obj, const char* name) {
+  if (H5Aexists(obj, name) <= 0) return std::string();
+  Hid attr(H5Aopen(obj, name, H5P_DEFAULT), H5Aclose);
+  if (!attr.ok()) return data_error(std::string("cannot open attribute ") + name);
+  Hid type(H5Aget_type(attr.id), H5Tclose);
+  if (H5Tget_class(type.id) != H5T_STRING) return data_error(std::string("attribute ") + name + " is not a string");
+  if (H5Tis_variable_str(type.id) > 0) {
+    Hid mem(H5Tcopy(H5T_C_S1), H5Tclose);
+    H5Tset_size(mem.id, H5T_VARIABLE);
+    char* p = nullptr;
+    if (H5Aread(attr.id, mem.id, &p) < 0) return data_error(std::string("cannot read attribute ") + name);
+    std::string s = p ? p : "";
+    Hid space(H5Aget_space(attr.id), H5Sclose);
+    H5free_memory(p);
+    return s;
+  }
+  size_t n = H5Tget_size(type.id);
+  std::string s(n, '\0');
+  if (H5Aread(attr.id, type.id, s.data()) < 0) return data_error(std::string("cannot read attribute ") + name);
+  s.resize(std::strlen(s.c_str()));
+  return s;
+}
+
+Result<std::vector<std::string>> read_string_dataset(hid_t ds) {
+  Hid type(H5Dget_type(ds), H5Tclose);
+  Hid space(H5Dget_space(ds), H5Sclose);
+  hssize_t n = H5Sget_simple_extent_npoints(space.id);
+  std::vector<std::string> out;
+  if (H5Tget_class(type.id) != H5T_STRING) return data_error("mask is not a string dataset");
+  if (H5Tis_variable_str(type.id) > 0) {
+    Hid mem(H5Tcopy(H5T_C_S1), H5Tclose);
+    H5Tset_size(mem.id, H5T_VARIABLE);
+    std::vector<char*> ptrs(static_cast<size_t>(n));
+    if (H5Dread(ds, mem.id, H5S_ALL, H5S_ALL, H5P_DEFAULT, ptrs.data()) < 0) return data_error("cannot read mask");
+    for (char* p : ptrs) out.emplace_back(p ? p : "");
+    H5Dvlen_reclaim(mem.id, space.id, H5P_DEFAULT, ptrs.data());
+    return out;
+  }
+  size_t len = H5Tget_size(type.id);
+  std::string buf(len * static_cast<size_t>(n), '\0');
+  if (H5Dread(ds, type.id, H5S_ALL, H5S_ALL, H5P_DEFAULT, buf.data()) < 0) return data_error("cannot read mask");
+  for (hssize_t i = 0; i < n; ++i) {
+    std::string s = buf.substr(static_cast<size_t>(i) * len, len);
+    s.resize(std::strlen(s.c_str()));
+    out.push_back(s);
+  }
+  return out;
+}
+
+struct DsInfo {
+  std::string rel;  // "actions", "obs/agentview_image"
+  std::vector<hsize_t> dims;
+  H5T_class_t cls;
+  size_t size;
+  bool is_signed;
+};
+
+herr_t collect(hid_t, const char* name, const H5O_info_t* info, void* data) {
+  if (info->type == H5O_TYPE_DATASET) static_cast<std::vector<std::string>*>(data)->push_back(name);
+  return 0;
+}
+
+std::vector<std::string> list_datasets(hid_t group) {
+  std::vector<std::string> names;
+  H5Ovisit2(group, H5_INDEX_NAME, H5_ITER_INC, collect, &names, H5O_INFO_BASIC);
+  std::sort(names.begin(), names.end());
+  return names;
+}
+
+Result<DsInfo> describe(hid_t group, const std::string& rel) {
+  Hid ds(H5Dopen2(group, rel.c_str(), H5P_DEFAULT), H5Dclose);
+  if (!ds.ok()) return data_error("cannot open dataset");
+  Hid type(H5Dget_type(ds.id), H5Tclose);
+  Hid space(H5Dget_space(ds.id), H5Sclose);
+  DsInfo d;
+  d.rel = rel;
+  int rank = H5Sget_simple_extent_ndims(space.id);
+  if (rank < 0) return data_error("cannot read the dataset shape");
+  d.dims.resize(static_cast<size_t>(rank));
+  H5Sget_simple_extent_dims(space.id, d.dims.data(), nullptr);
+  d.cls = H5Tget_class(type.id);
+  d.size = H5Tget_size(type.id);
+  d.is_signed = d.cls == H5T_INTEGER && H5Tget_sign(type.id) == H5T_SGN_2;
+  return d;
+}
+
+bool is_image(const DsInfo& d) {
+  return d.cls == H5T_INTEGER && d.size == 1 && !d.is_signed && d.dims.size() == 4 &&
+         (d.dims[3] == 1 || d.dims[3] == 3 || d.dims[3] == 4);
+}
+
+bool wanted(const std::string& rel) {
+  // Per-step data of a demo; next_obs duplicates obs shifted by one and is not read.
+  return rel == "actions" || rel == "rewards" || rel == "dones" || rel == "states" || rel.rfind("obs/", 0) == 0 ||
+         rel == "actions_abs" || rel.rfind("action_dict/", 0) == 0;
+}
+
+}  // namespace
+
+RobomimicFile::~RobomimicFile() {
+  if (file_ >= 0) H5Fclose(static_cast<hid_t>(file_));
+}
+
+Result<std::unique_ptr<RobomimicFile>> RobomimicFile::open(const std::string& path) {
+  Silence quiet;
+  std::unique_ptr<RobomimicFile> f(new RobomimicFile());
+  f->path_ = path;
+  if (H5Fis_hdf5(path.c_str()) <= 0) return h5_error(path, "not a readable HDF5 file");
+  hid_t id = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+  if (id < 0) return h5_error(path, "cannot open HDF5 file");
+  f->file_ = id;
+  if (H5Lexists(id, "data", H5P_DEFAULT) <= 0) return h5_error(path, "no /data group (not a robomimic file)", "data");
+  Hid data(H5Gopen2(id, "data", H5P_DEFAULT), H5Gclose);
+  auto env = read_string_attr(data.id, "env_args");
+  if (!env.ok()) return h5_error(path, env.status().message(), "data/env_args");
+  if (!env->empty()) {
+    f->env_args_ = nlohmann::json::parse(*env, nullptr, false);
+    if (f->env_args_.is_discarded()) return h5_error(path, "env_args is not JSON", "data/env_args");
+  }
+  // Demos, numerically ordered.
+  H5G_info_t ginfo;
+  H5Gget_info(data.id, &ginfo);
+  for (hsize_t i = 0; i < ginfo.nlinks; ++i) {
+    char name[256];
+    if (H5Lget_name_by_idx(data.id, ".", H5_INDEX_NAME, H5_ITER_INC, i, name, sizeof name, H5P_DEFAULT) < 0) continue;
+    std::string n = name;
+    if (n.rfind("demo_", 0) == 0 && n.size() > 5 &&
+        std::all_of(n.begin() + 5, n.end(), [](char c) { return c >= '0' && c <= '9'; }))
+      f->demos_.push_back(n);
+  }
+  std::sort(f->demos_.begin(), f->demos_.end(), [](const std::string& a, const std::string& b) {
+    return std::atoll(a.c_str() + 5) < std::atoll(b.c_str() + 5);
+  });
+  if (f->demos_.empty()) return h5_error(path, "no data/demo_N groups", "data");
+  // Filter keys.
+  if (H5Lexists(id, "mask", H5P_DEFAULT) > 0) {
+    Hid mask(H5Gopen2(id, "mask", H5P_DEFAULT), H5Gclose);
+    for (const auto& name : list_datasets(mask.id)) {
+      Hid ds(H5Dopen2(mask.id, name.c_str(), H5P_DEFAULT), H5Dclose);
+      auto v = read_string_dataset(ds.id);
+      if (!v.ok()) return h5_error(path, v.status().message(), "mask/" + name);
+      f->masks_[name] = std::move(v).value();
+    }
+  }
+  // The spec, from the first demo.
+  std::string first = "data/" + f->demos_[0];
+  Hid demo(H5Gopen2(id, first.c_str(), H5P_DEFAULT), H5Gclose);
+  f->spec_.steps_name = "steps";
+  for (const auto& rel : list_datasets(demo.id)) {
+    if (!wanted(rel)) continue;
+    auto d = describe(demo.id, rel);
+    if (!d.ok()) return h5_error(path, d.status().message(), first + "/" + rel);
+    if (d->dims.empty()) return h5_error(path, "per-step dataset is a scalar", first + "/" + rel);
+    if (d->cls != H5T_FLOAT && d->cls != H5T_INTEGER) continue;  // e.g. strings: not per-step numbers
+    FeatureLeaf leaf;
+    leaf.path = "steps/" + rel;
+    leaf.per_step = true;
+    for (size_t k = 1; k < d->dims.size(); ++k) leaf.shape.push_back(static_cast<int64_t>(d->dims[k]));
+    if (is_image(*d)) {
+      leaf.kind = FeatureLeaf::Kind::kImage;
+      leaf.dtype = "uint8";
+      leaf.image_format = "raw";
+    } else {
+      leaf.kind = FeatureLeaf::Kind::kTensor;
+      leaf.dtype = d->cls == H5T_FLOAT ? (d->size == 8 ? "float64" : "float32") : "int64";
+    }
+    f->spec_.leaves.push_back(std::move(leaf));
+  }
+  if (!f->spec_.find("steps/actions")) return h5_error(path, "the first demo has no actions", first + "/actions");
+  return f;
+}
+
+Status RobomimicFile::read_demo(size_t i, RawEpisode* out) {
+  Silence quiet;
+  if (i >= demos_.size()) return invalid_argument("demo index out of range");
+  std::string gname = "data/" + demos_[i];
+  hid_t fid = static_cast<hid_t>(file_);
+  Hid demo(H5Gopen2(fid, gname.c_str(), H5P_DEFAULT), H5Gclose);
+  if (!demo.ok()) return h5_error(path_, "cannot open demo", gname);
+  out->source_file = path_;
+  out->source_offset = 0;
+  out->source_index = std::atoll(demos_[i].c_str() + 5);
+  out->leaves.clear();
+  out->num_steps = -1;
+  for (const FeatureLeaf& leaf : spec_.leaves) {
+    std::string rel = leaf.path.substr(6);
+    std::string key = gname + "/" + rel;
+    if (H5Lexists(demo.id, rel.substr(0, rel.find('/')).c_str(), H5P_DEFAULT) <= 0 ||
+        H5Lexists(demo.id, rel.c_str(), H5P_DEFAULT) <= 0)
+      return h5_error(path_, "missing dataset (present in " + demos_[0] + ")", key);
+    auto d = describe(demo.id, rel);
+    if (!d.ok()) return h5_error(path_, d.status().message(), key);
+    std::vector<int64_t> shape;
+    for (size_t k = 1; k < d->dims.size(); ++k) shape.push_back(static_cast<int64_t>(d->dims[k]));
+    if (d->dims.empty() || shape != leaf.shape)
+      return h5_error(path_, "per-step shape differs from " + demos_[0] + "'s", key);
+    int64_t T = static_cast<int64_t>(d->dims[0]);
+    if (out->num_steps < 0) out->num_steps = T;
+    else if (T != out->num_steps)
+      return h5_error(path_, "has " + std::to_string(T) + " steps, other datasets of the demo have " +
+                                 std::to_string(out->num_steps), key);
+    Hid ds(H5Dopen2(demo.id, rel.c_str(), H5P_DEFAULT), H5Dclose);
+    LeafValue v;
+    v.spec = &leaf;
+    v.steps = T;
+    int64_t per = leaf.elements_per_step();
+    if (leaf.kind == FeatureLeaf::Kind::kImage) {
+      std::string buf(static_cast<size_t>(T * per), '\0');
+      if (T > 0 && H5Dread(ds.id, H5T_NATIVE_UINT8, H5S_ALL, H5S_ALL, H5P_DEFAULT, buf.data()) < 0)
+        return h5_error(path_, "cannot read dataset", key);
+      v.bytes.reserve(static_cast<size_t>(T));
+      for (int64_t t = 0; t < T; ++t) v.bytes.push_back(buf.substr(static_cast<size_t>(t * per), static_cast<size_t>(per)));
+    } else {
+      v.numbers.resize(static_cast<size_t>(T * per));
+      if (T * per > 0 && H5Dread(ds.id, H5T_NATIVE_DOUBLE, H5S_ALL, H5S_ALL, H5P_DEFAULT, v.numbers.data()) < 0)
+        return h5_error(path_, "cannot read dataset as numbers", key);
+    }
+    out->leaves.emplace(leaf.path, std::move(v));
+  }
+  // num_samples, when present, must agree.
+  if (H5Aexists(demo.id, "num_samples") > 0) {
+    Hid attr(H5Aopen(demo.id, "num_samples", H5P_DEFAULT), H5Aclose);
+    long long n = -1;
+    if (H5Aread(attr.id, H5T_NATIVE_LLONG, &n) >= 0 && n != out->num_steps)
+      return h5_error(path_, "num_samples " + std::to_string(n) + " != " + std::to_string(out->num_steps) + " steps",
+                      gname + "/num_samples");
+  }
+  if (out->num_steps < 0) out->num_steps = 0;
+  return {};
+}
+
+}  // namespace rold::ingest
