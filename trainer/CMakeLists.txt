@@ -11,6 +11,7 @@ rold_add_library(rold_trainer
     src/optim.cc
     src/safetensors.cc
     src/checkpoint.cc
+    src/policy.cc
   PUBLIC_DEPS rold_shards Eigen3::Eigen
   PRIVATE_DEPS SUNDIALS::arkode_shared SUNDIALS::nvecserial_shared nlohmann_json::nlohmann_json
 )

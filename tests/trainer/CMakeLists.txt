@@ -10,8 +10,13 @@ rold_add_test(trainer_test
     safetensors_test.cc
     checkpoint_test.cc
     torch_equivalence_test.cc
+    policy_test.cc
   LIBS rold_trainer
   LABEL trainer
 )
 target_compile_definitions(trainer_test PRIVATE
   ROLD_TRAINER_FIXTURES="${CMAKE_CURRENT_SOURCE_DIR}/fixtures")
+
+# Timing tool, not a test: cmake --build <dir> --target trainer_bench
+add_executable(trainer_bench EXCLUDE_FROM_ALL trainer_bench.cc)
+target_link_libraries(trainer_bench PRIVATE rold_options rold_trainer)

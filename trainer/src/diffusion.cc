@@ -118,17 +118,18 @@ struct OdeData {
   long evals = 0;
 };
 
-int ode_rhs(sunrealtype sigma, N_Vector y, N_Vector ydot, void* user) {
+// Independent variable u = log(sigma): dy/du = sigma * eps(x, t(sigma)).
+int ode_rhs(sunrealtype u, N_Vector y, N_Vector ydot, void* user) {
   auto* d = static_cast<OdeData*>(user);
   const sunrealtype* yv = N_VGetArrayPointer(y);
   sunrealtype* dv = N_VGetArrayPointer(ydot);
-  const double sg = std::max(double(sigma), 1e-12);
+  const double sg = std::exp(double(u));
   const double t = d->s->t_of_sigma(sg);
   const double scale = 1.0 / std::sqrt(1.0 + sg * sg);  // sqrt(alpha_bar)
   for (size_t i = 0; i < d->x.size(); ++i) d->x[i] = float(yv[i] * scale);
   (*d->f)(d->x.data(), float(t), d->eps.data());
   ++d->evals;
-  for (size_t i = 0; i < d->x.size(); ++i) dv[i] = d->eps[i];
+  for (size_t i = 0; i < d->x.size(); ++i) dv[i] = sg * d->eps[i];
   return 0;
 }
 }  // namespace
@@ -144,7 +145,8 @@ Result<OdeStats> ode_sample(const NoiseSchedule& s, const EpsFn& f, float* x, si
   sunrealtype* yv = N_VGetArrayPointer(y);
   const double a0 = std::sqrt(1.0 + sig_max * sig_max);  // 1 / sqrt(alpha_bar)
   for (size_t i = 0; i < n; ++i) yv[i] = x[i] * a0;
-  void* mem = ERKStepCreate(ode_rhs, sig_max, y, ctx);
+  const double u0 = std::log(sig_max), u1 = std::log(sig_min);
+  void* mem = ERKStepCreate(ode_rhs, u0, y, ctx);
   Status st;
   OdeStats stats;
   if (!mem) {
@@ -154,9 +156,9 @@ Result<OdeStats> ode_sample(const NoiseSchedule& s, const EpsFn& f, float* x, si
     ERKStepSetTableNum(mem, ARKODE_BOGACKI_SHAMPINE_4_2_3);
     ERKStepSStolerances(mem, tol, tol);
     ERKStepSetMaxNumSteps(mem, 100000);
-    ERKStepSetStopTime(mem, sig_min);
-    sunrealtype tret = sig_max;
-    const int flag = ERKStepEvolve(mem, sig_min, y, &tret, ARK_NORMAL);
+    ERKStepSetStopTime(mem, u1);
+    sunrealtype tret = u0;
+    const int flag = ERKStepEvolve(mem, u1, y, &tret, ARK_NORMAL);
     if (flag < 0) {
       st = internal_error("ARKODE ERKStepEvolve failed with flag " + std::to_string(flag));
     } else {

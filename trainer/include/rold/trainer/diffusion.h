@@ -57,10 +57,10 @@ int ddim_sample(const NoiseSchedule& s, const EpsFn& f, float* x, size_t n, int 
                 const DdpmOptions& opt);
 
 // ---- probability-flow ODE -------------------------------------------------------------------
-// In y = x / sqrt(alpha_bar), sigma = sqrt((1 - ab) / ab) the ODE is dy/dsigma = eps(x, t);
-// integrated from sigma(T-1) to sigma(0) by ARKODE's adaptive explicit Runge-Kutta
-// (Bogacki-Shampine 3(2)) with relative/absolute tolerance tol, then one final step to
-// sigma = 0. x holds the initial noise on input and the sample on output.
+// In y = x / sqrt(alpha_bar), sigma = sqrt((1 - ab) / ab) the ODE is dy/dsigma = eps(x, t)
+// (DDIM with eta = 0 is its Euler discretisation); integrated in u = log(sigma) from
+// sigma(T-1) to sigma(0) by ARKODE's adaptive explicit Runge-Kutta (Bogacki-Shampine
+// 3(2)) with relative and absolute tolerance tol, then one Euler step to sigma = 0. x holds the initial noise on input and the sample on output.
 struct OdeStats {
   long network_evals = 0;
   long steps = 0;

@@ -1,0 +1,104 @@
+// trainer/src/policy.cc: action prediction per model kind; the ODE sampler against DDIM
+// (DDIM with eta = 0 is the Euler discretisation of the same probability-flow ODE).
+#include "rold/trainer/policy.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <vector>
+
+#include "rold/trainer/checkpoint.h"
+
+namespace rold::trainer {
+namespace {
+
+const std::string kDir = ROLD_TRAINER_FIXTURES;
+
+struct Cond {
+  std::vector<float> img, state, lang;
+  Inputs<float> in;
+  explicit Cond(const ModelConfig& c, int B) {
+    Rng r(3);
+    img.resize(size_t(B) * c.n_img * c.F);
+    state.resize(size_t(B) * std::max(c.S, 1));
+    lang.resize(size_t(B) * c.T);
+    for (auto* v : {&img, &state, &lang})
+      for (auto& x : *v) x = float(r.normal());
+    in.B = B;
+    in.img = img.data();
+    in.state = state.data();
+    in.lang = lang.data();
+  }
+};
+
+double dist(const std::vector<float>& a, const std::vector<float>& b) {
+  double s = 0;
+  for (size_t i = 0; i < a.size(); ++i) s += (a[i] - b[i]) * (a[i] - b[i]);
+  return std::sqrt(s);
+}
+
+TEST(Policy, OdeSamplerConvergesToTheSameSolutionAsFineDdim) {
+  auto m = load_model(kDir + "/lpg.safetensors").value();
+  const auto& c = m->config();
+  Cond cond(c, 2);
+  const size_t n = size_t(2) * c.h * c.A;
+  std::vector<float> fine(n), coarse(n), ode(n);
+  SampleOptions o;
+  o.seed = 5;
+  o.steps = 1000;
+  ASSERT_TRUE(predict_actions(*m, cond.in, o, fine.data()).ok());
+  o.steps = 5;
+  ASSERT_TRUE(predict_actions(*m, cond.in, o, coarse.data()).ok());
+  o.sampler = Sampler::kOde;
+  o.tol = 1e-5;
+  auto st = predict_actions(*m, cond.in, o, ode.data());
+  ASSERT_TRUE(st.ok()) << st.status().to_string();
+  // An untrained network is far from smooth between integer timesteps (sin(t) terms of the
+  // timestep embedding), so the adaptive solver needs many evaluations here; accuracy is the
+  // point of this test.
+  EXPECT_GT(st->network_evals, 5);
+  EXPECT_LT(st->network_evals, 5000);
+  std::printf("ODE tol 1e-5: %ld evaluations, |ode - ddim1000| = %.3g, |ddim5 - ddim1000| = %.3g\n",
+              st->network_evals, dist(ode, fine), dist(coarse, fine));
+  EXPECT_LT(dist(ode, fine), 0.25 * dist(coarse, fine) + 1e-4);
+}
+
+TEST(Policy, KindsAndDeterminism) {
+  auto dp = load_model(kDir + "/dp.safetensors").value();
+  Cond cond(dp->config(), 1);
+  const size_t n = size_t(dp->config().h) * dp->config().A;
+  std::vector<float> a(n), b(n);
+  SampleOptions o;
+  o.steps = 10;
+  o.seed = 9;
+  auto st = predict_actions(*dp, cond.in, o, a.data());
+  ASSERT_TRUE(st.ok());
+  EXPECT_EQ(st->network_evals, 10);
+  ASSERT_TRUE(predict_actions(*dp, cond.in, o, b.data()).ok());
+  EXPECT_EQ(a, b);
+  o.steps = 0;
+  EXPECT_FALSE(predict_actions(*dp, cond.in, o, b.data()).ok());
+
+  auto ata = load_model(kDir + "/ata.safetensors").value();
+  EXPECT_EQ(predict_actions(*ata, cond.in, {}, a.data()).status().code(), StatusCode::kInvalidArgument);
+
+  ModelConfig ac = ata->config();
+  ac.kind = "act";
+  ac.task_aware = true;
+  auto act = Model<float>::create(ac, 4).value();
+  Cond ca(ac, 1);
+  std::vector<float> z(ac.dz, 0.f), ref(n);
+  ASSERT_TRUE(predict_actions(*act, ca.in, {}, a.data()).ok());
+  act->ata_decode(ca.in, z.data(), ref.data());
+  EXPECT_EQ(a, ref);
+
+  ModelConfig rc = ata->config();
+  rc.kind = "lpg_regress";
+  auto reg = Model<float>::create(rc, 4).value();
+  auto rs = predict_actions(*reg, ca.in, {}, a.data());
+  ASSERT_TRUE(rs.ok());
+  EXPECT_EQ(rs->network_evals, 1);
+}
+
+}  // namespace
+}  // namespace rold::trainer

@@ -1,0 +1,32 @@
+// Action prediction for every model kind: the LPG samples a latent (DDPM, DDIM or the
+// SUNDIALS ODE sampler) and the frozen ATA decodes it; dp samples the action chunk
+// directly; act decodes z = 0; the non-diffusion LPG decodes its regressed latent.
+#pragma once
+
+#include <cstdint>
+
+#include "rold/shards/status.h"
+#include "rold/trainer/diffusion.h"
+#include "rold/trainer/models.h"
+
+namespace rold::trainer {
+
+enum class Sampler { kDdpm, kDdim, kOde };
+
+struct SampleOptions {
+  Sampler sampler = Sampler::kDdim;
+  int steps = 50;        // DDIM steps
+  double tol = 1e-3;     // ODE relative/absolute tolerance
+  DdpmOptions clip;      // optional clipping of the predicted x0 (DDPM / DDIM)
+  uint64_t seed = 0;     // initial noise (and DDPM's added noise)
+};
+
+struct SampleStats {
+  long network_evals = 0;  // denoiser evaluations (ATA decode not counted)
+};
+
+// actions [B, h, A] for the batch of conditions in `in` (in.actions is not used).
+Result<SampleStats> predict_actions(Model<float>& model, const Inputs<float>& in,
+                                    const SampleOptions& opt, float* actions);
+
+}  // namespace rold::trainer

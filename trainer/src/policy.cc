@@ -1,0 +1,67 @@
+#include "rold/trainer/policy.h"
+
+#include <vector>
+
+namespace rold::trainer {
+
+namespace {
+Result<long> run_sampler(const NoiseSchedule& s, const EpsFn& f, float* x, size_t n,
+                         const SampleOptions& opt, Rng& rng) {
+  switch (opt.sampler) {
+    case Sampler::kDdpm:
+      return long(ddpm_sample(s, f, x, n, rng, opt.clip));
+    case Sampler::kDdim:
+      if (opt.steps < 1 || opt.steps > s.num_steps())
+        return invalid_argument("DDIM steps must be in [1, " + std::to_string(s.num_steps()) + "]");
+      return long(ddim_sample(s, f, x, n, opt.steps, opt.clip));
+    case Sampler::kOde: {
+      ROLD_ASSIGN_OR_RETURN(OdeStats st, ode_sample(s, f, x, n, opt.tol));
+      return st.network_evals;
+    }
+  }
+  return internal_error("unknown sampler");
+}
+}  // namespace
+
+Result<SampleStats> predict_actions(Model<float>& model, const Inputs<float>& in,
+                                    const SampleOptions& opt, float* actions) {
+  const ModelConfig& c = model.config();
+  const int B = in.B;
+  static const NoiseSchedule sched = NoiseSchedule::linear();
+  Rng rng(opt.seed);
+  SampleStats stats;
+  if (c.kind == "act") {
+    std::vector<float> z(size_t(B) * c.dz, 0.f);
+    model.ata_decode(in, z.data(), actions);
+    return stats;
+  }
+  if (c.kind == "lpg_regress") {
+    std::vector<float> z(size_t(B) * c.dz);
+    model.lpg_epsilon(in, nullptr, nullptr, z.data());
+    model.lpg_decode(in, z.data(), actions);
+    stats.network_evals = 1;
+    return stats;
+  }
+  if (c.kind == "lpg" || c.kind == "dp") {
+    const bool lpg = c.kind == "lpg";
+    const size_t n = size_t(B) * (lpg ? c.dz : c.h * c.A);
+    std::vector<float> x(n), tb(B);
+    for (auto& v : x) v = float(rng.normal());
+    EpsFn f = [&](const float* xt, float t, float* eps) {
+      std::fill(tb.begin(), tb.end(), t);
+      if (lpg)
+        model.lpg_epsilon(in, xt, tb.data(), eps);
+      else
+        model.dp_epsilon(in, xt, tb.data(), eps);
+    };
+    ROLD_ASSIGN_OR_RETURN(stats.network_evals, run_sampler(sched, f, x.data(), n, opt, rng));
+    if (lpg)
+      model.lpg_decode(in, x.data(), actions);
+    else
+      std::copy(x.begin(), x.end(), actions);
+    return stats;
+  }
+  return invalid_argument("model kind '" + c.kind + "' does not predict actions (use act, lpg, lpg_regress or dp)");
+}
+
+}  // namespace rold::trainer
