@@ -1,0 +1,306 @@
+// Declarative pipeline cases: small inputs made by code -> exact expected output and
+// exact expected error text.
+#include "rold/ingest/pipeline.h"
+
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+
+#include <gtest/gtest.h>
+
+#include "ingest/oxe_fixture.h"
+#include "rold/shards/file_io.h"
+#include "rold/shards/reader.h"
+
+namespace rold::ingest {
+namespace {
+
+namespace fs = std::filesystem;
+using testing::DictFamily;
+using testing::FlatFamily;
+
+const char* kRegistry = R"(version: 1
+defaults:
+  image_size: 32
+  jpeg_quality: 90
+  checks: {min_steps: 3, max_position_jump: 5.0}
+subsets:
+  toy_dict:
+    embodiment: toy_arm
+    action:
+      keys: [action/world_vector, action/rotation_delta, action/gripper_closedness_action]
+      index: [0, 1, 2, 3, 4, 5, 6]
+      rotation: euler
+    gripper: {kind: relative, close_is_positive: true, threshold: 0.1}
+    views: {image: observation/image}
+    instruction: observation/natural_language_instruction
+    language_embedding: observation/natural_language_embedding
+    state: [observation/state]
+  toy_flat:
+    action:
+      keys: [action]
+      index: [0, 1, 2, null, null, null, 7]
+      rotation: quaternion_xyzw
+      rotation_offset: 3
+      absolute: true
+    gripper: {kind: binary, close_is_positive: true, range: [0, 1]}
+    views: {front: observation/image, wrist: observation/wrist_image}
+    canonical_view: front
+    instruction: language_instruction
+  toy_nav:
+    include: false
+    exclude_kind: navigation
+    reason: wheeled base, no manipulation
+)";
+
+struct Fixture {
+  std::string root, input, registry;
+  Fixture(const std::string& name, int flat_shard_bytes = 1) {
+    root = testing::fresh_dir(name);
+    input = root + "/in";
+    DictFamily dict;
+    dict.damage = [](int e, std::vector<float>* wv) {
+      if (e == 3) (*wv)[3] = NAN;  // step 1, dx
+    };
+    testing::write_dataset(input, "toy_dict", dict, 5, [](int e) { return e == 4 ? 2 : 3 + e; });
+    testing::write_dataset(input, "toy_flat", FlatFamily{}, 4, [](int e) { return 4 + e; }, flat_shard_bytes);
+    registry = root + "/registry.yaml";
+    std::ofstream(registry) << kRegistry;
+  }
+  ~Fixture() { fs::remove_all(root); }
+  IngestOptions options(const std::string& out, int workers) const {
+    IngestOptions o;
+    o.registry = registry;
+    o.input = input;
+    o.output = root + "/" + out;
+    o.workers = workers;
+    return o;
+  }
+};
+
+std::map<std::string, std::string> shard_bytes(const std::string& dir) {
+  std::map<std::string, std::string> out;
+  for (const auto& e : fs::recursive_directory_iterator(dir)) {
+    std::string p = e.path().string();
+    if (e.is_regular_file() && (p.ends_with(".tfrecord") || p.ends_with(".index")))
+      out[fs::relative(e.path(), dir).string()] = *shards::read_file(p);
+  }
+  return out;
+}
+
+TEST(Pipeline, MapsFiltersAndReports) {
+  Fixture f("pipeline_main");
+  auto report = run_ingest(f.options("out", 2));
+  ASSERT_TRUE(report.ok()) << report.status().to_string();
+  const auto& subs = (*report)["subsets"];
+
+  // toy_dict: episode 3 has a NaN, episode 4 is too short.
+  EXPECT_EQ(subs["toy_dict"]["episodes_in"], 5);
+  EXPECT_EQ(subs["toy_dict"]["episodes_out"], 3);
+  EXPECT_EQ(subs["toy_dict"]["drops"], nlohmann::json({{"non_finite_action", 1}, {"too_short", 1}}));
+  const auto& ex = subs["toy_dict"]["examples"];
+  ASSERT_EQ(ex.size(), 2u);
+  EXPECT_EQ(ex[0]["reason"], "non_finite_action");
+  EXPECT_EQ(ex[0]["message"], "value nan at step 1");
+  EXPECT_EQ(ex[0]["key"], "steps/action/world_vector");
+  EXPECT_EQ(ex[0]["file"], "toy_dict/0.1.0/toy_dict-train.tfrecord-00000-of-00001");
+  EXPECT_EQ(ex[0]["episode_index"], 3);
+  EXPECT_EQ(ex[1]["message"], "2 steps < min_steps 3");
+  EXPECT_EQ(subs["toy_flat"]["episodes_out"], 4);
+  EXPECT_EQ(subs["toy_nav"]["excluded"], true);
+  EXPECT_EQ(subs["toy_nav"]["exclude_kind"], "navigation");
+  EXPECT_EQ(subs["toy_nav"]["reason"], "wheeled base, no manipulation");
+  EXPECT_EQ((*report)["complete"], true);
+
+  // The shard set: unified actions checked value by value.
+  auto set = shards::ShardSet::open(f.root + "/out");
+  ASSERT_TRUE(set.ok()) << set.status().to_string();
+  const auto& m = (*set)->manifest();
+  ASSERT_EQ(m.subsets.at("toy_dict").episodes, 3u);
+  ASSERT_EQ(m.subsets.at("toy_flat").episodes, 4u);
+  EXPECT_EQ(m.subsets.at("toy_flat").shards.size(), 4u);  // one per source shard
+  EXPECT_EQ(m.subsets.at("toy_nav").sections["filter_report"]["excluded"], true);
+  const auto& dict_fr = m.subsets.at("toy_dict").sections["filter_report"];
+  EXPECT_EQ(dict_fr["drops"]["too_short"], 1);
+
+  shards::Episode e;
+  const int kept[3] = {0, 1, 2};
+  for (int k = 0; k < 3; ++k) {
+    ASSERT_TRUE((*set)->read_episode("toy_dict", k, &e).ok());
+    int ep = kept[k];
+    ASSERT_EQ(e.num_steps, 3 + ep);
+    EXPECT_EQ(e.source_episode_index, ep);
+    EXPECT_EQ(e.embodiment, "toy_arm");
+    for (int t = 0; t < e.num_steps; ++t) {
+      for (int d = 0; d < 3; ++d) EXPECT_FLOAT_EQ(e.action[t * 7 + d], DictFamily::world(ep, t, d));
+      for (int d = 0; d < 3; ++d) EXPECT_FLOAT_EQ(e.action[t * 7 + 3 + d], DictFamily::rot(t, d));
+      EXPECT_EQ(e.action[t * 7 + 6], DictFamily::grip(t));
+      for (int d = 0; d < 7; ++d) EXPECT_EQ(e.action_mask[t * 7 + d], 1);
+      EXPECT_EQ(e.state[t * 2 + 1], t);
+    }
+    EXPECT_EQ(e.language_instruction[0], "pick block " + std::to_string(ep % 2));
+    ASSERT_EQ(e.views.size(), 1u);
+    EXPECT_EQ(e.views[0].name, "image");
+    EXPECT_EQ(e.views[0].feature_dim, 512);
+    EXPECT_EQ(e.views[0].jpeg.size(), static_cast<size_t>(e.num_steps));
+    EXPECT_EQ(e.language_embedding_dim, 768);  // the run's hashed encoder, not the source's
+  }
+  for (int ep = 0; ep < 4; ++ep) {
+    ASSERT_TRUE((*set)->read_episode("toy_flat", ep, &e).ok());
+    ASSERT_EQ(e.num_steps, 4 + ep);
+    for (int t = 0; t < e.num_steps; ++t) {
+      bool last = t + 1 == e.num_steps;
+      EXPECT_NEAR(e.action[t * 7 + 0], last ? 0 : 0.01, 1e-6);
+      EXPECT_NEAR(e.action[t * 7 + 1], last ? 0 : 0.002 * ep, 1e-6);
+      EXPECT_NEAR(e.action[t * 7 + 2], 0, 1e-6);
+      EXPECT_NEAR(e.action[t * 7 + 3], 0, 1e-6);
+      EXPECT_NEAR(e.action[t * 7 + 4], 0, 1e-6);
+      EXPECT_NEAR(e.action[t * 7 + 5], last ? 0 : 0.05, 1e-5);  // quaternion -> delta yaw
+      EXPECT_EQ(e.action[t * 7 + 6], FlatFamily::grip(t) > 0.5 ? 1.f : -1.f);
+    }
+    EXPECT_EQ(e.views.size(), 2u);
+    EXPECT_EQ(e.language_instruction[0], "open the drawer");
+  }
+  // The normalization section: per dimension, constant dims masked.
+  auto norm = m.subsets.at("toy_flat").sections["normalization"];
+  EXPECT_EQ(norm["mode"], "pretrain");
+  EXPECT_EQ(norm["dims"][3]["real"], false);  // droll: always 0
+  EXPECT_EQ(norm["dims"][5]["real"], true);   // dyaw
+  EXPECT_EQ(norm["dims"][6]["real"], true);   // gripper
+  EXPECT_EQ(norm["canonical_view"], "front");
+  EXPECT_NEAR(norm["dims"][5]["high"].get<double>(), 0.05, 1e-6);
+  EXPECT_NEAR(norm["dims"][5]["low"].get<double>(), 0.0, 1e-6);
+  EXPECT_TRUE(fs::exists(f.root + "/out/report.json"));
+}
+
+TEST(Pipeline, SameBytesWhateverTheWorkerCount) {
+  Fixture f("pipeline_workers");
+  ASSERT_TRUE(run_ingest(f.options("one", 1)).ok());
+  ASSERT_TRUE(run_ingest(f.options("three", 3)).ok());
+  auto a = shard_bytes(f.root + "/one"), b = shard_bytes(f.root + "/three");
+  EXPECT_EQ(a.size(), 2u * (1 + 4));
+  EXPECT_TRUE(a == b);
+}
+
+TEST(Pipeline, ResumeAfterStopEqualsUninterrupted) {
+  Fixture f("pipeline_resume");
+  ASSERT_TRUE(run_ingest(f.options("whole", 2)).ok());
+  auto opt = f.options("parts", 2);
+  opt.stop_after_units = 2;
+  auto first = run_ingest(opt);
+  ASSERT_TRUE(first.ok()) << first.status().to_string();
+  EXPECT_EQ((*first)["complete"], false);
+  // A killed run leaves temporaries and maybe unlisted shards: they must not matter.
+  std::ofstream(f.root + "/parts/toy_flat/shard-00099.tfrecord.tmp") << "junk";
+  opt.stop_after_units = 0;
+  auto second = run_ingest(opt);
+  ASSERT_TRUE(second.ok()) << second.status().to_string();
+  EXPECT_EQ((*second)["complete"], true);
+  EXPECT_EQ((*second)["subsets"]["toy_dict"]["episodes_out"], 3);
+  EXPECT_EQ((*second)["totals"]["episodes_this_run"], 3);  // only toy_flat's last 3 source shards were left
+  auto a = shard_bytes(f.root + "/whole"), b = shard_bytes(f.root + "/parts");
+  b.erase("toy_flat/shard-00099.tfrecord.tmp");
+  EXPECT_TRUE(a == b);
+  auto ma = shards::ShardSet::open(f.root + "/whole"), mb = shards::ShardSet::open(f.root + "/parts");
+  ASSERT_TRUE(ma.ok() && mb.ok());
+  EXPECT_EQ((*ma)->manifest().subsets.at("toy_flat").sections["normalization"],
+            (*mb)->manifest().subsets.at("toy_flat").sections["normalization"]);
+  // Running the finished command once more changes nothing.
+  auto third = run_ingest(opt);
+  ASSERT_TRUE(third.ok());
+  EXPECT_EQ((*third)["totals"]["episodes_this_run"], 0);
+  EXPECT_TRUE(shard_bytes(f.root + "/parts") == a);
+}
+
+struct ErrorCase {
+  const char* name;
+  std::string from, to;  // a replacement in the registry text
+  std::string error;     // exact Status::to_string, with {R} = registry path, {I} = input
+};
+
+TEST(Pipeline, RegistryAndMappingErrors) {
+  Fixture f("pipeline_errors");
+  const ErrorCase cases[] = {
+      {"typo in a field", "    canonical_view: front", "    canonical_veiw: front",
+       "{R}: key 'canonical_veiw': registry: subset 'toy_flat': unknown field (expected one of: action, "
+       "canonical_view, checks, dataset, downstream, embodiment, exclude_kind, format, gripper, include, "
+       "instruction, instruction_text, language_embedding, reason, state, views)"},
+      {"unknown key", "action/rotation_delta", "action/rotation_delat",
+       "{I}/toy_dict/0.1.0/features.json: key 'steps/action/rotation_delat': subset 'toy_dict': action key is not in "
+       "features.json"},
+      {"mapping does not fit", "index: [0, 1, 2, null, null, null, 7]", "index: [0, 1, 2, null, null, null, 8]",
+       "{I}/toy_flat/0.1.0/features.json: key 'steps/action': subset 'toy_flat': action mapping does not fit: slot "
+       "gripper maps source dimension 8, but the source action has 8 dimensions"},
+      {"view is not an image", "views: {image: observation/image}", "views: {image: observation/state}",
+       "{I}/toy_dict/0.1.0/features.json: key 'steps/observation/state': subset 'toy_dict': view 'image' key is not "
+       "a per-step Image"},
+      {"exclusion without reason", "    reason: wheeled base, no manipulation\n", "",
+       "{R}: key 'reason': registry: subset 'toy_nav': an excluded subset needs a reason"},
+      {"gripper sign missing", "{kind: binary, close_is_positive: true, range: [0, 1]}", "{kind: binary, range: [0, 1]}",
+       "{R}: key 'gripper.close_is_positive': registry: subset 'toy_flat': must be declared (true or false)"},
+      {"bad rotation", "rotation: quaternion_xyzw", "rotation: quat",
+       "{R}: key 'action.rotation': registry: subset 'toy_flat': unknown rotation representation 'quat' (expected "
+       "none, euler, euler_degrees, quaternion_xyzw, quaternion_wxyz, axis_angle or matrix)"},
+  };
+  for (const auto& c : cases) {
+    std::string text = kRegistry;
+    auto pos = text.find(c.from);
+    ASSERT_NE(pos, std::string::npos) << c.name;
+    text.replace(pos, c.from.size(), c.to);
+    std::string path = f.root + "/bad.yaml";
+    std::ofstream(path, std::ios::trunc) << text;
+    auto opt = f.options(std::string("out_") + std::to_string(&c - cases), 1);
+    opt.registry = path;
+    auto r = run_ingest(opt);
+    ASSERT_FALSE(r.ok()) << c.name;
+    std::string want = c.error;
+    for (auto [k, v] : {std::pair<std::string, std::string>{"{R}", path}, {"{I}", f.input}})
+      for (auto p = want.find(k); p != std::string::npos; p = want.find(k)) want.replace(p, k.size(), v);
+    EXPECT_EQ(r.status().to_string(), want) << c.name;
+  }
+  // Asking for a subset that is not declared.
+  auto opt = f.options("out_missing", 1);
+  opt.subsets = {"toy_dcit"};
+  EXPECT_EQ(run_ingest(opt).status().to_string(), f.registry + ": subset 'toy_dcit' is not in the registry");
+  // An output that already holds another shard set.
+  ASSERT_TRUE(run_ingest(f.options("taken", 1)).ok());
+  auto other = f.options("taken", 1);
+  other.image_size = 48;
+  EXPECT_EQ(run_ingest(other).status().code(), StatusCode::kAlreadyExists);
+}
+
+TEST(Pipeline, CorruptInputsAreCountedNotFatal) {
+  Fixture f("pipeline_corrupt");
+  // Truncate the last toy_flat shard and put an undecodable JPEG into toy_dict.
+  std::string shard = f.input + "/toy_flat/0.1.0/toy_flat-train.tfrecord-00003-of-00004";
+  auto bytes = *shards::read_file(shard);
+  std::ofstream(shard, std::ios::binary | std::ios::trunc).write(bytes.data(), bytes.size() - 7);
+  DictFamily dict;
+  std::string ep = dict.episode(0, 3);
+  auto p = ep.find("\xff\xd8\xff");
+  ASSERT_NE(p, std::string::npos);
+  ep[p + 20] ^= 0x55;
+  ep[p + 21] ^= 0x55;
+  ep.replace(p + 3, 1, "\x00", 1);  // break the JPEG marker after SOI
+  auto w = TfdsWriter::create(f.input + "/toy_dict/0.1.0", "toy_dict", "0.1.0", dict.leaves());
+  ASSERT_TRUE(w.ok());
+  ASSERT_TRUE((*w)->write_episode("train", ep).ok());
+  ASSERT_TRUE((*w)->write_episode("train", dict.episode(1, 4)).ok());
+  ASSERT_TRUE((*w)->finish().ok());
+
+  auto report = run_ingest(f.options("out", 2));
+  ASSERT_TRUE(report.ok()) << report.status().to_string();
+  const auto& subs = (*report)["subsets"];
+  EXPECT_EQ(subs["toy_flat"]["drops"]["corrupt_record"], 1);
+  EXPECT_EQ(subs["toy_flat"]["episodes_out"], 3);
+  std::string msg = subs["toy_flat"]["examples"][0]["message"];
+  EXPECT_EQ(msg.rfind("truncated record payload: length ", 0), 0u) << msg;
+  EXPECT_EQ(subs["toy_flat"]["examples"][0]["offset"], 12);  // the payload of the first record
+  EXPECT_EQ(subs["toy_flat"]["examples"][0]["file"], "toy_flat/0.1.0/toy_flat-train.tfrecord-00003-of-00004");
+  EXPECT_EQ(subs["toy_dict"]["drops"]["image_error"], 1);
+  EXPECT_EQ(subs["toy_dict"]["episodes_out"], 1);
+  EXPECT_EQ(subs["toy_dict"]["examples"][0]["key"], "steps/observation/image");
+}
+
+}  // namespace
+}  // namespace rold::ingest
