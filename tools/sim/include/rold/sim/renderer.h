@@ -1,0 +1,38 @@
+// Offscreen CPU rendering of a MuJoCo model with OSMesa: one GL context per Renderer,
+// images returned top row first, RGB, height x width x 3.
+#pragma once
+
+#include <cstdint>
+#include <memory>
+#include <vector>
+
+#include <mujoco/mujoco.h>
+
+#include "rold/shards/status.h"
+
+namespace rold::sim {
+
+struct Image {
+  int height = 0, width = 0;
+  std::vector<uint8_t> rgb;  // height * width * 3, row-major, top row first
+};
+
+class Renderer {
+ public:
+  // A context able to render images up to max_width x max_height of model m (which must
+  // declare at least that offscreen size). The model must outlive the renderer.
+  static Result<std::unique_ptr<Renderer>> create(const mjModel* m, int max_width, int max_height);
+  ~Renderer();
+  Renderer(const Renderer&) = delete;
+  Renderer& operator=(const Renderer&) = delete;
+
+  // Renders fixed camera camera_id at the given size into *out.
+  Status render(const mjModel* m, mjData* d, int camera_id, int width, int height, Image* out);
+
+ private:
+  Renderer() = default;
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace rold::sim
