@@ -11,5 +11,6 @@ add_executable(rold
   src/cmd_shards.cc
   src/cmd_demo.cc
   src/cmd_bench.cc
+  src/cmd_ingest.cc
 )
-target_link_libraries(rold PRIVATE rold_shards CLI11::CLI11 ${OpenCV_LIBS})
+target_link_libraries(rold PRIVATE rold_shards rold_ingest CLI11::CLI11 ${OpenCV_LIBS})

@@ -44,6 +44,7 @@ int main(int argc, char** argv) {
   add_inspect_command(app, &action);
   add_verify_command(app, &action);
   add_bench_command(app, &action);
+  add_ingest_command(app, &action);  // after bench: it adds `bench ingest`
 
   try {
     app.parse(argc, argv);
