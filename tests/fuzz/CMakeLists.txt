@@ -1,0 +1,50 @@
+# tests/fuzz: fuzz targets for the shards parsers (label fuzz).
+#  * always: <target>_fuzz_replay = target + fuzz_driver.cc (seed corpus made by code +
+#    20k deterministic mutations), run by ctest, so every build exercises the parsers;
+#  * -DROLD_FUZZ=ON with clang: the real libFuzzer binaries <target>_fuzz (ASan + UBSan);
+#  * fuzz.libfuzzer: when clang++ exists, builds tests/fuzz/standalone with clang under
+#    this build dir and runs each libFuzzer target for a short bounded time.
+include(${CMAKE_CURRENT_SOURCE_DIR}/fuzz_targets.cmake)
+
+get_target_property(rold_shards_sources rold_shards SOURCES)
+get_target_property(rold_shards_dir rold_shards SOURCE_DIR)
+set(shards_sources)
+foreach(src IN LISTS rold_shards_sources)
+  if(NOT IS_ABSOLUTE ${src})
+    set(src ${rold_shards_dir}/${src})
+  endif()
+  list(APPEND shards_sources ${src})
+endforeach()
+
+set(libfuzzer)
+if(ROLD_FUZZ)
+  if(CMAKE_CXX_COMPILER_ID MATCHES "Clang")
+    set(libfuzzer LIBFUZZER)
+  else()
+    message(WARNING "ROLD_FUZZ=ON needs clang (the compiler is ${CMAKE_CXX_COMPILER_ID}); "
+                    "only the replay drivers are built")
+  endif()
+endif()
+rold_add_fuzz_targets(${libfuzzer} SHARDS_SOURCES ${shards_sources}
+                      SHARDS_INCLUDE ${rold_shards_dir}/include REPLAY_LIBS rold_shards)
+foreach(t IN LISTS ROLD_FUZZ_TARGETS)
+  if(TARGET rold_fuzz_shards)
+    target_link_libraries(rold_fuzz_shards PUBLIC rold_options)
+  else()
+    target_link_libraries(${t}_fuzz_replay PRIVATE rold_options)
+  endif()
+  # The Example parser is cheap per input, so it gets more mutations than the record reader.
+  set(iterations 20000)
+  if(t STREQUAL "example_parser")
+    set(iterations 100000)
+  endif()
+  add_test(NAME fuzz.${t}_replay COMMAND ${t}_fuzz_replay --iterations ${iterations} --max-seconds 40)
+  set_tests_properties(fuzz.${t}_replay PROPERTIES LABELS fuzz TIMEOUT 120)
+endforeach()
+
+# The short libFuzzer run in a separate tiny clang build (skipped, exit 77, without clang++).
+set(ROLD_FUZZ_SECONDS 10 CACHE STRING "Seconds each libFuzzer target runs in the fuzz.libfuzzer test")
+add_test(NAME fuzz.libfuzzer
+         COMMAND sh ${CMAKE_CURRENT_SOURCE_DIR}/run_libfuzzer.sh ${PROJECT_SOURCE_DIR}
+                 ${CMAKE_CURRENT_BINARY_DIR}/clang ${ROLD_FUZZ_SECONDS} ${CMAKE_COMMAND} ${CMAKE_GENERATOR})
+set_tests_properties(fuzz.libfuzzer PROPERTIES LABELS fuzz SKIP_RETURN_CODE 77 TIMEOUT 900)

@@ -1,0 +1,34 @@
+#!/bin/sh
+# run_libfuzzer.sh SOURCE_DIR BUILD_DIR SECONDS [CMAKE] [GENERATOR]
+# Builds tests/fuzz/standalone with clang++ in BUILD_DIR, writes each target's seed corpus
+# (made by code), and runs each libFuzzer target for SECONDS. Exit 77 (skip) without clang++;
+# non-zero when a target crashes, leaks, trips a sanitizer or fails a FUZZ_CHECK.
+set -u
+src=$1 build=$2 seconds=$3 cmake=${4:-cmake} generator=${5:-Ninja}
+clang=$(command -v clang++) || { echo "no clang++: skipped"; exit 77; }
+mkdir -p "$build"
+if ! "$cmake" -S "$src/tests/fuzz/standalone" -B "$build/tree" -G "$generator" -DCMAKE_BUILD_TYPE=None \
+     -DCMAKE_CXX_COMPILER="$clang" -DROLD_SOURCE_DIR="$src" > "$build/configure.log" 2>&1; then
+  cat "$build/configure.log"; echo "FAIL: configuring the clang fuzz build"; exit 1
+fi
+if ! "$cmake" --build "$build/tree" > "$build/build.log" 2>&1; then
+  tail -50 "$build/build.log"; echo "FAIL: building the clang fuzz targets"; exit 1
+fi
+if grep -q "warning:" "$build/build.log"; then
+  grep -A3 "warning:" "$build/build.log"; echo "FAIL: warnings in the clang fuzz build"; exit 1
+fi
+status=0
+for t in record_reader example_parser; do
+  corpus=$build/corpus/$t
+  rm -rf "$corpus" && mkdir -p "$corpus/new" "$build/artifacts"
+  "$build/tree/${t}_fuzz_replay" --write-seeds "$corpus/seeds" || { echo "FAIL: seeds of $t"; exit 1; }
+  echo "== $t: libFuzzer for $seconds s"
+  if "$build/tree/${t}_fuzz" -max_total_time="$seconds" -timeout=10 -rss_limit_mb=2048 -max_len=65536 \
+       -print_final_stats=1 -artifact_prefix="$build/artifacts/$t-" "$corpus/new" "$corpus/seeds" \
+       > "$build/$t.log" 2>&1; then
+    grep -E "^(#[0-9]+ *DONE|stat::number_of_executed_units|stat::peak_rss_mb)" "$build/$t.log"
+  else
+    tail -60 "$build/$t.log"; echo "FAIL: $t crashed; the input is in $build/artifacts/"; status=1
+  fi
+done
+exit $status
