@@ -33,7 +33,7 @@ struct Conv {
 class BuiltinCnn final : public ImageEncoder {
  public:
   explicit BuiltinCnn(uint64_t seed) : seed_(seed) {
-    const int spec[4][4] = {{3, 2, 3, 32}, {3, 2, 32, 64}, {3, 2, 64, 128}, {1, 1, 128, 512}};
+    const int spec[4][4] = {{3, 2, 3, 16}, {3, 2, 16, 32}, {3, 2, 32, 64}, {1, 1, 64, 512}};
     uint64_t state = seed;
     for (const auto& s : spec) {
       Conv c{s[0], s[1], s[2], s[3], RowMat(s[0] * s[0] * s[2], s[3])};
@@ -82,7 +82,7 @@ class BuiltinCnn final : public ImageEncoder {
           }
         next_.noalias() = col_ * c.w;
       }
-      next_ = next_.cwiseMax(0.0f);
+      next_ = next_.cwiseMax(0.0f);  // ReLU
       std::swap(act_, next_);
       h = ho;
       w = wo;
@@ -93,7 +93,7 @@ class BuiltinCnn final : public ImageEncoder {
   }
 
  private:
-  static constexpr int kInput = 64;
+  static constexpr int kInput = 32;
   uint64_t seed_;
   std::vector<Conv> layers_;
   cv::Mat small_;

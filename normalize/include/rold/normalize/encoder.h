@@ -31,9 +31,11 @@ class ImageEncoder {
   virtual Status encode(const cv::Mat& bgr, float* out) = 0;
 };
 
-// The built-in CNN: input resized to 64x64 (INTER_AREA), RGB scaled to [-2, 2];
-// conv3x3/2 3->32, ReLU; conv3x3/2 32->64, ReLU; conv3x3/2 64->128, ReLU; conv1x1 128->512,
-// ReLU; global average pool -> 512. Weights He-uniform from splitmix64(seed), biases 0.
+// The built-in CNN: input resized to 32x32 (INTER_AREA), RGB scaled to [-2, 2];
+// conv3x3/2 3->16, ReLU; conv3x3/2 16->32, ReLU; conv3x3/2 32->64, ReLU; conv1x1 64->512,
+// ReLU; global average pool over the 4x4 grid -> 512. Weights He-uniform from
+// splitmix64(seed) in layer order (row-major (k*k*cin) x cout), biases 0. About 1.2 M
+// multiply-adds per image, so that it never bounds ingest (JPEG decode does).
 std::unique_ptr<ImageEncoder> make_builtin_image_encoder(uint64_t seed = kBuiltinImageSeed);
 
 // "builtin", "builtin:SEED", or "onnx:PATH" (the net's output is flattened; a 4-D output
