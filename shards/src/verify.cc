@@ -160,22 +160,27 @@ class Verifier {
       add_status("index_mismatch", path, index.status());
       return;
     }
-    if (bytes->size() != sh.index_bytes || crc32c(*bytes) != sh.index_crc32c) {
+    compare_index(path, *index, sh, seen);
+    if (done()) return;
+    // Checked last: an index that disagrees with the records is the more useful report.
+    if (bytes->size() != sh.index_bytes || crc32c(*bytes) != sh.index_crc32c)
       add("manifest_mismatch", path, std::nullopt, "index size or checksum differs from the manifest's");
-      return;
-    }
-    if (index->shard_bytes != sh.bytes) {
+  }
+
+  void compare_index(const std::string& path, const ShardIndex& index, const ShardInfo& sh,
+                     const std::vector<IndexEntry>& seen) {
+    if (index.shard_bytes != sh.bytes) {
       add("index_mismatch", path, 24,
-          "describes a shard of " + std::to_string(index->shard_bytes) + " bytes, the shard has " + std::to_string(sh.bytes));
+          "describes a shard of " + std::to_string(index.shard_bytes) + " bytes, the shard has " + std::to_string(sh.bytes));
       return;
     }
-    if (index->entries.size() != seen.size()) {
+    if (index.entries.size() != seen.size()) {
       add("index_mismatch", path, 16,
-          "lists " + std::to_string(index->entries.size()) + " episodes, the shard holds " + std::to_string(seen.size()));
+          "lists " + std::to_string(index.entries.size()) + " episodes, the shard holds " + std::to_string(seen.size()));
       return;
     }
     for (size_t i = 0; i < seen.size(); ++i) {
-      const IndexEntry& a = index->entries[i];
+      const IndexEntry& a = index.entries[i];
       const IndexEntry& b = seen[i];
       bool steps_known = b.num_steps != 0;  // 0 when the record itself was bad (already reported)
       if (a.offset != b.offset || a.length != b.length || a.payload_crc != b.payload_crc ||

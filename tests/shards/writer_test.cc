@@ -1,0 +1,174 @@
+#include "rold/shards/writer.h"
+
+#include <gtest/gtest.h>
+
+#include <filesystem>
+
+#include "rold/shards/reader.h"
+#include "rold/shards/crc32c.h"
+#include "testing.h"
+
+namespace rold::shards {
+namespace {
+
+namespace fs = std::filesystem;
+
+TEST(Writer, RotatesShardsBySizeAndListsThemInTheManifest) {
+  testing::ScratchDir dir;
+  ASSERT_TRUE(testing::write_set(dir.path(), {"alpha", "beta"}, 40, /*shard_bytes=*/4096).ok());
+  auto set = ShardSet::open(dir.path());
+  ASSERT_TRUE(set.ok()) << set.status().to_string();
+  const Manifest& m = (*set)->manifest();
+  ASSERT_EQ(m.subsets.size(), 2u);
+  for (const auto& [name, info] : m.subsets) {
+    EXPECT_EQ(info.episodes, 40u);
+    EXPECT_GT(info.shards.size(), 2u) << "rotation by size";
+    uint64_t total = 0;
+    for (size_t i = 0; i < info.shards.size(); ++i) {
+      const ShardInfo& sh = info.shards[i];
+      char want[64];
+      std::snprintf(want, sizeof want, "%s/shard-%05zu.tfrecord", name.c_str(), i);
+      EXPECT_EQ(sh.file, want);
+      EXPECT_EQ(fs::file_size(dir / sh.file), sh.bytes);
+      EXPECT_EQ(fs::file_size(dir / sh.index), sh.index_bytes);
+      EXPECT_EQ(crc32c(testing::slurp(dir / sh.file)), sh.crc32c);
+      if (i + 1 < info.shards.size()) {
+        EXPECT_GE(sh.bytes, 4096u);
+      }
+      total += sh.episodes;
+    }
+    EXPECT_EQ(total, 40u);
+  }
+  // No temporary file is left behind.
+  for (const auto& e : fs::recursive_directory_iterator(dir.path()))
+    EXPECT_FALSE(e.path().string().ends_with(".tmp")) << e.path();
+}
+
+TEST(Writer, NothingIsVisibleBeforeFinish) {
+  testing::ScratchDir dir;
+  {
+    auto w = ShardSetWriter::create(dir.path(), {.target_shard_bytes = 2048});
+    ASSERT_TRUE(w.ok());
+    Episode e;
+    for (int i = 0; i < 30; ++i) {
+      make_synthetic_episode(i, testing::small_options("s"), &e);
+      ASSERT_TRUE((*w)->add(e).ok());
+    }
+    EXPECT_FALSE(fs::exists(dir / "manifest.json"));
+    auto set = ShardSet::open(dir.path());
+    ASSERT_FALSE(set.ok());
+    EXPECT_EQ(set.status().code(), StatusCode::kNotFound);
+    // The writer is dropped here without finish(), as after a crash.
+  }
+  EXPECT_FALSE(fs::exists(dir / "manifest.json"));
+  for (const auto& e : fs::recursive_directory_iterator(dir.path()))
+    EXPECT_FALSE(e.path().string().ends_with(".tmp")) << "abandoned temp files are removed: " << e.path();
+}
+
+TEST(Writer, RefusesToOverwriteAnExistingSet) {
+  testing::ScratchDir dir;
+  ASSERT_TRUE(testing::write_set(dir.path(), {"s"}, 3).ok());
+  std::string before = testing::slurp(dir / "manifest.json");
+  auto w = ShardSetWriter::create(dir.path());
+  ASSERT_FALSE(w.ok());
+  EXPECT_EQ(w.status().code(), StatusCode::kAlreadyExists);
+  EXPECT_EQ(testing::slurp(dir / "manifest.json"), before);
+}
+
+TEST(Writer, AppendKeepsOldShardsAndAddsNewOnes) {
+  testing::ScratchDir dir;
+  ASSERT_TRUE(testing::write_set(dir.path(), {"s"}, 5).ok());
+  const std::string old_shard = testing::slurp(dir / "s/shard-00000.tfrecord");
+  {
+    auto w = ShardSetWriter::create(dir.path(), {.append = true});
+    ASSERT_TRUE(w.ok()) << w.status().to_string();
+    Episode e;
+    for (int i = 5; i < 9; ++i) {
+      make_synthetic_episode(i, testing::small_options("s"), &e);
+      ASSERT_TRUE((*w)->add(e).ok());
+    }
+    make_synthetic_episode(0, testing::small_options("t"), &e);
+    ASSERT_TRUE((*w)->add(e).ok());
+    ASSERT_TRUE((*w)->finish().ok());
+  }
+  EXPECT_EQ(testing::slurp(dir / "s/shard-00000.tfrecord"), old_shard);
+  auto set = ShardSet::open(dir.path());
+  ASSERT_TRUE(set.ok());
+  const SubsetInfo& s = (*set)->manifest().subsets.at("s");
+  ASSERT_EQ(s.shards.size(), 2u);
+  EXPECT_EQ(s.shards[1].file, "s/shard-00001.tfrecord");
+  EXPECT_EQ(s.episodes, 9u);
+  Episode e;
+  for (uint64_t k = 0; k < 9; ++k) {
+    ASSERT_TRUE((*set)->read_episode("s", k, &e).ok());
+    EXPECT_EQ(e.source_episode_index, static_cast<int64_t>(k));
+  }
+}
+
+TEST(Writer, SchemaChangeWithinASubsetIsADataErrorAndWritingGoesOn) {
+  testing::ScratchDir dir;
+  auto w = ShardSetWriter::create(dir.path());
+  ASSERT_TRUE(w.ok());
+  Episode e;
+  make_synthetic_episode(0, testing::small_options("s"), &e);
+  ASSERT_TRUE((*w)->add(e).ok());
+  SyntheticOptions other = testing::small_options("s");
+  other.state_dim = 5;
+  make_synthetic_episode(1, other, &e);
+  Status s = (*w)->add(e);
+  ASSERT_FALSE(s.ok());
+  EXPECT_EQ(s.code(), StatusCode::kDataError);
+  EXPECT_EQ(s.message(),
+            "episode does not match the schema of subset 's': key 'steps/observation/state' has shape [5], the schema says [3]");
+  make_synthetic_episode(2, testing::small_options("s"), &e);
+  ASSERT_TRUE((*w)->add(e).ok());
+  ASSERT_TRUE((*w)->finish().ok());
+  auto set = ShardSet::open(dir.path());
+  ASSERT_TRUE(set.ok());
+  EXPECT_EQ((*set)->manifest().subsets.at("s").episodes, 2u);
+}
+
+TEST(Writer, InvalidEpisodeIsRejectedBeforeWriting) {
+  testing::ScratchDir dir;
+  auto w = ShardSetWriter::create(dir.path());
+  ASSERT_TRUE(w.ok());
+  Episode e;
+  make_synthetic_episode(0, testing::small_options("s"), &e);
+  e.action.pop_back();
+  Status s = (*w)->add(e);
+  EXPECT_EQ(s.code(), StatusCode::kDataError);
+  EXPECT_EQ(s.key(), "steps/action");
+}
+
+TEST(Writer, SectionsAreStoredPerSubsetEvenWithoutEpisodes) {
+  testing::ScratchDir dir;
+  auto w = ShardSetWriter::create(dir.path());
+  ASSERT_TRUE(w.ok());
+  (*w)->set_section("dropped", "filter_report", {{"excluded", "navigation"}});
+  Episode e;
+  make_synthetic_episode(0, testing::small_options("kept"), &e);
+  ASSERT_TRUE((*w)->add(e).ok());
+  (*w)->set_section("kept", "normalization", {{"scale", {1, 2, 3}}});
+  ASSERT_TRUE((*w)->finish().ok());
+  auto set = ShardSet::open(dir.path());
+  ASSERT_TRUE(set.ok());
+  EXPECT_EQ((*set)->manifest().subsets.at("dropped").sections["filter_report"]["excluded"], "navigation");
+  EXPECT_EQ((*set)->manifest().subsets.at("dropped").episodes, 0u);
+  EXPECT_EQ((*set)->manifest().subsets.at("kept").sections["normalization"]["scale"][2], 3);
+}
+
+TEST(Writer, WriteErrorsNameTheFile) {
+  testing::ScratchDir dir;
+  testing::spit(dir / "blocker", "x");  // a file where the subset directory should go
+  auto w = ShardSetWriter::create(dir.path());
+  ASSERT_TRUE(w.ok());
+  Episode e;
+  make_synthetic_episode(0, testing::small_options("blocker"), &e);
+  Status s = (*w)->add(e);
+  ASSERT_FALSE(s.ok());
+  EXPECT_EQ(s.code(), StatusCode::kIoError);
+  EXPECT_NE(s.file().find("blocker"), std::string::npos) << s.to_string();
+}
+
+}  // namespace
+}  // namespace rold::shards
