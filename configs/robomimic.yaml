@@ -1,0 +1,79 @@
+# Subset registry for robomimic downstream data (docs/registry.md). Each subset is one
+# HDF5 file under --input (dataset: its path relative to --input). robomimic actions are
+# OSC_POSE commands already scaled to [-1, 1]: [dpos 3, drot 3, gripper -1 open / +1 close]
+# (the rotation part is controller units, not radians, so it is passed through, not
+# converted). downstream: true keeps the original action distribution (no clipping, no
+# rescaling), as the paper does for fine-tuning; statistics are still recorded.
+version: 1
+defaults:
+  image_size: 224
+  jpeg_quality: 90
+  image_encoder: builtin
+  text_encoder: hashed
+  checks:
+    min_steps: 1
+    max_gripper_violation_share: 0.0
+    max_bad_episode_share: 0.5
+    max_clipped_share: 1.0
+
+subsets:
+  robomimic_lift_ph:
+    dataset: lift/ph/image.hdf5
+    format: robomimic
+    embodiment: panda
+    downstream: true
+    action: {keys: [actions], index: [0, 1, 2, 3, 4, 5, 6], rotation: euler}
+    gripper: {kind: binary, close_is_positive: true, range: [-1, 1]}
+    views: {agentview: obs/agentview_image, eye_in_hand: obs/robot0_eye_in_hand_image}
+    instruction_text: lift the cube
+    state: [obs/robot0_eef_pos, obs/robot0_eef_quat, obs/robot0_gripper_qpos]
+  robomimic_lift_mh:
+    dataset: lift/mh/image.hdf5
+    format: robomimic
+    embodiment: panda
+    downstream: true
+    action: {keys: [actions], index: [0, 1, 2, 3, 4, 5, 6], rotation: euler}
+    gripper: {kind: binary, close_is_positive: true, range: [-1, 1]}
+    views: {agentview: obs/agentview_image, eye_in_hand: obs/robot0_eye_in_hand_image}
+    instruction_text: lift the cube
+    state: [obs/robot0_eef_pos, obs/robot0_eef_quat, obs/robot0_gripper_qpos]
+  robomimic_can_ph:
+    dataset: can/ph/image.hdf5
+    format: robomimic
+    embodiment: panda
+    downstream: true
+    action: {keys: [actions], index: [0, 1, 2, 3, 4, 5, 6], rotation: euler}
+    gripper: {kind: binary, close_is_positive: true, range: [-1, 1]}
+    views: {agentview: obs/agentview_image, eye_in_hand: obs/robot0_eye_in_hand_image}
+    instruction_text: pick up the can and place it in the bin
+    state: [obs/robot0_eef_pos, obs/robot0_eef_quat, obs/robot0_gripper_qpos]
+  robomimic_can_mh:
+    dataset: can/mh/image.hdf5
+    format: robomimic
+    embodiment: panda
+    downstream: true
+    action: {keys: [actions], index: [0, 1, 2, 3, 4, 5, 6], rotation: euler}
+    gripper: {kind: binary, close_is_positive: true, range: [-1, 1]}
+    views: {agentview: obs/agentview_image, eye_in_hand: obs/robot0_eye_in_hand_image}
+    instruction_text: pick up the can and place it in the bin
+    state: [obs/robot0_eef_pos, obs/robot0_eef_quat, obs/robot0_gripper_qpos]
+  robomimic_square_ph:
+    dataset: square/ph/image.hdf5
+    format: robomimic
+    embodiment: panda
+    downstream: true
+    action: {keys: [actions], index: [0, 1, 2, 3, 4, 5, 6], rotation: euler}
+    gripper: {kind: binary, close_is_positive: true, range: [-1, 1]}
+    views: {agentview: obs/agentview_image, eye_in_hand: obs/robot0_eye_in_hand_image}
+    instruction_text: put the square nut on the peg
+    state: [obs/robot0_eef_pos, obs/robot0_eef_quat, obs/robot0_gripper_qpos]
+  robomimic_square_mh:
+    dataset: square/mh/image.hdf5
+    format: robomimic
+    embodiment: panda
+    downstream: true
+    action: {keys: [actions], index: [0, 1, 2, 3, 4, 5, 6], rotation: euler}
+    gripper: {kind: binary, close_is_positive: true, range: [-1, 1]}
+    views: {agentview: obs/agentview_image, eye_in_hand: obs/robot0_eye_in_hand_image}
+    instruction_text: put the square nut on the peg
+    state: [obs/robot0_eef_pos, obs/robot0_eef_quat, obs/robot0_gripper_qpos]

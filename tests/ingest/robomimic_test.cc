@@ -1,0 +1,179 @@
+#include "rold/ingest/robomimic.h"
+
+#include <hdf5.h>
+
+#include <filesystem>
+#include <fstream>
+
+#include <gtest/gtest.h>
+
+#include "ingest/oxe_fixture.h"
+#include "rold/ingest/pipeline.h"
+#include "rold/shards/reader.h"
+
+namespace rold::ingest {
+namespace {
+
+namespace fs = std::filesystem;
+
+void write_ds(hid_t group, const char* name, hid_t type, std::vector<hsize_t> dims, const void* data) {
+  hid_t space = H5Screate_simple(static_cast<int>(dims.size()), dims.data(), nullptr);
+  hid_t ds = H5Dcreate2(group, name, type, space, H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
+  H5Dwrite(ds, type, H5S_ALL, H5S_ALL, H5P_DEFAULT, data);
+  H5Dclose(ds);
+  H5Sclose(space);
+}
+
+void write_str_attr(hid_t obj, const char* name, const std::string& value) {
+  hid_t type = H5Tcopy(H5T_C_S1);
+  H5Tset_size(type, value.size() + 1);
+  hid_t space = H5Screate(H5S_SCALAR);
+  hid_t a = H5Acreate2(obj, name, type, space, H5P_DEFAULT, H5P_DEFAULT);
+  H5Awrite(a, type, value.c_str());
+  H5Aclose(a);
+  H5Sclose(space);
+  H5Tclose(type);
+}
+
+void write_mask(hid_t group, const char* name, const std::vector<std::string>& demos) {
+  size_t len = 0;
+  for (const auto& d : demos) len = std::max(len, d.size());
+  std::string buf(len * demos.size(), '\0');
+  for (size_t i = 0; i < demos.size(); ++i) std::copy(demos[i].begin(), demos[i].end(), buf.begin() + i * len);
+  hid_t type = H5Tcopy(H5T_C_S1);
+  H5Tset_size(type, len);
+  H5Tset_strpad(type, H5T_STR_NULLPAD);
+  write_ds(group, name, type, {demos.size()}, buf.data());
+  H5Tclose(type);
+}
+
+// demo_N has 3 + N steps; actions[t][d] = 0.1 * N + 0.01 * t + 0.001 * d (gripper = +-1);
+// a 6x8 RGB image whose red channel is t; robot0_eef_pos = (N, t, 0).
+void write_robomimic(const std::string& path, const std::vector<int>& demos) {
+  hid_t f = H5Fcreate(path.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT);
+  hid_t data = H5Gcreate2(f, "data", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
+  write_str_attr(data, "env_args", R"({"env_name": "Lift", "type": 1, "env_kwargs": {"control_freq": 20}})");
+  for (int n : demos) {
+    std::string name = "demo_" + std::to_string(n);
+    hid_t g = H5Gcreate2(data, name.c_str(), H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
+    hid_t obs = H5Gcreate2(g, "obs", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
+    hsize_t T = 3 + n;
+    std::vector<double> actions, rewards, dones;
+    std::vector<float> pos;
+    std::vector<uint8_t> img;
+    for (hsize_t t = 0; t < T; ++t) {
+      for (int d = 0; d < 6; ++d) actions.push_back(0.1 * n + 0.01 * t + 0.001 * d);
+      actions.push_back(t >= 2 ? 1.0 : -1.0);
+      rewards.push_back(t + 1 == T);
+      dones.push_back(t + 1 == T);
+      pos.insert(pos.end(), {static_cast<float>(n), static_cast<float>(t), 0.f});
+      for (int p = 0; p < 6 * 8; ++p) img.insert(img.end(), {static_cast<uint8_t>(10 * t), 0, 200});
+    }
+    write_ds(g, "actions", H5T_NATIVE_DOUBLE, {T, 7}, actions.data());
+    write_ds(g, "rewards", H5T_NATIVE_DOUBLE, {T}, rewards.data());
+    write_ds(g, "dones", H5T_NATIVE_DOUBLE, {T}, dones.data());
+    write_ds(obs, "robot0_eef_pos", H5T_NATIVE_FLOAT, {T, 3}, pos.data());
+    write_ds(obs, "agentview_image", H5T_NATIVE_UINT8, {T, 6, 8, 3}, img.data());
+    long long ns = static_cast<long long>(T);
+    hid_t space = H5Screate(H5S_SCALAR);
+    hid_t a = H5Acreate2(g, "num_samples", H5T_NATIVE_LLONG, space, H5P_DEFAULT, H5P_DEFAULT);
+    H5Awrite(a, H5T_NATIVE_LLONG, &ns);
+    H5Aclose(a);
+    H5Sclose(space);
+    H5Gclose(obs);
+    H5Gclose(g);
+  }
+  H5Gclose(data);
+  hid_t mask = H5Gcreate2(f, "mask", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
+  write_mask(mask, "train", {"demo_0", "demo_10"});
+  write_mask(mask, "valid", {"demo_1"});
+  H5Gclose(mask);
+  H5Fclose(f);
+}
+
+TEST(Robomimic, ReadsDemosMasksAndAttributes) {
+  std::string root = testing::fresh_dir("robomimic");
+  std::string path = root + "/lift.hdf5";
+  write_robomimic(path, {0, 1, 10});
+  auto f = RobomimicFile::open(path);
+  ASSERT_TRUE(f.ok()) << f.status().to_string();
+  EXPECT_EQ((*f)->demos(), (std::vector<std::string>{"demo_0", "demo_1", "demo_10"}));
+  EXPECT_EQ((*f)->env_args()["env_name"], "Lift");
+  EXPECT_EQ((*f)->masks().at("train"), (std::vector<std::string>{"demo_0", "demo_10"}));
+  EXPECT_EQ((*f)->masks().at("valid"), (std::vector<std::string>{"demo_1"}));
+  const FeatureLeaf* img = (*f)->features().find("steps/obs/agentview_image");
+  ASSERT_NE(img, nullptr);
+  EXPECT_EQ(img->kind, FeatureLeaf::Kind::kImage);
+  EXPECT_EQ(img->image_format, "raw");
+  EXPECT_EQ(img->shape, (std::vector<int64_t>{6, 8, 3}));
+  RawEpisode ep;
+  ASSERT_TRUE((*f)->read_demo(2, &ep).ok());
+  EXPECT_EQ(ep.num_steps, 13);
+  EXPECT_EQ(ep.source_index, 10);
+  const LeafValue* a = ep.find("steps/actions");
+  ASSERT_NE(a, nullptr);
+  EXPECT_DOUBLE_EQ(a->numbers[4 * 7 + 2], 0.1 * 10 + 0.01 * 4 + 0.001 * 2);
+  EXPECT_EQ(ep.find("steps/obs/robot0_eef_pos")->numbers[3 * 3 + 1], 3.0);
+  EXPECT_EQ(static_cast<uint8_t>(ep.find("steps/obs/agentview_image")->bytes[5][0]), 50);
+  fs::remove_all(root);
+}
+
+TEST(Robomimic, Errors) {
+  std::string root = testing::fresh_dir("robomimic_bad");
+  std::ofstream(root + "/not.hdf5") << "plain text";
+  EXPECT_EQ(RobomimicFile::open(root + "/not.hdf5").status().to_string(), root + "/not.hdf5: not a readable HDF5 file");
+  hid_t f = H5Fcreate((root + "/empty.hdf5").c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT);
+  H5Fclose(f);
+  EXPECT_EQ(RobomimicFile::open(root + "/empty.hdf5").status().to_string(),
+            root + "/empty.hdf5: key 'data': no /data group (not a robomimic file)");
+  fs::remove_all(root);
+}
+
+TEST(Robomimic, DownstreamPipelineKeepsTheActionDistribution) {
+  std::string root = testing::fresh_dir("robomimic_pipe");
+  fs::create_directories(root + "/in/lift/ph");
+  write_robomimic(root + "/in/lift/ph/image.hdf5", {0, 1, 2});
+  std::ofstream(root + "/reg.yaml") << R"(version: 1
+defaults: {image_size: 16}
+subsets:
+  lift_ph:
+    dataset: lift/ph/image.hdf5
+    format: robomimic
+    downstream: true
+    action: {keys: [actions], index: [0, 1, 2, 3, 4, 5, 6], rotation: euler}
+    gripper: {kind: binary, close_is_positive: true, range: [-1, 1]}
+    views: {agentview: obs/agentview_image}
+    instruction_text: lift the cube
+    state: [obs/robot0_eef_pos]
+)";
+  IngestOptions o;
+  o.registry = root + "/reg.yaml";
+  o.input = root + "/in";
+  o.output = root + "/out";
+  o.workers = 2;
+  auto rep = run_ingest(o);
+  ASSERT_TRUE(rep.ok()) << rep.status().to_string();
+  EXPECT_EQ((*rep)["subsets"]["lift_ph"]["episodes_out"], 3);
+  auto set = shards::ShardSet::open(o.output);
+  ASSERT_TRUE(set.ok());
+  const auto& sub = (*set)->manifest().subsets.at("lift_ph");
+  EXPECT_EQ(sub.sections["normalization"]["mode"], "downstream");
+  EXPECT_EQ(sub.sections["robomimic"]["masks"]["train"], nlohmann::json({"demo_0", "demo_10"}));
+  EXPECT_EQ(sub.sections["robomimic"]["env_args"]["env_name"], "Lift");
+  shards::Episode e;
+  ASSERT_TRUE((*set)->read_episode("lift_ph", 2, &e).ok());
+  EXPECT_EQ(e.source_episode_index, 2);
+  EXPECT_EQ(e.source_file, "lift/ph/image.hdf5");
+  ASSERT_EQ(e.num_steps, 5);
+  for (int t = 0; t < 5; ++t) {
+    for (int d = 0; d < 6; ++d) EXPECT_FLOAT_EQ(e.action[t * 7 + d], static_cast<float>(0.2 + 0.01 * t + 0.001 * d));
+    EXPECT_EQ(e.action[t * 7 + 6], t >= 2 ? 1.f : -1.f);
+  }
+  EXPECT_EQ(e.state_dim, 3);
+  EXPECT_EQ(e.language_instruction[0], "lift the cube");
+  EXPECT_EQ(e.views[0].jpeg.size(), 5u);
+  fs::remove_all(root);
+}
+
+}  // namespace
+}  // namespace rold::ingest
