@@ -2,6 +2,10 @@
 // exact expected error text.
 #include "rold/ingest/pipeline.h"
 
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -210,6 +214,33 @@ TEST(Pipeline, ResumeAfterStopEqualsUninterrupted) {
   ASSERT_TRUE(third.ok());
   EXPECT_EQ((*third)["totals"]["episodes_this_run"], 0);
   EXPECT_TRUE(shard_bytes(f.root + "/parts") == a);
+}
+
+TEST(Pipeline, KillNineAtRandomPointsThenResume) {
+  Fixture f("pipeline_kill");
+  ASSERT_TRUE(run_ingest(f.options("whole", 2)).ok());
+  auto whole = shard_bytes(f.root + "/whole");
+  // Kill a child mid-run at a few delays, then finish in this process; each result must
+  // equal the uninterrupted one.
+  for (int delay_ms : {15, 60, 150}) {
+    std::string out = "killed_" + std::to_string(delay_ms);
+    pid_t pid = ::fork();
+    ASSERT_GE(pid, 0);
+    if (pid == 0) {
+      auto r = run_ingest(f.options(out, 2));
+      ::_exit(r.ok() ? 0 : 1);
+    }
+    ::usleep(delay_ms * 1000);
+    ::kill(pid, SIGKILL);
+    int status = 0;
+    ::waitpid(pid, &status, 0);
+    auto resumed = run_ingest(f.options(out, 2));
+    ASSERT_TRUE(resumed.ok()) << delay_ms << ": " << resumed.status().to_string();
+    EXPECT_EQ((*resumed)["complete"], true);
+    EXPECT_TRUE(shard_bytes(f.root + "/" + out) == whole) << "killed after " << delay_ms << " ms";
+    EXPECT_EQ((*resumed)["subsets"]["toy_dict"]["episodes_out"], 3);
+    EXPECT_EQ((*resumed)["subsets"]["toy_flat"]["episodes_out"], 4);
+  }
 }
 
 struct ErrorCase {
