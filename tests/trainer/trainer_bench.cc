@@ -5,6 +5,7 @@
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
+#include <ctime>
 #include <string>
 #include <vector>
 
@@ -14,7 +15,14 @@
 using namespace rold::trainer;
 
 namespace {
+// ROLD_BENCH_CPU_TIME=1: process CPU time instead of wall time (a loaded, shared machine).
 double now_ms() {
+  static const bool cpu = std::getenv("ROLD_BENCH_CPU_TIME") != nullptr;
+  if (cpu) {
+    timespec ts;
+    clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+    return ts.tv_sec * 1e3 + ts.tv_nsec * 1e-6;
+  }
   return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now().time_since_epoch()).count();
 }
 template <class F>
@@ -32,6 +40,7 @@ double median_ms(int steps, F f) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  tune_process_allocator();
   const std::string preset = argc > 1 ? argv[1] : "tiny";
   const int B = argc > 2 ? std::atoi(argv[2]) : 256;
   const int steps = argc > 3 ? std::atoi(argv[3]) : 20;

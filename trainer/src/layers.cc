@@ -129,8 +129,9 @@ void leaky_relu_backward(T* din, const T* dout, const T* in, size_t n) {
 template <class T>
 void dropout_forward(T* out, T* scale, const T* in, size_t n, double p, Rng& rng) {
   const T keep = T(1.0 / (1.0 - p));
+  const uint64_t thr = Rng::bernoulli_threshold(p);
   for (size_t i = 0; i < n; ++i) {
-    scale[i] = rng.uniform() < p ? T(0) : keep;
+    scale[i] = rng.bernoulli(thr) ? T(0) : keep;
     out[i] = in[i] * scale[i];
   }
 }

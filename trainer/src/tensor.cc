@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cstdlib>
 #include <cstring>
+#include <malloc.h>
 #include <numbers>
 
 namespace rold::trainer {
@@ -124,6 +125,11 @@ size_t Arena<T>::capacity() const {
   size_t c = 0;
   for (const auto& b : blocks_) c += b.size;
   return c;
+}
+
+void tune_process_allocator() {
+  mallopt(M_MMAP_THRESHOLD, 1 << 30);
+  mallopt(M_TRIM_THRESHOLD, 1 << 30);
 }
 
 template class ParamStore<float>;

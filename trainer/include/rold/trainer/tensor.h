@@ -40,6 +40,9 @@ class Rng {
   uint64_t next_u64();
   // Uniform in [0, 1).
   double uniform();
+  // true with probability p (53-bit resolution), cheaper than uniform() < p.
+  bool bernoulli(uint64_t threshold) { return (next_u64() >> 11) < threshold; }
+  static uint64_t bernoulli_threshold(double p) { return uint64_t(p * 0x1.0p53); }
   // Standard normal (Box-Muller, both values used).
   double normal();
 
@@ -116,5 +119,10 @@ class Arena {
   size_t block_ = 0;
   size_t used_ = 0;
 };
+
+// Keeps freed large blocks in the process heap (glibc mallopt: no mmap/munmap per block),
+// so Eigen's per-product packing buffers do not fault fresh pages (~10 us each here) on
+// every training step. Process-wide: call once from an executable's main.
+void tune_process_allocator();
 
 }  // namespace rold::trainer
