@@ -29,6 +29,21 @@ TEST(Image, CropKeepsTheCenterUndistorted) {
     for (int x = 0; x < 10; ++x) EXPECT_EQ(out.at<cv::Vec3b>(y, x), cv::Vec3b(0, 255, 0));
 }
 
+TEST(Image, AreaDownscaleMatchesOpenCv) {
+  cv::Mat img(256, 320, CV_8UC3);
+  cv::randu(img, 0, 255);
+  cv::GaussianBlur(img, img, cv::Size(5, 5), 1.5);
+  for (auto [w, h] : {std::pair{224, 224}, {100, 37}, {319, 255}, {160, 128}}) {
+    cv::Mat ours = area_downscale(img, w, h), ref;
+    cv::resize(img, ref, cv::Size(w, h), 0, 0, cv::INTER_AREA);
+    cv::Mat diff;
+    cv::absdiff(ours, ref, diff);
+    double mx = 0;
+    cv::minMaxLoc(diff.reshape(1), nullptr, &mx);
+    EXPECT_LE(mx, 1.0) << w << "x" << h;
+  }
+}
+
 TEST(Image, DecodeAndErrors) {
   cv::Mat img(6, 8, CV_8UC3, cv::Scalar(10, 20, 30));
   std::vector<uint8_t> png;

@@ -26,6 +26,11 @@ CropRect center_crop_rect(int width, int height);
 // Center-crops to the shorter edge, then resizes to size x size (INTER_AREA).
 cv::Mat center_crop_resize(const cv::Mat& image, int size);
 
+// INTER_AREA downscaling of an 8-bit 3-channel image (each output pixel the overlap-weighted
+// mean of the input pixels it covers), separable; matches cv::resize(INTER_AREA) within 1
+// level and is several times faster for non-integer ratios such as 256 -> 224.
+cv::Mat area_downscale(const cv::Mat& src, int out_w, int out_h);
+
 // JPEG bytes of image at the given quality (1..100).
 Result<std::string> encode_jpeg(const cv::Mat& image, int quality);
 
