@@ -675,10 +675,22 @@ TEST(ShardsCompat, ParserAcceptsOddButValidWireForms) {
   for (const Case& c : cases) EXPECT_TRUE(both_accept_and_agree(c.bytes)) << c.name;
 }
 
-// Deprecated groups are still valid unknown fields: protobuf parsers skip them.
-TEST(ShardsCompat, ParserSkipsUnknownGroupFields) {
+// Groups (wire types 3/4, deprecated) as unknown fields: libprotobuf skips them, TF's fast
+// Example parser (example_proto_fast_parsing.cc, SkipExtraneousTag: "groups not supported")
+// rejects them, and so does rold — with a DataLoss status, not a crash. This pins the
+// divergence from libprotobuf down, so a change either way is a decision, not an accident.
+TEST(ShardsCompat, UnknownGroupFieldsAreRejectedAsTensorFlowDoes) {
   const std::string group = Wire().tag(6, 3).field_varint(1, 5).len(2, "g").tag(6, 4).s;  // field 6, start..end group
-  EXPECT_TRUE(both_accept_and_agree(group + example_of({entry("a", Wire().len(3, packed_ints({1})).s)})));
+  const std::string bytes = group + example_of({entry("a", Wire().len(3, packed_ints({1})).s)});
+  tensorflow::Example ref;
+  EXPECT_TRUE(ref.ParseFromString(bytes)) << "libprotobuf skips unknown groups";
+  ExampleView ours;
+  const rold::Status s = rold::shards::parse_example(bytes, &ours);
+  ASSERT_FALSE(s.ok());
+  EXPECT_EQ(s.code(), rold::StatusCode::kDataLoss);
+  EXPECT_NE(s.message().find("wire type 3"), std::string::npos) << s.to_string();
+  ASSERT_TRUE(s.offset().has_value());
+  EXPECT_LE(*s.offset(), 1u) << "the offset points at the group's tag";
 }
 
 // Random damage to valid Examples: whenever both parsers accept, they must agree; rold must
