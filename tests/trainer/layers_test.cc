@@ -183,6 +183,30 @@ TEST(Attention, GradientMatchesFiniteDifferences) {
   EXPECT_LT(g.max_err, 1e-6) << g.worst;
 }
 
+TEST(Attention, GradientWithAttentionWeightDropout) {
+  Rng rng(16);
+  const int B = 2, Tq = 3, Tk = 4, D = 8, H = 2;
+  auto q = random_vec(rng, B * Tq * D), k = random_vec(rng, B * Tk * D), v = random_vec(rng, B * Tk * D);
+  auto r = random_vec(rng, B * Tq * D);
+  std::vector<double> drop(B * H * Tq * Tk);
+  for (size_t i = 0; i < drop.size(); ++i) drop[i] = (i % 3 == 0) ? 0.0 : 1.0 / 0.7;
+  const AttnShape s = shape(B, Tq, Tk, D, H, D, D, D);
+  std::vector<double> ctx(B * Tq * D), p(B * H * Tq * Tk), scratch(Tq * Tk);
+  auto loss = [&] {
+    attention_forward(ctx.data(), p.data(), q.data(), k.data(), v.data(), s, drop.data());
+    return dot(ctx.data(), r.data(), ctx.size());
+  };
+  loss();
+  std::vector<double> dq(q.size(), 0), dk(k.size(), 0), dv(v.size(), 0);
+  attention_backward(dq.data(), dk.data(), dv.data(), r.data(), p.data(), q.data(), k.data(), v.data(), s,
+                     scratch.data(), drop.data());
+  GradCheck g;
+  check_buffer(g, "q", q.data(), dq.data(), q.size(), loss, 100);
+  check_buffer(g, "k", k.data(), dk.data(), k.size(), loss, 100);
+  check_buffer(g, "v", v.data(), dv.data(), v.size(), loss, 100);
+  EXPECT_LT(g.max_err, 1e-6) << g.worst;
+}
+
 TEST(Embeddings, PositionEmbeddingFormula) {
   const int P = 8, d = 6;
   std::vector<double> pe(P * d);

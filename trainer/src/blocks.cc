@@ -128,9 +128,18 @@ T* MhaM<T>::forward(Ctx<T>& c, const T* xq_in, const T* xkv_in, int B, int Tq, i
     shape.sq = d;
     shape.sk = shape.sv = 2 * d;
   }
-  probs = c.arena->alloc(size_t(B) * H * Tq * Tk);  // [B, H, Tq, Tk]
-  ctx = c.arena->alloc(size_t(Nq) * d);              // [Nq, d]
-  attention_forward(ctx, probs, qp, kp, vp, shape);
+  const size_t np = size_t(B) * H * Tq * Tk;
+  probs = c.arena->alloc(np);  // [B, H, Tq, Tk]
+  drop = nullptr;
+  if (c.training && c.dropout > 0.0) {
+    assert(c.rng != nullptr);
+    drop = c.arena->alloc(np);
+    const T keep = T(1.0 / (1.0 - c.dropout));
+    const uint64_t thr = Rng::bernoulli_threshold(c.dropout);
+    for (size_t i = 0; i < np; ++i) drop[i] = c.rng->bernoulli(thr) ? T(0) : keep;
+  }
+  ctx = c.arena->alloc(size_t(Nq) * d);  // [Nq, d]
+  attention_forward(ctx, probs, qp, kp, vp, shape, drop);
   return out_proj.forward(c, ctx, Nq);
 }
 
@@ -146,12 +155,12 @@ void MhaM<T>::backward(Ctx<T>& c, T* dxq, T* dxkv, const T* dout) {
   if (self) {
     T* dqkv = c.arena->alloc_zero(size_t(Nq) * 3 * d);
     attention_backward(dqkv, dqkv + d, dqkv + 2 * d, dctx, probs, q, q + d, q + 2 * d, shape,
-                       scratch);
+                       scratch, drop);
     linear_backward(dxq, gW, gb, dqkv, xq, W, Nq, d, 3 * d);
   } else {
     T* dq = c.arena->alloc_zero(size_t(Nq) * d);
     T* dkv = c.arena->alloc_zero(size_t(Nk) * 2 * d);
-    attention_backward(dq, dkv, dkv + d, dctx, probs, q, kv, kv + d, shape, scratch);
+    attention_backward(dq, dkv, dkv + d, dctx, probs, q, kv, kv + d, shape, scratch, drop);
     linear_backward(dxq, gW, gb, dq, xq, W, Nq, d, d);
     linear_backward(dxkv, offset_or_null(gW, size_t(d) * d), offset_or_null(gb, size_t(d)), dkv,
                     xkv, W + size_t(d) * d, Nk, d, 2 * d);

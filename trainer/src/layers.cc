@@ -148,7 +148,8 @@ void add_inplace(T* out, const T* a, size_t n) {
 
 // ---- attention -----------------------------------------------------------------------------
 template <class T>
-void attention_forward(T* ctx, T* probs, const T* q, const T* k, const T* v, const AttnShape& s) {
+void attention_forward(T* ctx, T* probs, const T* q, const T* k, const T* v, const AttnShape& s,
+                       const T* drop) {
   const int hs = s.D / s.H;
   const T scale = T(1) / std::sqrt(T(hs));
   for (int b = 0; b < s.B; ++b)
@@ -165,7 +166,10 @@ void attention_forward(T* ctx, T* probs, const T* q, const T* k, const T* v, con
         row /= row.sum();
       }
       StrMap<T> O(ctx + size_t(b) * s.Tq * s.D + h * hs, s.Tq, hs, Eigen::OuterStride<>(s.D));
-      O.noalias() = P * V;
+      if (drop)
+        O.noalias() = P.cwiseProduct(CMatMap<T>(drop + (size_t(b) * s.H + h) * s.Tq * s.Tk, s.Tq, s.Tk)) * V;
+      else
+        O.noalias() = P * V;
     }
 }
 
@@ -203,7 +207,7 @@ void attention_forward_naive(T* ctx, T* probs, const T* q, const T* k, const T* 
 
 template <class T>
 void attention_backward(T* dq, T* dk, T* dv, const T* dctx, const T* probs, const T* q,
-                        const T* k, const T* v, const AttnShape& s, T* scratch) {
+                        const T* k, const T* v, const AttnShape& s, T* scratch, const T* drop) {
   const int hs = s.D / s.H;
   const T scale = T(1) / std::sqrt(T(hs));
   MatMap<T> dP(scratch, s.Tq, s.Tk);
@@ -217,8 +221,15 @@ void attention_backward(T* dq, T* dk, T* dv, const T* dctx, const T* probs, cons
       StrMap<T> dV(dv + size_t(b) * s.Tk * s.sv + h * hs, s.Tk, hs, Eigen::OuterStride<>(s.sv));
       CMatMap<T> P(probs + (size_t(b) * s.H + h) * s.Tq * s.Tk, s.Tq, s.Tk);
       CStrMap<T> dO(dctx + size_t(b) * s.Tq * s.D + h * hs, s.Tq, hs, Eigen::OuterStride<>(s.D));
-      dV.noalias() += P.transpose() * dO;
-      dP.noalias() = dO * V.transpose();
+      if (drop) {
+        CMatMap<T> D(drop + (size_t(b) * s.H + h) * s.Tq * s.Tk, s.Tq, s.Tk);
+        dV.noalias() += P.cwiseProduct(D).transpose() * dO;
+        dP.noalias() = dO * V.transpose();
+        dP.array() *= D.array();
+      } else {
+        dV.noalias() += P.transpose() * dO;
+        dP.noalias() = dO * V.transpose();
+      }
       // softmax backward: dS = P * (dP - rowsum(P * dP)), then the score scale
       for (int i = 0; i < s.Tq; ++i) {
         const T dot = P.row(i).dot(dP.row(i));
@@ -304,11 +315,12 @@ double kl_loss(const T* mean, const T* logvar, int B, int dz, T* dmean, T* dlogv
   template void dropout_forward<T>(T*, T*, const T*, size_t, double, Rng&);                      \
   template void dropout_backward<T>(T*, const T*, const T*, size_t);                             \
   template void add_inplace<T>(T*, const T*, size_t);                                            \
-  template void attention_forward<T>(T*, T*, const T*, const T*, const T*, const AttnShape&);    \
+  template void attention_forward<T>(T*, T*, const T*, const T*, const T*, const AttnShape&,     \
+                                     const T*);                                                 \
   template void attention_forward_naive<T>(T*, T*, const T*, const T*, const T*,                 \
                                            const AttnShape&);                                    \
   template void attention_backward<T>(T*, T*, T*, const T*, const T*, const T*, const T*,        \
-                                      const T*, const AttnShape&, T*);                           \
+                                      const T*, const AttnShape&, T*, const T*);                 \
   template void position_embedding<T>(T*, int, int);                                             \
   template void timestep_embedding<T>(T*, double, int);                                          \
   template double mse_loss<T>(const T*, const T*, const T*, size_t, T*, double);                 \

@@ -70,6 +70,7 @@ struct MhaM {
   T* q = nullptr;   // self: qkv [N, 3d]; cross: q [Nq, d]
   T* kv = nullptr;  // cross only: [Nk, 2d]
   T* probs = nullptr;
+  T* drop = nullptr;  // attention-weight dropout scales, nullptr outside training
   T* ctx = nullptr;  // [Nq, d]
   AttnShape shape{};
   void declare(ParamStore<T>& ps, const std::string& name, int dim, int heads, bool trainable);

@@ -60,19 +60,23 @@ void add_inplace(T* out, const T* a, size_t n);
 // q rows are B*Tq tokens with row stride sq, k/v rows B*Tk tokens with strides sk/sv; head hd
 // of a row occupies columns [hd*D/H, (hd+1)*D/H). Scores scaled by 1/sqrt(D/H), softmax over
 // keys, no mask. probs[B,H,Tq,Tk] is saved for backward; ctx[B*Tq, D] is the concatenation.
+// drop (nullable, [B,H,Tq,Tk] of 0 or 1/(1-p)) is nn.MultiheadAttention's dropout on the
+// attention weights in training: ctx = (probs * drop) v; probs stays the undropped softmax.
 struct AttnShape {
   int B, Tq, Tk, D, H;
   int sq, sk, sv;
 };
 template <class T>
-void attention_forward(T* ctx, T* probs, const T* q, const T* k, const T* v, const AttnShape& s);
+void attention_forward(T* ctx, T* probs, const T* q, const T* k, const T* v, const AttnShape& s,
+                       const T* drop = nullptr);
 template <class T>
 void attention_forward_naive(T* ctx, T* probs, const T* q, const T* k, const T* v,
                              const AttnShape& s);
 // dq/dk/dv use the same strides as q/k/v and are added into; scratch holds Tq*Tk values.
 template <class T>
 void attention_backward(T* dq, T* dk, T* dv, const T* dctx, const T* probs, const T* q,
-                        const T* k, const T* v, const AttnShape& s, T* scratch);
+                        const T* k, const T* v, const AttnShape& s, T* scratch,
+                        const T* drop = nullptr);
 
 // ---- embeddings ------------------------------------------------------------------------------
 // pe[P, d]: pe[p, 2i] = sin(p w_i), pe[p, 2i+1] = cos(p w_i), w_i = exp(-2i ln(10000) / d).
