@@ -22,6 +22,13 @@ for t in record_reader example_parser; do
   corpus=$build/corpus/$t
   rm -rf "$corpus" && mkdir -p "$corpus/new" "$build/artifacts"
   "$build/tree/${t}_fuzz_replay" --write-seeds "$corpus/seeds" || { echo "FAIL: seeds of $t"; exit 1; }
+  # The seeds and deterministic mutations first, under ASan + UBSan: reproducible findings.
+  # (Few for the record reader: each input costs it an 8 MiB buffer, slow under ASan.)
+  iterations=20000; [ "$t" = record_reader ] && iterations=300
+  if ! "$build/tree/${t}_fuzz_replay" --iterations $iterations --max-seconds 60 > "$build/$t.replay.log" 2>&1; then
+    tail -30 "$build/$t.replay.log"; echo "FAIL: $t replay under ASan + UBSan"; status=1; continue
+  fi
+  tail -1 "$build/$t.replay.log"
   echo "== $t: libFuzzer for $seconds s"
   if "$build/tree/${t}_fuzz" -max_total_time="$seconds" -timeout=10 -rss_limit_mb=2048 -max_len=65536 \
        -print_final_stats=1 -artifact_prefix="$build/artifacts/$t-" "$corpus/new" "$corpus/seeds" \
