@@ -12,5 +12,6 @@ add_executable(rold
   src/cmd_demo.cc
   src/cmd_bench.cc
   src/cmd_ingest.cc
+  src/cmd_sim.cc
 )
-target_link_libraries(rold PRIVATE rold_shards rold_ingest CLI11::CLI11 ${OpenCV_LIBS})
+target_link_libraries(rold PRIVATE rold_shards rold_ingest rold_sim CLI11::CLI11 ${OpenCV_LIBS})

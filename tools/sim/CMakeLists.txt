@@ -7,8 +7,10 @@ add_library(rold_sim STATIC
   src/renderer.cc
   src/env.cc
   src/rollout.cc
+  src/corpus.cc
+  src/robomimic.cc
 )
 target_include_directories(rold_sim PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(rold_sim
   PUBLIC rold_options rold_shards Eigen3::Eigen mujoco::mujoco
-  PRIVATE PkgConfig::OSMESA)
+  PRIVATE rold_ingest HDF5::HDF5 PkgConfig::OSMESA ${OpenCV_LIBS} nlohmann_json::nlohmann_json Threads::Threads)

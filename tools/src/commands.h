@@ -33,5 +33,6 @@ void add_verify_command(CLI::App& root, Action* action);
 void add_bench_command(CLI::App& root, Action* action);
 void add_demo_command(CLI::App& root, Action* action);
 void add_ingest_command(CLI::App& root, Action* action);
+void add_sim_command(CLI::App& root, Action* action);
 
 }  // namespace rold::tools

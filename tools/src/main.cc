@@ -45,6 +45,7 @@ int main(int argc, char** argv) {
   add_verify_command(app, &action);
   add_bench_command(app, &action);
   add_ingest_command(app, &action);  // after bench: it adds `bench ingest`
+  add_sim_command(app, &action);
 
   try {
     app.parse(argc, argv);

@@ -3,12 +3,38 @@
 #include <GL/osmesa.h>
 
 #include <cstring>
+#include <memory>
 
 namespace rold::sim {
 
-struct Renderer::Impl {
+namespace {
+
+// One OSMesa context per thread, shared by that thread's renderers: the first MuJoCo
+// context made in a fresh GL context costs ~0.2 s (llvmpipe set-up), later ones ~5 ms.
+struct GlContext {
   OSMesaContext gl = nullptr;
-  std::vector<uint8_t> buffer;  // the OSMesa default framebuffer (unused: we draw offscreen)
+  std::vector<uint8_t> buffer = std::vector<uint8_t>(64 * 64 * 4);  // default framebuffer (we draw offscreen)
+  ~GlContext() {
+    if (gl) OSMesaDestroyContext(gl);
+  }
+};
+
+std::shared_ptr<GlContext> thread_gl_context() {
+  thread_local std::shared_ptr<GlContext> ctx;
+  if (!ctx) {
+    auto c = std::make_shared<GlContext>();
+    c->gl = OSMesaCreateContextExt(OSMESA_RGBA, 24, 8, 0, nullptr);
+    if (!c->gl) return nullptr;
+    ctx = c;
+  }
+  return ctx;
+}
+
+}  // namespace
+
+struct Renderer::Impl {
+  std::shared_ptr<GlContext> shared;
+  OSMesaContext gl = nullptr;
   int max_w = 0, max_h = 0;
   mjvScene scene;
   mjvOption option;
@@ -17,7 +43,7 @@ struct Renderer::Impl {
   bool made = false;
 
   Status make_current() {
-    if (!OSMesaMakeCurrent(gl, buffer.data(), GL_UNSIGNED_BYTE, max_w, max_h))
+    if (!OSMesaMakeCurrent(gl, shared->buffer.data(), GL_UNSIGNED_BYTE, 64, 64))
       return internal_error("OSMesaMakeCurrent failed");
     return {};
   }
@@ -32,15 +58,15 @@ Result<std::unique_ptr<Renderer>> Renderer::create(const mjModel* m, int max_wid
   Impl& p = *r->impl_;
   p.max_w = max_width;
   p.max_h = max_height;
-  p.gl = OSMesaCreateContextExt(OSMESA_RGBA, 24, 8, 0, nullptr);
-  if (!p.gl) return internal_error("OSMesaCreateContextExt failed (no software GL?)");
-  p.buffer.assign(static_cast<size_t>(max_width) * max_height * 4, 0);
+  p.shared = thread_gl_context();
+  if (!p.shared) return internal_error("OSMesaCreateContextExt failed (no software GL?)");
+  p.gl = p.shared->gl;
   ROLD_RETURN_IF_ERROR(p.make_current());
   mjv_defaultScene(&p.scene);
   mjv_defaultOption(&p.option);
   mjr_defaultContext(&p.context);
   mjv_makeScene(m, &p.scene, 2000);
-  mjr_makeContext(m, &p.context, mjFONTSCALE_100);
+  mjr_makeContext(m, &p.context, mjFONTSCALE_50);  // smallest font: we draw no text
   mjr_setBuffer(mjFB_OFFSCREEN, &p.context);
   if (p.context.currentBuffer != mjFB_OFFSCREEN) return internal_error("offscreen framebuffer not available");
   p.made = true;
@@ -54,7 +80,6 @@ Renderer::~Renderer() {
     mjr_freeContext(&impl_->context);
     mjv_freeScene(&impl_->scene);
   }
-  if (impl_->gl) OSMesaDestroyContext(impl_->gl);
 }
 
 Status Renderer::render(const mjModel* m, mjData* d, int camera_id, int width, int height, Image* out) {

@@ -1,5 +1,6 @@
-// Offscreen CPU rendering of a MuJoCo model with OSMesa: one GL context per Renderer,
-// images returned top row first, RGB, height x width x 3.
+// Offscreen CPU rendering of a MuJoCo model with OSMesa (one GL context per thread, shared
+// by the thread's renderers; a renderer must be used on the thread that created it).
+// Images are returned top row first, RGB, height x width x 3.
 #pragma once
 
 #include <cstdint>
