@@ -12,20 +12,24 @@ rold_add_library(rold_trainer
     src/safetensors.cc
     src/checkpoint.cc
     src/policy.cc
+    src/train.cc
   PUBLIC_DEPS rold_shards Eigen3::Eigen
   PRIVATE_DEPS SUNDIALS::arkode_shared SUNDIALS::nvecserial_shared nlohmann_json::nlohmann_json
 )
 
 # The kernels are only as fast as the vector units Eigen may use: build the trainer for the
-# machine it runs on (AVX-512 here) unless a portable binary is wanted, and let Eigen's GEMM
-# use OpenMP threads (OMP_NUM_THREADS, default: all cores).
+# machine it runs on (AVX-512 here) unless a portable binary is wanted.
+# OpenMP threads in Eigen's GEMM are opt-in: on a shared, loaded machine its barriers made
+# small products 20x slower (a d=32 training step: 1.6 ms single-threaded, 30 ms with 2 OpenMP
+# threads at load 12), so tests and the default build stay single-threaded.
 option(ROLD_TRAINER_NATIVE "Compile the trainer with -march=native" ON)
 if(ROLD_TRAINER_NATIVE)
   # GCC 12 reports false -Wmaybe-uninitialized inside its own avx512fintrin.h when Eigen's
   # AVX-512 packet code is inlined (GCC bug 105593); silence only that, only here.
   target_compile_options(rold_trainer PRIVATE -march=native -Wno-maybe-uninitialized)
 endif()
-find_package(OpenMP)
-if(OpenMP_CXX_FOUND)
+option(ROLD_TRAINER_OPENMP "Let Eigen's matrix products use OpenMP threads" OFF)
+if(ROLD_TRAINER_OPENMP)
+  find_package(OpenMP REQUIRED)
   target_link_libraries(rold_trainer PUBLIC OpenMP::OpenMP_CXX)
 endif()

@@ -11,6 +11,7 @@ rold_add_test(trainer_test
     checkpoint_test.cc
     torch_equivalence_test.cc
     policy_test.cc
+    train_test.cc
   LIBS rold_trainer
   LABEL trainer
 )
