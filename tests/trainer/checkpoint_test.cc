@@ -106,6 +106,16 @@ TEST(Checkpoint, OptimizerRoundTrip) {
   EXPECT_EQ(back.m(), adam.m());
   EXPECT_EQ(back.v(), adam.v());
   EXPECT_DOUBLE_EQ(back.options().weight_decay, 0.01);
+  // with an EMA of the weights
+  Ema ema;
+  ema.init(ps.values().data(), ps.num_trainable());
+  ema.shadow()[3] = 42.f;
+  ASSERT_TRUE(save_optimizer(p, ps, adam, &ema).ok());
+  Ema ema_back;
+  ASSERT_TRUE(load_optimizer(p, ps, &back, &ema_back).ok());
+  EXPECT_EQ(ema_back.shadow(), ema.shadow());
+  ASSERT_TRUE(save_optimizer(p, ps, adam).ok());
+  EXPECT_FALSE(load_optimizer(p, ps, &back, &ema_back).ok());  // asked for an EMA the file lacks
   // a different model does not accept this state
   auto other = Model<float>::create(cfg("ata"), 7).value();
   EXPECT_FALSE(load_optimizer(p, other->params(), &back).ok());

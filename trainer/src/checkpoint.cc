@@ -1,5 +1,6 @@
 #include "rold/trainer/checkpoint.h"
 
+#include <algorithm>
 #include <cstring>
 #include <set>
 
@@ -86,14 +87,18 @@ Result<std::unique_ptr<Model<float>>> load_model(const std::string& path) {
   return model;
 }
 
-Status save_optimizer(const std::string& path, const ParamStore<float>& ps, const Adam& adam) {
+Status save_optimizer(const std::string& path, const ParamStore<float>& ps, const Adam& adam,
+                      const Ema* ema) {
   if (adam.m().size() != ps.num_trainable())
     return invalid_argument("optimizer state does not match the model's trainable size");
+  if (ema && ema->shadow().size() != ps.num_trainable())
+    return invalid_argument("EMA does not match the model's trainable size");
   std::vector<TensorRef> refs;
   for (const auto& e : ps.entries()) {
     if (!e.trainable) continue;
     refs.push_back(TensorRef{"exp_avg." + e.name, "F32", e.shape, bytes_of(adam.m().data() + e.offset, e.size)});
     refs.push_back(TensorRef{"exp_avg_sq." + e.name, "F32", e.shape, bytes_of(adam.v().data() + e.offset, e.size)});
+    if (ema) refs.push_back(TensorRef{"ema." + e.name, "F32", e.shape, bytes_of(ema->shadow().data() + e.offset, e.size)});
   }
   const auto& o = adam.options();
   nlohmann::json opt = {{"beta1", o.beta1}, {"beta2", o.beta2}, {"eps", o.eps},
@@ -104,9 +109,13 @@ Status save_optimizer(const std::string& path, const ParamStore<float>& ps, cons
   return write_safetensors(path, refs, meta);
 }
 
-Status load_optimizer(const std::string& path, const ParamStore<float>& ps, Adam* adam) {
+Status load_optimizer(const std::string& path, const ParamStore<float>& ps, Adam* adam, Ema* ema) {
   ROLD_ASSIGN_OR_RETURN(SafetensorsFile file, SafetensorsFile::read(path));
-  ROLD_RETURN_IF_ERROR(check_tensors(file, ps, {"exp_avg.", "exp_avg_sq."}, true, path));
+  std::vector<std::string> prefixes{"exp_avg.", "exp_avg_sq."};
+  const bool file_has_ema = std::any_of(file.tensors().begin(), file.tensors().end(),
+                                        [](const TensorInfo& t) { return t.name.rfind("ema.", 0) == 0; });
+  if (ema || file_has_ema) prefixes.push_back("ema.");
+  ROLD_RETURN_IF_ERROR(check_tensors(file, ps, prefixes, true, path));
   const auto& md = file.metadata();
   auto step_it = md.find("step");
   auto opt_it = md.find("options");
@@ -138,6 +147,14 @@ Status load_optimizer(const std::string& path, const ParamStore<float>& ps, Adam
     auto v = file.data(*file.find("exp_avg_sq." + e.name));
     std::memcpy(adam->m().data() + e.offset, m.data(), m.size());
     std::memcpy(adam->v().data() + e.offset, v.data(), v.size());
+  }
+  if (ema) {
+    ema->shadow().assign(ps.num_trainable(), 0.f);
+    for (const auto& e : ps.entries()) {
+      if (!e.trainable) continue;
+      auto w = file.data(*file.find("ema." + e.name));
+      std::memcpy(ema->shadow().data() + e.offset, w.data(), w.size());
+    }
   }
   return Status();
 }

@@ -1,7 +1,8 @@
 // Model and optimizer checkpoints as safetensors. The model file holds every parameter and
 // buffer under its PyTorch state_dict name (F32) and the model config as JSON under
 // __metadata__["config"]; the optimizer file holds Adam's moments per parameter
-// ("exp_avg.<name>", "exp_avg_sq.<name>") and the step count and options in metadata.
+// ("exp_avg.<name>", "exp_avg_sq.<name>"), the EMA of the weights when there is one
+// ("ema.<name>"), and the step count and options in metadata.
 #pragma once
 
 #include <memory>
@@ -21,8 +22,11 @@ Status load_weights(const SafetensorsFile& file, Model<float>& model);
 // Rebuilds the model from __metadata__["config"], then loads its weights.
 Result<std::unique_ptr<Model<float>>> load_model(const std::string& path);
 
-Status save_optimizer(const std::string& path, const ParamStore<float>& ps, const Adam& adam);
-// adam is resized to ps's trainable size; names and shapes must match ps.
-Status load_optimizer(const std::string& path, const ParamStore<float>& ps, Adam* adam);
+Status save_optimizer(const std::string& path, const ParamStore<float>& ps, const Adam& adam,
+                      const Ema* ema = nullptr);
+// adam is resized to ps's trainable size; names and shapes must match ps. When ema is given,
+// the file must hold the EMA too.
+Status load_optimizer(const std::string& path, const ParamStore<float>& ps, Adam* adam,
+                      Ema* ema = nullptr);
 
 }  // namespace rold::trainer
