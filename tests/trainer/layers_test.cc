@@ -110,6 +110,15 @@ TEST(Elementwise, GeluIsTheErfFormAndItsGradientChecks) {
   EXPECT_LT(g.max_err, 1e-7) << g.worst;
 }
 
+TEST(Elementwise, VectorisedGeluMatchesStdErf) {
+  const size_t n = 4001;
+  std::vector<float> x(n), a(n), b(n);
+  for (size_t i = 0; i < n; ++i) x[i] = -10.f + 20.f * float(i) / float(n - 1);
+  gelu_forward(a.data(), x.data(), n);
+  gelu_forward_naive(b.data(), x.data(), n);
+  for (size_t i = 0; i < n; ++i) ASSERT_NEAR(a[i], b[i], 2e-6f * (1 + std::abs(b[i]))) << x[i];
+}
+
 TEST(Elementwise, LeakyReluSlopeAndGradient) {
   std::vector<double> x{-2, -0.3, 0.4, 2}, y(4), r{1, 2, 3, 4}, dx(4, 0);
   leaky_relu_forward(y.data(), x.data(), 4);

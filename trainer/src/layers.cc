@@ -5,6 +5,8 @@
 #include <numbers>
 #include <vector>
 
+#include <unsupported/Eigen/SpecialFunctions>
+
 namespace rold::trainer {
 
 // ---- Linear ------------------------------------------------------------------------------
@@ -100,20 +102,27 @@ void layernorm_backward(T* din, T* dw, T* db, const T* dout, const T* in, const 
 // ---- element-wise -------------------------------------------------------------------------
 template <class T>
 void gelu_forward(T* out, const T* in, size_t n) {
+  // Eigen's vectorised erf (float: a rational approximation good to a few ulp).
+  using A = Eigen::Array<T, Eigen::Dynamic, 1>;
+  const T r2 = T(1) / std::sqrt(T(2));
+  Eigen::Map<const A> x(in, Eigen::Index(n));
+  Eigen::Map<A>(out, Eigen::Index(n)) = T(0.5) * x * (T(1) + (x * r2).erf());
+}
+
+template <class T>
+void gelu_forward_naive(T* out, const T* in, size_t n) {
   const T r2 = T(1) / std::sqrt(T(2));
   for (size_t i = 0; i < n; ++i) out[i] = T(0.5) * in[i] * (T(1) + std::erf(in[i] * r2));
 }
 
 template <class T>
 void gelu_backward(T* din, const T* dout, const T* in, size_t n) {
+  using A = Eigen::Array<T, Eigen::Dynamic, 1>;
   const T r2 = T(1) / std::sqrt(T(2));
   const T rpi = T(1) / std::sqrt(T(2) * T(std::numbers::pi));
-  for (size_t i = 0; i < n; ++i) {
-    const T x = in[i];
-    const T cdf = T(0.5) * (T(1) + std::erf(x * r2));
-    const T pdf = std::exp(T(-0.5) * x * x) * rpi;
-    din[i] += dout[i] * (cdf + x * pdf);
-  }
+  Eigen::Map<const A> x(in, Eigen::Index(n)), g(dout, Eigen::Index(n));
+  Eigen::Map<A>(din, Eigen::Index(n)) +=
+      g * (T(0.5) * (T(1) + (x * r2).erf()) + x * (T(-0.5) * x * x).exp() * rpi);
 }
 
 template <class T>
@@ -309,6 +318,7 @@ double kl_loss(const T* mean, const T* logvar, int B, int dz, T* dmean, T* dlogv
   template void layernorm_backward<T>(T*, T*, T*, const T*, const T*, const T*, const T*,        \
                                       const T*, int, int);                                      \
   template void gelu_forward<T>(T*, const T*, size_t);                                           \
+  template void gelu_forward_naive<T>(T*, const T*, size_t);                                     \
   template void gelu_backward<T>(T*, const T*, const T*, size_t);                                \
   template void leaky_relu_forward<T>(T*, const T*, size_t);                                     \
   template void leaky_relu_backward<T>(T*, const T*, const T*, size_t);                          \

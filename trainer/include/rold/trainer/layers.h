@@ -41,6 +41,8 @@ void layernorm_backward(T* din, T* dw, T* db, const T* dout, const T* in, const 
 template <class T>
 void gelu_forward(T* out, const T* in, size_t n);
 template <class T>
+void gelu_forward_naive(T* out, const T* in, size_t n);  // std::erf per element
+template <class T>
 void gelu_backward(T* din, const T* dout, const T* in, size_t n);
 // LeakyReLU with slope 0.01.
 template <class T>
