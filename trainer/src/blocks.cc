@@ -134,9 +134,7 @@ T* MhaM<T>::forward(Ctx<T>& c, const T* xq_in, const T* xkv_in, int B, int Tq, i
   if (c.training && c.dropout > 0.0) {
     assert(c.rng != nullptr);
     drop = c.arena->alloc(np);
-    const T keep = T(1.0 / (1.0 - c.dropout));
-    const uint64_t thr = Rng::bernoulli_threshold(c.dropout);
-    for (size_t i = 0; i < np; ++i) drop[i] = c.rng->bernoulli(thr) ? T(0) : keep;
+    dropout_mask(drop, np, c.dropout, *c.rng);
   }
   ctx = c.arena->alloc(size_t(Nq) * d);  // [Nq, d]
   attention_forward(ctx, probs, qp, kp, vp, shape, drop);

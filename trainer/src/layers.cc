@@ -136,13 +136,23 @@ void leaky_relu_backward(T* din, const T* dout, const T* in, size_t n) {
 }
 
 template <class T>
-void dropout_forward(T* out, T* scale, const T* in, size_t n, double p, Rng& rng) {
+void dropout_mask(T* scale, size_t n, double p, Rng& rng) {
+  // two draws of 32 bits from every 64-bit number
   const T keep = T(1.0 / (1.0 - p));
-  const uint64_t thr = Rng::bernoulli_threshold(p);
-  for (size_t i = 0; i < n; ++i) {
-    scale[i] = rng.bernoulli(thr) ? T(0) : keep;
-    out[i] = in[i] * scale[i];
+  const uint64_t thr = uint64_t(p * 4294967296.0);
+  size_t i = 0;
+  for (; i + 1 < n; i += 2) {
+    const uint64_t r = rng.next_u64();
+    scale[i] = (r & 0xffffffffu) < thr ? T(0) : keep;
+    scale[i + 1] = (r >> 32) < thr ? T(0) : keep;
   }
+  if (i < n) scale[i] = (rng.next_u64() >> 32) < thr ? T(0) : keep;
+}
+
+template <class T>
+void dropout_forward(T* out, T* scale, const T* in, size_t n, double p, Rng& rng) {
+  dropout_mask(scale, n, p, rng);
+  for (size_t i = 0; i < n; ++i) out[i] = in[i] * scale[i];
 }
 
 template <class T>
@@ -323,6 +333,7 @@ double kl_loss(const T* mean, const T* logvar, int B, int dz, T* dmean, T* dlogv
   template void leaky_relu_forward<T>(T*, const T*, size_t);                                     \
   template void leaky_relu_backward<T>(T*, const T*, const T*, size_t);                          \
   template void dropout_forward<T>(T*, T*, const T*, size_t, double, Rng&);                      \
+  template void dropout_mask<T>(T*, size_t, double, Rng&);                                       \
   template void dropout_backward<T>(T*, const T*, const T*, size_t);                             \
   template void add_inplace<T>(T*, const T*, size_t);                                            \
   template void attention_forward<T>(T*, T*, const T*, const T*, const T*, const AttnShape&,     \

@@ -52,6 +52,9 @@ void leaky_relu_backward(T* din, const T* dout, const T* in, size_t n);
 // Inverted dropout: scale[i] = 0 or 1/(1-p), drawn from rng; out = in * scale.
 template <class T>
 void dropout_forward(T* out, T* scale, const T* in, size_t n, double p, Rng& rng);
+// scale[i] = 0 with probability p (32-bit resolution), else 1/(1-p).
+template <class T>
+void dropout_mask(T* scale, size_t n, double p, Rng& rng);
 template <class T>
 void dropout_backward(T* din, const T* dout, const T* scale, size_t n);
 // out[i] += a[i]
