@@ -33,3 +33,13 @@ if(ROLD_TRAINER_OPENMP)
   find_package(OpenMP REQUIRED)
   target_link_libraries(rold_trainer PUBLIC OpenMP::OpenMP_CXX)
 endif()
+
+# Large matrix products through the system BLAS (Debian: OpenBLAS via the libblas.so
+# alternative) instead of Eigen's own GEMM: EIGEN_USE_BLAS is private to the trainer's
+# sources, the only translation units that instantiate Eigen products.
+option(ROLD_TRAINER_BLAS "Hand Eigen's large products to the system BLAS" ON)
+if(ROLD_TRAINER_BLAS)
+  find_package(BLAS REQUIRED)
+  target_compile_definitions(rold_trainer PRIVATE EIGEN_USE_BLAS)
+  target_link_libraries(rold_trainer PRIVATE BLAS::BLAS)
+endif()
