@@ -13,6 +13,7 @@ rold_add_library(rold_trainer
     src/checkpoint.cc
     src/policy.cc
     src/train.cc
+    src/bench.cc
   PUBLIC_DEPS rold_shards Eigen3::Eigen
   PRIVATE_DEPS SUNDIALS::arkode_shared SUNDIALS::nvecserial_shared nlohmann_json::nlohmann_json
 )
