@@ -42,7 +42,8 @@ bool same_content(const ExampleView& a, const ExampleView& b) {
         for (uint32_t k = 0; k < x.count; ++k)
           if (a.int64s(x)[k] != b.int64s(y)[k]) return false;
         break;
-      case FeatureKind::kNone: break;
+      case FeatureKind::kNone:
+        break;
     }
   }
   return true;
@@ -87,9 +88,14 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
         builder.add_bytes(f.key, std::span<const std::string_view>(byte_lists.back()));
         break;
       }
-      case FeatureKind::kFloat: builder.add_floats(f.key, view.floats(f)); break;
-      case FeatureKind::kInt64: builder.add_int64s(f.key, view.int64s(f)); break;
-      case FeatureKind::kNone: break;  // the builder has no "no list" form
+      case FeatureKind::kFloat:
+        builder.add_floats(f.key, view.floats(f));
+        break;
+      case FeatureKind::kInt64:
+        builder.add_int64s(f.key, view.int64s(f));
+        break;
+      case FeatureKind::kNone:
+        break;  // the builder has no "no list" form
     }
   }
   std::string canonical;

@@ -99,10 +99,18 @@ class Mutator {
           uint64_t len = 0;
           std::memcpy(&len, s->data(), 8);
           switch (below(4)) {
-            case 0: len += 1; break;
-            case 1: len -= 1; break;
-            case 2: len = rng_(); break;
-            default: len = below(n + 8); break;
+            case 0:
+              len += 1;
+              break;
+            case 1:
+              len -= 1;
+              break;
+            case 2:
+              len = rng_();
+              break;
+            default:
+              len = below(n + 8);
+              break;
           }
           std::memcpy(s->data(), &len, 8);
           uint32_t crc = rold::shards::crc32c_mask(rold::shards::crc32c(s->data(), 8));
@@ -138,10 +146,14 @@ int main(int argc, char** argv) {
       }
       return argv[++i];
     };
-    if (a == "--iterations") iterations = std::stoull(value());
-    else if (a == "--seed") seed = std::stoull(value());
-    else if (a == "--max-seconds") max_seconds = std::stod(value());
-    else if (a == "--write-seeds") write_dir = value();
+    if (a == "--iterations")
+      iterations = std::stoull(value());
+    else if (a == "--seed")
+      seed = std::stoull(value());
+    else if (a == "--max-seconds")
+      max_seconds = std::stod(value());
+    else if (a == "--write-seeds")
+      write_dir = value();
     else if (a.starts_with("-")) {
       std::fprintf(stderr, "unknown flag %s\n", a.c_str());
       return 1;
@@ -172,8 +184,7 @@ int main(int argc, char** argv) {
   uint64_t done = 0;
   for (; done < iterations; ++done) {
     run(m.mutate(seeds));
-    if (done % 256 == 0 &&
-        std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() > max_seconds) {
+    if (done % 256 == 0 && std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() > max_seconds) {
       std::fprintf(stderr, "time budget of %.0f s reached after %llu mutations (of %llu)\n", max_seconds,
                    static_cast<unsigned long long>(done), static_cast<unsigned long long>(iterations));
       break;  // a slow machine is not a bug, unless it is very slow (below)

@@ -14,8 +14,8 @@
 namespace {
 
 std::string_view kind_of(const std::string& message) {
-  for (std::string_view k : {"truncated record header", "corrupted record length", "truncated record payload",
-                             "corrupted record payload"})
+  for (std::string_view k :
+       {"truncated record header", "corrupted record length", "truncated record payload", "corrupted record payload"})
     if (message.starts_with(k)) return k;
   return {};
 }

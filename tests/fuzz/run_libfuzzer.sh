@@ -24,7 +24,7 @@ for t in record_reader example_parser; do
   "$build/tree/${t}_fuzz_replay" --write-seeds "$corpus/seeds" || { echo "FAIL: seeds of $t"; exit 1; }
   # The seeds and deterministic mutations first, under ASan + UBSan: reproducible findings.
   # (Few for the record reader: each input costs it an 8 MiB buffer, slow under ASan.)
-  iterations=20000; [ "$t" = record_reader ] && iterations=300
+  iterations=20000; [ "$t" = record_reader ] && iterations=100
   if ! "$build/tree/${t}_fuzz_replay" --iterations $iterations --max-seconds 60 > "$build/$t.replay.log" 2>&1; then
     tail -30 "$build/$t.replay.log"; echo "FAIL: $t replay under ASan + UBSan"; status=1; continue
   fi

@@ -36,7 +36,9 @@ struct Wire {
   Wire& int_field(uint32_t field, int64_t v) { return tag(field, 0).varint(static_cast<uint64_t>(v)); }
 };
 
-std::string entry(const std::string& key, const std::string& feature) { return Wire().len(1, key).len(2, feature).s; }
+std::string entry(const std::string& key, const std::string& feature) {
+  return Wire().len(1, key).len(2, feature).s;
+}
 
 }  // namespace
 
@@ -63,7 +65,10 @@ std::vector<std::string> example_seeds() {
           .len(1, Wire()
                       .len(1, entry("steps/action", Wire().len(2, Wire().f32(1, 1.0f).f32(1, 2.0f).s).s))
                       .len(1, entry("episode_metadata/num_steps", Wire().len(3, Wire().int_field(1, 1).s).s))
-                      .len(1, Wire().len(2, Wire().len(3, Wire().int_field(1, -1).len(1, std::string("\x01", 1)).s).s).len(1, "steps/is_first").s)
+                      .len(1, Wire()
+                                  .len(2, Wire().len(3, Wire().int_field(1, -1).len(1, std::string("\x01", 1)).s).s)
+                                  .len(1, "steps/is_first")
+                                  .s)
                       .len(1, entry("episode_metadata/num_steps", Wire().len(3, Wire().int_field(1, 2).s).s))
                       .int_field(9, 7)
                       .s)
@@ -75,9 +80,13 @@ std::vector<std::string> example_seeds() {
   // made UBSan report memcpy(nullptr, ..., 0) in parse_list (found by example_parser_fuzz).
   seeds.push_back(Wire().len(1, Wire().len(1, entry("a", Wire().len(2, Wire().len(1, "").s).s)).s).s);
   // The same for int64s and bytes, and an empty Feature.
-  seeds.push_back(Wire().len(1, Wire().len(1, entry("i", Wire().len(3, Wire().len(1, "").s).s))
-                                    .len(1, entry("b", Wire().len(1, Wire().len(1, "").s).s))
-                                    .len(1, entry("n", "")).s).s);
+  seeds.push_back(Wire()
+                      .len(1, Wire()
+                                  .len(1, entry("i", Wire().len(3, Wire().len(1, "").s).s))
+                                  .len(1, entry("b", Wire().len(1, Wire().len(1, "").s).s))
+                                  .len(1, entry("n", ""))
+                                  .s)
+                      .s);
   return seeds;
 }
 

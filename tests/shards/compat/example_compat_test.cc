@@ -50,8 +50,12 @@ uint32_t crc32c_bitwise(const void* data, size_t n) {
   }
   return ~crc;
 }
-uint32_t crc32c_bitwise(const std::string& s) { return crc32c_bitwise(s.data(), s.size()); }
-uint32_t masked(uint32_t crc) { return ((crc >> 15) | (crc << 17)) + 0xa282ead8u; }
+uint32_t crc32c_bitwise(const std::string& s) {
+  return crc32c_bitwise(s.data(), s.size());
+}
+uint32_t masked(uint32_t crc) {
+  return ((crc >> 15) | (crc << 17)) + 0xa282ead8u;
+}
 
 uint64_t le(const std::string& s, size_t at, int bytes) {
   uint64_t v = 0;
@@ -71,8 +75,10 @@ std::string split_tfrecords(const std::string& file, std::vector<FramedRecord>* 
   while (o < file.size()) {
     if (file.size() - o < 12) return "truncated header at " + std::to_string(o);
     uint64_t n = le(file, o, 8);
-    if (le(file, o + 8, 4) != masked(crc32c_bitwise(file.data() + o, 8))) return "bad length crc at " + std::to_string(o);
-    if (n > file.size() - o - 12 || file.size() - o - 12 - n < 4) return "truncated payload at " + std::to_string(o + 12);
+    if (le(file, o + 8, 4) != masked(crc32c_bitwise(file.data() + o, 8)))
+      return "bad length crc at " + std::to_string(o);
+    if (n > file.size() - o - 12 || file.size() - o - 12 - n < 4)
+      return "truncated payload at " + std::to_string(o + 12);
     FramedRecord r;
     r.offset = o;
     r.payload = file.substr(o + 12, n);
@@ -124,7 +130,9 @@ struct Want {
 
 std::map<std::string, Want> wanted_features(const Episode& e) {
   std::map<std::string, Want> w;
-  auto bytes = [&](const std::string& k, std::vector<std::string> v) { w[k] = {FeatureKind::kBytes, std::move(v), {}, {}}; };
+  auto bytes = [&](const std::string& k, std::vector<std::string> v) {
+    w[k] = {FeatureKind::kBytes, std::move(v), {}, {}};
+  };
   auto floats = [&](const std::string& k, std::vector<float> v) { w[k] = {FeatureKind::kFloat, {}, std::move(v), {}}; };
   auto ints = [&](const std::string& k, std::vector<int64_t> v) { w[k] = {FeatureKind::kInt64, {}, {}, std::move(v)}; };
   const size_t T = static_cast<size_t>(e.num_steps);
@@ -164,7 +172,9 @@ std::map<std::string, Want> wanted_features(const Episode& e) {
   return w;
 }
 
-bool same_float(float a, float b) { return std::bit_cast<uint32_t>(a) == std::bit_cast<uint32_t>(b); }
+bool same_float(float a, float b) {
+  return std::bit_cast<uint32_t>(a) == std::bit_cast<uint32_t>(b);
+}
 
 ::testing::AssertionResult feature_is(const std::string& key, const tensorflow::Feature& f, const Want& w) {
   auto fail = [&](const std::string& what) { return ::testing::AssertionFailure() << "key '" << key << "': " << what; };
@@ -172,7 +182,8 @@ bool same_float(float a, float b) { return std::bit_cast<uint32_t>(a) == std::bi
     case FeatureKind::kBytes: {
       if (f.kind_case() != tensorflow::Feature::kBytesList) return fail("not a bytes_list");
       const auto& v = f.bytes_list().value();
-      if (static_cast<size_t>(v.size()) != w.bytes.size()) return fail("holds " + std::to_string(v.size()) + " values, want " + std::to_string(w.bytes.size()));
+      if (static_cast<size_t>(v.size()) != w.bytes.size())
+        return fail("holds " + std::to_string(v.size()) + " values, want " + std::to_string(w.bytes.size()));
       for (int i = 0; i < v.size(); ++i)
         if (v[i] != w.bytes[static_cast<size_t>(i)]) return fail("value " + std::to_string(i) + " differs");
       break;
@@ -180,19 +191,23 @@ bool same_float(float a, float b) { return std::bit_cast<uint32_t>(a) == std::bi
     case FeatureKind::kFloat: {
       if (f.kind_case() != tensorflow::Feature::kFloatList) return fail("not a float_list");
       const auto& v = f.float_list().value();
-      if (static_cast<size_t>(v.size()) != w.floats.size()) return fail("holds " + std::to_string(v.size()) + " values, want " + std::to_string(w.floats.size()));
+      if (static_cast<size_t>(v.size()) != w.floats.size())
+        return fail("holds " + std::to_string(v.size()) + " values, want " + std::to_string(w.floats.size()));
       for (int i = 0; i < v.size(); ++i)
         if (!same_float(v[i], w.floats[static_cast<size_t>(i)]))
-          return fail("value " + std::to_string(i) + " is " + std::to_string(v[i]) + ", want " + std::to_string(w.floats[static_cast<size_t>(i)]));
+          return fail("value " + std::to_string(i) + " is " + std::to_string(v[i]) + ", want " +
+                      std::to_string(w.floats[static_cast<size_t>(i)]));
       break;
     }
     case FeatureKind::kInt64: {
       if (f.kind_case() != tensorflow::Feature::kInt64List) return fail("not an int64_list");
       const auto& v = f.int64_list().value();
-      if (static_cast<size_t>(v.size()) != w.ints.size()) return fail("holds " + std::to_string(v.size()) + " values, want " + std::to_string(w.ints.size()));
+      if (static_cast<size_t>(v.size()) != w.ints.size())
+        return fail("holds " + std::to_string(v.size()) + " values, want " + std::to_string(w.ints.size()));
       for (int i = 0; i < v.size(); ++i)
         if (v[i] != w.ints[static_cast<size_t>(i)])
-          return fail("value " + std::to_string(i) + " is " + std::to_string(v[i]) + ", want " + std::to_string(w.ints[static_cast<size_t>(i)]));
+          return fail("value " + std::to_string(i) + " is " + std::to_string(v[i]) + ", want " +
+                      std::to_string(w.ints[static_cast<size_t>(i)]));
       break;
     }
     case FeatureKind::kNone:
@@ -263,7 +278,9 @@ struct Wire {
   Wire& field_varint(uint32_t field, uint64_t v) { return tag(field, 0).varint(v); }
 };
 
-std::string entry(const std::string& key, const std::string& feature) { return Wire().len(1, key).len(2, feature).s; }
+std::string entry(const std::string& key, const std::string& feature) {
+  return Wire().len(1, key).len(2, feature).s;
+}
 std::string example_of(const std::vector<std::string>& entries) {
   Wire features;
   for (const auto& e : entries) features.len(1, e);
@@ -427,11 +444,23 @@ TEST(ShardsCompat, EveryRecordOfAWrittenSetDecodesIndependently) {
 
 TEST(ShardsCompat, BuilderBytesAreLibprotobufDeterministicBytes) {
   const std::vector<std::string> strings = {"", std::string("\0\x01\xff", 3), std::string(300, 'x'), "plain"};
-  const std::vector<float> floats = {0.0f, -0.0f, 1.5f, -2.25e-40f /* subnormal */, std::numeric_limits<float>::infinity(),
-                                     -std::numeric_limits<float>::infinity(), std::numeric_limits<float>::max(),
+  const std::vector<float> floats = {0.0f,
+                                     -0.0f,
+                                     1.5f,
+                                     -2.25e-40f /* subnormal */,
+                                     std::numeric_limits<float>::infinity(),
+                                     -std::numeric_limits<float>::infinity(),
+                                     std::numeric_limits<float>::max(),
                                      std::numeric_limits<float>::quiet_NaN()};
-  const std::vector<int64_t> ints = {0, 1, -1, 127, 128, 300, std::numeric_limits<int64_t>::min(),
-                                     std::numeric_limits<int64_t>::max(), int64_t{1} << 35};
+  const std::vector<int64_t> ints = {0,
+                                     1,
+                                     -1,
+                                     127,
+                                     128,
+                                     300,
+                                     std::numeric_limits<int64_t>::min(),
+                                     std::numeric_limits<int64_t>::max(),
+                                     int64_t{1} << 35};
   const std::vector<float> no_floats;
   const std::vector<int64_t> no_ints;
   const std::vector<std::string> no_strings;
@@ -453,14 +482,10 @@ TEST(ShardsCompat, BuilderBytesAreLibprotobufDeterministicBytes) {
   tensorflow::Example ref;
   ASSERT_TRUE(ref.ParseFromString(ours));
   std::map<std::string, Want> want = {
-      {"z/ints", {FeatureKind::kInt64, {}, {}, ints}},
-      {"a/floats", {FeatureKind::kFloat, {}, floats, {}}},
-      {"m/bytes", {FeatureKind::kBytes, strings, {}, {}}},
-      {"e/empty_floats", {FeatureKind::kFloat, {}, {}, {}}},
-      {"e/empty_ints", {FeatureKind::kInt64, {}, {}, {}}},
-      {"e/empty_bytes", {FeatureKind::kBytes, {}, {}, {}}},
-      {long_key, {FeatureKind::kBytes, {"plain"}, {}, {}}},
-      {"b/many", {FeatureKind::kFloat, {}, many, {}}},
+      {"z/ints", {FeatureKind::kInt64, {}, {}, ints}},      {"a/floats", {FeatureKind::kFloat, {}, floats, {}}},
+      {"m/bytes", {FeatureKind::kBytes, strings, {}, {}}},  {"e/empty_floats", {FeatureKind::kFloat, {}, {}, {}}},
+      {"e/empty_ints", {FeatureKind::kInt64, {}, {}, {}}},  {"e/empty_bytes", {FeatureKind::kBytes, {}, {}, {}}},
+      {long_key, {FeatureKind::kBytes, {"plain"}, {}, {}}}, {"b/many", {FeatureKind::kFloat, {}, many, {}}},
   };
   EXPECT_TRUE(example_is(ref, want));
 
@@ -556,15 +581,19 @@ TEST(ShardsCompat, ParserReadsLibprotobufSerializedEpisodes) {
       } else if (f.has_float_list()) {
         const auto& v = f.float_list().value();
         for (int i = 0; i < v.size(); ++i) {
-          if (i % 3 == 0) list.f32(1, v[i]);
-          else list.s += packed_floats({v[i]});
+          if (i % 3 == 0)
+            list.f32(1, v[i]);
+          else
+            list.s += packed_floats({v[i]});
         }
         entries.push_back(Wire().len(2, Wire().len(2, list.s).s).len(1, k).s);  // value before key
       } else if (f.has_int64_list()) {
         const auto& v = f.int64_list().value();
         for (int i = 0; i < v.size(); ++i) {
-          if (i % 2 == 0) list.field_varint(1, static_cast<uint64_t>(v[i]));
-          else list.s += packed_ints({v[i]});
+          if (i % 2 == 0)
+            list.field_varint(1, static_cast<uint64_t>(v[i]));
+          else
+            list.s += packed_ints({v[i]});
         }
         list.fixed64(5, 0x1122334455667788ull);
         entries.push_back(entry(k, Wire().len(3, list.s).len(15, "junk").s));
@@ -610,10 +639,12 @@ TEST(ShardsCompat, ParserAgreesWithLibprotobufOnRandomExamples) {
         }
         case 2: {
           auto* l = f.mutable_int64_list();
-          for (uint64_t j = 0; j < count; ++j) l->add_value(static_cast<int64_t>(rng() >> pick(64)) * (pick(2) ? -1 : 1));
+          for (uint64_t j = 0; j < count; ++j)
+            l->add_value(static_cast<int64_t>(rng() >> pick(64)) * (pick(2) ? -1 : 1));
           break;
         }
-        default: break;  // a Feature with no list at all
+        default:
+          break;  // a Feature with no list at all
       }
     }
     const std::string bytes = ex.SerializeAsString();
@@ -633,9 +664,16 @@ TEST(ShardsCompat, ParserAcceptsOddButValidWireForms) {
   const std::vector<Case> cases = {
       {"unpacked floats", example_of({entry("a", Wire().len(2, Wire().f32(1, 1.0f).f32(1, -2.5f).f32(1, 3.0f).s).s)})},
       {"unpacked int64s, negative ones 10 bytes",
-       example_of({entry("a", Wire().len(3, Wire().field_varint(1, 7).field_varint(1, static_cast<uint64_t>(-1)).field_varint(1, 1ull << 63).s).s)})},
+       example_of({entry(
+           "a",
+           Wire()
+               .len(3,
+                    Wire().field_varint(1, 7).field_varint(1, static_cast<uint64_t>(-1)).field_varint(1, 1ull << 63).s)
+               .s)})},
       {"packed chunks and unpacked values mixed",
-       example_of({entry("a", Wire().len(3, packed_ints({1, 2}) + Wire().field_varint(1, 3).s + packed_ints({4}) + packed_ints({})).s)})},
+       example_of({entry(
+           "a",
+           Wire().len(3, packed_ints({1, 2}) + Wire().field_varint(1, 3).s + packed_ints({4}) + packed_ints({})).s)})},
       {"a list message twice in one Feature merges",
        example_of({entry("a", Wire().len(2, f12).len(2, packed_floats({3.0f})).s)})},
       {"a later list of another kind replaces the earlier (oneof)",
@@ -645,21 +683,41 @@ TEST(ShardsCompat, ParserAcceptsOddButValidWireForms) {
       {"the value field twice in one map entry merges",
        example_of({Wire().len(1, "a").len(2, Wire().len(2, f12).s).len(2, Wire().len(2, packed_floats({4.0f})).s).s})},
       {"value before key in a map entry", example_of({Wire().len(2, Wire().len(3, packed_ints({5})).s).len(1, "a").s})},
-      {"key twice in one entry: the last names it", example_of({Wire().len(1, "first").len(2, Wire().len(1, Wire().len(1, "v").s).s).len(1, "second").s})},
+      {"key twice in one entry: the last names it",
+       example_of({Wire().len(1, "first").len(2, Wire().len(1, Wire().len(1, "v").s).s).len(1, "second").s})},
       {"a repeated key: the last entry wins",
-       example_of({entry("a", Wire().len(2, f12).s), entry("b", Wire().len(1, "").s), entry("a", Wire().len(3, packed_ints({1})).s)})},
+       example_of({entry("a", Wire().len(2, f12).s), entry("b", Wire().len(1, "").s),
+                   entry("a", Wire().len(3, packed_ints({1})).s)})},
       {"Example.features twice: the maps merge",
-       Wire().len(1, Wire().len(1, entry("a", Wire().len(2, f12).s)).len(1, entry("b", Wire().len(2, f12).s)).s)
-           .len(1, Wire().len(1, entry("a", Wire().len(3, packed_ints({2})).s)).len(1, entry("c", "")).s).s},
+       Wire()
+           .len(1, Wire().len(1, entry("a", Wire().len(2, f12).s)).len(1, entry("b", Wire().len(2, f12).s)).s)
+           .len(1, Wire().len(1, entry("a", Wire().len(3, packed_ints({2})).s)).len(1, entry("c", "")).s)
+           .s},
       {"unknown fields of every wire type at every level",
-       Wire().field_varint(2, 300).fixed64(3, 1).fixed32(4, 2).len(5, "?")
-           .len(1, Wire().field_varint(2, 1).len(1, Wire().fixed32(3, 7).len(1, "a").len(2, Wire().field_varint(4, 1).len(2, Wire().fixed64(2, 9).f32(1, 1.0f).s).len(9, "x").s).s).len(3, "").s)
+       Wire()
+           .field_varint(2, 300)
+           .fixed64(3, 1)
+           .fixed32(4, 2)
+           .len(5, "?")
+           .len(
+               1,
+               Wire()
+                   .field_varint(2, 1)
+                   .len(1,
+                        Wire()
+                            .fixed32(3, 7)
+                            .len(1, "a")
+                            .len(2, Wire().field_varint(4, 1).len(2, Wire().fixed64(2, 9).f32(1, 1.0f).s).len(9, "x").s)
+                            .s)
+                   .len(3, "")
+                   .s)
            .s},
       {"an entry with no value, a Feature with no list, an empty key",
        example_of({Wire().len(1, "novalue").s, entry("nolist", ""), entry("", Wire().len(1, "").s)})},
       {"an empty Example", ""},
       {"an empty Features", Wire().len(1, "").s},
-      {"empty lists of every kind", example_of({entry("b", Wire().len(1, "").s), entry("f", Wire().len(2, "").s), entry("i", Wire().len(3, "").s)})},
+      {"empty lists of every kind",
+       example_of({entry("b", Wire().len(1, "").s), entry("f", Wire().len(2, "").s), entry("i", Wire().len(3, "").s)})},
       {"non-minimal varint lengths and tags",
        // tag 0x0a as 8a 00; the Features length as a 3-byte varint.
        [] {
@@ -708,7 +766,8 @@ TEST(ShardsCompat, ParsersAgreeOnDamagedExamples) {
     rold::shards::make_synthetic_episode(id, o, &e);
     enc.encode(e, &seeds.emplace_back());
   }
-  seeds.push_back(example_of({entry("a", Wire().len(2, Wire().f32(1, 1.0f).s).s), entry("b", Wire().len(3, Wire().field_varint(1, 3).s).s)}));
+  seeds.push_back(example_of(
+      {entry("a", Wire().len(2, Wire().f32(1, 1.0f).s).s), entry("b", Wire().len(3, Wire().field_varint(1, 3).s).s)}));
   std::mt19937_64 rng(7);
   int both = 0, only_ref = 0, only_ours = 0;
   ExampleView view;
@@ -718,10 +777,18 @@ TEST(ShardsCompat, ParsersAgreeOnDamagedExamples) {
     for (int k = 0; k < edits && !s.empty(); ++k) {
       const size_t at = rng() % s.size();
       switch (rng() % 4) {
-        case 0: s[at] = static_cast<char>(s[at] ^ (1 << (rng() % 8))); break;
-        case 1: s[at] = static_cast<char>(rng()); break;
-        case 2: s.resize(at); break;
-        default: s.erase(at, 1 + rng() % 4); break;
+        case 0:
+          s[at] = static_cast<char>(s[at] ^ (1 << (rng() % 8)));
+          break;
+        case 1:
+          s[at] = static_cast<char>(rng());
+          break;
+        case 2:
+          s.resize(at);
+          break;
+        default:
+          s.erase(at, 1 + rng() % 4);
+          break;
       }
     }
     tensorflow::Example ref;
@@ -739,7 +806,8 @@ TEST(ShardsCompat, ParsersAgreeOnDamagedExamples) {
       ++only_ours;
     }
   }
-  std::printf("damaged Examples: %d accepted by both, %d only by libprotobuf, %d only by rold\n", both, only_ref, only_ours);
+  std::printf("damaged Examples: %d accepted by both, %d only by libprotobuf, %d only by rold\n", both, only_ref,
+              only_ours);
   EXPECT_GT(both, 100);
 }
 
