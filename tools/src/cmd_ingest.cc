@@ -9,6 +9,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
+#include <ctime>
 #include <filesystem>
 #include <fstream>
 #include <memory>
@@ -80,7 +81,12 @@ std::vector<std::string> jpeg_pool(int n, int h, int w) {
   return pool;
 }
 
-long peak_rss_of_child(const std::vector<std::string>& args, int* status) {
+struct ChildUsage {
+  long peak_rss_kib = 0;
+  double cpu_seconds = 0;  // user + system
+};
+
+ChildUsage run_child(const std::vector<std::string>& args, int* status) {
   pid_t pid = ::fork();
   if (pid == 0) {
     std::vector<char*> argv;
@@ -91,7 +97,10 @@ long peak_rss_of_child(const std::vector<std::string>& args, int* status) {
   }
   struct rusage ru {};
   ::wait4(pid, status, 0, &ru);
-  return ru.ru_maxrss;  // KiB
+  ChildUsage u;
+  u.peak_rss_kib = ru.ru_maxrss;
+  u.cpu_seconds = ru.ru_utime.tv_sec + ru.ru_utime.tv_usec * 1e-6 + ru.ru_stime.tv_sec + ru.ru_stime.tv_usec * 1e-6;
+  return u;
 }
 
 int run_bench_ingest(const BenchFlags& f) {
@@ -110,9 +119,12 @@ int run_bench_ingest(const BenchFlags& f) {
   std::printf("  mean JPEG size: %.1f KB\n", pool_bytes / 1e3 / pool.size());
 
   // The JPEG-decode bound, measured now: decode the pool on one core.
-  double decode_per_s = 0;
+  // Wall-clock rate and CPU time per image (the latter does not depend on what else runs).
+  double decode_per_s = 0, decode_cpu_ms = 0;
   {
+    cv::setNumThreads(1);
     auto t0 = Clock::now();
+    std::clock_t c0 = std::clock();
     int n = 0;
     while (std::chrono::duration<double>(Clock::now() - t0).count() < 2.0)
       for (const auto& p : pool) {
@@ -121,12 +133,13 @@ int run_bench_ingest(const BenchFlags& f) {
         n += !img.empty();
       }
     decode_per_s = n / std::chrono::duration<double>(Clock::now() - t0).count();
+    decode_cpu_ms = 1e3 * static_cast<double>(std::clock() - c0) / CLOCKS_PER_SEC / n;
   }
   unsigned cores = std::max(1u, std::thread::hardware_concurrency());
   int workers = f.workers > 0 ? f.workers : static_cast<int>(cores);
   double bound_eps = decode_per_s * std::min<unsigned>(cores, static_cast<unsigned>(workers)) / (2.0 * T);
-  std::printf("  JPEG decode: %.0f images/s per core -> bound %.2f episodes/s on %d core(s)\n", decode_per_s,
-              bound_eps, std::min<int>(static_cast<int>(cores), workers));
+  std::printf("  JPEG decode: %.0f images/s per core (%.3f ms CPU each) -> bound %.2f episodes/s on %d core(s)\n",
+              decode_per_s, decode_cpu_ms, bound_eps, std::min<int>(static_cast<int>(cores), workers));
 
   // The input, in the real TFDS layout (generated once; reused when present).
   std::string ds_dir = input + "/bench_oxe/0.1.0";
@@ -199,9 +212,10 @@ int run_bench_ingest(const BenchFlags& f) {
   // The ingest itself, in a child process so that its peak RSS is its own.
   auto t0 = Clock::now();
   int status = 0;
-  long rss_kib = peak_rss_of_child({"rold", "ingest", "--registry", registry, "--input", input, "--output", output,
-                                    "--workers", std::to_string(workers), "--quiet"},
-                                   &status);
+  ChildUsage usage = run_child({"rold", "ingest", "--registry", registry, "--input", input, "--output", output,
+                                "--workers", std::to_string(workers), "--quiet"},
+                               &status);
+  long rss_kib = usage.peak_rss_kib;
   double secs = std::chrono::duration<double>(Clock::now() - t0).count();
   if (!WIFEXITED(status) || WEXITSTATUS(status) != 0)
     return report_failure("bench", internal_error("the ingest child failed with status " + std::to_string(status)));
@@ -216,6 +230,11 @@ int run_bench_ingest(const BenchFlags& f) {
               in_bytes / 1e6, out_bytes / 1e6, static_cast<double>(out_bytes) / std::max<uint64_t>(in_bytes, 1));
   std::printf("  ingest: %.1f s, %.2f episodes/s, %.1f MB/s, %.1f%% of the decode bound, peak RSS %.0f MiB (workers %d)\n",
               secs, eps_s, in_bytes / secs / 1e6, 100.0 * eps_s / std::max(bound_eps, 1e-9), rss_kib / 1024.0, workers);
+  double cpu_ms_per_image = 1e3 * usage.cpu_seconds / std::max<double>(1.0, 2.0 * T * static_cast<double>(eps));
+  std::printf("  CPU: %.1f s over %.1f s wall (%.2f cores busy); %.3f ms CPU per image vs %.3f ms to decode it: "
+              "%.1f%% of the decode bound in CPU terms\n",
+              usage.cpu_seconds, secs, usage.cpu_seconds / secs, cpu_ms_per_image, decode_cpu_ms,
+              100.0 * decode_cpu_ms / std::max(cpu_ms_per_image, 1e-9));
   if (!f.keep) fs::remove_all(base, ec);
   else fs::remove_all(output, ec);
   return kExitOk;
