@@ -1,5 +1,10 @@
 #include "rold/normalize/image.h"
 
+#include <unistd.h>
+
+#include <cstdio>
+#include <fstream>
+
 #include <gtest/gtest.h>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -103,6 +108,23 @@ TEST(Encoder, HashedText) {
   EXPECT_LT(dot, 0.5);
   EXPECT_EQ(make_text_encoder("bert").status().message(),
             "unknown text encoder 'bert' (expected hashed, hashed:DIM, table:PATH or source)");
+}
+
+TEST(Encoder, TableText) {
+  std::string path = "/tmp/rold_table_" + std::to_string(::getpid()) + ".json";
+  std::ofstream(path) << R"({"dim": 3, "embeddings": {"open the drawer": [0.5, -1, 2], "pick": [1, 0, 0]}})";
+  auto t = make_text_encoder("table:" + path);
+  ASSERT_TRUE(t.ok()) << t.status().to_string();
+  EXPECT_EQ((*t)->dim(), 3);
+  std::vector<float> v(3);
+  ASSERT_TRUE((*t)->encode("open the drawer", v.data()).ok());
+  EXPECT_EQ(v, (std::vector<float>{0.5f, -1.f, 2.f}));
+  EXPECT_EQ((*t)->encode("close the drawer", v.data()).to_string(),
+            path + ": instruction 'close the drawer' is not in the embedding table");
+  std::ofstream(path, std::ios::trunc) << R"({"embeddings": {"a": [1, 2], "b": [1]}})";
+  EXPECT_EQ(make_text_encoder("table:" + path).status().to_string(),
+            path + ": key 'b': embedding table: vector has 1 values, expected 2");
+  std::remove(path.c_str());
 }
 
 }  // namespace
