@@ -1,0 +1,59 @@
+// The rold DDS service: publishes the checkpoint catalog and the training status, answers
+// fetch, encode, latents and act requests (server/PROTOCOL.md). One WaitSet loop takes
+// requests and hands them to a bounded worker pool; every request gets a reply, errors
+// included (code + message).
+#pragma once
+
+#include <atomic>
+#include <cstdint>
+#include <memory>
+#include <string>
+
+#include "rold/server/dds.h"
+#include "rold/shards/status.h"
+
+namespace rold::server {
+
+struct ServiceOptions {
+  std::string checkpoints_dir;  // scanned for <...>/{model.safetensors,state.json}
+  std::string status_file;      // training status JSON to relay; empty = none
+  std::string shards_dir;       // root of shard sets for latents; empty = none
+  DdsOptions dds;
+  int workers = 2;
+  size_t queue_capacity = 64;          // queued requests beyond this are answered ERR_BUSY
+  int max_inflight_per_client = 8;     // queued + running per client id, then ERR_BUSY
+  int rescan_ms = 1000;                // catalog and status file poll period
+  size_t max_cached_models = 4;
+  bool log = true;                     // one line per event on stderr
+};
+
+struct ServiceCounters {
+  std::atomic<uint64_t> requests{0}, replies_error{0}, busy{0}, chunks_sent{0},
+      catalog_published{0};
+};
+
+class Service {
+ public:
+  explicit Service(ServiceOptions options);
+  ~Service();
+  Service(const Service&) = delete;
+  Service& operator=(const Service&) = delete;
+
+  // Creates the participant, topics, readers and writers, scans the catalog once and
+  // publishes it.
+  Status start();
+  // The WaitSet loop; returns after stop(), once the catalog and status are disposed and the
+  // workers have finished.
+  Status run();
+  // Thread-safe (not async-signal-safe: call it from a signal-waiting thread).
+  void stop();
+
+  const ServiceCounters& counters() const;
+  size_t catalog_size() const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace rold::server
