@@ -19,3 +19,16 @@ function(rold_add_library name)
   target_include_directories(${name} PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
   target_link_libraries(${name} PUBLIC rold_options ${ARG_PUBLIC_DEPS} PRIVATE ${ARG_PRIVATE_DEPS})
 endfunction()
+
+# `cmake --build build --target format` rewrites the sources with the pinned .clang-format;
+# `format-check` fails when a file would change.
+find_program(ROLD_CLANG_FORMAT NAMES clang-format-14 clang-format)
+if(ROLD_CLANG_FORMAT)
+  set(globs "'*.cc' '*.h'")
+  add_custom_target(format
+    COMMAND sh -c "git ls-files -z -- ${globs} | xargs -0 ${ROLD_CLANG_FORMAT} -i"
+    WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
+  add_custom_target(format-check
+    COMMAND sh -c "git ls-files -z -- ${globs} | xargs -0 ${ROLD_CLANG_FORMAT} --dry-run -Werror"
+    WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
+endif()

@@ -11,6 +11,16 @@
 #include "rold/shards/record.h"
 
 namespace rold::shards {
+namespace {
+
+Status size_mismatch(const InputFile& f, uint64_t listed) {
+  return data_loss("manifest mismatch: file has " + std::to_string(f.size()) + " bytes, the manifest lists " +
+                   std::to_string(listed))
+      .at_file(f.path())
+      .at_offset(std::min(f.size(), listed));
+}
+
+}  // namespace
 
 // ---- ShardSet ---------------------------------------------------------------------
 
@@ -59,11 +69,7 @@ struct ShardSet::Impl {
           .at_offset(16);
     const std::string shard_path = root + "/" + sh->file;
     ROLD_ASSIGN_OR_RETURN(InputFile f, InputFile::open(shard_path));
-    if (f.size() != sh->bytes)
-      return data_loss("manifest mismatch: file has " + std::to_string(f.size()) + " bytes, the manifest lists " +
-                       std::to_string(sh->bytes))
-          .at_file(shard_path)
-          .at_offset(std::min(f.size(), sh->bytes));
+    if (f.size() != sh->bytes) return size_mismatch(f, sh->bytes);
     c.file = std::move(f);
     c.index = std::move(index);
     return &c;
@@ -184,11 +190,7 @@ struct EpisodeStream::Impl {
         const ShardInfo& sh = info.shards[shard_i];
         const std::string path = set->path_of(sh.file);
         ROLD_ASSIGN_OR_RETURN(InputFile f, InputFile::open(path));
-        if (f.size() != sh.bytes)
-          return data_loss("manifest mismatch: file has " + std::to_string(f.size()) + " bytes, the manifest lists " +
-                           std::to_string(sh.bytes))
-              .at_file(path)
-              .at_offset(std::min(f.size(), sh.bytes));
+        if (f.size() != sh.bytes) return size_mismatch(f, sh.bytes);
         f.advise_sequential();
         file = std::move(f);
         reader.emplace(&*file);

@@ -24,6 +24,12 @@ uint32_t load32(const char* p) {
   return v;
 }
 
+Status truncated_payload(uint64_t length, uint64_t left, uint64_t payload_offset) {
+  return data_loss("truncated record payload: length " + std::to_string(length) + " plus 4 checksum bytes, but only " +
+                   std::to_string(left) + " bytes left")
+      .at_offset(payload_offset);
+}
+
 }  // namespace
 
 void record_header(uint64_t length, char out[kRecordHeaderSize]) {
@@ -58,9 +64,7 @@ Status parse_record(const char* data, uint64_t avail, uint64_t file_offset,
   uint64_t length = load64(data);
   uint64_t left = avail - kRecordHeaderSize;
   if (left < kRecordFooterSize || length > left - kRecordFooterSize)
-    return data_loss("truncated record payload: length " + std::to_string(length) +
-                     " plus 4 checksum bytes, but only " + std::to_string(left) + " bytes left")
-        .at_offset(file_offset + kRecordHeaderSize);
+    return truncated_payload(length, left, file_offset + kRecordHeaderSize);
   const char* body = data + kRecordHeaderSize;
   if (crc32c_unmask(load32(body + length)) != crc32c(body, length))
     return data_loss("corrupted record payload: payload checksum mismatch")
@@ -91,7 +95,7 @@ Status RecordReader::fill(size_t need) {
       got = *r;
     } else {
       got = std::min(buf_.size() - end_, memory_.size());
-      std::memcpy(buf_.data() + end_, memory_.data(), got);
+      if (got > 0) std::memcpy(buf_.data() + end_, memory_.data(), got);  // an empty view may be null
       memory_.remove_prefix(got);
     }
     if (got == 0) {
@@ -124,10 +128,7 @@ Result<bool> RecordReader::next(std::string_view* payload) {
       uint64_t remaining = file_ != nullptr ? file_->size() - std::min(file_->size(), pos_)
                                             : have + memory_.size();
       if (length > remaining || remaining - length < kRecordOverhead)
-        return fail(data_loss("truncated record payload: length " + std::to_string(length) +
-                              " plus 4 checksum bytes, but only " +
-                              std::to_string(remaining - kRecordHeaderSize) + " bytes left")
-                        .at_offset(pos_ + kRecordHeaderSize));
+        return fail(truncated_payload(length, remaining - kRecordHeaderSize, pos_ + kRecordHeaderSize));
       if (Status s = fill(static_cast<size_t>(length + kRecordOverhead)); !s.ok())
         return fail(std::move(s));
     }

@@ -83,17 +83,18 @@ class Verifier {
         s.key().empty() ? s.message() : "key '" + s.key() + "': " + s.message());
   }
 
+  void add_open_failure(const std::string& path, const Status& s) {
+    bool missing = s.code() == StatusCode::kNotFound;
+    add(missing ? "missing_file" : "io_error", path, std::nullopt,
+        missing ? "listed in the manifest but does not exist" : s.message());
+  }
+
   // Reads every record: framing, Example, episode, schema; then size and whole-file
   // checksum against the manifest; then the index against the records seen.
   void check_shard(const SubsetInfo& info, const ShardInfo& sh) {
     const std::string path = root_ + "/" + sh.file;
     auto file = InputFile::open(path);
-    if (!file.ok()) {
-      add(file.status().code() == StatusCode::kNotFound ? "missing_file" : "io_error", path, std::nullopt,
-          file.status().code() == StatusCode::kNotFound ? "listed in the manifest but does not exist"
-                                                        : file.status().message());
-      return;
-    }
+    if (!file.ok()) return add_open_failure(path, file.status());
     file->advise_sequential();
     ++report_.shards_checked;
     RecordReader reader(&*file, /*whole_file_crc=*/true);
@@ -149,12 +150,7 @@ class Verifier {
   void check_index(const ShardInfo& sh, const std::vector<IndexEntry>& seen) {
     const std::string path = root_ + "/" + sh.index;
     auto bytes = read_file(path);
-    if (!bytes.ok()) {
-      add(bytes.status().code() == StatusCode::kNotFound ? "missing_file" : "io_error", path, std::nullopt,
-          bytes.status().code() == StatusCode::kNotFound ? "listed in the manifest but does not exist"
-                                                         : bytes.status().message());
-      return;
-    }
+    if (!bytes.ok()) return add_open_failure(path, bytes.status());
     auto index = parse_index(*bytes, path);
     if (!index.ok()) {
       add_status("index_mismatch", path, index.status());

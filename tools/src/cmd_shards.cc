@@ -1,4 +1,5 @@
 // `rold inspect` and `rold verify`: look at a shard set, and check every byte of it.
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <iostream>
@@ -19,6 +20,35 @@ std::string human_bytes(uint64_t b) {
   else if (b >= 1024) std::snprintf(buf, sizeof buf, "%.1f KiB", b / 1024.0);
   else std::snprintf(buf, sizeof buf, "%llu B", static_cast<unsigned long long>(b));
   return buf;
+}
+
+// JSON with objects indented and arrays of scalars kept on one line, for people.
+void print_json(const nlohmann::json& j, int indent, std::string* out) {
+  const std::string pad(static_cast<size_t>(indent) * 2, ' ');
+  if (j.is_object() && !j.empty()) {
+    *out += "{\n";
+    size_t i = 0;
+    for (const auto& [k, v] : j.items()) {
+      *out += pad + "  " + nlohmann::json(k).dump() + ": ";
+      print_json(v, indent + 1, out);
+      *out += ++i < j.size() ? ",\n" : "\n";
+    }
+    *out += pad + "}";
+  } else if (j.is_array() && std::any_of(j.begin(), j.end(), [](const auto& v) { return v.is_structured(); })) {
+    *out += "[\n";
+    for (size_t i = 0; i < j.size(); ++i) {
+      *out += pad + "  ";
+      print_json(j[i], indent + 1, out);
+      *out += i + 1 < j.size() ? ",\n" : "\n";
+    }
+    *out += pad + "]";
+  } else if (j.is_array()) {
+    *out += "[";
+    for (size_t i = 0; i < j.size(); ++i) *out += (i ? ", " : "") + j[i].dump();
+    *out += "]";
+  } else {
+    *out += j.dump();
+  }
 }
 
 struct InspectFlags {
@@ -54,7 +84,9 @@ int run_inspect(const InspectFlags& f) {
     if (Status s = (*set)->read_episode(subset, k, &e); !s.ok()) return report_failure("inspect", s);
     nlohmann::json j = shards::describe_episode(e, f.preview);
     j["location"] = {{"subset", subset}, {"episode_in_subset", k}};
-    std::cout << j.dump(2) << "\n";
+    std::string text;
+    print_json(j, 0, &text);
+    std::cout << text << "\n";
     return kExitOk;
   }
 
