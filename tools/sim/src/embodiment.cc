@@ -324,6 +324,8 @@ std::vector<float> encode_action(const ActionSpec& spec, const Command& cmd, con
       break;
   }
   assert(static_cast<int>(a.size()) == spec.dim());
+  if (spec.clip > 0)
+    for (float& v : a) v = std::clamp(v, static_cast<float>(-spec.clip), static_cast<float>(spec.clip));
   return a;
 }
 
@@ -333,6 +335,12 @@ Result<Command> decode_action(const ActionSpec& spec, std::span<const float> a, 
                       action_kind_name(spec.kind) + " needs " + std::to_string(spec.dim()));
   for (float v : a)
     if (!std::isfinite(v)) return data_error("non-finite value in action");
+  std::vector<float> clipped;
+  if (spec.clip > 0) {  // out-of-range commands saturate, as robosuite's controllers do
+    clipped.assign(a.begin(), a.end());
+    for (float& v : clipped) v = std::clamp(v, static_cast<float>(-spec.clip), static_cast<float>(spec.clip));
+    a = clipped;
+  }
   Command c;
   HandCommand& h = c.hand[0];
   h.grip = st.grip[0];

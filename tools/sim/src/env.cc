@@ -382,7 +382,8 @@ std::vector<float> Env::expert_action(const ExpertNoise& noise, Rng& rng, bool* 
       if (pause) h.dpos.setZero(), h.drot.setZero();
       continue;
     }
-    h.dpos = clip_norm(tgt.hand[k].pos - st.ee_pos[k], dmax) + noise.sigma * dmax * n;
+    h.dpos = clip_norm(tgt.hand[k].pos - st.ee_pos[k], dmax * std::clamp(tgt.hand[k].speed, 0.05, 1.0)) +
+             noise.sigma * dmax * n;
     const Quat goal(Eigen::AngleAxisd(tgt.hand[k].yaw, Vec3::UnitZ()));
     Vec3 err = quat_to_euler(goal * st.ee_rot[k].inverse());
     for (int i = 0; i < 3; ++i) err[i] = std::clamp(err[i], -rmax, rmax) + noise.rot_sigma * nr[i];

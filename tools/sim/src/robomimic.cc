@@ -112,6 +112,7 @@ Result<EnvConfig> downstream_env_config(const std::string& task, bool images) {
     c.action.pos_scale = 1.0 / 0.025;  // the Panda's per-step limit at 10 Hz
     c.action.rot_scale = 1.0 / 0.15;
     c.action.gripper = {GripperConvention::Kind::kBinary, true, -1.0f, 1.0f};
+    c.action.clip = 1.0;
     if (images) c.cameras = {{CameraMount::kFront, 84, 84}, {CameraMount::kWrist, 84, 84}};
     return c;
   }
@@ -161,7 +162,9 @@ Result<std::vector<DownstreamFileReport>> write_downstream(const DownstreamOptio
       // Write the file.
       H5 fapl{H5Pcreate(H5P_FILE_ACCESS), H5Pclose};
       H5Pset_libver_bounds(fapl.id, H5F_LIBVER_V18, H5F_LIBVER_V18);
-      H5 file{H5Fcreate(path.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, fapl.id), H5Fclose};
+      H5 fcpl{H5Pcreate(H5P_FILE_CREATE), H5Pclose};
+      H5Pset_obj_track_times(fcpl.id, false);  // the root group too: no timestamps anywhere
+      H5 file{H5Fcreate(path.c_str(), H5F_ACC_TRUNC, fcpl.id, fapl.id), H5Fclose};
       if (file.id < 0) return h5_fail(path, "cannot create the file");
       H5 data{make_group(file.id, "data"), H5Gclose};
       int64_t total = 0;
@@ -173,8 +176,7 @@ Result<std::vector<DownstreamFileReport>> write_downstream(const DownstreamOptio
         H5 g{make_group(data.id, name), H5Gclose};
         const hsize_t n = static_cast<hsize_t>(r.steps);
         std::vector<float> actions;
-        for (const auto& a : r.actions)
-          for (float v : a) actions.push_back(std::clamp(v, -1.0f, 1.0f));
+        for (const auto& a : r.actions) actions.insert(actions.end(), a.begin(), a.end());  // clipped by the spec
         const hsize_t adim = r.actions.empty() ? 7 : r.actions[0].size();
         ROLD_RETURN_IF_ERROR(write_dataset(g.id, "actions", H5T_NATIVE_FLOAT, H5T_IEEE_F32LE, {n, adim}, actions.data(), path));
         std::vector<float> rewards(n), dones(n);

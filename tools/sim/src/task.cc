@@ -408,6 +408,7 @@ class PushTask : public BaseTask {
         // Aim at the pose behind the block on its current line to the goal, a little
         // ahead: the hand re-centres on the line while it pushes (slowly near the goal).
         h.pos = b + dir * std::min(0.012, remaining) - dir * contact;
+        h.speed = 0.6;  // slower pushes veer less
         if (remaining > 0.04 && ctx_.yaw_control) {
           double yaw = std::atan2(dir.y(), dir.x());
           if (yaw > M_PI / 2) yaw -= M_PI;
@@ -620,6 +621,8 @@ class PickTask : public BaseTask {
     const Vec3 o = obj_pos(s);
     const double yaw = ctx_.yaw_control && kind_ != PickKind::kCan ? box_grasp_yaw(yaw_of(xquat(s.d, obj_))) : 0.0;
     double grasp_z = std::max(kind_ == PickKind::kInsertion ? o.z() + 0.022 : o.z(), 0.016);
+    // Tall objects: grasp high enough that the palm clears the top (short fingers).
+    grasp_z = std::max(grasp_z, o.z() + half() + 0.006 - (e_.finger_length - 0.012));
     Vec3 place = goal_;
     double carry_z = 0.14;
     switch (kind_) {

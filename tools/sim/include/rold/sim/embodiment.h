@@ -107,6 +107,7 @@ struct ActionSpec {
   double pos_scale = 1.0;   // action units per metre (1000: millimetres; 1/step: normalized)
   double rot_scale = 1.0;   // action units per radian (57.3: degrees)
   GripperConvention gripper;
+  double clip = 0;          // > 0: every value is clipped to [-clip, clip] (normalized spaces)
   int dim() const;
 };
 

@@ -31,6 +31,7 @@ struct HandTarget {
   Vec3 pos = Vec3::Zero();  // ee site (between the fingertips), world
   double yaw = 0.0;         // about world z, relative to "fingers down"
   double grip = 0.0;        // 0 open, 1 closed
+  double speed = 1.0;       // fraction of the embodiment's speed limit
 };
 struct ExpertTarget {
   std::array<HandTarget, 2> hand;

@@ -1,0 +1,7 @@
+# Tests of tools/sim (the MuJoCo simulation and the corpus writers).
+rold_add_test(sim_embodiment_test SOURCES sim_embodiment_test.cc LIBS rold_sim LABEL tools)
+rold_add_test(sim_task_test SOURCES sim_task_test.cc LIBS rold_sim LABEL tools)
+rold_add_test(sim_renderer_test SOURCES sim_renderer_test.cc LIBS rold_sim ${OpenCV_LIBS} LABEL tools)
+rold_add_test(sim_corpus_test SOURCES sim_corpus_test.cc LIBS rold_sim rold_ingest nlohmann_json::nlohmann_json LABEL tools)
+rold_add_test(sim_robomimic_test SOURCES sim_robomimic_test.cc LIBS rold_sim rold_ingest HDF5::HDF5 LABEL tools)
+include(${CMAKE_CURRENT_SOURCE_DIR}/CMakeLists_tsne.cmake)

@@ -1,0 +1,130 @@
+// The downstream suite's robomimic HDF5 files: the layout of formats.md 6.1 (read back with
+// the ingest reader), successful demos only, actions in [-1, 1], images uint8 HWC, masks,
+// and byte-identical files for a seed.
+#include <unistd.h>
+
+#include <cmath>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+#include <gtest/gtest.h>
+
+#include "rold/ingest/robomimic.h"
+#include "rold/sim/robomimic.h"
+#include "rold/sim/rollout.h"
+
+namespace rold::sim {
+namespace {
+
+namespace fs = std::filesystem;
+
+std::string temp_dir(const std::string& name) {
+  const char* t = std::getenv("TMPDIR");
+  fs::path p = fs::path(t ? t : "/tmp") / ("rold_sim_robomimic_" + name + "_" + std::to_string(::getpid()));
+  fs::remove_all(p);
+  return p.string();
+}
+
+std::string slurp(const fs::path& p) {
+  std::ifstream f(p, std::ios::binary);
+  std::stringstream s;
+  s << f.rdbuf();
+  return s.str();
+}
+
+TEST(SimRobomimic, WritesTheRobomimicLayout) {
+  const std::string dir = temp_dir("a");
+  DownstreamOptions o;
+  o.output = dir;
+  o.tasks = {"lift", "button"};
+  o.demos = 3;
+  o.seed = 2;
+  auto r = write_downstream(o);
+  ASSERT_TRUE(r.ok()) << r.status().to_string();
+  ASSERT_EQ(r->size(), 4u);  // 2 tasks x {ph, mh}
+  for (const auto& rep : *r) {
+    SCOPED_TRACE(rep.path);
+    EXPECT_EQ(rep.demos, 3);
+    auto f = ingest::RobomimicFile::open(rep.path);
+    ASSERT_TRUE(f.ok()) << f.status().to_string();
+    ASSERT_EQ((*f)->demos().size(), 3u);
+    EXPECT_EQ((*f)->demos()[0], "demo_0");
+    EXPECT_TRUE((*f)->env_args().contains("env_name"));
+    ASSERT_TRUE((*f)->masks().count("train"));
+    ASSERT_TRUE((*f)->masks().count("valid"));
+    EXPECT_EQ((*f)->masks().at("train").size() + (*f)->masks().at("valid").size(), 3u);
+    for (const char* key : {"steps/actions", "steps/rewards", "steps/dones", "steps/obs/robot0_eef_pos",
+                            "steps/obs/robot0_eef_quat", "steps/obs/robot0_gripper_qpos", "steps/obs/object",
+                            "steps/obs/agentview_image", "steps/obs/robot0_eye_in_hand_image"})
+      EXPECT_TRUE((*f)->features().find(key)) << key;
+    const auto* img = (*f)->features().find("steps/obs/agentview_image");
+    ASSERT_TRUE(img);
+    EXPECT_EQ(img->shape, (std::vector<int64_t>{84, 84, 3}));
+    ingest::RawEpisode ep;
+    ASSERT_TRUE((*f)->read_demo(0, &ep).ok());
+    const auto* a = ep.find("steps/actions");
+    ASSERT_TRUE(a);
+    EXPECT_EQ(static_cast<int64_t>(a->numbers.size()), ep.num_steps * 7);
+    for (double v : a->numbers) {
+      EXPECT_GE(v, -1.0);
+      EXPECT_LE(v, 1.0);
+    }
+    const auto* rew = ep.find("steps/rewards");
+    const auto* dones = ep.find("steps/dones");
+    ASSERT_TRUE(rew && dones);
+    EXPECT_EQ(rew->numbers.back(), 1.0);  // demos end in success
+    EXPECT_EQ(dones->numbers.back(), 1.0);
+  }
+  fs::remove_all(dir);
+}
+
+TEST(SimRobomimic, SameSeedGivesByteIdenticalFiles) {
+  const std::string a = temp_dir("b"), b = temp_dir("c");
+  DownstreamOptions o;
+  o.tasks = {"drawer"};
+  o.demos = 2;
+  o.seed = 9;
+  o.output = a;
+  ASSERT_TRUE(write_downstream(o).ok());
+  o.output = b;
+  ASSERT_TRUE(write_downstream(o).ok());
+  for (const char* q : {"ph", "mh"}) {
+    const std::string rel = std::string("drawer/") + q + "/image.hdf5";
+    const std::string x = slurp(fs::path(a) / rel), y = slurp(fs::path(b) / rel);
+    EXPECT_GT(x.size(), 1000u);
+    EXPECT_TRUE(x == y) << rel << " differs between two runs";
+  }
+  fs::remove_all(a);
+  fs::remove_all(b);
+}
+
+TEST(SimRobomimic, ClosedLoopApiSolvesEveryDownstreamTask) {
+  // reset(seed) -> observation, step(action) -> observation, success(), step limit: the
+  // expert drives the env through the same API a learned policy uses.
+  for (const auto& task : downstream_tasks()) {
+    auto cfg = downstream_env_config(task, true);
+    ASSERT_TRUE(cfg.ok());
+    auto env = Env::create(*cfg);
+    ASSERT_TRUE(env.ok()) << env.status().to_string();
+    auto o = (*env)->reset(4);
+    ASSERT_TRUE(o.ok());
+    EXPECT_EQ(o->images.size(), 2u);
+    EXPECT_FALSE((*env)->success());
+    Rng rng(1);
+    ExpertNoise noise;
+    while (!(*env)->done() && !(*env)->success()) {
+      bool finished = false;
+      auto a = (*env)->expert_action(noise, rng, &finished);
+      for (float v : a) EXPECT_LE(std::fabs(v), 1.0f + 1e-3f) << task;  // normalized actions
+      ASSERT_TRUE((*env)->step(a).ok());
+    }
+    EXPECT_TRUE((*env)->success()) << task;
+    EXPECT_LE((*env)->steps(), (*env)->max_steps());
+  }
+  EXPECT_FALSE(downstream_env_config("square", false).ok());
+}
+
+}  // namespace
+}  // namespace rold::sim
