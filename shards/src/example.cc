@@ -36,6 +36,13 @@ char* put_len_header(char* p, uint8_t tag, uint64_t body) {
   return put_varint(p, body);
 }
 
+// A length-delimited field with its body. Empty views may have a null data(): no memcpy then.
+char* put_bytes(char* p, uint8_t tag, std::string_view body) {
+  p = put_len_header(p, tag, body.size());
+  if (!body.empty()) std::memcpy(p, body.data(), body.size());
+  return p + body.size();
+}
+
 class Cursor {
  public:
   Cursor(std::string_view data, size_t base) : p_(data.data()), end_(data.data() + data.size()),
@@ -189,24 +196,19 @@ void ExampleBuilder::serialize(std::string* out) {
   p = put_len_header(p, 0x0a, features_body);  // Example.features
   for (const Entry& e : entries_) {
     p = put_len_header(p, 0x0a, e.entry_size);  // Features.feature: one map entry
-    p = put_len_header(p, 0x0a, e.key.size());  // entry key
-    std::memcpy(p, e.key.data(), e.key.size());
-    p += e.key.size();
+    p = put_bytes(p, 0x0a, e.key);  // entry key
     p = put_len_header(p, 0x12, e.feature_size);  // entry value: Feature
     if (e.kind == FeatureKind::kNone) continue;
     // Feature.bytes_list = 1, float_list = 2, int64_list = 3, each a list with field 1.
     p = put_len_header(p, static_cast<uint8_t>((static_cast<int>(e.kind) << 3) | kLen), e.list_size);
     if (e.kind == FeatureKind::kBytes) {
       for (uint32_t i = 0; i < e.count; ++i) {
-        std::string_view v = bytes_pool_[e.first + i];
-        p = put_len_header(p, 0x0a, v.size());
-        std::memcpy(p, v.data(), v.size());
-        p += v.size();
+        p = put_bytes(p, 0x0a, bytes_pool_[e.first + i]);
       }
     } else if (e.count > 0) {
       p = put_len_header(p, 0x0a, e.packed_size);
       if (e.kind == FeatureKind::kFloat) {
-        std::memcpy(p, e.data, e.packed_size);
+        std::memcpy(p, e.data, e.packed_size);  // count > 0 here, so data is not null
         p += e.packed_size;
       } else {
         const auto* v = static_cast<const int64_t*>(e.data);
@@ -269,7 +271,7 @@ Status parse_list(std::string_view body, size_t base, FeatureKind kind, Pools po
                 .at_offset(o);
           size_t n = v.size() / 4, old = pools.floats->size();
           pools.floats->resize(old + n);
-          std::memcpy(pools.floats->data() + old, v.data(), v.size());
+          if (n > 0) std::memcpy(pools.floats->data() + old, v.data(), v.size());  // v may be empty and null
         } else {
           return wrong_wire(c, "FloatList.value", wire);
         }

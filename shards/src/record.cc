@@ -86,7 +86,9 @@ Status RecordReader::fill(size_t need) {
       end_ -= begin_;
       begin_ = 0;
     }
-    size_t want = std::max(need, kReadChunk);
+    // Files are read in large chunks; memory needs no more room than it has left.
+    size_t input_left = file_ != nullptr ? SIZE_MAX : (end_ - begin_) + memory_.size();
+    size_t want = std::max(need, std::min(kReadChunk, input_left));
     if (buf_.size() < want) buf_.resize(want);
     size_t got = 0;
     if (file_ != nullptr) {
