@@ -617,6 +617,7 @@ Result<SubsetReport> generate_subset(const SubsetSpec& s, const GenerateOptions&
     ro.noise.sigma = rng.uniform(0.03, 0.12);
     ro.noise.rot_sigma = rng.uniform(0.01, 0.03);
     ro.noise.pause_prob = rng.uniform(0.0, 0.03);
+    ro.min_steps = 16;  // the paper's action horizon h: a kept demo is never shorter
     const long frames0 = env->frames_rendered(), phys0 = env->physics_steps();
     ROLD_ASSIGN_OR_RETURN(EpisodeRecord rec, run_expert_episode(*env, seed, ro));
     counters->frames += env->frames_rendered() - frames0;

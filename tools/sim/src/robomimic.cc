@@ -234,7 +234,7 @@ Result<std::vector<DownstreamFileReport>> write_downstream(const DownstreamOptio
       std::vector<std::string> sorted = names;
       std::sort(sorted.begin(), sorted.end());
       std::vector<std::string> train, valid;
-      Rng split_rng(derive_seed(opt.seed, path, 0));
+      Rng split_rng(derive_seed(opt.seed, task + "/" + qname + "/split", 0));  // not the path: outputs must not matter
       const int n_valid = std::max(sorted.size() >= 2 ? 1 : 0, static_cast<int>(sorted.size() / 10));
       std::vector<size_t> order(sorted.size());
       for (size_t i = 0; i < order.size(); ++i) order[i] = i;

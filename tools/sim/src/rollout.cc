@@ -22,7 +22,9 @@ Result<EpisodeRecord> run_expert_episode(Env& env, uint64_t seed, const RolloutO
     const bool ok = env.success();
     rec.success_at.push_back(ok ? 1 : 0);
     if (ok && since_success < 0) since_success = 0;
-    if (since_success >= 0 && (since_success++ >= linger || finished)) break;
+    if (since_success >= 0 && (since_success++ >= linger || finished) &&
+        static_cast<int>(rec.actions.size()) >= opt.min_steps)
+      break;
   }
   rec.steps = static_cast<int>(rec.actions.size());
   rec.success = env.success();

@@ -25,6 +25,7 @@ struct RolloutOptions {
   bool keep_observations = true;
   bool keep_states = false;
   double linger_s = 0.3;  // keep stepping this long after the first success
+  int min_steps = 0;       // and at least this many steps in all (the expert holds still)
 };
 
 // One expert episode from reset(seed) until success + linger, the script's end, or the limit.
