@@ -2,6 +2,9 @@
 # Generated from tools/sim/src/corpus.cc (`rold sim registry`); do not edit by hand.
 # Format: docs/registry.md (configs/oxe.yaml). Keys are relative to steps/.
 version: 1
+defaults:
+  checks:
+    min_steps: 16   # the action horizon h; the corpus has 5-step defective episodes
 subsets:
   sim_fractal_ur5:
     format: tfds

@@ -768,7 +768,9 @@ std::string corpus_registry_yaml() {
   y << "# Registry of the simulated Open-X-style corpus written by `rold sim generate`.\n"
     << "# Generated from tools/sim/src/corpus.cc (`rold sim registry`); do not edit by hand.\n"
     << "# Format: docs/registry.md (configs/oxe.yaml). Keys are relative to steps/.\n"
-    << "version: 1\nsubsets:\n";
+    << "version: 1\n"
+    << "defaults:\n  checks:\n    min_steps: 16   # the action horizon h; the corpus has 5-step defective episodes\n"
+    << "subsets:\n";
   auto num = [](double v) {
     char b[32];
     std::snprintf(b, sizeof b, "%.9g", v);
