@@ -1,6 +1,6 @@
 # tools/: the `rold` binary (main + command modules) and the libraries only tools use
 # (the MuJoCo simulation under tools/sim, t-SNE and plots). Nothing depends on tools/.
-foreach(lib sim)
+foreach(lib sim tsne)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${lib}/CMakeLists.txt)
     add_subdirectory(${lib})
   endif()
@@ -13,5 +13,8 @@ add_executable(rold
   src/cmd_bench.cc
   src/cmd_ingest.cc
   src/cmd_sim.cc
+  src/cmd_serve.cc
+  src/cmd_tsne.cc
 )
 target_link_libraries(rold PRIVATE rold_shards rold_ingest rold_sim CLI11::CLI11 ${OpenCV_LIBS})
+target_link_libraries(rold PRIVATE rold_server rold_tsne yaml-cpp)

@@ -39,7 +39,7 @@ Status run(const std::vector<std::string>& argv) {
 }
 
 std::string subject(const std::string& cn) { return "/C=NL/O=rold/CN=" + cn; }
-std::string subject_dn(const std::string& cn) { return "C=NL, O=rold, CN=" + cn; }
+std::string subject_dn(const std::string& cn) { return "C=NL,O=rold,CN=" + cn; }
 
 std::string domains_xml(const SecurityInitOptions& o) {
   return "<domains><id_range><min>" + std::to_string(o.domain_min) + "</min><max>" +

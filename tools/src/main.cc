@@ -46,6 +46,8 @@ int main(int argc, char** argv) {
   add_bench_command(app, &action);
   add_ingest_command(app, &action);  // after bench: it adds `bench ingest`
   add_sim_command(app, &action);
+  add_serve_command(app, &action);
+  add_tsne_command(app, &action);
 
   try {
     app.parse(argc, argv);

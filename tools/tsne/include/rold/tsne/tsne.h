@@ -1,0 +1,40 @@
+// Barnes-Hut t-SNE (van der Maaten 2014): sparse input affinities from a vantage-point tree
+// (k = 3 * perplexity neighbours, per-point bandwidth found by bisection on the entropy),
+// repulsive forces from a quadtree with the Barnes-Hut criterion, early exaggeration,
+// momentum and per-coordinate gains. O(N log N) per iteration.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <vector>
+
+#include "rold/shards/status.h"
+
+namespace rold::tsne {
+
+struct TsneOptions {
+  double perplexity = 30.0;
+  double theta = 0.5;                 // Barnes-Hut angle; 0 would be exact (not supported: > 0)
+  int iterations = 1000;
+  int exaggeration_iterations = 250;  // early exaggeration (and momentum 0.5) this long
+  double exaggeration = 12.0;
+  double learning_rate = 0.0;         // <= 0: max(N / exaggeration / 4, 50), as scikit-learn's "auto"
+  uint64_t seed = 1;
+  int threads = 0;                    // <= 0: hardware concurrency
+};
+
+struct TsneResult {
+  std::vector<double> y;  // [N, 2]
+  double kl = 0.0;        // KL(P || Q) at the end, Q from the same Barnes-Hut approximation
+  double seconds = 0.0;
+};
+
+// x is [n, dim] row-major. Needs n >= 2 and n - 1 >= 3 * perplexity; every value finite.
+Result<TsneResult> run_tsne(const std::vector<float>& x, size_t n, size_t dim,
+                            const TsneOptions& options = {});
+
+// Exact KL(P || Q) of an embedding with the same sparse P (for tests on small n).
+double exact_kl(const std::vector<float>& x, size_t n, size_t dim, const std::vector<double>& y,
+                double perplexity);
+
+}  // namespace rold::tsne

@@ -1,0 +1,96 @@
+// Scatter plot with a legend, drawn with OpenCV.
+#include "rold/tsne/plot.h"
+
+#include <algorithm>
+#include <cmath>
+#include <map>
+
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+namespace rold::tsne {
+namespace {
+
+// Tableau 20 without the two greys (kept for "other"), as BGR.
+const cv::Scalar kPalette[] = {
+    {180, 119, 31},  {14, 127, 255},  {44, 160, 44},   {40, 39, 214},   {189, 103, 148},
+    {75, 86, 140},   {194, 119, 227}, {34, 189, 188},  {207, 190, 23},  {232, 199, 174},
+    {120, 187, 255}, {138, 223, 152}, {150, 152, 255}, {213, 176, 197}, {148, 156, 196},
+    {210, 182, 247}, {141, 219, 219}, {229, 218, 158}, {0, 0, 0}};
+constexpr int kColors = sizeof(kPalette) / sizeof(kPalette[0]);
+const cv::Scalar kOther(160, 160, 160);
+
+}  // namespace
+
+Status write_scatter_png(const std::string& path, const std::vector<double>& y,
+                         const std::vector<std::string>& labels, const PlotOptions& o) {
+  const size_t n = labels.size();
+  if (y.size() != 2 * n || n == 0) return invalid_argument("plot: need one label per 2-D point");
+  // Labels by frequency; the kColors most frequent get colours, the rest are "other".
+  std::map<std::string, size_t> count;
+  for (const auto& l : labels) count[l]++;
+  std::vector<std::pair<std::string, size_t>> order(count.begin(), count.end());
+  std::stable_sort(order.begin(), order.end(), [](const auto& a, const auto& b) { return a.second > b.second; });
+  std::map<std::string, int> color_of;
+  size_t other = 0;
+  for (size_t k = 0; k < order.size(); ++k) {
+    if (k < static_cast<size_t>(kColors)) color_of[order[k].first] = static_cast<int>(k);
+    else other += order[k].second;
+  }
+  const int legend_w = 360, margin = 40, title_h = o.title.empty() ? 0 : 40;
+  cv::Mat img(o.height, o.width, CV_8UC3, cv::Scalar(255, 255, 255));
+  const int plot_w = o.width - legend_w - 2 * margin, plot_h = o.height - 2 * margin - title_h;
+  double minx = 1e300, maxx = -1e300, miny = 1e300, maxy = -1e300;
+  for (size_t i = 0; i < n; ++i) {
+    minx = std::min(minx, y[2 * i]);
+    maxx = std::max(maxx, y[2 * i]);
+    miny = std::min(miny, y[2 * i + 1]);
+    maxy = std::max(maxy, y[2 * i + 1]);
+  }
+  double span = std::max({maxx - minx, maxy - miny, 1e-12});
+  double scale = std::min(plot_w, plot_h) / span;
+  double ox = margin + (plot_w - (maxx - minx) * scale) / 2, oy = margin + title_h + (plot_h - (maxy - miny) * scale) / 2;
+  cv::rectangle(img, cv::Point(margin - 8, margin + title_h - 8), cv::Point(margin + plot_w + 8, margin + title_h + plot_h + 8),
+                cv::Scalar(200, 200, 200), 1, cv::LINE_AA);
+  // "other" first, then the coloured labels from the rarest up, so small groups stay visible.
+  std::vector<size_t> idx(n);
+  for (size_t i = 0; i < n; ++i) idx[i] = i;
+  auto rank = [&](size_t i) {
+    auto it = color_of.find(labels[i]);
+    return it == color_of.end() ? -1 : kColors - it->second;
+  };
+  std::stable_sort(idx.begin(), idx.end(), [&](size_t a, size_t b) { return rank(a) < rank(b); });
+  for (size_t i : idx) {
+    auto it = color_of.find(labels[i]);
+    cv::Scalar c = it == color_of.end() ? kOther : kPalette[it->second];
+    cv::Point p(static_cast<int>(std::lround(ox + (y[2 * i] - minx) * scale)),
+                static_cast<int>(std::lround(oy + (maxy - y[2 * i + 1]) * scale)));
+    cv::circle(img, p, o.point_radius, c, cv::FILLED, cv::LINE_AA);
+  }
+  if (!o.title.empty())
+    cv::putText(img, o.title, cv::Point(margin, margin + 8), cv::FONT_HERSHEY_SIMPLEX, 0.8, cv::Scalar(30, 30, 30), 2, cv::LINE_AA);
+  int lx = o.width - legend_w + 10, ly = margin + title_h + 10;
+  const int row = std::clamp((o.height - ly - margin) / (static_cast<int>(color_of.size()) + 2), 14, 30);
+  double font = row >= 24 ? 0.55 : 0.42;
+  for (size_t k = 0; k < order.size() && k < static_cast<size_t>(kColors); ++k) {
+    cv::circle(img, cv::Point(lx + 8, ly + row / 2), 7, kPalette[k], cv::FILLED, cv::LINE_AA);
+    std::string text = order[k].first.empty() ? "(empty)" : order[k].first;
+    if (text.size() > 34) text = text.substr(0, 31) + "...";
+    text += " (" + std::to_string(order[k].second) + ")";
+    cv::putText(img, text, cv::Point(lx + 24, ly + row / 2 + 5), cv::FONT_HERSHEY_SIMPLEX, font, cv::Scalar(30, 30, 30), 1, cv::LINE_AA);
+    ly += row;
+  }
+  if (other > 0) {
+    cv::circle(img, cv::Point(lx + 8, ly + row / 2), 7, kOther, cv::FILLED, cv::LINE_AA);
+    cv::putText(img, "other (" + std::to_string(other) + ")", cv::Point(lx + 24, ly + row / 2 + 5),
+                cv::FONT_HERSHEY_SIMPLEX, font, cv::Scalar(30, 30, 30), 1, cv::LINE_AA);
+  }
+  try {
+    if (!cv::imwrite(path, img)) return io_error("cannot write " + path);
+  } catch (const cv::Exception& e) {
+    return io_error("cannot write " + path + ": " + e.what());
+  }
+  return Status::ok_status();
+}
+
+}  // namespace rold::tsne

@@ -1,0 +1,396 @@
+// Barnes-Hut t-SNE: VP-tree kNN -> sparse P; quadtree repulsion; gradient descent with
+// momentum and gains.
+#include "rold/tsne/tsne.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <numeric>
+#include <queue>
+#include <random>
+#include <thread>
+
+namespace rold::tsne {
+namespace {
+
+// ---- vantage-point tree over the input rows ----------------------------------------------
+class VpTree {
+ public:
+  VpTree(const float* x, size_t n, size_t dim, uint64_t seed) : x_(x), dim_(dim), idx_(n), rng_(seed) {
+    std::iota(idx_.begin(), idx_.end(), 0);
+    nodes_.reserve(n);
+    root_ = build(0, n);
+  }
+  // k nearest neighbours of row i (itself excluded): indices and squared distances, nearest first.
+  void knn(size_t i, size_t k, std::vector<int>* ids, std::vector<double>* d2) const {
+    std::priority_queue<std::pair<double, int>> heap;  // max-heap on distance
+    double tau = std::numeric_limits<double>::max();
+    search(root_, i, k + 1, &heap, &tau);
+    std::vector<std::pair<double, int>> out;
+    while (!heap.empty()) {
+      if (heap.top().second != static_cast<int>(i)) out.push_back(heap.top());
+      heap.pop();
+    }
+    std::reverse(out.begin(), out.end());
+    if (out.size() > k) out.resize(k);
+    ids->clear();
+    d2->clear();
+    for (auto& [d, j] : out) {
+      ids->push_back(j);
+      d2->push_back(d * d);
+    }
+  }
+
+ private:
+  struct Node {
+    int index = -1;
+    double radius = 0;
+    int left = -1, right = -1;
+  };
+  double dist(size_t a, size_t b) const {
+    const float* p = x_ + a * dim_;
+    const float* q = x_ + b * dim_;
+    double s = 0;
+    for (size_t k = 0; k < dim_; ++k) {
+      double d = double(p[k]) - q[k];
+      s += d * d;
+    }
+    return std::sqrt(s);
+  }
+  int build(size_t lo, size_t hi) {
+    if (lo >= hi) return -1;
+    int id = static_cast<int>(nodes_.size());
+    nodes_.emplace_back();
+    size_t pick = lo + std::uniform_int_distribution<size_t>(0, hi - lo - 1)(rng_);
+    std::swap(idx_[lo], idx_[pick]);
+    nodes_[id].index = idx_[lo];
+    if (hi - lo > 1) {
+      size_t mid = (lo + 1 + hi) / 2;
+      size_t vp = idx_[lo];
+      std::nth_element(idx_.begin() + lo + 1, idx_.begin() + mid, idx_.begin() + hi,
+                       [&](size_t a, size_t b) { return dist(vp, a) < dist(vp, b); });
+      nodes_[id].radius = dist(vp, idx_[mid]);
+      int l = build(lo + 1, mid);
+      int r = build(mid, hi);
+      nodes_[id].left = l;
+      nodes_[id].right = r;
+    }
+    return id;
+  }
+  void search(int node, size_t target, size_t k, std::priority_queue<std::pair<double, int>>* heap,
+              double* tau) const {
+    if (node < 0) return;
+    const Node& nd = nodes_[node];
+    double d = dist(nd.index, target);
+    if (d < *tau || heap->size() < k) {
+      heap->push({d, nd.index});
+      if (heap->size() > k) heap->pop();
+      if (heap->size() == k) *tau = heap->top().first;
+    }
+    if (nd.left < 0 && nd.right < 0) return;
+    if (d < nd.radius) {
+      if (d - *tau <= nd.radius) search(nd.left, target, k, heap, tau);
+      if (d + *tau >= nd.radius) search(nd.right, target, k, heap, tau);
+    } else {
+      if (d + *tau >= nd.radius) search(nd.right, target, k, heap, tau);
+      if (d - *tau <= nd.radius) search(nd.left, target, k, heap, tau);
+    }
+  }
+  const float* x_;
+  size_t dim_;
+  std::vector<size_t> idx_;
+  std::vector<Node> nodes_;
+  std::mt19937_64 rng_;
+  int root_ = -1;
+};
+
+// Sparse symmetric P in CSR form (row i: cols[row[i]..row[i+1]) with values val).
+struct SparseP {
+  std::vector<size_t> row;
+  std::vector<int> col;
+  std::vector<double> val;
+};
+
+SparseP input_affinities(const std::vector<float>& x, size_t n, size_t dim, double perplexity,
+                         uint64_t seed) {
+  const size_t k = std::min(n - 1, static_cast<size_t>(3 * perplexity));
+  VpTree tree(x.data(), n, dim, seed);
+  std::vector<int> nn(n * k);
+  std::vector<double> pc(n * k);  // conditional p_{j|i}
+  const double target = std::log(perplexity);
+  std::vector<int> ids;
+  std::vector<double> d2;
+  for (size_t i = 0; i < n; ++i) {
+    tree.knn(i, k, &ids, &d2);
+    // Bisection on beta = 1 / (2 sigma^2) so that the entropy equals log(perplexity).
+    double beta = 1.0, lo = 0.0, hi = std::numeric_limits<double>::max();
+    const double dmin = d2[0];
+    std::vector<double> p(k);
+    for (int it = 0; it < 200; ++it) {
+      double sum = 0, hsum = 0;
+      for (size_t m = 0; m < k; ++m) {
+        p[m] = std::exp(-beta * (d2[m] - dmin));  // shifted: same normalised p, no underflow
+        sum += p[m];
+      }
+      for (size_t m = 0; m < k; ++m) hsum += beta * (d2[m] - dmin) * p[m];
+      double h = std::log(sum) + hsum / sum;
+      if (std::fabs(h - target) < 1e-5) break;
+      if (h > target) {
+        lo = beta;
+        beta = hi == std::numeric_limits<double>::max() ? beta * 2 : (beta + hi) / 2;
+      } else {
+        hi = beta;
+        beta = (beta + lo) / 2;
+      }
+    }
+    double sum = std::accumulate(p.begin(), p.end(), 0.0);
+    for (size_t m = 0; m < k; ++m) {
+      nn[i * k + m] = ids[m];
+      pc[i * k + m] = p[m] / sum;
+    }
+  }
+  // Symmetrize: p_ij = (p_{j|i} + p_{i|j}) / (2n), as a CSR matrix.
+  std::vector<std::vector<std::pair<int, double>>> rows(n);
+  for (size_t i = 0; i < n; ++i)
+    for (size_t m = 0; m < k; ++m) {
+      int j = nn[i * k + m];
+      rows[i].push_back({j, pc[i * k + m]});
+      rows[j].push_back({static_cast<int>(i), pc[i * k + m]});
+    }
+  SparseP P;
+  P.row.assign(n + 1, 0);
+  for (size_t i = 0; i < n; ++i) {
+    auto& r = rows[i];
+    std::sort(r.begin(), r.end());
+    size_t w = 0;
+    for (size_t a = 0; a < r.size(); ++a) {
+      if (w > 0 && r[w - 1].first == r[a].first) r[w - 1].second += r[a].second;
+      else r[w++] = r[a];
+    }
+    r.resize(w);
+    for (auto& [j, v] : r) {
+      P.col.push_back(j);
+      P.val.push_back(v / (2.0 * n));
+    }
+    P.row[i + 1] = P.col.size();
+  }
+  return P;
+}
+
+// ---- quadtree over the embedding ---------------------------------------------------------
+class QuadTree {
+ public:
+  QuadTree(const double* y, size_t n) : y_(y) {
+    double minx = 1e300, miny = 1e300, maxx = -1e300, maxy = -1e300;
+    for (size_t i = 0; i < n; ++i) {
+      minx = std::min(minx, y[2 * i]);
+      maxx = std::max(maxx, y[2 * i]);
+      miny = std::min(miny, y[2 * i + 1]);
+      maxy = std::max(maxy, y[2 * i + 1]);
+    }
+    double hw = std::max(maxx - minx, maxy - miny) / 2 * (1 + 1e-5) + 1e-5;
+    nodes_.reserve(2 * n + 16);
+    nodes_.push_back(Node{(minx + maxx) / 2, (miny + maxy) / 2, hw});
+    for (size_t i = 0; i < n; ++i) insert(0, static_cast<int>(i), 0);
+  }
+  // Sum over all other points of q^2 (yi - yj) (into f) and of q (returned), q = 1/(1+d^2),
+  // with cells taken whole when width / distance < theta.
+  double repulsion(size_t i, double theta, double* fx, double* fy) const {
+    const double xi = y_[2 * i], yi = y_[2 * i + 1];
+    double sum_q = 0;
+    int stack[256];
+    int top = 0;
+    stack[top++] = 0;
+    const double theta2 = theta * theta;
+    while (top > 0) {
+      const Node& nd = nodes_[stack[--top]];
+      if (nd.count == 0) continue;
+      double dx = xi - nd.cx, dy = yi - nd.cy;
+      double d2 = dx * dx + dy * dy;
+      bool leaf = nd.child < 0;
+      if (leaf && nd.point == static_cast<int>(i) && nd.count == 1) continue;
+      double width = 2 * nd.hw;
+      if (leaf || width * width < theta2 * d2) {
+        double cnt = nd.count;
+        if (leaf && nd.point == static_cast<int>(i)) cnt -= 1;  // duplicates of i, not i
+        double q = 1.0 / (1.0 + d2);
+        sum_q += cnt * q;
+        double m = cnt * q * q;
+        *fx += m * dx;
+        *fy += m * dy;
+      } else {
+        for (int c = 0; c < 4; ++c)
+          if (top < 255) stack[top++] = nd.child + c;
+      }
+    }
+    return sum_q;
+  }
+
+ private:
+  struct Node {
+    double x0, y0, hw;          // centre and half width of the cell
+    double cx = 0, cy = 0;      // centre of mass
+    int count = 0;
+    int child = -1;             // first of 4 children, or -1 for a leaf
+    int point = -1;             // a leaf's point (duplicates add to count)
+  };
+  void insert(int node, int p, int depth) {
+    const double px = y_[2 * p], py = y_[2 * p + 1];
+    for (;;) {
+      Node& nd = nodes_[node];
+      nd.cx = (nd.cx * nd.count + px) / (nd.count + 1);
+      nd.cy = (nd.cy * nd.count + py) / (nd.count + 1);
+      nd.count++;
+      if (nd.child < 0) {
+        if (nd.count == 1) {
+          nd.point = p;
+          return;
+        }
+        const double qx = y_[2 * nd.point], qy = y_[2 * nd.point + 1];
+        if ((qx == px && qy == py) || depth > 60) return;  // duplicate: one leaf, count > 1
+        // Split: move the resident point down, then continue with p.
+        int resident = nd.point;
+        int resident_count = nd.count - 1;
+        split(node);
+        Node& n2 = nodes_[node];
+        int c = n2.child + quadrant(n2, qx, qy);
+        nodes_[c].point = resident;
+        nodes_[c].count = resident_count;
+        nodes_[c].cx = qx;
+        nodes_[c].cy = qy;
+        nodes_[node].point = -1;
+      }
+      Node& n3 = nodes_[node];
+      node = n3.child + quadrant(n3, px, py);
+      ++depth;
+    }
+  }
+  static int quadrant(const Node& nd, double x, double y) { return (x >= nd.x0 ? 1 : 0) + (y >= nd.y0 ? 2 : 0); }
+  void split(int node) {
+    double x0 = nodes_[node].x0, y0 = nodes_[node].y0, h = nodes_[node].hw / 2;
+    int first = static_cast<int>(nodes_.size());
+    nodes_.push_back(Node{x0 - h, y0 - h, h});
+    nodes_.push_back(Node{x0 + h, y0 - h, h});
+    nodes_.push_back(Node{x0 - h, y0 + h, h});
+    nodes_.push_back(Node{x0 + h, y0 + h, h});
+    nodes_[node].child = first;
+  }
+  const double* y_;
+  std::vector<Node> nodes_;
+};
+
+template <class F>
+void parallel_for(size_t n, int threads, F&& f) {
+  if (threads <= 1 || n < 512) {
+    f(size_t(0), n);
+    return;
+  }
+  std::vector<std::thread> ts;
+  size_t per = (n + threads - 1) / threads;
+  for (int t = 0; t < threads; ++t) {
+    size_t lo = t * per, hi = std::min(n, lo + per);
+    if (lo < hi) ts.emplace_back([&, lo, hi] { f(lo, hi); });
+  }
+  for (auto& t : ts) t.join();
+}
+
+// dC/dy = 4 (exag * sum_j p_ij q_ij Z (yi - yj) - sum_j q_ij^2 Z^2 (yi - yj) / Z) and, when
+// kl != nullptr, KL(P || Q) with Q normalised by the Barnes-Hut estimate of Z.
+void gradient(const SparseP& P, double exag, const std::vector<double>& y, size_t n, double theta,
+              int threads, std::vector<double>* grad, double* kl) {
+  QuadTree tree(y.data(), n);
+  std::vector<double> neg(2 * n, 0.0), sumq_part(n, 0.0);
+  parallel_for(n, threads, [&](size_t lo, size_t hi) {
+    for (size_t i = lo; i < hi; ++i) sumq_part[i] = tree.repulsion(i, theta, &neg[2 * i], &neg[2 * i + 1]);
+  });
+  double sum_q = std::accumulate(sumq_part.begin(), sumq_part.end(), 0.0);
+  double klsum = 0;
+  for (size_t i = 0; i < n; ++i) {
+    double ax = 0, ay = 0;
+    for (size_t e = P.row[i]; e < P.row[i + 1]; ++e) {
+      int j = P.col[e];
+      double dx = y[2 * i] - y[2 * j], dy = y[2 * i + 1] - y[2 * j + 1];
+      double q = 1.0 / (1.0 + dx * dx + dy * dy);
+      double m = exag * P.val[e] * q;
+      ax += m * dx;
+      ay += m * dy;
+      if (kl) klsum += P.val[e] * std::log(std::max(P.val[e], 1e-300) / std::max(q / sum_q, 1e-300));
+    }
+    (*grad)[2 * i] = 4.0 * (ax - neg[2 * i] / sum_q);
+    (*grad)[2 * i + 1] = 4.0 * (ay - neg[2 * i + 1] / sum_q);
+  }
+  if (kl) *kl = klsum;
+}
+
+}  // namespace
+
+Result<TsneResult> run_tsne(const std::vector<float>& x, size_t n, size_t dim, const TsneOptions& o) {
+  auto t0 = std::chrono::steady_clock::now();
+  if (n < 2 || dim == 0 || x.size() != n * dim) return invalid_argument("t-SNE needs an [n >= 2, dim >= 1] matrix");
+  if (!(o.perplexity > 0) || double(n - 1) < 3 * o.perplexity)
+    return invalid_argument("perplexity " + std::to_string(o.perplexity) + " needs more than " +
+                            std::to_string(static_cast<size_t>(3 * o.perplexity)) + " points, got " + std::to_string(n));
+  if (!(o.theta > 0)) return invalid_argument("theta must be > 0");
+  if (o.iterations < 1 || o.exaggeration_iterations < 0) return invalid_argument("iterations must be >= 1");
+  for (float v : x)
+    if (!std::isfinite(v)) return invalid_argument("t-SNE input holds NaN or Inf");
+  int threads = o.threads > 0 ? o.threads : std::max(1u, std::thread::hardware_concurrency());
+
+  SparseP P = input_affinities(x, n, dim, o.perplexity, o.seed);
+  std::mt19937_64 rng(o.seed);
+  std::normal_distribution<double> g(0.0, 1e-4);
+  TsneResult r;
+  r.y.resize(2 * n);
+  for (auto& v : r.y) v = g(rng);
+  const double eta = o.learning_rate > 0 ? o.learning_rate : std::max(double(n) / o.exaggeration / 4.0, 50.0);
+  std::vector<double> grad(2 * n), upd(2 * n, 0.0), gains(2 * n, 1.0);
+  for (int it = 0; it < o.iterations; ++it) {
+    bool early = it < o.exaggeration_iterations;
+    double exag = early ? o.exaggeration : 1.0;
+    double momentum = early ? 0.5 : 0.8;
+    gradient(P, exag, r.y, n, o.theta, threads, &grad, nullptr);
+    for (size_t k = 0; k < 2 * n; ++k) {
+      bool same_sign = (grad[k] > 0) == (upd[k] > 0);
+      gains[k] = same_sign ? std::max(gains[k] * 0.8, 0.01) : gains[k] + 0.2;
+      upd[k] = momentum * upd[k] - eta * gains[k] * grad[k];
+      r.y[k] += upd[k];
+    }
+    double mx = 0, my = 0;
+    for (size_t i = 0; i < n; ++i) {
+      mx += r.y[2 * i];
+      my += r.y[2 * i + 1];
+    }
+    mx /= n;
+    my /= n;
+    for (size_t i = 0; i < n; ++i) {
+      r.y[2 * i] -= mx;
+      r.y[2 * i + 1] -= my;
+    }
+  }
+  gradient(P, 1.0, r.y, n, o.theta, threads, &grad, &r.kl);
+  r.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  return r;
+}
+
+double exact_kl(const std::vector<float>& x, size_t n, size_t dim, const std::vector<double>& y,
+                double perplexity) {
+  SparseP P = input_affinities(x, n, dim, perplexity, 1);
+  double sum_q = 0;
+  for (size_t i = 0; i < n; ++i)
+    for (size_t j = 0; j < n; ++j)
+      if (i != j) {
+        double dx = y[2 * i] - y[2 * j], dy = y[2 * i + 1] - y[2 * j + 1];
+        sum_q += 1.0 / (1.0 + dx * dx + dy * dy);
+      }
+  double kl = 0;
+  for (size_t i = 0; i < n; ++i)
+    for (size_t e = P.row[i]; e < P.row[i + 1]; ++e) {
+      int j = P.col[e];
+      double dx = y[2 * i] - y[2 * j], dy = y[2 * i + 1] - y[2 * j + 1];
+      double q = 1.0 / (1.0 + dx * dx + dy * dy) / sum_q;
+      kl += P.val[e] * std::log(P.val[e] / q);
+    }
+  return kl;
+}
+
+}  // namespace rold::tsne
