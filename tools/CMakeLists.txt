@@ -16,5 +16,5 @@ add_executable(rold
   src/cmd_serve.cc
   src/cmd_tsne.cc
 )
-target_link_libraries(rold PRIVATE rold_shards rold_ingest rold_sim CLI11::CLI11 ${OpenCV_LIBS})
+target_link_libraries(rold PRIVATE rold_shards rold_ingest rold_trainer rold_sim CLI11::CLI11 ${OpenCV_LIBS})
 target_link_libraries(rold PRIVATE rold_server rold_tsne yaml-cpp)

@@ -1,6 +1,7 @@
 // `rold bench shards`: write and read+verify throughput of the shard format on ~1 GiB of
 // synthetic episodes, each figure the median of several runs, beside the raw disk.
 #include <fcntl.h>
+#include <time.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -17,6 +18,7 @@
 #include "rold/shards/synthetic.h"
 #include "rold/shards/verify.h"
 #include "rold/shards/writer.h"
+#include "rold/trainer/bench.h"
 
 namespace rold::tools {
 namespace {
@@ -32,6 +34,13 @@ struct BenchFlags {
 };
 
 double seconds_since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
+
+// CPU seconds of this process (user + system): robust to other load on a shared machine.
+double cpu_seconds() {
+  timespec ts{};
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+  return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
+}
 
 double median(std::vector<double> v) {
   std::sort(v.begin(), v.end());
@@ -77,7 +86,7 @@ int run_bench_shards(const BenchFlags& f) {
   std::printf("  crc32c: %s path\n", shards::crc32c_hardware_available() ? "SSE4.2" : "table");
   std::printf("  episode encode (make + serialize, 1 thread): %.0f MB/s\n", encode_mbs);
 
-  std::vector<double> raw_write, write, verify_hot, verify_cold, stream_hot;
+  std::vector<double> raw_write, write, verify_hot, verify_hot_cpu, verify_cold, stream_hot;
   uint64_t bytes = 0, episodes = 0;
   const std::string raw_path = base + "/raw.bin";
   std::string block(8u << 20, '\x5a');
@@ -110,8 +119,10 @@ int run_bench_shards(const BenchFlags& f) {
 
     // Hot: the set is in the page cache, so this measures rold, not the disk.
     t0 = Clock::now();
+    double c0 = cpu_seconds();
     shards::VerifyReport r = shards::verify_shard_set(root);
     verify_hot.push_back(r.bytes_checked / seconds_since(t0) / 1e6);
+    verify_hot_cpu.push_back(r.bytes_checked / (cpu_seconds() - c0) / 1e6);
     if (!r.ok()) return report_failure("bench", internal_error("verify failed: " + r.problems[0].to_string()));
 
     t0 = Clock::now();
@@ -142,10 +153,28 @@ int run_bench_shards(const BenchFlags& f) {
   std::printf("  raw disk write (buffered + fsync):     median %7.0f MB/s\n", median(raw_write));
   std::printf("  shard write (frame + crc + index + fsync): median %7.0f MB/s  (%.2fx of raw disk)\n", median(write),
               median(write) / median(raw_write));
-  std::printf("  read + verify, page cache (1 core):    median %7.0f MB/s  (target >= 1500)\n", median(verify_hot));
+  std::printf("  read + verify, page cache (1 core):    median %7.0f MB/s wall, %.0f MB per CPU-second (target >= 1500)\n",
+              median(verify_hot), median(verify_hot_cpu));
   std::printf("  stream + decode episodes, page cache:  median %7.0f MB/s\n", median(stream_hot));
   std::printf("  read + verify, cold cache (disk):      median %7.0f MB/s\n", median(verify_cold));
   if (!f.keep) fs::remove_all(base);
+  return kExitOk;
+}
+
+int run_bench_model(const trainer::BenchOptions& o, bool infer) {
+  std::printf("rold bench %s: %s %s, batch %d, median of %d steps (%s time)\n", infer ? "infer" : "train",
+              o.kind.c_str(), o.preset.c_str(), o.batch, o.steps, o.cpu_time ? "CPU" : "wall");
+  if (infer) {
+    auto r = trainer::bench_infer(o);
+    if (!r.ok()) return report_failure("bench", r.status());
+    std::printf("  one denoising step:  %8.2f ms\n  DDIM-50 chunk:       %8.2f ms\n  ODE chunk (tol 1e-3): %7.2f ms, %ld network evaluations\n",
+                r->ms_per_denoise_step, r->ms_ddim50_chunk, r->ms_ode_chunk, r->ode_evals);
+  } else {
+    auto r = trainer::bench_train(o);
+    if (!r.ok()) return report_failure("bench", r.status());
+    std::printf("  %zu trainable parameters\n  %8.2f ms per step, %8.1f samples/s, %6.1f GFLOP/s\n", r->trainable_params,
+                r->ms_per_step, r->samples_per_s, r->gflops);
+  }
   return kExitOk;
 }
 
@@ -161,6 +190,19 @@ void add_bench_command(CLI::App& root, Action* action) {
   c->add_option("--dir", f->dir, "Scratch directory (default: a new one under $TMPDIR or /tmp)");
   c->add_flag("--keep", f->keep, "Keep the last shard set written");
   c->callback([f, action] { *action = [f] { return run_bench_shards(*f); }; });
+
+  for (bool infer : {false, true}) {
+    auto o = std::make_shared<trainer::BenchOptions>();
+    CLI::App* m = bench->add_subcommand(infer ? "infer" : "train",
+                                        infer ? "Time denoising steps and action-chunk sampling"
+                                              : "Time training steps (forward, backward, Adam)");
+    m->add_option("--preset", o->preset, "paper | small | tiny")->check(CLI::IsMember({"paper", "small", "tiny"}));
+    m->add_option("--kind", o->kind, "ata | lpg | dp")->check(CLI::IsMember({"ata", "lpg", "dp"}));
+    m->add_option("--batch", o->batch, "Batch size")->check(CLI::PositiveNumber);
+    m->add_option("--steps", o->steps, "Timed steps (after 3 warm-up steps)")->check(CLI::PositiveNumber);
+    m->add_flag("--cpu-time", o->cpu_time, "Measure process CPU time instead of wall time (loaded machines)");
+    m->callback([o, infer, action] { *action = [o, infer] { return run_bench_model(*o, infer); }; });
+  }
 }
 
 }  // namespace rold::tools

@@ -2,6 +2,7 @@
 #include <cstdio>
 
 #include "commands.h"
+#include "rold/trainer/tensor.h"
 #include "rold/version.h"
 
 namespace rold::tools {
@@ -31,6 +32,7 @@ int report_failure(const std::string& command, const Status& status) {
 
 int main(int argc, char** argv) {
   using namespace rold::tools;
+  rold::trainer::tune_process_allocator();  // once per process: see its header
   CLI::App app{"rold: robot-trajectory data processing and latent-diffusion pre-training", "rold"};
   app.require_subcommand(1);
   app.set_version_flag("--version", std::string("rold ") + ROLD_VERSION);
