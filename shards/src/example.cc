@@ -221,6 +221,10 @@ void ExampleBuilder::serialize(std::string* out) {
 
 // ---- decoding ------------------------------------------------------------------------
 
+std::string example_error_text(const Status& s) {
+  return s.message() + " (payload byte " + std::to_string(s.offset().value_or(0)) + ")";
+}
+
 const FeatureView* ExampleView::find(std::string_view key) const {
   auto it = std::lower_bound(features_.begin(), features_.end(), key,
                              [](const FeatureView& f, std::string_view k) { return f.key < k; });

@@ -163,7 +163,7 @@ Status ShardSet::read_episode(const std::string& subset, uint64_t k, Episode* ou
   ROLD_RETURN_IF_ERROR(read_record(subset, k, &payload, &file, &offset));
   auto at = [&](Status s) { return std::move(s).at_file(file).at_offset(offset); };
   if (Status s = parse_example(payload, &view); !s.ok())
-    return at(data_loss(s.message() + " (payload byte " + std::to_string(*s.offset()) + ")"));
+    return at(data_loss(example_error_text(s)));
   if (Status s = decode_episode(view, out); !s.ok()) return at(std::move(s));
   return {};
 }
@@ -271,7 +271,7 @@ Result<bool> EpisodeStream::next(Episode* out) {
     return impl_->failed;
   };
   if (Status s = parse_example(payload, &impl_->view); !s.ok())
-    return at(data_loss(s.message() + " (payload byte " + std::to_string(*s.offset()) + ")"));
+    return at(data_loss(example_error_text(s)));
   if (Status s = decode_episode(impl_->view, out); !s.ok()) return at(std::move(s));
   return true;
 }

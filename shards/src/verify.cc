@@ -116,7 +116,7 @@ class Verifier {
       e.length = payload.size();
       std::memcpy(&e.payload_crc, payload.data() + payload.size(), 4);
       if (Status s = parse_example(payload, &view_); !s.ok()) {
-        add("bad_example", path, at, s.message() + " (payload byte " + std::to_string(*s.offset()) + ")");
+        add("bad_example", path, at, example_error_text(s));
       } else if (Status d = decode_episode(view_, &episode_); !d.ok()) {
         add("bad_example", path, at, d.key().empty() ? d.message() : "key '" + d.key() + "': " + d.message());
       } else {

@@ -45,12 +45,16 @@ std::string utc_now() {
 
 }  // namespace
 
+void encode_episode(const Episode& e, EpisodeEncoder* encoder, EncodedEpisode* out) {
+  out->subset = e.subset;
+  out->schema = episode_schema(e);
+  out->num_steps = e.num_steps;
+  encoder->encode(e, &out->example);
+}
+
 EncodedEpisode encode_episode(const Episode& e, EpisodeEncoder* encoder) {
   EncodedEpisode out;
-  out.subset = e.subset;
-  out.schema = episode_schema(e);
-  out.num_steps = e.num_steps;
-  encoder->encode(e, &out.example);
+  encode_episode(e, encoder, &out);
   return out;
 }
 
@@ -175,10 +179,7 @@ Result<std::unique_ptr<ShardSetWriter>> ShardSetWriter::create(const std::string
 
 Status ShardSetWriter::add(const Episode& e) {
   ROLD_RETURN_IF_ERROR(e.validate());
-  impl_->scratch.subset = e.subset;
-  impl_->scratch.schema = episode_schema(e);
-  impl_->scratch.num_steps = e.num_steps;
-  impl_->encoder.encode(e, &impl_->scratch.example);
+  encode_episode(e, &impl_->encoder, &impl_->scratch);
   return add(impl_->scratch);
 }
 

@@ -44,15 +44,16 @@ int run_demo(const DemoFlags& f) {
   std::printf("rold demo: writing %d generated episodes to %s\n", f.episodes, root.c_str());
   auto writer = shards::ShardSetWriter::create(root);
   if (!writer.ok()) return report_failure("demo", writer.status());
+  const char* const subsets[] = {"demo_pick_place", "demo_drawer", "demo_push"};
   shards::Episode e;
   for (int i = 0; i < f.episodes; ++i) {
     shards::SyntheticOptions so;
-    so.subset = i % 3 == 0 ? "demo_pick_place" : (i % 3 == 1 ? "demo_drawer" : "demo_push");
+    so.subset = subsets[i % 3];
     so.image_encoder = demo_image;
     shards::make_synthetic_episode(static_cast<uint64_t>(i), so, &e);
     if (Status s = (*writer)->add(e); !s.ok()) return report_failure("demo", s);
   }
-  for (const char* s : {"demo_pick_place", "demo_drawer", "demo_push"})
+  for (const char* s : subsets)
     (*writer)->set_section(s, "provenance", {{"generator", "rold demo (synthetic episodes)"}});
   if (Status s = (*writer)->finish(); !s.ok()) return report_failure("demo", s);
 

@@ -80,4 +80,8 @@ class ExampleView {
 // a DataLoss status whose offset is the byte position inside the payload.
 Status parse_example(std::string_view payload, ExampleView* out);
 
+// A parse_example error's message with its position inside the payload, for reports that
+// locate the record itself (file and record offset).
+std::string example_error_text(const Status& s);
+
 }  // namespace rold::shards

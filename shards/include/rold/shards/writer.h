@@ -34,6 +34,8 @@ struct EncodedEpisode {
   std::string example;  // serialized tf.train.Example
 };
 EncodedEpisode encode_episode(const Episode& e, EpisodeEncoder* encoder);
+// The same into *out, reusing its buffers.
+void encode_episode(const Episode& e, EpisodeEncoder* encoder, EncodedEpisode* out);
 
 class ShardSetWriter {
  public:
