@@ -5,6 +5,7 @@
 #include <chrono>
 #include <cmath>
 #include <limits>
+#include <thread>
 
 #include "rold/server/catalog.h"
 #include "rold/server/client.h"
@@ -101,7 +102,12 @@ TEST(Service, FetchIsByteIdenticalAndResumes) {
   EXPECT_FALSE(fs::exists(out));
   EXPECT_EQ(fs::file_size(out + ".part"), 5ull * kChunkBytes);
 
+  // The server answers whole requests: two requests of 3 chunks, of which the client kept 5.
+  // Its counter may lag the client's receipt, so wait for those 6 before measuring the resume.
+  for (int i = 0; i < 200 && server.service().counters().chunks_sent < 6; ++i)
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
   uint64_t sent_before = server.service().counters().chunks_sent;
+  ASSERT_EQ(sent_before, 6u) << "the interrupted fetch asked for two windows of 3 chunks";
   auto t0 = std::chrono::steady_clock::now();
   auto r2 = client->fetch(id, "model.safetensors", out);
   double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
