@@ -115,6 +115,9 @@ TEST(Service, FetchIsByteIdenticalAndResumes) {
   EXPECT_TRUE(r2.value().complete);
   EXPECT_EQ(r2.value().resumed_from, 5u);
   EXPECT_EQ(r2.value().chunks_received, count - 5);
+  for (int i = 0; i < 200 && server.service().counters().chunks_sent - sent_before < count - 5; ++i)
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  std::this_thread::sleep_for(std::chrono::milliseconds(50));  // room for any re-sent chunk to show
   EXPECT_EQ(server.service().counters().chunks_sent - sent_before, count - 5)
       << "resume must not re-send chunks the client has";
   EXPECT_EQ(shards::read_file(out).value(), shards::read_file(src).value());
