@@ -1,0 +1,108 @@
+// The window sampler: training samples drawn from a shard set (shards/FORMAT.md) as the
+// paper trains on them. A sample is an h-step window of one episode's normalized unified
+// actions with its mask, the frozen image feature of the window's first step from one camera
+// view chosen at random, the instruction embedding of that step and (fine-tuning) its
+// low-dim state.
+//
+// Sampling. Blocks of `block_episodes` episodes are drawn: each slot picks a subset by
+// weight (its number of train steps by default, or configured), then an episode of that
+// subset with probability proportional to its length; each episode read yields
+// `windows_per_episode` windows with a uniform start step and a uniform view, and the
+// block's windows are shuffled. So every train step of a subset is equally likely to start
+// a window. Block b is a pure function of (seed, b): the position in the stream is (block,
+// offset) and seek() restores it exactly. A background thread reads and decodes the next
+// block while the trainer consumes the current one; at most two blocks are held.
+//
+// Episode ends: a window may start at any step 0..T-1. Steps past the episode's end are
+// padded with its last action and their mask is 0 (they carry no loss).
+//
+// Split: an episode (subset, k) belongs to validation when
+// splitmix64(fnv1a64(subset) ^ k) / 2^64 < val_fraction, so the split is stable across runs,
+// thread counts and appends to a subset. Subsets whose manifest filter_report says
+// excluded are skipped (and listed by describe()).
+#pragma once
+
+#include <cstdint>
+#include <map>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "rold/shards/status.h"
+#include "rold/trainer/models.h"
+
+namespace rold::trainer {
+
+enum class Split { kTrain, kValidation };
+
+struct WindowOptions {
+  std::string shards;                    // root of the shard set
+  int horizon = 16;                      // h
+  std::vector<std::string> subsets;      // empty: every subset not excluded
+  std::map<std::string, double> weights; // empty: by train steps; else a weight per subset (others 0)
+  double val_fraction = 0.05;
+  bool use_state = false;                // fine-tuning: steps/observation/state as the low-dim input
+  int block_episodes = 32;
+  int windows_per_episode = 8;
+  uint64_t seed = 1;
+};
+
+// A batch of B windows, row-major, ready for Inputs.
+struct Batch {
+  int B = 0, h = 0, A = 0, F = 0, T = 0, S = 0;
+  std::vector<float> actions;  // [B, h, A], normalized to [-1, 1] (downstream: as stored)
+  std::vector<float> mask;     // [B, h, A], 1 = real dimension and real step
+  std::vector<float> img;      // [B, F]: one view's feature of the first step
+  std::vector<float> state;    // [B, S] when S > 0
+  std::vector<float> lang;     // [B, T]; zeros where the subset has no embedding
+  std::vector<int> subset;     // index into WindowSampler::subsets(), per row
+  Inputs<float> inputs() const;  // pointers into this batch (state/lang nullptr when 0-dim)
+};
+
+struct SamplerPosition {
+  uint64_t block = 0, offset = 0;
+  nlohmann::json to_json() const;
+  static Result<SamplerPosition> from_json(const nlohmann::json& j);
+};
+
+struct SubsetStats {
+  std::string name;
+  uint64_t train_episodes = 0, train_steps = 0, val_episodes = 0, val_steps = 0;
+  double weight = 0;  // normalized sampling probability
+};
+
+class WindowSampler {
+ public:
+  // Opens the set, reads the manifest, indexes and normalizations; errors name the subset
+  // and key (no subset left, feature or embedding dims that differ between subsets, a
+  // configured weight for an unknown subset, missing state when use_state, ...).
+  static Result<std::unique_ptr<WindowSampler>> open(const WindowOptions& opt);
+  ~WindowSampler();
+
+  int horizon() const;
+  int action_dim() const;   // A (7)
+  int feature_dim() const;  // F
+  int lang_dim() const;     // T (0 when no subset has an embedding)
+  int state_dim() const;    // S (0 unless use_state)
+  const std::vector<SubsetStats>& subsets() const;
+  nlohmann::json describe() const;  // subsets, weights, split sizes, skipped subsets and why
+
+  // The next B train windows of the endless stream; data errors name file and offset.
+  Status next(int B, Batch* out);
+  SamplerPosition position() const;
+  Status seek(const SamplerPosition& p);
+
+  // A fixed validation set: up to max_windows windows from the validation episodes (starts
+  // spread evenly over each episode, the view chosen by a hash), the same for every call and
+  // run, cut into batches of at most B.
+  Result<std::vector<Batch>> validation(int B, int max_windows) const;
+
+ private:
+  struct Impl;
+  explicit WindowSampler(std::unique_ptr<Impl> impl);
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace rold::trainer
