@@ -14,7 +14,8 @@ rold_add_library(rold_trainer
     src/policy.cc
     src/train.cc
     src/bench.cc
-  PUBLIC_DEPS rold_shards Eigen3::Eigen
+    src/data.cc
+  PUBLIC_DEPS rold_shards rold_normalize Eigen3::Eigen
   PRIVATE_DEPS SUNDIALS::arkode_shared SUNDIALS::nvecserial_shared nlohmann_json::nlohmann_json
 )
 
