@@ -12,6 +12,7 @@ rold_add_test(trainer_test
     torch_equivalence_test.cc
     policy_test.cc
     train_test.cc
+    data_test.cc
   LIBS rold_trainer
   LABEL trainer
 )
