@@ -1,6 +1,7 @@
 # tools/: the `rold` binary (main + command modules) and the libraries only tools use
-# (the MuJoCo simulation under tools/sim, t-SNE and plots). Nothing depends on tools/.
-foreach(lib sim tsne)
+# (the MuJoCo simulation under tools/sim, t-SNE and plots, closed-loop evaluation under
+# tools/eval). Nothing depends on tools/.
+foreach(lib sim tsne eval)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${lib}/CMakeLists.txt)
     add_subdirectory(${lib})
   endif()

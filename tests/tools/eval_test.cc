@@ -1,0 +1,294 @@
+// Closed-loop evaluation (tools/eval): the inputs built from Env observations equal what
+// ingest stored for the same frames (replayed from the demo's seed and actions, bit for
+// bit), a random model runs end to end deterministically, the expert through the same loop
+// succeeds, and inputs that do not fit are errors naming what is wrong.
+#include <unistd.h>
+
+#include <algorithm>
+#include <cstdlib>
+#include <filesystem>
+
+#include <gtest/gtest.h>
+
+#include "rold/eval/eval.h"
+#include "rold/ingest/pipeline.h"
+#include "rold/shards/episode.h"
+#include "rold/shards/reader.h"
+#include "rold/sim/robomimic.h"
+#include "rold/trainer/checkpoint.h"
+
+namespace rold::eval {
+namespace {
+
+namespace fs = std::filesystem;
+
+constexpr uint64_t kDemoSeed = 5;
+
+std::string tmp_root() {
+  const char* t = std::getenv("TMPDIR");
+  return t ? t : "/tmp";
+}
+
+// lift/{ph,mh} with 2 demos each, ingested (robomimic_lift_ph only). Every test of this
+// binary is its own process (gtest_discover_tests), so the fixture is built once per test
+// binary build and shared: made under a private name, then renamed into place.
+const std::string& fixture() {
+  static const std::string dir = [] {
+    std::error_code ec;
+    const auto stamp = fs::last_write_time("/proc/self/exe", ec).time_since_epoch().count();
+    const std::string final_dir =
+        tmp_root() + "/rold_eval_fixture_" + std::to_string(::getuid()) + "_" + std::to_string(stamp);
+    if (fs::exists(final_dir + "/shards/manifest.json")) return final_dir;
+    const std::string work = final_dir + ".tmp" + std::to_string(::getpid());
+    fs::remove_all(work);
+    sim::DownstreamOptions d;
+    d.output = work + "/hdf5";
+    d.tasks = {"lift"};
+    d.demos = 2;
+    d.seed = kDemoSeed;
+    auto w = sim::write_downstream(d);
+    if (!w.ok()) ADD_FAILURE() << w.status().to_string();
+    ingest::IngestOptions io;
+    io.registry = std::string(std::getenv("ROLD_SOURCE_DIR") ? std::getenv("ROLD_SOURCE_DIR") : ROLD_TEST_SOURCE_DIR) +
+                  "/configs/robomimic.yaml";
+    io.input = work + "/hdf5";
+    io.output = work + "/shards";
+    io.subsets = {"robomimic_lift_ph"};
+    io.workers = 1;
+    auto r = ingest::run_ingest(io);
+    if (!r.ok()) ADD_FAILURE() << r.status().to_string();
+    fs::rename(work, final_dir, ec);
+    if (ec) fs::remove_all(work);  // another test process was first
+    return final_dir;
+  }();
+  return dir;
+}
+
+std::string shards_dir() { return fixture() + "/shards"; }
+
+std::string tmp_file(const std::string& name) {
+  return tmp_root() + "/rold_eval_test_" + std::to_string(::getpid()) + "_" + name;
+}
+
+// A randomly initialised tiny policy fitting the fixture's inputs (S = 9 unless told).
+std::string save_random_model(const std::string& kind, int S) {
+  trainer::ModelConfig c;
+  c.kind = kind;
+  c.d = 32;
+  c.heads = 2;
+  c.enc_layers = c.cond_layers = c.dec_layers = c.den_layers = 1;
+  c.dz = 8;
+  c.h = 8;
+  c.F = 512;
+  c.T = 768;
+  c.S = S;
+  auto m = trainer::Model<float>::create(c, 7);
+  EXPECT_TRUE(m.ok()) << m.status().to_string();
+  const std::string path = tmp_file(kind + "_S" + std::to_string(S) + ".safetensors");
+  Status st = trainer::save_model(path, **m);
+  EXPECT_TRUE(st.ok()) << st.to_string();
+  return path;
+}
+
+// Replays stored demo k in an Env built by the eval path and checks every step's eval
+// inputs against what ingest stored: features bit-identical (float16), state exact.
+void check_replay(const std::string& view) {
+  auto b = InputBuilder::open(shards_dir(), "lift_ph", view);
+  ASSERT_TRUE(b.ok()) << b.status().to_string();
+  InputBuilder& in = **b;
+  EXPECT_EQ(in.spec().subset, "robomimic_lift_ph");
+  EXPECT_EQ(in.spec().view, view);
+  EXPECT_EQ(in.spec().feature_dim, 512);
+  EXPECT_EQ(in.spec().state_dim, 9);
+  EXPECT_EQ(in.spec().lang_dim, 768);
+  EXPECT_EQ(in.spec().instruction, "lift the cube");
+  auto set = shards::ShardSet::open(shards_dir());
+  ASSERT_TRUE(set.ok());
+  shards::Episode e;
+  ASSERT_TRUE((*set)->read_episode("robomimic_lift_ph", 0, &e).ok());
+  const shards::EpisodeView* stored = nullptr;
+  for (const auto& v : e.views)
+    if (v.name == view) stored = &v;
+  ASSERT_NE(stored, nullptr);
+  ASSERT_EQ(stored->feature_dim, 512);
+
+  auto cfg = in.env_config("lift");
+  ASSERT_TRUE(cfg.ok());
+  ASSERT_EQ(cfg->cameras.size(), 1u);
+  auto env = sim::Env::create(*cfg);
+  ASSERT_TRUE(env.ok());
+  // demo_0 is the first successful attempt of "lift/ph": find its seed by the first state.
+  sim::Observation obs;
+  std::vector<float> state(9), feature(512), lang(768);
+  bool found = false;
+  for (uint64_t attempt = 0; attempt < 8 && !found; ++attempt) {
+    auto o = (*env)->reset(sim::derive_seed(kDemoSeed, "lift/ph", attempt));
+    ASSERT_TRUE(o.ok());
+    obs = std::move(o).value();
+    ASSERT_TRUE(in.state(obs, state.data()).ok());
+    found = std::equal(state.begin(), state.end(), e.state.begin());
+  }
+  ASSERT_TRUE(found) << "no attempt seed reproduces demo_0's first state";
+  ASSERT_TRUE(in.language((*env)->instruction(), lang.data()).ok());
+  for (int i = 0; i < 768; ++i) ASSERT_EQ(lang[i], e.language_embedding[i]) << i;
+
+  ASSERT_GT(e.num_steps, 10);
+  // The check sees row and channel order: a flipped or RGB<->BGR-swapped frame differs.
+  {
+    auto differs = [&](const sim::Image& im) {
+      EXPECT_TRUE(in.image_feature(im, feature.data()).ok());
+      int n = 0;
+      for (int i = 0; i < 512; ++i) n += shards::float_to_half(feature[i]) != stored->feature[i];
+      return n > 0;
+    };
+    sim::Image flipped = obs.images[0], swapped = obs.images[0];
+    const int W = flipped.width, H = flipped.height;
+    for (int y = 0; y < H; ++y)
+      std::copy_n(obs.images[0].rgb.begin() + (H - 1 - y) * W * 3, W * 3, flipped.rgb.begin() + y * W * 3);
+    for (size_t p = 0; p + 2 < swapped.rgb.size(); p += 3) std::swap(swapped.rgb[p], swapped.rgb[p + 2]);
+    EXPECT_TRUE(differs(flipped));
+    EXPECT_TRUE(differs(swapped));
+  }
+  int feature_mismatches = 0, state_mismatches = 0;
+  for (int64_t t = 0; t < e.num_steps; ++t) {
+    ASSERT_EQ(obs.images.size(), 1u);
+    ASSERT_TRUE(in.image_feature(obs.images[0], feature.data()).ok());
+    ASSERT_TRUE(in.state(obs, state.data()).ok());
+    for (int i = 0; i < 512; ++i)
+      feature_mismatches += shards::float_to_half(feature[i]) != stored->feature[t * 512 + i];
+    for (int i = 0; i < 9; ++i) state_mismatches += state[i] != e.state[t * 9 + i];
+    auto next = (*env)->step(std::span<const float>(e.action.data() + t * 7, 7));
+    ASSERT_TRUE(next.ok());
+    obs = std::move(next).value();
+  }
+  EXPECT_EQ(feature_mismatches, 0) << "over " << e.num_steps << " steps";
+  EXPECT_EQ(state_mismatches, 0);
+  EXPECT_TRUE((*env)->success());  // the replayed demo succeeds again: the replay is faithful
+}
+
+TEST(Eval, AgentviewFeatureAndStateEqualWhatIngestStored) { check_replay("agentview"); }
+TEST(Eval, EyeInHandFeatureEqualsWhatIngestStored) { check_replay("eye_in_hand"); }
+
+TEST(Eval, CanonicalViewIsTheDefault) {
+  auto b = InputBuilder::open(shards_dir(), "robomimic_lift_ph", "");
+  ASSERT_TRUE(b.ok()) << b.status().to_string();
+  EXPECT_EQ((*b)->spec().view, "agentview");
+  EXPECT_EQ((*b)->spec().camera, sim::CameraMount::kFront);
+  EXPECT_EQ((*b)->spec().image_encoder, "builtin:1380928580");
+  EXPECT_EQ((*b)->spec().text_encoder, "hashed:768");
+}
+
+TEST(Eval, RandomModelRunsEndToEndAndIsDeterministic) {
+  EvalOptions o;
+  o.checkpoint = save_random_model("lpg", 9);
+  o.shards = shards_dir();
+  o.subset = "lift_ph";
+  o.task = "lift";
+  o.episodes = 2;
+  o.seed = 1000;
+  o.execute_steps = 8;
+  o.sample.steps = 10;
+  auto a = evaluate_policy(o);
+  ASSERT_TRUE(a.ok()) << a.status().to_string();
+  ASSERT_EQ(a->episodes, 2);
+  ASSERT_EQ(a->per_episode.size(), 2u);
+  int successes = 0;
+  long predictions = 0;
+  double steps = 0;
+  for (size_t i = 0; i < a->per_episode.size(); ++i) {
+    const auto& ep = a->per_episode[i];
+    EXPECT_EQ(ep.seed, 1000 + i);
+    EXPECT_GT(ep.steps, 0);
+    EXPECT_LE(ep.steps, 100);  // lift: 10 s at 10 Hz
+    EXPECT_GE(ep.predictions, (ep.steps + 7) / 8);
+    EXPECT_LE(ep.predictions, ep.steps);
+    successes += ep.success;
+    predictions += ep.predictions;
+    steps += ep.steps;
+  }
+  EXPECT_EQ(a->successes, successes);
+  EXPECT_EQ(a->predictions, predictions);
+  EXPECT_DOUBLE_EQ(a->mean_steps, steps / 2);
+  EXPECT_DOUBLE_EQ(a->success_rate, successes / 2.0);
+  EXPECT_GT(a->ms_per_prediction, 0);
+  auto b = evaluate_policy(o);
+  ASSERT_TRUE(b.ok()) << b.status().to_string();
+  auto strip = [](nlohmann::json j) {
+    j.erase("ms_per_prediction");
+    j.erase("seconds");
+    return j;
+  };
+  EXPECT_EQ(strip(a->to_json()), strip(b->to_json()));
+  // A model trained without the state (S = 0) is fine: the state is not fed.
+  o.checkpoint = save_random_model("dp", 0);
+  o.episodes = 1;
+  auto c = evaluate_policy(o);
+  EXPECT_TRUE(c.ok()) << c.status().to_string();
+}
+
+TEST(Eval, TheExpertThroughTheSameLoopSucceeds) {
+  auto b = InputBuilder::open(shards_dir(), "lift_ph", "");
+  ASSERT_TRUE(b.ok()) << b.status().to_string();
+  EvalOptions o;
+  o.task = "lift";
+  o.episodes = 3;
+  sim::Rng rng(3);
+  int calls = 0;
+  ChunkPolicy expert = [&](sim::Env& env, const trainer::Inputs<float>& in, uint64_t) -> Result<std::vector<float>> {
+    ++calls;
+    EXPECT_EQ(in.B, 1);
+    EXPECT_NE(in.state, nullptr);
+    bool finished = false;
+    return env.expert_action({0.04, 0.0, 0.01}, rng, &finished);
+  };
+  auto r = evaluate_with(o, **b, expert);
+  ASSERT_TRUE(r.ok()) << r.status().to_string();
+  EXPECT_EQ(r->successes, 3);
+  EXPECT_EQ(r->predictions, calls);
+  for (const auto& ep : r->per_episode) EXPECT_EQ(ep.predictions, ep.steps);  // chunks of one action
+}
+
+TEST(Eval, InputsThatDoNotFitAreClearErrors) {
+  EvalOptions o;
+  o.shards = shards_dir();
+  o.subset = "lift_ph";
+  o.task = "lift";
+  o.episodes = 1;
+  o.checkpoint = save_random_model("lpg", 5);
+  auto r = evaluate_policy(o);
+  ASSERT_FALSE(r.ok());
+  EXPECT_EQ(r.status().code(), StatusCode::kInvalidArgument);
+  EXPECT_NE(r.status().message().find("S = 5, the subset's state has 9 values"), std::string::npos)
+      << r.status().message();
+
+  o.checkpoint = save_random_model("lpg", 9);
+  o.task = "fly";
+  r = evaluate_policy(o);
+  ASSERT_FALSE(r.ok());
+  EXPECT_NE(r.status().message().find("unknown downstream task 'fly'"), std::string::npos) << r.status().message();
+
+  o.task = "lift";
+  o.subset = "lift_xx";
+  r = evaluate_policy(o);
+  ASSERT_FALSE(r.ok());
+  EXPECT_NE(r.status().message().find("subset 'lift_xx' is not in the shard set"), std::string::npos)
+      << r.status().message();
+  EXPECT_NE(r.status().message().find("robomimic_lift_ph"), std::string::npos) << r.status().message();
+
+  o.subset = "lift_ph";
+  o.view = "side";
+  r = evaluate_policy(o);
+  ASSERT_FALSE(r.ok());
+  EXPECT_NE(r.status().message().find("view 'side' is not a view of subset 'robomimic_lift_ph' (agentview, eye_in_hand)"),
+            std::string::npos)
+      << r.status().message();
+
+  o.view = "";
+  o.checkpoint = tmp_file("missing.safetensors");
+  r = evaluate_policy(o);
+  ASSERT_FALSE(r.ok());
+  EXPECT_NE(r.status().to_string().find("missing.safetensors"), std::string::npos) << r.status().to_string();
+}
+
+}  // namespace
+}  // namespace rold::eval

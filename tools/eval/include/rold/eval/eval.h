@@ -1,0 +1,134 @@
+// Closed-loop evaluation of a trained policy in the MuJoCo downstream tasks (docs/sim.md).
+//
+// The policy must see at evaluation exactly what it was trained on. Training inputs come
+// from shards that `rold ingest` wrote from the robomimic HDF5 files of `rold sim
+// downstream`; so each Env observation is turned into model inputs by the same chain:
+//   image:  Env RGB (top row first, as the HDF5 stores it) -> decode_image("raw") (BGR)
+//           -> center_crop_resize(image_size) -> the recorded frozen encoder -> float16;
+//   state:  the registry's `state:` keys, in order, from the Env's low_dim (as
+//           tools/sim/src/robomimic.cc writes them), as float;
+//   text:   the instruction the shards store, through the recorded text encoder;
+//   action: the model's normalized chunk through Normalization::invert (identity for
+//           downstream subsets) into Env::step.
+#pragma once
+
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "rold/normalize/stats.h"
+#include "rold/shards/status.h"
+#include "rold/sim/env.h"
+#include "rold/trainer/models.h"
+#include "rold/trainer/policy.h"
+
+namespace rold::normalize {
+class ImageEncoder;
+class TextEncoder;
+}  // namespace rold::normalize
+
+namespace rold::eval {
+
+// ---- observation -> model inputs ------------------------------------------------------
+
+// What a subset's shards record about its inputs, resolved for one camera view.
+struct InputSpec {
+  std::string subset;              // the full subset name in the shard set
+  std::string view;                // the view whose feature is computed
+  std::string view_key;            // its source key in the registry (obs/agentview_image)
+  sim::CameraMount camera = sim::CameraMount::kFront;  // the Env camera that key was written from
+  int image_size = 224;
+  std::string image_encoder, text_encoder;  // specs for make_*_encoder ("builtin:1380928580")
+  // The Env low_dim keys of the registry's state keys, in order, and their sizes (0: any).
+  std::vector<std::pair<std::string, int>> state;
+  int state_dim = 0, feature_dim = 0, lang_dim = 0;
+  std::string instruction;         // the text the stored embedding was computed from
+  bool per_episode_instruction = false;  // the source had an instruction key: use the Env's
+  normalize::Normalization normalization;
+};
+
+// Builds model inputs from Env observations; one per thread (the encoders are not
+// thread-safe).
+class InputBuilder {
+ public:
+  // Reads the shard set's manifest (the subset's ingest and normalization sections), its
+  // first stored episode and the registry the ingest ran with (registry = "": the path the
+  // ingest section records). subset may omit the "robomimic_" prefix; view "" = the
+  // subset's canonical view. Errors name the subset, view or key that does not fit.
+  static Result<std::unique_ptr<InputBuilder>> open(const std::string& shards, const std::string& subset,
+                                                    const std::string& view, const std::string& registry = "");
+  ~InputBuilder();
+
+  const InputSpec& spec() const { return spec_; }
+  // The feature of one Env image of the spec's camera: [feature_dim], rounded to float16
+  // and back as the shards store it.
+  Status image_feature(const sim::Image& image, float* out);
+  // The low-dim state [state_dim] of an observation; a missing or wrongly sized key is an
+  // error naming it.
+  Status state(const sim::Observation& obs, float* out) const;
+  // The instruction embedding [lang_dim] (per-episode instructions: of env_instruction).
+  Status language(const std::string& env_instruction, float* out);
+  // The Env configuration of a downstream task rendering only the spec's camera.
+  Result<sim::EnvConfig> env_config(const std::string& task) const;
+
+ private:
+  InputBuilder() = default;
+  InputSpec spec_;
+  std::unique_ptr<normalize::ImageEncoder> image_encoder_;
+  std::unique_ptr<normalize::TextEncoder> text_encoder_;
+  std::vector<float> feature_, lang_;
+  std::string lang_text_;
+};
+
+// ---- closed-loop evaluation -------------------------------------------------------------
+
+struct EvalOptions {
+  std::string checkpoint;   // model.safetensors of kind lpg, lpg_regress, dp or act
+  std::string shards;       // the shard set the policy was fine-tuned on
+  std::string subset;       // e.g. "lift_ph" or "robomimic_lift_ph"
+  std::string task;         // lift, can, insertion, button, drawer
+  std::string registry;     // "" = the path recorded by the ingest
+  int episodes = 20;
+  uint64_t seed = 1000;     // episode i starts from Env::reset(seed + i)
+  std::string view;         // "" = the subset's canonical view
+  int execute_steps = 8;    // actions of each predicted chunk executed before re-planning
+  trainer::SampleOptions sample;  // DDIM 50 by default; its seed is mixed per prediction
+};
+
+struct EpisodeOutcome {
+  uint64_t seed = 0;
+  bool success = false;
+  int steps = 0;
+  int predictions = 0;
+};
+
+struct EvalResult {
+  std::string subset, task, view;
+  int episodes = 0, successes = 0;
+  double success_rate = 0;
+  double mean_steps = 0;
+  long predictions = 0;
+  double ms_per_prediction = 0;  // median wall time of one policy call
+  double seconds = 0;            // the whole loop
+  std::vector<EpisodeOutcome> per_episode;
+  nlohmann::json to_json() const;
+};
+
+// A chunk policy: from the inputs of the current observation, up to k Env actions (7 each,
+// row-major) to execute before the next call. evaluate_policy's is the trained model.
+using ChunkPolicy = std::function<Result<std::vector<float>>(sim::Env& env, const trainer::Inputs<float>& in,
+                                                             uint64_t prediction_seed)>;
+
+// Runs opt.episodes episodes of opt.task with the given policy and counts successes.
+Result<EvalResult> evaluate_with(const EvalOptions& opt, InputBuilder& inputs, const ChunkPolicy& policy);
+
+// Loads the checkpoint, checks it against the subset's inputs (F, S, T, n_img = 1) and
+// evaluates it closed loop.
+Result<EvalResult> evaluate_policy(const EvalOptions& opt);
+
+}  // namespace rold::eval

@@ -1,0 +1,356 @@
+#include "rold/eval/eval.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <string_view>
+
+#include "rold/ingest/registry.h"
+#include "rold/normalize/encoder.h"
+#include "rold/normalize/image.h"
+#include "rold/shards/episode.h"
+#include "rold/shards/reader.h"
+#include "rold/sim/robomimic.h"
+#include "rold/trainer/checkpoint.h"
+
+namespace rold::eval {
+
+namespace {
+
+using nlohmann::json;
+
+// The HDF5 keys tools/sim/src/robomimic.cc writes, and what of the Env each comes from.
+struct CameraKey {
+  const char* key;
+  sim::CameraMount mount;
+};
+constexpr CameraKey kCameraKeys[] = {{"obs/agentview_image", sim::CameraMount::kFront},
+                                     {"obs/robot0_eye_in_hand_image", sim::CameraMount::kWrist}};
+struct StateKey {
+  const char* key;
+  const char* low_dim;
+  int dims;  // 0: task-dependent
+};
+constexpr StateKey kStateKeys[] = {{"obs/robot0_eef_pos", "ee_pos", 3},
+                                   {"obs/robot0_eef_quat", "ee_quat", 4},
+                                   {"obs/robot0_gripper_qpos", "gripper_qpos", 2},
+                                   {"obs/object", "object", 0}};
+
+// The manifest records an encoder's name(); make_*_encoder takes a spec.
+Result<std::string> image_encoder_spec(const std::string& name) {
+  const std::string builtin = "builtin-cnn:seed=";
+  if (name.rfind(builtin, 0) == 0) return "builtin:" + name.substr(builtin.size());
+  if (name.rfind("onnx:", 0) == 0) return name;
+  return data_error("image encoder '" + name + "' recorded by the ingest cannot be rebuilt (builtin-cnn, onnx)");
+}
+
+Result<std::string> text_encoder_spec(const std::string& name) {
+  const std::string hashed = "hashed-ngrams:dim=";
+  if (name.rfind(hashed, 0) == 0) return "hashed:" + name.substr(hashed.size());
+  if (name.rfind("table:", 0) == 0) return name;
+  if (name == "source" || name == "none") return name;  // the stored embedding is used as is
+  return data_error("text encoder '" + name + "' recorded by the ingest cannot be rebuilt (hashed, table, source)");
+}
+
+double median(std::vector<double> v) {
+  if (v.empty()) return 0;
+  std::sort(v.begin(), v.end());
+  const size_t n = v.size();
+  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
+}
+
+}  // namespace
+
+// ---- InputBuilder ------------------------------------------------------------------------
+
+InputBuilder::~InputBuilder() = default;
+
+Result<std::unique_ptr<InputBuilder>> InputBuilder::open(const std::string& shards_root, const std::string& subset,
+                                                         const std::string& view, const std::string& registry) {
+  ROLD_ASSIGN_OR_RETURN(auto set, shards::ShardSet::open(shards_root));
+  const shards::Manifest& m = set->manifest();
+  std::string name = subset;
+  if (!m.subsets.count(name) && m.subsets.count("robomimic_" + subset)) name = "robomimic_" + subset;
+  auto it = m.subsets.find(name);
+  if (it == m.subsets.end()) {
+    std::string have;
+    for (const auto& [n, info] : m.subsets) have += (have.empty() ? "" : ", ") + n;
+    return invalid_argument("subset '" + subset + "' is not in the shard set " + shards_root + " (it has: " + have + ")");
+  }
+  const json& sec = it->second.sections;
+  auto missing = [&](const char* what) {
+    return data_error("subset '" + name + "' has no '" + std::string(what) + "' manifest section (not written by rold ingest?)")
+        .at_file(shards_root + "/manifest.json");
+  };
+  if (!sec.contains("ingest")) return missing("ingest");
+  if (!sec.contains("normalization")) return missing("normalization");
+  if (sec.contains("filter_report") && sec["filter_report"].value("excluded", false))
+    return data_error("subset '" + name + "' is excluded by the ingest: " + sec["filter_report"].value("reason", std::string()));
+  if (it->second.episodes == 0) return data_error("subset '" + name + "' has no episodes");
+
+  std::unique_ptr<InputBuilder> b(new InputBuilder());
+  InputSpec& s = b->spec_;
+  s.subset = name;
+  const json& ing = sec["ingest"];
+  const json& nj = sec["normalization"];
+  ROLD_ASSIGN_OR_RETURN(s.normalization, normalize::Normalization::from_json(nj));
+  s.image_size = ing.value("image_size", 224);
+  ROLD_ASSIGN_OR_RETURN(s.image_encoder, image_encoder_spec(ing.value("image_encoder", std::string("none"))));
+  ROLD_ASSIGN_OR_RETURN(s.text_encoder, text_encoder_spec(ing.value("text_encoder", std::string("none"))));
+
+  // Actions go to Env::step unchanged after invert(): the unified action must be the Env's
+  // own layout (robomimic: index 0..6, no scale, relative, +1 close in [-1, 1]).
+  if (nj.contains("mapping")) {
+    const json& mp = nj["mapping"];
+    bool identity = mp.value("index", json::array()) == json({0, 1, 2, 3, 4, 5, 6}) && !mp.value("absolute", false);
+    if (mp.contains("scale")) {
+      const json& sc = mp["scale"];
+      if (sc.is_number()) identity = identity && sc.get<double>() == 1.0;
+      if (sc.is_array())
+        for (const auto& x : sc) identity = identity && x.is_number() && x.get<double>() == 1.0;
+    }
+    if (mp.contains("gripper"))
+      identity = identity && mp["gripper"].value("close_is_positive", false) &&
+                 mp["gripper"].value("range", json::array()) == json({-1.0, 1.0});
+    if (!identity)
+      return data_error("subset '" + name + "': its action mapping is not the downstream Env's action layout "
+                        "(expected index 0..6, scale 1, relative, gripper +1 close in [-1, 1]): " + mp.dump());
+  }
+
+  // The registry the ingest ran with: view keys and state keys.
+  const std::string reg_path = registry.empty() ? ing.value("registry", std::string()) : registry;
+  if (reg_path.empty()) return data_error("subset '" + name + "': the ingest section records no registry; pass one");
+  auto reg = ingest::load_registry(reg_path);
+  if (!reg.ok())
+    return Status(reg.status().code(), "the registry of subset '" + name + "' (" + reg_path +
+                                           "): " + reg.status().message() + " (pass --registry)");
+  const ingest::SubsetConfig* cfg = reg->find(name);
+  if (!cfg) return data_error("subset '" + name + "' is not in the registry " + reg_path);
+  s.view = view.empty() ? nj.value("canonical_view", cfg->canonical_view) : view;
+  for (const auto& v : cfg->views)
+    if (v.name == s.view) s.view_key = v.key;
+  if (s.view_key.empty()) {
+    std::string have;
+    for (const auto& v : cfg->views) have += (have.empty() ? "" : ", ") + v.name;
+    return invalid_argument("view '" + s.view + "' is not a view of subset '" + name + "' (" + have + ")");
+  }
+  bool known_camera = false;
+  for (const auto& c : kCameraKeys)
+    if (s.view_key == c.key) s.camera = c.mount, known_camera = true;
+  if (!known_camera)
+    return data_error("view '" + s.view + "' of subset '" + name + "' reads '" + s.view_key +
+                      "', which no downstream Env camera writes (obs/agentview_image, obs/robot0_eye_in_hand_image)");
+  for (const auto& key : cfg->state_keys) {
+    const StateKey* sk = nullptr;
+    for (const auto& k : kStateKeys)
+      if (key == k.key) sk = &k;
+    if (!sk) return data_error("state key '" + key + "' of subset '" + name + "' is not an Env observation");
+    s.state.push_back({sk->low_dim, sk->dims});
+  }
+  s.per_episode_instruction = !cfg->instruction_key.empty();
+
+  // The first stored episode: feature and state dims, the instruction and its embedding.
+  shards::Episode e;
+  ROLD_RETURN_IF_ERROR(set->read_episode(name, 0, &e));
+  s.state_dim = e.state_dim;
+  if (!cfg->state_keys.empty() && e.state_dim == 0)
+    return data_error("subset '" + name + "': the registry declares state keys but the shards store no state");
+  const shards::EpisodeView* ev = nullptr;
+  for (const auto& v : e.views)
+    if (v.name == s.view) ev = &v;
+  if (!ev) return data_error("view '" + s.view + "' is not stored in subset '" + name + "'");
+  s.feature_dim = ev->feature_dim;
+  if (s.feature_dim == 0) return data_error("view '" + s.view + "' of subset '" + name + "' stores no features");
+  s.lang_dim = e.language_embedding_dim;
+  if (!e.language_instruction.empty()) s.instruction = e.language_instruction[0];
+
+  ROLD_ASSIGN_OR_RETURN(b->image_encoder_, normalize::make_image_encoder(s.image_encoder));
+  if (b->image_encoder_->dim() != s.feature_dim)
+    return data_error("image encoder " + s.image_encoder + " gives " + std::to_string(b->image_encoder_->dim()) +
+                      " values, the shards store " + std::to_string(s.feature_dim));
+  b->feature_.resize(static_cast<size_t>(s.feature_dim));
+  b->lang_.assign(e.language_embedding.begin(),
+                  e.language_embedding.begin() + std::min<size_t>(e.language_embedding.size(), s.lang_dim));
+  b->lang_text_ = s.instruction;
+  if (s.text_encoder != "source" && s.text_encoder != "none") {
+    ROLD_ASSIGN_OR_RETURN(b->text_encoder_, normalize::make_text_encoder(s.text_encoder));
+    if (s.lang_dim > 0) {  // the recomputed embedding must be the stored one
+      if (b->text_encoder_->dim() != s.lang_dim)
+        return data_error("text encoder " + s.text_encoder + " gives " + std::to_string(b->text_encoder_->dim()) +
+                          " values, the shards store " + std::to_string(s.lang_dim));
+      std::vector<float> v(static_cast<size_t>(s.lang_dim));
+      ROLD_RETURN_IF_ERROR(b->text_encoder_->encode(s.instruction, v.data()));
+      for (int i = 0; i < s.lang_dim; ++i)
+        if (std::abs(v[i] - b->lang_[i]) > 1e-6f)
+          return data_error("text encoder " + s.text_encoder + " does not reproduce the stored embedding of '" +
+                            s.instruction + "' (subset '" + name + "', dimension " + std::to_string(i) + ")");
+    }
+  } else if (s.per_episode_instruction) {
+    return data_error("subset '" + name + "': per-episode instructions with text encoder '" + s.text_encoder +
+                      "' cannot be embedded at evaluation");
+  }
+  return b;
+}
+
+Status InputBuilder::image_feature(const sim::Image& image, float* out) {
+  // Ingest step 8 on the HDF5 pixels (the Env's RGB bytes, written unchanged): raw RGB ->
+  // BGR Mat, center crop + INTER_AREA resize, then the encoder on that image (the JPEG
+  // ingest also writes is not what the feature is computed from).
+  std::string_view bytes(reinterpret_cast<const char*>(image.rgb.data()), image.rgb.size());
+  ROLD_ASSIGN_OR_RETURN(cv::Mat bgr, normalize::decode_image(bytes, "raw", image.height, image.width, 3));
+  cv::Mat sq = normalize::center_crop_resize(bgr, spec_.image_size);
+  ROLD_RETURN_IF_ERROR(image_encoder_->encode(sq, feature_.data()));
+  for (int i = 0; i < spec_.feature_dim; ++i) out[i] = shards::half_to_float(shards::float_to_half(feature_[i]));
+  return {};
+}
+
+Status InputBuilder::state(const sim::Observation& obs, float* out) const {
+  int off = 0;
+  for (const auto& [key, n] : spec_.state) {
+    auto it = obs.low_dim.find(key);
+    if (it == obs.low_dim.end()) return data_error("the Env observation has no '" + key + "' (subset '" + spec_.subset + "')");
+    if (n > 0 && static_cast<int>(it->second.size()) != n)
+      return data_error("the Env's '" + key + "' has " + std::to_string(it->second.size()) + " values, expected " +
+                        std::to_string(n));
+    if (off + static_cast<int>(it->second.size()) > spec_.state_dim)
+      return data_error("the Env's state keys give more than the " + std::to_string(spec_.state_dim) +
+                        " values subset '" + spec_.subset + "' stores");
+    for (double x : it->second) out[off++] = static_cast<float>(x);  // ingest stores the doubles as float
+  }
+  if (off != spec_.state_dim)
+    return data_error("the Env's state keys give " + std::to_string(off) + " values, subset '" + spec_.subset +
+                      "' stores " + std::to_string(spec_.state_dim));
+  return {};
+}
+
+Status InputBuilder::language(const std::string& env_instruction, float* out) {
+  if (spec_.per_episode_instruction && text_encoder_ && env_instruction != lang_text_) {
+    lang_.resize(static_cast<size_t>(spec_.lang_dim));
+    ROLD_RETURN_IF_ERROR(text_encoder_->encode(env_instruction, lang_.data()));
+    lang_text_ = env_instruction;
+  }
+  std::copy(lang_.begin(), lang_.end(), out);
+  return {};
+}
+
+Result<sim::EnvConfig> InputBuilder::env_config(const std::string& task) const {
+  ROLD_ASSIGN_OR_RETURN(sim::EnvConfig c, sim::downstream_env_config(task, true));
+  std::vector<sim::CameraRequest> keep;
+  for (const auto& cam : c.cameras)
+    if (cam.mount == spec_.camera) keep.push_back(cam);
+  if (keep.size() != 1) return internal_error("downstream Env of '" + task + "' has no camera for view " + spec_.view);
+  c.cameras = keep;
+  return c;
+}
+
+// ---- evaluation ---------------------------------------------------------------------------
+
+json EvalResult::to_json() const {
+  json eps = json::array();
+  for (const auto& e : per_episode)
+    eps.push_back({{"seed", e.seed}, {"success", e.success}, {"steps", e.steps}, {"predictions", e.predictions}});
+  return {{"subset", subset},       {"task", task},
+          {"view", view},           {"episodes", episodes},
+          {"successes", successes}, {"success_rate", success_rate},
+          {"mean_steps", mean_steps}, {"predictions", predictions},
+          {"ms_per_prediction", ms_per_prediction}, {"seconds", seconds},
+          {"per_episode", eps}};
+}
+
+Result<EvalResult> evaluate_with(const EvalOptions& opt, InputBuilder& inputs, const ChunkPolicy& policy) {
+  if (opt.episodes < 1) return invalid_argument("episodes must be >= 1");
+  if (opt.execute_steps < 1) return invalid_argument("execute steps must be >= 1");
+  ROLD_ASSIGN_OR_RETURN(sim::EnvConfig cfg, inputs.env_config(opt.task));
+  ROLD_ASSIGN_OR_RETURN(auto env, sim::Env::create(cfg));
+  const InputSpec& spec = inputs.spec();
+  std::vector<float> img(static_cast<size_t>(spec.feature_dim)), state(static_cast<size_t>(spec.state_dim)),
+      lang(static_cast<size_t>(spec.lang_dim));
+  trainer::Inputs<float> in;
+  in.B = 1;
+  in.img = img.data();
+  in.state = spec.state_dim > 0 ? state.data() : nullptr;
+  in.lang = spec.lang_dim > 0 ? lang.data() : nullptr;
+
+  EvalResult r;
+  r.subset = spec.subset;
+  r.task = opt.task;
+  r.view = spec.view;
+  std::vector<double> ms;
+  const auto t0 = std::chrono::steady_clock::now();
+  for (int i = 0; i < opt.episodes; ++i) {
+    EpisodeOutcome ep;
+    ep.seed = opt.seed + static_cast<uint64_t>(i);
+    ROLD_ASSIGN_OR_RETURN(sim::Observation obs, env->reset(ep.seed));
+    ROLD_RETURN_IF_ERROR(inputs.language(env->instruction(), lang.data()));
+    while (!env->done() && !env->success()) {
+      if (obs.images.size() != 1) return internal_error("the Env rendered no image for view " + spec.view);
+      ROLD_RETURN_IF_ERROR(inputs.image_feature(obs.images[0], img.data()));
+      if (spec.state_dim > 0) ROLD_RETURN_IF_ERROR(inputs.state(obs, state.data()));
+      const uint64_t pseed = sim::derive_seed(opt.sample.seed, "eval", ep.seed * 100003 + static_cast<uint64_t>(env->steps()));
+      const auto p0 = std::chrono::steady_clock::now();
+      ROLD_ASSIGN_OR_RETURN(std::vector<float> chunk, policy(*env, in, pseed));
+      ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - p0).count());
+      ++ep.predictions;
+      if (chunk.empty() || chunk.size() % 7 != 0)
+        return internal_error("the policy returned " + std::to_string(chunk.size()) + " values, not k x 7");
+      const int k = std::min<int>(opt.execute_steps, static_cast<int>(chunk.size() / 7));
+      for (int j = 0; j < k && !env->done() && !env->success(); ++j) {
+        ROLD_ASSIGN_OR_RETURN(obs, env->step(std::span<const float>(chunk.data() + 7 * j, 7)));
+      }
+    }
+    ep.success = env->success();
+    ep.steps = env->steps();
+    r.successes += ep.success ? 1 : 0;
+    r.mean_steps += ep.steps;
+    r.predictions += ep.predictions;
+    r.per_episode.push_back(ep);
+  }
+  r.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  r.episodes = opt.episodes;
+  r.success_rate = static_cast<double>(r.successes) / r.episodes;
+  r.mean_steps /= r.episodes;
+  r.ms_per_prediction = median(ms);
+  return r;
+}
+
+Result<EvalResult> evaluate_policy(const EvalOptions& opt) {
+  ROLD_RETURN_IF_ERROR(sim::downstream_env_config(opt.task, false).status());  // unknown task: before any I/O
+  ROLD_ASSIGN_OR_RETURN(auto inputs, InputBuilder::open(opt.shards, opt.subset, opt.view, opt.registry));
+  ROLD_ASSIGN_OR_RETURN(auto model, trainer::load_model(opt.checkpoint));
+  const trainer::ModelConfig& mc = model->config();
+  const InputSpec& spec = inputs->spec();
+  auto mismatch = [&](const std::string& what) {
+    return invalid_argument("checkpoint " + opt.checkpoint + " does not fit subset '" + spec.subset + "': " + what);
+  };
+  if (mc.A != 7) return mismatch("A = " + std::to_string(mc.A) + ", the Env takes 7-D actions");
+  if (!mc.obs_agnostic) {
+    if (mc.n_img != 1) return mismatch("n_img = " + std::to_string(mc.n_img) + ", evaluation feeds 1 image feature");
+    if (mc.F != spec.feature_dim)
+      return mismatch("F = " + std::to_string(mc.F) + ", view '" + spec.view + "' features have " +
+                      std::to_string(spec.feature_dim) + " values");
+    if (mc.S > 0 && mc.S != spec.state_dim)
+      return mismatch("S = " + std::to_string(mc.S) + ", the subset's state has " + std::to_string(spec.state_dim) +
+                      " values");
+  }
+  if (spec.lang_dim > 0 && mc.T != spec.lang_dim)
+    return mismatch("T = " + std::to_string(mc.T) + ", the instruction embedding has " + std::to_string(spec.lang_dim) +
+                    " values");
+  std::vector<float> zero_lang;
+  std::vector<float> chunk(static_cast<size_t>(mc.h) * mc.A);
+  ChunkPolicy policy = [&](sim::Env&, const trainer::Inputs<float>& in, uint64_t pseed) -> Result<std::vector<float>> {
+    trainer::Inputs<float> x = in;
+    if (mc.S == 0) x.state = nullptr;  // trained without the low-dim state
+    if (!x.lang) {  // no embedding in the shards: the sampler feeds zeros
+      zero_lang.assign(static_cast<size_t>(mc.T), 0.f);
+      x.lang = zero_lang.data();
+    }
+    trainer::SampleOptions so = opt.sample;
+    so.seed = pseed;
+    ROLD_RETURN_IF_ERROR(trainer::predict_actions(*model, x, so, chunk.data()).status());
+    spec.normalization.invert(chunk.data(), mc.h);
+    return chunk;
+  };
+  return evaluate_with(opt, *inputs, policy);
+}
+
+}  // namespace rold::eval
