@@ -16,6 +16,7 @@ add_executable(rold
   src/cmd_sim.cc
   src/cmd_serve.cc
   src/cmd_tsne.cc
+  src/cmd_eval.cc
 )
 target_link_libraries(rold PRIVATE rold_shards rold_ingest rold_trainer rold_sim CLI11::CLI11 ${OpenCV_LIBS})
-target_link_libraries(rold PRIVATE rold_server rold_tsne yaml-cpp)
+target_link_libraries(rold PRIVATE rold_server rold_tsne rold_eval yaml-cpp)

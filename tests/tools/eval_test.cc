@@ -59,6 +59,13 @@ const std::string& fixture() {
     if (!r.ok()) ADD_FAILURE() << r.status().to_string();
     fs::rename(work, final_dir, ec);
     if (ec) fs::remove_all(work);  // another test process was first
+    // Fixtures of earlier builds of this binary are stale.
+    const std::string prefix = "rold_eval_fixture_" + std::to_string(::getuid()) + "_";
+    for (const auto& de : fs::directory_iterator(tmp_root(), ec)) {
+      const std::string n = de.path().filename().string();
+      if (n.rfind(prefix, 0) == 0 && n.find(".tmp") == std::string::npos && de.path() != fs::path(final_dir))
+        fs::remove_all(de.path(), ec);
+    }
     return final_dir;
   }();
   return dir;
@@ -220,10 +227,12 @@ TEST(Eval, RandomModelRunsEndToEndAndIsDeterministic) {
   };
   EXPECT_EQ(strip(a->to_json()), strip(b->to_json()));
   // A model trained without the state (S = 0) is fine: the state is not fed.
+  fs::remove(o.checkpoint);
   o.checkpoint = save_random_model("dp", 0);
   o.episodes = 1;
   auto c = evaluate_policy(o);
   EXPECT_TRUE(c.ok()) << c.status().to_string();
+  fs::remove(o.checkpoint);
 }
 
 TEST(Eval, TheExpertThroughTheSameLoopSucceeds) {
@@ -261,7 +270,9 @@ TEST(Eval, InputsThatDoNotFitAreClearErrors) {
   EXPECT_NE(r.status().message().find("S = 5, the subset's state has 9 values"), std::string::npos)
       << r.status().message();
 
+  fs::remove(o.checkpoint);
   o.checkpoint = save_random_model("lpg", 9);
+  const std::string good = o.checkpoint;
   o.task = "fly";
   r = evaluate_policy(o);
   ASSERT_FALSE(r.ok());
@@ -288,6 +299,7 @@ TEST(Eval, InputsThatDoNotFitAreClearErrors) {
   r = evaluate_policy(o);
   ASSERT_FALSE(r.ok());
   EXPECT_NE(r.status().to_string().find("missing.safetensors"), std::string::npos) << r.status().to_string();
+  fs::remove(good);
 }
 
 }  // namespace

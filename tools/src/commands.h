@@ -36,5 +36,6 @@ void add_ingest_command(CLI::App& root, Action* action);
 void add_sim_command(CLI::App& root, Action* action);
 void add_serve_command(CLI::App& root, Action* action);  // serve, query, security
 void add_tsne_command(CLI::App& root, Action* action);
+void add_eval_command(CLI::App& root, Action* action);
 
 }  // namespace rold::tools

@@ -50,6 +50,7 @@ int main(int argc, char** argv) {
   add_sim_command(app, &action);
   add_serve_command(app, &action);
   add_tsne_command(app, &action);
+  add_eval_command(app, &action);
 
   try {
     app.parse(argc, argv);

@@ -1,0 +1,58 @@
+// `rold eval`: a trained policy in closed loop in a MuJoCo downstream task, fed the inputs
+// it was trained on (tools/eval/include/rold/eval/eval.h, docs/sim.md).
+#include <cstdio>
+#include <memory>
+
+#include "commands.h"
+#include "rold/eval/eval.h"
+#include "rold/shards/file_io.h"
+
+namespace rold::tools {
+namespace {
+
+struct EvalFlags {
+  eval::EvalOptions options;
+  std::string sampler = "ddim", json_out;
+};
+
+int run_eval_command(EvalFlags f) {
+  f.options.sample.sampler = f.sampler == "ddpm" ? trainer::Sampler::kDdpm
+                             : f.sampler == "ode" ? trainer::Sampler::kOde
+                                                  : trainer::Sampler::kDdim;
+  auto r = eval::evaluate_policy(f.options);
+  if (!r.ok()) return report_failure("eval", r.status());
+  const eval::EvalResult& e = r.value();
+  std::printf("rold eval: %s on %s (view %s): success %d/%d = %.2f, mean %.1f steps, %.2f ms per prediction "
+              "(%ld predictions, %.1f s, %.2f episodes/s)\n",
+              e.subset.c_str(), e.task.c_str(), e.view.c_str(), e.successes, e.episodes, e.success_rate, e.mean_steps,
+              e.ms_per_prediction, e.predictions, e.seconds, e.seconds > 0 ? e.episodes / e.seconds : 0.0);
+  if (!f.json_out.empty()) {
+    Status st = shards::write_file_atomic(f.json_out, e.to_json().dump(2));
+    if (!st.ok()) return report_failure("eval", st);
+  }
+  return kExitOk;
+}
+
+}  // namespace
+
+void add_eval_command(CLI::App& root, Action* action) {
+  auto f = std::make_shared<EvalFlags>();
+  eval::EvalOptions& o = f->options;
+  CLI::App* app = root.add_subcommand("eval", "A trained policy in closed loop in a MuJoCo downstream task");
+  app->add_option("--checkpoint", o.checkpoint, "model.safetensors (lpg, lpg_regress, dp, act)")->required();
+  app->add_option("--shards", o.shards, "the shard set the policy was fine-tuned on")->required();
+  app->add_option("--subset", o.subset, "its subset, e.g. lift_ph or robomimic_lift_ph")->required();
+  app->add_option("--task", o.task, "downstream task: lift, can, insertion, button, drawer")->required();
+  app->add_option("--registry", o.registry, "the ingest's registry (default: the path its manifest records)");
+  app->add_option("--view", o.view, "camera view of the image feature (default: the subset's canonical view)");
+  app->add_option("--episodes", o.episodes, "episodes")->check(CLI::Range(1, 100000));
+  app->add_option("--seed", o.seed, "episode i resets the Env with seed + i");
+  app->add_option("--sampler", f->sampler, "ddim, ddpm or ode")->check(CLI::IsMember({"ddim", "ddpm", "ode"}));
+  app->add_option("--steps", o.sample.steps, "DDIM steps")->check(CLI::Range(1, 100000));
+  app->add_option("--execute", o.execute_steps, "actions of each predicted chunk executed before re-planning")
+      ->check(CLI::Range(1, 100000));
+  app->add_option("--json", f->json_out, "write the result (per episode too) as JSON");
+  app->callback([f, action] { *action = [f] { return run_eval_command(*f); }; });
+}
+
+}  // namespace rold::tools
