@@ -71,7 +71,9 @@ const std::string& fixture() {
   return dir;
 }
 
-std::string shards_dir() { return fixture() + "/shards"; }
+std::string shards_dir() {
+  return fixture() + "/shards";
+}
 
 std::string tmp_file(const std::string& name) {
   return tmp_root() + "/rold_eval_test_" + std::to_string(::getpid()) + "_" + name;
@@ -173,8 +175,12 @@ void check_replay(const std::string& view) {
   EXPECT_TRUE((*env)->success());  // the replayed demo succeeds again: the replay is faithful
 }
 
-TEST(Eval, AgentviewFeatureAndStateEqualWhatIngestStored) { check_replay("agentview"); }
-TEST(Eval, EyeInHandFeatureEqualsWhatIngestStored) { check_replay("eye_in_hand"); }
+TEST(Eval, AgentviewFeatureAndStateEqualWhatIngestStored) {
+  check_replay("agentview");
+}
+TEST(Eval, EyeInHandFeatureEqualsWhatIngestStored) {
+  check_replay("eye_in_hand");
+}
 
 TEST(Eval, CanonicalViewIsTheDefault) {
   auto b = InputBuilder::open(shards_dir(), "robomimic_lift_ph", "");
@@ -290,8 +296,9 @@ TEST(Eval, InputsThatDoNotFitAreClearErrors) {
   o.view = "side";
   r = evaluate_policy(o);
   ASSERT_FALSE(r.ok());
-  EXPECT_NE(r.status().message().find("view 'side' is not a view of subset 'robomimic_lift_ph' (agentview, eye_in_hand)"),
-            std::string::npos)
+  EXPECT_NE(
+      r.status().message().find("view 'side' is not a view of subset 'robomimic_lift_ph' (agentview, eye_in_hand)"),
+      std::string::npos)
       << r.status().message();
 
   o.view = "";

@@ -16,16 +16,17 @@ struct EvalFlags {
 };
 
 int run_eval_command(EvalFlags f) {
-  f.options.sample.sampler = f.sampler == "ddpm" ? trainer::Sampler::kDdpm
+  f.options.sample.sampler = f.sampler == "ddpm"  ? trainer::Sampler::kDdpm
                              : f.sampler == "ode" ? trainer::Sampler::kOde
                                                   : trainer::Sampler::kDdim;
   auto r = eval::evaluate_policy(f.options);
   if (!r.ok()) return report_failure("eval", r.status());
   const eval::EvalResult& e = r.value();
-  std::printf("rold eval: %s on %s (view %s): success %d/%d = %.2f, mean %.1f steps, %.2f ms per prediction "
-              "(%ld predictions, %.1f s, %.2f episodes/s)\n",
-              e.subset.c_str(), e.task.c_str(), e.view.c_str(), e.successes, e.episodes, e.success_rate, e.mean_steps,
-              e.ms_per_prediction, e.predictions, e.seconds, e.seconds > 0 ? e.episodes / e.seconds : 0.0);
+  std::printf(
+      "rold eval: %s on %s (view %s): success %d/%d = %.2f, mean %.1f steps, %.2f ms per prediction "
+      "(%ld predictions, %.1f s, %.2f episodes/s)\n",
+      e.subset.c_str(), e.task.c_str(), e.view.c_str(), e.successes, e.episodes, e.success_rate, e.mean_steps,
+      e.ms_per_prediction, e.predictions, e.seconds, e.seconds > 0 ? e.episodes / e.seconds : 0.0);
   if (!f.json_out.empty()) {
     Status st = shards::write_file_atomic(f.json_out, e.to_json().dump(2));
     if (!st.ok()) return report_failure("eval", st);

@@ -75,17 +75,20 @@ Result<std::unique_ptr<InputBuilder>> InputBuilder::open(const std::string& shar
   if (it == m.subsets.end()) {
     std::string have;
     for (const auto& [n, info] : m.subsets) have += (have.empty() ? "" : ", ") + n;
-    return invalid_argument("subset '" + subset + "' is not in the shard set " + shards_root + " (it has: " + have + ")");
+    return invalid_argument("subset '" + subset + "' is not in the shard set " + shards_root + " (it has: " + have +
+                            ")");
   }
   const json& sec = it->second.sections;
   auto missing = [&](const char* what) {
-    return data_error("subset '" + name + "' has no '" + std::string(what) + "' manifest section (not written by rold ingest?)")
+    return data_error("subset '" + name + "' has no '" + std::string(what) +
+                      "' manifest section (not written by rold ingest?)")
         .at_file(shards_root + "/manifest.json");
   };
   if (!sec.contains("ingest")) return missing("ingest");
   if (!sec.contains("normalization")) return missing("normalization");
   if (sec.contains("filter_report") && sec["filter_report"].value("excluded", false))
-    return data_error("subset '" + name + "' is excluded by the ingest: " + sec["filter_report"].value("reason", std::string()));
+    return data_error("subset '" + name +
+                      "' is excluded by the ingest: " + sec["filter_report"].value("reason", std::string()));
   if (it->second.episodes == 0) return data_error("subset '" + name + "' has no episodes");
 
   std::unique_ptr<InputBuilder> b(new InputBuilder());
@@ -113,8 +116,10 @@ Result<std::unique_ptr<InputBuilder>> InputBuilder::open(const std::string& shar
       identity = identity && mp["gripper"].value("close_is_positive", false) &&
                  mp["gripper"].value("range", json::array()) == json({-1.0, 1.0});
     if (!identity)
-      return data_error("subset '" + name + "': its action mapping is not the downstream Env's action layout "
-                        "(expected index 0..6, scale 1, relative, gripper +1 close in [-1, 1]): " + mp.dump());
+      return data_error("subset '" + name +
+                        "': its action mapping is not the downstream Env's action layout "
+                        "(expected index 0..6, scale 1, relative, gripper +1 close in [-1, 1]): " +
+                        mp.dump());
   }
 
   // The registry the ingest ran with: view keys and state keys.
@@ -208,7 +213,8 @@ Status InputBuilder::state(const sim::Observation& obs, float* out) const {
   int off = 0;
   for (const auto& [key, n] : spec_.state) {
     auto it = obs.low_dim.find(key);
-    if (it == obs.low_dim.end()) return data_error("the Env observation has no '" + key + "' (subset '" + spec_.subset + "')");
+    if (it == obs.low_dim.end())
+      return data_error("the Env observation has no '" + key + "' (subset '" + spec_.subset + "')");
     if (n > 0 && static_cast<int>(it->second.size()) != n)
       return data_error("the Env's '" + key + "' has " + std::to_string(it->second.size()) + " values, expected " +
                         std::to_string(n));
@@ -249,11 +255,16 @@ json EvalResult::to_json() const {
   json eps = json::array();
   for (const auto& e : per_episode)
     eps.push_back({{"seed", e.seed}, {"success", e.success}, {"steps", e.steps}, {"predictions", e.predictions}});
-  return {{"subset", subset},       {"task", task},
-          {"view", view},           {"episodes", episodes},
-          {"successes", successes}, {"success_rate", success_rate},
-          {"mean_steps", mean_steps}, {"predictions", predictions},
-          {"ms_per_prediction", ms_per_prediction}, {"seconds", seconds},
+  return {{"subset", subset},
+          {"task", task},
+          {"view", view},
+          {"episodes", episodes},
+          {"successes", successes},
+          {"success_rate", success_rate},
+          {"mean_steps", mean_steps},
+          {"predictions", predictions},
+          {"ms_per_prediction", ms_per_prediction},
+          {"seconds", seconds},
           {"per_episode", eps}};
 }
 
@@ -286,7 +297,8 @@ Result<EvalResult> evaluate_with(const EvalOptions& opt, InputBuilder& inputs, c
       if (obs.images.size() != 1) return internal_error("the Env rendered no image for view " + spec.view);
       ROLD_RETURN_IF_ERROR(inputs.image_feature(obs.images[0], img.data()));
       if (spec.state_dim > 0) ROLD_RETURN_IF_ERROR(inputs.state(obs, state.data()));
-      const uint64_t pseed = sim::derive_seed(opt.sample.seed, "eval", ep.seed * 100003 + static_cast<uint64_t>(env->steps()));
+      const uint64_t pseed =
+          sim::derive_seed(opt.sample.seed, "eval", ep.seed * 100003 + static_cast<uint64_t>(env->steps()));
       const auto p0 = std::chrono::steady_clock::now();
       ROLD_ASSIGN_OR_RETURN(std::vector<float> chunk, policy(*env, in, pseed));
       ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - p0).count());
@@ -340,7 +352,7 @@ Result<EvalResult> evaluate_policy(const EvalOptions& opt) {
   ChunkPolicy policy = [&](sim::Env&, const trainer::Inputs<float>& in, uint64_t pseed) -> Result<std::vector<float>> {
     trainer::Inputs<float> x = in;
     if (mc.S == 0) x.state = nullptr;  // trained without the low-dim state
-    if (!x.lang) {  // no embedding in the shards: the sampler feeds zeros
+    if (!x.lang) {                     // no embedding in the shards: the sampler feeds zeros
       zero_lang.assign(static_cast<size_t>(mc.T), 0.f);
       x.lang = zero_lang.data();
     }

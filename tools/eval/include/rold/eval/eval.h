@@ -38,16 +38,16 @@ namespace rold::eval {
 
 // What a subset's shards record about its inputs, resolved for one camera view.
 struct InputSpec {
-  std::string subset;              // the full subset name in the shard set
-  std::string view;                // the view whose feature is computed
-  std::string view_key;            // its source key in the registry (obs/agentview_image)
+  std::string subset;                                  // the full subset name in the shard set
+  std::string view;                                    // the view whose feature is computed
+  std::string view_key;                                // its source key in the registry (obs/agentview_image)
   sim::CameraMount camera = sim::CameraMount::kFront;  // the Env camera that key was written from
   int image_size = 224;
   std::string image_encoder, text_encoder;  // specs for make_*_encoder ("builtin:1380928580")
   // The Env low_dim keys of the registry's state keys, in order, and their sizes (0: any).
   std::vector<std::pair<std::string, int>> state;
   int state_dim = 0, feature_dim = 0, lang_dim = 0;
-  std::string instruction;         // the text the stored embedding was computed from
+  std::string instruction;               // the text the stored embedding was computed from
   bool per_episode_instruction = false;  // the source had an instruction key: use the Env's
   normalize::Normalization normalization;
 };
@@ -88,15 +88,15 @@ class InputBuilder {
 // ---- closed-loop evaluation -------------------------------------------------------------
 
 struct EvalOptions {
-  std::string checkpoint;   // model.safetensors of kind lpg, lpg_regress, dp or act
-  std::string shards;       // the shard set the policy was fine-tuned on
-  std::string subset;       // e.g. "lift_ph" or "robomimic_lift_ph"
-  std::string task;         // lift, can, insertion, button, drawer
-  std::string registry;     // "" = the path recorded by the ingest
+  std::string checkpoint;  // model.safetensors of kind lpg, lpg_regress, dp or act
+  std::string shards;      // the shard set the policy was fine-tuned on
+  std::string subset;      // e.g. "lift_ph" or "robomimic_lift_ph"
+  std::string task;        // lift, can, insertion, button, drawer
+  std::string registry;    // "" = the path recorded by the ingest
   int episodes = 20;
-  uint64_t seed = 1000;     // episode i starts from Env::reset(seed + i)
-  std::string view;         // "" = the subset's canonical view
-  int execute_steps = 8;    // actions of each predicted chunk executed before re-planning
+  uint64_t seed = 1000;           // episode i starts from Env::reset(seed + i)
+  std::string view;               // "" = the subset's canonical view
+  int execute_steps = 8;          // actions of each predicted chunk executed before re-planning
   trainer::SampleOptions sample;  // DDIM 50 by default; its seed is mixed per prediction
 };
 
