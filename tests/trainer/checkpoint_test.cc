@@ -60,7 +60,7 @@ TEST(Checkpoint, ReportsEveryMismatch) {
   ASSERT_TRUE(bytes.ok());
   auto file = SafetensorsFile::parse(*bytes);
   ASSERT_TRUE(file.ok());
-  const std::vector<float> before = m->params().values();
+  const AlignedVector<float> before = m->params().values();
   Status st = load_weights(*file, *m);
   ASSERT_FALSE(st.ok());
   EXPECT_EQ(st.code(), StatusCode::kDataError);

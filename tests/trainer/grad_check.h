@@ -47,7 +47,7 @@ inline void check_buffer(GradCheck& r, const std::string& name, double* x, const
 // Every trainable entry of ps (analytic gradients already in ps.grads()).
 inline void check_params(GradCheck& r, ParamStore<double>& ps, const std::function<double()>& loss,
                          int max_per, double h = 1e-5, double floor = 1e-4) {
-  const std::vector<double> g = ps.grads();  // loss() may overwrite
+  const std::vector<double> g(ps.grads().begin(), ps.grads().end());  // loss() may overwrite
   for (const auto& e : ps.entries()) {
     if (!e.trainable) continue;
     check_buffer(r, e.name, ps.values().data() + e.offset, g.data() + e.offset, e.size, loss,

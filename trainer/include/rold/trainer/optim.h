@@ -7,6 +7,8 @@
 #include <cstdint>
 #include <vector>
 
+#include "rold/trainer/tensor.h"
+
 namespace rold::trainer {
 
 struct AdamOptions {
@@ -25,16 +27,16 @@ class Adam {
   int64_t steps() const { return t_; }
   const AdamOptions& options() const { return opt_; }
   // State, exposed for checkpoints: first and second moments, step count.
-  std::vector<float>& m() { return m_; }
-  std::vector<float>& v() { return v_; }
-  const std::vector<float>& m() const { return m_; }
-  const std::vector<float>& v() const { return v_; }
+  AlignedVector<float>& m() { return m_; }
+  AlignedVector<float>& v() { return v_; }
+  const AlignedVector<float>& m() const { return m_; }
+  const AlignedVector<float>& v() const { return v_; }
   void set_steps(int64_t t) { t_ = t; }
   void set_options(const AdamOptions& o) { opt_ = o; }
 
  private:
   AdamOptions opt_;
-  std::vector<float> m_, v_;
+  AlignedVector<float> m_, v_;
   int64_t t_ = 0;
 };
 
@@ -49,11 +51,11 @@ class Ema {
  public:
   void init(const float* params, size_t n) { shadow_.assign(params, params + n); }
   void update(const float* params, double decay);
-  const std::vector<float>& shadow() const { return shadow_; }
-  std::vector<float>& shadow() { return shadow_; }
+  const AlignedVector<float>& shadow() const { return shadow_; }
+  AlignedVector<float>& shadow() { return shadow_; }
 
  private:
-  std::vector<float> shadow_;
+  AlignedVector<float> shadow_;
 };
 
 }  // namespace rold::trainer

@@ -9,6 +9,7 @@
 #include <cstddef>
 #include <cstdint>
 #include <memory>
+#include <new>
 #include <string>
 #include <vector>
 
@@ -32,6 +33,33 @@ using VecMap = Eigen::Map<Eigen::Matrix<T, Eigen::Dynamic, 1>>;
 template <class T>
 using CVecMap = Eigen::Map<const Eigen::Matrix<T, Eigen::Dynamic, 1>>;
 
+// ---- aligned storage -----------------------------------------------------------
+// 64-byte aligned vectors for parameters, gradients and optimizer state. Eigen's
+// vectorized loops and reductions peel a head that depends on the address modulo 64, so
+// with malloc's 16-byte alignment the same model could sum in a different order in
+// another process (or after another allocation history), and a resumed run would drift from
+// an uninterrupted one in the last bits. A fixed alignment makes the arithmetic repeatable.
+template <class T, size_t Align = 64>
+struct AlignedAllocator {
+  using value_type = T;
+  template <class U>
+  struct rebind {
+    using other = AlignedAllocator<U, Align>;
+  };
+  AlignedAllocator() = default;
+  template <class U>
+  AlignedAllocator(const AlignedAllocator<U, Align>&) {}
+  T* allocate(size_t n) {
+    void* p = ::operator new(n * sizeof(T), std::align_val_t(Align));
+    return static_cast<T*>(p);
+  }
+  void deallocate(T* p, size_t) { ::operator delete(p, std::align_val_t(Align)); }
+  template <class U>
+  bool operator==(const AlignedAllocator<U, Align>&) const { return true; }
+};
+template <class T>
+using AlignedVector = std::vector<T, AlignedAllocator<T>>;
+
 // ---- random numbers -----------------------------------------------------------
 // splitmix64-seeded xoshiro256**: the same seed gives the same stream everywhere.
 class Rng {
@@ -45,6 +73,19 @@ class Rng {
   static uint64_t bernoulli_threshold(double p) { return uint64_t(p * 0x1.0p53); }
   // Standard normal (Box-Muller, both values used).
   double normal();
+
+  // The whole generator state, for checkpoints (a restored Rng continues the same stream).
+  struct State {
+    uint64_t s[4];
+    bool has_spare;
+    double spare;
+  };
+  State state() const { return {{s_[0], s_[1], s_[2], s_[3]}, has_spare_, spare_}; }
+  void set_state(const State& st) {
+    for (int i = 0; i < 4; ++i) s_[i] = st.s[i];
+    has_spare_ = st.has_spare;
+    spare_ = st.spare;
+  }
 
  private:
   uint64_t s_[4];
@@ -82,17 +123,17 @@ class ParamStore {
 
   const std::vector<Entry>& entries() const { return entries_; }
   const Entry* find(const std::string& name) const;
-  std::vector<T>& values() { return values_; }
-  const std::vector<T>& values() const { return values_; }
-  std::vector<T>& grads() { return grads_; }
-  const std::vector<T>& grads() const { return grads_; }
+  AlignedVector<T>& values() { return values_; }
+  const AlignedVector<T>& values() const { return values_; }
+  AlignedVector<T>& grads() { return grads_; }
+  const AlignedVector<T>& grads() const { return grads_; }
   size_t num_trainable() const { return grads_.size(); }
   void zero_grad();
 
  private:
   std::vector<Entry> entries_;
-  std::vector<T> values_;
-  std::vector<T> grads_;
+  AlignedVector<T> values_;
+  AlignedVector<T> grads_;
   bool finalized_ = false;
 };
 
