@@ -15,8 +15,9 @@ rold_add_library(rold_trainer
     src/train.cc
     src/bench.cc
     src/data.cc
+    src/run.cc
   PUBLIC_DEPS rold_shards rold_normalize Eigen3::Eigen
-  PRIVATE_DEPS SUNDIALS::arkode_shared SUNDIALS::nvecserial_shared nlohmann_json::nlohmann_json
+  PRIVATE_DEPS SUNDIALS::arkode_shared SUNDIALS::nvecserial_shared nlohmann_json::nlohmann_json yaml-cpp
 )
 
 # The kernels are only as fast as the vector units Eigen may use: build the trainer for the

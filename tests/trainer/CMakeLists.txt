@@ -13,6 +13,7 @@ rold_add_test(trainer_test
     policy_test.cc
     train_test.cc
     data_test.cc
+    run_test.cc
   LIBS rold_trainer
   LABEL trainer
 )

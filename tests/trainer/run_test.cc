@@ -1,0 +1,272 @@
+// The training daemon: overfitting, exact resume, corrupt-checkpoint fallback, stop with a
+// loadable checkpoint, fine-tuning with the state token, configuration errors.
+#include "rold/trainer/run.h"
+
+#include <gtest/gtest.h>
+#include <unistd.h>
+
+#include <atomic>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <thread>
+
+#include "rold/normalize/stats.h"
+#include "rold/shards/file_io.h"
+#include "rold/shards/writer.h"
+#include "rold/trainer/checkpoint.h"
+#include "run_testing.h"
+
+namespace rold::trainer {
+namespace {
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+std::string temp_dir(const std::string& tag) {
+  fs::path p = fs::temp_directory_path() / ("rold-run-" + tag + "-" + std::to_string(getpid()));
+  fs::remove_all(p);
+  fs::create_directories(p);
+  return p.string();
+}
+
+// A small model and a short schedule: a few hundred steps run in seconds.
+RunConfig small_run(const std::string& run_dir, const std::string& shards, const std::string& stage = "ata") {
+  RunConfig c;
+  c.run_dir = run_dir;
+  c.stage = stage;
+  c.data.shards = shards;
+  c.data.horizon = 8;
+  c.data.val_fraction = 0.2;
+  c.data.block_episodes = 8;
+  c.data.windows_per_episode = 4;
+  c.model = {{"preset", "tiny"}, {"d", 32}, {"heads", 2}, {"enc_layers", 1}, {"cond_layers", 1},
+             {"dec_layers", 1}, {"den_layers", 2}, {"dz", 8}, {"dropout", 0.0}};
+  c.batch = 16;
+  c.steps = 60;
+  c.optim.peak_lr = 2e-3;
+  c.optim.warmup = 10;
+  c.log_every = 5;
+  c.validate_every = 20;
+  c.val_windows = 32;
+  c.checkpoint_every = 20;
+  c.checkpoint_minutes = 1e9;
+  c.keep = 2;
+  c.seed = 3;
+  return c;
+}
+
+std::vector<json> metrics_of(const std::string& run_dir) {
+  std::vector<json> out;
+  std::ifstream in(run_dir + "/metrics.jsonl");
+  std::string line;
+  while (std::getline(in, line)) out.push_back(json::parse(line));
+  return out;
+}
+
+TEST(Run, OverfitsATinySetToNearZeroReconstruction) {
+  const std::string root = temp_dir("overfit");
+  ASSERT_TRUE(testing_support::write_window_set(root + "/shards", {{"a", 2, 24}}, 16, 8, 0).ok());
+  RunConfig c = small_run(root + "/run", root + "/shards");
+  c.data.val_fraction = 0;  // everything is training data: overfitting is the point
+  c.steps = 1200;
+  c.optim.peak_lr = 3e-3;
+  c.validate_every = 1200;
+  c.checkpoint_every = 1200;
+  c.log_every = 20;
+  c.kl_weight = 1e-4;
+  auto r = run_training(c);
+  ASSERT_TRUE(r.ok()) << r.status().to_string();
+  EXPECT_TRUE(r.value().finished);
+  auto m = metrics_of(c.run_dir);
+  ASSERT_GT(m.size(), 10u);
+  const double first = m.front()["mse"].get<double>();
+  double last = 1e9;
+  for (const auto& j : m)
+    if (j.contains("mse")) last = j["mse"].get<double>();
+  std::printf("overfit: reconstruction mse %.4g -> %.4g\n", first, last);
+  EXPECT_LT(last, 0.01) << "first " << first;
+  EXPECT_LT(last, 0.05 * first);
+}
+
+TEST(Run, ResumeGivesTheSameLossesAsAnUninterruptedRun) {
+  const std::string root = temp_dir("resume");
+  ASSERT_TRUE(testing_support::write_window_set(root + "/shards", {{"a", 6, 30}, {"b", 4, 20}}, 16, 8, 0).ok());
+  RunConfig full = small_run(root + "/full", root + "/shards");
+  auto a = run_training(full);
+  ASSERT_TRUE(a.ok()) << a.status().to_string();
+  ASSERT_TRUE(a.value().finished);
+
+  RunConfig part = small_run(root + "/part", root + "/shards");
+  part.stop_after = 27;  // checkpoints at 20 and (stop) 27
+  auto b1 = run_training(part);
+  ASSERT_TRUE(b1.ok()) << b1.status().to_string();
+  EXPECT_FALSE(b1.value().finished);
+  EXPECT_EQ(b1.value().step, 27);
+  part.stop_after = -1;
+  auto b2 = run_training(part);
+  ASSERT_TRUE(b2.ok()) << b2.status().to_string();
+  EXPECT_TRUE(b2.value().resumed);
+  EXPECT_TRUE(b2.value().finished);
+  const auto ma = metrics_of(full.run_dir), mb = metrics_of(part.run_dir);
+  ASSERT_EQ(ma.size(), mb.size());
+  for (size_t i = 0; i < ma.size(); ++i) EXPECT_EQ(ma[i].dump(), mb[i].dump()) << "line " << i;
+  // The final weights are identical too.
+  EXPECT_TRUE(shards::read_file(a.value().last_checkpoint + "/model.safetensors").value() ==
+              shards::read_file(b2.value().last_checkpoint + "/model.safetensors").value())
+      << "the final weights differ";
+  // Running a finished run again changes nothing.
+  auto b3 = run_training(part);
+  ASSERT_TRUE(b3.ok());
+  EXPECT_TRUE(b3.value().finished);
+  EXPECT_EQ(metrics_of(part.run_dir).size(), mb.size());
+}
+
+TEST(Run, CorruptLatestCheckpointFallsBackToThePrevious) {
+  const std::string root = temp_dir("corrupt");
+  ASSERT_TRUE(testing_support::write_window_set(root + "/shards", {{"a", 6, 30}}, 16, 8, 0).ok());
+  RunConfig c = small_run(root + "/run", root + "/shards");
+  c.stop_after = 40;  // checkpoints at 20 and 40
+  ASSERT_TRUE(run_training(c).ok());
+  const std::string latest = c.run_dir + "/step-0000040";
+  ASSERT_TRUE(fs::exists(latest + "/model.safetensors"));
+  // One flipped byte in the middle of the weights.
+  {
+    std::fstream f(latest + "/model.safetensors", std::ios::in | std::ios::out | std::ios::binary);
+    f.seekp(static_cast<std::streamoff>(fs::file_size(latest + "/model.safetensors") / 2));
+    char ch = 0;
+    f.read(&ch, 1);
+    f.seekp(-1, std::ios::cur);
+    ch ^= 0x40;
+    f.write(&ch, 1);
+  }
+  std::vector<std::string> messages;
+  auto found = find_checkpoint(c.run_dir, &messages);
+  ASSERT_TRUE(found.ok());
+  EXPECT_EQ(found.value().step, 20);
+  ASSERT_EQ(messages.size(), 1u);
+  EXPECT_NE(messages[0].find("step-0000040/model.safetensors"), std::string::npos) << messages[0];
+  EXPECT_NE(messages[0].find("CRC-32C"), std::string::npos) << messages[0];
+  // A truncated state.json of the same checkpoint is rejected too.
+  ASSERT_TRUE(shards::write_file_atomic(latest + "/state.json", "{\"step\": 40, \"fil").ok());
+  messages.clear();
+  EXPECT_EQ(find_checkpoint(c.run_dir, &messages).value().step, 20);
+  EXPECT_NE(messages.at(0).find("state.json"), std::string::npos) << messages[0];
+  // Training resumes from step 20, says so, and completes.
+  c.stop_after = -1;
+  std::vector<std::string> log;
+  RunHooks hooks;
+  hooks.log = [&](const std::string& s) { log.push_back(s); };
+  auto r = run_training(c, hooks);
+  ASSERT_TRUE(r.ok()) << r.status().to_string();
+  EXPECT_TRUE(r.value().finished);
+  EXPECT_EQ(r.value().resumed_from, fs::absolute(c.run_dir + "/step-0000020").lexically_normal().string());
+  ASSERT_FALSE(r.value().messages.empty());
+  EXPECT_NE(r.value().messages[0].find("rejected"), std::string::npos);
+}
+
+TEST(Run, StopRequestWritesALoadableCheckpoint) {
+  const std::string root = temp_dir("stop");
+  ASSERT_TRUE(testing_support::write_window_set(root + "/shards", {{"a", 6, 30}}, 16, 8, 0).ok());
+  RunConfig c = small_run(root + "/run", root + "/shards");
+  c.steps = 100000;
+  std::atomic<bool> stop{false};
+  RunHooks hooks;
+  hooks.stop = &stop;
+  std::thread t([&] {
+    std::this_thread::sleep_for(std::chrono::milliseconds(300));
+    stop = true;
+  });
+  auto r = run_training(c, hooks);
+  t.join();
+  ASSERT_TRUE(r.ok()) << r.status().to_string();
+  EXPECT_FALSE(r.value().finished);
+  EXPECT_GT(r.value().step, 0);
+  auto info = check_checkpoint(r.value().last_checkpoint);
+  ASSERT_TRUE(info.ok()) << info.status().to_string();
+  EXPECT_EQ(info.value().step, r.value().step);
+  auto m = load_model(r.value().last_checkpoint + "/model.safetensors");
+  ASSERT_TRUE(m.ok()) << m.status().to_string();
+  EXPECT_EQ(m.value()->config().d, 32);
+  auto status = json::parse(shards::read_file(c.run_dir + "/status.json").value());
+  EXPECT_EQ(status["state"], "stopped");
+  EXPECT_EQ(status["step"], r.value().step);
+  EXPECT_EQ(shards::read_file(c.run_dir + "/latest").value(), fs::path(r.value().last_checkpoint).filename().string() + "\n");
+}
+
+TEST(Run, PretrainThenFinetuneAddsTheStateToken) {
+  const std::string root = temp_dir("finetune");
+  ASSERT_TRUE(testing_support::write_window_set(root + "/oxe", {{"a", 6, 30}, {"b", 6, 24}}, 16, 8, 0).ok());
+  ASSERT_TRUE(testing_support::write_window_set(root + "/down", {{"lift", 6, 30}}, 16, 8, 5, /*downstream=*/true).ok());
+  RunConfig ata = small_run(root + "/ata", root + "/oxe");
+  ata.steps = 20;
+  ASSERT_TRUE(run_training(ata).ok());
+  RunConfig lpg = small_run(root + "/lpg", root + "/oxe", "lpg");
+  lpg.steps = 20;
+  lpg.init_ata = ata.run_dir;
+  auto rl = run_training(lpg);
+  ASSERT_TRUE(rl.ok()) << rl.status().to_string();
+  auto lm = load_model(rl.value().last_checkpoint + "/model.safetensors").value();
+  EXPECT_EQ(lm->config().kind, "lpg");
+  EXPECT_EQ(lm->config().S, 0);
+
+  RunConfig ft = small_run(root + "/ft", root + "/down", "finetune");
+  ft.data.use_state = true;
+  ft.init_ata = ata.run_dir;
+  ft.init_lpg = lpg.run_dir;
+  ft.steps = 20;
+  ft.finetune_ata_steps = 20;
+  std::vector<std::string> log;
+  RunHooks hooks;
+  hooks.log = [&](const std::string& s) { log.push_back(s); };
+  auto rf = run_training(ft, hooks);
+  ASSERT_TRUE(rf.ok()) << rf.status().to_string();
+  EXPECT_TRUE(rf.value().finished);
+  EXPECT_EQ(rf.value().step, 40);
+  auto fm = load_model(rf.value().last_checkpoint + "/model.safetensors").value();
+  EXPECT_EQ(fm->config().kind, "lpg");
+  EXPECT_EQ(fm->config().S, 5);
+  bool said_new = false;
+  for (const auto& l : log) said_new |= l.find("new parameters: low_dim_emb.weight low_dim_emb.bias") != std::string::npos;
+  EXPECT_TRUE(said_new);
+  // The fine-tuned LPG carries the fine-tuned ATA (the ata phase's end) as its autoencoder.
+  auto ata_end = load_model(root + "/ft/step-0000020/model.safetensors").value();
+  EXPECT_EQ(ata_end->config().kind, "ata");
+  const auto* src = ata_end->params().find("action_head.weight");
+  const auto* dst = fm->params().find("autoencoder.action_head.weight");
+  ASSERT_TRUE(src && dst);
+  for (size_t i = 0; i < src->size; ++i)
+    ASSERT_EQ(ata_end->params().values()[src->offset + i], fm->params().values()[dst->offset + i]);
+  // A mismatched pre-trained model is refused with the tensors that do not fit.
+  RunConfig bad = ft;
+  bad.run_dir = root + "/ft-bad";
+  bad.model["d"] = 64;
+  auto rb = run_training(bad);
+  ASSERT_FALSE(rb.ok());
+  EXPECT_NE(rb.status().message().find("does not fit"), std::string::npos) << rb.status().to_string();
+}
+
+TEST(Run, ConfigurationErrorsNameTheKey) {
+  auto ok = RunConfig::from_yaml_text("run: r\nstage: ata\ndata: {shards: s}\ntrain: {steps: 10}\n", "", "t.yaml");
+  ASSERT_TRUE(ok.ok()) << ok.status().to_string();
+  EXPECT_EQ(ok.value().steps, 10);
+  auto typo = RunConfig::from_yaml_text("run: r\ndata: {shards: s, horizn: 8}\ntrain: {steps: ten}\n", "", "t.yaml");
+  ASSERT_FALSE(typo.ok());
+  EXPECT_NE(typo.status().message().find("data.horizn: unknown key"), std::string::npos) << typo.status().to_string();
+  EXPECT_NE(typo.status().message().find("train.steps: expected an integer"), std::string::npos);
+  auto lpg = RunConfig::from_yaml_text("run: r\nstage: lpg\ndata: {shards: s}\n", "", "t.yaml");
+  ASSERT_FALSE(lpg.ok());
+  EXPECT_NE(lpg.status().message().find("init.ata"), std::string::npos);
+  // Resuming with another configuration is refused.
+  const std::string root = temp_dir("config");
+  ASSERT_TRUE(testing_support::write_window_set(root + "/shards", {{"a", 4, 20}}, 16, 8, 0).ok());
+  RunConfig c = small_run(root + "/run", root + "/shards");
+  c.steps = 20;
+  ASSERT_TRUE(run_training(c).ok());
+  c.optim.peak_lr = 1e-2;
+  auto r = run_training(c);
+  ASSERT_FALSE(r.ok());
+  EXPECT_NE(r.status().message().find("another configuration"), std::string::npos) << r.status().to_string();
+}
+
+}  // namespace
+}  // namespace rold::trainer

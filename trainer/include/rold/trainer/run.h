@@ -1,0 +1,114 @@
+// The training daemon: one run directory, one stage (ata, lpg or finetune), trained from a
+// shard set with the window sampler, checkpointed so that it can be trusted for days.
+//
+// Run directory (docs/training.md):
+//   <run>/step-NNNNNNN/{model.safetensors, optim.safetensors, state.json}   checkpoints
+//   <run>/latest            the name of the newest complete checkpoint (written last)
+//   <run>/best              the one with the lowest validation loss of the final phase
+//   <run>/metrics.jsonl     one JSON line per logged step and per validation
+//   <run>/status.json       step, phase, losses, samples/s, ETA (rewritten every few seconds)
+//   <run>/run.json          the resolved configuration and the data description
+// A checkpoint is written into `.tmp-step-NNNNNNN/` (every file fsynced), renamed, the
+// directory fsynced, then `latest` replaced: a crash leaves either the old or the new
+// checkpoint, never a half one under its final name. state.json records each file's size
+// and CRC-32C; a checkpoint that fails its checks is reported and the previous one used.
+//
+// Stages are lists of phases: ata = [ata], lpg = [lpg with the given ATA frozen], finetune =
+// [ata, lpg] started from the pre-trained ATA and LPG with the low-dim state token added.
+// Resume (re-running the same command) restores model, optimizer, schedule, RNG and the
+// sampler position: the losses after a resume equal those of an uninterrupted run.
+#pragma once
+
+#include <atomic>
+#include <cstdint>
+#include <functional>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "rold/shards/status.h"
+#include "rold/trainer/data.h"
+#include "rold/trainer/models.h"
+#include "rold/trainer/train.h"
+
+namespace rold::trainer {
+
+struct PhaseConfig {
+  std::string kind;      // "ata" | "lpg"
+  int64_t steps = 0;
+};
+
+struct RunConfig {
+  std::string run_dir;
+  std::string stage = "ata";          // ata | lpg | finetune
+  WindowOptions data;
+  nlohmann::json model = nlohmann::json::object();  // preset + ModelConfig overrides
+  std::string init_ata, init_lpg;     // checkpoint dirs, run dirs (-> latest) or model files
+  int batch = 64;
+  int64_t steps = 1000;               // per phase (finetune: ata_steps and steps for lpg)
+  int64_t finetune_ata_steps = -1;    // -1: same as steps
+  StepOptions optim;                  // peak_lr 1e-4, warmup 1000, cosine to min_lr
+  double kl_weight = 0.01;
+  int64_t log_every = 10;
+  int64_t validate_every = 200;
+  int val_windows = 256;
+  int64_t checkpoint_every = 500;
+  double checkpoint_minutes = 10;
+  int keep = 3;                       // last K checkpoints (plus best and phase ends)
+  double status_seconds = 2;
+  uint64_t seed = 1;
+  int threads = 1;
+  int64_t stop_after = -1;            // tests: exit (with a checkpoint) at this global step
+
+  // YAML (configs/train-*.yaml); relative paths resolve against the config's folder.
+  static Result<RunConfig> from_yaml(const std::string& path);
+  static Result<RunConfig> from_yaml_text(const std::string& text, const std::string& base_dir,
+                                          const std::string& name);
+  std::vector<PhaseConfig> phases() const;
+  nlohmann::json to_json() const;
+  Status validate() const;
+};
+
+struct RunResult {
+  int64_t step = 0;
+  bool finished = false;     // every phase done (false: stopped by a signal or stop_after)
+  bool resumed = false;
+  std::string resumed_from;  // checkpoint dir
+  std::string last_checkpoint;
+  double best_val_loss = 0, last_val_loss = 0, last_train_loss = 0;
+  double samples_per_s = 0;  // median over the run's logged intervals
+  double seconds = 0;
+  std::vector<std::string> messages;  // e.g. a corrupt checkpoint skipped
+};
+
+struct RunHooks {
+  std::function<void(const std::string& line)> log;               // one line per event
+  std::function<void(const std::string& checkpoint_dir)> on_checkpoint;
+  const std::atomic<bool>* stop = nullptr;  // set by SIGTERM/SIGINT: checkpoint and return
+};
+
+// Trains (or resumes) the run; returns when every phase is done or on stop.
+Result<RunResult> run_training(const RunConfig& cfg, const RunHooks& hooks = {});
+
+// ---- checkpoints of a run directory --------------------------------------------------------
+struct CheckpointInfo {
+  std::string dir;           // absolute
+  int64_t step = 0;
+  nlohmann::json state;      // state.json
+};
+// The newest checkpoint of a run that passes its checks: `latest` first, then every
+// step-* directory newest first. Every rejected candidate adds a message naming it and
+// what was wrong. not_found when there is none.
+Result<CheckpointInfo> find_checkpoint(const std::string& run_dir,
+                                       std::vector<std::string>* messages = nullptr);
+// Checks one checkpoint directory: state.json parses, every listed file has its size and
+// CRC-32C, the model file is valid safetensors.
+Result<CheckpointInfo> check_checkpoint(const std::string& dir);
+// A model path from a checkpoint dir, a run dir (its latest good checkpoint) or a file.
+Result<std::string> resolve_model_path(const std::string& path);
+
+// OpenBLAS / Eigen threads for the matrix products (deterministic for a given count).
+void set_compute_threads(int n);
+
+}  // namespace rold::trainer
