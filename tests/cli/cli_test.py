@@ -67,9 +67,9 @@ class Ctx:
 def make_pristine(rold, where):
     tmp = where + ".tmp"
     shutil.rmtree(tmp, ignore_errors=True)
-    p = subprocess.run([rold, "demo", "-o", tmp, "--episodes", str(DEMO_EPISODES)], capture_output=True, text=True,
+    p = subprocess.run([rold, "synth", "-o", tmp, "--episodes", str(DEMO_EPISODES)], capture_output=True, text=True,
                        timeout=120)
-    check(p.returncode == 0, f"rold demo exited {p.returncode}: {p.stderr}")
+    check(p.returncode == 0, f"rold synth exited {p.returncode}: {p.stderr}")
     shutil.rmtree(where, ignore_errors=True)
     os.replace(tmp, where)
 
@@ -165,7 +165,8 @@ def help_root(ctx):
 
 @case
 def help_commands(ctx):
-    wanted = {("demo",): ["--output", "--episodes", "--force"],
+    wanted = {("demo",): ["--output", "--force"],
+              ("synth",): ["--output", "--episodes", "--force"],
               ("inspect",): ["--episode", "--json", "--subset", "--preview"],
               ("verify",): ["--all", "--quiet"],
               ("bench",): ["shards"],
@@ -182,7 +183,7 @@ def usage_errors(ctx):
     root = ctx.fresh_set()
     for args in ([], ["nosuch"], ["verify"], ["inspect"], ["verify", root, "--nosuch"], ["verify", root, "extra"],
                  ["inspect", root, "--episode", "-3"], ["inspect", root, "--episode", "x"],
-                 ["demo", "--episodes", "0"], ["demo", "--episodes", "many"], ["bench", "shards", "--runs", "0"],
+                 ["synth", "--episodes", "0"], ["synth", "--episodes", "many"], ["demo", "--steps", "0"], ["bench", "shards", "--runs", "0"],
                  ["--nosuch"]):
         p = ctx.run(*args)
         check(p.returncode == 1, f"`rold {' '.join(args)}` exited {p.returncode}, expected 1 (usage)\n{p.stderr}")
@@ -202,8 +203,8 @@ def missing_inputs(ctx):
     p = ctx.run("inspect", root, "--episode", str(DEMO_EPISODES))
     check(p.returncode in (2, 3), f"inspect --episode past the end exited {p.returncode}")
     check(f"no episode {DEMO_EPISODES}" in p.stderr, f"inspect --episode past the end: {p.stderr!r}")
-    p = ctx.run("demo", "-o", os.path.dirname(root), "--episodes", "2")
-    check(p.returncode != 0, "demo over an existing set without --force succeeded")
+    p = ctx.run("synth", "-o", os.path.dirname(root), "--episodes", "2")
+    check(p.returncode != 0, "synth over an existing set without --force succeeded")
 
 
 # ---- a sound set ------------------------------------------------------------------------------
@@ -211,7 +212,7 @@ def missing_inputs(ctx):
 @case
 def demo_verify_decode(ctx):
     out = os.path.join(ctx.work, "demo")
-    p = ctx.run("demo", "-o", out, "--episodes", "7", rc=0)
+    p = ctx.run("synth", "-o", out, "--episodes", "7", rc=0)
     root = os.path.join(out, "shards")
     check(os.path.exists(os.path.join(root, "manifest.json")), f"demo wrote no manifest: {p.stdout}")
     p = ctx.run("verify", root, rc=0)

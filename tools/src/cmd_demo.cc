@@ -1,74 +1,186 @@
-// `rold demo`: the main job on built-in data. For now: write a shard set of generated
-// episodes (real JPEG images drawn with OpenCV), verify it, and inspect it.
+// `rold demo`: the main job end to end on built-in data. Generate the simulated Open-X-style
+// corpus and the downstream lift demonstrations (MuJoCo), ingest both, pre-train the ATA
+// and the LPG, fine-tune on lift, evaluate the policy in closed loop, write a report.
+#include <chrono>
 #include <cstdio>
 #include <filesystem>
 
-#include <opencv2/imgcodecs.hpp>
-#include <opencv2/imgproc.hpp>
+#include <nlohmann/json.hpp>
 
 #include "commands.h"
-#include "rold/shards/reader.h"
-#include "rold/shards/synthetic.h"
-#include "rold/shards/verify.h"
-#include "rold/shards/writer.h"
+#include "rold/eval/eval.h"
+#include "rold/ingest/pipeline.h"
+#include "rold/shards/file_io.h"
+#include "rold/sim/corpus.h"
+#include "rold/sim/robomimic.h"
+#include "rold/trainer/run.h"
 
 namespace rold::tools {
 namespace {
+namespace fs = std::filesystem;
+using nlohmann::json;
 
 struct DemoFlags {
   std::string output = "rold-demo";
-  int episodes = 200;
-  bool force = false;
+  std::string configs;  // folder with robomimic.yaml and demo/*.yaml
+  std::string sim_preset = "default";
+  int demos = 30;       // downstream lift demonstrations
+  int64_t steps = 0;    // > 0: steps of every training phase (default: the demo configs')
+  int eval_episodes = 20;
+  bool force = false, quiet = false;
 };
 
-// A 128x128 JPEG showing the episode, view and step: a moving block on a table.
-std::string demo_image(uint64_t episode, int view, int64_t step) {
-  cv::Mat img(128, 128, CV_8UC3, cv::Scalar(200 - 40 * view, 180, 150));
-  int x = static_cast<int>(16 + (step * 3 + episode * 11) % 96);
-  cv::rectangle(img, {x, 70}, {x + 20, 90}, cv::Scalar(40, 40, 220), cv::FILLED);
-  cv::putText(img, "e" + std::to_string(episode) + " t" + std::to_string(step), {4, 16}, cv::FONT_HERSHEY_PLAIN, 1.0,
-              cv::Scalar(0, 0, 0));
-  std::vector<uchar> buf;
-  cv::imencode(".jpg", img, buf, {cv::IMWRITE_JPEG_QUALITY, 90});
-  return std::string(buf.begin(), buf.end());
+std::string find_configs(const std::string& flag) {
+  if (!flag.empty()) return flag;
+  for (const char* c : {"configs", ROLD_SOURCE_DIR "/configs"})
+    if (fs::exists(std::string(c) + "/demo/ata.yaml")) return c;
+  return "configs";
 }
 
-int run_demo(const DemoFlags& f) {
-  namespace fs = std::filesystem;
-  const std::string root = f.output + "/shards";
-  if (fs::exists(root + "/manifest.json")) {
-    if (!f.force)
-      return report_failure("demo", Status(StatusCode::kAlreadyExists, "output exists; pass --force to replace it").at_file(root));
-    fs::remove_all(root);
+class Clock {
+ public:
+  double lap() {
+    auto now = std::chrono::steady_clock::now();
+    double s = std::chrono::duration<double>(now - last_).count();
+    last_ = now;
+    return s;
   }
-  std::printf("rold demo: writing %d generated episodes to %s\n", f.episodes, root.c_str());
-  auto writer = shards::ShardSetWriter::create(root);
-  if (!writer.ok()) return report_failure("demo", writer.status());
-  const char* const subsets[] = {"demo_pick_place", "demo_drawer", "demo_push"};
-  shards::Episode e;
-  for (int i = 0; i < f.episodes; ++i) {
-    shards::SyntheticOptions so;
-    so.subset = subsets[i % 3];
-    so.image_encoder = demo_image;
-    shards::make_synthetic_episode(static_cast<uint64_t>(i), so, &e);
-    if (Status s = (*writer)->add(e); !s.ok()) return report_failure("demo", s);
-  }
-  for (const char* s : subsets)
-    (*writer)->set_section(s, "provenance", {{"generator", "rold demo (synthetic episodes)"}});
-  if (Status s = (*writer)->finish(); !s.ok()) return report_failure("demo", s);
+  double total() const { return std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count(); }
 
-  shards::VerifyReport r = shards::verify_shard_set(root);
-  if (!r.ok()) return report_failure("demo", data_loss(r.problems[0].to_string()));
-  std::printf("rold demo: verified %llu episodes in %llu shards\n\n", static_cast<unsigned long long>(r.episodes_checked),
-              static_cast<unsigned long long>(r.shards_checked));
-  auto set = shards::ShardSet::open(root);
-  if (!set.ok()) return report_failure("demo", set.status());
-  for (const auto& [name, info] : (*set)->manifest().subsets)
-    std::printf("  %-18s %5llu episodes %7llu steps %9.1f KiB\n", name.c_str(),
-                static_cast<unsigned long long>(info.episodes), static_cast<unsigned long long>(info.steps),
-                info.bytes / 1024.0);
-  std::printf("\nrold demo: done. Look closer with:\n  rold inspect %s\n  rold inspect %s --episode 0\n  rold verify %s\n",
-              root.c_str(), root.c_str(), root.c_str());
+ private:
+  std::chrono::steady_clock::time_point start_ = std::chrono::steady_clock::now(), last_ = start_;
+};
+
+int run_demo(const DemoFlags& f) {
+  const std::string out = f.output, configs = find_configs(f.configs);
+  if (fs::exists(out)) {
+    if (!f.force)
+      return report_failure("demo", Status(StatusCode::kAlreadyExists, "output exists; pass --force to replace it").at_file(out));
+    fs::remove_all(out);
+  }
+  fs::create_directories(out);
+  Clock clock;
+  json report = {{"output", fs::absolute(out).string()}, {"stages", json::object()}};
+  auto stage_done = [&](const std::string& name, json j) {
+    j["seconds"] = clock.lap();
+    std::printf("rold demo: %s done in %.1f s\n", name.c_str(), j["seconds"].get<double>());
+    std::fflush(stdout);
+    report["stages"][name] = j;
+  };
+
+  // 1. The simulated corpus in TFDS/RLDS layout, and downstream demonstrations as robomimic HDF5.
+  std::printf("rold demo: [1/6] simulating the '%s' Open-X-style corpus (MuJoCo)\n", f.sim_preset.c_str());
+  sim::GenerateOptions g;
+  g.output = out + "/sim/oxe";
+  auto preset = sim::find_preset(f.sim_preset);
+  if (!preset.ok()) return report_failure("demo", preset.status());
+  g.preset = preset.value();
+  g.progress = !f.quiet;
+  auto gen = sim::generate_corpus(g);
+  if (!gen.ok()) return report_failure("demo", gen.status());
+  int episodes = 0;
+  for (const auto& s : gen.value().subsets) episodes += s.episodes;
+  sim::DownstreamOptions d;
+  d.output = out + "/sim/downstream";
+  d.tasks = {"lift"};
+  d.demos = f.demos;
+  auto down = sim::write_downstream(d);
+  if (!down.ok()) return report_failure("demo", down.status());
+  stage_done("simulate", {{"subsets", gen.value().subsets.size()}, {"episodes", episodes},
+                          {"frames", gen.value().frames}, {"downstream_files", down.value().size()}});
+
+  // 2. Ingest both (the registry of the corpus is written next to it).
+  std::printf("rold demo: [2/6] ingesting the corpus and the downstream demonstrations\n");
+  ingest::IngestOptions io;
+  io.registry = g.output + "/registry.yaml";
+  io.input = g.output;
+  io.output = out + "/shards/oxe";
+  io.progress = f.quiet ? nullptr : stderr;
+  auto rep = ingest::run_ingest(io);
+  if (!rep.ok()) return report_failure("demo", rep.status());
+  std::printf("%s", ingest::summarize_report(rep.value()).c_str());
+  ingest::IngestOptions id = io;
+  id.registry = configs + "/robomimic.yaml";
+  id.input = d.output;
+  id.output = out + "/shards/downstream";
+  id.subsets = {"robomimic_lift_ph"};
+  auto rep2 = ingest::run_ingest(id);
+  if (!rep2.ok()) return report_failure("demo", rep2.status());
+  json excluded = json::array();
+  for (const auto& [name, s] : rep.value()["subsets"].items())
+    if (s.value("excluded", false)) excluded.push_back({{"subset", name}, {"kind", s.value("exclude_kind", std::string())}, {"reason", s.value("reason", std::string())}});
+  stage_done("ingest", {{"oxe", rep.value()["totals"]}, {"downstream", rep2.value()["totals"]}, {"excluded_subsets", excluded}});
+
+  // 3-5. Pre-train the ATA, then the LPG; fine-tune both on lift.
+  const std::string runs = out + "/runs";
+  struct Stage {
+    const char* name;
+    const char* config;
+    std::vector<std::string> sets;
+  };
+  std::vector<Stage> stages = {
+      {"pretrain_ata", "ata.yaml", {"run=" + runs + "/ata", "data.shards=" + io.output}},
+      {"pretrain_lpg", "lpg.yaml", {"run=" + runs + "/lpg", "data.shards=" + io.output, "init.ata=" + runs + "/ata"}},
+      {"finetune", "finetune.yaml",
+       {"run=" + runs + "/finetune", "data.shards=" + id.output, "init.ata=" + runs + "/ata", "init.lpg=" + runs + "/lpg"}},
+  };
+  int k = 3;
+  for (auto& s : stages) {
+    if (f.steps > 0) {
+      s.sets.push_back("train.steps=" + std::to_string(f.steps));
+      s.sets.push_back("train.finetune_ata_steps=" + std::to_string(f.steps));
+    }
+    std::printf("rold demo: [%d/6] %s (%s/demo/%s)\n", k++, s.name, configs.c_str(), s.config);
+    std::fflush(stdout);
+    auto cfg = load_train_config(configs + "/demo/" + s.config, s.sets);
+    if (!cfg.ok()) return report_failure("demo", cfg.status());
+    int rc = run_train(cfg.value(), false, f.quiet, "demo");
+    if (rc != kExitOk) return rc;
+    auto st = shards::read_file(cfg.value().run_dir + "/status.json");
+    json status = st.ok() ? json::parse(st.value(), nullptr, false) : json();
+    if (status.value("state", std::string()) != "finished")
+      return report_failure("demo", Status(StatusCode::kCancelled, std::string(s.name) + " stopped before its end; run the demo again without --force to continue"));
+    stage_done(s.name, {{"run", cfg.value().run_dir}, {"status", status}});
+  }
+
+  // 6. The fine-tuned policy in closed loop on the simulated lift task (DDIM-50).
+  json eval_json = nullptr;
+  if (f.eval_episodes > 0) {
+    std::printf("rold demo: [6/6] evaluating the fine-tuned policy on lift in closed loop (%d episodes, DDIM-50)\n",
+                f.eval_episodes);
+    std::fflush(stdout);
+    auto ckpt = trainer::find_checkpoint(runs + "/finetune");
+    if (!ckpt.ok()) return report_failure("demo", ckpt.status());
+    eval::EvalOptions eo;
+    eo.checkpoint = ckpt.value().dir + "/model.safetensors";
+    eo.shards = id.output;
+    eo.subset = "robomimic_lift_ph";
+    eo.task = "lift";
+    eo.registry = id.registry;
+    eo.episodes = f.eval_episodes;
+    auto ev = eval::evaluate_policy(eo);
+    if (!ev.ok()) return report_failure("demo", ev.status());
+    eval_json = ev.value().to_json();
+    if (Status st = shards::write_file_atomic(out + "/eval.json", eval_json.dump(2) + "\n"); !st.ok())
+      return report_failure("demo", st);
+    std::printf("rold demo: lift success %d/%d (%.0f%%), %.1f ms per action chunk\n", ev.value().successes,
+                ev.value().episodes, 100.0 * ev.value().success_rate, ev.value().ms_per_prediction);
+    stage_done("evaluate", {{"checkpoint", eo.checkpoint}, {"successes", ev.value().successes},
+                            {"episodes", ev.value().episodes}, {"success_rate", ev.value().success_rate},
+                            {"ms_per_prediction", ev.value().ms_per_prediction}});
+  }
+
+  report["seconds"] = clock.total();
+  const std::string rp = out + "/report.json";
+  if (Status st = shards::write_file_atomic(rp, report.dump(2) + "\n"); !st.ok()) return report_failure("demo", st);
+  std::printf(
+      "\nrold demo: the main job took %.0f s.\n"
+      "  shards:      %s/shards/{oxe,downstream} (rold inspect, rold verify)\n"
+      "  checkpoints: %s/{ata,lpg,finetune}/step-*/ (latest, best-<phase>)\n"
+      "  plots:       %s/*/loss.png\n"
+      "  evaluation:  %s/eval.json\n"
+      "  report:      %s\n",
+      report["seconds"].get<double>(), out.c_str(), runs.c_str(), runs.c_str(), out.c_str(), rp.c_str());
   return kExitOk;
 }
 
@@ -76,10 +188,15 @@ int run_demo(const DemoFlags& f) {
 
 void add_demo_command(CLI::App& root, Action* action) {
   auto f = std::make_shared<DemoFlags>();
-  CLI::App* c = root.add_subcommand("demo", "Run the main job on built-in generated data");
+  CLI::App* c = root.add_subcommand("demo", "Run the main job on built-in simulated data: simulate, ingest, pre-train, fine-tune, evaluate");
   c->add_option("-o,--output", f->output, "Output directory");
-  c->add_option("--episodes", f->episodes, "Episodes to generate")->check(CLI::PositiveNumber);
+  c->add_option("--configs", f->configs, "Folder with robomimic.yaml and demo/*.yaml (default: ./configs, else the source tree's)");
+  c->add_option("--sim-preset", f->sim_preset, "Simulated corpus preset: tiny, default, oxe24, full");
+  c->add_option("--demos", f->demos, "Downstream lift demonstrations")->check(CLI::PositiveNumber);
+  c->add_option("--steps", f->steps, "Steps of every training phase (default: the demo configs')")->check(CLI::PositiveNumber);
+  c->add_option("--eval-episodes", f->eval_episodes, "Closed-loop evaluation episodes")->check(CLI::NonNegativeNumber);
   c->add_flag("--force", f->force, "Replace an existing output");
+  c->add_flag("--quiet", f->quiet, "No progress lines");
   c->callback([f, action] { *action = [f] { return run_demo(*f); }; });
 }
 

@@ -5,6 +5,7 @@
 
 #include <functional>
 #include <string>
+#include <vector>
 
 #include <CLI/CLI.hpp>
 
@@ -32,10 +33,24 @@ void add_inspect_command(CLI::App& root, Action* action);
 void add_verify_command(CLI::App& root, Action* action);
 void add_bench_command(CLI::App& root, Action* action);
 void add_demo_command(CLI::App& root, Action* action);
+void add_synth_command(CLI::App& root, Action* action);
 void add_ingest_command(CLI::App& root, Action* action);
 void add_sim_command(CLI::App& root, Action* action);
 void add_serve_command(CLI::App& root, Action* action);  // serve, query, security
 void add_tsne_command(CLI::App& root, Action* action);
 void add_eval_command(CLI::App& root, Action* action);
+void add_train_command(CLI::App& root, Action* action);
+
+}  // namespace rold::tools
+
+namespace rold::trainer {
+struct RunConfig;
+}
+
+namespace rold::tools {
+// Shared by `rold train` and `rold demo` (cmd_train.cc).
+Result<trainer::RunConfig> load_train_config(const std::string& path, const std::vector<std::string>& sets);
+int run_train(const trainer::RunConfig& cfg, bool require_resume, bool quiet, const std::string& command);
+Status write_loss_plot(const std::string& run_dir);
 
 }  // namespace rold::tools

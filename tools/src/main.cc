@@ -43,6 +43,7 @@ int main(int argc, char** argv) {
 
   Action action;
   add_demo_command(app, &action);
+  add_synth_command(app, &action);
   add_inspect_command(app, &action);
   add_verify_command(app, &action);
   add_bench_command(app, &action);
@@ -51,6 +52,7 @@ int main(int argc, char** argv) {
   add_serve_command(app, &action);
   add_tsne_command(app, &action);
   add_eval_command(app, &action);
+  add_train_command(app, &action);
 
   try {
     app.parse(argc, argv);

@@ -1,8 +1,9 @@
-// Scatter plot with a legend, drawn with OpenCV.
+// Scatter plot and line curves with a legend, drawn with OpenCV.
 #include "rold/tsne/plot.h"
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <map>
 
 #include <opencv2/imgcodecs.hpp>
@@ -84,6 +85,67 @@ Status write_scatter_png(const std::string& path, const std::vector<double>& y,
     cv::circle(img, cv::Point(lx + 8, ly + row / 2), 7, kOther, cv::FILLED, cv::LINE_AA);
     cv::putText(img, "other (" + std::to_string(other) + ")", cv::Point(lx + 24, ly + row / 2 + 5),
                 cv::FONT_HERSHEY_SIMPLEX, font, cv::Scalar(30, 30, 30), 1, cv::LINE_AA);
+  }
+  try {
+    if (!cv::imwrite(path, img)) return io_error("cannot write " + path);
+  } catch (const cv::Exception& e) {
+    return io_error("cannot write " + path + ": " + e.what());
+  }
+  return Status::ok_status();
+}
+
+Status write_curves_png(const std::string& path, const std::vector<Curve>& curves, bool log_y,
+                        const PlotOptions& o) {
+  auto ty = [&](double v) { return log_y ? std::log10(v) : v; };
+  double minx = 1e300, maxx = -1e300, miny = 1e300, maxy = -1e300;
+  for (const auto& c : curves) {
+    if (c.x.size() != c.y.size()) return invalid_argument("plot: curve '" + c.name + "' has x and y of different lengths");
+    for (size_t i = 0; i < c.x.size(); ++i) {
+      if (!std::isfinite(c.y[i]) || (log_y && c.y[i] <= 0)) continue;
+      minx = std::min(minx, c.x[i]);
+      maxx = std::max(maxx, c.x[i]);
+      miny = std::min(miny, ty(c.y[i]));
+      maxy = std::max(maxy, ty(c.y[i]));
+    }
+  }
+  if (minx > maxx) return invalid_argument("plot: no finite points to draw");
+  if (maxx - minx < 1e-12) maxx = minx + 1;
+  if (maxy - miny < 1e-12) maxy = miny + 1;
+  const int margin_l = 90, margin_r = 30, margin_b = 60, title_h = o.title.empty() ? 20 : 50;
+  cv::Mat img(o.height, o.width, CV_8UC3, cv::Scalar(255, 255, 255));
+  const int plot_w = o.width - margin_l - margin_r, plot_h = o.height - title_h - margin_b;
+  auto px = [&](double x) { return margin_l + static_cast<int>(std::lround((x - minx) / (maxx - minx) * plot_w)); };
+  auto py = [&](double y) { return title_h + static_cast<int>(std::lround((maxy - ty(y)) / (maxy - miny) * plot_h)); };
+  const cv::Scalar axis(90, 90, 90), grid(225, 225, 225), text(30, 30, 30);
+  cv::rectangle(img, cv::Point(margin_l, title_h), cv::Point(margin_l + plot_w, title_h + plot_h), axis, 1);
+  char buf[64];
+  for (int k = 0; k <= 5; ++k) {  // ticks: 6 on each axis
+    double x = minx + (maxx - minx) * k / 5, yv = miny + (maxy - miny) * k / 5;
+    int X = px(x), Y = title_h + static_cast<int>(std::lround((maxy - yv) / (maxy - miny) * plot_h));
+    cv::line(img, cv::Point(X, title_h), cv::Point(X, title_h + plot_h), grid, 1);
+    cv::line(img, cv::Point(margin_l, Y), cv::Point(margin_l + plot_w, Y), grid, 1);
+    std::snprintf(buf, sizeof buf, "%.0f", x);
+    cv::putText(img, buf, cv::Point(X - 20, title_h + plot_h + 22), cv::FONT_HERSHEY_SIMPLEX, 0.45, text, 1, cv::LINE_AA);
+    std::snprintf(buf, sizeof buf, "%.3g", log_y ? std::pow(10.0, yv) : yv);
+    cv::putText(img, buf, cv::Point(8, Y + 5), cv::FONT_HERSHEY_SIMPLEX, 0.45, text, 1, cv::LINE_AA);
+  }
+  cv::putText(img, "step", cv::Point(margin_l + plot_w / 2 - 20, o.height - 15), cv::FONT_HERSHEY_SIMPLEX, 0.55, text, 1, cv::LINE_AA);
+  if (!o.title.empty())
+    cv::putText(img, o.title, cv::Point(margin_l, 32), cv::FONT_HERSHEY_SIMPLEX, 0.7, text, 2, cv::LINE_AA);
+  for (size_t k = 0; k < curves.size(); ++k) {
+    const auto& c = curves[k];
+    const cv::Scalar col = kPalette[k % kColors];
+    cv::Point prev(-1, -1);
+    for (size_t i = 0; i < c.x.size(); ++i) {
+      if (!std::isfinite(c.y[i]) || (log_y && c.y[i] <= 0)) continue;
+      cv::Point p(px(c.x[i]), py(c.y[i]));
+      if (prev.x >= 0) cv::line(img, prev, p, col, c.dashed ? 1 : 2, cv::LINE_AA);
+      if (c.dashed) cv::circle(img, p, 3, col, cv::FILLED, cv::LINE_AA);
+      prev = p;
+    }
+    const int ly = title_h + 20 + 22 * static_cast<int>(k), lx = margin_l + plot_w - 260;
+    cv::line(img, cv::Point(lx, ly - 5), cv::Point(lx + 30, ly - 5), col, 3, cv::LINE_AA);
+    cv::putText(img, c.name, cv::Point(lx + 38, ly), cv::FONT_HERSHEY_SIMPLEX, 0.5, text, 1, cv::LINE_AA);
   }
   try {
     if (!cv::imwrite(path, img)) return io_error("cannot write " + path);

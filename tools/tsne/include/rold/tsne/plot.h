@@ -1,5 +1,6 @@
-// The t-SNE scatter plot: one colour per label (the 19 most frequent labels, the rest
-// grouped as "other"), a legend with counts, written as PNG with OpenCV.
+// Plots written as PNG with OpenCV: the t-SNE scatter plot (one colour per label, the 19
+// most frequent labels, the rest grouped as "other", a legend with counts) and line curves
+// (training losses over steps).
 #pragma once
 
 #include <string>
@@ -17,5 +18,16 @@ struct PlotOptions {
 
 Status write_scatter_png(const std::string& path, const std::vector<double>& y,
                          const std::vector<std::string>& labels, const PlotOptions& options = {});
+
+struct Curve {
+  std::string name;
+  std::vector<double> x, y;
+  bool dashed = false;  // drawn as points joined by thin lines
+};
+
+// Curves over a shared x axis, y on a log10 scale when log_y (non-positive values skipped),
+// axis ticks, a legend.
+Status write_curves_png(const std::string& path, const std::vector<Curve>& curves, bool log_y,
+                        const PlotOptions& options = {});
 
 }  // namespace rold::tsne

@@ -1,0 +1,34 @@
+# The demo's ATA pre-training (rold demo): the tiny preset and a few hundred steps so that
+# the whole main job fits in 15 minutes on 2 cores. The paper-scale run is
+# configs/train-ata.yaml. `rold demo` sets run, data.shards and init.* itself.
+run: rold-demo/runs/ata
+stage: ata
+seed: 1
+threads: 2
+data:
+  shards: rold-demo/shards/oxe
+  horizon: 16
+  val_fraction: 0.05
+  block_episodes: 32
+  windows_per_episode: 8
+model:
+  preset: tiny
+  dropout: 0.1
+train:
+  batch: 32
+  steps: 600
+  log_every: 10
+optim:
+  peak_lr: 5.0e-4
+  warmup: 50
+  clip_norm: 1.0
+  kl_weight: 0.01
+validation:
+  every: 100
+  windows: 256
+checkpoint:
+  every_steps: 200
+  every_minutes: 5
+  keep: 2
+status:
+  every_seconds: 2

@@ -1,0 +1,178 @@
+// rold train: the training daemon (trainer/run.h) with signals, config overrides and the
+// loss-curve plot.
+#include <signal.h>
+
+#include <atomic>
+#include <csignal>
+#include <cstdio>
+#include <ctime>
+#include <fstream>
+
+#include <nlohmann/json.hpp>
+#include <yaml-cpp/yaml.h>
+
+#include "commands.h"
+#include "rold/shards/file_io.h"
+#include "rold/trainer/run.h"
+#include "rold/tsne/plot.h"
+
+namespace rold::tools {
+namespace {
+
+std::atomic<bool> g_train_stop{false};
+volatile std::sig_atomic_t g_train_signal = 0;
+extern "C" void on_train_signal(int signo) {
+  g_train_signal = signo;
+  g_train_stop.store(true);
+}
+
+// key.sub.key=value (value parsed as YAML) applied to the loaded configuration.
+Status apply_override(YAML::Node& root, const std::string& kv) {
+  const size_t eq = kv.find('=');
+  if (eq == std::string::npos || eq == 0) return invalid_argument("--set '" + kv + "': expected key=value");
+  std::vector<std::string> path;
+  std::string key = kv.substr(0, eq);
+  for (size_t b = 0, e; b <= key.size(); b = e + 1) {
+    e = key.find('.', b);
+    if (e == std::string::npos) e = key.size();
+    path.push_back(key.substr(b, e - b));
+  }
+  YAML::Node value;
+  try {
+    value = YAML::Load(kv.substr(eq + 1));
+  } catch (const YAML::Exception& ex) {
+    return invalid_argument("--set '" + kv + "': " + ex.what());
+  }
+  std::vector<YAML::Node> chain{root};
+  for (size_t i = 0; i + 1 < path.size(); ++i) {
+    YAML::Node next = chain.back()[path[i]];
+    if (!next.IsDefined() || next.IsNull()) next = YAML::Node(YAML::NodeType::Map);
+    chain.back()[path[i]] = next;
+    chain.push_back(chain.back()[path[i]]);
+  }
+  chain.back()[path.back()] = value;
+  return Status::ok_status();
+}
+
+}  // namespace
+
+Result<trainer::RunConfig> load_train_config(const std::string& path, const std::vector<std::string>& sets) {
+  ROLD_ASSIGN_OR_RETURN(std::string text, shards::read_file(path));
+  YAML::Node root;
+  try {
+    root = YAML::Load(text);
+  } catch (const YAML::Exception& e) {
+    return invalid_argument(path + ": YAML error: " + e.what());
+  }
+  if (!root.IsMap()) return invalid_argument(path + ": expected a mapping at the top");
+  for (const auto& s : sets) ROLD_RETURN_IF_ERROR(apply_override(root, s));
+  YAML::Emitter out;
+  out << root;
+  return trainer::RunConfig::from_yaml_text(out.c_str(), "", path);
+}
+
+Status write_loss_plot(const std::string& run_dir) {
+  std::ifstream in(run_dir + "/metrics.jsonl");
+  std::map<std::string, tsne::Curve> train, val;
+  std::vector<std::string> order;
+  std::string line;
+  while (std::getline(in, line)) {
+    auto j = nlohmann::json::parse(line, nullptr, false);
+    if (!j.is_object() || !j.contains("step")) continue;
+    const std::string ph = j.value("phase", std::string("?"));
+    if (!train.count(ph)) {
+      order.push_back(ph);
+      train[ph].name = ph + " train loss";
+      val[ph].name = ph + " validation";
+      val[ph].dashed = true;
+    }
+    const double x = j["step"].get<double>();
+    if (j.contains("loss") && j["loss"].is_number()) {
+      train[ph].x.push_back(x);
+      train[ph].y.push_back(j["loss"].get<double>());
+    }
+    if (j.contains("val_loss") && j["val_loss"].is_number()) {
+      val[ph].x.push_back(x);
+      val[ph].y.push_back(j["val_loss"].get<double>());
+    }
+  }
+  std::vector<tsne::Curve> curves;
+  for (const auto& ph : order) {
+    if (!train[ph].x.empty()) curves.push_back(train[ph]);
+    if (!val[ph].x.empty()) curves.push_back(val[ph]);
+  }
+  if (curves.empty()) return Status::ok_status();
+  tsne::PlotOptions o;
+  o.width = 1000;
+  o.height = 600;
+  o.title = "losses of " + run_dir + " (ata: reconstruction + KL; lpg: noise MSE; validation: ata MSE, lpg noise MSE)";
+  return tsne::write_curves_png(run_dir + "/loss.png", curves, true, o);
+}
+
+// One training run from a configuration; used by `rold train` and `rold demo`.
+int run_train(const trainer::RunConfig& cfg, bool require_resume, bool quiet, const std::string& command) {
+  if (require_resume) {
+    auto found = trainer::find_checkpoint(cfg.run_dir);
+    if (!found.ok()) return report_failure(command, invalid_argument("--resume: " + found.status().message()));
+  }
+  struct sigaction sa {};
+  sa.sa_handler = on_train_signal;
+  sigemptyset(&sa.sa_mask);
+  struct sigaction old_term {}, old_int {};
+  sigaction(SIGTERM, &sa, &old_term);
+  sigaction(SIGINT, &sa, &old_int);
+  g_train_stop = false;
+  trainer::RunHooks hooks;
+  hooks.stop = &g_train_stop;
+  hooks.log = [&](const std::string& s) {
+    if (quiet) return;
+    std::time_t t = std::time(nullptr);
+    char b[16];
+    std::strftime(b, sizeof b, "%H:%M:%S", std::localtime(&t));
+    std::fprintf(stderr, "%s rold %s: %s\n", b, command.c_str(), s.c_str());
+  };
+  hooks.on_checkpoint = [&](const std::string&) {
+    Status st = write_loss_plot(cfg.run_dir);
+    if (!st.ok()) hooks.log("loss plot: " + st.to_string());
+  };
+  auto r = trainer::run_training(cfg, hooks);
+  sigaction(SIGTERM, &old_term, nullptr);
+  sigaction(SIGINT, &old_int, nullptr);
+  if (!r.ok()) return report_failure(command, r.status());
+  (void)write_loss_plot(cfg.run_dir);
+  const auto& res = r.value();
+  std::printf("rold %s: %s at step %lld (%s); best validation loss %.5g, last %.5g; %.0f samples/s; %.1f s\n",
+              command.c_str(), res.finished ? "finished" : "stopped", static_cast<long long>(res.step),
+              res.last_checkpoint.c_str(), res.best_val_loss, res.last_val_loss, res.samples_per_s, res.seconds);
+  if (!res.finished && g_train_signal != 0)
+    std::fprintf(stderr, "rold %s: checkpoint written after %s; run the same command to resume\n", command.c_str(),
+                 g_train_signal == SIGINT ? "SIGINT" : "SIGTERM");
+  return kExitOk;
+}
+
+void add_train_command(CLI::App& root, Action* action) {
+  struct Flags {
+    std::string config;
+    std::vector<std::string> sets;
+    bool resume = false, quiet = false;
+  };
+  auto f = std::make_shared<Flags>();
+  CLI::App* c = root.add_subcommand("train", "Pre-train (ata, lpg) or fine-tune a policy from shards, with checkpoints and exact resume");
+  c->add_option("--config", f->config, "Run configuration (YAML, e.g. configs/train-ata.yaml)")->required()->check(CLI::ExistingFile);
+  c->add_option("--set", f->sets, "Override a setting: key.sub=value (YAML value), repeatable");
+  c->add_flag("--resume", f->resume, "Require a checkpoint to continue from (re-running the command resumes anyway)");
+  c->add_flag("--quiet", f->quiet, "No progress lines");
+  c->footer(
+      "The run directory (`run:`) receives step-NNNNNNN/ checkpoints, latest, best-<phase>,\n"
+      "metrics.jsonl, status.json, run.json and loss.png (docs/training.md). SIGTERM/SIGINT\n"
+      "write a checkpoint and exit 0; the same command then continues exactly where it stopped.");
+  c->callback([f, action] {
+    *action = [f] {
+      auto cfg = load_train_config(f->config, f->sets);
+      if (!cfg.ok()) return report_failure("train", cfg.status());
+      return run_train(cfg.value(), f->resume, f->quiet, "train");
+    };
+  });
+}
+
+}  // namespace rold::tools
