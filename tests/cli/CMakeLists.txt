@@ -47,3 +47,14 @@ add_test(NAME cli.cases_registered
          COMMAND ${CMAKE_COMMAND} -DPYTHON=${ROLD_CLI_PYTHON} -DSCRIPT=${CMAKE_CURRENT_SOURCE_DIR}/cli_test.py
                  "-DCASES=${ROLD_CLI_CASES}" -P ${CMAKE_CURRENT_SOURCE_DIR}/check_cases.cmake)
 set_tests_properties(cli.cases_registered PROPERTIES LABELS cli)
+
+# `rold train` as a process: kill -9 and resume with identical losses, SIGTERM, bad configs
+# (train_test.py). The fixture is a tiny simulated corpus, ingested.
+set(ROLD_TRAIN_DRIVER ${ROLD_CLI_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/train_test.py
+    --rold $<TARGET_FILE:rold> --work ${CMAKE_CURRENT_BINARY_DIR}/train-work)
+add_test(NAME cli.train_fixture COMMAND ${ROLD_TRAIN_DRIVER} --make-fixture)
+set_tests_properties(cli.train_fixture PROPERTIES LABELS cli FIXTURES_SETUP rold_train_shards TIMEOUT 300)
+foreach(case kill9_resume_gives_identical_losses sigterm_writes_a_checkpoint_and_exits_zero bad_configs_name_the_key)
+  add_test(NAME cli.train.${case} COMMAND ${ROLD_TRAIN_DRIVER} ${case})
+  set_tests_properties(cli.train.${case} PROPERTIES LABELS cli FIXTURES_REQUIRED rold_train_shards TIMEOUT 300)
+endforeach()

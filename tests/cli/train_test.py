@@ -1,0 +1,241 @@
+#!/usr/bin/env python3
+"""End-to-end tests of `rold train` as a process: kill -9 and resume, SIGTERM, bad configs.
+
+  train_test.py --rold BIN --work DIR CASE     run one case (exit 0 = pass)
+  train_test.py --rold BIN --work DIR --make-fixture
+  train_test.py --list
+
+The fixture is a tiny simulated corpus (`rold sim generate --preset tiny`) ingested with its
+own registry: real shards with normalization sections, made by rold's own commands.
+"""
+import argparse
+import json
+import os
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+CASES = {}
+
+
+def case(fn):
+    CASES[fn.__name__] = fn
+    return fn
+
+
+class Failure(Exception):
+    pass
+
+
+def check(cond, what):
+    if not cond:
+        raise Failure(what)
+
+
+# A small model and schedule: a few seconds per run, checkpoints every 10 steps.
+CONFIG = """\
+stage: ata
+seed: 5
+threads: 1
+data: {horizon: 8, block_episodes: 8, windows_per_episode: 4, val_fraction: 0.1}
+model: {preset: tiny, d: 32, heads: 2, enc_layers: 1, cond_layers: 1, dec_layers: 1, dz: 8}
+train: {batch: 16, steps: STEPS, log_every: 1}
+optim: {peak_lr: 1.0e-3, warmup: 10}
+validation: {every: 20, windows: 32}
+checkpoint: {every_steps: 10, every_minutes: 60, keep: 2}
+status: {every_seconds: 0.2}
+"""
+
+
+class Ctx:
+    def __init__(self, rold, work, name):
+        self.rold = rold
+        self.shards = os.path.join(work, "fixture", "shards")
+        self.work = os.path.join(work, name)
+        shutil.rmtree(self.work, ignore_errors=True)
+        os.makedirs(self.work)
+        if not os.path.exists(os.path.join(self.shards, "manifest.json")):
+            make_fixture(rold, os.path.join(work, "fixture"))
+
+    def config(self, steps=120):
+        p = os.path.join(self.work, f"train-{steps}.yaml")
+        with open(p, "w") as f:
+            f.write(CONFIG.replace("STEPS", str(steps)))
+        return p
+
+    def args(self, config, run):
+        return ["train", "--config", config, "--set", f"run={run}", "--set", f"data.shards={self.shards}", "--quiet"]
+
+    def run(self, *args, rc=None, timeout=300):
+        p = subprocess.run([self.rold, *args], capture_output=True, text=True, timeout=timeout)
+        if rc is not None:
+            check(p.returncode == rc, f"`rold {' '.join(args)}` exited {p.returncode}, expected {rc}\n"
+                                      f"stdout: {p.stdout[-2000:]}\nstderr: {p.stderr[-2000:]}")
+        return p
+
+    def start(self, *args):
+        return subprocess.Popen([self.rold, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def make_fixture(rold, where):
+    tmp = where + ".tmp"
+    shutil.rmtree(tmp, ignore_errors=True)
+    os.makedirs(tmp)
+    sim = os.path.join(tmp, "sim")
+    for args in (["sim", "generate", "--preset", "tiny", "--output", sim, "--workers", "2"],
+                 ["ingest", "--registry", os.path.join(sim, "registry.yaml"), "--input", sim,
+                  "--output", os.path.join(tmp, "shards"), "--quiet"]):
+        p = subprocess.run([rold, *args], capture_output=True, text=True, timeout=300)
+        check(p.returncode == 0, f"rold {' '.join(args)} exited {p.returncode}: {p.stderr[-2000:]}")
+    shutil.rmtree(sim)
+    shutil.rmtree(where, ignore_errors=True)
+    os.replace(tmp, where)
+
+
+def metrics(run):
+    with open(os.path.join(run, "metrics.jsonl")) as f:
+        return [json.loads(line) for line in f]
+
+
+def latest_step(run):
+    try:
+        with open(os.path.join(run, "latest")) as f:
+            name = f.read().strip()
+        return int(name.split("-")[1])
+    except (OSError, ValueError, IndexError):
+        return -1
+
+
+def wait_until(pred, seconds, what):
+    end = time.time() + seconds
+    while time.time() < end:
+        if pred():
+            return
+        time.sleep(0.02)
+    raise Failure(f"timed out after {seconds} s waiting for {what}")
+
+
+@case
+def kill9_resume_gives_identical_losses(ctx):
+    cfg = ctx.config(120)
+    full, cut = os.path.join(ctx.work, "full"), os.path.join(ctx.work, "cut")
+    ctx.run(*ctx.args(cfg, full), rc=0)
+    ref = metrics(full)
+    check(len([m for m in ref if "loss" in m]) == 120, f"uninterrupted run logged {len(ref)} lines")
+    # Kill at a random moment after a random checkpoint: between checkpoints, so that the
+    # resumed run repeats steps it had already logged.
+    seed = int(os.environ.get("ROLD_TEST_SEED", time.time_ns() % 1000))
+    rng = random.Random(seed)
+    kill_after = rng.choice([10, 20, 30, 40, 50, 60, 70, 80])
+    p = ctx.start(*ctx.args(cfg, cut))
+    try:
+        wait_until(lambda: latest_step(cut) >= kill_after or p.poll() is not None, 120, f"checkpoint {kill_after}")
+        time.sleep(rng.uniform(0.0, 0.3))
+        check(p.poll() is None, f"the run ended before it could be killed (seed {seed})")
+        os.kill(p.pid, signal.SIGKILL)
+    finally:
+        p.wait(timeout=60)
+        p.stdout.close()
+        p.stderr.close()
+    check(p.returncode == -signal.SIGKILL, f"exit status {p.returncode}, expected SIGKILL")
+    killed_at = latest_step(cut)
+    logged = len(metrics(cut))
+    r = ctx.run(*ctx.args(cfg, cut)[:-1], rc=0)  # without --quiet: the resume is reported
+    check("resuming from" in r.stderr, f"the re-run did not resume: {r.stderr[-1500:]}")
+    got = metrics(cut)
+    check(len(got) == len(ref), f"{len(got)} metric lines after resume, {len(ref)} uninterrupted (seed {seed})")
+    for i, (a, b) in enumerate(zip(ref, got)):
+        check(a == b, f"line {i} differs after kill -9 near step {killed_at} (seed {seed}):\n  {a}\n  {b}")
+    with open(os.path.join(full, "latest")) as f:
+        last = f.read().strip()
+    for name in ("model.safetensors", "optim.safetensors"):
+        with open(os.path.join(full, last, name), "rb") as fa, open(os.path.join(cut, last, name), "rb") as fb:
+            check(fa.read() == fb.read(), f"{name} of {last} differs after kill -9 and resume (seed {seed})")
+    print(f"killed at checkpoint {killed_at} with {logged} lines logged (seed {seed}); "
+          f"{len(got)} lines identical after resume")
+
+
+@case
+def sigterm_writes_a_checkpoint_and_exits_zero(ctx):
+    cfg = ctx.config(100000)
+    run = os.path.join(ctx.work, "run")
+    p = ctx.start(*ctx.args(cfg, run))
+    try:
+        wait_until(lambda: latest_step(run) >= 10 or p.poll() is not None, 120, "the first checkpoint")
+        check(p.poll() is None, "the run ended by itself")
+        os.kill(p.pid, signal.SIGTERM)
+        out, err = p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    check(p.returncode == 0, f"exit {p.returncode} after SIGTERM, expected 0: {err[-1500:]}")
+    check("after SIGTERM" in err, f"no word about the signal: {err[-1500:]}")
+    step = latest_step(run)
+    with open(os.path.join(run, "status.json")) as f:
+        status = json.load(f)
+    check(status["state"] == "stopped" and status["step"] == step, f"status after SIGTERM: {status}")
+    with open(os.path.join(run, f"step-{step:07d}", "state.json")) as f:
+        state = json.load(f)
+    check(state["step"] == step and set(state["files"]) == {"model.safetensors", "optim.safetensors"},
+          f"state.json of the last checkpoint: {state}")
+    # The checkpoint loads: a run with more steps resumes from exactly there.
+    cfg2 = ctx.config(step + 5)
+    # (a different step count is allowed: it only changes the schedule of the remaining steps)
+    r = ctx.run(*ctx.args(cfg2, run)[:-1], rc=0)
+    check(f"resuming from {os.path.abspath(run)}/step-{step:07d}" in r.stderr, f"resume: {r.stderr[-1500:]}")
+
+
+@case
+def bad_configs_name_the_key(ctx):
+    bad = os.path.join(ctx.work, "bad.yaml")
+    with open(bad, "w") as f:
+        f.write("run: r\nstage: ata\ndata: {shards: s, horizn: 8}\ntrain: {steps: ten}\n")
+    p = ctx.run("train", "--config", bad, rc=1)
+    check("data.horizn: unknown key" in p.stderr and "train.steps: expected an integer" in p.stderr,
+          f"bad config: {p.stderr!r}")
+    cfg = ctx.config(20)
+    p = ctx.run(*ctx.args(cfg, os.path.join(ctx.work, "r")), "--set", "model.nosuch=3", rc=1)
+    check("model.nosuch" in p.stderr, f"unknown model key: {p.stderr!r}")
+    p = ctx.run("train", "--config", cfg, "--set", "run=" + os.path.join(ctx.work, "r2"), "--set",
+                "data.shards=" + os.path.join(ctx.work, "nowhere"), rc=3)
+    check("nowhere" in p.stderr, f"missing shards: {p.stderr!r}")
+    p = ctx.run(*ctx.args(cfg, os.path.join(ctx.work, "r3")), "--resume", rc=1)
+    check("--resume" in p.stderr, f"--resume without a checkpoint: {p.stderr!r}")
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--rold")
+    ap.add_argument("--work")
+    ap.add_argument("--list", action="store_true")
+    ap.add_argument("--make-fixture", action="store_true")
+    ap.add_argument("case", nargs="?")
+    a = ap.parse_args()
+    if a.list:
+        print("\n".join(CASES))
+        return 0
+    if not a.rold or not a.work:
+        ap.error("--rold and --work are required")
+    try:
+        if a.make_fixture:
+            make_fixture(a.rold, os.path.join(a.work, "fixture"))
+            return 0
+        if a.case not in CASES:
+            print(f"train_test: unknown case {a.case!r}; cases: {', '.join(CASES)}", file=sys.stderr)
+            return 2
+        ctx = Ctx(a.rold, a.work, a.case)
+        CASES[a.case](ctx)
+    except Failure as e:
+        print(f"FAIL {a.case or 'fixture'}: {e}", file=sys.stderr)
+        return 1
+    shutil.rmtree(ctx.work, ignore_errors=True)
+    print(f"ok {a.case}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
