@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdlib>
 #include <cstring>
 #include <string>
 #include <vector>
@@ -14,7 +15,9 @@
 namespace rold::trainer {
 namespace {
 
-const std::string kDir = ROLD_TRAINER_FIXTURES;
+// ROLD_TRAINER_FIXTURES in the environment points the same checks at fixtures made from
+// checkpoints rold trained (make_fixtures.py --from).
+const std::string kDir = std::getenv("ROLD_TRAINER_FIXTURES") ? std::getenv("ROLD_TRAINER_FIXTURES") : ROLD_TRAINER_FIXTURES;
 
 struct Io {
   SafetensorsFile file;
