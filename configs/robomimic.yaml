@@ -27,6 +27,20 @@ subsets:
     views: {agentview: obs/agentview_image, eye_in_hand: obs/robot0_eye_in_hand_image}
     instruction_text: lift the cube
     state: [obs/robot0_eef_pos, obs/robot0_eef_quat, obs/robot0_gripper_qpos]
+  # The same demonstrations with the task's object state (cube position and orientation, as
+  # robomimic's low_dim observations have it) in the low-dim input: the built-in image
+  # encoder pools its features globally and keeps little of where the cube is, so `rold demo`
+  # fine-tunes on this subset. With a spatial encoder (onnx:R3M) use robomimic_lift_ph.
+  robomimic_lift_ph_object:
+    dataset: lift/ph/image.hdf5
+    format: robomimic
+    embodiment: panda
+    downstream: true
+    action: {keys: [actions], index: [0, 1, 2, 3, 4, 5, 6], rotation: euler}
+    gripper: {kind: binary, close_is_positive: true, range: [-1, 1]}
+    views: {agentview: obs/agentview_image, eye_in_hand: obs/robot0_eye_in_hand_image}
+    instruction_text: lift the cube
+    state: [obs/robot0_eef_pos, obs/robot0_eef_quat, obs/robot0_gripper_qpos, obs/object]
   robomimic_lift_mh:
     dataset: lift/mh/image.hdf5
     format: robomimic

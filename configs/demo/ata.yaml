@@ -16,7 +16,7 @@ model:
   dropout: 0.1
 train:
   batch: 32
-  steps: 600
+  steps: 1000
   log_every: 10
 optim:
   peak_lr: 5.0e-4
@@ -24,10 +24,10 @@ optim:
   clip_norm: 1.0
   kl_weight: 0.01
 validation:
-  every: 100
+  every: 125
   windows: 256
 checkpoint:
-  every_steps: 200
+  every_steps: 250
   every_minutes: 5
   keep: 2
 status:

@@ -7,7 +7,8 @@ seed: 1
 threads: 2
 data:
   shards: rold-demo/shards/downstream
-  subsets: [robomimic_lift_ph]
+  # lift with the cube's state in the low-dim input (configs/robomimic.yaml says why)
+  subsets: [robomimic_lift_ph_object]
   use_state: true
   horizon: 16
   val_fraction: 0.05
@@ -21,8 +22,8 @@ model:
   dropout: 0.1
 train:
   batch: 32
-  finetune_ata_steps: 300
-  steps: 300
+  finetune_ata_steps: 1000
+  steps: 1000
   log_every: 10
 optim:
   peak_lr: 5.0e-4
@@ -30,10 +31,10 @@ optim:
   clip_norm: 1.0
   kl_weight: 0.01
 validation:
-  every: 100
+  every: 125
   windows: 256
 checkpoint:
-  every_steps: 200
+  every_steps: 250
   every_minutes: 5
   keep: 2
 status:

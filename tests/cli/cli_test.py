@@ -4,7 +4,7 @@
   cli_test.py --rold BIN --work DIR [--version V] CASE     run one case (exit 0 = pass)
   cli_test.py --list                                        print the case names
 
-Shard sets are made by `rold demo`; corruptions are made here, outside the project, and
+Shard sets are made by `rold synth`; corruptions are made here, outside the project, and
 located with the independent decoder (tfrecord_decode.py), never with rold. Every check
 states what was expected and what came out.
 """

@@ -53,12 +53,13 @@ class Clock {
 
 int run_demo(const DemoFlags& f) {
   const std::string out = f.output, configs = find_configs(f.configs);
-  if (fs::exists(out)) {
-    if (!f.force)
-      return report_failure("demo", Status(StatusCode::kAlreadyExists, "output exists; pass --force to replace it").at_file(out));
-    fs::remove_all(out);
-  }
+  // Without --force an existing output is continued: finished stages are kept (simulation
+  // and ingest are deterministic, a finished ingest or training run changes nothing) and an
+  // interrupted training run resumes.
+  const bool resuming = fs::exists(out + "/report.json") || fs::exists(out + "/sim");
+  if (fs::exists(out) && f.force) fs::remove_all(out);
   fs::create_directories(out);
+  if (resuming && !f.force) std::printf("rold demo: continuing in %s (--force starts over)\n", out.c_str());
   Clock clock;
   json report = {{"output", fs::absolute(out).string()}, {"stages", json::object()}};
   auto stage_done = [&](const std::string& name, json j) {
@@ -76,18 +77,29 @@ int run_demo(const DemoFlags& f) {
   if (!preset.ok()) return report_failure("demo", preset.status());
   g.preset = preset.value();
   g.progress = !f.quiet;
-  auto gen = sim::generate_corpus(g);
-  if (!gen.ok()) return report_failure("demo", gen.status());
-  int episodes = 0;
-  for (const auto& s : gen.value().subsets) episodes += s.episodes;
   sim::DownstreamOptions d;
   d.output = out + "/sim/downstream";
   d.tasks = {"lift"};
   d.demos = f.demos;
-  auto down = sim::write_downstream(d);
-  if (!down.ok()) return report_failure("demo", down.status());
-  stage_done("simulate", {{"subsets", gen.value().subsets.size()}, {"episodes", episodes},
-                          {"frames", gen.value().frames}, {"downstream_files", down.value().size()}});
+  const std::string done_marker = out + "/sim/done.json";
+  if (!fs::exists(done_marker)) {
+    fs::remove_all(out + "/sim");
+    auto gen = sim::generate_corpus(g);
+    if (!gen.ok()) return report_failure("demo", gen.status());
+    int episodes = 0;
+    for (const auto& s : gen.value().subsets) episodes += s.episodes;
+    auto down = sim::write_downstream(d);
+    if (!down.ok()) return report_failure("demo", down.status());
+    json sj = {{"preset", f.sim_preset}, {"subsets", gen.value().subsets.size()}, {"episodes", episodes},
+               {"frames", gen.value().frames}, {"downstream_files", down.value().size()}};
+    if (Status st = shards::write_file_atomic(done_marker, sj.dump(2) + "\n"); !st.ok()) return report_failure("demo", st);
+  }
+  auto sim_done = shards::read_file(done_marker);
+  json sim_json = sim_done.ok() ? json::parse(sim_done.value(), nullptr, false) : json();
+  if (sim_json.value("preset", std::string()) != f.sim_preset)
+    return report_failure("demo", invalid_argument(out + " was simulated with --sim-preset " + sim_json.value("preset", std::string("?")) +
+                                                   "; pass the same preset, or --force to start over"));
+  stage_done("simulate", sim_json);
 
   // 2. Ingest both (the registry of the corpus is written next to it).
   std::printf("rold demo: [2/6] ingesting the corpus and the downstream demonstrations\n");
@@ -103,7 +115,7 @@ int run_demo(const DemoFlags& f) {
   id.registry = configs + "/robomimic.yaml";
   id.input = d.output;
   id.output = out + "/shards/downstream";
-  id.subsets = {"robomimic_lift_ph"};
+  id.subsets = {"robomimic_lift_ph_object"};
   auto rep2 = ingest::run_ingest(id);
   if (!rep2.ok()) return report_failure("demo", rep2.status());
   json excluded = json::array();
@@ -139,7 +151,7 @@ int run_demo(const DemoFlags& f) {
     auto st = shards::read_file(cfg.value().run_dir + "/status.json");
     json status = st.ok() ? json::parse(st.value(), nullptr, false) : json();
     if (status.value("state", std::string()) != "finished")
-      return report_failure("demo", Status(StatusCode::kCancelled, std::string(s.name) + " stopped before its end; run the demo again without --force to continue"));
+      return report_failure("demo", Status(StatusCode::kCancelled, std::string(s.name) + " stopped before its end; run `rold demo` again (without --force) to continue"));
     stage_done(s.name, {{"run", cfg.value().run_dir}, {"status", status}});
   }
 
@@ -149,12 +161,10 @@ int run_demo(const DemoFlags& f) {
     std::printf("rold demo: [6/6] evaluating the fine-tuned policy on lift in closed loop (%d episodes, DDIM-50)\n",
                 f.eval_episodes);
     std::fflush(stdout);
-    auto ckpt = trainer::find_checkpoint(runs + "/finetune");
-    if (!ckpt.ok()) return report_failure("demo", ckpt.status());
     eval::EvalOptions eo;
-    eo.checkpoint = ckpt.value().dir + "/model.safetensors";
+    eo.checkpoint = runs + "/finetune";  // its newest good checkpoint
     eo.shards = id.output;
-    eo.subset = "robomimic_lift_ph";
+    eo.subset = "robomimic_lift_ph_object";
     eo.task = "lift";
     eo.registry = id.registry;
     eo.episodes = f.eval_episodes;
@@ -195,7 +205,7 @@ void add_demo_command(CLI::App& root, Action* action) {
   c->add_option("--demos", f->demos, "Downstream lift demonstrations")->check(CLI::PositiveNumber);
   c->add_option("--steps", f->steps, "Steps of every training phase (default: the demo configs')")->check(CLI::PositiveNumber);
   c->add_option("--eval-episodes", f->eval_episodes, "Closed-loop evaluation episodes")->check(CLI::NonNegativeNumber);
-  c->add_flag("--force", f->force, "Replace an existing output");
+  c->add_flag("--force", f->force, "Start over: replace an existing output (default: continue it)");
   c->add_flag("--quiet", f->quiet, "No progress lines");
   c->callback([f, action] { *action = [f] { return run_demo(*f); }; });
 }

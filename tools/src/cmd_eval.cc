@@ -40,7 +40,7 @@ void add_eval_command(CLI::App& root, Action* action) {
   auto f = std::make_shared<EvalFlags>();
   eval::EvalOptions& o = f->options;
   CLI::App* app = root.add_subcommand("eval", "A trained policy in closed loop in a MuJoCo downstream task");
-  app->add_option("--checkpoint", o.checkpoint, "model.safetensors (lpg, lpg_regress, dp, act)")->required();
+  app->add_option("--checkpoint", o.checkpoint, "model.safetensors (lpg, lpg_regress, dp, act), a checkpoint directory or a run directory (its newest good checkpoint)")->required();
   app->add_option("--shards", o.shards, "the shard set the policy was fine-tuned on")->required();
   app->add_option("--subset", o.subset, "its subset, e.g. lift_ph or robomimic_lift_ph")->required();
   app->add_option("--task", o.task, "downstream task: lift, can, insertion, button, drawer")->required();

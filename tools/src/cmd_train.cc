@@ -6,6 +6,7 @@
 #include <csignal>
 #include <cstdio>
 #include <ctime>
+#include <filesystem>
 #include <fstream>
 
 #include <nlohmann/json.hpp>
@@ -82,8 +83,8 @@ Status write_loss_plot(const std::string& run_dir) {
     const std::string ph = j.value("phase", std::string("?"));
     if (!train.count(ph)) {
       order.push_back(ph);
-      train[ph].name = ph + " train loss";
-      val[ph].name = ph + " validation";
+      train[ph].name = ph + (ph == "ata" ? " train (mse + w kl)" : " train (noise mse)");
+      val[ph].name = ph + (ph == "ata" ? " validation (mse)" : " validation (noise mse)");
       val[ph].dashed = true;
     }
     const double x = j["step"].get<double>();
@@ -105,7 +106,8 @@ Status write_loss_plot(const std::string& run_dir) {
   tsne::PlotOptions o;
   o.width = 1000;
   o.height = 600;
-  o.title = "losses of " + run_dir + " (ata: reconstruction + KL; lpg: noise MSE; validation: ata MSE, lpg noise MSE)";
+  std::string name = std::filesystem::path(run_dir).lexically_normal().filename().string();
+  o.title = (name.empty() ? run_dir : name) + ": losses by step (log scale)";
   return tsne::write_curves_png(run_dir + "/loss.png", curves, true, o);
 }
 

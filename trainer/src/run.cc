@@ -735,10 +735,14 @@ struct Trainer {
     ROLD_RETURN_IF_ERROR(rng_from_json(st.value("rng", json()), &rng).at_file(info.dir + "/state.json"));
     ROLD_ASSIGN_OR_RETURN(auto pos, SamplerPosition::from_json(st.value("sampler", json())));
     ROLD_RETURN_IF_ERROR(sampler->seek(pos));
-    best_val = st["best_val_loss"].is_number() ? st["best_val_loss"].get<double>() : std::numeric_limits<double>::infinity();
-    last_val = st["val_loss"].is_number() ? st["val_loss"].get<double>() : std::numeric_limits<double>::quiet_NaN();
-    last_val_step = st["val_loss"].is_number() ? step : -1;
-    last_loss = st["train_loss"].is_number() ? st["train_loss"].get<double>() : std::numeric_limits<double>::quiet_NaN();
+    auto number = [&](const char* k, double otherwise) {
+      return st.contains(k) && st[k].is_number() ? st[k].get<double>() : otherwise;
+    };
+    const double nan = std::numeric_limits<double>::quiet_NaN();
+    best_val = number("best_val_loss", std::numeric_limits<double>::infinity());
+    last_val = number("val_loss", nan);
+    last_val_step = std::isfinite(last_val) ? step : -1;
+    last_loss = number("train_loss", nan);
     elapsed_before = st.value("elapsed_s", 0.0);
     last_checkpoint = info.dir;
     return Status();

@@ -12,6 +12,7 @@
 #include "rold/shards/reader.h"
 #include "rold/sim/robomimic.h"
 #include "rold/trainer/checkpoint.h"
+#include "rold/trainer/run.h"
 
 namespace rold::eval {
 
@@ -328,7 +329,8 @@ Result<EvalResult> evaluate_with(const EvalOptions& opt, InputBuilder& inputs, c
 Result<EvalResult> evaluate_policy(const EvalOptions& opt) {
   ROLD_RETURN_IF_ERROR(sim::downstream_env_config(opt.task, false).status());  // unknown task: before any I/O
   ROLD_ASSIGN_OR_RETURN(auto inputs, InputBuilder::open(opt.shards, opt.subset, opt.view, opt.registry));
-  ROLD_ASSIGN_OR_RETURN(auto model, trainer::load_model(opt.checkpoint));
+  ROLD_ASSIGN_OR_RETURN(std::string model_path, trainer::resolve_model_path(opt.checkpoint));
+  ROLD_ASSIGN_OR_RETURN(auto model, trainer::load_model(model_path));
   const trainer::ModelConfig& mc = model->config();
   const InputSpec& spec = inputs->spec();
   auto mismatch = [&](const std::string& what) {

@@ -132,6 +132,7 @@ Status write_curves_png(const std::string& path, const std::vector<Curve>& curve
   cv::putText(img, "step", cv::Point(margin_l + plot_w / 2 - 20, o.height - 15), cv::FONT_HERSHEY_SIMPLEX, 0.55, text, 1, cv::LINE_AA);
   if (!o.title.empty())
     cv::putText(img, o.title, cv::Point(margin_l, 32), cv::FONT_HERSHEY_SIMPLEX, 0.7, text, 2, cv::LINE_AA);
+  const int legend_x = margin_l + plot_w - 300, legend_y = title_h + 8;
   for (size_t k = 0; k < curves.size(); ++k) {
     const auto& c = curves[k];
     const cv::Scalar col = kPalette[k % kColors];
@@ -143,9 +144,16 @@ Status write_curves_png(const std::string& path, const std::vector<Curve>& curve
       if (c.dashed) cv::circle(img, p, 3, col, cv::FILLED, cv::LINE_AA);
       prev = p;
     }
-    const int ly = title_h + 20 + 22 * static_cast<int>(k), lx = margin_l + plot_w - 260;
-    cv::line(img, cv::Point(lx, ly - 5), cv::Point(lx + 30, ly - 5), col, 3, cv::LINE_AA);
-    cv::putText(img, c.name, cv::Point(lx + 38, ly), cv::FONT_HERSHEY_SIMPLEX, 0.5, text, 1, cv::LINE_AA);
+  }
+  // The legend last, on a white box, so that no curve hides it.
+  cv::rectangle(img, cv::Point(legend_x - 8, legend_y), cv::Point(margin_l + plot_w - 4, legend_y + 10 + 22 * static_cast<int>(curves.size())),
+                cv::Scalar(255, 255, 255), cv::FILLED);
+  cv::rectangle(img, cv::Point(legend_x - 8, legend_y), cv::Point(margin_l + plot_w - 4, legend_y + 10 + 22 * static_cast<int>(curves.size())),
+                grid, 1);
+  for (size_t k = 0; k < curves.size(); ++k) {
+    const int ly = legend_y + 22 + 22 * static_cast<int>(k);
+    cv::line(img, cv::Point(legend_x, ly - 5), cv::Point(legend_x + 30, ly - 5), kPalette[k % kColors], 3, cv::LINE_AA);
+    cv::putText(img, curves[k].name, cv::Point(legend_x + 38, ly), cv::FONT_HERSHEY_SIMPLEX, 0.5, text, 1, cv::LINE_AA);
   }
   try {
     if (!cv::imwrite(path, img)) return io_error("cannot write " + path);

@@ -88,7 +88,7 @@ class InputBuilder {
 // ---- closed-loop evaluation -------------------------------------------------------------
 
 struct EvalOptions {
-  std::string checkpoint;  // model.safetensors of kind lpg, lpg_regress, dp or act
+  std::string checkpoint;  // model.safetensors (lpg, lpg_regress, dp, act), a checkpoint or run directory
   std::string shards;      // the shard set the policy was fine-tuned on
   std::string subset;      // e.g. "lift_ph" or "robomimic_lift_ph"
   std::string task;        // lift, can, insertion, button, drawer
