@@ -151,6 +151,18 @@ TEST(Run, CorruptLatestCheckpointFallsBackToThePrevious) {
   messages.clear();
   EXPECT_EQ(find_checkpoint(c.run_dir, &messages).value().step, 20);
   EXPECT_NE(messages.at(0).find("state.json"), std::string::npos) << messages[0];
+  // When no checkpoint is usable, the run is refused rather than overwritten.
+  {
+    RunConfig all_bad = c;
+    all_bad.run_dir = root + "/run-all-bad";
+    fs::copy(c.run_dir, all_bad.run_dir, fs::copy_options::recursive);
+    ASSERT_TRUE(shards::write_file_atomic(all_bad.run_dir + "/step-0000020/model.safetensors", "garbage").ok());
+    all_bad.stop_after = -1;
+    auto r = run_training(all_bad);
+    ASSERT_FALSE(r.ok());
+    EXPECT_NE(r.status().message().find("none is usable"), std::string::npos) << r.status().to_string();
+    EXPECT_TRUE(fs::exists(all_bad.run_dir + "/step-0000020/state.json"));
+  }
   // Training resumes from step 20, says so, and completes.
   c.stop_after = -1;
   std::vector<std::string> log;
@@ -246,14 +258,14 @@ TEST(Run, PretrainThenFinetuneAddsTheStateToken) {
 }
 
 TEST(Run, ConfigurationErrorsNameTheKey) {
-  auto ok = RunConfig::from_yaml_text("run: r\nstage: ata\ndata: {shards: s}\ntrain: {steps: 10}\n", "", "t.yaml");
+  auto ok = RunConfig::from_yaml_text("run: r\nstage: ata\ndata: {shards: s}\ntrain: {steps: 10}\n", "t.yaml");
   ASSERT_TRUE(ok.ok()) << ok.status().to_string();
   EXPECT_EQ(ok.value().steps, 10);
-  auto typo = RunConfig::from_yaml_text("run: r\ndata: {shards: s, horizn: 8}\ntrain: {steps: ten}\n", "", "t.yaml");
+  auto typo = RunConfig::from_yaml_text("run: r\ndata: {shards: s, horizn: 8}\ntrain: {steps: ten}\n", "t.yaml");
   ASSERT_FALSE(typo.ok());
   EXPECT_NE(typo.status().message().find("data.horizn: unknown key"), std::string::npos) << typo.status().to_string();
   EXPECT_NE(typo.status().message().find("train.steps: expected an integer"), std::string::npos);
-  auto lpg = RunConfig::from_yaml_text("run: r\nstage: lpg\ndata: {shards: s}\n", "", "t.yaml");
+  auto lpg = RunConfig::from_yaml_text("run: r\nstage: lpg\ndata: {shards: s}\n", "t.yaml");
   ASSERT_FALSE(lpg.ok());
   EXPECT_NE(lpg.status().message().find("init.ata"), std::string::npos);
   // Resuming with another configuration is refused.
@@ -262,10 +274,15 @@ TEST(Run, ConfigurationErrorsNameTheKey) {
   RunConfig c = small_run(root + "/run", root + "/shards");
   c.steps = 20;
   ASSERT_TRUE(run_training(c).ok());
+  const std::string run_json = shards::read_file(c.run_dir + "/run.json").value();
+  const size_t lines = metrics_of(c.run_dir).size();
   c.optim.peak_lr = 1e-2;
   auto r = run_training(c);
   ASSERT_FALSE(r.ok());
   EXPECT_NE(r.status().message().find("another configuration"), std::string::npos) << r.status().to_string();
+  // ... and leaves the run as it was.
+  EXPECT_EQ(shards::read_file(c.run_dir + "/run.json").value(), run_json);
+  EXPECT_EQ(metrics_of(c.run_dir).size(), lines);
 }
 
 }  // namespace

@@ -69,7 +69,7 @@ Result<trainer::RunConfig> load_train_config(const std::string& path, const std:
   for (const auto& s : sets) ROLD_RETURN_IF_ERROR(apply_override(root, s));
   YAML::Emitter out;
   out << root;
-  return trainer::RunConfig::from_yaml_text(out.c_str(), "", path);
+  return trainer::RunConfig::from_yaml_text(out.c_str(), path);
 }
 
 Status write_loss_plot(const std::string& run_dir) {

@@ -126,8 +126,7 @@ class Fields {
 
 }  // namespace
 
-Result<RunConfig> RunConfig::from_yaml_text(const std::string& text, const std::string& base_dir,
-                                            const std::string& name) {
+Result<RunConfig> RunConfig::from_yaml_text(const std::string& text, const std::string& name) {
   json root;
   try {
     root = yaml_to_json(YAML::Load(text));
@@ -136,10 +135,6 @@ Result<RunConfig> RunConfig::from_yaml_text(const std::string& text, const std::
   }
   RunConfig c;
   std::vector<std::string> problems;
-  auto path = [&](std::string p) {
-    if (p.empty() || base_dir.empty() || fs::path(p).is_absolute()) return p;
-    return (fs::path(base_dir) / p).lexically_normal().string();
-  };
   {
     Fields f(root, "", &problems);
     f.get("run", &c.run_dir);
@@ -209,10 +204,6 @@ Result<RunConfig> RunConfig::from_yaml_text(const std::string& text, const std::
     for (const auto& p : problems) m += "\n  " + p;
     return invalid_argument(m);
   }
-  c.run_dir = path(c.run_dir);
-  c.data.shards = path(c.data.shards);
-  c.init_ata = path(c.init_ata);
-  c.init_lpg = path(c.init_lpg);
   c.data.seed = c.seed;
   if (Status st = c.validate(); !st.ok()) return invalid_argument(name + ": " + st.message());
   return c;
@@ -220,7 +211,7 @@ Result<RunConfig> RunConfig::from_yaml_text(const std::string& text, const std::
 
 Result<RunConfig> RunConfig::from_yaml(const std::string& path) {
   ROLD_ASSIGN_OR_RETURN(std::string text, shards::read_file(path));
-  return from_yaml_text(text, "", path);
+  return from_yaml_text(text, path);
 }
 
 std::vector<PhaseConfig> RunConfig::phases() const {
@@ -777,10 +768,6 @@ struct Trainer {
     set_compute_threads(cfg.threads);
     ROLD_ASSIGN_OR_RETURN(sampler, WindowSampler::open(cfg.data));
     ROLD_ASSIGN_OR_RETURN(val, sampler->validation(cfg.batch, cfg.val_windows));
-    json desc = {{"config", cfg.to_json()}, {"data", sampler->describe()}, {"phases", json::array()}};
-    for (const auto& p : phases) desc["phases"].push_back({{"kind", p.kind}, {"steps", p.steps}});
-    ROLD_RETURN_IF_ERROR(shards::write_file_atomic(cfg.run_dir + "/run.json", desc.dump(2) + "\n"));
-
     std::vector<std::string> messages;
     auto found = find_checkpoint(cfg.run_dir, &messages);
     for (const auto& m : messages) log(m);
@@ -802,9 +789,18 @@ struct Trainer {
       }
     } else if (found.status().code() != StatusCode::kNotFound) {
       return found.status();
+    } else if (!messages.empty()) {
+      // Checkpoints exist but none passes its checks: starting over would overwrite them.
+      std::string m = cfg.run_dir + " holds checkpoints, and none is usable:";
+      for (const auto& x : messages) m += "\n  " + x;
+      return data_error(m + "\nmove them away or choose another run directory");
     } else {
       ROLD_RETURN_IF_ERROR(begin_phase(0, ""));
     }
+    // Written only now: a refused resume must leave the existing run's files as they were.
+    json desc = {{"config", cfg.to_json()}, {"data", sampler->describe()}, {"phases", json::array()}};
+    for (const auto& p : phases) desc["phases"].push_back({{"kind", p.kind}, {"steps", p.steps}});
+    ROLD_RETURN_IF_ERROR(shards::write_file_atomic(cfg.run_dir + "/run.json", desc.dump(2) + "\n"));
     ROLD_RETURN_IF_ERROR(open_metrics(resumed_at));
     if (!result.finished) ROLD_RETURN_IF_ERROR(loop());
     if (metrics) std::fclose(metrics);

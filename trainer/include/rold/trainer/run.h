@@ -61,10 +61,10 @@ struct RunConfig {
   int threads = 1;
   int64_t stop_after = -1;            // tests: exit (with a checkpoint) at this global step
 
-  // YAML (configs/train-*.yaml); relative paths resolve against the config's folder.
+  // YAML (configs/train-*.yaml); paths are taken as written (relative to the working
+  // directory); `name` labels errors. Unknown keys and wrong types are errors naming the key.
   static Result<RunConfig> from_yaml(const std::string& path);
-  static Result<RunConfig> from_yaml_text(const std::string& text, const std::string& base_dir,
-                                          const std::string& name);
+  static Result<RunConfig> from_yaml_text(const std::string& text, const std::string& name);
   std::vector<PhaseConfig> phases() const;
   nlohmann::json to_json() const;
   Status validate() const;
