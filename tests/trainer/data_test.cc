@@ -211,6 +211,11 @@ TEST_F(DataTest, WindowsAreTheEpisodesValuesAndPadPastTheEnd) {
     ASSERT_LT(id, 12);
     ASSERT_LT(start, 3);
     starts.insert(start);
+    // The row's labels name the same episode and step (episode k == id: written in order).
+    EXPECT_EQ(b.episode[r], uint64_t(id));
+    EXPECT_EQ(b.start[r], start);
+    EXPECT_NE(b.instruction[r].find("(episode " + std::to_string(id) + " of short)"), std::string::npos)
+        << b.instruction[r];
     const int real = 1 + id % 7;
     for (int j = 0; j < b.h; ++j) {
       const int t = std::min(start + j, 2);  // padded with the last action

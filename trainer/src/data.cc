@@ -110,6 +110,9 @@ struct WindowSampler::Impl {
     int n = 0;
     std::vector<float> actions, mask, img, state, lang;  // [n, h, A] x2, [n, F], [n, S], [n, E]
     std::vector<int> subset;
+    std::vector<uint64_t> episode;
+    std::vector<int64_t> start;
+    std::vector<std::string> instruction;
   };
   struct Built {
     uint64_t index = 0;
@@ -187,6 +190,9 @@ struct WindowSampler::Impl {
     out->state.assign(size_t(n) * S, 0.f);
     out->lang.assign(size_t(n) * E, 0.f);
     out->subset.assign(n, 0);
+    out->episode.assign(n, 0);
+    out->start.assign(n, 0);
+    out->instruction.assign(n, std::string());
     std::vector<int> order(n);
     for (int i = 0; i < n; ++i) order[i] = i;
     std::sort(order.begin(), order.end(), [&](int a, int b) {
@@ -199,7 +205,7 @@ struct WindowSampler::Impl {
       const Subset& sub = subs[first.s];
       ROLD_RETURN_IF_ERROR(prepare_episode(sub, first.k, &e, &views));
       for (; i < order.size() && plan[order[i]].s == first.s && plan[order[i]].k == first.k; ++i)
-        cut_window(sub, first.s, e, views, plan[order[i]].start, plan[order[i]].view, order[i], out);
+        cut_window(sub, first.s, first.k, e, views, plan[order[i]].start, plan[order[i]].view, order[i], out);
     }
     return {};
   }
@@ -227,7 +233,7 @@ struct WindowSampler::Impl {
     return {};
   }
 
-  void cut_window(const Subset& sub, int s, const shards::Episode& e,
+  void cut_window(const Subset& sub, int s, uint64_t k, const shards::Episode& e,
                   const std::vector<const shards::EpisodeView*>& views, int64_t start, int view, int row,
                   Block* out) const {
     const int64_t T = e.num_steps;
@@ -247,6 +253,10 @@ struct WindowSampler::Impl {
     if (sub.E > 0)
       std::memcpy(&out->lang[size_t(row) * E], &e.language_embedding[size_t(start) * E], sizeof(float) * E);
     out->subset[row] = s;
+    out->episode[row] = k;
+    out->start[row] = start;
+    if (!e.language_instruction.empty())
+      out->instruction[row] = e.language_instruction[std::min<size_t>(size_t(start), e.language_instruction.size() - 1)];
   }
 
   Built build(uint64_t b) const {
@@ -335,6 +345,9 @@ struct WindowSampler::Impl {
     out->state.resize(size_t(B) * S);
     out->lang.resize(size_t(B) * E);
     out->subset.resize(B);
+    out->episode.resize(B);
+    out->start.resize(B);
+    out->instruction.resize(B);
   }
 
   void copy_row(const Block& blk, int from, int to, Batch* out) const {
@@ -345,6 +358,9 @@ struct WindowSampler::Impl {
     if (S > 0) std::memcpy(&out->state[size_t(to) * S], &blk.state[size_t(from) * S], sizeof(float) * S);
     if (E > 0) std::memcpy(&out->lang[size_t(to) * E], &blk.lang[size_t(from) * E], sizeof(float) * E);
     out->subset[to] = blk.subset[from];
+    out->episode[to] = blk.episode[from];
+    out->start[to] = blk.start[from];
+    out->instruction[to] = blk.instruction[from];
   }
 
   Status seek(const SamplerPosition& p) {

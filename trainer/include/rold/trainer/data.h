@@ -58,6 +58,12 @@ struct Batch {
   std::vector<float> state;    // [B, S] when S > 0
   std::vector<float> lang;     // [B, T]; zeros where the subset has no embedding
   std::vector<int> subset;     // index into WindowSampler::subsets(), per row
+  // Where each row comes from (labels for latents; the trainer ignores them): episode index
+  // k in its subset, first step of the window, and that step's language instruction ("" when
+  // the episode has none).
+  std::vector<uint64_t> episode;
+  std::vector<int64_t> start;
+  std::vector<std::string> instruction;
   Inputs<float> inputs() const;  // pointers into this batch (state/lang nullptr when 0-dim)
 };
 
