@@ -135,6 +135,12 @@ std::vector<CheckpointMeta> Catalog::scan(std::vector<std::string>* problems) {
     if (ec) break;
     if (it.depth() > 4) it.disable_recursion_pending();
     if (!it->is_directory(ec) || it->is_symlink(ec)) continue;
+    // Hidden directories are work in progress (the trainer writes `.tmp-step-*` and renames
+    // it into place) or not ours: never a checkpoint, never searched.
+    if (it->path().filename().string().rfind('.', 0) == 0) {
+      it.disable_recursion_pending();
+      continue;
+    }
     if (fs::exists(it->path() / "model.safetensors", ec) && fs::exists(it->path() / "state.json", ec))
       dirs.push_back(it->path().string());
   }
