@@ -424,43 +424,111 @@ Result<std::pair<int32_t, std::string>> Client::raw_fetch(const std::string& che
   return out;
 }
 
-Result<std::pair<int32_t, std::string>> Client::raw_latents(const std::string& checkpoint_id) {
+Result<uint64_t> Client::send_latents(const std::string& checkpoint_id, const LatentsQuery& q) {
   rold_dds_LatentsRequest r{};
   uint64_t rid = impl_->next_request++;
   r.client_id = const_cast<char*>(impl_->id.c_str());
   r.request_id = rid;
   r.checkpoint_id = const_cast<char*>(checkpoint_id.c_str());
-  r.shard_set = const_cast<char*>("");
-  r.n = 10;
+  r.shard_set = const_cast<char*>(q.shard_set.c_str());
+  std::vector<char*> subsets;
+  for (const auto& name : q.subsets) subsets.push_back(const_cast<char*>(name.c_str()));
+  r.subsets._maximum = r.subsets._length = static_cast<uint32_t>(subsets.size());
+  r.subsets._buffer = subsets.data();
+  r.subsets._release = false;
+  r.n = q.n;
+  r.seed = q.seed;
   dds_return_t rc = dds_write(impl_->w_latents, &r);
-  if (rc < 0) return dds_status(rc, "dds_write");
-  std::pair<int32_t, std::string> out{-1, ""};
+  if (rc < 0) return dds_status(rc, "dds_write latents request");
+  return rid;
+}
+
+Status Client::receive_latents(uint64_t rid, const std::function<Status(const LatentsBatchView&)>& on_batch) {
+  Status error;
+  uint32_t next_seq = 0;
+  LatentsBatchView v;
   bool done = impl_->take_until<rold_dds_LatentsBatch>(impl_->r_latents, impl_->opt.timeout_ms, [&](const rold_dds_LatentsBatch& b) {
-    if (b.request_id != rid) return false;
-    out = {b.code, b.message};
-    return static_cast<bool>(b.end_of_stream);
+    if (b.request_id != rid) return false;  // a late batch of an abandoned stream
+    if (b.code != rold_dds_ERR_OK) {
+      error = reply_status(b.code, b.message);
+      return true;
+    }
+    if (b.seq != next_seq) {
+      error = data_error("latents: batch " + std::to_string(b.seq) + " arrived, expected " + std::to_string(next_seq));
+      return true;
+    }
+    ++next_seq;
+    v.seq = b.seq;
+    v.dz = b.dz;
+    v.end_of_stream = b.end_of_stream;
+    if (size_t(b.labels._length) * b.dz != b.z._length) {
+      error = data_error("latents: batch " + std::to_string(b.seq) + " has " + std::to_string(b.z._length) +
+                         " floats for " + std::to_string(b.labels._length) + " labels of dz " + std::to_string(b.dz));
+      return true;
+    }
+    v.z.assign(b.z._buffer, b.z._buffer + b.z._length);
+    v.labels.resize(b.labels._length);
+    for (uint32_t i = 0; i < b.labels._length; ++i) {
+      const auto& l = b.labels._buffer[i];
+      v.labels[i].subset = l.subset ? l.subset : "";
+      v.labels[i].instruction = l.instruction ? l.instruction : "";
+      v.labels[i].episode = l.episode;
+      v.labels[i].step = l.step;
+    }
+    error = on_batch(v);
+    return !error.ok() || v.end_of_stream;
   });
-  if (!done) return io_error("no reply");
+  ROLD_RETURN_IF_ERROR(error);
+  if (!done)
+    return io_error("latents: no batch within " + std::to_string(impl_->opt.timeout_ms) + " ms (after " +
+                    std::to_string(next_seq) + " batches)");
+  return Status::ok_status();
+}
+
+Result<LatentsResult> Client::latents(const std::string& checkpoint_id, const LatentsQuery& q) {
+  ROLD_ASSIGN_OR_RETURN(uint64_t rid, send_latents(checkpoint_id, q));
+  LatentsResult out;
+  ROLD_RETURN_IF_ERROR(receive_latents(rid, [&](const LatentsBatchView& b) {
+    out.dz = b.dz;
+    ++out.batches;
+    out.z.insert(out.z.end(), b.z.begin(), b.z.end());
+    out.labels.insert(out.labels.end(), b.labels.begin(), b.labels.end());
+    return Status::ok_status();
+  }));
   return out;
 }
 
-Result<std::pair<int32_t, std::string>> Client::raw_act(const std::string& checkpoint_id) {
+Result<ActOutput> Client::act(const std::string& checkpoint_id, const ActInput& in) {
   rold_dds_ActRequest r{};
   uint64_t rid = impl_->next_request++;
   r.client_id = const_cast<char*>(impl_->id.c_str());
   r.request_id = rid;
   r.checkpoint_id = const_cast<char*>(checkpoint_id.c_str());
-  r.sampler = const_cast<char*>("ddim");
-  r.steps = 10;
+  r.sampler = const_cast<char*>(in.sampler.c_str());
+  r.steps = in.steps;
+  r.has_seed = in.has_seed;
+  r.seed = in.seed;
+  r.img = seq_view(in.img);
+  r.state = seq_view(in.state);
+  r.lang = seq_view(in.lang);
   dds_return_t rc = dds_write(impl_->w_act, &r);
-  if (rc < 0) return dds_status(rc, "dds_write");
-  std::pair<int32_t, std::string> out{-1, ""};
+  if (rc < 0) return dds_status(rc, "dds_write act request");
+  ActOutput out;
+  Status error;
   bool done = impl_->take_until<rold_dds_ActReply>(impl_->r_act, impl_->opt.timeout_ms, [&](const rold_dds_ActReply& a) {
     if (a.request_id != rid) return false;
-    out = {a.code, a.message};
+    if (a.code != rold_dds_ERR_OK) {
+      error = reply_status(a.code, a.message);
+      return true;
+    }
+    out.h = a.h;
+    out.a = a.a;
+    out.actions.assign(a.actions._buffer, a.actions._buffer + a.actions._length);
     return true;
   });
-  if (!done) return io_error("no reply");
+  if (!done) return io_error("act: no reply within " + std::to_string(impl_->opt.timeout_ms) + " ms");
+  ROLD_RETURN_IF_ERROR(error);
+  if (out.actions.size() != size_t(out.h) * out.a) return data_error("act: reply has a wrong number of actions");
   return out;
 }
 

@@ -1,4 +1,5 @@
-// The service: WaitSet loop, bounded worker pool, catalog, fetch, encode, status relay.
+// The service: WaitSet loop, bounded worker pool, catalog, fetch, encode, latents (streamed
+// one batch per pool task), act, status relay.
 #include "rold/server/service.h"
 
 #include <fcntl.h>
@@ -15,6 +16,7 @@
 #include <list>
 #include <map>
 #include <mutex>
+#include <random>
 #include <thread>
 #include <vector>
 
@@ -24,6 +26,8 @@
 #include "rold/shards/crc32c.h"
 #include "rold/shards/file_io.h"
 #include "rold/trainer/checkpoint.h"
+#include "rold/trainer/data.h"
+#include "rold/trainer/policy.h"
 
 namespace rold::server {
 namespace fs = std::filesystem;
@@ -35,6 +39,9 @@ namespace {
 constexpr size_t kMaxIdLength = 256;
 constexpr size_t kMaxStatusBytes = 64 * 1024;
 constexpr int kTakeBatch = 16;
+constexpr uint32_t kLatentsRows = kLatentsBatchRows;  // per LatentsBatch (and per pool task)
+constexpr uint32_t kMaxLatents = 1u << 20;    // n per latents request
+constexpr uint32_t kMaxActSteps = 1000;       // DDIM steps (the schedule's length)
 
 // A fixed set of threads over a bounded queue; try_submit refuses when the queue is full.
 class WorkerPool {
@@ -113,18 +120,51 @@ struct EncodeJob {
   std::vector<float> actions, mask, img, state, lang;
 };
 
-struct SimpleJob {  // latents and act: the reply header only
-  std::string client_id, checkpoint_id;
-  uint64_t request_id = 0;
-};
-
 struct LoadedModel {
   std::mutex mu;  // a Model's arena is not shared between concurrent calls
   std::unique_ptr<trainer::Model<float>> model;
   std::string sha256;
 };
 
+// A latents stream: the request, then the sampler and model once the first step opened them.
+// One pool task encodes and sends one batch and re-queues the next, so a long stream shares
+// the workers with every other request instead of holding one.
+struct LatentsJob {
+  std::string client_id, checkpoint_id, shard_set;
+  uint64_t request_id = 0, seed = 0;
+  std::vector<std::string> subsets;
+  uint32_t n = 0;
+  std::shared_ptr<LoadedModel> model;
+  std::unique_ptr<trainer::WindowSampler> sampler;
+  uint32_t sent = 0, seq = 0;
+};
+
+struct ActJob {
+  std::string client_id, checkpoint_id, sampler;
+  uint64_t request_id = 0, seed = 0;
+  uint32_t steps = 0;
+  bool has_seed = false;
+  std::vector<float> img, state, lang;
+};
+
+bool is_lpg(const trainer::ModelConfig& c) { return c.kind == "lpg" || c.kind == "lpg_regress"; }
+
 }  // namespace
+
+trainer::WindowOptions latents_window_options(const std::string& shard_set_path,
+                                              const trainer::ModelConfig& cfg,
+                                              const std::vector<std::string>& subsets, uint64_t seed) {
+  trainer::WindowOptions wo;
+  wo.shards = shard_set_path;
+  wo.horizon = cfg.h;
+  wo.subsets = subsets;
+  wo.val_fraction = 0;  // latents of every episode, train and validation alike
+  wo.use_state = !cfg.obs_agnostic && cfg.S > 0;
+  wo.block_episodes = 64;  // 4 windows from each of 64 episodes per block: varied, bounded
+  wo.windows_per_episode = 4;
+  wo.seed = seed;
+  return wo;
+}
 
 struct Service::Impl {
   ServiceOptions opt;
@@ -142,6 +182,7 @@ struct Service::Impl {
   std::mutex models_mu;
   std::list<std::pair<std::string, std::shared_ptr<LoadedModel>>> models;  // most recent first
 
+  std::atomic<bool> stopping{false};  // run() left its loop: latents streams end early
   std::vector<std::string> published_ids;
   int64_t status_mtime = -1;
 
@@ -207,24 +248,31 @@ struct Service::Impl {
     if (code != rold_dds_ERR_OK) ++counters.replies_error;
     dds_write(w_encode, &r);
   }
-  void latents_reply(const std::string& client, uint64_t rid, int32_t code, const std::string& msg) {
+  // An error ends the stream: one batch with the code, no rows, end_of_stream.
+  void latents_error(const std::string& client, uint64_t rid, uint32_t seq, int32_t code, const std::string& msg) {
     rold_dds_LatentsBatch b{};
     b.client_id = const_cast<char*>(client.c_str());
     b.request_id = rid;
     b.code = code;
     b.message = const_cast<char*>(msg.c_str());
+    b.seq = seq;
     b.end_of_stream = true;
     ++counters.replies_error;
     dds_write(w_latents, &b);
   }
-  void act_reply(const std::string& client, uint64_t rid, int32_t code, const std::string& msg) {
-    rold_dds_ActReply a{};
-    a.client_id = const_cast<char*>(client.c_str());
-    a.request_id = rid;
-    a.code = code;
-    a.message = const_cast<char*>(msg.c_str());
-    ++counters.replies_error;
-    dds_write(w_act, &a);
+  void act_reply(const std::string& client, uint64_t rid, int32_t code, const std::string& msg,
+                 uint32_t h = 0, uint32_t a = 0, std::vector<float>* actions = nullptr) {
+    rold_dds_ActReply r{};
+    r.client_id = const_cast<char*>(client.c_str());
+    r.request_id = rid;
+    r.code = code;
+    r.message = const_cast<char*>(msg.c_str());
+    r.h = h;
+    r.a = a;
+    std::vector<float> empty;
+    r.actions = seq_view(actions ? *actions : empty);
+    if (code != rold_dds_ERR_OK) ++counters.replies_error;
+    dds_write(w_act, &r);
   }
 
   // ---- fetch ----
@@ -343,6 +391,197 @@ struct Service::Impl {
     }
     encode_reply(j.client_id, j.request_id, rold_dds_ERR_OK, "", static_cast<uint32_t>(B),
                  static_cast<uint32_t>(cfg.dz), &mean, &logvar);
+  }
+
+  // ---- latents ----
+  // The shard set a request names: a relative path under --shards without "..", that
+  // resolves (symlinks too) inside the root; "" is the root itself.
+  Result<std::string> shard_set_path(const std::string& name) const {
+    if (opt.shards_dir.empty()) return invalid_argument("this server has no --shards root");
+    fs::path rel(name);
+    if (rel.is_absolute()) return invalid_argument("shard_set must be relative to the --shards root");
+    for (const auto& part : rel)
+      if (part == "..") return invalid_argument("shard_set must not contain '..'");
+    std::error_code ec;
+    fs::path root = fs::weakly_canonical(opt.shards_dir, ec);
+    fs::path p = fs::weakly_canonical(fs::path(opt.shards_dir) / rel, ec);
+    if (ec || !fs::is_directory(p, ec)) return invalid_argument("no shard set '" + name + "' under the --shards root");
+    auto r = std::mismatch(root.begin(), root.end(), p.begin(), p.end());
+    if (r.first != root.end()) return invalid_argument("shard_set '" + name + "' leaves the --shards root");
+    return p.string();
+  }
+
+  // Opens the model and the sampler, checking that the model reads what the shard set holds.
+  // Returns a reply code (ERR_OK when the stream can start) and sets *msg otherwise.
+  int32_t open_latents(LatentsJob& j, std::string* msg) {
+    auto fail = [&](int32_t code, std::string m) {
+      *msg = std::move(m);
+      return code;
+    };
+    auto meta = catalog.find(j.checkpoint_id);
+    if (!meta) return fail(rold_dds_ERR_UNKNOWN_CHECKPOINT, "unknown checkpoint '" + j.checkpoint_id + "'");
+    auto lm = model_for(*meta);
+    if (!lm.ok()) return fail(rold_dds_ERR_IO, "cannot load model: " + lm.status().to_string());
+    j.model = lm.value();
+    const trainer::ModelConfig& cfg = j.model->model->config();
+    if (cfg.kind == "dp") return fail(rold_dds_ERR_UNIMPLEMENTED, "a 'dp' checkpoint has no latent encoder");
+    auto root = shard_set_path(j.shard_set);
+    if (!root.ok()) return fail(rold_dds_ERR_BAD_REQUEST, root.status().message());
+    trainer::WindowOptions wo = latents_window_options(root.value(), cfg, j.subsets, j.seed);
+    auto sampler = trainer::WindowSampler::open(wo);
+    if (!sampler.ok()) {
+      StatusCode c = sampler.status().code();
+      *msg = "shard set '" + j.shard_set + "': " + sampler.status().message();
+      return c == StatusCode::kNotFound || c == StatusCode::kInvalidArgument ? rold_dds_ERR_BAD_REQUEST : rold_dds_ERR_IO;
+    }
+    j.sampler = std::move(sampler).value();
+    const auto& s = *j.sampler;
+    auto dim_err = [&](const std::string& what, int got, int want) {
+      return fail(rold_dds_ERR_BAD_REQUEST, "shard set '" + j.shard_set + "' has " + what + " " + std::to_string(got) +
+                                                ", the model expects " + std::to_string(want));
+    };
+    if (!cfg.obs_agnostic && cfg.n_img != 1) return dim_err("one image feature per window: n_img", 1, cfg.n_img);
+    if (!cfg.obs_agnostic && s.feature_dim() != cfg.F) return dim_err("feature dimension", s.feature_dim(), cfg.F);
+    if (s.lang_dim() > 0 && s.lang_dim() != cfg.T) return dim_err("language embedding dimension", s.lang_dim(), cfg.T);
+    if (s.lang_dim() == 0 && cfg.task_aware)
+      return fail(rold_dds_ERR_BAD_REQUEST,
+                  "the model is task-aware and shard set '" + j.shard_set + "' has no instruction embeddings");
+    if (wo.use_state && s.state_dim() != cfg.S) return dim_err("state dimension", s.state_dim(), cfg.S);
+    return rold_dds_ERR_OK;
+  }
+
+  // One batch of the stream; returns true when the stream is over (sent or failed).
+  bool latents_step(LatentsJob& j) {
+    std::string msg;
+    if (!j.sampler) {
+      int32_t code = open_latents(j, &msg);
+      if (code != rold_dds_ERR_OK) {
+        latents_error(j.client_id, j.request_id, 0, code, msg);
+        return true;
+      }
+    }
+    if (stopping) {  // bounded shutdown: streams end here instead of running to n
+      latents_error(j.client_id, j.request_id, j.seq, rold_dds_ERR_BUSY, "the server is shutting down");
+      return true;
+    }
+    const trainer::ModelConfig& cfg = j.model->model->config();
+    const uint32_t rows = std::min(kLatentsRows, j.n - j.sent);
+    trainer::Batch b;
+    Status st = j.sampler->next(static_cast<int>(rows), &b);
+    if (!st.ok()) {
+      latents_error(j.client_id, j.request_id, j.seq, rold_dds_ERR_IO, "reading windows: " + st.to_string());
+      return true;
+    }
+    trainer::Inputs<float> in = b.inputs();
+    std::vector<float> lang_zero;
+    if (b.T == 0) {
+      lang_zero.assign(size_t(rows) * cfg.T, 0.0f);  // no embedding: as encode without lang
+      in.lang = lang_zero.data();
+    }
+    if (cfg.obs_agnostic) in.img = in.state = nullptr;
+    std::vector<float> z(size_t(rows) * cfg.dz), logvar(size_t(rows) * cfg.dz);
+    {
+      std::lock_guard<std::mutex> lock(j.model->mu);
+      if (is_lpg(cfg))
+        j.model->model->lpg_encode(in, z.data());
+      else
+        j.model->model->ata_encode(in, z.data(), logvar.data());
+    }
+    const auto& subsets = j.sampler->subsets();
+    std::vector<rold_dds_LatentLabel> labels(rows);
+    for (uint32_t r = 0; r < rows; ++r) {
+      labels[r].subset = const_cast<char*>(subsets[b.subset[r]].name.c_str());
+      labels[r].episode = b.episode[r];
+      labels[r].step = static_cast<uint32_t>(b.start[r]);
+      labels[r].instruction = const_cast<char*>(b.instruction[r].c_str());
+    }
+    rold_dds_LatentsBatch out{};
+    out.client_id = const_cast<char*>(j.client_id.c_str());
+    out.request_id = j.request_id;
+    out.code = rold_dds_ERR_OK;
+    out.message = const_cast<char*>("");
+    out.seq = j.seq;
+    out.end_of_stream = j.sent + rows == j.n;
+    out.dz = static_cast<uint32_t>(cfg.dz);
+    out.z = seq_view(z);
+    out.labels._maximum = out.labels._length = rows;
+    out.labels._buffer = labels.data();
+    out.labels._release = false;
+    dds_return_t rc = dds_write(w_latents, &out);
+    if (rc < 0) {  // the client is gone or stopped reading for the writer's blocking time
+      log("latents for " + j.client_id + ": write failed after " + std::to_string(j.sent) + " latents: " + dds_strretcode(rc));
+      return true;
+    }
+    ++counters.latents_batches_sent;
+    j.sent += rows;
+    ++j.seq;
+    return out.end_of_stream;
+  }
+
+  // Runs one step and queues the next; when the queue refuses (full, or shutting down) the
+  // next step runs here, so an admitted stream always ends with end_of_stream.
+  void run_latents(std::shared_ptr<LatentsJob> j) {
+    for (;;) {
+      if (latents_step(*j)) {
+        j->sampler.reset();
+        release(j->client_id);
+        return;
+      }
+      if (pool->try_submit([this, j] { run_latents(j); })) return;
+    }
+  }
+
+  // ---- act ----
+  void do_act(ActJob& j) {
+    auto reply = [&](int32_t code, const std::string& msg) { act_reply(j.client_id, j.request_id, code, msg); };
+    auto meta = catalog.find(j.checkpoint_id);
+    if (!meta) return reply(rold_dds_ERR_UNKNOWN_CHECKPOINT, "unknown checkpoint '" + j.checkpoint_id + "'");
+    auto lm = model_for(*meta);
+    if (!lm.ok()) return reply(rold_dds_ERR_IO, "cannot load model: " + lm.status().to_string());
+    const trainer::ModelConfig& cfg = lm.value()->model->config();
+    if (cfg.kind == "ata")
+      return reply(rold_dds_ERR_UNIMPLEMENTED, "an 'ata' checkpoint is not a policy (act, lpg, lpg_regress or dp)");
+    trainer::SampleOptions so;
+    if (j.sampler == "ddpm") so.sampler = trainer::Sampler::kDdpm;
+    else if (j.sampler == "ddim") so.sampler = trainer::Sampler::kDdim;
+    else if (j.sampler == "ode") so.sampler = trainer::Sampler::kOde;
+    else return reply(rold_dds_ERR_BAD_REQUEST, "sampler must be ddpm, ddim or ode, got '" + j.sampler + "'");
+    if (so.sampler == trainer::Sampler::kDdim && (j.steps < 1 || j.steps > kMaxActSteps))
+      return reply(rold_dds_ERR_BAD_REQUEST, "ddim steps must be 1.." + std::to_string(kMaxActSteps) + ", got " + std::to_string(j.steps));
+    so.steps = static_cast<int>(j.steps);
+    so.seed = j.has_seed ? j.seed : (uint64_t(std::random_device{}()) << 32) ^ std::random_device{}();
+    auto shape_err = [&](const char* name, size_t got, size_t want, const char* shape) {
+      return reply(rold_dds_ERR_BAD_REQUEST, std::string(name) + " has " + std::to_string(got) + " floats, expected " +
+                                                 std::to_string(want) + " (" + shape + ")");
+    };
+    bool need_img = !cfg.obs_agnostic && cfg.n_img > 0;
+    bool need_state = !cfg.obs_agnostic && cfg.S > 0;
+    size_t n_img = need_img ? size_t(cfg.n_img) * cfg.F : 0, n_state = need_state ? size_t(cfg.S) : 0;
+    if (j.img.size() != n_img) return shape_err("img", j.img.size(), n_img, "n_img x F");
+    if (j.state.size() != n_state) return shape_err("state", j.state.size(), n_state, "S");
+    if (!j.lang.empty() && j.lang.size() != size_t(cfg.T)) return shape_err("lang", j.lang.size(), cfg.T, "T");
+    if (cfg.task_aware && j.lang.empty()) return reply(rold_dds_ERR_BAD_REQUEST, "this model is task-aware: lang [T] is required");
+    for (auto* v : {&j.img, &j.state, &j.lang})
+      if (!all_finite(*v)) return reply(rold_dds_ERR_NOT_FINITE, "NaN or Inf in an input tensor");
+    if (j.lang.empty()) j.lang.assign(cfg.T, 0.0f);  // the instruction is ignored
+    trainer::Inputs<float> in;
+    in.B = 1;
+    in.img = need_img ? j.img.data() : nullptr;
+    in.state = need_state ? j.state.data() : nullptr;
+    in.lang = j.lang.data();
+    std::vector<float> actions(size_t(cfg.h) * cfg.A);
+    Result<trainer::SampleStats> r = trainer::SampleStats{};
+    {
+      std::lock_guard<std::mutex> lock(lm.value()->mu);
+      r = trainer::predict_actions(*lm.value()->model, in, so, actions.data());
+    }
+    if (!r.ok()) {
+      bool bad = r.status().code() == StatusCode::kInvalidArgument;
+      return reply(bad ? rold_dds_ERR_BAD_REQUEST : rold_dds_ERR_INTERNAL, r.status().message());
+    }
+    if (!all_finite(actions)) return reply(rold_dds_ERR_INTERNAL, "the sampler produced NaN or Inf");
+    act_reply(j.client_id, j.request_id, rold_dds_ERR_OK, "", static_cast<uint32_t>(cfg.h),
+              static_cast<uint32_t>(cfg.A), &actions);
   }
 
   // ---- catalog and status ----
@@ -465,13 +704,52 @@ struct Service::Impl {
   void on_latents(const rold_dds_LatentsRequest& r) {
     std::string client = str(r.client_id);
     if (bad_id(client)) return;
-    latents_reply(client, r.request_id, rold_dds_ERR_UNIMPLEMENTED,
-                  "latents streaming is not implemented in this server yet (needs the trainer's shard window sampler)");
+    auto err = [&](int32_t code, const std::string& msg) { latents_error(client, r.request_id, 0, code, msg); };
+    auto j = std::make_shared<LatentsJob>();
+    j->client_id = client;
+    j->checkpoint_id = str(r.checkpoint_id);
+    j->shard_set = str(r.shard_set);
+    j->request_id = r.request_id;
+    j->seed = r.seed;
+    j->n = r.n;
+    if (bad_id(j->checkpoint_id)) return err(rold_dds_ERR_BAD_REQUEST, "checkpoint_id must be 1..256 characters");
+    if (j->shard_set.size() > 4096) return err(rold_dds_ERR_BAD_REQUEST, "shard_set is longer than 4096 characters");
+    for (uint32_t i = 0; i < r.subsets._length; ++i) j->subsets.push_back(str(r.subsets._buffer[i]));
+    if (r.episodes._length > 0)
+      return err(rold_dds_ERR_UNIMPLEMENTED, "latents of chosen episodes are not implemented; ask for n sampled windows");
+    if (j->n == 0 || j->n > kMaxLatents)
+      return err(rold_dds_ERR_OVERSIZE, "n must be 1.." + std::to_string(kMaxLatents) + ", got " + std::to_string(j->n));
+    // Admitted once for the whole stream; run_latents releases it after the last batch.
+    if (!admit(client)) {
+      ++counters.busy;
+      return err(rold_dds_ERR_BUSY, "too many requests in flight; retry later");
+    }
+    if (!pool->try_submit([this, j] { run_latents(j); })) {
+      release(client);
+      ++counters.busy;
+      err(rold_dds_ERR_BUSY, "too many requests in flight; retry later");
+    }
   }
   void on_act(const rold_dds_ActRequest& r) {
     std::string client = str(r.client_id);
     if (bad_id(client)) return;
-    act_reply(client, r.request_id, rold_dds_ERR_UNIMPLEMENTED, "act is not implemented in this server yet");
+    auto j = std::make_shared<ActJob>();
+    j->client_id = client;
+    j->checkpoint_id = str(r.checkpoint_id);
+    j->sampler = str(r.sampler);
+    j->request_id = r.request_id;
+    j->steps = r.steps;
+    j->has_seed = r.has_seed;
+    j->seed = r.seed;
+    if (bad_id(j->checkpoint_id))
+      return act_reply(client, r.request_id, rold_dds_ERR_BAD_REQUEST, "checkpoint_id must be 1..256 characters");
+    j->img = vec(r.img);
+    j->state = vec(r.state);
+    j->lang = vec(r.lang);
+    if (!submit(client, [this, j] { do_act(*j); })) {
+      ++counters.busy;
+      act_reply(client, r.request_id, rold_dds_ERR_BUSY, "too many requests in flight; retry later");
+    }
   }
 
   Status create_entities() {
@@ -590,6 +868,7 @@ Status Service::run() {
     }
   }
   m.log("stopping: finishing queued requests, disposing the catalog");
+  m.stopping = true;
   m.pool->shutdown();
   m.dispose_all();
   m.log("stopped");

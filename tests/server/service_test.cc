@@ -225,8 +225,7 @@ TEST(Service, HostileRequestsGetDocumentedErrors) {
   inf.img[3] = std::numeric_limits<float>::infinity();
   EXPECT_NE(enc_err(id, inf).find("NOT_FINITE"), std::string::npos);
 
-  EXPECT_EQ(code(client->raw_latents(id)), rold_dds_ERR_UNIMPLEMENTED);
-  EXPECT_EQ(code(client->raw_act(id)), rold_dds_ERR_UNIMPLEMENTED);
+  // latents and act: tests/server/latents_act_test.cc.
   // Still serving after all that.
   EXPECT_TRUE(client->encode(id, good).ok());
 }

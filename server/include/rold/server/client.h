@@ -1,8 +1,9 @@
 // The client library of the rold service: catalog, chunked fetch with resume, encode,
-// training status. Replies are filtered to this client's id on the reader side.
+// latents (streamed), act, training status. Replies are filtered to this client's id on the reader side.
 #pragma once
 
 #include <cstdint>
+#include <functional>
 #include <memory>
 #include <string>
 #include <vector>
@@ -42,6 +43,47 @@ struct EncodeOutput {
   std::vector<float> mean, logvar;
 };
 
+// A latents query (server/PROTOCOL.md, "Latents"): n windows sampled with seed from the
+// subsets of a shard set under the server's --shards root.
+struct LatentsQuery {
+  std::string shard_set;             // relative to the server's --shards root; "" = the root
+  std::vector<std::string> subsets;  // empty = every subset not excluded
+  uint32_t n = 0;                    // 1..1048576
+  uint64_t seed = 1;
+};
+
+struct LatentLabelView {
+  std::string subset, instruction;
+  uint64_t episode = 0;
+  uint32_t step = 0;
+};
+
+struct LatentsBatchView {
+  uint32_t seq = 0, dz = 0;
+  bool end_of_stream = false;
+  std::vector<float> z;                 // [labels.size(), dz]
+  std::vector<LatentLabelView> labels;
+};
+
+struct LatentsResult {
+  uint32_t dz = 0, batches = 0;
+  std::vector<float> z;                 // [labels.size(), dz]
+  std::vector<LatentLabelView> labels;
+};
+
+struct ActInput {
+  std::string sampler = "ddim";  // ddpm | ddim | ode
+  uint32_t steps = 50;           // DDIM steps
+  bool has_seed = false;         // false: the server draws a seed
+  uint64_t seed = 0;
+  std::vector<float> img, state, lang;  // [n_img, F], [S] or empty, [T] or empty
+};
+
+struct ActOutput {
+  uint32_t h = 0, a = 0;
+  std::vector<float> actions;  // [h, A]
+};
+
 struct TrainingStatusView {
   std::string run, phase, json;
   int64_t step = -1, updated_unix_ms = 0;
@@ -66,6 +108,15 @@ class Client {
   Result<FetchResult> fetch(const std::string& checkpoint_id, const std::string& file,
                             const std::string& out_path, const FetchOptions& options = {});
   Result<EncodeOutput> encode(const std::string& checkpoint_id, const EncodeInput& input);
+  // Every latent of a query, in stream order.
+  Result<LatentsResult> latents(const std::string& checkpoint_id, const LatentsQuery& query);
+  // The stream by parts: send, then receive calls on_batch for each batch in seq order until
+  // end_of_stream (an error reply becomes the returned Status; so does on_batch's error,
+  // which stops reading). The timeout applies to each batch.
+  Result<uint64_t> send_latents(const std::string& checkpoint_id, const LatentsQuery& query);
+  Status receive_latents(uint64_t request_id, const std::function<Status(const LatentsBatchView&)>& on_batch);
+  // One action chunk for one observation.
+  Result<ActOutput> act(const std::string& checkpoint_id, const ActInput& input);
   // The relayed training status, or not_found after the timeout.
   Result<TrainingStatusView> status();
 
@@ -73,8 +124,6 @@ class Client {
   Result<std::pair<int32_t, std::string>> raw_fetch(const std::string& checkpoint_id,
                                                     const std::string& file, uint32_t first,
                                                     uint32_t max_chunks);
-  Result<std::pair<int32_t, std::string>> raw_latents(const std::string& checkpoint_id);
-  Result<std::pair<int32_t, std::string>> raw_act(const std::string& checkpoint_id);
   // Sends an encode request without waiting; replies are counted by count_encode_replies.
   Status send_encode(uint64_t request_id, const std::string& checkpoint_id, const EncodeInput& in);
   Result<std::vector<std::pair<uint64_t, int32_t>>> collect_encode_replies(size_t n, int64_t timeout_ms);

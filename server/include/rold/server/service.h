@@ -8,11 +8,22 @@
 #include <cstdint>
 #include <memory>
 #include <string>
+#include <vector>
 
 #include "rold/server/dds.h"
 #include "rold/shards/status.h"
+#include "rold/trainer/data.h"
 
 namespace rold::server {
+
+// The sampler a latents request reads (server/PROTOCOL.md, "Latents"): horizon and state from
+// the model, every episode (no validation split), 4 windows from each of 64 episodes per
+// block, the request's subsets and seed. The stream is WindowSampler::next in batches of 128.
+trainer::WindowOptions latents_window_options(const std::string& shard_set_path,
+                                              const trainer::ModelConfig& model,
+                                              const std::vector<std::string>& subsets,
+                                              uint64_t seed);
+inline constexpr uint32_t kLatentsBatchRows = 128;
 
 struct ServiceOptions {
   std::string checkpoints_dir;  // scanned for <...>/{model.safetensors,state.json}
@@ -29,7 +40,7 @@ struct ServiceOptions {
 
 struct ServiceCounters {
   std::atomic<uint64_t> requests{0}, replies_error{0}, busy{0}, chunks_sent{0},
-      catalog_published{0};
+      catalog_published{0}, latents_batches_sent{0};
 };
 
 class Service {
