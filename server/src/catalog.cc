@@ -86,6 +86,16 @@ static int64_t mtime_ns(const fs::path& p) {
   return std::chrono::duration_cast<std::chrono::nanoseconds>(t.time_since_epoch()).count();
 }
 
+// file_clock's epoch is not the Unix epoch (libstdc++: 2174): convert before publishing.
+static int64_t unix_ms_of(const fs::path& p) {
+  std::error_code ec;
+  auto t = fs::last_write_time(p, ec);
+  if (ec) return 0;
+  return std::chrono::duration_cast<std::chrono::milliseconds>(
+             std::chrono::file_clock::to_sys(t).time_since_epoch())
+      .count();
+}
+
 Result<CheckpointMeta> read_checkpoint(const std::string& root, const std::string& dir) {
   CheckpointMeta m;
   std::error_code ec;
@@ -116,7 +126,7 @@ Result<CheckpointMeta> read_checkpoint(const std::string& root, const std::strin
     if (m.preset == "unknown" && j.contains("preset") && j["preset"].is_string())
       m.preset = j["preset"];
   }
-  m.created_unix_ms = m.files[1].mtime_ns / 1000000;
+  m.created_unix_ms = unix_ms_of(m.files[1].path);
   std::string cat;
   for (const auto& f : m.files) cat += f.name + ":" + f.sha256 + "\n";
   m.sha256 = sha256_string(cat);

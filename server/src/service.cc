@@ -645,7 +645,9 @@ struct Service::Impl {
     }
     st.run = const_cast<char*>(opt.status_file.c_str());
     st.phase = const_cast<char*>(phase.c_str());
-    st.updated_unix_ms = mt / 1000000;
+    st.updated_unix_ms = std::chrono::duration_cast<std::chrono::milliseconds>(
+                             std::chrono::file_clock::to_sys(t).time_since_epoch())
+                             .count();  // file_clock's epoch is not the Unix epoch
     st.json = const_cast<char*>(s.c_str());
     dds_write(w_status, &st);
   }

@@ -52,6 +52,7 @@ TEST(Catalog, IgnoresHiddenDirectories) {
   ASSERT_EQ(found.size(), 1u);
   EXPECT_EQ(found[0].id, id);
   EXPECT_EQ(cat.size(), 1u);
+  EXPECT_NEAR(double(found[0].created_unix_ms), double(unix_ms_now()), 600e3) << "Unix ms, not file_clock's";
   // Renamed into place, it becomes a checkpoint.
   fs::rename(root + "/run/.tmp-step-0002000", root + "/run/step-0002000");
   found = cat.scan(&problems);

@@ -281,6 +281,7 @@ TEST(Service, RelaysTrainingStatus) {
   EXPECT_DOUBLE_EQ(s.value().loss, 0.5);
   EXPECT_EQ(s.value().phase, "lpg");
   EXPECT_NE(s.value().json.find("4242"), std::string::npos);
+  EXPECT_NEAR(double(s.value().updated_unix_ms), double(unix_ms_now()), 600e3) << "Unix ms";
   std::this_thread::sleep_for(std::chrono::milliseconds(20));
   ASSERT_TRUE(shards::write_file_atomic(status, R"({"step": 4300, "loss": 0.4, "phase": "lpg"})").ok());
   auto s2 = client->status();
