@@ -1,6 +1,6 @@
-// `rold serve`: the DDS service (server/PROTOCOL.md); `rold query checkpoints|fetch|status`:
-// its clients; `rold security init`: the CA, identities and signed documents for DDS
-// Security. Thin over rold_server.
+// `rold serve`: the DDS service (server/PROTOCOL.md); `rold query checkpoints|fetch|status`,
+// `rold encode`, `rold latents`, `rold act`: its clients; `rold security init`: the CA,
+// identities and signed documents for DDS Security. Thin over rold_server.
 #include <signal.h>
 
 #include <atomic>
@@ -11,8 +11,10 @@
 #include <ctime>
 #include <filesystem>
 #include <memory>
+#include <random>
 #include <thread>
 
+#include <nlohmann/json.hpp>
 #include <yaml-cpp/yaml.h>
 
 #include "commands.h"
@@ -20,6 +22,9 @@
 #include "rold/server/security.h"
 #include "rold/server/service.h"
 #include "rold/shards/file_io.h"
+#include "rold/trainer/data.h"
+#include "rold/trainer/models.h"
+#include "rold/tsne/latents_csv.h"
 
 namespace rold::tools {
 namespace {
@@ -213,6 +218,213 @@ int run_query_status(const QueryFlags& f) {
   return kExitOk;
 }
 
+// ---- encode, latents, act ------------------------------------------------------------------
+
+struct ClientFlags {
+  DdsFlags dds;
+  int64_t timeout_ms = 10000;
+  std::string checkpoint, shards, out, input, sampler = "ddim";
+  std::vector<std::string> subsets;
+  uint32_t n = 256, steps = 50, batch = 256;
+  uint64_t seed = 1;
+  bool seed_given = false, random = false, state = false;
+  int horizon = 0, n_img = 0, feature_dim = 0, state_dim = -1, lang_dim = 0;
+};
+
+Result<std::unique_ptr<server::Client>> connect(const ClientFlags& f) {
+  server::ClientOptions co;
+  co.dds = dds_options(f.dds);
+  co.timeout_ms = f.timeout_ms;
+  return server::Client::connect(co);
+}
+
+// The checkpoint's preset configuration from the catalog: the default shapes when the
+// command line does not give them (a run's data may have changed F, T or h: the server's
+// error message then names the sizes it expects).
+Result<trainer::ModelConfig> catalog_config(server::Client& c, const std::string& id) {
+  ROLD_ASSIGN_OR_RETURN(auto list, c.checkpoints());
+  for (const auto& m : list)
+    if (m.id == id) {
+      auto cfg = trainer::ModelConfig::preset_config(m.preset == "custom" ? "tiny" : m.preset, m.model_kind);
+      if (!cfg.ok()) return invalid_argument("checkpoint '" + id + "' has kind '" + m.model_kind + "': " + cfg.status().message());
+      return cfg;
+    }
+  return not_found("checkpoint '" + id + "' is not in the catalog");
+}
+
+Status write_output(const std::string& path, const std::string& text) {
+  if (path.empty() || path == "-") {
+    std::fwrite(text.data(), 1, text.size(), stdout);
+    return Status::ok_status();
+  }
+  return shards::write_file_atomic(path, text);
+}
+
+void add_rows(tsne::LatentsTable* t, const std::vector<server::LatentLabelView>& labels, const std::vector<float>& z,
+              uint32_t dz) {
+  t->dim = dz;
+  for (const auto& l : labels) {
+    t->subset.push_back(l.subset);
+    t->episode.push_back(l.episode);
+    t->step.push_back(l.step);
+    t->skill.push_back("");
+    t->instruction.push_back(l.instruction);
+  }
+  t->z.insert(t->z.end(), z.begin(), z.end());
+}
+
+// Windows read here from a local shard set, encoded by the server (EncodeRequest).
+int run_encode(const ClientFlags& f) {
+  auto c = connect(f);
+  if (!c.ok()) return report_failure("encode", c.status());
+  auto cfg = catalog_config(*c.value(), f.checkpoint);
+  if (!cfg.ok()) return report_failure("encode", cfg.status());
+  trainer::WindowOptions wo;
+  wo.shards = f.shards;
+  wo.horizon = f.horizon > 0 ? f.horizon : cfg.value().h;
+  wo.subsets = f.subsets;
+  wo.val_fraction = 0;
+  wo.use_state = f.state;
+  wo.seed = f.seed;
+  auto sampler = trainer::WindowSampler::open(wo);
+  if (!sampler.ok()) return report_failure("encode", sampler.status());
+  tsne::LatentsTable table;
+  auto t0 = std::chrono::steady_clock::now();
+  for (uint32_t done = 0; done < f.n;) {
+    const int B = static_cast<int>(std::min(f.batch, f.n - done));
+    trainer::Batch b;
+    Status st = sampler.value()->next(B, &b);
+    if (!st.ok()) return report_failure("encode", st);
+    server::EncodeInput in;
+    in.batch = static_cast<uint32_t>(B);
+    in.actions = b.actions;
+    in.mask = b.mask;
+    in.img = b.img;
+    in.state = b.state;
+    in.lang = b.lang;
+    auto r = c.value()->encode(f.checkpoint, in);
+    if (!r.ok()) return report_failure("encode", r.status());
+    std::vector<server::LatentLabelView> labels(B);
+    for (int i = 0; i < B; ++i) {
+      labels[i].subset = sampler.value()->subsets()[b.subset[i]].name;
+      labels[i].episode = b.episode[i];
+      labels[i].step = static_cast<uint32_t>(b.start[i]);
+      labels[i].instruction = b.instruction[i];
+    }
+    add_rows(&table, labels, r.value().mean, r.value().dz);
+    done += B;
+  }
+  double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  Status st = write_output(f.out, tsne::format_latents_csv(table));
+  if (!st.ok()) return report_failure("encode", st);
+  std::fprintf(stderr, "rold encode: %zu windows of %s encoded by %s in %.2f s (dz %zu)%s%s\n", table.rows(),
+               f.shards.c_str(), f.checkpoint.c_str(), s, table.dim, f.out.empty() ? "" : " -> ", f.out.c_str());
+  return kExitOk;
+}
+
+// Windows sampled and encoded by the server from a shard set under its --shards root.
+int run_latents(const ClientFlags& f) {
+  auto c = connect(f);
+  if (!c.ok()) return report_failure("latents", c.status());
+  server::LatentsQuery q;
+  q.shard_set = f.shards;
+  q.subsets = f.subsets;
+  q.n = f.n;
+  q.seed = f.seed;
+  tsne::LatentsTable table;
+  auto t0 = std::chrono::steady_clock::now();
+  auto rid = c.value()->send_latents(f.checkpoint, q);
+  if (!rid.ok()) return report_failure("latents", rid.status());
+  Status st = c.value()->receive_latents(rid.value(), [&](const server::LatentsBatchView& b) {
+    add_rows(&table, b.labels, b.z, b.dz);
+    return Status::ok_status();
+  });
+  if (!st.ok()) return report_failure("latents", st);
+  double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  st = write_output(f.out, tsne::format_latents_csv(table));
+  if (!st.ok()) return report_failure("latents", st);
+  std::fprintf(stderr, "rold latents: %zu latents (dz %zu) of shard set '%s' in %.2f s (%.0f/s)%s%s\n", table.rows(),
+               table.dim, f.shards.c_str(), s, table.rows() / std::max(s, 1e-9), f.out.empty() ? "" : " -> ",
+               f.out.c_str());
+  return kExitOk;
+}
+
+// A JSON number array, nested to any depth, flattened row-major.
+Status flatten(const nlohmann::json& j, const std::string& key, std::vector<float>* out) {
+  if (j.is_number()) {
+    out->push_back(j.get<float>());
+    return Status::ok_status();
+  }
+  if (!j.is_array()) return invalid_argument(key + ": expected numbers or arrays of numbers");
+  for (const auto& v : j) ROLD_RETURN_IF_ERROR(flatten(v, key, out));
+  return Status::ok_status();
+}
+
+Status read_observation(const std::string& path, server::ActInput* in) {
+  ROLD_ASSIGN_OR_RETURN(std::string text, shards::read_file(path));
+  auto j = nlohmann::json::parse(text, nullptr, false);
+  if (!j.is_object()) return invalid_argument(path + ": expected a JSON object {\"img\", \"state\", \"lang\"}");
+  for (const auto& [k, v] : j.items()) {
+    if (k == "img") ROLD_RETURN_IF_ERROR(flatten(v, path + ": img", &in->img));
+    else if (k == "state") ROLD_RETURN_IF_ERROR(flatten(v, path + ": state", &in->state));
+    else if (k == "lang") ROLD_RETURN_IF_ERROR(flatten(v, path + ": lang", &in->lang));
+    else return invalid_argument(path + ": unknown key '" + k + "' (img, state, lang)");
+  }
+  return Status::ok_status();
+}
+
+int run_act(const ClientFlags& f) {
+  if (f.random == !f.input.empty())
+    return report_failure("act", invalid_argument("give exactly one of --input obs.json and --random"));
+  auto c = connect(f);
+  if (!c.ok()) return report_failure("act", c.status());
+  server::ActInput in;
+  in.sampler = f.sampler;
+  in.steps = f.steps;
+  in.has_seed = f.seed_given;
+  in.seed = f.seed;
+  if (f.random) {
+    auto cfg = catalog_config(*c.value(), f.checkpoint);
+    if (!cfg.ok()) return report_failure("act", cfg.status());
+    const int n_img = f.n_img > 0 ? f.n_img : cfg.value().n_img, F = f.feature_dim > 0 ? f.feature_dim : cfg.value().F;
+    const int S = f.state_dim >= 0 ? f.state_dim : cfg.value().S, T = f.lang_dim > 0 ? f.lang_dim : cfg.value().T;
+    std::mt19937_64 gen(f.seed);
+    std::normal_distribution<float> normal;
+    if (!cfg.value().obs_agnostic) {
+      in.img.resize(size_t(n_img) * F);
+      for (auto& v : in.img) v = normal(gen);
+      in.state.resize(size_t(S));
+      for (auto& v : in.state) v = normal(gen);
+    }
+    in.lang.assign(size_t(std::max(T, 0)), 0.f);
+    if (!in.lang.empty()) in.lang[0] = 1.f;  // a one-hot stand-in for an instruction embedding
+  } else {
+    Status st = read_observation(f.input, &in);
+    if (!st.ok()) return report_failure("act", st);
+  }
+  auto t0 = std::chrono::steady_clock::now();
+  auto r = c.value()->act(f.checkpoint, in);
+  if (!r.ok()) return report_failure("act", r.status());
+  double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  nlohmann::json head = {{"checkpoint", f.checkpoint}, {"sampler", f.sampler}, {"h", r.value().h},
+                         {"a", r.value().a}, {"round_trip_ms", ms}};
+  if (f.sampler == "ddim") head["steps"] = f.steps;
+  if (f.seed_given) head["seed"] = f.seed;
+  // One action per line: the header fields, then "actions": [[A floats], ...].
+  std::string text = head.dump();
+  text.pop_back();
+  text += ",\n \"actions\": [\n";
+  for (uint32_t t = 0; t < r.value().h; ++t) {
+    nlohmann::json row = nlohmann::json::array();
+    for (uint32_t d = 0; d < r.value().a; ++d) row.push_back(r.value().actions[size_t(t) * r.value().a + d]);
+    text += "  " + row.dump() + (t + 1 < r.value().h ? ",\n" : "\n");
+  }
+  text += " ]}\n";
+  Status st = write_output(f.out, text);
+  if (!st.ok()) return report_failure("act", st);
+  return kExitOk;
+}
+
 // ---- security -----------------------------------------------------------------------------
 
 struct SecurityFlags {
@@ -255,6 +467,50 @@ void add_serve_command(CLI::App& root, Action* action) {
   CLI::App* status = query->add_subcommand("status", "the relayed training status");
   common(status);
   status->callback([q, action] { *action = [q] { return run_query_status(*q); }; });
+
+  auto client_common = [](CLI::App* a, ClientFlags* f) {
+    add_dds_flags(a, &f->dds, "client1");
+    a->add_option("--timeout-ms", f->timeout_ms, "wait this long for the server and each reply");
+    a->add_option("--checkpoint", f->checkpoint, "checkpoint id (rold query checkpoints)")->required();
+  };
+  auto e = std::make_shared<ClientFlags>();
+  CLI::App* encode = root.add_subcommand("encode", "encode windows of a local shard set with a served checkpoint (latents.csv)");
+  client_common(encode, e.get());
+  encode->add_option("--shards", e->shards, "shard set directory (read here)")->required();
+  encode->add_option("--subsets", e->subsets, "subsets (default: all not excluded)")->delimiter(',');
+  encode->add_option("--n", e->n, "windows")->check(CLI::Range(1u, 1u << 24));
+  encode->add_option("--batch", e->batch, "windows per request")->check(CLI::Range(1, 1024));
+  encode->add_option("--seed", e->seed, "window sampler seed");
+  encode->add_option("--horizon", e->horizon, "window length h (default: the checkpoint preset's)");
+  encode->add_flag("--state", e->state, "send the low-dim state (fine-tuned models)");
+  encode->add_option("--out", e->out, "latents.csv (default: stdout)");
+  encode->callback([e, action] { *action = [e] { return run_encode(*e); }; });
+
+  auto l = std::make_shared<ClientFlags>();
+  CLI::App* lat = root.add_subcommand("latents", "stream the latents of a shard set under the server's --shards (latents.csv for rold tsne)");
+  client_common(lat, l.get());
+  lat->add_option("--shards", l->shards, "shard set, relative to the server's --shards root")->required();
+  lat->add_option("--subsets", l->subsets, "subsets (default: all not excluded)")->delimiter(',');
+  lat->add_option("--n", l->n, "latents")->check(CLI::Range(1u, 1u << 20));
+  lat->add_option("--seed", l->seed, "window sampler seed");
+  lat->add_option("--out", l->out, "latents.csv (default: stdout)");
+  lat->callback([l, action] { *action = [l] { return run_latents(*l); }; });
+
+  auto a = std::make_shared<ClientFlags>();
+  CLI::App* act = root.add_subcommand("act", "one action chunk for an observation from a served policy (JSON)");
+  client_common(act, a.get());
+  act->add_option("--input", a->input, "observation JSON {\"img\": [n_img][F], \"state\": [S], \"lang\": [T]}");
+  act->add_flag("--random", a->random, "a random observation of the checkpoint preset's shapes");
+  act->add_option("--sampler", a->sampler, "ddpm, ddim or ode")->check(CLI::IsMember({"ddpm", "ddim", "ode"}));
+  act->add_option("--steps", a->steps, "DDIM steps")->check(CLI::Range(1, 1000));
+  act->add_option_function<uint64_t>("--seed", [a](uint64_t v) { a->seed = v; a->seed_given = true; },
+                                     "initial noise seed (default: the server draws one)");
+  act->add_option("--n-img", a->n_img, "--random: image tokens (default: preset)");
+  act->add_option("--feature-dim", a->feature_dim, "--random: F (default: preset)");
+  act->add_option("--state-dim", a->state_dim, "--random: S (default: preset)");
+  act->add_option("--lang-dim", a->lang_dim, "--random: T (default: preset)");
+  act->add_option("--out", a->out, "chunk JSON (default: stdout)");
+  act->callback([a, action] { *action = [a] { return run_act(*a); }; });
 
   auto s = std::make_shared<SecurityFlags>();
   CLI::App* sec = root.add_subcommand("security", "DDS Security material");
