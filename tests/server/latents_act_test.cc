@@ -381,14 +381,16 @@ TEST(Service, ActLatencyAndLatentsThroughputOfTheTinyPreset) {
   }
   LatentsQuery q;
   q.shard_set = "set";
-  q.n = 4096;
-  auto t = std::chrono::steady_clock::now();
-  auto r = client->latents(ata, q);
-  double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
-  ASSERT_TRUE(r.ok()) << r.status().to_string();
-  ASSERT_EQ(r.value().labels.size(), 4096u);
-  std::printf("latents (tiny ata, d=%d, h=%d, F=%d): %u in %.2f s = %.0f latents/s (incl. model load)\n", ata_cfg.d,
-              ata_cfg.h, ata_cfg.F, q.n, secs, q.n / secs);
+  q.n = 2048;
+  for (const char* when : {"cold: model load + sampler open", "warm: sampler open"}) {
+    auto t = std::chrono::steady_clock::now();
+    auto r = client->latents(ata, q);
+    double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
+    ASSERT_TRUE(r.ok()) << r.status().to_string();
+    ASSERT_EQ(r.value().labels.size(), size_t(q.n));
+    std::printf("latents (tiny ata, d=%d, h=%d, F=%d, one stream): %u in %.2f s = %.0f latents/s (%s)\n", ata_cfg.d,
+                ata_cfg.h, ata_cfg.F, q.n, secs, q.n / secs, when);
+  }
 }
 
 }  // namespace
