@@ -243,6 +243,27 @@ TEST_F(DataTest, WindowsAreTheEpisodesValuesAndPadPastTheEnd) {
   EXPECT_EQ(in.lang, b.lang.data());
 }
 
+TEST_F(DataTest, EpisodeWindowsAreEveryStartOfOneEpisode) {
+  ASSERT_TRUE(write_set(dir_.path(), {{.name = "alpha", .episodes = 6}, {.name = "beta", .episodes = 6}}).ok());
+  auto s = open_ok(options());
+  ASSERT_TRUE(s);
+  ASSERT_EQ(s->subsets().at(1).name, "beta");
+  Batch b;
+  ASSERT_TRUE(s->episode_windows(1, 4, &b).ok());
+  ASSERT_GE(b.B, 5);
+  for (int r = 0; r < b.B; ++r) {
+    EXPECT_EQ(decode(b, r, 0), std::make_pair(4, r)) << r;
+    EXPECT_EQ(b.episode[r], 4u);
+    EXPECT_EQ(b.start[r], r);
+    EXPECT_EQ(b.subset[r], 1);
+  }
+  Batch again;
+  ASSERT_TRUE(s->episode_windows(1, 4, &again).ok());
+  EXPECT_EQ(again.img, b.img) << "the views are chosen by a hash, not at random";
+  EXPECT_EQ(s->episode_windows(1, 6, &b).code(), StatusCode::kNotFound);
+  EXPECT_EQ(s->episode_windows(2, 0, &b).code(), StatusCode::kInvalidArgument);
+}
+
 TEST_F(DataTest, SplitIsStableDisjointAndAboutTheFraction) {
   const std::string small = dir_.path() + "/small", grown = dir_.path() + "/grown";
   ASSERT_TRUE(write_set(small, {{.name = "alpha", .episodes = 200}}).ok());

@@ -376,6 +376,32 @@ struct WindowSampler::Impl {
     return {};
   }
 
+  // The view of a window that is not drawn at random (validation, episode_windows).
+  static int hashed_view(const Subset& sub, uint64_t k, int64_t start) {
+    return static_cast<int>(splitmix64(sub.hash ^ splitmix64(k) ^ static_cast<uint64_t>(start)) % sub.views.size());
+  }
+
+  Status episode_windows(int s, uint64_t k, Batch* out) const {
+    if (s < 0 || s >= static_cast<int>(subs.size()))
+      return invalid_argument("episode_windows: subset index " + std::to_string(s) + " out of range");
+    const Subset& sub = subs[s];
+    if (k >= sub.steps.size())
+      return not_found("subset '" + sub.name + "' has no episode " + std::to_string(k) + " (" +
+                       std::to_string(sub.steps.size()) + " episodes)");
+    std::vector<Plan> plan(sub.steps[k]);
+    for (size_t t = 0; t < plan.size(); ++t) {
+      plan[t].s = s;
+      plan[t].k = k;
+      plan[t].start = static_cast<int64_t>(t);
+      plan[t].view = hashed_view(sub, k, plan[t].start);
+    }
+    Block blk;
+    ROLD_RETURN_IF_ERROR(materialize(plan, &blk));
+    prepare_batch(blk.n, out);
+    for (int i = 0; i < blk.n; ++i) copy_row(blk, i, i, out);
+    return {};
+  }
+
   Result<std::vector<Batch>> validation(int B, int max_windows) const {
     if (B <= 0 || max_windows <= 0)
       return invalid_argument("validation: batch size and max_windows must be positive");
@@ -406,8 +432,7 @@ struct WindowSampler::Impl {
       w.s = eps[e].s;
       w.k = eps[e].k;
       w.start = static_cast<int64_t>(p - eps[e].first);
-      w.view = static_cast<int>(splitmix64(sub.hash ^ splitmix64(w.k) ^ static_cast<uint64_t>(w.start)) %
-                                sub.views.size());
+      w.view = hashed_view(sub, w.k, w.start);
       plan.push_back(w);
     }
     Block blk;
@@ -631,6 +656,9 @@ nlohmann::json WindowSampler::describe() const { return impl_->describe(); }
 Status WindowSampler::next(int B, Batch* out) { return impl_->next(B, out); }
 SamplerPosition WindowSampler::position() const { return impl_->pos; }
 Status WindowSampler::seek(const SamplerPosition& p) { return impl_->seek(p); }
+Status WindowSampler::episode_windows(int subset, uint64_t k, Batch* out) const {
+  return impl_->episode_windows(subset, k, out);
+}
 Result<std::vector<Batch>> WindowSampler::validation(int B, int max_windows) const {
   return impl_->validation(B, max_windows);
 }

@@ -105,6 +105,11 @@ class WindowSampler {
   // run, cut into batches of at most B.
   Result<std::vector<Batch>> validation(int B, int max_windows) const;
 
+  // Every window of episode k of subsets()[subset], train or validation alike: one per start
+  // step 0..T-1 in order, the view chosen by the same hash as validation(). One batch of T rows
+  // (not_found when the subset has no episode k).
+  Status episode_windows(int subset, uint64_t k, Batch* out) const;
+
  private:
   struct Impl;
   explicit WindowSampler(std::unique_ptr<Impl> impl);
