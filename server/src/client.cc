@@ -437,6 +437,9 @@ Result<uint64_t> Client::send_latents(const std::string& checkpoint_id, const La
   r.subsets._buffer = subsets.data();
   r.subsets._release = false;
   r.n = q.n;
+  r.episodes._maximum = r.episodes._length = static_cast<uint32_t>(q.episodes.size());
+  r.episodes._buffer = const_cast<uint64_t*>(q.episodes.data());
+  r.episodes._release = false;
   r.seed = q.seed;
   dds_return_t rc = dds_write(impl_->w_latents, &r);
   if (rc < 0) return dds_status(rc, "dds_write latents request");

@@ -41,6 +41,7 @@ constexpr size_t kMaxStatusBytes = 64 * 1024;
 constexpr int kTakeBatch = 16;
 constexpr uint32_t kLatentsRows = kLatentsBatchRows;  // per LatentsBatch (and per pool task)
 constexpr uint32_t kMaxLatents = 1u << 20;    // n per latents request
+constexpr uint32_t kMaxLatentsEpisodes = 4096;  // episodes per latents request
 constexpr uint32_t kMaxActSteps = 1000;       // DDIM steps (the schedule's length)
 
 // A fixed set of threads over a bounded queue; try_submit refuses when the queue is full.
@@ -134,9 +135,16 @@ struct LatentsJob {
   uint64_t request_id = 0, seed = 0;
   std::vector<std::string> subsets;
   uint32_t n = 0;
+  std::vector<uint64_t> episodes;  // non-empty: every window of these episodes of each subset
   std::shared_ptr<LoadedModel> model;
   std::unique_ptr<trainer::WindowSampler> sampler;
   uint32_t sent = 0, seq = 0;
+  // Episodes mode: the (subset index, episode) still to read, and the windows of the current
+  // episode not yet sent (rows pending_row.. of pending).
+  std::vector<std::pair<int, uint64_t>> todo;
+  size_t todo_next = 0;
+  trainer::Batch pending;
+  int pending_row = 0;
 };
 
 struct ActJob {
@@ -447,7 +455,28 @@ struct Service::Impl {
       return fail(rold_dds_ERR_BAD_REQUEST,
                   "the model is task-aware and shard set '" + j.shard_set + "' has no instruction embeddings");
     if (wo.use_state && s.state_dim() != cfg.S) return dim_err("state dimension", s.state_dim(), cfg.S);
+    for (int si = 0; si < static_cast<int>(s.subsets().size()); ++si) {
+      const auto& st = s.subsets()[si];
+      for (uint64_t k : j.episodes) {
+        if (k >= st.train_episodes + st.val_episodes)
+          return fail(rold_dds_ERR_BAD_REQUEST, "subset '" + st.name + "' has no episode " + std::to_string(k) + " (" +
+                                                    std::to_string(st.train_episodes + st.val_episodes) + " episodes)");
+        j.todo.emplace_back(si, k);
+      }
+    }
     return rold_dds_ERR_OK;
+  }
+
+  // Episodes mode: makes `pending` hold unsent windows, reading episodes as needed; false when
+  // every episode has been sent.
+  Status next_episode_rows(LatentsJob& j, bool* more) {
+    while (j.pending_row >= j.pending.B && j.todo_next < j.todo.size()) {
+      auto [si, k] = j.todo[j.todo_next++];
+      ROLD_RETURN_IF_ERROR(j.sampler->episode_windows(si, k, &j.pending));
+      j.pending_row = 0;
+    }
+    *more = j.pending_row < j.pending.B;
+    return Status::ok_status();
   }
 
   // One batch of the stream; returns true when the stream is over (sent or failed).
@@ -465,12 +494,30 @@ struct Service::Impl {
       return true;
     }
     const trainer::ModelConfig& cfg = j.model->model->config();
-    const uint32_t rows = std::min(kLatentsRows, j.n - j.sent);
+    // This step's windows: sampled, or the next rows of the current episode.
+    uint32_t rows = 0;
+    bool last = false;
     trainer::Batch b;
-    Status st = j.sampler->next(static_cast<int>(rows), &b);
-    if (!st.ok()) {
+    auto read_error = [&](const Status& st) {
       latents_error(j.client_id, j.request_id, j.seq, rold_dds_ERR_IO, "reading windows: " + st.to_string());
       return true;
+    };
+    if (j.episodes.empty()) {
+      rows = std::min(kLatentsRows, j.n - j.sent);
+      Status st = j.sampler->next(static_cast<int>(rows), &b);
+      if (!st.ok()) return read_error(st);
+      last = j.sent + rows == j.n;
+    } else {
+      bool more = false;
+      Status st = next_episode_rows(j, &more);
+      if (!st.ok()) return read_error(st);
+      // Copy this step's rows out: reading the next episode below reuses `pending`.
+      rows = more ? std::min<uint32_t>(kLatentsRows, static_cast<uint32_t>(j.pending.B - j.pending_row)) : 0;
+      copy_rows(j.pending, j.pending_row, static_cast<int>(rows), &b);
+      j.pending_row += static_cast<int>(rows);
+      st = next_episode_rows(j, &more);  // look ahead: is this the last batch?
+      if (!st.ok()) return read_error(st);
+      last = !more;
     }
     trainer::Inputs<float> in = b.inputs();
     std::vector<float> lang_zero;
@@ -480,7 +527,7 @@ struct Service::Impl {
     }
     if (cfg.obs_agnostic) in.img = in.state = nullptr;
     std::vector<float> z(size_t(rows) * cfg.dz), logvar(size_t(rows) * cfg.dz);
-    {
+    if (rows > 0) {
       std::lock_guard<std::mutex> lock(j.model->mu);
       if (is_lpg(cfg))
         j.model->model->lpg_encode(in, z.data());
@@ -501,7 +548,7 @@ struct Service::Impl {
     out.code = rold_dds_ERR_OK;
     out.message = const_cast<char*>("");
     out.seq = j.seq;
-    out.end_of_stream = j.sent + rows == j.n;
+    out.end_of_stream = last;
     out.dz = static_cast<uint32_t>(cfg.dz);
     out.z = seq_view(z);
     out.labels._maximum = out.labels._length = rows;
@@ -516,6 +563,31 @@ struct Service::Impl {
     j.sent += rows;
     ++j.seq;
     return out.end_of_stream;
+  }
+
+  // Rows [first, first + n) of `from` as a batch of their own.
+  static void copy_rows(const trainer::Batch& from, int first, int n, trainer::Batch* to) {
+    *to = trainer::Batch{};
+    to->B = n;
+    to->h = from.h;
+    to->A = from.A;
+    to->F = from.F;
+    to->T = from.T;
+    to->S = from.S;
+    auto slice = [&](const auto& v, size_t per_row) {
+      using V = std::decay_t<decltype(v)>;
+      return V(v.begin() + size_t(first) * per_row, v.begin() + size_t(first + n) * per_row);
+    };
+    const size_t w = size_t(from.h) * from.A;
+    to->actions = slice(from.actions, w);
+    to->mask = slice(from.mask, w);
+    to->img = slice(from.img, size_t(from.F));
+    to->state = slice(from.state, size_t(from.S));
+    to->lang = slice(from.lang, size_t(from.T));
+    to->subset = slice(from.subset, 1);
+    to->episode = slice(from.episode, 1);
+    to->start = slice(from.start, 1);
+    to->instruction = slice(from.instruction, 1);
   }
 
   // Runs one step and queues the next; when the queue refuses (full, or shutting down) the
@@ -717,10 +789,15 @@ struct Service::Impl {
     if (bad_id(j->checkpoint_id)) return err(rold_dds_ERR_BAD_REQUEST, "checkpoint_id must be 1..256 characters");
     if (j->shard_set.size() > 4096) return err(rold_dds_ERR_BAD_REQUEST, "shard_set is longer than 4096 characters");
     for (uint32_t i = 0; i < r.subsets._length; ++i) j->subsets.push_back(str(r.subsets._buffer[i]));
-    if (r.episodes._length > 0)
-      return err(rold_dds_ERR_UNIMPLEMENTED, "latents of chosen episodes are not implemented; ask for n sampled windows");
-    if (j->n == 0 || j->n > kMaxLatents)
+    j->episodes.assign(r.episodes._buffer, r.episodes._buffer + r.episodes._length);
+    if (!j->episodes.empty()) {
+      if (j->n != 0) return err(rold_dds_ERR_BAD_REQUEST, "give n or episodes, not both");
+      if (j->episodes.size() > kMaxLatentsEpisodes)
+        return err(rold_dds_ERR_OVERSIZE, "at most " + std::to_string(kMaxLatentsEpisodes) + " episodes, got " +
+                                              std::to_string(j->episodes.size()));
+    } else if (j->n == 0 || j->n > kMaxLatents) {
       return err(rold_dds_ERR_OVERSIZE, "n must be 1.." + std::to_string(kMaxLatents) + ", got " + std::to_string(j->n));
+    }
     // Admitted once for the whole stream; run_latents releases it after the last batch.
     if (!admit(client)) {
       ++counters.busy;

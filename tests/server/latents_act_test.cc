@@ -7,6 +7,7 @@
 #include <cmath>
 #include <limits>
 #include <set>
+#include <thread>
 
 #include "rold/server/catalog.h"
 #include "rold/server/client.h"
@@ -35,6 +36,14 @@ std::string make_shards(const std::string& root, const trainer::ModelConfig& cfg
   Status st = write_window_set(set, {{"alpha", 6, 20}, {"beta", 6, 20}, {"gamma", 3, 20}}, cfg.F, cfg.T, 0);
   EXPECT_TRUE(st.ok()) << st.to_string();
   return set;
+}
+
+// The server counts a batch after dds_write returns, which may be after the client has it:
+// wait for the count, then a little longer for any batch that should not be there.
+void wait_for_batches_sent(ServerThread& server, uint64_t n) {
+  for (int i = 0; i < 200 && server.service().counters().latents_batches_sent < n; ++i)
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  std::this_thread::sleep_for(std::chrono::milliseconds(50));
 }
 
 TEST(Catalog, IgnoresHiddenDirectories) {
@@ -95,6 +104,7 @@ TEST(Service, LatentsStreamIsCompleteLabelledAndEqualsTheEncoder) {
   EXPECT_EQ(got.dz, uint32_t(cfg.dz));
   EXPECT_EQ(seqs, (std::vector<uint32_t>{0, 1, 2}));
   EXPECT_EQ(ends, 1);
+  wait_for_batches_sent(server, 3);
   EXPECT_EQ(server.service().counters().latents_batches_sent, 3u) << "end_of_stream on the last batch, none after";
   std::set<std::string> subsets;
   for (const auto& l : got.labels) {
@@ -138,6 +148,63 @@ TEST(Service, LatentsStreamIsCompleteLabelledAndEqualsTheEncoder) {
   auto other = client->latents(id, q);
   ASSERT_TRUE(other.ok());
   EXPECT_NE(other.value().z, got.z);
+}
+
+TEST(Service, LatentsOfChosenEpisodesAreEveryWindowInOrder) {
+  std::string root = temp_dir("latents-ep");
+  auto cfg = tiny_config();
+  std::string id = make_checkpoint(root + "/ckpt", "run", 1, 23, cfg);
+  std::string set = make_shards(root + "/shards", cfg);
+  DdsOptions dds = test_dds("latents-ep");
+  ServiceOptions so = server_options(root + "/ckpt", dds);
+  so.shards_dir = root + "/shards";
+  ServerThread server(so);
+  auto client = connect_client(dds, "latents-ep");
+  ASSERT_TRUE(client);
+  LatentsQuery q;
+  q.shard_set = "set";
+  q.subsets = {"alpha", "beta"};
+  q.episodes = {4, 1};
+  auto got = client->latents(id, q);
+  ASSERT_TRUE(got.ok()) << got.status().to_string();
+  EXPECT_EQ(got.value().batches, 4u) << "one batch per episode (each shorter than 128 windows)";
+  wait_for_batches_sent(server, 4);
+  EXPECT_EQ(server.service().counters().latents_batches_sent, 4u);
+  // In process: the same episodes' windows, subset by subset, episodes in the order asked.
+  auto model = trainer::load_model(root + "/ckpt/" + id + "/model.safetensors");
+  ASSERT_TRUE(model.ok());
+  auto sampler = trainer::WindowSampler::open(latents_window_options(set, cfg, q.subsets, q.seed));
+  ASSERT_TRUE(sampler.ok());
+  size_t row = 0;
+  for (int s = 0; s < 2; ++s)
+    for (uint64_t k : q.episodes) {
+      trainer::Batch b;
+      ASSERT_TRUE(sampler.value()->episode_windows(s, k, &b).ok());
+      std::vector<float> mean(size_t(b.B) * cfg.dz), logvar(mean.size());
+      model.value()->ata_encode(b.inputs(), mean.data(), logvar.data());
+      for (int r = 0; r < b.B; ++r, ++row) {
+        ASSERT_LT(row, got.value().labels.size());
+        const auto& l = got.value().labels[row];
+        EXPECT_EQ(l.subset, q.subsets[s]);
+        EXPECT_EQ(l.episode, k);
+        EXPECT_EQ(l.step, uint32_t(r));
+        ASSERT_TRUE(std::equal(mean.begin() + size_t(r) * cfg.dz, mean.begin() + size_t(r + 1) * cfg.dz,
+                               got.value().z.begin() + row * cfg.dz))
+            << "latent " << row;
+      }
+    }
+  EXPECT_EQ(row, got.value().labels.size());
+  // Errors: an episode a subset does not have; n and episodes together.
+  q.subsets = {"gamma"};  // 3 episodes
+  auto missing = client->latents(id, q);
+  ASSERT_FALSE(missing.ok());
+  EXPECT_NE(missing.status().message().find("BAD_REQUEST: subset 'gamma' has no episode 4 (3 episodes)"),
+            std::string::npos) << missing.status().to_string();
+  q.subsets = {};
+  q.n = 5;
+  auto both = client->latents(id, q);
+  ASSERT_FALSE(both.ok());
+  EXPECT_NE(both.status().message().find("give n or episodes, not both"), std::string::npos);
 }
 
 TEST(Service, LatentsErrorsAreDocumented) {

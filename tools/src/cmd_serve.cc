@@ -225,6 +225,7 @@ struct ClientFlags {
   int64_t timeout_ms = 10000;
   std::string checkpoint, shards, out, input, sampler = "ddim";
   std::vector<std::string> subsets;
+  std::vector<uint64_t> episodes;
   uint32_t n = 256, steps = 50, batch = 256;
   uint64_t seed = 1;
   bool seed_given = false, random = false, state = false;
@@ -329,7 +330,8 @@ int run_latents(const ClientFlags& f) {
   server::LatentsQuery q;
   q.shard_set = f.shards;
   q.subsets = f.subsets;
-  q.n = f.n;
+  q.n = f.n == 0 && f.episodes.empty() ? 256 : f.n;
+  q.episodes = f.episodes;
   q.seed = f.seed;
   tsne::LatentsTable table;
   auto t0 = std::chrono::steady_clock::now();
@@ -491,7 +493,9 @@ void add_serve_command(CLI::App& root, Action* action) {
   client_common(lat, l.get());
   lat->add_option("--shards", l->shards, "shard set, relative to the server's --shards root")->required();
   lat->add_option("--subsets", l->subsets, "subsets (default: all not excluded)")->delimiter(',');
-  lat->add_option("--n", l->n, "latents")->check(CLI::Range(1u, 1u << 20));
+  l->n = 0;
+  lat->add_option("--n", l->n, "latents (default 256; not with --episodes)")->check(CLI::Range(1u, 1u << 20));
+  lat->add_option("--episodes", l->episodes, "every window of these episode indices of each subset")->delimiter(',');
   lat->add_option("--seed", l->seed, "window sampler seed");
   lat->add_option("--out", l->out, "latents.csv (default: stdout)");
   lat->callback([l, action] { *action = [l] { return run_latents(*l); }; });

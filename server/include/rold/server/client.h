@@ -44,11 +44,13 @@ struct EncodeOutput {
 };
 
 // A latents query (server/PROTOCOL.md, "Latents"): n windows sampled with seed from the
-// subsets of a shard set under the server's --shards root.
+// subsets of a shard set under the server's --shards root, or every window of the given
+// episodes of each subset.
 struct LatentsQuery {
   std::string shard_set;             // relative to the server's --shards root; "" = the root
   std::vector<std::string> subsets;  // empty = every subset not excluded
-  uint32_t n = 0;                    // 1..1048576
+  uint32_t n = 0;                    // 1..1048576, or 0 with episodes
+  std::vector<uint64_t> episodes;    // episode indices (in each subset), at most 4096
   uint64_t seed = 1;
 };
 
