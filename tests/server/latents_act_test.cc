@@ -199,7 +199,8 @@ TEST(Service, LatentsOfChosenEpisodesAreEveryWindowInOrder) {
   auto missing = client->latents(id, q);
   ASSERT_FALSE(missing.ok());
   EXPECT_NE(missing.status().message().find("BAD_REQUEST: subset 'gamma' has no episode 4 (3 episodes)"),
-            std::string::npos) << missing.status().to_string();
+            std::string::npos)
+      << missing.status().to_string();
   q.subsets = {};
   q.n = 5;
   auto both = client->latents(id, q);
@@ -286,8 +287,8 @@ TEST(Service, ActEqualsInProcessPredictActions) {
     std::string id, sampler;
     trainer::ModelConfig cfg;
   };
-  for (const Case& c : {Case{lpg, "ddim", lpg_cfg}, Case{lpg, "ode", lpg_cfg}, Case{lpg, "ddpm", lpg_cfg},
-                        Case{dp, "ddim", dp_cfg}}) {
+  for (const Case& c :
+       {Case{lpg, "ddim", lpg_cfg}, Case{lpg, "ode", lpg_cfg}, Case{lpg, "ddpm", lpg_cfg}, Case{dp, "ddim", dp_cfg}}) {
     ActInput a = act_input(c.cfg, 3);
     a.sampler = c.sampler;
     a.steps = 20;
@@ -300,7 +301,7 @@ TEST(Service, ActEqualsInProcessPredictActions) {
     auto model = trainer::load_model(root + "/" + c.id + "/model.safetensors");
     ASSERT_TRUE(model.ok());
     trainer::SampleOptions so;
-    so.sampler = c.sampler == "ode" ? trainer::Sampler::kOde
+    so.sampler = c.sampler == "ode"    ? trainer::Sampler::kOde
                  : c.sampler == "ddpm" ? trainer::Sampler::kDdpm
                                        : trainer::Sampler::kDdim;
     so.steps = 20;
@@ -408,10 +409,11 @@ TEST(Service, LongLatentsStreamDoesNotBlockEncode) {
   EXPECT_TRUE(encoded);
   EXPECT_EQ(rows, size_t(q.n));
   EXPECT_LT(sent_when_encoded, total) << "the encode was answered only after the whole stream was sent";
-  std::printf("latents: %u streamed in %.2f s (%.0f latents/s, d=%d test model, 1 worker); concurrent encode "
-              "answered after %llu of %llu batches, in %.1f ms\n",
-              q.n, secs, q.n / secs, cfg.d, static_cast<unsigned long long>(sent_when_encoded),
-              static_cast<unsigned long long>(total), encode_ms);
+  std::printf(
+      "latents: %u streamed in %.2f s (%.0f latents/s, d=%d test model, 1 worker); concurrent encode "
+      "answered after %llu of %llu batches, in %.1f ms\n",
+      q.n, secs, q.n / secs, cfg.d, static_cast<unsigned long long>(sent_when_encoded),
+      static_cast<unsigned long long>(total), encode_ms);
 }
 
 // Figures for docs/server.md: act latency of the "tiny" preset (d = 128) and latents/s.
