@@ -1,4 +1,4 @@
-# The demo's ATA pre-training (rold demo): the tiny preset and a few hundred steps so that
+# The demo's ATA pre-training (rold demo): the tiny preset and short schedules so that
 # the whole main job fits in 15 minutes on 2 cores. The paper-scale run is
 # configs/train-ata.yaml. `rold demo` sets run, data.shards and init.* itself.
 run: rold-demo/runs/ata

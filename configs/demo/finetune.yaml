@@ -1,4 +1,4 @@
-# The demo's fine-tuning on the simulated lift task (rold demo): the tiny preset and a few hundred steps so that
+# The demo's fine-tuning on the simulated lift task (rold demo): the tiny preset and short schedules so that
 # the whole main job fits in 15 minutes on 2 cores. The paper-scale run is
 # configs/train-finetune.yaml. `rold demo` sets run, data.shards and init.* itself.
 run: rold-demo/runs/finetune
@@ -22,19 +22,19 @@ model:
   dropout: 0.1
 train:
   batch: 32
-  finetune_ata_steps: 1000
-  steps: 1000
+  finetune_ata_steps: 2000
+  steps: 2000
   log_every: 10
 optim:
-  peak_lr: 5.0e-4
+  peak_lr: 1.0e-3
   warmup: 50
   clip_norm: 1.0
   kl_weight: 0.01
 validation:
-  every: 125
+  every: 250
   windows: 256
 checkpoint:
-  every_steps: 250
+  every_steps: 500
   every_minutes: 5
   keep: 2
 status:

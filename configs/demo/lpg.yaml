@@ -1,4 +1,4 @@
-# The demo's LPG pre-training (rold demo): the tiny preset and a few hundred steps so that
+# The demo's LPG pre-training (rold demo): the tiny preset and short schedules so that
 # the whole main job fits in 15 minutes on 2 cores. The paper-scale run is
 # configs/train-lpg.yaml. `rold demo` sets run, data.shards and init.* itself.
 run: rold-demo/runs/lpg

@@ -1,19 +1,28 @@
 // `rold demo`: the main job end to end on built-in data. Generate the simulated Open-X-style
 // corpus and the downstream lift demonstrations (MuJoCo), ingest both, pre-train the ATA
-// and the LPG, fine-tune on lift, evaluate the policy in closed loop, write a report.
+// and the LPG, fine-tune on lift, evaluate the policy in closed loop, serve the checkpoints
+// over DDS and draw the t-SNE of streamed latents, write a report.
+#include <unistd.h>
+
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
+#include <thread>
 
 #include <nlohmann/json.hpp>
 
 #include "commands.h"
 #include "rold/eval/eval.h"
 #include "rold/ingest/pipeline.h"
+#include "rold/server/client.h"
+#include "rold/server/service.h"
 #include "rold/shards/file_io.h"
 #include "rold/sim/corpus.h"
 #include "rold/sim/robomimic.h"
 #include "rold/trainer/run.h"
+#include "rold/tsne/latents_csv.h"
+#include "rold/tsne/plot.h"
+#include "rold/tsne/tsne.h"
 
 namespace rold::tools {
 namespace {
@@ -27,6 +36,7 @@ struct DemoFlags {
   int demos = 30;       // downstream lift demonstrations
   int64_t steps = 0;    // > 0: steps of every training phase (default: the demo configs')
   int eval_episodes = 20;
+  int latents = 2000;   // of the pre-training corpus, streamed by the DDS service, for t-SNE
   bool force = false, quiet = false;
 };
 
@@ -70,7 +80,7 @@ int run_demo(const DemoFlags& f) {
   };
 
   // 1. The simulated corpus in TFDS/RLDS layout, and downstream demonstrations as robomimic HDF5.
-  std::printf("rold demo: [1/6] simulating the '%s' Open-X-style corpus (MuJoCo)\n", f.sim_preset.c_str());
+  std::printf("rold demo: [1/7] simulating the '%s' Open-X-style corpus (MuJoCo)\n", f.sim_preset.c_str());
   sim::GenerateOptions g;
   g.output = out + "/sim/oxe";
   auto preset = sim::find_preset(f.sim_preset);
@@ -102,7 +112,7 @@ int run_demo(const DemoFlags& f) {
   stage_done("simulate", sim_json);
 
   // 2. Ingest both (the registry of the corpus is written next to it).
-  std::printf("rold demo: [2/6] ingesting the corpus and the downstream demonstrations\n");
+  std::printf("rold demo: [2/7] ingesting the corpus and the downstream demonstrations\n");
   ingest::IngestOptions io;
   io.registry = g.output + "/registry.yaml";
   io.input = g.output;
@@ -142,7 +152,7 @@ int run_demo(const DemoFlags& f) {
       s.sets.push_back("train.steps=" + std::to_string(f.steps));
       s.sets.push_back("train.finetune_ata_steps=" + std::to_string(f.steps));
     }
-    std::printf("rold demo: [%d/6] %s (%s/demo/%s)\n", k++, s.name, configs.c_str(), s.config);
+    std::printf("rold demo: [%d/7] %s (%s/demo/%s)\n", k++, s.name, configs.c_str(), s.config);
     std::fflush(stdout);
     auto cfg = load_train_config(configs + "/demo/" + s.config, s.sets);
     if (!cfg.ok()) return report_failure("demo", cfg.status());
@@ -158,7 +168,7 @@ int run_demo(const DemoFlags& f) {
   // 6. The fine-tuned policy in closed loop on the simulated lift task (DDIM-50).
   json eval_json = nullptr;
   if (f.eval_episodes > 0) {
-    std::printf("rold demo: [6/6] evaluating the fine-tuned policy on lift in closed loop (%d episodes, DDIM-50)\n",
+    std::printf("rold demo: [6/7] evaluating the fine-tuned policy on lift in closed loop (%d episodes, DDIM-50)\n",
                 f.eval_episodes);
     std::fflush(stdout);
     eval::EvalOptions eo;
@@ -180,6 +190,52 @@ int run_demo(const DemoFlags& f) {
                             {"ms_per_prediction", ev.value().ms_per_prediction}});
   }
 
+  // 7. Serve the checkpoints over DDS (loopback, a partition of this process), stream the
+  // latents of the pre-training corpus from the pre-trained ATA, and draw their t-SNE.
+  if (f.latents > 0) {
+    std::printf("rold demo: [7/7] serving %s over DDS; %d latents of the corpus; t-SNE\n", runs.c_str(), f.latents);
+    std::fflush(stdout);
+    auto ata = trainer::find_checkpoint(runs + "/ata");
+    if (!ata.ok()) return report_failure("demo", ata.status());
+    server::ServiceOptions so;
+    so.checkpoints_dir = runs;
+    so.shards_dir = out + "/shards";
+    so.dds.partition = "rold-demo-" + std::to_string(::getpid());
+    so.log = false;
+    server::Service service(so);
+    if (Status st = service.start(); !st.ok()) return report_failure("demo", st);
+    Status run_status;
+    std::thread loop([&] { run_status = service.run(); });
+    server::ClientOptions co;
+    co.dds = so.dds;
+    co.client_id = "rold-demo";
+    tsne::LatentsTable table;
+    size_t served = 0;
+    Status st = [&]() -> Status {
+      ROLD_ASSIGN_OR_RETURN(auto client, server::Client::connect(co));
+      ROLD_ASSIGN_OR_RETURN(auto list, client->checkpoints(100));
+      served = list.size();
+      server::LatentsQuery q;
+      q.shard_set = "oxe";
+      q.n = static_cast<uint32_t>(f.latents);
+      const std::string id = fs::relative(ata.value().dir, fs::absolute(runs)).generic_string();
+      ROLD_ASSIGN_OR_RETURN(auto r, client->latents(id, q));
+      add_latent_rows(&table, r.labels, r.z, r.dz);
+      return Status::ok_status();
+    }();
+    service.stop();
+    loop.join();
+    if (!st.ok()) return report_failure("demo", st);
+    const std::string csv = out + "/latents.csv", png = out + "/tsne.png";
+    if (Status w = shards::write_file_atomic(csv, tsne::format_latents_csv(table)); !w.ok()) return report_failure("demo", w);
+    auto t = tsne::run_tsne(table.z, table.rows(), table.dim, tsne::TsneOptions{});
+    if (!t.ok()) return report_failure("demo", t.status());
+    tsne::PlotOptions po;
+    po.title = "t-SNE of " + std::to_string(table.rows()) + " ATA latents of the pre-training corpus, by subset";
+    if (Status w = tsne::write_scatter_png(png, t.value().y, table.subset, po); !w.ok()) return report_failure("demo", w);
+    stage_done("serve_latents_tsne", {{"checkpoints_served", served}, {"latents", table.rows()}, {"csv", csv}, {"png", png}});
+  }
+
   report["seconds"] = clock.total();
   const std::string rp = out + "/report.json";
   if (Status st = shards::write_file_atomic(rp, report.dump(2) + "\n"); !st.ok()) return report_failure("demo", st);
@@ -189,8 +245,10 @@ int run_demo(const DemoFlags& f) {
       "  checkpoints: %s/{ata,lpg,finetune}/step-*/ (latest, best-<phase>)\n"
       "  plots:       %s/*/loss.png\n"
       "  evaluation:  %s/eval.json\n"
+      "  latents:     %s/latents.csv, t-SNE %s/tsne.png\n"
       "  report:      %s\n",
-      report["seconds"].get<double>(), out.c_str(), runs.c_str(), runs.c_str(), out.c_str(), rp.c_str());
+      report["seconds"].get<double>(), out.c_str(), runs.c_str(), runs.c_str(), out.c_str(), out.c_str(), out.c_str(),
+      rp.c_str());
   return kExitOk;
 }
 
@@ -205,6 +263,7 @@ void add_demo_command(CLI::App& root, Action* action) {
   c->add_option("--demos", f->demos, "Downstream lift demonstrations")->check(CLI::PositiveNumber);
   c->add_option("--steps", f->steps, "Steps of every training phase (default: the demo configs')")->check(CLI::PositiveNumber);
   c->add_option("--eval-episodes", f->eval_episodes, "Closed-loop evaluation episodes")->check(CLI::NonNegativeNumber);
+  c->add_option("--latents", f->latents, "Latents of the corpus streamed over DDS for the t-SNE picture (0: skip)")->check(CLI::NonNegativeNumber);
   c->add_flag("--force", f->force, "Start over: replace an existing output (default: continue it)");
   c->add_flag("--quiet", f->quiet, "No progress lines");
   c->callback([f, action] { *action = [f] { return run_demo(*f); }; });

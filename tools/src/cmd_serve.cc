@@ -261,18 +261,6 @@ Status write_output(const std::string& path, const std::string& text) {
   return shards::write_file_atomic(path, text);
 }
 
-void add_rows(tsne::LatentsTable* t, const std::vector<server::LatentLabelView>& labels, const std::vector<float>& z,
-              uint32_t dz) {
-  t->dim = dz;
-  for (const auto& l : labels) {
-    t->subset.push_back(l.subset);
-    t->episode.push_back(l.episode);
-    t->step.push_back(l.step);
-    t->skill.push_back("");
-    t->instruction.push_back(l.instruction);
-  }
-  t->z.insert(t->z.end(), z.begin(), z.end());
-}
 
 // Windows read here from a local shard set, encoded by the server (EncodeRequest).
 int run_encode(const ClientFlags& f) {
@@ -312,7 +300,7 @@ int run_encode(const ClientFlags& f) {
       labels[i].step = static_cast<uint32_t>(b.start[i]);
       labels[i].instruction = b.instruction[i];
     }
-    add_rows(&table, labels, r.value().mean, r.value().dz);
+    add_latent_rows(&table, labels, r.value().mean, r.value().dz);
     done += B;
   }
   double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
@@ -338,7 +326,7 @@ int run_latents(const ClientFlags& f) {
   auto rid = c.value()->send_latents(f.checkpoint, q);
   if (!rid.ok()) return report_failure("latents", rid.status());
   Status st = c.value()->receive_latents(rid.value(), [&](const server::LatentsBatchView& b) {
-    add_rows(&table, b.labels, b.z, b.dz);
+    add_latent_rows(&table, b.labels, b.z, b.dz);
     return Status::ok_status();
   });
   if (!st.ok()) return report_failure("latents", st);
@@ -435,6 +423,19 @@ struct SecurityFlags {
 };
 
 }  // namespace
+
+void add_latent_rows(tsne::LatentsTable* t, const std::vector<server::LatentLabelView>& labels,
+                     const std::vector<float>& z, uint32_t dz) {
+  t->dim = dz;
+  for (const auto& l : labels) {
+    t->subset.push_back(l.subset);
+    t->episode.push_back(l.episode);
+    t->step.push_back(l.step);
+    t->skill.push_back("");
+    t->instruction.push_back(l.instruction);
+  }
+  t->z.insert(t->z.end(), z.begin(), z.end());
+}
 
 void add_serve_command(CLI::App& root, Action* action) {
   auto f = std::make_shared<ServeFlags>();

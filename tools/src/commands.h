@@ -3,6 +3,7 @@
 // flags, call a library, and map its Status to an exit code.
 #pragma once
 
+#include <cstdint>
 #include <functional>
 #include <string>
 #include <vector>
@@ -52,5 +53,18 @@ namespace rold::tools {
 Result<trainer::RunConfig> load_train_config(const std::string& path, const std::vector<std::string>& sets);
 int run_train(const trainer::RunConfig& cfg, bool require_resume, bool quiet, const std::string& command);
 Status write_loss_plot(const std::string& run_dir);
+}  // namespace rold::tools
+
+namespace rold::server {
+struct LatentLabelView;
+}
+namespace rold::tsne {
+struct LatentsTable;
+}
+
+namespace rold::tools {
+// Appends streamed latents and their labels to a latents.csv table (cmd_serve.cc).
+void add_latent_rows(tsne::LatentsTable* t, const std::vector<server::LatentLabelView>& labels,
+                     const std::vector<float>& z, uint32_t dz);
 
 }  // namespace rold::tools
