@@ -54,7 +54,8 @@ set(ROLD_TRAIN_DRIVER ${ROLD_CLI_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/train_test.
     --rold $<TARGET_FILE:rold> --work ${CMAKE_CURRENT_BINARY_DIR}/train-work)
 add_test(NAME cli.train_fixture COMMAND ${ROLD_TRAIN_DRIVER} --make-fixture)
 set_tests_properties(cli.train_fixture PROPERTIES LABELS cli FIXTURES_SETUP rold_train_shards TIMEOUT 300)
-foreach(case kill9_resume_gives_identical_losses sigterm_writes_a_checkpoint_and_exits_zero bad_configs_name_the_key)
+foreach(case kill9_resume_gives_identical_losses sigterm_writes_a_checkpoint_and_exits_zero bad_configs_name_the_key
+             demo_runs_the_main_job)
   add_test(NAME cli.train.${case} COMMAND ${ROLD_TRAIN_DRIVER} ${case})
-  set_tests_properties(cli.train.${case} PROPERTIES LABELS cli FIXTURES_REQUIRED rold_train_shards TIMEOUT 300)
+  set_tests_properties(cli.train.${case} PROPERTIES LABELS cli FIXTURES_REQUIRED rold_train_shards TIMEOUT 900)
 endforeach()

@@ -120,20 +120,21 @@ def wait_until(pred, seconds, what):
 
 @case
 def kill9_resume_gives_identical_losses(ctx):
-    cfg = ctx.config(120)
+    steps = 400  # long enough (a few seconds) that the kill lands well before the end
+    cfg = ctx.config(steps)
     full, cut = os.path.join(ctx.work, "full"), os.path.join(ctx.work, "cut")
     ctx.run(*ctx.args(cfg, full), rc=0)
     ref = metrics(full)
-    check(len([m for m in ref if "loss" in m]) == 120, f"uninterrupted run logged {len(ref)} lines")
+    check(len([m for m in ref if "loss" in m]) == steps, f"uninterrupted run logged {len(ref)} lines")
     # Kill at a random moment after a random checkpoint: between checkpoints, so that the
     # resumed run repeats steps it had already logged.
     seed = int(os.environ.get("ROLD_TEST_SEED", time.time_ns() % 1000))
     rng = random.Random(seed)
-    kill_after = rng.choice([10, 20, 30, 40, 50, 60, 70, 80])
+    kill_after = rng.randrange(10, 250, 10)
     p = ctx.start(*ctx.args(cfg, cut))
     try:
         wait_until(lambda: latest_step(cut) >= kill_after or p.poll() is not None, 120, f"checkpoint {kill_after}")
-        time.sleep(rng.uniform(0.0, 0.3))
+        time.sleep(rng.uniform(0.0, 0.05))
         check(p.poll() is None, f"the run ended before it could be killed (seed {seed})")
         os.kill(p.pid, signal.SIGKILL)
     finally:
@@ -205,6 +206,42 @@ def bad_configs_name_the_key(ctx):
     check("nowhere" in p.stderr, f"missing shards: {p.stderr!r}")
     p = ctx.run(*ctx.args(cfg, os.path.join(ctx.work, "r3")), "--resume", rc=1)
     check("--resume" in p.stderr, f"--resume without a checkpoint: {p.stderr!r}")
+
+
+@case
+def demo_runs_the_main_job(ctx):
+    # README command one in miniature: the same seven stages on the tiny corpus, 5 steps per
+    # training phase, 1 evaluation episode, 200 latents.
+    out = os.path.join(ctx.work, "demo")
+    p = ctx.run("demo", "--output", out, "--sim-preset", "tiny", "--demos", "3", "--steps", "5",
+                "--eval-episodes", "1", "--latents", "200", "--quiet", rc=0, timeout=600)
+    with open(os.path.join(out, "report.json")) as f:
+        report = json.load(f)
+    stages = report["stages"]
+    want = ["simulate", "ingest", "pretrain_ata", "pretrain_lpg", "finetune", "evaluate", "serve_latents_tsne"]
+    check(list(stages) == want or sorted(stages) == sorted(want), f"stages {list(stages)}")
+    kinds = {e["kind"] for e in stages["ingest"]["excluded_subsets"]}
+    check(kinds == {"navigation", "bimanual", "ambiguous_action"}, f"excluded subsets {kinds}")
+    for run, step in (("ata", 5), ("lpg", 5), ("finetune", 10)):
+        st = stages["pretrain_" + run if run != "finetune" else "finetune"]["status"]
+        check(st["state"] == "finished" and st["step"] == step, f"{run}: {st}")
+        check(os.path.exists(os.path.join(out, "runs", run, "loss.png")), f"no loss.png for {run}")
+    check(stages["evaluate"]["episodes"] == 1, f"evaluate: {stages['evaluate']}")
+    check(stages["serve_latents_tsne"]["latents"] == 200, f"latents: {stages['serve_latents_tsne']}")
+    with open(os.path.join(out, "latents.csv")) as f:
+        rows = f.read().splitlines()
+    check(len(rows) == 201, f"latents.csv has {len(rows)} lines")
+    check(os.path.getsize(os.path.join(out, "tsne.png")) > 10000, "tsne.png is missing or empty")
+    for where in ("shards/{oxe,downstream}", "runs/{ata,lpg,finetune}", "eval.json", "tsne.png", "report.json"):
+        check(where in p.stdout, f"the summary does not say where {where} is: {p.stdout[-1500:]}")
+    # Run again without --force: everything is kept, nothing is trained again.
+    with open(os.path.join(out, "runs", "ata", "metrics.jsonl")) as f:
+        before = f.read()
+    p = ctx.run("demo", "--output", out, "--sim-preset", "tiny", "--demos", "3", "--steps", "5",
+                "--eval-episodes", "1", "--latents", "200", "--quiet", rc=0, timeout=600)
+    check("continuing in" in p.stdout, f"second run: {p.stdout[-800:]}")
+    with open(os.path.join(out, "runs", "ata", "metrics.jsonl")) as f:
+        check(f.read() == before, "the finished ATA run was trained again")
 
 
 def main():
