@@ -232,6 +232,14 @@ def demo_runs_the_main_job(ctx):
         rows = f.read().splitlines()
     check(len(rows) == 201, f"latents.csv has {len(rows)} lines")
     check(os.path.getsize(os.path.join(out, "tsne.png")) > 10000, "tsne.png is missing or empty")
+    # rold tsne never writes its coordinates over its input (latents.csv -> latents.png + .csv).
+    lat = os.path.join(out, "latents.csv")
+    with open(lat) as f:
+        before = f.read()
+    p2 = ctx.run("tsne", lat, "--out", os.path.join(out, "latents.png"), rc=1)
+    check("would replace the input" in p2.stderr, f"tsne over its input: {p2.stderr!r}")
+    with open(lat) as f:
+        check(f.read() == before, "rold tsne changed its input")
     for where in ("shards/{oxe,downstream}", "runs/{ata,lpg,finetune}", "eval.json", "tsne.png", "report.json"):
         check(where in p.stdout, f"the summary does not say where {where} is: {p.stdout[-1500:]}")
     # Run again without --force: everything is kept, nothing is trained again.

@@ -20,6 +20,15 @@ struct TsneFlags {
 };
 
 int run_tsne_command(const TsneFlags& f) {
+  // The coordinates default to --out with .csv: never over the input (latents.csv -> out
+  // latents.png would otherwise replace the latents with the coordinates).
+  const std::string coords =
+      f.coords.empty() ? std::filesystem::path(f.out).replace_extension(".csv").string() : f.coords;
+  std::error_code ec;
+  if (std::filesystem::absolute(coords, ec).lexically_normal() == std::filesystem::absolute(f.input, ec).lexically_normal() ||
+      std::filesystem::equivalent(coords, f.input, ec))
+    return report_failure("tsne", invalid_argument("the coordinates file " + coords + " would replace the input " + f.input +
+                                                   "; choose another --out or --coords"));
   auto table = tsne::read_latents_csv(f.input);
   if (!table.ok()) return report_failure("tsne", table.status());
   const auto& t = table.value();
@@ -34,7 +43,6 @@ int run_tsne_command(const TsneFlags& f) {
   po.title = title;
   Status st = tsne::write_scatter_png(f.out, r.value().y, labels, po);
   if (!st.ok()) return report_failure("tsne", st);
-  std::string coords = f.coords.empty() ? std::filesystem::path(f.out).replace_extension(".csv").string() : f.coords;
   std::string csv = "x,y," + f.color + "\n";
   char buf[64];
   for (size_t i = 0; i < t.rows(); ++i) {
