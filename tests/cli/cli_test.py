@@ -19,24 +19,10 @@ import sys
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import tfrecord_decode as td  # noqa: E402
+from harness import CASES, Failure, case, check  # noqa: E402
 
 DEMO_EPISODES = 12
 SUBSETS = ("demo_drawer", "demo_pick_place", "demo_push")  # demo's subsets, verify's order
-CASES = {}
-
-
-def case(fn):
-    CASES[fn.__name__] = fn
-    return fn
-
-
-class Failure(Exception):
-    pass
-
-
-def check(cond, what):
-    if not cond:
-        raise Failure(what)
 
 
 class Ctx:

@@ -18,22 +18,8 @@ import subprocess
 import sys
 import time
 
-CASES = {}
-
-
-def case(fn):
-    CASES[fn.__name__] = fn
-    return fn
-
-
-class Failure(Exception):
-    pass
-
-
-def check(cond, what):
-    if not cond:
-        raise Failure(what)
-
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from harness import CASES, Failure, case, check  # noqa: E402
 
 # A small model and schedule: a few seconds per run, checkpoints every 10 steps.
 CONFIG = """\
