@@ -15,6 +15,18 @@
 
 namespace rold::server {
 namespace fs = std::filesystem;
+
+// Lower-case hex of a digest.
+static std::string to_hex(const unsigned char* md, unsigned len) {
+  static const char* hex = "0123456789abcdef";
+  std::string s;
+  for (unsigned i = 0; i < len; ++i) {
+    s += hex[md[i] >> 4];
+    s += hex[md[i] & 15];
+  }
+  return s;
+}
+
 using shards::read_file;
 
 Result<std::string> sha256_file(const std::string& path) {
@@ -32,26 +44,14 @@ Result<std::string> sha256_file(const std::string& path) {
   EVP_DigestFinal_ex(ctx, md, &len);
   EVP_MD_CTX_free(ctx);
   if (err) return io_error("read error on " + path);
-  static const char* hex = "0123456789abcdef";
-  std::string s;
-  for (unsigned i = 0; i < len; ++i) {
-    s += hex[md[i] >> 4];
-    s += hex[md[i] & 15];
-  }
-  return s;
+  return to_hex(md, len);
 }
 
 static std::string sha256_string(const std::string& data) {
   unsigned char md[EVP_MAX_MD_SIZE];
   unsigned int len = 0;
   EVP_Digest(data.data(), data.size(), md, &len, EVP_sha256(), nullptr);
-  static const char* hex = "0123456789abcdef";
-  std::string s;
-  for (unsigned i = 0; i < len; ++i) {
-    s += hex[md[i] >> 4];
-    s += hex[md[i] & 15];
-  }
-  return s;
+  return to_hex(md, len);
 }
 
 // kind and preset from __metadata__["config"] of a safetensors header (no tensor data read).

@@ -176,6 +176,21 @@ struct Client::Impl {
     dds_delete(ws);
     return done;
   }
+
+  // Waits for the one reply T to request rid: an error code becomes the Status, otherwise
+  // on_ok(reply) takes what it needs.
+  template <class T, class F>
+  Status await_reply(dds_entity_t reader, uint64_t rid, const char* what, F&& on_ok) {
+    Status error;
+    bool done = take_until<T>(reader, opt.timeout_ms, [&](const T& r) {
+      if (r.request_id != rid) return false;
+      if (r.code != rold_dds_ERR_OK) error = reply_status(r.code, r.message);
+      else on_ok(r);
+      return true;
+    });
+    if (!done) return io_error(std::string(what) + ": no reply within " + std::to_string(opt.timeout_ms) + " ms");
+    return error;
+  }
 };
 
 Result<std::unique_ptr<Client>> Client::connect(const ClientOptions& options) {
@@ -369,21 +384,12 @@ Result<EncodeOutput> Client::encode(const std::string& checkpoint_id, const Enco
   uint64_t rid = impl_->next_request++;
   ROLD_RETURN_IF_ERROR(send_encode(rid, checkpoint_id, in));
   EncodeOutput out;
-  Status error;
-  bool done = impl_->take_until<rold_dds_EncodeReply>(impl_->r_encode, impl_->opt.timeout_ms, [&](const rold_dds_EncodeReply& r) {
-    if (r.request_id != rid) return false;
-    if (r.code != rold_dds_ERR_OK) {
-      error = reply_status(r.code, r.message);
-      return true;
-    }
+  ROLD_RETURN_IF_ERROR(impl_->await_reply<rold_dds_EncodeReply>(impl_->r_encode, rid, "encode", [&](const rold_dds_EncodeReply& r) {
     out.batch = r.batch;
     out.dz = r.dz;
     out.mean.assign(r.mean._buffer, r.mean._buffer + r.mean._length);
     out.logvar.assign(r.logvar._buffer, r.logvar._buffer + r.logvar._length);
-    return true;
-  });
-  if (!done) return io_error("encode: no reply within " + std::to_string(impl_->opt.timeout_ms) + " ms");
-  ROLD_RETURN_IF_ERROR(error);
+  }));
   return out;
 }
 
@@ -517,20 +523,11 @@ Result<ActOutput> Client::act(const std::string& checkpoint_id, const ActInput& 
   dds_return_t rc = dds_write(impl_->w_act, &r);
   if (rc < 0) return dds_status(rc, "dds_write act request");
   ActOutput out;
-  Status error;
-  bool done = impl_->take_until<rold_dds_ActReply>(impl_->r_act, impl_->opt.timeout_ms, [&](const rold_dds_ActReply& a) {
-    if (a.request_id != rid) return false;
-    if (a.code != rold_dds_ERR_OK) {
-      error = reply_status(a.code, a.message);
-      return true;
-    }
+  ROLD_RETURN_IF_ERROR(impl_->await_reply<rold_dds_ActReply>(impl_->r_act, rid, "act", [&](const rold_dds_ActReply& a) {
     out.h = a.h;
     out.a = a.a;
     out.actions.assign(a.actions._buffer, a.actions._buffer + a.actions._length);
-    return true;
-  });
-  if (!done) return io_error("act: no reply within " + std::to_string(impl_->opt.timeout_ms) + " ms");
-  ROLD_RETURN_IF_ERROR(error);
+  }));
   if (out.actions.size() != size_t(out.h) * out.a) return data_error("act: reply has a wrong number of actions");
   return out;
 }
