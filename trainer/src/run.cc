@@ -11,9 +11,7 @@
 #include <ctime>
 #include <filesystem>
 #include <fstream>
-#include <map>
 #include <set>
-#include <sstream>
 
 #include <Eigen/Core>
 #include <yaml-cpp/yaml.h>
@@ -337,9 +335,12 @@ Status rng_from_json(const json& j, Rng* r) {
   return Status();
 }
 
+// What state.json records of a file, and checks on load.
+json entry_of(std::string_view bytes) { return {{"bytes", bytes.size()}, {"crc32c", crc32c(bytes)}}; }
+
 Result<json> file_entry(const std::string& path) {
   ROLD_ASSIGN_OR_RETURN(std::string bytes, shards::read_file(path));
-  return json{{"bytes", bytes.size()}, {"crc32c", crc32c(bytes)}};
+  return entry_of(bytes);
 }
 
 std::vector<std::pair<int64_t, std::string>> step_dirs(const std::string& run_dir) {
@@ -374,18 +375,21 @@ Result<CheckpointInfo> check_checkpoint(const std::string& dir) {
   if (!st.is_object() || !st.contains("step") || !st["step"].is_number_integer() || !st.contains("files") ||
       !st["files"].is_object())
     return data_error(sp + ": not a checkpoint state (expected an object with step and files)");
+  if (!st["files"].contains("model.safetensors")) return data_error(sp + ": lists no model.safetensors");
   for (const auto& [name, want] : st["files"].items()) {
     const std::string p = dir + "/" + name;
-    auto got = file_entry(p);
-    if (!got.ok()) return data_error(p + ": missing or unreadable (" + got.status().message() + ")");
-    if (got.value()["bytes"] != want["bytes"])
-      return data_error(p + ": " + got.value()["bytes"].dump() + " bytes, state.json says " + want["bytes"].dump());
-    if (got.value()["crc32c"] != want["crc32c"])
-      return data_error(p + ": CRC-32C " + got.value()["crc32c"].dump() + ", state.json says " + want["crc32c"].dump());
+    auto bytes = shards::read_file(p);
+    if (!bytes.ok()) return data_error(p + ": missing or unreadable (" + bytes.status().message() + ")");
+    const json got = entry_of(bytes.value());
+    if (got["bytes"] != want["bytes"])
+      return data_error(p + ": " + got["bytes"].dump() + " bytes, state.json says " + want["bytes"].dump());
+    if (got["crc32c"] != want["crc32c"])
+      return data_error(p + ": CRC-32C " + got["crc32c"].dump() + ", state.json says " + want["crc32c"].dump());
+    if (name == "model.safetensors") {  // the bytes just checked, parsed as safetensors
+      auto f = SafetensorsFile::parse(std::move(bytes).value(), p);
+      if (!f.ok()) return data_error(f.status().message());
+    }
   }
-  if (!st["files"].contains("model.safetensors")) return data_error(sp + ": lists no model.safetensors");
-  auto f = SafetensorsFile::read(dir + "/model.safetensors");
-  if (!f.ok()) return data_error(f.status().message());
   return CheckpointInfo{fs::absolute(dir).lexically_normal().string(), st["step"].get<int64_t>(), st};
 }
 
@@ -593,10 +597,9 @@ struct Trainer {
     int n = 0;
     for (size_t i = 0; i < val.size(); ++i) {
       Rng r(0x76616c ^ (cfg.seed * 31 + i));  // the same noise at every validation
-      double mse = 0, kl = 0;
-      double l = loss_on(val[i], r, false, &mse, &kl);
-      (void)l;
       // ATA: the reconstruction error (the KL term depends on the weight); LPG: the noise loss.
+      double mse = 0, kl = 0;
+      loss_on(val[i], r, false, &mse, &kl);
       sum += mse * val[i].B;
       n += val[i].B;
     }
