@@ -8,7 +8,6 @@ Shard sets are made by `rold synth`; corruptions are made here, outside the proj
 located with the independent decoder (tfrecord_decode.py), never with rold. Every check
 states what was expected and what came out.
 """
-import argparse
 import json
 import os
 import re
@@ -19,7 +18,8 @@ import sys
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import tfrecord_decode as td  # noqa: E402
-from harness import CASES, Failure, case, check  # noqa: E402
+import harness  # noqa: E402
+from harness import Failure, case, check  # noqa: E402
 
 DEMO_EPISODES = 12
 SUBSETS = ("demo_drawer", "demo_pick_place", "demo_push")  # demo's subsets, verify's order
@@ -554,36 +554,7 @@ def decoder_detects_corruption(ctx):
     expect_verify(ctx, root, "manifest_mismatch", "manifest.json", no_offset=True)
 
 
-def main():
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--rold")
-    ap.add_argument("--work")
-    ap.add_argument("--version", default="0.1.0")
-    ap.add_argument("--list", action="store_true")
-    ap.add_argument("--make-fixture", action="store_true", help="write the pristine demo set and exit")
-    ap.add_argument("case", nargs="?")
-    a = ap.parse_args()
-    if a.list:
-        print("\n".join(CASES))
-        return 0
-    if not a.rold or not a.work:
-        ap.error("--rold and --work are required")
-    if a.make_fixture:
-        make_pristine(a.rold, os.path.join(a.work, "pristine"))
-        return 0
-    if a.case not in CASES:
-        print(f"cli_test: unknown case {a.case!r}; cases: {', '.join(CASES)}", file=sys.stderr)
-        return 2
-    ctx = Ctx(a.rold, a.work, a.version, a.case)
-    try:
-        CASES[a.case](ctx)
-    except (Failure, td.Problem) as e:
-        print(f"FAIL {a.case}: {e}", file=sys.stderr)
-        return 1
-    shutil.rmtree(ctx.work, ignore_errors=True)
-    print(f"ok {a.case}")
-    return 0
-
-
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(harness.main("cli_test", lambda a: make_pristine(a.rold, os.path.join(a.work, "pristine")),
+                          lambda a: Ctx(a.rold, a.work, a.version, a.case), failures=(td.Problem,),
+                          options=[("--version", "0.1.0")]))

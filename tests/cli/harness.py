@@ -1,7 +1,11 @@
-"""What the end-to-end scripts of tests/cli share: case registration and checks.
+"""What the end-to-end scripts of tests/cli share: case registration, checks, the driver.
 
 Each script runs as its own process, so CASES holds that script's cases only.
 """
+import argparse
+import shutil
+import sys
+
 CASES = {}
 
 
@@ -17,3 +21,40 @@ class Failure(Exception):
 def check(cond, what):
     if not cond:
         raise Failure(what)
+
+
+def main(name, make_fixture, make_ctx, failures=(), options=()):
+    """  NAME --rold BIN --work DIR [options] CASE   run one case (exit 0 = pass)
+         NAME --rold BIN --work DIR --make-fixture   write the shared fixture
+         NAME --list                                 print the case names
+    make_fixture(args) and make_ctx(args) get the parsed arguments; options are extra
+    (flag, default) pairs; exceptions of the failures types fail the case like Failure."""
+    ap = argparse.ArgumentParser(prog=name)
+    ap.add_argument("--rold")
+    ap.add_argument("--work")
+    for flag, default in options:
+        ap.add_argument(flag, default=default)
+    ap.add_argument("--list", action="store_true")
+    ap.add_argument("--make-fixture", action="store_true", help="write the shared fixture and exit")
+    ap.add_argument("case", nargs="?")
+    a = ap.parse_args()
+    if a.list:
+        print("\n".join(CASES))
+        return 0
+    if not a.rold or not a.work:
+        ap.error("--rold and --work are required")
+    try:
+        if a.make_fixture:
+            make_fixture(a)
+            return 0
+        if a.case not in CASES:
+            print(f"{name}: unknown case {a.case!r}; cases: {', '.join(CASES)}", file=sys.stderr)
+            return 2
+        ctx = make_ctx(a)
+        CASES[a.case](ctx)
+    except (Failure, *failures) as e:
+        print(f"FAIL {a.case or 'fixture'}: {e}", file=sys.stderr)
+        return 1
+    shutil.rmtree(ctx.work, ignore_errors=True)
+    print(f"ok {a.case}")
+    return 0

@@ -8,7 +8,6 @@
 The fixture is a tiny simulated corpus (`rold sim generate --preset tiny`) ingested with its
 own registry: real shards with normalization sections, made by rold's own commands.
 """
-import argparse
 import json
 import os
 import random
@@ -19,7 +18,8 @@ import sys
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from harness import CASES, Failure, case, check  # noqa: E402
+import harness  # noqa: E402
+from harness import Failure, case, check  # noqa: E402
 
 # A small model and schedule: a few seconds per run, checkpoints every 10 steps.
 CONFIG = """\
@@ -238,35 +238,6 @@ def demo_runs_the_main_job(ctx):
         check(f.read() == before, "the finished ATA run was trained again")
 
 
-def main():
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--rold")
-    ap.add_argument("--work")
-    ap.add_argument("--list", action="store_true")
-    ap.add_argument("--make-fixture", action="store_true")
-    ap.add_argument("case", nargs="?")
-    a = ap.parse_args()
-    if a.list:
-        print("\n".join(CASES))
-        return 0
-    if not a.rold or not a.work:
-        ap.error("--rold and --work are required")
-    try:
-        if a.make_fixture:
-            make_fixture(a.rold, os.path.join(a.work, "fixture"))
-            return 0
-        if a.case not in CASES:
-            print(f"train_test: unknown case {a.case!r}; cases: {', '.join(CASES)}", file=sys.stderr)
-            return 2
-        ctx = Ctx(a.rold, a.work, a.case)
-        CASES[a.case](ctx)
-    except Failure as e:
-        print(f"FAIL {a.case or 'fixture'}: {e}", file=sys.stderr)
-        return 1
-    shutil.rmtree(ctx.work, ignore_errors=True)
-    print(f"ok {a.case}")
-    return 0
-
-
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(harness.main("train_test", lambda a: make_fixture(a.rold, os.path.join(a.work, "fixture")),
+                          lambda a: Ctx(a.rold, a.work, a.case)))

@@ -13,33 +13,18 @@
 #include <map>
 #include <set>
 #include <thread>
-#include <unistd.h>
 
 #include "rold/normalize/stats.h"
 #include "rold/shards/synthetic.h"
 #include "rold/shards/writer.h"
+#include "shards/testing.h"
 
 namespace rold::trainer {
 namespace {
 
 namespace fs = std::filesystem;
 
-class ScratchDir {
- public:
-  ScratchDir() {
-    const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-    path_ = (fs::temp_directory_path() / ("rold-data-test-" + std::to_string(::getpid()) + "-" +
-                                          info->test_suite_name() + "." + info->name()))
-                .string();
-    fs::remove_all(path_);
-    fs::create_directories(path_);
-  }
-  ~ScratchDir() { fs::remove_all(path_); }
-  const std::string& path() const { return path_; }
-
- private:
-  std::string path_;
-};
+using shards::testing::ScratchDir;
 
 struct SubsetSpec {
   std::string name;

@@ -3,7 +3,6 @@
 #include "rold/trainer/run.h"
 
 #include <gtest/gtest.h>
-#include <unistd.h>
 
 #include <atomic>
 #include <cmath>
@@ -16,18 +15,12 @@
 #include "rold/shards/writer.h"
 #include "rold/trainer/checkpoint.h"
 #include "run_testing.h"
+#include "shards/testing.h"
 
 namespace rold::trainer {
 namespace {
 namespace fs = std::filesystem;
 using nlohmann::json;
-
-std::string temp_dir(const std::string& tag) {
-  fs::path p = fs::temp_directory_path() / ("rold-run-" + tag + "-" + std::to_string(getpid()));
-  fs::remove_all(p);
-  fs::create_directories(p);
-  return p.string();
-}
 
 // A small model and a short schedule: a few hundred steps run in seconds.
 RunConfig small_run(const std::string& run_dir, const std::string& shards, const std::string& stage = "ata") {
@@ -64,7 +57,8 @@ std::vector<json> metrics_of(const std::string& run_dir) {
 }
 
 TEST(Run, OverfitsATinySetToNearZeroReconstruction) {
-  const std::string root = temp_dir("overfit");
+  shards::testing::ScratchDir dir;
+  const std::string root = dir.path();
   ASSERT_TRUE(testing_support::write_window_set(root + "/shards", {{"a", 2, 24}}, 16, 8, 0).ok());
   RunConfig c = small_run(root + "/run", root + "/shards");
   c.data.val_fraction = 0;  // everything is training data: overfitting is the point
@@ -89,7 +83,8 @@ TEST(Run, OverfitsATinySetToNearZeroReconstruction) {
 }
 
 TEST(Run, ResumeGivesTheSameLossesAsAnUninterruptedRun) {
-  const std::string root = temp_dir("resume");
+  shards::testing::ScratchDir dir;
+  const std::string root = dir.path();
   ASSERT_TRUE(testing_support::write_window_set(root + "/shards", {{"a", 6, 30}, {"b", 4, 20}}, 16, 8, 0).ok());
   RunConfig full = small_run(root + "/full", root + "/shards");
   auto a = run_training(full);
@@ -122,7 +117,8 @@ TEST(Run, ResumeGivesTheSameLossesAsAnUninterruptedRun) {
 }
 
 TEST(Run, CorruptLatestCheckpointFallsBackToThePrevious) {
-  const std::string root = temp_dir("corrupt");
+  shards::testing::ScratchDir dir;
+  const std::string root = dir.path();
   ASSERT_TRUE(testing_support::write_window_set(root + "/shards", {{"a", 6, 30}}, 16, 8, 0).ok());
   RunConfig c = small_run(root + "/run", root + "/shards");
   c.stop_after = 40;  // checkpoints at 20 and 40
@@ -177,7 +173,8 @@ TEST(Run, CorruptLatestCheckpointFallsBackToThePrevious) {
 }
 
 TEST(Run, StopRequestWritesALoadableCheckpoint) {
-  const std::string root = temp_dir("stop");
+  shards::testing::ScratchDir dir;
+  const std::string root = dir.path();
   ASSERT_TRUE(testing_support::write_window_set(root + "/shards", {{"a", 6, 30}}, 16, 8, 0).ok());
   RunConfig c = small_run(root + "/run", root + "/shards");
   c.steps = 100000;
@@ -206,7 +203,8 @@ TEST(Run, StopRequestWritesALoadableCheckpoint) {
 }
 
 TEST(Run, PretrainThenFinetuneAddsTheStateToken) {
-  const std::string root = temp_dir("finetune");
+  shards::testing::ScratchDir dir;
+  const std::string root = dir.path();
   ASSERT_TRUE(testing_support::write_window_set(root + "/oxe", {{"a", 6, 30}, {"b", 6, 24}}, 16, 8, 0).ok());
   ASSERT_TRUE(testing_support::write_window_set(root + "/down", {{"lift", 6, 30}}, 16, 8, 5, /*downstream=*/true).ok());
   RunConfig ata = small_run(root + "/ata", root + "/oxe");
@@ -269,7 +267,8 @@ TEST(Run, ConfigurationErrorsNameTheKey) {
   ASSERT_FALSE(lpg.ok());
   EXPECT_NE(lpg.status().message().find("init.ata"), std::string::npos);
   // Resuming with another configuration is refused.
-  const std::string root = temp_dir("config");
+  shards::testing::ScratchDir dir;
+  const std::string root = dir.path();
   ASSERT_TRUE(testing_support::write_window_set(root + "/shards", {{"a", 4, 20}}, 16, 8, 0).ok());
   RunConfig c = small_run(root + "/run", root + "/shards");
   c.steps = 20;
