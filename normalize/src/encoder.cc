@@ -291,4 +291,20 @@ void to_half(const float* in, size_t n, uint16_t* out) {
   for (size_t i = 0; i < n; ++i) out[i] = shards::float_to_half(in[i]);
 }
 
+// ---- recorded names back to specs (the inverse of the name() methods above) ------------
+Result<std::string> image_encoder_spec(const std::string& name) {
+  const std::string builtin = "builtin-cnn:seed=";
+  if (name.rfind(builtin, 0) == 0) return "builtin:" + name.substr(builtin.size());
+  if (name.rfind("onnx:", 0) == 0) return name;
+  return data_error("image encoder '" + name + "' recorded by the ingest cannot be rebuilt (builtin-cnn, onnx)");
+}
+
+Result<std::string> text_encoder_spec(const std::string& name) {
+  const std::string hashed = "hashed-ngrams:dim=";
+  if (name.rfind(hashed, 0) == 0) return "hashed:" + name.substr(hashed.size());
+  if (name.rfind("table:", 0) == 0) return name;
+  if (name == "source" || name == "none") return name;  // the stored embedding is used as is
+  return data_error("text encoder '" + name + "' recorded by the ingest cannot be rebuilt (hashed, table, source)");
+}
+
 }  // namespace rold::normalize

@@ -127,5 +127,21 @@ TEST(Encoder, TableText) {
   std::remove(path.c_str());
 }
 
+TEST(Encoders, RecordedNamesRebuildTheSameEncoders) {
+  for (uint64_t seed : {kBuiltinImageSeed, uint64_t{99}}) {
+    auto e = make_builtin_image_encoder(seed);
+    auto spec = image_encoder_spec(e->name());
+    ASSERT_TRUE(spec.ok()) << spec.status().to_string();
+    EXPECT_EQ(make_image_encoder(spec.value()).value()->name(), e->name());
+  }
+  auto t = make_hashed_text_encoder(512);
+  auto spec = text_encoder_spec(t->name());
+  ASSERT_TRUE(spec.ok()) << spec.status().to_string();
+  EXPECT_EQ(make_text_encoder(spec.value()).value()->name(), t->name());
+  EXPECT_EQ(text_encoder_spec("source").value(), "source");
+  EXPECT_FALSE(image_encoder_spec("resnet?").ok());
+  EXPECT_FALSE(text_encoder_spec("bert").ok());
+}
+
 }  // namespace
 }  // namespace rold::normalize

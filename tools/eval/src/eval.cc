@@ -37,22 +37,6 @@ constexpr StateKey kStateKeys[] = {{"obs/robot0_eef_pos", "ee_pos", 3},
                                    {"obs/robot0_gripper_qpos", "gripper_qpos", 2},
                                    {"obs/object", "object", 0}};
 
-// The manifest records an encoder's name(); make_*_encoder takes a spec.
-Result<std::string> image_encoder_spec(const std::string& name) {
-  const std::string builtin = "builtin-cnn:seed=";
-  if (name.rfind(builtin, 0) == 0) return "builtin:" + name.substr(builtin.size());
-  if (name.rfind("onnx:", 0) == 0) return name;
-  return data_error("image encoder '" + name + "' recorded by the ingest cannot be rebuilt (builtin-cnn, onnx)");
-}
-
-Result<std::string> text_encoder_spec(const std::string& name) {
-  const std::string hashed = "hashed-ngrams:dim=";
-  if (name.rfind(hashed, 0) == 0) return "hashed:" + name.substr(hashed.size());
-  if (name.rfind("table:", 0) == 0) return name;
-  if (name == "source" || name == "none") return name;  // the stored embedding is used as is
-  return data_error("text encoder '" + name + "' recorded by the ingest cannot be rebuilt (hashed, table, source)");
-}
-
 double median(std::vector<double> v) {
   if (v.empty()) return 0;
   std::sort(v.begin(), v.end());
@@ -99,8 +83,8 @@ Result<std::unique_ptr<InputBuilder>> InputBuilder::open(const std::string& shar
   const json& nj = sec["normalization"];
   ROLD_ASSIGN_OR_RETURN(s.normalization, normalize::Normalization::from_json(nj));
   s.image_size = ing.value("image_size", 224);
-  ROLD_ASSIGN_OR_RETURN(s.image_encoder, image_encoder_spec(ing.value("image_encoder", std::string("none"))));
-  ROLD_ASSIGN_OR_RETURN(s.text_encoder, text_encoder_spec(ing.value("text_encoder", std::string("none"))));
+  ROLD_ASSIGN_OR_RETURN(s.image_encoder, normalize::image_encoder_spec(ing.value("image_encoder", std::string("none"))));
+  ROLD_ASSIGN_OR_RETURN(s.text_encoder, normalize::text_encoder_spec(ing.value("text_encoder", std::string("none"))));
 
   // Actions go to Env::step unchanged after invert(): the unified action must be the Env's
   // own layout (robomimic: index 0..6, no scale, relative, +1 close in [-1, 1]).

@@ -65,6 +65,12 @@ Result<std::unique_ptr<TextEncoder>> load_table_text_encoder(const std::string& 
 // handled by the caller.)
 Result<std::unique_ptr<TextEncoder>> make_text_encoder(const std::string& spec);
 
+// The spec that rebuilds an encoder from the name() a manifest recorded:
+// "builtin-cnn:seed=N" -> "builtin:N", "onnx:PATH" as is; "hashed-ngrams:dim=N" ->
+// "hashed:N", "table:PATH", "source" and "none" as they are. Other names are data errors.
+Result<std::string> image_encoder_spec(const std::string& name);
+Result<std::string> text_encoder_spec(const std::string& name);
+
 // float -> IEEE binary16 bits for a whole vector.
 void to_half(const float* in, size_t n, uint16_t* out);
 
