@@ -15,7 +15,9 @@ namespace {
 namespace fs = std::filesystem;
 using json = nlohmann::json;
 
-bool is_float_dtype(const std::string& d) { return d == "float16" || d == "float32" || d == "float64" || d == "bfloat16"; }
+bool is_float_dtype(const std::string& d) {
+  return d == "float16" || d == "float32" || d == "float64" || d == "bfloat16";
+}
 bool is_int_dtype(const std::string& d) {
   static const std::set<std::string> k = {"bool",  "int8",   "int16",  "int32", "int64",
                                           "uint8", "uint16", "uint32", "uint64"};
@@ -87,8 +89,7 @@ struct SpecParser {
     if (j.contains("sequence")) {
       const json& seq = j["sequence"];
       if (per_step) return spec_error(file, path, "a Sequence inside the steps Dataset (ragged) is not supported");
-      if (!seq.is_object() || !seq.contains("feature"))
-        return spec_error(file, path, "sequence has no \"feature\"");
+      if (!seq.is_object() || !seq.contains("feature")) return spec_error(file, path, "sequence has no \"feature\"");
       const json& inner = seq["feature"];
       if (!inner.is_object() || !inner.contains("featuresDict"))
         return spec_error(file, path, "a top-level Sequence of a non-dict feature is not supported");
@@ -114,15 +115,18 @@ struct SpecParser {
       if (!is_float_dtype(leaf.dtype) && !is_int_dtype(leaf.dtype) && leaf.dtype != "string")
         return spec_error(file, path, "unsupported dtype '" + leaf.dtype + "'");
       std::string enc = str_or(t, "encoding", "none");
-      if (enc == "none" || enc.empty()) leaf.encoding = FeatureLeaf::Encoding::kNone;
-      else if (enc == "bytes") leaf.encoding = FeatureLeaf::Encoding::kBytes;
-      else if (enc == "zlib") leaf.encoding = FeatureLeaf::Encoding::kZlib;
-      else return spec_error(file, path, "unknown tensor encoding '" + enc + "' (expected none, bytes or zlib)");
+      if (enc == "none" || enc.empty())
+        leaf.encoding = FeatureLeaf::Encoding::kNone;
+      else if (enc == "bytes")
+        leaf.encoding = FeatureLeaf::Encoding::kBytes;
+      else if (enc == "zlib")
+        leaf.encoding = FeatureLeaf::Encoding::kZlib;
+      else
+        return spec_error(file, path, "unknown tensor encoding '" + enc + "' (expected none, bytes or zlib)");
       if (leaf.encoding != FeatureLeaf::Encoding::kNone && leaf.dtype == "string")
         return spec_error(file, path, "a string tensor cannot have encoding " + enc);
       for (size_t i = 0; i < leaf.shape.size(); ++i)
-        if (leaf.shape[i] < 0)
-          return spec_error(file, path, "tensors with unknown dimensions are not supported");
+        if (leaf.shape[i] < 0) return spec_error(file, path, "tensors with unknown dimensions are not supported");
       if (leaf.dtype == "string" && !leaf.shape.empty())
         return spec_error(file, path, "only scalar string tensors are supported");
       leaf.kind = FeatureLeaf::Kind::kTensor;
@@ -151,7 +155,8 @@ struct SpecParser {
       for (auto it = j.begin(); it != j.end(); ++it) keys += (keys.empty() ? "" : ", ") + it.key();
       return spec_error(file, path,
                         "no known content key (featuresDict, sequence, tensor, image, text, classLabel); "
-                        "found: " + keys);
+                        "found: " +
+                            keys);
     }
     out->leaves.push_back(std::move(leaf));
     return {};
@@ -175,10 +180,14 @@ float half_bits_to_float(uint16_t h) {
   uint32_t sign = (h & 0x8000u) << 16, exp = (h >> 10) & 0x1f, mant = h & 0x3ff;
   uint32_t bits;
   if (exp == 0) {
-    if (mant == 0) bits = sign;
+    if (mant == 0)
+      bits = sign;
     else {
       exp = 127 - 15 + 1;
-      while (!(mant & 0x400)) { mant <<= 1; --exp; }
+      while (!(mant & 0x400)) {
+        mant <<= 1;
+        --exp;
+      }
       mant &= 0x3ff;
       bits = sign | (exp << 23) | (mant << 13);
     }
@@ -198,16 +207,26 @@ bool append_blob(const std::string& dtype, std::string_view blob, std::vector<do
   if (sz == 0 || blob.size() % sz) return false;
   size_t n = blob.size() / sz;
   const char* p = blob.data();
-  if (dtype == "bool" || dtype == "uint8") append_raw<uint8_t>(p, n, out);
-  else if (dtype == "int8") append_raw<int8_t>(p, n, out);
-  else if (dtype == "int16") append_raw<int16_t>(p, n, out);
-  else if (dtype == "uint16") append_raw<uint16_t>(p, n, out);
-  else if (dtype == "int32") append_raw<int32_t>(p, n, out);
-  else if (dtype == "uint32") append_raw<uint32_t>(p, n, out);
-  else if (dtype == "int64") append_raw<int64_t>(p, n, out);
-  else if (dtype == "uint64") append_raw<uint64_t>(p, n, out);
-  else if (dtype == "float32") append_raw<float>(p, n, out);
-  else if (dtype == "float64") append_raw<double>(p, n, out);
+  if (dtype == "bool" || dtype == "uint8")
+    append_raw<uint8_t>(p, n, out);
+  else if (dtype == "int8")
+    append_raw<int8_t>(p, n, out);
+  else if (dtype == "int16")
+    append_raw<int16_t>(p, n, out);
+  else if (dtype == "uint16")
+    append_raw<uint16_t>(p, n, out);
+  else if (dtype == "int32")
+    append_raw<int32_t>(p, n, out);
+  else if (dtype == "uint32")
+    append_raw<uint32_t>(p, n, out);
+  else if (dtype == "int64")
+    append_raw<int64_t>(p, n, out);
+  else if (dtype == "uint64")
+    append_raw<uint64_t>(p, n, out);
+  else if (dtype == "float32")
+    append_raw<float>(p, n, out);
+  else if (dtype == "float64")
+    append_raw<double>(p, n, out);
   else if (dtype == "float16") {
     for (size_t i = 0; i < n; ++i) {
       uint16_t h;
@@ -225,8 +244,8 @@ bool append_blob(const std::string& dtype, std::string_view blob, std::vector<do
 bool inflate_exact(std::string_view in, size_t expected, std::string* out) {
   out->resize(expected);
   uLongf len = static_cast<uLongf>(expected);
-  int rc = ::uncompress(reinterpret_cast<Bytef*>(out->data()), &len,
-                        reinterpret_cast<const Bytef*>(in.data()), static_cast<uLong>(in.size()));
+  int rc = ::uncompress(reinterpret_cast<Bytef*>(out->data()), &len, reinterpret_cast<const Bytef*>(in.data()),
+                        static_cast<uLong>(in.size()));
   return rc == Z_OK && len == expected;
 }
 
@@ -240,7 +259,9 @@ int64_t FeatureLeaf::elements_per_step() const {
   return n;
 }
 
-bool FeatureLeaf::is_numeric() const { return kind == Kind::kTensor && dtype != "string"; }
+bool FeatureLeaf::is_numeric() const {
+  return kind == Kind::kTensor && dtype != "string";
+}
 
 const FeatureLeaf* FeatureSpec::find(std::string_view path) const {
   for (const auto& l : leaves)
@@ -280,8 +301,8 @@ Result<DatasetInfo> parse_dataset_info(std::string_view text, const std::string&
   info.file_format = str_or(j, "fileFormat", "tfrecord");
   if (info.name.empty()) return data_error("dataset_info.json: no \"name\"").at_file(file);
   if (info.file_format != "tfrecord")
-    return Status(StatusCode::kUnimplemented, "dataset_info.json: fileFormat '" + info.file_format +
-                                                  "' is not supported (only tfrecord)")
+    return Status(StatusCode::kUnimplemented,
+                  "dataset_info.json: fileFormat '" + info.file_format + "' is not supported (only tfrecord)")
         .at_file(file);
   if (!j.contains("splits") || !j["splits"].is_array() || j["splits"].empty())
     return data_error("dataset_info.json: no \"splits\"").at_file(file);
@@ -297,7 +318,10 @@ Result<DatasetInfo> parse_dataset_info(std::string_view text, const std::string&
         *out = std::strtoull(str.c_str(), &end, 10);
         return !str.empty() && *end == '\0' && str[0] != '-';
       }
-      if (v.is_number_unsigned()) { *out = v.get<uint64_t>(); return true; }
+      if (v.is_number_unsigned()) {
+        *out = v.get<uint64_t>();
+        return true;
+      }
       return false;
     };
     if (s.contains("numBytes") && !as_u64(s["numBytes"], &si.num_bytes))
@@ -412,8 +436,8 @@ std::string sniff_image_format(std::string_view d) {
   return "";
 }
 
-Status decode_tfds_episode(const FeatureSpec& spec, std::string_view payload, const std::string& file,
-                           uint64_t offset, RawEpisode* out, shards::ExampleView* ex) {
+Status decode_tfds_episode(const FeatureSpec& spec, std::string_view payload, const std::string& file, uint64_t offset,
+                           RawEpisode* out, shards::ExampleView* ex) {
   using shards::FeatureKind;
   Status st = shards::parse_example(payload, ex);
   if (!st.ok()) {
@@ -435,8 +459,8 @@ Status decode_tfds_episode(const FeatureSpec& spec, std::string_view payload, co
     int64_t per = leaf.elements_per_step();
     bool as_bytes = leaf.kind != FeatureLeaf::Kind::kTensor || leaf.dtype == "string" ||
                     leaf.encoding != FeatureLeaf::Encoding::kNone;
-    FeatureKind want = as_bytes ? FeatureKind::kBytes
-                                : (is_float_dtype(leaf.dtype) ? FeatureKind::kFloat : FeatureKind::kInt64);
+    FeatureKind want =
+        as_bytes ? FeatureKind::kBytes : (is_float_dtype(leaf.dtype) ? FeatureKind::kFloat : FeatureKind::kInt64);
     uint32_t count = 0;
     if (f == nullptr) {
       if (!leaf.per_step) return decode_error(file, offset, leaf.path, "missing key (declared in features.json)");
@@ -482,9 +506,9 @@ Status decode_tfds_episode(const FeatureSpec& spec, std::string_view payload, co
         steps = 0;
       } else {
         if (count % per != 0)
-          return decode_error(file, offset, leaf.path,
-                              std::to_string(count) + " values is not a multiple of the per-step size " +
-                                  std::to_string(per));
+          return decode_error(
+              file, offset, leaf.path,
+              std::to_string(count) + " values is not a multiple of the per-step size " + std::to_string(per));
         steps = count / per;
       }
       if (!leaf.per_step && steps != 1)
@@ -500,9 +524,9 @@ Status decode_tfds_episode(const FeatureSpec& spec, std::string_view payload, co
           bool is_bool = leaf.dtype == "bool";
           for (size_t i = 0; i < il.size(); ++i) {
             if (is_bool && il[i] != 0 && il[i] != 1)
-              return decode_error(file, offset, leaf.path,
-                                  "bool value " + std::to_string(il[i]) + " at index " + std::to_string(i) +
-                                      " is neither 0 nor 1");
+              return decode_error(
+                  file, offset, leaf.path,
+                  "bool value " + std::to_string(il[i]) + " at index " + std::to_string(i) + " is neither 0 nor 1");
             v.numbers[i] = static_cast<double>(il[i]);
           }
         }
