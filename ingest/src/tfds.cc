@@ -55,8 +55,15 @@ Result<std::vector<int64_t>> parse_shape(const json& j, const std::string& file,
       return spec_error(file, where, "dimension is not an integer string");
     }
     if (v < -1) return spec_error(file, where, "dimension " + std::to_string(v) + " is negative");
+    if (v > kMaxElementsPerStep)
+      return spec_error(file, where,
+                        "dimension " + std::to_string(v) + " is larger than " + std::to_string(kMaxElementsPerStep));
     shape.push_back(v);
   }
+  int64_t elements = 1;  // unknown (-1) dimensions are refused or checked by the caller
+  for (int64_t d : shape)
+    if (d > 0 && (elements *= d) > kMaxElementsPerStep)
+      return spec_error(file, where, "shape has more than " + std::to_string(kMaxElementsPerStep) + " values per step");
   return shape;
 }
 
@@ -71,8 +78,10 @@ struct SpecParser {
   FeatureSpec* out;
   bool seen_steps = false;
 
-  Status node(const json& j, const std::string& path, bool per_step) {
+  Status node(const json& j, const std::string& path, bool per_step, int depth = 0) {
     if (!j.is_object()) return spec_error(file, path, "feature node is not an object");
+    if (depth > kMaxFeatureDepth)
+      return spec_error(file, path, "features nested deeper than " + std::to_string(kMaxFeatureDepth));
     std::string cls = str_or(j, "pythonClassName");
     std::string desc = str_or(j, "description");
     if (j.contains("featuresDict")) {
@@ -82,7 +91,7 @@ struct SpecParser {
       for (auto it = fd["features"].begin(); it != fd["features"].end(); ++it) {
         if (it.key().empty() || it.key().find('/') != std::string::npos)
           return spec_error(file, path, "bad feature name '" + it.key() + "'");
-        ROLD_RETURN_IF_ERROR(node(it.value(), path.empty() ? it.key() : path + "/" + it.key(), per_step));
+        ROLD_RETURN_IF_ERROR(node(it.value(), path.empty() ? it.key() : path + "/" + it.key(), per_step, depth + 1));
       }
       return {};
     }
@@ -98,7 +107,7 @@ struct SpecParser {
         return spec_error(file, path, "the steps Dataset must be a top-level feature");
       seen_steps = true;
       out->steps_name = path;
-      return node(inner, path, true);
+      return node(inner, path, true, depth + 1);
     }
     FeatureLeaf leaf;
     leaf.path = path;
@@ -481,7 +490,6 @@ Status decode_tfds_episode(const FeatureSpec& spec, std::string_view payload, co
         auto values = ex->bytes(*f);
         if (leaf.kind == FeatureLeaf::Kind::kTensor && leaf.encoding != FeatureLeaf::Encoding::kNone) {
           size_t expected = static_cast<size_t>(per) * dtype_size(leaf.dtype);
-          v.numbers.reserve(static_cast<size_t>(per) * count);
           for (size_t i = 0; i < values.size(); ++i) {
             std::string_view blob = values[i];
             if (leaf.encoding == FeatureLeaf::Encoding::kZlib) {

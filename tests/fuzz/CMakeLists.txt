@@ -1,4 +1,5 @@
-# tests/fuzz: fuzz targets for the shards parsers (label fuzz).
+# tests/fuzz: fuzz targets for the parsers of untrusted bytes (label fuzz): TFRecord framing,
+# tf.train.Example, TFDS features.json and the Example -> episode decoder.
 #  * always: <target>_fuzz_replay = target + fuzz_driver.cc (seed corpus made by code +
 #    20k deterministic mutations), run by ctest, so every build exercises the parsers;
 #  * -DROLD_FUZZ=ON with clang: the real libFuzzer binaries <target>_fuzz (ASan + UBSan);
@@ -6,14 +7,21 @@
 #    this build dir and runs each libFuzzer target for a short bounded time.
 include(${CMAKE_CURRENT_SOURCE_DIR}/fuzz_targets.cmake)
 
-get_target_property(rold_shards_sources rold_shards SOURCES)
-get_target_property(rold_shards_dir rold_shards SOURCE_DIR)
-set(shards_sources)
-foreach(src IN LISTS rold_shards_sources)
-  if(NOT IS_ABSOLUTE ${src})
-    set(src ${rold_shards_dir}/${src})
-  endif()
-  list(APPEND shards_sources ${src})
+# The parsers' own sources, for the sanitized libFuzzer objects: shards/ and ingest's TFDS code.
+set(parser_sources)
+set(parser_includes)
+foreach(lib rold_shards rold_ingest)
+  get_target_property(dir ${lib} SOURCE_DIR)
+  get_target_property(srcs ${lib} SOURCES)
+  foreach(src IN LISTS srcs)
+    if(NOT IS_ABSOLUTE ${src})
+      set(src ${dir}/${src})
+    endif()
+    if(lib STREQUAL "rold_shards" OR src MATCHES "/tfds(_writer)?\\.cc$")
+      list(APPEND parser_sources ${src})
+    endif()
+  endforeach()
+  list(APPEND parser_includes ${dir}/include)
 endforeach()
 
 set(libfuzzer)
@@ -25,17 +33,17 @@ if(ROLD_FUZZ)
                     "only the replay drivers are built")
   endif()
 endif()
-rold_add_fuzz_targets(${libfuzzer} SHARDS_SOURCES ${shards_sources}
-                      SHARDS_INCLUDE ${rold_shards_dir}/include REPLAY_LIBS rold_shards)
+rold_add_fuzz_targets(${libfuzzer} SOURCES ${parser_sources} INCLUDES ${parser_includes}
+                      REPLAY_LIBS rold_ingest rold_shards ZLIB::ZLIB)
 foreach(t IN LISTS ROLD_FUZZ_TARGETS)
-  if(TARGET rold_fuzz_shards)
-    target_link_libraries(rold_fuzz_shards PUBLIC rold_options)
+  if(TARGET rold_fuzz_parsers)
+    target_link_libraries(rold_fuzz_parsers PUBLIC rold_options)
   else()
     target_link_libraries(${t}_fuzz_replay PRIVATE rold_options)
   endif()
   # The Example parser is cheap per input, so it gets more mutations than the record reader.
   set(iterations 20000)
-  if(t STREQUAL "example_parser")
+  if(t STREQUAL "example_parser" OR t STREQUAL "tfds_episode")
     set(iterations 100000)
   endif()
   add_test(NAME fuzz.${t}_replay COMMAND ${t}_fuzz_replay --iterations ${iterations} --max-seconds 40)

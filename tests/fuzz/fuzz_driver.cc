@@ -20,11 +20,12 @@
 
 #include "rold/shards/crc32c.h"
 #include "seed_corpus.h"
+#include "tfds_seeds.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size);
 
 #ifndef ROLD_FUZZ_SEEDS
-#error "define ROLD_FUZZ_SEEDS to the seed function of the target (example_seeds or record_seeds)"
+#error "define ROLD_FUZZ_SEEDS to the seed function of the target (seed_corpus.h, tfds_seeds.h)"
 #endif
 #ifndef ROLD_FUZZ_FRAMED
 #define ROLD_FUZZ_FRAMED 0

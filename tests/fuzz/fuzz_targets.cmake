@@ -1,26 +1,30 @@
-# rold_add_fuzz_targets(SHARDS_SOURCES <abs paths> SHARDS_INCLUDE <dir> [LIBFUZZER] [REPLAY_LIBS ...])
+# rold_add_fuzz_targets(SOURCES <abs paths> INCLUDES <dirs> [LIBFUZZER] [REPLAY_LIBS ...])
 # Shared by tests/fuzz/CMakeLists.txt (the project build) and tests/fuzz/standalone (the
-# tiny clang build the fuzz.libfuzzer test makes):
-#   LIBFUZZER: <target>_fuzz, real libFuzzer binaries; the target and the shards sources
-#              compiled with -fsanitize=fuzzer(-no-link),address,undefined (clang only).
-#   always:    <target>_fuzz_replay, the target + fuzz_driver.cc + seed corpus.
+# tiny clang build the fuzz.libfuzzer test makes). SOURCES are the parsers' own sources
+# (shards/ and ingest/src/tfds*.cc), INCLUDES their public include folders:
+#   LIBFUZZER: <target>_fuzz, real libFuzzer binaries; the target and SOURCES compiled with
+#              -fsanitize=fuzzer(-no-link),address,undefined (clang only).
+#   always:    <target>_fuzz_replay, the target + fuzz_driver.cc + the seed corpora.
 set(ROLD_FUZZ_DIR ${CMAKE_CURRENT_LIST_DIR})
-set(ROLD_FUZZ_TARGETS record_reader example_parser)
+set(ROLD_FUZZ_TARGETS record_reader example_parser features_json tfds_episode)
 set(ROLD_FUZZ_SEEDS_record_reader record_seeds)
 set(ROLD_FUZZ_SEEDS_example_parser example_seeds)
+set(ROLD_FUZZ_SEEDS_features_json features_json_seeds)
+set(ROLD_FUZZ_SEEDS_tfds_episode tfds_episode_seeds)
+set(ROLD_FUZZ_SEED_SOURCES ${ROLD_FUZZ_DIR}/seed_corpus.cc ${ROLD_FUZZ_DIR}/tfds_seeds.cc)
 
 function(rold_add_fuzz_targets)
-  cmake_parse_arguments(ARG "LIBFUZZER" "SHARDS_INCLUDE" "SHARDS_SOURCES;REPLAY_LIBS;EXTRA_OPTIONS" ${ARGN})
+  cmake_parse_arguments(ARG "LIBFUZZER" "" "SOURCES;INCLUDES;REPLAY_LIBS;EXTRA_OPTIONS" ${ARGN})
   if(ARG_LIBFUZZER)
     set(san -fsanitize=address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer)
-    add_library(rold_fuzz_shards OBJECT ${ARG_SHARDS_SOURCES} ${ROLD_FUZZ_DIR}/seed_corpus.cc)
-    target_include_directories(rold_fuzz_shards PUBLIC ${ARG_SHARDS_INCLUDE} ${ROLD_FUZZ_DIR})
-    target_link_libraries(rold_fuzz_shards PUBLIC nlohmann_json::nlohmann_json)
-    target_compile_options(rold_fuzz_shards PUBLIC ${san} ${ARG_EXTRA_OPTIONS} PRIVATE -fsanitize=fuzzer-no-link)
-    target_link_options(rold_fuzz_shards PUBLIC ${san})
+    add_library(rold_fuzz_parsers OBJECT ${ARG_SOURCES} ${ROLD_FUZZ_SEED_SOURCES})
+    target_include_directories(rold_fuzz_parsers PUBLIC ${ARG_INCLUDES} ${ROLD_FUZZ_DIR})
+    target_link_libraries(rold_fuzz_parsers PUBLIC nlohmann_json::nlohmann_json ZLIB::ZLIB)
+    target_compile_options(rold_fuzz_parsers PUBLIC ${san} ${ARG_EXTRA_OPTIONS} PRIVATE -fsanitize=fuzzer-no-link)
+    target_link_options(rold_fuzz_parsers PUBLIC ${san})
     foreach(t IN LISTS ROLD_FUZZ_TARGETS)
       add_executable(${t}_fuzz ${ROLD_FUZZ_DIR}/${t}_fuzz.cc)
-      target_link_libraries(${t}_fuzz PRIVATE rold_fuzz_shards)
+      target_link_libraries(${t}_fuzz PRIVATE rold_fuzz_parsers)
       target_compile_options(${t}_fuzz PRIVATE -fsanitize=fuzzer)
       target_link_options(${t}_fuzz PRIVATE -fsanitize=fuzzer)
     endforeach()
@@ -28,9 +32,9 @@ function(rold_add_fuzz_targets)
   foreach(t IN LISTS ROLD_FUZZ_TARGETS)
     add_executable(${t}_fuzz_replay ${ROLD_FUZZ_DIR}/${t}_fuzz.cc ${ROLD_FUZZ_DIR}/fuzz_driver.cc)
     if(ARG_LIBFUZZER)  # same sanitized objects, no libFuzzer main
-      target_link_libraries(${t}_fuzz_replay PRIVATE rold_fuzz_shards)
+      target_link_libraries(${t}_fuzz_replay PRIVATE rold_fuzz_parsers)
     else()
-      target_sources(${t}_fuzz_replay PRIVATE ${ROLD_FUZZ_DIR}/seed_corpus.cc)
+      target_sources(${t}_fuzz_replay PRIVATE ${ROLD_FUZZ_SEED_SOURCES})
       target_include_directories(${t}_fuzz_replay PRIVATE ${ROLD_FUZZ_DIR})
       target_link_libraries(${t}_fuzz_replay PRIVATE ${ARG_REPLAY_LIBS})
     endif()

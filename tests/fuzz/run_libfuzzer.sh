@@ -18,7 +18,7 @@ if grep -q "warning:" "$build/build.log"; then
   grep -A3 "warning:" "$build/build.log"; echo "FAIL: warnings in the clang fuzz build"; exit 1
 fi
 status=0
-for t in record_reader example_parser; do
+for t in record_reader example_parser features_json tfds_episode; do
   corpus=$build/corpus/$t
   rm -rf "$corpus" && mkdir -p "$corpus/new" "$build/artifacts"
   "$build/tree/${t}_fuzz_replay" --write-seeds "$corpus/seeds" || { echo "FAIL: seeds of $t"; exit 1; }

@@ -35,7 +35,8 @@ Status read_all(const TfdsDataset& ds, std::vector<RawEpisode>* out) {
 TEST(TfdsReader, DictFamilyRoundTrip) {
   std::string root = testing::fresh_dir("dict");
   DictFamily fam;
-  std::string dir = testing::write_dataset(root, "toy_dict", fam, 5, [](int e) { return 3 + e; }, 1);
+  std::string dir = testing::write_dataset(
+      root, "toy_dict", fam, 5, [](int e) { return 3 + e; }, 1);
   ASSERT_FALSE(dir.empty());
   auto ds = TfdsDataset::open(dir);
   ASSERT_TRUE(ds.ok()) << ds.status().to_string();
@@ -129,12 +130,32 @@ TEST(FeaturesJson, BadInputs) {
       {"image rank",
        R"({"featuresDict": {"features": {"steps": {"sequence": {"length": "-1", "feature": {"featuresDict": {"features": {"im": {"image": {"shape": {"dimensions": ["4", "4"]}, "dtype": "uint8"}}}}}}}}}})",
        "f.json: key 'steps/im': features.json: image shape must be [H, W, C]"},
+      {"huge dim",  // the product would overflow int64
+       R"({"featuresDict": {"features": {"steps": {"sequence": {"length": "-1", "feature": {"featuresDict": {"features": {"a": {"tensor": {"shape": {"dimensions": ["9223372036854775807", "2"]}, "dtype": "float32"}}}}}}}}}})",
+       "f.json: key 'steps/a': features.json: dimension 9223372036854775807 is larger than 16777216"},
+      {"huge shape",
+       R"({"featuresDict": {"features": {"steps": {"sequence": {"length": "-1", "feature": {"featuresDict": {"features": {"a": {"tensor": {"shape": {"dimensions": ["65536", "65536"]}, "dtype": "uint8"}}}}}}}}}})",
+       "f.json: key 'steps/a': features.json: shape has more than 16777216 values per step"},
   };
   for (const auto& c : cases) {
     auto r = parse_features_json(c.text, "f.json");
     ASSERT_FALSE(r.ok()) << c.name;
     EXPECT_EQ(r.status().to_string(), c.error) << c.name;
   }
+}
+
+TEST(FeaturesJson, DeepNestingIsAnErrorNotAStackOverflow) {
+  std::string text =
+      R"({"featuresDict": {"features": {"steps": {"sequence": {"feature": {"featuresDict": {"features": {)";
+  std::string close;
+  for (int i = 0; i < 10000; ++i) {
+    text += R"("d": {"featuresDict": {"features": {)";
+    close += "}}}";
+  }
+  text += close + "}}}}}}}}";
+  auto r = parse_features_json(text, "f.json");
+  ASSERT_FALSE(r.ok());
+  EXPECT_NE(r.status().to_string().find("features nested deeper than 32"), std::string::npos) << r.status().to_string();
 }
 
 TEST(FeaturesJson, KeyOrderAndOmittedClassNames) {
@@ -177,8 +198,7 @@ TEST(TfdsReader, BadDatasets) {
   // A missing shard.
   fs::remove(shard);
   auto ds = TfdsDataset::open(dir);
-  EXPECT_EQ(ds.status().to_string(),
-            shard + ": shard 0 of split 'train' listed in dataset_info.json is missing");
+  EXPECT_EQ(ds.status().to_string(), shard + ": shard 0 of split 'train' listed in dataset_info.json is missing");
   // Fewer episodes than shardLengths says.
   std::string one;
   {
@@ -217,19 +237,35 @@ TEST(TfdsReader, EpisodeDecodeErrors) {
   std::vector<float> a7 = {1, 2, 3, 4, 5, 6, 7}, a6 = {1, 2, 3, 4, 5, 6};
   std::vector<int64_t> f2 = {1, 0}, f3 = {1, 0, 0}, bad_bool = {1, 2};
   std::vector<int64_t> ints = {1, 2, 3};
-  EXPECT_EQ(run([&](auto& b) { b.add_floats("steps/action", a7); b.add_int64s("steps/is_first", f2); }),
+  EXPECT_EQ(run([&](auto& b) {
+              b.add_floats("steps/action", a7);
+              b.add_int64s("steps/is_first", f2);
+            }),
             "s.tfrecord: offset 100: key 'steps/action': 7 values is not a multiple of the per-step size 3");
-  EXPECT_EQ(run([&](auto& b) { b.add_floats("steps/action", a6); b.add_int64s("steps/is_first", f3); }),
+  EXPECT_EQ(run([&](auto& b) {
+              b.add_floats("steps/action", a6);
+              b.add_int64s("steps/is_first", f3);
+            }),
             "s.tfrecord: offset 100: key 'steps/is_first': has 3 steps, but 'steps/action' has 2");
-  EXPECT_EQ(run([&](auto& b) { b.add_int64s("steps/action", ints); b.add_int64s("steps/is_first", f2); }),
+  EXPECT_EQ(run([&](auto& b) {
+              b.add_int64s("steps/action", ints);
+              b.add_int64s("steps/is_first", f2);
+            }),
             "s.tfrecord: offset 100: key 'steps/action': wrong list type: dtype float32 expects a float_list, "
             "found a int64_list");
-  EXPECT_EQ(run([&](auto& b) { b.add_floats("steps/action", a6); b.add_int64s("steps/is_first", bad_bool); }),
+  EXPECT_EQ(run([&](auto& b) {
+              b.add_floats("steps/action", a6);
+              b.add_int64s("steps/is_first", bad_bool);
+            }),
             "s.tfrecord: offset 100: key 'steps/is_first': bool value 2 at index 1 is neither 0 nor 1");
   EXPECT_EQ(run([&](auto& b) { b.add_floats("steps/action", a6); }),
             "s.tfrecord: offset 100: key 'steps/is_first': missing key (declared in features.json; "
             "'steps/action' has 2 steps)");
-  EXPECT_EQ(run([&](auto& b) { b.add_floats("steps/action", a6); b.add_int64s("steps/is_first", f2); }), "ok");
+  EXPECT_EQ(run([&](auto& b) {
+              b.add_floats("steps/action", a6);
+              b.add_int64s("steps/is_first", f2);
+            }),
+            "ok");
   EXPECT_EQ(ep.num_steps, 2);
   std::string garbage = "\x0a\xff\xff";
   EXPECT_EQ(decode_tfds_episode(*spec, garbage, "s.tfrecord", 7, &ep, &view).code(), StatusCode::kDataLoss);

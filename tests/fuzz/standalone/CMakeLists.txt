@@ -1,4 +1,4 @@
-# A tiny clang-only build of the shards fuzz targets (made by tests/fuzz/run_libfuzzer.sh):
+# A tiny clang-only build of the parsers' fuzz targets (made by tests/fuzz/run_libfuzzer.sh):
 # the sources the parsers need, compiled with libFuzzer + ASan + UBSan, and nothing else of
 # the project, so that it builds quickly and whatever state other folders are in.
 cmake_minimum_required(VERSION 3.25)
@@ -11,11 +11,14 @@ if(NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")
   message(FATAL_ERROR "this build is for clang's libFuzzer; configure with -DCMAKE_CXX_COMPILER=clang++")
 endif()
 find_package(nlohmann_json 3.11 REQUIRED)
+find_package(ZLIB REQUIRED)
 
 include(${CMAKE_CURRENT_LIST_DIR}/../fuzz_targets.cmake)
-set(shards_sources)
+set(sources)
 foreach(f status crc32c file_io record example episode synthetic)  # what the targets reach
-  list(APPEND shards_sources ${ROLD_SOURCE_DIR}/shards/src/${f}.cc)
+  list(APPEND sources ${ROLD_SOURCE_DIR}/shards/src/${f}.cc)
 endforeach()
-rold_add_fuzz_targets(LIBFUZZER SHARDS_SOURCES ${shards_sources} SHARDS_INCLUDE ${ROLD_SOURCE_DIR}/shards/include
+list(APPEND sources ${ROLD_SOURCE_DIR}/ingest/src/tfds.cc ${ROLD_SOURCE_DIR}/ingest/src/tfds_writer.cc)
+rold_add_fuzz_targets(LIBFUZZER SOURCES ${sources}
+                      INCLUDES ${ROLD_SOURCE_DIR}/shards/include ${ROLD_SOURCE_DIR}/ingest/include
                       EXTRA_OPTIONS -O1 -gline-tables-only -Wall -Wextra -Wpedantic)

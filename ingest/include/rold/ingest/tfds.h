@@ -24,17 +24,17 @@ struct FeatureLeaf {
   enum class Kind { kTensor, kImage, kText };
   enum class Encoding { kNone, kBytes, kZlib };
   std::string path;
-  Kind kind = Kind::kTensor;     // Scalar and ClassLabel are Tensors with shape {}
-  std::string class_name;        // pythonClassName, "" when the file omits it
-  std::string dtype;             // numpy name: float32 float64 int32 int64 uint8 bool string ...
-  std::vector<int64_t> shape;    // per step for per-step leaves; -1 = unknown
+  Kind kind = Kind::kTensor;            // Scalar and ClassLabel are Tensors with shape {}
+  std::string class_name;               // pythonClassName, "" when the file omits it
+  std::string dtype;                    // numpy name: float32 float64 int32 int64 uint8 bool string ...
+  std::vector<int64_t> shape;           // per step for per-step leaves; -1 = unknown
   Encoding encoding = Encoding::kNone;  // Tensor only
-  std::string image_format;      // Image: "jpeg", "png", "" (sniff), "raw" (H*W*C pixels)
-  bool per_step = false;         // inside the `steps` Dataset
+  std::string image_format;             // Image: "jpeg", "png", "" (sniff), "raw" (H*W*C pixels)
+  bool per_step = false;                // inside the `steps` Dataset
   std::string description;
 
   int64_t elements_per_step() const;  // product of shape (1 for scalars)
-  bool is_numeric() const;           // stored as float_list / int64_list (or raw bytes of numbers)
+  bool is_numeric() const;            // stored as float_list / int64_list (or raw bytes of numbers)
 };
 
 struct FeatureSpec {
@@ -42,6 +42,11 @@ struct FeatureSpec {
   std::vector<FeatureLeaf> leaves;   // in file order
   const FeatureLeaf* find(std::string_view path) const;
 };
+
+// Bounds on what a features.json may declare (real OXE datasets stay far below): values per
+// step of one leaf (2^24, e.g. a 2048 x 2048 x 4 depth tensor), and nesting of feature dicts.
+inline constexpr int64_t kMaxElementsPerStep = int64_t{1} << 24;
+inline constexpr int kMaxFeatureDepth = 32;
 
 // Parses features.json text; errors are DataError naming `file` and the JSON path.
 Result<FeatureSpec> parse_features_json(std::string_view text, const std::string& file);
@@ -52,7 +57,7 @@ struct SplitInfo {
   std::string name;
   std::vector<uint64_t> shard_lengths;  // episodes per shard
   uint64_t num_bytes = 0;
-  std::string filepath_template;        // "{DATASET}-{SPLIT}.{FILEFORMAT}-{SHARD_X_OF_Y}" by default
+  std::string filepath_template;  // "{DATASET}-{SPLIT}.{FILEFORMAT}-{SHARD_X_OF_Y}" by default
   uint64_t episodes() const;
 };
 
@@ -96,16 +101,16 @@ Result<std::vector<std::string>> find_tfds_dirs(const std::string& root);
 // strings (Text, string tensors, encoded images: one per step).
 struct LeafValue {
   const FeatureLeaf* spec = nullptr;
-  int64_t steps = 0;                 // T for per-step leaves, 1 for episode-level ones
-  std::vector<double> numbers;       // steps x elements_per_step, row-major
-  std::vector<std::string> bytes;    // steps entries
+  int64_t steps = 0;               // T for per-step leaves, 1 for episode-level ones
+  std::vector<double> numbers;     // steps x elements_per_step, row-major
+  std::vector<std::string> bytes;  // steps entries
 };
 
 struct RawEpisode {
   std::string source_file;
-  uint64_t source_offset = 0;        // of the record in the file
-  int64_t source_index = 0;          // index of the episode in its file
-  int64_t num_steps = 0;             // T, agreed by every per-step leaf
+  uint64_t source_offset = 0;  // of the record in the file
+  int64_t source_index = 0;    // index of the episode in its file
+  int64_t num_steps = 0;       // T, agreed by every per-step leaf
   std::map<std::string, LeafValue, std::less<>> leaves;
   const LeafValue* find(std::string_view path) const;
 };
@@ -113,8 +118,8 @@ struct RawEpisode {
 // Decodes one serialized Example as the spec says (formats.md 3.5.3): list kinds by dtype,
 // counts divisible by the per-step size, every per-step leaf with the same T, bytes/zlib
 // tensors inflated and reinterpreted. Errors are DataError naming file, offset and key.
-Status decode_tfds_episode(const FeatureSpec& spec, std::string_view payload, const std::string& file,
-                           uint64_t offset, RawEpisode* out, shards::ExampleView* scratch);
+Status decode_tfds_episode(const FeatureSpec& spec, std::string_view payload, const std::string& file, uint64_t offset,
+                           RawEpisode* out, shards::ExampleView* scratch);
 
 // Detects "jpeg" or "png" from magic bytes, "" when neither.
 std::string sniff_image_format(std::string_view data);
