@@ -91,3 +91,65 @@ subsets:
     views: {agentview: obs/agentview_image, eye_in_hand: obs/robot0_eye_in_hand_image}
     instruction_text: put the square nut on the peg
     state: [obs/robot0_eef_pos, obs/robot0_eef_quat, obs/robot0_gripper_qpos]
+  # Tasks of rold's simulated downstream suite that the robomimic release does not have
+  # (`rold sim downstream`: docs/sim.md); same file layout and action convention.
+  sim_insertion_ph:
+    dataset: insertion/ph/image.hdf5
+    format: robomimic
+    embodiment: panda
+    downstream: true
+    action: {keys: [actions], index: [0, 1, 2, 3, 4, 5, 6], rotation: euler}
+    gripper: {kind: binary, close_is_positive: true, range: [-1, 1]}
+    views: {agentview: obs/agentview_image, eye_in_hand: obs/robot0_eye_in_hand_image}
+    instruction_text: insert the square peg into the hole
+    state: [obs/robot0_eef_pos, obs/robot0_eef_quat, obs/robot0_gripper_qpos]
+  sim_insertion_mh:
+    dataset: insertion/mh/image.hdf5
+    format: robomimic
+    embodiment: panda
+    downstream: true
+    action: {keys: [actions], index: [0, 1, 2, 3, 4, 5, 6], rotation: euler}
+    gripper: {kind: binary, close_is_positive: true, range: [-1, 1]}
+    views: {agentview: obs/agentview_image, eye_in_hand: obs/robot0_eye_in_hand_image}
+    instruction_text: insert the square peg into the hole
+    state: [obs/robot0_eef_pos, obs/robot0_eef_quat, obs/robot0_gripper_qpos]
+  sim_button_ph:
+    dataset: button/ph/image.hdf5
+    format: robomimic
+    embodiment: panda
+    downstream: true
+    action: {keys: [actions], index: [0, 1, 2, 3, 4, 5, 6], rotation: euler}
+    gripper: {kind: binary, close_is_positive: true, range: [-1, 1]}
+    views: {agentview: obs/agentview_image, eye_in_hand: obs/robot0_eye_in_hand_image}
+    instruction_text: press the button
+    state: [obs/robot0_eef_pos, obs/robot0_eef_quat, obs/robot0_gripper_qpos]
+  sim_button_mh:
+    dataset: button/mh/image.hdf5
+    format: robomimic
+    embodiment: panda
+    downstream: true
+    action: {keys: [actions], index: [0, 1, 2, 3, 4, 5, 6], rotation: euler}
+    gripper: {kind: binary, close_is_positive: true, range: [-1, 1]}
+    views: {agentview: obs/agentview_image, eye_in_hand: obs/robot0_eye_in_hand_image}
+    instruction_text: press the button
+    state: [obs/robot0_eef_pos, obs/robot0_eef_quat, obs/robot0_gripper_qpos]
+  sim_drawer_ph:
+    dataset: drawer/ph/image.hdf5
+    format: robomimic
+    embodiment: panda
+    downstream: true
+    action: {keys: [actions], index: [0, 1, 2, 3, 4, 5, 6], rotation: euler}
+    gripper: {kind: binary, close_is_positive: true, range: [-1, 1]}
+    views: {agentview: obs/agentview_image, eye_in_hand: obs/robot0_eye_in_hand_image}
+    instruction_text: open the drawer
+    state: [obs/robot0_eef_pos, obs/robot0_eef_quat, obs/robot0_gripper_qpos]
+  sim_drawer_mh:
+    dataset: drawer/mh/image.hdf5
+    format: robomimic
+    embodiment: panda
+    downstream: true
+    action: {keys: [actions], index: [0, 1, 2, 3, 4, 5, 6], rotation: euler}
+    gripper: {kind: binary, close_is_positive: true, range: [-1, 1]}
+    views: {agentview: obs/agentview_image, eye_in_hand: obs/robot0_eye_in_hand_image}
+    instruction_text: open the drawer
+    state: [obs/robot0_eef_pos, obs/robot0_eef_quat, obs/robot0_gripper_qpos]

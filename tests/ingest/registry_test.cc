@@ -44,7 +44,9 @@ TEST(Registry, OxeRegistryCoversRoLDsSelection) {
 TEST(Registry, RobomimicRegistryIsDownstream) {
   auto r = load_registry(source_dir() + "/configs/robomimic.yaml");
   ASSERT_TRUE(r.ok()) << r.status().to_string();
-  EXPECT_EQ(r->subsets.size(), 7u);  // lift ph+mh+ph_object, can ph+mh, square ph+mh
+  // robomimic's lift ph+mh+ph_object, can ph+mh, square ph+mh; the simulated suite's
+  // insertion, button and drawer ph+mh.
+  EXPECT_EQ(r->subsets.size(), 13u);
   for (const auto& s : r->subsets) {
     EXPECT_EQ(s.format, "robomimic");
     EXPECT_TRUE(s.downstream);
