@@ -20,9 +20,12 @@ Result<cv::Mat> decode_image(std::string_view data, std::string_view format, int
                         " (" + std::to_string(height) + "x" + std::to_string(width) + "x" + std::to_string(channels) +
                         ")");
     cv::Mat m(height, width, CV_8UC(channels), const_cast<char*>(data.data()));
-    if (channels == 1) cv::cvtColor(m, out, cv::COLOR_GRAY2BGR);
-    else if (channels == 3) cv::cvtColor(m, out, cv::COLOR_RGB2BGR);
-    else cv::cvtColor(m, out, cv::COLOR_RGBA2BGR);
+    if (channels == 1)
+      cv::cvtColor(m, out, cv::COLOR_GRAY2BGR);
+    else if (channels == 3)
+      cv::cvtColor(m, out, cv::COLOR_RGB2BGR);
+    else
+      cv::cvtColor(m, out, cv::COLOR_RGBA2BGR);
     return out;
   }
   if (data.empty()) return data_error("empty image");
@@ -36,8 +39,8 @@ Result<cv::Mat> decode_image(std::string_view data, std::string_view format, int
     return data_error("undecodable image (" + std::to_string(data.size()) + " bytes" +
                       (format.empty() ? std::string() : ", declared " + std::string(format)) + ")");
   if (height > 0 && width > 0 && (out.rows != height || out.cols != width))
-    return data_error("image is " + std::to_string(out.rows) + "x" + std::to_string(out.cols) + ", features.json says " +
-                      std::to_string(height) + "x" + std::to_string(width));
+    return data_error("image is " + std::to_string(out.rows) + "x" + std::to_string(out.cols) +
+                      ", features.json says " + std::to_string(height) + "x" + std::to_string(width));
   return out;
 }
 
@@ -51,58 +54,56 @@ CropRect center_crop_rect(int width, int height) {
 
 namespace {
 
-// 1-D area (box) weights: output i averages input [i*s, (i+1)*s), s = in / out >= 1,
-// each input pixel weighted by its overlap -- the definition of INTER_AREA.
-struct Tap {
-  int first;
-  std::vector<float> w;
+// 1-D area (box) weights: output i averages input [i*s, (i+1)*s), s = in / out >= 1, each
+// input pixel weighted by its overlap -- the definition of INTER_AREA. Every output gets
+// the same number of taps k (zero weights pad the short ones), starting at first[i].
+struct Taps {
+  int k = 1;
+  std::vector<int> first;
+  std::vector<float> w;  // out x k
 };
-std::vector<Tap> area_taps(int in, int out) {
-  std::vector<Tap> taps(out);
-  double s = static_cast<double>(in) / out;
+Taps area_taps(int in, int out) {
+  const double s = static_cast<double>(in) / out;
+  std::vector<std::vector<float>> ws(out);
+  std::vector<int> f(out);
+  Taps t;
   for (int i = 0; i < out; ++i) {
-    double a = i * s, b = (i + 1) * s;
-    int j0 = static_cast<int>(std::floor(a)), j1 = std::min(in - 1, static_cast<int>(std::ceil(b)) - 1);
-    taps[i].first = j0;
-    for (int j = j0; j <= j1; ++j) {
-      double ov = std::min<double>(b, j + 1) - std::max<double>(a, j);
-      taps[i].w.push_back(static_cast<float>(std::max(0.0, ov) / s));
-    }
+    const double a = i * s, b = (i + 1) * s;
+    f[i] = static_cast<int>(std::floor(a));
+    const int last = std::min(in - 1, static_cast<int>(std::ceil(b)) - 1);
+    for (int j = f[i]; j <= last; ++j)
+      ws[i].push_back(static_cast<float>(std::max(0.0, std::min<double>(b, j + 1) - std::max<double>(a, j)) / s));
+    t.k = std::max(t.k, static_cast<int>(ws[i].size()));
   }
-  return taps;
+  t.first.resize(out);
+  t.w.assign(static_cast<size_t>(out) * t.k, 0.f);
+  for (int i = 0; i < out; ++i) {
+    t.first[i] = std::min(f[i], in - t.k);  // shifted left at the end, so k taps stay inside
+    const int shift = f[i] - t.first[i];
+    for (size_t j = 0; j < ws[i].size(); ++j) t.w[i * t.k + shift + j] = ws[i][j];
+  }
+  return t;
 }
 
-}  // namespace
+// The two passes. Vertical first, on contiguous rows (uint8 -> float); then horizontal on
+// one float row, element by element of the interleaved channels (gathers). Compiled for
+// AVX-512, AVX2 and plain x86-64 with run-time dispatch; the sums are formed in the same
+// order in every version (ISO C++ mode: no FMA contraction), so all give the same bytes.
+__attribute__((target_clones("avx512f", "avx2", "default"))) void vertical_pass(const uint8_t* const* rows,
+                                                                                const float* w, int k, int n,
+                                                                                float* out) {
+  for (int i = 0; i < n; ++i) out[i] = w[0] * rows[0][i];
+  for (int j = 1; j < k; ++j)
+    for (int i = 0; i < n; ++i) out[i] += w[j] * rows[j][i];
+}
 
-namespace {
-
-// Horizontal pass with a fixed number of taps per output (zero-padded), so the inner loop
-// unrolls.
 template <int K>
-void area_rows(const cv::Mat& src, const std::vector<Tap>& tx, int out_w, float* tmp) {
-  std::vector<int> first(out_w);
-  std::vector<float> w(static_cast<size_t>(out_w) * K, 0.f);
-  for (int x = 0; x < out_w; ++x) {
-    first[x] = std::min(tx[x].first, src.cols - K);
-    int shift = tx[x].first - first[x];
-    for (size_t k = 0; k < tx[x].w.size(); ++k) w[x * K + shift + k] = tx[x].w[k];
-  }
-  for (int y = 0; y < src.rows; ++y) {
-    const uint8_t* row = src.ptr<uint8_t>(y);
-    float* t = tmp + static_cast<size_t>(y) * out_w * 3;
-    for (int x = 0; x < out_w; ++x) {
-      const uint8_t* p = row + first[x] * 3;
-      const float* wx = &w[x * K];
-      float c0 = 0, c1 = 0, c2 = 0;
-      for (int k = 0; k < K; ++k) {
-        c0 += wx[k] * p[3 * k];
-        c1 += wx[k] * p[3 * k + 1];
-        c2 += wx[k] * p[3 * k + 2];
-      }
-      t[x * 3] = c0;
-      t[x * 3 + 1] = c1;
-      t[x * 3 + 2] = c2;
-    }
+__attribute__((target_clones("avx512f", "avx2", "default"))) void horizontal_pass(const float* row, const int* index,
+                                                                                  const float* w, int n, uint8_t* out) {
+  for (int i = 0; i < n; ++i) {
+    float a = 0.f;
+    for (int j = 0; j < K; ++j) a += w[i * K + j] * row[index[i] + 3 * j];
+    out[i] = static_cast<uint8_t>(static_cast<int>(std::clamp(a + 0.5f, 0.f, 255.f)));
   }
 }
 
@@ -110,47 +111,45 @@ void area_rows(const cv::Mat& src, const std::vector<Tap>& tx, int out_w, float*
 
 cv::Mat area_downscale(const cv::Mat& src, int out_w, int out_h) {
   CV_Assert(src.type() == CV_8UC3 && out_w <= src.cols && out_h <= src.rows);
-  auto tx = area_taps(src.cols, out_w), ty = area_taps(src.rows, out_h);
-  size_t kmax = 0;
-  for (const auto& t : tx) kmax = std::max(kmax, t.w.size());
-  thread_local std::vector<float> tmp;  // reused: no fresh pages per image
-  tmp.resize(static_cast<size_t>(src.rows) * out_w * 3);
-  if (kmax <= 2 && src.cols >= 2) area_rows<2>(src, tx, out_w, tmp.data());
-  else if (kmax <= 3 && src.cols >= 3) area_rows<3>(src, tx, out_w, tmp.data());
-  else if (kmax <= 4 && src.cols >= 4) area_rows<4>(src, tx, out_w, tmp.data());
-  else {
-    for (int y = 0; y < src.rows; ++y) {
-      const uint8_t* row = src.ptr<uint8_t>(y);
-      float* t = tmp.data() + static_cast<size_t>(y) * out_w * 3;
-      for (int x = 0; x < out_w; ++x) {
-        const Tap& tp = tx[x];
-        float c0 = 0, c1 = 0, c2 = 0;
-        const uint8_t* p = row + tp.first * 3;
-        for (size_t k = 0; k < tp.w.size(); ++k, p += 3) {
-          c0 += tp.w[k] * p[0];
-          c1 += tp.w[k] * p[1];
-          c2 += tp.w[k] * p[2];
-        }
-        t[x * 3] = c0;
-        t[x * 3 + 1] = c1;
-        t[x * 3 + 2] = c2;
-      }
-    }
-  }
-  cv::Mat dst(out_h, out_w, CV_8UC3);
+  const Taps tx = area_taps(src.cols, out_w), ty = area_taps(src.rows, out_h);
+  // Per output value (x, channel): where its first tap reads in the float row, its weights.
   const int n = out_w * 3;
-  thread_local std::vector<float> acc;
-  acc.resize(static_cast<size_t>(n));
-  for (int y = 0; y < out_h; ++y) {
-    const Tap& tp = ty[y];
-    std::fill(acc.begin(), acc.end(), 0.f);
-    for (size_t k = 0; k < tp.w.size(); ++k) {
-      const float* t = tmp.data() + static_cast<size_t>(tp.first + static_cast<int>(k)) * n;
-      const float w = tp.w[k];
-      for (int i = 0; i < n; ++i) acc[i] += w * t[i];
+  thread_local std::vector<int> index;  // reused: no fresh pages per image
+  thread_local std::vector<float> wx, row;
+  index.resize(n);
+  wx.resize(static_cast<size_t>(n) * tx.k);
+  row.resize(static_cast<size_t>(src.cols) * 3);
+  for (int x = 0; x < out_w; ++x)
+    for (int c = 0; c < 3; ++c) {
+      index[3 * x + c] = 3 * tx.first[x] + c;
+      for (int j = 0; j < tx.k; ++j) wx[(3 * x + c) * tx.k + j] = tx.w[x * tx.k + j];
     }
+  cv::Mat dst(out_h, out_w, CV_8UC3);
+  std::vector<const uint8_t*> rows(ty.k);
+  for (int y = 0; y < out_h; ++y) {
+    for (int j = 0; j < ty.k; ++j) rows[j] = src.ptr<uint8_t>(ty.first[y] + j);
+    vertical_pass(rows.data(), &ty.w[static_cast<size_t>(y) * ty.k], ty.k, src.cols * 3, row.data());
     uint8_t* d = dst.ptr<uint8_t>(y);
-    for (int i = 0; i < n; ++i) d[i] = cv::saturate_cast<uint8_t>(acc[i]);
+    switch (tx.k) {
+      case 1:
+        horizontal_pass<1>(row.data(), index.data(), wx.data(), n, d);
+        break;
+      case 2:
+        horizontal_pass<2>(row.data(), index.data(), wx.data(), n, d);
+        break;
+      case 3:
+        horizontal_pass<3>(row.data(), index.data(), wx.data(), n, d);
+        break;
+      case 4:
+        horizontal_pass<4>(row.data(), index.data(), wx.data(), n, d);
+        break;
+      default:  // ratios above 3: few outputs, the generic loop is fine
+        for (int i = 0; i < n; ++i) {
+          float a = 0.f;
+          for (int j = 0; j < tx.k; ++j) a += wx[i * tx.k + j] * row[index[i] + 3 * j];
+          d[i] = static_cast<uint8_t>(static_cast<int>(std::clamp(a + 0.5f, 0.f, 255.f)));
+        }
+    }
   }
   return dst;
 }

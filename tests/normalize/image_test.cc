@@ -38,7 +38,7 @@ TEST(Image, AreaDownscaleMatchesOpenCv) {
   cv::Mat img(256, 320, CV_8UC3);
   cv::randu(img, 0, 255);
   cv::GaussianBlur(img, img, cv::Size(5, 5), 1.5);
-  for (auto [w, h] : {std::pair{224, 224}, {100, 37}, {319, 255}, {160, 128}}) {
+  for (auto [w, h] : {std::pair{224, 224}, {100, 37}, {319, 255}, {160, 128}, {90, 70}, {40, 30}, {1, 1}}) {
     cv::Mat ours = area_downscale(img, w, h), ref;
     cv::resize(img, ref, cv::Size(w, h), 0, 0, cv::INTER_AREA);
     cv::Mat diff;
