@@ -1,5 +1,7 @@
 #include "rold/normalize/image.h"
 
+#include <immintrin.h>
+
 #include <algorithm>
 #include <cmath>
 #include <vector>
@@ -86,24 +88,73 @@ Taps area_taps(int in, int out) {
 }
 
 // The two passes. Vertical first, on contiguous rows (uint8 -> float); then horizontal on
-// one float row, element by element of the interleaved channels (gathers). Compiled for
-// AVX-512, AVX2 and plain x86-64 with run-time dispatch; the sums are formed in the same
-// order in every version (ISO C++ mode: no FMA contraction), so all give the same bytes.
+// one float row, value by value of the interleaved channels (gathers), tap by tap so that
+// the loops vectorize. Compiled for AVX-512, AVX2 and plain x86-64 with run-time dispatch;
+// every version forms the same sums in the same order without FMA contraction
+// (normalize/CMakeLists.txt), so all give the same bytes.
 __attribute__((target_clones("avx512f", "avx2", "default"))) void vertical_pass(const uint8_t* const* rows,
                                                                                 const float* w, int k, int n,
-                                                                                float* out) {
+                                                                                float* __restrict out) {
   for (int i = 0; i < n; ++i) out[i] = w[0] * rows[0][i];
-  for (int j = 1; j < k; ++j)
-    for (int i = 0; i < n; ++i) out[i] += w[j] * rows[j][i];
+  for (int j = 1; j < k; ++j) {
+    const uint8_t* __restrict r = rows[j];
+    for (int i = 0; i < n; ++i) out[i] += w[j] * r[i];
+  }
 }
 
-template <int K>
-__attribute__((target_clones("avx512f", "avx2", "default"))) void horizontal_pass(const float* row, const int* index,
-                                                                                  const float* w, int n, uint8_t* out) {
-  for (int i = 0; i < n; ++i) {
-    float a = 0.f;
-    for (int j = 0; j < K; ++j) a += w[i * K + j] * row[index[i] + 3 * j];
-    out[i] = static_cast<uint8_t>(static_cast<int>(std::clamp(a + 0.5f, 0.f, 255.f)));
+// w is k x n (tap-major): out[i] = sum_j w[j][i] * row[index[i] + 3 j], rounded to uint8.
+__attribute__((target_clones("avx512f", "avx2", "default"))) void horizontal_pass(const float* __restrict row,
+                                                                                  const int* __restrict index,
+                                                                                  const float* __restrict w, int k,
+                                                                                  int n, float* __restrict acc,
+                                                                                  uint8_t* __restrict out) {
+  for (int i = 0; i < n; ++i) acc[i] = w[i] * row[index[i]];
+  for (int j = 1; j < k; ++j) {
+    const float* __restrict wj = w + static_cast<size_t>(j) * n;
+    for (int i = 0; i < n; ++i) acc[i] += wj[i] * row[index[i] + 3 * j];
+  }
+  for (int i = 0; i < n; ++i)
+    out[i] = static_cast<uint8_t>(static_cast<int>(std::min(std::max(acc[i] + 0.5f, 0.f), 255.f)));
+}
+
+// The horizontal pass with AVX-512 permutes instead of gathers, for ratios up to about 1.6
+// (256 -> 224 is 8/7): the 16 values of a block read their taps from a window of 32 floats
+// of the row starting at the block's first index, picked with one vpermt2ps per tap. The
+// same products and sums as horizontal_pass, so the same bytes.
+struct PermutePlan {
+  int blocks = 0;
+  std::vector<int> base;  // per block: the window's first float
+  std::vector<int> perm;  // blocks x k x 16 positions in the window
+};
+bool plan_permutes(const std::vector<int>& index, int k, int n, PermutePlan* p) {
+  if (n % 16 != 0) return false;
+  p->blocks = n / 16;
+  p->base.resize(p->blocks);
+  p->perm.resize(static_cast<size_t>(p->blocks) * k * 16);
+  for (int b = 0; b < p->blocks; ++b) {
+    p->base[b] = index[b * 16];
+    for (int j = 0; j < k; ++j)
+      for (int l = 0; l < 16; ++l) {
+        int rel = index[b * 16 + l] + 3 * j - p->base[b];
+        if (rel < 0 || rel >= 32) return false;
+        p->perm[(static_cast<size_t>(b) * k + j) * 16 + l] = rel;
+      }
+  }
+  return true;
+}
+__attribute__((target("avx512f"))) void horizontal_pass_avx512(const float* row, const PermutePlan& p, const float* w,
+                                                               int k, int n, uint8_t* out) {
+  const __m512 half = _mm512_set1_ps(0.5f), zero = _mm512_setzero_ps(), top = _mm512_set1_ps(255.f);
+  for (int b = 0; b < p.blocks; ++b) {
+    const float* win = row + p.base[b];
+    const __m512 lo = _mm512_loadu_ps(win), hi = _mm512_loadu_ps(win + 16);
+    const int* perm = &p.perm[static_cast<size_t>(b) * k * 16];
+    __m512 acc = _mm512_mul_ps(_mm512_loadu_ps(w + b * 16), _mm512_permutex2var_ps(lo, _mm512_loadu_si512(perm), hi));
+    for (int j = 1; j < k; ++j)
+      acc = _mm512_add_ps(acc, _mm512_mul_ps(_mm512_loadu_ps(w + static_cast<size_t>(j) * n + b * 16),
+                                             _mm512_permutex2var_ps(lo, _mm512_loadu_si512(perm + j * 16), hi)));
+    acc = _mm512_min_ps(_mm512_max_ps(_mm512_add_ps(acc, half), zero), top);
+    _mm_storeu_si128(reinterpret_cast<__m128i*>(out + b * 16), _mm512_cvtepi32_epi8(_mm512_cvttps_epi32(acc)));
   }
 }
 
@@ -115,41 +166,28 @@ cv::Mat area_downscale(const cv::Mat& src, int out_w, int out_h) {
   // Per output value (x, channel): where its first tap reads in the float row, its weights.
   const int n = out_w * 3;
   thread_local std::vector<int> index;  // reused: no fresh pages per image
-  thread_local std::vector<float> wx, row;
+  thread_local std::vector<float> wx, row, acc;
+  thread_local PermutePlan plan;
   index.resize(n);
   wx.resize(static_cast<size_t>(n) * tx.k);
-  row.resize(static_cast<size_t>(src.cols) * 3);
+  row.resize(static_cast<size_t>(src.cols) * 3 + 32);  // + the last permute window's overhang
+  acc.resize(n);
   for (int x = 0; x < out_w; ++x)
     for (int c = 0; c < 3; ++c) {
       index[3 * x + c] = 3 * tx.first[x] + c;
-      for (int j = 0; j < tx.k; ++j) wx[(3 * x + c) * tx.k + j] = tx.w[x * tx.k + j];
+      for (int j = 0; j < tx.k; ++j) wx[static_cast<size_t>(j) * n + 3 * x + c] = tx.w[x * tx.k + j];
     }
+  static const bool avx512 = __builtin_cpu_supports("avx512f");
+  const bool permute = avx512 && plan_permutes(index, tx.k, n, &plan);
   cv::Mat dst(out_h, out_w, CV_8UC3);
   std::vector<const uint8_t*> rows(ty.k);
   for (int y = 0; y < out_h; ++y) {
     for (int j = 0; j < ty.k; ++j) rows[j] = src.ptr<uint8_t>(ty.first[y] + j);
     vertical_pass(rows.data(), &ty.w[static_cast<size_t>(y) * ty.k], ty.k, src.cols * 3, row.data());
-    uint8_t* d = dst.ptr<uint8_t>(y);
-    switch (tx.k) {
-      case 1:
-        horizontal_pass<1>(row.data(), index.data(), wx.data(), n, d);
-        break;
-      case 2:
-        horizontal_pass<2>(row.data(), index.data(), wx.data(), n, d);
-        break;
-      case 3:
-        horizontal_pass<3>(row.data(), index.data(), wx.data(), n, d);
-        break;
-      case 4:
-        horizontal_pass<4>(row.data(), index.data(), wx.data(), n, d);
-        break;
-      default:  // ratios above 3: few outputs, the generic loop is fine
-        for (int i = 0; i < n; ++i) {
-          float a = 0.f;
-          for (int j = 0; j < tx.k; ++j) a += wx[i * tx.k + j] * row[index[i] + 3 * j];
-          d[i] = static_cast<uint8_t>(static_cast<int>(std::clamp(a + 0.5f, 0.f, 255.f)));
-        }
-    }
+    if (permute)
+      horizontal_pass_avx512(row.data(), plan, wx.data(), tx.k, n, dst.ptr<uint8_t>(y));
+    else
+      horizontal_pass(row.data(), index.data(), wx.data(), tx.k, n, acc.data(), dst.ptr<uint8_t>(y));
   }
   return dst;
 }

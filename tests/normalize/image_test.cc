@@ -49,6 +49,35 @@ TEST(Image, AreaDownscaleMatchesOpenCv) {
   }
 }
 
+// Against the definition computed in double: every output is the overlap-weighted mean of
+// the input pixels its box covers, rounded to the nearest level (float sums may only differ
+// where the exact value is within 1e-3 of a rounding tie). Covers the AVX-512 permute path
+// (ratios up to ~1.6, 16-value blocks), the gather path and more taps.
+TEST(Image, AreaDownscaleIsTheAreaMean) {
+  cv::Mat img(256, 320, CV_8UC3);
+  cv::randu(img, 0, 255);
+  auto weight = [](int j, double a, double b) {
+    return std::max(0.0, std::min<double>(b, j + 1) - std::max<double>(a, j));
+  };
+  for (auto [w, h] : {std::pair{224, 224}, {256, 200}, {100, 37}, {301, 255}, {50, 64}}) {
+    cv::Mat ours = area_downscale(img, w, h);
+    const double sx = 320.0 / w, sy = 256.0 / h;
+    int off = 0;
+    for (int y = 0; y < h; ++y)
+      for (int x = 0; x < w; ++x)
+        for (int c = 0; c < 3; ++c) {
+          double sum = 0;
+          for (int iy = static_cast<int>(y * sy); iy < std::min(256.0, (y + 1) * sy); ++iy)
+            for (int ix = static_cast<int>(x * sx); ix < std::min(320.0, (x + 1) * sx); ++ix)
+              sum += weight(iy, y * sy, (y + 1) * sy) * weight(ix, x * sx, (x + 1) * sx) * img.at<cv::Vec3b>(iy, ix)[c];
+          const double exact = sum / (sx * sy);
+          if (std::abs(exact - std::floor(exact) - 0.5) < 1e-3) continue;
+          off += ours.at<cv::Vec3b>(y, x)[c] != static_cast<int>(std::lround(exact));
+        }
+    EXPECT_EQ(off, 0) << w << "x" << h;
+  }
+}
+
 TEST(Image, DecodeAndErrors) {
   cv::Mat img(6, 8, CV_8UC3, cv::Scalar(10, 20, 30));
   std::vector<uint8_t> png;
