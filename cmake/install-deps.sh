@@ -12,7 +12,7 @@ packages=(
   libmujoco-dev libqhull-dev libosmesa6-dev
   # chosen libraries
   libprotobuf-dev protobuf-compiler libhdf5-dev libyaml-cpp-dev
-  nlohmann-json3-dev libcli11-dev libzstd-dev zlib1g-dev libssl-dev openssl
+  nlohmann-json3-dev libcli11-dev libzstd-dev zlib1g-dev libjpeg62-turbo-dev libssl-dev openssl
   libopenblas-dev
   # tests and benchmarks
   libgtest-dev libgmock-dev libbenchmark-dev python3

@@ -8,6 +8,7 @@ rold_add_library(rold_normalize
     src/image.cc
     src/encoder.cc
   PUBLIC_DEPS rold_shards Eigen3::Eigen ${OpenCV_LIBS}
+  PRIVATE_DEPS JPEG::JPEG
 )
 # area_downscale's passes are compiled for several instruction sets (target_clones, an
 # AVX-512 version); no FMA contraction keeps their results identical. GCC 12 warns falsely

@@ -98,6 +98,51 @@ TEST(Image, DecodeAndErrors) {
   EXPECT_EQ(static_cast<uint8_t>((*j)[0]), 0xFF);
 }
 
+// The libjpeg fast path gives exactly cv::imdecode's pixels: colour, grey, progressive, optimized
+// Huffman tables with restart markers,
+// odd sizes, and the part before the cut of a truncated file (accepted, as OpenCV does); and
+// encode_jpeg's bytes are a JPEG that OpenCV reads back close to the original.
+TEST(Image, JpegFastPathEqualsOpenCv) {
+  cv::Mat img(61, 97, CV_8UC3);
+  cv::randu(img, 0, 255);
+  cv::GaussianBlur(img, img, cv::Size(7, 7), 2);
+  cv::Mat grey;
+  cv::cvtColor(img, grey, cv::COLOR_BGR2GRAY);
+  struct Case {
+    const char* name;
+    cv::Mat image;
+    std::vector<int> params;
+    bool truncate = false;  // to two thirds of its bytes
+  };
+  const Case cases[] = {
+      {"colour", img, {cv::IMWRITE_JPEG_QUALITY, 90}},
+      {"grey", grey, {cv::IMWRITE_JPEG_QUALITY, 75}},
+      {"progressive", img, {cv::IMWRITE_JPEG_PROGRESSIVE, 1}},
+      {"optimized, restarts", img, {cv::IMWRITE_JPEG_OPTIMIZE, 1, cv::IMWRITE_JPEG_RST_INTERVAL, 3}},
+      {"truncated", img, {cv::IMWRITE_JPEG_QUALITY, 90}, true},
+  };
+  for (const Case& c : cases) {
+    std::vector<uint8_t> buf;
+    ASSERT_TRUE(cv::imencode(".jpg", c.image, buf, c.params)) << c.name;
+    if (c.truncate) buf.resize(buf.size() * 2 / 3);
+    cv::Mat ref = cv::imdecode(buf, cv::IMREAD_COLOR);
+    ASSERT_FALSE(ref.empty()) << c.name;
+    auto ours = decode_image(std::string(buf.begin(), buf.end()), "jpeg", 61, 97);
+    ASSERT_TRUE(ours.ok()) << c.name << ": " << ours.status().to_string();
+    ASSERT_EQ(ours->type(), CV_8UC3) << c.name;
+    // A truncated file: both accept it; the part before the cut is the same (what fills the
+    // rest differs: libjpeg's grey vs OpenCV's source manager).
+    const cv::Rect part(0, 0, 97, c.truncate ? 16 : 61);
+    EXPECT_EQ(cv::norm((*ours)(part), ref(part), cv::NORM_INF), 0.0) << c.name;
+  }
+  auto j = encode_jpeg(img, 95);
+  ASSERT_TRUE(j.ok());
+  cv::Mat back = cv::imdecode(std::vector<uint8_t>(j->begin(), j->end()), cv::IMREAD_COLOR);
+  ASSERT_EQ(back.size(), img.size());
+  EXPECT_GT(cv::PSNR(back, img), 35.0);
+  EXPECT_EQ(encode_jpeg(grey, 90).status().code(), StatusCode::kInvalidArgument);
+}
+
 TEST(Encoder, BuiltinIsDeterministicAndDiscriminative) {
   auto e1 = make_builtin_image_encoder();
   auto e2 = make_builtin_image_encoder();

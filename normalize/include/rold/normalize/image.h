@@ -1,5 +1,6 @@
-// Camera images: decode (JPEG/PNG, or raw H x W x C pixels), center-crop to the shorter
-// edge (no distortion), resize with INTER_AREA, re-encode as JPEG. OpenCV, BGR 8-bit.
+// Camera images: decode (JPEG through libjpeg-turbo, PNG and the rest through OpenCV, or raw
+// H x W x C pixels), center-crop to the shorter edge (no distortion), resize with INTER_AREA,
+// re-encode as JPEG. BGR 8-bit.
 #pragma once
 
 #include <string>
@@ -31,7 +32,8 @@ cv::Mat center_crop_resize(const cv::Mat& image, int size);
 // level and is several times faster for non-integer ratios such as 256 -> 224.
 cv::Mat area_downscale(const cv::Mat& src, int out_w, int out_h);
 
-// JPEG bytes of image at the given quality (1..100).
+// JPEG bytes of an 8-bit BGR image at the given quality (1..100; libjpeg's defaults otherwise:
+// 4:2:0 chroma, baseline, standard Huffman tables).
 Result<std::string> encode_jpeg(const cv::Mat& image, int quality);
 
 }  // namespace rold::normalize
