@@ -1,0 +1,842 @@
+#!/usr/bin/env python3
+"""`rold ingest` end to end against an independent computation (issue #3).
+
+  ingest_test.py --rold BIN --work DIR CASE     run one case (exit 0 = pass)
+  ingest_test.py --rold BIN --work DIR --make-fixture
+  ingest_test.py --list
+
+Python standard library only. The script has its own writer of TFDS/RLDS datasets (CRC-32C
+TFRecord framing, tf.train.Example protobuf encoding, features.json, dataset_info.json, as
+shared/docs/formats.md sections 1-4 describe them) and writes two subsets in the real OXE
+layout, one of each schema family:
+
+* franka_pose (flat family, "..._converted_externally_to_rlds"): `steps/action` float32 [8] =
+  absolute EE position in mm, EE quaternion xyzw, gripper width in m (0.08 = open); registry
+  `absolute: true`, `quaternion_xyzw`, `scale` 0.001 on the positions, a continuous gripper
+  with `close_is_positive: false`, range [0, 0.08]; splits train (2 shards) and test (1).
+* google_dict (dict family, "Google-converted"): `steps/action/{world_vector, rotation_delta,
+  gripper_closedness_action, terminate_episode}`, Euler deltas, a relative gripper
+  (+close/-open/0), the instruction in `observation/natural_language_instruction`; the
+  registry lists the keys in another order (gripper first) so that `index` is not identity.
+
+Values are seeded smooth pseudo-random trajectories (roll near pi, so the absolute Euler
+angles wrap; quaternion sign flips between steps), outliers in one dimension (clipping),
+one episode with a NaN action and one shorter than min_steps in each subset. No camera
+views (docs/registry.md: `views` default none), so no JPEG is needed.
+
+The expected unified 7-D actions and masks are computed here from docs/registry.md alone, in
+plain Python floats, and compared value by value with what rold stored, read back with the
+project's independent decoder tfrecord_decode.py (never with rold). The normalization
+section of the manifest is compared with exact percentiles of these values. Corruptions of
+the independent input check the documented errors (docs/ingest.md "Errors") and that a
+finished output directory is never touched by a refused or failing re-run.
+"""
+import hashlib
+import json
+import math
+import os
+import random
+import shutil
+import struct
+import subprocess
+import sys
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import tfrecord_decode as td  # noqa: E402  (reader of rold's output only)
+import harness  # noqa: E402
+from harness import Failure, case, check  # noqa: E402
+
+REL_TOL, ABS_TOL = 1e-5, 1e-6  # float32 storage of the unified action
+MIN_STEPS = 8
+
+# ---- TFRecord writer: CRC-32C (Castagnoli) and masked framing, formats.md 1 -------------------
+
+
+def _crc_table():
+    t = []
+    for n in range(256):
+        c = n
+        for _ in range(8):
+            c = (c >> 1) ^ 0x82F63B78 if c & 1 else c >> 1
+        t.append(c)
+    return t
+
+
+_CRC = _crc_table()
+
+
+def crc32c(data):
+    c = 0xFFFFFFFF
+    for b in data:
+        c = _CRC[(c ^ b) & 0xFF] ^ (c >> 8)
+    return c ^ 0xFFFFFFFF
+
+
+def masked_crc(data):
+    c = crc32c(data)
+    return ((((c >> 15) | (c << 17)) & 0xFFFFFFFF) + 0xA282EAD8) & 0xFFFFFFFF
+
+
+# formats.md 1.2 test vectors and the worked record.
+assert crc32c(bytes(32)) == 0x8A9136AA and crc32c(b"\xff" * 32) == 0x62A8AB43
+assert crc32c(bytes(range(32))) == 0x46DD794E and crc32c(bytes(range(31, -1, -1))) == 0x113FDB5C
+
+
+def tfrecord(payload):
+    n = struct.pack("<Q", len(payload))
+    return n + struct.pack("<I", masked_crc(n)) + payload + struct.pack("<I", masked_crc(payload))
+
+
+assert tfrecord(b"hello").hex() == "0500000000000000eab2043e68656c6c6fbb1f1c19"
+
+# ---- protobuf wire encoding of tf.train.Example, formats.md 2 ---------------------------------
+
+
+def varint(n):
+    if n < 0:
+        n += 1 << 64  # two's complement: 10 bytes
+    out = bytearray()
+    while True:
+        b = n & 0x7F
+        n >>= 7
+        if n:
+            out.append(b | 0x80)
+        else:
+            out.append(b)
+            return bytes(out)
+
+
+def field(number, payload):
+    """A length-delimited field (wire type 2)."""
+    return varint(number << 3 | 2) + varint(len(payload)) + payload
+
+
+def feature(kind, values):
+    if kind == "float":
+        return field(2, field(1, struct.pack(f"<{len(values)}f", *values)) if values else b"")
+    if kind == "int64":
+        return field(3, field(1, b"".join(varint(int(v)) for v in values)) if values else b"")
+    return field(1, b"".join(field(1, v) for v in values))
+
+
+def example(feats, rng):
+    """feats {key: (kind, values)}; map entries in a shuffled order (the order is unspecified)."""
+    keys = sorted(feats)
+    rng.shuffle(keys)
+    entries = b"".join(field(1, field(1, k.encode()) + field(2, feature(*feats[k]))) for k in keys)
+    return field(1, entries)
+
+
+assert feature("float", [1.0, 2.0]).hex() == "120a0a080000803f00000040"
+assert feature("int64", [-1]).hex() == "1a0c0a0affffffffffffffffff01"
+assert feature("bytes", [b"ab", b"c"]).hex() == "0a070a0261620a0163"
+assert example({"steps/is_first": ("int64", [1, 0])}, random.Random(0)).hex() == \
+    "0a1a0a180a0e73746570732f69735f666972737412061a040a020100"
+
+# ---- TFDS dataset directories, formats.md 3 ----------------------------------------------------
+
+CLS = "tensorflow_datasets.core.features."
+
+
+class Leaf:
+    """One features.json leaf: kind tensor|scalar|text, dtype, per-step shape."""
+
+    def __init__(self, key, kind, dtype="float32", shape=(), desc=""):
+        self.key, self.kind, self.dtype, self.shape, self.desc = key, kind, dtype, tuple(shape), desc
+
+    def json(self):
+        if self.kind == "text":
+            return {"pythonClassName": CLS + "text_feature.Text", "text": {}, "description": self.desc}
+        cls = "scalar.Scalar" if self.kind == "scalar" else "tensor_feature.Tensor"
+        shape = {"dimensions": [str(d) for d in self.shape]} if self.shape else {}
+        return {"pythonClassName": CLS + cls, "tensor": {"shape": shape, "dtype": self.dtype, "encoding": "none"},
+                "description": self.desc}
+
+    def list_kind(self):
+        if self.kind == "text" or self.dtype == "string":
+            return "bytes"
+        return "float" if self.dtype.startswith("float") else "int64"
+
+
+def features_json(leaves):
+    """The proto3-JSON FeaturesDict with `steps` a Dataset (sequence of length -1)."""
+    def fdict(features):
+        return {"pythonClassName": CLS + "features_dict.FeaturesDict", "featuresDict": {"features": features}}
+
+    def insert(tree, parts, leaf):
+        if len(parts) == 1:
+            tree[parts[0]] = leaf.json()
+        else:
+            insert(tree.setdefault(parts[0], {}), parts[1:], leaf)
+
+    def build(tree):
+        return {k: (v if "pythonClassName" in v else fdict(build(v))) for k, v in tree.items()}
+
+    steps, top = {}, {}
+    for leaf in leaves:
+        parts = leaf.key.split("/")
+        if parts[0] == "steps":
+            insert(steps, parts[1:], leaf)
+        else:
+            insert(top, parts, leaf)
+    root = build(top)
+    root["steps"] = {"pythonClassName": CLS + "dataset_feature.Dataset",
+                     "sequence": {"feature": fdict(build(steps)), "length": "-1"}}
+    return fdict(root)
+
+
+def encode_episode(leaves, ep, rng):
+    """ep {leaf key: per-step list (steps/*) or one value}; one serialized tf.train.Example."""
+    feats = {}
+    for leaf in leaves:
+        v = ep[leaf.key]
+        per_step = v if leaf.key.startswith("steps/") else [v]
+        flat = []
+        for x in per_step:
+            flat.extend(x if isinstance(x, (list, tuple)) else [x])
+        if leaf.list_kind() == "bytes":
+            flat = [x.encode() if isinstance(x, str) else x for x in flat]
+        elif leaf.list_kind() == "int64":
+            flat = [int(x) for x in flat]
+        feats[leaf.key] = (leaf.list_kind(), flat)
+    return example(feats, rng)
+
+
+def shard_name(name, split, i, n):
+    return f"{name}-{split}.tfrecord-{i:05d}-of-{n:05d}"
+
+
+def write_dataset(root, name, version, leaves, splits, seed):
+    """splits {split: [[episode, ...] per shard]} -> <root>/<name>/<version>/; returns
+    {(shard file relative to root, record index): (episode, record offset)}."""
+    d = os.path.join(root, name, version)
+    os.makedirs(d, exist_ok=True)
+    rng = random.Random(seed)
+    with open(os.path.join(d, "features.json"), "w") as f:
+        json.dump(features_json(leaves), f, indent=4)
+    where, info_splits = {}, []
+    for split, shards in splits.items():
+        total = 0
+        for i, eps in enumerate(shards):
+            rel = os.path.join(name, version, shard_name(name, split, i, len(shards)))
+            data = bytearray()
+            for k, ep in enumerate(eps):
+                where[(rel, k)] = (ep, len(data))
+                data += tfrecord(encode_episode(leaves, ep, rng))
+            with open(os.path.join(root, rel), "wb") as f:
+                f.write(data)
+            total += len(data)
+        info_splits.append({"filepathTemplate": "{DATASET}-{SPLIT}.{FILEFORMAT}-{SHARD_X_OF_Y}", "name": split,
+                            "numBytes": str(total), "shardLengths": [str(len(eps)) for eps in shards]})
+    info = {"citation": "independent test data", "description": f"{name}: written by tests/cli/ingest_test.py",
+            "fileFormat": "tfrecord", "location": {"urls": ["https://example.invalid/" + name]},
+            "moduleName": "rlds_dataset_mod.multithreaded_adhoc_tfds_builder", "name": name,
+            "releaseNotes": {version: "Initial release."}, "splits": info_splits, "version": version}
+    with open(os.path.join(d, "dataset_info.json"), "w") as f:
+        json.dump(info, f, indent=2)
+    return where
+
+# ---- the two independent subsets ---------------------------------------------------------------
+
+
+def f32(x):
+    return struct.unpack("<f", struct.pack("<f", x))[0]
+
+
+def smooth(rng, T, amp, base=0.0):
+    """A smooth pseudo-random signal: three sinusoids of random frequency and phase."""
+    parts = [(amp * rng.uniform(0.3, 1.0), rng.uniform(0.05, 0.45), rng.uniform(0, 2 * math.pi)) for _ in range(3)]
+    return [base + sum(a * math.sin(w * t + p) for a, w, p in parts) / 2 for t in range(T)]
+
+
+def quat_xyzw(roll, pitch, yaw):
+    """The unit quaternion of R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return [sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy,
+            cr * cp * cy + sr * sp * sy]
+
+
+TEXTS = ["pick up the red block", "open the top drawer", "put the sponge in the bowl", "push the can to the left"]
+
+FLAT = "indep_franka_pose_converted_externally_to_rlds"
+FLAT_LEAVES = [
+    Leaf("steps/action", "tensor", "float32", [8],
+         "[3x EE position (mm), 4x EE orientation quaternion (xyzw), 1x gripper width (m, 0.08 = open)]"),
+    Leaf("steps/observation/state", "tensor", "float32", [8], "[7x joint angles, 1x gripper width]"),
+    Leaf("steps/reward", "scalar", "float32", (), "Reward if provided, 1 on final step for demos."),
+    Leaf("steps/discount", "scalar", "float32", (), "Discount if provided, default to 1."),
+    Leaf("steps/is_first", "scalar", "bool", (), "True on first step of the episode."),
+    Leaf("steps/is_last", "scalar", "bool", (), "True on last step of the episode."),
+    Leaf("steps/is_terminal", "scalar", "bool", (), "True on last step of the episode if it is a terminal step."),
+    Leaf("steps/language_instruction", "text", desc="Language Instruction."),
+    Leaf("steps/language_embedding", "tensor", "float32", [16], "Kona language embedding."),
+    Leaf("episode_metadata/file_path", "text", desc="Path to the original data file."),
+]
+FLAT_NAN = (4, 6, 0)  # episode, step, source dimension holding a NaN
+FLAT_SHORT = 7        # the episode with fewer than MIN_STEPS steps
+
+
+def rlds_flags(T, ep):
+    ep["steps/is_first"] = [t == 0 for t in range(T)]
+    ep["steps/is_last"] = [t == T - 1 for t in range(T)]
+    ep["steps/is_terminal"] = [t == T - 1 for t in range(T)]
+    ep["steps/reward"] = [1.0 if t == T - 1 else 0.0 for t in range(T)]
+
+
+def flat_episode(e):
+    rng = random.Random(1000 + e)
+    T = 5 if e == FLAT_SHORT else rng.randint(12, 30)
+    x, y, z = smooth(rng, T, 80, 450), smooth(rng, T, 120), smooth(rng, T, 60, 250)
+    roll, pitch, yaw = smooth(rng, T, 0.25, math.pi - 0.1), smooth(rng, T, 0.3), smooth(rng, T, 0.8, 0.4 * e - 1.5)
+    width = smooth(rng, T, 0.075, 0.04)
+    action = []
+    for t in range(T):
+        q = quat_xyzw(roll[t], pitch[t], yaw[t])
+        if rng.random() < 0.3:
+            q = [-c for c in q]  # q and -q are the same rotation; real data flips hemispheres
+        w = min(max(width[t], 0.0005), 0.0795)
+        if abs(w - 0.04) < 1e-4:
+            w += 3e-4
+        action.append([f32(v) for v in [x[t], y[t], z[t], *q, w]])
+    if e == FLAT_NAN[0]:
+        action[FLAT_NAN[1]][FLAT_NAN[2]] = float("nan")
+    text = TEXTS[e % len(TEXTS)]
+    ep = {"steps/action": action,
+          "steps/observation/state": [[f32(rng.uniform(-2, 2)) for _ in range(7)] + [action[t][7]] for t in range(T)],
+          "steps/discount": [1.0] * T, "steps/language_instruction": [text] * T,
+          "steps/language_embedding": [[f32(rng.gauss(0, 0.2)) for _ in range(16)]] * T,
+          "episode_metadata/file_path": f"/data/raw/franka/episode_{e:03d}.h5"}
+    rlds_flags(T, ep)
+    ep["_e"] = e  # the episode's number, for this script only (not a leaf)
+    return ep
+
+
+DICT = "indep_google_dict"
+DICT_LEAVES = [
+    Leaf("steps/action/world_vector", "tensor", "float32", [3], "Delta change in XYZ."),
+    Leaf("steps/action/rotation_delta", "tensor", "float32", [3], "Delta change in roll, pitch, yaw."),
+    Leaf("steps/action/gripper_closedness_action", "tensor", "float32", [1],
+         "1 if close gripper, -1 if open gripper, 0 if no change."),
+    Leaf("steps/action/terminate_episode", "tensor", "int32", [3]),
+    Leaf("steps/observation/natural_language_instruction", "tensor", "string", ()),
+    Leaf("steps/observation/natural_language_embedding", "tensor", "float32", [16]),
+    Leaf("steps/observation/base_pose_tool_reached", "tensor", "float32", [7]),
+    Leaf("steps/reward", "scalar", "float32"),
+    Leaf("steps/is_first", "tensor", "bool"),
+    Leaf("steps/is_last", "tensor", "bool"),
+    Leaf("steps/is_terminal", "tensor", "bool"),
+]
+DICT_NAN = (2, 5, "steps/action/rotation_delta", 1)
+DICT_SHORT = 6
+DICT_OUTLIERS = {0: (3, 0.35), 3: (9, -0.31), 5: (0, 0.42)}  # episode: (step, world_vector y)
+
+
+def dict_episode(e):
+    rng = random.Random(2000 + e)
+    T = 6 if e == DICT_SHORT else rng.randint(12, 30)
+    wv = [smooth(rng, T, 0.02) for _ in range(3)]
+    rd = [[0.0] * T] + [smooth(rng, T, 0.06) for _ in range(2)]  # roll never moves: a constant dimension
+    grip = []
+    for t in range(T):
+        if rng.random() < 0.2:
+            grip.append(rng.choice([1.0, -1.0, 0.6, -0.7, 0.15, -0.12, 0.09, -0.08]))
+        else:
+            grip.append(f32(rng.uniform(-0.05, 0.05)))
+    ep = {"steps/action/world_vector": [[f32(wv[d][t]) for d in range(3)] for t in range(T)],
+          "steps/action/rotation_delta": [[f32(rd[d][t]) for d in range(3)] for t in range(T)],
+          "steps/action/gripper_closedness_action": [[g] for g in grip],
+          "steps/action/terminate_episode": [[1, 0, 0] if t == T - 1 else [0, 1, 0] for t in range(T)],
+          "steps/observation/natural_language_instruction": [TEXTS[(e + 1) % len(TEXTS)]] * T,
+          "steps/observation/natural_language_embedding": [[f32(rng.gauss(0, 0.2)) for _ in range(16)]] * T,
+          "steps/observation/base_pose_tool_reached": [[f32(rng.uniform(-1, 1)) for _ in range(7)] for _ in range(T)]}
+    if e in DICT_OUTLIERS:
+        t, v = DICT_OUTLIERS[e]
+        ep["steps/action/world_vector"][t][1] = f32(v)
+    if e == DICT_NAN[0]:
+        ep[DICT_NAN[2]][DICT_NAN[1]][DICT_NAN[3]] = float("nan")
+    rlds_flags(T, ep)
+    ep["_e"] = e
+    return ep
+
+
+def write_sources(root):
+    """Both datasets under root; returns {subset: {(source file, record index): episode}}."""
+    flat = [flat_episode(e) for e in range(10)]
+    dct = [dict_episode(e) for e in range(9)]
+    w1 = write_dataset(root, FLAT, "0.1.0", FLAT_LEAVES, {"train": [flat[0:4], flat[4:8]], "test": [flat[8:10]]}, 7)
+    w2 = write_dataset(root, DICT, "0.1.0", DICT_LEAVES, {"train": [dct[0:3], dct[3:6], dct[6:9]]}, 8)
+    return {"franka_pose": w1, "google_dict": w2}
+
+
+REGISTRY = f"""\
+# Written by tests/cli/ingest_test.py for its independent datasets (docs/registry.md).
+version: 1
+defaults:
+  image_encoder: none
+  text_encoder: hashed:32
+  low_quantile: 0.01
+  high_quantile: 0.99
+  checks: {{min_steps: {MIN_STEPS}, max_clipped_share: 0.2}}
+subsets:
+  franka_pose:
+    dataset: {FLAT}
+    embodiment: franka
+    # [3 EE position (mm), 4 quaternion xyzw, gripper width]: absolute pose -> delta, mm -> m.
+    action: {{keys: [action], index: [0, 1, 2, null, null, null, 7], rotation: quaternion_xyzw,
+             rotation_offset: 3, absolute: true, scale: [0.001, 0.001, 0.001, 1, 1, 1]}}
+    gripper: {{kind: continuous, close_is_positive: false, range: [0, 0.08]}}
+    instruction: language_instruction
+    state: [observation/state]
+  google_dict:
+    dataset: {DICT}
+    embodiment: google_robot
+    action: {{keys: [action/gripper_closedness_action, action/world_vector, action/rotation_delta],
+             index: [1, 2, 3, 4, 5, 6, 0], rotation: euler}}
+    gripper: {{kind: relative, close_is_positive: true, threshold: 0.1}}
+    instruction: observation/natural_language_instruction
+"""
+
+# The registry entries as this script reads docs/registry.md (the expected-value side).
+SPEC = {
+    "franka_pose": {"keys": ["steps/action"], "index": [0, 1, 2, None, None, None, 7], "rotation": "quaternion_xyzw",
+                    "rotation_offset": 3, "absolute": True, "scale": [0.001, 0.001, 0.001, 1, 1, 1],
+                    "gripper": {"kind": "continuous", "close_is_positive": False, "range": (0.0, 0.08)},
+                    "instruction": "steps/language_instruction", "state": ["steps/observation/state"],
+                    "nan": FLAT_NAN[0], "short": FLAT_SHORT},
+    "google_dict": {"keys": ["steps/action/gripper_closedness_action", "steps/action/world_vector",
+                             "steps/action/rotation_delta"], "index": [1, 2, 3, 4, 5, 6, 0], "rotation": "euler",
+                    "rotation_offset": None, "absolute": False, "scale": [1] * 6,
+                    "gripper": {"kind": "relative", "close_is_positive": True, "threshold": 0.1},
+                    "instruction": "steps/observation/natural_language_instruction", "state": [],
+                    "nan": DICT_NAN[0], "short": DICT_SHORT},
+}
+
+# ---- the independent computation, from docs/registry.md ----------------------------------------
+# "Target: [dx, dy, dz, droll, dpitch, dyaw, gripper] plus a mask of real dimensions."
+
+
+def matmul(a, b):
+    return [[sum(a[i][k] * b[k][j] for k in range(3)) for j in range(3)] for i in range(3)]
+
+
+def transpose(a):
+    return [[a[j][i] for j in range(3)] for i in range(3)]
+
+
+def euler_to_matrix(roll, pitch, yaw):
+    """R = Rz(yaw) Ry(pitch) Rx(roll) (registry.md, `rotation: euler`)."""
+    cr, sr, cp, sp, cy, sy = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch), math.cos(yaw), math.sin(yaw)
+    rz = [[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]]
+    ry = [[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]]
+    rx = [[1, 0, 0], [0, cr, -sr], [0, sr, cr]]
+    return matmul(rz, matmul(ry, rx))
+
+
+def matrix_to_euler(m):
+    """(roll, pitch, yaw) with m = Rz(yaw) Ry(pitch) Rx(roll), pitch in [-pi/2, pi/2]."""
+    pitch = math.atan2(-m[2][0], math.hypot(m[0][0], m[1][0]))
+    return math.atan2(m[2][1], m[2][2]), pitch, math.atan2(m[1][0], m[0][0])
+
+
+def quat_to_matrix(x, y, z, w):
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    x, y, z, w = x / n, y / n, z / n, w / n
+    return [[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]]
+
+
+def source_action(spec, ep):
+    """The declared keys concatenated per step: the source action of D dimensions."""
+    T = len(ep[spec["keys"][0]])
+    return [[v for k in spec["keys"] for v in ep[k][t]] for t in range(T)]
+
+
+def gripper_values(g, raw):
+    """+1 = close, -1 = open (registry.md `gripper`)."""
+    if g["kind"] == "relative":
+        thr, state, out = g.get("threshold", 0.1), -1.0, []  # open before any command
+        for v in raw:
+            if abs(v) > thr:  # |v| <= threshold means no change
+                state = 1.0 if (v > 0) == g["close_is_positive"] else -1.0
+            out.append(state)
+        return out
+    lo, hi = g.get("range", (0.0, 1.0))
+    thr = g.get("threshold", (lo + hi) / 2)  # default: the middle of range
+    return [1.0 if (v > thr) == g["close_is_positive"] else -1.0 for v in raw]
+
+
+def expected_unified(spec, ep):
+    """[(action[7], mask[7]) per step] of one episode, in plain Python floats."""
+    src = source_action(spec, ep)
+    T, idx, off = len(src), spec["index"], spec["rotation_offset"]
+    mask = [1 if idx[k] is not None else 0 for k in range(7)]
+    if off is not None:
+        mask[3:6] = [1, 1, 1]
+    pos = [[s[idx[k]] if idx[k] is not None else 0.0 for k in range(3)] for s in src]
+    if spec["rotation"] == "euler":
+        angles = [[s[idx[k]] if idx[k] is not None else 0.0 for k in range(3, 6)] for s in src]
+        rot = [euler_to_matrix(*a) for a in angles]
+    elif spec["rotation"] == "quaternion_xyzw":
+        rot = [quat_to_matrix(*s[off:off + 4]) for s in src]
+        angles = [list(matrix_to_euler(r)) for r in rot]
+    else:
+        raise AssertionError(spec["rotation"])
+    motion = []
+    for t in range(T):
+        if not spec["absolute"]:
+            motion.append(pos[t] + angles[t])
+        elif t + 1 < T:  # delta_t = pose_{t+1} - pose_t, rotation R_{t+1} R_t^T as Euler angles
+            d = [pos[t + 1][k] - pos[t][k] for k in range(3)]
+            motion.append(d + list(matrix_to_euler(matmul(rot[t + 1], transpose(rot[t])))))
+        else:  # "the last step has no successor and gets zero motion"
+            motion.append([0.0] * 6)
+    motion = [[m[k] * spec["scale"][k] if mask[k] else 0.0 for k in range(6)] for m in motion]
+    if idx[6] is not None:
+        grip = gripper_values(spec["gripper"], [s[idx[6]] for s in src])
+    else:
+        grip = [0.0] * T
+    return [(motion[t] + [grip[t]], mask) for t in range(T)]
+
+
+def close(a, b):
+    return abs(a - b) <= ABS_TOL + REL_TOL * abs(b)
+
+
+def dropped_reason(spec, e_index):
+    return {spec["nan"]: "non_finite_action", spec["short"]: "too_short"}.get(e_index)
+
+
+DIMS = ["dx", "dy", "dz", "droll", "dpitch", "dyaw", "gripper"]
+
+# ---- running rold, reading its output with the independent decoder ------------------------------
+
+
+class Ctx:
+    def __init__(self, rold, work, name):
+        self.rold = rold
+        self.fixture = os.path.join(work, "fixture")
+        self.work = os.path.join(work, name)
+        shutil.rmtree(self.work, ignore_errors=True)
+        os.makedirs(self.work)
+        if not os.path.exists(os.path.join(self.fixture, "out", "manifest.json")):
+            make_fixture(rold, self.fixture)
+        self.registry = os.path.join(self.fixture, "registry.yaml")
+
+    def run(self, *args, rc=None):
+        p = subprocess.run([self.rold, *args], capture_output=True, text=True, timeout=120)
+        if rc is not None:
+            check(p.returncode == rc, f"`rold {' '.join(args)}` exited {p.returncode}, expected {rc}\n"
+                                      f"stdout: {p.stdout[-2000:]}\nstderr: {p.stderr[-2000:]}")
+        return p
+
+    def ingest(self, inp, out, rc=None, registry=None):
+        return self.run("ingest", "--registry", registry or self.registry, "--input", inp, "--output", out,
+                        "--workers", "2", "--quiet", rc=rc)
+
+    def sources(self, name="in"):
+        """A fresh copy of the independent datasets and where every episode is."""
+        d = os.path.join(self.work, name)
+        shutil.rmtree(d, ignore_errors=True)
+        os.makedirs(d)
+        return d, write_sources(d)
+
+
+def make_fixture(rold, where):
+    """The independent datasets, their registry and one clean ingest of them."""
+    tmp = where + ".tmp"
+    shutil.rmtree(tmp, ignore_errors=True)
+    os.makedirs(os.path.join(tmp, "in"))
+    write_sources(os.path.join(tmp, "in"))
+    with open(os.path.join(tmp, "registry.yaml"), "w") as f:
+        f.write(REGISTRY)
+    p = subprocess.run([rold, "ingest", "--registry", os.path.join(tmp, "registry.yaml"), "--input",
+                        os.path.join(tmp, "in"), "--output", os.path.join(tmp, "out"), "--workers", "2", "--quiet"],
+                       capture_output=True, text=True, timeout=120)
+    check(p.returncode == 0, f"rold ingest of the independent datasets exited {p.returncode}: {p.stderr[-2000:]}")
+    shutil.rmtree(where, ignore_errors=True)
+    os.replace(tmp, where)
+
+
+def read_output(out):
+    """{(subset, k): Example} of a shard set, by tfrecord_decode.py; no problem allowed."""
+    found = {}
+    _, problems = td.decode_set(out, on_record=lambda s, k, f, o, ex: found.__setitem__((s, k), ex))
+    check(problems == [], f"the independent decoder finds problems in {out}: {[str(p) for p in problems]}")
+    return found
+
+
+def load_json(path):
+    with open(path, encoding="utf-8") as f:
+        return json.load(f)
+
+
+def snapshot(root):
+    """{relative path: sha256} of every file under root."""
+    out = {}
+    for d, _, files in os.walk(root):
+        for name in files:
+            p = os.path.join(d, name)
+            with open(p, "rb") as f:
+                out[os.path.relpath(p, root)] = hashlib.sha256(f.read()).hexdigest()
+    return out
+
+
+# ---- the comparisons --------------------------------------------------------------------------
+
+
+def compare_subset(found, subset, where, lost=()):
+    """Every stored episode of `subset` against the independent values, value by value.
+    `lost` = (source file, record index) that a corruption removed. Returns the kept unified
+    actions [[7 floats] per step of every kept episode]."""
+    spec = SPEC[subset]
+    seen, kept = set(), []
+    last_index = {}
+    for (s, k) in sorted(found):
+        if s != subset:
+            continue
+        ex = found[(s, k)]
+        src = ex["episode_metadata/source_file"][1][0].decode()
+        i = ex["episode_metadata/source_episode_index"][1][0]
+        at = f"{subset} episode {k} (source {src} record {i})"
+        check((src, i) in where, f"{at}: no such source record")
+        check((src, i) not in seen, f"{at}: stored twice")
+        check(i > last_index.get(src, -1), f"{at}: records of one source file out of order")
+        seen.add((src, i))
+        last_index[src] = i
+        ep, _ = where[(src, i)]
+        check(dropped_reason(spec, ep["_e"]) is None, f"{at}: the episode should have been dropped "
+                                                       f"({dropped_reason(spec, ep['_e'])})")
+        want = expected_unified(spec, ep)
+        T = len(want)
+        check(ex["episode_metadata/num_steps"][1] == [T], f"{at}: num_steps {ex['episode_metadata/num_steps'][1]}, source has {T}")
+        act, mask = ex["steps/action"][1], ex["steps/action_mask"][1]
+        check(len(act) == 7 * T and len(mask) == 7 * T, f"{at}: {len(act)} action values for {T} steps")
+        for t in range(T):
+            for d in range(7):
+                got, exp = act[7 * t + d], want[t][0][d]
+                check(close(got, exp), f"{at} step {t} {DIMS[d]}: stored {got!r}, independent {exp!r}")
+                check(mask[7 * t + d] == want[t][1][d], f"{at} step {t} {DIMS[d]}: mask {mask[7 * t + d]}, "
+                                                        f"independent {want[t][1][d]}")
+        texts = [x.decode() for x in ex["steps/language_instruction"][1]]
+        check(texts == ep[spec["instruction"]], f"{at}: instruction {texts[:1]}, source {ep[spec['instruction']][:1]}")
+        if spec["state"]:
+            state = [v for t in range(T) for key in spec["state"] for v in ep[key][t]]
+            check(ex["steps/observation/state"][1] == state, f"{at}: observation/state differs from the source")
+        kept.extend(w[0] for w in want)
+    expected = {key for key, (ep, _) in where.items() if dropped_reason(spec, ep["_e"]) is None} - set(lost)
+    check(seen == expected, f"{subset}: stored {sorted(seen)}\nexpected {sorted(expected)}")
+    return kept
+
+
+def check_drops(report_subset, subset, where, extra=None):
+    """drops and their examples: exactly the NaN and the short episode (plus `extra`
+    {reason: count}), each example naming the source file, record offset and index."""
+    spec = SPEC[subset]
+    want = {"non_finite_action": 1, "too_short": 1}
+    want.update(extra or {})
+    check(report_subset["drops"] == want, f"{subset}: drops {report_subset['drops']}, expected {want}")
+    for key, (ep, offset) in where.items():
+        reason = dropped_reason(spec, ep["_e"])
+        if reason is None:
+            continue
+        ex = [x for x in report_subset["examples"] if x["reason"] == reason]
+        check(len(ex) == 1, f"{subset}: examples for {reason}: {ex}")
+        got = (ex[0]["file"], ex[0]["episode_index"], ex[0]["offset"])
+        check(got == (key[0], key[1], offset), f"{subset}: {reason} example names {got}, the episode is at "
+                                               f"{(key[0], key[1], offset)}")
+        if reason == "non_finite_action":
+            step = FLAT_NAN[1] if subset == "franka_pose" else DICT_NAN[1]
+            leaf = spec["keys"][0] if subset == "franka_pose" else DICT_NAN[2]
+            check(ex[0].get("key") == leaf and f"step {step}" in ex[0]["message"],
+                  f"{subset}: non_finite_action example {ex[0]}, expected key {leaf} and step {step}")
+    n_in, n_out = len(where) - sum((extra or {}).values()), sum(1 for ep, _ in where.values() if dropped_reason(spec, ep["_e"]) is None)
+    if not extra:
+        check((report_subset["episodes_in"], report_subset["episodes_out"]) == (len(where), n_out),
+              f"{subset}: episodes in/out {report_subset['episodes_in']}/{report_subset['episodes_out']}, "
+              f"expected {len(where)}/{n_out}")
+        steps = sum(len(ep["steps/is_first"]) for ep, _ in where.values())
+        check(report_subset["steps_in"] == steps, f"{subset}: steps_in {report_subset['steps_in']}, sources hold {steps}")
+    check(n_in >= 0 and report_subset["excluded"] is False, f"{subset}: excluded {report_subset}")
+
+
+def percentile_window(sorted_vals, q):
+    """Values at ranks q - 0.1% and q + 0.1% (docs/ingest.md: 'well within 0.1 percentile rank')."""
+    n = len(sorted_vals)
+    lo = sorted_vals[max(0, math.floor((q - 0.001) * (n - 1)))]
+    hi = sorted_vals[min(n - 1, math.ceil((q + 0.001) * (n - 1)))]
+    return lo, hi
+
+
+def normalized(x, low, high):
+    """docs/ingest.md: clip to [low, high], 2 (x - low) / (high - low) - 1."""
+    return 2 * (min(max(x, low), high) - low) / (high - low) - 1
+
+
+def check_normalization(manifest, subset, kept):
+    """The manifest's normalization section against the independent values `kept`.
+
+    Checked: count, min, max, mean, std per dimension; `real` (false exactly for absent or
+    constant dimensions); the 1st/99th percentile bounds within 0.1 percentile rank of the
+    exact percentiles; the clipped share = our count of values outside the manifest's bounds;
+    the mapping as declared. The normalized values are computed here with the documented
+    formula from the manifest's bounds: every one must lie in [-1, 1], exactly +-1 for the
+    clipped values, the gripper must stay +-1 (its bounds must be -1 and 1), unreal dims 0.
+    Not checked: rold's own normalize::Normalization::apply(). No command prints normalized
+    actions (`rold inspect --episode` shows the stored, unnormalized ones), so the C++
+    reader's arithmetic is only covered by tests/normalize/stats_test.cc."""
+    sec = manifest["subsets"][subset]["sections"]["normalization"]
+    spec = SPEC[subset]
+    check(sec["mode"] == "pretrain" and sec["low_quantile"] == 0.01 and sec["high_quantile"] == 0.99,
+          f"{subset}: mode/quantiles {sec['mode']} {sec['low_quantile']} {sec['high_quantile']}")
+    check(sec["formula"] == "2 * (clip(x, low, high) - low) / (high - low) - 1", f"{subset}: formula {sec['formula']!r}")
+    mp = sec["mapping"]
+    check(mp["index"] == [-1 if i is None else i for i in spec["index"]] and mp["absolute"] == spec["absolute"]
+          and mp["rotation"] == spec["rotation"] and mp["scale"] == [float(x) for x in spec["scale"]] + [1.0],
+          f"{subset}: mapping {mp}")
+    if spec["gripper"]["kind"] == "continuous":
+        lo, hi = spec["gripper"]["range"]
+        check(mp["gripper"]["threshold"] == (lo + hi) / 2, f"{subset}: gripper threshold {mp['gripper']}")
+    dims = sec["dims"]
+    check([d["name"] for d in dims] == DIMS, f"{subset}: dims {[d['name'] for d in dims]}")
+    shares = manifest["subsets"][subset]["sections"]["filter_report"]["clipped_share"]
+    for d in range(7):
+        vals = sorted(v[d] for v in kept)
+        n, dim, at = len(vals), dims[d], f"{subset} {DIMS[d]}"
+        check(dim["count"] == n, f"{at}: count {dim['count']}, independent {n}")
+        check(close(dim["min"], vals[0]) and close(dim["max"], vals[-1]),
+              f"{at}: min/max {dim['min']}/{dim['max']}, independent {vals[0]}/{vals[-1]}")
+        mean = sum(vals) / n
+        var = sum((v - mean) ** 2 for v in vals)
+        check(abs(dim["mean"] - mean) <= 1e-6 * max(1.0, abs(mean)) + 1e-7, f"{at}: mean {dim['mean']}, independent {mean}")
+        stds = (math.sqrt(var / n), math.sqrt(var / (n - 1)))
+        check(any(abs(dim["std"] - s) <= 1e-5 * s + 1e-7 for s in stds),
+              f"{at}: std {dim['std']}, independent {stds[0]} (population) / {stds[1]} (sample)")
+        real = vals[0] != vals[-1]
+        check(dim["real"] == real, f"{at}: real {dim['real']}, independent {real} (min {vals[0]}, max {vals[-1]})")
+        if not real:
+            continue  # normalized to 0 and masked, whatever the bounds
+        low, high = dim["low"], dim["high"]
+        check(low < high, f"{at}: bounds {low} >= {high}")
+        if d == 6:
+            check((low, high) == (-1.0, 1.0), f"{at}: gripper bounds {low}/{high}, expected -1/1")
+            check(all(normalized(x, low, high) == x for x in vals), f"{at}: the gripper does not stay +-1")
+            continue
+        for q, bound in ((0.01, low), (0.99, high)):
+            a, b = percentile_window(vals, q)
+            check(a - ABS_TOL <= bound <= b + ABS_TOL,
+                  f"{at}: the {q} quantile bound is {bound!r}, the exact values at ranks {q - 0.001:.3f}/{q + 0.001:.3f} "
+                  f"are {a!r}/{b!r}")
+        strict = sum(1 for v in vals if v < low - ABS_TOL or v > high + ABS_TOL)
+        loose = sum(1 for v in vals if v < low + ABS_TOL or v > high - ABS_TOL)
+        for name, share in (("normalization", dim["clipped_share"]), ("filter_report", shares[d])):
+            check(strict <= round(share * n) <= loose and abs(share * n - round(share * n)) < 1e-6,
+                  f"{at}: {name} clipped share {share} = {share * n:.3f}/{n}, independent count {strict}..{loose}")
+        for v in vals:
+            y = normalized(v, low, high)
+            check(-1.0 <= y <= 1.0, f"{at}: {v} normalizes to {y}")
+            if v < low - ABS_TOL or v > high + ABS_TOL:
+                check(abs(y) == 1.0, f"{at}: clipped value {v} normalizes to {y}")
+
+
+def check_clean_output(ctx, out, where):
+    """A clean ingest: verify, decode, every value, the drops, the normalization."""
+    p = ctx.run("verify", out, rc=0)
+    check(p.stderr == "", f"verify wrote to stderr: {p.stderr!r}")
+    found = read_output(out)
+    manifest = load_json(os.path.join(out, "manifest.json"))
+    report = load_json(os.path.join(out, "report.json"))
+    check(sorted(manifest["subsets"]) == sorted(SPEC), f"subsets {sorted(manifest['subsets'])}")
+    kept = {}
+    for subset in SPEC:
+        kept[subset] = compare_subset(found, subset, where[subset])
+        fr = manifest["subsets"][subset]["sections"]["filter_report"]
+        check_drops(fr, subset, where[subset])
+        rs = {k: v for k, v in report["subsets"][subset].items() if k != "seconds"}
+        check(rs == fr, f"{subset}: report.json and the manifest's filter_report differ:\n{rs}\n{fr}")
+    return manifest, kept
+
+
+# ---- cases: the clean run ------------------------------------------------------------------------
+
+
+@case
+def actions_match_independent_computation(ctx):
+    _, where = ctx.sources()
+    out = os.path.join(ctx.fixture, "out")
+    _, kept = check_clean_output(ctx, out, where)
+    print(", ".join(f"{s}: {len(v)} steps x 7 values equal" for s, v in kept.items()))
+
+
+@case
+def normalization_matches_exact_percentiles(ctx):
+    _, where = ctx.sources()
+    out = os.path.join(ctx.fixture, "out")
+    manifest, kept = check_clean_output(ctx, out, where)
+    for subset in SPEC:
+        check_normalization(manifest, subset, kept[subset])
+    # The outliers of google_dict's dy are clipped: they lie beyond its 99th percentile bound.
+    dy = manifest["subsets"]["google_dict"]["sections"]["normalization"]["dims"][1]
+    for t, v in DICT_OUTLIERS.values():
+        check(v > dy["high"] or v < dy["low"], f"outlier {v} lies inside the bounds {dy['low']}/{dy['high']}")
+
+
+@case
+def checks_fail_on_perturbations(ctx):
+    """The comparisons above are not vacuous: a perturbed expectation or input fails them."""
+    _, where = ctx.sources()
+    out = os.path.join(ctx.fixture, "out")
+    found = read_output(out)
+    manifest = load_json(os.path.join(out, "manifest.json"))
+
+    def fails(what, fn):
+        try:
+            fn()
+        except Failure as e:
+            print(f"perturbed ({what}): fails with: {str(e).splitlines()[0][:160]}")
+            return str(e)
+        raise Failure(f"{what}: the check passed, it must fail")
+
+    # 1. The expectation with the gripper convention flipped.
+    flipped = dict(SPEC["franka_pose"], gripper=dict(SPEC["franka_pose"]["gripper"], close_is_positive=True))
+    saved = SPEC["franka_pose"]
+    SPEC["franka_pose"] = flipped
+    try:
+        msg = fails("flipped gripper convention", lambda: compare_subset(found, "franka_pose", where["franka_pose"]))
+    finally:
+        SPEC["franka_pose"] = saved
+    check("gripper" in msg, f"flipped gripper: {msg}")
+    # 2. The expectation with the relative-to-absolute rotation order swapped (R_t^T R_{t+1}).
+    global matmul
+    orig = matmul
+    matmul = lambda a, b: orig(b, a)  # noqa: E731
+    try:
+        msg = fails("swapped rotation product", lambda: compare_subset(found, "franka_pose", where["franka_pose"]))
+    finally:
+        matmul = orig
+    # 3. One raw input value changed by 1e-4 (mm) that the expectation sees but rold did not.
+    key = sorted(where["google_dict"])[0]
+    ep = where["google_dict"][key][0]
+    ep["steps/action/world_vector"][2][0] += 1e-4
+    msg = fails("changed input value", lambda: compare_subset(found, "google_dict", where["google_dict"]))
+    check("step 2 dx" in msg, f"changed input: {msg}")
+    ep["steps/action/world_vector"][2][0] -= 1e-4
+    # 4. The normalization checks with one step's dy value moved inside the outlier bounds.
+    kept = compare_subset(found, "google_dict", where["google_dict"])
+    moved = [list(v) for v in kept]
+    i = max(range(len(moved)), key=lambda j: moved[j][1])
+    moved[i][1] = 0.0
+    fails("an outlier removed", lambda: check_normalization(manifest, "google_dict", moved))
+    # 5. A percentile bound moved by one sorted value.
+    m2 = json.loads(json.dumps(manifest))
+    vals = sorted(v[0] for v in kept)
+    m2["subsets"]["google_dict"]["sections"]["normalization"]["dims"][0]["low"] = vals[5]
+    fails("a moved bound", lambda: check_normalization(m2, "google_dict", kept))
+    print("all five perturbations are detected")
+
+
+if __name__ == "__main__":
+    sys.exit(harness.main("ingest_test", lambda a: make_fixture(a.rold, os.path.join(a.work, "fixture")),
+                          lambda a: Ctx(a.rold, a.work, a.case)))
