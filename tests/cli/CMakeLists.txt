@@ -59,3 +59,25 @@ foreach(case kill9_resume_gives_identical_losses sigterm_writes_a_checkpoint_and
   add_test(NAME cli.train.${case} COMMAND ${ROLD_TRAIN_DRIVER} ${case})
   set_tests_properties(cli.train.${case} PROPERTIES LABELS cli FIXTURES_REQUIRED rold_train_shards TIMEOUT 900)
 endforeach()
+
+# `rold ingest` against an independent computation (ingest_test.py, issue #3): RLDS subsets of
+# both OXE schema families written by the script's own TFRecord/Example writer, the unified
+# actions, masks, drops and normalization recomputed from docs/registry.md and compared value
+# by value (read back with tfrecord_decode.py), damaged sources, finished outputs re-run.
+set(ROLD_INGEST_DRIVER ${ROLD_CLI_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/ingest_test.py
+    --rold $<TARGET_FILE:rold> --work ${CMAKE_CURRENT_BINARY_DIR}/ingest-work)
+add_test(NAME cli.ingest_fixture COMMAND ${ROLD_INGEST_DRIVER} --make-fixture)
+set_tests_properties(cli.ingest_fixture PROPERTIES LABELS cli FIXTURES_SETUP rold_ingest_sources TIMEOUT 120)
+set(ROLD_INGEST_CASES
+  actions_match_independent_computation normalization_matches_exact_percentiles checks_fail_on_perturbations
+  corrupt_payload_bitflip_is_a_counted_drop truncated_shard_is_a_counted_drop
+  features_json_that_does_not_parse_is_a_whole_run_error dataset_info_that_does_not_parse_is_a_whole_run_error
+  missing_listed_shard_is_a_whole_run_error finished_output_survives_changed_and_damaged_inputs)
+foreach(case IN LISTS ROLD_INGEST_CASES)
+  add_test(NAME cli.ingest.${case} COMMAND ${ROLD_INGEST_DRIVER} ${case})
+  set_tests_properties(cli.ingest.${case} PROPERTIES LABELS cli FIXTURES_REQUIRED rold_ingest_sources TIMEOUT 120)
+endforeach()
+add_test(NAME cli.ingest.cases_registered
+         COMMAND ${CMAKE_COMMAND} -DPYTHON=${ROLD_CLI_PYTHON} -DSCRIPT=${CMAKE_CURRENT_SOURCE_DIR}/ingest_test.py
+                 "-DCASES=${ROLD_INGEST_CASES}" -P ${CMAKE_CURRENT_SOURCE_DIR}/check_cases.cmake)
+set_tests_properties(cli.ingest.cases_registered PROPERTIES LABELS cli)

@@ -837,6 +837,164 @@ def checks_fail_on_perturbations(ctx):
     print("all five perturbations are detected")
 
 
+# ---- cases: damaged sources --------------------------------------------------------------------
+
+
+def records_of(where, rel):
+    """[(record index, offset)] of one source shard, from the writer's own bookkeeping."""
+    return sorted((k, off) for (r, k), (_, off) in where.items() if r == rel)
+
+
+def flip_bit(path, offset, bit):
+    with open(path, "r+b") as f:
+        f.seek(offset)
+        b = f.read(1)[0]
+        f.seek(offset)
+        f.write(bytes([b ^ (1 << bit)]))
+
+
+FLAT_TRAIN0 = os.path.join(FLAT, "0.1.0", shard_name(FLAT, "train", 0, 2))
+DICT_TRAIN1 = os.path.join(DICT, "0.1.0", shard_name(DICT, "train", 1, 3))
+DICT_TRAIN2 = os.path.join(DICT, "0.1.0", shard_name(DICT, "train", 2, 3))
+
+
+def check_damaged_run(ctx, out, where, subset, rel, bad_index, bad_offset, what):
+    """After a counted corrupt_record: the set verifies, the damaged record and the rest of its
+    shard are gone, everything else still equals the independent values, the example names
+    the file and the offset the TF reader reports (formats.md 1.3: the payload's offset o + 12
+    for a payload checksum mismatch or a truncated payload; registry.md says "record offset")."""
+    ctx.run("verify", out, rc=0)
+    found = read_output(out)
+    manifest = load_json(os.path.join(out, "manifest.json"))
+    lost = [(rel, k) for k, _ in records_of(where[subset], rel) if k >= bad_index]
+    for s in SPEC:
+        compare_subset(found, s, where[s], lost=lost if s == subset else ())
+    fr = manifest["subsets"][subset]["sections"]["filter_report"]
+    check(fr["drops"].get("corrupt_record", 0) >= 1, f"{subset}: {what}: drops {fr['drops']}, no corrupt_record")
+    ex = [x for x in fr["examples"] if x["reason"] == "corrupt_record"]
+    check(len(ex) == 1, f"{subset}: {what}: corrupt_record examples {ex}")
+    check(ex[0]["file"] == rel and ex[0]["offset"] == bad_offset,
+          f"{subset}: {what}: the example names {ex[0]['file']} offset {ex[0]['offset']}, the damage is reported "
+          f"at {rel} offset {bad_offset}")
+    n_lost = len(lost)
+    check(fr["source_episodes"] - fr["episodes_in"] == n_lost,
+          f"{subset}: {what}: {fr['source_episodes']} source episodes, {fr['episodes_in']} read, {n_lost} lost")
+    others = {k: v for k, v in fr["drops"].items() if k != "corrupt_record"}
+    check(others == {"non_finite_action": 1, "too_short": 1}, f"{subset}: {what}: other drops {others}")
+    return fr, ex[0]
+
+
+@case
+def corrupt_payload_bitflip_is_a_counted_drop(ctx):
+    inp, where = ctx.sources()
+    (k, off), = [r for r in records_of(where["franka_pose"], FLAT_TRAIN0) if r[0] == 1]
+    flip_bit(os.path.join(inp, FLAT_TRAIN0), off + 12 + 57, 4)  # inside the payload of record 1
+    out = os.path.join(ctx.work, "out")
+    ctx.ingest(inp, out, rc=0)
+    fr, ex = check_damaged_run(ctx, out, where, "franka_pose", FLAT_TRAIN0, 1, off + 12, "payload bit flip")
+    print(f"corrupt_record: {fr['drops']['corrupt_record']} counted, example: {ex['message']}")
+
+
+@case
+def truncated_shard_is_a_counted_drop(ctx):
+    inp, where = ctx.sources()
+    recs = records_of(where["google_dict"], DICT_TRAIN1)
+    k, off = recs[-1]
+    with open(os.path.join(inp, DICT_TRAIN1), "r+b") as f:
+        f.truncate(off + 12 + 100)  # inside the last record's payload
+    out = os.path.join(ctx.work, "out")
+    ctx.ingest(inp, out, rc=0)
+    fr, ex = check_damaged_run(ctx, out, where, "google_dict", DICT_TRAIN1, k, off + 12, "truncated shard")
+    print(f"corrupt_record: {fr['drops']['corrupt_record']} counted, example: {ex['message']}")
+
+
+def expect_whole_run_error(ctx, inp, rcs, names, what):
+    out = os.path.join(ctx.work, "out")
+    p = ctx.ingest(inp, out)
+    check(p.returncode in rcs, f"{what}: exit {p.returncode}, expected {' or '.join(map(str, rcs))}\n{p.stderr[-1500:]}")
+    check(names in p.stderr, f"{what}: the message does not name {names}: {p.stderr.strip()[-1500:]}")
+    check(not os.path.exists(os.path.join(out, "manifest.json")), f"{what}: a manifest was written")
+    return p.stderr.strip()
+
+
+@case
+def features_json_that_does_not_parse_is_a_whole_run_error(ctx):
+    inp, _ = ctx.sources()
+    path = os.path.join(inp, DICT, "0.1.0", "features.json")
+    with open(path, "r+b") as f:
+        f.truncate(os.path.getsize(path) // 2)
+    msg = expect_whole_run_error(ctx, inp, (2,), os.path.join(DICT, "0.1.0", "features.json"), "features.json cut in half")
+    print(msg.splitlines()[-1])
+
+
+@case
+def dataset_info_that_does_not_parse_is_a_whole_run_error(ctx):
+    inp, _ = ctx.sources()
+    path = os.path.join(inp, FLAT, "0.1.0", "dataset_info.json")
+    with open(path) as f:
+        text = f.read()
+    with open(path, "w") as f:
+        f.write(text.replace('"shardLengths": [', '"shardLengths": [,', 1))
+    msg = expect_whole_run_error(ctx, inp, (2,), os.path.join(FLAT, "0.1.0", "dataset_info.json"),
+                                 "dataset_info.json with a stray comma")
+    print(msg.splitlines()[-1])
+
+
+@case
+def missing_listed_shard_is_a_whole_run_error(ctx):
+    inp, _ = ctx.sources()
+    os.remove(os.path.join(inp, DICT_TRAIN2))
+    # docs/ingest.md: a whole-run error, exit 2 or 3 (rold's exit codes: 3 = missing file).
+    msg = expect_whole_run_error(ctx, inp, (2, 3), os.path.basename(DICT_TRAIN2), "a listed shard removed")
+    print(msg.splitlines()[-1])
+
+
+# ---- cases: a finished output is never corrupted -----------------------------------------------
+
+
+@case
+def finished_output_survives_changed_and_damaged_inputs(ctx):
+    inp, where = ctx.sources()
+    out = os.path.join(ctx.work, "out")
+    ctx.ingest(inp, out, rc=0)
+    first = snapshot(out)
+
+    def unchanged(what):
+        check(snapshot(out) == first, f"{what}: the finished output changed")
+        ctx.run("verify", out, rc=0)
+
+    # A changed input (one more step in one episode: a valid, different dataset) is refused.
+    changed, _ = ctx.sources("changed")
+    dct = [dict_episode(e) for e in range(9)]
+    for key in [k for k in dct[4] if k.startswith("steps/")]:
+        dct[4][key].append(dct[4][key][-1])
+    shutil.rmtree(os.path.join(changed, DICT))
+    write_dataset(changed, DICT, "0.1.0", DICT_LEAVES, {"train": [dct[0:3], dct[3:6], dct[6:9]]}, 8)
+    p = ctx.ingest(changed, out)
+    check(p.returncode in (2, 3) and "choose a new --output" in p.stderr and "manifest.json" in p.stderr,
+          f"a changed input: exit {p.returncode}, stderr {p.stderr.strip()[-800:]}")
+    unchanged("a changed input")
+    # A different registry is refused.
+    reg = os.path.join(ctx.work, "registry.yaml")
+    with open(reg, "w") as f:
+        f.write(REGISTRY.replace(f"min_steps: {MIN_STEPS}", f"min_steps: {MIN_STEPS + 1}"))
+    p = ctx.ingest(inp, out, registry=reg)
+    check(p.returncode in (2, 3) and "choose a new --output" in p.stderr, f"another registry: exit {p.returncode}, {p.stderr[-800:]}")
+    unchanged("another registry")
+    # Inputs that cannot be read: a features.json that does not parse, a missing shard.
+    broken, _ = ctx.sources("broken")
+    with open(os.path.join(broken, FLAT, "0.1.0", "features.json"), "w") as f:
+        f.write("{\"featuresDict\": ")
+    p = ctx.ingest(broken, out)
+    check(p.returncode == 2, f"broken features.json over a finished output: exit {p.returncode}")
+    unchanged("a broken features.json")
+    os.remove(os.path.join(inp, DICT_TRAIN2))
+    p = ctx.ingest(inp, out)
+    check(p.returncode in (2, 3), f"a missing shard over a finished output: exit {p.returncode}")
+    unchanged("a missing shard")
+    check_clean_output(ctx, out, where)
+
+
 if __name__ == "__main__":
     sys.exit(harness.main("ingest_test", lambda a: make_fixture(a.rold, os.path.join(a.work, "fixture")),
                           lambda a: Ctx(a.rold, a.work, a.case)))
