@@ -995,6 +995,46 @@ def finished_output_survives_changed_and_damaged_inputs(ctx):
     check_clean_output(ctx, out, where)
 
 
+
+# ---- cases where rold and docs/ingest.md disagree (failing on purpose, reported) -------------
+# rold at 99bc2ce: a re-run of a finished ingest rewrites manifest.json (created_at, seal) and
+# report.json; the fingerprint holds each source file's name and size, not its content, so a
+# same-size change of the input is not refused.
+
+
+@case
+def rerun_of_finished_ingest_changes_nothing(ctx):
+    """docs/ingest.md: 'Running a finished command again changes nothing.'"""
+    inp, where = ctx.sources()
+    out = os.path.join(ctx.work, "out")
+    ctx.ingest(inp, out, rc=0)
+    first = snapshot(out)
+    ctx.ingest(inp, out, rc=0)
+    now = snapshot(out)
+    ctx.run("verify", out, rc=0)
+    changed = sorted(k for k in set(first) | set(now) if first.get(k) != now.get(k))
+    check(changed == [], f"re-running the finished ingest rewrote {changed} (docs/ingest.md: 'Running a finished "
+                         f"command again changes nothing')")
+
+
+@case
+def finished_output_refuses_same_size_damage(ctx):
+    """docs/ingest.md: 'A different registry, options or input is refused'. A bit flip keeps
+    every file's size; the output must stay byte-identical and the re-run must be refused."""
+    inp, where = ctx.sources()
+    out = os.path.join(ctx.work, "out")
+    ctx.ingest(inp, out, rc=0)
+    first = snapshot(out)
+    (k, off), = [r for r in records_of(where["franka_pose"], FLAT_TRAIN0) if r[0] == 2]
+    flip_bit(os.path.join(inp, FLAT_TRAIN0), off + 12 + 33, 1)
+    p = ctx.ingest(inp, out)
+    ctx.run("verify", out, rc=0)
+    check(p.returncode != 0 and "choose a new --output" in p.stderr,
+          f"a re-run over a damaged input (same size, one bit flipped in {FLAT_TRAIN0} at {off + 45}) exited "
+          f"{p.returncode}, expected a refusal (docs/ingest.md: 'A different registry, options or input is "
+          f"refused'); stderr: {p.stderr.strip()[-500:]!r}")
+    check(snapshot(out) == first, "a damaged input changed the finished output")
+
 if __name__ == "__main__":
     sys.exit(harness.main("ingest_test", lambda a: make_fixture(a.rold, os.path.join(a.work, "fixture")),
                           lambda a: Ctx(a.rold, a.work, a.case)))
