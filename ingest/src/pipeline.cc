@@ -53,10 +53,17 @@ struct Counters {
   double seconds = 0;
 
   json to_json() const {
-    return {{"episodes_in", episodes_in},   {"episodes_out", episodes_out}, {"steps_in", steps_in},
-            {"steps_out", steps_out},       {"bytes_in", bytes_in},         {"gripper_values", gripper_values},
-            {"gripper_violations", gripper_violations}, {"drops", drops}, {"examples", examples},
-            {"warnings", warnings},         {"seconds", seconds}};
+    return {{"episodes_in", episodes_in},
+            {"episodes_out", episodes_out},
+            {"steps_in", steps_in},
+            {"steps_out", steps_out},
+            {"bytes_in", bytes_in},
+            {"gripper_values", gripper_values},
+            {"gripper_violations", gripper_violations},
+            {"drops", drops},
+            {"examples", examples},
+            {"warnings", warnings},
+            {"seconds", seconds}};
   }
   static Counters from_json(const json& j) {
     Counters c;
@@ -93,8 +100,8 @@ struct SubsetRun {
 
 struct Unit {
   int subset = 0;
-  std::string file;           // the TFDS shard or the HDF5 file
-  size_t shard = 0;           // index into tfds->shards
+  std::string file;                     // the TFDS shard or the HDF5 file
+  size_t shard = 0;                     // index into tfds->shards
   size_t demo_begin = 0, demo_end = 0;  // robomimic demos [begin, end)
   uint64_t bytes = 0;
 };
@@ -109,9 +116,9 @@ struct Job {
   std::string file;
   uint64_t offset = 0;
   int64_t index = 0;
-  std::string payload;              // TFDS record
-  std::optional<RawEpisode> raw;    // robomimic demo, already read
-  Status error;                     // kReadError
+  std::string payload;            // TFDS record
+  std::optional<RawEpisode> raw;  // robomimic demo, already read
+  Status error;                   // kReadError
   uint64_t bytes = 0;
 };
 
@@ -164,8 +171,11 @@ Out process(const SubsetRun& s, const Settings& set, Job& job, WorkerCtx& w) {
   auto drop = [&](const std::string& reason, const std::string& message, const std::string& key = "") {
     out.keep = false;
     out.reason = reason;
-    out.example = {{"file", rel_path(job.file, set.input)}, {"offset", job.offset}, {"episode_index", job.index},
-                   {"reason", reason}, {"message", message}};
+    out.example = {{"file", rel_path(job.file, set.input)},
+                   {"offset", job.offset},
+                   {"episode_index", job.index},
+                   {"reason", reason},
+                   {"message", message}};
     if (!key.empty()) out.example["key"] = key;
     return std::move(out);
   };
@@ -209,10 +219,10 @@ Out process(const SubsetRun& s, const Settings& set, Job& job, WorkerCtx& w) {
     out.gripper_values = static_cast<uint64_t>(T);
     double share = static_cast<double>(out.gripper_violations) / static_cast<double>(T);
     if (share > cfg.checks.max_gripper_violation_share)
-      return drop("gripper_inconsistent",
-                  std::to_string(out.gripper_violations) + " of " + std::to_string(T) + " gripper values break the " +
-                      normalize::gripper_kind_name(g.kind) + " convention (range [" + std::to_string(g.low) + ", " +
-                      std::to_string(g.high) + "])");
+      return drop("gripper_inconsistent", std::to_string(out.gripper_violations) + " of " + std::to_string(T) +
+                                              " gripper values break the " + normalize::gripper_kind_name(g.kind) +
+                                              " convention (range [" + std::to_string(g.low) + ", " +
+                                              std::to_string(g.high) + "])");
   }
   shards::Episode e;
   Status ms = normalize::map_action(cfg.mapping, src, D, T, &e.action, &e.action_mask);
@@ -247,8 +257,7 @@ Out process(const SubsetRun& s, const Settings& set, Job& job, WorkerCtx& w) {
       for (int64_t t = 0; t < T; ++t)
         for (int64_t k = 0; k < n; ++k) {
           double x = v->numbers[t * n + k];
-          if (!std::isfinite(x))
-            return drop("non_finite_state", "value at step " + std::to_string(t), leaf->path);
+          if (!std::isfinite(x)) return drop("non_finite_state", "value at step " + std::to_string(t), leaf->path);
           e.state[t * e.state_dim + off + k] = static_cast<float>(x);
         }
       off += static_cast<int>(n);
@@ -382,9 +391,12 @@ std::string format_duration(double s) {
   if (!std::isfinite(s) || s < 0) return "?";
   char buf[32];
   int t = static_cast<int>(s + 0.5);
-  if (t >= 3600) std::snprintf(buf, sizeof buf, "%dh%02dm", t / 3600, (t / 60) % 60);
-  else if (t >= 60) std::snprintf(buf, sizeof buf, "%dm%02ds", t / 60, t % 60);
-  else std::snprintf(buf, sizeof buf, "%ds", t);
+  if (t >= 3600)
+    std::snprintf(buf, sizeof buf, "%dh%02dm", t / 3600, (t / 60) % 60);
+  else if (t >= 60)
+    std::snprintf(buf, sizeof buf, "%dm%02ds", t / 60, t % 60);
+  else
+    std::snprintf(buf, sizeof buf, "%ds", t);
   return buf;
 }
 
@@ -402,7 +414,8 @@ class Progress {
     double eps = el > 0 ? static_cast<double>(episodes) / el : 0;
     double mbs = el > 0 ? static_cast<double>(bytes) / el / 1e6 : 0;
     double pct = total_ ? 100.0 * static_cast<double>(bytes) / static_cast<double>(total_) : 100.0;
-    double eta = bytes > 0 ? el * (static_cast<double>(total_) - static_cast<double>(bytes)) / static_cast<double>(bytes) : NAN;
+    double eta =
+        bytes > 0 ? el * (static_cast<double>(total_) - static_cast<double>(bytes)) / static_cast<double>(bytes) : NAN;
     std::fprintf(f_, "%singest: %llu episodes, %.1f episodes/s, %.1f MB/s, %.0f%%, ETA %s%s", tty_ ? "\r" : "",
                  static_cast<unsigned long long>(episodes), eps, mbs, std::min(pct, 100.0),
                  final ? "0s" : format_duration(eta).c_str(), tty_ && !final ? "" : "\n");
@@ -433,7 +446,8 @@ Status locate(const std::string& input, SubsetRun* run) {
   if (!fs::is_directory(base, ec)) return not_found("no TFDS directory for subset '" + cfg.name + "'").at_file(base);
   ROLD_ASSIGN_OR_RETURN(auto dirs, find_tfds_dirs(base));
   if (dirs.empty())
-    return not_found("no features.json + dataset_info.json under the directory of subset '" + cfg.name + "'").at_file(base);
+    return not_found("no features.json + dataset_info.json under the directory of subset '" + cfg.name + "'")
+        .at_file(base);
   run->source = dirs.back();  // the highest version when several are present
   return {};
 }
@@ -598,7 +612,8 @@ Result<json> run_ingest(const IngestOptions& opt) {
       return existing.status();
     }
   }
-  if (units_done > units.size()) return data_error("ingest state names more units than there are").at_file(manifest_path);
+  if (units_done > units.size())
+    return data_error("ingest state names more units than there are").at_file(manifest_path);
 
   shards::WriterOptions wopt;
   wopt.target_shard_bytes = opt.target_shard_bytes;
@@ -641,7 +656,8 @@ Result<json> run_ingest(const IngestOptions& opt) {
       if (r.status == "excluded") writer->set_section(r.cfg->name, "filter_report", excluded_report(r));
       auto it = extra.find(r.cfg->name);
       if (it != extra.end())
-        for (auto jt = it->second.begin(); jt != it->second.end(); ++jt) writer->set_section(r.cfg->name, jt.key(), *jt);
+        for (auto jt = it->second.begin(); jt != it->second.end(); ++jt)
+          writer->set_section(r.cfg->name, jt.key(), *jt);
     }
     ROLD_RETURN_IF_ERROR(writer->finish());
     // Older states are no longer referenced.
@@ -795,7 +811,9 @@ Result<json> run_ingest(const IngestOptions& opt) {
           o.unit = j.unit;
           if (j.kind == Job::kReadError) {
             o.reason = j.error.code() == StatusCode::kDataLoss ? "corrupt_record" : "read_error";
-            o.example = {{"file", rel_path(j.file, set.input)}, {"offset", j.offset}, {"reason", o.reason},
+            o.example = {{"file", rel_path(j.file, set.input)},
+                         {"offset", j.offset},
+                         {"reason", o.reason},
                          {"message", j.error.message()}};
             if (!j.error.key().empty()) o.example["key"] = j.error.key();
           }
@@ -852,8 +870,10 @@ Result<json> run_ingest(const IngestOptions& opt) {
       Status st = commit(o.unit + 1, false, {});
       if (st.ok()) {
         auto w = shards::ShardSetWriter::create(opt.output, wopt);
-        if (w.ok()) writer = std::move(w).value();
-        else st = w.status();
+        if (w.ok())
+          writer = std::move(w).value();
+        else
+          st = w.status();
       }
       if (!st.ok()) {
         fatal = st;
@@ -1021,8 +1041,8 @@ std::string summarize_report(const json& report) {
         drops += (drops.empty() ? "" : ", ") + d.key() + " " + std::to_string(d->get<uint64_t>());
     std::snprintf(buf, sizeof buf, "%-40s %6llu in, %6llu out%s%s\n", it.key().c_str(),
                   static_cast<unsigned long long>(s.value("episodes_in", uint64_t{0})),
-                  static_cast<unsigned long long>(s.value("episodes_out", uint64_t{0})), drops.empty() ? "" : "; dropped: ",
-                  drops.c_str());
+                  static_cast<unsigned long long>(s.value("episodes_out", uint64_t{0})),
+                  drops.empty() ? "" : "; dropped: ", drops.c_str());
     out += buf;
   }
   if (report.contains("totals")) {
