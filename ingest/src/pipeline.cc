@@ -104,6 +104,7 @@ struct Unit {
   size_t shard = 0;                     // index into tfds->shards
   size_t demo_begin = 0, demo_end = 0;  // robomimic demos [begin, end)
   uint64_t bytes = 0;
+  int64_t mtime_ns = 0;  // of the file: with its size, what tells a changed input
 };
 
 // ---- jobs flowing through the stages -----------------------------------------------
@@ -452,13 +453,32 @@ Status locate(const std::string& input, SubsetRun* run) {
   return {};
 }
 
+int64_t mtime_ns(const std::string& path) {
+  std::error_code ec;
+  auto t = fs::last_write_time(path, ec);
+  return ec ? 0 : std::chrono::duration_cast<std::chrono::nanoseconds>(t.time_since_epoch()).count();
+}
+
+// What an output was made from: the registry, the options, each subset's status and TFDS
+// JSON files (their content), and each source file's name, size and modification time (a
+// content hash of terabytes of input would cost a second pass; a same-size edit that keeps
+// the mtime goes unseen).
 uint32_t fingerprint(const std::string& registry_text, const Settings& set, const IngestOptions& opt,
                      const std::vector<Unit>& units, const std::vector<SubsetRun>& runs) {
   std::string s = registry_text;
   s += "|" + std::to_string(set.image_size) + "|" + std::to_string(set.jpeg_quality) + "|" + set.image_encoder + "|" +
        set.text_encoder + "|" + std::to_string(opt.target_shard_bytes) + "|" + (set.keep_jpeg ? "1" : "0");
-  for (const auto& r : runs) s += "|" + r.cfg->name + ":" + r.status;
-  for (const auto& u : units) s += "|" + u.file + ":" + std::to_string(u.bytes) + ":" + std::to_string(u.demo_begin);
+  for (const auto& r : runs) {
+    s += "|" + r.cfg->name + ":" + r.status;
+    if (r.tfds)
+      for (const char* f : {"/features.json", "/dataset_info.json"}) {
+        auto text = shards::read_file(r.source + f);
+        s += ":" + std::to_string(text.ok() ? shards::crc32c(*text) : 0);
+      }
+  }
+  for (const auto& u : units)
+    s += "|" + u.file + ":" + std::to_string(u.bytes) + ":" + std::to_string(u.mtime_ns) + ":" +
+         std::to_string(u.demo_begin);
   return shards::crc32c(s);
 }
 
@@ -538,6 +558,7 @@ Result<json> run_ingest(const IngestOptions& opt) {
         u.shard = k;
         std::error_code ec;
         u.bytes = fs::file_size(u.file, ec);
+        u.mtime_ns = mtime_ns(u.file);
         units.push_back(u);
       }
     } else {
@@ -559,6 +580,7 @@ Result<json> run_ingest(const IngestOptions& opt) {
         u.demo_begin = b;
         u.demo_end = std::min(n, b + kRobomimicDemosPerUnit);
         u.bytes = n ? fbytes * (u.demo_end - b) / n : 0;
+        u.mtime_ns = mtime_ns(u.file);
         units.push_back(u);
       }
     }
@@ -606,6 +628,12 @@ Result<json> run_ingest(const IngestOptions& opt) {
         const json& sj = state["subsets"][r.cfg->name];
         ROLD_ASSIGN_OR_RETURN(r.stats, normalize::ActionStats::from_json(sj["stats"]));
         r.counters = Counters::from_json(sj["counters"]);
+      }
+      // A finished ingest run again: nothing to do and nothing is written; its report stands.
+      if (ingest->value("complete", false) && units_done == units.size()) {
+        auto rep = shards::read_file(opt.output + "/report.json");
+        json report = rep.ok() ? json::parse(*rep, nullptr, false) : json();
+        if (report.is_object()) return report;
       }
       append = true;
     } else if (existing.status().code() != StatusCode::kNotFound) {

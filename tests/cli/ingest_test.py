@@ -997,9 +997,9 @@ def finished_output_survives_changed_and_damaged_inputs(ctx):
 
 
 # ---- cases where rold and docs/ingest.md disagree (failing on purpose, reported) -------------
-# rold at 99bc2ce: a re-run of a finished ingest rewrites manifest.json (created_at, seal) and
-# report.json; the fingerprint holds each source file's name and size, not its content, so a
-# same-size change of the input is not refused.
+# Both found by this script at 99bc2ce: a re-run of a finished ingest rewrote manifest.json
+# (created_at, seal) and report.json; the fingerprint held each source file's name and size
+# only, so a same-size change of the input was not refused (now: size and mtime).
 
 
 @case
