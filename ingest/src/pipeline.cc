@@ -120,6 +120,7 @@ struct Job {
   std::string payload;            // TFDS record
   std::optional<RawEpisode> raw;  // robomimic demo, already read
   Status error;                   // kReadError
+  uint64_t lost = 1;              // kReadError: the episodes it costs (TFDS: the rest of the shard)
   uint64_t bytes = 0;
 };
 
@@ -135,6 +136,7 @@ struct Out {
   std::string reason;
   json example;
   uint64_t gripper_values = 0, gripper_violations = 0, bytes = 0;
+  uint64_t lost = 1;  // kReadError
   Status fatal;
 };
 
@@ -633,7 +635,15 @@ Result<json> run_ingest(const IngestOptions& opt) {
       if (ingest->value("complete", false) && units_done == units.size()) {
         auto rep = shards::read_file(opt.output + "/report.json");
         json report = rep.ok() ? json::parse(*rep, nullptr, false) : json();
-        if (report.is_object()) return report;
+        if (report.is_object() && report.contains("totals")) {  // returned with this run's (empty) figures
+          json& t = report["totals"];
+          t["seconds_this_run"] = std::chrono::duration<double>(Clock::now() - t0).count();
+          t["episodes_this_run"] = 0;
+          t["bytes_this_run"] = 0;
+          t["episodes_per_second"] = 0.0;
+          t["mb_per_second"] = 0.0;
+          return report;
+        }
       }
       append = true;
     } else if (existing.status().code() != StatusCode::kNotFound) {
@@ -747,6 +757,12 @@ Result<json> run_ingest(const IngestOptions& opt) {
             j.file = u.file;
             j.error = got.status();
             j.offset = got.status().offset().value_or((*rd)->position());
+            // The damaged record and the rest of its shard (TF stops there too), so that
+            // in - out = the drops; at least the one record when the shard holds more than
+            // dataset_info.json says.
+            const uint64_t read = static_cast<uint64_t>((*rd)->index() + 1);
+            const uint64_t expected = r.tfds->shards[u.shard].expected_episodes;
+            j.lost = expected > read ? expected - read : 1;
             if (!push(std::move(j))) return;
             break;
           }
@@ -839,10 +855,12 @@ Result<json> run_ingest(const IngestOptions& opt) {
           o.unit = j.unit;
           if (j.kind == Job::kReadError) {
             o.reason = j.error.code() == StatusCode::kDataLoss ? "corrupt_record" : "read_error";
+            o.lost = j.lost;
             o.example = {{"file", rel_path(j.file, set.input)},
                          {"offset", j.offset},
                          {"reason", o.reason},
-                         {"message", j.error.message()}};
+                         {"message", j.error.message()},
+                         {"episodes_lost", j.lost}};
             if (!j.error.key().empty()) o.example["key"] = j.error.key();
           }
         }
@@ -910,8 +928,9 @@ Result<json> run_ingest(const IngestOptions& opt) {
       committed = o.unit + 1;
       continue;
     }
-    if (o.kind == Job::kReadError) {
-      c.drops[o.reason] += 1;
+    if (o.kind == Job::kReadError) {  // unread episodes still count as input, and as dropped
+      c.episodes_in += o.lost;
+      c.drops[o.reason] += o.lost;
       if (c.examples.size() < kMaxExamples) c.examples.push_back(o.example);
       continue;
     }

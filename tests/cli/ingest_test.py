@@ -860,9 +860,9 @@ DICT_TRAIN2 = os.path.join(DICT, "0.1.0", shard_name(DICT, "train", 2, 3))
 
 def check_damaged_run(ctx, out, where, subset, rel, bad_index, bad_offset, what):
     """After a counted corrupt_record: the set verifies, the damaged record and the rest of its
-    shard are gone, everything else still equals the independent values, the example names
-    the file and the offset the TF reader reports (formats.md 1.3: the payload's offset o + 12
-    for a payload checksum mismatch or a truncated payload; registry.md says "record offset")."""
+    shard are gone and counted as dropped (in - out = drops), everything else still equals
+    the independent values, the example names the file and the offset the TF reader reports (formats.md 1.3: the payload's offset o + 12
+    for a payload checksum mismatch or a truncated payload)."""
     ctx.run("verify", out, rc=0)
     found = read_output(out)
     manifest = load_json(os.path.join(out, "manifest.json"))
@@ -870,15 +870,19 @@ def check_damaged_run(ctx, out, where, subset, rel, bad_index, bad_offset, what)
     for s in SPEC:
         compare_subset(found, s, where[s], lost=lost if s == subset else ())
     fr = manifest["subsets"][subset]["sections"]["filter_report"]
-    check(fr["drops"].get("corrupt_record", 0) >= 1, f"{subset}: {what}: drops {fr['drops']}, no corrupt_record")
     ex = [x for x in fr["examples"] if x["reason"] == "corrupt_record"]
     check(len(ex) == 1, f"{subset}: {what}: corrupt_record examples {ex}")
     check(ex[0]["file"] == rel and ex[0]["offset"] == bad_offset,
           f"{subset}: {what}: the example names {ex[0]['file']} offset {ex[0]['offset']}, the damage is reported "
           f"at {rel} offset {bad_offset}")
     n_lost = len(lost)
-    check(fr["source_episodes"] - fr["episodes_in"] == n_lost,
-          f"{subset}: {what}: {fr['source_episodes']} source episodes, {fr['episodes_in']} read, {n_lost} lost")
+    check(fr["drops"]["corrupt_record"] == n_lost and ex[0]["episodes_lost"] == n_lost,
+          f"{subset}: {what}: {fr['drops']['corrupt_record']} corrupt_record drops, example says "
+          f"{ex[0].get('episodes_lost')} lost, {n_lost} records are lost")
+    check(fr["episodes_in"] == fr["source_episodes"] and
+          fr["episodes_in"] - fr["episodes_out"] == sum(fr["drops"].values()),
+          f"{subset}: {what}: {fr['source_episodes']} source episodes, {fr['episodes_in']} in, "
+          f"{fr['episodes_out']} out, drops {fr['drops']}: the lost episodes are not all accounted")
     others = {k: v for k, v in fr["drops"].items() if k != "corrupt_record"}
     check(others == {"non_finite_action": 1, "too_short": 1}, f"{subset}: {what}: other drops {others}")
     return fr, ex[0]

@@ -209,7 +209,7 @@ TEST(Pipeline, ResumeAfterStopEqualsUninterrupted) {
   ASSERT_TRUE(ma.ok() && mb.ok());
   EXPECT_EQ((*ma)->manifest().subsets.at("toy_flat").sections["normalization"],
             (*mb)->manifest().subsets.at("toy_flat").sections["normalization"]);
-  // Running the finished command once more changes nothing.
+  // Running the finished command once more does nothing and writes nothing.
   auto third = run_ingest(opt);
   ASSERT_TRUE(third.ok());
   EXPECT_EQ((*third)["totals"]["episodes_this_run"], 0);
