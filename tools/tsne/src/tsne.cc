@@ -77,8 +77,7 @@ class VpTree {
     }
     return id;
   }
-  void search(int node, size_t target, size_t k, std::priority_queue<std::pair<double, int>>* heap,
-              double* tau) const {
+  void search(int node, size_t target, size_t k, std::priority_queue<std::pair<double, int>>* heap, double* tau) const {
     if (node < 0) return;
     const Node& nd = nodes_[node];
     double d = dist(nd.index, target);
@@ -111,9 +110,8 @@ struct SparseP {
   std::vector<double> val;
 };
 
-SparseP input_affinities(const std::vector<float>& x, size_t n, size_t dim, double perplexity,
-                         uint64_t seed) {
-  const size_t k = std::min(n - 1, static_cast<size_t>(3 * perplexity));
+SparseP input_affinities(const std::vector<float>& x, size_t n, size_t dim, double perplexity, uint64_t seed) {
+  const size_t k = std::min(n - 1, static_cast<size_t>(3 * perplexity + 1));  // as scikit-learn
   VpTree tree(x.data(), n, dim, seed);
   std::vector<int> nn(n * k);
   std::vector<double> pc(n * k);  // conditional p_{j|i}
@@ -164,8 +162,10 @@ SparseP input_affinities(const std::vector<float>& x, size_t n, size_t dim, doub
     std::sort(r.begin(), r.end());
     size_t w = 0;
     for (size_t a = 0; a < r.size(); ++a) {
-      if (w > 0 && r[w - 1].first == r[a].first) r[w - 1].second += r[a].second;
-      else r[w++] = r[a];
+      if (w > 0 && r[w - 1].first == r[a].first)
+        r[w - 1].second += r[a].second;
+      else
+        r[w++] = r[a];
     }
     r.resize(w);
     for (auto& [j, v] : r) {
@@ -228,11 +228,11 @@ class QuadTree {
 
  private:
   struct Node {
-    double x0, y0, hw;          // centre and half width of the cell
-    double cx = 0, cy = 0;      // centre of mass
+    double x0, y0, hw;      // centre and half width of the cell
+    double cx = 0, cy = 0;  // centre of mass
     int count = 0;
-    int child = -1;             // first of 4 children, or -1 for a leaf
-    int point = -1;             // a leaf's point (duplicates add to count)
+    int child = -1;  // first of 4 children, or -1 for a leaf
+    int point = -1;  // a leaf's point (duplicates add to count)
   };
   void insert(int node, int p, int depth) {
     const double px = y_[2 * p], py = y_[2 * p + 1];
@@ -296,8 +296,8 @@ void parallel_for(size_t n, int threads, F&& f) {
 
 // dC/dy = 4 (exag * sum_j p_ij q_ij Z (yi - yj) - sum_j q_ij^2 Z^2 (yi - yj) / Z) and, when
 // kl != nullptr, KL(P || Q) with Q normalised by the Barnes-Hut estimate of Z.
-void gradient(const SparseP& P, double exag, const std::vector<double>& y, size_t n, double theta,
-              int threads, std::vector<double>* grad, double* kl) {
+void gradient(const SparseP& P, double exag, const std::vector<double>& y, size_t n, double theta, int threads,
+              std::vector<double>* grad, double* kl) {
   QuadTree tree(y.data(), n);
   std::vector<double> neg(2 * n, 0.0), sumq_part(n, 0.0);
   parallel_for(n, threads, [&](size_t lo, size_t hi) {
@@ -329,7 +329,8 @@ Result<TsneResult> run_tsne(const std::vector<float>& x, size_t n, size_t dim, c
   if (n < 2 || dim == 0 || x.size() != n * dim) return invalid_argument("t-SNE needs an [n >= 2, dim >= 1] matrix");
   if (!(o.perplexity > 0) || double(n - 1) < 3 * o.perplexity)
     return invalid_argument("perplexity " + std::to_string(o.perplexity) + " needs more than " +
-                            std::to_string(static_cast<size_t>(3 * o.perplexity)) + " points, got " + std::to_string(n));
+                            std::to_string(static_cast<size_t>(3 * o.perplexity)) + " points, got " +
+                            std::to_string(n));
   if (!(o.theta > 0)) return invalid_argument("theta must be > 0");
   if (o.iterations < 1 || o.exaggeration_iterations < 0) return invalid_argument("iterations must be >= 1");
   for (float v : x)
@@ -343,15 +344,22 @@ Result<TsneResult> run_tsne(const std::vector<float>& x, size_t n, size_t dim, c
   r.y.resize(2 * n);
   for (auto& v : r.y) v = g(rng);
   const double eta = o.learning_rate > 0 ? o.learning_rate : std::max(double(n) / o.exaggeration / 4.0, 50.0);
-  std::vector<double> grad(2 * n), upd(2 * n, 0.0), gains(2 * n, 1.0);
+  std::vector<double> grad(2 * n), upd(2 * n), gains(2 * n);
   for (int it = 0; it < o.iterations; ++it) {
     bool early = it < o.exaggeration_iterations;
+    // Each phase starts with zero updates and unit gains: scikit-learn runs its gradient
+    // descent twice, each time from fresh state.
+    if (it == 0 || it == o.exaggeration_iterations) {
+      std::fill(upd.begin(), upd.end(), 0.0);
+      std::fill(gains.begin(), gains.end(), 1.0);
+    }
     double exag = early ? o.exaggeration : 1.0;
     double momentum = early ? 0.5 : 0.8;
     gradient(P, exag, r.y, n, o.theta, threads, &grad, nullptr);
     for (size_t k = 0; k < 2 * n; ++k) {
-      bool same_sign = (grad[k] > 0) == (upd[k] > 0);
-      gains[k] = same_sign ? std::max(gains[k] * 0.8, 0.01) : gains[k] + 0.2;
+      // The gain grows while the steps keep their direction (update and gradient of opposite
+      // sign), else shrinks; a zero update (first step of a phase) counts as a change.
+      gains[k] = upd[k] * grad[k] < 0 ? gains[k] + 0.2 : std::max(gains[k] * 0.8, 0.01);
       upd[k] = momentum * upd[k] - eta * gains[k] * grad[k];
       r.y[k] += upd[k];
     }
@@ -372,8 +380,7 @@ Result<TsneResult> run_tsne(const std::vector<float>& x, size_t n, size_t dim, c
   return r;
 }
 
-double exact_kl(const std::vector<float>& x, size_t n, size_t dim, const std::vector<double>& y,
-                double perplexity) {
+double exact_kl(const std::vector<float>& x, size_t n, size_t dim, const std::vector<double>& y, double perplexity) {
   SparseP P = input_affinities(x, n, dim, perplexity, 1);
   double sum_q = 0;
   for (size_t i = 0; i < n; ++i)
