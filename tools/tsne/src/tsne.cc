@@ -1,178 +1,113 @@
-// Barnes-Hut t-SNE: VP-tree kNN -> sparse P; quadtree repulsion; gradient descent with
-// momentum and gains.
+// Barnes-Hut t-SNE: exhaustive kNN -> sparse P; quadtree repulsion; gradient descent with
+// momentum and gains on scikit-learn's schedule.
 #include "rold/tsne/tsne.h"
 
 #include <algorithm>
+#include <atomic>
+#include <cassert>
 #include <chrono>
 #include <cmath>
 #include <numeric>
-#include <queue>
 #include <random>
 #include <thread>
 
 namespace rold::tsne {
 namespace {
 
-// ---- vantage-point tree over the input rows ----------------------------------------------
-class VpTree {
- public:
-  VpTree(const float* x, size_t n, size_t dim, uint64_t seed) : x_(x), dim_(dim), idx_(n), rng_(seed) {
-    std::iota(idx_.begin(), idx_.end(), 0);
-    nodes_.reserve(n);
-    root_ = build(0, n);
+// f(lo, hi) over [0, n) in chunks of `grain` taken by `threads` threads in turn. Each index is
+// computed by one call whatever the thread count, so per-index results do not depend on it.
+template <class F>
+void parallel_for(size_t n, int threads, F&& f) {
+  constexpr size_t grain = 128;
+  if (threads <= 1 || n <= grain) {
+    f(size_t(0), n);
+    return;
   }
-  // k nearest neighbours of row i (itself excluded): indices and squared distances, nearest first.
-  void knn(size_t i, size_t k, std::vector<int>* ids, std::vector<double>* d2) const {
-    std::priority_queue<std::pair<double, int>> heap;  // max-heap on distance
-    double tau = std::numeric_limits<double>::max();
-    search(root_, i, k + 1, &heap, &tau);
-    std::vector<std::pair<double, int>> out;
-    while (!heap.empty()) {
-      if (heap.top().second != static_cast<int>(i)) out.push_back(heap.top());
-      heap.pop();
-    }
-    std::reverse(out.begin(), out.end());
-    if (out.size() > k) out.resize(k);
-    ids->clear();
-    d2->clear();
-    for (auto& [d, j] : out) {
-      ids->push_back(j);
-      d2->push_back(d * d);
-    }
-  }
-
- private:
-  struct Node {
-    int index = -1;
-    double radius = 0;
-    int left = -1, right = -1;
+  std::atomic<size_t> next{0};
+  auto work = [&] {
+    for (size_t lo; (lo = next.fetch_add(grain)) < n;) f(lo, std::min(n, lo + grain));
   };
-  double dist(size_t a, size_t b) const {
-    const float* p = x_ + a * dim_;
-    const float* q = x_ + b * dim_;
-    double s = 0;
-    for (size_t k = 0; k < dim_; ++k) {
-      double d = double(p[k]) - q[k];
-      s += d * d;
-    }
-    return std::sqrt(s);
-  }
-  int build(size_t lo, size_t hi) {
-    if (lo >= hi) return -1;
-    int id = static_cast<int>(nodes_.size());
-    nodes_.emplace_back();
-    size_t pick = lo + std::uniform_int_distribution<size_t>(0, hi - lo - 1)(rng_);
-    std::swap(idx_[lo], idx_[pick]);
-    nodes_[id].index = idx_[lo];
-    if (hi - lo > 1) {
-      size_t mid = (lo + 1 + hi) / 2;
-      size_t vp = idx_[lo];
-      std::nth_element(idx_.begin() + lo + 1, idx_.begin() + mid, idx_.begin() + hi,
-                       [&](size_t a, size_t b) { return dist(vp, a) < dist(vp, b); });
-      nodes_[id].radius = dist(vp, idx_[mid]);
-      int l = build(lo + 1, mid);
-      int r = build(mid, hi);
-      nodes_[id].left = l;
-      nodes_[id].right = r;
-    }
-    return id;
-  }
-  void search(int node, size_t target, size_t k, std::priority_queue<std::pair<double, int>>* heap, double* tau) const {
-    if (node < 0) return;
-    const Node& nd = nodes_[node];
-    double d = dist(nd.index, target);
-    if (d < *tau || heap->size() < k) {
-      heap->push({d, nd.index});
-      if (heap->size() > k) heap->pop();
-      if (heap->size() == k) *tau = heap->top().first;
-    }
-    if (nd.left < 0 && nd.right < 0) return;
-    if (d < nd.radius) {
-      if (d - *tau <= nd.radius) search(nd.left, target, k, heap, tau);
-      if (d + *tau >= nd.radius) search(nd.right, target, k, heap, tau);
-    } else {
-      if (d + *tau >= nd.radius) search(nd.right, target, k, heap, tau);
-      if (d - *tau <= nd.radius) search(nd.left, target, k, heap, tau);
-    }
-  }
-  const float* x_;
-  size_t dim_;
-  std::vector<size_t> idx_;
-  std::vector<Node> nodes_;
-  std::mt19937_64 rng_;
-  int root_ = -1;
-};
+  std::vector<std::thread> helpers;
+  for (int t = 1; t < threads; ++t) helpers.emplace_back(work);
+  work();
+  for (auto& t : helpers) t.join();
+}
 
-// Sparse symmetric P in CSR form (row i: cols[row[i]..row[i+1]) with values val).
+// Sparse symmetric P in CSR form (row i: col[row[i]..row[i+1]) with values val).
 struct SparseP {
   std::vector<size_t> row;
   std::vector<int> col;
   std::vector<double> val;
 };
 
-SparseP input_affinities(const std::vector<float>& x, size_t n, size_t dim, double perplexity, uint64_t seed) {
-  const size_t k = std::min(n - 1, static_cast<size_t>(3 * perplexity + 1));  // as scikit-learn
-  VpTree tree(x.data(), n, dim, seed);
-  std::vector<int> nn(n * k);
-  std::vector<double> pc(n * k);  // conditional p_{j|i}
-  const double target = std::log(perplexity);
-  std::vector<int> ids;
-  std::vector<double> d2;
-  for (size_t i = 0; i < n; ++i) {
-    tree.knn(i, k, &ids, &d2);
-    // Bisection on beta = 1 / (2 sigma^2) so that the entropy equals log(perplexity).
-    double beta = 1.0, lo = 0.0, hi = std::numeric_limits<double>::max();
-    const double dmin = d2[0];
-    std::vector<double> p(k);
-    for (int it = 0; it < 200; ++it) {
-      double sum = 0, hsum = 0;
-      for (size_t m = 0; m < k; ++m) {
-        p[m] = std::exp(-beta * (d2[m] - dmin));  // shifted: same normalised p, no underflow
-        sum += p[m];
-      }
-      for (size_t m = 0; m < k; ++m) hsum += beta * (d2[m] - dmin) * p[m];
-      double h = std::log(sum) + hsum / sum;
-      if (std::fabs(h - target) < 1e-5) break;
-      if (h > target) {
-        lo = beta;
-        beta = hi == std::numeric_limits<double>::max() ? beta * 2 : (beta + hi) / 2;
-      } else {
-        hi = beta;
-        beta = (beta + lo) / 2;
-      }
-    }
-    double sum = std::accumulate(p.begin(), p.end(), 0.0);
+// p_{j|i} over row i's neighbours (squared distances d2, nearest first) with the Gaussian
+// bandwidth found by bisection on beta = 1 / (2 sigma^2) so that the entropy is log(perplexity).
+void conditional_p(const double* d2, size_t k, double perplexity, double* p) {
+  const double target = std::log(perplexity), dmin = d2[0];
+  double beta = 1.0, lo = 0.0, hi = std::numeric_limits<double>::max();
+  for (int it = 0; it < 200; ++it) {
+    double sum = 0, hsum = 0;
     for (size_t m = 0; m < k; ++m) {
-      nn[i * k + m] = ids[m];
-      pc[i * k + m] = p[m] / sum;
+      p[m] = std::exp(-beta * (d2[m] - dmin));  // shifted: same normalised p, no underflow
+      sum += p[m];
+      hsum += beta * (d2[m] - dmin) * p[m];
+    }
+    double h = std::log(sum) + hsum / sum;
+    if (std::fabs(h - target) < 1e-5) break;
+    if (h > target) {
+      lo = beta;
+      beta = hi == std::numeric_limits<double>::max() ? beta * 2 : (beta + hi) / 2;
+    } else {
+      hi = beta;
+      beta = (beta + lo) / 2;
     }
   }
-  // Symmetrize: p_ij = (p_{j|i} + p_{i|j}) / (2n), as a CSR matrix.
-  std::vector<std::vector<std::pair<int, double>>> rows(n);
-  for (size_t i = 0; i < n; ++i)
-    for (size_t m = 0; m < k; ++m) {
-      int j = nn[i * k + m];
-      rows[i].push_back({j, pc[i * k + m]});
-      rows[j].push_back({static_cast<int>(i), pc[i * k + m]});
-    }
+  double sum = std::accumulate(p, p + k, 0.0);
+  for (size_t m = 0; m < k; ++m) p[m] /= sum;
+}
+
+// P as scikit-learn and bhtsne define it: k = min(n - 1, floor(3 perplexity + 1)) neighbours,
+// conditional p by bisection, p_ij = (p_{j|i} + p_{i|j}) / (2n).
+SparseP input_affinities(const std::vector<float>& x, size_t n, size_t dim, double perplexity, int threads) {
+  const size_t k = std::min(n - 1, static_cast<size_t>(3 * perplexity + 1));
+  Neighbours nb = nearest_neighbours(x, n, dim, k, threads);
+  std::vector<double> pc(n * k);  // [n, k] conditional p_{j|i}
+  parallel_for(n, threads, [&](size_t lo, size_t hi) {
+    for (size_t i = lo; i < hi; ++i) conditional_p(&nb.d2[i * k], k, perplexity, &pc[i * k]);
+  });
+  // Symmetrize: row i holds its own k entries and one for every j that has i as a neighbour;
+  // sort each row by column and merge the pairs.
   SparseP P;
   P.row.assign(n + 1, 0);
+  for (size_t e = 0; e < n * k; ++e) P.row[nb.index[e] + 1]++;
+  for (size_t i = 0; i < n; ++i) P.row[i + 1] += P.row[i] + k;
+  std::vector<std::pair<int, double>> entries(P.row[n]);
+  std::vector<size_t> fill(P.row.begin(), P.row.end() - 1);
+  for (size_t i = 0; i < n; ++i)
+    for (size_t m = 0; m < k; ++m) {
+      const int j = nb.index[i * k + m];
+      const double v = pc[i * k + m];
+      entries[fill[i]++] = {j, v};
+      entries[fill[j]++] = {static_cast<int>(i), v};
+    }
+  size_t w = 0;
   for (size_t i = 0; i < n; ++i) {
-    auto& r = rows[i];
-    std::sort(r.begin(), r.end());
-    size_t w = 0;
-    for (size_t a = 0; a < r.size(); ++a) {
-      if (w > 0 && r[w - 1].first == r[a].first)
-        r[w - 1].second += r[a].second;
+    const size_t begin = w;
+    std::sort(entries.begin() + P.row[i], entries.begin() + P.row[i + 1]);
+    for (size_t e = P.row[i]; e < P.row[i + 1]; ++e) {
+      if (w > begin && entries[w - 1].first == entries[e].first)
+        entries[w - 1].second += entries[e].second;
       else
-        r[w++] = r[a];
+        entries[w++] = entries[e];
     }
-    r.resize(w);
-    for (auto& [j, v] : r) {
-      P.col.push_back(j);
-      P.val.push_back(v / (2.0 * n));
-    }
-    P.row[i + 1] = P.col.size();
+    P.row[i] = begin;
+  }
+  P.row[n] = w;
+  P.col.resize(w);
+  P.val.resize(w);
+  for (size_t e = 0; e < w; ++e) {
+    P.col[e] = entries[e].first;
+    P.val[e] = entries[e].second / (2.0 * n);
   }
   return P;
 }
@@ -279,21 +214,6 @@ class QuadTree {
   std::vector<Node> nodes_;
 };
 
-template <class F>
-void parallel_for(size_t n, int threads, F&& f) {
-  if (threads <= 1 || n < 512) {
-    f(size_t(0), n);
-    return;
-  }
-  std::vector<std::thread> ts;
-  size_t per = (n + threads - 1) / threads;
-  for (int t = 0; t < threads; ++t) {
-    size_t lo = t * per, hi = std::min(n, lo + per);
-    if (lo < hi) ts.emplace_back([&, lo, hi] { f(lo, hi); });
-  }
-  for (auto& t : ts) t.join();
-}
-
 // dC/dy = 4 (exag * sum_j p_ij q_ij Z (yi - yj) - sum_j q_ij^2 Z^2 (yi - yj) / Z) and, when
 // kl != nullptr, KL(P || Q) with Q normalised by the Barnes-Hut estimate of Z.
 void gradient(const SparseP& P, double exag, const std::vector<double>& y, size_t n, double theta, int threads,
@@ -324,6 +244,61 @@ void gradient(const SparseP& P, double exag, const std::vector<double>& y, size_
 
 }  // namespace
 
+Neighbours nearest_neighbours(const std::vector<float>& x, size_t n, size_t dim, size_t k, int threads) {
+  assert(k >= 1 && k < n && x.size() == n * dim);
+  // Distances from a block of rows to all columns, the dim loop outside so the column loop
+  // vectorises; float for the selection, the chosen neighbours' distances again in double.
+  constexpr size_t kRows = 4;
+  std::vector<float> xt(dim * n);  // [dim, n]
+  for (size_t i = 0; i < n; ++i)
+    for (size_t d = 0; d < dim; ++d) xt[d * n + i] = x[i * dim + d];
+  Neighbours nb{k, std::vector<int>(n * k), std::vector<double>(n * k)};
+  const size_t blocks = (n + kRows - 1) / kRows;
+  parallel_for(blocks, threads, [&](size_t lo, size_t hi) {
+    std::vector<float> dist(kRows * n);
+    std::vector<int> cand(n);
+    std::vector<std::pair<double, int>> best(k);
+    for (size_t b = lo; b < hi; ++b) {
+      const size_t i0 = b * kRows, rows = std::min(kRows, n - i0);
+      std::fill(dist.begin(), dist.end(), 0.0f);
+      for (size_t d = 0; d < dim; ++d) {
+        const float* col = &xt[d * n];
+        for (size_t r = 0; r < rows; ++r) {
+          const float xi = x[(i0 + r) * dim + d];
+          float* out = &dist[r * n];
+          for (size_t j = 0; j < n; ++j) {
+            const float t = col[j] - xi;
+            out[j] += t * t;
+          }
+        }
+      }
+      for (size_t r = 0; r < rows; ++r) {
+        const size_t i = i0 + r;
+        const float* di = &dist[r * n];
+        std::iota(cand.begin(), cand.end(), 0);
+        std::swap(cand[i], cand.back());  // i itself is not a neighbour
+        auto closer = [di](int a, int c) { return di[a] < di[c] || (di[a] == di[c] && a < c); };
+        std::nth_element(cand.begin(), cand.begin() + (k - 1), cand.end() - 1, closer);
+        for (size_t m = 0; m < k; ++m) {
+          const int j = cand[m];
+          double s = 0;
+          for (size_t d = 0; d < dim; ++d) {
+            const double t = double(x[i * dim + d]) - x[j * dim + d];
+            s += t * t;
+          }
+          best[m] = {s, j};
+        }
+        std::sort(best.begin(), best.end());
+        for (size_t m = 0; m < k; ++m) {
+          nb.index[i * k + m] = best[m].second;
+          nb.d2[i * k + m] = best[m].first;
+        }
+      }
+    }
+  });
+  return nb;
+}
+
 Result<TsneResult> run_tsne(const std::vector<float>& x, size_t n, size_t dim, const TsneOptions& o) {
   auto t0 = std::chrono::steady_clock::now();
   if (n < 2 || dim == 0 || x.size() != n * dim) return invalid_argument("t-SNE needs an [n >= 2, dim >= 1] matrix");
@@ -337,10 +312,11 @@ Result<TsneResult> run_tsne(const std::vector<float>& x, size_t n, size_t dim, c
     if (!std::isfinite(v)) return invalid_argument("t-SNE input holds NaN or Inf");
   int threads = o.threads > 0 ? o.threads : std::max(1u, std::thread::hardware_concurrency());
 
-  SparseP P = input_affinities(x, n, dim, o.perplexity, o.seed);
+  SparseP P = input_affinities(x, n, dim, o.perplexity, threads);
+  TsneResult r;
+  r.affinity_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   std::mt19937_64 rng(o.seed);
   std::normal_distribution<double> g(0.0, 1e-4);
-  TsneResult r;
   r.y.resize(2 * n);
   for (auto& v : r.y) v = g(rng);
   const double eta = o.learning_rate > 0 ? o.learning_rate : std::max(double(n) / o.exaggeration / 4.0, 50.0);
