@@ -113,133 +113,199 @@ SparseP input_affinities(const std::vector<float>& x, size_t n, size_t dim, doub
 }
 
 // ---- quadtree over the embedding ---------------------------------------------------------
+// Rebuilt every iteration into the same buffers, top-down from the points sorted by their
+// Morton (Z-order) code in the root square: every node owns a contiguous range of the sorted
+// points, and nodes lie in memory in depth-first order.
+//
+// The repulsion is computed for groups of up to kGroup nearby points (the largest nodes with
+// that few) with one walk each: a cell is taken whole when width^2 < theta^2 d^2 with d the
+// distance from its centre of mass to the group's bounding box, so the Barnes-Hut criterion
+// holds for every point of the group (each point's approximation is at least as fine as its
+// own walk would give); leaves are single points (or duplicates), exact.
 class QuadTree {
  public:
-  QuadTree(const double* y, size_t n) : y_(y) {
-    double minx = 1e300, miny = 1e300, maxx = -1e300, maxy = -1e300;
-    for (size_t i = 0; i < n; ++i) {
+  static constexpr int kMaxDepth = 32;  // points in the same 2^-32 cell of the root share a leaf
+  static constexpr int kGroup = 16;
+
+  void build(const double* y, size_t n) {
+    double minx = y[0], maxx = y[0], miny = y[1], maxy = y[1];
+    for (size_t i = 1; i < n; ++i) {
       minx = std::min(minx, y[2 * i]);
       maxx = std::max(maxx, y[2 * i]);
       miny = std::min(miny, y[2 * i + 1]);
       maxy = std::max(maxy, y[2 * i + 1]);
     }
-    double hw = std::max(maxx - minx, maxy - miny) / 2 * (1 + 1e-5) + 1e-5;
-    nodes_.reserve(2 * n + 16);
-    nodes_.push_back(Node{(minx + maxx) / 2, (miny + maxy) / 2, hw});
-    for (size_t i = 0; i < n; ++i) insert(0, static_cast<int>(i), 0);
+    const double side = std::max(maxx - minx, maxy - miny) * (1 + 1e-5) + 1e-5;
+    auto cell = [side](double v, double lo) {
+      return static_cast<uint64_t>(std::clamp((v - lo) / side * 4294967296.0, 0.0, 4294967295.0));
+    };
+    keys_.resize(n);
+    for (size_t i = 0; i < n; ++i)
+      keys_[i] = {interleave(cell(y[2 * i], minx)) | interleave(cell(y[2 * i + 1], miny)) << 1, static_cast<int>(i)};
+    std::sort(keys_.begin(), keys_.end());
+    px_.resize(n);
+    py_.resize(n);
+    for (size_t k = 0; k < n; ++k) {
+      px_[k] = y[2 * keys_[k].second];
+      py_[k] = y[2 * keys_[k].second + 1];
+    }
+    nodes_.clear();
+    groups_.clear();
+    nodes_.push_back(Node{0, 0, side * side, 0, static_cast<int>(n)});
+    make(0, 0, false);
   }
-  // Sum over all other points of q^2 (yi - yj) (into f) and of q (returned), q = 1/(1+d^2),
-  // with cells taken whole when width / distance < theta.
-  double repulsion(size_t i, double theta, double* fx, double* fy) const {
-    const double xi = y_[2 * i], yi = y_[2 * i + 1];
-    double sum_q = 0;
-    int stack[256];
+
+  int groups() const { return static_cast<int>(groups_.size()); }
+
+  // For the points of group g, over all other points j: sum of q_ij^2 Z^2 (yi - yj) into
+  // f[2 i], f[2 i + 1] and of q_ij Z into sum_q[i], q_ij Z = 1 / (1 + |yi - yj|^2). `cells` is
+  // scratch space.
+  void repulsion(int g, double theta, std::vector<double>* cells, double* f, double* sum_q) const {
+    const Node& gr = nodes_[groups_[g]];
+    const int begin = gr.begin, count = gr.count;
+    double gx0 = px_[begin], gx1 = gx0, gy0 = py_[begin], gy1 = gy0;
+    for (int k = begin + 1; k < begin + count; ++k) {
+      gx0 = std::min(gx0, px_[k]);
+      gx1 = std::max(gx1, px_[k]);
+      gy0 = std::min(gy0, py_[k]);
+      gy1 = std::max(gy1, py_[k]);
+    }
+    const double theta2 = theta * theta;
+    cells->clear();  // [m, 3]: centre of mass x, y and count of each cell taken whole
+    int stack[3 * kMaxDepth + 8];
     int top = 0;
     stack[top++] = 0;
-    const double theta2 = theta * theta;
     while (top > 0) {
       const Node& nd = nodes_[stack[--top]];
-      if (nd.count == 0) continue;
-      double dx = xi - nd.cx, dy = yi - nd.cy;
-      double d2 = dx * dx + dy * dy;
-      bool leaf = nd.child < 0;
-      if (leaf && nd.point == static_cast<int>(i) && nd.count == 1) continue;
-      double width = 2 * nd.hw;
-      if (leaf || width * width < theta2 * d2) {
-        double cnt = nd.count;
-        if (leaf && nd.point == static_cast<int>(i)) cnt -= 1;  // duplicates of i, not i
-        double q = 1.0 / (1.0 + d2);
-        sum_q += cnt * q;
-        double m = cnt * q * q;
-        *fx += m * dx;
-        *fy += m * dy;
+      const double dx = std::max({gx0 - nd.cx, nd.cx - gx1, 0.0}), dy = std::max({gy0 - nd.cy, nd.cy - gy1, 0.0});
+      // A cell holding points of the group is opened whatever theta, down to their leaves.
+      const bool holds_group = nd.begin < begin + count && begin < nd.begin + nd.count;
+      if (nd.children == 0 || (!holds_group && nd.w2 < theta2 * (dx * dx + dy * dy))) {
+        cells->insert(cells->end(), {nd.cx, nd.cy, double(nd.count)});
       } else {
-        for (int c = 0; c < 4; ++c)
-          if (top < 255) stack[top++] = nd.child + c;
+        for (int c = nd.child + nd.children - 1; c >= nd.child; --c) stack[top++] = c;
+        assert(top <= 3 * kMaxDepth + 8);
       }
     }
-    return sum_q;
+    double ax[kGroup] = {}, ay[kGroup] = {}, aq[kGroup] = {};
+    const double* gx = &px_[begin];
+    const double* gy = &py_[begin];
+    for (size_t c = 0; c < cells->size(); c += 3) {
+      const double cx = (*cells)[c], cy = (*cells)[c + 1], cnt = (*cells)[c + 2];
+      for (int k = 0; k < count; ++k) {
+        const double dx = gx[k] - cx, dy = gy[k] - cy;
+        const double q = 1.0 / (1.0 + dx * dx + dy * dy), m = cnt * q * q;
+        aq[k] += cnt * q;
+        ax[k] += m * dx;
+        ay[k] += m * dy;
+      }
+    }
+    for (int k = 0; k < count; ++k) {
+      const int i = keys_[begin + k].second;
+      f[2 * i] = ax[k];
+      f[2 * i + 1] = ay[k];
+      sum_q[i] = aq[k] - 1.0;  // i's own leaf added 1 / (1 + 0) for i itself
+    }
   }
 
  private:
   struct Node {
-    double x0, y0, hw;      // centre and half width of the cell
-    double cx = 0, cy = 0;  // centre of mass
-    int count = 0;
-    int child = -1;  // first of 4 children, or -1 for a leaf
-    int point = -1;  // a leaf's point (duplicates add to count)
+    double cx, cy;     // centre of mass (coordinate sums while building)
+    double w2;         // squared cell width
+    int begin, count;  // the sorted points [begin, begin + count)
+    int child = -1;    // children (the non-empty quadrants) are nodes [child, child + children)
+    int children = 0;  // 0: a leaf
   };
-  void insert(int node, int p, int depth) {
-    const double px = y_[2 * p], py = y_[2 * p + 1];
-    for (;;) {
-      Node& nd = nodes_[node];
-      nd.cx = (nd.cx * nd.count + px) / (nd.count + 1);
-      nd.cy = (nd.cy * nd.count + py) / (nd.count + 1);
-      nd.count++;
-      if (nd.child < 0) {
-        if (nd.count == 1) {
-          nd.point = p;
-          return;
-        }
-        const double qx = y_[2 * nd.point], qy = y_[2 * nd.point + 1];
-        if ((qx == px && qy == py) || depth > 60) return;  // duplicate: one leaf, count > 1
-        // Split: move the resident point down, then continue with p.
-        int resident = nd.point;
-        int resident_count = nd.count - 1;
-        split(node);
-        Node& n2 = nodes_[node];
-        int c = n2.child + quadrant(n2, qx, qy);
-        nodes_[c].point = resident;
-        nodes_[c].count = resident_count;
-        nodes_[c].cx = qx;
-        nodes_[c].cy = qy;
-        nodes_[node].point = -1;
-      }
-      Node& n3 = nodes_[node];
-      node = n3.child + quadrant(n3, px, py);
-      ++depth;
+  static uint64_t interleave(uint64_t v) {  // bit b of v -> bit 2b
+    v = (v | v << 16) & 0x0000ffff0000ffffull;
+    v = (v | v << 8) & 0x00ff00ff00ff00ffull;
+    v = (v | v << 4) & 0x0f0f0f0f0f0f0f0full;
+    v = (v | v << 2) & 0x3333333333333333ull;
+    return (v | v << 1) & 0x5555555555555555ull;
+  }
+  void make(int node, int depth, bool in_group) {
+    const int begin = nodes_[node].begin, end = begin + nodes_[node].count;
+    if (!in_group && end - begin <= kGroup) {
+      groups_.push_back(node);
+      in_group = true;
     }
+    double sx = 0, sy = 0;
+    if (end - begin == 1 || depth == kMaxDepth) {
+      for (int k = begin; k < end; ++k) {
+        sx += px_[k];
+        sy += py_[k];
+      }
+    } else {
+      // The points are sorted by code, so each quadrant (2 bits at this depth) is a sub-range.
+      const int shift = 62 - 2 * depth;
+      const int first = static_cast<int>(nodes_.size());
+      for (int q = 0, lo = begin; q < 4 && lo < end; ++q) {
+        const int hi = static_cast<int>(std::partition_point(keys_.begin() + lo, keys_.begin() + end,
+                                                             [&](const std::pair<uint64_t, int>& key) {
+                                                               return int(key.first >> shift & 3) <= q;
+                                                             }) -
+                                        keys_.begin());
+        if (hi > lo) nodes_.push_back(Node{0, 0, nodes_[node].w2 / 4, lo, hi - lo});
+        lo = hi;
+      }
+      const int last = static_cast<int>(nodes_.size());
+      nodes_[node].child = first;
+      nodes_[node].children = last - first;
+      for (int c = first; c < last; ++c) {
+        make(c, depth + 1, in_group);
+        sx += nodes_[c].cx * nodes_[c].count;
+        sy += nodes_[c].cy * nodes_[c].count;
+      }
+    }
+    nodes_[node].cx = sx / (end - begin);
+    nodes_[node].cy = sy / (end - begin);
   }
-  static int quadrant(const Node& nd, double x, double y) { return (x >= nd.x0 ? 1 : 0) + (y >= nd.y0 ? 2 : 0); }
-  void split(int node) {
-    double x0 = nodes_[node].x0, y0 = nodes_[node].y0, h = nodes_[node].hw / 2;
-    int first = static_cast<int>(nodes_.size());
-    nodes_.push_back(Node{x0 - h, y0 - h, h});
-    nodes_.push_back(Node{x0 + h, y0 - h, h});
-    nodes_.push_back(Node{x0 - h, y0 + h, h});
-    nodes_.push_back(Node{x0 + h, y0 + h, h});
-    nodes_[node].child = first;
-  }
-  const double* y_;
   std::vector<Node> nodes_;
+  std::vector<int> groups_;                     // group roots, in depth-first order
+  std::vector<std::pair<uint64_t, int>> keys_;  // (Morton code, point), sorted
+  std::vector<double> px_, py_;                 // the points in that order
 };
 
-// dC/dy = 4 (exag * sum_j p_ij q_ij Z (yi - yj) - sum_j q_ij^2 Z^2 (yi - yj) / Z) and, when
-// kl != nullptr, KL(P || Q) with Q normalised by the Barnes-Hut estimate of Z.
-void gradient(const SparseP& P, double exag, const std::vector<double>& y, size_t n, double theta, int threads,
-              std::vector<double>* grad, double* kl) {
-  QuadTree tree(y.data(), n);
-  std::vector<double> neg(2 * n, 0.0), sumq_part(n, 0.0);
-  parallel_for(n, threads, [&](size_t lo, size_t hi) {
-    for (size_t i = lo; i < hi; ++i) sumq_part[i] = tree.repulsion(i, theta, &neg[2 * i], &neg[2 * i + 1]);
+// Per-iteration buffers, allocated once.
+struct GradientState {
+  QuadTree tree;
+  std::vector<double> attract, repulse;  // [n, 2]
+  std::vector<double> sum_q, kl;         // [n]
+};
+
+// dC/dy_i = 4 (exag sum_j p_ij q_ij Z (yi - yj) - sum_j q_ij^2 Z^2 (yi - yj) / Z) into grad;
+// with want_kl, returns KL(P || Q) with Q normalised by the Barnes-Hut estimate of Z.
+double gradient(const SparseP& P, double exag, const std::vector<double>& y, size_t n, double theta, int threads,
+                bool want_kl, GradientState* s, std::vector<double>* grad) {
+  s->tree.build(y.data(), n);
+  s->attract.resize(2 * n);
+  s->repulse.resize(2 * n);
+  s->sum_q.resize(n);
+  s->kl.assign(n, 0.0);
+  parallel_for(s->tree.groups(), threads, [&](size_t lo, size_t hi) {
+    std::vector<double> cells;
+    for (size_t g = lo; g < hi; ++g)
+      s->tree.repulsion(static_cast<int>(g), theta, &cells, s->repulse.data(), s->sum_q.data());
   });
-  double sum_q = std::accumulate(sumq_part.begin(), sumq_part.end(), 0.0);
-  double klsum = 0;
-  for (size_t i = 0; i < n; ++i) {
-    double ax = 0, ay = 0;
-    for (size_t e = P.row[i]; e < P.row[i + 1]; ++e) {
-      int j = P.col[e];
-      double dx = y[2 * i] - y[2 * j], dy = y[2 * i + 1] - y[2 * j + 1];
-      double q = 1.0 / (1.0 + dx * dx + dy * dy);
-      double m = exag * P.val[e] * q;
-      ax += m * dx;
-      ay += m * dy;
-      if (kl) klsum += P.val[e] * std::log(std::max(P.val[e], 1e-300) / std::max(q / sum_q, 1e-300));
+  parallel_for(n, threads, [&](size_t lo, size_t hi) {
+    for (size_t i = lo; i < hi; ++i) {
+      double ax = 0, ay = 0, kl = 0;
+      for (size_t e = P.row[i]; e < P.row[i + 1]; ++e) {
+        const int j = P.col[e];
+        const double dx = y[2 * i] - y[2 * j], dy = y[2 * i + 1] - y[2 * j + 1];
+        const double q = 1.0 / (1.0 + dx * dx + dy * dy), m = exag * P.val[e] * q;
+        ax += m * dx;
+        ay += m * dy;
+        if (want_kl) kl += P.val[e] * std::log(P.val[e] / q);  // + p_ij log Z below (sum p_ij = 1)
+      }
+      s->attract[2 * i] = ax;
+      s->attract[2 * i + 1] = ay;
+      s->kl[i] = kl;
     }
-    (*grad)[2 * i] = 4.0 * (ax - neg[2 * i] / sum_q);
-    (*grad)[2 * i + 1] = 4.0 * (ay - neg[2 * i + 1] / sum_q);
-  }
-  if (kl) *kl = klsum;
+  });
+  const double sum_q = std::accumulate(s->sum_q.begin(), s->sum_q.end(), 0.0);
+  for (size_t k = 0; k < 2 * n; ++k) (*grad)[k] = 4.0 * (s->attract[k] - s->repulse[k] / sum_q);
+  return want_kl ? std::accumulate(s->kl.begin(), s->kl.end(), 0.0) + std::log(sum_q) : 0.0;
 }
 
 }  // namespace
@@ -320,6 +386,7 @@ Result<TsneResult> run_tsne(const std::vector<float>& x, size_t n, size_t dim, c
   r.y.resize(2 * n);
   for (auto& v : r.y) v = g(rng);
   const double eta = o.learning_rate > 0 ? o.learning_rate : std::max(double(n) / o.exaggeration / 4.0, 50.0);
+  GradientState state;
   std::vector<double> grad(2 * n), upd(2 * n), gains(2 * n);
   for (int it = 0; it < o.iterations; ++it) {
     bool early = it < o.exaggeration_iterations;
@@ -331,7 +398,7 @@ Result<TsneResult> run_tsne(const std::vector<float>& x, size_t n, size_t dim, c
     }
     double exag = early ? o.exaggeration : 1.0;
     double momentum = early ? 0.5 : 0.8;
-    gradient(P, exag, r.y, n, o.theta, threads, &grad, nullptr);
+    gradient(P, exag, r.y, n, o.theta, threads, false, &state, &grad);
     for (size_t k = 0; k < 2 * n; ++k) {
       // The gain grows while the steps keep their direction (update and gradient of opposite
       // sign), else shrinks; a zero update (first step of a phase) counts as a change.
@@ -351,7 +418,7 @@ Result<TsneResult> run_tsne(const std::vector<float>& x, size_t n, size_t dim, c
       r.y[2 * i + 1] -= my;
     }
   }
-  gradient(P, 1.0, r.y, n, o.theta, threads, &grad, &r.kl);
+  r.kl = gradient(P, 1.0, r.y, n, o.theta, threads, true, &state, &grad);
   r.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   return r;
 }

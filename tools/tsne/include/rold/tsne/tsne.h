@@ -1,6 +1,7 @@
 // Barnes-Hut t-SNE (van der Maaten 2014): sparse input affinities from exact nearest
 // neighbours (k = 3 * perplexity + 1, per-point bandwidth found by bisection on the entropy),
-// repulsive forces from a quadtree with the Barnes-Hut criterion, early exaggeration,
+// repulsive forces from a quadtree with the Barnes-Hut criterion (tested for groups of up to
+// 16 nearby points at once, so it holds for each of them), early exaggeration,
 // momentum and per-coordinate gains on scikit-learn's schedule. O(N log N) per iteration
 // after an O(N^2 dim) neighbour search.
 #pragma once
