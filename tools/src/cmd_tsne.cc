@@ -25,17 +25,19 @@ int run_tsne_command(const TsneFlags& f) {
   const std::string coords =
       f.coords.empty() ? std::filesystem::path(f.out).replace_extension(".csv").string() : f.coords;
   std::error_code ec;
-  if (std::filesystem::absolute(coords, ec).lexically_normal() == std::filesystem::absolute(f.input, ec).lexically_normal() ||
+  if (std::filesystem::absolute(coords, ec).lexically_normal() ==
+          std::filesystem::absolute(f.input, ec).lexically_normal() ||
       std::filesystem::equivalent(coords, f.input, ec))
-    return report_failure("tsne", invalid_argument("the coordinates file " + coords + " would replace the input " + f.input +
-                                                   "; choose another --out or --coords"));
+    return report_failure("tsne", invalid_argument("the coordinates file " + coords + " would replace the input " +
+                                                   f.input + "; choose another --out or --coords"));
   auto table = tsne::read_latents_csv(f.input);
   if (!table.ok()) return report_failure("tsne", table.status());
   const auto& t = table.value();
   auto r = tsne::run_tsne(t.z, t.rows(), t.dim, f.options);
   if (!r.ok()) return report_failure("tsne", r.status());
-  const std::vector<std::string>& labels =
-      f.color == "skill" ? t.skill : f.color == "instruction" ? t.instruction : t.subset;
+  const std::vector<std::string>& labels = f.color == "skill"         ? t.skill
+                                           : f.color == "instruction" ? t.instruction
+                                                                      : t.subset;
   tsne::PlotOptions po;
   char title[160];
   std::snprintf(title, sizeof title, "t-SNE of %zu latents (dim %zu), perplexity %g, by %s", t.rows(), t.dim,
@@ -57,8 +59,8 @@ int run_tsne_command(const TsneFlags& f) {
   }
   st = shards::write_file_atomic(coords, csv);
   if (!st.ok()) return report_failure("tsne", st);
-  std::printf("%s, %s: %zu points, KL %.4f, %.2f s\n", f.out.c_str(), coords.c_str(), t.rows(), r.value().kl,
-              r.value().seconds);
+  std::printf("%s, %s: %zu points, KL %.4f, %.2f s (neighbours and P %.2f s)\n", f.out.c_str(), coords.c_str(),
+              t.rows(), r.value().kl, r.value().seconds, r.value().affinity_seconds);
   return kExitOk;
 }
 
@@ -74,7 +76,8 @@ void add_tsne_command(CLI::App& root, Action* action) {
       ->check(CLI::IsMember({"subset", "skill", "instruction"}));
   app->add_option("--perplexity", f->options.perplexity, "perplexity")->check(CLI::Range(1.0, 500.0));
   app->add_option("--iterations", f->options.iterations, "gradient steps")->check(CLI::Range(1, 100000));
-  app->add_option("--theta", f->options.theta, "Barnes-Hut angle")->check(CLI::Range(0.01, 1.5));
+  app->add_option("--theta", f->options.theta, "Barnes-Hut angle (0: exact, O(N^2) per step)")
+      ->check(CLI::Range(0.0, 1.5));
   app->add_option("--seed", f->options.seed, "random seed (same seed, same picture)");
   app->add_option("--threads", f->options.threads, "threads (0 = all cores)");
   app->callback([f, action] { *action = [f] { return run_tsne_command(*f); }; });

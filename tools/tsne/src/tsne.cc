@@ -14,15 +14,16 @@
 namespace rold::tsne {
 namespace {
 
-// f(lo, hi) over [0, n) in chunks of `grain` taken by `threads` threads in turn. Each index is
-// computed by one call whatever the thread count, so per-index results do not depend on it.
+// f(lo, hi) over [0, n) in chunks taken by `threads` threads in turn (about 8 per thread, at
+// most 128 items). Each index is computed by one call whatever the thread count, so per-index
+// results do not depend on it.
 template <class F>
 void parallel_for(size_t n, int threads, F&& f) {
-  constexpr size_t grain = 128;
-  if (threads <= 1 || n <= grain) {
+  if (threads <= 1 || n < 64) {
     f(size_t(0), n);
     return;
   }
+  const size_t grain = std::clamp(n / (8 * size_t(threads)), size_t(1), size_t(128));
   std::atomic<size_t> next{0};
   auto work = [&] {
     for (size_t lo; (lo = next.fetch_add(grain)) < n;) f(lo, std::min(n, lo + grain));
@@ -372,7 +373,7 @@ Result<TsneResult> run_tsne(const std::vector<float>& x, size_t n, size_t dim, c
     return invalid_argument("perplexity " + std::to_string(o.perplexity) + " needs more than " +
                             std::to_string(static_cast<size_t>(3 * o.perplexity)) + " points, got " +
                             std::to_string(n));
-  if (!(o.theta > 0)) return invalid_argument("theta must be > 0");
+  if (!(o.theta >= 0)) return invalid_argument("theta must be >= 0");
   if (o.iterations < 1 || o.exaggeration_iterations < 0) return invalid_argument("iterations must be >= 1");
   for (float v : x)
     if (!std::isfinite(v)) return invalid_argument("t-SNE input holds NaN or Inf");
@@ -421,6 +422,14 @@ Result<TsneResult> run_tsne(const std::vector<float>& x, size_t n, size_t dim, c
   r.kl = gradient(P, 1.0, r.y, n, o.theta, threads, true, &state, &grad);
   r.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   return r;
+}
+
+std::vector<double> kl_gradient(const std::vector<float>& x, size_t n, size_t dim, const std::vector<double>& y,
+                                double perplexity, double theta, int threads) {
+  GradientState state;
+  std::vector<double> grad(2 * n);
+  gradient(input_affinities(x, n, dim, perplexity, threads), 1.0, y, n, theta, threads, false, &state, &grad);
+  return grad;
 }
 
 double exact_kl(const std::vector<float>& x, size_t n, size_t dim, const std::vector<double>& y, double perplexity) {

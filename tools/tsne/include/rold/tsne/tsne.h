@@ -16,7 +16,7 @@ namespace rold::tsne {
 
 struct TsneOptions {
   double perplexity = 30.0;
-  double theta = 0.5;  // Barnes-Hut angle; 0 would be exact (not supported: > 0)
+  double theta = 0.5;  // Barnes-Hut angle; 0: every pair exactly, O(N^2) per iteration
   int iterations = 1000;
   int exaggeration_iterations = 250;  // early exaggeration (and momentum 0.5) this long
   double exaggeration = 12.0;
@@ -35,6 +35,8 @@ struct TsneResult {
 // x is [n, dim] row-major. Needs n >= 2 and n - 1 >= 3 * perplexity; every value finite.
 Result<TsneResult> run_tsne(const std::vector<float>& x, size_t n, size_t dim, const TsneOptions& options = {});
 
+// ---- the parts, for tests --------------------------------------------------------------
+
 // k nearest neighbours of every row (itself excluded) by exhaustive search: [n, k] indices
 // and squared distances, nearest first, ties by index. Needs 1 <= k < n.
 struct Neighbours {
@@ -44,7 +46,12 @@ struct Neighbours {
 };
 Neighbours nearest_neighbours(const std::vector<float>& x, size_t n, size_t dim, size_t k, int threads);
 
-// Exact KL(P || Q) of an embedding with the same sparse P (for tests on small n).
+// dC/dy [n, 2] of KL(P || Q) at the embedding y [n, 2], with P as run_tsne builds it from x
+// and the repulsion from the same Barnes-Hut walk with theta (0: every pair exactly).
+std::vector<double> kl_gradient(const std::vector<float>& x, size_t n, size_t dim, const std::vector<double>& y,
+                                double perplexity, double theta, int threads = 1);
+
+// Exact KL(P || Q) of an embedding with the same sparse P, Q over all pairs (O(n^2)).
 double exact_kl(const std::vector<float>& x, size_t n, size_t dim, const std::vector<double>& y, double perplexity);
 
 }  // namespace rold::tsne
