@@ -1,5 +1,7 @@
-// t-SNE: separated Gaussian clusters stay separated, the same seed gives the same picture,
-// the KL is close to the exact one, and latents.csv errors name line and column.
+// t-SNE: the neighbour search against a naive one, the gradient against finite differences
+// of the exact KL and the Barnes-Hut one against the exact one; separated Gaussian clusters
+// stay separated and the KL falls; the same seed gives the same picture with any thread
+// count; bad input is refused; latents.csv errors name line and column.
 #include "rold/tsne/tsne.h"
 
 #include <cmath>
@@ -44,7 +46,63 @@ double knn_purity(const std::vector<double>& y, const std::vector<int>& label, s
   return double(same) / double(n * k);
 }
 
-TEST(Tsne, SeparatedClustersStaySeparated) {
+TEST(Tsne, NearestNeighboursMatchANaiveSearch) {
+  // Small integer coordinates: float distances are exact, so the many ties are real ones and
+  // must be broken by index. 700 rows make more than one parallel chunk.
+  const size_t n = 700, dim = 5, k = 12;
+  std::mt19937_64 rng(7);
+  std::vector<float> x(n * dim);
+  for (auto& v : x) v = float(rng() % 4);
+  const Neighbours nb = nearest_neighbours(x, n, dim, k, 3);
+  ASSERT_EQ(nb.index.size(), n * k);
+  for (size_t i = 0; i < n; ++i) {
+    std::vector<std::pair<double, int>> all;
+    for (size_t j = 0; j < n; ++j) {
+      if (j == i) continue;
+      double s = 0;
+      for (size_t d = 0; d < dim; ++d)
+        s += (double(x[i * dim + d]) - x[j * dim + d]) * (double(x[i * dim + d]) - x[j * dim + d]);
+      all.push_back({s, static_cast<int>(j)});
+    }
+    std::partial_sort(all.begin(), all.begin() + k, all.end());
+    for (size_t m = 0; m < k; ++m) {
+      ASSERT_EQ(nb.index[i * k + m], all[m].second) << "row " << i << " neighbour " << m;
+      ASSERT_EQ(nb.d2[i * k + m], all[m].first);
+    }
+  }
+}
+
+TEST(Tsne, GradientMatchesFiniteDifferencesOfTheExactKl) {
+  std::vector<int> label;
+  const size_t n = 150, dim = 6;
+  const double perplexity = 10;
+  auto x = blobs(n, dim, 3, 8, &label);
+  std::mt19937_64 rng(9);
+  std::normal_distribution<double> g(0, 3);
+  std::vector<double> y(2 * n);
+  for (auto& v : y) v = g(rng);
+  // theta 0: every pair exactly; checked against central differences of exact_kl.
+  const std::vector<double> exact = kl_gradient(x, n, dim, y, perplexity, 0.0);
+  const double h = 1e-5;
+  for (size_t c : {0, 1, 37, 74, 99, 150, 201, 222, 263, 299}) {
+    std::vector<double> up = y, down = y;
+    up[c] += h;
+    down[c] -= h;
+    const double fd = (exact_kl(x, n, dim, up, perplexity) - exact_kl(x, n, dim, down, perplexity)) / (2 * h);
+    EXPECT_NEAR(exact[c], fd, 1e-4 * std::fabs(fd) + 1e-8) << "coordinate " << c;
+  }
+  // Barnes-Hut at theta 0.5 is close to it, and the same with more threads.
+  const std::vector<double> bh = kl_gradient(x, n, dim, y, perplexity, 0.5);
+  double err = 0, norm = 0;
+  for (size_t c = 0; c < 2 * n; ++c) {
+    err += (bh[c] - exact[c]) * (bh[c] - exact[c]);
+    norm += exact[c] * exact[c];
+  }
+  EXPECT_LT(std::sqrt(err / norm), 0.02);
+  EXPECT_EQ(kl_gradient(x, n, dim, y, perplexity, 0.5, 3), bh);
+}
+
+TEST(Tsne, SeparatedClustersStaySeparatedAndTheKlFalls) {
   std::vector<int> label;
   auto x = blobs(600, 16, 5, 3, &label);
   TsneOptions o;
@@ -58,33 +116,46 @@ TEST(Tsne, SeparatedClustersStaySeparated) {
   std::mt19937_64 rng(1);
   std::shuffle(shuffled.begin(), shuffled.end(), rng);
   EXPECT_LT(knn_purity(r.value().y, shuffled, 10), 0.4);
-  // The Barnes-Hut KL is close to the exact KL of the same embedding.
+  // The Barnes-Hut KL is close to the exact KL of the same embedding, which is far below the
+  // exact KL of a random start like run_tsne's.
   double exact = exact_kl(x, 600, 16, r.value().y, o.perplexity);
   EXPECT_NEAR(r.value().kl, exact, 0.05 * exact + 0.01);
   EXPECT_GT(exact, 0.0);
+  std::normal_distribution<double> g(0.0, 1e-4);
+  std::vector<double> start(2 * 600);
+  for (auto& v : start) v = g(rng);
+  EXPECT_LT(exact, 0.5 * exact_kl(x, 600, 16, start, o.perplexity));
 }
 
-TEST(Tsne, SameSeedSameResultAndOtherSeedDiffers) {
+TEST(Tsne, SameSeedSameResultWithAnyThreadCount) {
+  // 800 points: enough quadtree groups and rows for several parallel chunks.
   std::vector<int> label;
-  auto x = blobs(300, 8, 3, 4, &label);
+  auto x = blobs(800, 8, 3, 4, &label);
   TsneOptions o;
-  o.iterations = 300;
-  o.threads = 2;
-  auto a = run_tsne(x, 300, 8, o);
-  o.threads = 1;  // threads split the work, not the arithmetic order per point
-  auto b = run_tsne(x, 300, 8, o);
+  o.iterations = 100;
+  o.threads = 1;
+  auto a = run_tsne(x, 800, 8, o);
+  o.threads = 3;  // each point's arithmetic is the same whichever thread does it
+  auto b = run_tsne(x, 800, 8, o);
   o.seed = 2;
-  auto c = run_tsne(x, 300, 8, o);
+  auto c = run_tsne(x, 800, 8, o);
   ASSERT_TRUE(a.ok() && b.ok() && c.ok());
   EXPECT_EQ(a.value().y, b.value().y);
+  EXPECT_EQ(a.value().kl, b.value().kl);
   EXPECT_NE(a.value().y, c.value().y);
 }
 
 TEST(Tsne, RejectsBadInput) {
   std::vector<float> x(20 * 2, 1.0f);
-  EXPECT_EQ(run_tsne(x, 20, 2).status().code(), StatusCode::kInvalidArgument);  // 19 < 90
+  auto few = run_tsne(x, 20, 2);  // perplexity 30 needs 91 points
+  EXPECT_EQ(few.status().code(), StatusCode::kInvalidArgument);
+  EXPECT_NE(few.status().to_string().find("needs more than 90 points, got 20"), std::string::npos)
+      << few.status().to_string();
   TsneOptions o;
   o.perplexity = 5;
+  o.theta = -0.5;
+  EXPECT_EQ(run_tsne(x, 20, 2, o).status().code(), StatusCode::kInvalidArgument);
+  o.theta = 0.5;
   x[3] = std::nanf("");
   auto r = run_tsne(x, 20, 2, o);
   EXPECT_EQ(r.status().code(), StatusCode::kInvalidArgument);
