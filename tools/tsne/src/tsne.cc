@@ -7,6 +7,7 @@
 #include <cassert>
 #include <chrono>
 #include <cmath>
+#include <limits>
 #include <numeric>
 #include <random>
 #include <thread>
@@ -67,7 +68,7 @@ void conditional_p(const double* d2, size_t k, double perplexity, double* p) {
   for (size_t m = 0; m < k; ++m) p[m] /= sum;
 }
 
-// P as scikit-learn and bhtsne define it: k = min(n - 1, floor(3 perplexity + 1)) neighbours,
+// P as scikit-learn defines it: k = min(n - 1, floor(3 perplexity + 1)) neighbours,
 // conditional p by bisection, p_ij = (p_{j|i} + p_{i|j}) / (2n).
 SparseP input_affinities(const std::vector<float>& x, size_t n, size_t dim, double perplexity, int threads) {
   const size_t k = std::min(n - 1, static_cast<size_t>(3 * perplexity + 1));
@@ -297,7 +298,8 @@ double gradient(const SparseP& P, double exag, const std::vector<double>& y, siz
         const double q = 1.0 / (1.0 + dx * dx + dy * dy), m = exag * P.val[e] * q;
         ax += m * dx;
         ay += m * dy;
-        if (want_kl) kl += P.val[e] * std::log(P.val[e] / q);  // + p_ij log Z below (sum p_ij = 1)
+        // + p_ij log Z below (sum p_ij = 1); a p_ij that underflowed to 0 adds nothing.
+        if (want_kl && P.val[e] > 0) kl += P.val[e] * std::log(P.val[e] / q);
       }
       s->attract[2 * i] = ax;
       s->attract[2 * i + 1] = ay;
@@ -369,6 +371,7 @@ Neighbours nearest_neighbours(const std::vector<float>& x, size_t n, size_t dim,
 Result<TsneResult> run_tsne(const std::vector<float>& x, size_t n, size_t dim, const TsneOptions& o) {
   auto t0 = std::chrono::steady_clock::now();
   if (n < 2 || dim == 0 || x.size() != n * dim) return invalid_argument("t-SNE needs an [n >= 2, dim >= 1] matrix");
+  if (n > size_t(std::numeric_limits<int>::max())) return invalid_argument("t-SNE takes at most 2^31 - 1 points");
   if (!(o.perplexity > 0) || double(n - 1) < 3 * o.perplexity)
     return invalid_argument("perplexity " + std::to_string(o.perplexity) + " needs more than " +
                             std::to_string(static_cast<size_t>(3 * o.perplexity)) + " points, got " +
@@ -447,7 +450,7 @@ double exact_kl(const std::vector<float>& x, size_t n, size_t dim, const std::ve
       int j = P.col[e];
       double dx = y[2 * i] - y[2 * j], dy = y[2 * i + 1] - y[2 * j + 1];
       double q = 1.0 / (1.0 + dx * dx + dy * dy) / sum_q;
-      kl += P.val[e] * std::log(P.val[e] / q);
+      if (P.val[e] > 0) kl += P.val[e] * std::log(P.val[e] / q);
     }
   return kl;
 }
