@@ -10,6 +10,7 @@ rold_add_test(trainer_test
     safetensors_test.cc
     checkpoint_test.cc
     torch_equivalence_test.cc
+    infer_test.cc
     policy_test.cc
     train_test.cc
     data_test.cc

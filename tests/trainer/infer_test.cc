@@ -1,0 +1,144 @@
+// trainer/src/infer.cc: the few-row Linear against the naive one, the thread team, and the
+// inference session against the reference (training-path) forward of models.cc.
+#include "rold/trainer/infer.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <vector>
+
+namespace rold::trainer {
+namespace {
+
+std::vector<float> normal_vec(Rng& rng, size_t n) {
+  std::vector<float> v(n);
+  for (auto& x : v) x = float(rng.normal());
+  return v;
+}
+
+TEST(LinearRows, MatchesNaiveForEveryShapeSliceAndEpilogue) {
+  Rng rng(1);
+  for (int N : {1, 2, 3, 4, 5, 9, 17})
+    for (int I : {7, 16, 33, 512})
+      for (int O : {1, 5, 16, 37}) {
+        const auto x = normal_vec(rng, size_t(N) * I), w = normal_vec(rng, size_t(O) * I), b = normal_vec(rng, O),
+                   y0 = normal_vec(rng, size_t(N) * O);
+        std::vector<float> ref(size_t(N) * O);
+        linear_forward_naive(ref.data(), x.data(), w.data(), b.data(), N, I, O);
+        for (Epilogue ep : {Epilogue::kStore, Epilogue::kAdd, Epilogue::kGelu, Epilogue::kLeaky}) {
+          std::vector<float> want = ref;
+          if (ep == Epilogue::kAdd)
+            for (size_t i = 0; i < want.size(); ++i) want[i] += y0[i];
+          if (ep == Epilogue::kGelu) gelu_forward_naive(want.data(), ref.data(), want.size());
+          if (ep == Epilogue::kLeaky) leaky_relu_forward(want.data(), ref.data(), want.size());
+          std::vector<float> y = y0;
+          const int cut = O / 3;  // two slices, as two team members compute them
+          linear_rows_forward(y.data(), O, x.data(), w.data(), b.data(), N, I, 0, cut, ep);
+          linear_rows_forward(y.data(), O, x.data(), w.data(), b.data(), N, I, cut, O, ep);
+          for (size_t i = 0; i < y.size(); ++i)
+            ASSERT_NEAR(y[i], want[i], 2e-5f * (std::sqrt(float(I)) + std::abs(want[i])))
+                << "N=" << N << " I=" << I << " O=" << O << " epilogue " << int(ep) << " at " << i;
+        }
+      }
+}
+
+TEST(LinearRows, WritesOnlyItsColumnsOfStridedRows) {
+  Rng rng(2);
+  const int N = 3, I = 20, O = 9, ldy = 14;
+  const auto x = normal_vec(rng, N * I), w = normal_vec(rng, O * I);
+  std::vector<float> y(N * ldy, 7.f), ref(N * O);
+  linear_rows_forward(y.data(), ldy, x.data(), w.data(), nullptr, N, I, 2, 6, Epilogue::kStore);
+  linear_forward_naive(ref.data(), x.data(), w.data(), static_cast<const float*>(nullptr), N, I, O);
+  for (int n = 0; n < N; ++n)
+    for (int c = 0; c < ldy; ++c) {
+      const float v = y[n * ldy + c];
+      if (c >= 2 && c < 6)
+        EXPECT_NEAR(v, ref[n * O + c], 1e-4f);
+      else
+        EXPECT_EQ(v, 7.f) << n << "," << c;
+    }
+}
+
+TEST(ThreadTeam, EveryMemberRunsAndBarriersOrderThePhases) {
+  for (int n : {1, 2, 3}) {
+    ThreadTeam team(n);
+    std::vector<int> a(n), b(n);
+    for (int rep = 0; rep < 200; ++rep) {
+      team.run([&](int tid) {
+        a[tid] = rep;
+        team.barrier();
+        int s = 0;  // every member sees every write of the first phase
+        for (int v : a) s += v == rep;
+        b[tid] = s;
+      });
+      for (int t = 0; t < n; ++t) ASSERT_EQ(b[t], n) << "team of " << n << ", rep " << rep;
+    }
+  }
+}
+
+// Random weights everywhere (LayerNorm gains and biases too), then session vs reference.
+struct Case {
+  int d, heads, n_img, S, F, B, threads;
+  bool task_aware, obs_agnostic;
+};
+
+TEST(InferSession, MatchesTheReferenceForward) {
+  const Case cases[] = {
+      {32, 4, 1, 0, 64, 1, 2, false, false},   {32, 4, 2, 5, 64, 2, 2, false, false},
+      {64, 8, 1, 0, 64, 1, 1, false, false},  // d == F: img_emb ends with its LayerNorm
+      {48, 4, 3, 3, 32, 2, 3, true, false},    {32, 2, 1, 0, 64, 1, 2, false, true},
+      {128, 8, 1, 0, 512, 1, 2, false, false},
+  };
+  for (const Case& k : cases) {
+    ModelConfig c;
+    c.kind = "lpg";
+    c.d = k.d;
+    c.heads = k.heads;
+    c.n_img = k.n_img;
+    c.S = k.S;
+    c.F = k.F;
+    c.T = 40;
+    c.task_aware = k.task_aware;
+    c.obs_agnostic = k.obs_agnostic;
+    c.enc_layers = 1;
+    c.cond_layers = 2;
+    c.dec_layers = 2;
+    c.den_layers = 3;
+    auto m = Model<float>::create(c, 11).value();
+    Rng rng(5);
+    for (const auto& e : m->params().entries()) {
+      if (e.name.ends_with("pe")) continue;
+      float* v = m->params().values().data() + e.offset;
+      for (size_t i = 0; i < e.size; ++i) v[i] += float(0.1 * rng.normal());
+    }
+    const int B = k.B;
+    const auto img = normal_vec(rng, size_t(B) * c.n_img * c.F), state = normal_vec(rng, size_t(B) * std::max(c.S, 1)),
+               lang = normal_vec(rng, size_t(B) * c.T), z = normal_vec(rng, size_t(B) * c.dz);
+    Inputs<float> in;
+    in.B = B;
+    in.img = img.data();
+    in.state = state.data();
+    in.lang = lang.data();
+    ASSERT_TRUE(InferSession::supports(c, B));
+    InferSession s(*m, B, k.threads);
+    s.set_condition(in);
+    const std::string what = "d=" + std::to_string(k.d) + " n_img=" + std::to_string(k.n_img) +
+                             " S=" + std::to_string(k.S) + " B=" + std::to_string(B);
+    std::vector<float> got(size_t(B) * c.dz), want(got.size());
+    for (float t : {0.f, 37.f, 999.f}) {
+      const std::vector<float> tb(B, t);
+      m->lpg_epsilon(in, z.data(), tb.data(), want.data());
+      s.lpg_epsilon(z.data(), t, got.data());
+      for (size_t i = 0; i < got.size(); ++i)
+        ASSERT_NEAR(got[i], want[i], 1e-4f * (1 + std::abs(want[i]))) << what << " t=" << t << " at " << i;
+    }
+    std::vector<float> act(size_t(B) * c.h * c.A), act_ref(act.size());
+    m->lpg_decode(in, z.data(), act_ref.data());
+    s.ata_decode(z.data(), act.data());
+    for (size_t i = 0; i < act.size(); ++i)
+      ASSERT_NEAR(act[i], act_ref[i], 1e-4f * (1 + std::abs(act_ref[i]))) << what << " decode at " << i;
+  }
+}
+
+}  // namespace
+}  // namespace rold::trainer

@@ -1,0 +1,80 @@
+// Eval-mode inference for a few rows (batch 1-2 action prediction): no autograd caches, all
+// buffers allocated once per session, and matrix products that stream each weight row once
+// instead of packing the whole matrix per call (which is what a GEMM does, and what costs
+// more than the product when the left side has a few rows). A session runs every network
+// evaluation as one fork of a small thread team that splits each product's output rows.
+// Outputs equal the reference forward of models.h to float rounding.
+#pragma once
+
+#include <atomic>
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <thread>
+#include <vector>
+
+#include "rold/trainer/models.h"
+
+namespace rold::trainer {
+
+// ---- few-row Linear: y[N,O] = x[N,I] W[O,I]^T + b, output columns [o0, o1) only -----------
+enum class Epilogue {
+  kStore,  // y = x W^T + b
+  kAdd,    // y += x W^T + b (residual)
+  kGelu,   // y = gelu(x W^T + b)
+  kLeaky,  // y = leaky_relu(x W^T + b)
+};
+// y's rows are ldy floats apart. Each weight row is read once per block of 4 input rows:
+// fastest for N <= 4, correct for any N. b may be nullptr.
+void linear_rows_forward(float* y, int ldy, const float* x, const float* w, const float* b, int N, int I, int o0,
+                         int o1, Epilogue ep);
+
+// ---- thread team ----------------------------------------------------------------------------
+// run(f) calls f(tid) on every member (tid 0 is the caller) and returns when all are done;
+// inside f, barrier() waits for the whole team. Idle members spin briefly, then sleep.
+class ThreadTeam {
+ public:
+  explicit ThreadTeam(int threads);
+  ~ThreadTeam();
+  ThreadTeam(const ThreadTeam&) = delete;
+  ThreadTeam& operator=(const ThreadTeam&) = delete;
+  int size() const { return n_; }
+  void run(const std::function<void(int)>& f);
+  void barrier();
+
+ private:
+  void member(int tid);
+  int n_;
+  std::vector<std::thread> threads_;
+  const std::function<void(int)>* job_ = nullptr;
+  std::atomic<uint32_t> job_gen_{0};
+  std::atomic<int> arrived_{0};
+  std::atomic<uint32_t> barrier_gen_{0};
+  std::atomic<bool> stop_{false};
+};
+
+// ---- inference session ------------------------------------------------------------------
+// For an lpg model and a fixed batch of conditions: set_condition() once per action chunk
+// (instruction and observation tokens of the LPG and of its ATA), then any number of
+// lpg_epsilon() calls (what a sampler evaluates), then ata_decode(). The model's parameters
+// must not change while a session is in use.
+class InferSession {
+ public:
+  // True for kinds this path implements (lpg) at batch sizes where it beats the GEMM path.
+  static bool supports(const ModelConfig& cfg, int B);
+  // threads <= 0: min(2, hardware threads).
+  InferSession(Model<float>& model, int B, int threads = 0);
+  ~InferSession();
+
+  void set_condition(const Inputs<float>& in);
+  // eps [B, dz] = epsilon(z_t [B, dz], t), one timestep for the batch.
+  void lpg_epsilon(const float* z_t, float t, float* eps);
+  // actions [B, h, A] from z [B, dz] with the frozen ATA.
+  void ata_decode(const float* z, float* actions);
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace rold::trainer
