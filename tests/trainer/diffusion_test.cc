@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdio>
 #include <vector>
 
 namespace rold::trainer {
@@ -62,6 +63,66 @@ TEST(Samplers, DdimAndOdeRecoverTheDataPoint) {
   EXPECT_LT(st->network_evals, 500);
   for (size_t i = 0; i < mu.size(); ++i) EXPECT_NEAR(x[i], mu[i], 1e-3);
   EXPECT_FALSE(ode_sample(s, f, x.data(), x.size(), 0.0).ok());
+}
+
+// Data ~ N(mu, v I): in y = x / sqrt(alpha_bar) = x0 + sigma eps the optimal denoiser is
+// D = mu + v / (v + sigma^2) (y - mu), and the probability-flow ODE scales y - mu by
+// sqrt((v + sigma^2) / (v + sigma_start^2)). Every sampler here ends with x = D at sigma(0)
+// (DDIM's last step, the ODE's last Euler step), so that is the exact answer they approach.
+struct GaussianData {
+  const NoiseSchedule& s;
+  std::vector<float> mu;
+  double v;
+  EpsFn eps() const {
+    return [this](const float* x, float t, float* e) {
+      const double sg = s.sigma(t);
+      for (size_t i = 0; i < mu.size(); ++i) {
+        const double y = x[i] * std::sqrt(1 + sg * sg);
+        e[i] = float(sg * (y - mu[i]) / (v + sg * sg));
+      }
+    };
+  }
+  // From x at timestep t_start (DDIM's leading spacing starts below T-1).
+  std::vector<double> exact(const std::vector<float>& x_T, int t_start) const {
+    const double s0 = s.sigma(t_start), s1 = s.sigma(0);
+    const double to_s1 = std::sqrt((v + s1 * s1) / (v + s0 * s0)), denoise = v / (v + s1 * s1);
+    std::vector<double> x0(x_T.size());
+    for (size_t i = 0; i < x0.size(); ++i) x0[i] = mu[i] + (x_T[i] * std::sqrt(1 + s0 * s0) - mu[i]) * to_s1 * denoise;
+    return x0;
+  }
+  // Mean absolute error of a sampler over a few starting points.
+  template <class Sample>
+  double error(Sample&& sample, int t_start) const {
+    Rng rng(9);
+    double err = 0;
+    int count = 0;
+    for (int rep = 0; rep < 8; ++rep) {
+      std::vector<float> x(mu.size());
+      for (auto& e : x) e = float(rng.normal());
+      const auto want = exact(x, t_start);
+      sample(x.data());
+      for (size_t i = 0; i < x.size(); ++i, ++count) err += std::abs(x[i] - want[i]);
+    }
+    return err / count;
+  }
+};
+
+TEST(Samplers, Dpm2mSolvesTheGaussianOdeToSecondOrder) {
+  const auto s = NoiseSchedule::linear();
+  const GaussianData g{s, {0.5f, -0.25f, 0.75f, 0.f, 1.5f, -1.f}, 0.04};
+  const EpsFn f = g.eps();
+  const double ddim50 = g.error([&](float* x) { ddim_sample(s, f, x, g.mu.size(), 50, {}); }, ddim_timesteps(s, 50)[0]);
+  auto dpm = [&](int steps) {
+    return g.error([&](float* x) { dpm2m_sample(s, f, x, g.mu.size(), steps); }, s.num_steps() - 1);
+  };
+  const double e10 = dpm(10), e20 = dpm(20), e40 = dpm(40), e80 = dpm(80);
+  std::printf("Gaussian ODE, mean |x - exact|: DDIM-50 %.2e; DPM-Solver++(2M) 10: %.2e, 20: %.2e, 40: %.2e, 80: %.2e\n",
+              ddim50, e10, e20, e40, e80);
+  EXPECT_LT(e10, ddim50);  // a fifth of DDIM's evaluations, a smaller error
+  // second order once the steps are small: doubling them divides the error by ~4
+  EXPECT_LT(e40, e20 / 3);
+  EXPECT_LT(e80, e40 / 3);
+  EXPECT_NEAR(dpm(1000), 0.0, 1e-4);  // and it converges to the exact solution
 }
 
 TEST(Samplers, DdpmRecoversTheDataPointAndClips) {

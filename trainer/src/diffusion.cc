@@ -181,4 +181,35 @@ Result<OdeStats> ode_sample(const NoiseSchedule& s, const EpsFn& f, float* x, si
   return stats;
 }
 
+// ---- DPM-Solver++(2M) ----------------------------------------------------------------------
+int dpm2m_sample(const NoiseSchedule& s, const EpsFn& f, float* x, size_t n, int steps) {
+  assert(steps >= 1);
+  // y = x / sqrt(alpha_bar) = x0 + sigma eps; with D constant over a step the ODE's exact
+  // solution is y' = (sigma'/sigma) y + (1 - sigma'/sigma) D (that alone is DDIM); 2M
+  // extrapolates D linearly in lambda = -log(sigma) from the previous evaluation.
+  const double ls0 = std::log(s.sigma(s.num_steps() - 1)), ls1 = std::log(s.sigma(0));
+  std::vector<double> y(n), D(n), D_prev(n);
+  std::vector<float> eps(n);
+  double sg = std::exp(ls0), h_prev = 0;
+  for (size_t i = 0; i < n; ++i) y[i] = x[i] * std::sqrt(1.0 + sg * sg);
+  for (int k = 0; k < steps; ++k) {
+    const double scale = 1.0 / std::sqrt(1.0 + sg * sg);  // sqrt(alpha_bar)
+    for (size_t i = 0; i < n; ++i) x[i] = float(y[i] * scale);
+    f(x, float(s.t_of_sigma(sg)), eps.data());
+    for (size_t i = 0; i < n; ++i) D[i] = y[i] - sg * eps[i];
+    if (k + 1 == steps) {  // sigma(0) -> 0: y = D
+      for (size_t i = 0; i < n; ++i) x[i] = float(D[i]);
+      break;
+    }
+    const double sg_next = std::exp(ls0 + (ls1 - ls0) * (k + 1) / (steps - 1));
+    const double h = std::log(sg / sg_next), ratio = sg_next / sg;
+    const double c = k == 0 ? 0.0 : h / (2 * h_prev);  // D' = (1 + c) D - c D_prev
+    for (size_t i = 0; i < n; ++i) y[i] = ratio * y[i] + (1 - ratio) * ((1 + c) * D[i] - c * D_prev[i]);
+    std::swap(D, D_prev);
+    sg = sg_next;
+    h_prev = h;
+  }
+  return steps;
+}
+
 }  // namespace rold::trainer

@@ -14,6 +14,9 @@ Result<long> run_sampler(const NoiseSchedule& s, const EpsFn& f, float* x, size_
       if (opt.steps < 1 || opt.steps > s.num_steps())
         return invalid_argument("DDIM steps must be in [1, " + std::to_string(s.num_steps()) + "]");
       return long(ddim_sample(s, f, x, n, opt.steps, opt.clip));
+    case Sampler::kDpm2m:
+      if (opt.steps < 1) return invalid_argument("DPM-Solver steps must be >= 1");
+      return long(dpm2m_sample(s, f, x, n, opt.steps));
     case Sampler::kOde: {
       ROLD_ASSIGN_OR_RETURN(OdeStats st, ode_sample(s, f, x, n, opt.tol));
       return st.network_evals;

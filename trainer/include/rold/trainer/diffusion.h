@@ -1,5 +1,6 @@
 // Diffusion on latents (LPG) or action chunks (dp): the DDPM noise schedule, DDPM and DDIM
-// samplers, and an adaptive probability-flow ODE sampler integrated by SUNDIALS ARKODE.
+// samplers, an adaptive probability-flow ODE sampler integrated by SUNDIALS ARKODE, and a
+// fixed-step second-order solver of the same ODE (DPM-Solver++(2M)).
 #pragma once
 
 #include <cstdint>
@@ -67,5 +68,11 @@ struct OdeStats {
 };
 Result<OdeStats> ode_sample(const NoiseSchedule& s, const EpsFn& f, float* x, size_t n,
                             double tol);
+
+// ---- DPM-Solver++(2M) -----------------------------------------------------------------------
+// The same probability-flow ODE in fixed steps (Lu et al. 2022, multistep second order, data
+// prediction D = y - sigma eps): `steps` network evaluations at sigmas uniform in log(sigma)
+// from sigma(T-1) to sigma(0), then x = D at sigma(0). The first step is DDIM's.
+int dpm2m_sample(const NoiseSchedule& s, const EpsFn& f, float* x, size_t n, int steps);
 
 }  // namespace rold::trainer

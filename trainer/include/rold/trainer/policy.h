@@ -1,6 +1,6 @@
-// Action prediction for every model kind: the LPG samples a latent (DDPM, DDIM or the
-// SUNDIALS ODE sampler) and the frozen ATA decodes it; dp samples the action chunk
-// directly; act decodes z = 0; the non-diffusion LPG decodes its regressed latent.
+// Action prediction for every model kind: the LPG samples a latent (DDPM, DDIM, the
+// SUNDIALS ODE sampler or DPM-Solver++(2M)) and the frozen ATA decodes it; dp samples the
+// action chunk directly; act decodes z = 0; the non-diffusion LPG decodes its regressed latent.
 #pragma once
 
 #include <cstdint>
@@ -11,11 +11,11 @@
 
 namespace rold::trainer {
 
-enum class Sampler { kDdpm, kDdim, kOde };
+enum class Sampler { kDdpm, kDdim, kOde, kDpm2m };
 
 struct SampleOptions {
   Sampler sampler = Sampler::kDdim;
-  int steps = 50;        // DDIM steps
+  int steps = 50;        // DDIM steps; DPM-Solver++(2M) network evaluations
   double tol = 1e-3;     // ODE relative/absolute tolerance
   DdpmOptions clip;      // optional clipping of the predicted x0 (DDPM / DDIM)
   uint64_t seed = 0;     // initial noise (and DDPM's added noise)
