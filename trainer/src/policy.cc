@@ -2,6 +2,8 @@
 
 #include <vector>
 
+#include "rold/trainer/infer.h"
+
 namespace rold::trainer {
 
 namespace {
@@ -50,6 +52,14 @@ Result<SampleStats> predict_actions(Model<float>& model, const Inputs<float>& in
     const size_t n = size_t(B) * (lpg ? c.dz : c.h * c.A);
     std::vector<float> x(n), tb(B);
     for (auto& v : x) v = float(rng.normal());
+    if (lpg && opt.fast_path && InferSession::supports(c, B)) {
+      InferSession session(model, B, opt.threads);
+      session.set_condition(in);
+      const EpsFn f = [&](const float* xt, float t, float* eps) { session.lpg_epsilon(xt, t, eps); };
+      ROLD_ASSIGN_OR_RETURN(stats.network_evals, run_sampler(sched, f, x.data(), n, opt, rng));
+      session.ata_decode(x.data(), actions);
+      return stats;
+    }
     EpsFn f = [&](const float* xt, float t, float* eps) {
       std::fill(tb.begin(), tb.end(), t);
       if (lpg)
