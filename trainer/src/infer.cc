@@ -27,6 +27,10 @@ inline float lane_sum(__m512 v) {
 }
 #endif
 
+// How far ahead of the loads the weight rows are prefetched (the hardware prefetcher alone
+// keeps too few lines in flight for 4 concurrent streams).
+constexpr int kPrefetchBytes = 1024;
+
 // out[r][k] = x[r, :] . w[k, :] for R <= 4 input rows and K <= 4 weight rows.
 template <int R, int K>
 void dot_block(const float* x, const float* w, int I, float (&out)[4][4]) {
@@ -36,7 +40,10 @@ void dot_block(const float* x, const float* w, int I, float (&out)[4][4]) {
     for (int k = 0; k < K; ++k) acc[r][k] = _mm512_setzero_ps();
   auto step = [&](int i, __mmask16 m) {
     __m512 wv[K];
-    for (int k = 0; k < K; ++k) wv[k] = _mm512_maskz_loadu_ps(m, w + size_t(k) * I + i);
+    for (int k = 0; k < K; ++k) {
+      _mm_prefetch(reinterpret_cast<const char*>(w + size_t(k) * I + i) + kPrefetchBytes, _MM_HINT_T0);
+      wv[k] = _mm512_maskz_loadu_ps(m, w + size_t(k) * I + i);
+    }
     for (int r = 0; r < R; ++r) {
       const __m512 xv = _mm512_maskz_loadu_ps(m, x + size_t(r) * I + i);
       for (int k = 0; k < K; ++k) acc[r][k] = _mm512_fmadd_ps(xv, wv[k], acc[r][k]);
@@ -45,8 +52,30 @@ void dot_block(const float* x, const float* w, int I, float (&out)[4][4]) {
   int i = 0;
   for (; i + 16 <= I; i += 16) step(i, __mmask16(0xffff));
   if (i < I) step(i, __mmask16((1u << (I - i)) - 1));
-  for (int r = 0; r < R; ++r)
-    for (int k = 0; k < K; ++k) out[r][k] = lane_sum(acc[r][k]);
+  if constexpr (R == 4 && K == 4) {
+    // All 16 sums at once: a transpose-and-add tree (45 instructions instead of 16 x 9).
+    const __mmask16 all = 0xffff;
+    __m512 c[8], f[4], u[2];
+    for (int m = 0; m < 8; ++m) {  // 512 -> 256 lanes per vector, two vectors per register
+      const __m512 a = acc[(2 * m) / 4][(2 * m) % 4], b = acc[(2 * m + 1) / 4][(2 * m + 1) % 4];
+      c[m] = _mm512_add_ps(_mm512_maskz_shuffle_f32x4(all, a, b, 0x44), _mm512_maskz_shuffle_f32x4(all, a, b, 0xee));
+    }
+    for (int m = 0; m < 4; ++m)  // -> 128
+      f[m] = _mm512_add_ps(_mm512_maskz_shuffle_f32x4(all, c[2 * m], c[2 * m + 1], 0x88),
+                           _mm512_maskz_shuffle_f32x4(all, c[2 * m], c[2 * m + 1], 0xdd));
+    for (int m = 0; m < 2; ++m)  // -> 64
+      u[m] = _mm512_add_ps(_mm512_maskz_shuffle_ps(all, f[2 * m], f[2 * m + 1], 0x44),
+                           _mm512_maskz_shuffle_ps(all, f[2 * m], f[2 * m + 1], 0xee));
+    const __m512 sums =
+        _mm512_add_ps(_mm512_maskz_shuffle_ps(all, u[0], u[1], 0x88), _mm512_maskz_shuffle_ps(all, u[0], u[1], 0xdd));
+    alignas(64) float lanes[16];  // lane 4k + r holds x[r] . w[k]
+    _mm512_store_ps(lanes, sums);
+    for (int r = 0; r < 4; ++r)
+      for (int k = 0; k < 4; ++k) out[r][k] = lanes[4 * k + r];
+  } else {
+    for (int r = 0; r < R; ++r)
+      for (int k = 0; k < K; ++k) out[r][k] = lane_sum(acc[r][k]);
+  }
 #else
   for (int r = 0; r < R; ++r)
     for (int k = 0; k < K; ++k)
@@ -103,8 +132,9 @@ void linear_rows_forward(float* y, int ldy, const float* x, const float* w, cons
 
 // ---- thread team ----------------------------------------------------------------------------
 namespace {
-// About 0.1-0.5 ms of spinning before an idle member sleeps or a barrier yields its core.
-constexpr int kSpins = 1 << 14;
+// About 20-60 us of spinning before an idle member sleeps or a barrier yields its core (when
+// the partner was descheduled, spinning longer only delays it further).
+constexpr int kSpins = 1 << 10;
 inline void cpu_relax() {
 #if defined(__x86_64__)
   _mm_pause();
@@ -357,7 +387,7 @@ bool InferSession::supports(const ModelConfig& cfg, int B) {
 
 InferSession::InferSession(Model<float>& model, int B, int threads) {
   assert(supports(model.config(), B));
-  if (threads <= 0) threads = int(std::clamp(std::thread::hardware_concurrency(), 1u, 2u));
+  if (threads <= 0) threads = 1;
   impl_ = std::make_unique<Impl>(model, B, threads);
 }
 

@@ -62,7 +62,9 @@ class InferSession {
  public:
   // True for kinds this path implements (lpg) at batch sizes where it beats the GEMM path.
   static bool supports(const ModelConfig& cfg, int B);
-  // threads <= 0: min(2, hardware threads).
+  // threads <= 0: one. A second thread splits every product and halves the weight streaming
+  // on an idle machine, but each product ends with a barrier, and on the shared, loaded
+  // machine here a descheduled partner made a step 2-4x slower than one thread.
   InferSession(Model<float>& model, int B, int threads = 0);
   ~InferSession();
 

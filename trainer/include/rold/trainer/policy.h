@@ -20,7 +20,7 @@ struct SampleOptions {
   DdpmOptions clip;      // optional clipping of the predicted x0 (DDPM / DDIM)
   uint64_t seed = 0;     // initial noise (and DDPM's added noise)
   // lpg at batch <= 2: the inference session of infer.h (conditioning once per chunk, few-row
-  // products on `threads` threads, 0 = up to 2); false = the reference forward every step.
+  // products on `threads` threads, 0 = one); false = the reference forward every step.
   bool fast_path = true;
   int threads = 0;
 };
