@@ -40,9 +40,9 @@ int main(int argc, char** argv) {
         std::fprintf(stderr, "%s\n", r.status().to_string().c_str());
         return 2;
       }
-      std::printf("infer %s %s batch 1: step %.3f ms, DDIM-50 chunk %.2f ms, ODE(1e-3) chunk %.2f ms (%ld evals) (%s)\n",
-                  o.kind.c_str(), o.preset.c_str(), r->ms_per_denoise_step, r->ms_ddim50_chunk,
-                  r->ms_ode_chunk, r->ode_evals, what);
+      std::printf(
+          "infer %s %s batch 1: step %.3f ms, DDIM-50 chunk %.2f ms, ODE(1e-3) chunk %.2f ms (%ld evals) (%s)\n",
+          o.kind.c_str(), o.preset.c_str(), r->ms_step, r->ms_ddim50, r->ms_ode, r->ode_evals, what);
     }
     std::fflush(stdout);
   }

@@ -162,13 +162,24 @@ int run_bench_shards(const BenchFlags& f) {
 }
 
 int run_bench_model(const trainer::BenchOptions& o, bool infer) {
-  std::printf("rold bench %s: %s %s, batch %d, median of %d steps (%s time)\n", infer ? "infer" : "train",
-              o.kind.c_str(), o.preset.c_str(), o.batch, o.steps, o.cpu_time ? "CPU" : "wall");
+  std::printf("rold bench %s: %s, batch %d, median of %d runs (%s time)\n", infer ? "infer" : "train",
+              o.checkpoint.empty() ? (o.kind + " " + o.preset).c_str() : o.checkpoint.c_str(), o.batch, o.steps,
+              o.cpu_time ? "CPU" : "wall");
   if (infer) {
     auto r = trainer::bench_infer(o);
     if (!r.ok()) return report_failure("bench", r.status());
-    std::printf("  one denoising step:  %8.2f ms\n  DDIM-50 chunk:       %8.2f ms\n  ODE chunk (tol 1e-3): %7.2f ms, %ld network evaluations\n",
-                r->ms_per_denoise_step, r->ms_ddim50_chunk, r->ms_ode_chunk, r->ode_evals);
+    std::printf("  one denoising step:     %8.3f ms  (reference forward %8.3f ms)\n", r->ms_step, r->ms_step_reference);
+    std::printf("  DDIM-50 chunk:          %8.2f ms  (reference forward %8.2f ms)\n", r->ms_ddim50,
+                r->ms_ddim50_reference);
+    std::printf("  ODE chunk (tol 1e-3):   %8.2f ms, %ld network evaluations\n", r->ms_ode, r->ode_evals);
+    std::printf("  action error vs DDIM-1000 (mean |a - a_ref|, 4 seeds): DDIM-50 %.3g\n", r->err_ddim50);
+    for (const auto& [name, m] : {std::pair{"ODE (SUNDIALS)", &r->ode}, std::pair{"DPM-Solver++(2M)", &r->dpm2m}})
+      std::printf("  %-17s %s DDIM-50's error at %s %g: %ld evaluations, error %.3g, %8.2f ms (%.0f%% of DDIM-50)\n",
+                  name, m->matched ? "matches" : "does NOT reach", m == &r->ode ? "tol" : "steps", m->setting, m->evals,
+                  m->err, m->ms, 100.0 * m->ms / r->ms_ddim50);
+    std::printf("  sweep (sampler setting: evaluations, error):");
+    for (const auto& p : r->sweep) std::printf(" %s %g: %ld, %.3g;", p.sampler.c_str(), p.setting, p.evals, p.err);
+    std::printf("\n");
   } else {
     auto r = trainer::bench_train(o);
     if (!r.ok()) return report_failure("bench", r.status());
@@ -199,8 +210,14 @@ void add_bench_command(CLI::App& root, Action* action) {
     m->add_option("--preset", o->preset, "paper | small | tiny")->check(CLI::IsMember({"paper", "small", "tiny"}));
     m->add_option("--kind", o->kind, "ata | lpg | dp")->check(CLI::IsMember({"ata", "lpg", "dp"}));
     m->add_option("--batch", o->batch, "Batch size")->check(CLI::PositiveNumber);
-    m->add_option("--steps", o->steps, "Timed steps (after 3 warm-up steps)")->check(CLI::PositiveNumber);
+    m->add_option("--steps", o->steps, "Timed runs of each figure, median reported (after 3 warm-up runs)")
+        ->check(CLI::PositiveNumber);
     m->add_flag("--cpu-time", o->cpu_time, "Measure process CPU time instead of wall time (loaded machines)");
+    if (infer) m->add_option("--threads", o->threads, "Inference-session threads (0 = one)");
+    if (infer)
+      m->add_option("--checkpoint", o->checkpoint,
+                    "A model.safetensors (lpg or dp) instead of random weights of --preset")
+          ->check(CLI::ExistingFile);
     m->callback([o, infer, action] { *action = [o, infer] { return run_bench_model(*o, infer); }; });
   }
 }

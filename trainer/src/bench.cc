@@ -2,9 +2,13 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <ctime>
+#include <tuple>
 #include <vector>
 
+#include "rold/trainer/checkpoint.h"
+#include "rold/trainer/infer.h"
 #include "rold/trainer/policy.h"
 #include "rold/trainer/train.h"
 
@@ -36,23 +40,25 @@ double median_ms(int steps, bool cpu, F&& f) {
 
 // Synthetic batch for a config.
 struct Batch {
-  std::vector<float> actions, img, lang, noise, z, t, eps, eps_act;
+  std::vector<float> actions, img, state, lang, noise, z, t, eps, eps_act;
   Inputs<float> in;
   Batch(const ModelConfig& c, int B) {
     Rng rng(1);
     actions.resize(size_t(B) * c.h * c.A);
     img.resize(size_t(B) * c.n_img * c.F);
+    state.resize(size_t(B) * c.S);
     lang.resize(size_t(B) * c.T);
     noise.resize(size_t(B) * c.dz);
     z.resize(size_t(B) * c.dz);
     eps.resize(size_t(B) * c.dz);
     eps_act.resize(actions.size());
-    for (auto* v : {&actions, &img, &lang, &noise, &z, &eps, &eps_act})
+    for (auto* v : {&actions, &img, &state, &lang, &noise, &z, &eps, &eps_act})
       for (auto& x : *v) x = float(rng.normal() * 0.5);
     for (int b = 0; b < B; ++b) t.push_back(float((b * 37) % 1000));
     in.B = B;
     in.actions = actions.data();
     in.img = img.data();
+    in.state = state.data();
     in.lang = lang.data();
   }
 };
@@ -101,29 +107,98 @@ Result<TrainBench> bench_train(const BenchOptions& opt) {
 }
 
 Result<InferBench> bench_infer(const BenchOptions& opt) {
-  if (opt.kind != "lpg" && opt.kind != "dp") return invalid_argument("bench infer needs kind lpg or dp");
-  ROLD_ASSIGN_OR_RETURN(ModelConfig c, ModelConfig::preset_config(opt.preset, opt.kind));
-  ROLD_ASSIGN_OR_RETURN(auto m, Model<float>::create(c));
-  Batch b(c, opt.batch);
+  std::unique_ptr<Model<float>> m;
+  if (opt.checkpoint.empty()) {
+    ROLD_ASSIGN_OR_RETURN(ModelConfig pc, ModelConfig::preset_config(opt.preset, opt.kind));
+    ROLD_ASSIGN_OR_RETURN(m, Model<float>::create(pc));
+  } else {
+    ROLD_ASSIGN_OR_RETURN(m, load_model(opt.checkpoint));
+  }
+  const ModelConfig& c = m->config();
+  if (c.kind != "lpg" && c.kind != "dp") return invalid_argument("bench infer needs kind lpg or dp");
+  const int B = opt.batch;
+  Batch b(c, B);
+  const bool lpg = c.kind == "lpg";
   InferBench r;
-  std::vector<float> e(size_t(opt.batch) * c.h * c.A), a(size_t(opt.batch) * c.h * c.A);
-  std::vector<float> x(opt.kind == "lpg" ? b.z : b.eps_act);
-  r.ms_per_denoise_step = median_ms(opt.steps, opt.cpu_time, [&] {
-    if (opt.kind == "lpg")
+  std::vector<float> e(size_t(B) * c.h * c.A), a(size_t(B) * c.h * c.A);
+  std::vector<float> x(lpg ? b.z : b.eps_act);
+  r.ms_step_reference = median_ms(opt.steps, opt.cpu_time, [&] {
+    if (lpg)
       m->lpg_epsilon(b.in, x.data(), b.t.data(), e.data());
     else
       m->dp_epsilon(b.in, x.data(), b.t.data(), e.data());
   });
-  SampleOptions so;
-  so.steps = 50;
-  const int chunk_steps = std::max(3, opt.steps / 4);
-  r.ms_ddim50_chunk = median_ms(chunk_steps, opt.cpu_time, [&] { (void)predict_actions(*m, b.in, so, a.data()); });
-  so.sampler = Sampler::kOde;
-  so.tol = 1e-3;
-  r.ms_ode_chunk = median_ms(chunk_steps, opt.cpu_time, [&] {
-    auto st = predict_actions(*m, b.in, so, a.data());
-    if (st.ok()) r.ode_evals = st->network_evals;
-  });
+  r.ms_step = r.ms_step_reference;
+  if (InferSession::supports(c, B)) {
+    InferSession session(*m, B, opt.threads);
+    session.set_condition(b.in);
+    r.ms_step = median_ms(opt.steps, opt.cpu_time, [&] { session.lpg_epsilon(x.data(), b.t[0], e.data()); });
+  }
+  auto chunk_ms = [&](SampleOptions so) {
+    so.threads = opt.threads;
+    return median_ms(opt.steps, opt.cpu_time, [&] { (void)predict_actions(*m, b.in, so, a.data()); });
+  };
+  SampleOptions ddim;
+  ddim.steps = 50;
+  SampleOptions ddim_ref = ddim;
+  ddim_ref.fast_path = false;
+  r.ms_ddim50_reference = chunk_ms(ddim_ref);
+  r.ms_ddim50 = chunk_ms(ddim);
+  SampleOptions ode;
+  ode.sampler = Sampler::kOde;
+  ode.tol = 1e-3;
+  r.ms_ode = chunk_ms(ode);
+  ROLD_ASSIGN_OR_RETURN(SampleStats ode_stats, predict_actions(*m, b.in, ode, a.data()));
+  r.ode_evals = ode_stats.network_evals;
+
+  // Error against DDIM-1000 over seeds, for a sweep of settings of each sampler.
+  const int kSeeds = 4;
+  std::vector<std::vector<float>> ref(kSeeds);
+  for (int sd = 0; sd < kSeeds; ++sd) {
+    SampleOptions so;
+    so.steps = 1000;
+    so.seed = uint64_t(sd);
+    so.threads = opt.threads;
+    ref[sd].resize(a.size());
+    ROLD_RETURN_IF_ERROR(predict_actions(*m, b.in, so, ref[sd].data()).status());
+  }
+  auto error = [&](SampleOptions so, long* evals) -> Result<double> {
+    so.threads = opt.threads;
+    double err = 0;
+    for (int sd = 0; sd < kSeeds; ++sd) {
+      so.seed = uint64_t(sd);
+      ROLD_ASSIGN_OR_RETURN(SampleStats st, predict_actions(*m, b.in, so, a.data()));
+      *evals = st.network_evals;
+      for (size_t i = 0; i < a.size(); ++i) err += std::abs(a[i] - ref[sd][i]);
+    }
+    return err / (kSeeds * double(a.size()));
+  };
+  long evals = 0;
+  for (int steps : {10, 20, 50, 100}) {
+    SampleOptions so;
+    so.steps = steps;
+    ROLD_ASSIGN_OR_RETURN(double err, error(so, &evals));
+    r.sweep.push_back({"ddim", double(steps), evals, err});
+    if (steps == 50) r.err_ddim50 = err;
+  }
+  // Settings from cheap to accurate; the first within DDIM-50's error is timed.
+  for (auto [sampler, settings, out] :
+       {std::tuple{Sampler::kOde, std::vector<double>{1e-1, 3e-2, 1e-2, 3e-3, 1e-3, 3e-4, 1e-4}, &r.ode},
+        std::tuple{Sampler::kDpm2m, std::vector<double>{5, 8, 10, 12, 15, 20, 25, 30, 40, 50}, &r.dpm2m}}) {
+    SampleOptions so;
+    so.sampler = sampler;
+    for (double v : settings) {
+      if (sampler == Sampler::kOde)
+        so.tol = v;
+      else
+        so.steps = int(v);
+      ROLD_ASSIGN_OR_RETURN(double err, error(so, &evals));
+      r.sweep.push_back({sampler == Sampler::kOde ? "ode" : "dpm2m", v, evals, err});
+      *out = {err <= r.err_ddim50, v, evals, err, 0.0};
+      if (out->matched) break;
+    }
+    out->ms = chunk_ms(so);
+  }
   return r;
 }
 

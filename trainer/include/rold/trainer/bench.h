@@ -3,6 +3,7 @@
 #pragma once
 
 #include <string>
+#include <vector>
 
 #include "rold/shards/status.h"
 
@@ -12,8 +13,10 @@ struct BenchOptions {
   std::string preset = "tiny";  // paper | small | tiny
   std::string kind = "ata";     // ata | lpg | dp
   int batch = 256;
-  int steps = 20;               // timed steps (median), after 3 warm-up steps
+  int steps = 20;               // timed runs (median), after 3 warm-up runs
   bool cpu_time = false;        // process CPU time instead of wall time (loaded machines)
+  std::string checkpoint;       // infer: this model.safetensors instead of random weights
+  int threads = 0;              // infer: inference-session threads (0 = one)
 };
 
 struct TrainBench {
@@ -24,11 +27,34 @@ struct TrainBench {
 };
 Result<TrainBench> bench_train(const BenchOptions& opt);
 
+// Action error = mean |a - a_ref| over the decoded chunk, averaged over seeds, a_ref from
+// DDIM-1000 from the same initial noise. "reference" = the training-path forward every step
+// (Model::lpg_epsilon / dp_epsilon), the path before the inference session existed.
 struct InferBench {
-  double ms_per_denoise_step = 0;  // one epsilon evaluation at batch `batch`
-  double ms_ddim50_chunk = 0;      // DDIM-50 + ATA decode (lpg) or DDIM-50 (dp)
-  double ms_ode_chunk = 0;         // ODE sampler (tol 1e-3)
+  double ms_step_reference = 0;  // one epsilon evaluation at batch `batch`
+  double ms_step = 0;            // the same on the inference session (lpg, batch <= 2)
+  double ms_ddim50_reference = 0;
+  double ms_ddim50 = 0;  // DDIM-50 + ATA decode (lpg) or DDIM-50 (dp)
+  double ms_ode = 0;     // SUNDIALS ODE sampler, tol 1e-3
   long ode_evals = 0;
+  double err_ddim50 = 0;
+  // The cheapest ODE tolerance / DPM-Solver++(2M) step count of a sweep whose error is at most
+  // DDIM-50's (matched false: none was; the most accurate setting is reported).
+  struct Matched {
+    bool matched = false;
+    double setting = 0;  // tolerance or steps
+    long evals = 0;
+    double err = 0;
+    double ms = 0;
+  };
+  Matched ode, dpm2m;
+  struct Point {
+    std::string sampler;
+    double setting;
+    long evals;
+    double err;
+  };
+  std::vector<Point> sweep;  // every setting tried, for the error-vs-cost table
 };
 Result<InferBench> bench_infer(const BenchOptions& opt);
 
