@@ -60,11 +60,11 @@ class ThreadTeam {
 // must not change while a session is in use.
 class InferSession {
  public:
-  // True for kinds this path implements (lpg) at batch sizes where it beats the GEMM path.
+  // True for the kinds this path implements (lpg) at batch 1-2 (a few rows per product).
   static bool supports(const ModelConfig& cfg, int B);
-  // threads <= 0: one. A second thread splits every product and halves the weight streaming
-  // on an idle machine, but each product ends with a barrier, and on the shared, loaded
-  // machine here a descheduled partner made a step 2-4x slower than one thread.
+  // threads <= 0: one. A second thread splits every product's weight rows (which should pay on
+  // an idle machine; not measured here), but each product ends with a barrier, and on the
+  // shared, loaded machine here a descheduled partner made a step 2-4x slower than one thread.
   InferSession(Model<float>& model, int B, int threads = 0);
   ~InferSession();
 
