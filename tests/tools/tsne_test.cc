@@ -223,7 +223,9 @@ TEST(Plot, WritesALegiblePng) {
   auto r = run_tsne(x, 200, 4, o);
   ASSERT_TRUE(r.ok());
   std::vector<std::string> names;
-  for (int l : label) names.push_back("subset_" + std::to_string(l));
+  // One name longer than the legend is wide (as OXE names are): it must be fitted, not cut.
+  for (int l : label)
+    names.push_back(l == 1 ? "sim_berkeley_cable_routing_widowx_and_more" : "subset_" + std::to_string(l));
   std::string path = (std::filesystem::temp_directory_path() / "rold_tsne_plot_test.png").string();
   PlotOptions po;
   po.title = "test";
@@ -241,6 +243,10 @@ TEST(Plot, WritesALegiblePng) {
     }
   EXPECT_GT(hits_plot, 100);
   EXPECT_GT(hits_legend, 20);
+  int ink_at_right_edge = 0;  // the legend's text stays inside the image
+  for (int yy = 0; yy < img.rows; ++yy)
+    for (int xx = img.cols - 4; xx < img.cols; ++xx) ink_at_right_edge += img.at<cv::Vec3b>(yy, xx)[0] < 200;
+  EXPECT_EQ(ink_at_right_edge, 0);
   EXPECT_FALSE(write_scatter_png(path, {1.0}, names).ok());
 }
 

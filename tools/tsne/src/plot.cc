@@ -13,18 +13,17 @@ namespace rold::tsne {
 namespace {
 
 // Tableau 20 without the two greys (kept for "other"), as BGR.
-const cv::Scalar kPalette[] = {
-    {180, 119, 31},  {14, 127, 255},  {44, 160, 44},   {40, 39, 214},   {189, 103, 148},
-    {75, 86, 140},   {194, 119, 227}, {34, 189, 188},  {207, 190, 23},  {232, 199, 174},
-    {120, 187, 255}, {138, 223, 152}, {150, 152, 255}, {213, 176, 197}, {148, 156, 196},
-    {210, 182, 247}, {141, 219, 219}, {229, 218, 158}, {0, 0, 0}};
+const cv::Scalar kPalette[] = {{180, 119, 31},  {14, 127, 255},  {44, 160, 44},   {40, 39, 214},   {189, 103, 148},
+                               {75, 86, 140},   {194, 119, 227}, {34, 189, 188},  {207, 190, 23},  {232, 199, 174},
+                               {120, 187, 255}, {138, 223, 152}, {150, 152, 255}, {213, 176, 197}, {148, 156, 196},
+                               {210, 182, 247}, {141, 219, 219}, {229, 218, 158}, {0, 0, 0}};
 constexpr int kColors = sizeof(kPalette) / sizeof(kPalette[0]);
 const cv::Scalar kOther(160, 160, 160);
 
 }  // namespace
 
-Status write_scatter_png(const std::string& path, const std::vector<double>& y,
-                         const std::vector<std::string>& labels, const PlotOptions& o) {
+Status write_scatter_png(const std::string& path, const std::vector<double>& y, const std::vector<std::string>& labels,
+                         const PlotOptions& o) {
   const size_t n = labels.size();
   if (y.size() != 2 * n || n == 0) return invalid_argument("plot: need one label per 2-D point");
   // Labels by frequency; the kColors most frequent get colours, the rest are "other".
@@ -35,8 +34,10 @@ Status write_scatter_png(const std::string& path, const std::vector<double>& y,
   std::map<std::string, int> color_of;
   size_t other = 0;
   for (size_t k = 0; k < order.size(); ++k) {
-    if (k < static_cast<size_t>(kColors)) color_of[order[k].first] = static_cast<int>(k);
-    else other += order[k].second;
+    if (k < static_cast<size_t>(kColors))
+      color_of[order[k].first] = static_cast<int>(k);
+    else
+      other += order[k].second;
   }
   const int legend_w = 360, margin = 40, title_h = o.title.empty() ? 0 : 40;
   cv::Mat img(o.height, o.width, CV_8UC3, cv::Scalar(255, 255, 255));
@@ -50,9 +51,11 @@ Status write_scatter_png(const std::string& path, const std::vector<double>& y,
   }
   double span = std::max({maxx - minx, maxy - miny, 1e-12});
   double scale = std::min(plot_w, plot_h) / span;
-  double ox = margin + (plot_w - (maxx - minx) * scale) / 2, oy = margin + title_h + (plot_h - (maxy - miny) * scale) / 2;
-  cv::rectangle(img, cv::Point(margin - 8, margin + title_h - 8), cv::Point(margin + plot_w + 8, margin + title_h + plot_h + 8),
-                cv::Scalar(200, 200, 200), 1, cv::LINE_AA);
+  double ox = margin + (plot_w - (maxx - minx) * scale) / 2,
+         oy = margin + title_h + (plot_h - (maxy - miny) * scale) / 2;
+  cv::rectangle(img, cv::Point(margin - 8, margin + title_h - 8),
+                cv::Point(margin + plot_w + 8, margin + title_h + plot_h + 8), cv::Scalar(200, 200, 200), 1,
+                cv::LINE_AA);
   // "other" first, then the coloured labels from the rarest up, so small groups stay visible.
   std::vector<size_t> idx(n);
   for (size_t i = 0; i < n; ++i) idx[i] = i;
@@ -69,16 +72,26 @@ Status write_scatter_png(const std::string& path, const std::vector<double>& y,
     cv::circle(img, p, o.point_radius, c, cv::FILLED, cv::LINE_AA);
   }
   if (!o.title.empty())
-    cv::putText(img, o.title, cv::Point(margin, margin + 8), cv::FONT_HERSHEY_SIMPLEX, 0.8, cv::Scalar(30, 30, 30), 2, cv::LINE_AA);
+    cv::putText(img, o.title, cv::Point(margin, margin + 8), cv::FONT_HERSHEY_SIMPLEX, 0.8, cv::Scalar(30, 30, 30), 2,
+                cv::LINE_AA);
   int lx = o.width - legend_w + 10, ly = margin + title_h + 10;
   const int row = std::clamp((o.height - ly - margin) / (static_cast<int>(color_of.size()) + 2), 14, 30);
   double font = row >= 24 ? 0.55 : 0.42;
   for (size_t k = 0; k < order.size() && k < static_cast<size_t>(kColors); ++k) {
     cv::circle(img, cv::Point(lx + 8, ly + row / 2), 7, kPalette[k], cv::FILLED, cv::LINE_AA);
-    std::string text = order[k].first.empty() ? "(empty)" : order[k].first;
-    if (text.size() > 34) text = text.substr(0, 31) + "...";
-    text += " (" + std::to_string(order[k].second) + ")";
-    cv::putText(img, text, cv::Point(lx + 24, ly + row / 2 + 5), cv::FONT_HERSHEY_SIMPLEX, font, cv::Scalar(30, 30, 30), 1, cv::LINE_AA);
+    // The label and its count must fit beside the swatch: a smaller font, then a shorter name.
+    std::string name = order[k].first.empty() ? "(empty)" : order[k].first;
+    const std::string count = " (" + std::to_string(order[k].second) + ")";
+    const int avail = legend_w - 24 - 10;
+    double f = font;
+    auto width = [&](const std::string& t) {
+      int base = 0;
+      return cv::getTextSize(t, cv::FONT_HERSHEY_SIMPLEX, f, 1, &base).width;
+    };
+    while (f > 0.36 && width(name + count) > avail) f -= 0.02;
+    while (name.size() > 4 && width(name + count) > avail) name = name.substr(0, name.size() - 4) + "...";
+    cv::putText(img, name + count, cv::Point(lx + 24, ly + row / 2 + 5), cv::FONT_HERSHEY_SIMPLEX, f,
+                cv::Scalar(30, 30, 30), 1, cv::LINE_AA);
     ly += row;
   }
   if (other > 0) {
@@ -94,12 +107,12 @@ Status write_scatter_png(const std::string& path, const std::vector<double>& y,
   return Status::ok_status();
 }
 
-Status write_curves_png(const std::string& path, const std::vector<Curve>& curves, bool log_y,
-                        const PlotOptions& o) {
+Status write_curves_png(const std::string& path, const std::vector<Curve>& curves, bool log_y, const PlotOptions& o) {
   auto ty = [&](double v) { return log_y ? std::log10(v) : v; };
   double minx = 1e300, maxx = -1e300, miny = 1e300, maxy = -1e300;
   for (const auto& c : curves) {
-    if (c.x.size() != c.y.size()) return invalid_argument("plot: curve '" + c.name + "' has x and y of different lengths");
+    if (c.x.size() != c.y.size())
+      return invalid_argument("plot: curve '" + c.name + "' has x and y of different lengths");
     for (size_t i = 0; i < c.x.size(); ++i) {
       if (!std::isfinite(c.y[i]) || (log_y && c.y[i] <= 0)) continue;
       minx = std::min(minx, c.x[i]);
@@ -125,11 +138,13 @@ Status write_curves_png(const std::string& path, const std::vector<Curve>& curve
     cv::line(img, cv::Point(X, title_h), cv::Point(X, title_h + plot_h), grid, 1);
     cv::line(img, cv::Point(margin_l, Y), cv::Point(margin_l + plot_w, Y), grid, 1);
     std::snprintf(buf, sizeof buf, "%.0f", x);
-    cv::putText(img, buf, cv::Point(X - 20, title_h + plot_h + 22), cv::FONT_HERSHEY_SIMPLEX, 0.45, text, 1, cv::LINE_AA);
+    cv::putText(img, buf, cv::Point(X - 20, title_h + plot_h + 22), cv::FONT_HERSHEY_SIMPLEX, 0.45, text, 1,
+                cv::LINE_AA);
     std::snprintf(buf, sizeof buf, "%.3g", log_y ? std::pow(10.0, yv) : yv);
     cv::putText(img, buf, cv::Point(8, Y + 5), cv::FONT_HERSHEY_SIMPLEX, 0.45, text, 1, cv::LINE_AA);
   }
-  cv::putText(img, "step", cv::Point(margin_l + plot_w / 2 - 20, o.height - 15), cv::FONT_HERSHEY_SIMPLEX, 0.55, text, 1, cv::LINE_AA);
+  cv::putText(img, "step", cv::Point(margin_l + plot_w / 2 - 20, o.height - 15), cv::FONT_HERSHEY_SIMPLEX, 0.55, text,
+              1, cv::LINE_AA);
   if (!o.title.empty())
     cv::putText(img, o.title, cv::Point(margin_l, 32), cv::FONT_HERSHEY_SIMPLEX, 0.7, text, 2, cv::LINE_AA);
   const int legend_x = margin_l + plot_w - 300, legend_y = title_h + 8;
@@ -146,10 +161,11 @@ Status write_curves_png(const std::string& path, const std::vector<Curve>& curve
     }
   }
   // The legend last, on a white box, so that no curve hides it.
-  cv::rectangle(img, cv::Point(legend_x - 8, legend_y), cv::Point(margin_l + plot_w - 4, legend_y + 10 + 22 * static_cast<int>(curves.size())),
+  cv::rectangle(img, cv::Point(legend_x - 8, legend_y),
+                cv::Point(margin_l + plot_w - 4, legend_y + 10 + 22 * static_cast<int>(curves.size())),
                 cv::Scalar(255, 255, 255), cv::FILLED);
-  cv::rectangle(img, cv::Point(legend_x - 8, legend_y), cv::Point(margin_l + plot_w - 4, legend_y + 10 + 22 * static_cast<int>(curves.size())),
-                grid, 1);
+  cv::rectangle(img, cv::Point(legend_x - 8, legend_y),
+                cv::Point(margin_l + plot_w - 4, legend_y + 10 + 22 * static_cast<int>(curves.size())), grid, 1);
   for (size_t k = 0; k < curves.size(); ++k) {
     const int ly = legend_y + 22 + 22 * static_cast<int>(k);
     cv::line(img, cv::Point(legend_x, ly - 5), cv::Point(legend_x + 30, ly - 5), kPalette[k % kColors], 3, cv::LINE_AA);
