@@ -4,17 +4,8 @@
 // unsecured participant in a domain where this process already has a secured one, and a
 // first attempt (unsecured participants first) crashed in Cyclone's gc thread; that check
 // needs a separate process.
-#include <fcntl.h>
-#include <signal.h>
-#include <spawn.h>
-#include <sys/wait.h>
-
-#include <cstdlib>
-
 #include "rold/server/security.h"
 #include "server/server_testing.h"
-
-extern char** environ;
 
 namespace rold::server {
 namespace {
@@ -25,8 +16,8 @@ TEST(Security, InitWritesSignedDocuments) {
   std::string dir = temp_dir("secinit");
   fs::remove_all(dir);
   ASSERT_TRUE(security_init(dir).ok());
-  for (const char* f : {"ca.pem", "ca.key", "server.pem", "server.key", "client1.pem", "client1.key",
-                        "client2.pem", "governance.xml", "governance.p7s", "permissions.xml", "permissions.p7s"})
+  for (const char* f : {"ca.pem", "ca.key", "server.pem", "server.key", "client1.pem", "client1.key", "client2.pem",
+                        "governance.xml", "governance.p7s", "permissions.xml", "permissions.p7s"})
     EXPECT_TRUE(fs::exists(dir + "/" + f)) << f;
   std::string p7s = shards::read_file(dir + "/permissions.p7s").value();
   EXPECT_NE(p7s.find("application/x-pkcs7-signature"), std::string::npos);
@@ -38,8 +29,7 @@ TEST(Security, InitWritesSignedDocuments) {
 }
 
 TEST(Security, CaSignedClientIsServedForeignCaIsRefused) {
-  const char* bin = std::getenv("ROLD_BINARY");
-  ASSERT_TRUE(bin);
+  ASSERT_FALSE(rold_binary().empty()) << "ROLD_BINARY not set";
   std::string sec = temp_dir("sec") + "/sec";
   ASSERT_TRUE(security_init(sec).ok());
   std::string other = temp_dir("sec-other") + "/sec";  // a different CA
@@ -47,35 +37,16 @@ TEST(Security, CaSignedClientIsServedForeignCaIsRefused) {
   std::string root = temp_dir("sec-ckpt");
   std::string id = make_checkpoint(root, "run", 5, 1);
   DdsOptions dds = test_dds("sec");
-  std::vector<std::string> argv = {bin, "serve", "--checkpoints", root, "--security", sec, "--domain",
-                                   std::to_string(dds.domain_id), "--partition", dds.partition};
-  std::vector<char*> args;
-  for (auto& a : argv) args.push_back(a.data());
-  args.push_back(nullptr);
-  std::string log = root + "/serve.log";
-  posix_spawn_file_actions_t fa;
-  posix_spawn_file_actions_init(&fa);
-  posix_spawn_file_actions_addopen(&fa, 2, log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-  pid_t pid = -1;
-  ASSERT_EQ(posix_spawn(&pid, bin, &fa, nullptr, args.data(), environ), 0);
-  posix_spawn_file_actions_destroy(&fa);
-  struct KillOnExit {  // a failed ASSERT must not leave the server running
-    pid_t pid;
-    ~KillOnExit() {
-      if (pid > 0) {
-        kill(pid, SIGKILL);
-        waitpid(pid, nullptr, 0);
-      }
-    }
-  } guard{pid};
-
+  ServeProcess server({"--checkpoints", root, "--security", sec, "--domain", std::to_string(dds.domain_id),
+                       "--partition", dds.partition},
+                      root + "/serve.log");
   {
     // With valid credentials: catalog and a fetch work (encrypted, access-controlled).
     DdsOptions good = dds;
     good.security_dir = sec;
     good.identity = "client1";
     auto client = connect_client(good, "sec-client", 20000);
-    ASSERT_TRUE(client) << shards::read_file(log).value();
+    ASSERT_TRUE(client) << server.log();
     auto list = client->checkpoints();
     ASSERT_TRUE(list.ok());
     ASSERT_EQ(list.value().size(), 1u);
@@ -95,12 +66,7 @@ TEST(Security, CaSignedClientIsServedForeignCaIsRefused) {
     auto c = Client::connect(co);
     EXPECT_FALSE(c.ok()) << "a participant with a foreign CA's identity matched";
   }
-  kill(pid, SIGTERM);
-  int st = 0;
-  for (int i = 0; i < 200 && waitpid(pid, &st, WNOHANG) != pid; ++i)
-    std::this_thread::sleep_for(std::chrono::milliseconds(50));
-  guard.pid = -1;
-  EXPECT_TRUE(WIFEXITED(st) && WEXITSTATUS(st) == 0) << shards::read_file(log).value();
+  EXPECT_EQ(server.stop(), 0) << server.log();
 }
 
 }  // namespace

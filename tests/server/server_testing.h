@@ -2,8 +2,14 @@
 // checkpoints written by the trainer, and a service running on its own thread.
 #pragma once
 
+#include <fcntl.h>
+#include <signal.h>
+#include <spawn.h>
+#include <sys/wait.h>
 #include <unistd.h>
 
+#include <chrono>
+#include <cstdlib>
 #include <filesystem>
 #include <string>
 #include <thread>
@@ -14,6 +20,8 @@
 #include "rold/server/service.h"
 #include "rold/shards/file_io.h"
 #include "rold/trainer/checkpoint.h"
+
+extern char** environ;
 
 namespace rold::server::testing {
 
@@ -42,8 +50,8 @@ inline trainer::ModelConfig tiny_config(const std::string& kind = "ata") {
 }
 
 // <root>/<run>/step-<step>/{model.safetensors,state.json}; returns the checkpoint id.
-inline std::string make_checkpoint(const std::string& root, const std::string& run, int64_t step,
-                                   uint64_t seed, const trainer::ModelConfig& cfg = tiny_config()) {
+inline std::string make_checkpoint(const std::string& root, const std::string& run, int64_t step, uint64_t seed,
+                                   const trainer::ModelConfig& cfg = tiny_config()) {
   char name[32];
   std::snprintf(name, sizeof name, "step-%07lld", static_cast<long long>(step));
   fs::path dir = fs::path(root) / run / name;
@@ -103,5 +111,111 @@ inline std::unique_ptr<Client> connect_client(const DdsOptions& dds, const std::
   EXPECT_TRUE(c.ok()) << c.status().to_string();
   return c.ok() ? std::move(c).value() : nullptr;
 }
+
+// ---- programs as child processes --------------------------------------------------------
+
+inline std::string rold_binary() {
+  const char* b = std::getenv("ROLD_BINARY");
+  return b ? b : "";
+}
+
+// Starts argv[0] with stdout to out_path and stderr to err_path (default: out_path too); -1
+// when it cannot.
+inline pid_t spawn(const std::vector<std::string>& argv, const std::string& out_path,
+                   const std::string& err_path = "") {
+  std::vector<char*> args;
+  for (const auto& a : argv) args.push_back(const_cast<char*>(a.c_str()));
+  args.push_back(nullptr);
+  posix_spawn_file_actions_t fa;
+  posix_spawn_file_actions_init(&fa);
+  posix_spawn_file_actions_addopen(&fa, 1, out_path.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+  if (err_path.empty())
+    posix_spawn_file_actions_adddup2(&fa, 1, 2);
+  else
+    posix_spawn_file_actions_addopen(&fa, 2, err_path.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+  pid_t pid = -1;
+  int rc = posix_spawn(&pid, args[0], &fa, nullptr, args.data(), environ);
+  posix_spawn_file_actions_destroy(&fa);
+  return rc == 0 ? pid : -1;
+}
+
+// Exit status of pid, or -1 if it did not end within timeout_ms (then it is killed).
+inline int wait_exit(pid_t pid, int timeout_ms) {
+  auto deadline = std::chrono::steady_clock::now() + std::chrono::milliseconds(timeout_ms);
+  while (std::chrono::steady_clock::now() < deadline) {
+    int st = 0;
+    if (waitpid(pid, &st, WNOHANG) == pid) return WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  kill(pid, SIGKILL);
+  waitpid(pid, nullptr, 0);
+  return -1;
+}
+
+inline int run_to_end(const std::vector<std::string>& argv, const std::string& out, int timeout_ms,
+                      const std::string& err = "") {
+  pid_t pid = spawn(argv, out, err);
+  return pid < 0 ? -2 : wait_exit(pid, timeout_ms);
+}
+
+// `rold serve ARGS...` as a child process logging to a file; killed on destruction if it still
+// runs, so that a failed ASSERT never leaves a server behind.
+class ServeProcess {
+ public:
+  ServeProcess(const std::vector<std::string>& args, std::string log) : log_(std::move(log)) {
+    std::vector<std::string> argv = {rold_binary(), "serve"};
+    argv.insert(argv.end(), args.begin(), args.end());
+    pid_ = spawn(argv, log_);
+    EXPECT_GT(pid_, 0) << "cannot start " << argv[0];
+  }
+  ~ServeProcess() {
+    if (pid_ > 0) wait_exit(pid_, 0);
+  }
+  ServeProcess(const ServeProcess&) = delete;
+  ServeProcess& operator=(const ServeProcess&) = delete;
+
+  pid_t pid() const { return pid_; }
+  std::string log() const {
+    auto text = shards::read_file(log_);
+    return text.ok() ? text.value() : "";
+  }
+  // True once the log holds `text` (e.g. "serving": start() is done); false when the process
+  // ended or timeout_ms passed first.
+  bool wait_for_log(const std::string& text, int timeout_ms = 20000) {
+    for (auto end = std::chrono::steady_clock::now() + std::chrono::milliseconds(timeout_ms);
+         std::chrono::steady_clock::now() < end; std::this_thread::sleep_for(std::chrono::milliseconds(20))) {
+      if (log().find(text) != std::string::npos) return true;
+      if (exited()) return false;
+    }
+    return false;
+  }
+  // Whether it has ended (then exit_code() says how).
+  bool exited() {
+    if (pid_ <= 0) return true;
+    int st = 0;
+    if (waitpid(pid_, &st, WNOHANG) != pid_) return false;
+    code_ = WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
+    pid_ = -1;
+    return true;
+  }
+  // Waits up to timeout_ms for it to end by itself; -1 if it did not (then it is killed).
+  int exit_code(int timeout_ms) {
+    if (pid_ > 0) {
+      code_ = wait_exit(pid_, timeout_ms);
+      pid_ = -1;
+    }
+    return code_;
+  }
+  // SIGTERM, then its exit status (-1: it did not end within timeout_ms and was killed).
+  int stop(int timeout_ms = 10000) {
+    if (pid_ > 0) kill(pid_, SIGTERM);
+    return exit_code(timeout_ms);
+  }
+
+ private:
+  std::string log_;
+  pid_t pid_ = -1;
+  int code_ = -1;
+};
 
 }  // namespace rold::server::testing
