@@ -57,6 +57,10 @@ Result<dds_entity_t> create_participant(const DdsOptions& o) {
   return p;
 }
 
+void shutdown_dds() {
+  dds_delete(DDS_CYCLONEDDS_HANDLE);
+}
+
 static dds_qos_t* reliable_base() {
   dds_qos_t* q = dds_create_qos();
   dds_qset_reliability(q, DDS_RELIABILITY_RELIABLE, DDS_SECS(10));

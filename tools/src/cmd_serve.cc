@@ -57,6 +57,12 @@ server::DdsOptions dds_options(const DdsFlags& f) {
   return o;
 }
 
+// A command's exit code, after the process's DDS entities are gone (server::shutdown_dds).
+int and_shutdown_dds(int rc) {
+  server::shutdown_dds();
+  return rc;
+}
+
 // ---- serve --------------------------------------------------------------------------------
 
 struct ServeFlags {
@@ -448,7 +454,7 @@ void add_serve_command(CLI::App& root, Action* action) {
   serve->add_option("--max-inflight", f->options.max_inflight_per_client, "in-flight requests per client")->check(CLI::Range(1, 1024));
   serve->add_flag("--quiet", [f](int64_t) { f->options.log = false; }, "no event lines on stderr");
   add_dds_flags(serve, &f->dds, "server");
-  serve->callback([f, serve, action] { *action = [f, serve] { return run_serve(*f, serve); }; });
+  serve->callback([f, serve, action] { *action = [f, serve] { return and_shutdown_dds(run_serve(*f, serve)); }; });
 
   auto q = std::make_shared<QueryFlags>();
   CLI::App* query = root.add_subcommand("query", "ask a running `rold serve`");
@@ -459,17 +465,17 @@ void add_serve_command(CLI::App& root, Action* action) {
   };
   CLI::App* list = query->add_subcommand("checkpoints", "list the checkpoint catalog");
   common(list);
-  list->callback([q, action] { *action = [q] { return run_query_checkpoints(*q); }; });
+  list->callback([q, action] { *action = [q] { return and_shutdown_dds(run_query_checkpoints(*q)); }; });
   CLI::App* fetch = query->add_subcommand("fetch", "fetch a checkpoint's file (resumable, checksummed)");
   fetch->add_option("id", q->id, "checkpoint id")->required();
   fetch->add_option("--out", q->out, "output directory");
   fetch->add_option("--file", q->file, "model.safetensors or state.json");
   fetch->add_flag("--all", q->all_files, "both files");
   common(fetch);
-  fetch->callback([q, action] { *action = [q] { return run_query_fetch(*q); }; });
+  fetch->callback([q, action] { *action = [q] { return and_shutdown_dds(run_query_fetch(*q)); }; });
   CLI::App* status = query->add_subcommand("status", "the relayed training status");
   common(status);
-  status->callback([q, action] { *action = [q] { return run_query_status(*q); }; });
+  status->callback([q, action] { *action = [q] { return and_shutdown_dds(run_query_status(*q)); }; });
 
   auto client_common = [](CLI::App* a, ClientFlags* f) {
     add_dds_flags(a, &f->dds, "client1");
@@ -487,7 +493,7 @@ void add_serve_command(CLI::App& root, Action* action) {
   encode->add_option("--horizon", e->horizon, "window length h (default: the checkpoint preset's)");
   encode->add_flag("--state", e->state, "send the low-dim state (fine-tuned models)");
   encode->add_option("--out", e->out, "latents.csv (default: stdout)");
-  encode->callback([e, action] { *action = [e] { return run_encode(*e); }; });
+  encode->callback([e, action] { *action = [e] { return and_shutdown_dds(run_encode(*e)); }; });
 
   auto l = std::make_shared<ClientFlags>();
   CLI::App* lat = root.add_subcommand("latents", "stream the latents of a shard set under the server's --shards (latents.csv for rold tsne)");
@@ -499,7 +505,7 @@ void add_serve_command(CLI::App& root, Action* action) {
   lat->add_option("--episodes", l->episodes, "every window of these episode indices of each subset")->delimiter(',');
   lat->add_option("--seed", l->seed, "window sampler seed");
   lat->add_option("--out", l->out, "latents.csv (default: stdout)");
-  lat->callback([l, action] { *action = [l] { return run_latents(*l); }; });
+  lat->callback([l, action] { *action = [l] { return and_shutdown_dds(run_latents(*l)); }; });
 
   auto a = std::make_shared<ClientFlags>();
   CLI::App* act = root.add_subcommand("act", "one action chunk for an observation from a served policy (JSON)");
@@ -515,7 +521,7 @@ void add_serve_command(CLI::App& root, Action* action) {
   act->add_option("--state-dim", a->state_dim, "--random: S (default: preset)");
   act->add_option("--lang-dim", a->lang_dim, "--random: T (default: preset)");
   act->add_option("--out", a->out, "chunk JSON (default: stdout)");
-  act->callback([a, action] { *action = [a] { return run_act(*a); }; });
+  act->callback([a, action] { *action = [a] { return and_shutdown_dds(run_act(*a)); }; });
 
   auto s = std::make_shared<SecurityFlags>();
   CLI::App* sec = root.add_subcommand("security", "DDS Security material");

@@ -41,6 +41,11 @@ std::string cyclone_config_xml(const DdsOptions& options);
 // a participant in it, with the DDS Security properties when options.security_dir is set.
 Result<dds_entity_t> create_participant(const DdsOptions& options);
 
+// Deletes every DDS entity of this process, domains included, which stops Cyclone's threads.
+// A program calls it once before it exits: otherwise a secured domain's threads may still
+// encrypt a message to a peer after exit() has run OpenSSL's cleanup (a segfault at exit).
+void shutdown_dds();
+
 // ---- QoS (caller deletes with dds_delete_qos) --------------------------------------------
 dds_qos_t* catalog_qos();        // reliable, transient-local, keep-all
 dds_qos_t* status_qos();         // reliable, transient-local, keep-last 1 per run
