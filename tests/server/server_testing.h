@@ -15,6 +15,7 @@
 #include <thread>
 
 #include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
 
 #include "rold/server/client.h"
 #include "rold/server/service.h"
@@ -217,5 +218,22 @@ class ServeProcess {
   pid_t pid_ = -1;
   int code_ = -1;
 };
+
+// Runs tests/server/independent's participant (plain C, PROTOCOL.md only) against the domain and
+// partition of dds with extra flags (--security, --checkpoint, --timeout-ms); its JSON result,
+// or null (with a test failure) when it did not run to the end.
+inline nlohmann::json run_independent(const DdsOptions& dds, const std::vector<std::string>& flags,
+                                      const std::string& out, int timeout_ms = 30000) {
+  std::vector<std::string> argv = {ROLD_INDEPENDENT_PARTICIPANT, std::to_string(dds.domain_id), dds.partition};
+  argv.insert(argv.end(), flags.begin(), flags.end());
+  int rc = run_to_end(argv, out, timeout_ms, out + ".stderr");
+  auto text = shards::read_file(out);
+  auto err = shards::read_file(out + ".stderr");
+  EXPECT_EQ(rc, 0) << (text.ok() ? text.value() : "") << (err.ok() ? err.value() : "");
+  if (rc != 0 || !text.ok()) return nullptr;
+  auto j = nlohmann::json::parse(text.value(), nullptr, false);
+  EXPECT_FALSE(j.is_discarded()) << text.value();
+  return j.is_discarded() ? nullptr : j;
+}
 
 }  // namespace rold::server::testing
