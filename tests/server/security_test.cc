@@ -1,9 +1,9 @@
 // DDS Security: `rold security init` material; a secured `rold serve` process is reachable
-// by a client with a CA-signed identity and not by one whose identity another CA signed.
-// Not here yet: a participant with no credentials at all. Cyclone 0.10 refuses to create an
-// unsecured participant in a domain where this process already has a secured one, and a
-// first attempt (unsecured participants first) crashed in Cyclone's gc thread; that check
-// needs a separate process.
+// by a client with a CA-signed identity, not by one whose identity another CA signed, and not
+// by a participant without credentials. That one runs in a process of its own (the independent
+// participant): Cyclone 0.10 refuses an unsecured participant in a domain where the process
+// already has a secured one, and an in-process attempt (unsecured participants first) crashed
+// in Cyclone's gc thread.
 #include "rold/server/security.h"
 #include "server/server_testing.h"
 
@@ -67,6 +67,49 @@ TEST(Security, CaSignedClientIsServedForeignCaIsRefused) {
     EXPECT_FALSE(c.ok()) << "a participant with a foreign CA's identity matched";
   }
   EXPECT_EQ(server.stop(), 0) << server.log();
+}
+
+TEST(Security, ParticipantWithoutCredentialsCannotReadOrWrite) {
+  ASSERT_FALSE(rold_binary().empty()) << "ROLD_BINARY not set";
+  std::string sec = temp_dir("sec-none") + "/sec";
+  ASSERT_TRUE(security_init(sec).ok());
+  std::string root = temp_dir("sec-none-ckpt");
+  std::string id = make_checkpoint(root, "run", 5, 1);
+  DdsOptions dds = test_dds("sec-none");
+  ServeProcess server({"--checkpoints", root, "--security", sec, "--domain", std::to_string(dds.domain_id),
+                       "--partition", dds.partition},
+                      root + "/serve.log");
+  ASSERT_TRUE(server.wait_for_log("serving")) << server.log();
+
+  // No credentials: it matches nothing, sees no catalog sample and its requests (for the
+  // checkpoint's real id) get no reply, within 3 s of waiting for each.
+  nlohmann::json none = run_independent(dds, {"--checkpoint", id, "--timeout-ms", "3000"}, root + "/none.json");
+  ASSERT_FALSE(none.is_null());
+  EXPECT_FALSE(none["matched"].get<bool>()) << none.dump();
+  EXPECT_TRUE(none["catalog"].empty()) << none.dump();
+  EXPECT_EQ(none["encode_replies"], 0) << none.dump();
+  EXPECT_FALSE(none.contains("encode")) << none.dump();
+
+  // The server is unharmed, and serves a client with credentials, the same program, right
+  // after. Then it exits 0: a secured process that stops while a secured peer is fresh used to
+  // crash in exit() (shutdown_dds).
+  ASSERT_FALSE(server.exited()) << server.log();
+  nlohmann::json good =
+      run_independent(dds, {"--checkpoint", id, "--security", sec, "--identity", "client1"}, root + "/good.json");
+  ASSERT_FALSE(good.is_null());
+  EXPECT_TRUE(good["matched"].get<bool>()) << good.dump();
+  ASSERT_EQ(good["catalog"].size(), 1u) << good.dump();
+  EXPECT_EQ(good["catalog"][0]["id"], id);
+  EXPECT_EQ(good["encode"]["code"], 0) << good.dump();
+  EXPECT_EQ(good["malformed"]["code"], 1) << good.dump();
+  EXPECT_EQ(server.stop(), 0) << server.log();
+  std::string log = server.log();
+  for (size_t at = 0, end; at < log.size(); at = end + 1) {
+    end = log.find('\n', at);
+    if (end == std::string::npos) end = log.size();
+    EXPECT_EQ(log.compare(at, 12, "rold serve: "), 0) << "a line not from the server: " << log.substr(at, end - at);
+    EXPECT_EQ(log.substr(at, end - at).find("WARNING"), std::string::npos) << log;
+  }
 }
 
 }  // namespace
