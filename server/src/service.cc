@@ -183,6 +183,10 @@ struct Service::Impl {
   dds_entity_t participant = 0, waitset = 0, stop_guard = 0;
   dds_entity_t w_catalog = 0, w_status = 0, w_chunk = 0, w_encode = 0, w_latents = 0, w_act = 0;
   dds_entity_t r_fetch = 0, r_encode = 0, r_latents = 0, r_act = 0;
+  dds_entity_t r_publications = 0;  // built-in topic: the writers discovery knows of
+
+  dds_guid_t own_guid{};
+  std::map<dds_instance_handle_t, std::string> rivals;  // catalog writer -> its participant
 
   std::mutex inflight_mu;
   std::map<std::string, int> inflight;
@@ -198,6 +202,76 @@ struct Service::Impl {
 
   void log(const std::string& line) {
     if (opt.log) std::fprintf(stderr, "rold serve: %s\n", line.c_str());
+  }
+  void warn(const std::string& line) { std::fprintf(stderr, "rold serve: WARNING: %s\n", line.c_str()); }
+
+  // ---- another server on our domain and partition ----
+  // Only servers write rold_catalog, so a catalog writer of another participant on our
+  // partition is another server: both would answer every request. Discovery's built-in
+  // DCPSPublication topic lists remote writers with their partitions; no access control
+  // applies to it. Returns the participant GUIDs of the rivals newly seen.
+  std::vector<std::string> poll_rivals() {
+    std::vector<std::string> fresh;
+    void* samples[kTakeBatch] = {nullptr};
+    dds_sample_info_t infos[kTakeBatch];
+    for (;;) {
+      dds_return_t n = dds_take(r_publications, samples, infos, kTakeBatch, kTakeBatch);
+      if (n <= 0) break;
+      for (dds_return_t i = 0; i < n; ++i) {
+        const auto* w = static_cast<const dds_builtintopic_endpoint_t*>(samples[i]);
+        if (!infos[i].valid_data || infos[i].instance_state != DDS_IST_ALIVE) {
+          rivals.erase(infos[i].instance_handle);  // gone
+          continue;
+        }
+        if (std::strcmp(w->topic_name, kCatalogTopic) != 0 ||
+            std::memcmp(&w->participant_key, &own_guid, sizeof own_guid) == 0 || !on_our_partition(w->qos))
+          continue;
+        std::string guid = guid_hex(w->participant_key);
+        if (rivals.emplace(infos[i].instance_handle, guid).second) fresh.push_back(guid);
+      }
+      dds_return_loan(r_publications, samples, n);
+      if (n < kTakeBatch) break;
+    }
+    return fresh;
+  }
+  bool on_our_partition(const dds_qos_t* q) const {
+    uint32_t n = 0;
+    char** names = nullptr;
+    bool ours = false;
+    if (q && dds_qget_partition(q, &n, &names)) {
+      for (uint32_t i = 0; i < n; ++i) {
+        ours = ours || opt.dds.partition == names[i];
+        dds_free(names[i]);
+      }
+      dds_free(names);
+    }
+    return ours;
+  }
+  static std::string guid_hex(const dds_guid_t& g) {
+    char hex[2 * sizeof g.v + 1];
+    for (size_t i = 0; i < sizeof g.v; ++i) std::snprintf(hex + 2 * i, 3, "%02x", g.v[i]);
+    return hex;
+  }
+  std::string where() const {
+    return "domain " + std::to_string(opt.dds.domain_id) + ", partition '" + opt.dds.partition + "'";
+  }
+  // Before our own catalog writer exists: an earlier server is told apart from a later one.
+  Status refuse_if_rival() {
+    dds_return_t rc = dds_get_guid(participant, &own_guid);
+    if (rc < 0) return dds_status(rc, "dds_get_guid");
+    r_publications = dds_create_reader(participant, DDS_BUILTIN_TOPIC_DCPSPUBLICATION, nullptr, nullptr);
+    if (r_publications < 0) return dds_status(r_publications, "dds_create_reader DCPSPublication");
+    auto deadline = std::chrono::steady_clock::now() + std::chrono::milliseconds(opt.rival_check_ms);
+    while (opt.rival_check_ms > 0) {
+      std::vector<std::string> found = poll_rivals();
+      if (!found.empty())
+        return Status(StatusCode::kAlreadyExists, "another rold server (participant " + found[0] + ") already serves " +
+                                                      where() +
+                                                      ": stop it, or give this one another --partition or --domain");
+      if (std::chrono::steady_clock::now() >= deadline) break;
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+    return Status::ok_status();
   }
 
   // ---- admission: per-client in-flight limit ----
@@ -833,6 +907,7 @@ struct Service::Impl {
 
   Status create_entities() {
     ROLD_ASSIGN_OR_RETURN(participant, create_participant(opt.dds));
+    ROLD_RETURN_IF_ERROR(refuse_if_rival());
     dds_qos_t* pq = partition_qos(opt.dds.partition);
     dds_entity_t pub = dds_create_publisher(participant, pq, nullptr);
     dds_entity_t sub = dds_create_subscriber(participant, pq, nullptr);
@@ -871,7 +946,7 @@ struct Service::Impl {
     stop_guard = dds_create_guardcondition(participant);
     if (waitset < 0 || stop_guard < 0) return io_error("cannot create waitset");
     dds_waitset_attach(waitset, stop_guard, 0);
-    dds_entity_t rs[] = {r_fetch, r_encode, r_latents, r_act};
+    dds_entity_t rs[] = {r_fetch, r_encode, r_latents, r_act, r_publications};
     for (dds_entity_t r : rs) {
       dds_entity_t rc = dds_create_readcondition(r, DDS_ANY_STATE);
       if (rc < 0) return dds_status(rc, "dds_create_readcondition");
@@ -944,6 +1019,12 @@ Status Service::run() {
       else if (r == m.r_encode) m.take_all<rold_dds_EncodeRequest>(r, [&](const auto& s) { m.on_encode(s); });
       else if (r == m.r_latents) m.take_all<rold_dds_LatentsRequest>(r, [&](const auto& s) { m.on_latents(s); });
       else if (r == m.r_act) m.take_all<rold_dds_ActRequest>(r, [&](const auto& s) { m.on_act(s); });
+      else if (r == m.r_publications)
+        for (const auto& guid : m.poll_rivals()) {
+          ++m.counters.rival_servers_seen;
+          m.warn("another rold server (participant " + guid + ") appeared on " + m.where() +
+                 ": both answer every request and clients get each reply twice; stop one of them");
+        }
     }
   }
   m.log("stopping: finishing queued requests, disposing the catalog");

@@ -1,5 +1,6 @@
 // `rold serve` as a real process: catalog over loopback to this process, SIGTERM -> the
-// catalog instances are disposed and the process exits 0; `rold query` against it.
+// catalog instances are disposed and the process exits 0; `rold query` against it; a second
+// server on the same domain and partition refuses to start.
 #include "server/server_testing.h"
 
 namespace rold::server {
@@ -67,6 +68,35 @@ TEST(ServeProcess, BadInvocationsFail) {
   ASSERT_TRUE(shards::write_file_atomic(root + "/bad.yaml", "workers: 2\nbogus: 1\n").ok());
   EXPECT_EQ(run_to_end({rold_binary(), "serve", "--checkpoints", root, "--config", root + "/bad.yaml"}, out, 10000), 1);
   EXPECT_NE(shards::read_file(out).value().find("unknown key 'bogus'"), std::string::npos);
+}
+
+TEST(ServeProcess, SecondServerOnTheSamePartitionRefusesToStart) {
+  ASSERT_FALSE(rold_binary().empty());
+  std::string root = temp_dir("rival");
+  make_checkpoint(root, "run", 1, 1);
+  DdsOptions dds = test_dds("rival");
+  std::string domain = std::to_string(dds.domain_id);
+  ServeProcess first({"--checkpoints", root, "--domain", domain, "--partition", dds.partition}, root + "/first.log");
+  ASSERT_TRUE(first.wait_for_log("serving")) << first.log();
+
+  ServeProcess second({"--checkpoints", root, "--domain", domain, "--partition", dds.partition}, root + "/second.log");
+  EXPECT_EQ(second.exit_code(15000), 3) << second.log();
+  std::string text = second.log();
+  EXPECT_NE(text.find("another rold server (participant "), std::string::npos) << text;
+  EXPECT_NE(text.find(") already serves domain " + domain + ", partition '" + dds.partition + "'"), std::string::npos)
+      << text;
+  EXPECT_EQ(text.find("serving"), std::string::npos) << "it must not have started: " << text;
+
+  // Another partition of the same domain is another service: both run, neither warns.
+  ServeProcess other({"--checkpoints", root, "--domain", domain, "--partition", dds.partition + "-other"},
+                     root + "/other.log");
+  ASSERT_TRUE(other.wait_for_log("serving")) << other.log();
+  auto client = connect_client(dds, "rival-client");
+  ASSERT_TRUE(client);
+  EXPECT_EQ(client->checkpoints().value().size(), 1u);
+  EXPECT_EQ(other.stop(), 0) << other.log();
+  EXPECT_EQ(first.stop(), 0) << first.log();
+  for (const std::string& log : {first.log(), other.log()}) EXPECT_EQ(log.find("WARNING"), std::string::npos) << log;
 }
 
 }  // namespace

@@ -99,6 +99,7 @@ inline ServiceOptions server_options(const std::string& ckpt_dir, const DdsOptio
   o.dds = dds;
   o.rescan_ms = 200;
   o.log = false;
+  o.rival_check_ms = 0;  // the partition is the test's own; ServeProcess tests keep the check
   return o;
 }
 

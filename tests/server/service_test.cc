@@ -289,5 +289,27 @@ TEST(Service, RelaysTrainingStatus) {
   EXPECT_EQ(s2.value().step, 4300);
 }
 
+TEST(Service, WarnsWhenAnotherServerAppearsLater) {
+  // Started together (no start-up check), each sees the other's catalog writer appear.
+  std::string root = temp_dir("rival-late");
+  make_checkpoint(root, "run", 1, 1);
+  DdsOptions dds = test_dds("rival-late");
+  ServerThread a(server_options(root, dds));
+  ServerThread b(server_options(root, dds));
+  for (int i = 0;
+       i < 250 && (a.service().counters().rival_servers_seen == 0 || b.service().counters().rival_servers_seen == 0);
+       ++i)
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  EXPECT_EQ(a.service().counters().rival_servers_seen, 1u);
+  EXPECT_EQ(b.service().counters().rival_servers_seen, 1u);
+  // A server on another partition is not a rival.
+  DdsOptions elsewhere = dds;
+  elsewhere.partition += "-other";
+  ServerThread c(server_options(root, elsewhere));
+  std::this_thread::sleep_for(std::chrono::milliseconds(500));
+  EXPECT_EQ(c.service().counters().rival_servers_seen, 0u);
+  EXPECT_EQ(a.service().counters().rival_servers_seen, 1u);
+}
+
 }  // namespace
 }  // namespace rold::server

@@ -35,12 +35,15 @@ struct ServiceOptions {
   int max_inflight_per_client = 8;     // queued + running per client id, then ERR_BUSY
   int rescan_ms = 1000;                // catalog and status file poll period
   size_t max_cached_models = 4;
-  bool log = true;                     // one line per event on stderr
+  // start() watches discovery this long for another server's catalog writer on the domain and
+  // partition, and refuses to start when it sees one (0: no wait, the check at run time only).
+  int rival_check_ms = 1000;
+  bool log = true;  // one line per event on stderr (warnings always)
 };
 
 struct ServiceCounters {
-  std::atomic<uint64_t> requests{0}, replies_error{0}, busy{0}, chunks_sent{0},
-      catalog_published{0}, latents_batches_sent{0};
+  std::atomic<uint64_t> requests{0}, replies_error{0}, busy{0}, chunks_sent{0}, catalog_published{0},
+      latents_batches_sent{0}, rival_servers_seen{0};
 };
 
 class Service {
@@ -50,11 +53,12 @@ class Service {
   Service(const Service&) = delete;
   Service& operator=(const Service&) = delete;
 
-  // Creates the participant, topics, readers and writers, scans the catalog once and
-  // publishes it.
+  // Creates the participant; already_exists when another server writes the catalog on the same
+  // domain and partition (seen within rival_check_ms); then the topics, readers and writers,
+  // scans the catalog once and publishes it.
   Status start();
   // The WaitSet loop; returns after stop(), once the catalog and status are disposed and the
-  // workers have finished.
+  // workers have finished. Warns on stderr when another server appears on the partition.
   Status run();
   // Thread-safe (not async-signal-safe: call it from a signal-waiting thread).
   void stop();
