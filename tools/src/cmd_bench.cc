@@ -220,6 +220,7 @@ void add_bench_command(CLI::App& root, Action* action) {
           ->check(CLI::ExistingFile);
     m->callback([o, infer, action] { *action = [o, infer] { return run_bench_model(*o, infer); }; });
   }
+  add_bench_serve_command(*bench, action);
 }
 
 }  // namespace rold::tools
