@@ -13,8 +13,8 @@
 #include <fstream>
 #include <set>
 
-#include <Eigen/Core>
 #include <yaml-cpp/yaml.h>
+#include <Eigen/Core>
 
 #include "rold/shards/crc32c.h"
 #include "rold/shards/file_io.h"
@@ -151,8 +151,10 @@ Result<RunConfig> RunConfig::from_yaml_text(const std::string& text, const std::
       g.get("windows_per_episode", &c.data.windows_per_episode);
     }
     if (const json* m = f.sub("model")) {
-      if (!m->is_object()) problems.push_back("model: expected a mapping");
-      else c.model = *m;
+      if (!m->is_object())
+        problems.push_back("model: expected a mapping");
+      else
+        c.model = *m;
     }
     if (const json* i = f.sub("init")) {
       Fields g(*i, "init", &problems);
@@ -227,7 +229,8 @@ Status RunConfig::validate() const {
     return invalid_argument("init.ata and init.lpg: stage finetune needs the pre-trained ATA and LPG");
   if (batch <= 0) return invalid_argument("train.batch must be > 0");
   if (steps <= 0) return invalid_argument("train.steps must be > 0");
-  if (stage == "finetune" && finetune_ata_steps == 0) return invalid_argument("train.finetune_ata_steps must be > 0 or -1");
+  if (stage == "finetune" && finetune_ata_steps == 0)
+    return invalid_argument("train.finetune_ata_steps must be > 0 or -1");
   if (data.horizon <= 0) return invalid_argument("data.horizon must be > 0");
   if (!(optim.peak_lr > 0)) return invalid_argument("optim.peak_lr must be > 0");
   if (optim.warmup < 0) return invalid_argument("optim.warmup must be >= 0");
@@ -248,12 +251,11 @@ json RunConfig::to_json() const {
             {"use_state", data.use_state},
             {"block_episodes", data.block_episodes},
             {"windows_per_episode", data.windows_per_episode}};
-  json o = {{"peak_lr", optim.peak_lr},         {"min_lr", optim.min_lr},
-            {"warmup", optim.warmup},           {"clip_norm", optim.clip_norm},
-            {"ema_decay", optim.ema_decay},     {"beta1", optim.adam.beta1},
-            {"beta2", optim.adam.beta2},        {"eps", optim.adam.eps},
-            {"weight_decay", optim.adam.weight_decay}, {"decoupled", optim.adam.decoupled},
-            {"kl_weight", kl_weight}};
+  json o = {
+      {"peak_lr", optim.peak_lr},          {"min_lr", optim.min_lr},       {"warmup", optim.warmup},
+      {"clip_norm", optim.clip_norm},      {"ema_decay", optim.ema_decay}, {"beta1", optim.adam.beta1},
+      {"beta2", optim.adam.beta2},         {"eps", optim.adam.eps},        {"weight_decay", optim.adam.weight_decay},
+      {"decoupled", optim.adam.decoupled}, {"kl_weight", kl_weight}};
   return {{"run", run_dir},
           {"stage", stage},
           {"seed", seed},
@@ -261,7 +263,8 @@ json RunConfig::to_json() const {
           {"data", d},
           {"model", model},
           {"init", {{"ata", init_ata}, {"lpg", init_lpg}}},
-          {"train", {{"batch", batch}, {"steps", steps}, {"finetune_ata_steps", finetune_ata_steps}, {"log_every", log_every}}},
+          {"train",
+           {{"batch", batch}, {"steps", steps}, {"finetune_ata_steps", finetune_ata_steps}, {"log_every", log_every}}},
           {"optim", o},
           {"validation", {{"every", validate_every}, {"windows", val_windows}}},
           {"checkpoint", {{"every_steps", checkpoint_every}, {"every_minutes", checkpoint_minutes}, {"keep", keep}}},
@@ -321,8 +324,8 @@ json rng_to_json(const Rng& r) {
 }
 
 Status rng_from_json(const json& j, Rng* r) {
-  if (!j.is_object() || !j.contains("s") || !j["s"].is_array() || j["s"].size() != 4 ||
-      !j.contains("has_spare") || !j.contains("spare"))
+  if (!j.is_object() || !j.contains("s") || !j["s"].is_array() || j["s"].size() != 4 || !j.contains("has_spare") ||
+      !j.contains("spare"))
     return data_error("rng: expected {s: [4 hex], has_spare, spare}");
   Rng::State s{};
   for (int i = 0; i < 4; ++i) {
@@ -336,7 +339,9 @@ Status rng_from_json(const json& j, Rng* r) {
 }
 
 // What state.json records of a file, and checks on load.
-json entry_of(std::string_view bytes) { return {{"bytes", bytes.size()}, {"crc32c", crc32c(bytes)}}; }
+json entry_of(std::string_view bytes) {
+  return {{"bytes", bytes.size()}, {"crc32c", crc32c(bytes)}};
+}
 
 Result<json> file_entry(const std::string& path) {
   ROLD_ASSIGN_OR_RETURN(std::string bytes, shards::read_file(path));
@@ -449,8 +454,10 @@ Status only_state_token_is_new(const std::string& path, const std::vector<std::s
   for (const auto& n : fresh)
     if (n.rfind("low_dim_emb.", 0) != 0) bad += "\n  " + n;
   if (bad.empty()) return Status();
-  return data_error(path + " does not fit the fine-tuned model (preset or model settings differ); missing or "
-                    "differently shaped:" + bad);
+  return data_error(path +
+                    " does not fit the fine-tuned model (preset or model settings differ); missing or "
+                    "differently shaped:" +
+                    bad);
 }
 
 struct Trainer {
@@ -715,9 +722,10 @@ struct Trainer {
   Status restore(const CheckpointInfo& info) {
     const json& st = info.state;
     if (st.value("fingerprint", json()) != fingerprint(cfg)) {
-      return invalid_argument("the run directory " + cfg.run_dir + " holds a run with another configuration (" +
-                              info.dir + "); choose a new run directory, or restore the configuration it was started with:\n  then: " +
-                              st.value("fingerprint", json()).dump() + "\n  now:  " + fingerprint(cfg).dump());
+      return invalid_argument(
+          "the run directory " + cfg.run_dir + " holds a run with another configuration (" + info.dir +
+          "); choose a new run directory, or restore the configuration it was started with:\n  then: " +
+          st.value("fingerprint", json()).dump() + "\n  now:  " + fingerprint(cfg).dump());
     }
     phase = st.value("phase_index", 0);
     if (phase >= phases.size()) return data_error(info.dir + "/state.json: phase_index out of range");
@@ -781,7 +789,8 @@ struct Trainer {
       result.resumed = true;
       result.resumed_from = found.value().dir;
       resumed_at = step;
-      log("resuming from " + found.value().dir + " (step " + std::to_string(step) + ", phase " + phases[phase].kind + ")");
+      log("resuming from " + found.value().dir + " (step " + std::to_string(step) + ", phase " + phases[phase].kind +
+          ")");
       if (found.value().state.value("phase_done", false)) {
         if (phase + 1 >= phases.size()) {
           log("the run is already complete");
@@ -851,7 +860,8 @@ struct Trainer {
           if (dt > 0) rates.push_back(double(steps_since_log) * cfg.batch / dt);
           t_log = now;
           steps_since_log = 0;
-          json m = {{"step", step}, {"phase", phases[phase].kind}, {"loss", last_loss}, {"lr", lr}, {"grad_norm", gnorm}};
+          json m = {
+              {"step", step}, {"phase", phases[phase].kind}, {"loss", last_loss}, {"lr", lr}, {"grad_norm", gnorm}};
           if (phases[phase].kind == "ata") {
             m["mse"] = mse;
             m["kl"] = kl;
@@ -862,7 +872,8 @@ struct Trainer {
         if (step % cfg.validate_every == 0 || end) {
           last_val = validate();
           last_val_step = step;
-          if (std::isfinite(last_val)) write_metrics({{"step", step}, {"phase", phases[phase].kind}, {"val_loss", last_val}});
+          if (std::isfinite(last_val))
+            write_metrics({{"step", step}, {"phase", phases[phase].kind}, {"val_loss", last_val}});
           log("step " + std::to_string(step) + "/" + std::to_string(total_steps()) + " " + phases[phase].kind +
               " loss " + std::to_string(last_loss) + " val " + std::to_string(last_val) +
               (rates.empty() ? "" : " (" + std::to_string(int(rates.back())) + " samples/s)"));
