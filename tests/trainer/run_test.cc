@@ -32,8 +32,8 @@ RunConfig small_run(const std::string& run_dir, const std::string& shards, const
   c.data.val_fraction = 0.2;
   c.data.block_episodes = 8;
   c.data.windows_per_episode = 4;
-  c.model = {{"preset", "tiny"}, {"d", 32}, {"heads", 2}, {"enc_layers", 1}, {"cond_layers", 1},
-             {"dec_layers", 1}, {"den_layers", 2}, {"dz", 8}, {"dropout", 0.0}};
+  c.model = {{"preset", "tiny"}, {"d", 32},         {"heads", 2}, {"enc_layers", 1}, {"cond_layers", 1},
+             {"dec_layers", 1},  {"den_layers", 2}, {"dz", 8},    {"dropout", 0.0}};
   c.batch = 16;
   c.steps = 60;
   c.optim.peak_lr = 2e-3;
@@ -199,7 +199,17 @@ TEST(Run, StopRequestWritesALoadableCheckpoint) {
   auto status = json::parse(shards::read_file(c.run_dir + "/status.json").value());
   EXPECT_EQ(status["state"], "stopped");
   EXPECT_EQ(status["step"], r.value().step);
-  EXPECT_EQ(shards::read_file(c.run_dir + "/latest").value(), fs::path(r.value().last_checkpoint).filename().string() + "\n");
+  EXPECT_EQ(shards::read_file(c.run_dir + "/latest").value(),
+            fs::path(r.value().last_checkpoint).filename().string() + "\n");
+  // Every way of naming that checkpoint resolves to its model file: the step dir, the run
+  // dir, the `latest` pointer, the file itself.
+  const std::string model = r.value().last_checkpoint + "/model.safetensors";
+  for (const std::string& p : {r.value().last_checkpoint, c.run_dir, c.run_dir + "/latest", model}) {
+    auto got = resolve_model_path(p);
+    ASSERT_TRUE(got.ok()) << p << ": " << got.status().to_string();
+    EXPECT_EQ(fs::canonical(*got), fs::canonical(model)) << p;
+  }
+  EXPECT_EQ(resolve_model_path(c.run_dir + "/nothing").status().code(), StatusCode::kNotFound);
 }
 
 TEST(Run, PretrainThenFinetuneAddsTheStateToken) {
@@ -236,7 +246,8 @@ TEST(Run, PretrainThenFinetuneAddsTheStateToken) {
   EXPECT_EQ(fm->config().kind, "lpg");
   EXPECT_EQ(fm->config().S, 5);
   bool said_new = false;
-  for (const auto& l : log) said_new |= l.find("new parameters: low_dim_emb.weight low_dim_emb.bias") != std::string::npos;
+  for (const auto& l : log)
+    said_new |= l.find("new parameters: low_dim_emb.weight low_dim_emb.bias") != std::string::npos;
   EXPECT_TRUE(said_new);
   // The fine-tuned LPG carries the fine-tuned ATA (the ata phase's end) as its autoencoder.
   auto ata_end = load_model(root + "/ft/step-0000020/model.safetensors").value();

@@ -3,6 +3,7 @@
 #include "rold/trainer/run.h"
 
 #include <algorithm>
+#include <cctype>
 #include <chrono>
 #include <cinttypes>
 #include <cmath>
@@ -415,7 +416,20 @@ Result<CheckpointInfo> find_checkpoint(const std::string& run_dir, std::vector<s
 
 Result<std::string> resolve_model_path(const std::string& path) {
   std::error_code ec;
-  if (fs::is_regular_file(path, ec)) return path;
+  if (fs::is_regular_file(path, ec)) {
+    // A run's `latest` / `best-<phase>` pointer: a short file naming a sibling checkpoint.
+    if (fs::file_size(path, ec) < 256) {
+      auto text = shards::read_file(path);
+      std::string name = text.ok() ? *text : std::string();
+      while (!name.empty() && std::isspace(static_cast<unsigned char>(name.back()))) name.pop_back();
+      const fs::path target = fs::path(path).parent_path() / name;
+      if (!name.empty() && name.find('/') == std::string::npos && fs::exists(target / "state.json", ec)) {
+        ROLD_ASSIGN_OR_RETURN(auto info, check_checkpoint(target.string()));
+        return info.dir + "/model.safetensors";
+      }
+    }
+    return path;
+  }
   if (!fs::is_directory(path, ec)) return not_found(path + ": no such checkpoint, run directory or model file");
   if (fs::exists(path + "/state.json", ec)) {
     ROLD_ASSIGN_OR_RETURN(auto info, check_checkpoint(path));

@@ -105,7 +105,8 @@ Result<CheckpointInfo> find_checkpoint(const std::string& run_dir,
 // Checks one checkpoint directory: state.json parses, every listed file has its size and
 // CRC-32C, the model file is valid safetensors.
 Result<CheckpointInfo> check_checkpoint(const std::string& dir);
-// A model path from a checkpoint dir, a run dir (its latest good checkpoint) or a file.
+// A model path from a checkpoint dir, a run dir (its latest good checkpoint), a run's `latest`
+// or `best-<phase>` pointer file, or a model file.
 Result<std::string> resolve_model_path(const std::string& path);
 
 // OpenBLAS / Eigen threads for the matrix products (deterministic for a given count).
