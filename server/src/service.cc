@@ -688,12 +688,13 @@ struct Service::Impl {
     if (cfg.kind == "ata")
       return reply(rold_dds_ERR_UNIMPLEMENTED, "an 'ata' checkpoint is not a policy (act, lpg, lpg_regress or dp)");
     trainer::SampleOptions so;
-    if (j.sampler == "ddpm") so.sampler = trainer::Sampler::kDdpm;
-    else if (j.sampler == "ddim") so.sampler = trainer::Sampler::kDdim;
-    else if (j.sampler == "ode") so.sampler = trainer::Sampler::kOde;
-    else return reply(rold_dds_ERR_BAD_REQUEST, "sampler must be ddpm, ddim or ode, got '" + j.sampler + "'");
-    if (so.sampler == trainer::Sampler::kDdim && (j.steps < 1 || j.steps > kMaxActSteps))
-      return reply(rold_dds_ERR_BAD_REQUEST, "ddim steps must be 1.." + std::to_string(kMaxActSteps) + ", got " + std::to_string(j.steps));
+    auto sampler = trainer::parse_sampler(j.sampler);
+    if (!sampler.ok()) return reply(rold_dds_ERR_BAD_REQUEST, sampler.status().message());
+    so.sampler = *sampler;
+    const bool stepped = so.sampler == trainer::Sampler::kDdim || so.sampler == trainer::Sampler::kDpm2m;
+    if (stepped && (j.steps < 1 || j.steps > kMaxActSteps))
+      return reply(rold_dds_ERR_BAD_REQUEST, j.sampler + " steps must be 1.." + std::to_string(kMaxActSteps) +
+                                                 ", got " + std::to_string(j.steps));
     so.steps = static_cast<int>(j.steps);
     so.seed = j.has_seed ? j.seed : (uint64_t(std::random_device{}()) << 32) ^ std::random_device{}();
     auto shape_err = [&](const char* name, size_t got, size_t want, const char* shape) {

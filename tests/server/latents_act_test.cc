@@ -287,8 +287,8 @@ TEST(Service, ActEqualsInProcessPredictActions) {
     std::string id, sampler;
     trainer::ModelConfig cfg;
   };
-  for (const Case& c :
-       {Case{lpg, "ddim", lpg_cfg}, Case{lpg, "ode", lpg_cfg}, Case{lpg, "ddpm", lpg_cfg}, Case{dp, "ddim", dp_cfg}}) {
+  for (const Case& c : {Case{lpg, "ddim", lpg_cfg}, Case{lpg, "ode", lpg_cfg}, Case{lpg, "ddpm", lpg_cfg},
+                        Case{lpg, "dpm2m", lpg_cfg}, Case{dp, "ddim", dp_cfg}}) {
     ActInput a = act_input(c.cfg, 3);
     a.sampler = c.sampler;
     a.steps = 20;
@@ -301,9 +301,7 @@ TEST(Service, ActEqualsInProcessPredictActions) {
     auto model = trainer::load_model(root + "/" + c.id + "/model.safetensors");
     ASSERT_TRUE(model.ok());
     trainer::SampleOptions so;
-    so.sampler = c.sampler == "ode"    ? trainer::Sampler::kOde
-                 : c.sampler == "ddpm" ? trainer::Sampler::kDdpm
-                                       : trainer::Sampler::kDdim;
+    so.sampler = trainer::parse_sampler(c.sampler).value();
     so.steps = 20;
     so.seed = 77;
     std::vector<float> want(size_t(c.cfg.h) * c.cfg.A);
@@ -352,7 +350,7 @@ TEST(Service, ActErrorsAreDocumented) {
   EXPECT_TRUE(has(err(lpg, a), "NOT_FINITE"));
   a = good;
   a.sampler = "euler";
-  EXPECT_TRUE(has(err(lpg, a), "BAD_REQUEST: sampler must be ddpm, ddim or ode"));
+  EXPECT_TRUE(has(err(lpg, a), "BAD_REQUEST: sampler must be ddpm, ddim, ode or dpm2m"));
   a = good;
   a.steps = 0;
   EXPECT_TRUE(has(err(lpg, a), "BAD_REQUEST: ddim steps must be 1..1000, got 0"));

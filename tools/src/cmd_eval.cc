@@ -16,9 +16,7 @@ struct EvalFlags {
 };
 
 int run_eval_command(EvalFlags f) {
-  f.options.sample.sampler = f.sampler == "ddpm"  ? trainer::Sampler::kDdpm
-                             : f.sampler == "ode" ? trainer::Sampler::kOde
-                                                  : trainer::Sampler::kDdim;
+  f.options.sample.sampler = trainer::parse_sampler(f.sampler).value();  // CLI checked the name
   auto r = eval::evaluate_policy(f.options);
   if (!r.ok()) return report_failure("eval", r.status());
   const eval::EvalResult& e = r.value();
@@ -48,8 +46,9 @@ void add_eval_command(CLI::App& root, Action* action) {
   app->add_option("--view", o.view, "camera view of the image feature (default: the subset's canonical view)");
   app->add_option("--episodes", o.episodes, "episodes")->check(CLI::Range(1, 100000));
   app->add_option("--seed", o.seed, "episode i resets the Env with seed + i");
-  app->add_option("--sampler", f->sampler, "ddim, ddpm or ode")->check(CLI::IsMember({"ddim", "ddpm", "ode"}));
-  app->add_option("--steps", o.sample.steps, "DDIM steps")->check(CLI::Range(1, 100000));
+  app->add_option("--sampler", f->sampler, "ddim, ddpm, ode or dpm2m")
+      ->check(CLI::IsMember(std::vector<std::string>(std::begin(trainer::kSamplerNames), std::end(trainer::kSamplerNames))));
+  app->add_option("--steps", o.sample.steps, "steps of ddim or dpm2m")->check(CLI::Range(1, 100000));
   app->add_option("--execute", o.execute_steps, "actions of each predicted chunk executed before re-planning")
       ->check(CLI::Range(1, 100000));
   app->add_option("--json", f->json_out, "write the result (per episode too) as JSON");

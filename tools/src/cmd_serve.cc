@@ -24,6 +24,7 @@
 #include "rold/shards/file_io.h"
 #include "rold/trainer/data.h"
 #include "rold/trainer/models.h"
+#include "rold/trainer/policy.h"
 #include "rold/tsne/latents_csv.h"
 
 namespace rold::tools {
@@ -404,7 +405,7 @@ int run_act(const ClientFlags& f) {
   double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
   nlohmann::json head = {{"checkpoint", f.checkpoint}, {"sampler", f.sampler}, {"h", r.value().h},
                          {"a", r.value().a}, {"round_trip_ms", ms}};
-  if (f.sampler == "ddim") head["steps"] = f.steps;
+  if (f.sampler == "ddim" || f.sampler == "dpm2m") head["steps"] = f.steps;
   if (f.seed_given) head["seed"] = f.seed;
   // One action per line: the header fields, then "actions": [[A floats], ...].
   std::string text = head.dump();
@@ -512,8 +513,9 @@ void add_serve_command(CLI::App& root, Action* action) {
   client_common(act, a.get());
   act->add_option("--input", a->input, "observation JSON {\"img\": [n_img][F], \"state\": [S], \"lang\": [T]}");
   act->add_flag("--random", a->random, "a random observation of the checkpoint preset's shapes");
-  act->add_option("--sampler", a->sampler, "ddpm, ddim or ode")->check(CLI::IsMember({"ddpm", "ddim", "ode"}));
-  act->add_option("--steps", a->steps, "DDIM steps")->check(CLI::Range(1, 1000));
+  act->add_option("--sampler", a->sampler, "ddpm, ddim, ode or dpm2m")
+      ->check(CLI::IsMember(std::vector<std::string>(std::begin(trainer::kSamplerNames), std::end(trainer::kSamplerNames))));
+  act->add_option("--steps", a->steps, "steps of ddim or dpm2m")->check(CLI::Range(1, 1000));
   act->add_option_function<uint64_t>("--seed", [a](uint64_t v) { a->seed = v; a->seed_given = true; },
                                      "initial noise seed (default: the server draws one)");
   act->add_option("--n-img", a->n_img, "--random: image tokens (default: preset)");

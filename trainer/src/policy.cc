@@ -1,14 +1,26 @@
 #include "rold/trainer/policy.h"
 
+#include <iterator>
+#include <string>
 #include <vector>
 
 #include "rold/trainer/infer.h"
 
 namespace rold::trainer {
 
+const char* sampler_name(Sampler s) {
+  return kSamplerNames[static_cast<int>(s)];
+}
+
+Result<Sampler> parse_sampler(std::string_view name) {
+  for (int i = 0; i < static_cast<int>(std::size(kSamplerNames)); ++i)
+    if (name == kSamplerNames[i]) return static_cast<Sampler>(i);
+  return invalid_argument("sampler must be ddpm, ddim, ode or dpm2m, got '" + std::string(name) + "'");
+}
+
 namespace {
-Result<long> run_sampler(const NoiseSchedule& s, const EpsFn& f, float* x, size_t n,
-                         const SampleOptions& opt, Rng& rng) {
+Result<long> run_sampler(const NoiseSchedule& s, const EpsFn& f, float* x, size_t n, const SampleOptions& opt,
+                         Rng& rng) {
   switch (opt.sampler) {
     case Sampler::kDdpm:
       return long(ddpm_sample(s, f, x, n, rng, opt.clip));
@@ -28,8 +40,8 @@ Result<long> run_sampler(const NoiseSchedule& s, const EpsFn& f, float* x, size_
 }
 }  // namespace
 
-Result<SampleStats> predict_actions(Model<float>& model, const Inputs<float>& in,
-                                    const SampleOptions& opt, float* actions) {
+Result<SampleStats> predict_actions(Model<float>& model, const Inputs<float>& in, const SampleOptions& opt,
+                                    float* actions) {
   const ModelConfig& c = model.config();
   const int B = in.B;
   static const NoiseSchedule sched = NoiseSchedule::linear();

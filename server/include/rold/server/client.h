@@ -74,7 +74,7 @@ struct LatentsResult {
 };
 
 struct ActInput {
-  std::string sampler = "ddim";  // ddpm | ddim | ode
+  std::string sampler = "ddim";  // ddpm | ddim | ode | dpm2m (trainer::kSamplerNames)
   uint32_t steps = 50;           // DDIM steps
   bool has_seed = false;         // false: the server draws a seed
   uint64_t seed = 0;

@@ -4,6 +4,7 @@
 #pragma once
 
 #include <cstdint>
+#include <string_view>
 
 #include "rold/shards/status.h"
 #include "rold/trainer/diffusion.h"
@@ -13,12 +14,17 @@ namespace rold::trainer {
 
 enum class Sampler { kDdpm, kDdim, kOde, kDpm2m };
 
+// The names clients and configs use: ddpm, ddim, ode (SUNDIALS), dpm2m (DPM-Solver++(2M)).
+inline constexpr const char* kSamplerNames[] = {"ddpm", "ddim", "ode", "dpm2m"};
+const char* sampler_name(Sampler s);
+Result<Sampler> parse_sampler(std::string_view name);  // InvalidArgument naming the choices
+
 struct SampleOptions {
   Sampler sampler = Sampler::kDdim;
-  int steps = 50;        // DDIM steps; DPM-Solver++(2M) network evaluations
-  double tol = 1e-3;     // ODE relative/absolute tolerance
-  DdpmOptions clip;      // optional clipping of the predicted x0 (DDPM / DDIM)
-  uint64_t seed = 0;     // initial noise (and DDPM's added noise)
+  int steps = 50;     // DDIM steps; DPM-Solver++(2M) network evaluations
+  double tol = 1e-3;  // ODE relative/absolute tolerance
+  DdpmOptions clip;   // optional clipping of the predicted x0 (DDPM / DDIM)
+  uint64_t seed = 0;  // initial noise (and DDPM's added noise)
   // lpg at batch <= 2: the inference session of infer.h (conditioning once per chunk, few-row
   // products on `threads` threads, 0 = one); false = the reference forward every step.
   bool fast_path = true;
@@ -30,7 +36,7 @@ struct SampleStats {
 };
 
 // actions [B, h, A] for the batch of conditions in `in` (in.actions is not used).
-Result<SampleStats> predict_actions(Model<float>& model, const Inputs<float>& in,
-                                    const SampleOptions& opt, float* actions);
+Result<SampleStats> predict_actions(Model<float>& model, const Inputs<float>& in, const SampleOptions& opt,
+                                    float* actions);
 
 }  // namespace rold::trainer
