@@ -34,11 +34,7 @@ class Ctx:
         os.makedirs(self.work)
 
     def run(self, *args, rc=None):
-        p = subprocess.run([self.rold, *args], capture_output=True, text=True, timeout=120)
-        if rc is not None:
-            check(p.returncode == rc, f"`rold {' '.join(args)}` exited {p.returncode}, expected {rc}\n"
-                                      f"stdout: {p.stdout[-2000:]}\nstderr: {p.stderr[-2000:]}")
-        return p
+        return harness.run_rold(self.rold, *args, rc=rc)
 
     def fresh_set(self, name="set"):
         """A copy of the pristine demo set (made once by the cli.fixture test, or here)."""

@@ -4,6 +4,7 @@ Each script runs as its own process, so CASES holds that script's cases only.
 """
 import argparse
 import shutil
+import subprocess
 import sys
 
 CASES = {}
@@ -21,6 +22,15 @@ class Failure(Exception):
 def check(cond, what):
     if not cond:
         raise Failure(what)
+
+
+def run_rold(rold, *args, rc=None, timeout=120):
+    """`rold ARGS`, its output captured; with rc, a Failure unless it exits with rc."""
+    p = subprocess.run([rold, *args], capture_output=True, text=True, timeout=timeout)
+    if rc is not None:
+        check(p.returncode == rc, f"`rold {' '.join(args)}` exited {p.returncode}, expected {rc}\n"
+                                  f"stdout: {p.stdout[-2000:]}\nstderr: {p.stderr[-2000:]}")
+    return p
 
 
 def main(name, make_fixture, make_ctx, failures=(), options=()):

@@ -49,32 +49,16 @@ from harness import Failure, case, check  # noqa: E402
 REL_TOL, ABS_TOL = 1e-5, 1e-6  # float32 storage of the unified action
 MIN_STEPS = 8
 
-# ---- TFRecord writer: CRC-32C (Castagnoli) and masked framing, formats.md 1 -------------------
+# ---- TFRecord writer: masked framing, formats.md 1 ----------------------------------------------
 
 
-def _crc_table():
-    t = []
-    for n in range(256):
-        c = n
-        for _ in range(8):
-            c = (c >> 1) ^ 0x82F63B78 if c & 1 else c >> 1
-        t.append(c)
-    return t
-
-
-_CRC = _crc_table()
-
-
-def crc32c(data):
-    c = 0xFFFFFFFF
-    for b in data:
-        c = _CRC[(c ^ b) & 0xFF] ^ (c >> 8)
-    return c ^ 0xFFFFFFFF
+# The CRC is the one of the project's independent decoder (tfrecord_decode.py: its own table
+# from the polynomial, checked there against formats.md's vectors); the framing is written here.
+crc32c = td.crc32c
 
 
 def masked_crc(data):
-    c = crc32c(data)
-    return ((((c >> 15) | (c << 17)) & 0xFFFFFFFF) + 0xA282EAD8) & 0xFFFFFFFF
+    return td.mask(td.crc32c(data))
 
 
 # formats.md 1.2 test vectors and the worked record.
@@ -526,11 +510,7 @@ class Ctx:
         self.registry = os.path.join(self.fixture, "registry.yaml")
 
     def run(self, *args, rc=None):
-        p = subprocess.run([self.rold, *args], capture_output=True, text=True, timeout=120)
-        if rc is not None:
-            check(p.returncode == rc, f"`rold {' '.join(args)}` exited {p.returncode}, expected {rc}\n"
-                                      f"stdout: {p.stdout[-2000:]}\nstderr: {p.stderr[-2000:]}")
-        return p
+        return harness.run_rold(self.rold, *args, rc=rc)
 
     def ingest(self, inp, out, rc=None, registry=None):
         return self.run("ingest", "--registry", registry or self.registry, "--input", inp, "--output", out,

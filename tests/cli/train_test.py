@@ -56,11 +56,7 @@ class Ctx:
         return ["train", "--config", config, "--set", f"run={run}", "--set", f"data.shards={self.shards}", "--quiet"]
 
     def run(self, *args, rc=None, timeout=300):
-        p = subprocess.run([self.rold, *args], capture_output=True, text=True, timeout=timeout)
-        if rc is not None:
-            check(p.returncode == rc, f"`rold {' '.join(args)}` exited {p.returncode}, expected {rc}\n"
-                                      f"stdout: {p.stdout[-2000:]}\nstderr: {p.stderr[-2000:]}")
-        return p
+        return harness.run_rold(self.rold, *args, rc=rc, timeout=timeout)
 
     def start(self, *args):
         return subprocess.Popen([self.rold, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
