@@ -38,28 +38,26 @@ TEST_P(DownstreamExpert, SucceedsOn95PercentOf50Episodes) {
 }
 INSTANTIATE_TEST_SUITE_P(Tasks, DownstreamExpert, ::testing::Values("lift", "can", "insertion", "button", "drawer"));
 
+// Every task family's expert on one of the embodiments that use it, 50 seeded episodes (all
+// pairs: docs/sim.md).
 struct RobotTask {
   std::string robot;
   TaskFamily task;
-  int episodes;
 };
 class FamilyExpert : public ::testing::TestWithParam<RobotTask> {};
-TEST_P(FamilyExpert, SucceedsOn95Percent) {
+TEST_P(FamilyExpert, SucceedsOn95PercentOf50Episodes) {
   const RobotTask& p = GetParam();
-  EXPECT_GE(expert_rate(config_for(p.robot, p.task), p.episodes), 0.95)
-      << p.robot << " " << task_family_name(p.task);
+  EXPECT_GE(expert_rate(config_for(p.robot, p.task), 50), 0.95) << p.robot << " " << task_family_name(p.task);
 }
 INSTANTIATE_TEST_SUITE_P(
     Families, FamilyExpert,
-    ::testing::Values(RobotTask{"sim_panda", TaskFamily::kReach, 20}, RobotTask{"sim_panda", TaskFamily::kPush, 20},
-                      RobotTask{"sim_panda", TaskFamily::kPickPlace, 20}, RobotTask{"sim_panda", TaskFamily::kStack, 20},
-                      RobotTask{"sim_panda", TaskFamily::kOpenDoor, 20},
-                      RobotTask{"sim_jaco", TaskFamily::kLift, 20}, RobotTask{"sim_widowx", TaskFamily::kOpenDrawer, 20},
-                      RobotTask{"sim_xarm", TaskFamily::kPressButton, 20},
-                      RobotTask{"sim_sawyer", TaskFamily::kInsertion, 20},
-                      RobotTask{"sim_pusher", TaskFamily::kPush, 20},
-                      RobotTask{"sim_stretch_base", TaskFamily::kNavigate, 20},
-                      RobotTask{"sim_aloha", TaskFamily::kBimanualLift, 20}),
+    ::testing::Values(RobotTask{"sim_panda", TaskFamily::kReach}, RobotTask{"sim_panda", TaskFamily::kPush},
+                      RobotTask{"sim_panda", TaskFamily::kPickPlace}, RobotTask{"sim_panda", TaskFamily::kStack},
+                      RobotTask{"sim_panda", TaskFamily::kOpenDoor}, RobotTask{"sim_jaco", TaskFamily::kLift},
+                      RobotTask{"sim_widowx", TaskFamily::kOpenDrawer}, RobotTask{"sim_xarm", TaskFamily::kPressButton},
+                      RobotTask{"sim_sawyer", TaskFamily::kInsertion}, RobotTask{"sim_pusher", TaskFamily::kPush},
+                      RobotTask{"sim_stretch_base", TaskFamily::kNavigate},
+                      RobotTask{"sim_aloha", TaskFamily::kBimanualLift}),
     [](const ::testing::TestParamInfo<RobotTask>& i) {
       return i.param.robot.substr(4) + "_" + task_family_name(i.param.task);
     });
@@ -119,7 +117,9 @@ TEST(SimDeterminism, SameSeedSameEpisodeDifferentSeedDifferentScene) {
 
 TEST(SimInstructions, SeveralParaphrasesPerTask) {
   for (TaskFamily t : all_task_families()) {
-    std::string robot = t == TaskFamily::kNavigate ? "sim_stretch_base" : t == TaskFamily::kBimanualLift ? "sim_aloha" : "sim_panda";
+    std::string robot = t == TaskFamily::kNavigate       ? "sim_stretch_base"
+                        : t == TaskFamily::kBimanualLift ? "sim_aloha"
+                                                         : "sim_panda";
     auto env = Env::create(config_for(robot, t));
     ASSERT_TRUE(env.ok());
     ASSERT_TRUE((*env)->reset(3).ok());

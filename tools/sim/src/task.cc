@@ -93,10 +93,14 @@ double box_grasp_yaw(double psi) {
 }
 double jq(const mjModel* m, const mjData* d, int joint) { return d->qpos[m->jnt_qposadr[joint]]; }
 
+// Places a free body at p (its resting height) with the given yaw, 1 mm up: a box spawned with
+// its face exactly on the table's gave MuJoCo 2.2's box-box test a bogus contact 0.5-0.9 m
+// deep now and then, which shot the block off the table during the settling steps (3 of 50
+// stack episodes failed that way). It drops the millimetre while the scene settles.
 void set_free(const mjModel* m, mjData* d, int joint, const Vec3& p, double yaw) {
   const int a = m->jnt_qposadr[joint];
   const Quat q(Eigen::AngleAxisd(yaw, Vec3::UnitZ()));
-  d->qpos[a] = p.x(); d->qpos[a + 1] = p.y(); d->qpos[a + 2] = p.z();
+  d->qpos[a] = p.x(); d->qpos[a + 1] = p.y(); d->qpos[a + 2] = p.z() + 0.001;
   d->qpos[a + 3] = q.w(); d->qpos[a + 4] = q.x(); d->qpos[a + 5] = q.y(); d->qpos[a + 6] = q.z();
 }
 void set_body(mjModel* m, int body, const Vec3& p) {
