@@ -1019,6 +1019,96 @@ def finished_output_refuses_same_size_damage(ctx):
           f"refused'); stderr: {p.stderr.strip()[-500:]!r}")
     check(snapshot(out) == first, "a damaged input changed the finished output")
 
+# ---- the simulated corpus, read by an independent RLDS reader (issue 4) -------------------------
+
+
+def tfds_leaves(node, path="", per_step=False, out=None):
+    """{flattened key: (kind, dtype, shape, per_step, encoding)} of a TFDS features.json node,
+    read as TFDS writes it (formats.md 3): FeaturesDict, the `steps` Dataset (a sequence),
+    and the Tensor / Scalar / Image / Text / ClassLabel leaves."""
+    out = {} if out is None else out
+    if "featuresDict" in node:
+        for k, v in node["featuresDict"]["features"].items():
+            tfds_leaves(v, f"{path}/{k}" if path else k, per_step, out)
+    elif "sequence" in node:
+        tfds_leaves(node["sequence"]["feature"], path, True, out)
+    else:
+        kind = next(k for k in ("tensor", "image", "text", "classLabel") if k in node)
+        spec = node[kind] if isinstance(node[kind], dict) else {}
+        shape = [int(d) for d in spec.get("shape", {}).get("dimensions", [])]
+        dtype = spec.get("dtype", {"text": "string", "classLabel": "int64"}.get(kind, "uint8"))
+        out[path] = (kind, dtype, shape, per_step, spec.get("encoding", "none"))
+    return out
+
+
+def read_tfds_dir(d):
+    """Every episode of a TFDS directory, checked against its own features.json and
+    dataset_info.json: shard names and counts, one list per declared key of the kind its
+    dtype implies, one step count for all per-step keys, image bytes that are JPEG or PNG,
+    is_first / is_last where declared. Returns (episodes, steps)."""
+    leaves = tfds_leaves(load_json(os.path.join(d, "features.json")))
+    info = load_json(os.path.join(d, "dataset_info.json"))
+    episodes = steps = 0
+    for split in info["splits"]:
+        lengths = [int(x) for x in split["shardLengths"]]
+        for i, want in enumerate(lengths):
+            name = f"{info['name']}-{split['name']}.tfrecord-{i:05d}-of-{len(lengths):05d}"
+            with open(os.path.join(d, name), "rb") as f:
+                data = f.read()
+            records = list(td.split_records(data, name))
+            check(len(records) == want, f"{d}/{name}: {len(records)} records, dataset_info.json says {want}")
+            for off, payload, _ in records:
+                ex = td.parse_example(payload)
+                check(set(ex) == set(leaves), f"{name} @{off}: keys {sorted(set(ex) ^ set(leaves))} differ "
+                                              f"from features.json")
+                T = None
+                for key, (kind, dtype, shape, per_step, enc) in leaves.items():
+                    lk, vals = ex[key]
+                    as_bytes = kind in ("image", "text") or dtype == "string" or enc != "none"
+                    want_kind = "bytes_list" if as_bytes else ("float_list" if dtype.startswith("float")
+                                                               else "int64_list")
+                    check(lk == want_kind or not vals, f"{name} @{off}: {key} is a {lk}, its dtype needs {want_kind}")
+                    per = 1 if as_bytes else math.prod(shape)
+                    check(len(vals) % per == 0, f"{name} @{off}: {key}: {len(vals)} values, {per} per step")
+                    n = len(vals) // per
+                    if not per_step:
+                        check(n == 1, f"{name} @{off}: episode-level {key} has {n} entries")
+                        continue
+                    T = n if T is None else T
+                    check(n == T, f"{name} @{off}: {key} has {n} steps, others {T}")
+                    if kind == "image":
+                        check(all(v[:3] == b"\xff\xd8\xff" or v[:8] == b"\x89PNG\r\n\x1a\n" for v in vals),
+                              f"{name} @{off}: {key} holds bytes that are neither JPEG nor PNG")
+                for flag, at in (("steps/is_first", 0), ("steps/is_last", -1)):
+                    if flag in ex and T:
+                        check(ex[flag][1][at] == 1 and sum(ex[flag][1]) == 1, f"{name} @{off}: {flag} {ex[flag][1]}")
+                episodes += 1
+                steps += T or 0
+    return episodes, steps
+
+
+@case
+def sim_corpus_is_read_by_an_independent_rlds_reader(ctx):
+    """The OXE-like corpus of `rold sim generate --preset tiny` (27 TFDS directories), parsed
+    record by record with the script's own reading of the TFDS layout; counts against the
+    generator's sim_corpus.json."""
+    sim = os.path.join(ctx.work, "sim")
+    ctx.run("sim", "generate", "--preset", "tiny", "--output", sim, "--workers", "2", rc=0)
+    summary = load_json(os.path.join(sim, "sim_corpus.json"))
+    dirs = sorted(os.path.join(sim, n, v) for n in os.listdir(sim) if os.path.isdir(os.path.join(sim, n))
+                  for v in os.listdir(os.path.join(sim, n)))
+    check(len(dirs) == len(summary["subsets"]) == 27, f"{len(dirs)} TFDS directories, "
+                                                      f"{len(summary['subsets'])} subsets in sim_corpus.json")
+    by_name = {s["name"]: s for s in summary["subsets"]}
+    for d in dirs:
+        name = os.path.basename(os.path.dirname(d))
+        episodes, steps = read_tfds_dir(d)
+        check(episodes == by_name[name]["episodes"] and steps == by_name[name]["steps"],
+              f"{name}: read {episodes} episodes / {steps} steps, sim_corpus.json says "
+              f"{by_name[name]['episodes']} / {by_name[name]['steps']}")
+    print(f"{len(dirs)} TFDS directories, {sum(s['episodes'] for s in summary['subsets'])} episodes read")
+
+
 if __name__ == "__main__":
     sys.exit(harness.main("ingest_test", lambda a: make_fixture(a.rold, os.path.join(a.work, "fixture")),
                           lambda a: Ctx(a.rold, a.work, a.case)))
