@@ -77,9 +77,14 @@ def make_fixture(rold, where):
     os.replace(tmp, where)
 
 
-def metrics(run):
+def metrics(run, killed=False):
+    """The metric lines of a run; killed: of a run killed by SIGKILL, whose last line may be
+    cut in the middle (the resumed run drops it, trainer/src/run.cc open_metrics)."""
     with open(os.path.join(run, "metrics.jsonl")) as f:
-        return [json.loads(line) for line in f]
+        lines = f.read().split("\n")
+    if lines[-1] and not killed:
+        raise Failure(f"{run}/metrics.jsonl ends in an incomplete line: {lines[-1][:200]!r}")
+    return [json.loads(line) for line in lines[:-1]]
 
 
 def latest_step(run):
@@ -125,7 +130,7 @@ def kill9_resume_gives_identical_losses(ctx):
         p.stderr.close()
     check(p.returncode == -signal.SIGKILL, f"exit status {p.returncode}, expected SIGKILL")
     killed_at = latest_step(cut)
-    logged = len(metrics(cut))
+    logged = len(metrics(cut, killed=True))
     r = ctx.run(*ctx.args(cfg, cut)[:-1], rc=0)  # without --quiet: the resume is reported
     check("resuming from" in r.stderr, f"the re-run did not resume: {r.stderr[-1500:]}")
     got = metrics(cut)
