@@ -33,15 +33,20 @@ struct JpegError {
   std::longjmp(reinterpret_cast<JpegError*>(c->err)->jump, 1);
 }
 void jpeg_quiet(j_common_ptr, int) {}
+// The error manager of both functions: fatal errors jump to err->jump, warnings are silent.
+jpeg_error_mgr* jump_on_error(JpegError* err) {
+  jpeg_std_error(&err->mgr);
+  err->mgr.error_exit = jpeg_fail;
+  err->mgr.emit_message = jpeg_quiet;
+  return &err->mgr;
+}
 
 // False when libjpeg refuses the data or its colour space (e.g. CMYK): the caller falls back
 // to cv::imdecode.
 bool decode_jpeg_bgr(std::string_view data, cv::Mat* out) {
   jpeg_decompress_struct d;
   JpegError err;
-  d.err = jpeg_std_error(&err.mgr);
-  err.mgr.error_exit = jpeg_fail;
-  err.mgr.emit_message = jpeg_quiet;
+  d.err = jump_on_error(&err);
   if (setjmp(err.jump)) {
     jpeg_destroy_decompress(&d);
     return false;
@@ -69,9 +74,7 @@ bool decode_jpeg_bgr(std::string_view data, cv::Mat* out) {
 bool encode_jpeg_bgr(const cv::Mat& bgr, int quality, unsigned char** buf, unsigned long* size) {
   jpeg_compress_struct c;
   JpegError err;
-  c.err = jpeg_std_error(&err.mgr);
-  err.mgr.error_exit = jpeg_fail;
-  err.mgr.emit_message = jpeg_quiet;
+  c.err = jump_on_error(&err);
   if (setjmp(err.jump)) {
     jpeg_destroy_compress(&c);
     return false;
@@ -252,34 +255,51 @@ __attribute__((target("avx512f"))) void horizontal_pass_avx512(const float* row,
 
 }  // namespace
 
+// Everything area_downscale derives from the sizes alone: the taps, each output value's first
+// read in the float row and its weights (tap-major), the permute plan. Made once per thread
+// and size pair, reused for every image of that size.
+struct AreaPlan {
+  int in_w = -1, in_h = -1, out_w = -1, out_h = -1;
+  Taps tx, ty;
+  std::vector<int> index;
+  std::vector<float> wx;
+  PermutePlan permutes;
+  bool permute = false;
+  void make(int iw, int ih, int ow, int oh) {
+    in_w = iw, in_h = ih, out_w = ow, out_h = oh;
+    tx = area_taps(iw, ow);
+    ty = area_taps(ih, oh);
+    const int n = ow * 3;
+    index.resize(n);
+    wx.assign(static_cast<size_t>(n) * tx.k, 0.f);
+    for (int x = 0; x < ow; ++x)
+      for (int c = 0; c < 3; ++c) {
+        index[3 * x + c] = 3 * tx.first[x] + c;
+        for (int j = 0; j < tx.k; ++j) wx[static_cast<size_t>(j) * n + 3 * x + c] = tx.w[x * tx.k + j];
+      }
+    static const bool avx512 = __builtin_cpu_supports("avx512f");
+    permute = avx512 && plan_permutes(index, tx.k, n, &permutes);
+  }
+};
+
 cv::Mat area_downscale(const cv::Mat& src, int out_w, int out_h) {
   CV_Assert(src.type() == CV_8UC3 && out_w <= src.cols && out_h <= src.rows);
-  const Taps tx = area_taps(src.cols, out_w), ty = area_taps(src.rows, out_h);
-  // Per output value (x, channel): where its first tap reads in the float row, its weights.
+  thread_local AreaPlan plan;
+  thread_local std::vector<float> row, acc;  // reused: no fresh pages per image
+  if (plan.in_w != src.cols || plan.in_h != src.rows || plan.out_w != out_w || plan.out_h != out_h)
+    plan.make(src.cols, src.rows, out_w, out_h);
   const int n = out_w * 3;
-  thread_local std::vector<int> index;  // reused: no fresh pages per image
-  thread_local std::vector<float> wx, row, acc;
-  thread_local PermutePlan plan;
-  index.resize(n);
-  wx.resize(static_cast<size_t>(n) * tx.k);
   row.resize(static_cast<size_t>(src.cols) * 3 + 32);  // + the last permute window's overhang
   acc.resize(n);
-  for (int x = 0; x < out_w; ++x)
-    for (int c = 0; c < 3; ++c) {
-      index[3 * x + c] = 3 * tx.first[x] + c;
-      for (int j = 0; j < tx.k; ++j) wx[static_cast<size_t>(j) * n + 3 * x + c] = tx.w[x * tx.k + j];
-    }
-  static const bool avx512 = __builtin_cpu_supports("avx512f");
-  const bool permute = avx512 && plan_permutes(index, tx.k, n, &plan);
   cv::Mat dst(out_h, out_w, CV_8UC3);
-  std::vector<const uint8_t*> rows(ty.k);
+  std::vector<const uint8_t*> rows(plan.ty.k);
   for (int y = 0; y < out_h; ++y) {
-    for (int j = 0; j < ty.k; ++j) rows[j] = src.ptr<uint8_t>(ty.first[y] + j);
-    vertical_pass(rows.data(), &ty.w[static_cast<size_t>(y) * ty.k], ty.k, src.cols * 3, row.data());
-    if (permute)
-      horizontal_pass_avx512(row.data(), plan, wx.data(), tx.k, n, dst.ptr<uint8_t>(y));
+    for (int j = 0; j < plan.ty.k; ++j) rows[j] = src.ptr<uint8_t>(plan.ty.first[y] + j);
+    vertical_pass(rows.data(), &plan.ty.w[static_cast<size_t>(y) * plan.ty.k], plan.ty.k, src.cols * 3, row.data());
+    if (plan.permute)
+      horizontal_pass_avx512(row.data(), plan.permutes, plan.wx.data(), plan.tx.k, n, dst.ptr<uint8_t>(y));
     else
-      horizontal_pass(row.data(), index.data(), wx.data(), tx.k, n, acc.data(), dst.ptr<uint8_t>(y));
+      horizontal_pass(row.data(), plan.index.data(), plan.wx.data(), plan.tx.k, n, acc.data(), dst.ptr<uint8_t>(y));
   }
   return dst;
 }
