@@ -979,11 +979,9 @@ def finished_output_survives_changed_and_damaged_inputs(ctx):
     check_clean_output(ctx, out, where)
 
 
-
-# ---- cases where rold and docs/ingest.md disagree (failing on purpose, reported) -------------
-# Both found by this script at 99bc2ce: a re-run of a finished ingest rewrote manifest.json
-# (created_at, seal) and report.json; the fingerprint held each source file's name and size
-# only, so a same-size change of the input was not refused (now: size and mtime).
+# Both found by this script at 99bc2ce and fixed since: a re-run of a finished ingest rewrote
+# manifest.json (created_at, seal) and report.json; the fingerprint held each source file's
+# name and size only, so a same-size change of the input was not refused (now also its mtime).
 
 
 @case

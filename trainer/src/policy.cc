@@ -8,10 +8,6 @@
 
 namespace rold::trainer {
 
-const char* sampler_name(Sampler s) {
-  return kSamplerNames[static_cast<int>(s)];
-}
-
 Result<Sampler> parse_sampler(std::string_view name) {
   for (int i = 0; i < static_cast<int>(std::size(kSamplerNames)); ++i)
     if (name == kSamplerNames[i]) return static_cast<Sampler>(i);

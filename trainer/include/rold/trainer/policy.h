@@ -16,7 +16,6 @@ enum class Sampler { kDdpm, kDdim, kOde, kDpm2m };
 
 // The names clients and configs use: ddpm, ddim, ode (SUNDIALS), dpm2m (DPM-Solver++(2M)).
 inline constexpr const char* kSamplerNames[] = {"ddpm", "ddim", "ode", "dpm2m"};
-const char* sampler_name(Sampler s);
 Result<Sampler> parse_sampler(std::string_view name);  // InvalidArgument naming the choices
 
 struct SampleOptions {
