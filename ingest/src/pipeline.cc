@@ -472,11 +472,7 @@ uint32_t fingerprint(const std::string& registry_text, const Settings& set, cons
        set.text_encoder + "|" + std::to_string(opt.target_shard_bytes) + "|" + (set.keep_jpeg ? "1" : "0");
   for (const auto& r : runs) {
     s += "|" + r.cfg->name + ":" + r.status;
-    if (r.tfds)
-      for (const char* f : {"/features.json", "/dataset_info.json"}) {
-        auto text = shards::read_file(r.source + f);
-        s += ":" + std::to_string(text.ok() ? shards::crc32c(*text) : 0);
-      }
+    if (r.tfds) s += ":" + std::to_string(r.tfds->json_crc);
   }
   for (const auto& u : units)
     s += "|" + u.file + ":" + std::to_string(u.bytes) + ":" + std::to_string(u.mtime_ns) + ":" +

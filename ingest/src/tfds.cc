@@ -9,6 +9,8 @@
 
 #include <nlohmann/json.hpp>
 
+#include "rold/shards/crc32c.h"
+
 namespace rold::ingest {
 namespace {
 
@@ -379,6 +381,7 @@ Result<TfdsDataset> TfdsDataset::open(const std::string& dir) {
   ROLD_ASSIGN_OR_RETURN(ds.features, parse_features_json(ftext, fpath));
   ROLD_ASSIGN_OR_RETURN(std::string itext, shards::read_file(ipath));
   ROLD_ASSIGN_OR_RETURN(ds.info, parse_dataset_info(itext, ipath));
+  ds.json_crc = shards::crc32c(ftext + itext);
   for (const auto& split : ds.info.splits) {
     size_t n = split.shard_lengths.size();
     for (size_t i = 0; i < n; ++i) {

@@ -85,6 +85,7 @@ struct TfdsDataset {
   DatasetInfo info;
   FeatureSpec features;
   std::vector<TfdsShard> shards;  // every split, in dataset_info order; all exist
+  uint32_t json_crc = 0;          // CRC-32C of features.json then dataset_info.json, as read
 
   // Reads both JSON files and checks that every shard file is present.
   static Result<TfdsDataset> open(const std::string& dir);
