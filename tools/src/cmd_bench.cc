@@ -33,7 +33,9 @@ struct BenchFlags {
   bool keep = false;
 };
 
-double seconds_since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
+double seconds_since(Clock::time_point t0) {
+  return std::chrono::duration<double>(Clock::now() - t0).count();
+}
 
 // CPU seconds of this process (user + system): robust to other load on a shared machine.
 double cpu_seconds() {
@@ -153,8 +155,9 @@ int run_bench_shards(const BenchFlags& f) {
   std::printf("  raw disk write (buffered + fsync):     median %7.0f MB/s\n", median(raw_write));
   std::printf("  shard write (frame + crc + index + fsync): median %7.0f MB/s  (%.2fx of raw disk)\n", median(write),
               median(write) / median(raw_write));
-  std::printf("  read + verify, page cache (1 core):    median %7.0f MB/s wall, %.0f MB per CPU-second (target >= 1500)\n",
-              median(verify_hot), median(verify_hot_cpu));
+  std::printf(
+      "  read + verify, page cache (1 core):    median %7.0f MB/s wall, %.0f MB per CPU-second (target >= 1500)\n",
+      median(verify_hot), median(verify_hot_cpu));
   std::printf("  stream + decode episodes, page cache:  median %7.0f MB/s\n", median(stream_hot));
   std::printf("  read + verify, cold cache (disk):      median %7.0f MB/s\n", median(verify_cold));
   if (!f.keep) fs::remove_all(base);
@@ -183,8 +186,8 @@ int run_bench_model(const trainer::BenchOptions& o, bool infer) {
   } else {
     auto r = trainer::bench_train(o);
     if (!r.ok()) return report_failure("bench", r.status());
-    std::printf("  %zu trainable parameters\n  %8.2f ms per step, %8.1f samples/s, %6.1f GFLOP/s\n", r->trainable_params,
-                r->ms_per_step, r->samples_per_s, r->gflops);
+    std::printf("  %zu trainable parameters\n  %8.2f ms per step, %8.1f samples/s, %6.1f GFLOP/s\n",
+                r->trainable_params, r->ms_per_step, r->samples_per_s, r->gflops);
   }
   return kExitOk;
 }
@@ -204,9 +207,9 @@ void add_bench_command(CLI::App& root, Action* action) {
 
   for (bool infer : {false, true}) {
     auto o = std::make_shared<trainer::BenchOptions>();
-    CLI::App* m = bench->add_subcommand(infer ? "infer" : "train",
-                                        infer ? "Time denoising steps and action-chunk sampling"
-                                              : "Time training steps (forward, backward, Adam)");
+    CLI::App* m =
+        bench->add_subcommand(infer ? "infer" : "train", infer ? "Time denoising steps and action-chunk sampling"
+                                                               : "Time training steps (forward, backward, Adam)");
     m->add_option("--preset", o->preset, "paper | small | tiny")->check(CLI::IsMember({"paper", "small", "tiny"}));
     m->add_option("--kind", o->kind, "ata | lpg | dp")->check(CLI::IsMember({"ata", "lpg", "dp"}));
     m->add_option("--batch", o->batch, "Batch size")->check(CLI::PositiveNumber);

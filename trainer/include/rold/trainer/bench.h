@@ -13,16 +13,16 @@ struct BenchOptions {
   std::string preset = "tiny";  // paper | small | tiny
   std::string kind = "ata";     // ata | lpg | dp
   int batch = 256;
-  int steps = 20;               // timed runs (median), after 3 warm-up runs
-  bool cpu_time = false;        // process CPU time instead of wall time (loaded machines)
-  std::string checkpoint;       // infer: this model.safetensors instead of random weights
-  int threads = 0;              // infer: inference-session threads (0 = one)
+  int steps = 20;          // timed runs (median), after 3 warm-up runs
+  bool cpu_time = false;   // process CPU time instead of wall time (loaded machines)
+  std::string checkpoint;  // infer: this model.safetensors instead of random weights
+  int threads = 0;         // infer: inference-session threads (0 = one)
 };
 
 struct TrainBench {
-  double ms_per_step = 0;       // forward + backward + clip + Adam
+  double ms_per_step = 0;  // forward + backward + clip + Adam
   double samples_per_s = 0;
-  double gflops = 0;            // achieved, from the counted matrix-product FLOPs
+  double gflops = 0;  // achieved, from the counted matrix-product FLOPs
   size_t trainable_params = 0;
 };
 Result<TrainBench> bench_train(const BenchOptions& opt);
