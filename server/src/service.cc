@@ -124,6 +124,7 @@ struct EncodeJob {
 struct LoadedModel {
   std::mutex mu;  // a Model's arena is not shared between concurrent calls
   std::unique_ptr<trainer::Model<float>> model;
+  std::unique_ptr<trainer::Policy> policy;  // act: keeps the inference session between requests
   std::string sha256;
 };
 
@@ -720,7 +721,9 @@ struct Service::Impl {
     Result<trainer::SampleStats> r = trainer::SampleStats{};
     {
       std::lock_guard<std::mutex> lock(lm.value()->mu);
-      r = trainer::predict_actions(*lm.value()->model, in, so, actions.data());
+      LoadedModel& m = *lm.value();
+      if (!m.policy) m.policy = std::make_unique<trainer::Policy>(*m.model);
+      r = m.policy->predict(in, so, actions.data());
     }
     if (!r.ok()) {
       bool bad = r.status().code() == StatusCode::kInvalidArgument;

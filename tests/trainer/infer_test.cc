@@ -1,4 +1,4 @@
-// trainer/src/infer.cc: the few-row Linear against the naive one, the thread team, and the
+// trainer/src/infer.cc: the packed few-row Linear against the naive one, the thread team, and the
 // inference session against the reference (training-path) forward of models.cc.
 #include "rold/trainer/infer.h"
 
@@ -16,13 +16,21 @@ std::vector<float> normal_vec(Rng& rng, size_t n) {
   return v;
 }
 
-TEST(LinearRows, MatchesNaiveForEveryShapeSliceAndEpilogue) {
+std::vector<float, AlignedAllocator<float>> packed(const std::vector<float>& w, int O, int I) {
+  std::vector<float, AlignedAllocator<float>> p(packed_floats(O, I), -1.f);
+  pack_weight(p.data(), w.data(), O, I);
+  return p;
+}
+
+TEST(LinearPacked, MatchesNaiveForEveryShapeSliceAndEpilogue) {
   Rng rng(1);
-  for (int N : {1, 2, 3, 4, 5, 9, 17})
-    for (int I : {7, 16, 33, 512})
-      for (int O : {1, 5, 16, 37}) {
+  for (int N : {1, 2, 3, 4, 5, 6, 7, 9, 13, 17})
+    for (int I : {1, 7, 16, 33, 512})
+      for (int O : {1, 5, 16, 37, 64, 65, 130, 200}) {
         const auto x = normal_vec(rng, size_t(N) * I), w = normal_vec(rng, size_t(O) * I), b = normal_vec(rng, O),
                    y0 = normal_vec(rng, size_t(N) * O);
+        const auto p = packed(w, O, I);
+        const PackedWeight pw{p.data(), O, I};
         std::vector<float> ref(size_t(N) * O);
         linear_forward_naive(ref.data(), x.data(), w.data(), b.data(), N, I, O);
         for (Epilogue ep : {Epilogue::kStore, Epilogue::kAdd, Epilogue::kGelu, Epilogue::kLeaky}) {
@@ -32,9 +40,9 @@ TEST(LinearRows, MatchesNaiveForEveryShapeSliceAndEpilogue) {
           if (ep == Epilogue::kGelu) gelu_forward_naive(want.data(), ref.data(), want.size());
           if (ep == Epilogue::kLeaky) leaky_relu_forward(want.data(), ref.data(), want.size());
           std::vector<float> y = y0;
-          const int cut = O / 3;  // two slices, as two team members compute them
-          linear_rows_forward(y.data(), O, x.data(), w.data(), b.data(), N, I, 0, cut, ep);
-          linear_rows_forward(y.data(), O, x.data(), w.data(), b.data(), N, I, cut, O, ep);
+          const int cut = pw.blocks() / 3;  // two slices, as two team members compute them
+          linear_packed_forward(y.data(), O, x.data(), pw, b.data(), N, 0, cut, ep);
+          linear_packed_forward(y.data(), O, x.data(), pw, b.data(), N, cut, pw.blocks(), ep);
           for (size_t i = 0; i < y.size(); ++i)
             ASSERT_NEAR(y[i], want[i], 2e-5f * (std::sqrt(float(I)) + std::abs(want[i])))
                 << "N=" << N << " I=" << I << " O=" << O << " epilogue " << int(ep) << " at " << i;
@@ -42,17 +50,34 @@ TEST(LinearRows, MatchesNaiveForEveryShapeSliceAndEpilogue) {
       }
 }
 
-TEST(LinearRows, WritesOnlyItsColumnsOfStridedRows) {
+TEST(LinearPacked, PacksInputMajorBlocksZeroPadded) {
+  const int O = 70, I = 3;
+  std::vector<float> w(O * I);
+  for (int o = 0; o < O; ++o)
+    for (int i = 0; i < I; ++i) w[o * I + i] = float(1000 * o + i);
+  const auto p = packed(w, O, I);
+  ASSERT_EQ(p.size(), size_t(2 * kPackCols * I));
+  for (int k = 0; k < 2; ++k)
+    for (int i = 0; i < I; ++i)
+      for (int c = 0; c < kPackCols; ++c) {
+        const int o = k * kPackCols + c;
+        EXPECT_EQ(p[(size_t(k) * I + i) * kPackCols + c], o < O ? float(1000 * o + i) : 0.f)
+            << k << "," << i << "," << c;
+      }
+}
+
+TEST(LinearPacked, WritesOnlyItsColumnsOfStridedRows) {
   Rng rng(2);
-  const int N = 3, I = 20, O = 9, ldy = 14;
+  const int N = 3, I = 20, O = 150, ldy = 170;
   const auto x = normal_vec(rng, N * I), w = normal_vec(rng, O * I);
+  const auto p = packed(w, O, I);
   std::vector<float> y(N * ldy, 7.f), ref(N * O);
-  linear_rows_forward(y.data(), ldy, x.data(), w.data(), nullptr, N, I, 2, 6, Epilogue::kStore);
+  linear_packed_forward(y.data(), ldy, x.data(), PackedWeight{p.data(), O, I}, nullptr, N, 1, 2, Epilogue::kStore);
   linear_forward_naive(ref.data(), x.data(), w.data(), static_cast<const float*>(nullptr), N, I, O);
   for (int n = 0; n < N; ++n)
     for (int c = 0; c < ldy; ++c) {
       const float v = y[n * ldy + c];
-      if (c >= 2 && c < 6)
+      if (c >= kPackCols && c < 2 * kPackCols)
         EXPECT_NEAR(v, ref[n * O + c], 1e-4f);
       else
         EXPECT_EQ(v, 7.f) << n << "," << c;

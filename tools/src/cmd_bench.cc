@@ -172,8 +172,12 @@ int run_bench_model(const trainer::BenchOptions& o, bool infer) {
     auto r = trainer::bench_infer(o);
     if (!r.ok()) return report_failure("bench", r.status());
     std::printf("  one denoising step:     %8.3f ms  (reference forward %8.3f ms)\n", r->ms_step, r->ms_step_reference);
+    if (r->ms_decode > 0)
+      std::printf("  ATA decode of a chunk:  %8.3f ms  (session made once per model in %.1f ms)\n", r->ms_decode,
+                  r->ms_session);
     std::printf("  DDIM-50 chunk:          %8.2f ms  (reference forward %8.2f ms)\n", r->ms_ddim50,
                 r->ms_ddim50_reference);
+    if (!o.sweep) return kExitOk;
     std::printf("  ODE chunk (tol 1e-3):   %8.2f ms, %ld network evaluations\n", r->ms_ode, r->ode_evals);
     std::printf("  action error vs DDIM-1000 (mean |a - a_ref|, 4 seeds): DDIM-50 %.3g\n", r->err_ddim50);
     for (const auto& [name, m] : {std::pair{"ODE (SUNDIALS)", &r->ode}, std::pair{"DPM-Solver++(2M)", &r->dpm2m}})
@@ -217,6 +221,8 @@ void add_bench_command(CLI::App& root, Action* action) {
         ->check(CLI::PositiveNumber);
     m->add_flag("--cpu-time", o->cpu_time, "Measure process CPU time instead of wall time (loaded machines)");
     if (infer) m->add_option("--threads", o->threads, "Inference-session threads (0 = one)");
+    if (infer)
+      m->add_flag("!--no-sweep", o->sweep, "Only the step, decode and DDIM-50 figures (no ODE, no sampler sweep)");
     if (infer)
       m->add_option("--checkpoint", o->checkpoint,
                     "A model.safetensors (lpg or dp) instead of random weights of --preset")

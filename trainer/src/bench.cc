@@ -129,13 +129,21 @@ Result<InferBench> bench_infer(const BenchOptions& opt) {
   });
   r.ms_step = r.ms_step_reference;
   if (InferSession::supports(c, B)) {
+    const double t0 = now_ms(opt.cpu_time);
     InferSession session(*m, B, opt.threads);
+    r.ms_session = now_ms(opt.cpu_time) - t0;
     session.set_condition(b.in);
     r.ms_step = median_ms(opt.steps, opt.cpu_time, [&] { session.lpg_epsilon(x.data(), b.t[0], e.data()); });
+    r.ms_decode = median_ms(opt.steps, opt.cpu_time, [&] { session.ata_decode(x.data(), a.data()); });
   }
-  auto chunk_ms = [&](SampleOptions so) {
+  // As a control loop predicts: one Policy, so the session is made once, not timed per chunk.
+  Policy policy(*m);
+  auto predict = [&](SampleOptions so) {
     so.threads = opt.threads;
-    return median_ms(opt.steps, opt.cpu_time, [&] { (void)predict_actions(*m, b.in, so, a.data()); });
+    return policy.predict(b.in, so, a.data());
+  };
+  auto chunk_ms = [&](const SampleOptions& so) {
+    return median_ms(opt.steps, opt.cpu_time, [&] { (void)predict(so); });
   };
   SampleOptions ddim;
   ddim.steps = 50;
@@ -146,8 +154,9 @@ Result<InferBench> bench_infer(const BenchOptions& opt) {
   SampleOptions ode;
   ode.sampler = Sampler::kOde;
   ode.tol = 1e-3;
+  if (!opt.sweep) return r;
   r.ms_ode = chunk_ms(ode);
-  ROLD_ASSIGN_OR_RETURN(SampleStats ode_stats, predict_actions(*m, b.in, ode, a.data()));
+  ROLD_ASSIGN_OR_RETURN(SampleStats ode_stats, predict(ode));
   r.ode_evals = ode_stats.network_evals;
 
   // Error against DDIM-1000 over seeds, for a sweep of settings of each sampler.
@@ -157,16 +166,14 @@ Result<InferBench> bench_infer(const BenchOptions& opt) {
     SampleOptions so;
     so.steps = 1000;
     so.seed = uint64_t(sd);
-    so.threads = opt.threads;
-    ref[sd].resize(a.size());
-    ROLD_RETURN_IF_ERROR(predict_actions(*m, b.in, so, ref[sd].data()).status());
+    ROLD_RETURN_IF_ERROR(predict(so).status());
+    ref[sd] = a;
   }
   auto error = [&](SampleOptions so, long* evals) -> Result<double> {
-    so.threads = opt.threads;
     double err = 0;
     for (int sd = 0; sd < kSeeds; ++sd) {
       so.seed = uint64_t(sd);
-      ROLD_ASSIGN_OR_RETURN(SampleStats st, predict_actions(*m, b.in, so, a.data()));
+      ROLD_ASSIGN_OR_RETURN(SampleStats st, predict(so));
       *evals = st.network_evals;
       for (size_t i = 0; i < a.size(); ++i) err += std::abs(a[i] - ref[sd][i]);
     }

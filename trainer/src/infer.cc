@@ -1,9 +1,15 @@
 #include "rold/trainer/infer.h"
 
 #include <algorithm>
+#include <cassert>
 #include <cmath>
+#include <cstdlib>
 #include <cstring>
 #include <limits>
+#include <new>
+#include <unordered_map>
+
+#include <sys/mman.h>
 
 #if defined(__x86_64__)
 #include <immintrin.h>
@@ -11,116 +17,112 @@
 
 namespace rold::trainer {
 
-// ---- few-row Linear ----------------------------------------------------------------------
-namespace {
-
-#if defined(__AVX512F__)
-// Sum of the 16 lanes. The maskz forms: GCC 12's unmasked shuffles (and
-// _mm512_reduce_add_ps) start from _mm512_undefined_ps and trip -Wuninitialized (bug 105593).
-inline float lane_sum(__m512 v) {
-  const __mmask16 all = 0xffff;
-  v = _mm512_add_ps(v, _mm512_maskz_shuffle_f32x4(all, v, v, _MM_SHUFFLE(1, 0, 3, 2)));
-  v = _mm512_add_ps(v, _mm512_maskz_shuffle_f32x4(all, v, v, _MM_SHUFFLE(2, 3, 0, 1)));
-  v = _mm512_add_ps(v, _mm512_maskz_permute_ps(all, v, _MM_SHUFFLE(1, 0, 3, 2)));
-  v = _mm512_add_ps(v, _mm512_maskz_permute_ps(all, v, _MM_SHUFFLE(2, 3, 0, 1)));
-  return _mm512_cvtss_f32(v);
+// ---- few-row Linear over a packed weight ------------------------------------------------
+void pack_weight(float* dst, const float* w, int O, int I) {
+  constexpr int kTile = 16;  // 64 rows x 16 inputs in, 16 x 64 out: both sides stay in L1
+  for (int k = 0; k * kPackCols < O; ++k) {
+    float* blk = dst + size_t(k) * kPackCols * I;
+    const int c0 = k * kPackCols, nc = std::min(kPackCols, O - c0);
+    if (nc < kPackCols) std::fill(blk, blk + size_t(kPackCols) * I, 0.f);
+    for (int i0 = 0; i0 < I; i0 += kTile) {
+      const int i1 = std::min(I, i0 + kTile);
+      for (int c = 0; c < nc; ++c) {
+        const float* src = w + size_t(c0 + c) * I;
+        for (int i = i0; i < i1; ++i) blk[size_t(i) * kPackCols + c] = src[i];
+      }
+    }
+  }
 }
-#endif
 
-// How far ahead of the loads the weight rows are prefetched (the hardware prefetcher alone
-// keeps too few lines in flight for 4 concurrent streams).
-constexpr int kPrefetchBytes = 1024;
+namespace {
+static_assert(kPackCols == 64, "the AVX-512 kernel holds a block row in four registers");
 
-// out[r][k] = x[r, :] . w[k, :] for R <= 4 input rows and K <= 4 weight rows.
-template <int R, int K>
-void dot_block(const float* x, const float* w, int I, float (&out)[4][4]) {
+// How far ahead of the loads the packed stream is prefetched: 8 KB (measured on 80 MB of
+// weights: 2 KB ahead 36, 8 KB ahead 40 GB/s at 5 rows, which is this machine's one-thread
+// memory bandwidth; without it 23).
+constexpr int kPrefetchFloats = 2048;
+
+// y[R rows, nc <= 64 columns] = x[R, I] . block + b for one packed block (no epilogue but kAdd).
+template <int R>
+void packed_block(float* y, int ldy, const float* x, int ldx, const float* blk, const float* b, int I, int nc,
+                  bool add) {
 #if defined(__AVX512F__)
-  __m512 acc[R][K];
+  __m512 acc[R][4];
+#pragma GCC unroll 8
   for (int r = 0; r < R; ++r)
-    for (int k = 0; k < K; ++k) acc[r][k] = _mm512_setzero_ps();
-  auto step = [&](int i, __mmask16 m) {
-    __m512 wv[K];
-    for (int k = 0; k < K; ++k) {
-      _mm_prefetch(reinterpret_cast<const char*>(w + size_t(k) * I + i) + kPrefetchBytes, _MM_HINT_T0);
-      wv[k] = _mm512_maskz_loadu_ps(m, w + size_t(k) * I + i);
-    }
+#pragma GCC unroll 4
+    for (int j = 0; j < 4; ++j) acc[r][j] = _mm512_setzero_ps();
+  for (int i = 0; i < I; ++i) {
+    const float* w = blk + size_t(i) * kPackCols;
+    _mm_prefetch(reinterpret_cast<const char*>(w + kPrefetchFloats), _MM_HINT_T0);
+    _mm_prefetch(reinterpret_cast<const char*>(w + kPrefetchFloats + 16), _MM_HINT_T0);
+    _mm_prefetch(reinterpret_cast<const char*>(w + kPrefetchFloats + 32), _MM_HINT_T0);
+    _mm_prefetch(reinterpret_cast<const char*>(w + kPrefetchFloats + 48), _MM_HINT_T0);
+    const __m512 w0 = _mm512_load_ps(w), w1 = _mm512_load_ps(w + 16), w2 = _mm512_load_ps(w + 32),
+                 w3 = _mm512_load_ps(w + 48);
+#pragma GCC unroll 8
     for (int r = 0; r < R; ++r) {
-      const __m512 xv = _mm512_maskz_loadu_ps(m, x + size_t(r) * I + i);
-      for (int k = 0; k < K; ++k) acc[r][k] = _mm512_fmadd_ps(xv, wv[k], acc[r][k]);
+      const __m512 xv = _mm512_set1_ps(x[size_t(r) * ldx + i]);
+      acc[r][0] = _mm512_fmadd_ps(xv, w0, acc[r][0]);
+      acc[r][1] = _mm512_fmadd_ps(xv, w1, acc[r][1]);
+      acc[r][2] = _mm512_fmadd_ps(xv, w2, acc[r][2]);
+      acc[r][3] = _mm512_fmadd_ps(xv, w3, acc[r][3]);
     }
-  };
-  int i = 0;
-  for (; i + 16 <= I; i += 16) step(i, __mmask16(0xffff));
-  if (i < I) step(i, __mmask16((1u << (I - i)) - 1));
-  if constexpr (R == 4 && K == 4) {
-    // All 16 sums at once: a transpose-and-add tree (45 instructions instead of 16 x 9).
-    const __mmask16 all = 0xffff;
-    __m512 c[8], f[4], u[2];
-    for (int m = 0; m < 8; ++m) {  // 512 -> 256 lanes per vector, two vectors per register
-      const __m512 a = acc[(2 * m) / 4][(2 * m) % 4], b = acc[(2 * m + 1) / 4][(2 * m + 1) % 4];
-      c[m] = _mm512_add_ps(_mm512_maskz_shuffle_f32x4(all, a, b, 0x44), _mm512_maskz_shuffle_f32x4(all, a, b, 0xee));
+  }
+#pragma GCC unroll 4
+  for (int j = 0; j < 4; ++j) {
+    const int lanes = std::clamp(nc - 16 * j, 0, 16);
+    if (lanes == 0) break;
+    const __mmask16 m = __mmask16((1u << lanes) - 1);
+    const __m512 bv = b ? _mm512_maskz_loadu_ps(m, b + 16 * j) : _mm512_setzero_ps();
+#pragma GCC unroll 8
+    for (int r = 0; r < R; ++r) {
+      float* dst = y + size_t(r) * ldy + 16 * j;
+      __m512 v = _mm512_add_ps(acc[r][j], bv);
+      if (add) v = _mm512_add_ps(v, _mm512_maskz_loadu_ps(m, dst));
+      _mm512_mask_storeu_ps(dst, m, v);
     }
-    for (int m = 0; m < 4; ++m)  // -> 128
-      f[m] = _mm512_add_ps(_mm512_maskz_shuffle_f32x4(all, c[2 * m], c[2 * m + 1], 0x88),
-                           _mm512_maskz_shuffle_f32x4(all, c[2 * m], c[2 * m + 1], 0xdd));
-    for (int m = 0; m < 2; ++m)  // -> 64
-      u[m] = _mm512_add_ps(_mm512_maskz_shuffle_ps(all, f[2 * m], f[2 * m + 1], 0x44),
-                           _mm512_maskz_shuffle_ps(all, f[2 * m], f[2 * m + 1], 0xee));
-    const __m512 sums =
-        _mm512_add_ps(_mm512_maskz_shuffle_ps(all, u[0], u[1], 0x88), _mm512_maskz_shuffle_ps(all, u[0], u[1], 0xdd));
-    alignas(64) float lanes[16];  // lane 4k + r holds x[r] . w[k]
-    _mm512_store_ps(lanes, sums);
-    for (int r = 0; r < 4; ++r)
-      for (int k = 0; k < 4; ++k) out[r][k] = lanes[4 * k + r];
-  } else {
-    for (int r = 0; r < R; ++r)
-      for (int k = 0; k < K; ++k) out[r][k] = lane_sum(acc[r][k]);
   }
 #else
+  float acc[R][kPackCols] = {};
+  for (int i = 0; i < I; ++i)
+    for (int r = 0; r < R; ++r) {
+      const float xv = x[size_t(r) * ldx + i];
+      for (int c = 0; c < kPackCols; ++c) acc[r][c] += xv * blk[size_t(i) * kPackCols + c];
+    }
   for (int r = 0; r < R; ++r)
-    for (int k = 0; k < K; ++k)
-      out[r][k] = CVecMap<float>(x + size_t(r) * I, I).dot(CVecMap<float>(w + size_t(k) * I, I));
+    for (int c = 0; c < nc; ++c) {
+      const float v = acc[r][c] + (b ? b[c] : 0.f);
+      float& dst = y[size_t(r) * ldy + c];
+      dst = add ? dst + v : v;
+    }
 #endif
 }
 
-template <int K>
-void dot_rows(int R, const float* x, const float* w, int I, float (&out)[4][4]) {
-  switch (R) {
-    case 1:
-      return dot_block<1, K>(x, w, I, out);
-    case 2:
-      return dot_block<2, K>(x, w, I, out);
-    case 3:
-      return dot_block<3, K>(x, w, I, out);
-    default:
-      return dot_block<4, K>(x, w, I, out);
-  }
-}
-
+// Up to 6 rows per pass over a block (24 accumulators + 4 weights + 1 broadcast registers);
+// further rows re-read the block from L2.
+constexpr int kRowsPerPass = 6;
+using BlockFn = void (*)(float*, int, const float*, int, const float*, const float*, int, int, bool);
+constexpr BlockFn kBlockFns[kRowsPerPass + 1] = {nullptr,         packed_block<1>, packed_block<2>, packed_block<3>,
+                                                 packed_block<4>, packed_block<5>, packed_block<6>};
 }  // namespace
 
-void linear_rows_forward(float* y, int ldy, const float* x, const float* w, const float* b, int N, int I, int o0,
-                         int o1, Epilogue ep) {
-  float out[4][4];
-  for (int o = o0; o < o1;) {
-    const int K = o1 - o >= 4 ? 4 : 1;
-    const float* wo = w + size_t(o) * I;
-    for (int n = 0; n < N; n += 4) {
-      const int R = std::min(4, N - n);
-      if (K == 4)
-        dot_rows<4>(R, x + size_t(n) * I, wo, I, out);
-      else
-        dot_rows<1>(R, x + size_t(n) * I, wo, I, out);
-      for (int r = 0; r < R; ++r)
-        for (int k = 0; k < K; ++k) {
-          const float v = out[r][k] + (b ? b[o + k] : 0.f);
-          float& dst = y[size_t(n + r) * ldy + o + k];
-          dst = ep == Epilogue::kAdd ? dst + v : v;
-        }
+void linear_packed_forward(float* y, int ldy, const float* x, const PackedWeight& w, const float* b, int N, int k0,
+                           int k1, Epilogue ep) {
+  const int I = w.I, O = w.O;
+  k1 = std::min(k1, w.blocks());
+  if (k0 >= k1) return;
+  for (int k = k0; k < k1; ++k) {
+    const int c0 = k * kPackCols, nc = std::min(kPackCols, O - c0);
+    const float* blk = w.data + size_t(k) * kPackCols * I;
+    for (int n = 0; n < N; n += kRowsPerPass) {
+      const int R = std::min(kRowsPerPass, N - n);
+      kBlockFns[R](y + size_t(n) * ldy + c0, ldy, x + size_t(n) * I, I, blk, b ? b + c0 : nullptr, I, nc,
+                   ep == Epilogue::kAdd);
     }
-    o += K;
   }
-  if (ep == Epilogue::kGelu || ep == Epilogue::kLeaky)
+  if (ep == Epilogue::kGelu || ep == Epilogue::kLeaky) {
+    const int o0 = k0 * kPackCols, o1 = std::min(O, k1 * kPackCols);
     for (int n = 0; n < N; ++n) {
       float* row = y + size_t(n) * ldy + o0;
       if (ep == Epilogue::kGelu)
@@ -128,6 +130,7 @@ void linear_rows_forward(float* y, int ldy, const float* x, const float* w, cons
       else
         leaky_relu_forward(row, row, size_t(o1 - o0));
     }
+  }
 }
 
 // ---- thread team ----------------------------------------------------------------------------
@@ -213,6 +216,7 @@ struct InferSession::Impl {
   AlignedVector<float> lang_lpg, obs_lpg;                   // [B, d], [B, no_lpg, d]: per chunk
   AlignedVector<float> lang_ata, obs_ata;                   // the ATA's own tokens: per chunk
   AlignedVector<float> x;                                   // [B, Tt, d] denoiser residual stream
+  AlignedVector<float> x_last;                              // [B, d] its last tokens in the last layer
   AlignedVector<float> xc, mem;                             // [B, Tc, d] conditioner stream and its output
   AlignedVector<float> xd;                                  // [B, h, d] decoder stream
   AlignedVector<float> qkv, kv, hid;                        // [rows, 3d], [B*Tc, 2d], [rows, 4d]
@@ -222,6 +226,19 @@ struct InferSession::Impl {
     AlignedVector<float> a, ctx, p, mean, rstd;
   };
   std::vector<Scratch> scratch;
+  // Every product's weight, packed once per session (pack_weight) into one arena, in the order
+  // a network evaluation reads them, and found by the weight's address in the model.
+  struct FreeArena {
+    void operator()(float* p) const { std::free(p); }
+  };
+  std::unique_ptr<float[], FreeArena> arena;
+  std::unordered_map<const float*, PackedWeight> packed;
+
+  const PackedWeight& packed_weight(const float* w) const {
+    const auto it = packed.find(w);
+    assert(it != packed.end());
+    return it->second;
+  }
 
   Impl(Model<float>& m, int batch, int threads)
       : cfg(m.config()),
@@ -242,6 +259,7 @@ struct InferSession::Impl {
     lang_ata.resize(size_t(B) * d);
     obs_ata.resize(size_t(B) * no_ata * d);
     x.resize(size_t(B) * Tt * d);
+    x_last.resize(size_t(B) * d);
     xc.resize(size_t(B) * Tc * d);
     mem.resize(size_t(B) * Tc * d);
     xd.resize(size_t(B) * cfg.h * d);
@@ -260,9 +278,77 @@ struct InferSession::Impl {
       s.mean.resize(rows);
       s.rstd.resize(rows);
     }
+    pack_weights();
   }
 
-  const float* W(typename ParamStore<float>::Id id) const { return ps.value(id); }
+  // The products of set_condition, lpg_epsilon and ata_decode, in that order.
+  void pack_weights() {
+    struct Job {
+      const float* w;
+      int O, I;
+    };
+    std::vector<Job> jobs;
+    auto lin = [&](const Lin& l) { jobs.push_back({W(l.w), l.out, l.in}); };
+    auto obs = [&](const ObsM<float>& o) {
+      lin(o.img_emb.down);
+      lin(o.img_emb.up);
+      if (o.img_emb.d != o.img_emb.F) lin(o.img_emb.out_linear);
+      if (o.S > 0) lin(o.low_dim_emb);
+    };
+    auto self_attn = [&](const MhaM<float>& a) {
+      jobs.push_back({W(a.in_w), 3 * a.d, a.d});
+      lin(a.out_proj);
+    };
+    auto encoder = [&](const EncoderM<float>& e) {
+      for (const auto& l : e.layers) {
+        self_attn(l.self_attn);
+        lin(l.linear1);
+        lin(l.linear2);
+      }
+    };
+    lin(lpg.language_emb);
+    obs(lpg.obs);
+    if (cfg.task_aware) lin(ata.language_emb);
+    if (no_ata > 0) obs(ata.obs);
+    lin(lpg.z_up);
+    encoder(lpg.denoiser);
+    lin(lpg.z_down);
+    lin(ata.z_up);
+    encoder(ata.conditioner);
+    for (const auto& l : ata.decoder.layers) {
+      self_attn(l.self_attn);
+      const MhaM<float>& ca = l.multihead_attn;  // q rows, then k|v rows, two products
+      jobs.push_back({W(ca.in_w), ca.d, ca.d});
+      jobs.push_back({W(ca.in_w) + size_t(ca.d) * ca.d, 2 * ca.d, ca.d});
+      lin(ca.out_proj);
+      lin(l.linear1);
+      lin(l.linear2);
+    }
+    lin(ata.action_head);
+    size_t total = 0;
+    for (const Job& j : jobs) total += packed_floats(j.O, j.I);
+    // 2 MiB-aligned and on transparent huge pages where the kernel allows it: a paper-size
+    // session packs ~200 MB, which in 4 KiB pages would cost ~0.5 s of first touches and a
+    // TLB miss every 4 KiB of each network evaluation.
+    constexpr size_t kHuge = size_t(2) << 20;
+    const size_t bytes = (total * sizeof(float) + kHuge - 1) / kHuge * kHuge;
+    arena.reset(static_cast<float*>(std::aligned_alloc(kHuge, bytes)));
+    if (!arena) throw std::bad_alloc();
+#if defined(MADV_HUGEPAGE)
+    (void)madvise(arena.get(), bytes, MADV_HUGEPAGE);
+#endif
+    float* at = arena.get();
+    for (const Job& j : jobs) {
+      if (packed.count(j.w)) continue;
+      pack_weight(at, j.w, j.O, j.I);
+      packed.emplace(j.w, PackedWeight{at, j.O, j.I});
+      at += packed_floats(j.O, j.I);
+    }
+  }
+
+  const float* W(typename ParamStore<float>::Id id) const {
+    return ps.value(id);
+  }
 
   // The work of one member inside a team.run().
   struct Member {
@@ -270,33 +356,44 @@ struct InferSession::Impl {
     const int tid;
     Scratch& sc;
 
-    // Output columns [o0, o1) of a product with O columns (16-float aligned edges).
-    std::pair<int, int> cols(int O) const {
-      const int n = s.team.size();
-      auto edge = [&](int t) { return t == n ? O : std::min(O, int((int64_t(O) * t / n + 8) / 16 * 16)); };
-      return {edge(tid), edge(tid + 1)};
+    // Packed blocks [k0, k1) of a product with O output columns, and their columns.
+    std::pair<int, int> blocks(int O) const {
+      const int n = s.team.size(), nb = packed_blocks(O);
+      return {nb * tid / n, nb * (tid + 1) / n};
     }
-    // y[N, O] (rows ldy apart) from x[N, I]; ends with a barrier.
-    void linear(float* y, int ldy, const float* xin, const float* w, const float* b, int N, int I, int O, Epilogue ep) {
-      const auto [o0, o1] = cols(O);
-      linear_rows_forward(y, ldy, xin, w, b, N, I, o0, o1, ep);
+    std::pair<int, int> cols(int O) const {
+      const auto [k0, k1] = blocks(O);
+      return {std::min(O, k0 * kPackCols), std::min(O, k1 * kPackCols)};
+    }
+    // This member's columns of y[N, O] (rows ldy apart) = x[N, I] w^T + b, w packed at session
+    // start; no barrier.
+    void product(float* y, int ldy, const float* xin, const float* w, const float* b, int N, Epilogue ep) {
+      const PackedWeight& p = s.packed_weight(w);
+      const auto [k0, k1] = blocks(p.O);
+      linear_packed_forward(y, ldy, xin, p, b, N, k0, k1, ep);
+    }
+    // The whole product, ending with a barrier.
+    void linear(float* y, int ldy, const float* xin, const float* w, const float* b, int N, Epilogue ep) {
+      product(y, ldy, xin, w, b, N, ep);
       s.team.barrier();
     }
     void linear(float* y, const float* xin, const Lin& l, int N, Epilogue ep, int ldy = 0) {
-      linear(y, ldy ? ldy : l.out, xin, s.W(l.w), s.W(l.b), N, l.in, l.out, ep);
+      linear(y, ldy ? ldy : l.out, xin, s.W(l.w), s.W(l.b), N, ep);
     }
     // Private LayerNorm of N rows into sc.a.
     const float* norm(const float* xin, const LayerNormM<float>& ln, int N) {
       layernorm_forward(sc.a.data(), sc.mean.data(), sc.rstd.data(), xin, s.W(ln.w), s.W(ln.b), N, ln.C);
       return sc.a.data();
     }
-    // Private attention of B x Tq queries over B x Tk keys/values (row strides sq, sk, sv).
-    const float* attend(const float* q, int sq, const float* k, int sk, const float* v, int sv, int Tq, int Tk) {
+    // Private attention of B x Tq queries over B x Tk keys/values (row strides sq, sk, sv); only
+    // the queries from q0 on of each sample, whose contexts are rows b * (Tq - q0) + i - q0.
+    const float* attend(const float* q, int sq, const float* k, int sk, const float* v, int sv, int Tq, int Tk,
+                        int q0 = 0) {
       const int H = s.cfg.heads, hs = s.d / H;
       const float scale = 1.f / std::sqrt(float(hs));
       float* p = sc.p.data();
       for (int b = 0; b < s.B; ++b)
-        for (int i = 0; i < Tq; ++i)
+        for (int i = q0; i < Tq; ++i)
           for (int hd = 0; hd < H; ++hd) {
             CVecMap<float> qi(q + (size_t(b) * Tq + i) * sq + hd * hs, hs);
             float mx = -std::numeric_limits<float>::infinity();
@@ -306,7 +403,7 @@ struct InferSession::Impl {
             }
             float sum = 0;
             for (int j = 0; j < Tk; ++j) sum += (p[j] = std::exp(p[j] - mx));
-            VecMap<float> o(sc.ctx.data() + (size_t(b) * Tq + i) * s.d + hd * hs, hs);
+            VecMap<float> o(sc.ctx.data() + (size_t(b) * (Tq - q0) + i - q0) * s.d + hd * hs, hs);
             o.setZero();
             for (int j = 0; j < Tk; ++j)
               o += (p[j] / sum) * CVecMap<float>(v + (size_t(b) * Tk + j) * sv + hd * hs, hs);
@@ -316,7 +413,7 @@ struct InferSession::Impl {
     // x[B*Tn, d] += SA(norm(x)) over Tn tokens per sample.
     void self_attention(float* xs, const LayerNormM<float>& ln, const MhaM<float>& sa, int Tn) {
       const int N = s.B * Tn, d = s.d;
-      linear(s.qkv.data(), 3 * d, norm(xs, ln, N), s.W(sa.in_w), s.W(sa.in_b), N, d, 3 * d, Epilogue::kStore);
+      linear(s.qkv.data(), 3 * d, norm(xs, ln, N), s.W(sa.in_w), s.W(sa.in_b), N, Epilogue::kStore);
       const float* q = s.qkv.data();
       linear(xs, attend(q, 3 * d, q + d, 3 * d, q + 2 * d, 3 * d, Tn, Tn), sa.out_proj, N, Epilogue::kAdd);
     }
@@ -325,11 +422,24 @@ struct InferSession::Impl {
       linear(s.hid.data(), norm(xs, ln, N), l1, N, Epilogue::kGelu);
       linear(xs, s.hid.data(), l2, N, Epilogue::kAdd);
     }
+    void encoder_layer(const EncoderLayerM<float>& l, float* xs, int Tn) {
+      self_attention(xs, l.norm1, l.self_attn, Tn);
+      feed_forward(xs, l.norm2, l.linear1, l.linear2, s.B * Tn);
+    }
     void encoder_layers(const EncoderM<float>& e, float* xs, int Tn) {
-      for (const auto& l : e.layers) {
-        self_attention(xs, l.norm1, l.self_attn, Tn);
-        feed_forward(xs, l.norm2, l.linear1, l.linear2, s.B * Tn);
-      }
+      for (const auto& l : e.layers) encoder_layer(l, xs, Tn);
+    }
+    // An encoder layer of which only the last token of each sample is read: every row gives
+    // keys and values, the rest is done for the last rows alone, into last [B, d] (which must
+    // hold those rows of xs on entry; an exact shortcut, each row's arithmetic is unchanged).
+    void encoder_layer_last(const EncoderLayerM<float>& l, const float* xs, int Tn, float* last) {
+      const int N = s.B * Tn, d = s.d;
+      linear(s.qkv.data(), 3 * d, norm(xs, l.norm1, N), s.W(l.self_attn.in_w), s.W(l.self_attn.in_b), N,
+             Epilogue::kStore);
+      const float* q = s.qkv.data();
+      linear(last, attend(q, 3 * d, q + d, 3 * d, q + 2 * d, 3 * d, Tn, Tn, Tn - 1), l.self_attn.out_proj, s.B,
+             Epilogue::kAdd);
+      feed_forward(last, l.norm2, l.linear1, l.linear2, s.B);
     }
     // LayerNorm of N rows in place, rows split between members; ends with a barrier.
     void norm_shared(float* out, const float* xin, const LayerNormM<float>& ln, int N) {
@@ -415,12 +525,14 @@ void InferSession::lpg_epsilon(const float* z_t, float t, float* eps) {
       s.put_tokens(s.x.data(), Tt, 2, s.obs_lpg.data(), s.no_lpg);
     }
     m.linear(&s.x[size_t(Tt - 1) * d], z_t, s.lpg.z_up, s.B, Epilogue::kStore, Tt * d);
-    m.encoder_layers(s.lpg.denoiser, s.x.data(), Tt);
+    const auto& layers = s.lpg.denoiser.layers;
+    for (size_t L = 0; L + 1 < layers.size(); ++L) m.encoder_layer(layers[L], s.x.data(), Tt);
     // only the last token of each sample is read out
-    for (int b = 0; b < s.B; ++b)
-      layernorm_forward(&m.sc.a[size_t(b) * d], &m.sc.mean[b], &m.sc.rstd[b], &s.x[(size_t(b) * Tt + Tt - 1) * d],
-                        s.W(s.lpg.denoiser.ln.w), s.W(s.lpg.denoiser.ln.b), 1, d);
-    m.linear(eps, m.sc.a.data(), s.lpg.z_down, s.B, Epilogue::kStore);
+    if (m.tid == 0)  // ordered before the out projection by the qkv product's barrier
+      for (int b = 0; b < s.B; ++b)
+        std::memcpy(&s.x_last[size_t(b) * d], &s.x[(size_t(b) * Tt + Tt - 1) * d], d * sizeof(float));
+    m.encoder_layer_last(layers.back(), s.x.data(), Tt, s.x_last.data());
+    m.linear(eps, m.norm(s.x_last.data(), s.lpg.denoiser.ln, s.B), s.lpg.z_down, s.B, Epilogue::kStore);
   });
 }
 
@@ -445,11 +557,8 @@ void InferSession::ata_decode(const float* z, float* actions) {
       // cross-attention: q from the stream, k|v from the memory, one barrier for both
       const MhaM<float>& ca = l.multihead_attn;
       const float *Wi = s.W(ca.in_w), *bi = s.W(ca.in_b);
-      const auto [q0, q1] = m.cols(d);
-      linear_rows_forward(s.qkv.data(), d, m.norm(s.xd.data(), l.norm2, N), Wi, bi, N, d, q0, q1, Epilogue::kStore);
-      const auto [k0, k1] = m.cols(2 * d);
-      linear_rows_forward(s.kv.data(), 2 * d, s.mem.data(), Wi + size_t(d) * d, bi + d, s.B * Tc, d, k0, k1,
-                          Epilogue::kStore);
+      m.product(s.qkv.data(), d, m.norm(s.xd.data(), l.norm2, N), Wi, bi, N, Epilogue::kStore);
+      m.product(s.kv.data(), 2 * d, s.mem.data(), Wi + size_t(d) * d, bi + d, s.B * Tc, Epilogue::kStore);
       s.team.barrier();
       m.linear(s.xd.data(), m.attend(s.qkv.data(), d, s.kv.data(), 2 * d, s.kv.data() + d, 2 * d, h, Tc), ca.out_proj,
                N, Epilogue::kAdd);

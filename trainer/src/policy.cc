@@ -36,8 +36,16 @@ Result<long> run_sampler(const NoiseSchedule& s, const EpsFn& f, float* x, size_
 }
 }  // namespace
 
+Policy::Policy(Model<float>& model) : model_(model) {}
+Policy::~Policy() = default;
+
 Result<SampleStats> predict_actions(Model<float>& model, const Inputs<float>& in, const SampleOptions& opt,
                                     float* actions) {
+  return Policy(model).predict(in, opt, actions);
+}
+
+Result<SampleStats> Policy::predict(const Inputs<float>& in, const SampleOptions& opt, float* actions) {
+  Model<float>& model = model_;
   const ModelConfig& c = model.config();
   const int B = in.B;
   static const NoiseSchedule sched = NoiseSchedule::linear();
@@ -61,7 +69,13 @@ Result<SampleStats> predict_actions(Model<float>& model, const Inputs<float>& in
     std::vector<float> x(n), tb(B);
     for (auto& v : x) v = float(rng.normal());
     if (lpg && opt.fast_path && InferSession::supports(c, B)) {
-      InferSession session(model, B, opt.threads);
+      if (!session_ || session_B_ != B || session_threads_ != opt.threads) {
+        session_.reset();  // one packed copy of the weights at a time
+        session_ = std::make_unique<InferSession>(model, B, opt.threads);
+        session_B_ = B;
+        session_threads_ = opt.threads;
+      }
+      InferSession& session = *session_;
       session.set_condition(in);
       const EpsFn f = [&](const float* xt, float t, float* eps) { session.lpg_epsilon(xt, t, eps); };
       ROLD_ASSIGN_OR_RETURN(stats.network_evals, run_sampler(sched, f, x.data(), n, opt, rng));

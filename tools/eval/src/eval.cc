@@ -335,6 +335,7 @@ Result<EvalResult> evaluate_policy(const EvalOptions& opt) {
                     " values");
   std::vector<float> zero_lang;
   std::vector<float> chunk(static_cast<size_t>(mc.h) * mc.A);
+  trainer::Policy predictor(*model);
   ChunkPolicy policy = [&](sim::Env&, const trainer::Inputs<float>& in, uint64_t pseed) -> Result<std::vector<float>> {
     trainer::Inputs<float> x = in;
     if (mc.S == 0) x.state = nullptr;  // trained without the low-dim state
@@ -344,7 +345,7 @@ Result<EvalResult> evaluate_policy(const EvalOptions& opt) {
     }
     trainer::SampleOptions so = opt.sample;
     so.seed = pseed;
-    ROLD_RETURN_IF_ERROR(trainer::predict_actions(*model, x, so, chunk.data()).status());
+    ROLD_RETURN_IF_ERROR(predictor.predict(x, so, chunk.data()).status());
     spec.normalization.invert(chunk.data(), mc.h);
     return chunk;
   };

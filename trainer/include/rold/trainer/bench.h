@@ -17,6 +17,7 @@ struct BenchOptions {
   bool cpu_time = false;   // process CPU time instead of wall time (loaded machines)
   std::string checkpoint;  // infer: this model.safetensors instead of random weights
   int threads = 0;         // infer: inference-session threads (0 = one)
+  bool sweep = true;       // infer: also the ODE chunk and the samplers' error sweep
 };
 
 struct TrainBench {
@@ -33,6 +34,8 @@ Result<TrainBench> bench_train(const BenchOptions& opt);
 struct InferBench {
   double ms_step_reference = 0;  // one epsilon evaluation at batch `batch`
   double ms_step = 0;            // the same on the inference session (lpg, batch <= 2)
+  double ms_session = 0;         // making the session (packing the weights), once per model
+  double ms_decode = 0;          // the session's ATA decode of one chunk
   double ms_ddim50_reference = 0;
   double ms_ddim50 = 0;  // DDIM-50 + ATA decode (lpg) or DDIM-50 (dp)
   double ms_ode = 0;     // SUNDIALS ODE sampler, tol 1e-3

@@ -1,9 +1,10 @@
 // Eval-mode inference for a few rows (batch 1-2 action prediction): no autograd caches, all
-// buffers allocated once per session, and matrix products that stream each weight row once
-// instead of packing the whole matrix per call (which is what a GEMM does, and what costs
-// more than the product when the left side has a few rows). A session runs every network
-// evaluation as one fork of a small thread team that splits each product's output rows.
-// Outputs equal the reference forward of models.h to float rounding.
+// buffers allocated once per session, and matrix products over weights packed once per
+// session so that each product streams its matrix at memory bandwidth (a GEMM packs the
+// whole matrix per call, which costs more than the product when the left side has a few
+// rows). A session runs every network evaluation as one fork of a small thread team that
+// splits each product's output columns. Outputs equal the reference forward of models.h to
+// float rounding.
 #pragma once
 
 #include <atomic>
@@ -17,17 +18,36 @@
 
 namespace rold::trainer {
 
-// ---- few-row Linear: y[N,O] = x[N,I] W[O,I]^T + b, output columns [o0, o1) only -----------
+// ---- few-row Linear: y[N,O] = x[N,I] W[O,I]^T + b over a packed W --------------------------
 enum class Epilogue {
   kStore,  // y = x W^T + b
   kAdd,    // y += x W^T + b (residual)
   kGelu,   // y = gelu(x W^T + b)
   kLeaky,  // y = leaky_relu(x W^T + b)
 };
-// y's rows are ldy floats apart. Each weight row is read once per block of 4 input rows:
-// fastest for N <= 4, correct for any N. b may be nullptr.
-void linear_rows_forward(float* y, int ldy, const float* x, const float* w, const float* b, int N, int I, int o0,
-                         int o1, Epilogue ep);
+// W [O, I] (PyTorch layout) repacked for products with few input rows: blocks of kPackCols
+// output columns, each stored input-major ([I][kPackCols], zero past O). A product then reads
+// the matrix once, front to back, as one stream, and needs no horizontal sums: it runs at
+// memory bandwidth, where dot products over W's rows reached a third of it.
+constexpr int kPackCols = 64;
+inline int packed_blocks(int O) {
+  return (O + kPackCols - 1) / kPackCols;
+}
+inline size_t packed_floats(int O, int I) {
+  return size_t(packed_blocks(O)) * kPackCols * I;
+}
+// dst: packed_floats(O, I) floats, 64-byte aligned.
+void pack_weight(float* dst, const float* w, int O, int I);
+struct PackedWeight {
+  const float* data = nullptr;
+  int O = 0, I = 0;
+  int blocks() const { return packed_blocks(O); }
+};
+// The output columns of blocks [k0, k1) (columns k0*kPackCols up to min(O, k1*kPackCols)); y's
+// rows are ldy floats apart. b may be nullptr. Each column's sum runs over i in order, so the
+// result does not depend on how the blocks are split between threads.
+void linear_packed_forward(float* y, int ldy, const float* x, const PackedWeight& w, const float* b, int N, int k0,
+                           int k1, Epilogue ep);
 
 // ---- thread team ----------------------------------------------------------------------------
 // run(f) calls f(tid) on every member (tid 0 is the caller) and returns when all are done;
@@ -54,10 +74,12 @@ class ThreadTeam {
 };
 
 // ---- inference session ------------------------------------------------------------------
-// For an lpg model and a fixed batch of conditions: set_condition() once per action chunk
-// (instruction and observation tokens of the LPG and of its ATA), then any number of
-// lpg_epsilon() calls (what a sampler evaluates), then ata_decode(). The model's parameters
-// must not change while a session is in use.
+// For an lpg model and a fixed batch size: set_condition() once per action chunk (instruction
+// and observation tokens of the LPG and of its ATA), then any number of lpg_epsilon() calls
+// (what a sampler evaluates), then ata_decode(). The session copies the model's weights into
+// its packed layout when it is made (about the size of the LPG's denoiser plus the ATA's
+// conditioner and decoder: ~210 MB at d=512, ~13 MB at d=128), so make one per model and
+// reuse it for every chunk; weights changed later (training) are not seen.
 class InferSession {
  public:
   // True for the kinds this path implements (lpg) at batch 1-2 (a few rows per product).

@@ -4,6 +4,7 @@
 #pragma once
 
 #include <cstdint>
+#include <memory>
 #include <string_view>
 
 #include "rold/shards/status.h"
@@ -34,7 +35,30 @@ struct SampleStats {
   long network_evals = 0;  // denoiser evaluations (ATA decode not counted)
 };
 
-// actions [B, h, A] for the batch of conditions in `in` (in.actions is not used).
+class InferSession;
+
+// A model and, where infer.h has a path for it (lpg at batch 1-2, fast_path), its inference
+// session, made on the first chunk and kept for the next ones while the batch size and thread
+// count stay the same: the session packs the weights once (~0.1 s at d=512), so a control loop
+// or a server predicts through one Policy. Not for concurrent calls; the model must not be
+// trained while a Policy of it is in use.
+class Policy {
+ public:
+  explicit Policy(Model<float>& model);
+  ~Policy();
+  Policy(const Policy&) = delete;
+  Policy& operator=(const Policy&) = delete;
+  Model<float>& model() { return model_; }
+  // actions [B, h, A] for the batch of conditions in `in` (in.actions is not used).
+  Result<SampleStats> predict(const Inputs<float>& in, const SampleOptions& opt, float* actions);
+
+ private:
+  Model<float>& model_;
+  std::unique_ptr<InferSession> session_;
+  int session_B_ = 0, session_threads_ = 0;
+};
+
+// One chunk through a Policy made for it (the session is not kept).
 Result<SampleStats> predict_actions(Model<float>& model, const Inputs<float>& in, const SampleOptions& opt,
                                     float* actions);
 
