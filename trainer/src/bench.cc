@@ -189,7 +189,7 @@ Result<InferBench> bench_infer(const BenchOptions& opt) {
   }
   // Settings from cheap to accurate; the first within DDIM-50's error is timed.
   for (auto [sampler, settings, out] :
-       {std::tuple{Sampler::kOde, std::vector<double>{1e-1, 3e-2, 1e-2, 3e-3, 1e-3, 3e-4, 1e-4}, &r.ode},
+       {std::tuple{Sampler::kOde, std::vector<double>{1, 0.3, 0.1, 0.07, 0.05, 0.04, 0.03, 0.02, 1e-2, 3e-3, 1e-3, 3e-4, 1e-4}, &r.ode},
         std::tuple{Sampler::kDpm2m, std::vector<double>{5, 8, 10, 12, 15, 20, 25, 30, 40, 50}, &r.dpm2m}}) {
     SampleOptions so;
     so.sampler = sampler;

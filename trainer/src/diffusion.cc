@@ -118,18 +118,23 @@ struct OdeData {
   long evals = 0;
 };
 
-// Independent variable u = log(sigma): dy/du = sigma * eps(x, t(sigma)).
-int ode_rhs(sunrealtype u, N_Vector y, N_Vector ydot, void* user) {
+// With y = x / sqrt(alpha_bar) = x0 + sigma eps and the data prediction D = y - sigma eps,
+// the probability-flow ODE is dy/dsigma = (y - D) / sigma. In s = 1/sigma and w = y s it is
+// dw/ds = D(w / s, 1 / s): its right-hand side is the model's current guess of x0, which
+// changes slowly, so an explicit Runge-Kutta method is exact where D is constant and its steps
+// are limited only by how D changes (the variable change DPM-Solver++ builds on). In
+// u = log(sigma), the old variable, dy/du = sigma eps, which varies over decades.
+int ode_rhs(sunrealtype s_inv, N_Vector w, N_Vector wdot, void* user) {
   auto* d = static_cast<OdeData*>(user);
-  const sunrealtype* yv = N_VGetArrayPointer(y);
-  sunrealtype* dv = N_VGetArrayPointer(ydot);
-  const double sg = std::exp(double(u));
+  const sunrealtype* wv = N_VGetArrayPointer(w);
+  sunrealtype* dv = N_VGetArrayPointer(wdot);
+  const double sg = 1.0 / double(s_inv);
   const double t = d->s->t_of_sigma(sg);
   const double scale = 1.0 / std::sqrt(1.0 + sg * sg);  // sqrt(alpha_bar)
-  for (size_t i = 0; i < d->x.size(); ++i) d->x[i] = float(yv[i] * scale);
+  for (size_t i = 0; i < d->x.size(); ++i) d->x[i] = float(wv[i] * sg * scale);
   (*d->f)(d->x.data(), float(t), d->eps.data());
   ++d->evals;
-  for (size_t i = 0; i < d->x.size(); ++i) dv[i] = sg * d->eps[i];
+  for (size_t i = 0; i < d->x.size(); ++i) dv[i] = wv[i] * sg - sg * d->eps[i];  // D = y - sigma eps
   return 0;
 }
 }  // namespace
@@ -144,8 +149,8 @@ Result<OdeStats> ode_sample(const NoiseSchedule& s, const EpsFn& f, float* x, si
   N_Vector y = N_VNew_Serial(static_cast<sunindextype>(n), ctx);
   sunrealtype* yv = N_VGetArrayPointer(y);
   const double a0 = std::sqrt(1.0 + sig_max * sig_max);  // 1 / sqrt(alpha_bar)
-  for (size_t i = 0; i < n; ++i) yv[i] = x[i] * a0;
-  const double u0 = std::log(sig_max), u1 = std::log(sig_min);
+  const double u0 = 1.0 / sig_max, u1 = 1.0 / sig_min;   // s = 1 / sigma
+  for (size_t i = 0; i < n; ++i) yv[i] = x[i] * a0 * u0;  // w = y s
   void* mem = ERKStepCreate(ode_rhs, u0, y, ctx);
   Status st;
   OdeStats stats;
@@ -153,7 +158,9 @@ Result<OdeStats> ode_sample(const NoiseSchedule& s, const EpsFn& f, float* x, si
     st = internal_error("ERKStepCreate failed");
   } else {
     ERKStepSetUserData(mem, &data);
-    ERKStepSetTableNum(mem, ARKODE_BOGACKI_SHAMPINE_4_2_3);
+    // Heun-Euler 2(1): in w and s, fewer evaluations than Bogacki-Shampine 3(2) at every
+    // tolerance measured (trained tiny LPG: 19 vs 25 at DDIM-50's error, 63 vs 109 at 1e-3).
+    ERKStepSetTableNum(mem, ARKODE_HEUN_EULER_2_1_2);
     ERKStepSStolerances(mem, tol, tol);
     ERKStepSetMaxNumSteps(mem, 100000);
     ERKStepSetStopTime(mem, u1);
@@ -162,12 +169,12 @@ Result<OdeStats> ode_sample(const NoiseSchedule& s, const EpsFn& f, float* x, si
     if (flag < 0) {
       st = internal_error("ARKODE ERKStepEvolve failed with flag " + std::to_string(flag));
     } else {
-      // last Euler step from sigma_min to 0: x0 = y - sigma_min * eps(x, t=0)
+      // last Euler step from sigma_min to 0: x0 = y - sigma_min * eps(x, t=0), y = w sigma_min
       const double scale = 1.0 / std::sqrt(1.0 + sig_min * sig_min);
-      for (size_t i = 0; i < n; ++i) data.x[i] = float(yv[i] * scale);
+      for (size_t i = 0; i < n; ++i) data.x[i] = float(yv[i] * sig_min * scale);
       f(data.x.data(), 0.0f, data.eps.data());
       ++data.evals;
-      for (size_t i = 0; i < n; ++i) x[i] = float(yv[i] - sig_min * data.eps[i]);
+      for (size_t i = 0; i < n; ++i) x[i] = float(yv[i] * sig_min - sig_min * data.eps[i]);
       long nst = 0;
       ERKStepGetNumSteps(mem, &nst);
       stats.steps = nst;

@@ -59,9 +59,11 @@ int ddim_sample(const NoiseSchedule& s, const EpsFn& f, float* x, size_t n, int 
 
 // ---- probability-flow ODE -------------------------------------------------------------------
 // In y = x / sqrt(alpha_bar), sigma = sqrt((1 - ab) / ab) the ODE is dy/dsigma = eps(x, t)
-// (DDIM with eta = 0 is its Euler discretisation); integrated in u = log(sigma) from
-// sigma(T-1) to sigma(0) by ARKODE's adaptive explicit Runge-Kutta (Bogacki-Shampine
-// 3(2)) with relative and absolute tolerance tol, then one Euler step to sigma = 0. x holds the initial noise on input and the sample on output.
+// (DDIM with eta = 0 is its Euler discretisation). It is integrated as dw/ds = D(w / s, 1 / s)
+// in s = 1 / sigma, w = y s, whose right-hand side is the data prediction D = y - sigma eps,
+// from sigma(T-1) to sigma(0) by ARKODE's adaptive explicit Runge-Kutta (Heun-Euler 2(1))
+// with relative and absolute tolerance tol, then one Euler step to sigma = 0. x holds the
+// initial noise on input and the sample on output.
 struct OdeStats {
   long network_evals = 0;
   long steps = 0;
