@@ -112,7 +112,7 @@ TEST(InferSession, MatchesTheReferenceForward) {
       {32, 4, 1, 0, 64, 1, 2, false, false},   {32, 4, 2, 5, 64, 2, 2, false, false},
       {64, 8, 1, 0, 64, 1, 1, false, false},  // d == F: img_emb ends with its LayerNorm
       {48, 4, 3, 3, 32, 2, 3, true, false},    {32, 2, 1, 0, 64, 1, 2, false, true},
-      {128, 8, 1, 0, 512, 1, 2, false, false},
+      {128, 8, 1, 0, 512, 1, 2, false, false}, {32, 4, 1, 2, 64, 7, 2, false, false},
   };
   for (const Case& k : cases) {
     ModelConfig c;
@@ -162,6 +162,53 @@ TEST(InferSession, MatchesTheReferenceForward) {
     s.ata_decode(z.data(), act.data());
     for (size_t i = 0; i < act.size(); ++i)
       ASSERT_NEAR(act[i], act_ref[i], 1e-4f * (1 + std::abs(act_ref[i]))) << what << " decode at " << i;
+  }
+}
+
+TEST(InferSession, DpMatchesTheReferenceForward) {
+  const Case cases[] = {
+      {32, 4, 1, 0, 64, 1, 1, false, false},
+      {32, 4, 2, 5, 64, 3, 2, false, false},
+      {64, 8, 1, 0, 64, 2, 2, false, false},  // d == F
+      {48, 4, 1, 3, 32, 5, 3, false, false},
+  };
+  for (const Case& k : cases) {
+    ModelConfig c;
+    c.kind = "dp";
+    c.d = k.d;
+    c.heads = k.heads;
+    c.n_img = k.n_img;
+    c.S = k.S;
+    c.F = k.F;
+    c.T = 40;
+    c.den_layers = 3;
+    auto m = Model<float>::create(c, 13).value();
+    Rng rng(6);
+    for (const auto& e : m->params().entries()) {
+      if (e.name.ends_with("pe")) continue;
+      float* v = m->params().values().data() + e.offset;
+      for (size_t i = 0; i < e.size; ++i) v[i] += float(0.1 * rng.normal());
+    }
+    const int B = k.B;
+    const auto img = normal_vec(rng, size_t(B) * c.n_img * c.F), state = normal_vec(rng, size_t(B) * std::max(c.S, 1)),
+               lang = normal_vec(rng, size_t(B) * c.T), xt = normal_vec(rng, size_t(B) * c.h * c.A);
+    Inputs<float> in;
+    in.B = B;
+    in.img = img.data();
+    in.state = state.data();
+    in.lang = lang.data();
+    ASSERT_TRUE(InferSession::supports(c, B));
+    InferSession s(*m, B, k.threads);
+    s.set_condition(in);
+    std::vector<float> got(xt.size()), want(xt.size());
+    for (float t : {0.f, 512.f, 999.f}) {
+      const std::vector<float> tb(B, t);
+      m->dp_epsilon(in, xt.data(), tb.data(), want.data());
+      s.dp_epsilon(xt.data(), t, got.data());
+      for (size_t i = 0; i < got.size(); ++i)
+        ASSERT_NEAR(got[i], want[i], 1e-4f * (1 + std::abs(want[i])))
+            << "dp d=" << k.d << " B=" << B << " t=" << t << " at " << i;
+    }
   }
 }
 

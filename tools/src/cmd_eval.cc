@@ -49,6 +49,9 @@ void add_eval_command(CLI::App& root, Action* action) {
   app->add_option("--sampler", f->sampler, "ddim, ddpm, ode or dpm2m")
       ->check(CLI::IsMember(std::vector<std::string>(std::begin(trainer::kSamplerNames), std::end(trainer::kSamplerNames))));
   app->add_option("--steps", o.sample.steps, "steps of ddim or dpm2m")->check(CLI::Range(1, 100000));
+  app->add_option("--threads", o.sample.threads,
+                  "threads of the inference session (default 1; 2 pays at d=512 on free cores)")
+      ->check(CLI::Range(0, 64));
   app->add_option("--execute", o.execute_steps, "actions of each predicted chunk executed before re-planning")
       ->check(CLI::Range(1, 100000));
   app->add_option("--json", f->json_out, "write the result (per episode too) as JSON");

@@ -133,8 +133,13 @@ Result<InferBench> bench_infer(const BenchOptions& opt) {
     InferSession session(*m, B, opt.threads);
     r.ms_session = now_ms(opt.cpu_time) - t0;
     session.set_condition(b.in);
-    r.ms_step = median_ms(opt.steps, opt.cpu_time, [&] { session.lpg_epsilon(x.data(), b.t[0], e.data()); });
-    r.ms_decode = median_ms(opt.steps, opt.cpu_time, [&] { session.ata_decode(x.data(), a.data()); });
+    r.ms_step = median_ms(opt.steps, opt.cpu_time, [&] {
+      if (lpg)
+        session.lpg_epsilon(x.data(), b.t[0], e.data());
+      else
+        session.dp_epsilon(x.data(), b.t[0], e.data());
+    });
+    if (lpg) r.ms_decode = median_ms(opt.steps, opt.cpu_time, [&] { session.ata_decode(x.data(), a.data()); });
   }
   // As a control loop predicts: one Policy, so the session is made once, not timed per chunk.
   Policy policy(*m);
@@ -189,7 +194,9 @@ Result<InferBench> bench_infer(const BenchOptions& opt) {
   }
   // Settings from cheap to accurate; the first within DDIM-50's error is timed.
   for (auto [sampler, settings, out] :
-       {std::tuple{Sampler::kOde, std::vector<double>{1, 0.3, 0.1, 0.07, 0.05, 0.04, 0.03, 0.02, 1e-2, 3e-3, 1e-3, 3e-4, 1e-4}, &r.ode},
+       {std::tuple{Sampler::kOde,
+                   std::vector<double>{1, 0.3, 0.1, 0.07, 0.05, 0.04, 0.03, 0.02, 1e-2, 3e-3, 1e-3, 3e-4, 1e-4},
+                   &r.ode},
         std::tuple{Sampler::kDpm2m, std::vector<double>{5, 8, 10, 12, 15, 20, 25, 30, 40, 50}, &r.dpm2m}}) {
     SampleOptions so;
     so.sampler = sampler;

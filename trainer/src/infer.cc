@@ -209,14 +209,17 @@ struct InferSession::Impl {
   const ParamStore<float>& ps;
   const LpgNet<float>& lpg;
   const AtaNet<float>& ata;
-  const int B, d, Tt, Tc, no_lpg, no_ata;
+  const DpNet<float>& dp;
+  const bool is_dp;  // dp: the chunk is the diffusion variable, no ATA
+  const int B, d, Tt, Tc, no_den, no_ata;
+  const int n_out;  // tokens the denoiser's output is read from (last of each sample): 1, or h for dp
   ThreadTeam team;
 
   // Shared buffers (rows are B x tokens).
-  AlignedVector<float> lang_lpg, obs_lpg;                   // [B, d], [B, no_lpg, d]: per chunk
+  AlignedVector<float> lang_den, obs_den;                   // the denoiser's (lpg or dp) tokens: per chunk
   AlignedVector<float> lang_ata, obs_ata;                   // the ATA's own tokens: per chunk
   AlignedVector<float> x;                                   // [B, Tt, d] denoiser residual stream
-  AlignedVector<float> x_last;                              // [B, d] its last tokens in the last layer
+  AlignedVector<float> x_last;                              // [B, n_out, d] its read-out tokens, last layer
   AlignedVector<float> xc, mem;                             // [B, Tc, d] conditioner stream and its output
   AlignedVector<float> xd;                                  // [B, h, d] decoder stream
   AlignedVector<float> qkv, kv, hid;                        // [rows, 3d], [B*Tc, 2d], [rows, 4d]
@@ -245,21 +248,24 @@ struct InferSession::Impl {
         ps(m.params()),
         lpg(m.lpg()),
         ata(m.ata()),
+        dp(m.dp()),
+        is_dp(cfg.kind == "dp"),
         B(batch),
         d(cfg.d),
-        Tt(3 + cfg.n_img + (cfg.S > 0 ? 1 : 0)),
+        Tt((is_dp ? 2 + cfg.h : 3) + cfg.n_img + (cfg.S > 0 ? 1 : 0)),
         Tc((cfg.task_aware ? 1 : 0) + cfg.n_obs() + 1),
-        no_lpg(cfg.n_img + (cfg.S > 0 ? 1 : 0)),
-        no_ata(cfg.n_obs()),
+        no_den(cfg.n_img + (cfg.S > 0 ? 1 : 0)),
+        no_ata(is_dp ? 0 : cfg.n_obs()),
+        n_out(is_dp ? cfg.h : 1),
         team(threads) {
     const size_t rows = size_t(B) * std::max({Tt, Tc, cfg.h});
     const size_t rows_img = size_t(B) * cfg.n_img;
-    lang_lpg.resize(size_t(B) * d);
-    obs_lpg.resize(size_t(B) * no_lpg * d);
+    lang_den.resize(size_t(B) * d);
+    obs_den.resize(size_t(B) * no_den * d);
     lang_ata.resize(size_t(B) * d);
     obs_ata.resize(size_t(B) * no_ata * d);
     x.resize(size_t(B) * Tt * d);
-    x_last.resize(size_t(B) * d);
+    x_last.resize(size_t(B) * n_out * d);
     xc.resize(size_t(B) * Tc * d);
     mem.resize(size_t(B) * Tc * d);
     xd.resize(size_t(B) * cfg.h * d);
@@ -281,7 +287,7 @@ struct InferSession::Impl {
     pack_weights();
   }
 
-  // The products of set_condition, lpg_epsilon and ata_decode, in that order.
+  // The products of set_condition, lpg_epsilon and ata_decode (dp: dp_epsilon), in that order.
   void pack_weights() {
     struct Job {
       const float* w;
@@ -306,25 +312,33 @@ struct InferSession::Impl {
         lin(l.linear2);
       }
     };
-    lin(lpg.language_emb);
-    obs(lpg.obs);
-    if (cfg.task_aware) lin(ata.language_emb);
-    if (no_ata > 0) obs(ata.obs);
-    lin(lpg.z_up);
-    encoder(lpg.denoiser);
-    lin(lpg.z_down);
-    lin(ata.z_up);
-    encoder(ata.conditioner);
-    for (const auto& l : ata.decoder.layers) {
-      self_attn(l.self_attn);
-      const MhaM<float>& ca = l.multihead_attn;  // q rows, then k|v rows, two products
-      jobs.push_back({W(ca.in_w), ca.d, ca.d});
-      jobs.push_back({W(ca.in_w) + size_t(ca.d) * ca.d, 2 * ca.d, ca.d});
-      lin(ca.out_proj);
-      lin(l.linear1);
-      lin(l.linear2);
+    if (is_dp) {
+      lin(dp.language_emb);
+      obs(dp.obs);
+      lin(dp.action_emb);
+      encoder(dp.denoiser);
+      lin(dp.action_head);
+    } else {
+      lin(lpg.language_emb);
+      obs(lpg.obs);
+      if (cfg.task_aware) lin(ata.language_emb);
+      if (no_ata > 0) obs(ata.obs);
+      lin(lpg.z_up);
+      encoder(lpg.denoiser);
+      lin(lpg.z_down);
+      lin(ata.z_up);
+      encoder(ata.conditioner);
+      for (const auto& l : ata.decoder.layers) {
+        self_attn(l.self_attn);
+        const MhaM<float>& ca = l.multihead_attn;  // q rows, then k|v rows, two products
+        jobs.push_back({W(ca.in_w), ca.d, ca.d});
+        jobs.push_back({W(ca.in_w) + size_t(ca.d) * ca.d, 2 * ca.d, ca.d});
+        lin(ca.out_proj);
+        lin(l.linear1);
+        lin(l.linear2);
+      }
+      lin(ata.action_head);
     }
-    lin(ata.action_head);
     size_t total = 0;
     for (const Job& j : jobs) total += packed_floats(j.O, j.I);
     // 2 MiB-aligned and on transparent huge pages where the kernel allows it: a paper-size
@@ -429,17 +443,28 @@ struct InferSession::Impl {
     void encoder_layers(const EncoderM<float>& e, float* xs, int Tn) {
       for (const auto& l : e.layers) encoder_layer(l, xs, Tn);
     }
-    // An encoder layer of which only the last token of each sample is read: every row gives
-    // keys and values, the rest is done for the last rows alone, into last [B, d] (which must
-    // hold those rows of xs on entry; an exact shortcut, each row's arithmetic is unchanged).
-    void encoder_layer_last(const EncoderLayerM<float>& l, const float* xs, int Tn, float* last) {
+    // An encoder layer of which only the last n tokens of each sample are read: every row
+    // gives keys and values, the rest is done for those rows alone, into last [B, n, d] (a
+    // copy of them, made by tid 0 on entry; an exact shortcut, each row's arithmetic is the
+    // same).
+    void encoder_layer_last(const EncoderLayerM<float>& l, const float* xs, int Tn, int n, float* last) {
       const int N = s.B * Tn, d = s.d;
+      if (tid == 0)  // ordered before the out projection by the qkv product's barrier
+        for (int b = 0; b < s.B; ++b)
+          std::memcpy(last + size_t(b) * n * d, xs + (size_t(b) * Tn + Tn - n) * d, size_t(n) * d * sizeof(float));
       linear(s.qkv.data(), 3 * d, norm(xs, l.norm1, N), s.W(l.self_attn.in_w), s.W(l.self_attn.in_b), N,
              Epilogue::kStore);
       const float* q = s.qkv.data();
-      linear(last, attend(q, 3 * d, q + d, 3 * d, q + 2 * d, 3 * d, Tn, Tn, Tn - 1), l.self_attn.out_proj, s.B,
+      linear(last, attend(q, 3 * d, q + d, 3 * d, q + 2 * d, 3 * d, Tn, Tn, Tn - n), l.self_attn.out_proj, s.B * n,
              Epilogue::kAdd);
-      feed_forward(last, l.norm2, l.linear1, l.linear2, s.B);
+      feed_forward(last, l.norm2, l.linear1, l.linear2, s.B * n);
+    }
+    // The denoiser over x [B, Tt, d]; returns its final LayerNorm of the read-out tokens
+    // [B, n_out, d] (private rows).
+    const float* denoise(const EncoderM<float>& e) {
+      for (size_t L = 0; L + 1 < e.layers.size(); ++L) encoder_layer(e.layers[L], s.x.data(), s.Tt);
+      encoder_layer_last(e.layers.back(), s.x.data(), s.Tt, s.n_out, s.x_last.data());
+      return norm(s.x_last.data(), e.ln, s.B * s.n_out);
     }
     // LayerNorm of N rows in place, rows split between members; ends with a barrier.
     void norm_shared(float* out, const float* xin, const LayerNormM<float>& ln, int N) {
@@ -491,8 +516,9 @@ struct InferSession::Impl {
 };
 
 bool InferSession::supports(const ModelConfig& cfg, int B) {
-  // Beyond a few rows per product the GEMM's packing pays for itself.
-  return cfg.kind == "lpg" && B >= 1 && B <= 2;
+  // Measured at batch 32 (d=512, 2 threads): lpg step 16 ms vs 28 ms, dp 71 vs 91 ms for the
+  // reference's GEMMs, which pack the weights on every call; beyond that it is not measured.
+  return (cfg.kind == "lpg" || cfg.kind == "dp") && B >= 1 && B <= kMaxBatch;
 }
 
 InferSession::InferSession(Model<float>& model, int B, int threads) {
@@ -507,8 +533,13 @@ void InferSession::set_condition(const Inputs<float>& in) {
   Impl& s = *impl_;
   assert(in.B == s.B);
   s.run([&](Impl::Member& m) {
-    m.linear(s.lang_lpg.data(), in.lang, s.lpg.language_emb, s.B, Epilogue::kStore);
-    m.obs_tokens(s.lpg.obs, in, s.obs_lpg.data());
+    if (s.is_dp) {
+      m.linear(s.lang_den.data(), in.lang, s.dp.language_emb, s.B, Epilogue::kStore);
+      m.obs_tokens(s.dp.obs, in, s.obs_den.data());
+      return;
+    }
+    m.linear(s.lang_den.data(), in.lang, s.lpg.language_emb, s.B, Epilogue::kStore);
+    m.obs_tokens(s.lpg.obs, in, s.obs_den.data());
     if (s.cfg.task_aware) m.linear(s.lang_ata.data(), in.lang, s.ata.language_emb, s.B, Epilogue::kStore);
     if (s.no_ata > 0) m.obs_tokens(s.ata.obs, in, s.obs_ata.data());
   });
@@ -521,18 +552,36 @@ void InferSession::lpg_epsilon(const float* z_t, float t, float* eps) {
     // tokens [temb(t), instruction, obs..., z_up(z_t)]
     if (m.tid == 0) {
       for (int b = 0; b < s.B; ++b) timestep_embedding(&s.x[size_t(b) * Tt * d], double(t), d);
-      s.put_tokens(s.x.data(), Tt, 1, s.lang_lpg.data(), 1);
-      s.put_tokens(s.x.data(), Tt, 2, s.obs_lpg.data(), s.no_lpg);
+      s.put_tokens(s.x.data(), Tt, 1, s.lang_den.data(), 1);
+      s.put_tokens(s.x.data(), Tt, 2, s.obs_den.data(), s.no_den);
     }
     m.linear(&s.x[size_t(Tt - 1) * d], z_t, s.lpg.z_up, s.B, Epilogue::kStore, Tt * d);
-    const auto& layers = s.lpg.denoiser.layers;
-    for (size_t L = 0; L + 1 < layers.size(); ++L) m.encoder_layer(layers[L], s.x.data(), Tt);
-    // only the last token of each sample is read out
-    if (m.tid == 0)  // ordered before the out projection by the qkv product's barrier
-      for (int b = 0; b < s.B; ++b)
-        std::memcpy(&s.x_last[size_t(b) * d], &s.x[(size_t(b) * Tt + Tt - 1) * d], d * sizeof(float));
-    m.encoder_layer_last(layers.back(), s.x.data(), Tt, s.x_last.data());
-    m.linear(eps, m.norm(s.x_last.data(), s.lpg.denoiser.ln, s.B), s.lpg.z_down, s.B, Epilogue::kStore);
+    m.linear(eps, m.denoise(s.lpg.denoiser), s.lpg.z_down, s.B, Epilogue::kStore);  // the last token
+  });
+}
+
+void InferSession::dp_epsilon(const float* x_t, float t, float* eps) {
+  Impl& s = *impl_;
+  assert(s.is_dp);
+  const int d = s.d, Tt = s.Tt, h = s.cfg.h, t_act = Tt - h;
+  s.run([&](Impl::Member& m) {
+    // tokens [temb(t), instruction, obs..., action_emb(x_t) + pe[0:h]]
+    if (m.tid == 0) {
+      for (int b = 0; b < s.B; ++b) timestep_embedding(&s.x[size_t(b) * Tt * d], double(t), d);
+      s.put_tokens(s.x.data(), Tt, 1, s.lang_den.data(), 1);
+      s.put_tokens(s.x.data(), Tt, 2, s.obs_den.data(), s.no_den);
+    }
+    const float* pe = s.W(s.dp.pe);
+    const auto [c0, c1] = m.cols(d);  // this member's columns: its product, then + pe
+    for (int b = 0; b < s.B; ++b) {
+      float* act = &s.x[(size_t(b) * Tt + t_act) * d];
+      m.product(act, d, x_t + size_t(b) * h * s.cfg.A, s.W(s.dp.action_emb.w), s.W(s.dp.action_emb.b), h,
+                Epilogue::kStore);
+      for (int j = 0; j < h; ++j)
+        for (int c = c0; c < c1; ++c) act[size_t(j) * d + c] += pe[size_t(j) * d + c];
+    }
+    s.team.barrier();
+    m.linear(eps, m.denoise(s.dp.denoiser), s.dp.action_head, s.B * h, Epilogue::kStore);  // the h action tokens
   });
 }
 

@@ -68,7 +68,7 @@ Result<SampleStats> Policy::predict(const Inputs<float>& in, const SampleOptions
     const size_t n = size_t(B) * (lpg ? c.dz : c.h * c.A);
     std::vector<float> x(n), tb(B);
     for (auto& v : x) v = float(rng.normal());
-    if (lpg && opt.fast_path && InferSession::supports(c, B)) {
+    if (opt.fast_path && InferSession::supports(c, B)) {
       if (!session_ || session_B_ != B || session_threads_ != opt.threads) {
         session_.reset();  // one packed copy of the weights at a time
         session_ = std::make_unique<InferSession>(model, B, opt.threads);
@@ -77,9 +77,17 @@ Result<SampleStats> Policy::predict(const Inputs<float>& in, const SampleOptions
       }
       InferSession& session = *session_;
       session.set_condition(in);
-      const EpsFn f = [&](const float* xt, float t, float* eps) { session.lpg_epsilon(xt, t, eps); };
+      const EpsFn f = [&](const float* xt, float t, float* eps) {
+        if (lpg)
+          session.lpg_epsilon(xt, t, eps);
+        else
+          session.dp_epsilon(xt, t, eps);
+      };
       ROLD_ASSIGN_OR_RETURN(stats.network_evals, run_sampler(sched, f, x.data(), n, opt, rng));
-      session.ata_decode(x.data(), actions);
+      if (lpg)
+        session.ata_decode(x.data(), actions);
+      else
+        std::copy(x.begin(), x.end(), actions);
       return stats;
     }
     EpsFn f = [&](const float* xt, float t, float* eps) {

@@ -1,4 +1,4 @@
-// Eval-mode inference for a few rows (batch 1-2 action prediction): no autograd caches, all
+// Eval-mode inference for action prediction (lpg and dp, batch 1-32): no autograd caches, all
 // buffers allocated once per session, and matrix products over weights packed once per
 // session so that each product streams its matrix at memory bandwidth (a GEMM packs the
 // whole matrix per call, which costs more than the product when the left side has a few
@@ -74,19 +74,22 @@ class ThreadTeam {
 };
 
 // ---- inference session ------------------------------------------------------------------
-// For an lpg model and a fixed batch size: set_condition() once per action chunk (instruction
-// and observation tokens of the LPG and of its ATA), then any number of lpg_epsilon() calls
-// (what a sampler evaluates), then ata_decode(). The session copies the model's weights into
+// For an lpg or dp model and a fixed batch size: set_condition() once per action chunk
+// (instruction and observation tokens of the denoiser and, for lpg, of its ATA), then any
+// number of lpg_epsilon() (dp_epsilon()) calls (what a sampler evaluates), then, for lpg,
+// ata_decode(). The session copies the model's weights into
 // its packed layout when it is made (about the size of the LPG's denoiser plus the ATA's
 // conditioner and decoder: ~210 MB at d=512, ~13 MB at d=128), so make one per model and
 // reuse it for every chunk; weights changed later (training) are not seen.
 class InferSession {
  public:
-  // True for the kinds this path implements (lpg) at batch 1-2 (a few rows per product).
+  // True for the kinds this path implements (lpg, dp) at batch 1..kMaxBatch.
+  static constexpr int kMaxBatch = 32;
   static bool supports(const ModelConfig& cfg, int B);
-  // threads <= 0: one. A second thread splits every product's weight rows (which should pay on
-  // an idle machine; not measured here), but each product ends with a barrier, and on the
-  // shared, loaded machine here a descheduled partner made a step 2-4x slower than one thread.
+  // threads <= 0: one. A second thread takes half of every product's output columns, and each
+  // product ends with a barrier: at d=512 two threads halve a step (batch 1: 1.8 -> 0.95 ms on
+  // free cores), at d=128 batch 1 the barriers cost more than they save (0.08 ms with one
+  // thread), and a partner descheduled by other load stalls every barrier.
   InferSession(Model<float>& model, int B, int threads = 0);
   ~InferSession();
 
@@ -95,6 +98,8 @@ class InferSession {
   void lpg_epsilon(const float* z_t, float t, float* eps);
   // actions [B, h, A] from z [B, dz] with the frozen ATA.
   void ata_decode(const float* z, float* actions);
+  // dp models (set_condition, then any number of these): eps [B, h, A] = epsilon(x_t [B, h, A], t).
+  void dp_epsilon(const float* x_t, float t, float* eps);
 
  private:
   struct Impl;

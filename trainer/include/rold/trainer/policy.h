@@ -25,8 +25,9 @@ struct SampleOptions {
   double tol = 1e-3;  // ODE relative/absolute tolerance
   DdpmOptions clip;   // optional clipping of the predicted x0 (DDPM / DDIM)
   uint64_t seed = 0;  // initial noise (and DDPM's added noise)
-  // lpg at batch <= 2: the inference session of infer.h (conditioning once per chunk, few-row
-  // products on `threads` threads, 0 = one); false = the reference forward every step.
+  // lpg and dp at batch <= InferSession::kMaxBatch: the inference session of infer.h
+  // (conditioning once per chunk, packed weights, products on `threads` threads, 0 = one);
+  // false = the reference forward every step.
   bool fast_path = true;
   int threads = 0;
 };
@@ -37,7 +38,7 @@ struct SampleStats {
 
 class InferSession;
 
-// A model and, where infer.h has a path for it (lpg at batch 1-2, fast_path), its inference
+// A model and, where infer.h has a path for it (lpg and dp, fast_path), its inference
 // session, made on the first chunk and kept for the next ones while the batch size and thread
 // count stay the same: the session packs the weights once (~0.1 s at d=512), so a control loop
 // or a server predicts through one Policy. Not for concurrent calls; the model must not be
