@@ -121,13 +121,6 @@ Result<InferBench> bench_infer(const BenchOptions& opt) {
   InferBench r;
   std::vector<float> e(size_t(B) * c.h * c.A), a(size_t(B) * c.h * c.A);
   std::vector<float> x(lpg ? b.z : b.eps_act);
-  r.ms_step_reference = median_ms(opt.steps, opt.cpu_time, [&] {
-    if (lpg)
-      m->lpg_epsilon(b.in, x.data(), b.t.data(), e.data());
-    else
-      m->dp_epsilon(b.in, x.data(), b.t.data(), e.data());
-  });
-  r.ms_step = r.ms_step_reference;
   if (InferSession::supports(c, B)) {
     const double t0 = now_ms(opt.cpu_time);
     InferSession session(*m, B, opt.threads);
@@ -141,6 +134,15 @@ Result<InferBench> bench_infer(const BenchOptions& opt) {
     });
     if (lpg) r.ms_decode = median_ms(opt.steps, opt.cpu_time, [&] { session.ata_decode(x.data(), a.data()); });
   }
+  // After the session: OpenBLAS's threads keep spinning for a while after the reference's
+  // products and took the session's second core (a 2-thread step timed 2.9 instead of 1.0 ms).
+  r.ms_step_reference = median_ms(opt.steps, opt.cpu_time, [&] {
+    if (lpg)
+      m->lpg_epsilon(b.in, x.data(), b.t.data(), e.data());
+    else
+      m->dp_epsilon(b.in, x.data(), b.t.data(), e.data());
+  });
+  if (r.ms_step == 0) r.ms_step = r.ms_step_reference;
   // As a control loop predicts: one Policy, so the session is made once, not timed per chunk.
   Policy policy(*m);
   auto predict = [&](SampleOptions so) {
@@ -154,8 +156,8 @@ Result<InferBench> bench_infer(const BenchOptions& opt) {
   ddim.steps = 50;
   SampleOptions ddim_ref = ddim;
   ddim_ref.fast_path = false;
-  r.ms_ddim50_reference = chunk_ms(ddim_ref);
   r.ms_ddim50 = chunk_ms(ddim);
+  r.ms_ddim50_reference = chunk_ms(ddim_ref);
   SampleOptions ode;
   ode.sampler = Sampler::kOde;
   ode.tol = 1e-3;
