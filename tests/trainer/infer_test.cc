@@ -5,6 +5,8 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <memory>
+#include <string>
 #include <vector>
 
 namespace rold::trainer {
@@ -107,6 +109,46 @@ struct Case {
   bool task_aware, obs_agnostic;
 };
 
+// A model of `kind` shaped by k, every parameter but pe moved off its initialisation.
+std::unique_ptr<Model<float>> noisy_model(const std::string& kind, const Case& k, Rng& rng) {
+  ModelConfig c;
+  c.kind = kind;
+  c.d = k.d;
+  c.heads = k.heads;
+  c.n_img = k.n_img;
+  c.S = k.S;
+  c.F = k.F;
+  c.T = 40;
+  c.task_aware = k.task_aware;
+  c.obs_agnostic = k.obs_agnostic;
+  c.enc_layers = 1;
+  c.cond_layers = 2;
+  c.dec_layers = 2;
+  c.den_layers = 3;
+  auto m = Model<float>::create(c, 11).value();
+  for (const auto& e : m->params().entries()) {
+    if (e.name.ends_with("pe")) continue;
+    float* v = m->params().values().data() + e.offset;
+    for (size_t i = 0; i < e.size; ++i) v[i] += float(0.1 * rng.normal());
+  }
+  return m;
+}
+
+// Random conditions for a batch of B.
+struct Conditions {
+  std::vector<float> img, state, lang;
+  Inputs<float> in;
+  Conditions(const ModelConfig& c, int B, Rng& rng)
+      : img(normal_vec(rng, size_t(B) * c.n_img * c.F)),
+        state(normal_vec(rng, size_t(B) * std::max(c.S, 1))),
+        lang(normal_vec(rng, size_t(B) * c.T)) {
+    in.B = B;
+    in.img = img.data();
+    in.state = state.data();
+    in.lang = lang.data();
+  }
+};
+
 TEST(InferSession, MatchesTheReferenceForward) {
   const Case cases[] = {
       {32, 4, 1, 0, 64, 1, 2, false, false},   {32, 4, 2, 5, 64, 2, 2, false, false},
@@ -115,35 +157,13 @@ TEST(InferSession, MatchesTheReferenceForward) {
       {128, 8, 1, 0, 512, 1, 2, false, false}, {32, 4, 1, 2, 64, 7, 2, false, false},
   };
   for (const Case& k : cases) {
-    ModelConfig c;
-    c.kind = "lpg";
-    c.d = k.d;
-    c.heads = k.heads;
-    c.n_img = k.n_img;
-    c.S = k.S;
-    c.F = k.F;
-    c.T = 40;
-    c.task_aware = k.task_aware;
-    c.obs_agnostic = k.obs_agnostic;
-    c.enc_layers = 1;
-    c.cond_layers = 2;
-    c.dec_layers = 2;
-    c.den_layers = 3;
-    auto m = Model<float>::create(c, 11).value();
     Rng rng(5);
-    for (const auto& e : m->params().entries()) {
-      if (e.name.ends_with("pe")) continue;
-      float* v = m->params().values().data() + e.offset;
-      for (size_t i = 0; i < e.size; ++i) v[i] += float(0.1 * rng.normal());
-    }
+    auto m = noisy_model("lpg", k, rng);
+    const ModelConfig& c = m->config();
     const int B = k.B;
-    const auto img = normal_vec(rng, size_t(B) * c.n_img * c.F), state = normal_vec(rng, size_t(B) * std::max(c.S, 1)),
-               lang = normal_vec(rng, size_t(B) * c.T), z = normal_vec(rng, size_t(B) * c.dz);
-    Inputs<float> in;
-    in.B = B;
-    in.img = img.data();
-    in.state = state.data();
-    in.lang = lang.data();
+    const Conditions cond(c, B, rng);
+    const Inputs<float>& in = cond.in;
+    const auto z = normal_vec(rng, size_t(B) * c.dz);
     ASSERT_TRUE(InferSession::supports(c, B));
     InferSession s(*m, B, k.threads);
     s.set_condition(in);
@@ -173,30 +193,13 @@ TEST(InferSession, DpMatchesTheReferenceForward) {
       {48, 4, 1, 3, 32, 5, 3, false, false},
   };
   for (const Case& k : cases) {
-    ModelConfig c;
-    c.kind = "dp";
-    c.d = k.d;
-    c.heads = k.heads;
-    c.n_img = k.n_img;
-    c.S = k.S;
-    c.F = k.F;
-    c.T = 40;
-    c.den_layers = 3;
-    auto m = Model<float>::create(c, 13).value();
     Rng rng(6);
-    for (const auto& e : m->params().entries()) {
-      if (e.name.ends_with("pe")) continue;
-      float* v = m->params().values().data() + e.offset;
-      for (size_t i = 0; i < e.size; ++i) v[i] += float(0.1 * rng.normal());
-    }
+    auto m = noisy_model("dp", k, rng);
+    const ModelConfig& c = m->config();
     const int B = k.B;
-    const auto img = normal_vec(rng, size_t(B) * c.n_img * c.F), state = normal_vec(rng, size_t(B) * std::max(c.S, 1)),
-               lang = normal_vec(rng, size_t(B) * c.T), xt = normal_vec(rng, size_t(B) * c.h * c.A);
-    Inputs<float> in;
-    in.B = B;
-    in.img = img.data();
-    in.state = state.data();
-    in.lang = lang.data();
+    const Conditions cond(c, B, rng);
+    const Inputs<float>& in = cond.in;
+    const auto xt = normal_vec(rng, size_t(B) * c.h * c.A);
     ASSERT_TRUE(InferSession::supports(c, B));
     InferSession s(*m, B, k.threads);
     s.set_condition(in);
