@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstring>
+#include <mutex>
 
 #include <Eigen/Dense>
 
@@ -112,7 +113,10 @@ Status Env::build() {
     const int i = mj_findFileVFS(vfs.get(), "scene.xml");
     std::memcpy(vfs->filedata[i], xml.data(), xml.size());
     char err[1000] = {0};
-    m_ = mj_loadXML("scene.xml", vfs.get(), err, sizeof err);
+    {
+      std::lock_guard<std::recursive_mutex> lock(setup_mutex());
+      m_ = mj_loadXML("scene.xml", vfs.get(), err, sizeof err);
+    }
     mj_deleteVFS(vfs.get());
     if (!m_) return internal_error(std::string("MJCF did not compile: ") + err);
   }

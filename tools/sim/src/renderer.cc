@@ -14,10 +14,13 @@ namespace {
 struct GlContext {
   OSMesaContext gl = nullptr;
   std::vector<uint8_t> buffer = std::vector<uint8_t>(64 * 64 * 4);  // default framebuffer (we draw offscreen)
-  ~GlContext() {
-    if (gl) OSMesaDestroyContext(gl);
-  }
+  ~GlContext();
 };
+
+GlContext::~GlContext() {
+  std::lock_guard<std::recursive_mutex> lock(setup_mutex());
+  if (gl) OSMesaDestroyContext(gl);
+}
 
 std::shared_ptr<GlContext> thread_gl_context() {
   thread_local std::shared_ptr<GlContext> ctx;
@@ -31,6 +34,11 @@ std::shared_ptr<GlContext> thread_gl_context() {
 }
 
 }  // namespace
+
+std::recursive_mutex& setup_mutex() {
+  static std::recursive_mutex m;
+  return m;
+}
 
 struct Renderer::Impl {
   std::shared_ptr<GlContext> shared;
@@ -53,6 +61,7 @@ Result<std::unique_ptr<Renderer>> Renderer::create(const mjModel* m, int max_wid
   if (max_width <= 0 || max_height <= 0) return invalid_argument("renderer size must be positive");
   if (m->vis.global.offwidth < max_width || m->vis.global.offheight < max_height)
     return invalid_argument("model's offscreen buffer is smaller than the requested images");
+  std::lock_guard<std::recursive_mutex> lock(setup_mutex());
   std::unique_ptr<Renderer> r(new Renderer());
   r->impl_ = std::make_unique<Impl>();
   Impl& p = *r->impl_;
@@ -75,6 +84,7 @@ Result<std::unique_ptr<Renderer>> Renderer::create(const mjModel* m, int max_wid
 
 Renderer::~Renderer() {
   if (!impl_) return;
+  std::lock_guard<std::recursive_mutex> lock(setup_mutex());
   if (impl_->made) {
     (void)impl_->make_current();
     mjr_freeContext(&impl_->context);
