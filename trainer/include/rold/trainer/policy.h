@@ -40,7 +40,7 @@ class InferSession;
 
 // A model and, where infer.h has a path for it (lpg and dp, fast_path), its inference
 // session, made on the first chunk and kept for the next ones while the batch size and thread
-// count stay the same: the session packs the weights once (~0.1 s at d=512), so a control loop
+// count stay the same: the session packs the weights once (0.05-0.5 s at d=512), so a control loop
 // or a server predicts through one Policy. Not for concurrent calls; the model must not be
 // trained while a Policy of it is in use.
 class Policy {
