@@ -137,18 +137,13 @@ void leaky_relu_backward(T* din, const T* dout, const T* in, size_t n) {
 
 template <class T>
 void dropout_mask(T* scale, size_t n, double p, Rng& rng) {
-  // Counter-based: SplitMix64's finaliser of (one draw of rng + index) gives two 32-bit
-  // uniforms per index, in a loop the compiler vectorises. Drawing every pair from the
-  // generator's serial stream was ~17% of a d=128 training step.
+  // Counter-based: splitmix64 of (one draw of rng + index steps) gives two 32-bit uniforms
+  // per index, in a loop the compiler vectorises. Drawing every pair from the generator's
+  // serial stream was ~17% of a d=128 training step.
   const T keep = T(1.0 / (1.0 - p));
   const uint64_t thr = uint64_t(p * 4294967296.0);
   const uint64_t key = rng.next_u64();
-  auto mix = [key](uint64_t j) {
-    uint64_t z = key + (j + 1) * 0x9e3779b97f4a7c15ull;
-    z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ull;
-    z = (z ^ (z >> 27)) * 0x94d049bb133111ebull;
-    return z ^ (z >> 31);
-  };
+  auto mix = [key](uint64_t j) { return splitmix64(key + j * 0x9e3779b97f4a7c15ULL); };
   const size_t pairs = n / 2;
   for (size_t j = 0; j < pairs; ++j) {
     const uint64_t r = mix(j);
