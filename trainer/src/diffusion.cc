@@ -146,12 +146,12 @@ Result<OdeStats> ode_sample(const NoiseSchedule& s, const EpsFn& f, float* x, si
   if (SUNContext_Create(nullptr, &ctx) != 0) return internal_error("SUNContext_Create failed");
   OdeData data{&s, &f, std::vector<float>(n), std::vector<float>(n)};
   const double sig_max = s.sigma(s.num_steps() - 1), sig_min = s.sigma(0);
-  N_Vector y = N_VNew_Serial(static_cast<sunindextype>(n), ctx);
-  sunrealtype* yv = N_VGetArrayPointer(y);
+  N_Vector w = N_VNew_Serial(static_cast<sunindextype>(n), ctx);
+  sunrealtype* wv = N_VGetArrayPointer(w);
   const double a0 = std::sqrt(1.0 + sig_max * sig_max);  // 1 / sqrt(alpha_bar)
-  const double u0 = 1.0 / sig_max, u1 = 1.0 / sig_min;   // s = 1 / sigma
-  for (size_t i = 0; i < n; ++i) yv[i] = x[i] * a0 * u0;  // w = y s
-  void* mem = ERKStepCreate(ode_rhs, u0, y, ctx);
+  const double s0 = 1.0 / sig_max, s1 = 1.0 / sig_min;   // s = 1 / sigma
+  for (size_t i = 0; i < n; ++i) wv[i] = x[i] * a0 * s0;  // w = y s
+  void* mem = ERKStepCreate(ode_rhs, s0, w, ctx);
   Status st;
   OdeStats stats;
   if (!mem) {
@@ -163,18 +163,18 @@ Result<OdeStats> ode_sample(const NoiseSchedule& s, const EpsFn& f, float* x, si
     ERKStepSetTableNum(mem, ARKODE_HEUN_EULER_2_1_2);
     ERKStepSStolerances(mem, tol, tol);
     ERKStepSetMaxNumSteps(mem, 100000);
-    ERKStepSetStopTime(mem, u1);
-    sunrealtype tret = u0;
-    const int flag = ERKStepEvolve(mem, u1, y, &tret, ARK_NORMAL);
+    ERKStepSetStopTime(mem, s1);
+    sunrealtype tret = s0;
+    const int flag = ERKStepEvolve(mem, s1, w, &tret, ARK_NORMAL);
     if (flag < 0) {
       st = internal_error("ARKODE ERKStepEvolve failed with flag " + std::to_string(flag));
     } else {
       // last Euler step from sigma_min to 0: x0 = y - sigma_min * eps(x, t=0), y = w sigma_min
       const double scale = 1.0 / std::sqrt(1.0 + sig_min * sig_min);
-      for (size_t i = 0; i < n; ++i) data.x[i] = float(yv[i] * sig_min * scale);
+      for (size_t i = 0; i < n; ++i) data.x[i] = float(wv[i] * sig_min * scale);
       f(data.x.data(), 0.0f, data.eps.data());
       ++data.evals;
-      for (size_t i = 0; i < n; ++i) x[i] = float(yv[i] * sig_min - sig_min * data.eps[i]);
+      for (size_t i = 0; i < n; ++i) x[i] = float(wv[i] * sig_min - sig_min * data.eps[i]);
       long nst = 0;
       ERKStepGetNumSteps(mem, &nst);
       stats.steps = nst;
@@ -182,7 +182,7 @@ Result<OdeStats> ode_sample(const NoiseSchedule& s, const EpsFn& f, float* x, si
     }
     ERKStepFree(&mem);
   }
-  N_VDestroy(y);
+  N_VDestroy(w);
   SUNContext_Free(&ctx);
   if (!st.ok()) return st;
   return stats;
