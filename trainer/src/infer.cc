@@ -211,7 +211,7 @@ struct InferSession::Impl {
   const AtaNet<float>& ata;
   const DpNet<float>& dp;
   const bool is_dp;  // dp: the chunk is the diffusion variable, no ATA
-  const int B, d, Tt, Tc, no_den, no_ata;
+  const int B, d, no_den, no_ata, Tt, Tc;
   const int n_out;  // tokens the denoiser's output is read from (last of each sample): 1, or h for dp
   ThreadTeam team;
 
@@ -252,10 +252,10 @@ struct InferSession::Impl {
         is_dp(cfg.kind == "dp"),
         B(batch),
         d(cfg.d),
-        Tt((is_dp ? 2 + cfg.h : 3) + cfg.n_img + (cfg.S > 0 ? 1 : 0)),
-        Tc((cfg.task_aware ? 1 : 0) + cfg.n_obs() + 1),
         no_den(cfg.n_img + (cfg.S > 0 ? 1 : 0)),
         no_ata(is_dp ? 0 : cfg.n_obs()),
+        Tt((is_dp ? 2 + cfg.h : 3) + no_den),
+        Tc((cfg.task_aware ? 1 : 0) + cfg.n_obs() + 1),
         n_out(is_dp ? cfg.h : 1),
         team(threads) {
     const size_t rows = size_t(B) * std::max({Tt, Tc, cfg.h});
