@@ -11,6 +11,7 @@ rold_add_library(rold_trainer
     src/optim.cc
     src/safetensors.cc
     src/checkpoint.cc
+    src/team.cc
     src/infer.cc
     src/policy.cc
     src/train.cc

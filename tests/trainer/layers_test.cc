@@ -134,6 +134,24 @@ TEST(Elementwise, LeakyReluSlopeAndGradient) {
   EXPECT_LT(g.max_err, 1e-7) << g.worst;
 }
 
+TEST(Elementwise, DropoutMaskOfASliceIsTheWholeMasks) {
+  // A slice [first, first + n) drawn with the same generator state is that part of the whole
+  // mask, for even and odd starts and lengths (data-parallel replicas rely on it).
+  const size_t n = 1001;
+  std::vector<float> whole(n);
+  Rng a(11);
+  dropout_mask(whole.data(), n, 0.3, a);
+  for (size_t first : {0, 1, 2, 7, 500, 999}) {
+    for (size_t len : {size_t(1), size_t(2), size_t(3), n - first}) {
+      if (first + len > n) continue;
+      std::vector<float> part(len);
+      Rng b(11);
+      dropout_mask(part.data(), len, 0.3, b, first);
+      for (size_t i = 0; i < len; ++i) ASSERT_EQ(part[i], whole[first + i]) << first << "+" << i;
+    }
+  }
+}
+
 TEST(Elementwise, DropoutIsDeterministicAndScaled) {
   const size_t n = 20000;
   std::vector<float> x(n, 1.f), y1(n), y2(n), s1(n), s2(n);

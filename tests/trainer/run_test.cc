@@ -9,6 +9,7 @@
 #include <filesystem>
 #include <fstream>
 #include <thread>
+#include <vector>
 
 #include "rold/normalize/stats.h"
 #include "rold/shards/file_io.h"
@@ -86,34 +87,47 @@ TEST(Run, ResumeGivesTheSameLossesAsAnUninterruptedRun) {
   shards::testing::ScratchDir dir;
   const std::string root = dir.path();
   ASSERT_TRUE(testing_support::write_window_set(root + "/shards", {{"a", 6, 30}, {"b", 4, 20}}, 16, 8, 0).ok());
-  RunConfig full = small_run(root + "/full", root + "/shards");
-  auto a = run_training(full);
-  ASSERT_TRUE(a.ok()) << a.status().to_string();
-  ASSERT_TRUE(a.value().finished);
+  std::vector<double> last_loss;
+  for (int threads : {1, 2}) {  // 2: data-parallel replicas, re-made at the resume
+    SCOPED_TRACE("threads " + std::to_string(threads));
+    const std::string t = std::to_string(threads);
+    RunConfig full = small_run(root + "/full" + t, root + "/shards");
+    full.threads = threads;
+    auto a = run_training(full);
+    ASSERT_TRUE(a.ok()) << a.status().to_string();
+    ASSERT_TRUE(a.value().finished);
 
-  RunConfig part = small_run(root + "/part", root + "/shards");
-  part.stop_after = 27;  // checkpoints at 20 and (stop) 27
-  auto b1 = run_training(part);
-  ASSERT_TRUE(b1.ok()) << b1.status().to_string();
-  EXPECT_FALSE(b1.value().finished);
-  EXPECT_EQ(b1.value().step, 27);
-  part.stop_after = -1;
-  auto b2 = run_training(part);
-  ASSERT_TRUE(b2.ok()) << b2.status().to_string();
-  EXPECT_TRUE(b2.value().resumed);
-  EXPECT_TRUE(b2.value().finished);
-  const auto ma = metrics_of(full.run_dir), mb = metrics_of(part.run_dir);
-  ASSERT_EQ(ma.size(), mb.size());
-  for (size_t i = 0; i < ma.size(); ++i) EXPECT_EQ(ma[i].dump(), mb[i].dump()) << "line " << i;
-  // The final weights are identical too.
-  EXPECT_TRUE(shards::read_file(a.value().last_checkpoint + "/model.safetensors").value() ==
-              shards::read_file(b2.value().last_checkpoint + "/model.safetensors").value())
-      << "the final weights differ";
-  // Running a finished run again changes nothing.
-  auto b3 = run_training(part);
-  ASSERT_TRUE(b3.ok());
-  EXPECT_TRUE(b3.value().finished);
-  EXPECT_EQ(metrics_of(part.run_dir).size(), mb.size());
+    RunConfig part = small_run(root + "/part" + t, root + "/shards");
+    part.threads = threads;
+    part.stop_after = 27;  // checkpoints at 20 and (stop) 27
+    auto b1 = run_training(part);
+    ASSERT_TRUE(b1.ok()) << b1.status().to_string();
+    EXPECT_FALSE(b1.value().finished);
+    EXPECT_EQ(b1.value().step, 27);
+    part.stop_after = -1;
+    auto b2 = run_training(part);
+    ASSERT_TRUE(b2.ok()) << b2.status().to_string();
+    EXPECT_TRUE(b2.value().resumed);
+    EXPECT_TRUE(b2.value().finished);
+    const auto ma = metrics_of(full.run_dir), mb = metrics_of(part.run_dir);
+    ASSERT_EQ(ma.size(), mb.size());
+    for (size_t i = 0; i < ma.size(); ++i) EXPECT_EQ(ma[i].dump(), mb[i].dump()) << "line " << i;
+    // The final weights are identical too.
+    EXPECT_TRUE(shards::read_file(a.value().last_checkpoint + "/model.safetensors").value() ==
+                shards::read_file(b2.value().last_checkpoint + "/model.safetensors").value())
+        << "the final weights differ";
+    // Running a finished run again changes nothing.
+    auto b3 = run_training(part);
+    ASSERT_TRUE(b3.ok());
+    EXPECT_TRUE(b3.value().finished);
+    EXPECT_EQ(metrics_of(part.run_dir).size(), mb.size());
+    double loss = 0;
+    for (const auto& j : ma)
+      if (j.contains("loss")) loss = j["loss"].get<double>();
+    last_loss.push_back(loss);
+  }
+  // The thread count changes only the rounding of the gradient sums.
+  EXPECT_NEAR(last_loss[0], last_loss[1], 1e-3 * std::abs(last_loss[0]));
 }
 
 TEST(Run, CorruptLatestCheckpointFallsBackToThePrevious) {

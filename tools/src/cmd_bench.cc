@@ -190,8 +190,9 @@ int run_bench_model(const trainer::BenchOptions& o, bool infer) {
   } else {
     auto r = trainer::bench_train(o);
     if (!r.ok()) return report_failure("bench", r.status());
-    std::printf("  %zu trainable parameters\n  %8.2f ms per step, %8.1f samples/s, %6.1f GFLOP/s\n",
-                r->trainable_params, r->ms_per_step, r->samples_per_s, r->gflops);
+    std::printf(
+        "  %zu trainable parameters, %d data-parallel replica%s\n  %8.2f ms per step, %8.1f samples/s, %6.1f GFLOP/s\n",
+        r->trainable_params, r->threads, r->threads == 1 ? "" : "s", r->ms_per_step, r->samples_per_s, r->gflops);
   }
   return kExitOk;
 }
@@ -220,7 +221,9 @@ void add_bench_command(CLI::App& root, Action* action) {
     m->add_option("--steps", o->steps, "Timed runs of each figure, median reported (after 3 warm-up runs)")
         ->check(CLI::PositiveNumber);
     m->add_flag("--cpu-time", o->cpu_time, "Measure process CPU time instead of wall time (loaded machines)");
-    if (infer) m->add_option("--threads", o->threads, "Inference-session threads (0 = one)");
+    m->add_option("--threads", o->threads,
+                  infer ? "Inference-session threads (0 = one)"
+                        : "Data-parallel replicas, one thread each with single-threaded BLAS (0 = hardware threads)");
     if (infer)
       m->add_flag("!--no-sweep", o->sweep, "Only the step, decode and DDIM-50 figures (no ODE, no sampler sweep)");
     if (infer)

@@ -4,6 +4,7 @@
 #include <chrono>
 #include <cmath>
 #include <ctime>
+#include <thread>
 #include <tuple>
 #include <vector>
 
@@ -86,17 +87,28 @@ Result<TrainBench> bench_train(const BenchOptions& opt) {
   StepOptions so;
   so.warmup = 10;
   Optimizer optim(m->params(), so);
+  const int threads = opt.threads > 0 ? opt.threads : int(std::max(1u, std::thread::hardware_concurrency()));
+  set_compute_threads(1);
+  DataParallel replicas(*m, threads);
   Rng rng(7);
   auto& ps = m->params();
   TrainBench r;
+  r.threads = threads;
   r.ms_per_step = median_ms(opt.steps, opt.cpu_time, [&] {
     ps.zero_grad();
-    if (c.kind == "ata" || c.kind == "act")
-      (void)m->ata_loss(b.in, b.noise.data(), true, true, &rng);
-    else if (c.kind == "dp")
-      (void)m->dp_loss(b.in, b.actions.data(), b.t.data(), b.eps_act.data(), true, true, &rng);
-    else
-      (void)m->lpg_loss(b.in, b.z.data(), b.t.data(), b.eps.data(), true, true, &rng);
+    (void)replicas.run(opt.batch, rng, true, [&](Model<float>& rm, int b0, int b1, Rng& rr) {
+      const Inputs<float> in = slice_rows(b.in, c, b0, b1);
+      DataParallel::Losses l;
+      if (c.kind == "ata" || c.kind == "act")
+        l.loss = rm.ata_loss(in, b.noise.data() + size_t(b0) * c.dz, true, true, &rr);
+      else if (c.kind == "dp")
+        l.loss = rm.dp_loss(in, b.actions.data() + size_t(b0) * c.h * c.A, b.t.data() + b0,
+                            b.eps_act.data() + size_t(b0) * c.h * c.A, true, true, &rr);
+      else
+        l.loss = rm.lpg_loss(in, b.z.data() + size_t(b0) * c.dz, b.t.data() + b0, b.eps.data() + size_t(b0) * c.dz,
+                             true, true, &rr);
+      return l;
+    });
     optim.step(ps);
   });
   r.samples_per_s = opt.batch * 1000.0 / r.ms_per_step;

@@ -75,7 +75,7 @@ const T* DropoutM<T>::forward(Ctx<T>& c, const T* x, size_t count) {
   assert(c.rng != nullptr);
   scale = c.arena->alloc(n);
   T* y = c.arena->alloc(n);
-  dropout_forward(y, scale, x, n, c.dropout, *c.rng);
+  dropout_forward(y, scale, x, n, c.dropout, *c.rng, c.first(n));
   return y;
 }
 
@@ -134,7 +134,7 @@ T* MhaM<T>::forward(Ctx<T>& c, const T* xq_in, const T* xkv_in, int B, int Tq, i
   if (c.training && c.dropout > 0.0) {
     assert(c.rng != nullptr);
     drop = c.arena->alloc(np);
-    dropout_mask(drop, np, c.dropout, *c.rng);
+    dropout_mask(drop, np, c.dropout, *c.rng, c.first(np));
   }
   ctx = c.arena->alloc(size_t(Nq) * d);  // [Nq, d]
   attention_forward(ctx, probs, qp, kp, vp, shape, drop);

@@ -136,26 +136,33 @@ void leaky_relu_backward(T* din, const T* dout, const T* in, size_t n) {
 }
 
 template <class T>
-void dropout_mask(T* scale, size_t n, double p, Rng& rng) {
-  // Counter-based: splitmix64 of (one draw of rng + index steps) gives two 32-bit uniforms
-  // per index, in a loop the compiler vectorises. Drawing every pair from the generator's
-  // serial stream was ~17% of a d=128 training step.
+void dropout_mask(T* scale, size_t n, double p, Rng& rng, size_t first) {
+  // Counter-based: splitmix64 of (one draw of rng + pair index steps) gives two 32-bit
+  // uniforms per pair of elements, in a loop the compiler vectorises. Drawing every pair from
+  // the generator's serial stream was ~17% of a d=128 training step.
   const T keep = T(1.0 / (1.0 - p));
   const uint64_t thr = uint64_t(p * 4294967296.0);
   const uint64_t key = rng.next_u64();
   auto mix = [key](uint64_t j) { return splitmix64(key + j * 0x9e3779b97f4a7c15ULL); };
-  const size_t pairs = n / 2;
+  auto one = [&](size_t g) {  // element g of the whole mask
+    const uint64_t r = mix(g / 2);
+    return ((g % 2 ? r >> 32 : r & 0xffffffffu) < thr) ? T(0) : keep;
+  };
+  size_t i = 0;
+  if (first % 2 && n > 0) scale[i++] = one(first);
+  const size_t j0 = (first + i) / 2, pairs = (n - i) / 2;
+  T* s = scale + i;
   for (size_t j = 0; j < pairs; ++j) {
-    const uint64_t r = mix(j);
-    scale[2 * j] = (r & 0xffffffffu) < thr ? T(0) : keep;
-    scale[2 * j + 1] = (r >> 32) < thr ? T(0) : keep;
+    const uint64_t r = mix(j0 + j);
+    s[2 * j] = (r & 0xffffffffu) < thr ? T(0) : keep;
+    s[2 * j + 1] = (r >> 32) < thr ? T(0) : keep;
   }
-  if (n % 2) scale[n - 1] = (mix(pairs) >> 32) < thr ? T(0) : keep;
+  for (i += 2 * pairs; i < n; ++i) scale[i] = one(first + i);
 }
 
 template <class T>
-void dropout_forward(T* out, T* scale, const T* in, size_t n, double p, Rng& rng) {
-  dropout_mask(scale, n, p, rng);
+void dropout_forward(T* out, T* scale, const T* in, size_t n, double p, Rng& rng, size_t first) {
+  dropout_mask(scale, n, p, rng, first);
   for (size_t i = 0; i < n; ++i) out[i] = in[i] * scale[i];
 }
 
@@ -291,14 +298,15 @@ void timestep_embedding(T* emb, double t, int d) {
 
 // ---- losses ------------------------------------------------------------------------------------
 template <class T>
-double mse_loss(const T* pred, const T* target, const T* mask, size_t n, T* dpred, double scale) {
-  double count = 0, acc = 0;
+double mse_loss(const T* pred, const T* target, const T* mask, size_t n, T* dpred, double scale, double count) {
+  double own = 0, acc = 0;
   for (size_t i = 0; i < n; ++i) {
     const double m = mask ? double(mask[i]) : 1.0;
     const double e = double(pred[i]) - double(target[i]);
     acc += m * e * e;
-    count += m;
+    own += m;
   }
+  if (!(count > 0)) count = own;
   if (count <= 0) return 0.0;
   if (dpred)
     for (size_t i = 0; i < n; ++i) {
@@ -309,10 +317,10 @@ double mse_loss(const T* pred, const T* target, const T* mask, size_t n, T* dpre
 }
 
 template <class T>
-double kl_loss(const T* mean, const T* logvar, int B, int dz, T* dmean, T* dlogvar,
-               double scale) {
+double kl_loss(const T* mean, const T* logvar, int B, int dz, T* dmean, T* dlogvar, double scale, int B_norm) {
   double acc = 0;
   const size_t n = size_t(B) * dz;
+  if (B_norm > 0) B = B_norm;
   for (size_t i = 0; i < n; ++i) {
     const double m = mean[i], lv = logvar[i];
     acc += 0.5 * (m * m + std::exp(lv) - 1.0 - lv);
@@ -322,34 +330,30 @@ double kl_loss(const T* mean, const T* logvar, int B, int dz, T* dmean, T* dlogv
   return acc / B;
 }
 
-#define ROLD_INSTANTIATE(T)                                                                     \
-  template void linear_forward<T>(T*, const T*, const T*, const T*, int, int, int);              \
-  template void linear_forward_naive<T>(T*, const T*, const T*, const T*, int, int, int);        \
-  template void linear_backward<T>(T*, T*, T*, const T*, const T*, const T*, int, int, int);     \
-  template void linear_backward_naive<T>(T*, T*, T*, const T*, const T*, const T*, int, int,     \
-                                         int);                                                  \
-  template void layernorm_forward<T>(T*, T*, T*, const T*, const T*, const T*, int, int);        \
-  template void layernorm_backward<T>(T*, T*, T*, const T*, const T*, const T*, const T*,        \
-                                      const T*, int, int);                                      \
-  template void gelu_forward<T>(T*, const T*, size_t);                                           \
-  template void gelu_forward_naive<T>(T*, const T*, size_t);                                     \
-  template void gelu_backward<T>(T*, const T*, const T*, size_t);                                \
-  template void leaky_relu_forward<T>(T*, const T*, size_t);                                     \
-  template void leaky_relu_backward<T>(T*, const T*, const T*, size_t);                          \
-  template void dropout_forward<T>(T*, T*, const T*, size_t, double, Rng&);                      \
-  template void dropout_mask<T>(T*, size_t, double, Rng&);                                       \
-  template void dropout_backward<T>(T*, const T*, const T*, size_t);                             \
-  template void add_inplace<T>(T*, const T*, size_t);                                            \
-  template void attention_forward<T>(T*, T*, const T*, const T*, const T*, const AttnShape&,     \
-                                     const T*);                                                 \
-  template void attention_forward_naive<T>(T*, T*, const T*, const T*, const T*,                 \
-                                           const AttnShape&);                                    \
-  template void attention_backward<T>(T*, T*, T*, const T*, const T*, const T*, const T*,        \
-                                      const T*, const AttnShape&, T*, const T*);                 \
-  template void position_embedding<T>(T*, int, int);                                             \
-  template void timestep_embedding<T>(T*, double, int);                                          \
-  template double mse_loss<T>(const T*, const T*, const T*, size_t, T*, double);                 \
-  template double kl_loss<T>(const T*, const T*, int, int, T*, T*, double);
+#define ROLD_INSTANTIATE(T)                                                                                           \
+  template void linear_forward<T>(T*, const T*, const T*, const T*, int, int, int);                                   \
+  template void linear_forward_naive<T>(T*, const T*, const T*, const T*, int, int, int);                             \
+  template void linear_backward<T>(T*, T*, T*, const T*, const T*, const T*, int, int, int);                          \
+  template void linear_backward_naive<T>(T*, T*, T*, const T*, const T*, const T*, int, int, int);                    \
+  template void layernorm_forward<T>(T*, T*, T*, const T*, const T*, const T*, int, int);                             \
+  template void layernorm_backward<T>(T*, T*, T*, const T*, const T*, const T*, const T*, const T*, int, int);        \
+  template void gelu_forward<T>(T*, const T*, size_t);                                                                \
+  template void gelu_forward_naive<T>(T*, const T*, size_t);                                                          \
+  template void gelu_backward<T>(T*, const T*, const T*, size_t);                                                     \
+  template void leaky_relu_forward<T>(T*, const T*, size_t);                                                          \
+  template void leaky_relu_backward<T>(T*, const T*, const T*, size_t);                                               \
+  template void dropout_forward<T>(T*, T*, const T*, size_t, double, Rng&, size_t);                                   \
+  template void dropout_mask<T>(T*, size_t, double, Rng&, size_t);                                                    \
+  template void dropout_backward<T>(T*, const T*, const T*, size_t);                                                  \
+  template void add_inplace<T>(T*, const T*, size_t);                                                                 \
+  template void attention_forward<T>(T*, T*, const T*, const T*, const T*, const AttnShape&, const T*);               \
+  template void attention_forward_naive<T>(T*, T*, const T*, const T*, const T*, const AttnShape&);                   \
+  template void attention_backward<T>(T*, T*, T*, const T*, const T*, const T*, const T*, const T*, const AttnShape&, \
+                                      T*, const T*);                                                                  \
+  template void position_embedding<T>(T*, int, int);                                                                  \
+  template void timestep_embedding<T>(T*, double, int);                                                               \
+  template double mse_loss<T>(const T*, const T*, const T*, size_t, T*, double, double);                              \
+  template double kl_loss<T>(const T*, const T*, int, int, T*, T*, double, int);
 
 ROLD_INSTANTIATE(float)
 ROLD_INSTANTIATE(double)

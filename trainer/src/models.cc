@@ -249,10 +249,10 @@ double AtaNet<T>::loss(Ctx<T>& c, const Inputs<T>& in, const T* noise, bool back
   decode_forward(c, zs);
   const size_t na = size_t(B) * h * A;
   T* dpred = backward ? c.arena->alloc_zero(na) : nullptr;
-  const double mse = mse_loss(pred, in.actions, in.mask, na, dpred, 1.0);
+  const double mse = mse_loss(pred, in.actions, in.mask, na, dpred, 1.0, in.mask_all);
   T* dmean = backward ? c.arena->alloc_zero(size_t(B) * dz) : nullptr;
   T* dlogvar = backward ? c.arena->alloc_zero(size_t(B) * dz) : nullptr;
-  const double kl = kl_loss(mean, logvar, B, dz, dmean, dlogvar, cfg.kl_weight);
+  const double kl = kl_loss(mean, logvar, B, dz, dmean, dlogvar, cfg.kl_weight, in.B_all);
   if (mse_out) *mse_out = mse;
   if (kl_out) *kl_out = kl;
   if (!backward) return mse + cfg.kl_weight * kl;
@@ -502,6 +502,10 @@ double Model<T>::ata_loss(const Inputs<T>& in, const T* noise, bool training, bo
                           Rng* rng, double* mse, double* kl) {
   arena_.reset();
   Ctx<T> c = ctx(training, rng);
+  if (in.B_all > 0) {
+    c.row0 = in.row0;
+    c.rows = in.B;
+  }
   return ata_.loss(c, in, noise, backward, mse, kl);
 }
 
@@ -524,6 +528,10 @@ double Model<T>::lpg_loss(const Inputs<T>& in, const T* z, const T* t, const T* 
                           bool training, bool backward, Rng* rng) {
   arena_.reset();
   Ctx<T> c = ctx(training, rng);
+  if (in.B_all > 0) {
+    c.row0 = in.row0;
+    c.rows = in.B;
+  }
   const int dz = cfg_.dz;
   const size_t n = size_t(in.B) * dz;
   T* zt = arena_.alloc(n);
@@ -541,7 +549,8 @@ double Model<T>::lpg_loss(const Inputs<T>& in, const T* z, const T* t, const T* 
   }
   const T* pred = lpg_.forward(c, in, zt, tt);
   T* dpred = backward ? arena_.alloc_zero(n) : nullptr;
-  const double l = mse_loss(pred, regress ? z : eps, static_cast<const T*>(nullptr), n, dpred, 1.0);
+  const double l =
+      mse_loss(pred, regress ? z : eps, static_cast<const T*>(nullptr), n, dpred, 1.0, double(in.B_all) * dz);
   if (backward) lpg_.backward(c, dpred);
   return l;
 }
@@ -569,6 +578,10 @@ double Model<T>::dp_loss(const Inputs<T>& in, const T* x0, const T* t, const T* 
                          bool training, bool backward, Rng* rng) {
   arena_.reset();
   Ctx<T> c = ctx(training, rng);
+  if (in.B_all > 0) {
+    c.row0 = in.row0;
+    c.rows = in.B;
+  }
   const int ha = cfg_.h * cfg_.A;
   const size_t n = size_t(in.B) * ha;
   static const NoiseSchedule sched = NoiseSchedule::linear();
@@ -582,11 +595,35 @@ double Model<T>::dp_loss(const Inputs<T>& in, const T* x0, const T* t, const T* 
   }
   const T* pred = dp_.forward(c, in, xt, t);
   T* dpred = backward ? arena_.alloc_zero(n) : nullptr;
-  const double l = mse_loss(pred, eps, in.mask, n, dpred, 1.0);
+  const double l = mse_loss(pred, eps, in.mask, n, dpred, 1.0, in.mask_all);
   if (backward) dp_.backward(c, dpred);
   return l;
 }
 
+template <class T>
+Inputs<T> slice_rows(const Inputs<T>& in, const ModelConfig& cfg, int b0, int b1) {
+  assert(in.B_all == 0 && 0 <= b0 && b0 <= b1 && b1 <= in.B);
+  Inputs<T> s = in;
+  const size_t ha = size_t(cfg.h) * cfg.A;
+  auto rows = [b0](const T* p, size_t per) { return p ? p + size_t(b0) * per : nullptr; };
+  s.B = b1 - b0;
+  s.actions = rows(in.actions, ha);
+  s.mask = rows(in.mask, ha);
+  s.img = rows(in.img, size_t(cfg.n_img) * cfg.F);
+  s.state = rows(in.state, size_t(cfg.S));
+  s.lang = rows(in.lang, size_t(cfg.T));
+  s.row0 = b0;
+  s.B_all = in.B;
+  s.mask_all = double(in.B) * ha;
+  if (in.mask) {
+    s.mask_all = 0;
+    for (size_t i = 0; i < size_t(in.B) * ha; ++i) s.mask_all += double(in.mask[i]);
+  }
+  return s;
+}
+
+template Inputs<float> slice_rows(const Inputs<float>&, const ModelConfig&, int, int);
+template Inputs<double> slice_rows(const Inputs<double>&, const ModelConfig&, int, int);
 template struct ObsM<float>;
 template struct ObsM<double>;
 template struct AtaNet<float>;

@@ -15,26 +15,16 @@
 #include <set>
 
 #include <yaml-cpp/yaml.h>
-#include <Eigen/Core>
 
 #include "rold/shards/crc32c.h"
 #include "rold/shards/file_io.h"
 #include "rold/trainer/checkpoint.h"
 #include "rold/trainer/safetensors.h"
 
-// OpenBLAS's thread control, when the BLAS behind libblas.so is OpenBLAS.
-extern "C" void openblas_set_num_threads(int) __attribute__((weak));
-
 namespace rold::trainer {
 namespace fs = std::filesystem;
 using nlohmann::json;
 using shards::crc32c;
-
-void set_compute_threads(int n) {
-  n = std::max(1, n);
-  Eigen::setNbThreads(n);
-  if (openblas_set_num_threads) openblas_set_num_threads(n);
-}
 
 // ---- configuration ---------------------------------------------------------------------------
 namespace {
@@ -490,6 +480,7 @@ struct Trainer {
   // per phase
   size_t phase = 0;
   std::unique_ptr<Model<float>> model;
+  std::unique_ptr<DataParallel> replicas;  // of model, one per thread
   std::unique_ptr<Optimizer> opt;
   Rng rng{1};
   int64_t step = 0;  // global steps done
@@ -543,12 +534,20 @@ struct Trainer {
     return so;
   }
 
+  // The model from now on, with its replicas (which take its values at every step).
+  void adopt(std::unique_ptr<Model<float>> m) {
+    replicas.reset();
+    model = std::move(m);
+    replicas = std::make_unique<DataParallel>(*model, cfg.threads);
+  }
+
   // A fresh model for phase p (from its initialisation), a fresh optimizer.
   Status begin_phase(size_t p, const std::string& previous_phase_model) {
     phase = p;
     const std::string kind = phases[p].kind;
     ROLD_ASSIGN_OR_RETURN(ModelConfig mc, model_config(kind));
-    ROLD_ASSIGN_OR_RETURN(model, Model<float>::create(mc, cfg.seed * 1000003 + p));
+    ROLD_ASSIGN_OR_RETURN(auto fresh_model, Model<float>::create(mc, cfg.seed * 1000003 + p));
+    adopt(std::move(fresh_model));
     auto& ps = model->params();
     auto report_fresh = [&](const std::string& from, const std::vector<std::string>& fresh) {
       std::string s = "phase " + kind + ": initialised from " + from;
@@ -589,27 +588,41 @@ struct Trainer {
   std::vector<float> noise, z, mean, logvar, tt, eps;
   Batch batch;
 
-  // One loss evaluation (train: with backward and dropout) on a batch; noise from r.
+  // One loss evaluation (train: with backward and dropout) on a batch, its rows split
+  // between the replicas; noise from r (drawn here, the same for any thread count).
   double loss_on(const Batch& b, Rng& r, bool training, double* mse, double* kl) {
     const Inputs<float> in = b.inputs();
     const ModelConfig& c = model->config();
     const size_t nz = size_t(b.B) * c.dz;
     noise.resize(nz);
     for (auto& v : noise) v = float(r.normal());
-    if (c.kind == "ata") return model->ata_loss(in, noise.data(), training, training, &r, mse, kl);
-    mean.resize(nz);
-    logvar.resize(nz);
-    z.resize(nz);
-    eps.resize(nz);
-    tt.resize(b.B);
-    model->ata_encode(in, mean.data(), logvar.data());
-    for (size_t i = 0; i < nz; ++i) z[i] = mean[i] + std::exp(0.5f * logvar[i]) * noise[i];
-    for (int i = 0; i < b.B; ++i) tt[i] = float(std::min<uint64_t>(999, uint64_t(r.uniform() * 1000)));
-    for (auto& v : eps) v = float(r.normal());
-    double l = model->lpg_loss(in, z.data(), tt.data(), eps.data(), training, training, &r);
-    if (mse) *mse = l;
-    if (kl) *kl = 0;
-    return l;
+    const bool ata = c.kind == "ata";
+    if (!ata) {
+      mean.resize(nz);
+      logvar.resize(nz);
+      z.resize(nz);
+      eps.resize(nz);
+      tt.resize(b.B);
+      for (int i = 0; i < b.B; ++i) tt[i] = float(std::min<uint64_t>(999, uint64_t(r.uniform() * 1000)));
+      for (auto& v : eps) v = float(r.normal());
+    }
+    const auto sums = replicas->run(b.B, r, training, [&](Model<float>& m, int b0, int b1, Rng& rr) {
+      const Inputs<float> s = slice_rows(in, c, b0, b1);
+      const size_t o = size_t(b0) * c.dz;
+      DataParallel::Losses l;
+      if (ata) {
+        l.loss = m.ata_loss(s, noise.data() + o, training, training, &rr, &l.mse, &l.kl);
+        return l;
+      }
+      // z drawn from the frozen ATA's posterior of this slice's chunks
+      m.ata_encode(s, mean.data() + o, logvar.data() + o);
+      for (size_t i = o; i < o + size_t(s.B) * c.dz; ++i) z[i] = mean[i] + std::exp(0.5f * logvar[i]) * noise[i];
+      l.loss = l.mse = m.lpg_loss(s, z.data() + o, tt.data() + b0, eps.data() + o, training, training, &rr);
+      return l;
+    });
+    if (mse) *mse = sums.mse;
+    if (kl) *kl = sums.kl;
+    return sums.loss;
   }
 
   double validate() {
@@ -744,7 +757,8 @@ struct Trainer {
     phase = st.value("phase_index", 0);
     if (phase >= phases.size()) return data_error(info.dir + "/state.json: phase_index out of range");
     step = info.step;
-    ROLD_ASSIGN_OR_RETURN(model, load_model(info.dir + "/model.safetensors"));
+    ROLD_ASSIGN_OR_RETURN(auto loaded, load_model(info.dir + "/model.safetensors"));
+    adopt(std::move(loaded));
     opt = std::make_unique<Optimizer>(model->params(), step_options(phase));
     ROLD_RETURN_IF_ERROR(load_optimizer(info.dir + "/optim.safetensors", model->params(), &opt->adam(),
                                         cfg.optim.ema_decay > 0 ? &opt->ema() : nullptr));
@@ -790,7 +804,7 @@ struct Trainer {
     if (ec) return io_error("cannot create " + cfg.run_dir + ": " + ec.message());
     for (const auto& e : fs::directory_iterator(cfg.run_dir, ec))
       if (e.path().filename().string().rfind(".tmp-", 0) == 0) fs::remove_all(e.path(), ec);
-    set_compute_threads(cfg.threads);
+    set_compute_threads(1);  // the threads run data-parallel replicas (DataParallel)
     ROLD_ASSIGN_OR_RETURN(sampler, WindowSampler::open(cfg.data));
     ROLD_ASSIGN_OR_RETURN(val, sampler->validation(cfg.batch, cfg.val_windows));
     std::vector<std::string> messages;

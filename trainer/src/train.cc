@@ -1,9 +1,22 @@
 #include "rold/trainer/train.h"
 
+#include <algorithm>
+#include <cassert>
 #include <cmath>
 #include <cstring>
 
+#include <Eigen/Core>
+
+// OpenBLAS's thread control, when the BLAS behind libblas.so is OpenBLAS.
+extern "C" void openblas_set_num_threads(int) __attribute__((weak));
+
 namespace rold::trainer {
+
+void set_compute_threads(int n) {
+  n = std::max(1, n);
+  Eigen::setNbThreads(n);
+  if (openblas_set_num_threads) openblas_set_num_threads(n);
+}
 
 Optimizer::Optimizer(const ParamStore<float>& ps, const StepOptions& opt)
     : opt_(opt), adam_(ps.num_trainable(), opt.adam) {
@@ -28,6 +41,51 @@ double Optimizer::step(ParamStore<float>& ps) {
   adam_.step(ps.values().data(), ps.grads().data(), rate);
   if (opt_.ema_decay > 0) ema_.update(ps.values().data(), opt_.ema_decay);
   return norm;
+}
+
+DataParallel::DataParallel(Model<float>& model, int threads) : model_(model), team_(std::max(1, threads)) {
+  for (int t = 1; t < team_.size(); ++t) {
+    auto r = Model<float>::create(model.config());
+    assert(r.ok());  // the model itself was made from this configuration
+    replicas_.push_back(std::move(r).value());
+  }
+}
+
+DataParallel::Losses DataParallel::run(int B, Rng& rng, bool backward, const Slice& f) {
+  const int n = std::clamp(B, 1, size());  // every replica used gets a row at least
+  std::vector<Losses> part(n);
+  std::vector<Rng> rngs(n, rng);
+  auto& values = model_.params().values();
+  team_.run([&](int t) {
+    if (t >= n) return;
+    Model<float>& m = t == 0 ? model_ : *replicas_[t - 1];
+    if (t > 0) {
+      auto& ps = m.params();
+      assert(ps.values().size() == values.size());
+      std::memcpy(ps.values().data(), values.data(), values.size() * sizeof(float));
+      if (backward) ps.zero_grad();
+    }
+    part[t] = f(m, int(int64_t(B) * t / n), int(int64_t(B) * (t + 1) / n), rngs[t]);
+  });
+  rng = rngs[0];
+  if (backward && n > 1) {
+    float* g = model_.params().grads().data();
+    const size_t N = model_.params().num_trainable();
+    team_.run([&](int t) {  // each member sums its part of the buffer, replicas in order
+      const size_t i0 = N * t / size(), i1 = N * (t + 1) / size();
+      for (int r = 1; r < n; ++r) {
+        const float* gr = replicas_[r - 1]->params().grads().data();
+        for (size_t i = i0; i < i1; ++i) g[i] += gr[i];
+      }
+    });
+  }
+  Losses sum;
+  for (const auto& p : part) {
+    sum.loss += p.loss;
+    sum.mse += p.mse;
+    sum.kl += p.kl;
+  }
+  return sum;
 }
 
 Status init_lpg_from_ata(Model<float>& lpg, const Model<float>& ata) {

@@ -16,7 +16,8 @@ struct BenchOptions {
   int steps = 20;          // timed runs (median), after 3 warm-up runs
   bool cpu_time = false;   // process CPU time instead of wall time (loaded machines)
   std::string checkpoint;  // infer: this model.safetensors instead of random weights
-  int threads = 0;         // infer: inference-session threads (0 = one)
+  int threads = 0;         // infer: inference-session threads (0 = one); train: data-parallel
+                           // replicas, one thread each (0 = the hardware's threads)
   bool sweep = true;       // infer: also the ODE chunk and the samplers' error sweep
 };
 
@@ -25,6 +26,7 @@ struct TrainBench {
   double samples_per_s = 0;
   double gflops = 0;  // achieved, from the counted matrix-product FLOPs
   size_t trainable_params = 0;
+  int threads = 1;  // data-parallel replicas
 };
 Result<TrainBench> bench_train(const BenchOptions& opt);
 

@@ -20,6 +20,14 @@ struct Ctx {
   bool training = false;
   double dropout = 0.0;  // probability, used only when training
   Rng* rng = nullptr;     // dropout masks; required when training with dropout > 0
+  // When the batch is rows [row0, row0 + rows) of a larger one (a data-parallel slice, see
+  // Inputs): dropout masks are that batch's. rows = 0: not a slice.
+  int row0 = 0, rows = 0;
+  // Offset of a per-sample buffer of n values (batch outermost) in the whole batch's.
+  size_t first(size_t n) const {
+    assert(rows == 0 || n % rows == 0);
+    return rows > 0 ? n / rows * row0 : 0;
+  }
 };
 
 // ---- Linear(i, o): weight [o, i], bias [o] --------------------------------------------------

@@ -7,14 +7,13 @@
 // float rounding.
 #pragma once
 
-#include <atomic>
 #include <cstdint>
 #include <functional>
 #include <memory>
-#include <thread>
 #include <vector>
 
 #include "rold/trainer/models.h"
+#include "rold/trainer/team.h"
 
 namespace rold::trainer {
 
@@ -48,30 +47,6 @@ struct PackedWeight {
 // result does not depend on how the blocks are split between threads.
 void linear_packed_forward(float* y, int ldy, const float* x, const PackedWeight& w, const float* b, int N, int k0,
                            int k1, Epilogue ep);
-
-// ---- thread team ----------------------------------------------------------------------------
-// run(f) calls f(tid) on every member (tid 0 is the caller) and returns when all are done;
-// inside f, barrier() waits for the whole team. Idle members spin briefly, then sleep.
-class ThreadTeam {
- public:
-  explicit ThreadTeam(int threads);
-  ~ThreadTeam();
-  ThreadTeam(const ThreadTeam&) = delete;
-  ThreadTeam& operator=(const ThreadTeam&) = delete;
-  int size() const { return n_; }
-  void run(const std::function<void(int)>& f);
-  void barrier();
-
- private:
-  void member(int tid);
-  int n_;
-  std::vector<std::thread> threads_;
-  const std::function<void(int)>* job_ = nullptr;
-  std::atomic<uint32_t> job_gen_{0};
-  std::atomic<int> arrived_{0};
-  std::atomic<uint32_t> barrier_gen_{0};
-  std::atomic<bool> stop_{false};
-};
 
 // ---- inference session ------------------------------------------------------------------
 // For an lpg or dp model and a fixed batch size: set_condition() once per action chunk

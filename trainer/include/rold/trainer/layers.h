@@ -51,10 +51,13 @@ template <class T>
 void leaky_relu_backward(T* din, const T* dout, const T* in, size_t n);
 // Inverted dropout: scale[i] = 0 or 1/(1-p), drawn from rng; out = in * scale.
 template <class T>
-void dropout_forward(T* out, T* scale, const T* in, size_t n, double p, Rng& rng);
-// scale[i] = 0 with probability p (32-bit resolution), else 1/(1-p).
+void dropout_forward(T* out, T* scale, const T* in, size_t n, double p, Rng& rng, size_t first = 0);
+// scale[i] = 0 with probability p (32-bit resolution), else 1/(1-p). One draw of rng keys the
+// whole mask, and element i's value depends only on that key and first + i: the n values are
+// elements [first, first + n) of a longer mask drawn with the same key (a batch's rows split
+// between data-parallel replicas get the masks of the whole batch).
 template <class T>
-void dropout_mask(T* scale, size_t n, double p, Rng& rng);
+void dropout_mask(T* scale, size_t n, double p, Rng& rng, size_t first = 0);
 template <class T>
 void dropout_backward(T* din, const T* dout, const T* scale, size_t n);
 // out[i] += a[i]
@@ -92,14 +95,15 @@ template <class T>
 void timestep_embedding(T* emb, double t, int d);
 
 // ---- losses ----------------------------------------------------------------------------------
-// Masked MSE: sum(mask (pred - target)^2) / sum(mask) (mask nullptr = all ones). Adds
+// Masked MSE: sum(mask (pred - target)^2) / count, count = sum(mask) (mask nullptr = all
+// ones) unless given (> 0: the count of a whole batch these n values are a slice of). Adds
 // scale * dloss/dpred into dpred when dpred is not nullptr. Returns the loss.
 template <class T>
-double mse_loss(const T* pred, const T* target, const T* mask, size_t n, T* dpred, double scale);
+double mse_loss(const T* pred, const T* target, const T* mask, size_t n, T* dpred, double scale, double count = 0);
 // KL(N(mean, exp(logvar)) || N(0, 1)) = 0.5 sum_dz(mean^2 + exp(logvar) - 1 - logvar),
-// averaged over the B rows. Adds scale * gradients into dmean/dlogvar when not nullptr.
+// averaged over the B rows, or over B_norm > 0 (the rows of a whole batch these are a slice
+// of). Adds scale * gradients into dmean/dlogvar when not nullptr.
 template <class T>
-double kl_loss(const T* mean, const T* logvar, int B, int dz, T* dmean, T* dlogvar,
-               double scale);
+double kl_loss(const T* mean, const T* logvar, int B, int dz, T* dmean, T* dlogvar, double scale, int B_norm = 0);
 
 }  // namespace rold::trainer

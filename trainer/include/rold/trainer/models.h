@@ -48,7 +48,17 @@ struct Inputs {
   const T* img = nullptr;      // [B, n_img, F]
   const T* state = nullptr;    // [B, S] when S > 0
   const T* lang = nullptr;     // [B, T] when the model uses the instruction
+  // A slice of a larger batch (data-parallel replicas, see slice_rows): these are rows
+  // [row0, row0 + B) of B_all rows whose mask sums to mask_all. Losses are then normalised
+  // by the whole batch and dropout masks are the whole batch's, so that the slices' losses
+  // and gradients add up to the whole batch's. B_all = 0: not a slice.
+  int row0 = 0, B_all = 0;
+  double mask_all = 0;
 };
+
+// Rows [b0, b1) of a batch (not itself a slice) as a slice of it.
+template <class T>
+Inputs<T> slice_rows(const Inputs<T>& in, const ModelConfig& cfg, int b0, int b1);
 
 // ---- observation tokens: img_emb (+ low_dim_emb) -----------------------------------------
 template <class T>

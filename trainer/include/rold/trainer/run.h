@@ -109,7 +109,4 @@ Result<CheckpointInfo> check_checkpoint(const std::string& dir);
 // or `best-<phase>` pointer file, or a model file.
 Result<std::string> resolve_model_path(const std::string& path);
 
-// OpenBLAS / Eigen threads for the matrix products (deterministic for a given count).
-void set_compute_threads(int n);
-
 }  // namespace rold::trainer

@@ -3,10 +3,14 @@
 #pragma once
 
 #include <cstdint>
+#include <functional>
+#include <memory>
+#include <vector>
 
 #include "rold/shards/status.h"
 #include "rold/trainer/models.h"
 #include "rold/trainer/optim.h"
+#include "rold/trainer/team.h"
 
 namespace rold::trainer {
 
@@ -36,6 +40,41 @@ class Optimizer {
   Adam adam_;
   Ema ema_;
 };
+
+// ---- data parallelism on one machine ------------------------------------------------------
+// A batch split by rows between `threads` replicas of a model, one per thread, each with
+// single-threaded matrix products. At d=128 the products of a step (a few thousand rows by
+// 128-512 columns) are too small for two BLAS threads: a quarter of the step went to the
+// second thread waiting, and the row-wise work (LayerNorm, GELU, softmax, dropout) ran on one
+// core. Replica 0 is the model itself; the others are built from its configuration and take
+// its parameter values before every run. Each replica evaluates its rows as a slice of the
+// batch (slice_rows: normalised by the whole batch, the whole batch's dropout masks), so
+// their losses and gradients add up to the whole batch's, to float rounding, whatever the
+// thread count; the sums run in replica order (bit-identical for a given thread count).
+class DataParallel {
+ public:
+  DataParallel(Model<float>& model, int threads);
+  int size() const { return team_.size(); }
+  struct Losses {
+    double loss = 0, mse = 0, kl = 0;
+  };
+  // f(replica, b0, b1, rng) evaluates rows [b0, b1) of the batch (inputs from slice_rows) and
+  // returns their share of the losses; run() sums them. With `backward`, the replicas'
+  // gradients are added into the model's buffer, which the caller zeroes as for one model.
+  // Every replica gets a copy of rng (they draw the same dropout keys); rng ends as after one
+  // pass over the whole batch. Calls of f run concurrently: f writes only its rows.
+  using Slice = std::function<Losses(Model<float>& replica, int b0, int b1, Rng& rng)>;
+  Losses run(int B, Rng& rng, bool backward, const Slice& f);
+
+ private:
+  Model<float>& model_;
+  std::vector<std::unique_ptr<Model<float>>> replicas_;  // members 1..threads-1
+  ThreadTeam team_;
+};
+
+// OpenBLAS / Eigen threads for the matrix products (deterministic for a given count). A
+// DataParallel with more than one thread wants 1.
+void set_compute_threads(int n);
 
 // Copies a trained ATA into an LPG: every ATA tensor to `autoencoder.<name>`, and the ATA's
 // img_emb / low_dim_emb into the LPG's own (model.md: "initialised from the ATA's").
