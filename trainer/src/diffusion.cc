@@ -4,9 +4,10 @@
 #include <cmath>
 #include <vector>
 
-#include <arkode/arkode_erkstep.h>
+#include <cvode/cvode.h>
 #include <nvector/nvector_serial.h>
 #include <sundials/sundials_context.h>
+#include <sunnonlinsol/sunnonlinsol_fixedpoint.h>
 
 namespace rold::trainer {
 
@@ -121,8 +122,8 @@ struct OdeData {
 // With y = x / sqrt(alpha_bar) = x0 + sigma eps and the data prediction D = y - sigma eps,
 // the probability-flow ODE is dy/dsigma = (y - D) / sigma. In s = 1/sigma and w = y s it is
 // dw/ds = D(w / s, 1 / s): its right-hand side is the model's current guess of x0, which
-// changes slowly, so an explicit Runge-Kutta method is exact where D is constant and its steps
-// are limited only by how D changes (the variable change DPM-Solver++ builds on). In
+// changes slowly, so a linear multistep or Runge-Kutta method is exact where D is constant and
+// its steps are limited only by how D changes (the variable change DPM-Solver++ builds on). In
 // u = log(sigma), the old variable, dy/du = sigma eps, which varies over decades.
 int ode_rhs(sunrealtype s_inv, N_Vector w, N_Vector wdot, void* user) {
   auto* d = static_cast<OdeData*>(user);
@@ -151,23 +152,31 @@ Result<OdeStats> ode_sample(const NoiseSchedule& s, const EpsFn& f, float* x, si
   const double a0 = std::sqrt(1.0 + sig_max * sig_max);  // 1 / sqrt(alpha_bar)
   const double s0 = 1.0 / sig_max, s1 = 1.0 / sig_min;   // s = 1 / sigma
   for (size_t i = 0; i < n; ++i) wv[i] = x[i] * a0 * s0;  // w = y s
-  void* mem = ERKStepCreate(ode_rhs, s0, w, ctx);
   Status st;
   OdeStats stats;
-  if (!mem) {
-    st = internal_error("ERKStepCreate failed");
+  // Adams-Moulton of variable order with fixed-point iteration: one network evaluation per
+  // step and iteration, where a Runge-Kutta step costs two or more. Measured at DDIM-50's
+  // action error (rold bench infer): 11-14 evaluations on a trained and two random LPGs,
+  // against 14-25 for ARKODE's Heun-Euler 2(1), the best of its explicit tables.
+  void* mem = CVodeCreate(CV_ADAMS, ctx);
+  SUNNonlinearSolver nls = mem ? SUNNonlinSol_FixedPoint(w, 0, ctx) : nullptr;
+  if (!mem || !nls || CVodeInit(mem, ode_rhs, s0, w) != CV_SUCCESS || CVodeSetNonlinearSolver(mem, nls) != CV_SUCCESS) {
+    st = internal_error("setting up CVODE failed");
   } else {
-    ERKStepSetUserData(mem, &data);
-    // Heun-Euler 2(1): in w and s, fewer evaluations than Bogacki-Shampine 3(2) at every
-    // tolerance measured (trained tiny LPG: 19 vs 25 at DDIM-50's error, 63 vs 109 at 1e-3).
-    ERKStepSetTableNum(mem, ARKODE_HEUN_EULER_2_1_2);
-    ERKStepSStolerances(mem, tol, tol);
-    ERKStepSetMaxNumSteps(mem, 100000);
-    ERKStepSetStopTime(mem, s1);
+    CVodeSetUserData(mem, &data);
+    CVodeSStolerances(mem, tol, tol);
+    // The first step takes sigma from sigma_max to sigma_max / 1.1 (about half of DDIM-50's
+    // first step). CVODE's own estimate, from a difference quotient of the network's output,
+    // was ~1e-3 of that: the output wiggles between the integer timesteps it was trained on,
+    // and growing the step back cost 4-6 evaluations.
+    CVodeSetInitStep(mem, 0.1 * s0);
+    CVodeSetMaxNumSteps(mem, 100000);
+    CVodeSetStopTime(mem, s1);
     sunrealtype tret = s0;
-    const int flag = ERKStepEvolve(mem, s1, w, &tret, ARK_NORMAL);
+    const int flag = CVode(mem, s1, w, &tret, CV_NORMAL);
     if (flag < 0) {
-      st = internal_error("ARKODE ERKStepEvolve failed with flag " + std::to_string(flag));
+      st = internal_error("CVODE failed with flag " + std::to_string(flag) + " (" + CVodeGetReturnFlagName(flag) +
+                          ") at sigma " + std::to_string(1.0 / tret));
     } else {
       // last Euler step from sigma_min to 0: x0 = y - sigma_min * eps(x, t=0), y = w sigma_min
       const double scale = 1.0 / std::sqrt(1.0 + sig_min * sig_min);
@@ -176,12 +185,13 @@ Result<OdeStats> ode_sample(const NoiseSchedule& s, const EpsFn& f, float* x, si
       ++data.evals;
       for (size_t i = 0; i < n; ++i) x[i] = float(wv[i] * sig_min - sig_min * data.eps[i]);
       long nst = 0;
-      ERKStepGetNumSteps(mem, &nst);
+      CVodeGetNumSteps(mem, &nst);
       stats.steps = nst;
       stats.network_evals = data.evals;
     }
-    ERKStepFree(&mem);
   }
+  if (mem) CVodeFree(&mem);
+  if (nls) SUNNonlinSolFree(nls);
   N_VDestroy(w);
   SUNContext_Free(&ctx);
   if (!st.ok()) return st;

@@ -1,5 +1,5 @@
 // Diffusion on latents (LPG) or action chunks (dp): the DDPM noise schedule, DDPM and DDIM
-// samplers, an adaptive probability-flow ODE sampler integrated by SUNDIALS ARKODE, and a
+// samplers, an adaptive probability-flow ODE sampler integrated by SUNDIALS CVODE, and a
 // fixed-step second-order solver of the same ODE (DPM-Solver++(2M)).
 #pragma once
 
@@ -61,9 +61,9 @@ int ddim_sample(const NoiseSchedule& s, const EpsFn& f, float* x, size_t n, int 
 // In y = x / sqrt(alpha_bar), sigma = sqrt((1 - ab) / ab) the ODE is dy/dsigma = eps(x, t)
 // (DDIM with eta = 0 is its Euler discretisation). It is integrated as dw/ds = D(w / s, 1 / s)
 // in s = 1 / sigma, w = y s, whose right-hand side is the data prediction D = y - sigma eps,
-// from sigma(T-1) to sigma(0) by ARKODE's adaptive explicit Runge-Kutta (Heun-Euler 2(1))
-// with relative and absolute tolerance tol, then one Euler step to sigma = 0. x holds the
-// initial noise on input and the sample on output.
+// from sigma(T-1) to sigma(0) by CVODE's adaptive Adams-Moulton method (orders 1-12,
+// fixed-point iteration) with relative and absolute tolerance tol, then one Euler step to
+// sigma = 0. x holds the initial noise on input and the sample on output.
 struct OdeStats {
   long network_evals = 0;
   long steps = 0;
