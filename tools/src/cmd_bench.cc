@@ -19,6 +19,7 @@
 #include "rold/shards/verify.h"
 #include "rold/shards/writer.h"
 #include "rold/trainer/bench.h"
+#include "rold/trainer/policy.h"
 
 namespace rold::tools {
 namespace {
@@ -178,7 +179,8 @@ int run_bench_model(const trainer::BenchOptions& o, bool infer) {
     std::printf("  DDIM-50 chunk:          %8.2f ms  (reference forward %8.2f ms)\n", r->ms_ddim50,
                 r->ms_ddim50_reference);
     if (!o.sweep) return kExitOk;
-    std::printf("  ODE chunk (tol 1e-3):   %8.2f ms, %ld network evaluations\n", r->ms_ode, r->ode_evals);
+    std::printf("  ODE chunk (tol %g):     %8.2f ms, %ld network evaluations\n", trainer::SampleOptions{}.tol,
+                r->ms_ode, r->ode_evals);
     std::printf("  action error vs DDIM-1000 (mean |a - a_ref|, 4 seeds): DDIM-50 %.3g\n", r->err_ddim50);
     for (const auto& [name, m] : {std::pair{"ODE (SUNDIALS)", &r->ode}, std::pair{"DPM-Solver++(2M)", &r->dpm2m}})
       std::printf("  %-17s %s DDIM-50's error at %s %g: %ld evaluations, error %.3g, %8.2f ms (%.0f%% of DDIM-50)\n",

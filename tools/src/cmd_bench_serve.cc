@@ -24,6 +24,7 @@
 #include "rold/server/dds.h"
 #include "rold/shards/file_io.h"
 #include "rold/trainer/checkpoint.h"
+#include "rold/trainer/policy.h"
 
 extern char** environ;
 
@@ -351,7 +352,9 @@ int run_bench_serve(ServeBenchFlags f) {
       if (auto r = c.act(f.act_id, in); !r.ok()) return fail(r.status());
       if (i > 0) ms.push_back(ms_since(t0));  // the first loads the model
     }
-    print_latency(std::string(sampler) == "ddim" ? "act, DDIM-50" : "act, ODE (tol 1e-3)", ms);
+    char ode[64];
+    std::snprintf(ode, sizeof ode, "act, ODE (tol %g)", trainer::SampleOptions{}.tol);
+    print_latency(std::string(sampler) == "ddim" ? "act, DDIM-50" : ode, ms);
   }
 
   // ---- concurrent clients, each with its own participant and client id ----

@@ -172,7 +172,6 @@ Result<InferBench> bench_infer(const BenchOptions& opt) {
   r.ms_ddim50_reference = chunk_ms(ddim_ref);
   SampleOptions ode;
   ode.sampler = Sampler::kOde;
-  ode.tol = 1e-3;
   if (!opt.sweep) return r;
   r.ms_ode = chunk_ms(ode);
   ROLD_ASSIGN_OR_RETURN(SampleStats ode_stats, predict(ode));
