@@ -49,6 +49,8 @@ void add_eval_command(CLI::App& root, Action* action) {
   app->add_option("--sampler", f->sampler, "ddim, ddpm, ode or dpm2m")
       ->check(CLI::IsMember(std::vector<std::string>(std::begin(trainer::kSamplerNames), std::end(trainer::kSamplerNames))));
   app->add_option("--steps", o.sample.steps, "steps of ddim or dpm2m")->check(CLI::Range(1, 100000));
+  app->add_option("--tol", o.sample.tol, "relative/absolute tolerance of ode (default 0.1)")
+      ->check(CLI::PositiveNumber);
   app->add_option("--threads", o.sample.threads,
                   "threads of the inference session (default 1; 2 pays at d=512 on free cores)")
       ->check(CLI::Range(0, 64));

@@ -22,7 +22,7 @@ Result<Sampler> parse_sampler(std::string_view name);  // InvalidArgument naming
 struct SampleOptions {
   Sampler sampler = Sampler::kDdim;
   int steps = 50;     // DDIM steps; DPM-Solver++(2M) network evaluations
-  // ODE relative/absolute tolerance. 0.1: DDIM-50's action error or better in 17-19 network
+  // ODE relative/absolute tolerance. 0.1: DDIM-50's action error or better in 16-19 network
   // evaluations on the models measured (docs/training.md); 1e-3 takes 130-170.
   double tol = 0.1;
   DdpmOptions clip;   // optional clipping of the predicted x0 (DDPM / DDIM)
