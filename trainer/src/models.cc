@@ -467,13 +467,17 @@ Result<std::unique_ptr<Model<T>>> Model<T>::create(const ModelConfig& cfg, uint6
 }
 
 template <class T>
-Ctx<T> Model<T>::ctx(bool training, Rng* rng) {
+Ctx<T> Model<T>::ctx(bool training, Rng* rng, const Inputs<T>& in) {
   Ctx<T> c;
   c.ps = &ps_;
   c.arena = &arena_;
   c.training = training;
   c.dropout = cfg_.dropout;
   c.rng = rng;
+  if (in.B_all > 0) {
+    c.row0 = in.row0;
+    c.rows = in.B;
+  }
   return c;
 }
 
@@ -501,11 +505,7 @@ template <class T>
 double Model<T>::ata_loss(const Inputs<T>& in, const T* noise, bool training, bool backward,
                           Rng* rng, double* mse, double* kl) {
   arena_.reset();
-  Ctx<T> c = ctx(training, rng);
-  if (in.B_all > 0) {
-    c.row0 = in.row0;
-    c.rows = in.B;
-  }
+  Ctx<T> c = ctx(training, rng, in);
   return ata_.loss(c, in, noise, backward, mse, kl);
 }
 
@@ -527,11 +527,7 @@ template <class T>
 double Model<T>::lpg_loss(const Inputs<T>& in, const T* z, const T* t, const T* eps,
                           bool training, bool backward, Rng* rng) {
   arena_.reset();
-  Ctx<T> c = ctx(training, rng);
-  if (in.B_all > 0) {
-    c.row0 = in.row0;
-    c.rows = in.B;
-  }
+  Ctx<T> c = ctx(training, rng, in);
   const int dz = cfg_.dz;
   const size_t n = size_t(in.B) * dz;
   T* zt = arena_.alloc(n);
@@ -577,11 +573,7 @@ template <class T>
 double Model<T>::dp_loss(const Inputs<T>& in, const T* x0, const T* t, const T* eps,
                          bool training, bool backward, Rng* rng) {
   arena_.reset();
-  Ctx<T> c = ctx(training, rng);
-  if (in.B_all > 0) {
-    c.row0 = in.row0;
-    c.rows = in.B;
-  }
+  Ctx<T> c = ctx(training, rng, in);
   const int ha = cfg_.h * cfg_.A;
   const size_t n = size_t(in.B) * ha;
   static const NoiseSchedule sched = NoiseSchedule::linear();

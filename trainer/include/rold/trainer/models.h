@@ -155,7 +155,9 @@ class Model {
   ParamStore<T>& params() { return ps_; }
   const ParamStore<T>& params() const { return ps_; }
   Arena<T>& arena() { return arena_; }
-  Ctx<T> ctx(bool training, Rng* rng);
+  // The context of a pass over `in`; a slice of a larger batch (Inputs::B_all > 0) gets that
+  // batch's dropout masks.
+  Ctx<T> ctx(bool training, Rng* rng, const Inputs<T>& in = {});
 
   // ATA / act: eval-mode encode (z = mean) and decode.
   void ata_encode(const Inputs<T>& in, T* mean, T* logvar);
