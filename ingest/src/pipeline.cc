@@ -147,6 +147,7 @@ struct WorkerCtx {
   shards::EpisodeEncoder encoder;
   std::map<std::string, std::vector<float>> text_cache;
   std::vector<float> feature;
+  normalize::YCbCr420 planes;
 };
 
 struct Settings {
@@ -346,14 +347,21 @@ Out process(const SubsetRun& s, const Settings& set, Job& job, WorkerCtx& w) {
         std::string sniffed = sniff_image_format(bytes);
         if (!sniffed.empty()) format = sniffed;
       }
-      auto img = normalize::decode_image(bytes, format, static_cast<int>(leaf->shape[0]),
-                                         static_cast<int>(leaf->shape[1]), static_cast<int>(leaf->shape[2]));
-      if (!img.ok())
-        return drop("image_error", "view '" + view.name + "' step " + std::to_string(t) + ": " + img.status().message(),
-                    leaf->path);
-      cv::Mat sq = normalize::center_crop_resize(*img, set.image_size);
+      const int height = static_cast<int>(leaf->shape[0]), width = static_cast<int>(leaf->shape[1]);
+      // The common JPEG stays in its YCbCr planes; the rest (and every error) takes the pixel path.
+      const bool planes =
+          format == "jpeg" && normalize::crop_resize_jpeg(bytes, height, width, set.image_size, &w.planes);
+      cv::Mat sq;
+      if (!planes) {
+        auto img = normalize::decode_image(bytes, format, height, width, static_cast<int>(leaf->shape[2]));
+        if (!img.ok())
+          return drop("image_error",
+                      "view '" + view.name + "' step " + std::to_string(t) + ": " + img.status().message(), leaf->path);
+        sq = normalize::center_crop_resize(*img, set.image_size);
+      }
       if (set.keep_jpeg) {
-        auto jpg = normalize::encode_jpeg(sq, set.jpeg_quality);
+        auto jpg =
+            planes ? normalize::encode_jpeg(w.planes, set.jpeg_quality) : normalize::encode_jpeg(sq, set.jpeg_quality);
         if (!jpg.ok()) {
           out.fatal = jpg.status();
           return out;
@@ -361,7 +369,8 @@ Out process(const SubsetRun& s, const Settings& set, Job& job, WorkerCtx& w) {
         view.jpeg.push_back(std::move(jpg).value());
       }
       if (F > 0) {
-        Status st = w.image_encoder->encode(sq, w.feature.data());
+        Status st = planes ? w.image_encoder->encode_planes(w.planes, w.feature.data())
+                           : w.image_encoder->encode(sq, w.feature.data());
         if (!st.ok()) {
           out.fatal = st;
           return out;

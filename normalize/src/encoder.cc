@@ -52,14 +52,43 @@ class BuiltinCnn final : public ImageEncoder {
   Status encode(const cv::Mat& bgr, float* out) override {
     if (bgr.empty() || bgr.type() != CV_8UC3) return invalid_argument("builtin encoder needs an 8-bit BGR image");
     cv::resize(bgr, small_, cv::Size(kInput, kInput), 0, 0, cv::INTER_AREA);
-    int h = kInput, w = kInput;
-    act_.resize(h * w, 3);
-    for (int y = 0; y < h; ++y) {
+    act_.resize(kInput * kInput, 3);
+    for (int y = 0; y < kInput; ++y) {
       const auto* row = small_.ptr<cv::Vec3b>(y);
-      for (int x = 0; x < w; ++x)
-        for (int c = 0; c < 3; ++c)  // RGB order, (v / 255 - 0.5) / 0.25
-          act_(y * w + x, c) = (static_cast<float>(row[x][2 - c]) / 255.0f - 0.5f) * 4.0f;
+      for (int x = 0; x < kInput; ++x)
+        for (int c = 0; c < 3; ++c) act_(y * kInput + x, c) = scaled(row[x][2 - c]);  // RGB order
     }
+    run(out);
+    return {};
+  }
+
+  Status encode_planes(const YCbCr420& p, float* out) override {
+    const int half = p.size / 2;
+    if (p.size < 2 || p.y.size() != static_cast<size_t>(p.size) * p.size ||
+        p.cb.size() != static_cast<size_t>(half) * half || p.cr.size() != p.cb.size())
+      return invalid_argument("builtin encoder: planes do not match their size");
+    const cv::Size to(kInput, kInput);
+    cv::resize(cv::Mat(p.size, p.size, CV_8UC1, const_cast<uint8_t*>(p.y.data())), py_, to, 0, 0, cv::INTER_AREA);
+    cv::resize(cv::Mat(half, half, CV_8UC1, const_cast<uint8_t*>(p.cb.data())), pcb_, to, 0, 0, cv::INTER_AREA);
+    cv::resize(cv::Mat(half, half, CV_8UC1, const_cast<uint8_t*>(p.cr.data())), pcr_, to, 0, 0, cv::INTER_AREA);
+    act_.resize(kInput * kInput, 3);
+    for (int y = 0; y < kInput; ++y)
+      for (int x = 0; x < kInput; ++x) {
+        const float l = py_.at<uint8_t>(y, x), b = pcb_.at<uint8_t>(y, x) - 128.f, r = pcr_.at<uint8_t>(y, x) - 128.f;
+        const float rgb[3] = {l + 1.402f * r, l - 0.344136f * b - 0.714136f * r, l + 1.772f * b};
+        for (int c = 0; c < 3; ++c) act_(y * kInput + x, c) = scaled(std::min(std::max(rgb[c], 0.f), 255.f));
+      }
+    run(out);
+    return {};
+  }
+
+ private:
+  static constexpr int kInput = 32;
+  static float scaled(float v) { return (v / 255.0f - 0.5f) * 4.0f; }  // (v / 255 - 0.5) / 0.25
+
+  // The layers on act_ (kInput^2 x 3), then the pool into out.
+  void run(float* out) {
+    int h = kInput, w = kInput;
     for (const Conv& c : layers_) {
       int pad = c.k / 2;
       int ho = (h + 2 * pad - c.k) / c.stride + 1, wo = (w + 2 * pad - c.k) / c.stride + 1;
@@ -89,16 +118,21 @@ class BuiltinCnn final : public ImageEncoder {
     }
     Eigen::RowVectorXf pooled = act_.colwise().mean();
     std::memcpy(out, pooled.data(), sizeof(float) * 512);
-    return {};
   }
 
- private:
-  static constexpr int kInput = 32;
   uint64_t seed_;
   std::vector<Conv> layers_;
-  cv::Mat small_;
+  cv::Mat small_, py_, pcb_, pcr_;
   RowMat act_, next_, col_;
 };
+
+}  // namespace
+
+Status ImageEncoder::encode_planes(const YCbCr420& planes, float* out) {
+  return encode(to_bgr(planes), out);
+}
+
+namespace {
 
 class OnnxEncoder final : public ImageEncoder {
  public:

@@ -10,6 +10,7 @@
 #include <cmath>
 #include <csetjmp>
 #include <cstdlib>
+#include <cstring>
 #include <vector>
 
 #include <opencv2/imgcodecs.hpp>
@@ -312,6 +313,233 @@ cv::Mat center_crop_resize(const cv::Mat& image, int size) {
     return area_downscale(square, size, size);  // OpenCV's non-integer INTER_AREA path is slow
   cv::Mat out;
   cv::resize(square, out, cv::Size(size, size), 0, 0, cv::INTER_AREA);
+  return out;
+}
+
+// ---- the JPEG path in YCbCr planes -----------------------------------------------
+
+namespace {
+
+// A = M B^T for one k (M the k x 8 INTER_AREA weights of 8 -> k, B[u][x] = c(u)/2
+// cos((2x + 1) u pi / 16) the IDCT basis), padded to 8 x 8 with zeros; at is its transpose.
+struct BlockMap {
+  int k = 0;
+  alignas(32) float a[8][8] = {};   // a[i][v]
+  alignas(32) float at[8][8] = {};  // at[u][x] = a[x][u]
+};
+const BlockMap& block_map(int k) {
+  static const std::vector<BlockMap> maps = [] {
+    std::vector<BlockMap> v(9);
+    const double pi = std::acos(-1.0);
+    for (int k = 1; k <= 8; ++k) {
+      Taps t = area_taps(8, k);
+      double m[8][8] = {};
+      for (int i = 0; i < k; ++i)
+        for (int j = 0; j < t.k; ++j) m[i][t.first[i] + j] += t.w[i * t.k + j];
+      v[k].k = k;
+      for (int i = 0; i < k; ++i)
+        for (int f = 0; f < 8; ++f) {
+          double s = 0;
+          for (int x = 0; x < 8; ++x)
+            s += m[i][x] * 0.5 * (f == 0 ? std::sqrt(0.5) : 1.0) * std::cos((2 * x + 1) * f * pi / 16);
+          v[k].a[i][f] = static_cast<float>(s);
+          v[k].at[f][i] = static_cast<float>(s);
+        }
+    }
+    return v;
+  }();
+  return maps[k];
+}
+
+inline uint8_t to_u8(float v) {
+  return static_cast<uint8_t>(static_cast<int>(std::min(std::max(v, 0.f), 255.f)));
+}
+
+// One 8x8 block of quantized coefficients (natural order) -> its k x k output pixels:
+// F = coef * q; Z = A F; out = Z A^T + 128, rounded. Two versions forming the same sums in
+// the same order (no FMA contraction in this file), so they give the same bytes.
+void block_pixels(const JCOEF* coef, const float* q, const BlockMap& m, uint8_t* dst, int stride) {
+  float f[8][8], z[8][8];
+  for (int i = 0; i < 64; ++i) f[i / 8][i % 8] = static_cast<float>(coef[i]) * q[i];
+  for (int y = 0; y < m.k; ++y)
+    for (int u = 0; u < 8; ++u) {
+      float s = m.a[y][0] * f[0][u];
+      for (int v = 1; v < 8; ++v) s += m.a[y][v] * f[v][u];
+      z[y][u] = s;
+    }
+  for (int y = 0; y < m.k; ++y)
+    for (int x = 0; x < m.k; ++x) {
+      float s = z[y][0] * m.at[0][x];
+      for (int u = 1; u < 8; ++u) s += z[y][u] * m.at[u][x];
+      dst[y * stride + x] = to_u8(s + 128.5f);
+    }
+}
+__attribute__((target("avx2"))) void block_pixels_avx2(const JCOEF* coef, const float* q, const BlockMap& m,
+                                                       uint8_t* dst, int stride) {
+  __m256 f[8];
+  for (int v = 0; v < 8; ++v)
+    f[v] = _mm256_mul_ps(
+        _mm256_cvtepi32_ps(_mm256_cvtepi16_epi32(_mm_loadu_si128(reinterpret_cast<const __m128i*>(coef + 8 * v)))),
+        _mm256_loadu_ps(q + 8 * v));
+  alignas(32) float z[8][8];
+  for (int y = 0; y < m.k; ++y) {
+    __m256 s = _mm256_mul_ps(_mm256_set1_ps(m.a[y][0]), f[0]);
+    for (int v = 1; v < 8; ++v) s = _mm256_add_ps(s, _mm256_mul_ps(_mm256_set1_ps(m.a[y][v]), f[v]));
+    _mm256_store_ps(z[y], s);
+  }
+  const __m256 bias = _mm256_set1_ps(128.5f), zero = _mm256_setzero_ps(), top = _mm256_set1_ps(255.f);
+  for (int y = 0; y < m.k; ++y) {
+    __m256 s = _mm256_mul_ps(_mm256_set1_ps(z[y][0]), _mm256_load_ps(m.at[0]));
+    for (int u = 1; u < 8; ++u) s = _mm256_add_ps(s, _mm256_mul_ps(_mm256_set1_ps(z[y][u]), _mm256_load_ps(m.at[u])));
+    __m256i i32 = _mm256_cvttps_epi32(_mm256_min_ps(_mm256_max_ps(_mm256_add_ps(s, bias), zero), top));
+    __m128i w16 = _mm_packus_epi32(_mm256_castsi256_si128(i32), _mm256_extracti128_si256(i32, 1));
+    alignas(8) uint8_t px[8];
+    _mm_storel_epi64(reinterpret_cast<__m128i*>(px), _mm_packus_epi16(w16, w16));
+    std::memcpy(dst + y * stride, px, static_cast<size_t>(m.k));
+  }
+}
+
+bool g_block_simd = __builtin_cpu_supports("avx2");
+
+void size_planes(YCbCr420* p, int size) {
+  p->size = size;
+  p->y.resize(static_cast<size_t>(size) * size);
+  p->cb.resize(static_cast<size_t>(size / 2) * (size / 2));
+  p->cr.resize(p->cb.size());
+}
+
+}  // namespace
+
+bool crop_resize_jpeg(std::string_view data, int height, int width, int size, YCbCr420* out) {
+  if (!is_jpeg(data) || size <= 0 || size % 16 != 0) return false;
+  const bool avx2 = g_block_simd;
+  jpeg_decompress_struct d;
+  JpegError err;
+  d.err = jump_on_error(&err);
+  if (setjmp(err.jump)) {
+    jpeg_destroy_decompress(&d);
+    return false;
+  }
+  jpeg_create_decompress(&d);
+  jpeg_mem_src(&d, reinterpret_cast<const unsigned char*>(data.data()), static_cast<unsigned long>(data.size()));
+  jpeg_read_header(&d, TRUE);
+  const int W = static_cast<int>(d.image_width), H = static_cast<int>(d.image_height);
+  const CropRect r = center_crop_rect(W, H);
+  const jpeg_component_info* ci = d.comp_info;
+  const bool fits = d.num_components == 3 && d.jpeg_color_space == JCS_YCbCr && d.data_precision == 8 &&
+                    ci[0].h_samp_factor == 2 && ci[0].v_samp_factor == 2 && ci[1].h_samp_factor == 1 &&
+                    ci[1].v_samp_factor == 1 && ci[2].h_samp_factor == 1 && ci[2].v_samp_factor == 1 &&
+                    (height <= 0 || H == height) && (width <= 0 || W == width) &&
+                    static_cast<uint64_t>(W) * H <= (uint64_t{1} << 26) && r.x % 16 == 0 && r.y % 16 == 0 &&
+                    r.size % 16 == 0 && size <= r.size && (8 * size) % r.size == 0;
+  if (!fits) {
+    jpeg_destroy_decompress(&d);
+    return false;
+  }
+  const BlockMap& m = block_map(8 * size / r.size);
+  jvirt_barray_ptr* coefs = jpeg_read_coefficients(&d);
+  size_planes(out, size);
+  for (int c = 0; c < 3; ++c) {
+    const JQUANT_TBL* qt = ci[c].quant_table ? ci[c].quant_table : d.quant_tbl_ptrs[ci[c].quant_tbl_no];
+    if (!qt) {
+      jpeg_destroy_decompress(&d);
+      return false;
+    }
+    alignas(32) float q[64];
+    for (int i = 0; i < 64; ++i) q[i] = static_cast<float>(qt->quantval[i]);
+    const int px = c == 0 ? 8 : 16;  // image pixels per block
+    const int bx0 = r.x / px, by0 = r.y / px, n = r.size / px, stride = c == 0 ? size : size / 2;
+    uint8_t* plane = (c == 0 ? out->y : c == 1 ? out->cb : out->cr).data();
+    for (int by = 0; by < n; ++by) {
+      JBLOCKARRAY row = (*d.mem->access_virt_barray)(reinterpret_cast<j_common_ptr>(&d), coefs[c],
+                                                     static_cast<JDIMENSION>(by0 + by), 1, FALSE);
+      uint8_t* dst = plane + static_cast<size_t>(by) * m.k * stride;
+      for (int bx = 0; bx < n; ++bx) {
+        if (avx2)
+          block_pixels_avx2(row[0][bx0 + bx], q, m, dst + bx * m.k, stride);
+        else
+          block_pixels(row[0][bx0 + bx], q, m, dst + bx * m.k, stride);
+      }
+    }
+  }
+  jpeg_finish_decompress(&d);
+  jpeg_destroy_decompress(&d);
+  return true;
+}
+
+bool set_jpeg_block_simd(bool enabled) {
+  const bool was = g_block_simd;
+  g_block_simd = enabled && __builtin_cpu_supports("avx2");
+  return was;
+}
+
+namespace {
+
+bool encode_jpeg_planes(const YCbCr420& p, int quality, unsigned char** buf, unsigned long* size) {
+  jpeg_compress_struct c;
+  JpegError err;
+  c.err = jump_on_error(&err);
+  if (setjmp(err.jump)) {
+    jpeg_destroy_compress(&c);
+    return false;
+  }
+  jpeg_create_compress(&c);
+  jpeg_mem_dest(&c, buf, size);
+  c.image_width = c.image_height = static_cast<JDIMENSION>(p.size);
+  c.input_components = 3;
+  c.in_color_space = JCS_YCbCr;
+  jpeg_set_defaults(&c);  // 4:2:0, as for BGR input
+  jpeg_set_quality(&c, quality, TRUE);
+  c.raw_data_in = TRUE;
+  jpeg_start_compress(&c, TRUE);
+  JSAMPROW rows[3][16];
+  JSAMPARRAY planes[3] = {rows[0], rows[1], rows[2]};
+  const int half = p.size / 2;
+  for (int y0 = 0; y0 < p.size; y0 += 16) {
+    for (int i = 0; i < 16; ++i) rows[0][i] = const_cast<uint8_t*>(&p.y[static_cast<size_t>(y0 + i) * p.size]);
+    for (int i = 0; i < 8; ++i) {
+      rows[1][i] = const_cast<uint8_t*>(&p.cb[static_cast<size_t>(y0 / 2 + i) * half]);
+      rows[2][i] = const_cast<uint8_t*>(&p.cr[static_cast<size_t>(y0 / 2 + i) * half]);
+    }
+    jpeg_write_raw_data(&c, planes, 16);
+  }
+  jpeg_finish_compress(&c);
+  jpeg_destroy_compress(&c);
+  return true;
+}
+
+}  // namespace
+
+Result<std::string> encode_jpeg(const YCbCr420& planes, int quality) {
+  if (quality < 1 || quality > 100) return invalid_argument("JPEG quality must be in 1..100");
+  const size_t n = static_cast<size_t>(planes.size) * planes.size;
+  if (planes.size <= 0 || planes.size % 16 != 0 || planes.y.size() != n || planes.cb.size() != n / 4 ||
+      planes.cr.size() != n / 4)
+    return invalid_argument("JPEG encoding of planes needs a size that is a multiple of 16 and planes of that size");
+  unsigned char* buf = nullptr;
+  unsigned long size = 0;
+  const bool ok = encode_jpeg_planes(planes, quality, &buf, &size);
+  std::string out = ok ? std::string(reinterpret_cast<const char*>(buf), size) : std::string();
+  std::free(buf);
+  if (!ok) return internal_error("JPEG encoding failed");
+  return out;
+}
+
+cv::Mat to_bgr(const YCbCr420& p) {
+  cv::Mat out(p.size, p.size, CV_8UC3);
+  const int half = p.size / 2;
+  for (int y = 0; y < p.size; ++y) {
+    uint8_t* row = out.ptr<uint8_t>(y);
+    const uint8_t* Y = &p.y[static_cast<size_t>(y) * p.size];
+    const uint8_t* cb = &p.cb[static_cast<size_t>(y / 2) * half];
+    const uint8_t* cr = &p.cr[static_cast<size_t>(y / 2) * half];
+    for (int x = 0; x < p.size; ++x) {
+      const float l = Y[x], b = cb[x / 2] - 128.f, r = cr[x / 2] - 128.f;
+      row[3 * x + 0] = to_u8(l + 1.772f * b + 0.5f);
+      row[3 * x + 1] = to_u8(l - 0.344136f * b - 0.714136f * r + 0.5f);
+      row[3 * x + 2] = to_u8(l + 1.402f * r + 0.5f);
+    }
+  }
   return out;
 }
 

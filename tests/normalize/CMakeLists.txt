@@ -2,5 +2,5 @@ rold_add_test(normalize_rotation_test SOURCES rotation_test.cc LIBS rold_normali
 rold_add_test(normalize_action_test SOURCES action_test.cc LIBS rold_normalize LABEL normalize)
 rold_add_test(normalize_sketch_test SOURCES sketch_test.cc LIBS rold_normalize LABEL normalize)
 rold_add_test(normalize_stats_test SOURCES stats_test.cc LIBS rold_normalize LABEL normalize)
-rold_add_test(normalize_image_test SOURCES image_test.cc LIBS rold_normalize LABEL normalize)
+rold_add_test(normalize_image_test SOURCES image_test.cc LIBS rold_normalize JPEG::JPEG LABEL normalize)
 rold_add_test(normalize_onnx_test SOURCES onnx_test.cc LIBS rold_normalize LABEL normalize)

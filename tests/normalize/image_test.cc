@@ -3,7 +3,10 @@
 #include <unistd.h>
 
 #include <cstdio>
+#include <cstdlib>
 #include <fstream>
+
+#include <jpeglib.h>
 
 #include <gtest/gtest.h>
 #include <opencv2/imgcodecs.hpp>
@@ -141,6 +144,225 @@ TEST(Image, JpegFastPathEqualsOpenCv) {
   ASSERT_EQ(back.size(), img.size());
   EXPECT_GT(cv::PSNR(back, img), 35.0);
   EXPECT_EQ(encode_jpeg(grey, 90).status().code(), StatusCode::kInvalidArgument);
+}
+
+// A smooth test picture with edges, as a camera would see it.
+cv::Mat test_picture(int h, int w) {
+  cv::Mat img(h, w, CV_8UC3);
+  for (int y = 0; y < h; ++y)
+    for (int x = 0; x < w; ++x)
+      img.at<cv::Vec3b>(y, x) = cv::Vec3b(static_cast<uint8_t>(x * 255 / w), static_cast<uint8_t>(y * 255 / h),
+                                          static_cast<uint8_t>((x + y) % 200));
+  cv::circle(img, cv::Point(w / 3, h / 2), h / 5, cv::Scalar(20, 200, 240), -1);
+  cv::rectangle(img, cv::Rect(w / 2, h / 4, w / 4, h / 3), cv::Scalar(250, 30, 60), -1);
+  cv::Mat noise(h, w, CV_8UC3);
+  cv::randn(noise, cv::Scalar::all(0), cv::Scalar::all(6));
+  return img + noise;
+}
+std::string jpeg_of(const cv::Mat& img, std::vector<int> params) {
+  std::vector<uint8_t> buf;
+  EXPECT_TRUE(cv::imencode(".jpg", img, buf, params));
+  return std::string(buf.begin(), buf.end());
+}
+
+// A YCbCr JPEG with 4:4:4 sampling (OpenCV 4.6 cannot ask for it).
+std::string jpeg_444(const cv::Mat& bgr) {
+  jpeg_compress_struct c;
+  jpeg_error_mgr err;
+  c.err = jpeg_std_error(&err);
+  jpeg_create_compress(&c);
+  unsigned char* buf = nullptr;
+  unsigned long size = 0;
+  jpeg_mem_dest(&c, &buf, &size);
+  c.image_width = static_cast<JDIMENSION>(bgr.cols);
+  c.image_height = static_cast<JDIMENSION>(bgr.rows);
+  c.input_components = 3;
+  c.in_color_space = JCS_EXT_BGR;
+  jpeg_set_defaults(&c);
+  c.comp_info[0].h_samp_factor = c.comp_info[0].v_samp_factor = 1;
+  jpeg_start_compress(&c, TRUE);
+  while (c.next_scanline < c.image_height) {
+    JSAMPROW row = const_cast<uint8_t*>(bgr.ptr<uint8_t>(static_cast<int>(c.next_scanline)));
+    jpeg_write_scanlines(&c, &row, 1);
+  }
+  jpeg_finish_compress(&c);
+  jpeg_destroy_compress(&c);
+  std::string out(reinterpret_cast<const char*>(buf), size);
+  std::free(buf);
+  return out;
+}
+
+// libjpeg's own decoded planes of a 4:2:0 JPEG (its IDCT, no upsampling), as doubles.
+void decoded_planes(const std::string& jpg, cv::Mat* Y, cv::Mat* Cb, cv::Mat* Cr) {
+  jpeg_decompress_struct d;
+  jpeg_error_mgr err;
+  d.err = jpeg_std_error(&err);
+  jpeg_create_decompress(&d);
+  jpeg_mem_src(&d, reinterpret_cast<const unsigned char*>(jpg.data()), static_cast<unsigned long>(jpg.size()));
+  jpeg_read_header(&d, TRUE);
+  d.raw_data_out = TRUE;
+  jpeg_start_decompress(&d);
+  const int w = static_cast<int>(d.image_width), h = static_cast<int>(d.image_height);
+  cv::Mat y8(h, w, CV_8UC1), cb8(h / 2, w / 2, CV_8UC1), cr8(h / 2, w / 2, CV_8UC1);
+  JSAMPROW rows[3][16];
+  JSAMPARRAY planes[3] = {rows[0], rows[1], rows[2]};
+  while (d.output_scanline < d.output_height) {
+    const int y0 = static_cast<int>(d.output_scanline);
+    for (int i = 0; i < 16; ++i) rows[0][i] = y8.ptr<uint8_t>(y0 + i);
+    for (int i = 0; i < 8; ++i) rows[1][i] = cb8.ptr<uint8_t>(y0 / 2 + i), rows[2][i] = cr8.ptr<uint8_t>(y0 / 2 + i);
+    jpeg_read_raw_data(&d, planes, 16);
+  }
+  jpeg_finish_decompress(&d);
+  jpeg_destroy_decompress(&d);
+  y8.convertTo(*Y, CV_64F);
+  cb8.convertTo(*Cb, CV_64F);
+  cr8.convertTo(*Cr, CV_64F);
+}
+
+// Full-range YCbCr of 8-bit BGR, in double.
+void to_ycbcr(const cv::Mat& bgr, cv::Mat* Y, cv::Mat* Cb, cv::Mat* Cr) {
+  *Y = cv::Mat(bgr.size(), CV_64F), *Cb = cv::Mat(bgr.size(), CV_64F), *Cr = cv::Mat(bgr.size(), CV_64F);
+  for (int y = 0; y < bgr.rows; ++y)
+    for (int x = 0; x < bgr.cols; ++x) {
+      const cv::Vec3b p = bgr.at<cv::Vec3b>(y, x);
+      const double b = p[0], g = p[1], r = p[2];
+      Y->at<double>(y, x) = 0.299 * r + 0.587 * g + 0.114 * b;
+      Cb->at<double>(y, x) = 128 - 0.168736 * r - 0.331264 * g + 0.5 * b;
+      Cr->at<double>(y, x) = 128 + 0.5 * r - 0.418688 * g - 0.081312 * b;
+    }
+}
+// Exact INTER_AREA (the area mean) of a double image by an integer-free ratio.
+cv::Mat area_mean(const cv::Mat& in, int out) {
+  cv::Mat o(out, out, CV_64F);
+  const double s = static_cast<double>(in.rows) / out;
+  auto overlap = [&](int i, int j) {
+    return std::max(0.0, std::min<double>((i + 1) * s, j + 1) - std::max<double>(i * s, j));
+  };
+  for (int oy = 0; oy < out; ++oy)
+    for (int ox = 0; ox < out; ++ox) {
+      double sum = 0;
+      for (int y = static_cast<int>(oy * s); y < std::min<int>(in.rows, static_cast<int>(std::ceil((oy + 1) * s))); ++y)
+        for (int x = static_cast<int>(ox * s); x < std::min<int>(in.cols, static_cast<int>(std::ceil((ox + 1) * s)));
+             ++x)
+          sum += overlap(oy, y) * overlap(ox, x) * in.at<double>(y, x);
+      o.at<double>(oy, ox) = sum / (s * s);
+    }
+  return o;
+}
+cv::Mat plane(const std::vector<uint8_t>& v, int n) {
+  cv::Mat m;
+  cv::Mat(n, n, CV_8UC1, const_cast<uint8_t*>(v.data())).convertTo(m, CV_64F);
+  return m;
+}
+
+double max_abs(const cv::Mat& m) {
+  double v;
+  cv::minMaxLoc(cv::abs(m), nullptr, &v);
+  return v;
+}
+
+// The DCT-domain path against independent computations: (1) the exact area mean of libjpeg's
+// own decoded planes, on a picture whose decoded values stay inside 0..255 (so libjpeg clamps
+// nothing): the two differ by the rounding of its integer IDCT and ours; (2) the pixel path
+// (decode with chroma upsampling, convert back, crop, area mean) on a picture with saturated
+// colours: on average within a level. Both kernels give the same bytes.
+TEST(Image, CropResizeJpegIsTheAreaMeanOfTheDecodedImage) {
+  cv::Mat mid;
+  test_picture(256, 320).convertTo(mid, CV_8UC3, 0.75, 32);
+  const cv::Mat saturated = test_picture(256, 320);
+  for (int size : {224, 128, 64}) {
+    const std::string jpg = jpeg_of(mid, {cv::IMWRITE_JPEG_QUALITY, 95});
+    YCbCr420 p;
+    ASSERT_TRUE(crop_resize_jpeg(jpg, 256, 320, size, &p)) << size;
+    ASSERT_EQ(p.size, size);
+    cv::Mat Y, Cb, Cr;
+    decoded_planes(jpg, &Y, &Cb, &Cr);
+    EXPECT_LE(max_abs(plane(p.y, size) - area_mean(Y(cv::Rect(32, 0, 256, 256)), size)), 1.0) << size;
+    EXPECT_LE(max_abs(plane(p.cb, size / 2) - area_mean(Cb(cv::Rect(16, 0, 128, 128)), size / 2)), 1.0) << size;
+    EXPECT_LE(max_abs(plane(p.cr, size / 2) - area_mean(Cr(cv::Rect(16, 0, 128, 128)), size / 2)), 1.0) << size;
+
+    const std::string sat = jpeg_of(saturated, {cv::IMWRITE_JPEG_QUALITY, 95});
+    ASSERT_TRUE(crop_resize_jpeg(sat, 256, 320, size, &p)) << size;
+    auto decoded = decode_image(sat, "jpeg");
+    ASSERT_TRUE(decoded.ok());
+    to_ycbcr((*decoded)(cv::Rect(32, 0, 256, 256)), &Y, &Cb, &Cr);
+    EXPECT_LT(cv::mean(cv::abs(plane(p.y, size) - area_mean(Y, size)))[0], 0.5) << size;
+    EXPECT_LT(cv::mean(cv::abs(plane(p.cb, size / 2) - area_mean(Cb, size / 2)))[0], 1.0) << size;
+    EXPECT_LT(cv::mean(cv::abs(plane(p.cr, size / 2) - area_mean(Cr, size / 2)))[0], 1.0) << size;
+
+    const bool was = set_jpeg_block_simd(false);
+    YCbCr420 q;
+    ASSERT_TRUE(crop_resize_jpeg(sat, 0, 0, size, &q));
+    set_jpeg_block_simd(was);
+    EXPECT_EQ(q.y, p.y) << size;
+    EXPECT_EQ(q.cb, p.cb) << size;
+    EXPECT_EQ(q.cr, p.cr) << size;
+  }
+  // Portrait: the square is cut from the middle rows.
+  cv::Mat t;
+  cv::transpose(mid, t);
+  const std::string jpg = jpeg_of(t, {cv::IMWRITE_JPEG_QUALITY, 95});
+  YCbCr420 p;
+  ASSERT_TRUE(crop_resize_jpeg(jpg, 320, 256, 128, &p));
+  cv::Mat Y, Cb, Cr;
+  decoded_planes(jpg, &Y, &Cb, &Cr);
+  EXPECT_LE(max_abs(plane(p.y, 128) - area_mean(Y(cv::Rect(0, 32, 256, 256)), 128)), 1.0);
+}
+
+// What it leaves to the pixel path: not 4:2:0 YCbCr, a square off the 16-pixel grid, a size
+// off the block grid, another size than declared, and anything libjpeg refuses.
+TEST(Image, CropResizeJpegDeclines) {
+  const cv::Mat img = test_picture(256, 320);
+  cv::Mat grey;
+  cv::cvtColor(img, grey, cv::COLOR_BGR2GRAY);
+  const std::string good = jpeg_of(img, {cv::IMWRITE_JPEG_QUALITY, 90});
+  YCbCr420 p;
+  EXPECT_TRUE(crop_resize_jpeg(good, 256, 320, 224, &p));
+  EXPECT_FALSE(crop_resize_jpeg(jpeg_of(grey, {}), 256, 320, 224, &p));
+  const std::string full_chroma = jpeg_444(img);
+  ASSERT_TRUE(decode_image(full_chroma, "jpeg", 256, 320).ok());
+  EXPECT_FALSE(crop_resize_jpeg(full_chroma, 256, 320, 224, &p));
+  EXPECT_FALSE(crop_resize_jpeg(jpeg_of(test_picture(256, 328), {}), 256, 328, 224, &p));  // square at x = 36
+  EXPECT_FALSE(crop_resize_jpeg(good, 256, 320, 112, &p));                                 // 3.5 pixels per block
+  EXPECT_FALSE(crop_resize_jpeg(good, 256, 320, 200, &p));                                 // not a multiple of 16
+  EXPECT_FALSE(crop_resize_jpeg(good, 256, 320, 512, &p));                                 // upscaling
+  EXPECT_FALSE(crop_resize_jpeg(good, 240, 320, 224, &p));                                 // not the declared size
+  EXPECT_FALSE(crop_resize_jpeg(good.substr(0, 100), 256, 320, 224, &p));
+  EXPECT_FALSE(crop_resize_jpeg("\x89PNG\r\n\x1a\n", 0, 0, 224, &p));
+}
+
+// encode_jpeg of planes writes what to_bgr shows; the built-in encoder's features from planes
+// are those of their pixels up to rounding.
+TEST(Image, PlanesEncodeAndFeatures) {
+  YCbCr420 p;
+  ASSERT_TRUE(crop_resize_jpeg(jpeg_of(test_picture(256, 320), {cv::IMWRITE_JPEG_QUALITY, 95}), 256, 320, 224, &p));
+  auto j = encode_jpeg(p, 95);
+  ASSERT_TRUE(j.ok());
+  YCbCr420 back;  // 224 -> 224: every block maps onto itself
+  ASSERT_TRUE(crop_resize_jpeg(*j, 224, 224, 224, &back));
+  EXPECT_GT(cv::PSNR(plane(back.y, 224), plane(p.y, 224)), 40.0);
+  EXPECT_GT(cv::PSNR(plane(back.cb, 112), plane(p.cb, 112)), 40.0);
+  EXPECT_GT(cv::PSNR(plane(back.cr, 112), plane(p.cr, 112)), 40.0);
+  const cv::Mat bgr = to_bgr(p);
+  cv::Mat pixels = cv::imdecode(std::vector<uint8_t>(j->begin(), j->end()), cv::IMREAD_COLOR);
+  ASSERT_EQ(pixels.size(), cv::Size(224, 224));
+  EXPECT_GT(cv::PSNR(pixels, bgr), 33.0);  // lower: libjpeg's chroma upsampling vs to_bgr's repetition
+  YCbCr420 odd = p;
+  odd.size = 200;
+  EXPECT_EQ(encode_jpeg(odd, 90).status().code(), StatusCode::kInvalidArgument);
+  EXPECT_EQ(encode_jpeg(p, 0).status().code(), StatusCode::kInvalidArgument);
+
+  auto e = make_builtin_image_encoder();
+  std::vector<float> from_planes(512), from_pixels(512);
+  ASSERT_TRUE(e->encode_planes(p, from_planes.data()).ok());
+  ASSERT_TRUE(e->encode(bgr, from_pixels.data()).ok());
+  double num = 0, den = 0;
+  for (int i = 0; i < 512; ++i) {
+    num += (from_planes[i] - from_pixels[i]) * (from_planes[i] - from_pixels[i]);
+    den += from_pixels[i] * from_pixels[i];
+  }
+  std::printf("features from planes vs pixels: relative L2 difference %.4f\n", std::sqrt(num / den));
+  EXPECT_LT(std::sqrt(num / den), 0.02);
 }
 
 TEST(Encoder, BuiltinIsDeterministicAndDiscriminative) {

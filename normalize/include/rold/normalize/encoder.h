@@ -14,6 +14,7 @@
 
 #include <opencv2/core.hpp>
 
+#include "rold/normalize/image.h"
 #include "rold/shards/status.h"
 
 namespace rold::normalize {
@@ -29,9 +30,13 @@ class ImageEncoder {
   virtual std::string name() const = 0;  // recorded in the manifest, e.g. "builtin-cnn:seed=1380928580"
   // Encodes one 8-bit BGR image (any size) into dim() float values.
   virtual Status encode(const cv::Mat& bgr, float* out) = 0;
+  // The same from YCbCr 4:2:0 planes (crop_resize_jpeg's output); by default through
+  // to_bgr(planes).
+  virtual Status encode_planes(const YCbCr420& planes, float* out);
 };
 
-// The built-in CNN: input resized to 32x32 (INTER_AREA), RGB scaled to [-2, 2];
+// The built-in CNN: input resized to 32x32 (INTER_AREA; from planes, each plane resized, then
+// the JFIF conversion to RGB in float), RGB scaled to [-2, 2];
 // conv3x3/2 3->16, ReLU; conv3x3/2 16->32, ReLU; conv3x3/2 32->64, ReLU; conv1x1 64->512,
 // ReLU; global average pool over the 4x4 grid -> 512. Weights He-uniform from
 // splitmix64(seed) in layer order (row-major (k*k*cin) x cout), biases 0. About 1.2 M
