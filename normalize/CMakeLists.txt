@@ -10,7 +10,8 @@ rold_add_library(rold_normalize
   PUBLIC_DEPS rold_shards Eigen3::Eigen ${OpenCV_LIBS}
   PRIVATE_DEPS JPEG::JPEG
 )
-# area_downscale's passes are compiled for several instruction sets (target_clones, an
-# AVX-512 version); no FMA contraction keeps their results identical. GCC 12 warns falsely
-# inside its own AVX-512 headers.
-set_source_files_properties(src/image.cc PROPERTIES COMPILE_OPTIONS "-ffp-contract=off;-Wno-maybe-uninitialized")
+# area_downscale's passes, crop_resize_jpeg's block kernel and the built-in CNN's products are
+# compiled for several instruction sets (target_clones or a run-time choice); no FMA
+# contraction keeps their results identical. GCC 12 warns falsely inside its own AVX-512
+# headers.
+set_source_files_properties(src/image.cc src/encoder.cc PROPERTIES COMPILE_OPTIONS "-ffp-contract=off;-Wno-maybe-uninitialized")

@@ -718,6 +718,7 @@ Result<json> run_ingest(const IngestOptions& opt) {
   std::mutex mu;
   std::condition_variable cv_jobs, cv_done, cv_space;
   std::deque<Job> jobs;
+  std::vector<std::string> spare_payloads;  // processed jobs' buffers: no fresh pages per record
   std::map<uint64_t, Out> done;
   uint64_t issued = 0, written = 0;
   bool reader_finished = false, abort = false;
@@ -778,6 +779,13 @@ Result<json> run_ingest(const IngestOptions& opt) {
           j.file = u.file;
           j.offset = (*rd)->record_offset();
           j.index = (*rd)->index();
+          {
+            std::lock_guard<std::mutex> lk(mu);
+            if (!spare_payloads.empty()) {
+              j.payload = std::move(spare_payloads.back());
+              spare_payloads.pop_back();
+            }
+          }
           j.payload.assign(payload);
           j.bytes = payload.size() + shards::kRecordOverhead;
           if (!push(std::move(j))) return;
@@ -871,6 +879,7 @@ Result<json> run_ingest(const IngestOptions& opt) {
         }
         std::lock_guard<std::mutex> lk(mu);
         done.emplace(j.seq, std::move(o));
+        if (!j.payload.empty() && spare_payloads.size() < cap) spare_payloads.push_back(std::move(j.payload));
         cv_done.notify_all();
       }
     });

@@ -25,6 +25,42 @@ uint64_t splitmix64(uint64_t* state) {
   return z ^ (z >> 31);
 }
 
+// c (m x n) = max(a (m x k) w (k x n), 0), row-major, n a multiple of 16. Each output is
+// summed over k in order, lane by lane, without FMA contraction (normalize/CMakeLists.txt),
+// so every instruction set's version gives the same bits.
+typedef float v16 __attribute__((vector_size(64), aligned(4), may_alias));  // loads and stores unaligned
+inline const v16& at16(const float* p) {
+  return *reinterpret_cast<const v16*>(p);
+}
+// Four rows at a time (four independent sums per weight load), 16 columns per vector.
+__attribute__((target_clones("avx512f", "avx2", "default"))) void matmul_relu(const float* a, int m, int k,
+                                                                              const float* w, int n, float* c) {
+  int i = 0;
+  for (; i + 4 <= m; i += 4) {
+    const float *a0 = a + static_cast<size_t>(i) * k, *a1 = a0 + k, *a2 = a1 + k, *a3 = a2 + k;
+    for (int j = 0; j < n; j += 16) {
+      const v16& w0 = at16(w + j);
+      v16 s0 = a0[0] * w0, s1 = a1[0] * w0, s2 = a2[0] * w0, s3 = a3[0] * w0;
+      for (int p = 1; p < k; ++p) {
+        const v16& wp = at16(w + static_cast<size_t>(p) * n + j);
+        s0 += a0[p] * wp, s1 += a1[p] * wp, s2 += a2[p] * wp, s3 += a3[p] * wp;
+      }
+      float* ci = c + static_cast<size_t>(i) * n + j;
+      *reinterpret_cast<v16*>(ci) = s0, *reinterpret_cast<v16*>(ci + n) = s1;
+      *reinterpret_cast<v16*>(ci + 2 * n) = s2, *reinterpret_cast<v16*>(ci + 3 * n) = s3;
+    }
+  }
+  for (; i < m; ++i) {
+    const float* ai = a + static_cast<size_t>(i) * k;
+    for (int j = 0; j < n; j += 16) {
+      v16 s0 = ai[0] * at16(w + j);
+      for (int p = 1; p < k; ++p) s0 += ai[p] * at16(w + static_cast<size_t>(p) * n + j);
+      *reinterpret_cast<v16*>(c + static_cast<size_t>(i) * n + j) = s0;
+    }
+  }
+  for (size_t q = 0; q < static_cast<size_t>(m) * n; ++q) c[q] = std::max(c[q], 0.0f);
+}
+
 struct Conv {
   int k, stride, cin, cout;
   RowMat w;  // (k*k*cin) x cout
@@ -67,17 +103,17 @@ class BuiltinCnn final : public ImageEncoder {
     if (p.size < 2 || p.y.size() != static_cast<size_t>(p.size) * p.size ||
         p.cb.size() != static_cast<size_t>(half) * half || p.cr.size() != p.cb.size())
       return invalid_argument("builtin encoder: planes do not match their size");
-    const cv::Size to(kInput, kInput);
-    cv::resize(cv::Mat(p.size, p.size, CV_8UC1, const_cast<uint8_t*>(p.y.data())), py_, to, 0, 0, cv::INTER_AREA);
-    cv::resize(cv::Mat(half, half, CV_8UC1, const_cast<uint8_t*>(p.cb.data())), pcb_, to, 0, 0, cv::INTER_AREA);
-    cv::resize(cv::Mat(half, half, CV_8UC1, const_cast<uint8_t*>(p.cr.data())), pcr_, to, 0, 0, cv::INTER_AREA);
-    act_.resize(kInput * kInput, 3);
-    for (int y = 0; y < kInput; ++y)
-      for (int x = 0; x < kInput; ++x) {
-        const float l = py_.at<uint8_t>(y, x), b = pcb_.at<uint8_t>(y, x) - 128.f, r = pcr_.at<uint8_t>(y, x) - 128.f;
-        const float rgb[3] = {l + 1.402f * r, l - 0.344136f * b - 0.714136f * r, l + 1.772f * b};
-        for (int c = 0; c < 3; ++c) act_(y * kInput + x, c) = scaled(std::min(std::max(rgb[c], 0.f), 255.f));
-      }
+    constexpr int n = kInput * kInput;
+    float* planes = small_planes_;
+    area_downscale_plane(p.y.data(), p.size, kInput, planes);
+    area_downscale_plane(p.cb.data(), half, kInput, planes + n);
+    area_downscale_plane(p.cr.data(), half, kInput, planes + 2 * n);
+    act_.resize(n, 3);
+    for (int i = 0; i < n; ++i) {
+      const float l = planes[i], b = planes[n + i] - 128.f, r = planes[2 * n + i] - 128.f;
+      const float rgb[3] = {l + 1.402f * r, l - 0.344136f * b - 0.714136f * r, l + 1.772f * b};
+      for (int c = 0; c < 3; ++c) act_(i, c) = scaled(std::min(std::max(rgb[c], 0.f), 255.f));
+    }
     run(out);
     return {};
   }
@@ -92,8 +128,9 @@ class BuiltinCnn final : public ImageEncoder {
     for (const Conv& c : layers_) {
       int pad = c.k / 2;
       int ho = (h + 2 * pad - c.k) / c.stride + 1, wo = (w + 2 * pad - c.k) / c.stride + 1;
+      next_.resize(ho * wo, c.cout);
       if (c.k == 1 && c.stride == 1) {
-        next_.noalias() = act_ * c.w;
+        matmul_relu(act_.data(), ho * wo, c.cin, c.w.data(), c.cout, next_.data());
       } else {
         col_.setZero(ho * wo, c.k * c.k * c.cin);
         for (int oy = 0; oy < ho; ++oy)
@@ -109,9 +146,8 @@ class BuiltinCnn final : public ImageEncoder {
               }
             }
           }
-        next_.noalias() = col_ * c.w;
+        matmul_relu(col_.data(), ho * wo, c.k * c.k * c.cin, c.w.data(), c.cout, next_.data());
       }
-      next_ = next_.cwiseMax(0.0f);  // ReLU
       std::swap(act_, next_);
       h = ho;
       w = wo;
@@ -122,7 +158,8 @@ class BuiltinCnn final : public ImageEncoder {
 
   uint64_t seed_;
   std::vector<Conv> layers_;
-  cv::Mat small_, py_, pcb_, pcr_;
+  cv::Mat small_;
+  float small_planes_[3 * kInput * kInput];
   RowMat act_, next_, col_;
 };
 

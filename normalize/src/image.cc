@@ -305,6 +305,34 @@ cv::Mat area_downscale(const cv::Mat& src, int out_w, int out_h) {
   return dst;
 }
 
+void area_downscale_plane(const uint8_t* src, int n, int out, float* dst) {
+  struct Plan {
+    int n = -1, out = -1;
+    Taps t;
+  };
+  thread_local Plan plans[2];  // e.g. luma and chroma, alternately
+  thread_local int last = 0;
+  thread_local std::vector<float> row;
+  if (plans[last].n != n || plans[last].out != out) {
+    last ^= 1;
+    if (plans[last].n != n || plans[last].out != out) plans[last] = {n, out, area_taps(n, out)};
+  }
+  const Taps& t = plans[last].t;
+  row.resize(n);
+  std::vector<const uint8_t*> rows(t.k);
+  for (int y = 0; y < out; ++y) {
+    for (int j = 0; j < t.k; ++j) rows[j] = src + static_cast<size_t>(t.first[y] + j) * n;
+    vertical_pass(rows.data(), &t.w[static_cast<size_t>(y) * t.k], t.k, n, row.data());
+    for (int x = 0; x < out; ++x) {
+      const float* w = &t.w[static_cast<size_t>(x) * t.k];
+      const float* r = &row[t.first[x]];
+      float s = w[0] * r[0];
+      for (int j = 1; j < t.k; ++j) s += w[j] * r[j];
+      dst[static_cast<size_t>(y) * out + x] = s;
+    }
+  }
+}
+
 cv::Mat center_crop_resize(const cv::Mat& image, int size) {
   CropRect r = center_crop_rect(image.cols, image.rows);
   cv::Mat square = image(cv::Rect(r.x, r.y, r.size, r.size));
@@ -374,8 +402,10 @@ void block_pixels(const JCOEF* coef, const float* q, const BlockMap& m, uint8_t*
       dst[y * stride + x] = to_u8(s + 128.5f);
     }
 }
+// spill: the 8 - k bytes after each output row may be written (they are inside the row, and the
+// blocks to the right overwrite them).
 __attribute__((target("avx2"))) void block_pixels_avx2(const JCOEF* coef, const float* q, const BlockMap& m,
-                                                       uint8_t* dst, int stride) {
+                                                       uint8_t* dst, int stride, bool spill) {
   __m256 f[8];
   for (int v = 0; v < 8; ++v)
     f[v] = _mm256_mul_ps(
@@ -393,13 +423,73 @@ __attribute__((target("avx2"))) void block_pixels_avx2(const JCOEF* coef, const 
     for (int u = 1; u < 8; ++u) s = _mm256_add_ps(s, _mm256_mul_ps(_mm256_set1_ps(z[y][u]), _mm256_load_ps(m.at[u])));
     __m256i i32 = _mm256_cvttps_epi32(_mm256_min_ps(_mm256_max_ps(_mm256_add_ps(s, bias), zero), top));
     __m128i w16 = _mm_packus_epi32(_mm256_castsi256_si128(i32), _mm256_extracti128_si256(i32, 1));
-    alignas(8) uint8_t px[8];
-    _mm_storel_epi64(reinterpret_cast<__m128i*>(px), _mm_packus_epi16(w16, w16));
-    std::memcpy(dst + y * stride, px, static_cast<size_t>(m.k));
+    const __m128i px = _mm_packus_epi16(w16, w16);
+    if (spill) {
+      _mm_storel_epi64(reinterpret_cast<__m128i*>(dst + y * stride), px);
+    } else {
+      alignas(8) uint8_t row[8];
+      _mm_storel_epi64(reinterpret_cast<__m128i*>(row), px);
+      for (int x = 0; x < m.k; ++x) dst[y * stride + x] = row[x];
+    }
   }
 }
 
-bool g_block_simd = __builtin_cpu_supports("avx2");
+// Two horizontally adjacent blocks at once, one per half of each 16-float register: the same
+// products and sums as block_pixels. room: the bytes of the output row from dst on (8-byte
+// stores where they fit). The masked forms with an all-ones mask avoid GCC 12's false
+// -Wuninitialized inside the unmasked intrinsics.
+__attribute__((target("avx512f,avx512bw,avx512dq"))) void block_pair_pixels_avx512(const JCOEF* c0, const JCOEF* c1,
+                                                                                   const float* q, const BlockMap& m,
+                                                                                   uint8_t* dst, int stride, int room) {
+  constexpr __mmask16 all = 0xFFFF;
+  __m512 f[8];
+  for (int v = 0; v < 8; ++v) {
+    const __m256i both =
+        _mm256_inserti128_si256(_mm256_castsi128_si256(_mm_loadu_si128(reinterpret_cast<const __m128i*>(c0 + 8 * v))),
+                                _mm_loadu_si128(reinterpret_cast<const __m128i*>(c1 + 8 * v)), 1);
+    f[v] = _mm512_mul_ps(_mm512_maskz_cvtepi32_ps(all, _mm512_maskz_cvtepi16_epi32(all, both)),
+                         _mm512_maskz_broadcast_f32x8(all, _mm256_loadu_ps(q + 8 * v)));
+  }
+  __m512 z[8];
+  for (int y = 0; y < m.k; ++y) {
+    __m512 s = _mm512_mul_ps(_mm512_set1_ps(m.a[y][0]), f[0]);
+    for (int v = 1; v < 8; ++v) s = _mm512_add_ps(s, _mm512_mul_ps(_mm512_set1_ps(m.a[y][v]), f[v]));
+    z[y] = s;
+  }
+  const __m512 bias = _mm512_set1_ps(128.5f), zero = _mm512_setzero_ps(), top = _mm512_set1_ps(255.f);
+  __m512 at[8];
+  __m512i pick[8];  // lanes 0-7 take lane u, lanes 8-15 lane 8 + u
+  for (int u = 0; u < 8; ++u) {
+    at[u] = _mm512_maskz_broadcast_f32x8(all, _mm256_load_ps(m.at[u]));
+    pick[u] = _mm512_maskz_inserti64x4(0xFF, _mm512_set1_epi32(u), _mm256_set1_epi32(8 + u), 1);
+  }
+  for (int y = 0; y < m.k; ++y) {
+    __m512 s = _mm512_mul_ps(_mm512_permutexvar_ps(pick[0], z[y]), at[0]);
+    for (int u = 1; u < 8; ++u) s = _mm512_add_ps(s, _mm512_mul_ps(_mm512_permutexvar_ps(pick[u], z[y]), at[u]));
+    const __m128i px =
+        _mm512_cvtepi32_epi8(_mm512_cvttps_epi32(_mm512_min_ps(_mm512_max_ps(_mm512_add_ps(s, bias), zero), top)));
+    uint8_t* row = dst + y * stride;
+    alignas(16) uint8_t b[16];
+    _mm_store_si128(reinterpret_cast<__m128i*>(b), px);
+    if (room >= 8)  // its spill lands where the right block writes next
+      _mm_storel_epi64(reinterpret_cast<__m128i*>(row), px);
+    else
+      for (int x = 0; x < m.k; ++x) row[x] = b[x];
+    if (room - m.k >= 8)
+      _mm_storel_epi64(reinterpret_cast<__m128i*>(row + m.k), _mm_srli_si128(px, 8));
+    else
+      for (int x = 0; x < m.k; ++x) row[m.k + x] = b[8 + x];
+  }
+}
+
+// 0 = portable, 1 = AVX2, 2 = AVX-512 (the best the CPU has by default).
+int cpu_block_kernel() {
+  return __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512bw") && __builtin_cpu_supports("avx512dq")
+             ? 2
+         : __builtin_cpu_supports("avx2") ? 1
+                                          : 0;
+}
+int g_block_kernel = cpu_block_kernel();
 
 void size_planes(YCbCr420* p, int size) {
   p->size = size;
@@ -412,7 +502,7 @@ void size_planes(YCbCr420* p, int size) {
 
 bool crop_resize_jpeg(std::string_view data, int height, int width, int size, YCbCr420* out) {
   if (!is_jpeg(data) || size <= 0 || size % 16 != 0) return false;
-  const bool avx2 = g_block_simd;
+  const int kernel = g_block_kernel;
   jpeg_decompress_struct d;
   JpegError err;
   d.err = jump_on_error(&err);
@@ -454,9 +544,14 @@ bool crop_resize_jpeg(std::string_view data, int height, int width, int size, YC
       JBLOCKARRAY row = (*d.mem->access_virt_barray)(reinterpret_cast<j_common_ptr>(&d), coefs[c],
                                                      static_cast<JDIMENSION>(by0 + by), 1, FALSE);
       uint8_t* dst = plane + static_cast<size_t>(by) * m.k * stride;
-      for (int bx = 0; bx < n; ++bx) {
-        if (avx2)
-          block_pixels_avx2(row[0][bx0 + bx], q, m, dst + bx * m.k, stride);
+      int bx = 0;
+      if (kernel == 2)
+        for (; bx + 2 <= n; bx += 2)
+          block_pair_pixels_avx512(row[0][bx0 + bx], row[0][bx0 + bx + 1], q, m, dst + bx * m.k, stride,
+                                   (n - bx) * m.k);
+      for (; bx < n; ++bx) {
+        if (kernel >= 1)
+          block_pixels_avx2(row[0][bx0 + bx], q, m, dst + bx * m.k, stride, bx * m.k + 8 <= n * m.k);
         else
           block_pixels(row[0][bx0 + bx], q, m, dst + bx * m.k, stride);
       }
@@ -467,9 +562,9 @@ bool crop_resize_jpeg(std::string_view data, int height, int width, int size, YC
   return true;
 }
 
-bool set_jpeg_block_simd(bool enabled) {
-  const bool was = g_block_simd;
-  g_block_simd = enabled && __builtin_cpu_supports("avx2");
+int set_jpeg_block_kernel(int level) {
+  const int was = g_block_kernel;
+  g_block_kernel = std::clamp(level, 0, cpu_block_kernel());
   return was;
 }
 

@@ -265,7 +265,7 @@ double max_abs(const cv::Mat& m) {
 // own decoded planes, on a picture whose decoded values stay inside 0..255 (so libjpeg clamps
 // nothing): the two differ by the rounding of its integer IDCT and ours; (2) the pixel path
 // (decode with chroma upsampling, convert back, crop, area mean) on a picture with saturated
-// colours: on average within a level. Both kernels give the same bytes.
+// colours: on average within a level. Every block kernel gives the same bytes.
 TEST(Image, CropResizeJpegIsTheAreaMeanOfTheDecodedImage) {
   cv::Mat mid;
   test_picture(256, 320).convertTo(mid, CV_8UC3, 0.75, 32);
@@ -290,13 +290,16 @@ TEST(Image, CropResizeJpegIsTheAreaMeanOfTheDecodedImage) {
     EXPECT_LT(cv::mean(cv::abs(plane(p.cb, size / 2) - area_mean(Cb, size / 2)))[0], 1.0) << size;
     EXPECT_LT(cv::mean(cv::abs(plane(p.cr, size / 2) - area_mean(Cr, size / 2)))[0], 1.0) << size;
 
-    const bool was = set_jpeg_block_simd(false);
-    YCbCr420 q;
-    ASSERT_TRUE(crop_resize_jpeg(sat, 0, 0, size, &q));
-    set_jpeg_block_simd(was);
-    EXPECT_EQ(q.y, p.y) << size;
-    EXPECT_EQ(q.cb, p.cb) << size;
-    EXPECT_EQ(q.cr, p.cr) << size;
+    const int was = set_jpeg_block_kernel(2);
+    for (int level : {0, 1, 2}) {
+      set_jpeg_block_kernel(level);
+      YCbCr420 q;
+      ASSERT_TRUE(crop_resize_jpeg(sat, 0, 0, size, &q));
+      EXPECT_EQ(q.y, p.y) << size << " kernel " << level;
+      EXPECT_EQ(q.cb, p.cb) << size << " kernel " << level;
+      EXPECT_EQ(q.cr, p.cr) << size << " kernel " << level;
+    }
+    set_jpeg_block_kernel(was);
   }
   // Portrait: the square is cut from the middle rows.
   cv::Mat t;
@@ -307,6 +310,22 @@ TEST(Image, CropResizeJpegIsTheAreaMeanOfTheDecodedImage) {
   cv::Mat Y, Cb, Cr;
   decoded_planes(jpg, &Y, &Cb, &Cr);
   EXPECT_LE(max_abs(plane(p.y, 128) - area_mean(Y(cv::Rect(0, 32, 256, 256)), 128)), 1.0);
+}
+
+TEST(Image, AreaDownscalePlaneIsTheAreaMean) {
+  cv::Mat img(224, 224, CV_8UC1);
+  cv::randu(img, 0, 255);
+  cv::Mat d;
+  img.convertTo(d, CV_64F);
+  for (auto [n, out] : {std::pair{224, 32}, {112, 32}, {224, 224}, {112, 17}}) {
+    std::vector<float> ours(static_cast<size_t>(out) * out);
+    const cv::Mat square = img(cv::Rect(0, 0, n, n)).clone();  // rows contiguous
+    area_downscale_plane(square.data, n, out, ours.data());
+    const cv::Mat exact = area_mean(d(cv::Rect(0, 0, n, n)), out);
+    double worst = 0;
+    for (int i = 0; i < out * out; ++i) worst = std::max(worst, std::abs(ours[i] - exact.at<double>(i / out, i % out)));
+    EXPECT_LT(worst, 1e-3) << n << " -> " << out;
+  }
 }
 
 // What it leaves to the pixel path: not 4:2:0 YCbCr, a square off the 16-pixel grid, a size
@@ -386,6 +405,69 @@ TEST(Encoder, BuiltinIsDeterministicAndDiscriminative) {
   int nonzero = 0;
   for (float v : fa1) nonzero += v > 0;
   EXPECT_GT(nonzero, 100);
+}
+
+// The built-in CNN as its header documents it, in double, computed directly (no im2col):
+// splitmix64 weights, He-uniform, row-major (ky, kx, cin) x cout, zero padding k / 2, ReLU,
+// mean over the 4 x 4 grid.
+std::vector<double> reference_cnn(const cv::Mat& bgr, uint64_t seed) {
+  cv::Mat small;
+  cv::resize(bgr, small, cv::Size(32, 32), 0, 0, cv::INTER_AREA);
+  int h = 32, w = 32, cin = 3;
+  std::vector<double> act(32 * 32 * 3);
+  for (int y = 0; y < 32; ++y)
+    for (int x = 0; x < 32; ++x)
+      for (int c = 0; c < 3; ++c) act[(y * 32 + x) * 3 + c] = (small.at<cv::Vec3b>(y, x)[2 - c] / 255.0 - 0.5) * 4.0;
+  uint64_t state = seed;
+  auto next = [&] {
+    uint64_t z = (state += 0x9e3779b97f4a7c15ull);
+    z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ull;
+    z = (z ^ (z >> 27)) * 0x94d049bb133111ebull;
+    return z ^ (z >> 31);
+  };
+  const int spec[4][4] = {{3, 2, 3, 16}, {3, 2, 16, 32}, {3, 2, 32, 64}, {1, 1, 64, 512}};
+  for (const auto& l : spec) {
+    const int k = l[0], stride = l[1], cout = l[3], pad = k / 2;
+    const float bound = std::sqrt(6.0f / static_cast<float>(k * k * cin));
+    std::vector<float> wt(static_cast<size_t>(k) * k * cin * cout);
+    for (float& v : wt)
+      v = static_cast<float>((2.0 * (static_cast<double>(next() >> 11) / 9007199254740992.0) - 1.0) * bound);
+    const int ho = (h + 2 * pad - k) / stride + 1, wo = (w + 2 * pad - k) / stride + 1;
+    std::vector<double> o(static_cast<size_t>(ho) * wo * cout, 0.0);
+    for (int oy = 0; oy < ho; ++oy)
+      for (int ox = 0; ox < wo; ++ox)
+        for (int co = 0; co < cout; ++co) {
+          double sum = 0;
+          for (int ky = 0; ky < k; ++ky)
+            for (int kx = 0; kx < k; ++kx) {
+              const int iy = oy * stride + ky - pad, ix = ox * stride + kx - pad;
+              if (iy < 0 || iy >= h || ix < 0 || ix >= w) continue;
+              for (int ci = 0; ci < cin; ++ci)
+                sum += act[(iy * w + ix) * cin + ci] * wt[((ky * k + kx) * cin + ci) * cout + co];
+            }
+          o[(oy * wo + ox) * cout + co] = std::max(sum, 0.0);
+        }
+    act = std::move(o), h = ho, w = wo, cin = cout;
+  }
+  std::vector<double> pooled(512, 0.0);
+  for (int i = 0; i < h * w; ++i)
+    for (int c = 0; c < 512; ++c) pooled[c] += act[i * 512 + c] / (h * w);
+  return pooled;
+}
+
+TEST(Encoder, BuiltinIsTheDocumentedNetwork) {
+  cv::Mat img = test_picture(224, 224);
+  for (uint64_t seed : {kBuiltinImageSeed, uint64_t{7}}) {
+    auto e = make_builtin_image_encoder(seed);
+    std::vector<float> ours(512);
+    ASSERT_TRUE(e->encode(img, ours.data()).ok());
+    const std::vector<double> ref = reference_cnn(img, seed);
+    double worst = 0, scale = 0;
+    for (int i = 0; i < 512; ++i)
+      worst = std::max(worst, std::abs(ours[i] - ref[i])), scale = std::max(scale, std::abs(ref[i]));
+    EXPECT_GT(scale, 0.1);
+    EXPECT_LT(worst, 1e-5 * scale) << seed;
+  }
 }
 
 TEST(Encoder, HashedText) {

@@ -22,6 +22,7 @@
 #include "commands.h"
 #include "rold/ingest/pipeline.h"
 #include "rold/ingest/tfds_writer.h"
+#include "rold/normalize/image.h"
 #include "rold/shards/example.h"
 #include "rold/shards/file_io.h"
 
@@ -118,28 +119,33 @@ int run_bench_ingest(const BenchFlags& f) {
               static_cast<unsigned long long>(f.size_mib), H, W, T, base.c_str());
   std::printf("  mean JPEG size: %.1f KB\n", pool_bytes / 1e3 / pool.size());
 
-  // The JPEG-decode bound, measured now: decode the pool on one core.
-  // Wall-clock rate and CPU time per image (the latter does not depend on what else runs).
-  double decode_per_s = 0, decode_cpu_ms = 0;
-  {
-    cv::setNumThreads(1);
+  // The JPEG-decode bound: the pool decoded on one core with cv::imdecode (what OpenCV-,
+  // TF- or PIL-based pipelines call: libjpeg-turbo to pixels), before and after the ingest,
+  // since the machine's speed drifts; the ratios use their mean. CPU time per image does not
+  // depend on what else runs. The plain libjpeg-turbo decode to BGR (no OpenCV copy) is
+  // printed beside it.
+  cv::setNumThreads(1);
+  auto decode_cpu = [&](bool opencv) {
     auto t0 = Clock::now();
     std::clock_t c0 = std::clock();
     int n = 0;
     while (std::chrono::duration<double>(Clock::now() - t0).count() < 2.0)
       for (const auto& p : pool) {
-        cv::Mat buf(1, static_cast<int>(p.size()), CV_8UC1, const_cast<char*>(p.data()));
-        cv::Mat img = cv::imdecode(buf, cv::IMREAD_COLOR);
-        n += !img.empty();
+        if (opencv) {
+          cv::Mat buf(1, static_cast<int>(p.size()), CV_8UC1, const_cast<char*>(p.data()));
+          n += !cv::imdecode(buf, cv::IMREAD_COLOR).empty();
+        } else {
+          n += normalize::decode_image(p, "jpeg").ok();
+        }
       }
-    decode_per_s = n / std::chrono::duration<double>(Clock::now() - t0).count();
-    decode_cpu_ms = 1e3 * static_cast<double>(std::clock() - c0) / CLOCKS_PER_SEC / n;
-  }
+    return 1e3 * static_cast<double>(std::clock() - c0) / CLOCKS_PER_SEC / std::max(n, 1);
+  };
+  const double before_ms = decode_cpu(true), plain_ms = decode_cpu(false);
   unsigned cores = std::max(1u, std::thread::hardware_concurrency());
   int workers = f.workers > 0 ? f.workers : static_cast<int>(cores);
-  double bound_eps = decode_per_s * std::min<unsigned>(cores, static_cast<unsigned>(workers)) / (2.0 * T);
-  std::printf("  JPEG decode: %.0f images/s per core (%.3f ms CPU each) -> bound %.2f episodes/s on %d core(s)\n",
-              decode_per_s, decode_cpu_ms, bound_eps, std::min<int>(static_cast<int>(cores), workers));
+  const int bound_cores = std::min<int>(static_cast<int>(cores), workers);
+  std::printf("  JPEG decode before: cv::imdecode %.3f ms CPU per image, libjpeg-turbo to BGR %.3f ms\n", before_ms,
+              plain_ms);
 
   // The input, in the real TFDS layout (generated once; reused when present).
   std::string ds_dir = input + "/bench_oxe/0.1.0";
@@ -225,16 +231,21 @@ int run_bench_ingest(const BenchFlags& f) {
   uint64_t eps = j["totals"]["episodes_this_run"].get<uint64_t>();
   uint64_t out_bytes = 0;
   for (const auto& e : fs::recursive_directory_iterator(output)) out_bytes += e.is_regular_file() ? e.file_size() : 0;
+  const double after_ms = decode_cpu(true), decode_cpu_ms = 0.5 * (before_ms + after_ms);
+  const double bound_eps = bound_cores * 1e3 / decode_cpu_ms / (2.0 * T);
+  std::printf("  JPEG decode after: cv::imdecode %.3f ms -> bound %.2f episodes/s on %d core(s) (mean %.3f ms)\n",
+              after_ms, bound_eps, bound_cores, decode_cpu_ms);
   double eps_s = eps / secs;
   std::printf("  episodes: %llu, input %.1f MB, output %.1f MB (%.2fx of input)\n", static_cast<unsigned long long>(eps),
               in_bytes / 1e6, out_bytes / 1e6, static_cast<double>(out_bytes) / std::max<uint64_t>(in_bytes, 1));
   std::printf("  ingest: %.1f s, %.2f episodes/s, %.1f MB/s, %.1f%% of the decode bound, peak RSS %.0f MiB (workers %d)\n",
               secs, eps_s, in_bytes / secs / 1e6, 100.0 * eps_s / std::max(bound_eps, 1e-9), rss_kib / 1024.0, workers);
   double cpu_ms_per_image = 1e3 * usage.cpu_seconds / std::max<double>(1.0, 2.0 * T * static_cast<double>(eps));
-  std::printf("  CPU: %.1f s over %.1f s wall (%.2f cores busy); %.3f ms CPU per image vs %.3f ms to decode it: "
-              "%.1f%% of the decode bound in CPU terms\n",
-              usage.cpu_seconds, secs, usage.cpu_seconds / secs, cpu_ms_per_image, decode_cpu_ms,
-              100.0 * decode_cpu_ms / std::max(cpu_ms_per_image, 1e-9));
+  std::printf(
+      "  CPU: %.1f s over %.1f s wall (%.2f cores busy); %.3f ms CPU per image vs %.3f ms to decode it: "
+      "%.1f%% of the decode bound in CPU terms (%.1f%% of the plain libjpeg-turbo decode)\n",
+      usage.cpu_seconds, secs, usage.cpu_seconds / secs, cpu_ms_per_image, decode_cpu_ms,
+      100.0 * decode_cpu_ms / std::max(cpu_ms_per_image, 1e-9), 100.0 * plain_ms / std::max(cpu_ms_per_image, 1e-9));
   if (!f.keep) fs::remove_all(base, ec);
   else fs::remove_all(output, ec);
   return kExitOk;

@@ -35,6 +35,9 @@ cv::Mat center_crop_resize(const cv::Mat& image, int size);
 // level and is several times faster for non-integer ratios such as 256 -> 224.
 cv::Mat area_downscale(const cv::Mat& src, int out_w, int out_h);
 
+// INTER_AREA of a square 8-bit plane (n x n) to out x out floats, not rounded (out <= n).
+void area_downscale_plane(const uint8_t* src, int n, int out, float* dst);
+
 // JPEG bytes of an 8-bit BGR image at the given quality (1..100; libjpeg's defaults otherwise:
 // 4:2:0 chroma, baseline, standard Huffman tables).
 Result<std::string> encode_jpeg(const cv::Mat& image, int quality);
@@ -62,10 +65,10 @@ struct YCbCr420 {
 // also gives the error.
 bool crop_resize_jpeg(std::string_view data, int height, int width, int size, YCbCr420* out);
 
-// Whether crop_resize_jpeg uses its AVX2 block kernel (default: when the CPU has AVX2) or the
-// portable one, which gives the same bytes; returns the previous setting. For tests; not
-// thread-safe.
-bool set_jpeg_block_simd(bool enabled);
+// Which block kernel crop_resize_jpeg uses: 0 portable, 1 AVX2, 2 AVX-512 (capped at what the
+// CPU has, which is the default). All give the same bytes. Returns the previous level. For
+// tests; not thread-safe.
+int set_jpeg_block_kernel(int level);
 
 // JPEG bytes of the planes (size a multiple of 16), with encode_jpeg's settings.
 Result<std::string> encode_jpeg(const YCbCr420& planes, int quality);
