@@ -5,6 +5,8 @@
 #include <cmath>
 #include <cstring>
 
+#include <immintrin.h>
+
 #include <Eigen/Core>
 #include <nlohmann/json.hpp>
 #include <opencv2/dnn.hpp>
@@ -25,41 +27,85 @@ uint64_t splitmix64(uint64_t* state) {
   return z ^ (z >> 31);
 }
 
-// c (m x n) = max(a (m x k) w (k x n), 0), row-major, n a multiple of 16. Each output is
-// summed over k in order, lane by lane, without FMA contraction (normalize/CMakeLists.txt),
-// so every instruction set's version gives the same bits.
-typedef float v16 __attribute__((vector_size(64), aligned(4), may_alias));  // loads and stores unaligned
-inline const v16& at16(const float* p) {
-  return *reinterpret_cast<const v16*>(p);
+// c (m x n) = max(a (m x k) w (k x n), 0), row-major, n a multiple of 16. Every output is
+// a[i][0] w[0][j], then fma(a[i][p], w[p][j], sum) for p = 1 .. k - 1 in order, and negative
+// sums, zeros and NaN become +0: the portable, AVX2 and AVX-512 versions give the same bits.
+void matmul_relu_portable(const float* a, int m, int k, const float* w, int n, float* c) {
+  for (int i = 0; i < m; ++i)
+    for (int j = 0; j < n; ++j) {
+      const float* ai = a + static_cast<size_t>(i) * k;
+      float s = ai[0] * w[j];
+      for (int p = 1; p < k; ++p) s = std::fma(ai[p], w[static_cast<size_t>(p) * n + j], s);
+      c[static_cast<size_t>(i) * n + j] = s > 0 ? s : 0.0f;
+    }
 }
-// Four rows at a time (four independent sums per weight load), 16 columns per vector.
-__attribute__((target_clones("avx512f", "avx2", "default"))) void matmul_relu(const float* a, int m, int k,
-                                                                              const float* w, int n, float* c) {
+
+// Four rows by R vectors of columns: 4 R independent sums per step.
+template <int R>
+__attribute__((target("avx512f"), always_inline)) inline void tile_avx512(const float* a, int k, const float* w, int n,
+                                                                          float* c) {
+  __m512 s[4][R];
+  for (int r = 0; r < R; ++r) {
+    const __m512 w0 = _mm512_loadu_ps(w + 16 * r);
+    for (int i = 0; i < 4; ++i) s[i][r] = _mm512_mul_ps(_mm512_set1_ps(a[static_cast<size_t>(i) * k]), w0);
+  }
+  for (int p = 1; p < k; ++p)
+    for (int r = 0; r < R; ++r) {
+      const __m512 wp = _mm512_loadu_ps(w + static_cast<size_t>(p) * n + 16 * r);
+      for (int i = 0; i < 4; ++i)
+        s[i][r] = _mm512_fmadd_ps(_mm512_set1_ps(a[static_cast<size_t>(i) * k + p]), wp, s[i][r]);
+    }
+  for (int i = 0; i < 4; ++i)
+    for (int r = 0; r < R; ++r)
+      _mm512_storeu_ps(c + static_cast<size_t>(i) * n + 16 * r, _mm512_max_ps(s[i][r], _mm512_setzero_ps()));
+}
+__attribute__((target("avx512f"))) void matmul_relu_avx512(const float* a, int m, int k, const float* w, int n,
+                                                           float* c) {
   int i = 0;
   for (; i + 4 <= m; i += 4) {
-    const float *a0 = a + static_cast<size_t>(i) * k, *a1 = a0 + k, *a2 = a1 + k, *a3 = a2 + k;
-    for (int j = 0; j < n; j += 16) {
-      const v16& w0 = at16(w + j);
-      v16 s0 = a0[0] * w0, s1 = a1[0] * w0, s2 = a2[0] * w0, s3 = a3[0] * w0;
-      for (int p = 1; p < k; ++p) {
-        const v16& wp = at16(w + static_cast<size_t>(p) * n + j);
-        s0 += a0[p] * wp, s1 += a1[p] * wp, s2 += a2[p] * wp, s3 += a3[p] * wp;
-      }
-      float* ci = c + static_cast<size_t>(i) * n + j;
-      *reinterpret_cast<v16*>(ci) = s0, *reinterpret_cast<v16*>(ci + n) = s1;
-      *reinterpret_cast<v16*>(ci + 2 * n) = s2, *reinterpret_cast<v16*>(ci + 3 * n) = s3;
-    }
+    int j = 0;
+    for (; j + 32 <= n; j += 32)
+      tile_avx512<2>(a + static_cast<size_t>(i) * k, k, w + j, n, c + static_cast<size_t>(i) * n + j);
+    for (; j < n; j += 16)
+      tile_avx512<1>(a + static_cast<size_t>(i) * k, k, w + j, n, c + static_cast<size_t>(i) * n + j);
   }
-  for (; i < m; ++i) {
-    const float* ai = a + static_cast<size_t>(i) * k;
-    for (int j = 0; j < n; j += 16) {
-      v16 s0 = ai[0] * at16(w + j);
-      for (int p = 1; p < k; ++p) s0 += ai[p] * at16(w + static_cast<size_t>(p) * n + j);
-      *reinterpret_cast<v16*>(c + static_cast<size_t>(i) * n + j) = s0;
-    }
-  }
-  for (size_t q = 0; q < static_cast<size_t>(m) * n; ++q) c[q] = std::max(c[q], 0.0f);
+  if (i < m) matmul_relu_portable(a + static_cast<size_t>(i) * k, m - i, k, w, n, c + static_cast<size_t>(i) * n);
 }
+
+template <int R>
+__attribute__((target("avx2,fma"), always_inline)) inline void tile_avx2(const float* a, int k, const float* w, int n,
+                                                                         float* c) {
+  __m256 s[4][R];
+  for (int r = 0; r < R; ++r) {
+    const __m256 w0 = _mm256_loadu_ps(w + 8 * r);
+    for (int i = 0; i < 4; ++i) s[i][r] = _mm256_mul_ps(_mm256_set1_ps(a[static_cast<size_t>(i) * k]), w0);
+  }
+  for (int p = 1; p < k; ++p)
+    for (int r = 0; r < R; ++r) {
+      const __m256 wp = _mm256_loadu_ps(w + static_cast<size_t>(p) * n + 8 * r);
+      for (int i = 0; i < 4; ++i)
+        s[i][r] = _mm256_fmadd_ps(_mm256_set1_ps(a[static_cast<size_t>(i) * k + p]), wp, s[i][r]);
+    }
+  for (int i = 0; i < 4; ++i)
+    for (int r = 0; r < R; ++r)
+      _mm256_storeu_ps(c + static_cast<size_t>(i) * n + 8 * r, _mm256_max_ps(s[i][r], _mm256_setzero_ps()));
+}
+__attribute__((target("avx2,fma"))) void matmul_relu_avx2(const float* a, int m, int k, const float* w, int n,
+                                                          float* c) {
+  int i = 0;
+  for (; i + 4 <= m; i += 4)
+    for (int j = 0; j < n; j += 16)
+      tile_avx2<2>(a + static_cast<size_t>(i) * k, k, w + j, n, c + static_cast<size_t>(i) * n + j);
+  if (i < m) matmul_relu_portable(a + static_cast<size_t>(i) * k, m - i, k, w, n, c + static_cast<size_t>(i) * n);
+}
+
+using MatmulRelu = void (*)(const float*, int, int, const float*, int, float*);
+MatmulRelu pick_matmul_relu(int level) {
+  if (level >= 2 && __builtin_cpu_supports("avx512f")) return matmul_relu_avx512;
+  if (level >= 1 && __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma")) return matmul_relu_avx2;
+  return matmul_relu_portable;
+}
+MatmulRelu g_matmul_relu = pick_matmul_relu(2);
 
 struct Conv {
   int k, stride, cin, cout;
@@ -130,7 +176,7 @@ class BuiltinCnn final : public ImageEncoder {
       int ho = (h + 2 * pad - c.k) / c.stride + 1, wo = (w + 2 * pad - c.k) / c.stride + 1;
       next_.resize(ho * wo, c.cout);
       if (c.k == 1 && c.stride == 1) {
-        matmul_relu(act_.data(), ho * wo, c.cin, c.w.data(), c.cout, next_.data());
+        g_matmul_relu(act_.data(), ho * wo, c.cin, c.w.data(), c.cout, next_.data());
       } else {
         col_.setZero(ho * wo, c.k * c.k * c.cin);
         for (int oy = 0; oy < ho; ++oy)
@@ -146,7 +192,7 @@ class BuiltinCnn final : public ImageEncoder {
               }
             }
           }
-        matmul_relu(col_.data(), ho * wo, c.k * c.k * c.cin, c.w.data(), c.cout, next_.data());
+        g_matmul_relu(col_.data(), ho * wo, c.k * c.k * c.cin, c.w.data(), c.cout, next_.data());
       }
       std::swap(act_, next_);
       h = ho;
@@ -164,6 +210,14 @@ class BuiltinCnn final : public ImageEncoder {
 };
 
 }  // namespace
+
+int set_builtin_encoder_kernel(int level) {
+  static int current = 2;
+  const int was = current;
+  current = std::clamp(level, 0, 2);
+  g_matmul_relu = pick_matmul_relu(current);
+  return was;
+}
 
 Status ImageEncoder::encode_planes(const YCbCr420& planes, float* out) {
   return encode(to_bgr(planes), out);

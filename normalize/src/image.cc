@@ -306,6 +306,24 @@ cv::Mat area_downscale(const cv::Mat& src, int out_w, int out_h) {
 }
 
 void area_downscale_plane(const uint8_t* src, int n, int out, float* dst) {
+  if (n % out == 0 && n / out <= 257) {  // an integer ratio: box sums, exact in uint16
+    const int r = n / out;
+    const float inv = 1.0f / static_cast<float>(r * r);
+    thread_local std::vector<uint16_t> col;
+    col.resize(n);
+    for (int y = 0; y < out; ++y) {
+      const uint8_t* s0 = src + static_cast<size_t>(y) * r * n;
+      for (int x = 0; x < n; ++x) col[x] = s0[x];
+      for (int j = 1; j < r; ++j)
+        for (int x = 0; x < n; ++x) col[x] = static_cast<uint16_t>(col[x] + s0[static_cast<size_t>(j) * n + x]);
+      for (int x = 0; x < out; ++x) {
+        uint32_t sum = 0;
+        for (int i = 0; i < r; ++i) sum += col[x * r + i];
+        dst[static_cast<size_t>(y) * out + x] = static_cast<float>(sum) * inv;
+      }
+    }
+    return;
+  }
   struct Plan {
     int n = -1, out = -1;
     Taps t;
@@ -442,18 +460,29 @@ __attribute__((target("avx512f,avx512bw,avx512dq"))) void block_pair_pixels_avx5
                                                                                    const float* q, const BlockMap& m,
                                                                                    uint8_t* dst, int stride, int room) {
   constexpr __mmask16 all = 0xFFFF;
-  __m512 f[8];
+  // Rows (vertical frequencies) and columns past the last nonzero coefficient of both blocks
+  // add only zeros: skipping them changes no output byte (at most the sign of a zero sum).
+  __m256i both[8], any = _mm256_setzero_si256();
+  int rows = 1;
   for (int v = 0; v < 8; ++v) {
-    const __m256i both =
+    both[v] =
         _mm256_inserti128_si256(_mm256_castsi128_si256(_mm_loadu_si128(reinterpret_cast<const __m128i*>(c0 + 8 * v))),
                                 _mm_loadu_si128(reinterpret_cast<const __m128i*>(c1 + 8 * v)), 1);
-    f[v] = _mm512_mul_ps(_mm512_maskz_cvtepi32_ps(all, _mm512_maskz_cvtepi16_epi32(all, both)),
-                         _mm512_maskz_broadcast_f32x8(all, _mm256_loadu_ps(q + 8 * v)));
+    if (!_mm256_testz_si256(both[v], both[v])) rows = v + 1;
+    any = _mm256_or_si256(any, both[v]);
   }
+  const __m128i cols8 = _mm_or_si128(_mm256_castsi256_si128(any), _mm256_extracti128_si256(any, 1));
+  const unsigned nonzero =
+      ~static_cast<unsigned>(_mm_movemask_epi8(_mm_cmpeq_epi16(cols8, _mm_setzero_si128()))) & 0xFFFFu;
+  const int cols = nonzero ? (32 - __builtin_clz(nonzero)) / 2 : 1;
+  __m512 f[8];
+  for (int v = 0; v < rows; ++v)
+    f[v] = _mm512_mul_ps(_mm512_maskz_cvtepi32_ps(all, _mm512_maskz_cvtepi16_epi32(all, both[v])),
+                         _mm512_maskz_broadcast_f32x8(all, _mm256_loadu_ps(q + 8 * v)));
   __m512 z[8];
   for (int y = 0; y < m.k; ++y) {
     __m512 s = _mm512_mul_ps(_mm512_set1_ps(m.a[y][0]), f[0]);
-    for (int v = 1; v < 8; ++v) s = _mm512_add_ps(s, _mm512_mul_ps(_mm512_set1_ps(m.a[y][v]), f[v]));
+    for (int v = 1; v < rows; ++v) s = _mm512_add_ps(s, _mm512_mul_ps(_mm512_set1_ps(m.a[y][v]), f[v]));
     z[y] = s;
   }
   const __m512 bias = _mm512_set1_ps(128.5f), zero = _mm512_setzero_ps(), top = _mm512_set1_ps(255.f);
@@ -465,7 +494,7 @@ __attribute__((target("avx512f,avx512bw,avx512dq"))) void block_pair_pixels_avx5
   }
   for (int y = 0; y < m.k; ++y) {
     __m512 s = _mm512_mul_ps(_mm512_permutexvar_ps(pick[0], z[y]), at[0]);
-    for (int u = 1; u < 8; ++u) s = _mm512_add_ps(s, _mm512_mul_ps(_mm512_permutexvar_ps(pick[u], z[y]), at[u]));
+    for (int u = 1; u < cols; ++u) s = _mm512_add_ps(s, _mm512_mul_ps(_mm512_permutexvar_ps(pick[u], z[y]), at[u]));
     const __m128i px =
         _mm512_cvtepi32_epi8(_mm512_cvttps_epi32(_mm512_min_ps(_mm512_max_ps(_mm512_add_ps(s, bias), zero), top)));
     uint8_t* row = dst + y * stride;

@@ -467,6 +467,14 @@ TEST(Encoder, BuiltinIsTheDocumentedNetwork) {
       worst = std::max(worst, std::abs(ours[i] - ref[i])), scale = std::max(scale, std::abs(ref[i]));
     EXPECT_GT(scale, 0.1);
     EXPECT_LT(worst, 1e-5 * scale) << seed;
+    const int was = set_builtin_encoder_kernel(2);
+    for (int level : {0, 1, 2}) {  // every kernel, the same bits
+      set_builtin_encoder_kernel(level);
+      std::vector<float> again(512);
+      ASSERT_TRUE(e->encode(img, again.data()).ok());
+      EXPECT_EQ(again, ours) << "kernel " << level;
+    }
+    set_builtin_encoder_kernel(was);
   }
 }
 

@@ -22,6 +22,7 @@
 #include "commands.h"
 #include "rold/ingest/pipeline.h"
 #include "rold/ingest/tfds_writer.h"
+#include "rold/normalize/encoder.h"
 #include "rold/normalize/image.h"
 #include "rold/shards/example.h"
 #include "rold/shards/file_io.h"
@@ -146,6 +147,38 @@ int run_bench_ingest(const BenchFlags& f) {
   const int bound_cores = std::min<int>(static_cast<int>(cores), workers);
   std::printf("  JPEG decode before: cv::imdecode %.3f ms CPU per image, libjpeg-turbo to BGR %.3f ms\n", before_ms,
               plain_ms);
+  {  // Where an image's CPU goes on the ingest's path (one core, medians of 9 rounds over the pool).
+    auto image_encoder = normalize::make_builtin_image_encoder();
+    normalize::YCbCr420 planes;
+    std::vector<float> feature(static_cast<size_t>(image_encoder->dim()));
+    std::vector<double> t_planes, t_jpeg, t_feature;
+    for (int round = 0; round < 9; ++round) {
+      double a = 0, b = 0, c = 0;
+      for (const auto& p : pool) {
+        std::clock_t c0 = std::clock();
+        if (!normalize::crop_resize_jpeg(p, H, W, 224, &planes))
+          return report_failure("bench", internal_error("the bench's JPEGs do not take the plane path"));
+        std::clock_t c1 = std::clock();
+        auto jpg = normalize::encode_jpeg(planes, 90);
+        std::clock_t c2 = std::clock();
+        Status st = image_encoder->encode_planes(planes, feature.data());
+        std::clock_t c3 = std::clock();
+        if (!jpg.ok() || !st.ok()) return report_failure("bench", internal_error("the image path failed"));
+        a += c1 - c0, b += c2 - c1, c += c3 - c2;
+      }
+      const double per = 1e3 / CLOCKS_PER_SEC / static_cast<double>(pool.size());
+      t_planes.push_back(a * per), t_jpeg.push_back(b * per), t_feature.push_back(c * per);
+    }
+    auto median = [](std::vector<double> v) {
+      std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+      return v[v.size() / 2];
+    };
+    const double mp = median(t_planes), mj = median(t_jpeg), mf = median(t_feature);
+    std::printf(
+        "  image path per image: crop+resize from the coefficients %.3f ms, re-encode %.3f ms, built-in "
+        "features %.3f ms; sum %.3f ms\n",
+        mp, mj, mf, mp + mj + mf);
+  }
 
   // The input, in the real TFDS layout (generated once; reused when present).
   std::string ds_dir = input + "/bench_oxe/0.1.0";

@@ -43,6 +43,11 @@ class ImageEncoder {
 // multiply-adds per image, so that it never bounds ingest (JPEG decode does).
 std::unique_ptr<ImageEncoder> make_builtin_image_encoder(uint64_t seed = kBuiltinImageSeed);
 
+// Which kernel the built-in CNN's products use: 0 portable (std::fma), 1 AVX2+FMA, 2 AVX-512
+// (capped at what the CPU has, the default). All give the same bits. Returns the previous
+// level. For tests; not thread-safe.
+int set_builtin_encoder_kernel(int level);
+
 // "builtin", "builtin:SEED", or "onnx:PATH" (the net's output is flattened; a 4-D output
 // is average-pooled over its spatial dimensions). Input to ONNX nets: 224x224 RGB in
 // [0, 1], NCHW.
