@@ -786,6 +786,7 @@ Result<json> run_ingest(const IngestOptions& opt) {
               spare_payloads.pop_back();
             }
           }
+          if (j.payload.capacity() < payload.size()) j.payload.reserve(payload.size() + payload.size() / 8);
           j.payload.assign(payload);
           j.bytes = payload.size() + shards::kRecordOverhead;
           if (!push(std::move(j))) return;

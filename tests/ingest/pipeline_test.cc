@@ -12,7 +12,12 @@
 
 #include <gtest/gtest.h>
 
+#include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
+
 #include "ingest/oxe_fixture.h"
+#include "rold/normalize/encoder.h"
+#include "rold/normalize/image.h"
 #include "rold/shards/file_io.h"
 #include "rold/shards/reader.h"
 
@@ -175,6 +180,73 @@ TEST(Pipeline, MapsFiltersAndReports) {
   EXPECT_NEAR(norm["dims"][5]["high"].get<double>(), 0.05, 1e-6);
   EXPECT_NEAR(norm["dims"][5]["low"].get<double>(), 0.0, 1e-6);
   EXPECT_TRUE(fs::exists(f.root + "/out/report.json"));
+}
+
+// Camera images on both paths, at image_size 64: 128x192 JPEGs take the DCT-domain plane
+// path (square at x = 32, 4 pixels per block), 20x30 ones the pixel path (square at x = 5). Either way the
+// stored image is what the pixel path stores (decode, crop, INTER_AREA, re-encode) up to
+// rounding, as close to the crop-resized source as that, and the feature is the built-in
+// encoder's of the stored image. (These test pictures have sharp colour edges, which 4:2:0
+// re-encoding blurs on either path: about 26 dB against the image before re-encoding.)
+TEST(Pipeline, CameraImagesOnBothPaths) {
+  const std::string root = testing::fresh_dir("pipeline_images");
+  DictFamily dict;
+  dict.image_h = 128, dict.image_w = 192;
+  testing::write_dataset(root + "/in", "toy_dict", dict, 2, [](int) { return 3; });
+  FlatFamily flat;
+  testing::write_dataset(root + "/in", "toy_flat", flat, 2, [](int) { return 4; });
+  std::string registry = kRegistry;
+  registry.replace(registry.find("image_size: 32"), 14, "image_size: 64");
+  std::ofstream(root + "/registry.yaml") << registry;
+  IngestOptions o;
+  o.registry = root + "/registry.yaml";
+  o.input = root + "/in";
+  o.output = root + "/out";
+  o.workers = 2;
+  auto report = run_ingest(o);
+  ASSERT_TRUE(report.ok()) << report.status().to_string();
+  auto set = shards::ShardSet::open(o.output);
+  ASSERT_TRUE(set.ok());
+  auto encoder = normalize::make_builtin_image_encoder();
+  struct Case {
+    const char* subset;
+    int h, w;
+  };
+  for (const Case& c : {Case{"toy_dict", 128, 192}, Case{"toy_flat", flat.image_h, flat.image_w}}) {
+    shards::Episode e;
+    ASSERT_TRUE((*set)->read_episode(c.subset, 0, &e).ok()) << c.subset;
+    for (int t = 0; t < e.num_steps; ++t) {
+      const std::string src = testing::make_image(0, t, c.h, c.w);
+      auto decoded = normalize::decode_image(src, "jpeg");
+      ASSERT_TRUE(decoded.ok());
+      normalize::YCbCr420 planes;  // which path the image takes
+      EXPECT_EQ(normalize::crop_resize_jpeg(src, c.h, c.w, 64, &planes), c.h == 128) << c.subset;
+      const cv::Mat expected = normalize::center_crop_resize(*decoded, 64);
+      auto pixel_jpg = normalize::encode_jpeg(expected, 90);
+      ASSERT_TRUE(pixel_jpg.ok());
+      const cv::Mat pixel_stored =
+          cv::imdecode(std::vector<uint8_t>(pixel_jpg->begin(), pixel_jpg->end()), cv::IMREAD_COLOR);
+      const std::string& jpg = e.views[0].jpeg[t];
+      const cv::Mat stored = cv::imdecode(std::vector<uint8_t>(jpg.begin(), jpg.end()), cv::IMREAD_COLOR);
+      ASSERT_EQ(stored.size(), cv::Size(64, 64)) << c.subset;
+      EXPECT_GT(cv::PSNR(stored, pixel_stored), 33.0) << c.subset << " step " << t;
+      EXPECT_GT(cv::PSNR(stored, expected), cv::PSNR(pixel_stored, expected) - 1.0) << c.subset << " step " << t;
+      // The feature: as the pixel path computes it (from the image before re-encoding), within
+      // a fraction of what re-encoding alone moves it (~6% on these pictures).
+      std::vector<float> pixel_feature(512), of_stored(512);
+      ASSERT_TRUE(encoder->encode(expected, pixel_feature.data()).ok());
+      ASSERT_TRUE(encoder->encode(pixel_stored, of_stored.data()).ok());
+      double diff = 0, reencode = 0, norm = 0;
+      for (int i = 0; i < 512; ++i) {
+        const double got = shards::half_to_float(e.views[0].feature[static_cast<size_t>(t) * 512 + i]);
+        diff += (got - pixel_feature[i]) * (got - pixel_feature[i]);
+        reencode += (of_stored[i] - pixel_feature[i]) * (of_stored[i] - pixel_feature[i]);
+        norm += static_cast<double>(pixel_feature[i]) * pixel_feature[i];
+      }
+      EXPECT_LT(std::sqrt(diff / norm), std::max(0.04, 0.5 * std::sqrt(reencode / norm))) << c.subset << " step " << t;
+    }
+  }
+  fs::remove_all(root);
 }
 
 TEST(Pipeline, SameBytesWhateverTheWorkerCount) {

@@ -35,7 +35,9 @@ cv::Mat center_crop_resize(const cv::Mat& image, int size);
 // level and is several times faster for non-integer ratios such as 256 -> 224.
 cv::Mat area_downscale(const cv::Mat& src, int out_w, int out_h);
 
-// INTER_AREA of a square 8-bit plane (n x n) to out x out floats, not rounded (out <= n).
+// INTER_AREA of a square 8-bit plane (n x n) to out x out floats, not rounded: each output
+// the overlap-weighted mean of the input pixels its box covers (for out > n, mostly one
+// pixel, repeated).
 void area_downscale_plane(const uint8_t* src, int n, int out, float* dst);
 
 // JPEG bytes of an 8-bit BGR image at the given quality (1..100; libjpeg's defaults otherwise:
