@@ -178,17 +178,28 @@ class BuiltinCnn final : public ImageEncoder {
       if (c.k == 1 && c.stride == 1) {
         g_matmul_relu(act_.data(), ho * wo, c.cin, c.w.data(), c.cout, next_.data());
       } else {
-        col_.setZero(ho * wo, c.k * c.k * c.cin);
+        // im2col: each output position's k x k x cin window, zeros where it leaves the image.
+        col_.resize(ho * wo, c.k * c.k * c.cin);
+        auto copy_cin = [cin = c.cin](float* dst, const float* src) {
+          switch (cin) {  // fixed sizes: inlined moves, not a library call per tap
+            case 3: std::memcpy(dst, src, 3 * sizeof(float)); break;
+            case 16: std::memcpy(dst, src, 16 * sizeof(float)); break;
+            case 32: std::memcpy(dst, src, 32 * sizeof(float)); break;
+            default: std::memcpy(dst, src, static_cast<size_t>(cin) * sizeof(float));
+          }
+        };
         for (int oy = 0; oy < ho; ++oy)
           for (int ox = 0; ox < wo; ++ox) {
             float* dst = col_.row(oy * wo + ox).data();
             for (int ky = 0; ky < c.k; ++ky) {
-              int iy = oy * c.stride + ky - pad;
-              if (iy < 0 || iy >= h) continue;
+              const int iy = oy * c.stride + ky - pad;
               for (int kx = 0; kx < c.k; ++kx) {
-                int ix = ox * c.stride + kx - pad;
-                if (ix < 0 || ix >= w) continue;
-                std::memcpy(dst + (ky * c.k + kx) * c.cin, act_.row(iy * w + ix).data(), sizeof(float) * c.cin);
+                const int ix = ox * c.stride + kx - pad;
+                float* tap = dst + (ky * c.k + kx) * c.cin;
+                if (iy < 0 || iy >= h || ix < 0 || ix >= w)
+                  std::fill(tap, tap + c.cin, 0.0f);
+                else
+                  copy_cin(tap, act_.row(iy * w + ix).data());
               }
             }
           }
