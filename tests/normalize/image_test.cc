@@ -350,6 +350,56 @@ TEST(Image, CropResizeJpegDeclines) {
   EXPECT_FALSE(crop_resize_jpeg("\x89PNG\r\n\x1a\n", 0, 0, 224, &p));
 }
 
+// Damaged JPEGs (bit flips, cut, bytes dropped or repeated, in the headers and in the entropy
+// data): crop_resize_jpeg either declines or fills planes of the asked size; never crashes or
+// reads outside the data (the ASan build checks the latter).
+TEST(Image, CropResizeJpegSurvivesDamagedData) {
+  std::vector<std::string> seeds = {jpeg_of(test_picture(256, 320), {cv::IMWRITE_JPEG_QUALITY, 90}),
+                                    jpeg_of(test_picture(64, 96), {cv::IMWRITE_JPEG_PROGRESSIVE, 1}),
+                                    jpeg_of(test_picture(32, 32), {cv::IMWRITE_JPEG_RST_INTERVAL, 1})};
+  uint64_t state = 12345;
+  auto next = [&] {
+    state = state * 6364136223846793005ull + 1442695040888963407ull;
+    return static_cast<uint32_t>(state >> 33);
+  };
+  int accepted = 0, declined = 0;
+  YCbCr420 p;
+  for (int i = 0; i < 3000; ++i) {
+    std::string d = seeds[i % seeds.size()];
+    const int edits = 1 + static_cast<int>(next() % 4);
+    for (int e = 0; e < edits && !d.empty(); ++e) {
+      // Half the edits in the first 700 bytes (markers, tables, frame header).
+      const size_t at = (next() % 2 ? next() % std::min<size_t>(700, d.size()) : next() % d.size());
+      switch (next() % 4) {
+        case 0:
+          d[at] = static_cast<char>(d[at] ^ (1 << (next() % 8)));
+          break;
+        case 1:
+          d.resize(at);
+          break;
+        case 2:
+          d.erase(at, 1 + next() % 16);
+          break;
+        default:
+          d.insert(at, d.substr(at, 1 + next() % 16));
+          break;
+      }
+    }
+    for (int size : {224, 32}) {
+      if (crop_resize_jpeg(d, 0, 0, size, &p)) {
+        ++accepted;
+        ASSERT_EQ(p.size, size);
+        ASSERT_EQ(p.y.size(), static_cast<size_t>(size) * size);
+        ASSERT_EQ(p.cb.size(), p.y.size() / 4);
+      } else {
+        ++declined;
+      }
+    }
+  }
+  EXPECT_GT(accepted, 100);  // damaged but decodable data is taken, as libjpeg takes it
+  EXPECT_GT(declined, 100);
+}
+
 // encode_jpeg of planes writes what to_bgr shows; the built-in encoder's features from planes
 // are those of their pixels up to rounding.
 TEST(Image, PlanesEncodeAndFeatures) {
