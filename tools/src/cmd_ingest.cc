@@ -121,20 +121,24 @@ int run_bench_ingest(const BenchFlags& f) {
   std::printf("  mean JPEG size: %.1f KB\n", pool_bytes / 1e3 / pool.size());
 
   // The JPEG-decode bound: the pool decoded on one core with cv::imdecode (what OpenCV-,
-  // TF- or PIL-based pipelines call: libjpeg-turbo to pixels), before and after the ingest,
-  // since the machine's speed drifts; the ratios use their mean. CPU time per image does not
-  // depend on what else runs. The plain libjpeg-turbo decode to BGR (no OpenCV copy) is
-  // printed beside it.
+  // TF- or PIL-based pipelines call: libjpeg-turbo to pixels) into one reused image (a fresh
+  // one per call makes the figure depend on malloc's state: 0.37-0.43 ms here), before and
+  // after the ingest, since the machine's speed drifts; the ratios use the faster of the two
+  // (the conservative choice). CPU time
+  // per image does not depend on what else runs. The plain libjpeg-turbo decode to BGR (no
+  // OpenCV copy) is printed beside it.
   cv::setNumThreads(1);
   auto decode_cpu = [&](bool opencv) {
     auto t0 = Clock::now();
     std::clock_t c0 = std::clock();
     int n = 0;
+    cv::Mat image;
     while (std::chrono::duration<double>(Clock::now() - t0).count() < 2.0)
       for (const auto& p : pool) {
         if (opencv) {
           cv::Mat buf(1, static_cast<int>(p.size()), CV_8UC1, const_cast<char*>(p.data()));
-          n += !cv::imdecode(buf, cv::IMREAD_COLOR).empty();
+          cv::imdecode(buf, cv::IMREAD_COLOR, &image);
+          n += !image.empty();
         } else {
           n += normalize::decode_image(p, "jpeg").ok();
         }
@@ -264,9 +268,9 @@ int run_bench_ingest(const BenchFlags& f) {
   uint64_t eps = j["totals"]["episodes_this_run"].get<uint64_t>();
   uint64_t out_bytes = 0;
   for (const auto& e : fs::recursive_directory_iterator(output)) out_bytes += e.is_regular_file() ? e.file_size() : 0;
-  const double after_ms = decode_cpu(true), decode_cpu_ms = 0.5 * (before_ms + after_ms);
+  const double after_ms = decode_cpu(true), decode_cpu_ms = std::min(before_ms, after_ms);
   const double bound_eps = bound_cores * 1e3 / decode_cpu_ms / (2.0 * T);
-  std::printf("  JPEG decode after: cv::imdecode %.3f ms -> bound %.2f episodes/s on %d core(s) (mean %.3f ms)\n",
+  std::printf("  JPEG decode after: cv::imdecode %.3f ms -> bound %.2f episodes/s on %d core(s) (the faster, %.3f ms)\n",
               after_ms, bound_eps, bound_cores, decode_cpu_ms);
   double eps_s = eps / secs;
   std::printf("  episodes: %llu, input %.1f MB, output %.1f MB (%.2fx of input)\n", static_cast<unsigned long long>(eps),
