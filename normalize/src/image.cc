@@ -42,6 +42,13 @@ jpeg_error_mgr* jump_on_error(JpegError* err) {
   return &err->mgr;
 }
 
+// After the caller's setjmp: a decompressor over data, its header read.
+void open_jpeg(jpeg_decompress_struct* d, std::string_view data) {
+  jpeg_create_decompress(d);
+  jpeg_mem_src(d, reinterpret_cast<const unsigned char*>(data.data()), static_cast<unsigned long>(data.size()));
+  jpeg_read_header(d, TRUE);
+}
+
 // False when libjpeg refuses the data or its colour space (e.g. CMYK): the caller falls back
 // to cv::imdecode.
 bool decode_jpeg_bgr(std::string_view data, cv::Mat* out) {
@@ -52,9 +59,7 @@ bool decode_jpeg_bgr(std::string_view data, cv::Mat* out) {
     jpeg_destroy_decompress(&d);
     return false;
   }
-  jpeg_create_decompress(&d);
-  jpeg_mem_src(&d, reinterpret_cast<const unsigned char*>(data.data()), static_cast<unsigned long>(data.size()));
-  jpeg_read_header(&d, TRUE);
+  open_jpeg(&d, data);
   d.out_color_space = JCS_EXT_BGR;
   if (static_cast<uint64_t>(d.image_width) * d.image_height > (uint64_t{1} << 26)) {  // > 64 Mpx: OpenCV's
     jpeg_destroy_decompress(&d);                                                      // path and limits
@@ -71,31 +76,38 @@ bool decode_jpeg_bgr(std::string_view data, cv::Mat* out) {
   return true;
 }
 
-// JPEG bytes of an 8-bit BGR image into *buf (malloc'ed by libjpeg; the caller frees it).
-bool encode_jpeg_bgr(const cv::Mat& bgr, int quality, unsigned char** buf, unsigned long* size) {
+// The JPEG bytes libjpeg writes for a width x height image of colour space `space` (3
+// components) at `quality`, libjpeg's defaults otherwise (4:2:0, baseline, standard Huffman
+// tables); write(c) hands it the pixels (scanlines or, with raw, planes). An internal error
+// when libjpeg fails.
+template <class Write>
+Result<std::string> compress_jpeg(int width, int height, J_COLOR_SPACE space, bool raw, int quality, Write write) {
+  unsigned char* buf = nullptr;
+  unsigned long size = 0;
   jpeg_compress_struct c;
   JpegError err;
   c.err = jump_on_error(&err);
   if (setjmp(err.jump)) {
     jpeg_destroy_compress(&c);
-    return false;
+    std::free(buf);
+    return internal_error("JPEG encoding failed");
   }
   jpeg_create_compress(&c);
-  jpeg_mem_dest(&c, buf, size);
-  c.image_width = static_cast<JDIMENSION>(bgr.cols);
-  c.image_height = static_cast<JDIMENSION>(bgr.rows);
+  jpeg_mem_dest(&c, &buf, &size);
+  c.image_width = static_cast<JDIMENSION>(width);
+  c.image_height = static_cast<JDIMENSION>(height);
   c.input_components = 3;
-  c.in_color_space = JCS_EXT_BGR;
+  c.in_color_space = space;
   jpeg_set_defaults(&c);
   jpeg_set_quality(&c, quality, TRUE);
+  c.raw_data_in = raw ? TRUE : FALSE;
   jpeg_start_compress(&c, TRUE);
-  while (c.next_scanline < c.image_height) {
-    JSAMPROW row = const_cast<uint8_t*>(bgr.ptr<uint8_t>(static_cast<int>(c.next_scanline)));
-    jpeg_write_scanlines(&c, &row, 1);
-  }
+  write(&c);
   jpeg_finish_compress(&c);
   jpeg_destroy_compress(&c);
-  return true;
+  std::string out(reinterpret_cast<const char*>(buf), size);
+  std::free(buf);
+  return out;
 }
 
 bool is_jpeg(std::string_view data) {
@@ -539,9 +551,7 @@ bool crop_resize_jpeg(std::string_view data, int height, int width, int size, YC
     jpeg_destroy_decompress(&d);
     return false;
   }
-  jpeg_create_decompress(&d);
-  jpeg_mem_src(&d, reinterpret_cast<const unsigned char*>(data.data()), static_cast<unsigned long>(data.size()));
-  jpeg_read_header(&d, TRUE);
+  open_jpeg(&d, data);
   const int W = static_cast<int>(d.image_width), H = static_cast<int>(d.image_height);
   const CropRect r = center_crop_rect(W, H);
   const jpeg_component_info* ci = d.comp_info;
@@ -597,56 +607,24 @@ int set_jpeg_block_kernel(int level) {
   return was;
 }
 
-namespace {
-
-bool encode_jpeg_planes(const YCbCr420& p, int quality, unsigned char** buf, unsigned long* size) {
-  jpeg_compress_struct c;
-  JpegError err;
-  c.err = jump_on_error(&err);
-  if (setjmp(err.jump)) {
-    jpeg_destroy_compress(&c);
-    return false;
-  }
-  jpeg_create_compress(&c);
-  jpeg_mem_dest(&c, buf, size);
-  c.image_width = c.image_height = static_cast<JDIMENSION>(p.size);
-  c.input_components = 3;
-  c.in_color_space = JCS_YCbCr;
-  jpeg_set_defaults(&c);  // 4:2:0, as for BGR input
-  jpeg_set_quality(&c, quality, TRUE);
-  c.raw_data_in = TRUE;
-  jpeg_start_compress(&c, TRUE);
-  JSAMPROW rows[3][16];
-  JSAMPARRAY planes[3] = {rows[0], rows[1], rows[2]};
-  const int half = p.size / 2;
-  for (int y0 = 0; y0 < p.size; y0 += 16) {
-    for (int i = 0; i < 16; ++i) rows[0][i] = const_cast<uint8_t*>(&p.y[static_cast<size_t>(y0 + i) * p.size]);
-    for (int i = 0; i < 8; ++i) {
-      rows[1][i] = const_cast<uint8_t*>(&p.cb[static_cast<size_t>(y0 / 2 + i) * half]);
-      rows[2][i] = const_cast<uint8_t*>(&p.cr[static_cast<size_t>(y0 / 2 + i) * half]);
-    }
-    jpeg_write_raw_data(&c, planes, 16);
-  }
-  jpeg_finish_compress(&c);
-  jpeg_destroy_compress(&c);
-  return true;
-}
-
-}  // namespace
-
 Result<std::string> encode_jpeg(const YCbCr420& planes, int quality) {
   if (quality < 1 || quality > 100) return invalid_argument("JPEG quality must be in 1..100");
-  const size_t n = static_cast<size_t>(planes.size) * planes.size;
-  if (planes.size <= 0 || planes.size % 16 != 0 || planes.y.size() != n || planes.cb.size() != n / 4 ||
-      planes.cr.size() != n / 4)
+  const int n = planes.size, half = n / 2;
+  if (n <= 0 || n % 16 != 0 || planes.y.size() != static_cast<size_t>(n) * n ||
+      planes.cb.size() != static_cast<size_t>(half) * half || planes.cr.size() != planes.cb.size())
     return invalid_argument("JPEG encoding of planes needs a size that is a multiple of 16 and planes of that size");
-  unsigned char* buf = nullptr;
-  unsigned long size = 0;
-  const bool ok = encode_jpeg_planes(planes, quality, &buf, &size);
-  std::string out = ok ? std::string(reinterpret_cast<const char*>(buf), size) : std::string();
-  std::free(buf);
-  if (!ok) return internal_error("JPEG encoding failed");
-  return out;
+  return compress_jpeg(n, n, JCS_YCbCr, /*raw=*/true, quality, [&](jpeg_compress_struct* c) {
+    JSAMPROW rows[3][16];
+    JSAMPARRAY three[3] = {rows[0], rows[1], rows[2]};
+    for (int y0 = 0; y0 < n; y0 += 16) {  // one iMCU row: 16 luma rows, 8 of each chroma plane
+      for (int i = 0; i < 16; ++i) rows[0][i] = const_cast<uint8_t*>(&planes.y[static_cast<size_t>(y0 + i) * n]);
+      for (int i = 0; i < 8; ++i) {
+        rows[1][i] = const_cast<uint8_t*>(&planes.cb[static_cast<size_t>(y0 / 2 + i) * half]);
+        rows[2][i] = const_cast<uint8_t*>(&planes.cr[static_cast<size_t>(y0 / 2 + i) * half]);
+      }
+      jpeg_write_raw_data(c, three, 16);
+    }
+  });
 }
 
 cv::Mat to_bgr(const YCbCr420& p) {
@@ -670,13 +648,12 @@ cv::Mat to_bgr(const YCbCr420& p) {
 Result<std::string> encode_jpeg(const cv::Mat& image, int quality) {
   if (quality < 1 || quality > 100) return invalid_argument("JPEG quality must be in 1..100");
   if (image.empty() || image.type() != CV_8UC3) return invalid_argument("JPEG encoding needs an 8-bit BGR image");
-  unsigned char* buf = nullptr;
-  unsigned long size = 0;
-  const bool ok = encode_jpeg_bgr(image, quality, &buf, &size);
-  std::string out = ok ? std::string(reinterpret_cast<const char*>(buf), size) : std::string();
-  std::free(buf);
-  if (!ok) return internal_error("JPEG encoding failed");
-  return out;
+  return compress_jpeg(image.cols, image.rows, JCS_EXT_BGR, /*raw=*/false, quality, [&](jpeg_compress_struct* c) {
+    while (c->next_scanline < c->image_height) {
+      JSAMPROW row = const_cast<uint8_t*>(image.ptr<uint8_t>(static_cast<int>(c->next_scanline)));
+      jpeg_write_scanlines(c, &row, 1);
+    }
+  });
 }
 
 }  // namespace rold::normalize
