@@ -210,16 +210,15 @@ __attribute__((target_clones("avx512f", "avx2", "default"))) void vertical_pass(
   }
 }
 
-// w is k x n (tap-major): out[i] = sum_j w[j][i] * row[index[i] + 3 j], rounded to uint8.
-__attribute__((target_clones("avx512f", "avx2", "default"))) void horizontal_pass(const float* __restrict row,
-                                                                                  const int* __restrict index,
-                                                                                  const float* __restrict w, int k,
-                                                                                  int n, float* __restrict acc,
-                                                                                  uint8_t* __restrict out) {
+// w is k x n (tap-major): out[i] = sum_j w[j][i] * row[index[i] + step j], rounded to uint8
+// (step: the channels interleaved in the row).
+__attribute__((target_clones("avx512f", "avx2", "default"))) void horizontal_pass(
+    const float* __restrict row, const int* __restrict index, const float* __restrict w, int k, int n, int step,
+    float* __restrict acc, uint8_t* __restrict out) {
   for (int i = 0; i < n; ++i) acc[i] = w[i] * row[index[i]];
   for (int j = 1; j < k; ++j) {
     const float* __restrict wj = w + static_cast<size_t>(j) * n;
-    for (int i = 0; i < n; ++i) acc[i] += wj[i] * row[index[i] + 3 * j];
+    for (int i = 0; i < n; ++i) acc[i] += wj[i] * row[index[i] + step * j];
   }
   for (int i = 0; i < n; ++i)
     out[i] = static_cast<uint8_t>(static_cast<int>(std::min(std::max(acc[i] + 0.5f, 0.f), 255.f)));
@@ -234,7 +233,7 @@ struct PermutePlan {
   std::vector<int> base;  // per block: the window's first float
   std::vector<int> perm;  // blocks x k x 16 positions in the window
 };
-bool plan_permutes(const std::vector<int>& index, int k, int n, PermutePlan* p) {
+bool plan_permutes(const std::vector<int>& index, int k, int n, int step, PermutePlan* p) {
   if (n % 16 != 0) return false;
   p->blocks = n / 16;
   p->base.resize(p->blocks);
@@ -243,7 +242,7 @@ bool plan_permutes(const std::vector<int>& index, int k, int n, PermutePlan* p) 
     p->base[b] = index[b * 16];
     for (int j = 0; j < k; ++j)
       for (int l = 0; l < 16; ++l) {
-        int rel = index[b * 16 + l] + 3 * j - p->base[b];
+        int rel = index[b * 16 + l] + step * j - p->base[b];
         if (rel < 0 || rel >= 32) return false;
         p->perm[(static_cast<size_t>(b) * k + j) * 16 + l] = rel;
       }
@@ -266,54 +265,72 @@ __attribute__((target("avx512f"))) void horizontal_pass_avx512(const float* row,
   }
 }
 
-}  // namespace
-
-// Everything area_downscale derives from the sizes alone: the taps, each output value's first
+// Everything area_resize derives from the sizes alone: the taps, each output value's first
 // read in the float row and its weights (tap-major), the permute plan. Made once per thread
-// and size pair, reused for every image of that size.
+// and size (four kept: e.g. luma and chroma planes alternately), reused for every image.
 struct AreaPlan {
-  int in_w = -1, in_h = -1, out_w = -1, out_h = -1;
+  int in_w = -1, in_h = -1, out_w = -1, out_h = -1, channels = 0;
   Taps tx, ty;
   std::vector<int> index;
   std::vector<float> wx;
   PermutePlan permutes;
   bool permute = false;
-  void make(int iw, int ih, int ow, int oh) {
-    in_w = iw, in_h = ih, out_w = ow, out_h = oh;
+  bool is(int iw, int ih, int ow, int oh, int ch) const {
+    return in_w == iw && in_h == ih && out_w == ow && out_h == oh && channels == ch;
+  }
+  void make(int iw, int ih, int ow, int oh, int ch) {
+    in_w = iw, in_h = ih, out_w = ow, out_h = oh, channels = ch;
     tx = area_taps(iw, ow);
     ty = area_taps(ih, oh);
-    const int n = ow * 3;
+    const int n = ow * ch;
     index.resize(n);
     wx.assign(static_cast<size_t>(n) * tx.k, 0.f);
     for (int x = 0; x < ow; ++x)
-      for (int c = 0; c < 3; ++c) {
-        index[3 * x + c] = 3 * tx.first[x] + c;
-        for (int j = 0; j < tx.k; ++j) wx[static_cast<size_t>(j) * n + 3 * x + c] = tx.w[x * tx.k + j];
+      for (int c = 0; c < ch; ++c) {
+        index[ch * x + c] = ch * tx.first[x] + c;
+        for (int j = 0; j < tx.k; ++j) wx[static_cast<size_t>(j) * n + ch * x + c] = tx.w[x * tx.k + j];
       }
     static const bool avx512 = __builtin_cpu_supports("avx512f");
-    permute = avx512 && plan_permutes(index, tx.k, n, &permutes);
+    permute = avx512 && plan_permutes(index, tx.k, n, ch, &permutes);
   }
 };
 
-cv::Mat area_downscale(const cv::Mat& src, int out_w, int out_h) {
-  CV_Assert(src.type() == CV_8UC3 && out_w <= src.cols && out_h <= src.rows);
-  thread_local AreaPlan plan;
+// INTER_AREA downscaling of 8-bit pixels with `ch` interleaved channels, rows `src_step` and
+// `dst_step` bytes apart.
+void area_resize(const uint8_t* src, size_t src_step, int in_w, int in_h, int ch, uint8_t* dst, size_t dst_step,
+                 int out_w, int out_h) {
+  thread_local AreaPlan plans[4];
+  thread_local int oldest = 0;
   thread_local std::vector<float> row, acc;  // reused: no fresh pages per image
-  if (plan.in_w != src.cols || plan.in_h != src.rows || plan.out_w != out_w || plan.out_h != out_h)
-    plan.make(src.cols, src.rows, out_w, out_h);
-  const int n = out_w * 3;
-  row.resize(static_cast<size_t>(src.cols) * 3 + 32);  // + the last permute window's overhang
+  int hit = 0;
+  while (hit < 4 && !plans[hit].is(in_w, in_h, out_w, out_h, ch)) ++hit;
+  if (hit == 4) {
+    hit = oldest;
+    oldest = (oldest + 1) % 4;
+    plans[hit].make(in_w, in_h, out_w, out_h, ch);
+  }
+  const AreaPlan& plan = plans[hit];
+  const int n = out_w * ch;
+  row.resize(static_cast<size_t>(in_w) * ch + 32);  // + the last permute window's overhang
   acc.resize(n);
-  cv::Mat dst(out_h, out_w, CV_8UC3);
   std::vector<const uint8_t*> rows(plan.ty.k);
   for (int y = 0; y < out_h; ++y) {
-    for (int j = 0; j < plan.ty.k; ++j) rows[j] = src.ptr<uint8_t>(plan.ty.first[y] + j);
-    vertical_pass(rows.data(), &plan.ty.w[static_cast<size_t>(y) * plan.ty.k], plan.ty.k, src.cols * 3, row.data());
+    for (int j = 0; j < plan.ty.k; ++j) rows[j] = src + static_cast<size_t>(plan.ty.first[y] + j) * src_step;
+    vertical_pass(rows.data(), &plan.ty.w[static_cast<size_t>(y) * plan.ty.k], plan.ty.k, in_w * ch, row.data());
+    uint8_t* out = dst + static_cast<size_t>(y) * dst_step;
     if (plan.permute)
-      horizontal_pass_avx512(row.data(), plan.permutes, plan.wx.data(), plan.tx.k, n, dst.ptr<uint8_t>(y));
+      horizontal_pass_avx512(row.data(), plan.permutes, plan.wx.data(), plan.tx.k, n, out);
     else
-      horizontal_pass(row.data(), plan.index.data(), plan.wx.data(), plan.tx.k, n, acc.data(), dst.ptr<uint8_t>(y));
+      horizontal_pass(row.data(), plan.index.data(), plan.wx.data(), plan.tx.k, n, ch, acc.data(), out);
   }
+}
+
+}  // namespace
+
+cv::Mat area_downscale(const cv::Mat& src, int out_w, int out_h) {
+  CV_Assert(src.type() == CV_8UC3 && out_w <= src.cols && out_h <= src.rows);
+  cv::Mat dst(out_h, out_w, CV_8UC3);
+  area_resize(src.ptr<uint8_t>(), src.step, src.cols, src.rows, 3, dst.ptr<uint8_t>(), dst.step, out_w, out_h);
   return dst;
 }
 
@@ -541,47 +558,29 @@ void size_planes(YCbCr420* p, int size) {
 
 }  // namespace
 
-bool crop_resize_jpeg(std::string_view data, int height, int width, int size, YCbCr420* out) {
-  if (!is_jpeg(data) || size <= 0 || size % 16 != 0) return false;
+namespace {
+
+// The two ways to the planes, on a decompressor whose header is read. Errors jump to the
+// caller's setjmp (no C++ object of these frames needs destroying).
+
+// Block-aligned: each output block from its source block's coefficients.
+bool planes_from_coefficients(jpeg_decompress_struct* d, const CropRect& r, int size, YCbCr420* out) {
   const int kernel = g_block_kernel;
-  jpeg_decompress_struct d;
-  JpegError err;
-  d.err = jump_on_error(&err);
-  if (setjmp(err.jump)) {
-    jpeg_destroy_decompress(&d);
-    return false;
-  }
-  open_jpeg(&d, data);
-  const int W = static_cast<int>(d.image_width), H = static_cast<int>(d.image_height);
-  const CropRect r = center_crop_rect(W, H);
-  const jpeg_component_info* ci = d.comp_info;
-  const bool fits = d.num_components == 3 && d.jpeg_color_space == JCS_YCbCr && d.data_precision == 8 &&
-                    ci[0].h_samp_factor == 2 && ci[0].v_samp_factor == 2 && ci[1].h_samp_factor == 1 &&
-                    ci[1].v_samp_factor == 1 && ci[2].h_samp_factor == 1 && ci[2].v_samp_factor == 1 &&
-                    (height <= 0 || H == height) && (width <= 0 || W == width) &&
-                    static_cast<uint64_t>(W) * H <= (uint64_t{1} << 26) && r.x % 16 == 0 && r.y % 16 == 0 &&
-                    r.size % 16 == 0 && size <= r.size && (8 * size) % r.size == 0;
-  if (!fits) {
-    jpeg_destroy_decompress(&d);
-    return false;
-  }
   const BlockMap& m = block_map(8 * size / r.size);
-  jvirt_barray_ptr* coefs = jpeg_read_coefficients(&d);
+  jvirt_barray_ptr* coefs = jpeg_read_coefficients(d);
   size_planes(out, size);
   for (int c = 0; c < 3; ++c) {
-    const JQUANT_TBL* qt = ci[c].quant_table ? ci[c].quant_table : d.quant_tbl_ptrs[ci[c].quant_tbl_no];
-    if (!qt) {
-      jpeg_destroy_decompress(&d);
-      return false;
-    }
+    const jpeg_component_info& ci = d->comp_info[c];
+    const JQUANT_TBL* qt = ci.quant_table ? ci.quant_table : d->quant_tbl_ptrs[ci.quant_tbl_no];
+    if (!qt) return false;
     alignas(32) float q[64];
     for (int i = 0; i < 64; ++i) q[i] = static_cast<float>(qt->quantval[i]);
     const int px = c == 0 ? 8 : 16;  // image pixels per block
     const int bx0 = r.x / px, by0 = r.y / px, n = r.size / px, stride = c == 0 ? size : size / 2;
     uint8_t* plane = (c == 0 ? out->y : c == 1 ? out->cb : out->cr).data();
     for (int by = 0; by < n; ++by) {
-      JBLOCKARRAY row = (*d.mem->access_virt_barray)(reinterpret_cast<j_common_ptr>(&d), coefs[c],
-                                                     static_cast<JDIMENSION>(by0 + by), 1, FALSE);
+      JBLOCKARRAY row = (*d->mem->access_virt_barray)(reinterpret_cast<j_common_ptr>(d), coefs[c],
+                                                      static_cast<JDIMENSION>(by0 + by), 1, FALSE);
       uint8_t* dst = plane + static_cast<size_t>(by) * m.k * stride;
       int bx = 0;
       if (kernel == 2)
@@ -596,9 +595,67 @@ bool crop_resize_jpeg(std::string_view data, int height, int width, int size, YC
       }
     }
   }
-  jpeg_finish_decompress(&d);
-  jpeg_destroy_decompress(&d);
+  jpeg_finish_decompress(d);
   return true;
+}
+
+// Any even crop: libjpeg's decoded planes (its IDCT; no upsampling, no colour conversion),
+// then INTER_AREA of each plane at its own resolution.
+bool planes_from_samples(jpeg_decompress_struct* d, const CropRect& r, int size, YCbCr420* out) {
+  d->raw_data_out = TRUE;
+  jpeg_start_decompress(d);
+  thread_local std::vector<uint8_t> full[3];  // reused: no fresh pages per image
+  size_t step[3];
+  int lines[3];
+  for (int c = 0; c < 3; ++c) {
+    const jpeg_component_info& ci = d->comp_info[c];
+    step[c] = static_cast<size_t>(ci.width_in_blocks) * DCTSIZE;
+    lines[c] = ci.v_samp_factor * DCTSIZE;  // per iMCU row: 16 luma, 8 chroma
+    full[c].resize(step[c] * lines[c] * d->total_iMCU_rows);
+  }
+  JSAMPROW rows[3][16];
+  JSAMPARRAY three[3] = {rows[0], rows[1], rows[2]};
+  for (JDIMENSION imcu = 0; d->output_scanline < d->output_height; ++imcu) {
+    for (int c = 0; c < 3; ++c)
+      for (int i = 0; i < lines[c]; ++i) rows[c][i] = full[c].data() + (imcu * lines[c] + i) * step[c];
+    jpeg_read_raw_data(d, three, 16);
+  }
+  jpeg_finish_decompress(d);
+  size_planes(out, size);
+  area_resize(full[0].data() + r.y * step[0] + r.x, step[0], r.size, r.size, 1, out->y.data(), size, size, size);
+  const int half = size / 2;
+  for (int c = 1; c < 3; ++c)
+    area_resize(full[c].data() + (r.y / 2) * step[c] + r.x / 2, step[c], r.size / 2, r.size / 2, 1,
+                (c == 1 ? out->cb : out->cr).data(), half, half, half);
+  return true;
+}
+
+}  // namespace
+
+bool crop_resize_jpeg(std::string_view data, int height, int width, int size, YCbCr420* out) {
+  if (!is_jpeg(data) || size <= 0 || size % 16 != 0) return false;
+  jpeg_decompress_struct d;
+  JpegError err;
+  d.err = jump_on_error(&err);
+  if (setjmp(err.jump)) {
+    jpeg_destroy_decompress(&d);
+    return false;
+  }
+  open_jpeg(&d, data);
+  const int W = static_cast<int>(d.image_width), H = static_cast<int>(d.image_height);
+  const CropRect r = center_crop_rect(W, H);
+  const jpeg_component_info* ci = d.comp_info;
+  const bool ycc420 = d.num_components == 3 && d.jpeg_color_space == JCS_YCbCr && d.data_precision == 8 &&
+                      ci[0].h_samp_factor == 2 && ci[0].v_samp_factor == 2 && ci[1].h_samp_factor == 1 &&
+                      ci[1].v_samp_factor == 1 && ci[2].h_samp_factor == 1 && ci[2].v_samp_factor == 1;
+  const bool blocks = r.x % 16 == 0 && r.y % 16 == 0 && r.size % 16 == 0 && (8 * size) % r.size == 0;
+  const bool even = r.x % 2 == 0 && r.y % 2 == 0 && r.size % 2 == 0;
+  const bool fits = ycc420 && (height <= 0 || H == height) && (width <= 0 || W == width) &&
+                    static_cast<uint64_t>(W) * H <= (uint64_t{1} << 26) && size <= r.size && (blocks || even);
+  const bool done =
+      fits && (blocks ? planes_from_coefficients(&d, r, size, out) : planes_from_samples(&d, r, size, out));
+  jpeg_destroy_decompress(&d);
+  return done;
 }
 
 int set_jpeg_block_kernel(int level) {

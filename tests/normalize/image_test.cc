@@ -203,7 +203,11 @@ void decoded_planes(const std::string& jpg, cv::Mat* Y, cv::Mat* Cb, cv::Mat* Cr
   d.raw_data_out = TRUE;
   jpeg_start_decompress(&d);
   const int w = static_cast<int>(d.image_width), h = static_cast<int>(d.image_height);
-  cv::Mat y8(h, w, CV_8UC1), cb8(h / 2, w / 2, CV_8UC1), cr8(h / 2, w / 2, CV_8UC1);
+  const int rows_out = static_cast<int>(d.total_iMCU_rows) * 16;  // libjpeg writes whole iMCU rows
+  auto padded = [&](int c, int rows) {
+    return cv::Mat(rows, static_cast<int>(d.comp_info[c].width_in_blocks) * 8, CV_8UC1);
+  };
+  cv::Mat y8 = padded(0, rows_out), cb8 = padded(1, rows_out / 2), cr8 = padded(2, rows_out / 2);
   JSAMPROW rows[3][16];
   JSAMPARRAY planes[3] = {rows[0], rows[1], rows[2]};
   while (d.output_scanline < d.output_height) {
@@ -214,9 +218,9 @@ void decoded_planes(const std::string& jpg, cv::Mat* Y, cv::Mat* Cb, cv::Mat* Cr
   }
   jpeg_finish_decompress(&d);
   jpeg_destroy_decompress(&d);
-  y8.convertTo(*Y, CV_64F);
-  cb8.convertTo(*Cb, CV_64F);
-  cr8.convertTo(*Cr, CV_64F);
+  y8(cv::Rect(0, 0, w, h)).convertTo(*Y, CV_64F);
+  cb8(cv::Rect(0, 0, (w + 1) / 2, (h + 1) / 2)).convertTo(*Cb, CV_64F);
+  cr8(cv::Rect(0, 0, (w + 1) / 2, (h + 1) / 2)).convertTo(*Cr, CV_64F);
 }
 
 // Full-range YCbCr of 8-bit BGR, in double.
@@ -328,8 +332,33 @@ TEST(Image, AreaDownscalePlaneIsTheAreaMean) {
   }
 }
 
-// What it leaves to the pixel path: not 4:2:0 YCbCr, a square off the 16-pixel grid, a size
-// off the block grid, another size than declared, and anything libjpeg refuses.
+// Off the block grid (480x640 -> 224, a square at x = 36, 3.5 pixels per block) the planes
+// come from libjpeg's decoded planes (no upsampling, no colour conversion), each resized at
+// its own resolution: within a rounding of their exact area mean.
+TEST(Image, CropResizeJpegOffTheBlockGrid) {
+  struct Case {
+    int h, w, size, x, y;
+  };
+  for (const Case& c : {Case{480, 640, 224, 80, 0}, Case{256, 328, 224, 36, 0}, Case{256, 320, 112, 32, 0},
+                        Case{330, 250, 160, 0, 40}}) {
+    const std::string jpg = jpeg_of(test_picture(c.h, c.w), {cv::IMWRITE_JPEG_QUALITY, 92});
+    YCbCr420 p;
+    ASSERT_TRUE(crop_resize_jpeg(jpg, c.h, c.w, c.size, &p)) << c.w;
+    cv::Mat Y, Cb, Cr;
+    decoded_planes(jpg, &Y, &Cb, &Cr);
+    const int s = std::min(c.h, c.w);
+    const cv::Mat dy = plane(p.y, c.size) - area_mean(Y(cv::Rect(c.x, c.y, s, s)), c.size);
+    const cv::Mat dcb = plane(p.cb, c.size / 2) - area_mean(Cb(cv::Rect(c.x / 2, c.y / 2, s / 2, s / 2)), c.size / 2);
+    const cv::Mat dcr = plane(p.cr, c.size / 2) - area_mean(Cr(cv::Rect(c.x / 2, c.y / 2, s / 2, s / 2)), c.size / 2);
+    EXPECT_LE(max_abs(dy), 0.5 + 1e-3) << c.w;
+    EXPECT_LE(max_abs(dcb), 0.5 + 1e-3) << c.w;
+    EXPECT_LE(max_abs(dcr), 0.5 + 1e-3) << c.w;
+  }
+}
+
+// What it leaves to the pixel path: not 4:2:0 YCbCr, a square at an odd offset or of odd
+// side, a size that is not a multiple of 16, upscaling, another size than declared, and
+// anything libjpeg refuses.
 TEST(Image, CropResizeJpegDeclines) {
   const cv::Mat img = test_picture(256, 320);
   cv::Mat grey;
@@ -341,8 +370,8 @@ TEST(Image, CropResizeJpegDeclines) {
   const std::string full_chroma = jpeg_444(img);
   ASSERT_TRUE(decode_image(full_chroma, "jpeg", 256, 320).ok());
   EXPECT_FALSE(crop_resize_jpeg(full_chroma, 256, 320, 224, &p));
-  EXPECT_FALSE(crop_resize_jpeg(jpeg_of(test_picture(256, 328), {}), 256, 328, 224, &p));  // square at x = 36
-  EXPECT_FALSE(crop_resize_jpeg(good, 256, 320, 112, &p));                                 // 3.5 pixels per block
+  EXPECT_FALSE(crop_resize_jpeg(jpeg_of(test_picture(256, 322), {}), 256, 322, 224, &p));  // square at x = 33
+  EXPECT_FALSE(crop_resize_jpeg(jpeg_of(test_picture(255, 320), {}), 255, 320, 224, &p));  // side 255
   EXPECT_FALSE(crop_resize_jpeg(good, 256, 320, 200, &p));                                 // not a multiple of 16
   EXPECT_FALSE(crop_resize_jpeg(good, 256, 320, 512, &p));                                 // upscaling
   EXPECT_FALSE(crop_resize_jpeg(good, 240, 320, 224, &p));                                 // not the declared size
@@ -356,7 +385,8 @@ TEST(Image, CropResizeJpegDeclines) {
 TEST(Image, CropResizeJpegSurvivesDamagedData) {
   std::vector<std::string> seeds = {jpeg_of(test_picture(256, 320), {cv::IMWRITE_JPEG_QUALITY, 90}),
                                     jpeg_of(test_picture(64, 96), {cv::IMWRITE_JPEG_PROGRESSIVE, 1}),
-                                    jpeg_of(test_picture(32, 32), {cv::IMWRITE_JPEG_RST_INTERVAL, 1})};
+                                    jpeg_of(test_picture(32, 32), {cv::IMWRITE_JPEG_RST_INTERVAL, 1}),
+                                    jpeg_of(test_picture(96, 136), {})};  // off the block grid at 32
   uint64_t state = 12345;
   auto next = [&] {
     state = state * 6364136223846793005ull + 1442695040888963407ull;

@@ -53,15 +53,18 @@ struct YCbCr420 {
   std::vector<uint8_t> y, cb, cr;
 };
 
-// decode_image + center_crop_resize for the common JPEG, from its DCT coefficients: a YCbCr
-// 4:2:0 JPEG of height x width (0 = any) whose centre square starts on a 16-pixel boundary,
-// with a size that is a multiple of 16 and maps each 8-pixel block of the square onto k whole
-// output pixels (k = 8 size / square, e.g. 256 -> 224 is k = 7). INTER_AREA then stays within
-// each block: per 8x8 block of dequantized coefficients F, the k x k output is A F A^T + 128,
-// A = M B^T (M the k x 8 area weights, B the IDCT basis), computed in float and rounded once.
-// The full-size IDCT, the chroma upsampling, the colour conversion and the pixel-domain
-// resize are never done, and the chroma is resized at its own resolution. Against the pixel
-// path (decode, crop, resize, re-encode converting back) the values differ by rounding, and
+// decode_image + center_crop_resize for a YCbCr 4:2:0 JPEG of height x width (0 = any) and a
+// size that is a multiple of 16, no larger than the centre square, in the JPEG's own planes:
+// never forming full-size BGR pixels, so without the chroma upsampling and both colour
+// conversions; luma and chroma are resized at their own resolutions.
+//  * Block-aligned (the square starts on a 16-pixel boundary and each of its 8-pixel blocks
+//    maps onto k whole output pixels, k = 8 size / square; 256 -> 224 is k = 7): INTER_AREA
+//    stays within each block, so per 8x8 block of dequantized coefficients F the k x k output
+//    is A F A^T + 128, A = M B^T (M the k x 8 area weights, B the IDCT basis), in float,
+//    rounded once; no full-size IDCT either.
+//  * Otherwise, for a square at even offsets with an even side (e.g. 480x640 -> 224):
+//    libjpeg's decoded planes (its IDCT), then INTER_AREA of each.
+// Against the pixel path the values differ by rounding, by the chroma filter, and (first way)
 // where libjpeg would have clamped decoded values outside 0..255 before the resize.
 // False when the image does not qualify or libjpeg refuses it: use the pixel path, which
 // also gives the error.
