@@ -156,8 +156,8 @@ class BuiltinCnn final : public ImageEncoder {
     area_downscale_plane(p.cr.data(), half, kInput, planes + 2 * n);
     act_.resize(n, 3);
     for (int i = 0; i < n; ++i) {
-      const float l = planes[i], b = planes[n + i] - 128.f, r = planes[2 * n + i] - 128.f;
-      const float rgb[3] = {l + 1.402f * r, l - 0.344136f * b - 0.714136f * r, l + 1.772f * b};
+      float rgb[3];
+      ycbcr_to_rgb(planes[i], planes[n + i], planes[2 * n + i], rgb);
       for (int c = 0; c < 3; ++c) act_(i, c) = scaled(std::min(std::max(rgb[c], 0.f), 255.f));
     }
     run(out);
@@ -223,10 +223,8 @@ class BuiltinCnn final : public ImageEncoder {
 }  // namespace
 
 int set_builtin_encoder_kernel(int level) {
-  static int current = 2;
-  const int was = current;
-  current = std::clamp(level, 0, 2);
-  g_matmul_relu = pick_matmul_relu(current);
+  const int was = g_matmul_relu == matmul_relu_avx512 ? 2 : g_matmul_relu == matmul_relu_avx2 ? 1 : 0;
+  g_matmul_relu = pick_matmul_relu(level);
   return was;
 }
 

@@ -42,6 +42,9 @@ jpeg_error_mgr* jump_on_error(JpegError* err) {
   return &err->mgr;
 }
 
+// Larger JPEGs go to OpenCV's path and its limits.
+constexpr uint64_t kMaxJpegPixels = uint64_t{1} << 26;  // 64 Mpx
+
 // After the caller's setjmp: a decompressor over data, its header read.
 void open_jpeg(jpeg_decompress_struct* d, std::string_view data) {
   jpeg_create_decompress(d);
@@ -61,8 +64,8 @@ bool decode_jpeg_bgr(std::string_view data, cv::Mat* out) {
   }
   open_jpeg(&d, data);
   d.out_color_space = JCS_EXT_BGR;
-  if (static_cast<uint64_t>(d.image_width) * d.image_height > (uint64_t{1} << 26)) {  // > 64 Mpx: OpenCV's
-    jpeg_destroy_decompress(&d);                                                      // path and limits
+  if (static_cast<uint64_t>(d.image_width) * d.image_height > kMaxJpegPixels) {
+    jpeg_destroy_decompress(&d);
     return false;
   }
   jpeg_start_decompress(&d);
@@ -297,19 +300,22 @@ struct AreaPlan {
 
 // INTER_AREA downscaling of 8-bit pixels with `ch` interleaved channels, rows `src_step` and
 // `dst_step` bytes apart.
-void area_resize(const uint8_t* src, size_t src_step, int in_w, int in_h, int ch, uint8_t* dst, size_t dst_step,
-                 int out_w, int out_h) {
+// This thread's plan for the sizes (made when none of the last four made fits).
+const AreaPlan& area_plan(int in_w, int in_h, int out_w, int out_h, int ch) {
   thread_local AreaPlan plans[4];
   thread_local int oldest = 0;
+  for (const AreaPlan& p : plans)
+    if (p.is(in_w, in_h, out_w, out_h, ch)) return p;
+  AreaPlan& p = plans[oldest];
+  oldest = (oldest + 1) % 4;
+  p.make(in_w, in_h, out_w, out_h, ch);
+  return p;
+}
+
+void area_resize(const uint8_t* src, size_t src_step, int in_w, int in_h, int ch, uint8_t* dst, size_t dst_step,
+                 int out_w, int out_h) {
+  const AreaPlan& plan = area_plan(in_w, in_h, out_w, out_h, ch);
   thread_local std::vector<float> row, acc;  // reused: no fresh pages per image
-  int hit = 0;
-  while (hit < 4 && !plans[hit].is(in_w, in_h, out_w, out_h, ch)) ++hit;
-  if (hit == 4) {
-    hit = oldest;
-    oldest = (oldest + 1) % 4;
-    plans[hit].make(in_w, in_h, out_w, out_h, ch);
-  }
-  const AreaPlan& plan = plans[hit];
   const int n = out_w * ch;
   row.resize(static_cast<size_t>(in_w) * ch + 32);  // + the last permute window's overhang
   acc.resize(n);
@@ -353,28 +359,19 @@ void area_downscale_plane(const uint8_t* src, int n, int out, float* dst) {
     }
     return;
   }
-  struct Plan {
-    int n = -1, out = -1;
-    Taps t;
-  };
-  thread_local Plan plans[2];  // e.g. luma and chroma, alternately
-  thread_local int last = 0;
+  const AreaPlan& plan = area_plan(n, n, out, out, 1);
+  const Taps &tx = plan.tx, &ty = plan.ty;
   thread_local std::vector<float> row;
-  if (plans[last].n != n || plans[last].out != out) {
-    last ^= 1;
-    if (plans[last].n != n || plans[last].out != out) plans[last] = {n, out, area_taps(n, out)};
-  }
-  const Taps& t = plans[last].t;
   row.resize(n);
-  std::vector<const uint8_t*> rows(t.k);
+  std::vector<const uint8_t*> rows(ty.k);
   for (int y = 0; y < out; ++y) {
-    for (int j = 0; j < t.k; ++j) rows[j] = src + static_cast<size_t>(t.first[y] + j) * n;
-    vertical_pass(rows.data(), &t.w[static_cast<size_t>(y) * t.k], t.k, n, row.data());
-    for (int x = 0; x < out; ++x) {
-      const float* w = &t.w[static_cast<size_t>(x) * t.k];
-      const float* r = &row[t.first[x]];
+    for (int j = 0; j < ty.k; ++j) rows[j] = src + static_cast<size_t>(ty.first[y] + j) * n;
+    vertical_pass(rows.data(), &ty.w[static_cast<size_t>(y) * ty.k], ty.k, n, row.data());
+    for (int x = 0; x < out; ++x) {  // not rounded, so not horizontal_pass
+      const float* w = &tx.w[static_cast<size_t>(x) * tx.k];
+      const float* r = &row[tx.first[x]];
       float s = w[0] * r[0];
-      for (int j = 1; j < t.k; ++j) s += w[j] * r[j];
+      for (int j = 1; j < tx.k; ++j) s += w[j] * r[j];
       dst[static_cast<size_t>(y) * out + x] = s;
     }
   }
@@ -651,7 +648,7 @@ bool crop_resize_jpeg(std::string_view data, int height, int width, int size, YC
   const bool blocks = r.x % 16 == 0 && r.y % 16 == 0 && r.size % 16 == 0 && (8 * size) % r.size == 0;
   const bool even = r.x % 2 == 0 && r.y % 2 == 0 && r.size % 2 == 0;
   const bool fits = ycc420 && (height <= 0 || H == height) && (width <= 0 || W == width) &&
-                    static_cast<uint64_t>(W) * H <= (uint64_t{1} << 26) && size <= r.size && (blocks || even);
+                    static_cast<uint64_t>(W) * H <= kMaxJpegPixels && size <= r.size && (blocks || even);
   const bool done =
       fits && (blocks ? planes_from_coefficients(&d, r, size, out) : planes_from_samples(&d, r, size, out));
   jpeg_destroy_decompress(&d);
@@ -693,10 +690,9 @@ cv::Mat to_bgr(const YCbCr420& p) {
     const uint8_t* cb = &p.cb[static_cast<size_t>(y / 2) * half];
     const uint8_t* cr = &p.cr[static_cast<size_t>(y / 2) * half];
     for (int x = 0; x < p.size; ++x) {
-      const float l = Y[x], b = cb[x / 2] - 128.f, r = cr[x / 2] - 128.f;
-      row[3 * x + 0] = to_u8(l + 1.772f * b + 0.5f);
-      row[3 * x + 1] = to_u8(l - 0.344136f * b - 0.714136f * r + 0.5f);
-      row[3 * x + 2] = to_u8(l + 1.402f * r + 0.5f);
+      float rgb[3];
+      ycbcr_to_rgb(Y[x], cb[x / 2], cr[x / 2], rgb);
+      for (int c = 0; c < 3; ++c) row[3 * x + 2 - c] = to_u8(rgb[c] + 0.5f);
     }
   }
   return out;

@@ -45,11 +45,6 @@ double cpu_seconds() {
   return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
 }
 
-double median(std::vector<double> v) {
-  std::sort(v.begin(), v.end());
-  return v[v.size() / 2];
-}
-
 void drop_caches(const std::string& root) {
   for (const auto& e : fs::recursive_directory_iterator(root))
     if (e.is_regular_file())
@@ -200,6 +195,11 @@ int run_bench_model(const trainer::BenchOptions& o, bool infer) {
 }
 
 }  // namespace
+
+double median(std::vector<double> v) {
+  std::sort(v.begin(), v.end());
+  return v[v.size() / 2];
+}
 
 void add_bench_command(CLI::App& root, Action* action) {
   CLI::App* bench = root.add_subcommand("bench", "Measure rold's throughput on this machine");

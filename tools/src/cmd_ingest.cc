@@ -113,6 +113,7 @@ int run_bench_ingest(const BenchFlags& f) {
   const std::string input = base + "/input", output = base + "/output", registry = base + "/bench.yaml";
   fs::remove_all(output, ec);
   const int H = 256, W = 320, T = f.steps;
+  constexpr int kImageSize = 224, kJpegQuality = 90;  // the registry's defaults below
   auto pool = jpeg_pool(64, H, W);
   uint64_t pool_bytes = 0;
   for (const auto& p : pool) pool_bytes += p.size();
@@ -124,9 +125,8 @@ int run_bench_ingest(const BenchFlags& f) {
   // TF- or PIL-based pipelines call: libjpeg-turbo to pixels) into one reused image (a fresh
   // one per call makes the figure depend on malloc's state: 0.37-0.43 ms here), before and
   // after the ingest, since the machine's speed drifts; the ratios use the faster of the two
-  // (the conservative choice). CPU time
-  // per image does not depend on what else runs. The plain libjpeg-turbo decode to BGR (no
-  // OpenCV copy) is printed beside it.
+  // (the conservative choice). CPU time per image does not depend on what else runs. The
+  // plain libjpeg-turbo decode to BGR (no OpenCV copy) is printed beside it.
   cv::setNumThreads(1);
   auto decode_cpu = [&](bool opencv) {
     auto t0 = Clock::now();
@@ -160,10 +160,10 @@ int run_bench_ingest(const BenchFlags& f) {
       double a = 0, b = 0, c = 0;
       for (const auto& p : pool) {
         std::clock_t c0 = std::clock();
-        if (!normalize::crop_resize_jpeg(p, H, W, 224, &planes))
+        if (!normalize::crop_resize_jpeg(p, H, W, kImageSize, &planes))
           return report_failure("bench", internal_error("the bench's JPEGs do not take the plane path"));
         std::clock_t c1 = std::clock();
-        auto jpg = normalize::encode_jpeg(planes, 90);
+        auto jpg = normalize::encode_jpeg(planes, kJpegQuality);
         std::clock_t c2 = std::clock();
         Status st = image_encoder->encode_planes(planes, feature.data());
         std::clock_t c3 = std::clock();
@@ -173,10 +173,6 @@ int run_bench_ingest(const BenchFlags& f) {
       const double per = 1e3 / CLOCKS_PER_SEC / static_cast<double>(pool.size());
       t_planes.push_back(a * per), t_jpeg.push_back(b * per), t_feature.push_back(c * per);
     }
-    auto median = [](std::vector<double> v) {
-      std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
-      return v[v.size() / 2];
-    };
     const double mp = median(t_planes), mj = median(t_jpeg), mf = median(t_feature);
     std::printf(
         "  image path per image: crop+resize from the coefficients %.3f ms, re-encode %.3f ms, built-in "
@@ -240,7 +236,9 @@ int run_bench_ingest(const BenchFlags& f) {
     if (Status s = (*w)->finish(); !s.ok()) return report_failure("bench", s);
   }
   std::ofstream(registry) << "version: 1\n"
-                             "defaults: {image_size: 224, jpeg_quality: 90, checks: {min_steps: 16}}\n"
+                             "defaults: {image_size: "
+                          << kImageSize << ", jpeg_quality: " << kJpegQuality
+                          << ", checks: {min_steps: 16}}\n"
                              "subsets:\n"
                              "  bench_oxe:\n"
                              "    embodiment: bench_arm\n"

@@ -78,6 +78,14 @@ int set_jpeg_block_kernel(int level);
 // JPEG bytes of the planes (size a multiple of 16), with encode_jpeg's settings.
 Result<std::string> encode_jpeg(const YCbCr420& planes, int quality);
 
+// The JFIF conversion of one full-range YCbCr sample to RGB, unrounded and unclamped.
+inline void ycbcr_to_rgb(float y, float cb, float cr, float rgb[3]) {
+  const float b = cb - 128.f, r = cr - 128.f;
+  rgb[0] = y + 1.402f * r;
+  rgb[1] = y - 0.344136f * b - 0.714136f * r;
+  rgb[2] = y + 1.772f * b;
+}
+
 // The planes as 8-bit BGR (chroma repeated 2 x 2, the JFIF conversion), for consumers of
 // pixels.
 cv::Mat to_bgr(const YCbCr420& planes);
