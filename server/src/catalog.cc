@@ -91,8 +91,7 @@ static int64_t unix_ms_of(const fs::path& p) {
   std::error_code ec;
   auto t = fs::last_write_time(p, ec);
   if (ec) return 0;
-  return std::chrono::duration_cast<std::chrono::milliseconds>(
-             std::chrono::file_clock::to_sys(t).time_since_epoch())
+  return std::chrono::duration_cast<std::chrono::milliseconds>(std::chrono::file_clock::to_sys(t).time_since_epoch())
       .count();
 }
 
@@ -121,10 +120,8 @@ Result<CheckpointMeta> read_checkpoint(const std::string& root, const std::strin
     if (j.contains("step") && j["step"].is_number_integer()) m.step = j["step"].get<int64_t>();
     for (const char* k : {"val_loss", "validation_loss"})
       if (j.contains(k) && j[k].is_number()) m.val_loss = j[k].get<double>();
-    if (m.model_kind == "unknown" && j.contains("kind") && j["kind"].is_string())
-      m.model_kind = j["kind"];
-    if (m.preset == "unknown" && j.contains("preset") && j["preset"].is_string())
-      m.preset = j["preset"];
+    if (m.model_kind == "unknown" && j.contains("kind") && j["kind"].is_string()) m.model_kind = j["kind"];
+    if (m.preset == "unknown" && j.contains("preset") && j["preset"].is_string()) m.preset = j["preset"];
   }
   m.created_unix_ms = unix_ms_of(m.files[1].path);
   std::string cat;

@@ -5,11 +5,11 @@
 
 #include <algorithm>
 #include <chrono>
-#include <cstring>
-#include <map>
 #include <cmath>
 #include <cstdio>
+#include <cstring>
 #include <filesystem>
+#include <map>
 #include <thread>
 
 #include "rold/shards/crc32c.h"
@@ -20,16 +20,26 @@ using shards::crc32c;
 
 const char* error_name(int32_t code) {
   switch (code) {
-    case rold_dds_ERR_OK: return "OK";
-    case rold_dds_ERR_BAD_REQUEST: return "BAD_REQUEST";
-    case rold_dds_ERR_UNKNOWN_CHECKPOINT: return "UNKNOWN_CHECKPOINT";
-    case rold_dds_ERR_UNKNOWN_FILE: return "UNKNOWN_FILE";
-    case rold_dds_ERR_OVERSIZE: return "OVERSIZE";
-    case rold_dds_ERR_NOT_FINITE: return "NOT_FINITE";
-    case rold_dds_ERR_BUSY: return "BUSY";
-    case rold_dds_ERR_UNIMPLEMENTED: return "UNIMPLEMENTED";
-    case rold_dds_ERR_IO: return "IO";
-    case rold_dds_ERR_INTERNAL: return "INTERNAL";
+    case rold_dds_ERR_OK:
+      return "OK";
+    case rold_dds_ERR_BAD_REQUEST:
+      return "BAD_REQUEST";
+    case rold_dds_ERR_UNKNOWN_CHECKPOINT:
+      return "UNKNOWN_CHECKPOINT";
+    case rold_dds_ERR_UNKNOWN_FILE:
+      return "UNKNOWN_FILE";
+    case rold_dds_ERR_OVERSIZE:
+      return "OVERSIZE";
+    case rold_dds_ERR_NOT_FINITE:
+      return "NOT_FINITE";
+    case rold_dds_ERR_BUSY:
+      return "BUSY";
+    case rold_dds_ERR_UNIMPLEMENTED:
+      return "UNIMPLEMENTED";
+    case rold_dds_ERR_IO:
+      return "IO";
+    case rold_dds_ERR_INTERNAL:
+      return "INTERNAL";
   }
   return "UNKNOWN_ERROR";
 }
@@ -38,14 +48,19 @@ Status reply_status(int32_t code, const std::string& message) {
   std::string m = std::string(error_name(code)) + ": " + message;
   switch (code) {
     case rold_dds_ERR_UNKNOWN_CHECKPOINT:
-    case rold_dds_ERR_UNKNOWN_FILE: return not_found(m);
+    case rold_dds_ERR_UNKNOWN_FILE:
+      return not_found(m);
     case rold_dds_ERR_BAD_REQUEST:
     case rold_dds_ERR_OVERSIZE:
-    case rold_dds_ERR_NOT_FINITE: return invalid_argument(m);
-    case rold_dds_ERR_UNIMPLEMENTED: return Status(StatusCode::kUnimplemented, m);
+    case rold_dds_ERR_NOT_FINITE:
+      return invalid_argument(m);
+    case rold_dds_ERR_UNIMPLEMENTED:
+      return Status(StatusCode::kUnimplemented, m);
     case rold_dds_ERR_IO:
-    case rold_dds_ERR_BUSY: return io_error(m);
-    default: return internal_error(m);
+    case rold_dds_ERR_BUSY:
+      return io_error(m);
+    default:
+      return internal_error(m);
   }
 }
 
@@ -58,8 +73,7 @@ bool own_reply(const void* sample, void* arg) {
 }
 
 int64_t now_ms() {
-  return std::chrono::duration_cast<std::chrono::milliseconds>(
-             std::chrono::steady_clock::now().time_since_epoch())
+  return std::chrono::duration_cast<std::chrono::milliseconds>(std::chrono::steady_clock::now().time_since_epoch())
       .count();
 }
 
@@ -97,7 +111,10 @@ struct Client::Impl {
     auto reader = [&](const dds_topic_descriptor_t* d, const char* name, dds_qos_t* q, bool filtered,
                       dds_entity_t* out) -> Status {
       auto t = create_topic(participant, d, name);
-      if (!t.ok()) { dds_delete_qos(q); return t.status(); }
+      if (!t.ok()) {
+        dds_delete_qos(q);
+        return t.status();
+      }
       if (filtered) dds_set_topic_filter_and_arg(t.value(), own_reply, const_cast<char*>(id.c_str()));
       *out = dds_create_reader(sub, t.value(), q, nullptr);
       dds_delete_qos(q);
@@ -140,9 +157,8 @@ struct Client::Impl {
       }
       if (all) return Status::ok_status();
       if (now_ms() > deadline)
-        return not_found("no rold server on domain " + std::to_string(opt.dds.domain_id) +
-                         ", partition '" + opt.dds.partition + "' within " +
-                         std::to_string(opt.timeout_ms) + " ms");
+        return not_found("no rold server on domain " + std::to_string(opt.dds.domain_id) + ", partition '" +
+                         opt.dds.partition + "' within " + std::to_string(opt.timeout_ms) + " ms");
       std::this_thread::sleep_for(std::chrono::milliseconds(10));
     }
   }
@@ -184,8 +200,10 @@ struct Client::Impl {
     Status error;
     bool done = take_until<T>(reader, opt.timeout_ms, [&](const T& r) {
       if (r.request_id != rid) return false;
-      if (r.code != rold_dds_ERR_OK) error = reply_status(r.code, r.message);
-      else on_ok(r);
+      if (r.code != rold_dds_ERR_OK)
+        error = reply_status(r.code, r.message);
+      else
+        on_ok(r);
       return true;
     });
     if (!done) return io_error(std::string(what) + ": no reply within " + std::to_string(opt.timeout_ms) + " ms");
@@ -207,7 +225,9 @@ Client::~Client() {
   if (impl_ && impl_->participant > 0) dds_delete(impl_->participant);
 }
 
-const std::string& Client::id() const { return impl_->id; }
+const std::string& Client::id() const {
+  return impl_->id;
+}
 
 Result<std::vector<CheckpointMeta>> Client::checkpoints(int64_t settle_ms) {
   std::map<std::string, CheckpointMeta> seen;
@@ -307,7 +327,10 @@ Result<FetchResult> Client::fetch(const std::string& checkpoint_id, const std::s
     r.first_chunk = next;
     r.max_chunks = fo.window;
     dds_return_t rc = dds_write(impl_->w_fetch, &r);
-    if (rc < 0) { error = dds_status(rc, "dds_write fetch request"); break; }
+    if (rc < 0) {
+      error = dds_status(rc, "dds_write fetch request");
+      break;
+    }
     bool got_last = impl_->take_until<rold_dds_FetchChunk>(
         impl_->r_chunk, impl_->opt.timeout_ms, [&](const rold_dds_FetchChunk& c) {
           if (c.request_id != rid) return false;  // a late chunk of an earlier request
@@ -384,26 +407,28 @@ Result<EncodeOutput> Client::encode(const std::string& checkpoint_id, const Enco
   uint64_t rid = impl_->next_request++;
   ROLD_RETURN_IF_ERROR(send_encode(rid, checkpoint_id, in));
   EncodeOutput out;
-  ROLD_RETURN_IF_ERROR(impl_->await_reply<rold_dds_EncodeReply>(impl_->r_encode, rid, "encode", [&](const rold_dds_EncodeReply& r) {
-    out.batch = r.batch;
-    out.dz = r.dz;
-    out.mean.assign(r.mean._buffer, r.mean._buffer + r.mean._length);
-    out.logvar.assign(r.logvar._buffer, r.logvar._buffer + r.logvar._length);
-  }));
+  ROLD_RETURN_IF_ERROR(
+      impl_->await_reply<rold_dds_EncodeReply>(impl_->r_encode, rid, "encode", [&](const rold_dds_EncodeReply& r) {
+        out.batch = r.batch;
+        out.dz = r.dz;
+        out.mean.assign(r.mean._buffer, r.mean._buffer + r.mean._length);
+        out.logvar.assign(r.logvar._buffer, r.logvar._buffer + r.logvar._length);
+      }));
   return out;
 }
 
 Result<TrainingStatusView> Client::status() {
   TrainingStatusView v;
-  bool done = impl_->take_until<rold_dds_TrainingStatus>(impl_->r_status, impl_->opt.timeout_ms, [&](const rold_dds_TrainingStatus& s) {
-    v.run = s.run;
-    v.phase = s.phase;
-    v.json = s.json;
-    v.step = s.step;
-    v.loss = s.loss;
-    v.updated_unix_ms = s.updated_unix_ms;
-    return true;
-  });
+  bool done = impl_->take_until<rold_dds_TrainingStatus>(impl_->r_status, impl_->opt.timeout_ms,
+                                                         [&](const rold_dds_TrainingStatus& s) {
+                                                           v.run = s.run;
+                                                           v.phase = s.phase;
+                                                           v.json = s.json;
+                                                           v.step = s.step;
+                                                           v.loss = s.loss;
+                                                           v.updated_unix_ms = s.updated_unix_ms;
+                                                           return true;
+                                                         });
   if (!done) return not_found("no training status published within " + std::to_string(impl_->opt.timeout_ms) + " ms");
   return v;
 }
@@ -421,11 +446,12 @@ Result<std::pair<int32_t, std::string>> Client::raw_fetch(const std::string& che
   dds_return_t rc = dds_write(impl_->w_fetch, &r);
   if (rc < 0) return dds_status(rc, "dds_write");
   std::pair<int32_t, std::string> out{-1, ""};
-  bool done = impl_->take_until<rold_dds_FetchChunk>(impl_->r_chunk, impl_->opt.timeout_ms, [&](const rold_dds_FetchChunk& c) {
-    if (c.request_id != rid) return false;
-    out = {c.code, c.message};
-    return c.code != rold_dds_ERR_OK || c.last_in_reply;
-  });
+  bool done =
+      impl_->take_until<rold_dds_FetchChunk>(impl_->r_chunk, impl_->opt.timeout_ms, [&](const rold_dds_FetchChunk& c) {
+        if (c.request_id != rid) return false;
+        out = {c.code, c.message};
+        return c.code != rold_dds_ERR_OK || c.last_in_reply;
+      });
   if (!done) return io_error("no reply");
   return out;
 }
@@ -456,37 +482,40 @@ Status Client::receive_latents(uint64_t rid, const std::function<Status(const La
   Status error;
   uint32_t next_seq = 0;
   LatentsBatchView v;
-  bool done = impl_->take_until<rold_dds_LatentsBatch>(impl_->r_latents, impl_->opt.timeout_ms, [&](const rold_dds_LatentsBatch& b) {
-    if (b.request_id != rid) return false;  // a late batch of an abandoned stream
-    if (b.code != rold_dds_ERR_OK) {
-      error = reply_status(b.code, b.message);
-      return true;
-    }
-    if (b.seq != next_seq) {
-      error = data_error("latents: batch " + std::to_string(b.seq) + " arrived, expected " + std::to_string(next_seq));
-      return true;
-    }
-    ++next_seq;
-    v.seq = b.seq;
-    v.dz = b.dz;
-    v.end_of_stream = b.end_of_stream;
-    if (size_t(b.labels._length) * b.dz != b.z._length) {
-      error = data_error("latents: batch " + std::to_string(b.seq) + " has " + std::to_string(b.z._length) +
+  bool done = impl_->take_until<rold_dds_LatentsBatch>(
+      impl_->r_latents, impl_->opt.timeout_ms, [&](const rold_dds_LatentsBatch& b) {
+        if (b.request_id != rid) return false;  // a late batch of an abandoned stream
+        if (b.code != rold_dds_ERR_OK) {
+          error = reply_status(b.code, b.message);
+          return true;
+        }
+        if (b.seq != next_seq) {
+          error =
+              data_error("latents: batch " + std::to_string(b.seq) + " arrived, expected " + std::to_string(next_seq));
+          return true;
+        }
+        ++next_seq;
+        v.seq = b.seq;
+        v.dz = b.dz;
+        v.end_of_stream = b.end_of_stream;
+        if (size_t(b.labels._length) * b.dz != b.z._length) {
+          error =
+              data_error("latents: batch " + std::to_string(b.seq) + " has " + std::to_string(b.z._length) +
                          " floats for " + std::to_string(b.labels._length) + " labels of dz " + std::to_string(b.dz));
-      return true;
-    }
-    v.z.assign(b.z._buffer, b.z._buffer + b.z._length);
-    v.labels.resize(b.labels._length);
-    for (uint32_t i = 0; i < b.labels._length; ++i) {
-      const auto& l = b.labels._buffer[i];
-      v.labels[i].subset = l.subset ? l.subset : "";
-      v.labels[i].instruction = l.instruction ? l.instruction : "";
-      v.labels[i].episode = l.episode;
-      v.labels[i].step = l.step;
-    }
-    error = on_batch(v);
-    return !error.ok() || v.end_of_stream;
-  });
+          return true;
+        }
+        v.z.assign(b.z._buffer, b.z._buffer + b.z._length);
+        v.labels.resize(b.labels._length);
+        for (uint32_t i = 0; i < b.labels._length; ++i) {
+          const auto& l = b.labels._buffer[i];
+          v.labels[i].subset = l.subset ? l.subset : "";
+          v.labels[i].instruction = l.instruction ? l.instruction : "";
+          v.labels[i].episode = l.episode;
+          v.labels[i].step = l.step;
+        }
+        error = on_batch(v);
+        return !error.ok() || v.end_of_stream;
+      });
   ROLD_RETURN_IF_ERROR(error);
   if (!done)
     return io_error("latents: no batch within " + std::to_string(impl_->opt.timeout_ms) + " ms (after " +

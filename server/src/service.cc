@@ -7,9 +7,9 @@
 
 #include <algorithm>
 #include <cmath>
-#include <cstring>
 #include <condition_variable>
 #include <cstdio>
+#include <cstring>
 #include <deque>
 #include <filesystem>
 #include <functional>
@@ -31,8 +31,8 @@
 
 namespace rold::server {
 namespace fs = std::filesystem;
-using shards::read_file;
 using shards::crc32c;
+using shards::read_file;
 
 namespace {
 
@@ -40,9 +40,9 @@ constexpr size_t kMaxIdLength = 256;
 constexpr size_t kMaxStatusBytes = 64 * 1024;
 constexpr int kTakeBatch = 16;
 constexpr uint32_t kLatentsRows = kLatentsBatchRows;  // per LatentsBatch (and per pool task)
-constexpr uint32_t kMaxLatents = 1u << 20;    // n per latents request
-constexpr uint32_t kMaxLatentsEpisodes = 4096;  // episodes per latents request
-constexpr uint32_t kMaxActSteps = 1000;       // DDIM steps (the schedule's length)
+constexpr uint32_t kMaxLatents = 1u << 20;            // n per latents request
+constexpr uint32_t kMaxLatentsEpisodes = 4096;        // episodes per latents request
+constexpr uint32_t kMaxActSteps = 1000;               // DDIM steps (the schedule's length)
 
 // A fixed set of threads over a bounded queue; try_submit refuses when the queue is full.
 class WorkerPool {
@@ -91,7 +91,9 @@ class WorkerPool {
   std::vector<std::thread> threads_;
 };
 
-std::string str(const char* s) { return s ? std::string(s) : std::string(); }
+std::string str(const char* s) {
+  return s ? std::string(s) : std::string();
+}
 std::vector<float> vec(const dds_sequence_float& s) {
   return std::vector<float>(s._buffer, s._buffer + s._length);
 }
@@ -156,12 +158,13 @@ struct ActJob {
   std::vector<float> img, state, lang;
 };
 
-bool is_lpg(const trainer::ModelConfig& c) { return c.kind == "lpg" || c.kind == "lpg_regress"; }
+bool is_lpg(const trainer::ModelConfig& c) {
+  return c.kind == "lpg" || c.kind == "lpg_regress";
+}
 
 }  // namespace
 
-trainer::WindowOptions latents_window_options(const std::string& shard_set_path,
-                                              const trainer::ModelConfig& cfg,
+trainer::WindowOptions latents_window_options(const std::string& shard_set_path, const trainer::ModelConfig& cfg,
                                               const std::vector<std::string>& subsets, uint64_t seed) {
   trainer::WindowOptions wo;
   wo.shards = shard_set_path;
@@ -315,9 +318,8 @@ struct Service::Impl {
     ++counters.replies_error;
     dds_write(w_chunk, &c);
   }
-  void encode_reply(const std::string& client, uint64_t rid, int32_t code, const std::string& msg,
-                    uint32_t batch = 0, uint32_t dz = 0, std::vector<float>* mean = nullptr,
-                    std::vector<float>* logvar = nullptr) {
+  void encode_reply(const std::string& client, uint64_t rid, int32_t code, const std::string& msg, uint32_t batch = 0,
+                    uint32_t dz = 0, std::vector<float>* mean = nullptr, std::vector<float>* logvar = nullptr) {
     rold_dds_EncodeReply r{};
     r.client_id = const_cast<char*>(client.c_str());
     r.request_id = rid;
@@ -343,8 +345,8 @@ struct Service::Impl {
     ++counters.replies_error;
     dds_write(w_latents, &b);
   }
-  void act_reply(const std::string& client, uint64_t rid, int32_t code, const std::string& msg,
-                 uint32_t h = 0, uint32_t a = 0, std::vector<float>* actions = nullptr) {
+  void act_reply(const std::string& client, uint64_t rid, int32_t code, const std::string& msg, uint32_t h = 0,
+                 uint32_t a = 0, std::vector<float>* actions = nullptr) {
     rold_dds_ActReply r{};
     r.client_id = const_cast<char*>(client.c_str());
     r.request_id = rid;
@@ -365,12 +367,16 @@ struct Service::Impl {
     const CheckpointFile* f = nullptr;
     for (const auto& cf : meta->files)
       if (cf.name == j.file) f = &cf;
-    if (!f) return fetch_error(j, rold_dds_ERR_UNKNOWN_FILE, "checkpoint '" + j.checkpoint_id + "' has no file '" + j.file + "'");
+    if (!f)
+      return fetch_error(j, rold_dds_ERR_UNKNOWN_FILE,
+                         "checkpoint '" + j.checkpoint_id + "' has no file '" + j.file + "'");
     if (j.max_chunks == 0 || j.max_chunks > rold_dds_MAX_CHUNKS_PER_REQUEST)
-      return fetch_error(j, rold_dds_ERR_OVERSIZE, "max_chunks must be 1.." + std::to_string(rold_dds_MAX_CHUNKS_PER_REQUEST));
+      return fetch_error(j, rold_dds_ERR_OVERSIZE,
+                         "max_chunks must be 1.." + std::to_string(rold_dds_MAX_CHUNKS_PER_REQUEST));
     uint32_t count = std::max<uint32_t>(f->chunk_count, 1);  // an empty file is one empty chunk
     if (j.first_chunk >= count)
-      return fetch_error(j, rold_dds_ERR_BAD_REQUEST, "first_chunk " + std::to_string(j.first_chunk) + " >= chunk_count " + std::to_string(count));
+      return fetch_error(j, rold_dds_ERR_BAD_REQUEST,
+                         "first_chunk " + std::to_string(j.first_chunk) + " >= chunk_count " + std::to_string(count));
     int fd = ::open(f->path.c_str(), O_RDONLY | O_CLOEXEC);
     if (fd < 0) return fetch_error(j, rold_dds_ERR_IO, "cannot open " + f->name + ": " + std::strerror(errno));
     std::vector<uint8_t> buf(kChunkBytes);
@@ -401,7 +407,8 @@ struct Service::Impl {
       c.data._release = false;
       dds_return_t rc = dds_write(w_chunk, &c);
       if (rc < 0) {
-        log("fetch " + j.checkpoint_id + "/" + j.file + " for " + j.client_id + ": write failed: " + dds_strretcode(rc));
+        log("fetch " + j.checkpoint_id + "/" + j.file + " for " + j.client_id +
+            ": write failed: " + dds_strretcode(rc));
         break;
       }
       ++counters.chunks_sent;
@@ -431,28 +438,44 @@ struct Service::Impl {
 
   void do_encode(EncodeJob& j) {
     auto meta = catalog.find(j.checkpoint_id);
-    if (!meta) return encode_reply(j.client_id, j.request_id, rold_dds_ERR_UNKNOWN_CHECKPOINT, "unknown checkpoint '" + j.checkpoint_id + "'");
+    if (!meta)
+      return encode_reply(j.client_id, j.request_id, rold_dds_ERR_UNKNOWN_CHECKPOINT,
+                          "unknown checkpoint '" + j.checkpoint_id + "'");
     auto lm = model_for(*meta);
-    if (!lm.ok()) return encode_reply(j.client_id, j.request_id, rold_dds_ERR_IO, "cannot load model: " + lm.status().to_string());
+    if (!lm.ok())
+      return encode_reply(j.client_id, j.request_id, rold_dds_ERR_IO, "cannot load model: " + lm.status().to_string());
     const trainer::ModelConfig& cfg = lm.value()->model->config();
     if (cfg.kind == "dp")
-      return encode_reply(j.client_id, j.request_id, rold_dds_ERR_UNIMPLEMENTED, "a '" + cfg.kind + "' checkpoint has no latent encoder");
+      return encode_reply(j.client_id, j.request_id, rold_dds_ERR_UNIMPLEMENTED,
+                          "a '" + cfg.kind + "' checkpoint has no latent encoder");
     const size_t B = j.batch;
     auto shape_err = [&](const char* name, size_t got, size_t want) {
       return std::string(name) + " has " + std::to_string(got) + " floats, expected " + std::to_string(want);
     };
     size_t n_act = B * cfg.h * cfg.A;
-    if (j.actions.size() != n_act) return encode_reply(j.client_id, j.request_id, rold_dds_ERR_BAD_REQUEST, shape_err("actions", j.actions.size(), n_act) + " (batch x h x A)");
-    if (!j.mask.empty() && j.mask.size() != n_act) return encode_reply(j.client_id, j.request_id, rold_dds_ERR_BAD_REQUEST, shape_err("mask", j.mask.size(), n_act));
+    if (j.actions.size() != n_act)
+      return encode_reply(j.client_id, j.request_id, rold_dds_ERR_BAD_REQUEST,
+                          shape_err("actions", j.actions.size(), n_act) + " (batch x h x A)");
+    if (!j.mask.empty() && j.mask.size() != n_act)
+      return encode_reply(j.client_id, j.request_id, rold_dds_ERR_BAD_REQUEST, shape_err("mask", j.mask.size(), n_act));
     bool need_img = !cfg.obs_agnostic && cfg.n_img > 0;
     bool need_state = !cfg.obs_agnostic && cfg.S > 0;
     size_t n_img = need_img ? B * cfg.n_img * cfg.F : 0, n_state = need_state ? B * cfg.S : 0;
-    if (j.img.size() != n_img) return encode_reply(j.client_id, j.request_id, rold_dds_ERR_BAD_REQUEST, shape_err("img", j.img.size(), n_img) + " (batch x n_img x F)");
-    if (j.state.size() != n_state) return encode_reply(j.client_id, j.request_id, rold_dds_ERR_BAD_REQUEST, shape_err("state", j.state.size(), n_state));
-    if (!j.lang.empty() && j.lang.size() != B * cfg.T) return encode_reply(j.client_id, j.request_id, rold_dds_ERR_BAD_REQUEST, shape_err("lang", j.lang.size(), B * cfg.T));
-    if (cfg.task_aware && j.lang.empty()) return encode_reply(j.client_id, j.request_id, rold_dds_ERR_BAD_REQUEST, "this model is task-aware: lang [batch x T] is required");
+    if (j.img.size() != n_img)
+      return encode_reply(j.client_id, j.request_id, rold_dds_ERR_BAD_REQUEST,
+                          shape_err("img", j.img.size(), n_img) + " (batch x n_img x F)");
+    if (j.state.size() != n_state)
+      return encode_reply(j.client_id, j.request_id, rold_dds_ERR_BAD_REQUEST,
+                          shape_err("state", j.state.size(), n_state));
+    if (!j.lang.empty() && j.lang.size() != B * cfg.T)
+      return encode_reply(j.client_id, j.request_id, rold_dds_ERR_BAD_REQUEST,
+                          shape_err("lang", j.lang.size(), B * cfg.T));
+    if (cfg.task_aware && j.lang.empty())
+      return encode_reply(j.client_id, j.request_id, rold_dds_ERR_BAD_REQUEST,
+                          "this model is task-aware: lang [batch x T] is required");
     for (auto* v : {&j.actions, &j.mask, &j.img, &j.state, &j.lang})
-      if (!all_finite(*v)) return encode_reply(j.client_id, j.request_id, rold_dds_ERR_NOT_FINITE, "NaN or Inf in an input tensor");
+      if (!all_finite(*v))
+        return encode_reply(j.client_id, j.request_id, rold_dds_ERR_NOT_FINITE, "NaN or Inf in an input tensor");
     std::vector<float> lang_zero;
     if (j.lang.empty()) lang_zero.assign(B * cfg.T, 0.0f);  // the instruction is ignored
     trainer::Inputs<float> in;
@@ -515,7 +538,8 @@ struct Service::Impl {
     if (!sampler.ok()) {
       StatusCode c = sampler.status().code();
       *msg = "shard set '" + j.shard_set + "': " + sampler.status().message();
-      return c == StatusCode::kNotFound || c == StatusCode::kInvalidArgument ? rold_dds_ERR_BAD_REQUEST : rold_dds_ERR_IO;
+      return c == StatusCode::kNotFound || c == StatusCode::kInvalidArgument ? rold_dds_ERR_BAD_REQUEST
+                                                                             : rold_dds_ERR_IO;
     }
     j.sampler = std::move(sampler).value();
     const auto& s = *j.sampler;
@@ -631,7 +655,8 @@ struct Service::Impl {
     out.labels._release = false;
     dds_return_t rc = dds_write(w_latents, &out);
     if (rc < 0) {  // the client is gone or stopped reading for the writer's blocking time
-      log("latents for " + j.client_id + ": write failed after " + std::to_string(j.sent) + " latents: " + dds_strretcode(rc));
+      log("latents for " + j.client_id + ": write failed after " + std::to_string(j.sent) +
+          " latents: " + dds_strretcode(rc));
       return true;
     }
     ++counters.latents_batches_sent;
@@ -708,7 +733,8 @@ struct Service::Impl {
     if (j.img.size() != n_img) return shape_err("img", j.img.size(), n_img, "n_img x F");
     if (j.state.size() != n_state) return shape_err("state", j.state.size(), n_state, "S");
     if (!j.lang.empty() && j.lang.size() != size_t(cfg.T)) return shape_err("lang", j.lang.size(), cfg.T, "T");
-    if (cfg.task_aware && j.lang.empty()) return reply(rold_dds_ERR_BAD_REQUEST, "this model is task-aware: lang [T] is required");
+    if (cfg.task_aware && j.lang.empty())
+      return reply(rold_dds_ERR_BAD_REQUEST, "this model is task-aware: lang [T] is required");
     for (auto* v : {&j.img, &j.state, &j.lang})
       if (!all_finite(*v)) return reply(rold_dds_ERR_NOT_FINITE, "NaN or Inf in an input tensor");
     if (j.lang.empty()) j.lang.assign(cfg.T, 0.0f);  // the instruction is ignored
@@ -763,7 +789,8 @@ struct Service::Impl {
     ++counters.catalog_published;
     if (std::find(published_ids.begin(), published_ids.end(), m.id) == published_ids.end())
       published_ids.push_back(m.id);
-    log("catalog: " + m.id + " (" + m.model_kind + ", step " + std::to_string(m.step) + ", " + std::to_string(m.size) + " bytes)");
+    log("catalog: " + m.id + " (" + m.model_kind + ", step " + std::to_string(m.step) + ", " + std::to_string(m.size) +
+        " bytes)");
   }
 
   void rescan() {
@@ -795,9 +822,9 @@ struct Service::Impl {
     }
     st.run = const_cast<char*>(opt.status_file.c_str());
     st.phase = const_cast<char*>(phase.c_str());
-    st.updated_unix_ms = std::chrono::duration_cast<std::chrono::milliseconds>(
-                             std::chrono::file_clock::to_sys(t).time_since_epoch())
-                             .count();  // file_clock's epoch is not the Unix epoch
+    st.updated_unix_ms =
+        std::chrono::duration_cast<std::chrono::milliseconds>(std::chrono::file_clock::to_sys(t).time_since_epoch())
+            .count();  // file_clock's epoch is not the Unix epoch
     st.json = const_cast<char*>(s.c_str());
     dds_write(w_status, &st);
   }
@@ -835,9 +862,12 @@ struct Service::Impl {
   void on_encode(const rold_dds_EncodeRequest& r) {
     std::string client = str(r.client_id), ckpt = str(r.checkpoint_id);
     if (bad_id(client)) return;
-    if (bad_id(ckpt)) return encode_reply(client, r.request_id, rold_dds_ERR_BAD_REQUEST, "checkpoint_id must be 1..256 characters");
+    if (bad_id(ckpt))
+      return encode_reply(client, r.request_id, rold_dds_ERR_BAD_REQUEST, "checkpoint_id must be 1..256 characters");
     if (r.batch == 0 || r.batch > rold_dds_MAX_ENCODE_BATCH)
-      return encode_reply(client, r.request_id, rold_dds_ERR_OVERSIZE, "batch must be 1.." + std::to_string(rold_dds_MAX_ENCODE_BATCH) + ", got " + std::to_string(r.batch));
+      return encode_reply(
+          client, r.request_id, rold_dds_ERR_OVERSIZE,
+          "batch must be 1.." + std::to_string(rold_dds_MAX_ENCODE_BATCH) + ", got " + std::to_string(r.batch));
     auto j = std::make_shared<EncodeJob>();
     j->client_id = client;
     j->checkpoint_id = ckpt;
@@ -874,7 +904,8 @@ struct Service::Impl {
         return err(rold_dds_ERR_OVERSIZE, "at most " + std::to_string(kMaxLatentsEpisodes) + " episodes, got " +
                                               std::to_string(j->episodes.size()));
     } else if (j->n == 0 || j->n > kMaxLatents) {
-      return err(rold_dds_ERR_OVERSIZE, "n must be 1.." + std::to_string(kMaxLatents) + ", got " + std::to_string(j->n));
+      return err(rold_dds_ERR_OVERSIZE,
+                 "n must be 1.." + std::to_string(kMaxLatents) + ", got " + std::to_string(j->n));
     }
     // Admitted once for the whole stream; run_latents releases it after the last batch.
     if (!admit(client)) {
@@ -920,7 +951,10 @@ struct Service::Impl {
     if (sub < 0) return dds_status(sub, "dds_create_subscriber");
     auto writer = [&](const dds_topic_descriptor_t* d, const char* name, dds_qos_t* q, dds_entity_t* out) -> Status {
       auto t = create_topic(participant, d, name);
-      if (!t.ok()) { dds_delete_qos(q); return t.status(); }
+      if (!t.ok()) {
+        dds_delete_qos(q);
+        return t.status();
+      }
       *out = dds_create_writer(pub, t.value(), q, nullptr);
       dds_delete_qos(q);
       return *out < 0 ? dds_status(*out, std::string("dds_create_writer ") + name) : Status::ok_status();
@@ -994,8 +1028,8 @@ Status Service::start() {
   ROLD_RETURN_IF_ERROR(m.create_entities());
   m.pool = std::make_unique<WorkerPool>(m.opt.workers, m.opt.queue_capacity);
   m.rescan();
-  m.log("serving " + m.opt.checkpoints_dir + " on domain " + std::to_string(m.opt.dds.domain_id) +
-        ", partition '" + m.opt.dds.partition + "'" + (m.opt.dds.loopback_only ? ", loopback only" : "") +
+  m.log("serving " + m.opt.checkpoints_dir + " on domain " + std::to_string(m.opt.dds.domain_id) + ", partition '" +
+        m.opt.dds.partition + "'" + (m.opt.dds.loopback_only ? ", loopback only" : "") +
         (m.opt.dds.security_dir.empty() ? "" : ", DDS Security on"));
   return Status::ok_status();
 }
@@ -1019,10 +1053,14 @@ Status Service::run() {
     if (stop) break;
     for (dds_return_t i = 0; i < n; ++i) {
       dds_entity_t r = static_cast<dds_entity_t>(triggered[i]);
-      if (r == m.r_fetch) m.take_all<rold_dds_FetchRequest>(r, [&](const auto& s) { m.on_fetch(s); });
-      else if (r == m.r_encode) m.take_all<rold_dds_EncodeRequest>(r, [&](const auto& s) { m.on_encode(s); });
-      else if (r == m.r_latents) m.take_all<rold_dds_LatentsRequest>(r, [&](const auto& s) { m.on_latents(s); });
-      else if (r == m.r_act) m.take_all<rold_dds_ActRequest>(r, [&](const auto& s) { m.on_act(s); });
+      if (r == m.r_fetch)
+        m.take_all<rold_dds_FetchRequest>(r, [&](const auto& s) { m.on_fetch(s); });
+      else if (r == m.r_encode)
+        m.take_all<rold_dds_EncodeRequest>(r, [&](const auto& s) { m.on_encode(s); });
+      else if (r == m.r_latents)
+        m.take_all<rold_dds_LatentsRequest>(r, [&](const auto& s) { m.on_latents(s); });
+      else if (r == m.r_act)
+        m.take_all<rold_dds_ActRequest>(r, [&](const auto& s) { m.on_act(s); });
       else if (r == m.r_publications)
         for (const auto& guid : m.poll_rivals()) {
           ++m.counters.rival_servers_seen;
@@ -1043,7 +1081,11 @@ void Service::stop() {
   if (impl_->stop_guard > 0) dds_set_guardcondition(impl_->stop_guard, true);
 }
 
-const ServiceCounters& Service::counters() const { return impl_->counters; }
-size_t Service::catalog_size() const { return impl_->catalog.size(); }
+const ServiceCounters& Service::counters() const {
+  return impl_->counters;
+}
+size_t Service::catalog_size() const {
+  return impl_->catalog.size();
+}
 
 }  // namespace rold::server

@@ -175,8 +175,8 @@ TEST(Service, EncodeEqualsInProcessModel) {
     us.push_back(std::chrono::duration<double, std::micro>(std::chrono::steady_clock::now() - t0).count());
   }
   std::sort(us.begin(), us.end());
-  std::printf("encode round trip, 1 window (d=%d tiny test model): p50 %.0f us, p99 %.0f us\n",
-              cfg.d, us[100], us[198]);
+  std::printf("encode round trip, 1 window (d=%d tiny test model): p50 %.0f us, p99 %.0f us\n", cfg.d, us[100],
+              us[198]);
 }
 
 TEST(Service, HostileRequestsGetDocumentedErrors) {
@@ -261,8 +261,8 @@ TEST(Service, FloodIsAnsweredWithinInFlightLimits) {
   EXPECT_EQ(ok + busy, n);
   EXPECT_GT(busy, 0) << "the in-flight limit of 2 must refuse part of a 200-request burst";
   EXPECT_GT(ok, 0);
-  std::printf("flood of %d batch-256 encodes: %d served, %d BUSY; other client's encode took %.1f ms\n",
-              n, ok, busy, ms);
+  std::printf("flood of %d batch-256 encodes: %d served, %d BUSY; other client's encode took %.1f ms\n", n, ok, busy,
+              ms);
 }
 
 TEST(Service, RelaysTrainingStatus) {

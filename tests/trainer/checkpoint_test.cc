@@ -24,8 +24,7 @@ ModelConfig cfg(const std::string& kind) {
 }
 
 std::string tmp_path(const std::string& name) {
-  return (std::filesystem::temp_directory_path() /
-          ("rold_ckpt_" + std::to_string(::getpid()) + "_" + name)).string();
+  return (std::filesystem::temp_directory_path() / ("rold_ckpt_" + std::to_string(::getpid()) + "_" + name)).string();
 }
 
 TEST(Checkpoint, ModelRoundTrip) {
@@ -52,7 +51,10 @@ TEST(Checkpoint, ReportsEveryMismatch) {
     std::string dtype = "F32";
     size_t bytes = e.size * 4;
     if (e.name == "z_up.weight") shape = {shape[1], shape[0]};  // wrong shape
-    if (e.name == "action_head.bias") { dtype = "F16"; bytes = e.size * 2; }  // wrong dtype
+    if (e.name == "action_head.bias") {
+      dtype = "F16";
+      bytes = e.size * 2;
+    }  // wrong dtype
     refs.push_back({e.name, dtype, shape, std::string_view(reinterpret_cast<const char*>(junk.data()), bytes)});
   }
   refs.push_back({"extra.weight", "F32", {2}, std::string_view(reinterpret_cast<const char*>(junk.data()), 8)});
@@ -76,7 +78,8 @@ TEST(Checkpoint, ReportsEveryMismatch) {
 TEST(Checkpoint, MissingConfigIsAnError) {
   const float a[1] = {1.f};
   const std::string p = tmp_path("noconfig.safetensors");
-  ASSERT_TRUE(write_safetensors(p, {{"x", "F32", {1}, std::string_view(reinterpret_cast<const char*>(a), 4)}}, {}).ok());
+  ASSERT_TRUE(
+      write_safetensors(p, {{"x", "F32", {1}, std::string_view(reinterpret_cast<const char*>(a), 4)}}, {}).ok());
   auto r = load_model(p);
   ASSERT_FALSE(r.ok());
   EXPECT_NE(r.status().to_string().find("config"), std::string::npos);

@@ -79,8 +79,7 @@ double check_model_grads(const ModelConfig& cfg, int per_tensor = 6) {
   Rng rng(1);
   auto loss = [&]() -> double {
     rng = Rng(42);
-    if (cfg.kind == "ata" || cfg.kind == "act")
-      return m.ata_loss(data.in, data.noise.data(), true, false, &rng);
+    if (cfg.kind == "ata" || cfg.kind == "act") return m.ata_loss(data.in, data.noise.data(), true, false, &rng);
     if (cfg.kind == "dp")
       return m.dp_loss(data.in, data.actions.data(), data.t.data(), data.eps.data(), true, false, &rng);
     return m.lpg_loss(data.in, data.z.data(), data.t.data(), data.eps.data(), true, false, &rng);
@@ -100,7 +99,9 @@ double check_model_grads(const ModelConfig& cfg, int per_tensor = 6) {
   return g.max_err;
 }
 
-TEST(Models, AtaGradients) { check_model_grads(small_config("ata")); }
+TEST(Models, AtaGradients) {
+  check_model_grads(small_config("ata"));
+}
 
 TEST(Models, AtaWithLowDimStateAndOutLinearAdapter) {
   auto c = small_config("ata");
@@ -121,7 +122,9 @@ TEST(Models, ObsAgnosticAtaGradients) {
   check_model_grads(c);
 }
 
-TEST(Models, ActGradients) { check_model_grads(small_config("act")); }
+TEST(Models, ActGradients) {
+  check_model_grads(small_config("act"));
+}
 
 TEST(Models, LpgGradients) {
   auto c = small_config("lpg");
@@ -129,7 +132,9 @@ TEST(Models, LpgGradients) {
   check_model_grads(c);
 }
 
-TEST(Models, NonDiffusionLpgGradients) { check_model_grads(small_config("lpg_regress")); }
+TEST(Models, NonDiffusionLpgGradients) {
+  check_model_grads(small_config("lpg_regress"));
+}
 
 TEST(Models, DpGradients) {
   auto c = small_config("dp");
@@ -142,12 +147,11 @@ TEST(Models, AtaStateDictNames) {
   c.S = 3;
   auto m = Model<float>::create(c).value();
   const auto& ps = m->params();
-  for (const char* n : {"action_emb.weight", "cls", "z_encoder.encoder.layers.0.self_attn.in_proj_weight",
-                        "z_encoder.ln.weight", "z_down.weight", "z_up.weight",
-                        "conditioner.encoder.layers.0.linear1.weight",
-                        "decoder.decoder.layers.1.multihead_attn.out_proj.weight", "decoder.ln.bias",
-                        "action_head.weight", "img_emb.down.weight", "img_emb.ln.weight",
-                        "low_dim_emb.weight", "pe"})
+  for (const char* n :
+       {"action_emb.weight", "cls", "z_encoder.encoder.layers.0.self_attn.in_proj_weight", "z_encoder.ln.weight",
+        "z_down.weight", "z_up.weight", "conditioner.encoder.layers.0.linear1.weight",
+        "decoder.decoder.layers.1.multihead_attn.out_proj.weight", "decoder.ln.bias", "action_head.weight",
+        "img_emb.down.weight", "img_emb.ln.weight", "low_dim_emb.weight", "pe"})
     EXPECT_NE(ps.find(n), nullptr) << n;
   EXPECT_EQ(ps.find("language_emb.weight"), nullptr);  // task-agnostic
   EXPECT_EQ(ps.find("z_down.weight")->shape, (std::vector<int64_t>{2 * c.dz, c.d}));
@@ -161,9 +165,9 @@ TEST(Models, LpgHoldsFrozenAutoencoder) {
   auto c = small_config("lpg");
   auto m = Model<float>::create(c).value();
   const auto& ps = m->params();
-  for (const char* n : {"z_up.weight", "denoiser.encoder.layers.1.norm2.weight", "denoiser.ln.weight",
-                        "z_down.weight", "language_emb.weight", "img_emb.up.bias", "pe",
-                        "autoencoder.z_encoder.ln.weight", "autoencoder.pe", "autoencoder.img_emb.down.weight"})
+  for (const char* n : {"z_up.weight", "denoiser.encoder.layers.1.norm2.weight", "denoiser.ln.weight", "z_down.weight",
+                        "language_emb.weight", "img_emb.up.bias", "pe", "autoencoder.z_encoder.ln.weight",
+                        "autoencoder.pe", "autoencoder.img_emb.down.weight"})
     EXPECT_NE(ps.find(n), nullptr) << n;
   EXPECT_EQ(ps.find("z_down.weight")->shape, (std::vector<int64_t>{c.dz, c.d}));
   size_t trainable = 0;
@@ -224,8 +228,7 @@ TEST(Models, FloatForwardMatchesDouble) {
   c.F = 16;
   auto md = Model<double>::create(c, 9).value();
   auto mf = Model<float>::create(c, 9).value();
-  for (size_t i = 0; i < md->params().values().size(); ++i)
-    mf->params().values()[i] = float(md->params().values()[i]);
+  for (size_t i = 0; i < md->params().values().size(); ++i) mf->params().values()[i] = float(md->params().values()[i]);
   Data data(c, 3, 5);
   std::vector<float> img(data.img.begin(), data.img.end());
   Inputs<float> inf;
@@ -253,7 +256,8 @@ TEST(Models, GradientCheckCanFail) {
   m->ata_loss(data.in, data.noise.data(), false, true, nullptr);
   m->params().grads()[0] += 0.05;
   GradCheck g;
-  check_params(g, m->params(), [&] { return m->ata_loss(data.in, data.noise.data(), false, false, nullptr); }, 1000);
+  check_params(
+      g, m->params(), [&] { return m->ata_loss(data.in, data.noise.data(), false, false, nullptr); }, 1000);
   EXPECT_GT(g.max_err, 1e-3);
 }
 

@@ -58,8 +58,8 @@ TEST(Policy, OdeSamplerConvergesToTheSameSolutionAsFineDdim) {
   // point of this test.
   EXPECT_GT(st->network_evals, 5);
   EXPECT_LT(st->network_evals, 5000);
-  std::printf("ODE tol 1e-5: %ld evaluations, |ode - ddim1000| = %.3g, |ddim5 - ddim1000| = %.3g\n",
-              st->network_evals, dist(ode, fine), dist(coarse, fine));
+  std::printf("ODE tol 1e-5: %ld evaluations, |ode - ddim1000| = %.3g, |ddim5 - ddim1000| = %.3g\n", st->network_evals,
+              dist(ode, fine), dist(coarse, fine));
   EXPECT_LT(dist(ode, fine), 0.25 * dist(coarse, fine) + 1e-4);
 }
 

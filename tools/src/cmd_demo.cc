@@ -33,10 +33,10 @@ struct DemoFlags {
   std::string output = "rold-demo";
   std::string configs;  // folder with robomimic.yaml and demo/*.yaml
   std::string sim_preset = "default";
-  int demos = 30;       // downstream lift demonstrations
-  int64_t steps = 0;    // > 0: steps of every training phase (default: the demo configs')
+  int demos = 30;     // downstream lift demonstrations
+  int64_t steps = 0;  // > 0: steps of every training phase (default: the demo configs')
   int eval_episodes = 20;
-  int latents = 2000;   // of the pre-training corpus, streamed by the DDS service, for t-SNE
+  int latents = 2000;  // of the pre-training corpus, streamed by the DDS service, for t-SNE
   bool force = false, quiet = false;
 };
 
@@ -100,14 +100,19 @@ int run_demo(const DemoFlags& f) {
     for (const auto& s : gen.value().subsets) episodes += s.episodes;
     auto down = sim::write_downstream(d);
     if (!down.ok()) return report_failure("demo", down.status());
-    json sj = {{"preset", f.sim_preset}, {"subsets", gen.value().subsets.size()}, {"episodes", episodes},
-               {"frames", gen.value().frames}, {"downstream_files", down.value().size()}};
-    if (Status st = shards::write_file_atomic(done_marker, sj.dump(2) + "\n"); !st.ok()) return report_failure("demo", st);
+    json sj = {{"preset", f.sim_preset},
+               {"subsets", gen.value().subsets.size()},
+               {"episodes", episodes},
+               {"frames", gen.value().frames},
+               {"downstream_files", down.value().size()}};
+    if (Status st = shards::write_file_atomic(done_marker, sj.dump(2) + "\n"); !st.ok())
+      return report_failure("demo", st);
   }
   auto sim_done = shards::read_file(done_marker);
   json sim_json = sim_done.ok() ? json::parse(sim_done.value(), nullptr, false) : json();
   if (sim_json.value("preset", std::string()) != f.sim_preset)
-    return report_failure("demo", invalid_argument(out + " was simulated with --sim-preset " + sim_json.value("preset", std::string("?")) +
+    return report_failure("demo", invalid_argument(out + " was simulated with --sim-preset " +
+                                                   sim_json.value("preset", std::string("?")) +
                                                    "; pass the same preset, or --force to start over"));
   stage_done("simulate", sim_json);
 
@@ -130,8 +135,12 @@ int run_demo(const DemoFlags& f) {
   if (!rep2.ok()) return report_failure("demo", rep2.status());
   json excluded = json::array();
   for (const auto& [name, s] : rep.value()["subsets"].items())
-    if (s.value("excluded", false)) excluded.push_back({{"subset", name}, {"kind", s.value("exclude_kind", std::string())}, {"reason", s.value("reason", std::string())}});
-  stage_done("ingest", {{"oxe", rep.value()["totals"]}, {"downstream", rep2.value()["totals"]}, {"excluded_subsets", excluded}});
+    if (s.value("excluded", false))
+      excluded.push_back({{"subset", name},
+                          {"kind", s.value("exclude_kind", std::string())},
+                          {"reason", s.value("reason", std::string())}});
+  stage_done("ingest",
+             {{"oxe", rep.value()["totals"]}, {"downstream", rep2.value()["totals"]}, {"excluded_subsets", excluded}});
 
   // 3-5. Pre-train the ATA, then the LPG; fine-tune both on lift.
   const std::string runs = out + "/runs";
@@ -143,8 +152,10 @@ int run_demo(const DemoFlags& f) {
   std::vector<Stage> stages = {
       {"pretrain_ata", "ata.yaml", {"run=" + runs + "/ata", "data.shards=" + io.output}},
       {"pretrain_lpg", "lpg.yaml", {"run=" + runs + "/lpg", "data.shards=" + io.output, "init.ata=" + runs + "/ata"}},
-      {"finetune", "finetune.yaml",
-       {"run=" + runs + "/finetune", "data.shards=" + id.output, "init.ata=" + runs + "/ata", "init.lpg=" + runs + "/lpg"}},
+      {"finetune",
+       "finetune.yaml",
+       {"run=" + runs + "/finetune", "data.shards=" + id.output, "init.ata=" + runs + "/ata",
+        "init.lpg=" + runs + "/lpg"}},
   };
   int k = 3;
   for (auto& s : stages) {
@@ -161,7 +172,10 @@ int run_demo(const DemoFlags& f) {
     auto st = shards::read_file(cfg.value().run_dir + "/status.json");
     json status = st.ok() ? json::parse(st.value(), nullptr, false) : json();
     if (status.value("state", std::string()) != "finished")
-      return report_failure("demo", Status(StatusCode::kCancelled, std::string(s.name) + " stopped before its end; run `rold demo` again (without --force) to continue"));
+      return report_failure(
+          "demo",
+          Status(StatusCode::kCancelled,
+                 std::string(s.name) + " stopped before its end; run `rold demo` again (without --force) to continue"));
     stage_done(s.name, {{"run", cfg.value().run_dir}, {"status", status}});
   }
 
@@ -185,8 +199,10 @@ int run_demo(const DemoFlags& f) {
       return report_failure("demo", st);
     std::printf("rold demo: lift success %d/%d (%.0f%%), %.1f ms per action chunk\n", ev.value().successes,
                 ev.value().episodes, 100.0 * ev.value().success_rate, ev.value().ms_per_prediction);
-    stage_done("evaluate", {{"checkpoint", eo.checkpoint}, {"successes", ev.value().successes},
-                            {"episodes", ev.value().episodes}, {"success_rate", ev.value().success_rate},
+    stage_done("evaluate", {{"checkpoint", eo.checkpoint},
+                            {"successes", ev.value().successes},
+                            {"episodes", ev.value().episodes},
+                            {"success_rate", ev.value().success_rate},
                             {"ms_per_prediction", ev.value().ms_per_prediction}});
   }
 
@@ -227,13 +243,16 @@ int run_demo(const DemoFlags& f) {
     loop.join();
     if (!st.ok()) return report_failure("demo", st);
     const std::string csv = out + "/latents.csv", png = out + "/tsne.png";
-    if (Status w = shards::write_file_atomic(csv, tsne::format_latents_csv(table)); !w.ok()) return report_failure("demo", w);
+    if (Status w = shards::write_file_atomic(csv, tsne::format_latents_csv(table)); !w.ok())
+      return report_failure("demo", w);
     auto t = tsne::run_tsne(table.z, table.rows(), table.dim, tsne::TsneOptions{});
     if (!t.ok()) return report_failure("demo", t.status());
     tsne::PlotOptions po;
     po.title = "t-SNE of " + std::to_string(table.rows()) + " ATA latents of the pre-training corpus, by subset";
-    if (Status w = tsne::write_scatter_png(png, t.value().y, table.subset, po); !w.ok()) return report_failure("demo", w);
-    stage_done("serve_latents_tsne", {{"checkpoints_served", served}, {"latents", table.rows()}, {"csv", csv}, {"png", png}});
+    if (Status w = tsne::write_scatter_png(png, t.value().y, table.subset, po); !w.ok())
+      return report_failure("demo", w);
+    stage_done("serve_latents_tsne",
+               {{"checkpoints_served", served}, {"latents", table.rows()}, {"csv", csv}, {"png", png}});
   }
 
   report["seconds"] = clock.total();
@@ -256,14 +275,18 @@ int run_demo(const DemoFlags& f) {
 
 void add_demo_command(CLI::App& root, Action* action) {
   auto f = std::make_shared<DemoFlags>();
-  CLI::App* c = root.add_subcommand("demo", "Run the main job on built-in simulated data: simulate, ingest, pre-train, fine-tune, evaluate");
+  CLI::App* c = root.add_subcommand(
+      "demo", "Run the main job on built-in simulated data: simulate, ingest, pre-train, fine-tune, evaluate");
   c->add_option("-o,--output", f->output, "Output directory");
-  c->add_option("--configs", f->configs, "Folder with robomimic.yaml and demo/*.yaml (default: ./configs, else the source tree's)");
+  c->add_option("--configs", f->configs,
+                "Folder with robomimic.yaml and demo/*.yaml (default: ./configs, else the source tree's)");
   c->add_option("--sim-preset", f->sim_preset, "Simulated corpus preset: tiny, default, oxe24, full");
   c->add_option("--demos", f->demos, "Downstream lift demonstrations")->check(CLI::PositiveNumber);
-  c->add_option("--steps", f->steps, "Steps of every training phase (default: the demo configs')")->check(CLI::PositiveNumber);
+  c->add_option("--steps", f->steps, "Steps of every training phase (default: the demo configs')")
+      ->check(CLI::PositiveNumber);
   c->add_option("--eval-episodes", f->eval_episodes, "Closed-loop evaluation episodes")->check(CLI::NonNegativeNumber);
-  c->add_option("--latents", f->latents, "Latents of the corpus streamed over DDS for the t-SNE picture (0: skip)")->check(CLI::NonNegativeNumber);
+  c->add_option("--latents", f->latents, "Latents of the corpus streamed over DDS for the t-SNE picture (0: skip)")
+      ->check(CLI::NonNegativeNumber);
   c->add_flag("--force", f->force, "Start over: replace an existing output (default: continue it)");
   c->add_flag("--quiet", f->quiet, "No progress lines");
   c->callback([f, action] { *action = [f] { return run_demo(*f); }; });

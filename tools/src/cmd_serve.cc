@@ -5,8 +5,8 @@
 
 #include <atomic>
 #include <chrono>
-#include <csignal>
 #include <cmath>
+#include <csignal>
 #include <cstdio>
 #include <ctime>
 #include <filesystem>
@@ -14,8 +14,8 @@
 #include <random>
 #include <thread>
 
-#include <nlohmann/json.hpp>
 #include <yaml-cpp/yaml.h>
+#include <nlohmann/json.hpp>
 
 #include "commands.h"
 #include "rold/server/client.h"
@@ -83,9 +83,10 @@ Status apply_config(const std::string& path, ServeFlags* f, CLI::App* app) {
     return invalid_argument("config " + path + ": " + e.what());
   }
   if (!y.IsMap()) return invalid_argument("config " + path + ": expected a mapping");
-  static const char* known[] = {"domain", "partition", "workers", "queue_capacity",
-                                "max_inflight_per_client", "rescan_ms", "max_cached_models",
-                                "loopback_only", "cyclone_xml", "status", "shards"};
+  static const char* known[] = {
+      "domain",    "partition",         "workers",       "queue_capacity", "max_inflight_per_client",
+      "rescan_ms", "max_cached_models", "loopback_only", "cyclone_xml",    "status",
+      "shards"};
   try {
     for (const auto& kv : y) {
       std::string k = kv.first.as<std::string>();
@@ -114,7 +115,9 @@ Status apply_config(const std::string& path, ServeFlags* f, CLI::App* app) {
 
 // The one process-wide datum a signal handler may touch.
 volatile std::sig_atomic_t g_stop_signal = 0;
-extern "C" void on_stop_signal(int signo) { g_stop_signal = signo; }
+extern "C" void on_stop_signal(int signo) {
+  g_stop_signal = signo;
+}
 
 int run_serve(ServeFlags& f, CLI::App* app) {
   if (!f.config.empty()) {
@@ -182,14 +185,13 @@ int run_query_checkpoints(const QueryFlags& f) {
   if (!c.ok()) return report_failure("query checkpoints", c.status());
   auto list = c.value()->checkpoints();
   if (!list.ok()) return report_failure("query checkpoints", list.status());
-  std::printf("%-40s %-11s %-7s %10s %10s %12s  %-20s %s\n", "id", "kind", "preset", "step",
-              "val_loss", "bytes", "created", "sha256");
+  std::printf("%-40s %-11s %-7s %10s %10s %12s  %-20s %s\n", "id", "kind", "preset", "step", "val_loss", "bytes",
+              "created", "sha256");
   for (const auto& m : list.value()) {
     std::string loss = std::isnan(m.val_loss) ? "-" : std::to_string(m.val_loss);
-    std::printf("%-40s %-11s %-7s %10lld %10s %12llu  %-20s %s\n", m.id.c_str(), m.model_kind.c_str(),
-                m.preset.c_str(), static_cast<long long>(m.step), loss.c_str(),
-                static_cast<unsigned long long>(m.size), iso_time(m.created_unix_ms).c_str(),
-                m.sha256.substr(0, 16).c_str());
+    std::printf("%-40s %-11s %-7s %10lld %10s %12llu  %-20s %s\n", m.id.c_str(), m.model_kind.c_str(), m.preset.c_str(),
+                static_cast<long long>(m.step), loss.c_str(), static_cast<unsigned long long>(m.size),
+                iso_time(m.created_unix_ms).c_str(), m.sha256.substr(0, 16).c_str());
   }
   return kExitOk;
 }
@@ -207,9 +209,9 @@ int run_query_fetch(const QueryFlags& f) {
     auto r = c.value()->fetch(f.id, name, out);
     if (!r.ok()) return report_failure("query fetch", r.status());
     double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    std::printf("%s: %llu bytes, %u chunks received (resumed from chunk %u), sha256 verified, %.1f MB/s\n",
-                out.c_str(), static_cast<unsigned long long>(r.value().bytes), r.value().chunks_received,
-                r.value().resumed_from, r.value().bytes / 1e6 / std::max(s, 1e-6));
+    std::printf("%s: %llu bytes, %u chunks received (resumed from chunk %u), sha256 verified, %.1f MB/s\n", out.c_str(),
+                static_cast<unsigned long long>(r.value().bytes), r.value().chunks_received, r.value().resumed_from,
+                r.value().bytes / 1e6 / std::max(s, 1e-6));
   }
   return kExitOk;
 }
@@ -254,7 +256,8 @@ Result<trainer::ModelConfig> catalog_config(server::Client& c, const std::string
   for (const auto& m : list)
     if (m.id == id) {
       auto cfg = trainer::ModelConfig::preset_config(m.preset == "custom" ? "tiny" : m.preset, m.model_kind);
-      if (!cfg.ok()) return invalid_argument("checkpoint '" + id + "' has kind '" + m.model_kind + "': " + cfg.status().message());
+      if (!cfg.ok())
+        return invalid_argument("checkpoint '" + id + "' has kind '" + m.model_kind + "': " + cfg.status().message());
       return cfg;
     }
   return not_found("checkpoint '" + id + "' is not in the catalog");
@@ -267,7 +270,6 @@ Status write_output(const std::string& path, const std::string& text) {
   }
   return shards::write_file_atomic(path, text);
 }
-
 
 // Windows read here from a local shard set, encoded by the server (EncodeRequest).
 int run_encode(const ClientFlags& f) {
@@ -362,10 +364,14 @@ Status read_observation(const std::string& path, server::ActInput* in) {
   auto j = nlohmann::json::parse(text, nullptr, false);
   if (!j.is_object()) return invalid_argument(path + ": expected a JSON object {\"img\", \"state\", \"lang\"}");
   for (const auto& [k, v] : j.items()) {
-    if (k == "img") ROLD_RETURN_IF_ERROR(flatten(v, path + ": img", &in->img));
-    else if (k == "state") ROLD_RETURN_IF_ERROR(flatten(v, path + ": state", &in->state));
-    else if (k == "lang") ROLD_RETURN_IF_ERROR(flatten(v, path + ": lang", &in->lang));
-    else return invalid_argument(path + ": unknown key '" + k + "' (img, state, lang)");
+    if (k == "img")
+      ROLD_RETURN_IF_ERROR(flatten(v, path + ": img", &in->img));
+    else if (k == "state")
+      ROLD_RETURN_IF_ERROR(flatten(v, path + ": state", &in->state));
+    else if (k == "lang")
+      ROLD_RETURN_IF_ERROR(flatten(v, path + ": lang", &in->lang));
+    else
+      return invalid_argument(path + ": unknown key '" + k + "' (img, state, lang)");
   }
   return Status::ok_status();
 }
@@ -403,8 +409,11 @@ int run_act(const ClientFlags& f) {
   auto r = c.value()->act(f.checkpoint, in);
   if (!r.ok()) return report_failure("act", r.status());
   double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-  nlohmann::json head = {{"checkpoint", f.checkpoint}, {"sampler", f.sampler}, {"h", r.value().h},
-                         {"a", r.value().a}, {"round_trip_ms", ms}};
+  nlohmann::json head = {{"checkpoint", f.checkpoint},
+                         {"sampler", f.sampler},
+                         {"h", r.value().h},
+                         {"a", r.value().a},
+                         {"round_trip_ms", ms}};
   if (f.sampler == "ddim" || f.sampler == "dpm2m") head["steps"] = f.steps;
   if (f.seed_given) head["seed"] = f.seed;
   // One action per line: the header fields, then "actions": [[A floats], ...].
@@ -446,14 +455,20 @@ void add_latent_rows(tsne::LatentsTable* t, const std::vector<server::LatentLabe
 
 void add_serve_command(CLI::App& root, Action* action) {
   auto f = std::make_shared<ServeFlags>();
-  CLI::App* serve = root.add_subcommand("serve", "serve checkpoints and training status over DDS (loopback only by default)");
-  serve->add_option("--checkpoints", f->options.checkpoints_dir, "directory of checkpoints (*/model.safetensors + state.json)")->required();
+  CLI::App* serve =
+      root.add_subcommand("serve", "serve checkpoints and training status over DDS (loopback only by default)");
+  serve
+      ->add_option("--checkpoints", f->options.checkpoints_dir,
+                   "directory of checkpoints (*/model.safetensors + state.json)")
+      ->required();
   serve->add_option("--status", f->options.status_file, "training status JSON file to relay");
   serve->add_option("--shards", f->options.shards_dir, "root of shard sets for latents queries");
   serve->add_option("--config", f->config, "YAML service configuration (docs/server.md)");
   serve->add_option("--workers", f->options.workers, "worker threads")->check(CLI::Range(1, 64));
-  serve->add_option("--max-inflight", f->options.max_inflight_per_client, "in-flight requests per client")->check(CLI::Range(1, 1024));
-  serve->add_flag("--quiet", [f](int64_t) { f->options.log = false; }, "no event lines on stderr");
+  serve->add_option("--max-inflight", f->options.max_inflight_per_client, "in-flight requests per client")
+      ->check(CLI::Range(1, 1024));
+  serve->add_flag(
+      "--quiet", [f](int64_t) { f->options.log = false; }, "no event lines on stderr");
   add_dds_flags(serve, &f->dds, "server");
   serve->callback([f, serve, action] { *action = [f, serve] { return and_shutdown_dds(run_serve(*f, serve)); }; });
 
@@ -484,7 +499,8 @@ void add_serve_command(CLI::App& root, Action* action) {
     a->add_option("--checkpoint", f->checkpoint, "checkpoint id (rold query checkpoints)")->required();
   };
   auto e = std::make_shared<ClientFlags>();
-  CLI::App* encode = root.add_subcommand("encode", "encode windows of a local shard set with a served checkpoint (latents.csv)");
+  CLI::App* encode =
+      root.add_subcommand("encode", "encode windows of a local shard set with a served checkpoint (latents.csv)");
   client_common(encode, e.get());
   encode->add_option("--shards", e->shards, "shard set directory (read here)")->required();
   encode->add_option("--subsets", e->subsets, "subsets (default: all not excluded)")->delimiter(',');
@@ -497,7 +513,8 @@ void add_serve_command(CLI::App& root, Action* action) {
   encode->callback([e, action] { *action = [e] { return and_shutdown_dds(run_encode(*e)); }; });
 
   auto l = std::make_shared<ClientFlags>();
-  CLI::App* lat = root.add_subcommand("latents", "stream the latents of a shard set under the server's --shards (latents.csv for rold tsne)");
+  CLI::App* lat = root.add_subcommand(
+      "latents", "stream the latents of a shard set under the server's --shards (latents.csv for rold tsne)");
   client_common(lat, l.get());
   lat->add_option("--shards", l->shards, "shard set, relative to the server's --shards root")->required();
   lat->add_option("--subsets", l->subsets, "subsets (default: all not excluded)")->delimiter(',');
@@ -514,10 +531,16 @@ void add_serve_command(CLI::App& root, Action* action) {
   act->add_option("--input", a->input, "observation JSON {\"img\": [n_img][F], \"state\": [S], \"lang\": [T]}");
   act->add_flag("--random", a->random, "a random observation of the checkpoint preset's shapes");
   act->add_option("--sampler", a->sampler, "ddpm, ddim, ode or dpm2m")
-      ->check(CLI::IsMember(std::vector<std::string>(std::begin(trainer::kSamplerNames), std::end(trainer::kSamplerNames))));
+      ->check(CLI::IsMember(
+          std::vector<std::string>(std::begin(trainer::kSamplerNames), std::end(trainer::kSamplerNames))));
   act->add_option("--steps", a->steps, "steps of ddim or dpm2m")->check(CLI::Range(1, 1000));
-  act->add_option_function<uint64_t>("--seed", [a](uint64_t v) { a->seed = v; a->seed_given = true; },
-                                     "initial noise seed (default: the server draws one)");
+  act->add_option_function<uint64_t>(
+      "--seed",
+      [a](uint64_t v) {
+        a->seed = v;
+        a->seed_given = true;
+      },
+      "initial noise seed (default: the server draws one)");
   act->add_option("--n-img", a->n_img, "--random: image tokens (default: preset)");
   act->add_option("--feature-dim", a->feature_dim, "--random: F (default: preset)");
   act->add_option("--state-dim", a->state_dim, "--random: S (default: preset)");

@@ -9,8 +9,8 @@
 #include <filesystem>
 #include <fstream>
 
-#include <nlohmann/json.hpp>
 #include <yaml-cpp/yaml.h>
+#include <nlohmann/json.hpp>
 
 #include "commands.h"
 #include "rold/shards/file_io.h"
@@ -120,7 +120,8 @@ int run_train(const trainer::RunConfig& cfg, bool require_resume, bool quiet, co
   struct sigaction sa {};
   sa.sa_handler = on_train_signal;
   sigemptyset(&sa.sa_mask);
-  struct sigaction old_term {}, old_int {};
+  struct sigaction old_term {
+  }, old_int{};
   sigaction(SIGTERM, &sa, &old_term);
   sigaction(SIGINT, &sa, &old_int);
   g_train_stop = false;
@@ -159,8 +160,11 @@ void add_train_command(CLI::App& root, Action* action) {
     bool resume = false, quiet = false;
   };
   auto f = std::make_shared<Flags>();
-  CLI::App* c = root.add_subcommand("train", "Pre-train (ata, lpg) or fine-tune a policy from shards, with checkpoints and exact resume");
-  c->add_option("--config", f->config, "Run configuration (YAML, e.g. configs/train-ata.yaml)")->required()->check(CLI::ExistingFile);
+  CLI::App* c = root.add_subcommand(
+      "train", "Pre-train (ata, lpg) or fine-tune a policy from shards, with checkpoints and exact resume");
+  c->add_option("--config", f->config, "Run configuration (YAML, e.g. configs/train-ata.yaml)")
+      ->required()
+      ->check(CLI::ExistingFile);
   c->add_option("--set", f->sets, "Override a setting: key.sub=value (YAML value), repeatable");
   c->add_flag("--resume", f->resume, "Require a checkpoint to continue from (re-running the command resumes anyway)");
   c->add_flag("--quiet", f->quiet, "No progress lines");

@@ -13,15 +13,24 @@ namespace rold::trainer {
 
 // ---- configuration ------------------------------------------------------------------------
 std::string ModelConfig::to_json() const {
-  nlohmann::json j = {{"kind", kind},          {"preset", preset},
-                      {"d", d},                {"heads", heads},
-                      {"enc_layers", enc_layers}, {"cond_layers", cond_layers},
-                      {"dec_layers", dec_layers}, {"den_layers", den_layers},
-                      {"dz", dz},              {"h", h},
-                      {"A", A},                {"F", F},
-                      {"T", T},                {"S", S},
-                      {"n_img", n_img},        {"task_aware", task_aware},
-                      {"obs_agnostic", obs_agnostic}, {"dropout", dropout},
+  nlohmann::json j = {{"kind", kind},
+                      {"preset", preset},
+                      {"d", d},
+                      {"heads", heads},
+                      {"enc_layers", enc_layers},
+                      {"cond_layers", cond_layers},
+                      {"dec_layers", dec_layers},
+                      {"den_layers", den_layers},
+                      {"dz", dz},
+                      {"h", h},
+                      {"A", A},
+                      {"F", F},
+                      {"T", T},
+                      {"S", S},
+                      {"n_img", n_img},
+                      {"task_aware", task_aware},
+                      {"obs_agnostic", obs_agnostic},
+                      {"dropout", dropout},
                       {"kl_weight", kl_weight}};
   return j.dump();
 }
@@ -56,11 +65,19 @@ Result<ModelConfig> ModelConfig::from_json(const std::string& text) {
   };
   ROLD_RETURN_IF_ERROR(get_str("kind", c.kind));
   ROLD_RETURN_IF_ERROR(get_str("preset", c.preset));
-  for (auto [k, p] : std::initializer_list<std::pair<const char*, int*>>{
-           {"d", &c.d}, {"heads", &c.heads}, {"enc_layers", &c.enc_layers},
-           {"cond_layers", &c.cond_layers}, {"dec_layers", &c.dec_layers},
-           {"den_layers", &c.den_layers}, {"dz", &c.dz}, {"h", &c.h}, {"A", &c.A},
-           {"F", &c.F}, {"T", &c.T}, {"S", &c.S}, {"n_img", &c.n_img}})
+  for (auto [k, p] : std::initializer_list<std::pair<const char*, int*>>{{"d", &c.d},
+                                                                         {"heads", &c.heads},
+                                                                         {"enc_layers", &c.enc_layers},
+                                                                         {"cond_layers", &c.cond_layers},
+                                                                         {"dec_layers", &c.dec_layers},
+                                                                         {"den_layers", &c.den_layers},
+                                                                         {"dz", &c.dz},
+                                                                         {"h", &c.h},
+                                                                         {"A", &c.A},
+                                                                         {"F", &c.F},
+                                                                         {"T", &c.T},
+                                                                         {"S", &c.S},
+                                                                         {"n_img", &c.n_img}})
     ROLD_RETURN_IF_ERROR(get_int(k, *p));
   ROLD_RETURN_IF_ERROR(get_bool("task_aware", c.task_aware));
   ROLD_RETURN_IF_ERROR(get_bool("obs_agnostic", c.obs_agnostic));
@@ -74,8 +91,7 @@ Status ModelConfig::validate() const {
   static const char* kinds[] = {"ata", "act", "lpg", "lpg_regress", "dp"};
   if (std::none_of(std::begin(kinds), std::end(kinds), [&](const char* k) { return kind == k; }))
     return invalid_argument("unknown model kind '" + kind + "' (ata, act, lpg, lpg_regress, dp)");
-  if (d <= 0 || heads <= 0 || d % heads != 0)
-    return invalid_argument("d must be a positive multiple of heads");
+  if (d <= 0 || heads <= 0 || d % heads != 0) return invalid_argument("d must be a positive multiple of heads");
   if (d % 2 != 0 || d < 4) return invalid_argument("d must be even and >= 4");
   if (F <= 0 || F % 4 != 0) return invalid_argument("F must be a positive multiple of 4");
   if (dz <= 0 || h <= 0 || A <= 0 || T <= 0 || S < 0 || n_img < 0)
@@ -117,8 +133,7 @@ void fill_pe(ParamStore<T>& ps, typename ParamStore<T>::Id id, int P, int d) {
 
 // ---- observation tokens ----------------------------------------------------------------------
 template <class T>
-void ObsM<T>::declare(ParamStore<T>& ps, const std::string& prefix, const ModelConfig& cfg,
-                      bool trainable) {
+void ObsM<T>::declare(ParamStore<T>& ps, const std::string& prefix, const ModelConfig& cfg, bool trainable) {
   n_img = cfg.n_img;
   S = cfg.S;
   d = cfg.d;
@@ -132,8 +147,7 @@ T* ObsM<T>::forward(Ctx<T>& c, const Inputs<T>& in) {
   img_tok = img_emb.forward(c, in.img, B * n_img);  // [B, n_img, d]
   if (S == 0) return img_tok;
   low_tok = low_dim_emb.forward(c, in.state, B);  // [B, d]
-  const std::array<Seg<T>, 2> segs{Seg<T>{img_tok, nullptr, n_img, false},
-                                   Seg<T>{low_tok, nullptr, 1, false}};
+  const std::array<Seg<T>, 2> segs{Seg<T>{img_tok, nullptr, n_img, false}, Seg<T>{low_tok, nullptr, 1, false}};
   T* out = c.arena->alloc(size_t(B) * (n_img + 1) * d);
   cat_tokens<T>(out, segs, B, d);
   return out;
@@ -147,8 +161,7 @@ void ObsM<T>::backward(Ctx<T>& c, const T* dobs) {
   }
   T* dimg = c.arena->alloc_zero(size_t(B) * n_img * d);
   T* dlow = c.arena->alloc_zero(size_t(B) * d);
-  const std::array<Seg<T>, 2> segs{Seg<T>{img_tok, dimg, n_img, false},
-                                   Seg<T>{low_tok, dlow, 1, false}};
+  const std::array<Seg<T>, 2> segs{Seg<T>{img_tok, dimg, n_img, false}, Seg<T>{low_tok, dlow, 1, false}};
   cat_tokens_backward<T>(segs, dobs, B, d);
   img_emb.backward(c, nullptr, dimg);
   low_dim_emb.backward(c, nullptr, dlow);
@@ -156,8 +169,7 @@ void ObsM<T>::backward(Ctx<T>& c, const T* dobs) {
 
 // ---- ATA --------------------------------------------------------------------------------------
 template <class T>
-void AtaNet<T>::declare(ParamStore<T>& ps, const ModelConfig& config, const std::string& pfx,
-                        bool trainable) {
+void AtaNet<T>::declare(ParamStore<T>& ps, const ModelConfig& config, const std::string& pfx, bool trainable) {
   cfg = config;
   prefix = pfx;
   const int d = cfg.d;
@@ -192,8 +204,7 @@ void AtaNet<T>::encode_forward(Ctx<T>& c, const Inputs<T>& in) {
   T* act = action_emb.forward(c, in.actions, B * h);  // [B, h, d]
   const T* pe_v = c.ps->value(pe);
   for (int b = 0; b < B; ++b) add_inplace(act + size_t(b) * h * d, pe_v, size_t(h) * d);
-  const std::array<Seg<T>, 3> segs{Seg<T>{c.ps->value(cls), nullptr, 1, true},
-                                   Seg<T>{act, nullptr, h, false},
+  const std::array<Seg<T>, 3> segs{Seg<T>{c.ps->value(cls), nullptr, 1, true}, Seg<T>{act, nullptr, h, false},
                                    Seg<T>{obs_tok, nullptr, no, false}};
   const std::span<const Seg<T>> sp(segs.data(), no > 0 ? 3 : 2);
   const int Te = total_tokens(sp);
@@ -238,8 +249,7 @@ T* AtaNet<T>::decode_forward(Ctx<T>& c, const T* z_in) {
 }
 
 template <class T>
-double AtaNet<T>::loss(Ctx<T>& c, const Inputs<T>& in, const T* noise, bool backward,
-                       double* mse_out, double* kl_out) {
+double AtaNet<T>::loss(Ctx<T>& c, const Inputs<T>& in, const T* noise, bool backward, double* mse_out, double* kl_out) {
   const int d = cfg.d, h = cfg.h, dz = cfg.dz, A = cfg.A, no = cfg.n_obs();
   condition_forward(c, in);
   encode_forward(c, in);
@@ -296,14 +306,12 @@ double AtaNet<T>::loss(Ctx<T>& c, const Inputs<T>& in, const T* noise, bool back
   z_down.backward(c, dfirst, dml);
   const int Te = 1 + h + no;
   T* dyenc = c.arena->alloc_zero(size_t(B) * Te * d);
-  for (int b = 0; b < B; ++b)
-    std::memcpy(dyenc + size_t(b) * Te * d, dfirst + size_t(b) * d, d * sizeof(T));
+  for (int b = 0; b < B; ++b) std::memcpy(dyenc + size_t(b) * Te * d, dfirst + size_t(b) * d, d * sizeof(T));
   T* dxenc = c.arena->alloc_zero(size_t(B) * Te * d);
   z_encoder.backward(c, dxenc, dyenc);
   T* dact = c.arena->alloc_zero(size_t(B) * h * d);
   {
-    const std::array<Seg<T>, 3> segs{Seg<T>{nullptr, c.ps->grad(cls), 1, true},
-                                     Seg<T>{nullptr, dact, h, false},
+    const std::array<Seg<T>, 3> segs{Seg<T>{nullptr, c.ps->grad(cls), 1, true}, Seg<T>{nullptr, dact, h, false},
                                      Seg<T>{nullptr, dobs, no, false}};
     cat_tokens_backward<T>(std::span<const Seg<T>>(segs.data(), no > 0 ? 3 : 2), dxenc, B, d);
   }
@@ -362,8 +370,7 @@ void LpgNet<T>::backward(Ctx<T>& c, const T* deps) {
   T* dlast = c.arena->alloc_zero(size_t(B) * d);
   z_down.backward(c, dlast, deps);
   T* dy = c.arena->alloc_zero(size_t(B) * Tt * d);
-  for (int b = 0; b < B; ++b)
-    std::memcpy(dy + (size_t(b) * Tt + Tt - 1) * d, dlast + size_t(b) * d, d * sizeof(T));
+  for (int b = 0; b < B; ++b) std::memcpy(dy + (size_t(b) * Tt + Tt - 1) * d, dlast + size_t(b) * d, d * sizeof(T));
   T* dx = c.arena->alloc_zero(size_t(B) * Tt * d);
   denoiser.backward(c, dx, dy);
   T* dlang = c.arena->alloc_zero(size_t(B) * d);
@@ -502,8 +509,8 @@ void Model<T>::ata_decode(const Inputs<T>& in, const T* z, T* actions) {
 }
 
 template <class T>
-double Model<T>::ata_loss(const Inputs<T>& in, const T* noise, bool training, bool backward,
-                          Rng* rng, double* mse, double* kl) {
+double Model<T>::ata_loss(const Inputs<T>& in, const T* noise, bool training, bool backward, Rng* rng, double* mse,
+                          double* kl) {
   arena_.reset();
   Ctx<T> c = ctx(training, rng, in);
   return ata_.loss(c, in, noise, backward, mse, kl);
@@ -524,8 +531,8 @@ void Model<T>::lpg_epsilon(const Inputs<T>& in, const T* z_t, const T* t, T* eps
 }
 
 template <class T>
-double Model<T>::lpg_loss(const Inputs<T>& in, const T* z, const T* t, const T* eps,
-                          bool training, bool backward, Rng* rng) {
+double Model<T>::lpg_loss(const Inputs<T>& in, const T* z, const T* t, const T* eps, bool training, bool backward,
+                          Rng* rng) {
   arena_.reset();
   Ctx<T> c = ctx(training, rng, in);
   const int dz = cfg_.dz;
@@ -570,8 +577,8 @@ void Model<T>::dp_epsilon(const Inputs<T>& in, const T* x_t, const T* t, T* eps)
 }
 
 template <class T>
-double Model<T>::dp_loss(const Inputs<T>& in, const T* x0, const T* t, const T* eps,
-                         bool training, bool backward, Rng* rng) {
+double Model<T>::dp_loss(const Inputs<T>& in, const T* x0, const T* t, const T* eps, bool training, bool backward,
+                         Rng* rng) {
   arena_.reset();
   Ctx<T> c = ctx(training, rng, in);
   const int ha = cfg_.h * cfg_.A;

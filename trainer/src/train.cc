@@ -99,8 +99,7 @@ Status init_lpg_from_ata(Model<float>& lpg, const Model<float>& ata) {
     const auto* t = ps.find("autoencoder." + e.name);
     if (!t || t->shape != e.shape) problems += "\n  autoencoder." + e.name;
   }
-  if (!problems.empty())
-    return invalid_argument("the ATA does not fit this LPG's autoencoder:" + problems);
+  if (!problems.empty()) return invalid_argument("the ATA does not fit this LPG's autoencoder:" + problems);
   for (const auto& e : src.entries()) {
     const auto* t = ps.find("autoencoder." + e.name);
     std::memcpy(ps.values().data() + t->offset, src.values().data() + e.offset, e.size * sizeof(float));

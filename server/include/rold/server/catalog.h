@@ -14,10 +14,10 @@
 namespace rold::server {
 
 struct CheckpointFile {
-  std::string name;   // model.safetensors | state.json
-  std::string path;   // absolute
+  std::string name;  // model.safetensors | state.json
+  std::string path;  // absolute
   uint64_t size = 0;
-  std::string sha256; // hex
+  std::string sha256;  // hex
   uint32_t chunk_count = 0;
   int64_t mtime_ns = 0;
 };
@@ -28,7 +28,7 @@ struct CheckpointMeta {
   int64_t step = -1;
   double val_loss = 0.0;  // NaN when unknown
   uint64_t size = 0;
-  std::string sha256;     // over the files' sha256 in name order
+  std::string sha256;  // over the files' sha256 in name order
   int64_t created_unix_ms = 0;
   std::vector<CheckpointFile> files;  // sorted by name
 };

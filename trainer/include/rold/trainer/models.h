@@ -26,7 +26,7 @@ struct ModelConfig {
   int dec_layers = 6;   // ATA decoder
   int den_layers = 6;   // LPG / dp denoiser
   int dz = 32, h = 16, A = 7, F = 512, T = 768, S = 0;
-  int n_img = 1;        // image feature tokens per sample
+  int n_img = 1;  // image feature tokens per sample
   bool task_aware = false, obs_agnostic = false;
   double dropout = 0.1, kl_weight = 0.01;
 
@@ -68,8 +68,7 @@ struct ObsM {
   int n_img = 0, S = 0, d = 0, B = 0;
   T* img_tok = nullptr;
   T* low_tok = nullptr;
-  void declare(ParamStore<T>& ps, const std::string& prefix, const ModelConfig& cfg,
-               bool trainable);
+  void declare(ParamStore<T>& ps, const std::string& prefix, const ModelConfig& cfg, bool trainable);
   T* forward(Ctx<T>& c, const Inputs<T>& in);  // -> [B, n_obs, d]
   void backward(Ctx<T>& c, const T* dobs);
 };
@@ -94,8 +93,7 @@ struct AtaNet {
   T* z = nullptr;
   T* pred = nullptr;
 
-  void declare(ParamStore<T>& ps, const ModelConfig& config, const std::string& prefix,
-               bool trainable);
+  void declare(ParamStore<T>& ps, const ModelConfig& config, const std::string& prefix, bool trainable);
   void fill_buffers(ParamStore<T>& ps) const;
   // Observation and instruction tokens for a batch (cached for backward).
   void condition_forward(Ctx<T>& c, const Inputs<T>& in);
@@ -105,8 +103,7 @@ struct AtaNet {
   T* decode_forward(Ctx<T>& c, const T* z_in);
   // Full CVAE loss (mse + w kl). noise [B, dz] is used when c.training (reparameterization);
   // with backward, gradients are added into the store.
-  double loss(Ctx<T>& c, const Inputs<T>& in, const T* noise, bool backward, double* mse,
-              double* kl);
+  double loss(Ctx<T>& c, const Inputs<T>& in, const T* noise, bool backward, double* mse, double* kl);
 };
 
 // ---- LPG network -------------------------------------------------------------------------
@@ -163,20 +160,18 @@ class Model {
   void ata_encode(const Inputs<T>& in, T* mean, T* logvar);
   void ata_decode(const Inputs<T>& in, const T* z, T* actions);
   // ATA / act loss; training uses noise [B, dz] and rng for dropout; backward adds grads.
-  double ata_loss(const Inputs<T>& in, const T* noise, bool training, bool backward, Rng* rng,
-                  double* mse = nullptr, double* kl = nullptr);
+  double ata_loss(const Inputs<T>& in, const T* noise, bool training, bool backward, Rng* rng, double* mse = nullptr,
+                  double* kl = nullptr);
   // LPG: eval-mode epsilon [B, dz]; lpg_regress: z prediction (z_t and t ignored).
   void lpg_epsilon(const Inputs<T>& in, const T* z_t, const T* t, T* eps);
   // LPG loss MSE(eps, epsilon(z_t, t)) (lpg_regress: MSE(z, f(obs))), z_t built from z.
-  double lpg_loss(const Inputs<T>& in, const T* z, const T* t, const T* eps, bool training,
-                  bool backward, Rng* rng);
+  double lpg_loss(const Inputs<T>& in, const T* z, const T* t, const T* eps, bool training, bool backward, Rng* rng);
   // LPG: the frozen autoencoder's eval-mode encode / decode.
   void lpg_encode(const Inputs<T>& in, T* mean);
   void lpg_decode(const Inputs<T>& in, const T* z, T* actions);
   // dp: eval-mode noise prediction [B, h, A]; loss on a noisy chunk.
   void dp_epsilon(const Inputs<T>& in, const T* x_t, const T* t, T* eps);
-  double dp_loss(const Inputs<T>& in, const T* x0, const T* t, const T* eps, bool training,
-                 bool backward, Rng* rng);
+  double dp_loss(const Inputs<T>& in, const T* x0, const T* t, const T* eps, bool training, bool backward, Rng* rng);
 
   AtaNet<T>& ata() { return ata_; }  // for ata/act, and the autoencoder of an lpg
   LpgNet<T>& lpg() { return lpg_; }

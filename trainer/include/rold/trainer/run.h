@@ -35,31 +35,31 @@
 namespace rold::trainer {
 
 struct PhaseConfig {
-  std::string kind;      // "ata" | "lpg"
+  std::string kind;  // "ata" | "lpg"
   int64_t steps = 0;
 };
 
 struct RunConfig {
   std::string run_dir;
-  std::string stage = "ata";          // ata | lpg | finetune
+  std::string stage = "ata";  // ata | lpg | finetune
   WindowOptions data;
   nlohmann::json model = nlohmann::json::object();  // preset + ModelConfig overrides
-  std::string init_ata, init_lpg;     // checkpoint dirs, run dirs (-> latest) or model files
+  std::string init_ata, init_lpg;                   // checkpoint dirs, run dirs (-> latest) or model files
   int batch = 64;
-  int64_t steps = 1000;               // per phase (finetune: ata_steps and steps for lpg)
-  int64_t finetune_ata_steps = -1;    // -1: same as steps
-  StepOptions optim;                  // peak_lr 1e-4, warmup 1000, cosine to min_lr
+  int64_t steps = 1000;             // per phase (finetune: ata_steps and steps for lpg)
+  int64_t finetune_ata_steps = -1;  // -1: same as steps
+  StepOptions optim;                // peak_lr 1e-4, warmup 1000, cosine to min_lr
   double kl_weight = 0.01;
   int64_t log_every = 10;
   int64_t validate_every = 200;
   int val_windows = 256;
   int64_t checkpoint_every = 500;
   double checkpoint_minutes = 10;
-  int keep = 3;                       // last K checkpoints (plus best and phase ends)
+  int keep = 3;  // last K checkpoints (plus best and phase ends)
   double status_seconds = 2;
   uint64_t seed = 1;
   int threads = 1;
-  int64_t stop_after = -1;            // tests: exit (with a checkpoint) at this global step
+  int64_t stop_after = -1;  // tests: exit (with a checkpoint) at this global step
 
   // YAML (configs/train-*.yaml); paths are taken as written (relative to the working
   // directory); `name` labels errors. Unknown keys and wrong types are errors naming the key.
@@ -72,7 +72,7 @@ struct RunConfig {
 
 struct RunResult {
   int64_t step = 0;
-  bool finished = false;     // every phase done (false: stopped by a signal or stop_after)
+  bool finished = false;  // every phase done (false: stopped by a signal or stop_after)
   bool resumed = false;
   std::string resumed_from;  // checkpoint dir
   std::string last_checkpoint;
@@ -83,7 +83,7 @@ struct RunResult {
 };
 
 struct RunHooks {
-  std::function<void(const std::string& line)> log;               // one line per event
+  std::function<void(const std::string& line)> log;  // one line per event
   std::function<void(const std::string& checkpoint_dir)> on_checkpoint;
   const std::atomic<bool>* stop = nullptr;  // set by SIGTERM/SIGINT: checkpoint and return
 };
@@ -93,15 +93,14 @@ Result<RunResult> run_training(const RunConfig& cfg, const RunHooks& hooks = {})
 
 // ---- checkpoints of a run directory --------------------------------------------------------
 struct CheckpointInfo {
-  std::string dir;           // absolute
+  std::string dir;  // absolute
   int64_t step = 0;
-  nlohmann::json state;      // state.json
+  nlohmann::json state;  // state.json
 };
 // The newest checkpoint of a run that passes its checks: `latest` first, then every
 // step-* directory newest first. Every rejected candidate adds a message naming it and
 // what was wrong. not_found when there is none.
-Result<CheckpointInfo> find_checkpoint(const std::string& run_dir,
-                                       std::vector<std::string>* messages = nullptr);
+Result<CheckpointInfo> find_checkpoint(const std::string& run_dir, std::vector<std::string>* messages = nullptr);
 // Checks one checkpoint directory: state.json parses, every listed file has its size and
 // CRC-32C, the model file is valid safetensors.
 Result<CheckpointInfo> check_checkpoint(const std::string& dir);
