@@ -21,9 +21,8 @@ std::string_view bytes_of(const float* p, size_t n) {
 
 // Checks that file holds exactly the tensors `expected` (prefix + store name) as F32 with the
 // store's shapes; lists every problem.
-Status check_tensors(const SafetensorsFile& file, const ParamStore<float>& ps,
-                     const std::vector<std::string>& prefixes, bool trainable_only,
-                     const std::string& path) {
+Status check_tensors(const SafetensorsFile& file, const ParamStore<float>& ps, const std::vector<std::string>& prefixes,
+                     bool trainable_only, const std::string& path) {
   std::vector<std::string> problems;
   std::set<std::string> expected;
   for (const auto& e : ps.entries()) {
@@ -36,16 +35,14 @@ Status check_tensors(const SafetensorsFile& file, const ParamStore<float>& ps,
         problems.push_back("missing tensor '" + name + "' " + shape_str(e.shape));
         continue;
       }
-      if (t->dtype != "F32")
-        problems.push_back("tensor '" + name + "' has dtype " + t->dtype + ", expected F32");
+      if (t->dtype != "F32") problems.push_back("tensor '" + name + "' has dtype " + t->dtype + ", expected F32");
       if (t->shape != e.shape)
-        problems.push_back("tensor '" + name + "' has shape " + shape_str(t->shape) +
-                           ", expected " + shape_str(e.shape));
+        problems.push_back("tensor '" + name + "' has shape " + shape_str(t->shape) + ", expected " +
+                           shape_str(e.shape));
     }
   }
   for (const auto& t : file.tensors())
-    if (!expected.count(t.name))
-      problems.push_back("unexpected tensor '" + t.name + "' " + shape_str(t.shape));
+    if (!expected.count(t.name)) problems.push_back("unexpected tensor '" + t.name + "' " + shape_str(t.shape));
   if (problems.empty()) return Status();
   std::string msg = std::to_string(problems.size()) + " tensor mismatch(es):";
   for (const auto& p : problems) msg += "\n  " + p;
@@ -58,9 +55,7 @@ Status save_model(const std::string& path, const Model<float>& model) {
   const auto& ps = model.params();
   for (const auto& e : ps.entries())
     refs.push_back(TensorRef{e.name, "F32", e.shape, bytes_of(ps.values().data() + e.offset, e.size)});
-  std::map<std::string, std::string> meta{{"config", model.config().to_json()},
-                                          {"format", "pt"},
-                                          {"producer", "rold"}};
+  std::map<std::string, std::string> meta{{"config", model.config().to_json()}, {"format", "pt"}, {"producer", "rold"}};
   return write_safetensors(path, refs, meta);
 }
 
@@ -77,8 +72,7 @@ Status load_weights(const SafetensorsFile& file, Model<float>& model) {
 Result<std::unique_ptr<Model<float>>> load_model(const std::string& path) {
   ROLD_ASSIGN_OR_RETURN(SafetensorsFile file, SafetensorsFile::read(path));
   auto it = file.metadata().find("config");
-  if (it == file.metadata().end())
-    return data_error("no model config in __metadata__ (key 'config')").at_file(path);
+  if (it == file.metadata().end()) return data_error("no model config in __metadata__ (key 'config')").at_file(path);
   auto cfg = ModelConfig::from_json(it->second);
   if (!cfg.ok()) return Status(cfg.status()).at_file(path).at_key("config");
   ROLD_ASSIGN_OR_RETURN(auto model, Model<float>::create(*cfg));
@@ -87,8 +81,7 @@ Result<std::unique_ptr<Model<float>>> load_model(const std::string& path) {
   return model;
 }
 
-Status save_optimizer(const std::string& path, const ParamStore<float>& ps, const Adam& adam,
-                      const Ema* ema) {
+Status save_optimizer(const std::string& path, const ParamStore<float>& ps, const Adam& adam, const Ema* ema) {
   if (adam.m().size() != ps.num_trainable())
     return invalid_argument("optimizer state does not match the model's trainable size");
   if (ema && ema->shadow().size() != ps.num_trainable())
@@ -98,14 +91,17 @@ Status save_optimizer(const std::string& path, const ParamStore<float>& ps, cons
     if (!e.trainable) continue;
     refs.push_back(TensorRef{"exp_avg." + e.name, "F32", e.shape, bytes_of(adam.m().data() + e.offset, e.size)});
     refs.push_back(TensorRef{"exp_avg_sq." + e.name, "F32", e.shape, bytes_of(adam.v().data() + e.offset, e.size)});
-    if (ema) refs.push_back(TensorRef{"ema." + e.name, "F32", e.shape, bytes_of(ema->shadow().data() + e.offset, e.size)});
+    if (ema)
+      refs.push_back(TensorRef{"ema." + e.name, "F32", e.shape, bytes_of(ema->shadow().data() + e.offset, e.size)});
   }
   const auto& o = adam.options();
-  nlohmann::json opt = {{"beta1", o.beta1}, {"beta2", o.beta2}, {"eps", o.eps},
-                        {"weight_decay", o.weight_decay}, {"decoupled", o.decoupled}};
-  std::map<std::string, std::string> meta{{"optimizer", "adam"},
-                                          {"step", std::to_string(adam.steps())},
-                                          {"options", opt.dump()}};
+  nlohmann::json opt = {{"beta1", o.beta1},
+                        {"beta2", o.beta2},
+                        {"eps", o.eps},
+                        {"weight_decay", o.weight_decay},
+                        {"decoupled", o.decoupled}};
+  std::map<std::string, std::string> meta{
+      {"optimizer", "adam"}, {"step", std::to_string(adam.steps())}, {"options", opt.dump()}};
   return write_safetensors(path, refs, meta);
 }
 
@@ -128,10 +124,9 @@ Status load_optimizer(const std::string& path, const ParamStore<float>& ps, Adam
     return data_error("optimizer step is not an integer").at_file(path).at_key("step");
   }
   nlohmann::json j = nlohmann::json::parse(opt_it->second, nullptr, false);
-  if (j.is_discarded() || !j.is_object() || !j.contains("beta1") || !j.contains("beta2") ||
-      !j.contains("eps") || !j.contains("weight_decay") || !j.contains("decoupled") ||
-      !j["beta1"].is_number() || !j["beta2"].is_number() || !j["eps"].is_number() ||
-      !j["weight_decay"].is_number() || !j["decoupled"].is_boolean())
+  if (j.is_discarded() || !j.is_object() || !j.contains("beta1") || !j.contains("beta2") || !j.contains("eps") ||
+      !j.contains("weight_decay") || !j.contains("decoupled") || !j["beta1"].is_number() || !j["beta2"].is_number() ||
+      !j["eps"].is_number() || !j["weight_decay"].is_number() || !j["decoupled"].is_boolean())
     return data_error("optimizer options are not valid JSON").at_file(path).at_key("options");
   AdamOptions o;
   o.beta1 = j["beta1"].get<double>();

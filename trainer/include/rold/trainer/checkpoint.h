@@ -22,11 +22,9 @@ Status load_weights(const SafetensorsFile& file, Model<float>& model);
 // Rebuilds the model from __metadata__["config"], then loads its weights.
 Result<std::unique_ptr<Model<float>>> load_model(const std::string& path);
 
-Status save_optimizer(const std::string& path, const ParamStore<float>& ps, const Adam& adam,
-                      const Ema* ema = nullptr);
+Status save_optimizer(const std::string& path, const ParamStore<float>& ps, const Adam& adam, const Ema* ema = nullptr);
 // adam is resized to ps's trainable size; names and shapes must match ps. When ema is given,
 // the file must hold the EMA too.
-Status load_optimizer(const std::string& path, const ParamStore<float>& ps, Adam* adam,
-                      Ema* ema = nullptr);
+Status load_optimizer(const std::string& path, const ParamStore<float>& ps, Adam* adam, Ema* ema = nullptr);
 
 }  // namespace rold::trainer
