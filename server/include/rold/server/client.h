@@ -16,21 +16,21 @@ namespace rold::server {
 
 struct ClientOptions {
   DdsOptions dds;
-  std::string client_id;          // empty = "<hostname>-<pid>"
-  int64_t timeout_ms = 10000;     // for matching and for each reply
+  std::string client_id;       // empty = "<hostname>-<pid>"
+  int64_t timeout_ms = 10000;  // for matching and for each reply
 };
 
 struct FetchOptions {
-  uint32_t window = 64;           // chunks per request (1..256)
-  uint32_t stop_after_chunks = 0; // > 0: stop after this many chunks (tests an interrupted run)
-  int retries = 3;                // re-requests from the first missing chunk on a timeout
+  uint32_t window = 64;            // chunks per request (1..256)
+  uint32_t stop_after_chunks = 0;  // > 0: stop after this many chunks (tests an interrupted run)
+  int retries = 3;                 // re-requests from the first missing chunk on a timeout
 };
 
 struct FetchResult {
-  uint64_t bytes = 0;             // of the whole file
-  uint32_t chunks_received = 0;   // in this call
-  uint32_t resumed_from = 0;      // first chunk requested in this call
-  bool complete = false;          // file verified against the catalog's sha256 and renamed
+  uint64_t bytes = 0;            // of the whole file
+  uint32_t chunks_received = 0;  // in this call
+  uint32_t resumed_from = 0;     // first chunk requested in this call
+  bool complete = false;         // file verified against the catalog's sha256 and renamed
 };
 
 struct EncodeInput {
@@ -63,13 +63,13 @@ struct LatentLabelView {
 struct LatentsBatchView {
   uint32_t seq = 0, dz = 0;
   bool end_of_stream = false;
-  std::vector<float> z;                 // [labels.size(), dz]
+  std::vector<float> z;  // [labels.size(), dz]
   std::vector<LatentLabelView> labels;
 };
 
 struct LatentsResult {
   uint32_t dz = 0, batches = 0;
-  std::vector<float> z;                 // [labels.size(), dz]
+  std::vector<float> z;  // [labels.size(), dz]
   std::vector<LatentLabelView> labels;
 };
 
@@ -107,8 +107,8 @@ class Client {
   Result<std::vector<CheckpointMeta>> checkpoints(int64_t settle_ms = 300);
   // Fetches one file of a checkpoint to out_path; resumes from out_path + ".part" when it
   // holds whole chunks of an earlier try. Checks every chunk's CRC-32C and the file's SHA-256.
-  Result<FetchResult> fetch(const std::string& checkpoint_id, const std::string& file,
-                            const std::string& out_path, const FetchOptions& options = {});
+  Result<FetchResult> fetch(const std::string& checkpoint_id, const std::string& file, const std::string& out_path,
+                            const FetchOptions& options = {});
   Result<EncodeOutput> encode(const std::string& checkpoint_id, const EncodeInput& input);
   // Every latent of a query, in stream order.
   Result<LatentsResult> latents(const std::string& checkpoint_id, const LatentsQuery& query);
@@ -123,9 +123,8 @@ class Client {
   Result<TrainingStatusView> status();
 
   // Raw requests for tests of hostile input: the reply's code and message.
-  Result<std::pair<int32_t, std::string>> raw_fetch(const std::string& checkpoint_id,
-                                                    const std::string& file, uint32_t first,
-                                                    uint32_t max_chunks);
+  Result<std::pair<int32_t, std::string>> raw_fetch(const std::string& checkpoint_id, const std::string& file,
+                                                    uint32_t first, uint32_t max_chunks);
   // Sends an encode request without waiting; replies are counted by count_encode_replies.
   Status send_encode(uint64_t request_id, const std::string& checkpoint_id, const EncodeInput& in);
   Result<std::vector<std::pair<uint64_t, int32_t>>> collect_encode_replies(size_t n, int64_t timeout_ms);
