@@ -6,6 +6,7 @@ rold_add_library(rold_trainer
     src/tensor.cc
     src/layers.cc
     src/blocks.cc
+    src/model_kind.cc
     src/models.cc
     src/diffusion.cc
     src/optim.cc

@@ -158,10 +158,6 @@ struct ActJob {
   std::vector<float> img, state, lang;
 };
 
-bool is_lpg(const trainer::ModelConfig& c) {
-  return c.kind == "lpg" || c.kind == "lpg_regress";
-}
-
 }  // namespace
 
 trainer::WindowOptions latents_window_options(const std::string& shard_set_path, const trainer::ModelConfig& cfg,
@@ -445,9 +441,10 @@ struct Service::Impl {
     if (!lm.ok())
       return encode_reply(j.client_id, j.request_id, rold_dds_ERR_IO, "cannot load model: " + lm.status().to_string());
     const trainer::ModelConfig& cfg = lm.value()->model->config();
-    if (cfg.kind == "dp")
-      return encode_reply(j.client_id, j.request_id, rold_dds_ERR_UNIMPLEMENTED,
-                          "a '" + cfg.kind + "' checkpoint has no latent encoder");
+    if (cfg.kind == trainer::ModelKind::kDp)
+      return encode_reply(
+          j.client_id, j.request_id, rold_dds_ERR_UNIMPLEMENTED,
+          std::string("a '") + trainer::model_kind_name(cfg.kind) + "' checkpoint has no latent encoder");
     const size_t B = j.batch;
     auto shape_err = [&](const char* name, size_t got, size_t want) {
       return std::string(name) + " has " + std::to_string(got) + " floats, expected " + std::to_string(want);
@@ -488,7 +485,7 @@ struct Service::Impl {
     std::vector<float> mean(B * cfg.dz), logvar;
     {
       std::lock_guard<std::mutex> lock(lm.value()->mu);
-      if (cfg.kind == "lpg" || cfg.kind == "lpg_regress") {
+      if (trainer::is_lpg(cfg.kind)) {
         lm.value()->model->lpg_encode(in, mean.data());
       } else {
         logvar.resize(B * cfg.dz);
@@ -530,7 +527,8 @@ struct Service::Impl {
     if (!lm.ok()) return fail(rold_dds_ERR_IO, "cannot load model: " + lm.status().to_string());
     j.model = lm.value();
     const trainer::ModelConfig& cfg = j.model->model->config();
-    if (cfg.kind == "dp") return fail(rold_dds_ERR_UNIMPLEMENTED, "a 'dp' checkpoint has no latent encoder");
+    if (cfg.kind == trainer::ModelKind::kDp)
+      return fail(rold_dds_ERR_UNIMPLEMENTED, "a 'dp' checkpoint has no latent encoder");
     auto root = shard_set_path(j.shard_set);
     if (!root.ok()) return fail(rold_dds_ERR_BAD_REQUEST, root.status().message());
     trainer::WindowOptions wo = latents_window_options(root.value(), cfg, j.subsets, j.seed);
@@ -628,7 +626,7 @@ struct Service::Impl {
     std::vector<float> z(size_t(rows) * cfg.dz), logvar(size_t(rows) * cfg.dz);
     if (rows > 0) {
       std::lock_guard<std::mutex> lock(j.model->mu);
-      if (is_lpg(cfg))
+      if (trainer::is_lpg(cfg.kind))
         j.model->model->lpg_encode(in, z.data());
       else
         j.model->model->ata_encode(in, z.data(), logvar.data());
@@ -711,7 +709,7 @@ struct Service::Impl {
     auto lm = model_for(*meta);
     if (!lm.ok()) return reply(rold_dds_ERR_IO, "cannot load model: " + lm.status().to_string());
     const trainer::ModelConfig& cfg = lm.value()->model->config();
-    if (cfg.kind == "ata")
+    if (cfg.kind == trainer::ModelKind::kAta)
       return reply(rold_dds_ERR_UNIMPLEMENTED, "an 'ata' checkpoint is not a policy (act, lpg, lpg_regress or dp)");
     trainer::SampleOptions so;
     auto sampler = trainer::parse_sampler(j.sampler);

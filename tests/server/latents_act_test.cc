@@ -212,7 +212,7 @@ TEST(Service, LatentsErrorsAreDocumented) {
   std::string root = temp_dir("latents-err");
   auto cfg = tiny_config();
   std::string id = make_checkpoint(root + "/ckpt", "run", 1, 3, cfg);
-  auto dp_cfg = tiny_config("dp");
+  auto dp_cfg = tiny_config(trainer::ModelKind::kDp);
   std::string dp = make_checkpoint(root + "/ckpt", "dp", 1, 4, dp_cfg);
   auto wide = tiny_config();
   wide.F = 24;
@@ -275,8 +275,8 @@ ActInput act_input(const trainer::ModelConfig& cfg, uint64_t salt) {
 
 TEST(Service, ActEqualsInProcessPredictActions) {
   std::string root = temp_dir("act");
-  auto lpg_cfg = tiny_config("lpg");
-  auto dp_cfg = tiny_config("dp");
+  auto lpg_cfg = tiny_config(trainer::ModelKind::kLpg);
+  auto dp_cfg = tiny_config(trainer::ModelKind::kDp);
   std::string lpg = make_checkpoint(root, "lpg", 1, 31, lpg_cfg);
   std::string dp = make_checkpoint(root, "dp", 1, 32, dp_cfg);
   DdsOptions dds = test_dds("act");
@@ -316,9 +316,9 @@ TEST(Service, ActEqualsInProcessPredictActions) {
 
 TEST(Service, ActErrorsAreDocumented) {
   std::string root = temp_dir("act-err");
-  auto cfg = tiny_config("lpg");
+  auto cfg = tiny_config(trainer::ModelKind::kLpg);
   std::string lpg = make_checkpoint(root, "lpg", 1, 41, cfg);
-  std::string ata = make_checkpoint(root, "ata", 1, 42, tiny_config("ata"));
+  std::string ata = make_checkpoint(root, "ata", 1, 42, tiny_config(trainer::ModelKind::kAta));
   DdsOptions dds = test_dds("act-err");
   ServerThread server(server_options(root, dds));
   auto client = connect_client(dds, "act-err");
@@ -417,8 +417,8 @@ TEST(Service, LongLatentsStreamDoesNotBlockEncode) {
 // Figures for docs/server.md: act latency of the "tiny" preset (d = 128) and latents/s.
 TEST(Service, ActLatencyAndLatentsThroughputOfTheTinyPreset) {
   std::string root = temp_dir("bench");
-  auto lpg_cfg = trainer::ModelConfig::preset_config("tiny", "lpg").value();
-  auto ata_cfg = trainer::ModelConfig::preset_config("tiny", "ata").value();
+  auto lpg_cfg = trainer::ModelConfig::preset_config("tiny", trainer::ModelKind::kLpg).value();
+  auto ata_cfg = trainer::ModelConfig::preset_config("tiny", trainer::ModelKind::kAta).value();
   std::string lpg = make_checkpoint(root + "/ckpt", "lpg", 1, 61, lpg_cfg);
   std::string ata = make_checkpoint(root + "/ckpt", "ata", 1, 62, ata_cfg);
   Status ws = write_window_set(root + "/shards/set", {{"alpha", 40, 60}}, ata_cfg.F, ata_cfg.T, 0);

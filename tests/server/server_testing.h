@@ -37,7 +37,7 @@ inline DdsOptions test_dds(const std::string& tag) {
   return o;
 }
 
-inline trainer::ModelConfig tiny_config(const std::string& kind = "ata") {
+inline trainer::ModelConfig tiny_config(trainer::ModelKind kind = trainer::ModelKind::kAta) {
   auto cfg = trainer::ModelConfig::preset_config("tiny", kind).value();
   cfg.d = 32;
   cfg.heads = 2;

@@ -80,7 +80,7 @@ std::string tmp_file(const std::string& name) {
 }
 
 // A randomly initialised tiny policy fitting the fixture's inputs (S = 9 unless told).
-std::string save_random_model(const std::string& kind, int S) {
+std::string save_random_model(trainer::ModelKind kind, int S) {
   trainer::ModelConfig c;
   c.kind = kind;
   c.d = 32;
@@ -93,7 +93,8 @@ std::string save_random_model(const std::string& kind, int S) {
   c.S = S;
   auto m = trainer::Model<float>::create(c, 7);
   EXPECT_TRUE(m.ok()) << m.status().to_string();
-  const std::string path = tmp_file(kind + "_S" + std::to_string(S) + ".safetensors");
+  const std::string path =
+      tmp_file(trainer::model_kind_name(kind) + std::string("_S") + std::to_string(S) + ".safetensors");
   Status st = trainer::save_model(path, **m);
   EXPECT_TRUE(st.ok()) << st.to_string();
   return path;
@@ -193,7 +194,7 @@ TEST(Eval, CanonicalViewIsTheDefault) {
 
 TEST(Eval, RandomModelRunsEndToEndAndIsDeterministic) {
   EvalOptions o;
-  o.checkpoint = save_random_model("lpg", 9);
+  o.checkpoint = save_random_model(trainer::ModelKind::kLpg, 9);
   o.shards = shards_dir();
   o.subset = "lift_ph";
   o.task = "lift";
@@ -234,7 +235,7 @@ TEST(Eval, RandomModelRunsEndToEndAndIsDeterministic) {
   EXPECT_EQ(strip(a->to_json()), strip(b->to_json()));
   // A model trained without the state (S = 0) is fine: the state is not fed.
   fs::remove(o.checkpoint);
-  o.checkpoint = save_random_model("dp", 0);
+  o.checkpoint = save_random_model(trainer::ModelKind::kDp, 0);
   o.episodes = 1;
   auto c = evaluate_policy(o);
   EXPECT_TRUE(c.ok()) << c.status().to_string();
@@ -269,7 +270,7 @@ TEST(Eval, InputsThatDoNotFitAreClearErrors) {
   o.subset = "lift_ph";
   o.task = "lift";
   o.episodes = 1;
-  o.checkpoint = save_random_model("lpg", 5);
+  o.checkpoint = save_random_model(trainer::ModelKind::kLpg, 5);
   auto r = evaluate_policy(o);
   ASSERT_FALSE(r.ok());
   EXPECT_EQ(r.status().code(), StatusCode::kInvalidArgument);
@@ -277,7 +278,7 @@ TEST(Eval, InputsThatDoNotFitAreClearErrors) {
       << r.status().message();
 
   fs::remove(o.checkpoint);
-  o.checkpoint = save_random_model("lpg", 9);
+  o.checkpoint = save_random_model(trainer::ModelKind::kLpg, 9);
   const std::string good = o.checkpoint;
   o.task = "fly";
   r = evaluate_policy(o);

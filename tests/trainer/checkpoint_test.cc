@@ -10,7 +10,7 @@
 namespace rold::trainer {
 namespace {
 
-ModelConfig cfg(const std::string& kind) {
+ModelConfig cfg(ModelKind kind) {
   ModelConfig c;
   c.kind = kind;
   c.d = 16;
@@ -28,9 +28,9 @@ std::string tmp_path(const std::string& name) {
 }
 
 TEST(Checkpoint, ModelRoundTrip) {
-  for (const char* kind : {"ata", "lpg", "dp"}) {
+  for (ModelKind kind : {ModelKind::kAta, ModelKind::kLpg, ModelKind::kDp}) {
     auto m = Model<float>::create(cfg(kind), 7).value();
-    const std::string p = tmp_path(std::string(kind) + ".safetensors");
+    const std::string p = tmp_path(std::string(model_kind_name(kind)) + ".safetensors");
     ASSERT_TRUE(save_model(p, *m).ok());
     auto back = load_model(p);
     ASSERT_TRUE(back.ok()) << back.status().to_string();
@@ -41,7 +41,7 @@ TEST(Checkpoint, ModelRoundTrip) {
 }
 
 TEST(Checkpoint, ReportsEveryMismatch) {
-  auto m = Model<float>::create(cfg("ata"), 7).value();
+  auto m = Model<float>::create(cfg(ModelKind::kAta), 7).value();
   std::vector<TensorRef> refs;
   std::vector<float> junk(100000, 0.f);
   const auto& ps = m->params();
@@ -87,7 +87,7 @@ TEST(Checkpoint, MissingConfigIsAnError) {
 }
 
 TEST(Checkpoint, OptimizerRoundTrip) {
-  auto m = Model<float>::create(cfg("lpg"), 7).value();
+  auto m = Model<float>::create(cfg(ModelKind::kLpg), 7).value();
   const auto& ps = m->params();
   AdamOptions o;
   o.weight_decay = 0.01;
@@ -120,7 +120,7 @@ TEST(Checkpoint, OptimizerRoundTrip) {
   ASSERT_TRUE(save_optimizer(p, ps, adam).ok());
   EXPECT_FALSE(load_optimizer(p, ps, &back, &ema_back).ok());  // asked for an EMA the file lacks
   // a different model does not accept this state
-  auto other = Model<float>::create(cfg("ata"), 7).value();
+  auto other = Model<float>::create(cfg(ModelKind::kAta), 7).value();
   EXPECT_FALSE(load_optimizer(p, other->params(), &back).ok());
   std::remove(p.c_str());
 }

@@ -110,7 +110,7 @@ struct Case {
 };
 
 // A model of `kind` shaped by k, every parameter but pe moved off its initialisation.
-std::unique_ptr<Model<float>> noisy_model(const std::string& kind, const Case& k, Rng& rng) {
+std::unique_ptr<Model<float>> noisy_model(ModelKind kind, const Case& k, Rng& rng) {
   ModelConfig c;
   c.kind = kind;
   c.d = k.d;
@@ -158,7 +158,7 @@ TEST(InferSession, MatchesTheReferenceForward) {
   };
   for (const Case& k : cases) {
     Rng rng(5);
-    auto m = noisy_model("lpg", k, rng);
+    auto m = noisy_model(ModelKind::kLpg, k, rng);
     const ModelConfig& c = m->config();
     const int B = k.B;
     const Conditions cond(c, B, rng);
@@ -194,7 +194,7 @@ TEST(InferSession, DpMatchesTheReferenceForward) {
   };
   for (const Case& k : cases) {
     Rng rng(6);
-    auto m = noisy_model("dp", k, rng);
+    auto m = noisy_model(ModelKind::kDp, k, rng);
     const ModelConfig& c = m->config();
     const int B = k.B;
     const Conditions cond(c, B, rng);

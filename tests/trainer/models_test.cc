@@ -14,7 +14,7 @@ using testing::check_params;
 using testing::GradCheck;
 using testing::random_vec;
 
-ModelConfig small_config(const std::string& kind) {
+ModelConfig small_config(ModelKind kind) {
   ModelConfig c;
   c.kind = kind;
   c.preset = "test";
@@ -32,7 +32,7 @@ ModelConfig small_config(const std::string& kind) {
   c.S = 0;
   c.n_img = 2;
   c.dropout = 0.1;
-  if (kind == "act") c.task_aware = true;
+  if (kind == ModelKind::kAct) c.task_aware = true;
   return c;
 }
 
@@ -79,71 +79,71 @@ double check_model_grads(const ModelConfig& cfg, int per_tensor = 6) {
   Rng rng(1);
   auto loss = [&]() -> double {
     rng = Rng(42);
-    if (cfg.kind == "ata" || cfg.kind == "act") return m.ata_loss(data.in, data.noise.data(), true, false, &rng);
-    if (cfg.kind == "dp")
+    if (is_autoencoder(cfg.kind)) return m.ata_loss(data.in, data.noise.data(), true, false, &rng);
+    if (cfg.kind == ModelKind::kDp)
       return m.dp_loss(data.in, data.actions.data(), data.t.data(), data.eps.data(), true, false, &rng);
     return m.lpg_loss(data.in, data.z.data(), data.t.data(), data.eps.data(), true, false, &rng);
   };
   m.params().zero_grad();
   rng = Rng(42);
-  if (cfg.kind == "ata" || cfg.kind == "act")
+  if (is_autoencoder(cfg.kind))
     m.ata_loss(data.in, data.noise.data(), true, true, &rng);
-  else if (cfg.kind == "dp")
+  else if (cfg.kind == ModelKind::kDp)
     m.dp_loss(data.in, data.actions.data(), data.t.data(), data.eps.data(), true, true, &rng);
   else
     m.lpg_loss(data.in, data.z.data(), data.t.data(), data.eps.data(), true, true, &rng);
   GradCheck g;
   check_params(g, m.params(), loss, per_tensor, 1e-5, 1e-4);
   EXPECT_GT(g.checked, 50);
-  EXPECT_LT(g.max_err, 1e-5) << cfg.kind << ": " << g.worst;
+  EXPECT_LT(g.max_err, 1e-5) << model_kind_name(cfg.kind) << ": " << g.worst;
   return g.max_err;
 }
 
 TEST(Models, AtaGradients) {
-  check_model_grads(small_config("ata"));
+  check_model_grads(small_config(ModelKind::kAta));
 }
 
 TEST(Models, AtaWithLowDimStateAndOutLinearAdapter) {
-  auto c = small_config("ata");
+  auto c = small_config(ModelKind::kAta);
   c.S = 3;
   c.F = 12;
   check_model_grads(c);
 }
 
 TEST(Models, TaskAwareAtaGradients) {
-  auto c = small_config("ata");
+  auto c = small_config(ModelKind::kAta);
   c.task_aware = true;
   check_model_grads(c);
 }
 
 TEST(Models, ObsAgnosticAtaGradients) {
-  auto c = small_config("ata");
+  auto c = small_config(ModelKind::kAta);
   c.obs_agnostic = true;
   check_model_grads(c);
 }
 
 TEST(Models, ActGradients) {
-  check_model_grads(small_config("act"));
+  check_model_grads(small_config(ModelKind::kAct));
 }
 
 TEST(Models, LpgGradients) {
-  auto c = small_config("lpg");
+  auto c = small_config(ModelKind::kLpg);
   c.S = 2;
   check_model_grads(c);
 }
 
 TEST(Models, NonDiffusionLpgGradients) {
-  check_model_grads(small_config("lpg_regress"));
+  check_model_grads(small_config(ModelKind::kLpgRegress));
 }
 
 TEST(Models, DpGradients) {
-  auto c = small_config("dp");
+  auto c = small_config(ModelKind::kDp);
   c.F = 12;
   check_model_grads(c);
 }
 
 TEST(Models, AtaStateDictNames) {
-  auto c = small_config("ata");
+  auto c = small_config(ModelKind::kAta);
   c.S = 3;
   auto m = Model<float>::create(c).value();
   const auto& ps = m->params();
@@ -162,7 +162,7 @@ TEST(Models, AtaStateDictNames) {
 }
 
 TEST(Models, LpgHoldsFrozenAutoencoder) {
-  auto c = small_config("lpg");
+  auto c = small_config(ModelKind::kLpg);
   auto m = Model<float>::create(c).value();
   const auto& ps = m->params();
   for (const char* n : {"z_up.weight", "denoiser.encoder.layers.1.norm2.weight", "denoiser.ln.weight", "z_down.weight",
@@ -180,7 +180,7 @@ TEST(Models, LpgHoldsFrozenAutoencoder) {
 }
 
 TEST(Models, PresetsFollowTheContract) {
-  auto paper = ModelConfig::preset_config("paper", "ata").value();
+  auto paper = ModelConfig::preset_config("paper", ModelKind::kAta).value();
   EXPECT_EQ(paper.d, 512);
   EXPECT_EQ(paper.heads, 8);
   EXPECT_EQ(paper.enc_layers, 3);
@@ -189,9 +189,9 @@ TEST(Models, PresetsFollowTheContract) {
   EXPECT_EQ(paper.den_layers, 6);
   EXPECT_EQ(paper.dz, 32);
   EXPECT_EQ(paper.h, 16);
-  EXPECT_EQ(ModelConfig::preset_config("small", "lpg").value().d, 256);
-  EXPECT_EQ(ModelConfig::preset_config("tiny", "dp").value().d, 128);
-  EXPECT_FALSE(ModelConfig::preset_config("huge", "ata").ok());
+  EXPECT_EQ(ModelConfig::preset_config("small", ModelKind::kLpg).value().d, 256);
+  EXPECT_EQ(ModelConfig::preset_config("tiny", ModelKind::kDp).value().d, 128);
+  EXPECT_FALSE(ModelConfig::preset_config("huge", ModelKind::kAta).ok());
   auto j = ModelConfig::from_json(paper.to_json());
   ASSERT_TRUE(j.ok());
   EXPECT_EQ(j->to_json(), paper.to_json());
@@ -199,7 +199,7 @@ TEST(Models, PresetsFollowTheContract) {
 }
 
 TEST(Models, TrainingStepAllocatesNothingAfterTheFirst) {
-  auto c = ModelConfig::preset_config("tiny", "ata").value();
+  auto c = ModelConfig::preset_config("tiny", ModelKind::kAta).value();
   c.enc_layers = c.cond_layers = 1;
   c.dec_layers = 2;
   c.F = 128;
@@ -223,7 +223,7 @@ TEST(Models, TrainingStepAllocatesNothingAfterTheFirst) {
 }
 
 TEST(Models, FloatForwardMatchesDouble) {
-  auto c = small_config("ata");
+  auto c = small_config(ModelKind::kAta);
   c.d = 16;
   c.F = 16;
   auto md = Model<double>::create(c, 9).value();
@@ -248,7 +248,7 @@ TEST(Models, FloatForwardMatchesDouble) {
 
 TEST(Models, GradientCheckCanFail) {
   // A wrong analytic gradient must be caught: corrupt one gradient entry and re-check.
-  auto c = small_config("ata");
+  auto c = small_config(ModelKind::kAta);
   auto m = Model<double>::create(c, 3).value();
   randomize(*m);
   Data data(c, 2, 17);

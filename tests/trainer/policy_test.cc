@@ -83,7 +83,7 @@ TEST(Policy, KindsAndDeterminism) {
   EXPECT_EQ(predict_actions(*ata, cond.in, {}, a.data()).status().code(), StatusCode::kInvalidArgument);
 
   ModelConfig ac = ata->config();
-  ac.kind = "act";
+  ac.kind = ModelKind::kAct;
   ac.task_aware = true;
   auto act = Model<float>::create(ac, 4).value();
   Cond ca(ac, 1);
@@ -93,7 +93,7 @@ TEST(Policy, KindsAndDeterminism) {
   EXPECT_EQ(a, ref);
 
   ModelConfig rc = ata->config();
-  rc.kind = "lpg_regress";
+  rc.kind = ModelKind::kLpgRegress;
   auto reg = Model<float>::create(rc, 4).value();
   auto rs = predict_actions(*reg, ca.in, {}, a.data());
   ASSERT_TRUE(rs.ok());

@@ -240,7 +240,7 @@ TEST(Run, PretrainThenFinetuneAddsTheStateToken) {
   auto rl = run_training(lpg);
   ASSERT_TRUE(rl.ok()) << rl.status().to_string();
   auto lm = load_model(rl.value().last_checkpoint + "/model.safetensors").value();
-  EXPECT_EQ(lm->config().kind, "lpg");
+  EXPECT_EQ(lm->config().kind, ModelKind::kLpg);
   EXPECT_EQ(lm->config().S, 0);
 
   RunConfig ft = small_run(root + "/ft", root + "/down", "finetune");
@@ -257,7 +257,7 @@ TEST(Run, PretrainThenFinetuneAddsTheStateToken) {
   EXPECT_TRUE(rf.value().finished);
   EXPECT_EQ(rf.value().step, 40);
   auto fm = load_model(rf.value().last_checkpoint + "/model.safetensors").value();
-  EXPECT_EQ(fm->config().kind, "lpg");
+  EXPECT_EQ(fm->config().kind, ModelKind::kLpg);
   EXPECT_EQ(fm->config().S, 5);
   bool said_new = false;
   for (const auto& l : log)
@@ -265,7 +265,7 @@ TEST(Run, PretrainThenFinetuneAddsTheStateToken) {
   EXPECT_TRUE(said_new);
   // The fine-tuned LPG carries the fine-tuned ATA (the ata phase's end) as its autoencoder.
   auto ata_end = load_model(root + "/ft/step-0000020/model.safetensors").value();
-  EXPECT_EQ(ata_end->config().kind, "ata");
+  EXPECT_EQ(ata_end->config().kind, ModelKind::kAta);
   const auto* src = ata_end->params().find("action_head.weight");
   const auto* dst = fm->params().find("autoencoder.action_head.weight");
   ASSERT_TRUE(src && dst);

@@ -12,7 +12,7 @@
 namespace rold::trainer {
 namespace {
 
-ModelConfig cfg(const std::string& kind) {
+ModelConfig cfg(ModelKind kind) {
   ModelConfig c;
   c.kind = kind;
   c.d = 32;
@@ -27,7 +27,7 @@ ModelConfig cfg(const std::string& kind) {
 }
 
 TEST(Train, AtaFitsAFixedBatch) {
-  auto m = Model<float>::create(cfg("ata"), 1).value();
+  auto m = Model<float>::create(cfg(ModelKind::kAta), 1).value();
   const auto& c = m->config();
   const int B = 8;
   Rng rng(2);
@@ -95,9 +95,9 @@ DataParallel::Losses slice_loss(Model<float>& m, const Batch& bt, const Inputs<f
   const ModelConfig& c = m.config();
   const size_t oz = size_t(b0) * c.dz, oa = size_t(b0) * c.h * c.A;
   DataParallel::Losses l;
-  if (c.kind == "ata")
+  if (c.kind == ModelKind::kAta)
     l.loss = m.ata_loss(in, bt.noise.data() + oz, true, true, &rng, &l.mse, &l.kl);
-  else if (c.kind == "dp")
+  else if (c.kind == ModelKind::kDp)
     l.loss = m.dp_loss(in, bt.a.data() + oa, bt.t.data() + b0, bt.eps_act.data() + oa, true, true, &rng);
   else
     l.loss = m.lpg_loss(in, bt.z.data() + oz, bt.t.data() + b0, bt.eps.data() + oz, true, true, &rng);
@@ -107,12 +107,13 @@ DataParallel::Losses slice_loss(Model<float>& m, const Batch& bt, const Inputs<f
 TEST(DataParallel, SlicesAddUpToTheWholeBatch) {
   // Replicas see the batch's masks, normalisers and dropout masks: the loss and the gradient
   // equal one model's on the whole batch (dropout on, uneven splits, fewer rows than threads).
-  for (const std::string kind : {"ata", "lpg", "dp"}) {
+  for (ModelKind kind : {ModelKind::kAta, ModelKind::kLpg, ModelKind::kDp}) {
     ModelConfig c = cfg(kind);
     c.S = 3;
-    if (kind == "ata") c.task_aware = true;
+    if (kind == ModelKind::kAta) c.task_aware = true;
     for (const auto& [B, threads] : std::vector<std::pair<int, int>>{{7, 2}, {7, 3}, {2, 3}}) {
-      SCOPED_TRACE(kind + " B=" + std::to_string(B) + " threads=" + std::to_string(threads));
+      SCOPED_TRACE(model_kind_name(kind) + std::string(" B=") + std::to_string(B) +
+                   " threads=" + std::to_string(threads));
       Batch bt(c, B, 5);
       auto one = Model<float>::create(c, 9).value();
       Rng r1(21);
@@ -145,7 +146,7 @@ TEST(DataParallel, SlicesAddUpToTheWholeBatch) {
 }
 
 TEST(DataParallel, IsBitIdenticalForAThreadCount) {
-  ModelConfig c = cfg("ata");
+  ModelConfig c = cfg(ModelKind::kAta);
   Batch bt(c, 9, 6);
   std::vector<float> grads[2];
   for (auto& g : grads) {
@@ -165,8 +166,8 @@ TEST(DataParallel, IsBitIdenticalForAThreadCount) {
 }
 
 TEST(Train, LpgInitialisedFromAta) {
-  auto ata = Model<float>::create(cfg("ata"), 3).value();
-  auto lpg = Model<float>::create(cfg("lpg"), 4).value();
+  auto ata = Model<float>::create(cfg(ModelKind::kAta), 3).value();
+  auto lpg = Model<float>::create(cfg(ModelKind::kLpg), 4).value();
   ASSERT_TRUE(init_lpg_from_ata(*lpg, *ata).ok());
   const auto& lp = lpg->params();
   const auto& ap = ata->params();
@@ -179,7 +180,7 @@ TEST(Train, LpgInitialisedFromAta) {
       ASSERT_EQ(lp.values()[frozen->offset + i], ap.values()[src->offset + i]);
     }
   }
-  auto other = cfg("ata");
+  auto other = cfg(ModelKind::kAta);
   other.d = 64;
   auto wrong = Model<float>::create(other, 3).value();
   EXPECT_FALSE(init_lpg_from_ata(*lpg, *wrong).ok());

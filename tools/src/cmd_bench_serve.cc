@@ -104,10 +104,10 @@ class Child {
 
 // <dir>/<kind>/step-0000001 with an untrained model of the preset: the compute of a request
 // does not depend on the weights.
-Result<std::string> write_checkpoint(const std::string& dir, const std::string& preset, const std::string& kind) {
+Result<std::string> write_checkpoint(const std::string& dir, const std::string& preset, trainer::ModelKind kind) {
   ROLD_ASSIGN_OR_RETURN(auto cfg, trainer::ModelConfig::preset_config(preset, kind));
   ROLD_ASSIGN_OR_RETURN(auto model, trainer::Model<float>::create(cfg, 1));
-  std::string id = kind + "/step-0000001";
+  std::string id = std::string(trainer::model_kind_name(kind)) + "/step-0000001";
   fs::create_directories(dir + "/" + id);
   ROLD_RETURN_IF_ERROR(trainer::save_model(dir + "/" + id + "/model.safetensors", *model));
   ROLD_RETURN_IF_ERROR(shards::write_file_atomic(dir + "/" + id + "/state.json", "{\"step\": 1}"));
@@ -261,8 +261,8 @@ int run_bench_serve(ServeBenchFlags f) {
   } remove{scratch};
   if (f.checkpoints.empty()) {
     f.checkpoints = scratch + "/checkpoints";
-    auto ata = write_checkpoint(f.checkpoints, f.preset, "ata");
-    auto lpg = write_checkpoint(f.checkpoints, f.preset, "lpg");
+    auto ata = write_checkpoint(f.checkpoints, f.preset, trainer::ModelKind::kAta);
+    auto lpg = write_checkpoint(f.checkpoints, f.preset, trainer::ModelKind::kLpg);
     if (!ata.ok() || !lpg.ok()) return report_failure("bench serve", ata.ok() ? lpg.status() : ata.status());
     if (f.encode_id.empty()) f.encode_id = ata.value();
     if (f.act_id.empty()) f.act_id = lpg.value();
@@ -293,8 +293,9 @@ int run_bench_serve(ServeBenchFlags f) {
   auto& c = *client.value();
   std::printf("rold bench serve: `rold serve` child process over loopback, domain %u, partition '%s', 2 workers\n",
               f.domain, f.partition.c_str());
-  std::printf("  encode: %s (%s d=%d h=%d A=%d F=%d T=%d dz=%d); act: %s (%s)\n", f.encode_id.c_str(), enc.kind.c_str(),
-              enc.d, enc.h, enc.A, enc.F, enc.T, enc.dz, f.act_id.c_str(), act.kind.c_str());
+  std::printf("  encode: %s (%s d=%d h=%d A=%d F=%d T=%d dz=%d); act: %s (%s)\n", f.encode_id.c_str(),
+              trainer::model_kind_name(enc.kind), enc.d, enc.h, enc.A, enc.F, enc.T, enc.dz, f.act_id.c_str(),
+              trainer::model_kind_name(act.kind));
   std::mt19937_64 gen(1);
   auto fail = [&](const Status& st) { return report_failure("bench serve", st); };
 

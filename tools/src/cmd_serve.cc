@@ -255,7 +255,10 @@ Result<trainer::ModelConfig> catalog_config(server::Client& c, const std::string
   ROLD_ASSIGN_OR_RETURN(auto list, c.checkpoints());
   for (const auto& m : list)
     if (m.id == id) {
-      auto cfg = trainer::ModelConfig::preset_config(m.preset == "custom" ? "tiny" : m.preset, m.model_kind);
+      auto kind = trainer::parse_model_kind(m.model_kind);
+      if (!kind.ok())
+        return invalid_argument("checkpoint '" + id + "' has kind '" + m.model_kind + "': " + kind.status().message());
+      auto cfg = trainer::ModelConfig::preset_config(m.preset == "custom" ? "tiny" : m.preset, *kind);
       if (!cfg.ok())
         return invalid_argument("checkpoint '" + id + "' has kind '" + m.model_kind + "': " + cfg.status().message());
       return cfg;

@@ -83,8 +83,10 @@ Status write_loss_plot(const std::string& run_dir) {
     const std::string ph = j.value("phase", std::string("?"));
     if (!train.count(ph)) {
       order.push_back(ph);
-      train[ph].name = ph + (ph == "ata" ? " train (mse + w kl)" : " train (noise mse)");
-      val[ph].name = ph + (ph == "ata" ? " validation (mse)" : " validation (noise mse)");
+      auto kind = trainer::parse_model_kind(ph);
+      const bool ata = kind.ok() && *kind == trainer::ModelKind::kAta;
+      train[ph].name = ph + (ata ? " train (mse + w kl)" : " train (noise mse)");
+      val[ph].name = ph + (ata ? " validation (mse)" : " validation (noise mse)");
       val[ph].dashed = true;
     }
     const double x = j["step"].get<double>();

@@ -69,18 +69,19 @@ double forward_flops_per_sample(const ModelConfig& c) {
   const double enc = 24 * d2;  // per token: qkv 6d^2, out 2d^2, ff 16d^2
   const int no = c.n_obs();
   const double obs = c.n_img * (2.0 * c.F * (c.F / 4) * 2 + (c.d == c.F ? 0 : 2.0 * c.F * d));
-  if (c.kind == "ata" || c.kind == "act") {
+  if (is_autoencoder(c.kind)) {
     const int te = 1 + c.h + no, tc = no + 1 + (c.task_aware ? 1 : 0);
     const double dec = c.h * (6 * d2 + 2 * d2 + 2 * d2 + 16 * d2) + tc * 4 * d2;  // + kv of memory
     return te * enc * c.enc_layers + tc * enc * c.cond_layers + dec * c.dec_layers + obs;
   }
-  const int tt = c.kind == "dp" ? 2 + no + c.h : 3 + no;
+  const int tt = c.kind == ModelKind::kDp ? 2 + no + c.h : 3 + no;
   return tt * enc * c.den_layers + obs;
 }
 }  // namespace
 
 Result<TrainBench> bench_train(const BenchOptions& opt) {
-  ROLD_ASSIGN_OR_RETURN(ModelConfig c, ModelConfig::preset_config(opt.preset, opt.kind));
+  ROLD_ASSIGN_OR_RETURN(ModelKind kind, parse_model_kind(opt.kind));
+  ROLD_ASSIGN_OR_RETURN(ModelConfig c, ModelConfig::preset_config(opt.preset, kind));
   if (opt.batch < 1 || opt.steps < 1) return invalid_argument("batch and steps must be >= 1");
   ROLD_ASSIGN_OR_RETURN(auto m, Model<float>::create(c));
   Batch b(c, opt.batch);
@@ -99,9 +100,9 @@ Result<TrainBench> bench_train(const BenchOptions& opt) {
     (void)replicas.run(opt.batch, rng, true, [&](Model<float>& rm, int b0, int b1, Rng& rr) {
       const Inputs<float> in = slice_rows(b.in, c, b0, b1);
       DataParallel::Losses l;
-      if (c.kind == "ata" || c.kind == "act")
+      if (is_autoencoder(c.kind))
         l.loss = rm.ata_loss(in, b.noise.data() + size_t(b0) * c.dz, true, true, &rr);
-      else if (c.kind == "dp")
+      else if (c.kind == ModelKind::kDp)
         l.loss = rm.dp_loss(in, b.actions.data() + size_t(b0) * c.h * c.A, b.t.data() + b0,
                             b.eps_act.data() + size_t(b0) * c.h * c.A, true, true, &rr);
       else
@@ -120,16 +121,18 @@ Result<TrainBench> bench_train(const BenchOptions& opt) {
 Result<InferBench> bench_infer(const BenchOptions& opt) {
   std::unique_ptr<Model<float>> m;
   if (opt.checkpoint.empty()) {
-    ROLD_ASSIGN_OR_RETURN(ModelConfig pc, ModelConfig::preset_config(opt.preset, opt.kind));
+    ROLD_ASSIGN_OR_RETURN(ModelKind kind, parse_model_kind(opt.kind));
+    ROLD_ASSIGN_OR_RETURN(ModelConfig pc, ModelConfig::preset_config(opt.preset, kind));
     ROLD_ASSIGN_OR_RETURN(m, Model<float>::create(pc));
   } else {
     ROLD_ASSIGN_OR_RETURN(m, load_model(opt.checkpoint));
   }
   const ModelConfig& c = m->config();
-  if (c.kind != "lpg" && c.kind != "dp") return invalid_argument("bench infer needs kind lpg or dp");
+  if (c.kind != ModelKind::kLpg && c.kind != ModelKind::kDp)
+    return invalid_argument("bench infer needs kind lpg or dp");
   const int B = opt.batch;
   Batch b(c, B);
-  const bool lpg = c.kind == "lpg";
+  const bool lpg = c.kind == ModelKind::kLpg;
   InferBench r;
   std::vector<float> e(size_t(B) * c.h * c.A), a(size_t(B) * c.h * c.A);
   std::vector<float> x(lpg ? b.z : b.eps_act);

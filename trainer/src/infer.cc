@@ -184,7 +184,7 @@ struct InferSession::Impl {
         lpg(m.lpg()),
         ata(m.ata()),
         dp(m.dp()),
-        is_dp(cfg.kind == "dp"),
+        is_dp(cfg.kind == ModelKind::kDp),
         B(batch),
         d(cfg.d),
         no_den(cfg.n_img + (cfg.S > 0 ? 1 : 0)),
@@ -453,7 +453,7 @@ struct InferSession::Impl {
 bool InferSession::supports(const ModelConfig& cfg, int B) {
   // Measured at batch 32 (d=512, 2 threads): lpg step 16 ms vs 28 ms, dp 71 vs 91 ms for the
   // reference's GEMMs, which pack the weights on every call; beyond that it is not measured.
-  return (cfg.kind == "lpg" || cfg.kind == "dp") && B >= 1 && B <= kMaxBatch;
+  return (cfg.kind == ModelKind::kLpg || cfg.kind == ModelKind::kDp) && B >= 1 && B <= kMaxBatch;
 }
 
 InferSession::InferSession(Model<float>& model, int B, int threads) {

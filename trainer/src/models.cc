@@ -13,7 +13,7 @@ namespace rold::trainer {
 
 // ---- configuration ------------------------------------------------------------------------
 std::string ModelConfig::to_json() const {
-  nlohmann::json j = {{"kind", kind},
+  nlohmann::json j = {{"kind", model_kind_name(kind)},
                       {"preset", preset},
                       {"d", d},
                       {"heads", heads},
@@ -63,7 +63,8 @@ Result<ModelConfig> ModelConfig::from_json(const std::string& text) {
     v = j[k].get<std::string>();
     return Status();
   };
-  ROLD_RETURN_IF_ERROR(get_str("kind", c.kind));
+  std::string kind = model_kind_name(c.kind);
+  ROLD_RETURN_IF_ERROR(get_str("kind", kind));
   ROLD_RETURN_IF_ERROR(get_str("preset", c.preset));
   for (auto [k, p] : std::initializer_list<std::pair<const char*, int*>>{{"d", &c.d},
                                                                          {"heads", &c.heads},
@@ -83,14 +84,12 @@ Result<ModelConfig> ModelConfig::from_json(const std::string& text) {
   ROLD_RETURN_IF_ERROR(get_bool("obs_agnostic", c.obs_agnostic));
   ROLD_RETURN_IF_ERROR(get_num("dropout", c.dropout));
   ROLD_RETURN_IF_ERROR(get_num("kl_weight", c.kl_weight));
+  ROLD_ASSIGN_OR_RETURN(c.kind, parse_model_kind(kind));
   ROLD_RETURN_IF_ERROR(c.validate());
   return c;
 }
 
 Status ModelConfig::validate() const {
-  static const char* kinds[] = {"ata", "act", "lpg", "lpg_regress", "dp"};
-  if (std::none_of(std::begin(kinds), std::end(kinds), [&](const char* k) { return kind == k; }))
-    return invalid_argument("unknown model kind '" + kind + "' (ata, act, lpg, lpg_regress, dp)");
   if (d <= 0 || heads <= 0 || d % heads != 0) return invalid_argument("d must be a positive multiple of heads");
   if (d % 2 != 0 || d < 4) return invalid_argument("d must be even and >= 4");
   if (F <= 0 || F % 4 != 0) return invalid_argument("F must be a positive multiple of 4");
@@ -99,11 +98,11 @@ Status ModelConfig::validate() const {
   if (enc_layers < 1 || cond_layers < 1 || dec_layers < 1 || den_layers < 1)
     return invalid_argument("layer counts must be >= 1");
   if (dropout < 0 || dropout >= 1) return invalid_argument("dropout must be in [0, 1)");
-  if (kind == "act" && !task_aware) return invalid_argument("act is a task-aware CVAE");
+  if (kind == ModelKind::kAct && !task_aware) return invalid_argument("act is a task-aware CVAE");
   return Status();
 }
 
-Result<ModelConfig> ModelConfig::preset_config(const std::string& preset, const std::string& kind) {
+Result<ModelConfig> ModelConfig::preset_config(const std::string& preset, ModelKind kind) {
   ModelConfig c;
   c.kind = kind;
   c.preset = preset;
@@ -119,7 +118,7 @@ Result<ModelConfig> ModelConfig::preset_config(const std::string& preset, const 
   } else {
     return invalid_argument("unknown preset '" + preset + "' (paper, small, tiny)");
   }
-  if (kind == "act") c.task_aware = true;
+  if (kind == ModelKind::kAct) c.task_aware = true;
   ROLD_RETURN_IF_ERROR(c.validate());
   return c;
 }
@@ -455,10 +454,9 @@ template <class T>
 Result<std::unique_ptr<Model<T>>> Model<T>::create(const ModelConfig& cfg, uint64_t seed) {
   ROLD_RETURN_IF_ERROR(cfg.validate());
   std::unique_ptr<Model<T>> m(new Model<T>(cfg));
-  const bool is_lpg = cfg.kind == "lpg" || cfg.kind == "lpg_regress";
-  if (cfg.kind == "ata" || cfg.kind == "act") {
+  if (is_autoencoder(cfg.kind)) {
     m->ata_.declare(m->ps_, cfg, "", true);
-  } else if (is_lpg) {
+  } else if (is_lpg(cfg.kind)) {
     m->lpg_.declare(m->ps_, cfg);
     m->ata_.declare(m->ps_, cfg, "autoencoder.", false);
   } else {
@@ -467,9 +465,9 @@ Result<std::unique_ptr<Model<T>>> Model<T>::create(const ModelConfig& cfg, uint6
   m->ps_.finalize();
   Rng rng(seed);
   init_parameters(m->ps_, rng);
-  if (cfg.kind == "ata" || cfg.kind == "act" || is_lpg) m->ata_.fill_buffers(m->ps_);
-  if (is_lpg) m->lpg_.fill_buffers(m->ps_);
-  if (cfg.kind == "dp") m->dp_.fill_buffers(m->ps_);
+  if (is_autoencoder(cfg.kind) || is_lpg(cfg.kind)) m->ata_.fill_buffers(m->ps_);
+  if (is_lpg(cfg.kind)) m->lpg_.fill_buffers(m->ps_);
+  if (cfg.kind == ModelKind::kDp) m->dp_.fill_buffers(m->ps_);
   return m;
 }
 
@@ -520,7 +518,7 @@ template <class T>
 void Model<T>::lpg_epsilon(const Inputs<T>& in, const T* z_t, const T* t, T* eps) {
   arena_.reset();
   Ctx<T> c = ctx(false, nullptr);
-  if (cfg_.kind == "lpg_regress") {  // the regressor sees no latent and no timestep
+  if (cfg_.kind == ModelKind::kLpgRegress) {  // the regressor sees no latent and no timestep
     T* zero = arena_.alloc_zero(size_t(in.B) * cfg_.dz);
     T* t0 = arena_.alloc_zero(size_t(in.B));
     z_t = zero;
@@ -539,7 +537,7 @@ double Model<T>::lpg_loss(const Inputs<T>& in, const T* z, const T* t, const T* 
   const size_t n = size_t(in.B) * dz;
   T* zt = arena_.alloc(n);
   T* tt = arena_.alloc(in.B);
-  const bool regress = cfg_.kind == "lpg_regress";
+  const bool regress = cfg_.kind == ModelKind::kLpgRegress;
   static const NoiseSchedule sched = NoiseSchedule::linear();
   for (int b = 0; b < in.B; ++b) {
     const int ti = regress ? 0 : std::clamp(int(t[b]), 0, sched.num_steps() - 1);

@@ -51,20 +51,20 @@ Result<SampleStats> Policy::predict(const Inputs<float>& in, const SampleOptions
   static const NoiseSchedule sched = NoiseSchedule::linear();
   Rng rng(opt.seed);
   SampleStats stats;
-  if (c.kind == "act") {
+  if (c.kind == ModelKind::kAct) {
     std::vector<float> z(size_t(B) * c.dz, 0.f);
     model.ata_decode(in, z.data(), actions);
     return stats;
   }
-  if (c.kind == "lpg_regress") {
+  if (c.kind == ModelKind::kLpgRegress) {
     std::vector<float> z(size_t(B) * c.dz);
     model.lpg_epsilon(in, nullptr, nullptr, z.data());
     model.lpg_decode(in, z.data(), actions);
     stats.network_evals = 1;
     return stats;
   }
-  if (c.kind == "lpg" || c.kind == "dp") {
-    const bool lpg = c.kind == "lpg";
+  if (c.kind == ModelKind::kLpg || c.kind == ModelKind::kDp) {
+    const bool lpg = c.kind == ModelKind::kLpg;
     const size_t n = size_t(B) * (lpg ? c.dz : c.h * c.A);
     std::vector<float> x(n), tb(B);
     for (auto& v : x) v = float(rng.normal());
@@ -104,7 +104,8 @@ Result<SampleStats> Policy::predict(const Inputs<float>& in, const SampleOptions
       std::copy(x.begin(), x.end(), actions);
     return stats;
   }
-  return invalid_argument("model kind '" + c.kind + "' does not predict actions (use act, lpg, lpg_regress or dp)");
+  return invalid_argument(std::string("model kind '") + model_kind_name(c.kind) +
+                          "' does not predict actions (use act, lpg, lpg_regress or dp)");
 }
 
 }  // namespace rold::trainer

@@ -206,8 +206,9 @@ Result<RunConfig> RunConfig::from_yaml(const std::string& path) {
 }
 
 std::vector<PhaseConfig> RunConfig::phases() const {
-  if (stage == "finetune") return {{"ata", finetune_ata_steps < 0 ? steps : finetune_ata_steps}, {"lpg", steps}};
-  return {{stage, steps}};
+  if (stage == "finetune")
+    return {{ModelKind::kAta, finetune_ata_steps < 0 ? steps : finetune_ata_steps}, {ModelKind::kLpg, steps}};
+  return {{stage == "lpg" ? ModelKind::kLpg : ModelKind::kAta, steps}};  // the stage is its one phase
 }
 
 Status RunConfig::validate() const {
@@ -500,11 +501,12 @@ struct Trainer {
   void log(const std::string& s) const {
     if (hooks.log) hooks.log(s);
   }
+  const char* phase_name() const { return model_kind_name(phases[phase].kind); }
   double elapsed() const {
     return elapsed_before + std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
   }
 
-  Result<ModelConfig> model_config(const std::string& kind) const {
+  Result<ModelConfig> model_config(ModelKind kind) const {
     std::string preset = cfg.model.value("preset", std::string("tiny"));
     ROLD_ASSIGN_OR_RETURN(ModelConfig base, ModelConfig::preset_config(preset, kind));
     json j = json::parse(base.to_json());
@@ -521,7 +523,7 @@ struct Trainer {
     j["n_img"] = 1;
     j["kl_weight"] = cfg.kl_weight;
     ROLD_ASSIGN_OR_RETURN(ModelConfig c, ModelConfig::from_json(j.dump()));
-    if (kind == "lpg" && sampler->lang_dim() == 0)
+    if (kind == ModelKind::kLpg && sampler->lang_dim() == 0)
       return data_error("the LPG needs instruction embeddings, and no subset of " + cfg.data.shards + " has them");
     ROLD_RETURN_IF_ERROR(c.validate());
     return c;
@@ -544,25 +546,25 @@ struct Trainer {
   // A fresh model for phase p (from its initialisation), a fresh optimizer.
   Status begin_phase(size_t p, const std::string& previous_phase_model) {
     phase = p;
-    const std::string kind = phases[p].kind;
+    const ModelKind kind = phases[p].kind;
     ROLD_ASSIGN_OR_RETURN(ModelConfig mc, model_config(kind));
     ROLD_ASSIGN_OR_RETURN(auto fresh_model, Model<float>::create(mc, cfg.seed * 1000003 + p));
     adopt(std::move(fresh_model));
     auto& ps = model->params();
     auto report_fresh = [&](const std::string& from, const std::vector<std::string>& fresh) {
-      std::string s = "phase " + kind + ": initialised from " + from;
+      std::string s = std::string("phase ") + model_kind_name(kind) + ": initialised from " + from;
       if (!fresh.empty()) {
         s += "; new parameters:";
         for (const auto& n : fresh) s += " " + n;
       }
       log(s);
     };
-    if (kind == "ata" && cfg.stage == "finetune") {
+    if (kind == ModelKind::kAta && cfg.stage == "finetune") {
       ROLD_ASSIGN_OR_RETURN(std::string path, resolve_model_path(cfg.init_ata));
       ROLD_ASSIGN_OR_RETURN(auto fresh, load_matching(path, ps, ""));
       ROLD_RETURN_IF_ERROR(only_state_token_is_new(path, fresh));
       report_fresh(path, fresh);
-    } else if (kind == "lpg") {
+    } else if (kind == ModelKind::kLpg) {
       const std::string ata_path = cfg.stage == "finetune" ? previous_phase_model : cfg.init_ata;
       ROLD_ASSIGN_OR_RETURN(std::string path, resolve_model_path(ata_path));
       ROLD_ASSIGN_OR_RETURN(auto ata, load_model(path));
@@ -596,7 +598,7 @@ struct Trainer {
     const size_t nz = size_t(b.B) * c.dz;
     noise.resize(nz);
     for (auto& v : noise) v = float(r.normal());
-    const bool ata = c.kind == "ata";
+    const bool ata = c.kind == ModelKind::kAta;
     if (!ata) {
       mean.resize(nz);
       logvar.resize(nz);
@@ -654,7 +656,7 @@ struct Trainer {
     double eta = rate > 0 ? double(total - step) * cfg.batch / rate : -1;
     json s = {{"run", cfg.run_dir},
               {"stage", cfg.stage},
-              {"phase", phases[phase].kind},
+              {"phase", phase_name()},
               {"state", state},
               {"step", step},
               {"total_steps", total},
@@ -691,11 +693,11 @@ struct Trainer {
     const bool val_now = last_val_step == step;
     json st = {{"step", step},
                {"stage", cfg.stage},
-               {"phase", phases[phase].kind},
+               {"phase", phase_name()},
                {"phase_index", phase},
                {"phase_step", step - phase_offset(phase)},
                {"phase_done", phase_done},
-               {"model_kind", model->config().kind},
+               {"model_kind", model_kind_name(model->config().kind)},
                {"val_loss", val_now && std::isfinite(last_val) ? json(last_val) : json(nullptr)},
                {"best_val_loss", std::isfinite(best_val) ? json(best_val) : json(nullptr)},
                {"train_loss", std::isfinite(last_loss) ? json(last_loss) : json(nullptr)},
@@ -713,7 +715,7 @@ struct Trainer {
     ROLD_RETURN_IF_ERROR(shards::fsync_dir(cfg.run_dir));
     if (val_now && std::isfinite(last_val) && last_val <= best_val) {
       best_val = last_val;
-      ROLD_RETURN_IF_ERROR(shards::write_file_atomic(cfg.run_dir + "/best-" + phases[phase].kind, name + "\n"));
+      ROLD_RETURN_IF_ERROR(shards::write_file_atomic(cfg.run_dir + "/best-" + phase_name(), name + "\n"));
     }
     ROLD_RETURN_IF_ERROR(shards::write_file_atomic(cfg.run_dir + "/latest", name + "\n"));
     last_checkpoint = final_dir;
@@ -731,7 +733,7 @@ struct Trainer {
     for (size_t i = dirs.size() > size_t(cfg.keep) ? dirs.size() - cfg.keep : 0; i < dirs.size(); ++i)
       keep.insert(dirs[i].second);
     for (const auto& p : phases) {
-      std::string b = read_pointer(cfg.run_dir + "/best-" + p.kind);
+      std::string b = read_pointer(cfg.run_dir + "/best-" + model_kind_name(p.kind));
       if (!b.empty()) keep.insert(cfg.run_dir + "/" + b);
     }
     for (const auto& [s, d] : dirs) {
@@ -817,8 +819,7 @@ struct Trainer {
       result.resumed = true;
       result.resumed_from = found.value().dir;
       resumed_at = step;
-      log("resuming from " + found.value().dir + " (step " + std::to_string(step) + ", phase " + phases[phase].kind +
-          ")");
+      log("resuming from " + found.value().dir + " (step " + std::to_string(step) + ", phase " + phase_name() + ")");
       if (found.value().state.value("phase_done", false)) {
         if (phase + 1 >= phases.size()) {
           log("the run is already complete");
@@ -839,7 +840,7 @@ struct Trainer {
     }
     // Written only now: a refused resume must leave the existing run's files as they were.
     json desc = {{"config", cfg.to_json()}, {"data", sampler->describe()}, {"phases", json::array()}};
-    for (const auto& p : phases) desc["phases"].push_back({{"kind", p.kind}, {"steps", p.steps}});
+    for (const auto& p : phases) desc["phases"].push_back({{"kind", model_kind_name(p.kind)}, {"steps", p.steps}});
     ROLD_RETURN_IF_ERROR(shards::write_file_atomic(cfg.run_dir + "/run.json", desc.dump(2) + "\n"));
     ROLD_RETURN_IF_ERROR(open_metrics(resumed_at));
     if (!result.finished) ROLD_RETURN_IF_ERROR(loop());
@@ -879,7 +880,7 @@ struct Trainer {
         const double gnorm = opt->step(model->params());
         if (!std::isfinite(last_loss))
           return data_error("the loss became " + std::to_string(last_loss) + " at step " + std::to_string(step + 1) +
-                            " (phase " + phases[phase].kind + "); the last checkpoint is " + last_checkpoint);
+                            " (phase " + phase_name() + "); the last checkpoint is " + last_checkpoint);
         ++step;
         ++steps_since_log;
         if (step % cfg.log_every == 0) {
@@ -888,9 +889,8 @@ struct Trainer {
           if (dt > 0) rates.push_back(double(steps_since_log) * cfg.batch / dt);
           t_log = now;
           steps_since_log = 0;
-          json m = {
-              {"step", step}, {"phase", phases[phase].kind}, {"loss", last_loss}, {"lr", lr}, {"grad_norm", gnorm}};
-          if (phases[phase].kind == "ata") {
+          json m = {{"step", step}, {"phase", phase_name()}, {"loss", last_loss}, {"lr", lr}, {"grad_norm", gnorm}};
+          if (phases[phase].kind == ModelKind::kAta) {
             m["mse"] = mse;
             m["kl"] = kl;
           }
@@ -900,10 +900,9 @@ struct Trainer {
         if (step % cfg.validate_every == 0 || end) {
           last_val = validate();
           last_val_step = step;
-          if (std::isfinite(last_val))
-            write_metrics({{"step", step}, {"phase", phases[phase].kind}, {"val_loss", last_val}});
-          log("step " + std::to_string(step) + "/" + std::to_string(total_steps()) + " " + phases[phase].kind +
-              " loss " + std::to_string(last_loss) + " val " + std::to_string(last_val) +
+          if (std::isfinite(last_val)) write_metrics({{"step", step}, {"phase", phase_name()}, {"val_loss", last_val}});
+          log("step " + std::to_string(step) + "/" + std::to_string(total_steps()) + " " + phase_name() + " loss " +
+              std::to_string(last_loss) + " val " + std::to_string(last_val) +
               (rates.empty() ? "" : " (" + std::to_string(int(rates.back())) + " samples/s)"));
         }
         const double since_ckpt = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_ckpt).count();

@@ -90,8 +90,9 @@ DataParallel::Losses DataParallel::run(int B, Rng& rng, bool backward, const Sli
 
 Status init_lpg_from_ata(Model<float>& lpg, const Model<float>& ata) {
   const ModelConfig &l = lpg.config(), &a = ata.config();
-  if (l.kind != "lpg" && l.kind != "lpg_regress") return invalid_argument("target is not an LPG");
-  if (a.kind != "ata") return invalid_argument("source is not an ATA (kind '" + a.kind + "')");
+  if (!is_lpg(l.kind)) return invalid_argument("target is not an LPG");
+  if (a.kind != ModelKind::kAta)
+    return invalid_argument(std::string("source is not an ATA (kind '") + model_kind_name(a.kind) + "')");
   auto& ps = lpg.params();
   const auto& src = ata.params();
   std::string problems;

@@ -11,14 +11,15 @@
 
 #include "rold/shards/status.h"
 #include "rold/trainer/blocks.h"
+#include "rold/trainer/model_kind.h"
 
 namespace rold::trainer {
 
 // ---- configuration ------------------------------------------------------------------------
-// kind: "ata" | "act" | "lpg" | "lpg_regress" | "dp". An LPG's autoencoder uses the same d,
-// heads, dz, h, A, F, S, n_img and the enc/cond/dec layer counts.
+// An LPG's autoencoder uses the same d, heads, dz, h, A, F, S, n_img and the enc/cond/dec
+// layer counts.
 struct ModelConfig {
-  std::string kind = "ata";
+  ModelKind kind = ModelKind::kAta;
   std::string preset = "tiny";
   int d = 128, heads = 4;
   int enc_layers = 3;   // ATA z_encoder
@@ -35,7 +36,7 @@ struct ModelConfig {
   std::string to_json() const;
   static Result<ModelConfig> from_json(const std::string& json);
   // "paper" (d=512, H=8), "small" (d=256, H=8), "tiny" (d=128, H=4) for the given kind.
-  static Result<ModelConfig> preset_config(const std::string& preset, const std::string& kind);
+  static Result<ModelConfig> preset_config(const std::string& preset, ModelKind kind);
   Status validate() const;
 };
 

@@ -29,13 +29,14 @@
 
 #include "rold/shards/status.h"
 #include "rold/trainer/data.h"
+#include "rold/trainer/model_kind.h"
 #include "rold/trainer/models.h"
 #include "rold/trainer/train.h"
 
 namespace rold::trainer {
 
 struct PhaseConfig {
-  std::string kind;  // "ata" | "lpg"
+  ModelKind kind = ModelKind::kAta;  // kAta | kLpg
   int64_t steps = 0;
 };
 
