@@ -18,6 +18,8 @@ rold_add_library(rold_trainer
     src/train.cc
     src/bench.cc
     src/data.cc
+    src/checkpoint_dir.cc
+    src/run_config.cc
     src/run.cc
   PUBLIC_DEPS rold_shards rold_normalize Eigen3::Eigen
   PRIVATE_DEPS SUNDIALS::cvode_shared SUNDIALS::sunnonlinsolfixedpoint_shared SUNDIALS::nvecserial_shared nlohmann_json::nlohmann_json yaml-cpp

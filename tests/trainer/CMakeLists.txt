@@ -1,5 +1,5 @@
 # Trainer tests: gradient checks, fast-vs-naive kernels, models, diffusion, optimizer,
-# safetensors, checkpoints, and equivalence with committed PyTorch fixtures.
+# safetensors, checkpoints and their directory, and equivalence with committed PyTorch fixtures.
 rold_add_test(trainer_test
   SOURCES
     layers_test.cc
@@ -9,6 +9,7 @@ rold_add_test(trainer_test
     optim_test.cc
     safetensors_test.cc
     checkpoint_test.cc
+    checkpoint_dir_test.cc
     torch_equivalence_test.cc
     infer_test.cc
     policy_test.cc

@@ -15,6 +15,7 @@
 #include "rold/shards/file_io.h"
 #include "rold/shards/writer.h"
 #include "rold/trainer/checkpoint.h"
+#include "rold/trainer/checkpoint_dir.h"
 #include "run_testing.h"
 #include "shards/testing.h"
 

@@ -19,6 +19,7 @@
 #include "rold/shards/file_io.h"
 #include "rold/sim/corpus.h"
 #include "rold/sim/robomimic.h"
+#include "rold/trainer/checkpoint_dir.h"
 #include "rold/trainer/run.h"
 #include "rold/tsne/latents_csv.h"
 #include "rold/tsne/plot.h"

@@ -14,6 +14,7 @@
 
 #include "commands.h"
 #include "rold/shards/file_io.h"
+#include "rold/trainer/checkpoint_dir.h"
 #include "rold/trainer/run.h"
 #include "rold/tsne/plot.h"
 

@@ -69,13 +69,18 @@ Status load_weights(const SafetensorsFile& file, Model<float>& model) {
   return Status();
 }
 
-Result<std::unique_ptr<Model<float>>> load_model(const std::string& path) {
-  ROLD_ASSIGN_OR_RETURN(SafetensorsFile file, SafetensorsFile::read(path));
+Result<ModelConfig> read_model_config(const SafetensorsFile& file, const std::string& path) {
   auto it = file.metadata().find("config");
   if (it == file.metadata().end()) return data_error("no model config in __metadata__ (key 'config')").at_file(path);
   auto cfg = ModelConfig::from_json(it->second);
   if (!cfg.ok()) return Status(cfg.status()).at_file(path).at_key("config");
-  ROLD_ASSIGN_OR_RETURN(auto model, Model<float>::create(*cfg));
+  return cfg;
+}
+
+Result<std::unique_ptr<Model<float>>> load_model(const std::string& path) {
+  ROLD_ASSIGN_OR_RETURN(SafetensorsFile file, SafetensorsFile::read(path));
+  ROLD_ASSIGN_OR_RETURN(ModelConfig cfg, read_model_config(file, path));
+  ROLD_ASSIGN_OR_RETURN(auto model, Model<float>::create(cfg));
   Status st = load_weights(file, *model);
   if (!st.ok()) return std::move(st).at_file(path);
   return model;

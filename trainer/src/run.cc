@@ -1,9 +1,8 @@
-// The training daemon (run.h): configuration, the phase loop, validation, metrics, status,
-// checkpoints with their checks, pruning and resume.
+// The training daemon (run.h): the phase loop, validation, metrics, status, checkpoints
+// (written and checked through checkpoint_dir.h), pruning and resume.
 #include "rold/trainer/run.h"
 
 #include <algorithm>
-#include <cctype>
 #include <chrono>
 #include <cinttypes>
 #include <cmath>
@@ -14,275 +13,17 @@
 #include <fstream>
 #include <set>
 
-#include <yaml-cpp/yaml.h>
-
-#include "rold/shards/crc32c.h"
 #include "rold/shards/file_io.h"
 #include "rold/trainer/checkpoint.h"
+#include "rold/trainer/checkpoint_dir.h"
 #include "rold/trainer/safetensors.h"
 
 namespace rold::trainer {
 namespace fs = std::filesystem;
 using nlohmann::json;
-using shards::crc32c;
 
-// ---- configuration ---------------------------------------------------------------------------
+// ---- checkpoint state ------------------------------------------------------------------------
 namespace {
-
-json yaml_to_json(const YAML::Node& n) {
-  switch (n.Type()) {
-    case YAML::NodeType::Map: {
-      json j = json::object();
-      for (const auto& kv : n) j[kv.first.as<std::string>()] = yaml_to_json(kv.second);
-      return j;
-    }
-    case YAML::NodeType::Sequence: {
-      json j = json::array();
-      for (const auto& v : n) j.push_back(yaml_to_json(v));
-      return j;
-    }
-    case YAML::NodeType::Scalar: {
-      const std::string s = n.Scalar();
-      if (n.Tag() == "!") return s;  // quoted
-      if (s == "true" || s == "True") return true;
-      if (s == "false" || s == "False") return false;
-      if (s == "null" || s == "~") return nullptr;
-      char* end = nullptr;
-      long long i = std::strtoll(s.c_str(), &end, 10);
-      if (!s.empty() && *end == 0) return i;
-      double d = std::strtod(s.c_str(), &end);
-      if (!s.empty() && *end == 0) return d;
-      return s;
-    }
-    default:
-      return nullptr;
-  }
-}
-
-// Reads typed fields from a JSON object, collecting every problem with its dotted key;
-// unknown keys are errors too (a misspelt option must not be silently ignored).
-class Fields {
- public:
-  Fields(const json& j, std::string prefix, std::vector<std::string>* problems)
-      : j_(j), prefix_(std::move(prefix)), problems_(problems) {
-    if (!j_.is_object()) problems_->push_back(where("") + ": expected a mapping");
-  }
-  ~Fields() {
-    if (!j_.is_object()) return;
-    for (const auto& [k, v] : j_.items())
-      if (!used_.count(k)) problems_->push_back(where(k) + ": unknown key");
-  }
-  template <class T>
-  void get(const std::string& k, T* out) {
-    used_.insert(k);
-    if (!j_.is_object() || !j_.contains(k) || j_[k].is_null()) return;
-    const json& v = j_[k];
-    try {
-      if constexpr (std::is_same_v<T, bool>) {
-        if (!v.is_boolean()) throw std::runtime_error("expected true or false");
-        *out = v.get<bool>();
-      } else if constexpr (std::is_integral_v<T>) {
-        if (!v.is_number_integer()) throw std::runtime_error("expected an integer");
-        *out = v.get<T>();
-      } else if constexpr (std::is_floating_point_v<T>) {
-        if (!v.is_number()) throw std::runtime_error("expected a number");
-        *out = v.get<T>();
-      } else if constexpr (std::is_same_v<T, std::string>) {
-        if (!v.is_string()) throw std::runtime_error("expected a string");
-        *out = v.get<std::string>();
-      } else {
-        *out = v.get<T>();
-      }
-    } catch (const std::exception& e) {
-      problems_->push_back(where(k) + ": " + e.what() + ", got " + v.dump());
-    }
-  }
-  const json* sub(const std::string& k) {
-    used_.insert(k);
-    if (!j_.is_object() || !j_.contains(k) || j_[k].is_null()) return nullptr;
-    return &j_[k];
-  }
-  std::string where(const std::string& k) const {
-    return prefix_.empty() ? k : (k.empty() ? prefix_ : prefix_ + "." + k);
-  }
-
- private:
-  const json& j_;
-  std::string prefix_;
-  std::vector<std::string>* problems_;
-  std::set<std::string> used_;
-};
-
-}  // namespace
-
-Result<RunConfig> RunConfig::from_yaml_text(const std::string& text, const std::string& name) {
-  json root;
-  try {
-    root = yaml_to_json(YAML::Load(text));
-  } catch (const YAML::Exception& e) {
-    return invalid_argument(name + ": YAML error: " + e.what());
-  }
-  RunConfig c;
-  std::vector<std::string> problems;
-  {
-    Fields f(root, "", &problems);
-    f.get("run", &c.run_dir);
-    f.get("stage", &c.stage);
-    f.get("seed", &c.seed);
-    f.get("threads", &c.threads);
-    if (const json* d = f.sub("data")) {
-      Fields g(*d, "data", &problems);
-      g.get("shards", &c.data.shards);
-      g.get("horizon", &c.data.horizon);
-      g.get("subsets", &c.data.subsets);
-      g.get("weights", &c.data.weights);
-      g.get("val_fraction", &c.data.val_fraction);
-      g.get("use_state", &c.data.use_state);
-      g.get("block_episodes", &c.data.block_episodes);
-      g.get("windows_per_episode", &c.data.windows_per_episode);
-    }
-    if (const json* m = f.sub("model")) {
-      if (!m->is_object())
-        problems.push_back("model: expected a mapping");
-      else
-        c.model = *m;
-    }
-    if (const json* i = f.sub("init")) {
-      Fields g(*i, "init", &problems);
-      g.get("ata", &c.init_ata);
-      g.get("lpg", &c.init_lpg);
-    }
-    if (const json* t = f.sub("train")) {
-      Fields g(*t, "train", &problems);
-      g.get("batch", &c.batch);
-      g.get("steps", &c.steps);
-      g.get("finetune_ata_steps", &c.finetune_ata_steps);
-      g.get("log_every", &c.log_every);
-      g.get("stop_after", &c.stop_after);
-    }
-    if (const json* o = f.sub("optim")) {
-      Fields g(*o, "optim", &problems);
-      g.get("peak_lr", &c.optim.peak_lr);
-      g.get("min_lr", &c.optim.min_lr);
-      g.get("warmup", &c.optim.warmup);
-      g.get("clip_norm", &c.optim.clip_norm);
-      g.get("ema_decay", &c.optim.ema_decay);
-      g.get("beta1", &c.optim.adam.beta1);
-      g.get("beta2", &c.optim.adam.beta2);
-      g.get("eps", &c.optim.adam.eps);
-      g.get("weight_decay", &c.optim.adam.weight_decay);
-      g.get("decoupled", &c.optim.adam.decoupled);
-      g.get("kl_weight", &c.kl_weight);
-    }
-    if (const json* v = f.sub("validation")) {
-      Fields g(*v, "validation", &problems);
-      g.get("every", &c.validate_every);
-      g.get("windows", &c.val_windows);
-    }
-    if (const json* k = f.sub("checkpoint")) {
-      Fields g(*k, "checkpoint", &problems);
-      g.get("every_steps", &c.checkpoint_every);
-      g.get("every_minutes", &c.checkpoint_minutes);
-      g.get("keep", &c.keep);
-    }
-    if (const json* s = f.sub("status")) {
-      Fields g(*s, "status", &problems);
-      g.get("every_seconds", &c.status_seconds);
-    }
-  }
-  if (!problems.empty()) {
-    std::string m = name + ": " + std::to_string(problems.size()) + " problem(s):";
-    for (const auto& p : problems) m += "\n  " + p;
-    return invalid_argument(m);
-  }
-  c.data.seed = c.seed;
-  if (Status st = c.validate(); !st.ok()) return invalid_argument(name + ": " + st.message());
-  return c;
-}
-
-Result<RunConfig> RunConfig::from_yaml(const std::string& path) {
-  ROLD_ASSIGN_OR_RETURN(std::string text, shards::read_file(path));
-  return from_yaml_text(text, path);
-}
-
-std::vector<PhaseConfig> RunConfig::phases() const {
-  if (stage == "finetune")
-    return {{ModelKind::kAta, finetune_ata_steps < 0 ? steps : finetune_ata_steps}, {ModelKind::kLpg, steps}};
-  return {{stage == "lpg" ? ModelKind::kLpg : ModelKind::kAta, steps}};  // the stage is its one phase
-}
-
-Status RunConfig::validate() const {
-  if (run_dir.empty()) return invalid_argument("run: the run directory is required");
-  if (data.shards.empty()) return invalid_argument("data.shards: the shard set is required");
-  if (stage != "ata" && stage != "lpg" && stage != "finetune")
-    return invalid_argument("stage: '" + stage + "' is not ata, lpg or finetune");
-  if (stage == "lpg" && init_ata.empty()) return invalid_argument("init.ata: stage lpg needs the pre-trained ATA");
-  if (stage == "finetune" && (init_ata.empty() || init_lpg.empty()))
-    return invalid_argument("init.ata and init.lpg: stage finetune needs the pre-trained ATA and LPG");
-  if (batch <= 0) return invalid_argument("train.batch must be > 0");
-  if (steps <= 0) return invalid_argument("train.steps must be > 0");
-  if (stage == "finetune" && finetune_ata_steps == 0)
-    return invalid_argument("train.finetune_ata_steps must be > 0 or -1");
-  if (data.horizon <= 0) return invalid_argument("data.horizon must be > 0");
-  if (!(optim.peak_lr > 0)) return invalid_argument("optim.peak_lr must be > 0");
-  if (optim.warmup < 0) return invalid_argument("optim.warmup must be >= 0");
-  if (log_every <= 0 || validate_every <= 0 || checkpoint_every <= 0)
-    return invalid_argument("log_every, validation.every and checkpoint.every_steps must be > 0");
-  if (keep < 1) return invalid_argument("checkpoint.keep must be >= 1");
-  if (threads < 1) return invalid_argument("threads must be >= 1");
-  if (val_windows < 0) return invalid_argument("validation.windows must be >= 0");
-  return Status();
-}
-
-json RunConfig::to_json() const {
-  json d = {{"shards", data.shards},
-            {"horizon", data.horizon},
-            {"subsets", data.subsets},
-            {"weights", data.weights},
-            {"val_fraction", data.val_fraction},
-            {"use_state", data.use_state},
-            {"block_episodes", data.block_episodes},
-            {"windows_per_episode", data.windows_per_episode}};
-  json o = {
-      {"peak_lr", optim.peak_lr},          {"min_lr", optim.min_lr},       {"warmup", optim.warmup},
-      {"clip_norm", optim.clip_norm},      {"ema_decay", optim.ema_decay}, {"beta1", optim.adam.beta1},
-      {"beta2", optim.adam.beta2},         {"eps", optim.adam.eps},        {"weight_decay", optim.adam.weight_decay},
-      {"decoupled", optim.adam.decoupled}, {"kl_weight", kl_weight}};
-  return {{"run", run_dir},
-          {"stage", stage},
-          {"seed", seed},
-          {"threads", threads},
-          {"data", d},
-          {"model", model},
-          {"init", {{"ata", init_ata}, {"lpg", init_lpg}}},
-          {"train",
-           {{"batch", batch}, {"steps", steps}, {"finetune_ata_steps", finetune_ata_steps}, {"log_every", log_every}}},
-          {"optim", o},
-          {"validation", {{"every", validate_every}, {"windows", val_windows}}},
-          {"checkpoint", {{"every_steps", checkpoint_every}, {"every_minutes", checkpoint_minutes}, {"keep", keep}}},
-          {"status", {{"every_seconds", status_seconds}}}};
-}
-
-// What must not change between a run and its resume (the losses would differ otherwise).
-static json fingerprint(const RunConfig& c) {
-  json j = c.to_json();
-  j.erase("run");
-  j.erase("threads");
-  j["train"].erase("steps");
-  j["train"].erase("log_every");
-  j.erase("checkpoint");
-  j.erase("status");
-  return j;
-}
-
-// ---- checkpoints ------------------------------------------------------------------------------
-namespace {
-
-std::string step_name(int64_t step) {
-  char b[32];
-  std::snprintf(b, sizeof b, "step-%07" PRId64, step);
-  return b;
-}
 
 std::string now_iso() {
   std::time_t t = std::time(nullptr);
@@ -330,108 +71,7 @@ Status rng_from_json(const json& j, Rng* r) {
   return Status();
 }
 
-// What state.json records of a file, and checks on load.
-json entry_of(std::string_view bytes) {
-  return {{"bytes", bytes.size()}, {"crc32c", crc32c(bytes)}};
-}
-
-Result<json> file_entry(const std::string& path) {
-  ROLD_ASSIGN_OR_RETURN(std::string bytes, shards::read_file(path));
-  return entry_of(bytes);
-}
-
-std::vector<std::pair<int64_t, std::string>> step_dirs(const std::string& run_dir) {
-  std::vector<std::pair<int64_t, std::string>> out;
-  std::error_code ec;
-  for (const auto& e : fs::directory_iterator(run_dir, ec)) {
-    const std::string n = e.path().filename().string();
-    if (!e.is_directory(ec) || n.rfind("step-", 0) != 0) continue;
-    char* end = nullptr;
-    long long s = std::strtoll(n.c_str() + 5, &end, 10);
-    if (*end == 0 && n.size() > 5) out.push_back({s, e.path().string()});
-  }
-  std::sort(out.begin(), out.end());
-  return out;
-}
-
-std::string read_pointer(const std::string& path) {
-  auto t = shards::read_file(path);
-  if (!t.ok()) return "";
-  std::string s = t.value();
-  while (!s.empty() && (s.back() == '\n' || s.back() == ' ')) s.pop_back();
-  return s;
-}
-
-}  // namespace
-
-Result<CheckpointInfo> check_checkpoint(const std::string& dir) {
-  const std::string sp = dir + "/state.json";
-  auto text = shards::read_file(sp);
-  if (!text.ok()) return data_error(sp + ": cannot read (" + text.status().message() + ")");
-  json st = json::parse(text.value(), nullptr, false);
-  if (!st.is_object() || !st.contains("step") || !st["step"].is_number_integer() || !st.contains("files") ||
-      !st["files"].is_object())
-    return data_error(sp + ": not a checkpoint state (expected an object with step and files)");
-  if (!st["files"].contains("model.safetensors")) return data_error(sp + ": lists no model.safetensors");
-  for (const auto& [name, want] : st["files"].items()) {
-    const std::string p = dir + "/" + name;
-    auto bytes = shards::read_file(p);
-    if (!bytes.ok()) return data_error(p + ": missing or unreadable (" + bytes.status().message() + ")");
-    const json got = entry_of(bytes.value());
-    if (got["bytes"] != want["bytes"])
-      return data_error(p + ": " + got["bytes"].dump() + " bytes, state.json says " + want["bytes"].dump());
-    if (got["crc32c"] != want["crc32c"])
-      return data_error(p + ": CRC-32C " + got["crc32c"].dump() + ", state.json says " + want["crc32c"].dump());
-    if (name == "model.safetensors") {  // the bytes just checked, parsed as safetensors
-      auto f = SafetensorsFile::parse(std::move(bytes).value(), p);
-      if (!f.ok()) return data_error(f.status().message());
-    }
-  }
-  return CheckpointInfo{fs::absolute(dir).lexically_normal().string(), st["step"].get<int64_t>(), st};
-}
-
-Result<CheckpointInfo> find_checkpoint(const std::string& run_dir, std::vector<std::string>* messages) {
-  std::vector<std::string> candidates;
-  const std::string latest = read_pointer(run_dir + "/latest");
-  if (!latest.empty()) candidates.push_back(run_dir + "/" + latest);
-  auto dirs = step_dirs(run_dir);
-  for (auto it = dirs.rbegin(); it != dirs.rend(); ++it)
-    if (candidates.empty() || it->second != candidates.front()) candidates.push_back(it->second);
-  for (const auto& c : candidates) {
-    auto info = check_checkpoint(c);
-    if (info.ok()) return info;
-    if (messages) messages->push_back("checkpoint " + c + " rejected: " + info.status().message());
-  }
-  return not_found("no usable checkpoint in " + run_dir);
-}
-
-Result<std::string> resolve_model_path(const std::string& path) {
-  std::error_code ec;
-  if (fs::is_regular_file(path, ec)) {
-    // A run's `latest` / `best-<phase>` pointer: a short file naming a sibling checkpoint.
-    if (fs::file_size(path, ec) < 256) {
-      auto text = shards::read_file(path);
-      std::string name = text.ok() ? *text : std::string();
-      while (!name.empty() && std::isspace(static_cast<unsigned char>(name.back()))) name.pop_back();
-      const fs::path target = fs::path(path).parent_path() / name;
-      if (!name.empty() && name.find('/') == std::string::npos && fs::exists(target / "state.json", ec)) {
-        ROLD_ASSIGN_OR_RETURN(auto info, check_checkpoint(target.string()));
-        return info.dir + "/model.safetensors";
-      }
-    }
-    return path;
-  }
-  if (!fs::is_directory(path, ec)) return not_found(path + ": no such checkpoint, run directory or model file");
-  if (fs::exists(path + "/state.json", ec)) {
-    ROLD_ASSIGN_OR_RETURN(auto info, check_checkpoint(path));
-    return info.dir + "/model.safetensors";
-  }
-  ROLD_ASSIGN_OR_RETURN(auto info, find_checkpoint(path));
-  return info.dir + "/model.safetensors";
-}
-
 // ---- the run --------------------------------------------------------------------------------
-namespace {
 
 // Copies every tensor of a model file whose name (not starting with `skip_prefix`) and shape
 // exist in ps; returns the names of ps entries that got nothing (new parameters).
@@ -676,20 +316,10 @@ struct Trainer {
   }
 
   Status save_checkpoint(bool phase_done) {
-    const std::string name = step_name(step);
-    const std::string tmp = cfg.run_dir + "/.tmp-" + name, final_dir = cfg.run_dir + "/" + name;
-    std::error_code ec;
-    fs::remove_all(tmp, ec);
-    fs::create_directories(tmp, ec);
-    if (ec) return io_error("cannot create " + tmp + ": " + ec.message());
-    ROLD_RETURN_IF_ERROR(save_model(tmp + "/model.safetensors", *model));
-    ROLD_RETURN_IF_ERROR(save_optimizer(tmp + "/optim.safetensors", model->params(), opt->adam(),
+    ROLD_ASSIGN_OR_RETURN(const std::string tmp, begin_checkpoint(cfg.run_dir, step));
+    ROLD_RETURN_IF_ERROR(save_model(tmp + "/" + kModelFile, *model));
+    ROLD_RETURN_IF_ERROR(save_optimizer(tmp + "/" + kOptimizerFile, model->params(), opt->adam(),
                                         cfg.optim.ema_decay > 0 ? &opt->ema() : nullptr));
-    json files = json::object();
-    for (const char* f : {"model.safetensors", "optim.safetensors"}) {
-      ROLD_ASSIGN_OR_RETURN(json e, file_entry(tmp + "/" + f));
-      files[f] = e;
-    }
     const bool val_now = last_val_step == step;
     json st = {{"step", step},
                {"stage", cfg.stage},
@@ -706,18 +336,15 @@ struct Trainer {
                {"samples_seen", step * cfg.batch},
                {"elapsed_s", elapsed()},
                {"created_at", now_iso()},
-               {"fingerprint", fingerprint(cfg)},
-               {"files", files}};
-    ROLD_RETURN_IF_ERROR(shards::write_file_atomic(tmp + "/state.json", st.dump(2) + "\n"));
-    fs::remove_all(final_dir, ec);  // a checkpoint of the same step from an abandoned session
-    fs::rename(tmp, final_dir, ec);
-    if (ec) return io_error("cannot rename " + tmp + " to " + final_dir + ": " + ec.message());
-    ROLD_RETURN_IF_ERROR(shards::fsync_dir(cfg.run_dir));
+               {"fingerprint", cfg.fingerprint()}};
+    ROLD_RETURN_IF_ERROR(write_checkpoint_state(tmp, std::move(st), {kModelFile, kOptimizerFile}));
+    ROLD_ASSIGN_OR_RETURN(const std::string final_dir, commit_checkpoint(cfg.run_dir, step));
+    const std::string name = checkpoint_name(step);
     if (val_now && std::isfinite(last_val) && last_val <= best_val) {
       best_val = last_val;
-      ROLD_RETURN_IF_ERROR(shards::write_file_atomic(cfg.run_dir + "/best-" + phase_name(), name + "\n"));
+      ROLD_RETURN_IF_ERROR(write_pointer(cfg.run_dir, best_pointer_name(phases[phase].kind), name));
     }
-    ROLD_RETURN_IF_ERROR(shards::write_file_atomic(cfg.run_dir + "/latest", name + "\n"));
+    ROLD_RETURN_IF_ERROR(write_pointer(cfg.run_dir, kLatestPointer, name));
     last_checkpoint = final_dir;
     t_ckpt = std::chrono::steady_clock::now();
     prune();
@@ -728,17 +355,17 @@ struct Trainer {
 
   // Keeps the last K, the best of each phase and the end of each finished phase.
   void prune() {
-    auto dirs = step_dirs(cfg.run_dir);
+    auto dirs = list_step_dirs(cfg.run_dir);
     std::set<std::string> keep;
     for (size_t i = dirs.size() > size_t(cfg.keep) ? dirs.size() - cfg.keep : 0; i < dirs.size(); ++i)
       keep.insert(dirs[i].second);
     for (const auto& p : phases) {
-      std::string b = read_pointer(cfg.run_dir + "/best-" + model_kind_name(p.kind));
+      std::string b = read_pointer(cfg.run_dir + "/" + best_pointer_name(p.kind));
       if (!b.empty()) keep.insert(cfg.run_dir + "/" + b);
     }
     for (const auto& [s, d] : dirs) {
       if (keep.count(d)) continue;
-      auto t = shards::read_file(d + "/state.json");
+      auto t = shards::read_file(d + "/" + kStateFile);
       json st = t.ok() ? json::parse(t.value(), nullptr, false) : json();
       if (st.is_object() && st.value("phase_done", false)) continue;
       std::error_code ec;
@@ -750,21 +377,21 @@ struct Trainer {
   // successor (the caller starts that phase from it).
   Status restore(const CheckpointInfo& info) {
     const json& st = info.state;
-    if (st.value("fingerprint", json()) != fingerprint(cfg)) {
+    if (st.value("fingerprint", json()) != cfg.fingerprint()) {
       return invalid_argument(
           "the run directory " + cfg.run_dir + " holds a run with another configuration (" + info.dir +
           "); choose a new run directory, or restore the configuration it was started with:\n  then: " +
-          st.value("fingerprint", json()).dump() + "\n  now:  " + fingerprint(cfg).dump());
+          st.value("fingerprint", json()).dump() + "\n  now:  " + cfg.fingerprint().dump());
     }
     phase = st.value("phase_index", 0);
-    if (phase >= phases.size()) return data_error(info.dir + "/state.json: phase_index out of range");
+    if (phase >= phases.size()) return data_error(info.dir + "/" + kStateFile + ": phase_index out of range");
     step = info.step;
-    ROLD_ASSIGN_OR_RETURN(auto loaded, load_model(info.dir + "/model.safetensors"));
+    ROLD_ASSIGN_OR_RETURN(auto loaded, load_model(info.dir + "/" + kModelFile));
     adopt(std::move(loaded));
     opt = std::make_unique<Optimizer>(model->params(), step_options(phase));
-    ROLD_RETURN_IF_ERROR(load_optimizer(info.dir + "/optim.safetensors", model->params(), &opt->adam(),
+    ROLD_RETURN_IF_ERROR(load_optimizer(info.dir + "/" + kOptimizerFile, model->params(), &opt->adam(),
                                         cfg.optim.ema_decay > 0 ? &opt->ema() : nullptr));
-    ROLD_RETURN_IF_ERROR(rng_from_json(st.value("rng", json()), &rng).at_file(info.dir + "/state.json"));
+    ROLD_RETURN_IF_ERROR(rng_from_json(st.value("rng", json()), &rng).at_file(info.dir + "/" + kStateFile));
     ROLD_ASSIGN_OR_RETURN(auto pos, SamplerPosition::from_json(st.value("sampler", json())));
     ROLD_RETURN_IF_ERROR(sampler->seek(pos));
     auto number = [&](const char* k, double otherwise) {
@@ -804,8 +431,7 @@ struct Trainer {
     std::error_code ec;
     fs::create_directories(cfg.run_dir, ec);
     if (ec) return io_error("cannot create " + cfg.run_dir + ": " + ec.message());
-    for (const auto& e : fs::directory_iterator(cfg.run_dir, ec))
-      if (e.path().filename().string().rfind(".tmp-", 0) == 0) fs::remove_all(e.path(), ec);
+    remove_unfinished_checkpoints(cfg.run_dir);
     set_compute_threads(1);  // the threads run data-parallel replicas (DataParallel)
     ROLD_ASSIGN_OR_RETURN(sampler, WindowSampler::open(cfg.data));
     ROLD_ASSIGN_OR_RETURN(val, sampler->validation(cfg.batch, cfg.val_windows));

@@ -12,6 +12,7 @@
 #include "rold/shards/reader.h"
 #include "rold/sim/robomimic.h"
 #include "rold/trainer/checkpoint.h"
+#include "rold/trainer/checkpoint_dir.h"
 #include "rold/trainer/run.h"
 
 namespace rold::eval {

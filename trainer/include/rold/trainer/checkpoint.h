@@ -19,6 +19,8 @@ Status save_model(const std::string& path, const Model<float>& model);
 // Copies a parsed file's tensors into model; every missing, unexpected, wrongly shaped or
 // wrongly typed tensor is listed in one data_error Status (nothing is copied on error).
 Status load_weights(const SafetensorsFile& file, Model<float>& model);
+// The config in a model file's __metadata__["config"]; errors name path and the key.
+Result<ModelConfig> read_model_config(const SafetensorsFile& file, const std::string& path);
 // Rebuilds the model from __metadata__["config"], then loads its weights.
 Result<std::unique_ptr<Model<float>>> load_model(const std::string& path);
 

@@ -1,17 +1,13 @@
 // The training daemon: one run directory, one stage (ata, lpg or finetune), trained from a
 // shard set with the window sampler, checkpointed so that it can be trusted for days.
 //
-// Run directory (docs/training.md):
-//   <run>/step-NNNNNNN/{model.safetensors, optim.safetensors, state.json}   checkpoints
-//   <run>/latest            the name of the newest complete checkpoint (written last)
-//   <run>/best              the one with the lowest validation loss of the final phase
+// Run directory (docs/training.md): the checkpoints and their `latest` / `best-<phase>`
+// pointers as docs/checkpoints.md, "The checkpoint directory", describes them (written and
+// checked through checkpoint_dir.h; a checkpoint that fails its checks is reported and the
+// previous one used), and
 //   <run>/metrics.jsonl     one JSON line per logged step and per validation
 //   <run>/status.json       step, phase, losses, samples/s, ETA (rewritten every few seconds)
 //   <run>/run.json          the resolved configuration and the data description
-// A checkpoint is written into `.tmp-step-NNNNNNN/` (every file fsynced), renamed, the
-// directory fsynced, then `latest` replaced: a crash leaves either the old or the new
-// checkpoint, never a half one under its final name. state.json records each file's size
-// and CRC-32C; a checkpoint that fails its checks is reported and the previous one used.
 //
 // Stages are lists of phases: ata = [ata], lpg = [lpg with the given ATA frozen], finetune =
 // [ata, lpg] started from the pre-trained ATA and LPG with the low-dim state token added.
@@ -68,6 +64,8 @@ struct RunConfig {
   static Result<RunConfig> from_yaml_text(const std::string& text, const std::string& name);
   std::vector<PhaseConfig> phases() const;
   nlohmann::json to_json() const;
+  // What must not change between a run and its resume (the losses would differ otherwise).
+  nlohmann::json fingerprint() const;
   Status validate() const;
 };
 
@@ -91,22 +89,5 @@ struct RunHooks {
 
 // Trains (or resumes) the run; returns when every phase is done or on stop.
 Result<RunResult> run_training(const RunConfig& cfg, const RunHooks& hooks = {});
-
-// ---- checkpoints of a run directory --------------------------------------------------------
-struct CheckpointInfo {
-  std::string dir;  // absolute
-  int64_t step = 0;
-  nlohmann::json state;  // state.json
-};
-// The newest checkpoint of a run that passes its checks: `latest` first, then every
-// step-* directory newest first. Every rejected candidate adds a message naming it and
-// what was wrong. not_found when there is none.
-Result<CheckpointInfo> find_checkpoint(const std::string& run_dir, std::vector<std::string>* messages = nullptr);
-// Checks one checkpoint directory: state.json parses, every listed file has its size and
-// CRC-32C, the model file is valid safetensors.
-Result<CheckpointInfo> check_checkpoint(const std::string& dir);
-// A model path from a checkpoint dir, a run dir (its latest good checkpoint), a run's `latest`
-// or `best-<phase>` pointer file, or a model file.
-Result<std::string> resolve_model_path(const std::string& path);
 
 }  // namespace rold::trainer
