@@ -1,17 +1,16 @@
-// Checkpoint discovery and hashing.
+// The catalog (catalog.h): checkpoints found and checked through trainer/checkpoint_dir.h,
+// hashed for the wire.
 #include "rold/server/catalog.h"
 
 #include <openssl/evp.h>
 
-#include <cmath>
+#include <cerrno>
+#include <chrono>
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
-#include <limits>
 
-#include <nlohmann/json.hpp>
-
-#include "rold/shards/file_io.h"
+#include "rold/trainer/checkpoint_dir.h"
 
 namespace rold::server {
 namespace fs = std::filesystem;
@@ -26,8 +25,6 @@ static std::string to_hex(const unsigned char* md, unsigned len) {
   }
   return s;
 }
-
-using shards::read_file;
 
 Result<std::string> sha256_file(const std::string& path) {
   FILE* f = std::fopen(path.c_str(), "rb");
@@ -54,31 +51,6 @@ static std::string sha256_string(const std::string& data) {
   return to_hex(md, len);
 }
 
-// kind and preset from __metadata__["config"] of a safetensors header (no tensor data read).
-static void read_model_config(const std::string& path, CheckpointMeta* m) {
-  FILE* f = std::fopen(path.c_str(), "rb");
-  if (!f) return;
-  unsigned char lenb[8];
-  uint64_t n = 0;
-  if (std::fread(lenb, 1, 8, f) == 8) {
-    for (int i = 7; i >= 0; --i) n = (n << 8) | lenb[i];
-  }
-  std::string header;
-  if (n > 0 && n < (100u << 20)) {
-    header.resize(n);
-    if (std::fread(header.data(), 1, n, f) != n) header.clear();
-  }
-  std::fclose(f);
-  auto j = nlohmann::json::parse(header, nullptr, false);
-  if (j.is_discarded() || !j.contains("__metadata__")) return;
-  const auto& md = j["__metadata__"];
-  if (!md.contains("config") || !md["config"].is_string()) return;
-  auto cfg = nlohmann::json::parse(md["config"].get<std::string>(), nullptr, false);
-  if (cfg.is_discarded() || !cfg.is_object()) return;
-  if (cfg.contains("kind") && cfg["kind"].is_string()) m->model_kind = cfg["kind"];
-  if (cfg.contains("preset") && cfg["preset"].is_string()) m->preset = cfg["preset"];
-}
-
 static int64_t mtime_ns(const fs::path& p) {
   std::error_code ec;
   auto t = fs::last_write_time(p, ec);
@@ -95,34 +67,50 @@ static int64_t unix_ms_of(const fs::path& p) {
       .count();
 }
 
-Result<CheckpointMeta> read_checkpoint(const std::string& root, const std::string& dir) {
-  CheckpointMeta m;
+// What a client may fetch of a checkpoint, in name order.
+static constexpr const char* kServedFiles[] = {trainer::kModelFile, trainer::kStateFile};
+
+// The served files of dir with their sizes and mtimes (not hashed).
+static Result<std::vector<CheckpointFile>> stat_files(const std::string& dir) {
+  std::vector<CheckpointFile> files;
   std::error_code ec;
-  m.id = fs::relative(dir, root, ec).generic_string();
-  if (ec || m.id.empty()) return invalid_argument(dir + " is not under " + root);
-  m.val_loss = std::numeric_limits<double>::quiet_NaN();
-  for (const char* name : {"model.safetensors", "state.json"}) {
+  for (const char* name : kServedFiles) {
     CheckpointFile cf;
     cf.name = name;
     cf.path = fs::absolute(fs::path(dir) / name).string();
     cf.size = fs::file_size(cf.path, ec);
     if (ec) return io_error("cannot stat " + cf.path + ": " + ec.message());
     cf.mtime_ns = mtime_ns(cf.path);
-    ROLD_ASSIGN_OR_RETURN(cf.sha256, sha256_file(cf.path));
-    cf.chunk_count = static_cast<uint32_t>((cf.size + kChunkBytes - 1) / kChunkBytes);
-    m.size += cf.size;
-    m.files.push_back(cf);
+    files.push_back(cf);
   }
-  read_model_config(m.files[0].path, &m);
-  ROLD_ASSIGN_OR_RETURN(std::string state, read_file(m.files[1].path));
-  auto j = nlohmann::json::parse(state, nullptr, false);
-  if (j.is_object()) {
-    if (j.contains("step") && j["step"].is_number_integer()) m.step = j["step"].get<int64_t>();
-    for (const char* k : {"val_loss", "validation_loss"})
-      if (j.contains(k) && j[k].is_number()) m.val_loss = j[k].get<double>();
-    if (m.model_kind == "unknown" && j.contains("kind") && j["kind"].is_string()) m.model_kind = j["kind"];
-    if (m.preset == "unknown" && j.contains("preset") && j["preset"].is_string()) m.preset = j["preset"];
+  return files;
+}
+
+// Whether every file still has the size and mtime it had.
+static bool unchanged(const std::vector<CheckpointFile>& files) {
+  std::error_code ec;
+  for (const auto& f : files) {
+    auto sz = fs::file_size(f.path, ec);
+    if (ec || sz != f.size || mtime_ns(f.path) != f.mtime_ns) return false;
   }
+  return true;
+}
+
+// The catalog entry of a checked checkpoint: its files hashed.
+static Result<CheckpointMeta> describe(const std::string& id, const trainer::CheckpointSummary& s,
+                                       std::vector<CheckpointFile> files) {
+  CheckpointMeta m;
+  m.id = id;
+  m.model_kind = s.config.kind;
+  m.preset = s.config.preset;
+  m.step = s.info.step;
+  m.val_loss = s.val_loss;
+  for (auto& f : files) {
+    ROLD_ASSIGN_OR_RETURN(f.sha256, sha256_file(f.path));
+    f.chunk_count = static_cast<uint32_t>((f.size + kChunkBytes - 1) / kChunkBytes);
+    m.size += f.size;
+  }
+  m.files = std::move(files);
   m.created_unix_ms = unix_ms_of(m.files[1].path);
   std::string cat;
   for (const auto& f : m.files) cat += f.name + ":" + f.sha256 + "\n";
@@ -131,48 +119,46 @@ Result<CheckpointMeta> read_checkpoint(const std::string& root, const std::strin
 }
 
 std::vector<CheckpointMeta> Catalog::scan(std::vector<std::string>* problems) {
-  std::vector<std::string> dirs;
-  std::error_code ec;
-  fs::recursive_directory_iterator it(root_, fs::directory_options::skip_permission_denied, ec), end;
-  if (ec) {
-    if (problems) problems->push_back("cannot read " + root_ + ": " + ec.message());
+  auto report = [&](const Status& st) {
+    if (problems) problems->push_back(st.to_string());
+  };
+  auto dirs = trainer::list_checkpoint_dirs(root_);
+  if (!dirs.ok()) {
+    if (problems) problems->push_back(dirs.status().message());
     return {};
   }
-  for (; it != end; it.increment(ec)) {
-    if (ec) break;
-    if (it.depth() > 4) it.disable_recursion_pending();
-    if (!it->is_directory(ec) || it->is_symlink(ec)) continue;
-    // Hidden directories are work in progress (the trainer writes `.tmp-step-*` and renames
-    // it into place) or not ours: never a checkpoint, never searched.
-    if (it->path().filename().string().rfind('.', 0) == 0) {
-      it.disable_recursion_pending();
-      continue;
-    }
-    if (fs::exists(it->path() / "model.safetensors", ec) && fs::exists(it->path() / "state.json", ec))
-      dirs.push_back(it->path().string());
-  }
   std::vector<CheckpointMeta> changed;
-  for (const auto& d : dirs) {
-    std::string id = fs::relative(d, root_, ec).generic_string();
-    bool same = false;
+  std::error_code ec;
+  for (const auto& d : dirs.value()) {
+    const std::string id = fs::relative(d, root_, ec).generic_string();
     {
       std::lock_guard<std::mutex> lock(mu_);
       auto e = entries_.find(id);
-      if (e != entries_.end()) {
-        same = true;
-        for (const auto& f : e->second.files) {
-          auto sz = fs::file_size(f.path, ec);
-          if (ec || sz != f.size || mtime_ns(f.path) != f.mtime_ns) same = false;
-        }
-      }
+      if (e != entries_.end() && unchanged(e->second.files)) continue;
+      auto r = rejected_.find(id);
+      if (r != rejected_.end() && unchanged(r->second)) continue;
     }
-    if (same) continue;
-    auto m = read_checkpoint(root_, d);
-    if (!m.ok()) {
-      if (problems) problems->push_back(m.status().to_string());
+    // Stat'ed before the checks: a file that changes while it is read is looked at again.
+    auto files = stat_files(d);
+    if (!files.ok()) {
+      report(files.status());
+      continue;
+    }
+    auto checked = trainer::inspect_checkpoint(d);
+    if (!checked.ok()) {
+      std::lock_guard<std::mutex> lock(mu_);
+      entries_.erase(id);
+      rejected_[id] = files.value();
+      report(checked.status());
+      continue;
+    }
+    auto m = describe(id, checked.value(), std::move(files).value());
+    if (!m.ok()) {  // an I/O error: tried again at the next scan
+      report(m.status());
       continue;
     }
     std::lock_guard<std::mutex> lock(mu_);
+    rejected_.erase(id);
     entries_[id] = m.value();
     changed.push_back(std::move(m).value());
   }

@@ -231,6 +231,7 @@ const std::string& Client::id() const {
 
 Result<std::vector<CheckpointMeta>> Client::checkpoints(int64_t settle_ms) {
   std::map<std::string, CheckpointMeta> seen;
+  Status unknown_kind;
   int64_t deadline = now_ms() + impl_->opt.timeout_ms;
   int64_t last_new = now_ms();
   while (now_ms() - last_new < settle_ms && now_ms() < deadline) {
@@ -246,9 +247,14 @@ Result<std::vector<CheckpointMeta>> Client::checkpoints(int64_t settle_ms) {
           seen.erase(c.id);
           continue;
         }
+        auto kind = trainer::parse_model_kind(c.model_kind);
+        if (!kind.ok()) {  // not a server of this version (ours publishes checked checkpoints only)
+          unknown_kind = data_error("catalog entry '" + std::string(c.id) + "': " + kind.status().message());
+          continue;
+        }
         CheckpointMeta m;
         m.id = c.id;
-        m.model_kind = c.model_kind;
+        m.model_kind = *kind;
         m.preset = c.preset;
         m.step = c.step;
         m.val_loss = c.val_loss;
@@ -272,6 +278,7 @@ Result<std::vector<CheckpointMeta>> Client::checkpoints(int64_t settle_ms) {
     }
     std::this_thread::sleep_for(std::chrono::milliseconds(20));
   }
+  if (!unknown_kind.ok()) return unknown_kind;
   std::vector<CheckpointMeta> out;
   for (auto& [k, v] : seen) out.push_back(std::move(v));
   return out;

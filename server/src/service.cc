@@ -769,7 +769,7 @@ struct Service::Impl {
     }
     rold_dds_CheckpointInfo c{};
     c.id = const_cast<char*>(m.id.c_str());
-    c.model_kind = const_cast<char*>(m.model_kind.c_str());
+    c.model_kind = const_cast<char*>(trainer::model_kind_name(m.model_kind));
     c.preset = const_cast<char*>(m.preset.c_str());
     c.step = m.step;
     c.val_loss = m.val_loss;
@@ -787,8 +787,8 @@ struct Service::Impl {
     ++counters.catalog_published;
     if (std::find(published_ids.begin(), published_ids.end(), m.id) == published_ids.end())
       published_ids.push_back(m.id);
-    log("catalog: " + m.id + " (" + m.model_kind + ", step " + std::to_string(m.step) + ", " + std::to_string(m.size) +
-        " bytes)");
+    log("catalog: " + m.id + " (" + trainer::model_kind_name(m.model_kind) + ", step " + std::to_string(m.step) + ", " +
+        std::to_string(m.size) + " bytes)");
   }
 
   void rescan() {

@@ -44,7 +44,7 @@ TEST(IndependentParticipant, ReadsTheCatalogAndEncodesByTheDocumentedIdl) {
     for (const auto& e : got["catalog"])
       if (e["id"] == want.id) entry = &e;
     ASSERT_TRUE(entry) << want.id << " missing: " << got["catalog"].dump();
-    EXPECT_EQ((*entry)["model_kind"], want.model_kind);
+    EXPECT_EQ((*entry)["model_kind"], trainer::model_kind_name(want.model_kind));
     EXPECT_EQ((*entry)["preset"], want.preset);
     EXPECT_EQ((*entry)["step"], want.step);
     EXPECT_EQ((*entry)["size"], want.size);

@@ -21,6 +21,7 @@
 #include "rold/server/service.h"
 #include "rold/shards/file_io.h"
 #include "rold/trainer/checkpoint.h"
+#include "rold/trainer/checkpoint_dir.h"
 
 extern char** environ;
 
@@ -50,18 +51,19 @@ inline trainer::ModelConfig tiny_config(trainer::ModelKind kind = trainer::Model
   return cfg;
 }
 
-// <root>/<run>/step-<step>/{model.safetensors,state.json}; returns the checkpoint id.
+// <root>/<run>/step-<step>/{model.safetensors,state.json} (a checkpoint that passes the
+// checks, val_loss 0.25); returns the checkpoint id.
 inline std::string make_checkpoint(const std::string& root, const std::string& run, int64_t step, uint64_t seed,
                                    const trainer::ModelConfig& cfg = tiny_config()) {
-  char name[32];
-  std::snprintf(name, sizeof name, "step-%07lld", static_cast<long long>(step));
+  const std::string name = trainer::checkpoint_name(step);
   fs::path dir = fs::path(root) / run / name;
   fs::create_directories(dir);
   auto model = trainer::Model<float>::create(cfg, seed);
   EXPECT_TRUE(model.ok()) << model.status().to_string();
-  EXPECT_TRUE(trainer::save_model((dir / "model.safetensors").string(), *model.value()).ok());
-  std::string state = "{\"step\": " + std::to_string(step) + ", \"val_loss\": 0.25}";
-  EXPECT_TRUE(shards::write_file_atomic((dir / "state.json").string(), state).ok());
+  EXPECT_TRUE(trainer::save_model((dir / trainer::kModelFile).string(), *model.value()).ok());
+  Status st =
+      trainer::write_checkpoint_state(dir.string(), {{"step", step}, {"val_loss", 0.25}}, {trainer::kModelFile});
+  EXPECT_TRUE(st.ok()) << st.to_string();
   return run + "/" + name;
 }
 

@@ -2,6 +2,7 @@
 // (each test on its own partition of a per-process domain).
 #include "rold/server/service.h"
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <limits>
@@ -26,7 +27,7 @@ TEST(Catalog, ReadsKindStepLossAndHashes) {
   EXPECT_TRUE(problems.empty());
   const auto& m = changed[0];
   EXPECT_EQ(m.id, id);
-  EXPECT_EQ(m.model_kind, "ata");
+  EXPECT_EQ(m.model_kind, trainer::ModelKind::kAta);
   EXPECT_EQ(m.preset, "tiny");
   EXPECT_EQ(m.step, 1200);
   EXPECT_DOUBLE_EQ(m.val_loss, 0.25);
@@ -40,6 +41,63 @@ TEST(Catalog, ReadsKindStepLossAndHashes) {
   fs::create_directories(root + "/run/step-0000009");
   ASSERT_TRUE(shards::write_file_atomic(root + "/run/step-0000009/state.json", "{}").ok());
   EXPECT_TRUE(cat.scan(&problems).empty());
+  EXPECT_EQ(cat.size(), 1u);
+}
+
+// Rewrites a file with one byte flipped in its middle, a second later by its mtime (the
+// catalog looks at a checkpoint again when a file's size or mtime changes).
+void damage(const std::string& path) {
+  std::string bytes = shards::read_file(path).value();
+  bytes[bytes.size() / 2] ^= 0x40;
+  ASSERT_TRUE(shards::write_file_atomic(path, bytes).ok());
+  fs::last_write_time(path, fs::last_write_time(path) + std::chrono::seconds(1));
+}
+
+TEST(Catalog, RejectsCheckpointsThatFailTheirChecksWithTheReason) {
+  std::string root = temp_dir("rejected");
+  std::string good = make_checkpoint(root, "run", 1, 7);
+  std::string crc = make_checkpoint(root, "run", 2, 8);
+  std::string header = make_checkpoint(root, "run", 3, 9);
+  // One flipped byte in the weights: the CRC-32C in state.json no longer matches.
+  damage(root + "/" + crc + "/model.safetensors");
+  // A model file whose header is not JSON, its size and CRC-32C recorded.
+  const std::string bad_header = std::string("\x10\0\0\0\0\0\0\0", 8) + "{not json}      ";
+  ASSERT_TRUE(shards::write_file_atomic(root + "/" + header + "/model.safetensors", bad_header).ok());
+  ASSERT_TRUE(trainer::write_checkpoint_state(root + "/" + header, {{"step", 3}}, {trainer::kModelFile}).ok());
+  Catalog cat(root);
+  std::vector<std::string> problems;
+  auto found = cat.scan(&problems);
+  ASSERT_EQ(found.size(), 1u);
+  EXPECT_EQ(found[0].id, good);
+  EXPECT_EQ(cat.size(), 1u);
+  EXPECT_FALSE(cat.find(crc)) << "a rejected checkpoint is not served";
+  EXPECT_FALSE(cat.find(header));
+  ASSERT_EQ(problems.size(), 2u);
+  std::sort(problems.begin(), problems.end());
+  EXPECT_EQ(problems[0].rfind(root + "/" + crc + "/model.safetensors: CRC-32C ", 0), 0u) << problems[0];
+  EXPECT_NE(problems[0].find(", state.json says "), std::string::npos) << problems[0];
+  EXPECT_EQ(problems[1], root + "/" + header +
+                             "/model.safetensors: offset 8: InvalidHeaderDeserialization: header is not a JSON object");
+  // Reported once: unchanged, it is not looked at again.
+  problems.clear();
+  EXPECT_TRUE(cat.scan(&problems).empty());
+  EXPECT_TRUE(problems.empty()) << problems[0];
+  // Written again, it is served.
+  make_checkpoint(root, "run", 2, 8);
+  for (const char* f : {"model.safetensors", "state.json"}) {
+    const std::string p = root + "/" + crc + "/" + f;
+    fs::last_write_time(p, fs::last_write_time(p) + std::chrono::seconds(2));
+  }
+  found = cat.scan(&problems);
+  ASSERT_EQ(found.size(), 1u);
+  EXPECT_EQ(found[0].id, crc);
+  EXPECT_TRUE(problems.empty()) << problems[0];
+  // Damaged while served, it is served no more.
+  damage(root + "/" + good + "/model.safetensors");
+  EXPECT_TRUE(cat.scan(&problems).empty());
+  ASSERT_EQ(problems.size(), 1u);
+  EXPECT_EQ(problems[0].rfind(root + "/" + good + "/model.safetensors: CRC-32C ", 0), 0u) << problems[0];
+  EXPECT_FALSE(cat.find(good));
   EXPECT_EQ(cat.size(), 1u);
 }
 
@@ -59,7 +117,7 @@ TEST(Service, CatalogReachesLateJoinersAndGrows) {
   EXPECT_EQ(list.value()[0].id, a);
   EXPECT_EQ(list.value()[1].id, b);
   EXPECT_EQ(list.value()[1].step, 200);
-  EXPECT_EQ(list.value()[1].model_kind, "ata");
+  EXPECT_EQ(list.value()[1].model_kind, trainer::ModelKind::kAta);
   EXPECT_EQ(list.value()[1].files.size(), 2u);
   EXPECT_EQ(list.value()[1].files[0].sha256, sha256_file(root + "/" + b + "/model.safetensors").value());
   // A checkpoint written while serving is picked up by the periodic rescan.

@@ -24,6 +24,7 @@
 #include "rold/server/dds.h"
 #include "rold/shards/file_io.h"
 #include "rold/trainer/checkpoint.h"
+#include "rold/trainer/checkpoint_dir.h"
 #include "rold/trainer/policy.h"
 
 extern char** environ;
@@ -107,10 +108,10 @@ class Child {
 Result<std::string> write_checkpoint(const std::string& dir, const std::string& preset, trainer::ModelKind kind) {
   ROLD_ASSIGN_OR_RETURN(auto cfg, trainer::ModelConfig::preset_config(preset, kind));
   ROLD_ASSIGN_OR_RETURN(auto model, trainer::Model<float>::create(cfg, 1));
-  std::string id = std::string(trainer::model_kind_name(kind)) + "/step-0000001";
+  std::string id = std::string(trainer::model_kind_name(kind)) + "/" + trainer::checkpoint_name(1);
   fs::create_directories(dir + "/" + id);
   ROLD_RETURN_IF_ERROR(trainer::save_model(dir + "/" + id + "/model.safetensors", *model));
-  ROLD_RETURN_IF_ERROR(shards::write_file_atomic(dir + "/" + id + "/state.json", "{\"step\": 1}"));
+  ROLD_RETURN_IF_ERROR(trainer::write_checkpoint_state(dir + "/" + id, {{"step", 1}}, {trainer::kModelFile}));
   return id;
 }
 

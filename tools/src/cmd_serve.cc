@@ -189,8 +189,8 @@ int run_query_checkpoints(const QueryFlags& f) {
               "created", "sha256");
   for (const auto& m : list.value()) {
     std::string loss = std::isnan(m.val_loss) ? "-" : std::to_string(m.val_loss);
-    std::printf("%-40s %-11s %-7s %10lld %10s %12llu  %-20s %s\n", m.id.c_str(), m.model_kind.c_str(), m.preset.c_str(),
-                static_cast<long long>(m.step), loss.c_str(), static_cast<unsigned long long>(m.size),
+    std::printf("%-40s %-11s %-7s %10lld %10s %12llu  %-20s %s\n", m.id.c_str(), trainer::model_kind_name(m.model_kind),
+                m.preset.c_str(), static_cast<long long>(m.step), loss.c_str(), static_cast<unsigned long long>(m.size),
                 iso_time(m.created_unix_ms).c_str(), m.sha256.substr(0, 16).c_str());
   }
   return kExitOk;
@@ -255,12 +255,10 @@ Result<trainer::ModelConfig> catalog_config(server::Client& c, const std::string
   ROLD_ASSIGN_OR_RETURN(auto list, c.checkpoints());
   for (const auto& m : list)
     if (m.id == id) {
-      auto kind = trainer::parse_model_kind(m.model_kind);
-      if (!kind.ok())
-        return invalid_argument("checkpoint '" + id + "' has kind '" + m.model_kind + "': " + kind.status().message());
-      auto cfg = trainer::ModelConfig::preset_config(m.preset == "custom" ? "tiny" : m.preset, *kind);
+      auto cfg = trainer::ModelConfig::preset_config(m.preset == "custom" ? "tiny" : m.preset, m.model_kind);
       if (!cfg.ok())
-        return invalid_argument("checkpoint '" + id + "' has kind '" + m.model_kind + "': " + cfg.status().message());
+        return invalid_argument("checkpoint '" + id + "' has kind '" + trainer::model_kind_name(m.model_kind) +
+                                "': " + cfg.status().message());
       return cfg;
     }
   return not_found("checkpoint '" + id + "' is not in the catalog");

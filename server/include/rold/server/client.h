@@ -103,7 +103,8 @@ class Client {
   const std::string& id() const;
 
   // Every checkpoint the server publishes (late joiners get all of them); waits for the
-  // server and then until no new entry arrived for settle_ms.
+  // server and then until no new entry arrived for settle_ms. An entry with a model kind
+  // this client does not know is an error naming it.
   Result<std::vector<CheckpointMeta>> checkpoints(int64_t settle_ms = 300);
   // Fetches one file of a checkpoint to out_path; resumes from out_path + ".part" when it
   // holds whole chunks of an earlier try. Checks every chunk's CRC-32C and the file's SHA-256.
