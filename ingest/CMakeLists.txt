@@ -1,7 +1,6 @@
 # ingest/: source readers (TFDS/RLDS, robomimic HDF5), subset registry, streaming pipeline.
 rold_add_library(rold_ingest
   SOURCES
-    src/tfds_writer.cc
     src/tfds.cc
     src/registry.cc
     src/robomimic.cc

@@ -7,10 +7,11 @@
 #    this build dir and runs each libFuzzer target for a short bounded time.
 include(${CMAKE_CURRENT_SOURCE_DIR}/fuzz_targets.cmake)
 
-# The parsers' own sources, for the sanitized libFuzzer objects: shards/ and ingest's TFDS code.
+# The parsers' own sources, for the sanitized libFuzzer objects: shards/, ingest's TFDS
+# reader and the TFDS writer the seeds are made with (tools/sim).
 set(parser_sources)
 set(parser_includes)
-foreach(lib rold_shards rold_ingest)
+foreach(lib rold_shards rold_ingest rold_sim_tfds)
   get_target_property(dir ${lib} SOURCE_DIR)
   get_target_property(srcs ${lib} SOURCES)
   foreach(src IN LISTS srcs)
@@ -34,7 +35,7 @@ if(ROLD_FUZZ)
   endif()
 endif()
 rold_add_fuzz_targets(${libfuzzer} SOURCES ${parser_sources} INCLUDES ${parser_includes}
-                      REPLAY_LIBS rold_ingest rold_shards ZLIB::ZLIB)
+                      REPLAY_LIBS rold_ingest rold_sim_tfds rold_shards ZLIB::ZLIB)
 foreach(t IN LISTS ROLD_FUZZ_TARGETS)
   if(TARGET rold_fuzz_parsers)
     target_link_libraries(rold_fuzz_parsers PUBLIC rold_options)

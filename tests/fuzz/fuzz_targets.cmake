@@ -1,7 +1,8 @@
 # rold_add_fuzz_targets(SOURCES <abs paths> INCLUDES <dirs> [LIBFUZZER] [REPLAY_LIBS ...])
 # Shared by tests/fuzz/CMakeLists.txt (the project build) and tests/fuzz/standalone (the
 # tiny clang build the fuzz.libfuzzer test makes). SOURCES are the parsers' own sources
-# (shards/ and ingest/src/tfds*.cc), INCLUDES their public include folders:
+# (shards/, ingest/src/tfds.cc and the seeds' writer tools/sim/src/tfds_writer.cc), INCLUDES
+# their public include folders:
 #   LIBFUZZER: <target>_fuzz, real libFuzzer binaries; the target and SOURCES compiled with
 #              -fsanitize=fuzzer(-no-link),address,undefined (clang only).
 #   always:    <target>_fuzz_replay, the target + fuzz_driver.cc + the seed corpora.

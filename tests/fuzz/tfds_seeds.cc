@@ -7,14 +7,14 @@
 #include <filesystem>
 
 #include "rold/ingest/tfds.h"
-#include "rold/ingest/tfds_writer.h"
 #include "rold/shards/example.h"
 #include "rold/shards/file_io.h"
+#include "rold/sim/tfds_writer.h"
 
 namespace rold::fuzz {
 namespace {
 
-using ingest::TfdsLeaf;
+using sim::TfdsLeaf;
 using L = TfdsLeaf::Type;
 
 // The leaves of both OXE schema families (formats.md 4.1): the "Google-converted" one with
@@ -55,7 +55,7 @@ std::string features_json_of(const std::vector<TfdsLeaf>& leaves, int n) {
   const fs::path dir =
       fs::temp_directory_path() / ("rold-fuzz-seeds-" + std::to_string(::getpid()) + "-" + std::to_string(n));
   std::string text;
-  auto w = ingest::TfdsWriter::create(dir.string(), "seed", "1.0.0", leaves);
+  auto w = sim::TfdsWriter::create(dir.string(), "seed", "1.0.0", leaves);
   if (w.ok() && (*w)->finish().ok())
     if (auto t = shards::read_file((dir / "features.json").string()); t.ok()) text = *std::move(t);
   std::error_code ec;

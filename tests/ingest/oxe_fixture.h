@@ -15,8 +15,8 @@
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 
-#include "rold/ingest/tfds_writer.h"
 #include "rold/shards/example.h"
+#include "rold/sim/tfds_writer.h"
 
 namespace rold::testing {
 
@@ -45,8 +45,8 @@ inline std::string make_image(int e, int t, int h, int w, const std::string& ext
 // closedness +1 for t >= 2 (relative: close), else -1 (open) in the first steps.
 struct DictFamily {
   int image_h = 16, image_w = 24;
-  std::vector<ingest::TfdsLeaf> leaves() const {
-    using L = ingest::TfdsLeaf;
+  std::vector<sim::TfdsLeaf> leaves() const {
+    using L = sim::TfdsLeaf;
     return {
         {"steps/action/world_vector", L::Type::kTensor, "float32", {3}, "none", "Delta change in XYZ"},
         {"steps/action/rotation_delta", L::Type::kTensor, "float32", {3}, "none", "Delta rpy"},
@@ -133,8 +133,8 @@ inline std::string DictFamily::episode(int e, int steps) const {
 // 0.05 t rad about z; gripper 1 (closed, raw high = close) for t >= 3, else 0.
 struct FlatFamily {
   int image_h = 20, image_w = 30, wrist_h = 12, wrist_w = 12;
-  std::vector<ingest::TfdsLeaf> leaves() const {
-    using L = ingest::TfdsLeaf;
+  std::vector<sim::TfdsLeaf> leaves() const {
+    using L = sim::TfdsLeaf;
     return {
         {"steps/action", L::Type::kTensor, "float32", {8}, "none", "[3x pos, 4x quat xyzw, 1x gripper]"},
         {"steps/observation/image", L::Type::kImage, "uint8", {image_h, image_w, 3}, "jpeg", ""},
@@ -200,9 +200,9 @@ inline std::string write_dataset(const std::string& root, const std::string& nam
                                  int episodes, const std::function<int(int)>& steps_of,
                                  uint64_t target_shard_bytes = 64u << 20) {
   std::string dir = root + "/" + name + "/0.1.0";
-  ingest::TfdsWriterOptions opt;
+  sim::TfdsWriterOptions opt;
   opt.target_shard_bytes = target_shard_bytes;
-  auto w = ingest::TfdsWriter::create(dir, name, "0.1.0", fam.leaves(), opt);
+  auto w = sim::TfdsWriter::create(dir, name, "0.1.0", fam.leaves(), opt);
   if (!w.ok()) return "";
   for (int e = 0; e < episodes; ++e)
     if (!(*w)->write_episode("train", fam.episode(e, steps_of(e))).ok()) return "";

@@ -385,7 +385,7 @@ TEST(Pipeline, CorruptInputsAreCountedNotFatal) {
   ep[p + 20] ^= 0x55;
   ep[p + 21] ^= 0x55;
   ep.replace(p + 3, 1, "\x00", 1);  // break the JPEG marker after SOI
-  auto w = TfdsWriter::create(f.input + "/toy_dict/0.1.0", "toy_dict", "0.1.0", dict.leaves());
+  auto w = sim::TfdsWriter::create(f.input + "/toy_dict/0.1.0", "toy_dict", "0.1.0", dict.leaves());
   ASSERT_TRUE(w.ok());
   ASSERT_TRUE((*w)->write_episode("train", ep).ok());
   ASSERT_TRUE((*w)->write_episode("train", dict.episode(1, 4)).ok());

@@ -1,4 +1,5 @@
 # Tests of tools/sim (the MuJoCo simulation and the corpus writers).
+rold_add_test(sim_tfds_writer_test SOURCES sim_tfds_writer_test.cc LIBS rold_sim_tfds nlohmann_json::nlohmann_json LABEL tools)
 rold_add_test(sim_embodiment_test SOURCES sim_embodiment_test.cc LIBS rold_sim LABEL tools)
 rold_add_test(sim_task_test SOURCES sim_task_test.cc LIBS rold_sim LABEL tools)
 rold_add_test(sim_renderer_test SOURCES sim_renderer_test.cc LIBS rold_sim ${OpenCV_LIBS} LABEL tools)

@@ -1,5 +1,15 @@
 # tools/sim: the MuJoCo simulation (embodiments, tasks, scripted experts, closed-loop
 # environment, offscreen rendering) and the writers of the synthetic corpora.
+
+# The TFDS-layout writer alone, without MuJoCo: the ingest tests' fixtures, the fuzz seeds
+# and `rold bench ingest` write their inputs with it.
+rold_add_library(rold_sim_tfds
+  SOURCES
+    src/tfds_writer.cc
+  PUBLIC_DEPS rold_shards
+  PRIVATE_DEPS nlohmann_json::nlohmann_json
+)
+
 add_library(rold_sim STATIC
   src/embodiment.cc
   src/scene.cc
@@ -12,5 +22,5 @@ add_library(rold_sim STATIC
 )
 target_include_directories(rold_sim PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(rold_sim
-  PUBLIC rold_options rold_shards Eigen3::Eigen mujoco::mujoco
-  PRIVATE rold_ingest HDF5::HDF5 PkgConfig::OSMESA ${OpenCV_LIBS} nlohmann_json::nlohmann_json Threads::Threads)
+  PUBLIC rold_options rold_shards rold_sim_tfds Eigen3::Eigen mujoco::mujoco
+  PRIVATE HDF5::HDF5 PkgConfig::OSMESA ${OpenCV_LIBS} nlohmann_json::nlohmann_json Threads::Threads)

@@ -21,11 +21,11 @@
 
 #include "commands.h"
 #include "rold/ingest/pipeline.h"
-#include "rold/ingest/tfds_writer.h"
 #include "rold/normalize/encoder.h"
 #include "rold/normalize/image.h"
 #include "rold/shards/example.h"
 #include "rold/shards/file_io.h"
+#include "rold/sim/tfds_writer.h"
 
 namespace rold::tools {
 namespace {
@@ -183,7 +183,7 @@ int run_bench_ingest(const BenchFlags& f) {
   // The input, in the real TFDS layout (generated once; reused when present).
   std::string ds_dir = input + "/bench_oxe/0.1.0";
   if (!fs::exists(ds_dir + "/dataset_info.json")) {
-    using L = ingest::TfdsLeaf;
+    using L = sim::TfdsLeaf;
     std::vector<L> leaves = {
         {"steps/action", L::Type::kTensor, "float32", {7}, "none", "[3x delta pos, 3x delta euler, 1x gripper]"},
         {"steps/observation/image", L::Type::kImage, "uint8", {H, W, 3}, "jpeg", ""},
@@ -196,9 +196,9 @@ int run_bench_ingest(const BenchFlags& f) {
         {"steps/reward", L::Type::kScalar, "float32", {}, "none", ""},
         {"episode_metadata/file_path", L::Type::kText, "string", {}, "", ""},
     };
-    ingest::TfdsWriterOptions wo;
+    sim::TfdsWriterOptions wo;
     wo.target_shard_bytes = 256ull << 20;
-    auto w = ingest::TfdsWriter::create(ds_dir, "bench_oxe", "0.1.0", leaves, wo);
+    auto w = sim::TfdsWriter::create(ds_dir, "bench_oxe", "0.1.0", leaves, wo);
     if (!w.ok()) return report_failure("bench", w.status());
     uint64_t written = 0, target = f.size_mib << 20;
     std::string ex;

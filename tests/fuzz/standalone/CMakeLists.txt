@@ -18,7 +18,8 @@ set(sources)
 foreach(f status crc32c file_io record example episode synthetic)  # what the targets reach
   list(APPEND sources ${ROLD_SOURCE_DIR}/shards/src/${f}.cc)
 endforeach()
-list(APPEND sources ${ROLD_SOURCE_DIR}/ingest/src/tfds.cc ${ROLD_SOURCE_DIR}/ingest/src/tfds_writer.cc)
+list(APPEND sources ${ROLD_SOURCE_DIR}/ingest/src/tfds.cc ${ROLD_SOURCE_DIR}/tools/sim/src/tfds_writer.cc)
 rold_add_fuzz_targets(LIBFUZZER SOURCES ${sources}
                       INCLUDES ${ROLD_SOURCE_DIR}/shards/include ${ROLD_SOURCE_DIR}/ingest/include
+                               ${ROLD_SOURCE_DIR}/tools/sim/include
                       EXTRA_OPTIONS -O1 -gline-tables-only -Wall -Wextra -Wpedantic)

@@ -16,10 +16,10 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
-#include "rold/ingest/tfds_writer.h"
 #include "rold/shards/example.h"
 #include "rold/sim/rollout.h"
 #include "rold/sim/scene.h"
+#include "rold/sim/tfds_writer.h"
 
 namespace rold::sim {
 
@@ -407,8 +407,8 @@ namespace {
 
 // ---- one subset -------------------------------------------------------------------
 
-std::vector<ingest::TfdsLeaf> leaves_of(const SubsetSpec& s, const std::vector<int>& state_dims) {
-  using L = ingest::TfdsLeaf;
+std::vector<TfdsLeaf> leaves_of(const SubsetSpec& s, const std::vector<int>& state_dims) {
+  using L = TfdsLeaf;
   std::vector<L> leaves;
   auto tensor = [&](std::string path, std::vector<int64_t> shape, std::string dtype, std::string desc) {
     L l;
@@ -598,11 +598,11 @@ Result<SubsetReport> generate_subset(const SubsetSpec& s, const GenerateOptions&
         return internal_error("subset " + s.name + ": state field '" + f + "' is not observed");
     state_dims.push_back(static_cast<int>(state_values(st, o0).size()));
   }
-  ingest::TfdsWriterOptions wo;
+  TfdsWriterOptions wo;
   wo.description = "rold simulated subset imitating " + s.imitates + " (embodiment " + s.embodiment +
                    ", action " + action_kind_name(s.action.kind) + "); see docs/sim.md";
   wo.target_shard_bytes = 32u << 20;
-  ROLD_ASSIGN_OR_RETURN(auto writer, ingest::TfdsWriter::create(dir, s.name, "0.1.0", leaves_of(s, state_dims), wo));
+  ROLD_ASSIGN_OR_RETURN(auto writer, TfdsWriter::create(dir, s.name, "0.1.0", leaves_of(s, state_dims), wo));
 
   const bool with_defect = opt.preset.defects && s.defect != SubsetSpec::Defect::kNone && s.include;
   const int total = episodes + (with_defect ? 1 : 0);

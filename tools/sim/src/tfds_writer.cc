@@ -1,4 +1,4 @@
-#include "rold/ingest/tfds_writer.h"
+#include "rold/sim/tfds_writer.h"
 
 #include <cctype>
 #include <cstdio>
@@ -12,7 +12,7 @@
 #include "rold/shards/file_io.h"
 #include "rold/shards/record.h"
 
-namespace rold::ingest {
+namespace rold::sim {
 namespace {
 
 namespace fs = std::filesystem;
@@ -26,9 +26,8 @@ constexpr const char* kClassImage = "tensorflow_datasets.core.features.image_fea
 constexpr const char* kClassText = "tensorflow_datasets.core.features.text_feature.Text";
 
 const std::set<std::string>& known_dtypes() {
-  static const std::set<std::string> k = {"float16", "float32", "float64", "int8",  "int16",
-                                          "int32",   "int64",   "uint8",   "uint16", "uint32",
-                                          "uint64",  "bool",    "string"};
+  static const std::set<std::string> k = {"float16", "float32", "float64", "int8",   "int16", "int32", "int64",
+                                          "uint8",   "uint16",  "uint32",  "uint64", "bool",  "string"};
   return k;
 }
 
@@ -82,8 +81,7 @@ ojson dict_json() {
 
 // Inserts a leaf at `parts` under a FeaturesDict node, creating dicts (and the `steps`
 // Dataset at top level) on the way.
-void insert_leaf(ojson* dict, const std::vector<std::string>& parts, size_t i, const TfdsLeaf& leaf,
-                 bool top) {
+void insert_leaf(ojson* dict, const std::vector<std::string>& parts, size_t i, const TfdsLeaf& leaf, bool top) {
   ojson& features = (*dict)["featuresDict"]["features"];
   const std::string& name = parts[i];
   if (i + 1 == parts.size()) {
@@ -120,8 +118,7 @@ std::vector<std::string> split_path(const std::string& path) {
 std::string shard_suffix(size_t i, size_t n) {
   size_t digits = std::max<size_t>(std::to_string(n).size(), 5);
   char buf[64];
-  std::snprintf(buf, sizeof buf, "%0*zu-of-%0*zu", static_cast<int>(digits), i,
-                static_cast<int>(digits), n);
+  std::snprintf(buf, sizeof buf, "%0*zu-of-%0*zu", static_cast<int>(digits), i, static_cast<int>(digits), n);
   return buf;
 }
 
@@ -160,8 +157,7 @@ class TfdsWriterImpl final : public TfdsWriter {
     if (split.empty()) return invalid_argument("TfdsWriter: empty split name");
     for (char c : split) {
       if (!(std::isalnum(static_cast<unsigned char>(c)) || c == '_' || c == '-'))
-        return invalid_argument("TfdsWriter: split name '" + std::string(split) +
-                                "' does not match (\\w|-)+");
+        return invalid_argument("TfdsWriter: split name '" + std::string(split) + "' does not match (\\w|-)+");
     }
     ROLD_RETURN_IF_ERROR(check_example(serialized_example));
     SplitState& s = splits_[std::string(split)];
@@ -170,8 +166,8 @@ class TfdsWriterImpl final : public TfdsWriter {
       s.open.reset();
     }
     if (!s.open) {
-      std::string tmp = dir_ + "/" + name_ + "-" + std::string(split) + ".tfrecord-" +
-                        std::to_string(s.lengths.size()) + ".part";
+      std::string tmp =
+          dir_ + "/" + name_ + "-" + std::string(split) + ".tfrecord-" + std::to_string(s.lengths.size()) + ".part";
       ROLD_ASSIGN_OR_RETURN(shards::AtomicFile f, shards::AtomicFile::create(tmp));
       s.open = std::make_unique<shards::AtomicFile>(std::move(f));
       s.tmp_paths.push_back(tmp);
@@ -197,8 +193,7 @@ class TfdsWriterImpl final : public TfdsWriter {
       uint64_t total = 0;
       ojson lengths = ojson::array();
       for (size_t i = 0; i < s.tmp_paths.size(); ++i) {
-        std::string final_path =
-            dir_ + "/" + name_ + "-" + split + ".tfrecord-" + shard_suffix(i, s.tmp_paths.size());
+        std::string final_path = dir_ + "/" + name_ + "-" + split + ".tfrecord-" + shard_suffix(i, s.tmp_paths.size());
         std::error_code ec;
         fs::rename(s.tmp_paths[i], final_path, ec);
         if (ec) return io_error("cannot rename shard: " + ec.message()).at_file(s.tmp_paths[i]);
@@ -223,6 +218,7 @@ class TfdsWriterImpl final : public TfdsWriter {
     info["citation"] = "";
     info["description"] = options_.description;
     info["fileFormat"] = "tfrecord";
+    // The writer's first home (ingest/) names it: kept, so that the files stay byte-identical.
     info["moduleName"] = "rold.ingest.tfds_writer";
     info["name"] = name_;
     info["releaseNotes"] = ojson::object();
@@ -250,8 +246,7 @@ class TfdsWriterImpl final : public TfdsWriter {
       }
       if (f.kind != want && f.count > 0)
         return invalid_argument(std::string("TfdsWriter: leaf of dtype ") + leaf.dtype + " must be a " +
-                                shards::feature_kind_name(want) + ", got a " +
-                                shards::feature_kind_name(f.kind))
+                                shards::feature_kind_name(want) + ", got a " + shards::feature_kind_name(f.kind))
             .at_key(std::string(f.key));
     }
     return {};
@@ -269,20 +264,17 @@ class TfdsWriterImpl final : public TfdsWriter {
 
 }  // namespace
 
-Result<std::unique_ptr<TfdsWriter>> TfdsWriter::create(const std::string& dir, std::string name,
-                                                       std::string version, std::vector<TfdsLeaf> leaves,
-                                                       TfdsWriterOptions options) {
+Result<std::unique_ptr<TfdsWriter>> TfdsWriter::create(const std::string& dir, std::string name, std::string version,
+                                                       std::vector<TfdsLeaf> leaves, TfdsWriterOptions options) {
   if (name.empty()) return invalid_argument("TfdsWriter: empty dataset name");
   if (leaves.empty()) return invalid_argument("TfdsWriter: no leaves");
   std::set<std::string> paths;
   for (const auto& l : leaves) {
-    if (l.path.empty() || l.path.front() == '/' || l.path.back() == '/' ||
-        l.path.find("//") != std::string::npos)
+    if (l.path.empty() || l.path.front() == '/' || l.path.back() == '/' || l.path.find("//") != std::string::npos)
       return invalid_argument("TfdsWriter: bad leaf path '" + l.path + "'");
     if (!paths.insert(l.path).second) return invalid_argument("TfdsWriter: duplicate leaf '" + l.path + "'");
     if (l.path == "steps") return invalid_argument("TfdsWriter: 'steps' must hold leaves, not be one");
-    if ((l.type == TfdsLeaf::Type::kTensor || l.type == TfdsLeaf::Type::kScalar) &&
-        !known_dtypes().count(l.dtype))
+    if ((l.type == TfdsLeaf::Type::kTensor || l.type == TfdsLeaf::Type::kScalar) && !known_dtypes().count(l.dtype))
       return invalid_argument("TfdsWriter: unknown dtype '" + l.dtype + "'").at_key(l.path);
     if (l.type == TfdsLeaf::Type::kImage && l.shape.size() != 3)
       return invalid_argument("TfdsWriter: an Image needs shape [H, W, C]").at_key(l.path);
@@ -305,4 +297,4 @@ Result<std::unique_ptr<TfdsWriter>> TfdsWriter::create(const std::string& dir, s
       new TfdsWriterImpl(dir, std::move(name), std::move(version), std::move(leaves), std::move(options)));
 }
 
-}  // namespace rold::ingest
+}  // namespace rold::sim

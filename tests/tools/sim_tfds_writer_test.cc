@@ -1,4 +1,4 @@
-#include "rold/ingest/tfds_writer.h"
+#include "rold/sim/tfds_writer.h"
 
 #include <unistd.h>
 
@@ -13,7 +13,7 @@
 #include "rold/shards/file_io.h"
 #include "rold/shards/record.h"
 
-namespace rold::ingest {
+namespace rold::sim {
 namespace {
 
 namespace fs = std::filesystem;
@@ -158,4 +158,4 @@ TEST(TfdsWriter, RejectsBadLeaves) {
 }
 
 }  // namespace
-}  // namespace rold::ingest
+}  // namespace rold::sim

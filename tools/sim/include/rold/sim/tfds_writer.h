@@ -4,8 +4,9 @@
 //   <root>/<name>/<version>/<name>-<split>.tfrecord-<i:05d>-of-<n:05d>
 // one serialized tf.train.Example per episode, keys flattened with '/', per-step leaves
 // stacked step-major (float64 written as float32, bool/ints as int64, images/text as
-// one bytes entry per step). Used by the simulator's corpus writer and by ingest tests;
-// `rold ingest` reads what it writes with the same code that reads real OXE data.
+// one bytes entry per step). Used by the simulator's corpus writer, `rold bench ingest` and
+// the ingest tests' fixtures; `rold ingest` reads what it writes with the same code that
+// reads real OXE data.
 #pragma once
 
 #include <cstdint>
@@ -16,7 +17,7 @@
 
 #include "rold/shards/status.h"
 
-namespace rold::ingest {
+namespace rold::sim {
 
 // One leaf of features.json, addressed by its flattened path: "steps/<...>" for per-step
 // leaves inside the RLDS `steps` Dataset, anything else for episode-level leaves
@@ -25,9 +26,9 @@ struct TfdsLeaf {
   enum class Type { kTensor, kScalar, kImage, kText };
   std::string path;
   Type type = Type::kTensor;
-  std::string dtype = "float32";   // numpy names: float32 float64 int32 int64 uint8 bool string
-  std::vector<int64_t> shape;      // per step (Tensor/Image), empty for Scalar/Text
-  std::string encoding;            // Image: "jpeg" or "png" ("" = omitted); Tensor: "none"
+  std::string dtype = "float32";  // numpy names: float32 float64 int32 int64 uint8 bool string
+  std::vector<int64_t> shape;     // per step (Tensor/Image), empty for Scalar/Text
+  std::string encoding;           // Image: "jpeg" or "png" ("" = omitted); Tensor: "none"
   std::string description;
 };
 
@@ -39,10 +40,8 @@ struct TfdsWriterOptions {
 class TfdsWriter {
  public:
   // dir is <root>/<name>/<version>; it is created. The leaves define features.json.
-  static Result<std::unique_ptr<TfdsWriter>> create(const std::string& dir, std::string name,
-                                                    std::string version,
-                                                    std::vector<TfdsLeaf> leaves,
-                                                    TfdsWriterOptions options = {});
+  static Result<std::unique_ptr<TfdsWriter>> create(const std::string& dir, std::string name, std::string version,
+                                                    std::vector<TfdsLeaf> leaves, TfdsWriterOptions options = {});
   virtual ~TfdsWriter() = default;
 
   // Appends one episode: a serialized tf.train.Example whose keys are the leaves' paths
@@ -53,4 +52,4 @@ class TfdsWriter {
   virtual Status finish() = 0;
 };
 
-}  // namespace rold::ingest
+}  // namespace rold::sim
