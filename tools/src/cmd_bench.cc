@@ -1,17 +1,14 @@
 // `rold bench shards`: write and read+verify throughput of the shard format on ~1 GiB of
 // synthetic episodes, each figure the median of several runs, beside the raw disk.
-#include <fcntl.h>
-#include <time.h>
 #include <unistd.h>
 
 #include <algorithm>
-#include <chrono>
 #include <cstdio>
 #include <filesystem>
-#include <random>
 #include <vector>
 
 #include "commands.h"
+#include "rold/bench/timing.h"
 #include "rold/shards/crc32c.h"
 #include "rold/shards/file_io.h"
 #include "rold/shards/reader.h"
@@ -25,7 +22,10 @@ namespace rold::tools {
 namespace {
 
 namespace fs = std::filesystem;
-using Clock = std::chrono::steady_clock;
+using bench::Clock;
+using bench::cpu_seconds;
+using bench::median;
+using bench::seconds_since;
 
 struct BenchFlags {
   uint64_t size_mib = 1024;
@@ -33,17 +33,6 @@ struct BenchFlags {
   std::string dir;
   bool keep = false;
 };
-
-double seconds_since(Clock::time_point t0) {
-  return std::chrono::duration<double>(Clock::now() - t0).count();
-}
-
-// CPU seconds of this process (user + system): robust to other load on a shared machine.
-double cpu_seconds() {
-  timespec ts{};
-  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
-  return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
-}
 
 void drop_caches(const std::string& root) {
   for (const auto& e : fs::recursive_directory_iterator(root))
@@ -195,11 +184,6 @@ int run_bench_model(const trainer::BenchOptions& o, bool infer) {
 }
 
 }  // namespace
-
-double median(std::vector<double> v) {
-  std::sort(v.begin(), v.end());
-  return v[v.size() / 2];
-}
 
 void add_bench_command(CLI::App& root, Action* action) {
   CLI::App* bench = root.add_subcommand("bench", "Measure rold's throughput on this machine");

@@ -20,6 +20,7 @@
 #include <vector>
 
 #include "commands.h"
+#include "rold/bench/timing.h"
 #include "rold/server/client.h"
 #include "rold/server/dds.h"
 #include "rold/shards/file_io.h"
@@ -32,7 +33,9 @@ namespace rold::tools {
 namespace {
 
 namespace fs = std::filesystem;
-using Clock = std::chrono::steady_clock;
+using bench::Clock;
+using bench::ms_since;
+using bench::quantile;
 
 struct ServeBenchFlags {
   std::string checkpoints;  // default: a tiny ATA and a tiny LPG written to a scratch directory
@@ -46,18 +49,6 @@ struct ServeBenchFlags {
   uint32_t domain = 0;
   std::string partition;
 };
-
-double ms_since(Clock::time_point t0) {
-  return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
-}
-
-// The q-quantile (0..1) of v, nearest rank; 0 for an empty v.
-double quantile(std::vector<double> v, double q) {
-  if (v.empty()) return 0;
-  std::sort(v.begin(), v.end());
-  size_t i = static_cast<size_t>(q * static_cast<double>(v.size() - 1) + 0.5);
-  return v[std::min(i, v.size() - 1)];
-}
 
 void print_latency(const char* what, const std::vector<double>& ms) {
   std::printf("  %-36s p50 %8.2f ms  p99 %8.2f ms  (n = %zu)\n", what, quantile(ms, 0.5), quantile(ms, 0.99),

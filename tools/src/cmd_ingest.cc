@@ -20,6 +20,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "commands.h"
+#include "rold/bench/timing.h"
 #include "rold/ingest/pipeline.h"
 #include "rold/normalize/encoder.h"
 #include "rold/normalize/image.h"
@@ -31,7 +32,9 @@ namespace rold::tools {
 namespace {
 
 namespace fs = std::filesystem;
-using Clock = std::chrono::steady_clock;
+using bench::Clock;
+using bench::median;
+using bench::seconds_since;
 
 struct IngestFlags {
   ingest::IngestOptions options;
@@ -133,7 +136,7 @@ int run_bench_ingest(const BenchFlags& f) {
     std::clock_t c0 = std::clock();
     int n = 0;
     cv::Mat image;
-    while (std::chrono::duration<double>(Clock::now() - t0).count() < 2.0)
+    while (seconds_since(t0) < 2.0)
       for (const auto& p : pool) {
         if (opencv) {
           cv::Mat buf(1, static_cast<int>(p.size()), CV_8UC1, const_cast<char*>(p.data()));
@@ -257,7 +260,7 @@ int run_bench_ingest(const BenchFlags& f) {
                                 "--workers", std::to_string(workers), "--quiet"},
                                &status);
   long rss_kib = usage.peak_rss_kib;
-  double secs = std::chrono::duration<double>(Clock::now() - t0).count();
+  double secs = seconds_since(t0);
   if (!WIFEXITED(status) || WEXITSTATUS(status) != 0)
     return report_failure("bench", internal_error("the ingest child failed with status " + std::to_string(status)));
   auto rep = shards::read_file(output + "/report.json");

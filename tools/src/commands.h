@@ -30,9 +30,6 @@ int exit_code_for(const Status& status);
 
 using Action = std::function<int()>;
 
-// The upper median of the benches' runs (cmd_bench.cc).
-double median(std::vector<double> v);
-
 void add_inspect_command(CLI::App& root, Action* action);
 void add_verify_command(CLI::App& root, Action* action);
 void add_bench_command(CLI::App& root, Action* action);
