@@ -15,7 +15,6 @@ rold_add_library(rold_trainer
     src/infer.cc
     src/policy.cc
     src/train.cc
-    src/bench.cc
     src/data.cc
     src/run.cc
   PUBLIC_DEPS rold_shards rold_normalize Eigen3::Eigen

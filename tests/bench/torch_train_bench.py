@@ -12,10 +12,10 @@ lpg:paper:32.
 
 The modules are the reference implementations of tests/trainer/fixtures/make_fixtures.py with
 the configuration of ModelConfig::preset_config (trainer/src/models.cc), and the step is that
-of bench_train (trainer/src/bench.cc) with the StepOptions defaults (trainer/include/rold/
+of bench_train (tools/bench/src/model.cc) with the StepOptions defaults (trainer/include/rold/
 trainer/train.h, optim.h):
   zero grads; train-mode forward (dropout 0.1) of the kind's loss on a fixed random batch
-    (inputs normal * 0.5, t[b] = (37 b) % 1000, as bench.cc's Batch), backward;
+    (inputs normal * 0.5, t[b] = (37 b) % 1000, as model.cc's Batch), backward;
     ata: mse(decode(mean + exp(logvar / 2) noise), actions) + 0.01 KL
     lpg: mse(eps_pred(sqrt(ab) z + sqrt(1 - ab) eps, t), eps) on the given z (frozen ATA unused)
     dp:  the same noise mse on the action chunk;
@@ -85,7 +85,7 @@ def median_ms(runs, f):
 
 
 def batch(c, B):
-    """bench.cc's Batch: every input normal * 0.5, t[b] = (37 b) % 1000."""
+    """model.cc's Batch (tools/bench): every input normal * 0.5, t[b] = (37 b) % 1000."""
     g = torch.Generator().manual_seed(1)
 
     def r(*shape):

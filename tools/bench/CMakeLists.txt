@@ -3,4 +3,7 @@
 rold_add_library(rold_bench
   SOURCES
     src/timing.cc
+    src/model.cc
+  PUBLIC_DEPS rold_shards
+  PRIVATE_DEPS rold_trainer
 )

@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "commands.h"
+#include "rold/bench/model.h"
 #include "rold/bench/timing.h"
 #include "rold/shards/crc32c.h"
 #include "rold/shards/file_io.h"
@@ -15,8 +16,6 @@
 #include "rold/shards/synthetic.h"
 #include "rold/shards/verify.h"
 #include "rold/shards/writer.h"
-#include "rold/trainer/bench.h"
-#include "rold/trainer/policy.h"
 
 namespace rold::tools {
 namespace {
@@ -149,40 +148,6 @@ int run_bench_shards(const BenchFlags& f) {
   return kExitOk;
 }
 
-int run_bench_model(const trainer::BenchOptions& o, bool infer) {
-  std::printf("rold bench %s: %s, batch %d, median of %d runs (%s time)\n", infer ? "infer" : "train",
-              o.checkpoint.empty() ? (o.kind + " " + o.preset).c_str() : o.checkpoint.c_str(), o.batch, o.steps,
-              o.cpu_time ? "CPU" : "wall");
-  if (infer) {
-    auto r = trainer::bench_infer(o);
-    if (!r.ok()) return report_failure("bench", r.status());
-    std::printf("  one denoising step:     %8.3f ms  (reference forward %8.3f ms)\n", r->ms_step, r->ms_step_reference);
-    if (r->ms_decode > 0)
-      std::printf("  ATA decode of a chunk:  %8.3f ms  (session made once per model in %.1f ms)\n", r->ms_decode,
-                  r->ms_session);
-    std::printf("  DDIM-50 chunk:          %8.2f ms  (reference forward %8.2f ms)\n", r->ms_ddim50,
-                r->ms_ddim50_reference);
-    if (!o.sweep) return kExitOk;
-    std::printf("  ODE chunk (tol %g):     %8.2f ms, %ld network evaluations\n", trainer::SampleOptions{}.tol,
-                r->ms_ode, r->ode_evals);
-    std::printf("  action error vs DDIM-1000 (mean |a - a_ref|, 4 seeds): DDIM-50 %.3g\n", r->err_ddim50);
-    for (const auto& [name, m] : {std::pair{"ODE (SUNDIALS)", &r->ode}, std::pair{"DPM-Solver++(2M)", &r->dpm2m}})
-      std::printf("  %-17s %s DDIM-50's error at %s %g: %ld evaluations, error %.3g, %8.2f ms (%.0f%% of DDIM-50)\n",
-                  name, m->matched ? "matches" : "does NOT reach", m == &r->ode ? "tol" : "steps", m->setting, m->evals,
-                  m->err, m->ms, 100.0 * m->ms / r->ms_ddim50);
-    std::printf("  sweep (sampler setting: evaluations, error):");
-    for (const auto& p : r->sweep) std::printf(" %s %g: %ld, %.3g;", p.sampler.c_str(), p.setting, p.evals, p.err);
-    std::printf("\n");
-  } else {
-    auto r = trainer::bench_train(o);
-    if (!r.ok()) return report_failure("bench", r.status());
-    std::printf(
-        "  %zu trainable parameters, %d data-parallel replica%s\n  %8.2f ms per step, %8.1f samples/s, %6.1f GFLOP/s\n",
-        r->trainable_params, r->threads, r->threads == 1 ? "" : "s", r->ms_per_step, r->samples_per_s, r->gflops);
-  }
-  return kExitOk;
-}
-
 }  // namespace
 
 void add_bench_command(CLI::App& root, Action* action) {
@@ -197,7 +162,7 @@ void add_bench_command(CLI::App& root, Action* action) {
   c->callback([f, action] { *action = [f] { return run_bench_shards(*f); }; });
 
   for (bool infer : {false, true}) {
-    auto o = std::make_shared<trainer::BenchOptions>();
+    auto o = std::make_shared<bench::BenchOptions>();
     CLI::App* m =
         bench->add_subcommand(infer ? "infer" : "train", infer ? "Time denoising steps and action-chunk sampling"
                                                                : "Time training steps (forward, backward, Adam)");
@@ -216,7 +181,12 @@ void add_bench_command(CLI::App& root, Action* action) {
       m->add_option("--checkpoint", o->checkpoint,
                     "A model.safetensors (lpg or dp) instead of random weights of --preset")
           ->check(CLI::ExistingFile);
-    m->callback([o, infer, action] { *action = [o, infer] { return run_bench_model(*o, infer); }; });
+    m->callback([o, infer, action] {
+      *action = [o, infer] {
+        Status st = infer ? bench::run_infer_bench(*o) : bench::run_train_bench(*o);
+        return st.ok() ? kExitOk : report_failure("bench", st);
+      };
+    });
   }
   add_bench_serve_command(*bench, action);
 }

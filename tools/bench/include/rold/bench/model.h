@@ -1,13 +1,17 @@
-// Timing of training steps and inference for `rold bench train` / `rold bench infer` (the
-// CLI lives in tools/; this is the library side). Medians over timed steps after warm-up.
+// `rold bench train` and `rold bench infer`: training steps and sampling of a model of a
+// preset (random weights) or of a checkpoint, timed through trainer's public API. Every
+// figure is the upper median of `steps` timed runs after 3 warm-up runs.
 #pragma once
 
+#include <cstddef>
 #include <string>
 #include <vector>
 
 #include "rold/shards/status.h"
 
-namespace rold::trainer {
+namespace rold::bench {
+
+// ---- options --------------------------------------------------------------------------
 
 struct BenchOptions {
   std::string preset = "tiny";  // paper | small | tiny
@@ -21,6 +25,8 @@ struct BenchOptions {
   bool sweep = true;       // infer: also the ODE chunk and the samplers' error sweep
 };
 
+// ---- training steps -------------------------------------------------------------------
+
 struct TrainBench {
   double ms_per_step = 0;  // forward + backward + clip + Adam
   double samples_per_s = 0;
@@ -28,7 +34,12 @@ struct TrainBench {
   size_t trainable_params = 0;
   int threads = 1;  // data-parallel replicas
 };
+// Times forward + backward + clip + Adam on a synthetic batch of the preset's model.
 Result<TrainBench> bench_train(const BenchOptions& opt);
+// Prints the `rold bench train` report of bench_train to stdout.
+Status run_train_bench(const BenchOptions& opt);
+
+// ---- sampling -------------------------------------------------------------------------
 
 // Action error = mean |a - a_ref| over the decoded chunk, averaged over seeds, a_ref from
 // DDIM-1000 from the same initial noise. "reference" = the training-path forward every step
@@ -61,6 +72,10 @@ struct InferBench {
   };
   std::vector<Point> sweep;  // every setting tried, for the error-vs-cost table
 };
+// Times one denoising step, the ATA decode and DDIM-50 chunks of an lpg or dp model, and
+// with opt.sweep the ODE chunk and the samplers' error against DDIM-1000.
 Result<InferBench> bench_infer(const BenchOptions& opt);
+// Prints the `rold bench infer` report of bench_infer to stdout.
+Status run_infer_bench(const BenchOptions& opt);
 
-}  // namespace rold::trainer
+}  // namespace rold::bench

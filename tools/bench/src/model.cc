@@ -1,30 +1,39 @@
-#include "rold/trainer/bench.h"
+#include "rold/bench/model.h"
 
 #include <algorithm>
-#include <chrono>
 #include <cmath>
-#include <ctime>
+#include <cstdio>
 #include <thread>
 #include <tuple>
+#include <utility>
 #include <vector>
 
+#include "rold/bench/timing.h"
 #include "rold/trainer/checkpoint.h"
 #include "rold/trainer/infer.h"
 #include "rold/trainer/policy.h"
 #include "rold/trainer/train.h"
 
-namespace rold::trainer {
+namespace rold::bench {
+
+// What the benches drive: trainer's public API only.
+using trainer::DataParallel;
+using trainer::InferSession;
+using trainer::Inputs;
+using trainer::load_model;
+using trainer::Model;
+using trainer::ModelConfig;
+using trainer::Optimizer;
+using trainer::Policy;
+using trainer::Rng;
+using trainer::SampleOptions;
+using trainer::Sampler;
+using trainer::SampleStats;
+using trainer::set_compute_threads;
+using trainer::slice_rows;
+using trainer::StepOptions;
 
 namespace {
-double now_ms(bool cpu) {
-  if (cpu) {
-    timespec ts;
-    clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
-    return double(ts.tv_sec) * 1e3 + double(ts.tv_nsec) * 1e-6;
-  }
-  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now().time_since_epoch()).count();
-}
-
 template <class F>
 double median_ms(int steps, bool cpu, F&& f) {
   for (int i = 0; i < 3; ++i) f();
@@ -34,8 +43,7 @@ double median_ms(int steps, bool cpu, F&& f) {
     f();
     t.push_back(now_ms(cpu) - a);
   }
-  std::sort(t.begin(), t.end());
-  return t[t.size() / 2];
+  return median(std::move(t));
 }
 
 // Synthetic batch for a config.
@@ -228,4 +236,44 @@ Result<InferBench> bench_infer(const BenchOptions& opt) {
   return r;
 }
 
-}  // namespace rold::trainer
+namespace {
+// The first line of both reports.
+void print_header(const BenchOptions& o, const char* what) {
+  std::printf("rold bench %s: %s, batch %d, median of %d runs (%s time)\n", what,
+              o.checkpoint.empty() ? (o.kind + " " + o.preset).c_str() : o.checkpoint.c_str(), o.batch, o.steps,
+              o.cpu_time ? "CPU" : "wall");
+}
+}  // namespace
+
+Status run_train_bench(const BenchOptions& o) {
+  print_header(o, "train");
+  ROLD_ASSIGN_OR_RETURN(TrainBench r, bench_train(o));
+  std::printf(
+      "  %zu trainable parameters, %d data-parallel replica%s\n  %8.2f ms per step, %8.1f samples/s, %6.1f GFLOP/s\n",
+      r.trainable_params, r.threads, r.threads == 1 ? "" : "s", r.ms_per_step, r.samples_per_s, r.gflops);
+  return {};
+}
+
+Status run_infer_bench(const BenchOptions& o) {
+  print_header(o, "infer");
+  ROLD_ASSIGN_OR_RETURN(InferBench r, bench_infer(o));
+  std::printf("  one denoising step:     %8.3f ms  (reference forward %8.3f ms)\n", r.ms_step, r.ms_step_reference);
+  if (r.ms_decode > 0)
+    std::printf("  ATA decode of a chunk:  %8.3f ms  (session made once per model in %.1f ms)\n", r.ms_decode,
+                r.ms_session);
+  std::printf("  DDIM-50 chunk:          %8.2f ms  (reference forward %8.2f ms)\n", r.ms_ddim50, r.ms_ddim50_reference);
+  if (!o.sweep) return {};
+  std::printf("  ODE chunk (tol %g):     %8.2f ms, %ld network evaluations\n", SampleOptions{}.tol, r.ms_ode,
+              r.ode_evals);
+  std::printf("  action error vs DDIM-1000 (mean |a - a_ref|, 4 seeds): DDIM-50 %.3g\n", r.err_ddim50);
+  for (const auto& [name, m] : {std::pair{"ODE (SUNDIALS)", &r.ode}, std::pair{"DPM-Solver++(2M)", &r.dpm2m}})
+    std::printf("  %-17s %s DDIM-50's error at %s %g: %ld evaluations, error %.3g, %8.2f ms (%.0f%% of DDIM-50)\n",
+                name, m->matched ? "matches" : "does NOT reach", m == &r.ode ? "tol" : "steps", m->setting, m->evals,
+                m->err, m->ms, 100.0 * m->ms / r.ms_ddim50);
+  std::printf("  sweep (sampler setting: evaluations, error):");
+  for (const auto& p : r.sweep) std::printf(" %s %g: %ld, %.3g;", p.sampler.c_str(), p.setting, p.evals, p.err);
+  std::printf("\n");
+  return {};
+}
+
+}  // namespace rold::bench
