@@ -13,7 +13,6 @@ add_executable(rold
   src/cmd_demo.cc
   src/cmd_synth.cc
   src/cmd_bench.cc
-  src/cmd_bench_serve.cc
   src/cmd_ingest.cc
   src/cmd_sim.cc
   src/cmd_serve.cc

@@ -33,7 +33,6 @@ using Action = std::function<int()>;
 void add_inspect_command(CLI::App& root, Action* action);
 void add_verify_command(CLI::App& root, Action* action);
 void add_bench_command(CLI::App& root, Action* action);
-void add_bench_serve_command(CLI::App& bench, Action* action);  // `rold bench serve`, from add_bench_command
 void add_demo_command(CLI::App& root, Action* action);
 void add_synth_command(CLI::App& root, Action* action);
 void add_ingest_command(CLI::App& root, Action* action);

@@ -1,8 +1,5 @@
-// `rold bench serve`: a `rold serve` child process on a private domain and partition over
-// loopback, measured with the client library: encode round trips (one window, 256 windows),
-// Cyclone's own round trip for a 4 KiB payload (ping-pong with an echo child process),
-// streamed latents/s, act latency (DDIM-50, ODE), and 16 concurrent clients. Figures are
-// printed, not asserted (docs/server.md).
+#include "rold/bench/serve.h"
+
 #include <fcntl.h>
 #include <signal.h>
 #include <spawn.h>
@@ -12,6 +9,7 @@
 #include <algorithm>
 #include <atomic>
 #include <chrono>
+#include <cstdint>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -19,7 +17,6 @@
 #include <thread>
 #include <vector>
 
-#include "commands.h"
 #include "rold/bench/timing.h"
 #include "rold/server/client.h"
 #include "rold/server/dds.h"
@@ -29,26 +26,10 @@
 
 extern char** environ;
 
-namespace rold::tools {
+namespace rold::bench {
 namespace {
 
 namespace fs = std::filesystem;
-using bench::Clock;
-using bench::ms_since;
-using bench::quantile;
-
-struct ServeBenchFlags {
-  std::string checkpoints;  // default: a tiny ATA and a tiny LPG written to a scratch directory
-  std::string encode_id, act_id, shards, shard_set;
-  std::string preset = "tiny";
-  int clients = 16, samples = 100;
-  double seconds = 5;
-  uint32_t latents = 4096;
-  // --echo: the ping-pong's echo side (run by the bench itself as a child process).
-  bool echo = false;
-  uint32_t domain = 0;
-  std::string partition;
-};
 
 void print_latency(const char* what, const std::vector<double>& ms) {
   std::printf("  %-36s p50 %8.2f ms  p99 %8.2f ms  (n = %zu)\n", what, quantile(ms, 0.5), quantile(ms, 0.99),
@@ -124,10 +105,10 @@ server::EncodeInput random_windows(const trainer::ModelConfig& c, uint32_t B, st
   return in;
 }
 
-server::DdsOptions bench_dds(const ServeBenchFlags& f) {
+server::DdsOptions bench_dds(uint32_t domain, const std::string& partition) {
   server::DdsOptions o;
-  o.domain_id = f.domain;
-  o.partition = f.partition;
+  o.domain_id = domain;
+  o.partition = partition;
   return o;
 }
 
@@ -170,14 +151,15 @@ bool take_chunk(dds_entity_t participant, dds_entity_t r, int64_t timeout_ms, ui
   return got;
 }
 
-// The echo side: every ping back as a pong, until the pinger has gone (or 10 minutes).
-int run_echo(const ServeBenchFlags& f) {
-  server::DdsOptions o = bench_dds(f);
+}  // namespace
+
+Status run_serve_echo(uint32_t domain, const std::string& partition) {
+  server::DdsOptions o = bench_dds(domain, partition);
   auto p = server::create_participant(o);
-  if (!p.ok()) return report_failure("bench serve --echo", p.status());
+  if (!p.ok()) return p.status();
   auto r = raw_endpoint(p.value(), o, kPingTopic, false);
   auto w = raw_endpoint(p.value(), o, kPongTopic, true);
-  if (!r.ok() || !w.ok()) return report_failure("bench serve --echo", r.ok() ? w.status() : r.status());
+  if (!r.ok() || !w.ok()) return r.ok() ? w.status() : r.status();
   std::vector<uint8_t> payload(4096);
   bool seen = false;
   for (auto end = Clock::now() + std::chrono::minutes(10); Clock::now() < end;) {
@@ -195,13 +177,14 @@ int run_echo(const ServeBenchFlags& f) {
     dds_write(w.value(), &c);
   }
   dds_delete(p.value());
-  return kExitOk;
+  return {};
 }
 
+namespace {
+
 // Round trips of a 4 KiB sample to the echo process and back, on raw topics.
-Result<std::vector<double>> ping_pong(const ServeBenchFlags& f, int n, const std::string& scratch) {
-  server::DdsOptions o = bench_dds(f);
-  Child echo({"bench", "serve", "--echo", "--domain", std::to_string(f.domain), "--partition", f.partition},
+Result<std::vector<double>> ping_pong(const server::DdsOptions& o, int n, const std::string& scratch) {
+  Child echo({"bench", "serve", "--echo", "--domain", std::to_string(o.domain_id), "--partition", o.partition},
              scratch + "/echo.log");
   if (echo.pid() <= 0) return io_error("cannot start the echo process");
   ROLD_ASSIGN_OR_RETURN(dds_entity_t p, server::create_participant(o));
@@ -243,7 +226,9 @@ struct ClientFigures {
   int errors = 0, timeouts = 0;
 };
 
-int run_bench_serve(ServeBenchFlags f) {
+}  // namespace
+
+Status run_serve_bench(ServeBenchOptions f) {
   std::string scratch = (fs::temp_directory_path() / ("rold-bench-serve-" + std::to_string(::getpid()))).string();
   fs::create_directories(scratch);
   struct Remove {
@@ -254,56 +239,55 @@ int run_bench_serve(ServeBenchFlags f) {
     f.checkpoints = scratch + "/checkpoints";
     auto ata = write_checkpoint(f.checkpoints, f.preset, "ata");
     auto lpg = write_checkpoint(f.checkpoints, f.preset, "lpg");
-    if (!ata.ok() || !lpg.ok()) return report_failure("bench serve", ata.ok() ? lpg.status() : ata.status());
+    if (!ata.ok() || !lpg.ok()) return ata.ok() ? lpg.status() : ata.status();
     if (f.encode_id.empty()) f.encode_id = ata.value();
     if (f.act_id.empty()) f.act_id = lpg.value();
   }
   if (f.encode_id.empty() || f.act_id.empty())
-    return report_failure("bench serve", invalid_argument("with --checkpoints, give --encode and --act ids"));
+    return invalid_argument("with --checkpoints, give --encode and --act ids");
   auto enc_model = trainer::load_model(f.checkpoints + "/" + f.encode_id + "/model.safetensors");
   auto act_model = trainer::load_model(f.checkpoints + "/" + f.act_id + "/model.safetensors");
-  if (!enc_model.ok() || !act_model.ok())
-    return report_failure("bench serve", enc_model.ok() ? act_model.status() : enc_model.status());
+  if (!enc_model.ok() || !act_model.ok()) return enc_model.ok() ? act_model.status() : enc_model.status();
   const trainer::ModelConfig enc = enc_model.value()->config(), act = act_model.value()->config();
   enc_model.value().reset();
   act_model.value().reset();
 
-  f.domain = 100 + static_cast<uint32_t>(::getpid() % 120);
-  f.partition = "rold-bench-" + std::to_string(::getpid());
-  std::vector<std::string> serve = {"serve",       "--checkpoints", f.checkpoints, "--domain", std::to_string(f.domain),
-                                    "--partition", f.partition,     "--quiet"};
+  const server::DdsOptions dds =
+      bench_dds(100 + static_cast<uint32_t>(::getpid() % 120), "rold-bench-" + std::to_string(::getpid()));
+  std::vector<std::string> serve = {
+      "serve",       "--checkpoints", f.checkpoints, "--domain", std::to_string(dds.domain_id),
+      "--partition", dds.partition,   "--quiet"};
   if (!f.shards.empty()) serve.insert(serve.end(), {"--shards", f.shards});
   Child server(serve, scratch + "/serve.log");
-  if (server.pid() <= 0) return report_failure("bench serve", io_error("cannot start rold serve"));
+  if (server.pid() <= 0) return io_error("cannot start rold serve");
   server::ClientOptions co;
-  co.dds = bench_dds(f);
+  co.dds = dds;
   co.client_id = "bench-main";
   co.timeout_ms = 30000;
   auto client = server::Client::connect(co);
-  if (!client.ok()) return report_failure("bench serve", client.status());
+  if (!client.ok()) return client.status();
   auto& c = *client.value();
   std::printf("rold bench serve: `rold serve` child process over loopback, domain %u, partition '%s', 2 workers\n",
-              f.domain, f.partition.c_str());
+              dds.domain_id, dds.partition.c_str());
   std::printf("  encode: %s (%s d=%d h=%d A=%d F=%d T=%d dz=%d); act: %s (%s)\n", f.encode_id.c_str(), enc.kind.c_str(),
               enc.d, enc.h, enc.A, enc.F, enc.T, enc.dz, f.act_id.c_str(), act.kind.c_str());
   std::mt19937_64 gen(1);
-  auto fail = [&](const Status& st) { return report_failure("bench serve", st); };
 
   // ---- sequential round trips (after one warm-up request: the model load) ----
   double rss_start = rss_mib(server.pid());
   for (uint32_t B : {1u, 256u}) {
     server::EncodeInput in = random_windows(enc, B, gen);
-    if (auto r = c.encode(f.encode_id, in); !r.ok()) return fail(r.status());
+    if (auto r = c.encode(f.encode_id, in); !r.ok()) return r.status();
     std::vector<double> ms;
     for (int i = 0; i < (B == 1 ? f.samples : std::max(10, f.samples / 5)); ++i) {
       auto t0 = Clock::now();
-      if (auto r = c.encode(f.encode_id, in); !r.ok()) return fail(r.status());
+      if (auto r = c.encode(f.encode_id, in); !r.ok()) return r.status();
       ms.push_back(ms_since(t0));
     }
     print_latency(B == 1 ? "encode, 1 window" : "encode, batch of 256 windows", ms);
   }
-  auto pp = ping_pong(f, f.samples, scratch);
-  if (!pp.ok()) return fail(pp.status());
+  auto pp = ping_pong(dds, f.samples, scratch);
+  if (!pp.ok()) return pp.status();
   print_latency("Cyclone ping-pong, 4 KiB (reference)", pp.value());
 
   if (f.shards.empty()) {
@@ -315,7 +299,7 @@ int run_bench_serve(ServeBenchFlags f) {
     for (int run = 0; run < 2; ++run) {  // the first includes the shard set's opening
       auto t0 = Clock::now();
       auto r = c.latents(f.encode_id, q);
-      if (!r.ok()) return fail(r.status());
+      if (!r.ok()) return r.status();
       double s = ms_since(t0) / 1000;
       std::printf("  latents streamed%-20s %8.0f /s  (%zu latents in %.2f s, %u batches)\n",
                   run ? ", again:" : ", first:", r.value().labels.size() / s, r.value().labels.size(), s,
@@ -340,7 +324,7 @@ int run_bench_serve(ServeBenchFlags f) {
     for (int i = 0; i <= std::max(5, f.samples / 5); ++i) {
       in.seed = static_cast<uint64_t>(i);
       auto t0 = Clock::now();
-      if (auto r = c.act(f.act_id, in); !r.ok()) return fail(r.status());
+      if (auto r = c.act(f.act_id, in); !r.ok()) return r.status();
       if (i > 0) ms.push_back(ms_since(t0));  // the first loads the model
     }
     char ode[64];
@@ -354,7 +338,7 @@ int run_bench_serve(ServeBenchFlags f) {
     co.client_id = "bench-" + std::to_string(k);
     co.timeout_ms = 10000;
     auto ck = server::Client::connect(co);
-    if (!ck.ok()) return fail(ck.status());
+    if (!ck.ok()) return ck.status();
     clients.push_back(std::move(ck).value());
   }
   double rss_before = rss_mib(server.pid());
@@ -407,36 +391,7 @@ int run_bench_serve(ServeBenchFlags f) {
                 quantile(figs[k].ms, 0.99), quantile(figs[k].ms, 1.0));
   std::printf("\n  server RSS: %.1f MiB at start, %.1f MiB before the concurrent clients, %.1f MiB after\n", rss_start,
               rss_before, rss_after);
-  return kExitOk;
+  return {};
 }
 
-}  // namespace
-
-void add_bench_serve_command(CLI::App& bench, Action* action) {
-  auto f = std::make_shared<ServeBenchFlags>();
-  CLI::App* s = bench.add_subcommand("serve", "Round trips and concurrency of `rold serve` over loopback");
-  s->add_option("--checkpoints", f->checkpoints,
-                "checkpoints to serve (default: an untrained ATA and LPG of --preset)");
-  s->add_option("--encode", f->encode_id, "checkpoint id for encode and latents (with --checkpoints)");
-  s->add_option("--act", f->act_id, "policy checkpoint id for act (with --checkpoints)");
-  s->add_option("--preset", f->preset, "preset of the generated checkpoints")
-      ->check(CLI::IsMember({"paper", "small", "tiny"}));
-  s->add_option("--shards", f->shards, "the server's --shards root (latents/s)");
-  s->add_option("--shard-set", f->shard_set, "shard set under --shards for latents");
-  s->add_option("--latents", f->latents, "latents per stream")->check(CLI::Range(1u, 1u << 20));
-  s->add_option("--clients", f->clients, "concurrent clients")->check(CLI::Range(1, 48));
-  s->add_option("--seconds", f->seconds, "duration of the concurrent phase")->check(CLI::PositiveNumber);
-  s->add_option("--samples", f->samples, "round trips per sequential figure")->check(CLI::Range(10, 100000));
-  s->add_flag("--echo", f->echo, "internal: the ping-pong's echo process")->group("");
-  s->add_option("--domain", f->domain, "internal: --echo's domain")->group("");
-  s->add_option("--partition", f->partition, "internal: --echo's partition")->group("");
-  s->callback([f, action] {
-    *action = [f] {
-      int rc = f->echo ? run_echo(*f) : run_bench_serve(*f);
-      server::shutdown_dds();
-      return rc;
-    };
-  });
-}
-
-}  // namespace rold::tools
+}  // namespace rold::bench
