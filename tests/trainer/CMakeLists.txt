@@ -20,7 +20,3 @@ rold_add_test(trainer_test
 )
 target_compile_definitions(trainer_test PRIVATE
   ROLD_TRAINER_FIXTURES="${CMAKE_CURRENT_SOURCE_DIR}/fixtures")
-
-# Window sampler throughput, not a test: cmake --build <dir> --target data_bench
-add_executable(data_bench EXCLUDE_FROM_ALL data_bench.cc)
-target_link_libraries(data_bench PRIVATE rold_options rold_trainer)

@@ -1,8 +1,9 @@
-// `rold bench shards|train|infer|serve|ingest`: the flags and --help of the benches;
+// `rold bench shards|train|infer|serve|ingest|data`: the flags and --help of the benches;
 // the benches themselves, and their reports, are tools/bench (rold/bench/*.h).
 #include <memory>
 
 #include "commands.h"
+#include "rold/bench/data.h"
 #include "rold/bench/ingest.h"
 #include "rold/bench/model.h"
 #include "rold/bench/serve.h"
@@ -101,6 +102,16 @@ void add_ingest(CLI::App& parent, Action* action) {
   bi->callback([b, action] { *action = [b] { return to_exit_code("bench", bench::run_ingest_bench(*b)); }; });
 }
 
+void add_data(CLI::App& parent, Action* action) {
+  auto d = std::make_shared<bench::DataBenchOptions>();
+  CLI::App* c = parent.add_subcommand("data", "Window-sampler throughput (windows/s of next()) on a synthetic set");
+  c->add_option("--episodes", d->episodes, "Episodes per subset (2 subsets)")->check(CLI::PositiveNumber);
+  c->add_option("--batch", d->batch, "Windows per batch")->check(CLI::PositiveNumber);
+  c->add_option("--batches", d->batches, "Batches per run")->check(CLI::PositiveNumber);
+  c->add_option("--runs", d->runs, "Runs; the median is reported")->check(CLI::PositiveNumber);
+  c->callback([d, action] { *action = [d] { return to_exit_code("bench data", bench::run_data_bench(*d)); }; });
+}
+
 }  // namespace
 
 void add_bench_command(CLI::App& root, Action* action) {
@@ -112,6 +123,7 @@ void add_bench_command(CLI::App& root, Action* action) {
   add_model(*app, action, true);
   add_serve(*app, action);
   add_ingest(*app, action);
+  add_data(*app, action);
 }
 
 }  // namespace rold::tools

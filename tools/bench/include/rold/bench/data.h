@@ -1,0 +1,21 @@
+// `rold bench data`: throughput of trainer's window sampler (WindowSampler::next with its
+// prefetch thread) over a synthetic shard set (2 subsets, 20..60 steps, 2 views of F = 512
+// features, E = 512), far above what training consumes (docs/training.md).
+#pragma once
+
+#include "rold/shards/status.h"
+
+namespace rold::bench {
+
+struct DataBenchOptions {
+  int episodes = 200;  // per subset
+  int batch = 256;     // windows per next()
+  int batches = 100;   // next() calls per run
+  int runs = 5;        // each with its own seed; the median is reported
+};
+
+// Writes the set to a temporary directory, times `runs` runs of `batches` batches and prints
+// windows/s per run and their median to stdout.
+Status run_data_bench(const DataBenchOptions& options);
+
+}  // namespace rold::bench
