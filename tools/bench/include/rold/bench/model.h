@@ -51,7 +51,7 @@ struct InferBench {
   double ms_decode = 0;          // the session's ATA decode of one chunk
   double ms_ddim50_reference = 0;
   double ms_ddim50 = 0;  // DDIM-50 + ATA decode (lpg) or DDIM-50 (dp)
-  double ms_ode = 0;     // SUNDIALS ODE sampler, tol 1e-3
+  double ms_ode = 0;     // SUNDIALS ODE sampler at SampleOptions' default tolerance
   long ode_evals = 0;
   double err_ddim50 = 0;
   // The cheapest ODE tolerance / DPM-Solver++(2M) step count of a sweep whose error is at most
