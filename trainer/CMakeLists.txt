@@ -16,7 +16,6 @@ rold_add_library(rold_trainer
     src/infer.cc
     src/policy.cc
     src/train.cc
-    src/bench.cc
     src/data.cc
     src/checkpoint_dir.cc
     src/run_config.cc
