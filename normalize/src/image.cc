@@ -119,6 +119,13 @@ bool is_jpeg(std::string_view data) {
 
 }  // namespace
 
+std::string sniff_image_format(std::string_view d) {
+  if (is_jpeg(d)) return "jpeg";
+  static const char kPng[8] = {'\x89', 'P', 'N', 'G', '\r', '\n', '\x1a', '\n'};
+  if (d.size() >= 8 && std::memcmp(d.data(), kPng, 8) == 0) return "png";
+  return "";
+}
+
 Result<cv::Mat> decode_image(std::string_view data, std::string_view format, int height, int width, int channels) {
   cv::Mat out;
   if (format == "raw") {

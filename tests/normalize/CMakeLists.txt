@@ -4,3 +4,5 @@ rold_add_test(normalize_sketch_test SOURCES sketch_test.cc LIBS rold_normalize L
 rold_add_test(normalize_stats_test SOURCES stats_test.cc LIBS rold_normalize LABEL normalize)
 rold_add_test(normalize_image_test SOURCES image_test.cc LIBS rold_normalize JPEG::JPEG LABEL normalize)
 rold_add_test(normalize_onnx_test SOURCES onnx_test.cc LIBS rold_normalize LABEL normalize)
+rold_add_test(normalize_observation_test SOURCES observation_test.cc LIBS rold_normalize LABEL normalize)
+rold_add_test(normalize_sections_test SOURCES sections_test.cc LIBS rold_normalize LABEL normalize)

@@ -21,6 +21,9 @@ namespace rold::normalize {
 Result<cv::Mat> decode_image(std::string_view data, std::string_view format, int height = 0, int width = 0,
                              int channels = 3);
 
+// Detects "jpeg" or "png" from magic bytes, "" when neither.
+std::string sniff_image_format(std::string_view data);
+
 struct CropRect {
   int x = 0, y = 0, size = 0;  // the centered square of side min(width, height)
   bool operator==(const CropRect&) const = default;
