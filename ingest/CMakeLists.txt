@@ -5,6 +5,11 @@ rold_add_library(rold_ingest
     src/tfds.cc
     src/registry.cc
     src/robomimic.cc
+    src/units.cc
+    src/state.cc
+    src/episode.cc
+    src/stages.cc
+    src/commit.cc
     src/pipeline.cc
   PUBLIC_DEPS rold_normalize rold_shards
   PRIVATE_DEPS yaml-cpp HDF5::HDF5 ZLIB::ZLIB Threads::Threads

@@ -439,15 +439,6 @@ const LeafValue* RawEpisode::find(std::string_view path) const {
   return it == leaves.end() ? nullptr : &it->second;
 }
 
-std::string sniff_image_format(std::string_view d) {
-  if (d.size() >= 3 && static_cast<uint8_t>(d[0]) == 0xFF && static_cast<uint8_t>(d[1]) == 0xD8 &&
-      static_cast<uint8_t>(d[2]) == 0xFF)
-    return "jpeg";
-  static const char kPng[8] = {'\x89', 'P', 'N', 'G', '\r', '\n', '\x1a', '\n'};
-  if (d.size() >= 8 && std::memcmp(d.data(), kPng, 8) == 0) return "png";
-  return "";
-}
-
 Status decode_tfds_episode(const FeatureSpec& spec, std::string_view payload, const std::string& file, uint64_t offset,
                            RawEpisode* out, shards::ExampleView* ex) {
   using shards::FeatureKind;

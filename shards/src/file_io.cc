@@ -5,7 +5,9 @@
 #include <unistd.h>
 
 #include <cerrno>
+#include <chrono>
 #include <cstring>
+#include <filesystem>
 
 namespace rold::shards {
 namespace {
@@ -41,6 +43,12 @@ Status fsync_dir(const std::string& dir) {
   errno = saved;
   if (rc != 0) return errno_status("fsync of directory failed", dir);
   return {};
+}
+
+int64_t mtime_ns(const std::string& path) {
+  std::error_code ec;
+  auto t = std::filesystem::last_write_time(path, ec);
+  return ec ? 0 : std::chrono::duration_cast<std::chrono::nanoseconds>(t.time_since_epoch()).count();
 }
 
 Status write_file_atomic(const std::string& path, std::string_view data) {

@@ -6,6 +6,7 @@
 #include <gtest/gtest.h>
 
 #include "ingest/oxe_fixture.h"
+#include "rold/normalize/image.h"
 #include "rold/shards/file_io.h"
 
 namespace rold::ingest {
@@ -74,7 +75,7 @@ TEST(TfdsReader, DictFamilyRoundTrip) {
     ASSERT_EQ(instr->bytes.size(), static_cast<size_t>(ep.num_steps));
     EXPECT_EQ(instr->bytes[0], "pick block " + std::to_string(e % 2));
     const LeafValue* image = ep.find("steps/observation/image");
-    EXPECT_EQ(sniff_image_format(image->bytes[1]), "jpeg");
+    EXPECT_EQ(normalize::sniff_image_format(image->bytes[1]), "jpeg");
     EXPECT_EQ(ep.find("episode_id")->bytes[0], "episode-" + std::to_string(e));
     EXPECT_EQ(ep.find("steps/observation/state")->numbers[1], 0.0);  // float64 leaf read back
   }
@@ -93,7 +94,7 @@ TEST(TfdsReader, FlatFamilyAndSniffing) {
   ASSERT_TRUE(read_all(*ds, &eps).ok());
   ASSERT_EQ(eps.size(), 3u);
   EXPECT_EQ(eps[2].source_index, 2);
-  EXPECT_EQ(sniff_image_format(eps[0].find("steps/observation/wrist_image")->bytes[0]), "png");
+  EXPECT_EQ(normalize::sniff_image_format(eps[0].find("steps/observation/wrist_image")->bytes[0]), "png");
   EXPECT_EQ(eps[1].find("episode_metadata/file_path")->bytes[0], "/raw/episode_1.npy");
   EXPECT_EQ(eps[1].find("steps/language_embedding")->numbers[1], 1.0);
   fs::remove_all(root);

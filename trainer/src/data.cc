@@ -9,6 +9,7 @@
 #include <string_view>
 #include <thread>
 
+#include "rold/normalize/sections.h"
 #include "rold/normalize/stats.h"
 #include "rold/shards/reader.h"
 #include "rold/trainer/tensor.h"
@@ -463,15 +464,13 @@ struct WindowSampler::Impl {
       auto it = all.find(name);
       if (it == all.end()) return not_found("subsets: unknown subset '" + name + "'");
       const shards::SubsetInfo& info = it->second;
-      const json& sections = info.sections;
-      if (sections.is_object() && sections.contains("filter_report") && sections["filter_report"].is_object() &&
-          sections["filter_report"].value("excluded", false)) {
-        const json& fr = sections["filter_report"];
-        std::string reason = fr.value("reason", fr.value("exclude_reason", std::string()));
-        std::string kind = fr.value("exclude_kind", std::string());
+      auto sections = normalize::SubsetSections::from_json(info.sections);
+      if (!sections.ok()) return subset_error(name, sections.status().message()).at_key(sections.status().key());
+      if (sections->excluded()) {
+        const normalize::FilterReport& fr = *sections->filter_report;
         skipped.push_back({{"name", name},
-                           {"reason", "excluded by filter_report" + (kind.empty() ? "" : " (" + kind + ")") +
-                                          (reason.empty() ? "" : ": " + reason)}});
+                           {"reason", "excluded by filter_report" + (fr.exclude_kind.empty() ? "" : " (" + fr.exclude_kind + ")") +
+                                          (fr.reason.empty() ? "" : ": " + fr.reason)}});
         continue;
       }
       if (info.episodes == 0) {
@@ -481,11 +480,9 @@ struct WindowSampler::Impl {
       Subset sub;
       sub.name = name;
       sub.hash = fnv1a64(name);
-      if (!sections.is_object() || !sections.contains("normalization"))
+      if (!sections->normalization)
         return subset_error(name, "no normalization section in the manifest").at_key("sections.normalization");
-      auto norm = normalize::Normalization::from_json(sections["normalization"]);
-      if (!norm.ok()) return subset_error(name, norm.status().message()).at_key("sections.normalization");
-      sub.norm = *norm;
+      sub.norm = sections->normalization->normalization;
       int sub_f = 0, sub_s = 0;
       for (const shards::KeySpec& ks : info.schema) {
         const int64_t dim = ks.shape.size() == 1 ? ks.shape[0] : 0;

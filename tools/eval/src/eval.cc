@@ -6,8 +6,8 @@
 #include <string_view>
 
 #include "rold/ingest/registry.h"
-#include "rold/normalize/encoder.h"
-#include "rold/normalize/image.h"
+#include "rold/normalize/observation.h"
+#include "rold/normalize/sections.h"
 #include "rold/shards/episode.h"
 #include "rold/shards/reader.h"
 #include "rold/sim/robomimic.h"
@@ -54,6 +54,7 @@ Result<std::unique_ptr<InputBuilder>> InputBuilder::open(const std::string& shar
                                                          const std::string& view, const std::string& registry) {
   ROLD_ASSIGN_OR_RETURN(auto set, shards::ShardSet::open(shards_root));
   const shards::Manifest& m = set->manifest();
+  const std::string manifest_path = shards_root + "/manifest.json";
   std::string name = subset;
   if (!m.subsets.count(name) && m.subsets.count("robomimic_" + subset)) name = "robomimic_" + subset;
   auto it = m.subsets.find(name);
@@ -63,52 +64,45 @@ Result<std::unique_ptr<InputBuilder>> InputBuilder::open(const std::string& shar
     return invalid_argument("subset '" + subset + "' is not in the shard set " + shards_root + " (it has: " + have +
                             ")");
   }
-  const json& sec = it->second.sections;
+  auto sections = normalize::SubsetSections::from_json(it->second.sections);
+  if (!sections.ok()) {
+    Status st = sections.status();
+    return std::move(st).at_file(manifest_path);
+  }
   auto missing = [&](const char* what) {
     return data_error("subset '" + name + "' has no '" + std::string(what) +
                       "' manifest section (not written by rold ingest?)")
-        .at_file(shards_root + "/manifest.json");
+        .at_file(manifest_path);
   };
-  if (!sec.contains("ingest")) return missing("ingest");
-  if (!sec.contains("normalization")) return missing("normalization");
-  if (sec.contains("filter_report") && sec["filter_report"].value("excluded", false))
-    return data_error("subset '" + name +
-                      "' is excluded by the ingest: " + sec["filter_report"].value("reason", std::string()));
+  if (!sections->ingest) return missing(normalize::IngestSection::kName);
+  if (!sections->normalization) return missing(normalize::NormalizationSection::kName);
+  if (sections->excluded())
+    return data_error("subset '" + name + "' is excluded by the ingest: " + sections->filter_report->reason);
   if (it->second.episodes == 0) return data_error("subset '" + name + "' has no episodes");
 
   std::unique_ptr<InputBuilder> b(new InputBuilder());
   InputSpec& s = b->spec_;
   s.subset = name;
-  const json& ing = sec["ingest"];
-  const json& nj = sec["normalization"];
-  ROLD_ASSIGN_OR_RETURN(s.normalization, normalize::Normalization::from_json(nj));
-  s.image_size = ing.value("image_size", 224);
-  ROLD_ASSIGN_OR_RETURN(s.image_encoder, normalize::image_encoder_spec(ing.value("image_encoder", std::string("none"))));
-  ROLD_ASSIGN_OR_RETURN(s.text_encoder, normalize::text_encoder_spec(ing.value("text_encoder", std::string("none"))));
+  const normalize::IngestSection& ing = *sections->ingest;
+  const normalize::NormalizationSection& ns = *sections->normalization;
+  s.normalization = ns.normalization;
+  ROLD_ASSIGN_OR_RETURN(normalize::ObservationSettings settings, ing.observation());
+  s.image_size = settings.image_size;
+  s.image_encoder = settings.image_encoder;
+  s.text_encoder = settings.text_encoder;
+  if (s.image_encoder == "none")
+    return data_error("subset '" + name + "' was ingested without an image encoder: no features to evaluate from");
 
   // Actions go to Env::step unchanged after invert(): the unified action must be the Env's
   // own layout (robomimic: index 0..6, no scale, relative, +1 close in [-1, 1]).
-  if (nj.contains("mapping")) {
-    const json& mp = nj["mapping"];
-    bool identity = mp.value("index", json::array()) == json({0, 1, 2, 3, 4, 5, 6}) && !mp.value("absolute", false);
-    if (mp.contains("scale")) {
-      const json& sc = mp["scale"];
-      if (sc.is_number()) identity = identity && sc.get<double>() == 1.0;
-      if (sc.is_array())
-        for (const auto& x : sc) identity = identity && x.is_number() && x.get<double>() == 1.0;
-    }
-    if (mp.contains("gripper"))
-      identity = identity && mp["gripper"].value("close_is_positive", false) &&
-                 mp["gripper"].value("range", json::array()) == json({-1.0, 1.0});
-    if (!identity)
-      return data_error("subset '" + name +
-                        "': its action mapping is not the downstream Env's action layout "
-                        "(expected index 0..6, scale 1, relative, gripper +1 close in [-1, 1]): " +
-                        mp.dump());
-  }
+  if (ns.mapping && !ns.mapping->is_identity())
+    return data_error("subset '" + name +
+                      "': its action mapping is not the downstream Env's action layout "
+                      "(expected index 0..6, scale 1, relative, gripper +1 close in [-1, 1]): " +
+                      ns.mapping->to_json().dump());
 
   // The registry the ingest ran with: view keys and state keys.
-  const std::string reg_path = registry.empty() ? ing.value("registry", std::string()) : registry;
+  const std::string reg_path = registry.empty() ? ing.registry : registry;
   if (reg_path.empty()) return data_error("subset '" + name + "': the ingest section records no registry; pass one");
   auto reg = ingest::load_registry(reg_path);
   if (!reg.ok())
@@ -116,7 +110,7 @@ Result<std::unique_ptr<InputBuilder>> InputBuilder::open(const std::string& shar
                                            "): " + reg.status().message() + " (pass --registry)");
   const ingest::SubsetConfig* cfg = reg->find(name);
   if (!cfg) return data_error("subset '" + name + "' is not in the registry " + reg_path);
-  s.view = view.empty() ? nj.value("canonical_view", cfg->canonical_view) : view;
+  s.view = view.empty() ? (ns.canonical_view.empty() ? cfg->canonical_view : ns.canonical_view) : view;
   for (const auto& v : cfg->views)
     if (v.name == s.view) s.view_key = v.key;
   if (s.view_key.empty()) {
@@ -154,22 +148,22 @@ Result<std::unique_ptr<InputBuilder>> InputBuilder::open(const std::string& shar
   s.lang_dim = e.language_embedding_dim;
   if (!e.language_instruction.empty()) s.instruction = e.language_instruction[0];
 
-  ROLD_ASSIGN_OR_RETURN(b->image_encoder_, normalize::make_image_encoder(s.image_encoder));
-  if (b->image_encoder_->dim() != s.feature_dim)
-    return data_error("image encoder " + s.image_encoder + " gives " + std::to_string(b->image_encoder_->dim()) +
+  // The ingest's own transform: "source" and "none" embeddings are taken as stored.
+  if (settings.text_encoder == "none") settings.text_encoder = "source";
+  ROLD_ASSIGN_OR_RETURN(b->transform_, normalize::ObservationTransform::create(settings));
+  if (b->transform_->feature_dim() != s.feature_dim)
+    return data_error("image encoder " + s.image_encoder + " gives " + std::to_string(b->transform_->feature_dim()) +
                       " values, the shards store " + std::to_string(s.feature_dim));
-  b->feature_.resize(static_cast<size_t>(s.feature_dim));
   b->lang_.assign(e.language_embedding.begin(),
                   e.language_embedding.begin() + std::min<size_t>(e.language_embedding.size(), s.lang_dim));
   b->lang_text_ = s.instruction;
-  if (s.text_encoder != "source" && s.text_encoder != "none") {
-    ROLD_ASSIGN_OR_RETURN(b->text_encoder_, normalize::make_text_encoder(s.text_encoder));
+  if (b->transform_->text_dim() > 0) {
     if (s.lang_dim > 0) {  // the recomputed embedding must be the stored one
-      if (b->text_encoder_->dim() != s.lang_dim)
-        return data_error("text encoder " + s.text_encoder + " gives " + std::to_string(b->text_encoder_->dim()) +
+      if (b->transform_->text_dim() != s.lang_dim)
+        return data_error("text encoder " + s.text_encoder + " gives " + std::to_string(b->transform_->text_dim()) +
                           " values, the shards store " + std::to_string(s.lang_dim));
       std::vector<float> v(static_cast<size_t>(s.lang_dim));
-      ROLD_RETURN_IF_ERROR(b->text_encoder_->encode(s.instruction, v.data()));
+      ROLD_RETURN_IF_ERROR(b->transform_->instruction(s.instruction, v.data()));
       for (int i = 0; i < s.lang_dim; ++i)
         if (std::abs(v[i] - b->lang_[i]) > 1e-6f)
           return data_error("text encoder " + s.text_encoder + " does not reproduce the stored embedding of '" +
@@ -183,19 +177,21 @@ Result<std::unique_ptr<InputBuilder>> InputBuilder::open(const std::string& shar
 }
 
 Status InputBuilder::image_feature(const sim::Image& image, float* out) {
-  // Ingest step 8 on the HDF5 pixels (the Env's RGB bytes, written unchanged): raw RGB ->
-  // BGR Mat, center crop + INTER_AREA resize, then the encoder on that image (the JPEG
-  // ingest also writes is not what the feature is computed from).
-  std::string_view bytes(reinterpret_cast<const char*>(image.rgb.data()), image.rgb.size());
-  ROLD_ASSIGN_OR_RETURN(cv::Mat bgr, normalize::decode_image(bytes, "raw", image.height, image.width, 3));
-  cv::Mat sq = normalize::center_crop_resize(bgr, spec_.image_size);
-  ROLD_RETURN_IF_ERROR(image_encoder_->encode(sq, feature_.data()));
-  for (int i = 0; i < spec_.feature_dim; ++i) out[i] = shards::half_to_float(shards::float_to_half(feature_[i]));
-  return {};
+  // The ingest's transform on the HDF5 pixels (the Env's RGB bytes, written unchanged, top
+  // row first).
+  normalize::SourceImage source;
+  source.bytes = std::string_view(reinterpret_cast<const char*>(image.rgb.data()), image.rgb.size());
+  source.format = "raw";
+  source.height = image.height;
+  source.width = image.width;
+  source.channels = 3;
+  ROLD_RETURN_IF_ERROR(transform_->load_image(source));
+  return transform_->feature(out);
 }
 
 Status InputBuilder::state(const sim::Observation& obs, float* out) const {
-  int off = 0;
+  std::vector<normalize::StatePart> parts;
+  int n_values = 0;
   for (const auto& [key, n] : spec_.state) {
     auto it = obs.low_dim.find(key);
     if (it == obs.low_dim.end())
@@ -203,21 +199,22 @@ Status InputBuilder::state(const sim::Observation& obs, float* out) const {
     if (n > 0 && static_cast<int>(it->second.size()) != n)
       return data_error("the Env's '" + key + "' has " + std::to_string(it->second.size()) + " values, expected " +
                         std::to_string(n));
-    if (off + static_cast<int>(it->second.size()) > spec_.state_dim)
+    n_values += static_cast<int>(it->second.size());
+    if (n_values > spec_.state_dim)
       return data_error("the Env's state keys give more than the " + std::to_string(spec_.state_dim) +
                         " values subset '" + spec_.subset + "' stores");
-    for (double x : it->second) out[off++] = static_cast<float>(x);  // ingest stores the doubles as float
+    parts.push_back({key, it->second});
   }
-  if (off != spec_.state_dim)
-    return data_error("the Env's state keys give " + std::to_string(off) + " values, subset '" + spec_.subset +
+  if (n_values != spec_.state_dim)
+    return data_error("the Env's state keys give " + std::to_string(n_values) + " values, subset '" + spec_.subset +
                       "' stores " + std::to_string(spec_.state_dim));
-  return {};
+  return normalize::assemble_state(parts, out);  // as the ingest stores them
 }
 
 Status InputBuilder::language(const std::string& env_instruction, float* out) {
-  if (spec_.per_episode_instruction && text_encoder_ && env_instruction != lang_text_) {
+  if (spec_.per_episode_instruction && transform_->text_dim() > 0 && env_instruction != lang_text_) {
     lang_.resize(static_cast<size_t>(spec_.lang_dim));
-    ROLD_RETURN_IF_ERROR(text_encoder_->encode(env_instruction, lang_.data()));
+    ROLD_RETURN_IF_ERROR(transform_->instruction(env_instruction, lang_.data()));
     lang_text_ = env_instruction;
   }
   std::copy(lang_.begin(), lang_.end(), out);

@@ -122,9 +122,6 @@ struct RawEpisode {
 Status decode_tfds_episode(const FeatureSpec& spec, std::string_view payload, const std::string& file, uint64_t offset,
                            RawEpisode* out, shards::ExampleView* scratch);
 
-// Detects "jpeg" or "png" from magic bytes, "" when neither.
-std::string sniff_image_format(std::string_view data);
-
 // ---- streaming the records of one shard --------------------------------------------
 
 class TfdsShardReader {

@@ -19,6 +19,10 @@ Status write_file_atomic(const std::string& path, std::string_view data);
 // fsync of a directory, so that a rename inside it survives a crash.
 Status fsync_dir(const std::string& dir);
 
+// A file's modification time in nanoseconds of the filesystem clock (0 when it cannot be
+// read): with the size, what tells a changed file without reading it.
+int64_t mtime_ns(const std::string& path);
+
 // A read-only file for sequential and positioned reads.
 class InputFile {
  public:

@@ -3,11 +3,10 @@
 // The policy must see at evaluation exactly what it was trained on. Training inputs come
 // from shards that `rold ingest` wrote from the robomimic HDF5 files of `rold sim
 // downstream`; so each Env observation is turned into model inputs by the same chain:
-//   image:  Env RGB (top row first, as the HDF5 stores it) -> decode_image("raw") (BGR)
-//           -> center_crop_resize(image_size) -> the recorded frozen encoder -> float16;
-//   state:  the registry's `state:` keys, in order, from the Env's low_dim (as
-//           tools/sim/src/robomimic.cc writes them), as float;
-//   text:   the instruction the shards store, through the recorded text encoder;
+//   image, state, text: the ingest's own normalize::ObservationTransform, rebuilt from the
+//           settings the manifest's ingest section records, on the Env's RGB (top row
+//           first, as the HDF5 stores it), the registry's `state:` keys in order from the
+//           Env's low_dim (as tools/sim/src/robomimic.cc writes them), and the instruction;
 //   action: the model's normalized chunk through Normalization::invert (identity for
 //           downstream subsets) into Env::step.
 #pragma once
@@ -28,8 +27,7 @@
 #include "rold/trainer/policy.h"
 
 namespace rold::normalize {
-class ImageEncoder;
-class TextEncoder;
+class ObservationTransform;
 }  // namespace rold::normalize
 
 namespace rold::eval {
@@ -79,9 +77,8 @@ class InputBuilder {
  private:
   InputBuilder() = default;
   InputSpec spec_;
-  std::unique_ptr<normalize::ImageEncoder> image_encoder_;
-  std::unique_ptr<normalize::TextEncoder> text_encoder_;
-  std::vector<float> feature_, lang_;
+  std::unique_ptr<normalize::ObservationTransform> transform_;
+  std::vector<float> lang_;
   std::string lang_text_;
 };
 

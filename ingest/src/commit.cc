@@ -1,0 +1,187 @@
+#include "commit.h"
+
+#include <algorithm>
+#include <filesystem>
+
+#include "rold/shards/file_io.h"
+#include "rold/version.h"
+#include "state.h"
+
+namespace rold::ingest {
+namespace {
+
+namespace fs = std::filesystem;
+using json = nlohmann::json;
+
+std::string state_name(size_t units_done) {
+  return std::string(kStateDir) + "/state-" + std::to_string(units_done) + ".json";
+}
+
+normalize::FilterReport excluded_report(const SubsetRun& r) {
+  normalize::FilterReport fr;
+  fr.kind = normalize::FilterReport::Kind::kExcludedByRegistry;
+  fr.excluded = true;
+  fr.exclude_kind = r.cfg->exclude_kind;
+  fr.reason = r.cfg->exclude_reason;
+  fr.counts.episodes_in = r.source_episodes;
+  return fr;
+}
+
+}  // namespace
+
+Result<std::unique_ptr<Committer>> Committer::open(const IngestOptions& options, const IngestPlan& plan,
+                                                   const ResumePoint& resume) {
+  std::unique_ptr<Committer> c(new Committer(options, plan));
+  c->wopt_.target_shard_bytes = options.target_shard_bytes;
+  c->wopt_.append = resume.append;
+  c->wopt_.created_by = std::string("rold ") + ROLD_VERSION + " ingest";
+  ROLD_ASSIGN_OR_RETURN(c->writer_, shards::ShardSetWriter::create(options.output, c->wopt_));
+  c->wopt_.append = true;  // every later writer continues the committed set
+  return c;
+}
+
+normalize::IngestSection Committer::ingest_section(size_t units_done, bool complete) const {
+  normalize::IngestSection s;
+  s.fingerprint = plan_.fingerprint;
+  s.units_done = units_done;
+  s.units_total = plan_.units.size();
+  s.complete = complete;
+  s.state = state_name(units_done);
+  s.image_encoder = plan_.image_encoder_name;
+  s.text_encoder = plan_.text_encoder_name;
+  s.image_size = plan_.observation.image_size;
+  s.jpeg_quality = plan_.observation.jpeg_quality;
+  s.registry = opt_.registry;
+  return s;
+}
+
+Status Committer::write(size_t units_done, bool complete, const std::map<std::string, Final>* final_sections) {
+  IngestState state;
+  state.fingerprint = plan_.fingerprint;
+  state.units_done = units_done;
+  for (const auto& r : plan_.runs)
+    if (r.use == SubsetRun::Use::kIngest) state.subsets[r.cfg->name] = {r.stats, r.counts};
+  std::error_code ec;
+  fs::create_directories(opt_.output + "/" + kStateDir, ec);
+  const std::string rel = state_name(units_done);
+  ROLD_RETURN_IF_ERROR(shards::write_file_atomic(opt_.output + "/" + rel, state.to_string()));
+  const json ingest = ingest_section(units_done, complete).to_json();
+  for (const auto& r : plan_.runs) {
+    const std::string& name = r.cfg->name;
+    writer_->set_section(name, normalize::IngestSection::kName, ingest);
+    if (r.use == SubsetRun::Use::kExcluded)
+      writer_->set_section(name, normalize::FilterReport::kName, excluded_report(r).to_json());
+    if (!final_sections) continue;
+    auto it = final_sections->find(name);
+    if (it == final_sections->end()) continue;
+    const Final& f = it->second;
+    if (f.normalization) writer_->set_section(name, normalize::NormalizationSection::kName, f.normalization->to_json());
+    writer_->set_section(name, normalize::FilterReport::kName, f.filter_report.to_json());
+    if (f.robomimic) writer_->set_section(name, normalize::RobomimicSection::kName, f.robomimic->to_json());
+  }
+  ROLD_RETURN_IF_ERROR(writer_->finish());
+  // Older states are no longer referenced.
+  for (const auto& e : fs::directory_iterator(opt_.output + "/" + kStateDir, ec))
+    if (e.path().filename() != fs::path(rel).filename()) fs::remove(e.path(), ec);
+  return {};
+}
+
+Status Committer::commit(size_t units_done) {
+  ROLD_RETURN_IF_ERROR(write(units_done, false, nullptr));
+  ROLD_ASSIGN_OR_RETURN(writer_, shards::ShardSetWriter::create(opt_.output, wopt_));
+  return {};
+}
+
+// An ingested subset's normalization and filter report: the statistics' quantile bounds,
+// and the quality exclusions (too many bad episodes, too much clipping, nothing readable
+// once every unit was read).
+Committer::Final Committer::final_sections(const SubsetRun& r, bool complete) const {
+  const SubsetConfig& cfg = *r.cfg;
+  const RegistryDefaults& def = plan_.registry.defaults;
+  Final f;
+  normalize::NormalizationOptions nopt;
+  nopt.low_quantile = def.low_quantile;
+  nopt.high_quantile = def.high_quantile;
+  nopt.downstream = cfg.downstream;
+  normalize::NormalizationSection ns;
+  ns.normalization = normalize::compute_normalization(r.stats, nopt);
+  normalize::FilterReport& fr = f.filter_report;
+  fr.counts = r.counts;
+  double max_clipped = 0;
+  for (int d = 0; d < normalize::kActionDim; ++d) {
+    fr.clipped_share[d] = ns.normalization.dims[d].clipped_share;
+    max_clipped = std::max(max_clipped, fr.clipped_share[d]);
+  }
+  const normalize::EpisodeCounts& c = r.counts;
+  const uint64_t bad = c.episodes_in - c.episodes_out;
+  fr.bad_episode_share = c.episodes_in ? static_cast<double>(bad) / static_cast<double>(c.episodes_in) : 0.0;
+  if (c.episodes_in > 0 && fr.bad_episode_share > cfg.checks.max_bad_episode_share)
+    fr.reason = "bad episode share " + std::to_string(fr.bad_episode_share) + " > max_bad_episode_share " +
+                std::to_string(cfg.checks.max_bad_episode_share);
+  else if (!cfg.downstream && max_clipped > cfg.checks.max_clipped_share)
+    fr.reason = "clipped share " + std::to_string(max_clipped) + " > max_clipped_share " +
+                std::to_string(cfg.checks.max_clipped_share);
+  if (complete && c.episodes_in == 0 && r.source_episodes > 0) fr.reason = "no episode could be read";
+  fr.excluded = !fr.reason.empty();
+  if (fr.excluded) fr.exclude_kind = "quality";
+  fr.source_episodes = r.source_episodes;
+  fr.source = rel_path(r.source, plan_.input);
+  ns.mapping = normalize::MappingRecord{cfg.action_keys, cfg.mapping};
+  for (const auto& v : cfg.views) ns.views.push_back(v.name);
+  ns.canonical_view = cfg.canonical_view;
+  ns.proprioception_for_pretraining = false;
+  f.normalization = std::move(ns);
+  if (cfg.format == "robomimic") f.robomimic = r.robomimic;
+  return f;
+}
+
+Result<json> Committer::finish(size_t units_done, bool complete, std::chrono::steady_clock::time_point start,
+                               uint64_t episodes_this_run, uint64_t bytes_this_run, int workers) {
+  json report = {{"format", "rold-ingest-report"},
+                 {"registry", opt_.registry},
+                 {"input", opt_.input},
+                 {"output", opt_.output},
+                 {"complete", complete},
+                 {"units_done", units_done},
+                 {"units_total", plan_.units.size()},
+                 {"image_encoder", plan_.image_encoder_name},
+                 {"text_encoder", plan_.text_encoder_name},
+                 {"subsets", json::object()}};
+  std::map<std::string, Final> sections;
+  uint64_t tot_in = 0, tot_out = 0, tot_bytes = 0;
+  for (const auto& r : plan_.runs) {
+    const std::string& name = r.cfg->name;
+    json entry;
+    if (r.use == SubsetRun::Use::kExcluded) {
+      entry = excluded_report(r).to_json();
+    } else if (r.use == SubsetRun::Use::kMissingInput) {
+      Final f;
+      f.filter_report.kind = normalize::FilterReport::Kind::kMissingInput;
+      entry = f.filter_report.to_json();
+      sections[name] = std::move(f);
+    } else {
+      Final f = final_sections(r, complete);
+      entry = f.filter_report.to_json(/*with_seconds=*/true);
+      sections[name] = std::move(f);
+      tot_in += r.counts.episodes_in;
+      tot_out += r.counts.episodes_out;
+      tot_bytes += r.counts.bytes_in;
+    }
+    report["subsets"][name] = entry;
+  }
+  if (complete) ROLD_RETURN_IF_ERROR(write(units_done, true, &sections));  // also when nothing was left to do
+  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  report["totals"] = {{"episodes_in", tot_in},
+                      {"episodes_out", tot_out},
+                      {"bytes_in", tot_bytes},
+                      {"seconds_this_run", seconds},
+                      {"episodes_this_run", episodes_this_run},
+                      {"bytes_this_run", bytes_this_run},
+                      {"episodes_per_second", seconds > 0 ? static_cast<double>(episodes_this_run) / seconds : 0.0},
+                      {"mb_per_second", seconds > 0 ? static_cast<double>(bytes_this_run) / seconds / 1e6 : 0.0},
+                      {"workers", workers}};
+  ROLD_RETURN_IF_ERROR(shards::write_file_atomic(opt_.output + "/report.json", report.dump(2)));
+  return report;
+}
+
+}  // namespace rold::ingest
