@@ -104,15 +104,19 @@ const char* use_name(SubsetRun::Use u) {
 uint32_t fingerprint(const std::string& registry_text, const IngestPlan& plan, uint64_t target_shard_bytes) {
   const normalize::ObservationSettings& o = plan.observation;
   std::string s = registry_text;
-  s += "|" + std::to_string(o.image_size) + "|" + std::to_string(o.jpeg_quality) + "|" + o.image_encoder + "|" +
-       o.text_encoder + "|" + std::to_string(target_shard_bytes) + "|" + (o.keep_jpeg ? "1" : "0");
+  // Appended piece by piece: the same text as a chain of +, without GCC 12's false -Wrestrict.
+  auto add = [&s](std::initializer_list<std::string_view> parts) {
+    for (std::string_view p : parts) s.append(p);
+  };
+  add({"|", std::to_string(o.image_size), "|", std::to_string(o.jpeg_quality), "|", o.image_encoder, "|",
+       o.text_encoder, "|", std::to_string(target_shard_bytes), "|", o.keep_jpeg ? "1" : "0"});
   for (const auto& r : plan.runs) {
-    s += "|" + r.cfg->name + ":" + use_name(r.use);
-    if (r.tfds) s += ":" + std::to_string(r.tfds->json_crc);
+    add({"|", r.cfg->name, ":", use_name(r.use)});
+    if (r.tfds) add({":", std::to_string(r.tfds->json_crc)});
   }
   for (const auto& u : plan.units)
-    s += "|" + u.file + ":" + std::to_string(u.bytes) + ":" + std::to_string(u.mtime_ns) + ":" +
-         std::to_string(u.demo_begin);
+    add({"|", u.file, ":", std::to_string(u.bytes), ":", std::to_string(u.mtime_ns), ":",
+         std::to_string(u.demo_begin)});
   return shards::crc32c(s);
 }
 
