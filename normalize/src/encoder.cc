@@ -14,18 +14,12 @@
 
 #include "rold/shards/episode.h"
 #include "rold/shards/file_io.h"
+#include "rold/shards/hash.h"
 
 namespace rold::normalize {
 namespace {
 
 using RowMat = Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
-
-uint64_t splitmix64(uint64_t* state) {
-  uint64_t z = (*state += 0x9e3779b97f4a7c15ull);
-  z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ull;
-  z = (z ^ (z >> 27)) * 0x94d049bb133111ebull;
-  return z ^ (z >> 31);
-}
 
 // c (m x n) = max(a (m x k) w (k x n), 0), row-major, n a multiple of 16. Every output is
 // a[i][0] w[0][j], then fma(a[i][p], w[p][j], sum) for p = 1 .. k - 1 in order, and negative
@@ -122,7 +116,7 @@ class BuiltinCnn final : public ImageEncoder {
       float bound = std::sqrt(6.0f / static_cast<float>(c.k * c.k * c.cin));
       for (int i = 0; i < c.w.rows(); ++i)
         for (int j = 0; j < c.w.cols(); ++j) {
-          double u = static_cast<double>(splitmix64(&state) >> 11) * (1.0 / 9007199254740992.0);  // [0, 1)
+          double u = static_cast<double>(shards::splitmix64_next(&state) >> 11) * (1.0 / 9007199254740992.0);  // [0, 1)
           c.w(i, j) = static_cast<float>((2.0 * u - 1.0) * bound);
         }
       layers_.push_back(std::move(c));
@@ -279,14 +273,9 @@ class OnnxEncoder final : public ImageEncoder {
   int dim_;
 };
 
-uint64_t fnv1a(std::string_view s, uint64_t salt) {
-  uint64_t h = 1469598103934665603ull ^ salt;
-  for (unsigned char c : s) {
-    h ^= c;
-    h *= 1099511628211ull;
-  }
-  return h;
-}
+// The hashed embedding was defined with this basis (one digit short of FNV's own offset
+// basis); kept, so that stored embeddings stay reproducible.
+constexpr uint64_t kHashedTextBasis = 1469598103934665603ull;
 
 class HashedText final : public TextEncoder {
  public:
@@ -308,7 +297,7 @@ class HashedText final : public TextEncoder {
     }
     if (!cur.empty()) words.push_back(std::move(cur));
     auto add = [&](std::string_view feature, uint64_t salt, float weight) {
-      uint64_t h = fnv1a(feature, salt);
+      uint64_t h = shards::fnv1a64(feature, kHashedTextBasis ^ salt);
       out[h % static_cast<uint64_t>(dim_)] += (h >> 63) ? -weight : weight;
     };
     for (size_t i = 0; i < words.size(); ++i) {

@@ -9,6 +9,7 @@
 #include <ctime>
 #include <optional>
 
+#include "rold/shards/clock.h"
 #include "rold/shards/crc32c.h"
 #include "rold/shards/file_io.h"
 #include "rold/shards/index.h"
@@ -31,15 +32,6 @@ Status make_dir(const std::string& path) {
 std::string shard_name(int n, const char* ext) {
   char buf[32];
   std::snprintf(buf, sizeof buf, "shard-%05d.%s", n, ext);
-  return buf;
-}
-
-std::string utc_now() {
-  std::time_t t = std::chrono::system_clock::to_time_t(std::chrono::system_clock::now());
-  std::tm tm{};
-  gmtime_r(&t, &tm);
-  char buf[32];
-  std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%SZ", &tm);
   return buf;
 }
 

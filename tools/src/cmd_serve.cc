@@ -21,6 +21,7 @@
 #include "rold/server/client.h"
 #include "rold/server/security.h"
 #include "rold/server/service.h"
+#include "rold/shards/clock.h"
 #include "rold/shards/file_io.h"
 #include "rold/trainer/data.h"
 #include "rold/trainer/models.h"
@@ -173,13 +174,6 @@ Result<std::unique_ptr<server::Client>> connect(const QueryFlags& f) {
   return server::Client::connect(co);
 }
 
-std::string iso_time(int64_t unix_ms) {
-  time_t t = static_cast<time_t>(unix_ms / 1000);
-  char buf[32];
-  std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%SZ", std::gmtime(&t));
-  return buf;
-}
-
 int run_query_checkpoints(const QueryFlags& f) {
   auto c = connect(f);
   if (!c.ok()) return report_failure("query checkpoints", c.status());
@@ -191,7 +185,7 @@ int run_query_checkpoints(const QueryFlags& f) {
     std::string loss = std::isnan(m.val_loss) ? "-" : std::to_string(m.val_loss);
     std::printf("%-40s %-11s %-7s %10lld %10s %12llu  %-20s %s\n", m.id.c_str(), trainer::model_kind_name(m.model_kind),
                 m.preset.c_str(), static_cast<long long>(m.step), loss.c_str(), static_cast<unsigned long long>(m.size),
-                iso_time(m.created_unix_ms).c_str(), m.sha256.substr(0, 16).c_str());
+                shards::utc_iso8601(m.created_unix_ms / 1000).c_str(), m.sha256.substr(0, 16).c_str());
   }
   return kExitOk;
 }
@@ -223,7 +217,7 @@ int run_query_status(const QueryFlags& f) {
   if (!s.ok()) return report_failure("query status", s.status());
   std::printf("run %s: step %lld, loss %g, phase %s, updated %s\n%s\n", s.value().run.c_str(),
               static_cast<long long>(s.value().step), s.value().loss, s.value().phase.c_str(),
-              iso_time(s.value().updated_unix_ms).c_str(), s.value().json.c_str());
+              shards::utc_iso8601(s.value().updated_unix_ms / 1000).c_str(), s.value().json.c_str());
   return kExitOk;
 }
 

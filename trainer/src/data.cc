@@ -21,15 +21,6 @@ namespace {
 using nlohmann::json;
 constexpr int kA = 7;  // the unified action
 
-uint64_t fnv1a64(std::string_view s) {
-  uint64_t h = 0xcbf29ce484222325ULL;
-  for (unsigned char c : s) {
-    h ^= c;
-    h *= 0x100000001b3ULL;
-  }
-  return h;
-}
-
 bool is_validation(uint64_t subset_hash, uint64_t k, double val_fraction) {
   return static_cast<double>(splitmix64(subset_hash ^ k)) * 0x1.0p-64 < val_fraction;
 }
@@ -479,7 +470,7 @@ struct WindowSampler::Impl {
       }
       Subset sub;
       sub.name = name;
-      sub.hash = fnv1a64(name);
+      sub.hash = shards::fnv1a64(name);
       if (!sections->normalization)
         return subset_error(name, "no normalization section in the manifest").at_key("sections.normalization");
       sub.norm = sections->normalization->normalization;

@@ -13,6 +13,7 @@
 #include <fstream>
 #include <set>
 
+#include "rold/shards/clock.h"
 #include "rold/shards/file_io.h"
 #include "rold/trainer/checkpoint.h"
 #include "rold/trainer/checkpoint_dir.h"
@@ -24,13 +25,6 @@ using nlohmann::json;
 
 // ---- checkpoint state ------------------------------------------------------------------------
 namespace {
-
-std::string now_iso() {
-  std::time_t t = std::time(nullptr);
-  char b[32];
-  std::strftime(b, sizeof b, "%Y-%m-%dT%H:%M:%SZ", std::gmtime(&t));
-  return b;
-}
 
 std::string hex64(uint64_t v) {
   char b[20];
@@ -310,7 +304,7 @@ struct Trainer {
               {"eta_s", eta},
               {"elapsed_s", el},
               {"last_checkpoint", last_checkpoint},
-              {"updated_at", now_iso()}};
+              {"updated_at", shards::utc_now()}};
     (void)shards::write_file_atomic(cfg.run_dir + "/status.json", s.dump(2) + "\n");
     t_status = std::chrono::steady_clock::now();
   }
@@ -335,7 +329,7 @@ struct Trainer {
                {"sampler", sampler->position().to_json()},
                {"samples_seen", step * cfg.batch},
                {"elapsed_s", elapsed()},
-               {"created_at", now_iso()},
+               {"created_at", shards::utc_now()},
                {"fingerprint", cfg.fingerprint()}};
     ROLD_RETURN_IF_ERROR(write_checkpoint_state(tmp, std::move(st), {kModelFile, kOptimizerFile}));
     ROLD_ASSIGN_OR_RETURN(const std::string final_dir, commit_checkpoint(cfg.run_dir, step));

@@ -8,28 +8,11 @@
 
 namespace rold::trainer {
 
-namespace {
-uint64_t rotl(uint64_t x, int k) { return (x << k) | (x >> (64 - k)); }
-}  // namespace
-
 Rng::Rng(uint64_t seed) {
-  for (auto& s : s_) {
-    s = splitmix64(seed);
-    seed += 0x9e3779b97f4a7c15ULL;
-  }
+  for (auto& s : s_) s = shards::splitmix64_next(&seed);
 }
 
-uint64_t Rng::next_u64() {
-  const uint64_t result = rotl(s_[1] * 5, 7) * 9;
-  const uint64_t t = s_[1] << 17;
-  s_[2] ^= s_[0];
-  s_[3] ^= s_[1];
-  s_[1] ^= s_[2];
-  s_[0] ^= s_[3];
-  s_[2] ^= t;
-  s_[3] = rotl(s_[3], 45);
-  return result;
-}
+uint64_t Rng::next_u64() { return shards::xoshiro256ss_next(s_); }
 
 double Rng::uniform() { return static_cast<double>(next_u64() >> 11) * 0x1.0p-53; }
 

@@ -8,7 +8,7 @@ Result<EpisodeRecord> run_expert_episode(Env& env, uint64_t seed, const RolloutO
   EpisodeRecord rec;
   ROLD_ASSIGN_OR_RETURN(Observation obs, env.reset(seed));
   rec.instruction = env.instruction();
-  Rng noise_rng(mix64(seed ^ 0x5eedu));
+  Rng noise_rng(shards::splitmix64(seed ^ 0x5eedu));
   const int linger = static_cast<int>(std::ceil(opt.linger_s * env.control_hz()));
   int since_success = -1;
   while (!env.done()) {

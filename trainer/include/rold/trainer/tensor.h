@@ -15,6 +15,8 @@
 
 #include <Eigen/Core>
 
+#include "rold/shards/hash.h"
+
 namespace rold::trainer {
 
 // ---- matrix views -----------------------------------------------------------
@@ -61,14 +63,9 @@ template <class T>
 using AlignedVector = std::vector<T, AlignedAllocator<T>>;
 
 // ---- random numbers -----------------------------------------------------------
-// SplitMix64's output for state x (the finaliser of x + the golden-ratio increment): Rng's
-// seeding steps it; the data split, the window sampler and dropout masks hash with it.
-inline uint64_t splitmix64(uint64_t x) {
-  uint64_t z = x + 0x9e3779b97f4a7c15ULL;
-  z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
-  z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
-  return z ^ (z >> 31);
-}
+// shards::splitmix64: Rng's seeding steps it; the data split, the window sampler and dropout
+// masks hash with it.
+using shards::splitmix64;
 
 // splitmix64-seeded xoshiro256**: the same seed gives the same stream everywhere.
 class Rng {
