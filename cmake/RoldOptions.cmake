@@ -11,13 +11,18 @@ if(ROLD_SANITIZE)
   target_link_options(rold_options INTERFACE -fsanitize=${ROLD_SANITIZE})
 endif()
 
-# rold_add_library(NAME folder SOURCES ... DEPS ...): one library per top-level folder,
-# public headers under <folder>/include/rold/<folder>/.
+# rold_add_library(NAME folder SOURCES ... DEPS ...): one library per folder, its public
+# headers (what other folders may include) under <folder>/include/rold/<folder>/.
 function(rold_add_library name)
   cmake_parse_arguments(ARG "" "" "SOURCES;PUBLIC_DEPS;PRIVATE_DEPS" ${ARGN})
   add_library(${name} STATIC ${ARG_SOURCES})
   target_include_directories(${name} PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
   target_link_libraries(${name} PUBLIC rold_options ${ARG_PUBLIC_DEPS} PRIVATE ${ARG_PRIVATE_DEPS})
+  # Headers under <folder>/src/ are the library's own: its sources include them, and so do
+  # its white-box tests under tests/<folder>/, which link <name>_internal; no other library.
+  add_library(${name}_internal INTERFACE)
+  target_include_directories(${name}_internal INTERFACE ${CMAKE_CURRENT_SOURCE_DIR}/src)
+  target_link_libraries(${name}_internal INTERFACE ${name})
 endfunction()
 
 # `cmake --build build --target format` rewrites the sources with the pinned .clang-format;

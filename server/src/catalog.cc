@@ -10,6 +10,7 @@
 #include <cstring>
 #include <filesystem>
 
+#include "rold/shards/file_io.h"
 #include "rold/trainer/checkpoint_dir.h"
 
 namespace rold::server {
@@ -51,13 +52,6 @@ static std::string sha256_string(const std::string& data) {
   return to_hex(md, len);
 }
 
-static int64_t mtime_ns(const fs::path& p) {
-  std::error_code ec;
-  auto t = fs::last_write_time(p, ec);
-  if (ec) return 0;
-  return std::chrono::duration_cast<std::chrono::nanoseconds>(t.time_since_epoch()).count();
-}
-
 // file_clock's epoch is not the Unix epoch (libstdc++: 2174): convert before publishing.
 static int64_t unix_ms_of(const fs::path& p) {
   std::error_code ec;
@@ -80,7 +74,7 @@ static Result<std::vector<CheckpointFile>> stat_files(const std::string& dir) {
     cf.path = fs::absolute(fs::path(dir) / name).string();
     cf.size = fs::file_size(cf.path, ec);
     if (ec) return io_error("cannot stat " + cf.path + ": " + ec.message());
-    cf.mtime_ns = mtime_ns(cf.path);
+    cf.mtime_ns = shards::mtime_ns(cf.path);
     files.push_back(cf);
   }
   return files;
@@ -91,7 +85,7 @@ static bool unchanged(const std::vector<CheckpointFile>& files) {
   std::error_code ec;
   for (const auto& f : files) {
     auto sz = fs::file_size(f.path, ec);
-    if (ec || sz != f.size || mtime_ns(f.path) != f.mtime_ns) return false;
+    if (ec || sz != f.size || shards::mtime_ns(f.path) != f.mtime_ns) return false;
   }
   return true;
 }

@@ -7,7 +7,7 @@ rold_add_test(sim_corpus_test SOURCES sim_corpus_test.cc LIBS rold_sim rold_inge
 rold_add_test(sim_robomimic_test SOURCES sim_robomimic_test.cc LIBS rold_sim rold_ingest HDF5::HDF5 LABEL tools)
 include(${CMAKE_CURRENT_SOURCE_DIR}/CMakeLists_tsne.cmake)
 # The benches' clocks and order statistics (tools/bench).
-rold_add_test(bench_timing_test SOURCES bench_timing_test.cc LIBS rold_bench LABEL tools)
+rold_add_test(bench_timing_test SOURCES bench_timing_test.cc LIBS rold_bench_internal LABEL tools)
 # Closed-loop evaluation (tools/eval); builds a tiny downstream + ingest fixture once.
 rold_add_test(eval_test SOURCES eval_test.cc LIBS rold_eval rold_sim rold_ingest rold_trainer rold_shards LABEL tools)
 target_compile_definitions(eval_test PRIVATE ROLD_TEST_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

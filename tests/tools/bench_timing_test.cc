@@ -1,6 +1,6 @@
 // The benches' order statistics: the upper median of an even count, nearest-rank quantiles
 // (0 for no runs), and clocks that do not run backwards.
-#include "rold/bench/timing.h"
+#include "timing.h"
 
 #include <vector>
 

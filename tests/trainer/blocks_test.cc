@@ -1,6 +1,6 @@
 // Modules of trainer/src/blocks.cc: every module's parameter and input gradients against
 // central finite differences in double precision, dropout included (fixed masks).
-#include "rold/trainer/blocks.h"
+#include "blocks.h"
 
 #include <gtest/gtest.h>
 

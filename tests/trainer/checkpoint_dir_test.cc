@@ -16,6 +16,7 @@
 #include "rold/shards/file_io.h"
 #include "rold/trainer/checkpoint.h"
 #include "shards/testing.h"
+#include "safetensors.h"
 
 namespace rold::trainer {
 namespace {

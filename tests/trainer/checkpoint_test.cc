@@ -7,6 +7,8 @@
 #include <cstdio>
 #include <filesystem>
 
+#include "safetensors.h"
+
 namespace rold::trainer {
 namespace {
 

@@ -9,6 +9,8 @@
 #include <string>
 #include <vector>
 
+#include "layers.h"
+
 namespace rold::trainer {
 namespace {
 

@@ -1,5 +1,5 @@
 // Kernels of trainer/src/layers.cc: finite-difference gradients (double), fast vs naive.
-#include "rold/trainer/layers.h"
+#include "layers.h"
 
 #include <gtest/gtest.h>
 

@@ -1,6 +1,6 @@
 // trainer/src/safetensors.cc: byte layout of the writer, round trip, and a corpus of bad
 // inputs with the error each must give (formats.md 5.4).
-#include "rold/trainer/safetensors.h"
+#include "safetensors.h"
 
 #include <gtest/gtest.h>
 

@@ -12,6 +12,8 @@
 
 #include "rold/trainer/checkpoint.h"
 
+#include "safetensors.h"
+
 namespace rold::trainer {
 namespace {
 

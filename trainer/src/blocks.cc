@@ -1,4 +1,4 @@
-#include "rold/trainer/blocks.h"
+#include "blocks.h"
 
 #include <cmath>
 #include <cstring>

@@ -6,6 +6,8 @@
 
 #include <nlohmann/json.hpp>
 
+#include "safetensors.h"
+
 namespace rold::trainer {
 
 namespace {

@@ -13,7 +13,7 @@
 #include "rold/shards/crc32c.h"
 #include "rold/shards/file_io.h"
 #include "rold/trainer/checkpoint.h"
-#include "rold/trainer/safetensors.h"
+#include "safetensors.h"
 
 namespace rold::trainer {
 namespace fs = std::filesystem;

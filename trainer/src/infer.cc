@@ -13,6 +13,8 @@
 
 #if defined(__x86_64__)
 #include <immintrin.h>
+
+#include "nets.h"
 #endif
 
 namespace rold::trainer {

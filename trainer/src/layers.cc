@@ -1,4 +1,4 @@
-#include "rold/trainer/layers.h"
+#include "layers.h"
 
 #include <algorithm>
 #include <cmath>

@@ -1,5 +1,7 @@
 #include "rold/trainer/models.h"
 
+#include "nets.h"
+
 #include <algorithm>
 #include <array>
 #include <cmath>
@@ -451,23 +453,42 @@ void DpNet<T>::backward(Ctx<T>& c, const T* deps) {
 
 // ---- Model -------------------------------------------------------------------------------------
 template <class T>
+Model<T>::Model(const ModelConfig& cfg) : cfg_(cfg), nets_(std::make_unique<Nets<T>>()) {}
+
+template <class T>
+Model<T>::~Model() = default;
+
+template <class T>
+AtaNet<T>& Model<T>::ata() {
+  return nets_->ata;
+}
+template <class T>
+LpgNet<T>& Model<T>::lpg() {
+  return nets_->lpg;
+}
+template <class T>
+DpNet<T>& Model<T>::dp() {
+  return nets_->dp;
+}
+
+template <class T>
 Result<std::unique_ptr<Model<T>>> Model<T>::create(const ModelConfig& cfg, uint64_t seed) {
   ROLD_RETURN_IF_ERROR(cfg.validate());
   std::unique_ptr<Model<T>> m(new Model<T>(cfg));
   if (is_autoencoder(cfg.kind)) {
-    m->ata_.declare(m->ps_, cfg, "", true);
+    m->nets_->ata.declare(m->ps_, cfg, "", true);
   } else if (is_lpg(cfg.kind)) {
-    m->lpg_.declare(m->ps_, cfg);
-    m->ata_.declare(m->ps_, cfg, "autoencoder.", false);
+    m->nets_->lpg.declare(m->ps_, cfg);
+    m->nets_->ata.declare(m->ps_, cfg, "autoencoder.", false);
   } else {
-    m->dp_.declare(m->ps_, cfg);
+    m->nets_->dp.declare(m->ps_, cfg);
   }
   m->ps_.finalize();
   Rng rng(seed);
   init_parameters(m->ps_, rng);
-  if (is_autoencoder(cfg.kind) || is_lpg(cfg.kind)) m->ata_.fill_buffers(m->ps_);
-  if (is_lpg(cfg.kind)) m->lpg_.fill_buffers(m->ps_);
-  if (cfg.kind == ModelKind::kDp) m->dp_.fill_buffers(m->ps_);
+  if (is_autoencoder(cfg.kind) || is_lpg(cfg.kind)) m->nets_->ata.fill_buffers(m->ps_);
+  if (is_lpg(cfg.kind)) m->nets_->lpg.fill_buffers(m->ps_);
+  if (cfg.kind == ModelKind::kDp) m->nets_->dp.fill_buffers(m->ps_);
   return m;
 }
 
@@ -490,19 +511,19 @@ template <class T>
 void Model<T>::ata_encode(const Inputs<T>& in, T* mean, T* logvar) {
   arena_.reset();
   Ctx<T> c = ctx(false, nullptr);
-  ata_.condition_forward(c, in);
-  ata_.encode_forward(c, in);
+  nets_->ata.condition_forward(c, in);
+  nets_->ata.encode_forward(c, in);
   const size_t n = size_t(in.B) * cfg_.dz;
-  if (mean) std::memcpy(mean, ata_.mean, n * sizeof(T));
-  if (logvar) std::memcpy(logvar, ata_.logvar, n * sizeof(T));
+  if (mean) std::memcpy(mean, nets_->ata.mean, n * sizeof(T));
+  if (logvar) std::memcpy(logvar, nets_->ata.logvar, n * sizeof(T));
 }
 
 template <class T>
 void Model<T>::ata_decode(const Inputs<T>& in, const T* z, T* actions) {
   arena_.reset();
   Ctx<T> c = ctx(false, nullptr);
-  ata_.condition_forward(c, in);
-  const T* p = ata_.decode_forward(c, z);
+  nets_->ata.condition_forward(c, in);
+  const T* p = nets_->ata.decode_forward(c, z);
   std::memcpy(actions, p, size_t(in.B) * cfg_.h * cfg_.A * sizeof(T));
 }
 
@@ -511,7 +532,7 @@ double Model<T>::ata_loss(const Inputs<T>& in, const T* noise, bool training, bo
                           double* kl) {
   arena_.reset();
   Ctx<T> c = ctx(training, rng, in);
-  return ata_.loss(c, in, noise, backward, mse, kl);
+  return nets_->ata.loss(c, in, noise, backward, mse, kl);
 }
 
 template <class T>
@@ -524,7 +545,7 @@ void Model<T>::lpg_epsilon(const Inputs<T>& in, const T* z_t, const T* t, T* eps
     z_t = zero;
     t = t0;
   }
-  const T* e = lpg_.forward(c, in, z_t, t);
+  const T* e = nets_->lpg.forward(c, in, z_t, t);
   std::memcpy(eps, e, size_t(in.B) * cfg_.dz * sizeof(T));
 }
 
@@ -548,11 +569,11 @@ double Model<T>::lpg_loss(const Inputs<T>& in, const T* z, const T* t, const T* 
       zt[i] = regress ? T(0) : T(std::sqrt(ab) * z[i] + std::sqrt(1 - ab) * eps[i]);
     }
   }
-  const T* pred = lpg_.forward(c, in, zt, tt);
+  const T* pred = nets_->lpg.forward(c, in, zt, tt);
   T* dpred = backward ? arena_.alloc_zero(n) : nullptr;
   const double l =
       mse_loss(pred, regress ? z : eps, static_cast<const T*>(nullptr), n, dpred, 1.0, double(in.B_all) * dz);
-  if (backward) lpg_.backward(c, dpred);
+  if (backward) nets_->lpg.backward(c, dpred);
   return l;
 }
 
@@ -570,7 +591,7 @@ template <class T>
 void Model<T>::dp_epsilon(const Inputs<T>& in, const T* x_t, const T* t, T* eps) {
   arena_.reset();
   Ctx<T> c = ctx(false, nullptr);
-  const T* e = dp_.forward(c, in, x_t, t);
+  const T* e = nets_->dp.forward(c, in, x_t, t);
   std::memcpy(eps, e, size_t(in.B) * cfg_.h * cfg_.A * sizeof(T));
 }
 
@@ -590,10 +611,10 @@ double Model<T>::dp_loss(const Inputs<T>& in, const T* x0, const T* t, const T* 
       xt[i] = T(std::sqrt(ab) * x0[i] + std::sqrt(1 - ab) * eps[i]);
     }
   }
-  const T* pred = dp_.forward(c, in, xt, t);
+  const T* pred = nets_->dp.forward(c, in, xt, t);
   T* dpred = backward ? arena_.alloc_zero(n) : nullptr;
   const double l = mse_loss(pred, eps, in.mask, n, dpred, 1.0, in.mask_all);
-  if (backward) dp_.backward(c, dpred);
+  if (backward) nets_->dp.backward(c, dpred);
   return l;
 }
 

@@ -17,7 +17,7 @@
 #include "rold/shards/file_io.h"
 #include "rold/trainer/checkpoint.h"
 #include "rold/trainer/checkpoint_dir.h"
-#include "rold/trainer/safetensors.h"
+#include "safetensors.h"
 
 namespace rold::trainer {
 namespace fs = std::filesystem;

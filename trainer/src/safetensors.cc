@@ -1,4 +1,4 @@
-#include "rold/trainer/safetensors.h"
+#include "safetensors.h"
 
 #include <algorithm>
 #include <cstring>

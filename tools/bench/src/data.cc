@@ -8,7 +8,7 @@
 #include <string>
 #include <vector>
 
-#include "rold/bench/timing.h"
+#include "timing.h"
 #include "rold/normalize/stats.h"
 #include "rold/shards/synthetic.h"
 #include "rold/shards/writer.h"

@@ -19,7 +19,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
-#include "rold/bench/timing.h"
+#include "timing.h"
 #include "rold/normalize/encoder.h"
 #include "rold/normalize/image.h"
 #include "rold/shards/example.h"

@@ -9,7 +9,7 @@
 #include <utility>
 #include <vector>
 
-#include "rold/bench/timing.h"
+#include "timing.h"
 #include "rold/trainer/checkpoint.h"
 #include "rold/trainer/infer.h"
 #include "rold/trainer/policy.h"

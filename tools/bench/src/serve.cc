@@ -20,7 +20,7 @@
 #include <thread>
 #include <vector>
 
-#include "rold/bench/timing.h"
+#include "timing.h"
 #include "rold/server/client.h"
 #include "rold/server/dds.h"
 #include "rold/shards/file_io.h"

@@ -7,7 +7,7 @@
 #include <filesystem>
 #include <vector>
 
-#include "rold/bench/timing.h"
+#include "timing.h"
 #include "rold/shards/crc32c.h"
 #include "rold/shards/file_io.h"
 #include "rold/shards/reader.h"

@@ -1,4 +1,4 @@
-#include "rold/bench/timing.h"
+#include "timing.h"
 
 #include <time.h>
 

@@ -11,9 +11,10 @@
 #include "rold/shards/status.h"
 #include "rold/trainer/models.h"
 #include "rold/trainer/optim.h"
-#include "rold/trainer/safetensors.h"
 
 namespace rold::trainer {
+
+class SafetensorsFile;  // trainer/src/safetensors.h
 
 Status save_model(const std::string& path, const Model<float>& model);
 // Copies a parsed file's tensors into model; every missing, unexpected, wrongly shaped or

@@ -10,10 +10,22 @@
 #include <string>
 
 #include "rold/shards/status.h"
-#include "rold/trainer/blocks.h"
 #include "rold/trainer/model_kind.h"
+#include "rold/trainer/tensor.h"
 
 namespace rold::trainer {
+
+// The networks themselves (trainer/src/nets.h) and the pass context (trainer/src/blocks.h).
+template <class T>
+struct Nets;
+template <class T>
+struct AtaNet;
+template <class T>
+struct LpgNet;
+template <class T>
+struct DpNet;
+template <class T>
+struct Ctx;
 
 // ---- configuration ------------------------------------------------------------------------
 // An LPG's autoencoder uses the same d, heads, dz, h, A, F, S, n_img and the enc/cond/dec
@@ -61,87 +73,6 @@ struct Inputs {
 template <class T>
 Inputs<T> slice_rows(const Inputs<T>& in, const ModelConfig& cfg, int b0, int b1);
 
-// ---- observation tokens: img_emb (+ low_dim_emb) -----------------------------------------
-template <class T>
-struct ObsM {
-  ImgEmbM<T> img_emb;
-  LinearM<T> low_dim_emb;
-  int n_img = 0, S = 0, d = 0, B = 0;
-  T* img_tok = nullptr;
-  T* low_tok = nullptr;
-  void declare(ParamStore<T>& ps, const std::string& prefix, const ModelConfig& cfg, bool trainable);
-  T* forward(Ctx<T>& c, const Inputs<T>& in);  // -> [B, n_obs, d]
-  void backward(Ctx<T>& c, const T* dobs);
-};
-
-// ---- ATA network (a module; owned by Ata or by Lpg under `autoencoder.`) ----------------
-template <class T>
-struct AtaNet {
-  ModelConfig cfg;
-  std::string prefix;
-  LinearM<T> action_emb, z_down, z_up, action_head, language_emb;
-  typename ParamStore<T>::Id cls = 0, pe = 0;
-  EncoderM<T> z_encoder, conditioner;
-  DecoderM<T> decoder;
-  ObsM<T> obs;
-  // forward caches
-  int B = 0;
-  T* obs_tok = nullptr;
-  T* lang_tok = nullptr;
-  T* logvar_raw = nullptr;
-  T* mean = nullptr;
-  T* logvar = nullptr;
-  T* z = nullptr;
-  T* pred = nullptr;
-
-  void declare(ParamStore<T>& ps, const ModelConfig& config, const std::string& prefix, bool trainable);
-  void fill_buffers(ParamStore<T>& ps) const;
-  // Observation and instruction tokens for a batch (cached for backward).
-  void condition_forward(Ctx<T>& c, const Inputs<T>& in);
-  // -> mean, logvar [B, dz] (clamped) in this->mean / this->logvar.
-  void encode_forward(Ctx<T>& c, const Inputs<T>& in);
-  // z [B, dz] -> this->pred [B, h, A].
-  T* decode_forward(Ctx<T>& c, const T* z_in);
-  // Full CVAE loss (mse + w kl). noise [B, dz] is used when c.training (reparameterization);
-  // with backward, gradients are added into the store.
-  double loss(Ctx<T>& c, const Inputs<T>& in, const T* noise, bool backward, double* mse, double* kl);
-};
-
-// ---- LPG network -------------------------------------------------------------------------
-template <class T>
-struct LpgNet {
-  ModelConfig cfg;
-  LinearM<T> z_up, z_down, language_emb;
-  EncoderM<T> denoiser;
-  ObsM<T> obs;
-  typename ParamStore<T>::Id pe = 0;
-  int B = 0, Tt = 0;
-  T* out_full = nullptr;
-
-  void declare(ParamStore<T>& ps, const ModelConfig& config);
-  void fill_buffers(ParamStore<T>& ps) const;
-  // epsilon(z_t, t) [B, dz] (or z itself for lpg_regress, called with z_t = 0, t = 0).
-  T* forward(Ctx<T>& c, const Inputs<T>& in, const T* z_t, const T* t);
-  void backward(Ctx<T>& c, const T* deps);
-};
-
-// ---- dp network: diffusion on the action chunk ---------------------------------------------
-template <class T>
-struct DpNet {
-  ModelConfig cfg;
-  LinearM<T> action_emb, action_head, language_emb;
-  EncoderM<T> denoiser;
-  ObsM<T> obs;
-  typename ParamStore<T>::Id pe = 0;
-  int B = 0, Tt = 0;
-
-  void declare(ParamStore<T>& ps, const ModelConfig& config);
-  void fill_buffers(ParamStore<T>& ps) const;
-  // noise prediction [B, h, A] for noisy chunk x_t [B, h, A] at timesteps t [B].
-  T* forward(Ctx<T>& c, const Inputs<T>& in, const T* x_t, const T* t);
-  void backward(Ctx<T>& c, const T* deps);
-};
-
 // ---- models: a network + its store + its arena ---------------------------------------------
 template <class T>
 class Model {
@@ -153,9 +84,7 @@ class Model {
   ParamStore<T>& params() { return ps_; }
   const ParamStore<T>& params() const { return ps_; }
   Arena<T>& arena() { return arena_; }
-  // The context of a pass over `in`; a slice of a larger batch (Inputs::B_all > 0) gets that
-  // batch's dropout masks.
-  Ctx<T> ctx(bool training, Rng* rng, const Inputs<T>& in = {});
+  ~Model();
 
   // ATA / act: eval-mode encode (z = mean) and decode.
   void ata_encode(const Inputs<T>& in, T* mean, T* logvar);
@@ -174,18 +103,21 @@ class Model {
   void dp_epsilon(const Inputs<T>& in, const T* x_t, const T* t, T* eps);
   double dp_loss(const Inputs<T>& in, const T* x0, const T* t, const T* eps, bool training, bool backward, Rng* rng);
 
-  AtaNet<T>& ata() { return ata_; }  // for ata/act, and the autoencoder of an lpg
-  LpgNet<T>& lpg() { return lpg_; }
-  DpNet<T>& dp() { return dp_; }
+  // The networks, for the trainer's own code (the inference session packs their weights).
+  AtaNet<T>& ata();  // for ata/act, and the autoencoder of an lpg
+  LpgNet<T>& lpg();
+  DpNet<T>& dp();
 
  private:
-  explicit Model(const ModelConfig& cfg) : cfg_(cfg) {}
+  explicit Model(const ModelConfig& cfg);
+  // The context of a pass over `in`; a slice of a larger batch (Inputs::B_all > 0) gets that
+  // batch's dropout masks.
+  Ctx<T> ctx(bool training, Rng* rng, const Inputs<T>& in = {});
+
   ModelConfig cfg_;
   ParamStore<T> ps_;
   Arena<T> arena_;
-  AtaNet<T> ata_;
-  LpgNet<T> lpg_;
-  DpNet<T> dp_;
+  std::unique_ptr<Nets<T>> nets_;
 };
 
 }  // namespace rold::trainer

@@ -7,7 +7,7 @@
 #include <string>
 #include <vector>
 
-#include "rold/trainer/layers.h"
+#include "layers.h"
 #include "rold/trainer/tensor.h"
 
 namespace rold::trainer {

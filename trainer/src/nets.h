@@ -1,0 +1,103 @@
+// The networks of model.md as modules over the building blocks (blocks.h): observation
+// tokens, the ATA (an Ata or act model, or the frozen autoencoder of an LPG under
+// `autoencoder.`), the LPG denoiser and the dp baseline. A Model owns one Nets and calls
+// them in order; the inference session reads their weights.
+#pragma once
+
+#include <string>
+
+#include "blocks.h"
+#include "rold/trainer/models.h"
+
+namespace rold::trainer {
+
+// ---- observation tokens: img_emb (+ low_dim_emb) -----------------------------------------
+template <class T>
+struct ObsM {
+  ImgEmbM<T> img_emb;
+  LinearM<T> low_dim_emb;
+  int n_img = 0, S = 0, d = 0, B = 0;
+  T* img_tok = nullptr;
+  T* low_tok = nullptr;
+  void declare(ParamStore<T>& ps, const std::string& prefix, const ModelConfig& cfg, bool trainable);
+  T* forward(Ctx<T>& c, const Inputs<T>& in);  // -> [B, n_obs, d]
+  void backward(Ctx<T>& c, const T* dobs);
+};
+
+// ---- ATA network (a module; owned by Ata or by Lpg under `autoencoder.`) ----------------
+template <class T>
+struct AtaNet {
+  ModelConfig cfg;
+  std::string prefix;
+  LinearM<T> action_emb, z_down, z_up, action_head, language_emb;
+  typename ParamStore<T>::Id cls = 0, pe = 0;
+  EncoderM<T> z_encoder, conditioner;
+  DecoderM<T> decoder;
+  ObsM<T> obs;
+  // forward caches
+  int B = 0;
+  T* obs_tok = nullptr;
+  T* lang_tok = nullptr;
+  T* logvar_raw = nullptr;
+  T* mean = nullptr;
+  T* logvar = nullptr;
+  T* z = nullptr;
+  T* pred = nullptr;
+
+  void declare(ParamStore<T>& ps, const ModelConfig& config, const std::string& prefix, bool trainable);
+  void fill_buffers(ParamStore<T>& ps) const;
+  // Observation and instruction tokens for a batch (cached for backward).
+  void condition_forward(Ctx<T>& c, const Inputs<T>& in);
+  // -> mean, logvar [B, dz] (clamped) in this->mean / this->logvar.
+  void encode_forward(Ctx<T>& c, const Inputs<T>& in);
+  // z [B, dz] -> this->pred [B, h, A].
+  T* decode_forward(Ctx<T>& c, const T* z_in);
+  // Full CVAE loss (mse + w kl). noise [B, dz] is used when c.training (reparameterization);
+  // with backward, gradients are added into the store.
+  double loss(Ctx<T>& c, const Inputs<T>& in, const T* noise, bool backward, double* mse, double* kl);
+};
+
+// ---- LPG network -------------------------------------------------------------------------
+template <class T>
+struct LpgNet {
+  ModelConfig cfg;
+  LinearM<T> z_up, z_down, language_emb;
+  EncoderM<T> denoiser;
+  ObsM<T> obs;
+  typename ParamStore<T>::Id pe = 0;
+  int B = 0, Tt = 0;
+  T* out_full = nullptr;
+
+  void declare(ParamStore<T>& ps, const ModelConfig& config);
+  void fill_buffers(ParamStore<T>& ps) const;
+  // epsilon(z_t, t) [B, dz] (or z itself for lpg_regress, called with z_t = 0, t = 0).
+  T* forward(Ctx<T>& c, const Inputs<T>& in, const T* z_t, const T* t);
+  void backward(Ctx<T>& c, const T* deps);
+};
+
+// ---- dp network: diffusion on the action chunk ---------------------------------------------
+template <class T>
+struct DpNet {
+  ModelConfig cfg;
+  LinearM<T> action_emb, action_head, language_emb;
+  EncoderM<T> denoiser;
+  ObsM<T> obs;
+  typename ParamStore<T>::Id pe = 0;
+  int B = 0, Tt = 0;
+
+  void declare(ParamStore<T>& ps, const ModelConfig& config);
+  void fill_buffers(ParamStore<T>& ps) const;
+  // noise prediction [B, h, A] for noisy chunk x_t [B, h, A] at timesteps t [B].
+  T* forward(Ctx<T>& c, const Inputs<T>& in, const T* x_t, const T* t);
+  void backward(Ctx<T>& c, const T* deps);
+};
+
+// ---- the networks of one model ---------------------------------------------------------------
+template <class T>
+struct Nets {
+  AtaNet<T> ata;
+  LpgNet<T> lpg;
+  DpNet<T> dp;
+};
+
+}  // namespace rold::trainer
