@@ -20,8 +20,8 @@ rold_add_library(rold_trainer
     src/checkpoint_dir.cc
     src/run_config.cc
     src/run.cc
-  PUBLIC_DEPS rold_shards rold_normalize Eigen3::Eigen
-  PRIVATE_DEPS SUNDIALS::cvode_shared SUNDIALS::sunnonlinsolfixedpoint_shared SUNDIALS::nvecserial_shared nlohmann_json::nlohmann_json yaml-cpp
+  PUBLIC_DEPS rold_shards Eigen3::Eigen
+  PRIVATE_DEPS rold_normalize SUNDIALS::cvode_shared SUNDIALS::sunnonlinsolfixedpoint_shared SUNDIALS::nvecserial_shared nlohmann_json::nlohmann_json yaml-cpp
 )
 
 # The kernels are only as fast as the vector units Eigen may use: build the trainer for the

@@ -1,6 +1,6 @@
 rold_add_test(server_test
   SOURCES service_test.cc latents_act_test.cc serve_process_test.cc security_test.cc independent_participant_test.cc
-  LIBS rold_server rold_trainer rold_shards nlohmann_json::nlohmann_json
+  LIBS rold_server rold_trainer rold_normalize rold_shards nlohmann_json::nlohmann_json
   LABEL server)
 
 # A client written from server/PROTOCOL.md alone: plain C, its own types generated from the

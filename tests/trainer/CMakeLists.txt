@@ -16,7 +16,7 @@ rold_add_test(trainer_test
     train_test.cc
     data_test.cc
     run_test.cc
-  LIBS rold_trainer_internal
+  LIBS rold_trainer_internal rold_normalize
   LABEL trainer
 )
 target_compile_definitions(trainer_test PRIVATE

@@ -8,7 +8,7 @@ rold_add_library(rold_bench
     src/model.cc
     src/data.cc
     src/serve.cc
-  PUBLIC_DEPS rold_shards
-  PRIVATE_DEPS rold_normalize rold_sim_tfds rold_trainer rold_server nlohmann_json::nlohmann_json ${OpenCV_LIBS}
+  PUBLIC_DEPS rold_shards rold_trainer
+  PRIVATE_DEPS rold_normalize rold_sim_tfds rold_server nlohmann_json::nlohmann_json ${OpenCV_LIBS}
                Threads::Threads
 )
