@@ -141,45 +141,27 @@ class Put {
   json& j_;
 };
 
-// Each struct's plain fields, listed once for writing and reading: fields(s, visit) calls
-// visit(name, member) in the order the ingest has always written them.
+// Each struct's plain fields, listed once for writing and reading: *_fields(s, visit) calls
+// visit(name, member) for each, in the order the ingest has always written them. A field's
+// JSON key is its member's name.
+#define ROLD_FIELD(x) v(#x, s.x)
 template <class S, class V>
 void ingest_fields(S& s, V&& v) {
-  v("fingerprint", s.fingerprint);
-  v("units_done", s.units_done);
-  v("units_total", s.units_total);
-  v("complete", s.complete);
-  v("state", s.state);
-  v("image_encoder", s.image_encoder);
-  v("text_encoder", s.text_encoder);
-  v("image_size", s.image_size);
-  v("jpeg_quality", s.jpeg_quality);
-  v("registry", s.registry);
+  ROLD_FIELD(fingerprint), ROLD_FIELD(units_done), ROLD_FIELD(units_total), ROLD_FIELD(complete), ROLD_FIELD(state),
+      ROLD_FIELD(image_encoder), ROLD_FIELD(text_encoder), ROLD_FIELD(image_size), ROLD_FIELD(jpeg_quality),
+      ROLD_FIELD(registry);
 }
-
 template <class S, class V>
-void example_fields(S& e, V&& v) {
-  v("file", e.file);
-  v("offset", e.offset);
-  v("episode_index", e.episode_index);
-  v("reason", e.reason);
-  v("message", e.message);
-  v("key", e.key);
-  v("episodes_lost", e.episodes_lost);
+void example_fields(S& s, V&& v) {
+  ROLD_FIELD(file), ROLD_FIELD(offset), ROLD_FIELD(episode_index), ROLD_FIELD(reason), ROLD_FIELD(message),
+      ROLD_FIELD(key), ROLD_FIELD(episodes_lost);
 }
-
 template <class S, class V>
-void count_fields(S& c, V&& v) {
-  v("episodes_in", c.episodes_in);
-  v("episodes_out", c.episodes_out);
-  v("steps_in", c.steps_in);
-  v("steps_out", c.steps_out);
-  v("bytes_in", c.bytes_in);
-  v("gripper_values", c.gripper_values);
-  v("gripper_violations", c.gripper_violations);
-  v("drops", c.drops);
-  v("warnings", c.warnings);
+void count_fields(S& s, V&& v) {
+  ROLD_FIELD(episodes_in), ROLD_FIELD(episodes_out), ROLD_FIELD(steps_in), ROLD_FIELD(steps_out), ROLD_FIELD(bytes_in),
+      ROLD_FIELD(gripper_values), ROLD_FIELD(gripper_violations), ROLD_FIELD(drops), ROLD_FIELD(warnings);
 }
+#undef ROLD_FIELD
 
 // A reading visitor over Fields.
 auto getter(Fields& f) {

@@ -18,8 +18,7 @@ T* offset_or_null(T* p, size_t off) {
 
 // ---- Linear ----------------------------------------------------------------------------------
 template <class T>
-void LinearM<T>::declare(ParamStore<T>& ps, const std::string& name, int in_dim, int out_dim,
-                         bool trainable) {
+void LinearM<T>::declare(ParamStore<T>& ps, const std::string& name, int in_dim, int out_dim, bool trainable) {
   in = in_dim;
   out = out_dim;
   w = ps.declare(name + ".weight", {out, in}, trainable);
@@ -89,8 +88,7 @@ void DropoutM<T>::backward(T* dx, const T* dout) const {
 
 // ---- multi-head attention --------------------------------------------------------------------
 template <class T>
-void MhaM<T>::declare(ParamStore<T>& ps, const std::string& name, int dim, int heads,
-                      bool trainable) {
+void MhaM<T>::declare(ParamStore<T>& ps, const std::string& name, int dim, int heads, bool trainable) {
   assert(dim % heads == 0);
   d = dim;
   H = heads;
@@ -152,23 +150,87 @@ void MhaM<T>::backward(Ctx<T>& c, T* dxq, T* dxkv, const T* dout) {
   T* gb = gp(c, in_b);
   if (self) {
     T* dqkv = c.arena->alloc_zero(size_t(Nq) * 3 * d);
-    attention_backward(dqkv, dqkv + d, dqkv + 2 * d, dctx, probs, q, q + d, q + 2 * d, shape,
-                       scratch, drop);
+    attention_backward(dqkv, dqkv + d, dqkv + 2 * d, dctx, probs, q, q + d, q + 2 * d, shape, scratch, drop);
     linear_backward(dxq, gW, gb, dqkv, xq, W, Nq, d, 3 * d);
   } else {
     T* dq = c.arena->alloc_zero(size_t(Nq) * d);
     T* dkv = c.arena->alloc_zero(size_t(Nk) * 2 * d);
     attention_backward(dq, dkv, dkv + d, dctx, probs, q, kv, kv + d, shape, scratch, drop);
     linear_backward(dxq, gW, gb, dq, xq, W, Nq, d, d);
-    linear_backward(dxkv, offset_or_null(gW, size_t(d) * d), offset_or_null(gb, size_t(d)), dkv,
-                    xkv, W + size_t(d) * d, Nk, d, 2 * d);
+    linear_backward(dxkv, offset_or_null(gW, size_t(d) * d), offset_or_null(gb, size_t(d)), dkv, xkv, W + size_t(d) * d,
+                    Nk, d, 2 * d);
   }
 }
 
+// ---- the pre-norm layers' shared residual blocks ----------------------------------------------
+namespace {
+
+// x + drop_out(linear2(drop(gelu(linear1(norm(x)))))) over N rows of d; *h1 keeps linear1's
+// output for backward.
+template <class T>
+T* feed_forward(Ctx<T>& c, LayerNormM<T>& norm, LinearM<T>& linear1, LinearM<T>& linear2, DropoutM<T>& drop,
+                DropoutM<T>& drop_out, const T* x, int N, int d, const T** h1) {
+  const size_t n = size_t(N) * d;
+  const T* b = norm.forward(c, x, N);
+  T* h = linear1.forward(c, b, N);  // [N, 4d]
+  *h1 = h;
+  T* g = c.arena->alloc(n * 4);
+  gelu_forward(g, h, n * 4);
+  const T* gd = drop.forward(c, g, n * 4);
+  const T* f = drop_out.forward(c, linear2.forward(c, gd, N), n);
+  T* out = c.arena->alloc(n);
+  for (size_t i = 0; i < n; ++i) out[i] = x[i] + f[i];
+  return out;
+}
+
+// The gradient at feed_forward's input x (a fresh [N, d]) from the one at its output.
+template <class T>
+T* feed_forward_backward(Ctx<T>& c, LayerNormM<T>& norm, LinearM<T>& linear1, LinearM<T>& linear2,
+                         const DropoutM<T>& drop, const DropoutM<T>& drop_out, const T* h1, const T* dout, size_t n) {
+  T* dx = c.arena->alloc(n);
+  std::memcpy(dx, dout, n * sizeof(T));
+  T* df = c.arena->alloc_zero(n);
+  drop_out.backward(df, dout);
+  T* dgd = c.arena->alloc_zero(n * 4);
+  linear2.backward(c, dgd, df);
+  T* dg = c.arena->alloc_zero(n * 4);
+  drop.backward(dg, dgd);
+  T* dh = c.arena->alloc_zero(n * 4);
+  gelu_backward(dh, dg, h1, n * 4);
+  T* db = c.arena->alloc_zero(n);
+  linear1.backward(c, db, dh);
+  norm.backward(c, dx, db);
+  return dx;
+}
+
+// x + drop(self_attn(norm(x))) over B x Tn tokens of d.
+template <class T>
+T* self_attention(Ctx<T>& c, LayerNormM<T>& norm, MhaM<T>& attn, DropoutM<T>& drop, const T* x, int B, int Tn, int d) {
+  const size_t n = size_t(B) * Tn * d;
+  const T* a = norm.forward(c, x, B * Tn);
+  const T* sa = drop.forward(c, attn.forward(c, a, a, B, Tn, Tn), n);
+  T* x1 = c.arena->alloc(n);  // [N, d]
+  for (size_t i = 0; i < n; ++i) x1[i] = x[i] + sa[i];
+  return x1;
+}
+
+// Adds the gradient at self_attention's input into dx (when given) from the one at its output.
+template <class T>
+void self_attention_backward(Ctx<T>& c, LayerNormM<T>& norm, MhaM<T>& attn, const DropoutM<T>& drop, T* dx,
+                             const T* dout, size_t n) {
+  if (dx) add_inplace(dx, dout, n);
+  T* dsa = c.arena->alloc_zero(n);
+  drop.backward(dsa, dout);
+  T* da = c.arena->alloc_zero(n);
+  attn.backward(c, da, da, dsa);
+  norm.backward(c, dx, da);
+}
+
+}  // namespace
+
 // ---- encoder layer -------------------------------------------------------------------------
 template <class T>
-void EncoderLayerM<T>::declare(ParamStore<T>& ps, const std::string& name, int dim, int heads,
-                               bool trainable) {
+void EncoderLayerM<T>::declare(ParamStore<T>& ps, const std::string& name, int dim, int heads, bool trainable) {
   d = dim;
   self_attn.declare(ps, name + ".self_attn", dim, heads, trainable);
   linear1.declare(ps, name + ".linear1", dim, 4 * dim, trainable);
@@ -180,53 +242,20 @@ void EncoderLayerM<T>::declare(ParamStore<T>& ps, const std::string& name, int d
 template <class T>
 T* EncoderLayerM<T>::forward(Ctx<T>& c, const T* x, int B, int Tn) {
   N = B * Tn;
-  const size_t n = size_t(N) * d;
-  const T* a = norm1.forward(c, x, N);
-  const T* sa = dropout1.forward(c, self_attn.forward(c, a, a, B, Tn, Tn), n);
-  T* x1 = c.arena->alloc(n);  // [N, d]
-  for (size_t i = 0; i < n; ++i) x1[i] = x[i] + sa[i];
-  const T* b = norm2.forward(c, x1, N);
-  T* h = linear1.forward(c, b, N);  // [N, 4d]
-  h1 = h;
-  T* g = c.arena->alloc(n * 4);
-  gelu_forward(g, h, n * 4);
-  const T* gd = dropout.forward(c, g, n * 4);
-  const T* f = dropout2.forward(c, linear2.forward(c, gd, N), n);
-  T* out = c.arena->alloc(n);
-  for (size_t i = 0; i < n; ++i) out[i] = x1[i] + f[i];
-  return out;
+  const T* x1 = self_attention(c, norm1, self_attn, dropout1, x, B, Tn, d);
+  return feed_forward(c, norm2, linear1, linear2, dropout, dropout2, x1, N, d, &h1);
 }
 
 template <class T>
 void EncoderLayerM<T>::backward(Ctx<T>& c, T* dx, const T* dout) {
   const size_t n = size_t(N) * d;
-  T* dx1 = c.arena->alloc(n);
-  std::memcpy(dx1, dout, n * sizeof(T));
-  T* df = c.arena->alloc_zero(n);
-  dropout2.backward(df, dout);
-  T* dgd = c.arena->alloc_zero(n * 4);
-  linear2.backward(c, dgd, df);
-  T* dg = c.arena->alloc_zero(n * 4);
-  dropout.backward(dg, dgd);
-  T* dh = c.arena->alloc_zero(n * 4);
-  gelu_backward(dh, dg, h1, n * 4);
-  T* db = c.arena->alloc_zero(n);
-  linear1.backward(c, db, dh);
-  norm2.backward(c, dx1, db);
-  // residual 1
-  if (dx) add_inplace(dx, dx1, n);
-  T* dsa = c.arena->alloc_zero(n);
-  dropout1.backward(dsa, dx1);
-  T* da = c.arena->alloc_zero(n);
-  self_attn.backward(c, da, da, dsa);
-  if (dx) norm1.backward(c, dx, da);
-  else norm1.backward(c, nullptr, da);
+  const T* dx1 = feed_forward_backward(c, norm2, linear1, linear2, dropout, dropout2, h1, dout, n);
+  self_attention_backward(c, norm1, self_attn, dropout1, dx, dx1, n);
 }
 
 // ---- decoder layer -------------------------------------------------------------------------
 template <class T>
-void DecoderLayerM<T>::declare(ParamStore<T>& ps, const std::string& name, int dim, int heads,
-                               bool trainable) {
+void DecoderLayerM<T>::declare(ParamStore<T>& ps, const std::string& name, int dim, int heads, bool trainable) {
   d = dim;
   self_attn.declare(ps, name + ".self_attn", dim, heads, trainable);
   multihead_attn.declare(ps, name + ".multihead_attn", dim, heads, trainable);
@@ -241,43 +270,18 @@ template <class T>
 T* DecoderLayerM<T>::forward(Ctx<T>& c, const T* x, const T* mem, int B, int Tq, int Tk) {
   N = B * Tq;
   const size_t n = size_t(N) * d;
-  const T* a = norm1.forward(c, x, N);
-  const T* sa = dropout1.forward(c, self_attn.forward(c, a, a, B, Tq, Tq), n);
-  T* x1 = c.arena->alloc(n);
-  for (size_t i = 0; i < n; ++i) x1[i] = x[i] + sa[i];
+  const T* x1 = self_attention(c, norm1, self_attn, dropout1, x, B, Tq, d);
   const T* b = norm2.forward(c, x1, N);
   const T* ca = dropout2.forward(c, multihead_attn.forward(c, b, mem, B, Tq, Tk), n);
   T* x2 = c.arena->alloc(n);
   for (size_t i = 0; i < n; ++i) x2[i] = x1[i] + ca[i];
-  const T* e = norm3.forward(c, x2, N);
-  T* h = linear1.forward(c, e, N);
-  h1 = h;
-  T* g = c.arena->alloc(n * 4);
-  gelu_forward(g, h, n * 4);
-  const T* gd = dropout.forward(c, g, n * 4);
-  const T* f = dropout3.forward(c, linear2.forward(c, gd, N), n);
-  T* out = c.arena->alloc(n);
-  for (size_t i = 0; i < n; ++i) out[i] = x2[i] + f[i];
-  return out;
+  return feed_forward(c, norm3, linear1, linear2, dropout, dropout3, x2, N, d, &h1);
 }
 
 template <class T>
 void DecoderLayerM<T>::backward(Ctx<T>& c, T* dx, T* dmem, const T* dout) {
   const size_t n = size_t(N) * d;
-  // feed-forward block
-  T* dx2 = c.arena->alloc(n);
-  std::memcpy(dx2, dout, n * sizeof(T));
-  T* df = c.arena->alloc_zero(n);
-  dropout3.backward(df, dout);
-  T* dgd = c.arena->alloc_zero(n * 4);
-  linear2.backward(c, dgd, df);
-  T* dg = c.arena->alloc_zero(n * 4);
-  dropout.backward(dg, dgd);
-  T* dh = c.arena->alloc_zero(n * 4);
-  gelu_backward(dh, dg, h1, n * 4);
-  T* de = c.arena->alloc_zero(n);
-  linear1.backward(c, de, dh);
-  norm3.backward(c, dx2, de);
+  const T* dx2 = feed_forward_backward(c, norm3, linear1, linear2, dropout, dropout3, h1, dout, n);
   // cross-attention block
   T* dx1 = c.arena->alloc(n);
   std::memcpy(dx1, dx2, n * sizeof(T));
@@ -286,19 +290,13 @@ void DecoderLayerM<T>::backward(Ctx<T>& c, T* dx, T* dmem, const T* dout) {
   T* db = c.arena->alloc_zero(n);
   multihead_attn.backward(c, db, dmem, dca);
   norm2.backward(c, dx1, db);
-  // self-attention block
-  if (dx) add_inplace(dx, dx1, n);
-  T* dsa = c.arena->alloc_zero(n);
-  dropout1.backward(dsa, dx1);
-  T* da = c.arena->alloc_zero(n);
-  self_attn.backward(c, da, da, dsa);
-  norm1.backward(c, dx, da);
+  self_attention_backward(c, norm1, self_attn, dropout1, dx, dx1, n);
 }
 
 // ---- wrapped encoder / decoder ----------------------------------------------------------------
 template <class T>
-void EncoderM<T>::declare(ParamStore<T>& ps, const std::string& name, int dim, int heads,
-                          int n_layers, bool trainable) {
+void EncoderM<T>::declare(ParamStore<T>& ps, const std::string& name, int dim, int heads, int n_layers,
+                          bool trainable) {
   d = dim;
   layers.resize(n_layers);
   for (int L = 0; L < n_layers; ++L)
@@ -326,8 +324,8 @@ void EncoderM<T>::backward(Ctx<T>& c, T* dx, const T* dout) {
 }
 
 template <class T>
-void DecoderM<T>::declare(ParamStore<T>& ps, const std::string& name, int dim, int heads,
-                          int n_layers, bool trainable) {
+void DecoderM<T>::declare(ParamStore<T>& ps, const std::string& name, int dim, int heads, int n_layers,
+                          bool trainable) {
   d = dim;
   layers.resize(n_layers);
   for (int L = 0; L < n_layers; ++L)
@@ -356,8 +354,7 @@ void DecoderM<T>::backward(Ctx<T>& c, T* dx, T* dmem, const T* dout) {
 
 // ---- image adapter ---------------------------------------------------------------------------
 template <class T>
-void ImgEmbM<T>::declare(ParamStore<T>& ps, const std::string& name, int feat, int dim,
-                         bool trainable) {
+void ImgEmbM<T>::declare(ParamStore<T>& ps, const std::string& name, int feat, int dim, bool trainable) {
   F = feat;
   d = dim;
   assert(F % 4 == 0);
@@ -442,8 +439,8 @@ void init_parameters(ParamStore<T>& ps, Rng& rng) {
       const size_t l = std::strlen(suf);
       return n.size() >= l && n.compare(n.size() - l, l, suf) == 0;
     };
-    const bool is_norm = n.find(".norm") != std::string::npos || n.find(".ln.") != std::string::npos ||
-                         n.rfind("ln.", 0) == 0;
+    const bool is_norm =
+        n.find(".norm") != std::string::npos || n.find(".ln.") != std::string::npos || n.rfind("ln.", 0) == 0;
     if (ends_with(".pe") || n == "pe") continue;  // buffers are filled by the model
     if (is_norm) {
       for (size_t i = 0; i < e.size; ++i) v[i] = ends_with(".weight") ? T(1) : T(0);
@@ -465,19 +462,19 @@ void init_parameters(ParamStore<T>& ps, Rng& rng) {
   }
 }
 
-#define ROLD_INSTANTIATE(T)                                                                \
-  template struct LinearM<T>;                                                              \
-  template struct LayerNormM<T>;                                                           \
-  template struct DropoutM<T>;                                                             \
-  template struct MhaM<T>;                                                                 \
-  template struct EncoderLayerM<T>;                                                        \
-  template struct DecoderLayerM<T>;                                                        \
-  template struct EncoderM<T>;                                                             \
-  template struct DecoderM<T>;                                                             \
-  template struct ImgEmbM<T>;                                                              \
-  template void cat_tokens<T>(T*, std::span<const Seg<T>>, int, int);                      \
-  template void cat_tokens_backward<T>(std::span<const Seg<T>>, const T*, int, int);       \
-  template int total_tokens<T>(std::span<const Seg<T>>);                                   \
+#define ROLD_INSTANTIATE(T)                                                          \
+  template struct LinearM<T>;                                                        \
+  template struct LayerNormM<T>;                                                     \
+  template struct DropoutM<T>;                                                       \
+  template struct MhaM<T>;                                                           \
+  template struct EncoderLayerM<T>;                                                  \
+  template struct DecoderLayerM<T>;                                                  \
+  template struct EncoderM<T>;                                                       \
+  template struct DecoderM<T>;                                                       \
+  template struct ImgEmbM<T>;                                                        \
+  template void cat_tokens<T>(T*, std::span<const Seg<T>>, int, int);                \
+  template void cat_tokens_backward<T>(std::span<const Seg<T>>, const T*, int, int); \
+  template int total_tokens<T>(std::span<const Seg<T>>);                             \
   template void init_parameters<T>(ParamStore<T>&, Rng&);
 
 ROLD_INSTANTIATE(float)

@@ -130,6 +130,60 @@ template <class T>
 void fill_pe(ParamStore<T>& ps, typename ParamStore<T>::Id id, int P, int d) {
   position_embedding(ps.value(id), P, d);
 }
+
+// ---- the denoisers' sequence (lpg, dp) ---------------------------------------------------------
+// [timestep embedding, instruction, observation tokens, K query tokens] through the encoder;
+// the last K outputs are the prediction.
+
+// The first three parts for a batch: [B, d], [B, d] and [B, no, d].
+template <class T>
+std::array<T*, 3> condition_tokens(Ctx<T>& c, LinearM<T>& language_emb, ObsM<T>& obs, const Inputs<T>& in, const T* t,
+                                   int d) {
+  const int B = in.B;
+  T* temb = c.arena->alloc(size_t(B) * d);
+  for (int b = 0; b < B; ++b) timestep_embedding(temb + size_t(b) * d, double(t[b]), d);
+  T* lang = language_emb.forward(c, in.lang, B);
+  return {temb, lang, obs.forward(c, in)};
+}
+
+// The sequence through the denoiser: *Tt its length, *y its output [B, Tt, d]; returns the
+// last K outputs [B, K, d].
+template <class T>
+T* denoise(Ctx<T>& c, EncoderM<T>& denoiser, const std::array<T*, 3>& cond, int no, T* query, int K, int B, int d,
+           int* Tt, T** y) {
+  const std::array<Seg<T>, 4> segs{Seg<T>{cond[0], nullptr, 1, false}, Seg<T>{cond[1], nullptr, 1, false},
+                                   Seg<T>{cond[2], nullptr, no, false}, Seg<T>{query, nullptr, K, false}};
+  const int n = total_tokens<T>(segs);
+  *Tt = n;
+  T* x = c.arena->alloc(size_t(B) * n * d);
+  cat_tokens<T>(x, segs, B, d);
+  *y = denoiser.forward(c, x, B, n);
+  T* last = c.arena->alloc(size_t(B) * K * d);
+  for (int b = 0; b < B; ++b)
+    std::memcpy(last + size_t(b) * K * d, *y + (size_t(b) * n + n - K) * d, size_t(K) * d * sizeof(T));
+  return last;
+}
+
+// From the gradient at the last K outputs: the instruction's and observations' parameters get
+// theirs; returns the gradient at the K query tokens [B, K, d].
+template <class T>
+T* denoise_backward(Ctx<T>& c, EncoderM<T>& denoiser, LinearM<T>& language_emb, ObsM<T>& obs, const T* dlast, int no,
+                    int K, int B, int Tt, int d) {
+  T* dy = c.arena->alloc_zero(size_t(B) * Tt * d);
+  for (int b = 0; b < B; ++b)
+    std::memcpy(dy + (size_t(b) * Tt + Tt - K) * d, dlast + size_t(b) * K * d, size_t(K) * d * sizeof(T));
+  T* dx = c.arena->alloc_zero(size_t(B) * Tt * d);
+  denoiser.backward(c, dx, dy);
+  T* dlang = c.arena->alloc_zero(size_t(B) * d);
+  T* dobs = c.arena->alloc_zero(size_t(B) * no * d);
+  T* dquery = c.arena->alloc_zero(size_t(B) * K * d);
+  const std::array<Seg<T>, 4> segs{Seg<T>{nullptr, nullptr, 1, false}, Seg<T>{nullptr, dlang, 1, false},
+                                   Seg<T>{nullptr, dobs, no, false}, Seg<T>{nullptr, dquery, K, false}};
+  cat_tokens_backward<T>(segs, dx, B, d);
+  obs.backward(c, dobs);
+  language_emb.backward(c, nullptr, dlang);
+  return dquery;
+}
 }  // namespace
 
 // ---- observation tokens ----------------------------------------------------------------------
@@ -344,45 +398,21 @@ void LpgNet<T>::fill_buffers(ParamStore<T>& ps) const {
 
 template <class T>
 T* LpgNet<T>::forward(Ctx<T>& c, const Inputs<T>& in, const T* z_t, const T* t) {
-  const int d = cfg.d;
   B = in.B;
   const int no = cfg.n_img + (cfg.S > 0 ? 1 : 0);
-  T* temb = c.arena->alloc(size_t(B) * d);  // [B, d]
-  for (int b = 0; b < B; ++b) timestep_embedding(temb + size_t(b) * d, double(t[b]), d);
-  T* lang = language_emb.forward(c, in.lang, B);
-  T* o = obs.forward(c, in);
+  const std::array<T*, 3> cond = condition_tokens(c, language_emb, obs, in, t, cfg.d);
   T* zt = z_up.forward(c, z_t, B);
-  const std::array<Seg<T>, 4> segs{Seg<T>{temb, nullptr, 1, false}, Seg<T>{lang, nullptr, 1, false},
-                                   Seg<T>{o, nullptr, no, false}, Seg<T>{zt, nullptr, 1, false}};
-  Tt = total_tokens<T>(segs);
-  T* x = c.arena->alloc(size_t(B) * Tt * d);
-  cat_tokens<T>(x, segs, B, d);
-  out_full = denoiser.forward(c, x, B, Tt);
-  T* last = c.arena->alloc(size_t(B) * d);
-  for (int b = 0; b < B; ++b)
-    std::memcpy(last + size_t(b) * d, out_full + (size_t(b) * Tt + Tt - 1) * d, d * sizeof(T));
+  T* last = denoise(c, denoiser, cond, no, zt, 1, B, cfg.d, &Tt, &out_full);
   return z_down.forward(c, last, B);  // [B, dz]
 }
 
 template <class T>
 void LpgNet<T>::backward(Ctx<T>& c, const T* deps) {
-  const int d = cfg.d;
   const int no = cfg.n_img + (cfg.S > 0 ? 1 : 0);
-  T* dlast = c.arena->alloc_zero(size_t(B) * d);
+  T* dlast = c.arena->alloc_zero(size_t(B) * cfg.d);
   z_down.backward(c, dlast, deps);
-  T* dy = c.arena->alloc_zero(size_t(B) * Tt * d);
-  for (int b = 0; b < B; ++b) std::memcpy(dy + (size_t(b) * Tt + Tt - 1) * d, dlast + size_t(b) * d, d * sizeof(T));
-  T* dx = c.arena->alloc_zero(size_t(B) * Tt * d);
-  denoiser.backward(c, dx, dy);
-  T* dlang = c.arena->alloc_zero(size_t(B) * d);
-  T* dobs = c.arena->alloc_zero(size_t(B) * no * d);
-  T* dzt = c.arena->alloc_zero(size_t(B) * d);
-  const std::array<Seg<T>, 4> segs{Seg<T>{nullptr, nullptr, 1, false}, Seg<T>{nullptr, dlang, 1, false},
-                                   Seg<T>{nullptr, dobs, no, false}, Seg<T>{nullptr, dzt, 1, false}};
-  cat_tokens_backward<T>(segs, dx, B, d);
+  T* dzt = denoise_backward(c, denoiser, language_emb, obs, dlast, no, 1, B, Tt, cfg.d);
   z_up.backward(c, nullptr, dzt);
-  obs.backward(c, dobs);
-  language_emb.backward(c, nullptr, dlang);
 }
 
 // ---- dp ---------------------------------------------------------------------------------------
@@ -410,45 +440,22 @@ T* DpNet<T>::forward(Ctx<T>& c, const Inputs<T>& in, const T* x_t, const T* t) {
   const int d = cfg.d, h = cfg.h;
   B = in.B;
   const int no = cfg.n_img + (cfg.S > 0 ? 1 : 0);
-  T* temb = c.arena->alloc(size_t(B) * d);
-  for (int b = 0; b < B; ++b) timestep_embedding(temb + size_t(b) * d, double(t[b]), d);
-  T* lang = language_emb.forward(c, in.lang, B);
-  T* o = obs.forward(c, in);
+  const std::array<T*, 3> cond = condition_tokens(c, language_emb, obs, in, t, d);
   T* act = action_emb.forward(c, x_t, B * h);
   const T* pe_v = c.ps->value(pe);
   for (int b = 0; b < B; ++b) add_inplace(act + size_t(b) * h * d, pe_v, size_t(h) * d);
-  const std::array<Seg<T>, 4> segs{Seg<T>{temb, nullptr, 1, false}, Seg<T>{lang, nullptr, 1, false},
-                                   Seg<T>{o, nullptr, no, false}, Seg<T>{act, nullptr, h, false}};
-  Tt = total_tokens<T>(segs);
-  T* x = c.arena->alloc(size_t(B) * Tt * d);
-  cat_tokens<T>(x, segs, B, d);
-  T* y = denoiser.forward(c, x, B, Tt);
-  T* last = c.arena->alloc(size_t(B) * h * d);
-  for (int b = 0; b < B; ++b)
-    std::memcpy(last + size_t(b) * h * d, y + (size_t(b) * Tt + Tt - h) * d, size_t(h) * d * sizeof(T));
+  T* y = nullptr;
+  T* last = denoise(c, denoiser, cond, no, act, h, B, d, &Tt, &y);
   return action_head.forward(c, last, B * h);  // [B, h, A]
 }
 
 template <class T>
 void DpNet<T>::backward(Ctx<T>& c, const T* deps) {
-  const int d = cfg.d, h = cfg.h;
   const int no = cfg.n_img + (cfg.S > 0 ? 1 : 0);
-  T* dlast = c.arena->alloc_zero(size_t(B) * h * d);
+  T* dlast = c.arena->alloc_zero(size_t(B) * cfg.h * cfg.d);
   action_head.backward(c, dlast, deps);
-  T* dy = c.arena->alloc_zero(size_t(B) * Tt * d);
-  for (int b = 0; b < B; ++b)
-    std::memcpy(dy + (size_t(b) * Tt + Tt - h) * d, dlast + size_t(b) * h * d, size_t(h) * d * sizeof(T));
-  T* dx = c.arena->alloc_zero(size_t(B) * Tt * d);
-  denoiser.backward(c, dx, dy);
-  T* dlang = c.arena->alloc_zero(size_t(B) * d);
-  T* dobs = c.arena->alloc_zero(size_t(B) * no * d);
-  T* dact = c.arena->alloc_zero(size_t(B) * h * d);
-  const std::array<Seg<T>, 4> segs{Seg<T>{nullptr, nullptr, 1, false}, Seg<T>{nullptr, dlang, 1, false},
-                                   Seg<T>{nullptr, dobs, no, false}, Seg<T>{nullptr, dact, h, false}};
-  cat_tokens_backward<T>(segs, dx, B, d);
+  T* dact = denoise_backward(c, denoiser, language_emb, obs, dlast, no, cfg.h, B, Tt, cfg.d);
   action_emb.backward(c, nullptr, dact);
-  obs.backward(c, dobs);
-  language_emb.backward(c, nullptr, dlang);
 }
 
 // ---- Model -------------------------------------------------------------------------------------
