@@ -294,14 +294,39 @@ void DecoderLayerM<T>::backward(Ctx<T>& c, T* dx, T* dmem, const T* dout) {
 }
 
 // ---- wrapped encoder / decoder ----------------------------------------------------------------
+namespace {
+
+// <name>.<stack>.layers.L.* for every layer, then <name>.ln.
+template <class T, class Layer>
+void declare_stack(ParamStore<T>& ps, const std::string& name, const char* stack, int dim, int heads, int n_layers,
+                   bool trainable, std::vector<Layer>* layers, LayerNormM<T>* ln) {
+  layers->resize(n_layers);
+  for (int L = 0; L < n_layers; ++L)
+    (*layers)[L].declare(ps, name + "." + stack + ".layers." + std::to_string(L), dim, heads, trainable);
+  ln->declare(ps, name + ".ln", dim, trainable);
+}
+
+// Back through ln and the layers, last first; step(L, gin, g) runs layer L's backward. The
+// first layer's input gradient goes into dx.
+template <class T, class Step>
+void backward_stack(Ctx<T>& c, LayerNormM<T>& ln, size_t n_layers, int d, T* dx, const T* dout, Step&& step) {
+  const size_t n = size_t(ln.N) * d;
+  T* g = c.arena->alloc_zero(n);
+  ln.backward(c, g, dout);
+  for (size_t L = n_layers; L-- > 0;) {
+    T* gin = (L == 0) ? dx : c.arena->alloc_zero(n);
+    step(L, gin, g);
+    g = gin;
+  }
+}
+
+}  // namespace
+
 template <class T>
 void EncoderM<T>::declare(ParamStore<T>& ps, const std::string& name, int dim, int heads, int n_layers,
                           bool trainable) {
   d = dim;
-  layers.resize(n_layers);
-  for (int L = 0; L < n_layers; ++L)
-    layers[L].declare(ps, name + ".encoder.layers." + std::to_string(L), dim, heads, trainable);
-  ln.declare(ps, name + ".ln", dim, trainable);
+  declare_stack(ps, name, "encoder", dim, heads, n_layers, trainable, &layers, &ln);
 }
 
 template <class T>
@@ -313,24 +338,14 @@ T* EncoderM<T>::forward(Ctx<T>& c, const T* x, int B, int Tn) {
 
 template <class T>
 void EncoderM<T>::backward(Ctx<T>& c, T* dx, const T* dout) {
-  const size_t n = size_t(ln.N) * d;
-  T* g = c.arena->alloc_zero(n);
-  ln.backward(c, g, dout);
-  for (size_t L = layers.size(); L-- > 0;) {
-    T* gin = (L == 0) ? dx : c.arena->alloc_zero(n);
-    layers[L].backward(c, gin, g);
-    g = gin;
-  }
+  backward_stack(c, ln, layers.size(), d, dx, dout, [&](size_t L, T* gin, T* g) { layers[L].backward(c, gin, g); });
 }
 
 template <class T>
 void DecoderM<T>::declare(ParamStore<T>& ps, const std::string& name, int dim, int heads, int n_layers,
                           bool trainable) {
   d = dim;
-  layers.resize(n_layers);
-  for (int L = 0; L < n_layers; ++L)
-    layers[L].declare(ps, name + ".decoder.layers." + std::to_string(L), dim, heads, trainable);
-  ln.declare(ps, name + ".ln", dim, trainable);
+  declare_stack(ps, name, "decoder", dim, heads, n_layers, trainable, &layers, &ln);
 }
 
 template <class T>
@@ -342,14 +357,8 @@ T* DecoderM<T>::forward(Ctx<T>& c, const T* x, const T* mem, int B, int Tq, int 
 
 template <class T>
 void DecoderM<T>::backward(Ctx<T>& c, T* dx, T* dmem, const T* dout) {
-  const size_t n = size_t(ln.N) * d;
-  T* g = c.arena->alloc_zero(n);
-  ln.backward(c, g, dout);
-  for (size_t L = layers.size(); L-- > 0;) {
-    T* gin = (L == 0) ? dx : c.arena->alloc_zero(n);
-    layers[L].backward(c, gin, dmem, g);
-    g = gin;
-  }
+  backward_stack(c, ln, layers.size(), d, dx, dout,
+                 [&](size_t L, T* gin, T* g) { layers[L].backward(c, gin, dmem, g); });
 }
 
 // ---- image adapter ---------------------------------------------------------------------------

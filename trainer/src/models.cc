@@ -131,59 +131,6 @@ void fill_pe(ParamStore<T>& ps, typename ParamStore<T>::Id id, int P, int d) {
   position_embedding(ps.value(id), P, d);
 }
 
-// ---- the denoisers' sequence (lpg, dp) ---------------------------------------------------------
-// [timestep embedding, instruction, observation tokens, K query tokens] through the encoder;
-// the last K outputs are the prediction.
-
-// The first three parts for a batch: [B, d], [B, d] and [B, no, d].
-template <class T>
-std::array<T*, 3> condition_tokens(Ctx<T>& c, LinearM<T>& language_emb, ObsM<T>& obs, const Inputs<T>& in, const T* t,
-                                   int d) {
-  const int B = in.B;
-  T* temb = c.arena->alloc(size_t(B) * d);
-  for (int b = 0; b < B; ++b) timestep_embedding(temb + size_t(b) * d, double(t[b]), d);
-  T* lang = language_emb.forward(c, in.lang, B);
-  return {temb, lang, obs.forward(c, in)};
-}
-
-// The sequence through the denoiser: *Tt its length, *y its output [B, Tt, d]; returns the
-// last K outputs [B, K, d].
-template <class T>
-T* denoise(Ctx<T>& c, EncoderM<T>& denoiser, const std::array<T*, 3>& cond, int no, T* query, int K, int B, int d,
-           int* Tt, T** y) {
-  const std::array<Seg<T>, 4> segs{Seg<T>{cond[0], nullptr, 1, false}, Seg<T>{cond[1], nullptr, 1, false},
-                                   Seg<T>{cond[2], nullptr, no, false}, Seg<T>{query, nullptr, K, false}};
-  const int n = total_tokens<T>(segs);
-  *Tt = n;
-  T* x = c.arena->alloc(size_t(B) * n * d);
-  cat_tokens<T>(x, segs, B, d);
-  *y = denoiser.forward(c, x, B, n);
-  T* last = c.arena->alloc(size_t(B) * K * d);
-  for (int b = 0; b < B; ++b)
-    std::memcpy(last + size_t(b) * K * d, *y + (size_t(b) * n + n - K) * d, size_t(K) * d * sizeof(T));
-  return last;
-}
-
-// From the gradient at the last K outputs: the instruction's and observations' parameters get
-// theirs; returns the gradient at the K query tokens [B, K, d].
-template <class T>
-T* denoise_backward(Ctx<T>& c, EncoderM<T>& denoiser, LinearM<T>& language_emb, ObsM<T>& obs, const T* dlast, int no,
-                    int K, int B, int Tt, int d) {
-  T* dy = c.arena->alloc_zero(size_t(B) * Tt * d);
-  for (int b = 0; b < B; ++b)
-    std::memcpy(dy + (size_t(b) * Tt + Tt - K) * d, dlast + size_t(b) * K * d, size_t(K) * d * sizeof(T));
-  T* dx = c.arena->alloc_zero(size_t(B) * Tt * d);
-  denoiser.backward(c, dx, dy);
-  T* dlang = c.arena->alloc_zero(size_t(B) * d);
-  T* dobs = c.arena->alloc_zero(size_t(B) * no * d);
-  T* dquery = c.arena->alloc_zero(size_t(B) * K * d);
-  const std::array<Seg<T>, 4> segs{Seg<T>{nullptr, nullptr, 1, false}, Seg<T>{nullptr, dlang, 1, false},
-                                   Seg<T>{nullptr, dobs, no, false}, Seg<T>{nullptr, dquery, K, false}};
-  cat_tokens_backward<T>(segs, dx, B, d);
-  obs.backward(c, dobs);
-  language_emb.backward(c, nullptr, dlang);
-  return dquery;
-}
 }  // namespace
 
 // ---- observation tokens ----------------------------------------------------------------------
@@ -376,86 +323,117 @@ double AtaNet<T>::loss(Ctx<T>& c, const Inputs<T>& in, const T* noise, bool back
   return mse + cfg.kl_weight * kl;
 }
 
-// ---- LPG ------------------------------------------------------------------------------------
+// ---- the denoisers' trunk ------------------------------------------------------------------------
 template <class T>
-void LpgNet<T>::declare(ParamStore<T>& ps, const ModelConfig& config) {
-  cfg = config;
-  const int d = cfg.d;
-  z_up.declare(ps, "z_up", cfg.dz, d, true);
-  denoiser.declare(ps, "denoiser", d, cfg.heads, cfg.den_layers, true);
-  z_down.declare(ps, "z_down", d, cfg.dz, true);
-  language_emb.declare(ps, "language_emb", cfg.T, d, true);
+void DenoiserNet<T>::declare_conditioning(ParamStore<T>& ps) {
+  language_emb.declare(ps, "language_emb", cfg.T, cfg.d, true);
   ModelConfig oc = cfg;
   oc.obs_agnostic = false;
   obs.declare(ps, "", oc, true);
-  pe = ps.declare("pe", {1, 2 * cfg.h, d}, false);
+  pe = ps.declare("pe", {1, 2 * cfg.h, cfg.d}, false);
 }
 
 template <class T>
-void LpgNet<T>::fill_buffers(ParamStore<T>& ps) const {
+void DenoiserNet<T>::fill_buffers(ParamStore<T>& ps) const {
   fill_pe(ps, pe, 2 * cfg.h, cfg.d);
 }
 
 template <class T>
-T* LpgNet<T>::forward(Ctx<T>& c, const Inputs<T>& in, const T* z_t, const T* t) {
+std::array<T*, 3> DenoiserNet<T>::condition(Ctx<T>& c, const Inputs<T>& in, const T* t) {
+  const int d = cfg.d;
   B = in.B;
-  const int no = cfg.n_img + (cfg.S > 0 ? 1 : 0);
-  const std::array<T*, 3> cond = condition_tokens(c, language_emb, obs, in, t, cfg.d);
-  T* zt = z_up.forward(c, z_t, B);
-  T* last = denoise(c, denoiser, cond, no, zt, 1, B, cfg.d, &Tt, &out_full);
-  return z_down.forward(c, last, B);  // [B, dz]
+  T* temb = c.arena->alloc(size_t(B) * d);  // [B, d]
+  for (int b = 0; b < B; ++b) timestep_embedding(temb + size_t(b) * d, double(t[b]), d);
+  T* lang = language_emb.forward(c, in.lang, B);
+  return {temb, lang, obs.forward(c, in)};
+}
+
+template <class T>
+T* DenoiserNet<T>::denoise(Ctx<T>& c, const std::array<T*, 3>& cond, T* query, int K) {
+  const int d = cfg.d, no = n_obs();
+  const std::array<Seg<T>, 4> segs{Seg<T>{cond[0], nullptr, 1, false}, Seg<T>{cond[1], nullptr, 1, false},
+                                   Seg<T>{cond[2], nullptr, no, false}, Seg<T>{query, nullptr, K, false}};
+  Tt = total_tokens<T>(segs);
+  T* x = c.arena->alloc(size_t(B) * Tt * d);
+  cat_tokens<T>(x, segs, B, d);
+  out_full = denoiser.forward(c, x, B, Tt);
+  T* last = c.arena->alloc(size_t(B) * K * d);
+  for (int b = 0; b < B; ++b)
+    std::memcpy(last + size_t(b) * K * d, out_full + (size_t(b) * Tt + Tt - K) * d, size_t(K) * d * sizeof(T));
+  return last;
+}
+
+template <class T>
+T* DenoiserNet<T>::denoise_backward(Ctx<T>& c, const T* dlast, int K) {
+  const int d = cfg.d, no = n_obs();
+  T* dy = c.arena->alloc_zero(size_t(B) * Tt * d);
+  for (int b = 0; b < B; ++b)
+    std::memcpy(dy + (size_t(b) * Tt + Tt - K) * d, dlast + size_t(b) * K * d, size_t(K) * d * sizeof(T));
+  T* dx = c.arena->alloc_zero(size_t(B) * Tt * d);
+  denoiser.backward(c, dx, dy);
+  T* dlang = c.arena->alloc_zero(size_t(B) * d);
+  T* dobs = c.arena->alloc_zero(size_t(B) * no * d);
+  T* dquery = c.arena->alloc_zero(size_t(B) * K * d);
+  const std::array<Seg<T>, 4> segs{Seg<T>{nullptr, nullptr, 1, false}, Seg<T>{nullptr, dlang, 1, false},
+                                   Seg<T>{nullptr, dobs, no, false}, Seg<T>{nullptr, dquery, K, false}};
+  cat_tokens_backward<T>(segs, dx, B, d);
+  obs.backward(c, dobs);
+  language_emb.backward(c, nullptr, dlang);
+  return dquery;
+}
+
+// ---- LPG ------------------------------------------------------------------------------------
+template <class T>
+void LpgNet<T>::declare(ParamStore<T>& ps, const ModelConfig& config) {
+  this->cfg = config;
+  const int d = config.d;
+  z_up.declare(ps, "z_up", config.dz, d, true);
+  this->denoiser.declare(ps, "denoiser", d, config.heads, config.den_layers, true);
+  z_down.declare(ps, "z_down", d, config.dz, true);
+  this->declare_conditioning(ps);
+}
+
+template <class T>
+T* LpgNet<T>::forward(Ctx<T>& c, const Inputs<T>& in, const T* z_t, const T* t) {
+  const std::array<T*, 3> cond = this->condition(c, in, t);
+  T* zt = z_up.forward(c, z_t, in.B);
+  return z_down.forward(c, this->denoise(c, cond, zt, 1), in.B);  // [B, dz]
 }
 
 template <class T>
 void LpgNet<T>::backward(Ctx<T>& c, const T* deps) {
-  const int no = cfg.n_img + (cfg.S > 0 ? 1 : 0);
-  T* dlast = c.arena->alloc_zero(size_t(B) * cfg.d);
+  T* dlast = c.arena->alloc_zero(size_t(this->B) * this->cfg.d);
   z_down.backward(c, dlast, deps);
-  T* dzt = denoise_backward(c, denoiser, language_emb, obs, dlast, no, 1, B, Tt, cfg.d);
-  z_up.backward(c, nullptr, dzt);
+  z_up.backward(c, nullptr, this->denoise_backward(c, dlast, 1));
 }
 
 // ---- dp ---------------------------------------------------------------------------------------
 template <class T>
 void DpNet<T>::declare(ParamStore<T>& ps, const ModelConfig& config) {
-  cfg = config;
-  const int d = cfg.d;
-  action_emb.declare(ps, "action_emb", cfg.A, d, true);
-  denoiser.declare(ps, "denoiser", d, cfg.heads, cfg.den_layers, true);
-  action_head.declare(ps, "action_head", d, cfg.A, true);
-  language_emb.declare(ps, "language_emb", cfg.T, d, true);
-  ModelConfig oc = cfg;
-  oc.obs_agnostic = false;
-  obs.declare(ps, "", oc, true);
-  pe = ps.declare("pe", {1, 2 * cfg.h, d}, false);
-}
-
-template <class T>
-void DpNet<T>::fill_buffers(ParamStore<T>& ps) const {
-  fill_pe(ps, pe, 2 * cfg.h, cfg.d);
+  this->cfg = config;
+  const int d = config.d;
+  action_emb.declare(ps, "action_emb", config.A, d, true);
+  this->denoiser.declare(ps, "denoiser", d, config.heads, config.den_layers, true);
+  action_head.declare(ps, "action_head", d, config.A, true);
+  this->declare_conditioning(ps);
 }
 
 template <class T>
 T* DpNet<T>::forward(Ctx<T>& c, const Inputs<T>& in, const T* x_t, const T* t) {
-  const int d = cfg.d, h = cfg.h;
-  B = in.B;
-  const int no = cfg.n_img + (cfg.S > 0 ? 1 : 0);
-  const std::array<T*, 3> cond = condition_tokens(c, language_emb, obs, in, t, d);
+  const int d = this->cfg.d, h = this->cfg.h, B = in.B;
+  const std::array<T*, 3> cond = this->condition(c, in, t);
   T* act = action_emb.forward(c, x_t, B * h);
-  const T* pe_v = c.ps->value(pe);
+  const T* pe_v = c.ps->value(this->pe);
   for (int b = 0; b < B; ++b) add_inplace(act + size_t(b) * h * d, pe_v, size_t(h) * d);
-  T* y = nullptr;
-  T* last = denoise(c, denoiser, cond, no, act, h, B, d, &Tt, &y);
-  return action_head.forward(c, last, B * h);  // [B, h, A]
+  return action_head.forward(c, this->denoise(c, cond, act, h), B * h);  // [B, h, A]
 }
 
 template <class T>
 void DpNet<T>::backward(Ctx<T>& c, const T* deps) {
-  const int no = cfg.n_img + (cfg.S > 0 ? 1 : 0);
-  T* dlast = c.arena->alloc_zero(size_t(B) * cfg.h * cfg.d);
+  const int h = this->cfg.h;
+  T* dlast = c.arena->alloc_zero(size_t(this->B) * h * this->cfg.d);
   action_head.backward(c, dlast, deps);
-  T* dact = denoise_backward(c, denoiser, language_emb, obs, dlast, no, cfg.h, B, Tt, cfg.d);
-  action_emb.backward(c, nullptr, dact);
+  action_emb.backward(c, nullptr, this->denoise_backward(c, dlast, h));
 }
 
 // ---- Model -------------------------------------------------------------------------------------
@@ -653,6 +631,8 @@ template struct ObsM<float>;
 template struct ObsM<double>;
 template struct AtaNet<float>;
 template struct AtaNet<double>;
+template struct DenoiserNet<float>;
+template struct DenoiserNet<double>;
 template struct LpgNet<float>;
 template struct LpgNet<double>;
 template struct DpNet<float>;

@@ -4,6 +4,7 @@
 // them in order; the inference session reads their weights.
 #pragma once
 
+#include <array>
 #include <string>
 
 #include "blocks.h"
@@ -57,19 +58,39 @@ struct AtaNet {
   double loss(Ctx<T>& c, const Inputs<T>& in, const T* noise, bool backward, double* mse, double* kl);
 };
 
-// ---- LPG network -------------------------------------------------------------------------
+// ---- the denoisers' shared trunk (lpg, dp) ---------------------------------------------------
+// An encoder over [timestep embedding, instruction, observation tokens (always, whatever
+// obs_agnostic says), K query tokens]; the last K outputs are the prediction.
 template <class T>
-struct LpgNet {
+struct DenoiserNet {
   ModelConfig cfg;
-  LinearM<T> z_up, z_down, language_emb;
+  LinearM<T> language_emb;
   EncoderM<T> denoiser;
   ObsM<T> obs;
   typename ParamStore<T>::Id pe = 0;
   int B = 0, Tt = 0;
-  T* out_full = nullptr;
+  T* out_full = nullptr;  // the encoder's output [B, Tt, d] of the last forward
+
+  void fill_buffers(ParamStore<T>& ps) const;
+  // The conditioning's parameters, declared after the net's own (the state_dict order).
+  void declare_conditioning(ParamStore<T>& ps);
+  int n_obs() const { return cfg.n_img + (cfg.S > 0 ? 1 : 0); }
+  // The first three parts for a batch at timesteps t [B].
+  std::array<T*, 3> condition(Ctx<T>& c, const Inputs<T>& in, const T* t);
+  // The whole sequence with its K query tokens [B, K, d] through the encoder: the last K
+  // outputs [B, K, d].
+  T* denoise(Ctx<T>& c, const std::array<T*, 3>& cond, T* query, int K);
+  // From the gradient at the last K outputs: the conditioning's parameters get theirs;
+  // returns the gradient at the query tokens [B, K, d].
+  T* denoise_backward(Ctx<T>& c, const T* dlast, int K);
+};
+
+// ---- LPG network: the latent's denoiser (or regressor) -----------------------------------------
+template <class T>
+struct LpgNet : DenoiserNet<T> {
+  LinearM<T> z_up, z_down;
 
   void declare(ParamStore<T>& ps, const ModelConfig& config);
-  void fill_buffers(ParamStore<T>& ps) const;
   // epsilon(z_t, t) [B, dz] (or z itself for lpg_regress, called with z_t = 0, t = 0).
   T* forward(Ctx<T>& c, const Inputs<T>& in, const T* z_t, const T* t);
   void backward(Ctx<T>& c, const T* deps);
@@ -77,16 +98,10 @@ struct LpgNet {
 
 // ---- dp network: diffusion on the action chunk ---------------------------------------------
 template <class T>
-struct DpNet {
-  ModelConfig cfg;
-  LinearM<T> action_emb, action_head, language_emb;
-  EncoderM<T> denoiser;
-  ObsM<T> obs;
-  typename ParamStore<T>::Id pe = 0;
-  int B = 0, Tt = 0;
+struct DpNet : DenoiserNet<T> {
+  LinearM<T> action_emb, action_head;
 
   void declare(ParamStore<T>& ps, const ModelConfig& config);
-  void fill_buffers(ParamStore<T>& ps) const;
   // noise prediction [B, h, A] for noisy chunk x_t [B, h, A] at timesteps t [B].
   T* forward(Ctx<T>& c, const Inputs<T>& in, const T* x_t, const T* t);
   void backward(Ctx<T>& c, const T* deps);
