@@ -6,6 +6,7 @@ rold_add_library(rold_shards
     src/crc32c.cc
     src/file_io.cc
     src/clock.cc
+    src/json_fields.cc
     src/record.cc
     src/example.cc
     src/episode.cc

@@ -3,6 +3,7 @@
 #include <type_traits>
 
 #include "rold/normalize/encoder.h"
+#include "rold/shards/json_fields.h"
 
 namespace rold::normalize {
 namespace {
@@ -13,116 +14,6 @@ using json = nlohmann::json;
 std::string join(const std::string& a, const std::string& b) {
   return a.empty() ? b : b.empty() ? a : a + "." + b;
 }
-
-// Reads the fields of one JSON object into typed values: a missing field keeps its default,
-// a field of the wrong type is the first error, its key the field's name (relative to the
-// object: callers that nest objects prefix their field's name).
-class Fields {
- public:
-  explicit Fields(const json& j) : j_(j) {
-    if (!j_.is_object()) fail("", "an object");
-  }
-
-  template <class T>
-  void get(const char* key, T* out) {
-    if (!st_.ok() || !j_.is_object() || !j_.contains(key)) return;
-    const json& v = j_[key];
-    if (!read(v, out)) fail(key, expected(out));
-  }
-  // A field that is an object or array handed to a typed from_json.
-  template <class T>
-  void get_with(const char* key, T* out, Result<T> (*from)(const json&)) {
-    if (!st_.ok() || !j_.is_object() || !j_.contains(key)) return;
-    auto r = from(j_[key]);
-    if (!r.ok()) {
-      st_ = data_error(r.status().message()).at_key(join(key, r.status().key()));
-      return;
-    }
-    *out = std::move(r).value();
-  }
-  bool has(const char* key) const { return j_.is_object() && j_.contains(key); }
-  const json& raw(const char* key) const { return j_[key]; }
-  void fail(const std::string& key, const std::string& what) {
-    if (st_.ok()) st_ = data_error("expected " + what).at_key(key);
-  }
-  Status status() const { return st_; }
-
- private:
-  static bool read(const json& v, bool* o) { return v.is_boolean() ? (*o = v.get<bool>(), true) : false; }
-  static bool read(const json& v, std::string* o) { return v.is_string() ? (*o = v.get<std::string>(), true) : false; }
-  static bool read(const json& v, double* o) { return v.is_number() ? (*o = v.get<double>(), true) : false; }
-  static bool read(const json& v, uint64_t* o) {
-    if (v.is_number_unsigned() || (v.is_number_integer() && v.get<int64_t>() >= 0)) return *o = v.get<uint64_t>(), true;
-    return false;
-  }
-  static bool read(const json& v, int64_t* o) { return v.is_number_integer() ? (*o = v.get<int64_t>(), true) : false; }
-  static bool read(const json& v, int* o) { return v.is_number_integer() ? (*o = v.get<int>(), true) : false; }
-  template <class T>
-  static bool read(const json& v, std::optional<T>* o) {
-    T x{};
-    if (!read(v, &x)) return false;
-    *o = x;
-    return true;
-  }
-  template <class T>
-  static bool read(const json& v, std::vector<T>* o) {
-    if (!v.is_array()) return false;
-    std::vector<T> out(v.size());
-    for (size_t i = 0; i < v.size(); ++i)
-      if (!read(v[i], &out[i])) return false;
-    *o = std::move(out);
-    return true;
-  }
-  template <class T, size_t N>
-  static bool read(const json& v, std::array<T, N>* o) {
-    if (!v.is_array() || v.size() != N) return false;
-    for (size_t i = 0; i < N; ++i)
-      if (!read(v[i], &(*o)[i])) return false;
-    return true;
-  }
-  static bool read(const json& v, std::map<std::string, uint64_t>* o) {
-    if (!v.is_object()) return false;
-    std::map<std::string, uint64_t> out;
-    for (auto it = v.begin(); it != v.end(); ++it)
-      if (!read(*it, &out[it.key()])) return false;
-    *o = std::move(out);
-    return true;
-  }
-  static bool read(const json& v, std::map<std::string, std::vector<std::string>>* o) {
-    if (!v.is_object()) return false;
-    std::map<std::string, std::vector<std::string>> out;
-    for (auto it = v.begin(); it != v.end(); ++it)
-      if (!read(*it, &out[it.key()])) return false;
-    *o = std::move(out);
-    return true;
-  }
-
-  static std::string expected(const bool*) { return "a boolean"; }
-  static std::string expected(const std::string*) { return "a string"; }
-  static std::string expected(const double*) { return "a number"; }
-  static std::string expected(const uint64_t*) { return "a non-negative integer"; }
-  static std::string expected(const int64_t*) { return "an integer"; }
-  static std::string expected(const int*) { return "an integer"; }
-  template <class T>
-  static std::string expected(const std::optional<T>*) {
-    return expected(static_cast<const T*>(nullptr));
-  }
-  template <class T>
-  static std::string expected(const std::vector<T>*) {
-    return "an array of " + expected(static_cast<const T*>(nullptr)).substr(2) + "s";
-  }
-  template <class T, size_t N>
-  static std::string expected(const std::array<T, N>*) {
-    return "an array of " + std::to_string(N) + " " + expected(static_cast<const T*>(nullptr)).substr(2) + "s";
-  }
-  static std::string expected(const std::map<std::string, uint64_t>*) { return "an object of non-negative integers"; }
-  static std::string expected(const std::map<std::string, std::vector<std::string>>*) {
-    return "an object of string arrays";
-  }
-
-  const json& j_;
-  Status st_;
-};
 
 // Writes typed values into a JSON object; an unset optional is left out.
 class Put {
@@ -163,8 +54,8 @@ void count_fields(S& s, V&& v) {
 }
 #undef ROLD_FIELD
 
-// A reading visitor over Fields.
-auto getter(Fields& f) {
+// A reading visitor over JsonFields.
+auto getter(shards::JsonFields& f) {
   return [&f](const char* key, auto& member) { f.get(key, &member); };
 }
 
@@ -191,9 +82,10 @@ json IngestSection::to_json() const {
 
 Result<IngestSection> IngestSection::from_json(const json& j) {
   IngestSection s;
-  Fields f(j);
+  std::vector<shards::FieldProblem> problems;
+  shards::JsonFields f(j, "", &problems);
   ingest_fields(s, getter(f));
-  ROLD_RETURN_IF_ERROR(f.status());
+  ROLD_RETURN_IF_ERROR(shards::first_problem(problems));
   return s;
 }
 
@@ -224,21 +116,20 @@ json MappingRecord::to_json() const {
 Result<MappingRecord> MappingRecord::from_json(const json& j) {
   MappingRecord r;
   ActionMapping& m = r.mapping;
-  Fields f(j);
+  std::vector<shards::FieldProblem> problems;
+  shards::JsonFields f(j, "", &problems);
   f.get("action_keys", &r.action_keys);
   f.get("index", &m.index);
   std::string rotation = rotation_repr_name(m.rotation);
   f.get("rotation", &rotation);
   f.get("absolute", &m.absolute);
-  if (f.has("scale") && f.raw("scale").is_number()) {  // one factor for every slot
-    double s = f.raw("scale").get<double>();
-    m.scale.fill(s);
-  } else {
+  if (const json* scale = f.sub("scale"); scale && scale->is_number())  // one factor for every slot
+    m.scale.fill(scale->get<double>());
+  else
     f.get("scale", &m.scale);
-  }
   std::string gripper_kind = gripper_kind_name(m.gripper.kind);
-  if (f.has("gripper")) {
-    Fields g(f.raw("gripper"));
+  if (const json* gj = f.sub("gripper")) {
+    shards::JsonFields g(*gj, "gripper", &problems);
     g.get("kind", &gripper_kind);
     g.get("close_is_positive", &m.gripper.close_is_positive);
     g.get("threshold", &m.gripper.threshold);
@@ -246,9 +137,8 @@ Result<MappingRecord> MappingRecord::from_json(const json& j) {
     g.get("range", &range);
     m.gripper.low = range[0];
     m.gripper.high = range[1];
-    if (!g.status().ok()) return data_error(g.status().message()).at_key(join("gripper", g.status().key()));
   }
-  ROLD_RETURN_IF_ERROR(f.status());
+  ROLD_RETURN_IF_ERROR(shards::first_problem(problems));
   auto rot = parse_rotation_repr(rotation);
   if (!rot.ok()) return data_error(rot.status().message()).at_key("rotation");
   m.rotation = *rot;
@@ -270,16 +160,17 @@ json NormalizationSection::to_json() const {
 Result<NormalizationSection> NormalizationSection::from_json(const json& j) {
   NormalizationSection s;
   ROLD_ASSIGN_OR_RETURN(s.normalization, Normalization::from_json(j));
-  Fields f(j);
-  f.get_with(
-      "mapping", &s.mapping, +[](const json& m) -> Result<std::optional<MappingRecord>> {
-        ROLD_ASSIGN_OR_RETURN(MappingRecord r, MappingRecord::from_json(m));
-        return std::optional<MappingRecord>(std::move(r));
-      });
+  std::vector<shards::FieldProblem> problems;
+  shards::JsonFields f(j, "", &problems);
+  if (const json* mj = f.sub("mapping")) {
+    auto m = MappingRecord::from_json(*mj);
+    if (!m.ok()) return data_error(m.status().message()).at_key(join("mapping", m.status().key()));
+    s.mapping = std::move(m).value();
+  }
   f.get("views", &s.views);
   f.get("canonical_view", &s.canonical_view);
   f.get("proprioception_for_pretraining", &s.proprioception_for_pretraining);
-  ROLD_RETURN_IF_ERROR(f.status());
+  ROLD_RETURN_IF_ERROR(shards::first_problem(problems));
   return s;
 }
 
@@ -293,9 +184,10 @@ json DropExample::to_json() const {
 
 Result<DropExample> DropExample::from_json(const json& j) {
   DropExample e;
-  Fields f(j);
+  std::vector<shards::FieldProblem> problems;
+  shards::JsonFields f(j, "", &problems);
   example_fields(e, getter(f));
-  ROLD_RETURN_IF_ERROR(f.status());
+  ROLD_RETURN_IF_ERROR(shards::first_problem(problems));
   return e;
 }
 
@@ -311,20 +203,20 @@ json EpisodeCounts::to_json(bool with_seconds) const {
 
 Result<EpisodeCounts> EpisodeCounts::from_json(const json& j) {
   EpisodeCounts c;
-  Fields f(j);
+  std::vector<shards::FieldProblem> problems;
+  shards::JsonFields f(j, "", &problems);
   count_fields(c, getter(f));
   f.get("seconds", &c.seconds);
-  if (f.has("examples")) {
-    const json& ex = f.raw("examples");
-    if (!ex.is_array()) f.fail("examples", "an array");
-    for (size_t i = 0; ex.is_array() && i < ex.size(); ++i) {
-      auto e = DropExample::from_json(ex[i]);
+  if (const json* ex = f.sub("examples")) {
+    if (!ex->is_array()) f.fail("examples", "expected an array, got " + ex->dump());
+    for (size_t i = 0; ex->is_array() && i < ex->size(); ++i) {
+      auto e = DropExample::from_json((*ex)[i]);
       if (!e.ok())
         return data_error(e.status().message()).at_key(join("examples[" + std::to_string(i) + "]", e.status().key()));
       c.examples.push_back(std::move(e).value());
     }
   }
-  ROLD_RETURN_IF_ERROR(f.status());
+  ROLD_RETURN_IF_ERROR(shards::first_problem(problems));
   return c;
 }
 
@@ -356,7 +248,8 @@ json FilterReport::to_json(bool with_seconds) const {
 
 Result<FilterReport> FilterReport::from_json(const json& j) {
   FilterReport r;
-  Fields f(j);
+  std::vector<shards::FieldProblem> problems;
+  shards::JsonFields f(j, "", &problems);
   std::string status;
   f.get("status", &status);
   f.get("excluded", &r.excluded);
@@ -367,11 +260,11 @@ Result<FilterReport> FilterReport::from_json(const json& j) {
   f.get("bad_episode_share", &r.bad_episode_share);
   f.get("clipped_share", &r.clipped_share);
   f.get("source", &r.source);
-  ROLD_RETURN_IF_ERROR(f.status());
+  ROLD_RETURN_IF_ERROR(shards::first_problem(problems));
   ROLD_ASSIGN_OR_RETURN(r.counts, EpisodeCounts::from_json(j));
   if (status == "missing_input")
     r.kind = Kind::kMissingInput;
-  else if (r.excluded && !f.has("drops"))
+  else if (r.excluded && !j.contains("drops"))
     r.kind = Kind::kExcludedByRegistry;
   return r;
 }
@@ -386,10 +279,11 @@ json RobomimicSection::to_json() const {
 
 Result<RobomimicSection> RobomimicSection::from_json(const json& j) {
   RobomimicSection s;
-  Fields f(j);
-  if (f.has("env_args")) s.env_args = f.raw("env_args");
+  std::vector<shards::FieldProblem> problems;
+  shards::JsonFields f(j, "", &problems);
+  if (const json* env_args = f.sub("env_args")) s.env_args = *env_args;
   f.get("masks", &s.masks);
-  ROLD_RETURN_IF_ERROR(f.status());
+  ROLD_RETURN_IF_ERROR(shards::first_problem(problems));
   return s;
 }
 

@@ -164,7 +164,7 @@ TEST(Sections, MissingFieldsTakeDefaultsWrongTypesAreNamed) {
   ASSERT_FALSE(bad.ok());
   EXPECT_EQ(bad.status().code(), StatusCode::kDataError);
   EXPECT_EQ(bad.status().key(), "sections.filter_report.excluded");
-  EXPECT_EQ(bad.status().message(), "expected a boolean");
+  EXPECT_EQ(bad.status().message(), "expected true or false, got \"navigation\"");
 
   auto bad_example = SubsetSections::from_json(
       {{"filter_report", {{"drops", json::object()}, {"examples", {{{"file", "x"}, {"offset", -3}}}}}}});

@@ -10,11 +10,15 @@
 #include <yaml-cpp/yaml.h>
 
 #include "rold/shards/file_io.h"
+#include "rold/shards/json_fields.h"
 
 namespace rold::trainer {
 using nlohmann::json;
 
 namespace {
+
+// A misspelt option must not be silently ignored.
+constexpr auto kStrict = shards::JsonFields::Unknown::kProblem;
 
 json yaml_to_json(const YAML::Node& n) {
   switch (n.Type()) {
@@ -46,60 +50,6 @@ json yaml_to_json(const YAML::Node& n) {
   }
 }
 
-// Reads typed fields from a JSON object, collecting every problem with its dotted key;
-// unknown keys are errors too (a misspelt option must not be silently ignored).
-class Fields {
- public:
-  Fields(const json& j, std::string prefix, std::vector<std::string>* problems)
-      : j_(j), prefix_(std::move(prefix)), problems_(problems) {
-    if (!j_.is_object()) problems_->push_back(where("") + ": expected a mapping");
-  }
-  ~Fields() {
-    if (!j_.is_object()) return;
-    for (const auto& [k, v] : j_.items())
-      if (!used_.count(k)) problems_->push_back(where(k) + ": unknown key");
-  }
-  template <class T>
-  void get(const std::string& k, T* out) {
-    used_.insert(k);
-    if (!j_.is_object() || !j_.contains(k) || j_[k].is_null()) return;
-    const json& v = j_[k];
-    try {
-      if constexpr (std::is_same_v<T, bool>) {
-        if (!v.is_boolean()) throw std::runtime_error("expected true or false");
-        *out = v.get<bool>();
-      } else if constexpr (std::is_integral_v<T>) {
-        if (!v.is_number_integer()) throw std::runtime_error("expected an integer");
-        *out = v.get<T>();
-      } else if constexpr (std::is_floating_point_v<T>) {
-        if (!v.is_number()) throw std::runtime_error("expected a number");
-        *out = v.get<T>();
-      } else if constexpr (std::is_same_v<T, std::string>) {
-        if (!v.is_string()) throw std::runtime_error("expected a string");
-        *out = v.get<std::string>();
-      } else {
-        *out = v.get<T>();
-      }
-    } catch (const std::exception& e) {
-      problems_->push_back(where(k) + ": " + e.what() + ", got " + v.dump());
-    }
-  }
-  const json* sub(const std::string& k) {
-    used_.insert(k);
-    if (!j_.is_object() || !j_.contains(k) || j_[k].is_null()) return nullptr;
-    return &j_[k];
-  }
-  std::string where(const std::string& k) const {
-    return prefix_.empty() ? k : (k.empty() ? prefix_ : prefix_ + "." + k);
-  }
-
- private:
-  const json& j_;
-  std::string prefix_;
-  std::vector<std::string>* problems_;
-  std::set<std::string> used_;
-};
-
 }  // namespace
 
 Result<RunConfig> RunConfig::from_yaml_text(const std::string& text, const std::string& name) {
@@ -110,15 +60,15 @@ Result<RunConfig> RunConfig::from_yaml_text(const std::string& text, const std::
     return invalid_argument(name + ": YAML error: " + e.what());
   }
   RunConfig c;
-  std::vector<std::string> problems;
+  std::vector<shards::FieldProblem> problems;
   {
-    Fields f(root, "", &problems);
+    shards::JsonFields f(root, "", &problems, kStrict);
     f.get("run", &c.run_dir);
     f.get("stage", &c.stage);
     f.get("seed", &c.seed);
     f.get("threads", &c.threads);
     if (const json* d = f.sub("data")) {
-      Fields g(*d, "data", &problems);
+      shards::JsonFields g(*d, "data", &problems, kStrict);
       g.get("shards", &c.data.shards);
       g.get("horizon", &c.data.horizon);
       g.get("subsets", &c.data.subsets);
@@ -130,17 +80,17 @@ Result<RunConfig> RunConfig::from_yaml_text(const std::string& text, const std::
     }
     if (const json* m = f.sub("model")) {
       if (!m->is_object())
-        problems.push_back("model: expected a mapping");
+        problems.push_back({"model", "expected a mapping"});
       else
         c.model = *m;
     }
     if (const json* i = f.sub("init")) {
-      Fields g(*i, "init", &problems);
+      shards::JsonFields g(*i, "init", &problems, kStrict);
       g.get("ata", &c.init_ata);
       g.get("lpg", &c.init_lpg);
     }
     if (const json* t = f.sub("train")) {
-      Fields g(*t, "train", &problems);
+      shards::JsonFields g(*t, "train", &problems, kStrict);
       g.get("batch", &c.batch);
       g.get("steps", &c.steps);
       g.get("finetune_ata_steps", &c.finetune_ata_steps);
@@ -148,7 +98,7 @@ Result<RunConfig> RunConfig::from_yaml_text(const std::string& text, const std::
       g.get("stop_after", &c.stop_after);
     }
     if (const json* o = f.sub("optim")) {
-      Fields g(*o, "optim", &problems);
+      shards::JsonFields g(*o, "optim", &problems, kStrict);
       g.get("peak_lr", &c.optim.peak_lr);
       g.get("min_lr", &c.optim.min_lr);
       g.get("warmup", &c.optim.warmup);
@@ -162,24 +112,24 @@ Result<RunConfig> RunConfig::from_yaml_text(const std::string& text, const std::
       g.get("kl_weight", &c.kl_weight);
     }
     if (const json* v = f.sub("validation")) {
-      Fields g(*v, "validation", &problems);
+      shards::JsonFields g(*v, "validation", &problems, kStrict);
       g.get("every", &c.validate_every);
       g.get("windows", &c.val_windows);
     }
     if (const json* k = f.sub("checkpoint")) {
-      Fields g(*k, "checkpoint", &problems);
+      shards::JsonFields g(*k, "checkpoint", &problems, kStrict);
       g.get("every_steps", &c.checkpoint_every);
       g.get("every_minutes", &c.checkpoint_minutes);
       g.get("keep", &c.keep);
     }
     if (const json* s = f.sub("status")) {
-      Fields g(*s, "status", &problems);
+      shards::JsonFields g(*s, "status", &problems, kStrict);
       g.get("every_seconds", &c.status_seconds);
     }
   }
   if (!problems.empty()) {
     std::string m = name + ": " + std::to_string(problems.size()) + " problem(s):";
-    for (const auto& p : problems) m += "\n  " + p;
+    for (const auto& p : problems) m += "\n  " + p.to_string();
     return invalid_argument(m);
   }
   c.data.seed = c.seed;
