@@ -56,7 +56,11 @@ void ActionStats::merge(const ActionStats& o) {
 nlohmann::json ActionStats::to_json() const {
   nlohmann::json dims = nlohmann::json::array();
   for (const auto& d : dims_)
-    dims.push_back({{"count", d.count}, {"sum", d.sum}, {"sum_sq", d.sum_sq}, {"min", d.min}, {"max", d.max},
+    dims.push_back({{"count", d.count},
+                    {"sum", d.sum},
+                    {"sum_sq", d.sum_sq},
+                    {"min", d.min},
+                    {"max", d.max},
                     {"sketch", d.sketch.to_json()}});
   return {{"steps", steps_}, {"dims", dims}};
 }
@@ -119,35 +123,33 @@ Normalization compute_normalization(const ActionStats& stats, const Normalizatio
   return n;
 }
 
-void Normalization::apply(float* a, uint8_t* mask, int64_t steps) const {
-  bool identity = mode == "downstream";
+namespace {
+// f(value, its dimension's normalization, its index) for every value of T x 7 actions.
+template <class F>
+void for_each_value(const Normalization& n, float* a, int64_t steps, F&& f) {
   for (int64_t t = 0; t < steps; ++t)
-    for (int d = 0; d < kActionDim; ++d) {
-      float& v = a[t * kActionDim + d];
-      const DimNormalization& dn = dims[d];
-      if (!dn.real) {
-        v = 0.f;
-        if (mask) mask[t * kActionDim + d] = 0;
-        continue;
-      }
-      if (identity) continue;
-      double x = std::clamp(static_cast<double>(v), dn.low, dn.high);
+    for (int d = 0; d < kActionDim; ++d) f(a[t * kActionDim + d], n.dims[d], t * kActionDim + d);
+}
+}  // namespace
+
+void Normalization::apply(float* a, uint8_t* mask, int64_t steps) const {
+  const bool identity = mode == "downstream";
+  for_each_value(*this, a, steps, [&](float& v, const DimNormalization& dn, int64_t i) {
+    if (!dn.real) {
+      v = 0.f;
+      if (mask) mask[i] = 0;
+    } else if (!identity) {
+      const double x = std::clamp(static_cast<double>(v), dn.low, dn.high);
       v = static_cast<float>(2.0 * (x - dn.low) / (dn.high - dn.low) - 1.0);
     }
+  });
 }
 
 void Normalization::invert(float* a, int64_t steps) const {
   if (mode == "downstream") return;
-  for (int64_t t = 0; t < steps; ++t)
-    for (int d = 0; d < kActionDim; ++d) {
-      float& v = a[t * kActionDim + d];
-      const DimNormalization& dn = dims[d];
-      if (!dn.real) {
-        v = 0.f;
-        continue;
-      }
-      v = static_cast<float>((static_cast<double>(v) + 1.0) / 2.0 * (dn.high - dn.low) + dn.low);
-    }
+  for_each_value(*this, a, steps, [](float& v, const DimNormalization& dn, int64_t) {
+    v = dn.real ? static_cast<float>((static_cast<double>(v) + 1.0) / 2.0 * (dn.high - dn.low) + dn.low) : 0.f;
+  });
 }
 
 nlohmann::json Normalization::to_json() const {
@@ -155,11 +157,20 @@ nlohmann::json Normalization::to_json() const {
   nlohmann::json dj = nlohmann::json::array();
   for (int d = 0; d < kActionDim; ++d) {
     const auto& x = dims[d];
-    dj.push_back({{"name", kNames[d]}, {"real", x.real}, {"low", x.low}, {"high", x.high},
-                  {"clipped_share", x.clipped_share}, {"mean", x.mean}, {"std", x.std}, {"min", x.min},
-                  {"max", x.max}, {"count", x.count}});
+    dj.push_back({{"name", kNames[d]},
+                  {"real", x.real},
+                  {"low", x.low},
+                  {"high", x.high},
+                  {"clipped_share", x.clipped_share},
+                  {"mean", x.mean},
+                  {"std", x.std},
+                  {"min", x.min},
+                  {"max", x.max},
+                  {"count", x.count}});
   }
-  return {{"mode", mode}, {"low_quantile", low_quantile}, {"high_quantile", high_quantile},
+  return {{"mode", mode},
+          {"low_quantile", low_quantile},
+          {"high_quantile", high_quantile},
           {"formula", mode == "downstream" ? "identity" : "2 * (clip(x, low, high) - low) / (high - low) - 1"},
           {"dims", dj}};
 }

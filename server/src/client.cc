@@ -97,6 +97,14 @@ struct Client::Impl {
   ClientOptions opt;
   std::string id;
   uint64_t next_request = 1;
+
+  // The header every request carries: this client's id, the request id, the checkpoint.
+  template <class Request>
+  void address(Request* r, uint64_t rid, const std::string& checkpoint_id) const {
+    r->client_id = const_cast<char*>(id.c_str());
+    r->request_id = rid;
+    r->checkpoint_id = const_cast<char*>(checkpoint_id.c_str());
+  }
   dds_entity_t participant = 0, waitset = 0;
   dds_entity_t r_catalog = 0, r_status = 0, r_chunk = 0, r_encode = 0, r_latents = 0, r_act = 0;
   dds_entity_t w_fetch = 0, w_encode = 0, w_latents = 0, w_act = 0;
@@ -327,9 +335,7 @@ Result<FetchResult> Client::fetch(const std::string& checkpoint_id, const std::s
     if (fo.stop_after_chunks && res.chunks_received >= fo.stop_after_chunks) break;
     rold_dds_FetchRequest r{};
     uint64_t rid = impl_->next_request++;
-    r.client_id = const_cast<char*>(impl_->id.c_str());
-    r.request_id = rid;
-    r.checkpoint_id = const_cast<char*>(checkpoint_id.c_str());
+    impl_->address(&r, rid, checkpoint_id);
     r.file = const_cast<char*>(file.c_str());
     r.first_chunk = next;
     r.max_chunks = fo.window;
@@ -388,9 +394,7 @@ Result<FetchResult> Client::fetch(const std::string& checkpoint_id, const std::s
 
 Status Client::send_encode(uint64_t rid, const std::string& checkpoint_id, const EncodeInput& in) {
   rold_dds_EncodeRequest r{};
-  r.client_id = const_cast<char*>(impl_->id.c_str());
-  r.request_id = rid;
-  r.checkpoint_id = const_cast<char*>(checkpoint_id.c_str());
+  impl_->address(&r, rid, checkpoint_id);
   r.batch = in.batch;
   r.actions = seq_view(in.actions);
   r.mask = seq_view(in.mask);
@@ -444,9 +448,7 @@ Result<std::pair<int32_t, std::string>> Client::raw_fetch(const std::string& che
                                                           uint32_t first, uint32_t max_chunks) {
   rold_dds_FetchRequest r{};
   uint64_t rid = impl_->next_request++;
-  r.client_id = const_cast<char*>(impl_->id.c_str());
-  r.request_id = rid;
-  r.checkpoint_id = const_cast<char*>(checkpoint_id.c_str());
+  impl_->address(&r, rid, checkpoint_id);
   r.file = const_cast<char*>(file.c_str());
   r.first_chunk = first;
   r.max_chunks = max_chunks;
@@ -466,9 +468,7 @@ Result<std::pair<int32_t, std::string>> Client::raw_fetch(const std::string& che
 Result<uint64_t> Client::send_latents(const std::string& checkpoint_id, const LatentsQuery& q) {
   rold_dds_LatentsRequest r{};
   uint64_t rid = impl_->next_request++;
-  r.client_id = const_cast<char*>(impl_->id.c_str());
-  r.request_id = rid;
-  r.checkpoint_id = const_cast<char*>(checkpoint_id.c_str());
+  impl_->address(&r, rid, checkpoint_id);
   r.shard_set = const_cast<char*>(q.shard_set.c_str());
   std::vector<char*> subsets;
   for (const auto& name : q.subsets) subsets.push_back(const_cast<char*>(name.c_str()));
@@ -546,9 +546,7 @@ Result<LatentsResult> Client::latents(const std::string& checkpoint_id, const La
 Result<ActOutput> Client::act(const std::string& checkpoint_id, const ActInput& in) {
   rold_dds_ActRequest r{};
   uint64_t rid = impl_->next_request++;
-  r.client_id = const_cast<char*>(impl_->id.c_str());
-  r.request_id = rid;
-  r.checkpoint_id = const_cast<char*>(checkpoint_id.c_str());
+  impl_->address(&r, rid, checkpoint_id);
   r.sampler = const_cast<char*>(in.sampler.c_str());
   r.steps = in.steps;
   r.has_seed = in.has_seed;

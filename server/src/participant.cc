@@ -30,8 +30,7 @@ Status dds_status(dds_return_t rc, const std::string& what) {
 }
 
 int64_t unix_ms_now() {
-  return std::chrono::duration_cast<std::chrono::milliseconds>(
-             std::chrono::system_clock::now().time_since_epoch())
+  return std::chrono::duration_cast<std::chrono::milliseconds>(std::chrono::system_clock::now().time_since_epoch())
       .count();
 }
 
@@ -51,9 +50,9 @@ Result<dds_entity_t> create_participant(const DdsOptions& o) {
   }
   dds_entity_t p = dds_create_participant(o.domain_id, qos, nullptr);
   dds_delete_qos(qos);
-  if (p < 0) return dds_status(p, "dds_create_participant (security: " +
-                                      (o.security_dir.empty() ? std::string("off") : o.security_dir) +
-                                      ")");
+  if (p < 0)
+    return dds_status(
+        p, "dds_create_participant (security: " + (o.security_dir.empty() ? std::string("off") : o.security_dir) + ")");
   return p;
 }
 
@@ -67,22 +66,22 @@ static dds_qos_t* reliable_base() {
   return q;
 }
 
-dds_qos_t* catalog_qos() {
+// Reliable and transient-local: late joiners get the history kept (kind, depth), also from
+// the durability service.
+static dds_qos_t* transient_local(dds_history_kind_t history, int32_t depth) {
   dds_qos_t* q = reliable_base();
   dds_qset_durability(q, DDS_DURABILITY_TRANSIENT_LOCAL);
-  dds_qset_history(q, DDS_HISTORY_KEEP_ALL, 0);
-  dds_qset_durability_service(q, 0, DDS_HISTORY_KEEP_ALL, 0, DDS_LENGTH_UNLIMITED,
-                              DDS_LENGTH_UNLIMITED, DDS_LENGTH_UNLIMITED);
+  dds_qset_history(q, history, depth);
+  dds_qset_durability_service(q, 0, history, depth, DDS_LENGTH_UNLIMITED, DDS_LENGTH_UNLIMITED, DDS_LENGTH_UNLIMITED);
   return q;
 }
 
+dds_qos_t* catalog_qos() {
+  return transient_local(DDS_HISTORY_KEEP_ALL, 0);
+}
+
 dds_qos_t* status_qos() {
-  dds_qos_t* q = reliable_base();
-  dds_qset_durability(q, DDS_DURABILITY_TRANSIENT_LOCAL);
-  dds_qset_history(q, DDS_HISTORY_KEEP_LAST, 1);
-  dds_qset_durability_service(q, 0, DDS_HISTORY_KEEP_LAST, 1, DDS_LENGTH_UNLIMITED,
-                              DDS_LENGTH_UNLIMITED, DDS_LENGTH_UNLIMITED);
-  return q;
+  return transient_local(DDS_HISTORY_KEEP_LAST, 1);
 }
 
 dds_qos_t* request_qos() {
@@ -92,7 +91,9 @@ dds_qos_t* request_qos() {
   return q;
 }
 
-dds_qos_t* reply_qos() { return request_qos(); }
+dds_qos_t* reply_qos() {
+  return request_qos();
+}
 
 dds_qos_t* partition_qos(const std::string& partition) {
   dds_qos_t* q = dds_create_qos();
@@ -100,8 +101,7 @@ dds_qos_t* partition_qos(const std::string& partition) {
   return q;
 }
 
-Result<dds_entity_t> create_topic(dds_entity_t participant, const dds_topic_descriptor_t* desc,
-                                  const char* name) {
+Result<dds_entity_t> create_topic(dds_entity_t participant, const dds_topic_descriptor_t* desc, const char* name) {
   // Topic QoS stays default: readers and writers carry the QoS (PROTOCOL.md).
   dds_entity_t t = dds_create_topic(participant, desc, name, nullptr, nullptr);
   if (t < 0) return dds_status(t, std::string("dds_create_topic ") + name);
