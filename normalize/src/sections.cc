@@ -59,6 +59,27 @@ auto getter(shards::JsonFields& f) {
   return [&f](const char* key, auto& member) { f.get(key, &member); };
 }
 
+// A T from the fields of j: read(fields, t) fills t and returns a Status of its own (a nested
+// object's); otherwise the first problem is the error.
+template <class T, class Read>
+Result<T> read_object(const json& j, Read&& read) {
+  T t;
+  std::vector<shards::FieldProblem> problems;
+  Status st;
+  {
+    shards::JsonFields f(j, "", &problems);
+    st = read(f, t);
+  }
+  ROLD_RETURN_IF_ERROR(st);
+  ROLD_RETURN_IF_ERROR(shards::first_problem(problems));
+  return t;
+}
+
+// A nested object's error, its key under the field's.
+Status nested(const std::string& field, const Status& st) {
+  return st.ok() ? st : data_error(st.message()).at_key(join(field, st.key()));
+}
+
 }  // namespace
 
 // ---- ingest ---------------------------------------------------------------------------------
@@ -81,12 +102,10 @@ json IngestSection::to_json() const {
 }
 
 Result<IngestSection> IngestSection::from_json(const json& j) {
-  IngestSection s;
-  std::vector<shards::FieldProblem> problems;
-  shards::JsonFields f(j, "", &problems);
-  ingest_fields(s, getter(f));
-  ROLD_RETURN_IF_ERROR(shards::first_problem(problems));
-  return s;
+  return read_object<IngestSection>(j, [](shards::JsonFields& f, IngestSection& s) {
+    ingest_fields(s, getter(f));
+    return Status();
+  });
 }
 
 // ---- normalization --------------------------------------------------------------------------
@@ -158,19 +177,19 @@ json NormalizationSection::to_json() const {
 }
 
 Result<NormalizationSection> NormalizationSection::from_json(const json& j) {
-  NormalizationSection s;
-  ROLD_ASSIGN_OR_RETURN(s.normalization, Normalization::from_json(j));
-  std::vector<shards::FieldProblem> problems;
-  shards::JsonFields f(j, "", &problems);
-  if (const json* mj = f.sub("mapping")) {
-    auto m = MappingRecord::from_json(*mj);
-    if (!m.ok()) return data_error(m.status().message()).at_key(join("mapping", m.status().key()));
-    s.mapping = std::move(m).value();
-  }
-  f.get("views", &s.views);
-  f.get("canonical_view", &s.canonical_view);
-  f.get("proprioception_for_pretraining", &s.proprioception_for_pretraining);
-  ROLD_RETURN_IF_ERROR(shards::first_problem(problems));
+  ROLD_ASSIGN_OR_RETURN(Normalization n, Normalization::from_json(j));
+  auto s = read_object<NormalizationSection>(j, [](shards::JsonFields& f, NormalizationSection& s) {
+    if (const json* mj = f.sub("mapping")) {
+      auto m = MappingRecord::from_json(*mj);
+      if (!m.ok()) return nested("mapping", m.status());
+      s.mapping = std::move(m).value();
+    }
+    f.get("views", &s.views);
+    f.get("canonical_view", &s.canonical_view);
+    f.get("proprioception_for_pretraining", &s.proprioception_for_pretraining);
+    return Status();
+  });
+  if (s.ok()) s->normalization = std::move(n);
   return s;
 }
 
@@ -183,12 +202,10 @@ json DropExample::to_json() const {
 }
 
 Result<DropExample> DropExample::from_json(const json& j) {
-  DropExample e;
-  std::vector<shards::FieldProblem> problems;
-  shards::JsonFields f(j, "", &problems);
-  example_fields(e, getter(f));
-  ROLD_RETURN_IF_ERROR(shards::first_problem(problems));
-  return e;
+  return read_object<DropExample>(j, [](shards::JsonFields& f, DropExample& e) {
+    example_fields(e, getter(f));
+    return Status();
+  });
 }
 
 json EpisodeCounts::to_json(bool with_seconds) const {
@@ -202,22 +219,19 @@ json EpisodeCounts::to_json(bool with_seconds) const {
 }
 
 Result<EpisodeCounts> EpisodeCounts::from_json(const json& j) {
-  EpisodeCounts c;
-  std::vector<shards::FieldProblem> problems;
-  shards::JsonFields f(j, "", &problems);
-  count_fields(c, getter(f));
-  f.get("seconds", &c.seconds);
-  if (const json* ex = f.sub("examples")) {
+  return read_object<EpisodeCounts>(j, [](shards::JsonFields& f, EpisodeCounts& c) {
+    count_fields(c, getter(f));
+    f.get("seconds", &c.seconds);
+    const json* ex = f.sub("examples");
+    if (!ex) return Status();
     if (!ex->is_array()) f.fail("examples", "expected an array, got " + ex->dump());
     for (size_t i = 0; ex->is_array() && i < ex->size(); ++i) {
       auto e = DropExample::from_json((*ex)[i]);
-      if (!e.ok())
-        return data_error(e.status().message()).at_key(join("examples[" + std::to_string(i) + "]", e.status().key()));
+      if (!e.ok()) return nested("examples[" + std::to_string(i) + "]", e.status());
       c.examples.push_back(std::move(e).value());
     }
-  }
-  ROLD_RETURN_IF_ERROR(shards::first_problem(problems));
-  return c;
+    return Status();
+  });
 }
 
 json FilterReport::to_json(bool with_seconds) const {
@@ -247,20 +261,19 @@ json FilterReport::to_json(bool with_seconds) const {
 }
 
 Result<FilterReport> FilterReport::from_json(const json& j) {
-  FilterReport r;
-  std::vector<shards::FieldProblem> problems;
-  shards::JsonFields f(j, "", &problems);
   std::string status;
-  f.get("status", &status);
-  f.get("excluded", &r.excluded);
-  f.get("exclude_kind", &r.exclude_kind);
-  f.get("reason", &r.reason);
-  if (r.reason.empty()) f.get("exclude_reason", &r.reason);  // older hand-written manifests
-  f.get("source_episodes", &r.source_episodes);
-  f.get("bad_episode_share", &r.bad_episode_share);
-  f.get("clipped_share", &r.clipped_share);
-  f.get("source", &r.source);
-  ROLD_RETURN_IF_ERROR(shards::first_problem(problems));
+  ROLD_ASSIGN_OR_RETURN(FilterReport r, read_object<FilterReport>(j, [&status](shards::JsonFields& f, FilterReport& r) {
+                          f.get("status", &status);
+                          f.get("excluded", &r.excluded);
+                          f.get("exclude_kind", &r.exclude_kind);
+                          f.get("reason", &r.reason);
+                          if (r.reason.empty()) f.get("exclude_reason", &r.reason);  // older hand-written manifests
+                          f.get("source_episodes", &r.source_episodes);
+                          f.get("bad_episode_share", &r.bad_episode_share);
+                          f.get("clipped_share", &r.clipped_share);
+                          f.get("source", &r.source);
+                          return Status();
+                        }));
   ROLD_ASSIGN_OR_RETURN(r.counts, EpisodeCounts::from_json(j));
   if (status == "missing_input")
     r.kind = Kind::kMissingInput;
@@ -278,13 +291,11 @@ json RobomimicSection::to_json() const {
 }
 
 Result<RobomimicSection> RobomimicSection::from_json(const json& j) {
-  RobomimicSection s;
-  std::vector<shards::FieldProblem> problems;
-  shards::JsonFields f(j, "", &problems);
-  if (const json* env_args = f.sub("env_args")) s.env_args = *env_args;
-  f.get("masks", &s.masks);
-  ROLD_RETURN_IF_ERROR(shards::first_problem(problems));
-  return s;
+  return read_object<RobomimicSection>(j, [](shards::JsonFields& f, RobomimicSection& s) {
+    if (const json* env_args = f.sub("env_args")) s.env_args = *env_args;
+    f.get("masks", &s.masks);
+    return Status();
+  });
 }
 
 // ---- a subset's sections ----------------------------------------------------------------------
