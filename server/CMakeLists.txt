@@ -7,6 +7,10 @@ rold_add_library(rold_server
     src/participant.cc
     src/catalog.cc
     src/service.cc
+    src/fetch.cc
+    src/encode.cc
+    src/latents.cc
+    src/act.cc
     src/client.cc
     src/security.cc
   PUBLIC_DEPS rold_shards rold_trainer CycloneDDS::ddsc
