@@ -14,6 +14,10 @@ add_library(rold_sim STATIC
   src/embodiment.cc
   src/scene.cc
   src/task.cc
+  src/task_common.cc
+  src/tasks_motion.cc
+  src/tasks_pick.cc
+  src/tasks_fixtures.cc
   src/renderer.cc
   src/env.cc
   src/rollout.cc
