@@ -10,26 +10,38 @@ namespace rold::sim {
 
 const char* task_family_name(TaskFamily f) {
   switch (f) {
-    case TaskFamily::kReach: return "reach";
-    case TaskFamily::kPush: return "push";
-    case TaskFamily::kPickPlace: return "pick_place";
-    case TaskFamily::kLift: return "lift";
-    case TaskFamily::kPressButton: return "press_button";
-    case TaskFamily::kOpenDrawer: return "open_drawer";
-    case TaskFamily::kOpenDoor: return "open_door";
-    case TaskFamily::kStack: return "stack";
-    case TaskFamily::kPickPlaceCan: return "pick_place_can";
-    case TaskFamily::kInsertion: return "insertion";
-    case TaskFamily::kNavigate: return "navigate";
-    case TaskFamily::kBimanualLift: return "bimanual_lift";
+    case TaskFamily::kReach:
+      return "reach";
+    case TaskFamily::kPush:
+      return "push";
+    case TaskFamily::kPickPlace:
+      return "pick_place";
+    case TaskFamily::kLift:
+      return "lift";
+    case TaskFamily::kPressButton:
+      return "press_button";
+    case TaskFamily::kOpenDrawer:
+      return "open_drawer";
+    case TaskFamily::kOpenDoor:
+      return "open_door";
+    case TaskFamily::kStack:
+      return "stack";
+    case TaskFamily::kPickPlaceCan:
+      return "pick_place_can";
+    case TaskFamily::kInsertion:
+      return "insertion";
+    case TaskFamily::kNavigate:
+      return "navigate";
+    case TaskFamily::kBimanualLift:
+      return "bimanual_lift";
   }
   return "?";
 }
 
 std::vector<TaskFamily> all_task_families() {
-  return {TaskFamily::kReach,       TaskFamily::kPush,         TaskFamily::kPickPlace, TaskFamily::kLift,
-          TaskFamily::kPressButton, TaskFamily::kOpenDrawer,   TaskFamily::kOpenDoor,  TaskFamily::kStack,
-          TaskFamily::kPickPlaceCan, TaskFamily::kInsertion,   TaskFamily::kNavigate,  TaskFamily::kBimanualLift};
+  return {TaskFamily::kReach,        TaskFamily::kPush,       TaskFamily::kPickPlace, TaskFamily::kLift,
+          TaskFamily::kPressButton,  TaskFamily::kOpenDrawer, TaskFamily::kOpenDoor,  TaskFamily::kStack,
+          TaskFamily::kPickPlaceCan, TaskFamily::kInsertion,  TaskFamily::kNavigate,  TaskFamily::kBimanualLift};
 }
 
 Result<TaskFamily> parse_task_family(const std::string& name) {
@@ -40,11 +52,15 @@ Result<TaskFamily> parse_task_family(const std::string& name) {
 
 bool task_supported(TaskFamily f, ControlKind c) {
   switch (c) {
-    case ControlKind::kWheeledBase: return f == TaskFamily::kNavigate;
-    case ControlKind::kBimanual: return f == TaskFamily::kBimanualLift;
-    case ControlKind::kPlanarPusher: return f == TaskFamily::kReach || f == TaskFamily::kPush;
+    case ControlKind::kWheeledBase:
+      return f == TaskFamily::kNavigate;
+    case ControlKind::kBimanual:
+      return f == TaskFamily::kBimanualLift;
+    case ControlKind::kPlanarPusher:
+      return f == TaskFamily::kReach || f == TaskFamily::kPush;
     case ControlKind::kMocapHand:
-    case ControlKind::kJointArm: return f != TaskFamily::kNavigate && f != TaskFamily::kBimanualLift;
+    case ControlKind::kJointArm:
+      return f != TaskFamily::kNavigate && f != TaskFamily::kBimanualLift;
   }
   return false;
 }
@@ -55,18 +71,30 @@ Result<std::unique_ptr<Task>> make_task(TaskFamily family, const TaskContext& ct
     return invalid_argument(std::string("task '") + task_family_name(family) + "' is not supported by " +
                             ctx.robot->name);
   switch (family) {
-    case TaskFamily::kReach: return detail::make_reach_task(ctx);
-    case TaskFamily::kPush: return detail::make_push_task(ctx);
-    case TaskFamily::kPickPlace: return detail::make_pick_task(ctx, detail::PickKind::kPickPlace);
-    case TaskFamily::kLift: return detail::make_pick_task(ctx, detail::PickKind::kLift);
-    case TaskFamily::kStack: return detail::make_pick_task(ctx, detail::PickKind::kStack);
-    case TaskFamily::kPickPlaceCan: return detail::make_pick_task(ctx, detail::PickKind::kCan);
-    case TaskFamily::kInsertion: return detail::make_pick_task(ctx, detail::PickKind::kInsertion);
-    case TaskFamily::kPressButton: return detail::make_button_task(ctx);
-    case TaskFamily::kOpenDrawer: return detail::make_drawer_task(ctx);
-    case TaskFamily::kOpenDoor: return detail::make_door_task(ctx);
-    case TaskFamily::kNavigate: return detail::make_navigate_task(ctx);
-    case TaskFamily::kBimanualLift: return detail::make_bimanual_lift_task(ctx);
+    case TaskFamily::kReach:
+      return detail::make_reach_task(ctx);
+    case TaskFamily::kPush:
+      return detail::make_push_task(ctx);
+    case TaskFamily::kPickPlace:
+      return detail::make_pick_task(ctx, detail::PickKind::kPickPlace);
+    case TaskFamily::kLift:
+      return detail::make_pick_task(ctx, detail::PickKind::kLift);
+    case TaskFamily::kStack:
+      return detail::make_pick_task(ctx, detail::PickKind::kStack);
+    case TaskFamily::kPickPlaceCan:
+      return detail::make_pick_task(ctx, detail::PickKind::kCan);
+    case TaskFamily::kInsertion:
+      return detail::make_pick_task(ctx, detail::PickKind::kInsertion);
+    case TaskFamily::kPressButton:
+      return detail::make_button_task(ctx);
+    case TaskFamily::kOpenDrawer:
+      return detail::make_drawer_task(ctx);
+    case TaskFamily::kOpenDoor:
+      return detail::make_door_task(ctx);
+    case TaskFamily::kNavigate:
+      return detail::make_navigate_task(ctx);
+    case TaskFamily::kBimanualLift:
+      return detail::make_bimanual_lift_task(ctx);
   }
   return internal_error("make_task: unhandled family");
 }

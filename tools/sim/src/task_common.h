@@ -21,9 +21,9 @@ struct Color {
   const char* name;
   float r, g, b;
 };
-inline constexpr Color kColors[] = {{"red", 0.85f, 0.15f, 0.12f},   {"green", 0.15f, 0.7f, 0.2f},
-                             {"blue", 0.15f, 0.3f, 0.85f},   {"yellow", 0.9f, 0.8f, 0.1f},
-                             {"purple", 0.55f, 0.2f, 0.7f},  {"orange", 0.95f, 0.5f, 0.1f}};
+inline constexpr Color kColors[] = {{"red", 0.85f, 0.15f, 0.12f},  {"green", 0.15f, 0.7f, 0.2f},
+                                    {"blue", 0.15f, 0.3f, 0.85f},  {"yellow", 0.9f, 0.8f, 0.1f},
+                                    {"purple", 0.55f, 0.2f, 0.7f}, {"orange", 0.95f, 0.5f, 0.1f}};
 inline constexpr int kNumColors = 6;
 
 // A number as the MJCF text writes it (%.5g).
@@ -67,8 +67,14 @@ void push4(std::vector<double>* v, const Quat& q);
 struct Script {
   int phase = 0;
   int steps = 0;
-  void next() { ++phase; steps = 0; }
-  void reset() { phase = 0; steps = 0; }
+  void next() {
+    ++phase;
+    steps = 0;
+  }
+  void reset() {
+    phase = 0;
+    steps = 0;
+  }
 };
 
 // Whether a hand is within tol of a target position (yaw).
@@ -113,7 +119,8 @@ class BaseTask : public Task {
   double max_yaw() const { return ctx_.yaw_control ? 0.7 : 0.25; }
   double block_half() const { return std::min(0.022, 0.62 * e_.finger_open_half); }
   void pick_instruction(Rng& rng, const std::string& obj, const std::string& goal = "") {
-    words_obj_ = obj; words_goal_ = goal;
+    words_obj_ = obj;
+    words_goal_ = goal;
     const auto p = paraphrases();
     instruction_ = p[rng.uniform_int(static_cast<int>(p.size()))];
   }

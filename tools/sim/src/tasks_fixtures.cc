@@ -41,7 +41,8 @@ class ButtonTask : public BaseTask {
     set_body(m, button_, pos_);
     pressed_ = false;
     const int c = rng.uniform_int(kNumColors);
-    m->geom_rgba[4 * cap_geom_] = kColors[c].r; m->geom_rgba[4 * cap_geom_ + 1] = kColors[c].g;
+    m->geom_rgba[4 * cap_geom_] = kColors[c].r;
+    m->geom_rgba[4 * cap_geom_ + 1] = kColors[c].g;
     m->geom_rgba[4 * cap_geom_ + 2] = kColors[c].b;
     sc_.reset();
     pick_instruction(rng, std::string(kColors[c].name) + " button");
@@ -60,9 +61,18 @@ class ButtonTask : public BaseTask {
     const Vec3 press(pos_.x(), pos_.y(), kCapTop + tip - 0.018);
     ++sc_.steps;
     switch (sc_.phase) {
-      case 0: h.pos = above; if (reached(s, 0, above, 0.01) && sc_.steps >= hold_steps(s, 0.2)) sc_.next(); break;
-      case 1: h.pos = press; if (success(s) && sc_.steps >= 2) sc_.next(); break;
-      default: h.pos = above; t.finished = true; break;
+      case 0:
+        h.pos = above;
+        if (reached(s, 0, above, 0.01) && sc_.steps >= hold_steps(s, 0.2)) sc_.next();
+        break;
+      case 1:
+        h.pos = press;
+        if (success(s) && sc_.steps >= 2) sc_.next();
+        break;
+      default:
+        h.pos = above;
+        t.finished = true;
+        break;
     }
     return t;
   }
@@ -140,13 +150,22 @@ class DrawerTask : public BaseTask {
     const Vec3 above = gap + Vec3(0, 0, 0.1);
     ++sc_.steps;
     switch (sc_.phase) {
-      case 0: h.pos = above; if (reached(s, 0, above, 0.008)) sc_.next(); break;
-      case 1: h.pos = gap; if (reached(s, 0, gap, 0.007)) sc_.next(); break;
+      case 0:
+        h.pos = above;
+        if (reached(s, 0, above, 0.008)) sc_.next();
+        break;
+      case 1:
+        h.pos = gap;
+        if (reached(s, 0, gap, 0.007)) sc_.next();
+        break;
       case 2:
         h.pos = Vec3(pos_.x() + kFront - 0.01 - kGap / 2 - 0.15, pos_.y(), gap.z());
         if (q > 0.13) sc_.next();
         break;
-      default: h.pos = gap + Vec3(-0.01, 0, 0.1); t.finished = true; break;
+      default:
+        h.pos = gap + Vec3(-0.01, 0, 0.1);
+        t.finished = true;
+        break;
     }
     return t;
   }
@@ -218,8 +237,14 @@ class DoorTask : public BaseTask {
     const double th = angle(s);
     ++sc_.steps;
     switch (sc_.phase) {
-      case 0: h.pos = gap_at(th) + Vec3(0, 0, 0.1); if (reached(s, 0, h.pos, 0.008)) sc_.next(); break;
-      case 1: h.pos = gap_at(th); if (reached(s, 0, h.pos, 0.007)) sc_.next(); break;
+      case 0:
+        h.pos = gap_at(th) + Vec3(0, 0, 0.1);
+        if (reached(s, 0, h.pos, 0.008)) sc_.next();
+        break;
+      case 1:
+        h.pos = gap_at(th);
+        if (reached(s, 0, h.pos, 0.007)) sc_.next();
+        break;
       case 2: {
         const double ahead = std::min(th + 0.3, 1.1);
         h.pos = gap_at(ahead);
@@ -243,8 +268,8 @@ class DoorTask : public BaseTask {
     return v;
   }
   std::vector<std::string> paraphrases() const override {
-    return fill_all({"open the {obj}", "pull the cabinet {obj} open", "swing the {obj} open",
-                     "open the cupboard {obj}"});
+    return fill_all(
+        {"open the {obj}", "pull the cabinet {obj} open", "swing the {obj} open", "open the cupboard {obj}"});
   }
 
  private:
@@ -255,8 +280,14 @@ class DoorTask : public BaseTask {
 
 }  // namespace
 
-std::unique_ptr<Task> make_button_task(const TaskContext& c) { return std::make_unique<ButtonTask>(c); }
-std::unique_ptr<Task> make_drawer_task(const TaskContext& c) { return std::make_unique<DrawerTask>(c); }
-std::unique_ptr<Task> make_door_task(const TaskContext& c) { return std::make_unique<DoorTask>(c); }
+std::unique_ptr<Task> make_button_task(const TaskContext& c) {
+  return std::make_unique<ButtonTask>(c);
+}
+std::unique_ptr<Task> make_drawer_task(const TaskContext& c) {
+  return std::make_unique<DrawerTask>(c);
+}
+std::unique_ptr<Task> make_door_task(const TaskContext& c) {
+  return std::make_unique<DoorTask>(c);
+}
 
 }  // namespace rold::sim::detail

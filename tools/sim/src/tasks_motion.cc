@@ -23,8 +23,9 @@ class ReachTask : public BaseTask {
       if (planar())
         s += marker_xml("target" + std::to_string(i), rgb(kColors[i], 1), 0.03);
       else
-        s += "<body name=\"target" + std::to_string(i) + "\" pos=\"0 0 0.1\"><geom type=\"sphere\" size=\"0.02\" rgba=\"" +
-             rgb(kColors[i], 1) + "\" contype=\"0\" conaffinity=\"0\"/></body>\n";
+        s += "<body name=\"target" + std::to_string(i) +
+             "\" pos=\"0 0 0.1\"><geom type=\"sphere\" size=\"0.02\" rgba=\"" + rgb(kColors[i], 1) +
+             "\" contype=\"0\" conaffinity=\"0\"/></body>\n";
     }
     return s;
   }
@@ -178,8 +179,10 @@ class PushTask : public BaseTask {
         }
         h.pos.z() = push_z;
         if (remaining > 0.04) push_dir_ = dir;
-        if (remaining < 0.012 || (goal_ - b).head<2>().dot(pd.head<2>()) < 0.008) sc_.next();  // there, or passing it
-        else if (along > -contact * 0.5 || lateral > 0.03) sc_.reset();  // lost the block: approach again
+        if (remaining < 0.012 || (goal_ - b).head<2>().dot(pd.head<2>()) < 0.008)
+          sc_.next();  // there, or passing it
+        else if (along > -contact * 0.5 || lateral > 0.03)
+          sc_.reset();  // lost the block: approach again
         break;
       }
       default:  // back off, then up
@@ -222,8 +225,9 @@ class NavigateTask : public BaseTask {
   std::string objects_xml() const override {
     std::string s;
     for (int i = 0; i < 3; ++i)
-      s += "<body name=\"goal" + std::to_string(i) + "\" pos=\"0 0 0.002\"><geom type=\"cylinder\" size=\"0.12 0.002\" rgba=\"" +
-           rgb(kColors[i]) + "\" contype=\"0\" conaffinity=\"0\"/><geom type=\"box\" pos=\"0 0 0.25\" size=\"0.03 0.03 0.25\" rgba=\"" +
+      s += "<body name=\"goal" + std::to_string(i) +
+           "\" pos=\"0 0 0.002\"><geom type=\"cylinder\" size=\"0.12 0.002\" rgba=\"" + rgb(kColors[i]) +
+           "\" contype=\"0\" conaffinity=\"0\"/><geom type=\"box\" pos=\"0 0 0.25\" size=\"0.03 0.03 0.25\" rgba=\"" +
            rgb(kColors[i]) + "\" contype=\"0\" conaffinity=\"0\"/></body>\n";
     return s;
   }
@@ -253,9 +257,7 @@ class NavigateTask : public BaseTask {
     return t;
   }
   double time_limit_s() const override { return 20; }
-  std::vector<double> object_state(const TaskState&) const override {
-    return {goal_[which_].x(), goal_[which_].y()};
-  }
+  std::vector<double> object_state(const TaskState&) const override { return {goal_[which_].x(), goal_[which_].y()}; }
   std::vector<std::string> paraphrases() const override {
     return fill_all({"drive to the {obj} marker", "go to the {obj} pole", "navigate to the {obj} spot",
                      "move the robot next to the {obj} post"});
@@ -269,8 +271,14 @@ class NavigateTask : public BaseTask {
 
 }  // namespace
 
-std::unique_ptr<Task> make_reach_task(const TaskContext& c) { return std::make_unique<ReachTask>(c); }
-std::unique_ptr<Task> make_push_task(const TaskContext& c) { return std::make_unique<PushTask>(c); }
-std::unique_ptr<Task> make_navigate_task(const TaskContext& c) { return std::make_unique<NavigateTask>(c); }
+std::unique_ptr<Task> make_reach_task(const TaskContext& c) {
+  return std::make_unique<ReachTask>(c);
+}
+std::unique_ptr<Task> make_push_task(const TaskContext& c) {
+  return std::make_unique<PushTask>(c);
+}
+std::unique_ptr<Task> make_navigate_task(const TaskContext& c) {
+  return std::make_unique<NavigateTask>(c);
+}
 
 }  // namespace rold::sim::detail

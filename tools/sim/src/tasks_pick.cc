@@ -18,27 +18,39 @@ class PickTask : public BaseTask {
   PickTask(const TaskContext& c, PickKind kind) : BaseTask(c), kind_(kind) {}
   TaskFamily family() const override {
     switch (kind_) {
-      case PickKind::kLift: return TaskFamily::kLift;
-      case PickKind::kPickPlace: return TaskFamily::kPickPlace;
-      case PickKind::kStack: return TaskFamily::kStack;
-      case PickKind::kCan: return TaskFamily::kPickPlaceCan;
-      case PickKind::kInsertion: return TaskFamily::kInsertion;
+      case PickKind::kLift:
+        return TaskFamily::kLift;
+      case PickKind::kPickPlace:
+        return TaskFamily::kPickPlace;
+      case PickKind::kStack:
+        return TaskFamily::kStack;
+      case PickKind::kCan:
+        return TaskFamily::kPickPlaceCan;
+      case PickKind::kInsertion:
+        return TaskFamily::kInsertion;
     }
     return TaskFamily::kLift;
   }
   double half() const {  // half height of the picked object
     switch (kind_) {
-      case PickKind::kCan: return 0.04;
-      case PickKind::kInsertion: return 0.045;
-      case PickKind::kStack: return std::min(0.018, block_half());
-      default: return block_half();
+      case PickKind::kCan:
+        return 0.04;
+      case PickKind::kInsertion:
+        return 0.045;
+      case PickKind::kStack:
+        return std::min(0.018, block_half());
+      default:
+        return block_half();
     }
   }
   double half_xy() const {
     switch (kind_) {
-      case PickKind::kCan: return std::min(0.022, 0.62 * e_.finger_open_half);
-      case PickKind::kInsertion: return std::min(0.018, 0.55 * e_.finger_open_half);
-      default: return half();
+      case PickKind::kCan:
+        return std::min(0.022, 0.62 * e_.finger_open_half);
+      case PickKind::kInsertion:
+        return std::min(0.018, 0.55 * e_.finger_open_half);
+      default:
+        return half();
     }
   }
   static constexpr double kBaseHalf = 0.026;  // stack: the bottom block
@@ -151,14 +163,16 @@ class PickTask : public BaseTask {
     return hand_start(e_, rng);
   }
   void set_color(mjModel* m, int geom, int c) {
-    m->geom_rgba[4 * geom] = kColors[c].r; m->geom_rgba[4 * geom + 1] = kColors[c].g;
+    m->geom_rgba[4 * geom] = kColors[c].r;
+    m->geom_rgba[4 * geom + 1] = kColors[c].g;
     m->geom_rgba[4 * geom + 2] = kColors[c].b;
   }
   Vec3 obj_pos(const TaskState& s) const { return xpos(s.d, obj_); }
   bool success(const TaskState& s) const override {
     const Vec3 o = obj_pos(s);
     switch (kind_) {
-      case PickKind::kLift: return o.z() > half() + 0.06;
+      case PickKind::kLift:
+        return o.z() > half() + 0.06;
       case PickKind::kPickPlace:
         return (o - goal_).head<2>().norm() < 0.035 && o.z() < half() + 0.012 && s.grip[0] < 0.5;
       case PickKind::kStack: {
@@ -183,15 +197,25 @@ class PickTask : public BaseTask {
     Vec3 place = goal_;
     double carry_z = 0.14;
     switch (kind_) {
-      case PickKind::kLift: carry_z = half() + 0.11; break;
-      case PickKind::kPickPlace: place.z() = half() + 0.006; break;
+      case PickKind::kLift:
+        carry_z = half() + 0.11;
+        break;
+      case PickKind::kPickPlace:
+        place.z() = half() + 0.006;
+        break;
       case PickKind::kStack: {
         const Vec3 b = xpos(s.d, base_);
         place = Vec3(b.x(), b.y(), b.z() + kBaseHalf + half() + 0.006);
         break;
       }
-      case PickKind::kCan: place.z() = half() + 0.012; carry_z = 0.16; break;
-      case PickKind::kInsertion: place.z() = half() + 0.004 + 0.022; carry_z = 0.2; break;
+      case PickKind::kCan:
+        place.z() = half() + 0.012;
+        carry_z = 0.16;
+        break;
+      case PickKind::kInsertion:
+        place.z() = half() + 0.004 + 0.022;
+        carry_z = 0.2;
+        break;
     }
     if (kind_ == PickKind::kInsertion) carry_z = std::min(carry_z, e_.workspace_hi.z() - 0.01);
     bool done = false;
@@ -204,16 +228,18 @@ class PickTask : public BaseTask {
     std::vector<double> v;
     push3(&v, obj_pos(s));
     push4(&v, xquat(s.d, obj_));
-    if (kind_ == PickKind::kStack) push3(&v, xpos(s.d, base_));
-    else if (kind_ != PickKind::kLift) push3(&v, goal_);
+    if (kind_ == PickKind::kStack)
+      push3(&v, xpos(s.d, base_));
+    else if (kind_ != PickKind::kLift)
+      push3(&v, goal_);
     push3(&v, obj_pos(s) - s.ee_pos[0]);
     return v;
   }
   std::vector<std::string> paraphrases() const override {
     switch (kind_) {
       case PickKind::kLift:
-        return fill_all({"lift the {obj}", "pick up the {obj}", "raise the {obj} off the table",
-                         "grab the {obj} and lift it up"});
+        return fill_all(
+            {"lift the {obj}", "pick up the {obj}", "raise the {obj} off the table", "grab the {obj} and lift it up"});
       case PickKind::kPickPlace:
         return fill_all({"put the {obj} on the {goal}", "pick up the {obj} and place it on the {goal}",
                          "move the {obj} onto the {goal}", "place the {obj} in the {goal}"});
@@ -279,8 +305,8 @@ class BimanualLiftTask : public BaseTask {
     bool done[2] = {false, false};
     for (int k = 0; k < 2; ++k) {
       const Vec3 o = xpos(s.d, obj_[k]);
-      t.hand[k] = pick_[k].step(s, k, o, box_grasp_yaw(yaw_of(xquat(s.d, obj_[k]))), std::max(o.z(), 0.016), false,
-                                o, block_half() + 0.1, &done[k]);
+      t.hand[k] = pick_[k].step(s, k, o, box_grasp_yaw(yaw_of(xquat(s.d, obj_[k]))), std::max(o.z(), 0.016), false, o,
+                                block_half() + 0.1, &done[k]);
     }
     t.finished = done[0] && done[1];
     return t;
@@ -304,7 +330,11 @@ class BimanualLiftTask : public BaseTask {
 
 }  // namespace
 
-std::unique_ptr<Task> make_pick_task(const TaskContext& c, PickKind kind) { return std::make_unique<PickTask>(c, kind); }
-std::unique_ptr<Task> make_bimanual_lift_task(const TaskContext& c) { return std::make_unique<BimanualLiftTask>(c); }
+std::unique_ptr<Task> make_pick_task(const TaskContext& c, PickKind kind) {
+  return std::make_unique<PickTask>(c, kind);
+}
+std::unique_ptr<Task> make_bimanual_lift_task(const TaskContext& c) {
+  return std::make_unique<BimanualLiftTask>(c);
+}
 
 }  // namespace rold::sim::detail
