@@ -52,7 +52,7 @@ double jq(const mjModel* m, const mjData* d, int joint);
 // Places a free body at p (its resting height) with the given yaw, 1 mm up; it drops the
 // millimetre while the scene settles.
 void set_free(const mjModel* m, mjData* d, int joint, const Vec3& p, double yaw);
-void set_body(mjModel* m, int body, const Vec3& p);  // a fixture's position (in the model)
+void set_body(mjModel* m, int body, const Vec3& p);  // a fixed body's position, in the model
 
 // The id of a named object of the scene; internal_error naming it when there is none.
 Result<int> id_of(const mjModel* m, int type, const std::string& name);
