@@ -447,6 +447,7 @@ struct InferSession::Impl {
 
   // Copies `n` tokens of every sample from src [B, n, d] to rows [t, t+n) of dst [B, T, d].
   void put_tokens(float* dst, int T, int t, const float* src, int n) const {
+    if (n == 0) return;  // e.g. an obs-agnostic ATA: src may be an empty vector's null data()
     for (int b = 0; b < B; ++b)
       std::memcpy(dst + (size_t(b) * T + t) * d, src + size_t(b) * n * d, size_t(n) * d * sizeof(float));
   }
