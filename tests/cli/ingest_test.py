@@ -523,6 +523,13 @@ class Ctx:
         os.makedirs(d)
         return d, write_sources(d)
 
+    def finished_output(self):
+        """Fresh sources ingested into work/out: (input, where every episode is, out, snapshot of out)."""
+        inp, where = self.sources()
+        out = os.path.join(self.work, "out")
+        self.ingest(inp, out, rc=0)
+        return inp, where, out, snapshot(out)
+
 
 def make_fixture(rold, where):
     """The independent datasets, their registry and one clean ingest of them."""
@@ -938,10 +945,7 @@ def missing_listed_shard_is_a_whole_run_error(ctx):
 
 @case
 def finished_output_survives_changed_and_damaged_inputs(ctx):
-    inp, where = ctx.sources()
-    out = os.path.join(ctx.work, "out")
-    ctx.ingest(inp, out, rc=0)
-    first = snapshot(out)
+    inp, where, out, first = ctx.finished_output()
 
     def unchanged(what):
         check(snapshot(out) == first, f"{what}: the finished output changed")
@@ -987,10 +991,7 @@ def finished_output_survives_changed_and_damaged_inputs(ctx):
 @case
 def rerun_of_finished_ingest_changes_nothing(ctx):
     """docs/ingest.md: 'Running a finished command again changes nothing.'"""
-    inp, where = ctx.sources()
-    out = os.path.join(ctx.work, "out")
-    ctx.ingest(inp, out, rc=0)
-    first = snapshot(out)
+    inp, _, out, first = ctx.finished_output()
     ctx.ingest(inp, out, rc=0)
     now = snapshot(out)
     ctx.run("verify", out, rc=0)
@@ -1003,10 +1004,7 @@ def rerun_of_finished_ingest_changes_nothing(ctx):
 def finished_output_refuses_same_size_damage(ctx):
     """docs/ingest.md: 'A different registry, options or input is refused'. A bit flip keeps
     every file's size; the output must stay byte-identical and the re-run must be refused."""
-    inp, where = ctx.sources()
-    out = os.path.join(ctx.work, "out")
-    ctx.ingest(inp, out, rc=0)
-    first = snapshot(out)
+    inp, where, out, first = ctx.finished_output()
     (k, off), = [r for r in records_of(where["franka_pose"], FLAT_TRAIN0) if r[0] == 2]
     flip_bit(os.path.join(inp, FLAT_TRAIN0), off + 12 + 33, 1)
     p = ctx.ingest(inp, out)

@@ -109,22 +109,18 @@ def fields(buf):
             raise WireError("field number 0")
         if wire == 0:
             v, i = read_varint(buf, i)
-        elif wire == 1:
-            if i + 8 > len(buf):
-                raise WireError("truncated fixed64")
-            v = buf[i:i + 8]
-            i += 8
+        elif wire in (1, 5):  # fixed64, fixed32
+            n = 8 if wire == 1 else 4
+            if i + n > len(buf):
+                raise WireError(f"truncated fixed{8 * n}")
+            v = buf[i:i + n]
+            i += n
         elif wire == 2:
             n, i = read_varint(buf, i)
             if n > len(buf) - i:
                 raise WireError("length runs past the message")
             v = buf[i:i + n]
             i += n
-        elif wire == 5:
-            if i + 4 > len(buf):
-                raise WireError("truncated fixed32")
-            v = buf[i:i + 4]
-            i += 4
         elif wire == 3:
             depth.append(field)
             continue
