@@ -12,31 +12,15 @@ import argparse
 import os
 import statistics
 import sys
-import time
 
 import torch
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "trainer", "fixtures"))
-import make_fixtures as mf  # noqa: E402
-
-PRESETS = {"paper": (512, 8), "small": (256, 8), "tiny": (128, 4)}
-
-
-def config(preset):
-    d, H = PRESETS[preset]
-    return dict(mf.BASE, kind="lpg", preset=preset, d=d, heads=H, enc_layers=3, cond_layers=3,
-                dec_layers=6, den_layers=6, dz=32, h=16, A=7, F=512, T=768, S=0, n_img=1)
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from torch_reference import PRESETS, config, mf, timings_ms  # noqa: E402
 
 
 def median_ms(runs, f):
-    for _ in range(3):
-        f()
-    t = []
-    for _ in range(runs):
-        a = time.perf_counter()
-        f()
-        t.append((time.perf_counter() - a) * 1e3)
-    return statistics.median(t)
+    return statistics.median(timings_ms(runs, f))
 
 
 def ddim50(m, img, lang, z):
@@ -59,7 +43,7 @@ def main():
     torch.set_num_threads(a.threads)
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, median of {a.runs} runs")
     for preset in a.presets:
-        c = config(preset)
+        c = config("lpg", preset)
         m = mf.DownsampleObsLDM(c).eval()
         g = torch.Generator().manual_seed(1)
         img = torch.randn(1, c["n_img"], c["F"], generator=g)

@@ -41,27 +41,17 @@ import gc  # noqa: E402
 import math  # noqa: E402
 import re  # noqa: E402
 import subprocess  # noqa: E402
-import time  # noqa: E402
 
 import torch  # noqa: E402
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "trainer", "fixtures"))
-import make_fixtures as mf  # noqa: E402
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from torch_reference import PRESETS, config, mf, timings_ms  # noqa: E402
 
-PRESETS = {"paper": (512, 8), "small": (256, 8), "tiny": (128, 4)}
 KINDS = {"ata": mf.DownsampleCVAE, "lpg": mf.DownsampleObsLDM, "dp": mf.DiffusionPolicy}
 DEFAULT_CONFIGS = ["ata:paper:512", "lpg:paper:512", "ata:tiny:256", "lpg:tiny:256",
                    "dp:paper:32", "lpg:paper:32"]
 # StepOptions defaults, with bench_train's warm-up of 10 steps.
 PEAK_LR, MIN_LR, WARMUP, TOTAL, CLIP_NORM = 1e-4, 0.0, 10, 100000, 1.0
-
-
-def config(kind, preset):
-    """ModelConfig::preset_config(preset, kind) as make_fixtures' dict."""
-    d, H = PRESETS[preset]
-    return dict(mf.BASE, kind=kind, preset=preset, d=d, heads=H, enc_layers=3, cond_layers=3,
-                dec_layers=6, den_layers=6, dz=32, h=16, A=7, F=512, T=768, S=0, n_img=1,
-                task_aware=False, obs_agnostic=False, dropout=0.1, kl_weight=0.01)
 
 
 def cosine_lr(step, warmup=WARMUP, total=TOTAL, peak=PEAK_LR, min_lr=MIN_LR):
@@ -74,14 +64,8 @@ def cosine_lr(step, warmup=WARMUP, total=TOTAL, peak=PEAK_LR, min_lr=MIN_LR):
 
 
 def median_ms(runs, f):
-    for _ in range(3):
-        f()
-    t = []
-    for _ in range(runs):
-        a = time.perf_counter()
-        f()
-        t.append((time.perf_counter() - a) * 1e3)
-    return sorted(t)[len(t) // 2]
+    t = timings_ms(runs, f)
+    return sorted(t)[len(t) // 2]  # the upper median, as rold's
 
 
 def batch(c, B):
