@@ -1,46 +1,16 @@
 #include "seed_corpus.h"
 
-#include <bit>
 #include <cstdint>
 
 #include "rold/shards/episode.h"
 #include "rold/shards/record.h"
 #include "rold/shards/synthetic.h"
+#include "shards/proto_wire.h"
 
 namespace rold::fuzz {
-namespace {
 
-// A minimal protobuf wire writer for the forms rold's encoder never emits.
-struct Wire {
-  std::string s;
-  Wire& varint(uint64_t v) {
-    while (v >= 0x80) {
-      s.push_back(static_cast<char>(v | 0x80));
-      v >>= 7;
-    }
-    s.push_back(static_cast<char>(v));
-    return *this;
-  }
-  Wire& tag(uint32_t field, int wire) { return varint((uint64_t{field} << 3) | static_cast<uint64_t>(wire)); }
-  Wire& len(uint32_t field, const std::string& body) {
-    tag(field, 2).varint(body.size());
-    s += body;
-    return *this;
-  }
-  Wire& f32(uint32_t field, float f) {
-    tag(field, 5);
-    uint32_t u = std::bit_cast<uint32_t>(f);
-    for (int i = 0; i < 4; ++i) s.push_back(static_cast<char>(u >> (8 * i)));
-    return *this;
-  }
-  Wire& int_field(uint32_t field, int64_t v) { return tag(field, 0).varint(static_cast<uint64_t>(v)); }
-};
-
-std::string entry(const std::string& key, const std::string& feature) {
-  return Wire().len(1, key).len(2, feature).s;
-}
-
-}  // namespace
+using testing::entry;  // the hand-written wire forms, for what rold's encoder never emits
+using testing::Wire;
 
 std::vector<std::string> example_seeds() {
   std::vector<std::string> seeds;
@@ -64,13 +34,18 @@ std::vector<std::string> example_seeds() {
       Wire()
           .len(1, Wire()
                       .len(1, entry("steps/action", Wire().len(2, Wire().f32(1, 1.0f).f32(1, 2.0f).s).s))
-                      .len(1, entry("episode_metadata/num_steps", Wire().len(3, Wire().int_field(1, 1).s).s))
+                      .len(1, entry("episode_metadata/num_steps", Wire().len(3, Wire().field_varint(1, 1).s).s))
                       .len(1, Wire()
-                                  .len(2, Wire().len(3, Wire().int_field(1, -1).len(1, std::string("\x01", 1)).s).s)
+                                  .len(2, Wire()
+                                              .len(3, Wire()
+                                                          .field_varint(1, static_cast<uint64_t>(-1))
+                                                          .len(1, std::string("\x01", 1))
+                                                          .s)
+                                              .s)
                                   .len(1, "steps/is_first")
                                   .s)
-                      .len(1, entry("episode_metadata/num_steps", Wire().len(3, Wire().int_field(1, 2).s).s))
-                      .int_field(9, 7)
+                      .len(1, entry("episode_metadata/num_steps", Wire().len(3, Wire().field_varint(1, 2).s).s))
+                      .field_varint(9, 7)
                       .s)
           .len(3, "unknown")
           .s;

@@ -30,6 +30,7 @@
 #include "rold/shards/example.h"
 #include "rold/shards/synthetic.h"
 #include "rold/shards/writer.h"
+#include "shards/proto_wire.h"
 
 namespace {
 
@@ -37,6 +38,8 @@ namespace fs = std::filesystem;
 using rold::shards::Episode;
 using rold::shards::ExampleView;
 using rold::shards::FeatureKind;
+using rold::testing::entry;
+using rold::testing::Wire;
 
 // ---- independent CRC-32C and TFRecord framing (formats.md 1) ---------------------------
 
@@ -246,41 +249,8 @@ bool same_float(float a, float b) {
   return example_is(ref, want);
 }
 
-// ---- a hand-written protobuf wire writer, for forms libprotobuf itself never emits -----
+// ---- hand-written protobuf wire forms (shards/proto_wire.h), some libprotobuf never emits ---
 
-struct Wire {
-  std::string s;
-  Wire& varint(uint64_t v) {
-    while (v >= 0x80) {
-      s.push_back(static_cast<char>(v | 0x80));
-      v >>= 7;
-    }
-    s.push_back(static_cast<char>(v));
-    return *this;
-  }
-  Wire& tag(uint32_t field, int wire) { return varint((uint64_t{field} << 3) | static_cast<uint64_t>(wire)); }
-  Wire& len(uint32_t field, const std::string& body) {
-    tag(field, 2).varint(body.size());
-    s += body;
-    return *this;
-  }
-  Wire& fixed32(uint32_t field, uint32_t v) {
-    tag(field, 5);
-    for (int i = 0; i < 4; ++i) s.push_back(static_cast<char>(v >> (8 * i)));
-    return *this;
-  }
-  Wire& fixed64(uint32_t field, uint64_t v) {
-    tag(field, 1);
-    for (int i = 0; i < 8; ++i) s.push_back(static_cast<char>(v >> (8 * i)));
-    return *this;
-  }
-  Wire& f32(uint32_t field, float f) { return fixed32(field, std::bit_cast<uint32_t>(f)); }
-  Wire& field_varint(uint32_t field, uint64_t v) { return tag(field, 0).varint(v); }
-};
-
-std::string entry(const std::string& key, const std::string& feature) {
-  return Wire().len(1, key).len(2, feature).s;
-}
 std::string example_of(const std::vector<std::string>& entries) {
   Wire features;
   for (const auto& e : entries) features.len(1, e);
