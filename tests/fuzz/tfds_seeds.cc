@@ -1,13 +1,12 @@
 #include "tfds_seeds.h"
 
 #include <unistd.h>
-#include <zlib.h>
 
 #include <cstdint>
 #include <filesystem>
 
+#include "ingest/tfds_example.h"
 #include "rold/ingest/tfds.h"
-#include "rold/shards/example.h"
 #include "rold/shards/file_io.h"
 #include "rold/sim/tfds_writer.h"
 
@@ -63,53 +62,29 @@ std::string features_json_of(const std::vector<TfdsLeaf>& leaves, int n) {
   return text;
 }
 
-std::string zlib_of(const std::string& raw) {
-  uLongf len = compressBound(static_cast<uLong>(raw.size()));
-  std::string out(len, '\0');
-  compress(reinterpret_cast<Bytef*>(out.data()), &len, reinterpret_cast<const Bytef*>(raw.data()),
-           static_cast<uLong>(raw.size()));
-  out.resize(len);
-  return out;
-}
-
 // One episode of the dict family, `steps` long; images are short byte strings with the
 // JPEG magic (the decoder keeps image bytes as they are).
 std::string dict_episode(int steps) {
-  std::vector<float> wv, rd, gr, state, reward;
-  std::vector<int64_t> term, first;
-  std::vector<std::string> images, instr, zl;
+  testing::EpisodeExample ex(dict_family());
   for (int t = 0; t < steps; ++t) {
     for (int d = 0; d < 3; ++d) {
-      wv.push_back(0.01f * static_cast<float>(t + d));
-      rd.push_back(-0.001f * static_cast<float>(t * d));
-      term.push_back(t == steps - 1 && d == 0);
+      ex.floats("steps/action/world_vector").push_back(0.01f * static_cast<float>(t + d));
+      ex.floats("steps/action/rotation_delta").push_back(-0.001f * static_cast<float>(t * d));
+      ex.int64s("steps/action/terminate_episode").push_back(t == steps - 1 && d == 0);
     }
-    gr.push_back(t >= 2 ? 1.f : -1.f);
-    state.push_back(static_cast<float>(t));
-    state.push_back(0.5f);
-    reward.push_back(t == steps - 1);
-    first.push_back(t == 0);
-    images.push_back(std::string("\xff\xd8\xff\xe0", 4) + std::to_string(t));
-    instr.push_back("pick block " + std::to_string(t % 2));
+    ex.floats("steps/action/gripper_closedness_action").push_back(t >= 2 ? 1.f : -1.f);
+    ex.floats("steps/observation/state").push_back(static_cast<float>(t));
+    ex.floats("steps/observation/state").push_back(0.5f);
+    ex.floats("steps/reward").push_back(t == steps - 1);
+    ex.int64s("steps/is_first").push_back(t == 0);
+    ex.bytes("steps/observation/image").push_back(std::string("\xff\xd8\xff\xe0", 4) + std::to_string(t));
+    ex.bytes("steps/observation/natural_language_instruction").push_back("pick block " + std::to_string(t % 2));
     float g = t >= 2 ? 1.f : 0.f;
-    zl.push_back(zlib_of(std::string(reinterpret_cast<const char*>(&g), 4)));
+    ex.bytes("steps/observation/gripper_closed")
+        .push_back(testing::zlib_compress(std::string(reinterpret_cast<const char*>(&g), 4)));
   }
-  std::vector<std::string> id = {"episode-" + std::to_string(steps)};
-  shards::ExampleBuilder b;
-  b.add_floats("steps/action/world_vector", wv);
-  b.add_floats("steps/action/rotation_delta", rd);
-  b.add_floats("steps/action/gripper_closedness_action", gr);
-  b.add_int64s("steps/action/terminate_episode", term);
-  b.add_bytes("steps/observation/image", images);
-  b.add_bytes("steps/observation/natural_language_instruction", instr);
-  b.add_floats("steps/observation/state", state);
-  b.add_bytes("steps/observation/gripper_closed", zl);
-  b.add_int64s("steps/is_first", first);
-  b.add_floats("steps/reward", reward);
-  b.add_bytes("episode_id", id);
-  std::string out;
-  b.serialize(&out);
-  return out;
+  ex.bytes("episode_id").push_back("episode-" + std::to_string(steps));
+  return ex.serialize();
 }
 
 }  // namespace

@@ -4,7 +4,6 @@
 #pragma once
 
 #include <unistd.h>
-#include <zlib.h>
 
 #include <cmath>
 #include <filesystem>
@@ -15,7 +14,7 @@
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 
-#include "rold/shards/example.h"
+#include "ingest/tfds_example.h"
 #include "rold/sim/tfds_writer.h"
 
 namespace rold::testing {
@@ -73,58 +72,30 @@ struct DictFamily {
   std::string episode(int e, int steps) const;
 };
 
-inline std::string zlib_compress(const std::string& raw) {
-  uLongf len = compressBound(static_cast<uLong>(raw.size()));
-  std::string out(len, '\0');
-  compress(reinterpret_cast<Bytef*>(out.data()), &len, reinterpret_cast<const Bytef*>(raw.data()),
-           static_cast<uLong>(raw.size()));
-  out.resize(len);
-  return out;
-}
-
 inline std::string DictFamily::episode(int e, int steps) const {
-  std::vector<float> wv, rd, gr, emb, reward;
-  std::vector<int64_t> term, first, last, terminal;
-  std::vector<float> state;
-  std::vector<std::string> images, instr, zl;
+  EpisodeExample ex(leaves());
   for (int t = 0; t < steps; ++t) {
-    for (int d = 0; d < 3; ++d) wv.push_back(world(e, t, d));
-    for (int d = 0; d < 3; ++d) rd.push_back(rot(t, d));
-    gr.push_back(grip(t));
-    for (int d = 0; d < 3; ++d) term.push_back(t == steps - 1 && d == 0);
-    images.push_back(make_image(e, t, image_h, image_w));
-    instr.push_back("pick block " + std::to_string(e % 2));
-    for (int d = 0; d < 4; ++d) emb.push_back(0.5f * static_cast<float>(d));
-    state.push_back(static_cast<float>(e));
-    state.push_back(static_cast<float>(t));
+    for (int d = 0; d < 3; ++d) ex.floats("steps/action/world_vector").push_back(world(e, t, d));
+    for (int d = 0; d < 3; ++d) ex.floats("steps/action/rotation_delta").push_back(rot(t, d));
+    ex.floats("steps/action/gripper_closedness_action").push_back(grip(t));
+    for (int d = 0; d < 3; ++d) ex.int64s("steps/action/terminate_episode").push_back(t == steps - 1 && d == 0);
+    ex.bytes("steps/observation/image").push_back(make_image(e, t, image_h, image_w));
+    ex.bytes("steps/observation/natural_language_instruction").push_back("pick block " + std::to_string(e % 2));
+    for (int d = 0; d < 4; ++d)
+      ex.floats("steps/observation/natural_language_embedding").push_back(0.5f * static_cast<float>(d));
+    ex.floats("steps/observation/state").push_back(static_cast<float>(e));
+    ex.floats("steps/observation/state").push_back(static_cast<float>(t));
     float g = t >= 2 ? 1.f : 0.f;
     std::string raw(reinterpret_cast<const char*>(&g), 4);
-    zl.push_back(zlib_compress(raw));
-    first.push_back(t == 0);
-    last.push_back(t == steps - 1);
-    terminal.push_back(t == steps - 1);
-    reward.push_back(t == steps - 1 ? 1.f : 0.f);
+    ex.bytes("steps/observation/gripper_closed").push_back(zlib_compress(raw));
+    ex.int64s("steps/is_first").push_back(t == 0);
+    ex.int64s("steps/is_last").push_back(t == steps - 1);
+    ex.int64s("steps/is_terminal").push_back(t == steps - 1);
+    ex.floats("steps/reward").push_back(t == steps - 1 ? 1.f : 0.f);
   }
-  if (damage) damage(e, &wv);
-  std::vector<std::string> id = {"episode-" + std::to_string(e)};
-  shards::ExampleBuilder b;
-  b.add_floats("steps/action/world_vector", wv);
-  b.add_floats("steps/action/rotation_delta", rd);
-  b.add_floats("steps/action/gripper_closedness_action", gr);
-  b.add_int64s("steps/action/terminate_episode", term);
-  b.add_bytes("steps/observation/image", images);
-  b.add_bytes("steps/observation/natural_language_instruction", instr);
-  b.add_floats("steps/observation/natural_language_embedding", emb);
-  b.add_floats("steps/observation/state", state);
-  b.add_bytes("steps/observation/gripper_closed", zl);
-  b.add_int64s("steps/is_first", first);
-  b.add_int64s("steps/is_last", last);
-  b.add_int64s("steps/is_terminal", terminal);
-  b.add_floats("steps/reward", reward);
-  b.add_bytes("episode_id", id);
-  std::string out;
-  b.serialize(&out);
-  return out;
+  if (damage) damage(e, &ex.floats("steps/action/world_vector"));
+  ex.bytes("episode_id").push_back("episode-" + std::to_string(e));
+  return ex.serialize();
 }
 
 // Family 2 ("converted externally"): flat action [x, y, z, qx, qy, qz, qw, gripper] as an
@@ -156,40 +127,25 @@ struct FlatFamily {
   }
   static float grip(int t) { return t >= 3 ? 1.f : 0.f; }
   std::string episode(int e, int steps) const {
-    std::vector<float> action, state, emb, discount, reward;
-    std::vector<int64_t> first, last, terminal;
-    std::vector<std::string> images, wrist, instr;
+    EpisodeExample ex(leaves());
     for (int t = 0; t < steps; ++t) {
+      std::vector<float>& action = ex.floats("steps/action");
       for (double v : pose(e, t)) action.push_back(static_cast<float>(v));
       action.push_back(grip(t));
-      images.push_back(make_image(e, t, image_h, image_w, ".jpg"));
-      wrist.push_back(make_image(e, t, wrist_h, wrist_w, ".png"));
-      for (int d = 0; d < 3; ++d) state.push_back(static_cast<float>(e * 100 + t * 10 + d));
-      instr.push_back("open the drawer");
-      for (int d = 0; d < 4; ++d) emb.push_back(d == e % 4 ? 1.f : 0.f);
-      discount.push_back(1.f);
-      reward.push_back(t == steps - 1);
-      first.push_back(t == 0);
-      last.push_back(t == steps - 1);
-      terminal.push_back(t == steps - 1);
+      ex.bytes("steps/observation/image").push_back(make_image(e, t, image_h, image_w, ".jpg"));
+      ex.bytes("steps/observation/wrist_image").push_back(make_image(e, t, wrist_h, wrist_w, ".png"));
+      for (int d = 0; d < 3; ++d)
+        ex.floats("steps/observation/state").push_back(static_cast<float>(e * 100 + t * 10 + d));
+      ex.bytes("steps/language_instruction").push_back("open the drawer");
+      for (int d = 0; d < 4; ++d) ex.floats("steps/language_embedding").push_back(d == e % 4 ? 1.f : 0.f);
+      ex.floats("steps/discount").push_back(1.f);
+      ex.floats("steps/reward").push_back(t == steps - 1);
+      ex.int64s("steps/is_first").push_back(t == 0);
+      ex.int64s("steps/is_last").push_back(t == steps - 1);
+      ex.int64s("steps/is_terminal").push_back(t == steps - 1);
     }
-    std::vector<std::string> path = {"/raw/episode_" + std::to_string(e) + ".npy"};
-    shards::ExampleBuilder b;
-    b.add_floats("steps/action", action);
-    b.add_bytes("steps/observation/image", images);
-    b.add_bytes("steps/observation/wrist_image", wrist);
-    b.add_floats("steps/observation/state", state);
-    b.add_bytes("steps/language_instruction", instr);
-    b.add_floats("steps/language_embedding", emb);
-    b.add_floats("steps/discount", discount);
-    b.add_floats("steps/reward", reward);
-    b.add_int64s("steps/is_first", first);
-    b.add_int64s("steps/is_last", last);
-    b.add_int64s("steps/is_terminal", terminal);
-    b.add_bytes("episode_metadata/file_path", path);
-    std::string out;
-    b.serialize(&out);
-    return out;
+    ex.bytes("episode_metadata/file_path").push_back("/raw/episode_" + std::to_string(e) + ".npy");
+    return ex.serialize();
   }
 };
 

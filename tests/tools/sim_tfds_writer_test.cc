@@ -9,6 +9,7 @@
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 
+#include "ingest/tfds_example.h"
 #include "rold/shards/example.h"
 #include "rold/shards/file_io.h"
 #include "rold/shards/record.h"
@@ -36,25 +37,15 @@ std::vector<TfdsLeaf> leaves() {
 }
 
 std::string episode(int e, int steps) {
-  std::vector<float> action;
-  std::vector<int64_t> first;
-  std::vector<std::string> images, text;
+  testing::EpisodeExample ex(leaves());
   for (int t = 0; t < steps; ++t) {
-    for (int d = 0; d < 7; ++d) action.push_back(e * 1000 + t * 10 + d);
-    first.push_back(t == 0);
-    images.push_back("img" + std::to_string(t));
-    text.push_back("pick");
+    for (int d = 0; d < 7; ++d) ex.floats("steps/action").push_back(e * 1000 + t * 10 + d);
+    ex.int64s("steps/is_first").push_back(t == 0);
+    ex.bytes("steps/observation/image").push_back("img" + std::to_string(t));
+    ex.bytes("steps/language_instruction").push_back("pick");
   }
-  std::vector<std::string> path = {"ep" + std::to_string(e)};
-  ExampleBuilder b;
-  b.add_floats("steps/action", action);
-  b.add_int64s("steps/is_first", first);
-  b.add_bytes("steps/observation/image", images);
-  b.add_bytes("steps/language_instruction", text);
-  b.add_bytes("episode_metadata/file_path", path);
-  std::string out;
-  b.serialize(&out);
-  return out;
+  ex.bytes("episode_metadata/file_path").push_back("ep" + std::to_string(e));
+  return ex.serialize();
 }
 
 TEST(TfdsWriter, WritesTfdsLayout) {
