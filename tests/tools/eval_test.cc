@@ -16,6 +16,7 @@
 #include "rold/shards/reader.h"
 #include "rold/sim/robomimic.h"
 #include "rold/trainer/checkpoint.h"
+#include "trainer/model_testing.h"
 
 namespace rold::eval {
 namespace {
@@ -81,16 +82,8 @@ std::string tmp_file(const std::string& name) {
 
 // A randomly initialised tiny policy fitting the fixture's inputs (S = 9 unless told).
 std::string save_random_model(trainer::ModelKind kind, int S) {
-  trainer::ModelConfig c;
-  c.kind = kind;
-  c.d = 32;
-  c.heads = 2;
-  c.enc_layers = c.cond_layers = c.dec_layers = c.den_layers = 1;
-  c.dz = 8;
-  c.h = 8;
-  c.F = 512;
-  c.T = 768;
-  c.S = S;
+  const trainer::ModelConfig c = trainer::testing_support::one_layer_config(
+      kind, {.d = 32, .heads = 2, .dz = 8, .h = 8, .F = 512, .T = 768, .S = S});
   auto m = trainer::Model<float>::create(c, 7);
   EXPECT_TRUE(m.ok()) << m.status().to_string();
   const std::string path =

@@ -8,21 +8,13 @@
 #include <filesystem>
 
 #include "safetensors.h"
+#include "trainer/model_testing.h"
 
 namespace rold::trainer {
 namespace {
 
 ModelConfig cfg(ModelKind kind) {
-  ModelConfig c;
-  c.kind = kind;
-  c.d = 16;
-  c.heads = 2;
-  c.enc_layers = c.cond_layers = c.dec_layers = c.den_layers = 1;
-  c.dz = 4;
-  c.h = 4;
-  c.F = 16;
-  c.T = 8;
-  return c;
+  return testing_support::one_layer_config(kind, {.d = 16, .heads = 2, .dz = 4, .h = 4, .F = 16, .T = 8});
 }
 
 std::string tmp_path(const std::string& name) {

@@ -9,19 +9,13 @@
 #include <cmath>
 #include <vector>
 
+#include "trainer/model_testing.h"
+
 namespace rold::trainer {
 namespace {
 
 ModelConfig cfg(ModelKind kind) {
-  ModelConfig c;
-  c.kind = kind;
-  c.d = 32;
-  c.heads = 4;
-  c.enc_layers = c.cond_layers = c.dec_layers = c.den_layers = 1;
-  c.dz = 8;
-  c.h = 4;
-  c.F = 32;
-  c.T = 8;
+  ModelConfig c = testing_support::one_layer_config(kind, {.d = 32, .heads = 4, .dz = 8, .h = 4, .F = 32, .T = 8});
   c.dropout = 0.1;
   return c;
 }
