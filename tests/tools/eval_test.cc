@@ -16,6 +16,7 @@
 #include "rold/shards/reader.h"
 #include "rold/sim/robomimic.h"
 #include "rold/trainer/checkpoint.h"
+#include "tools/tools_testing.h"
 #include "trainer/model_testing.h"
 
 namespace rold::eval {
@@ -25,10 +26,7 @@ namespace fs = std::filesystem;
 
 constexpr uint64_t kDemoSeed = 5;
 
-std::string tmp_root() {
-  const char* t = std::getenv("TMPDIR");
-  return t ? t : "/tmp";
-}
+using testing::tmp_root;
 
 // lift/{ph,mh} with 2 demos each, ingested (robomimic_lift_ph only). Every test of this
 // binary is its own process (gtest_discover_tests), so the fixture is built once per test

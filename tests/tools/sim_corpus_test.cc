@@ -2,14 +2,10 @@
 // the declared features, conventions as declared, the registry that ingest accepts, byte-
 // identical output for a seed (whatever the worker count), and `rold ingest` reporting the
 // excluded subsets with their reasons.
-#include <unistd.h>
-
 #include <algorithm>
 #include <cstdlib>
 #include <filesystem>
-#include <fstream>
 #include <set>
-#include <sstream>
 
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
@@ -18,25 +14,15 @@
 #include "rold/ingest/registry.h"
 #include "rold/ingest/tfds.h"
 #include "rold/sim/corpus.h"
+#include "tools/tools_testing.h"
 
 namespace rold::sim {
 namespace {
 
 namespace fs = std::filesystem;
 
-std::string temp_dir(const std::string& name) {
-  const char* t = std::getenv("TMPDIR");
-  fs::path p = fs::path(t ? t : "/tmp") / ("rold_sim_corpus_" + name + "_" + std::to_string(::getpid()));
-  fs::remove_all(p);
-  return p.string();
-}
-
-std::string slurp(const fs::path& p) {
-  std::ifstream f(p, std::ios::binary);
-  std::stringstream s;
-  s << f.rdbuf();
-  return s.str();
-}
+using testing::slurp;
+const testing::FreshPaths temp_dir{"rold_sim_corpus"};
 
 const std::vector<std::string> kSome = {"sim_bridge_widowx", "sim_iamlab_pickup_insert_xarm", "sim_language_table",
                                         "sim_jaco_play", "sim_gnm_wheeled_base", "sim_aloha_bimanual",

@@ -1,38 +1,24 @@
 // The downstream suite's robomimic HDF5 files: the layout of formats.md 6.1 (read back with
 // the ingest reader), successful demos only, actions in [-1, 1], images uint8 HWC, masks,
 // and byte-identical files for a seed.
-#include <unistd.h>
-
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
-#include <fstream>
-#include <sstream>
 
 #include <gtest/gtest.h>
 
 #include "rold/ingest/robomimic.h"
 #include "rold/sim/robomimic.h"
 #include "rold/sim/rollout.h"
+#include "tools/tools_testing.h"
 
 namespace rold::sim {
 namespace {
 
 namespace fs = std::filesystem;
 
-std::string temp_dir(const std::string& name) {
-  const char* t = std::getenv("TMPDIR");
-  fs::path p = fs::path(t ? t : "/tmp") / ("rold_sim_robomimic_" + name + "_" + std::to_string(::getpid()));
-  fs::remove_all(p);
-  return p.string();
-}
-
-std::string slurp(const fs::path& p) {
-  std::ifstream f(p, std::ios::binary);
-  std::stringstream s;
-  s << f.rdbuf();
-  return s.str();
-}
+using testing::slurp;
+const testing::FreshPaths temp_dir{"rold_sim_robomimic"};
 
 TEST(SimRobomimic, WritesTheRobomimicLayout) {
   const std::string dir = temp_dir("a");
