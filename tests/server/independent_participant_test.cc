@@ -24,9 +24,7 @@ TEST(IndependentParticipant, ReadsTheCatalogAndEncodesByTheDocumentedIdl) {
   std::string first = make_checkpoint(root + "/ckpt", "run", 10, 3, cfg);
   std::string id = make_checkpoint(root + "/ckpt", "run", 20, 4, cfg);
   DdsOptions dds = test_dds("indep");
-  ServeProcess server(
-      {"--checkpoints", root + "/ckpt", "--domain", std::to_string(dds.domain_id), "--partition", dds.partition},
-      root + "/serve.log");
+  ServeProcess server(dds, {"--checkpoints", root + "/ckpt"}, root + "/serve.log");
   ASSERT_TRUE(server.wait_for_log("serving")) << server.log();  // published: we join late
   Catalog expected_catalog(root + "/ckpt");
   std::vector<std::string> problems;

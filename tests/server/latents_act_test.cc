@@ -75,9 +75,7 @@ TEST(Service, LatentsStreamIsCompleteLabelledAndEqualsTheEncoder) {
   std::string id = make_checkpoint(root + "/ckpt", "run", 1, 21, cfg);
   std::string set = make_shards(root + "/shards", cfg);
   DdsOptions dds = test_dds("latents");
-  ServiceOptions so = server_options(root + "/ckpt", dds);
-  so.shards_dir = root + "/shards";
-  ServerThread server(so);
+  ServerThread server(server_options(root + "/ckpt", dds, root + "/shards"));
   auto client = connect_client(dds, "latents");
   ASSERT_TRUE(client);
 
@@ -156,9 +154,7 @@ TEST(Service, LatentsOfChosenEpisodesAreEveryWindowInOrder) {
   std::string id = make_checkpoint(root + "/ckpt", "run", 1, 23, cfg);
   std::string set = make_shards(root + "/shards", cfg);
   DdsOptions dds = test_dds("latents-ep");
-  ServiceOptions so = server_options(root + "/ckpt", dds);
-  so.shards_dir = root + "/shards";
-  ServerThread server(so);
+  ServerThread server(server_options(root + "/ckpt", dds, root + "/shards"));
   auto client = connect_client(dds, "latents-ep");
   ASSERT_TRUE(client);
   LatentsQuery q;
@@ -219,9 +215,7 @@ TEST(Service, LatentsErrorsAreDocumented) {
   std::string wide_id = make_checkpoint(root + "/ckpt", "wide", 1, 5, wide);
   make_shards(root + "/shards", cfg);
   DdsOptions dds = test_dds("latents-err");
-  ServiceOptions so = server_options(root + "/ckpt", dds);
-  so.shards_dir = root + "/shards";
-  ServerThread server(so);
+  ServerThread server(server_options(root + "/ckpt", dds, root + "/shards"));
   auto client = connect_client(dds, "latents-err");
   ASSERT_TRUE(client);
   auto code = [&](const std::string& ck, LatentsQuery q) {
@@ -368,8 +362,7 @@ TEST(Service, LongLatentsStreamDoesNotBlockEncode) {
   std::string id = make_checkpoint(root + "/ckpt", "run", 1, 51, cfg);
   make_shards(root + "/shards", cfg);
   DdsOptions dds = test_dds("latents-busy");
-  ServiceOptions so = server_options(root + "/ckpt", dds);
-  so.shards_dir = root + "/shards";
+  ServiceOptions so = server_options(root + "/ckpt", dds, root + "/shards");
   so.workers = 1;  // one worker: only the per-batch re-queueing lets the encode through
   ServerThread server(so);
   auto streamer = connect_client(dds, "streamer");
@@ -424,9 +417,7 @@ TEST(Service, ActLatencyAndLatentsThroughputOfTheTinyPreset) {
   Status ws = write_window_set(root + "/shards/set", {{"alpha", 40, 60}}, ata_cfg.F, ata_cfg.T, 0);
   ASSERT_TRUE(ws.ok()) << ws.to_string();
   DdsOptions dds = test_dds("bench");
-  ServiceOptions so = server_options(root + "/ckpt", dds);
-  so.shards_dir = root + "/shards";
-  ServerThread server(so);
+  ServerThread server(server_options(root + "/ckpt", dds, root + "/shards"));
   auto client = connect_client(dds, "bench", 30000);
   ASSERT_TRUE(client);
   ActInput a = act_input(lpg_cfg, 2);

@@ -37,9 +37,7 @@ TEST(Security, CaSignedClientIsServedForeignCaIsRefused) {
   std::string root = temp_dir("sec-ckpt");
   std::string id = make_checkpoint(root, "run", 5, 1);
   DdsOptions dds = test_dds("sec");
-  ServeProcess server({"--checkpoints", root, "--security", sec, "--domain", std::to_string(dds.domain_id),
-                       "--partition", dds.partition},
-                      root + "/serve.log");
+  ServeProcess server(dds, {"--checkpoints", root, "--security", sec}, root + "/serve.log");
   {
     // With valid credentials: catalog and a fetch work (encrypted, access-controlled).
     DdsOptions good = dds;
@@ -76,9 +74,7 @@ TEST(Security, ParticipantWithoutCredentialsCannotReadOrWrite) {
   std::string root = temp_dir("sec-none-ckpt");
   std::string id = make_checkpoint(root, "run", 5, 1);
   DdsOptions dds = test_dds("sec-none");
-  ServeProcess server({"--checkpoints", root, "--security", sec, "--domain", std::to_string(dds.domain_id),
-                       "--partition", dds.partition},
-                      root + "/serve.log");
+  ServeProcess server(dds, {"--checkpoints", root, "--security", sec}, root + "/serve.log");
   ASSERT_TRUE(server.wait_for_log("serving")) << server.log();
 
   // No credentials: it matches nothing, sees no catalog sample and its requests (for the

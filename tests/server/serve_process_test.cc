@@ -14,9 +14,7 @@ TEST(ServeProcess, SigtermDisposesAndExitsZero) {
   std::string id = make_checkpoint(root, "run", 77, 9);
   ASSERT_TRUE(shards::write_file_atomic(root + "/status.json", R"({"step": 77, "loss": 1.5, "phase": "ata"})").ok());
   DdsOptions dds = test_dds("proc");
-  ServeProcess server({"--checkpoints", root, "--status", root + "/status.json", "--domain",
-                       std::to_string(dds.domain_id), "--partition", dds.partition},
-                      root + "/serve.log");
+  ServeProcess server(dds, {"--checkpoints", root, "--status", root + "/status.json"}, root + "/serve.log");
   ASSERT_GT(server.pid(), 0);
   {
     auto client = connect_client(dds, "proc-client");

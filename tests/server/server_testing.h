@@ -95,9 +95,13 @@ class ServerThread {
   Status run_status_;
 };
 
-inline ServiceOptions server_options(const std::string& ckpt_dir, const DdsOptions& dds) {
+// Serves the checkpoints under ckpt_dir (and latents of the shard sets under shards_dir, when
+// given).
+inline ServiceOptions server_options(const std::string& ckpt_dir, const DdsOptions& dds,
+                                     const std::string& shards_dir = "") {
   ServiceOptions o;
   o.checkpoints_dir = ckpt_dir;
+  o.shards_dir = shards_dir;
   o.dds = dds;
   o.rescan_ms = 200;
   o.log = false;
@@ -172,6 +176,9 @@ class ServeProcess {
     pid_ = spawn(argv, log_);
     EXPECT_GT(pid_, 0) << "cannot start " << argv[0];
   }
+  // `rold serve ARGS... --domain D --partition P` on dds's domain and partition.
+  ServeProcess(const DdsOptions& dds, std::vector<std::string> args, std::string log)
+      : ServeProcess(with_dds(std::move(args), dds), std::move(log)) {}
   ~ServeProcess() {
     if (pid_ > 0) wait_exit(pid_, 0);
   }
@@ -217,6 +224,10 @@ class ServeProcess {
   }
 
  private:
+  static std::vector<std::string> with_dds(std::vector<std::string> args, const DdsOptions& dds) {
+    args.insert(args.end(), {"--domain", std::to_string(dds.domain_id), "--partition", dds.partition});
+    return args;
+  }
   std::string log_;
   pid_t pid_ = -1;
   int code_ = -1;
