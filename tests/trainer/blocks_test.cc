@@ -13,6 +13,7 @@ namespace rold::trainer {
 namespace {
 
 using testing::check_buffer;
+using testing::check_buffers;
 using testing::check_params;
 using testing::dot;
 using testing::GradCheck;
@@ -54,6 +55,19 @@ struct Harness {
     const double* y = fwd(c);
     return dot(y, R.data(), R.size());
   }
+  // One loss(), then backward (of dL/dy = R, in the same mode): every parameter's gradient (at
+  // per_param entries each) and the given inputs' against finite differences of loss().
+  GradCheck check(const std::function<void(Ctx<double>&)>& backward, int per_param,
+                  std::initializer_list<testing::Checked> inputs) {
+    loss();
+    Ctx<double> c = f.ctx(training, p);
+    backward(c);
+    GradCheck g;
+    check_params(
+        g, f.ps, [&] { return loss(); }, per_param);
+    check_buffers(g, inputs, [&] { return loss(); });
+    return g;
+  }
 };
 
 TEST(Blocks, LinearModule) {
@@ -64,13 +78,8 @@ TEST(Blocks, LinearModule) {
   Rng rng(1);
   auto x = random_vec(rng, 4 * 6);
   Harness h{f, false, 0, random_vec(rng, 4 * 5), [&](Ctx<double>& c) { return lin.forward(c, x.data(), 4); }};
-  h.loss();
   std::vector<double> dx(x.size(), 0);
-  Ctx<double> c = f.ctx(false, 0);
-  lin.backward(c, dx.data(), h.R.data());
-  GradCheck g;
-  check_params(g, f.ps, [&] { return h.loss(); }, 50);
-  check_buffer(g, "x", x.data(), dx.data(), x.size(), [&] { return h.loss(); }, 50);
+  const GradCheck g = h.check([&](Ctx<double>& c) { lin.backward(c, dx.data(), h.R.data()); }, 50, {{"x", x, dx, 50}});
   EXPECT_LT(g.max_err, 1e-5) << g.worst;
   EXPECT_EQ(f.ps.entries()[0].name, "lin.weight");
   EXPECT_EQ(f.ps.entries()[0].shape, (std::vector<int64_t>{5, 6}));
@@ -84,16 +93,12 @@ void check_mha(bool self) {
   Rng rng(2);
   const int B = 2, Tq = 3, Tk = self ? 3 : 5;
   auto xq = random_vec(rng, B * Tq * 8), xkv = random_vec(rng, B * Tk * 8);
-  Harness h{f, false, 0, random_vec(rng, B * Tq * 8), [&](Ctx<double>& c) {
-              return mha.forward(c, xq.data(), self ? xq.data() : xkv.data(), B, Tq, Tk);
-            }};
-  h.loss();
+  Harness h{f, false, 0, random_vec(rng, B * Tq * 8),
+            [&](Ctx<double>& c) { return mha.forward(c, xq.data(), self ? xq.data() : xkv.data(), B, Tq, Tk); }};
   std::vector<double> dxq(xq.size(), 0), dxkv(xkv.size(), 0);
-  Ctx<double> c = f.ctx(false, 0);
-  mha.backward(c, dxq.data(), self ? dxq.data() : dxkv.data(), h.R.data());
-  GradCheck g;
-  check_params(g, f.ps, [&] { return h.loss(); }, 40);
-  check_buffer(g, "xq", xq.data(), dxq.data(), xq.size(), [&] { return h.loss(); }, 48);
+  GradCheck g =
+      h.check([&](Ctx<double>& c) { mha.backward(c, dxq.data(), self ? dxq.data() : dxkv.data(), h.R.data()); }, 40,
+              {{"xq", xq, dxq, 48}});
   if (!self) check_buffer(g, "xkv", xkv.data(), dxkv.data(), xkv.size(), [&] { return h.loss(); }, 80);
   EXPECT_LT(g.max_err, 1e-5) << g.worst;
   EXPECT_GT(g.checked, 100);
@@ -112,13 +117,9 @@ TEST(Blocks, EncoderLayerWithDropout) {
   auto x = random_vec(rng, B * Tn * 8);
   Harness h{f, true, 0.2, random_vec(rng, B * Tn * 8),
             [&](Ctx<double>& c) { return layer.forward(c, x.data(), B, Tn); }};
-  h.loss();
   std::vector<double> dx(x.size(), 0);
-  Ctx<double> c = f.ctx(true, 0.2);
-  layer.backward(c, dx.data(), h.R.data());
-  GradCheck g;
-  check_params(g, f.ps, [&] { return h.loss(); }, 30);
-  check_buffer(g, "x", x.data(), dx.data(), x.size(), [&] { return h.loss(); }, 64);
+  const GradCheck g =
+      h.check([&](Ctx<double>& c) { layer.backward(c, dx.data(), h.R.data()); }, 30, {{"x", x, dx, 64}});
   EXPECT_LT(g.max_err, 1e-5) << g.worst;
 }
 
@@ -132,14 +133,9 @@ TEST(Blocks, DecoderLayerWithDropout) {
   auto x = random_vec(rng, B * Tq * 8), mem = random_vec(rng, B * Tk * 8);
   Harness h{f, true, 0.2, random_vec(rng, B * Tq * 8),
             [&](Ctx<double>& c) { return layer.forward(c, x.data(), mem.data(), B, Tq, Tk); }};
-  h.loss();
   std::vector<double> dx(x.size(), 0), dmem(mem.size(), 0);
-  Ctx<double> c = f.ctx(true, 0.2);
-  layer.backward(c, dx.data(), dmem.data(), h.R.data());
-  GradCheck g;
-  check_params(g, f.ps, [&] { return h.loss(); }, 30);
-  check_buffer(g, "x", x.data(), dx.data(), x.size(), [&] { return h.loss(); }, 48);
-  check_buffer(g, "mem", mem.data(), dmem.data(), mem.size(), [&] { return h.loss(); }, 64);
+  const GradCheck g = h.check([&](Ctx<double>& c) { layer.backward(c, dx.data(), dmem.data(), h.R.data()); }, 30,
+                              {{"x", x, dx, 48}, {"mem", mem, dmem, 64}});
   EXPECT_LT(g.max_err, 1e-5) << g.worst;
 }
 
@@ -161,15 +157,13 @@ TEST(Blocks, WrappedEncoderAndDecoder) {
               double* mem = enc.forward(c, x.data(), B, Tk);
               return dec.forward(c, q.data(), mem, B, Tq, Tk);
             }};
-  h.loss();
-  Ctx<double> c = f.ctx(false, 0);
   std::vector<double> dq(q.size(), 0), dx(x.size(), 0), dmem(x.size(), 0);
-  dec.backward(c, dq.data(), dmem.data(), h.R.data());
-  enc.backward(c, dx.data(), dmem.data());
-  GradCheck g;
-  check_params(g, f.ps, [&] { return h.loss(); }, 12);
-  check_buffer(g, "x", x.data(), dx.data(), x.size(), [&] { return h.loss(); }, 64);
-  check_buffer(g, "q", q.data(), dq.data(), q.size(), [&] { return h.loss(); }, 48);
+  const GradCheck g = h.check(
+      [&](Ctx<double>& c) {
+        dec.backward(c, dq.data(), dmem.data(), h.R.data());
+        enc.backward(c, dx.data(), dmem.data());
+      },
+      12, {{"x", x, dx, 64}, {"q", q, dq, 48}});
   EXPECT_LT(g.max_err, 1e-5) << g.worst;
 }
 
@@ -190,13 +184,8 @@ void check_img_emb(int F, int d) {
   Rng rng(6);
   auto x = random_vec(rng, 3 * F);
   Harness h{f, false, 0, random_vec(rng, 3 * d), [&](Ctx<double>& c) { return m.forward(c, x.data(), 3); }};
-  h.loss();
-  Ctx<double> c = f.ctx(false, 0);
   std::vector<double> dx(x.size(), 0);
-  m.backward(c, dx.data(), h.R.data());
-  GradCheck g;
-  check_params(g, f.ps, [&] { return h.loss(); }, 40);
-  check_buffer(g, "x", x.data(), dx.data(), x.size(), [&] { return h.loss(); }, 60);
+  const GradCheck g = h.check([&](Ctx<double>& c) { m.backward(c, dx.data(), h.R.data()); }, 40, {{"x", x, dx, 60}});
   EXPECT_LT(g.max_err, 1e-5) << g.worst;
 }
 

@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <cmath>
 #include <functional>
+#include <initializer_list>
 #include <string>
 #include <vector>
 
@@ -42,6 +43,20 @@ inline void check_buffer(GradCheck& r, const std::string& name, double* x, const
     x[i] = x0;
     record(r, name + "[" + std::to_string(i) + "]", g[i], (lp - lm) / (2 * h), floor);
   }
+}
+
+// A buffer the loss reads (perturbed in place) and its analytic gradient, checked at up to
+// max_per entries.
+struct Checked {
+  std::string name;
+  std::vector<double>& x;
+  const std::vector<double>& g;
+  int max_per;
+};
+
+// check_buffer of each buffer, in order.
+inline void check_buffers(GradCheck& r, std::initializer_list<Checked> buffers, const std::function<double()>& loss) {
+  for (const Checked& b : buffers) check_buffer(r, b.name, b.x.data(), b.g.data(), b.x.size(), loss, b.max_per);
 }
 
 // Every trainable entry of ps (analytic gradients already in ps.grads()).

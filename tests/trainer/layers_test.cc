@@ -12,6 +12,7 @@ namespace rold::trainer {
 namespace {
 
 using testing::check_buffer;
+using testing::check_buffers;
 using testing::dot;
 using testing::GradCheck;
 using testing::random_vec;
@@ -30,9 +31,7 @@ TEST(Linear, GradientMatchesFiniteDifferences) {
   loss();
   linear_backward(dx.data(), dw.data(), db.data(), r.data(), x.data(), w.data(), N, I, O);
   GradCheck g;
-  check_buffer(g, "x", x.data(), dx.data(), x.size(), loss, 100);
-  check_buffer(g, "w", w.data(), dw.data(), w.size(), loss, 100);
-  check_buffer(g, "b", b.data(), db.data(), b.size(), loss, 100);
+  check_buffers(g, {{"x", x, dx, 100}, {"w", w, dw, 100}, {"b", b, db, 100}}, loss);
   EXPECT_LT(g.max_err, 1e-7) << g.worst;
 }
 
@@ -86,9 +85,7 @@ TEST(LayerNorm, GradientMatchesFiniteDifferences) {
   std::vector<double> dx(N * C, 0), dw(C, 0), db(C, 0);
   layernorm_backward(dx.data(), dw.data(), db.data(), r.data(), x.data(), w.data(), m.data(), s.data(), N, C);
   GradCheck g;
-  check_buffer(g, "x", x.data(), dx.data(), x.size(), loss, 100);
-  check_buffer(g, "w", w.data(), dw.data(), w.size(), loss, 100);
-  check_buffer(g, "b", b.data(), db.data(), b.size(), loss, 100);
+  check_buffers(g, {{"x", x, dx, 100}, {"w", w, dw, 100}, {"b", b, db, 100}}, loss);
   EXPECT_LT(g.max_err, 1e-6) << g.worst;
 }
 
@@ -188,49 +185,39 @@ TEST(Attention, FastMatchesNaive) {
   for (size_t i = 0; i < p1.size(); ++i) ASSERT_NEAR(p1[i], p2[i], 1e-6f);
 }
 
-TEST(Attention, GradientMatchesFiniteDifferences) {
-  Rng rng(6);
-  const int B = 2, Tq = 3, Tk = 4, D = 8, H = 2;
-  auto q = random_vec(rng, B * Tq * D), k = random_vec(rng, B * Tk * D), v = random_vec(rng, B * Tk * D);
-  auto r = random_vec(rng, B * Tq * D);
-  const AttnShape s = shape(B, Tq, Tk, D, H, D, D, D);
-  std::vector<double> ctx(B * Tq * D), p(B * H * Tq * Tk), scratch(Tq * Tk);
-  auto loss = [&] {
-    attention_forward(ctx.data(), p.data(), q.data(), k.data(), v.data(), s);
-    return dot(ctx.data(), r.data(), ctx.size());
-  };
-  loss();
-  std::vector<double> dq(q.size(), 0), dk(k.size(), 0), dv(v.size(), 0);
-  attention_backward(dq.data(), dk.data(), dv.data(), r.data(), p.data(), q.data(), k.data(), v.data(), s,
-                     scratch.data());
-  GradCheck g;
-  check_buffer(g, "q", q.data(), dq.data(), q.size(), loss, 100);
-  check_buffer(g, "k", k.data(), dk.data(), k.size(), loss, 100);
-  check_buffer(g, "v", v.data(), dv.data(), v.size(), loss, 100);
-  EXPECT_LT(g.max_err, 1e-6) << g.worst;
-}
-
-TEST(Attention, GradientWithAttentionWeightDropout) {
-  Rng rng(16);
+// Attention's q, k and v gradients of a dot-product loss against finite differences, with a
+// fixed dropout mask on the attention weights when asked (every third one dropped, the others
+// scaled by 1 / 0.7).
+GradCheck attention_grad_check(uint64_t seed, bool dropout) {
+  Rng rng(seed);
   const int B = 2, Tq = 3, Tk = 4, D = 8, H = 2;
   auto q = random_vec(rng, B * Tq * D), k = random_vec(rng, B * Tk * D), v = random_vec(rng, B * Tk * D);
   auto r = random_vec(rng, B * Tq * D);
   std::vector<double> drop(B * H * Tq * Tk);
   for (size_t i = 0; i < drop.size(); ++i) drop[i] = (i % 3 == 0) ? 0.0 : 1.0 / 0.7;
+  const double* mask = dropout ? drop.data() : nullptr;
   const AttnShape s = shape(B, Tq, Tk, D, H, D, D, D);
   std::vector<double> ctx(B * Tq * D), p(B * H * Tq * Tk), scratch(Tq * Tk);
   auto loss = [&] {
-    attention_forward(ctx.data(), p.data(), q.data(), k.data(), v.data(), s, drop.data());
+    attention_forward(ctx.data(), p.data(), q.data(), k.data(), v.data(), s, mask);
     return dot(ctx.data(), r.data(), ctx.size());
   };
   loss();
   std::vector<double> dq(q.size(), 0), dk(k.size(), 0), dv(v.size(), 0);
   attention_backward(dq.data(), dk.data(), dv.data(), r.data(), p.data(), q.data(), k.data(), v.data(), s,
-                     scratch.data(), drop.data());
+                     scratch.data(), mask);
   GradCheck g;
-  check_buffer(g, "q", q.data(), dq.data(), q.size(), loss, 100);
-  check_buffer(g, "k", k.data(), dk.data(), k.size(), loss, 100);
-  check_buffer(g, "v", v.data(), dv.data(), v.size(), loss, 100);
+  check_buffers(g, {{"q", q, dq, 100}, {"k", k, dk, 100}, {"v", v, dv, 100}}, loss);
+  return g;
+}
+
+TEST(Attention, GradientMatchesFiniteDifferences) {
+  const GradCheck g = attention_grad_check(6, false);
+  EXPECT_LT(g.max_err, 1e-6) << g.worst;
+}
+
+TEST(Attention, GradientWithAttentionWeightDropout) {
+  const GradCheck g = attention_grad_check(16, true);
   EXPECT_LT(g.max_err, 1e-6) << g.worst;
 }
 
@@ -277,8 +264,7 @@ TEST(Losses, MaskedMseAndKlGradients) {
   std::vector<double> dm(B * dz, 0), dl(B * dz, 0);
   kl_loss(m.data(), lv.data(), B, dz, dm.data(), dl.data(), 1.0);
   auto kl = [&] { return kl_loss(m.data(), lv.data(), B, dz, static_cast<double*>(nullptr), static_cast<double*>(nullptr), 1.0); };
-  check_buffer(g, "kl.mean", m.data(), dm.data(), m.size(), kl, 100);
-  check_buffer(g, "kl.logvar", lv.data(), dl.data(), lv.size(), kl, 100);
+  check_buffers(g, {{"kl.mean", m, dm, 100}, {"kl.logvar", lv, dl, 100}}, kl);
   EXPECT_LT(g.max_err, 1e-7) << g.worst;
   std::vector<double> zero(B * dz, 0.0);
   EXPECT_DOUBLE_EQ(kl_loss(zero.data(), zero.data(), B, dz, static_cast<double*>(nullptr), static_cast<double*>(nullptr), 1.0), 0.0);

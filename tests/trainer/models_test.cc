@@ -77,23 +77,18 @@ double check_model_grads(const ModelConfig& cfg, int per_tensor = 6) {
   randomize(m);
   Data data(cfg, 2, 17);
   Rng rng(1);
-  auto loss = [&]() -> double {
+  auto loss = [&](bool backward) -> double {
     rng = Rng(42);
-    if (is_autoencoder(cfg.kind)) return m.ata_loss(data.in, data.noise.data(), true, false, &rng);
+    if (is_autoencoder(cfg.kind)) return m.ata_loss(data.in, data.noise.data(), true, backward, &rng);
     if (cfg.kind == ModelKind::kDp)
-      return m.dp_loss(data.in, data.actions.data(), data.t.data(), data.eps.data(), true, false, &rng);
-    return m.lpg_loss(data.in, data.z.data(), data.t.data(), data.eps.data(), true, false, &rng);
+      return m.dp_loss(data.in, data.actions.data(), data.t.data(), data.eps.data(), true, backward, &rng);
+    return m.lpg_loss(data.in, data.z.data(), data.t.data(), data.eps.data(), true, backward, &rng);
   };
   m.params().zero_grad();
-  rng = Rng(42);
-  if (is_autoencoder(cfg.kind))
-    m.ata_loss(data.in, data.noise.data(), true, true, &rng);
-  else if (cfg.kind == ModelKind::kDp)
-    m.dp_loss(data.in, data.actions.data(), data.t.data(), data.eps.data(), true, true, &rng);
-  else
-    m.lpg_loss(data.in, data.z.data(), data.t.data(), data.eps.data(), true, true, &rng);
+  loss(true);
   GradCheck g;
-  check_params(g, m.params(), loss, per_tensor, 1e-5, 1e-4);
+  check_params(
+      g, m.params(), [&] { return loss(false); }, per_tensor, 1e-5, 1e-4);
   EXPECT_GT(g.checked, 50);
   EXPECT_LT(g.max_err, 1e-5) << model_kind_name(cfg.kind) << ": " << g.worst;
   return g.max_err;
