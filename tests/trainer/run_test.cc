@@ -177,9 +177,7 @@ TEST(Run, CorruptLatestCheckpointFallsBackToThePrevious) {
   // Training resumes from step 20, says so, and completes.
   c.stop_after = -1;
   std::vector<std::string> log;
-  RunHooks hooks;
-  hooks.log = [&](const std::string& s) { log.push_back(s); };
-  auto r = run_training(c, hooks);
+  auto r = run_training(c, {.log = [&](const std::string& s) { log.push_back(s); }});
   ASSERT_TRUE(r.ok()) << r.status().to_string();
   EXPECT_TRUE(r.value().finished);
   EXPECT_EQ(r.value().resumed_from, fs::absolute(c.run_dir + "/step-0000020").lexically_normal().string());
@@ -251,9 +249,7 @@ TEST(Run, PretrainThenFinetuneAddsTheStateToken) {
   ft.steps = 20;
   ft.finetune_ata_steps = 20;
   std::vector<std::string> log;
-  RunHooks hooks;
-  hooks.log = [&](const std::string& s) { log.push_back(s); };
-  auto rf = run_training(ft, hooks);
+  auto rf = run_training(ft, {.log = [&](const std::string& s) { log.push_back(s); }});
   ASSERT_TRUE(rf.ok()) << rf.status().to_string();
   EXPECT_TRUE(rf.value().finished);
   EXPECT_EQ(rf.value().step, 40);

@@ -16,6 +16,18 @@ std::string with_header(const std::string& header, const std::string& buffer) {
   return out + header + buffer;
 }
 
+// A header of the tensors given as {name, dtype, shape, data_offsets} (the last two as JSON).
+struct Entry {
+  const char *name, *dtype, *shape, *offsets;
+};
+std::string header_of(std::initializer_list<Entry> tensors) {
+  std::string h = "{";
+  for (const Entry& t : tensors)
+    h += std::string(h.size() > 1 ? "," : "") + "\"" + t.name + "\":{\"dtype\":\"" + t.dtype +
+         "\",\"shape\":" + t.shape + ",\"data_offsets\":" + t.offsets + "}";
+  return h + "}";
+}
+
 TEST(Safetensors, WriterLayoutIsTheReferenceOne) {
   const float a[2] = {1.f, 2.f};
   const uint16_t b[3] = {1, 2, 3};
@@ -53,9 +65,7 @@ TEST(Safetensors, WriterLayoutIsTheReferenceOne) {
 
 TEST(Safetensors, AcceptsNameOrderedUnpaddedFilesAndEmptyTensors) {
   const std::string h =
-      "{\"w\":{\"dtype\":\"U8\",\"shape\":[2],\"data_offsets\":[0,2]},"
-      "\"e\":{\"dtype\":\"F32\",\"shape\":[0,3],\"data_offsets\":[2,2]},"
-      "\"s\":{\"dtype\":\"U8\",\"shape\":[],\"data_offsets\":[2,3]}}";
+      header_of({{"w", "U8", "[2]", "[0,2]"}, {"e", "F32", "[0,3]", "[2,2]"}, {"s", "U8", "[]", "[2,3]"}});
   auto f = SafetensorsFile::parse(with_header(h, "abc"));
   ASSERT_TRUE(f.ok()) << f.status().to_string();
   EXPECT_EQ(f->tensors().size(), 3u);
@@ -69,7 +79,7 @@ struct BadCase {
 };
 
 TEST(Safetensors, BadInputsCorpus) {
-  const std::string ok_entry = "{\"x\":{\"dtype\":\"F32\",\"shape\":[1],\"data_offsets\":[0,4]}}";
+  const std::string ok_entry = header_of({{"x", "F32", "[1]", "[0,4]"}});
   std::string huge(8, '\0');
   huge[4] = 0x01;  // 2^32
   std::string too_long = with_header(ok_entry, "1234");
@@ -82,25 +92,22 @@ TEST(Safetensors, BadInputsCorpus) {
       {"not UTF-8", with_header("{\"\xff\":1}", ""), "InvalidHeader"},
       {"not JSON", with_header("{\"x\":", ""), "InvalidHeaderDeserialization"},
       {"metadata value not a string", with_header("{\"__metadata__\":{\"a\":1}}", ""), "InvalidHeaderDeserialization"},
-      {"duplicate key",
-       with_header("{\"x\":{\"dtype\":\"U8\",\"shape\":[1],\"data_offsets\":[0,1]},"
-                   "\"x\":{\"dtype\":\"U8\",\"shape\":[1],\"data_offsets\":[1,2]}}", "ab"),
+      {"duplicate key", with_header(header_of({{"x", "U8", "[1]", "[0,1]"}, {"x", "U8", "[1]", "[1,2]"}}), "ab"),
        "duplicate key 'x'"},
-      {"unknown dtype", with_header("{\"x\":{\"dtype\":\"F33\",\"shape\":[1],\"data_offsets\":[0,4]}}", "1234"), "unknown dtype"},
-      {"negative shape", with_header("{\"x\":{\"dtype\":\"F32\",\"shape\":[-1],\"data_offsets\":[0,4]}}", "1234"), "non-negative"},
-      {"first offset not 0", with_header("{\"x\":{\"dtype\":\"U8\",\"shape\":[1],\"data_offsets\":[1,2]}}", "ab"), "InvalidOffset"},
+      {"unknown dtype", with_header(header_of({{"x", "F33", "[1]", "[0,4]"}}), "1234"), "unknown dtype"},
+      {"negative shape", with_header(header_of({{"x", "F32", "[-1]", "[0,4]"}}), "1234"), "non-negative"},
+      {"first offset not 0", with_header(header_of({{"x", "U8", "[1]", "[1,2]"}}), "ab"), "InvalidOffset"},
       {"hole between tensors",
-       with_header("{\"x\":{\"dtype\":\"U8\",\"shape\":[1],\"data_offsets\":[0,1]},"
-                   "\"y\":{\"dtype\":\"U8\",\"shape\":[1],\"data_offsets\":[2,3]}}", "abc"),
+       with_header(header_of({{"x", "U8", "[1]", "[0,1]"}, {"y", "U8", "[1]", "[2,3]"}}), "abc"),
        "InvalidOffset: tensor 'y'"},
-      {"overlap",
-       with_header("{\"x\":{\"dtype\":\"U8\",\"shape\":[2],\"data_offsets\":[0,2]},"
-                   "\"y\":{\"dtype\":\"U8\",\"shape\":[1],\"data_offsets\":[1,2]}}", "ab"),
+      {"overlap", with_header(header_of({{"x", "U8", "[2]", "[0,2]"}, {"y", "U8", "[1]", "[1,2]"}}), "ab"),
        "InvalidOffset"},
-      {"end before begin", with_header("{\"x\":{\"dtype\":\"U8\",\"shape\":[0],\"data_offsets\":[0,0]},\"y\":{\"dtype\":\"U8\",\"shape\":[1],\"data_offsets\":[0,1]}}", "a"), ""},
-      {"size overflow", with_header("{\"x\":{\"dtype\":\"F64\",\"shape\":[4294967296,4294967296],\"data_offsets\":[0,8]}}", "12345678"), "ValidationOverflow"},
-      {"misaligned slice", with_header("{\"x\":{\"dtype\":\"F4\",\"shape\":[3],\"data_offsets\":[0,1]}}", "a"), "MisalignedSlice"},
-      {"size does not match shape", with_header("{\"x\":{\"dtype\":\"F32\",\"shape\":[2],\"data_offsets\":[0,4]}}", "1234"), "TensorInvalidInfo"},
+      {"end before begin", with_header(header_of({{"x", "U8", "[0]", "[0,0]"}, {"y", "U8", "[1]", "[0,1]"}}), "a"), ""},
+      {"size overflow", with_header(header_of({{"x", "F64", "[4294967296,4294967296]", "[0,8]"}}), "12345678"),
+       "ValidationOverflow"},
+      {"misaligned slice", with_header(header_of({{"x", "F4", "[3]", "[0,1]"}}), "a"), "MisalignedSlice"},
+      {"size does not match shape", with_header(header_of({{"x", "F32", "[2]", "[0,4]"}}), "1234"),
+       "TensorInvalidInfo"},
       {"trailing bytes", with_header(ok_entry, "12345"), "MetadataIncompleteBuffer"},
       {"truncated buffer", with_header(ok_entry, "123"), "MetadataIncompleteBuffer"},
   };
@@ -118,7 +125,8 @@ TEST(Safetensors, BadInputsCorpus) {
     EXPECT_NE(f.status().to_string().find("bad.safetensors"), std::string::npos) << c.what;
   }
   // END < BEGIN
-  auto f = SafetensorsFile::parse(with_header("{\"x\":{\"dtype\":\"U8\",\"shape\":[0],\"data_offsets\":[0,0]},\"y\":{\"dtype\":\"U8\",\"shape\":[1],\"data_offsets\":[0,1]},\"z\":{\"dtype\":\"U8\",\"shape\":[0],\"data_offsets\":[1,0]}}", "a"));
+  auto f = SafetensorsFile::parse(with_header(
+      header_of({{"x", "U8", "[0]", "[0,0]"}, {"y", "U8", "[1]", "[0,1]"}, {"z", "U8", "[0]", "[1,0]"}}), "a"));
   ASSERT_FALSE(f.ok());
   EXPECT_NE(f.status().message().find("InvalidOffset"), std::string::npos) << f.status().to_string();
 }

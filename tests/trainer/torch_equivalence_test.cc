@@ -84,6 +84,13 @@ double compare_grads(const Io& io, const ParamStore<float>& ps) {
   return worst;
 }
 
+// The training loss and its gradients (after a backward pass into ps) against PyTorch's.
+void expect_loss_and_grads(const std::string& kind, const Io& io, double loss, const ParamStore<float>& ps) {
+  EXPECT_NEAR(loss, io.get("loss")[0], 1e-4 * std::abs(io.get("loss")[0]));
+  const double g = compare_grads(io, ps);
+  std::printf("%s: max relative error of gradients vs PyTorch %.3g\n", kind.c_str(), g);
+}
+
 TEST(TorchEquivalence, AtaEncodeDecodeAndGradients) {
   auto m = load("ata");
   ASSERT_NE(m, nullptr);
@@ -91,12 +98,8 @@ TEST(TorchEquivalence, AtaEncodeDecodeAndGradients) {
   Io io = read_io("ata");
   auto actions = io.get("actions"), mask = io.get("mask"), img = io.get("img"), state = io.get("state"),
        noise = io.get("noise");
-  Inputs<float> in;
-  in.B = 2;
-  in.actions = actions.data();
-  in.mask = mask.data();
-  in.img = img.data();
-  in.state = state.data();
+  const Inputs<float> in{
+      .B = 2, .actions = actions.data(), .mask = mask.data(), .img = img.data(), .state = state.data()};
   std::vector<float> mean(2 * c.dz), logvar(2 * c.dz), dec(2 * c.h * c.A);
   m->ata_encode(in, mean.data(), logvar.data());
   EXPECT_LT(rel_err(mean.data(), io.get("mean")), 1e-4);
@@ -106,9 +109,7 @@ TEST(TorchEquivalence, AtaEncodeDecodeAndGradients) {
   m->params().zero_grad();
   Rng rng(1);
   const double loss = m->ata_loss(in, noise.data(), /*training=*/true, /*backward=*/true, &rng);
-  EXPECT_NEAR(loss, io.get("loss")[0], 1e-4 * std::abs(io.get("loss")[0]));
-  const double g = compare_grads(io, m->params());
-  std::printf("ata: max relative error of gradients vs PyTorch %.3g\n", g);
+  expect_loss_and_grads("ata", io, loss, m->params());
 }
 
 TEST(TorchEquivalence, LpgEpsilonAndGradients) {
@@ -118,12 +119,8 @@ TEST(TorchEquivalence, LpgEpsilonAndGradients) {
   Io io = read_io("lpg");
   auto img = io.get("img"), state = io.get("state"), lang = io.get("lang"), t = io.get("t"),
        zt = io.get("z_t"), actions = io.get("actions"), eps = io.get("eps");
-  Inputs<float> in;
-  in.B = 2;
-  in.img = img.data();
-  in.state = state.data();
-  in.lang = lang.data();
-  in.actions = actions.data();
+  const Inputs<float> in{
+      .B = 2, .actions = actions.data(), .img = img.data(), .state = state.data(), .lang = lang.data()};
   std::vector<float> e(2 * c.dz), z(2 * c.dz);
   m->lpg_epsilon(in, zt.data(), t.data(), e.data());
   EXPECT_LT(rel_err(e.data(), io.get("epsilon")), 1e-4);
@@ -131,9 +128,7 @@ TEST(TorchEquivalence, LpgEpsilonAndGradients) {
   EXPECT_LT(rel_err(z.data(), io.get("z")), 1e-4);
   m->params().zero_grad();
   const double loss = m->lpg_loss(in, z.data(), t.data(), eps.data(), true, true, nullptr);
-  EXPECT_NEAR(loss, io.get("loss")[0], 1e-4 * std::abs(io.get("loss")[0]));
-  const double g = compare_grads(io, m->params());
-  std::printf("lpg: max relative error of gradients vs PyTorch %.3g\n", g);
+  expect_loss_and_grads("lpg", io, loss, m->params());
 }
 
 TEST(TorchEquivalence, DpStepAndGradients) {
@@ -143,18 +138,13 @@ TEST(TorchEquivalence, DpStepAndGradients) {
   Io io = read_io("dp");
   auto img = io.get("img"), lang = io.get("lang"), t = io.get("t"), xt = io.get("x_t"),
        actions = io.get("actions"), eps = io.get("eps");
-  Inputs<float> in;
-  in.B = 2;
-  in.img = img.data();
-  in.lang = lang.data();
+  const Inputs<float> in{.B = 2, .img = img.data(), .lang = lang.data()};
   std::vector<float> e(2 * c.h * c.A);
   m->dp_epsilon(in, xt.data(), t.data(), e.data());
   EXPECT_LT(rel_err(e.data(), io.get("epsilon")), 1e-4);
   m->params().zero_grad();
   const double loss = m->dp_loss(in, actions.data(), t.data(), eps.data(), true, true, nullptr);
-  EXPECT_NEAR(loss, io.get("loss")[0], 1e-4 * std::abs(io.get("loss")[0]));
-  const double g = compare_grads(io, m->params());
-  std::printf("dp: max relative error of gradients vs PyTorch %.3g\n", g);
+  expect_loss_and_grads("dp", io, loss, m->params());
 }
 
 TEST(TorchEquivalence, OurCheckpointIsByteCompatibleWithTheirs) {
