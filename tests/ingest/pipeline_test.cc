@@ -78,12 +78,7 @@ struct Fixture {
   }
   ~Fixture() { fs::remove_all(root); }
   IngestOptions options(const std::string& out, int workers) const {
-    IngestOptions o;
-    o.registry = registry;
-    o.input = input;
-    o.output = root + "/" + out;
-    o.workers = workers;
-    return o;
+    return {.registry = registry, .input = input, .output = root + "/" + out, .workers = workers};
   }
 };
 
@@ -198,11 +193,8 @@ TEST(Pipeline, CameraImagesOnBothPaths) {
   std::string registry = kRegistry;
   registry.replace(registry.find("image_size: 32"), 14, "image_size: 64");
   std::ofstream(root + "/registry.yaml") << registry;
-  IngestOptions o;
-  o.registry = root + "/registry.yaml";
-  o.input = root + "/in";
-  o.output = root + "/out";
-  o.workers = 2;
+  const IngestOptions o{
+      .registry = root + "/registry.yaml", .input = root + "/in", .output = root + "/out", .workers = 2};
   auto report = run_ingest(o);
   ASSERT_TRUE(report.ok()) << report.status().to_string();
   auto set = shards::ShardSet::open(o.output);

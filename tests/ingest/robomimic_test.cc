@@ -146,11 +146,7 @@ subsets:
     instruction_text: lift the cube
     state: [obs/robot0_eef_pos]
 )";
-  IngestOptions o;
-  o.registry = root + "/reg.yaml";
-  o.input = root + "/in";
-  o.output = root + "/out";
-  o.workers = 2;
+  const IngestOptions o{.registry = root + "/reg.yaml", .input = root + "/in", .output = root + "/out", .workers = 2};
   auto rep = run_ingest(o);
   ASSERT_TRUE(rep.ok()) << rep.status().to_string();
   EXPECT_EQ((*rep)["subsets"]["lift_ph"]["episodes_out"], 3);

@@ -4,20 +4,19 @@
 
 #include <random>
 
+#include "testing.h"
+
 namespace rold::shards {
 namespace {
 
-std::string hex_bytes(std::initializer_list<int> v) {
-  std::string s;
-  for (int b : v) s.push_back(static_cast<char>(b));
-  return s;
-}
+using testing::bytes_of;
 
 // Wraps one Feature's bytes into an Example with one key, by hand.
 std::string example_with(const std::string& key, const std::string& feature) {
-  std::string entry = hex_bytes({0x0a, static_cast<int>(key.size())}) + key + hex_bytes({0x12, static_cast<int>(feature.size())}) + feature;
-  std::string features = hex_bytes({0x0a, static_cast<int>(entry.size())}) + entry;
-  return hex_bytes({0x0a, static_cast<int>(features.size())}) + features;
+  std::string entry = bytes_of({0x0a, static_cast<int>(key.size())}) + key +
+                      bytes_of({0x12, static_cast<int>(feature.size())}) + feature;
+  std::string features = bytes_of({0x0a, static_cast<int>(entry.size())}) + entry;
+  return bytes_of({0x0a, static_cast<int>(features.size())}) + features;
 }
 
 TEST(ExampleBuilder, WorkedEncodingsFromFormatsDoc) {
@@ -27,8 +26,8 @@ TEST(ExampleBuilder, WorkedEncodingsFromFormatsDoc) {
   b.add_int64s("steps/is_first", flags);
   b.serialize(&out);
   // formats.md 2.2, the whole Example.
-  EXPECT_EQ(out, hex_bytes({0x0a, 0x1a, 0x0a, 0x18, 0x0a, 0x0e, 0x73, 0x74, 0x65, 0x70, 0x73, 0x2f, 0x69, 0x73, 0x5f,
-                            0x66, 0x69, 0x72, 0x73, 0x74, 0x12, 0x06, 0x1a, 0x04, 0x0a, 0x02, 0x01, 0x00}));
+  EXPECT_EQ(out, bytes_of({0x0a, 0x1a, 0x0a, 0x18, 0x0a, 0x0e, 0x73, 0x74, 0x65, 0x70, 0x73, 0x2f, 0x69, 0x73,
+                           0x5f, 0x66, 0x69, 0x72, 0x73, 0x74, 0x12, 0x06, 0x1a, 0x04, 0x0a, 0x02, 0x01, 0x00}));
 
   // The Feature encodings of the same table, each checked inside a one-key Example.
   struct Case {
@@ -39,11 +38,13 @@ TEST(ExampleBuilder, WorkedEncodingsFromFormatsDoc) {
   const int64_t neg[] = {-1};
   const std::string strs[] = {"ab", "c"};
   std::vector<Case> cases = {
-      {hex_bytes({0x12, 0x0a, 0x0a, 0x08, 0, 0, 0x80, 0x3f, 0, 0, 0, 0x40}), [&](ExampleBuilder& x) { x.add_floats("k", fl); }},
-      {hex_bytes({0x1a, 0x0c, 0x0a, 0x0a, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0x01}),
+      {bytes_of({0x12, 0x0a, 0x0a, 0x08, 0, 0, 0x80, 0x3f, 0, 0, 0, 0x40}),
+       [&](ExampleBuilder& x) { x.add_floats("k", fl); }},
+      {bytes_of({0x1a, 0x0c, 0x0a, 0x0a, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0x01}),
        [&](ExampleBuilder& x) { x.add_int64s("k", neg); }},
-      {hex_bytes({0x0a, 0x07, 0x0a, 0x02, 0x61, 0x62, 0x0a, 0x01, 0x63}), [&](ExampleBuilder& x) { x.add_bytes("k", strs); }},
-      {hex_bytes({0x12, 0x00}), [&](ExampleBuilder& x) { x.add_floats("k", std::span<const float>()); }},
+      {bytes_of({0x0a, 0x07, 0x0a, 0x02, 0x61, 0x62, 0x0a, 0x01, 0x63}),
+       [&](ExampleBuilder& x) { x.add_bytes("k", strs); }},
+      {bytes_of({0x12, 0x00}), [&](ExampleBuilder& x) { x.add_floats("k", std::span<const float>()); }},
   };
   for (const Case& c : cases) {
     ExampleBuilder x;
@@ -102,7 +103,7 @@ TEST(ParseExample, RoundTripOfEveryKind) {
 
 TEST(ParseExample, AcceptsUnpackedAndConcatenatedLists) {
   // FloatList with value 1.0 as fixed32, then a packed chunk {2.0}; Int64List unpacked 5 then packed {6,7}.
-  std::string fl = hex_bytes({0x12, 0x0c, 0x0d, 0, 0, 0x80, 0x3f, 0x0a, 0x04, 0, 0, 0, 0x40, 0x0d, 0, 0, 0x40, 0x40});
+  std::string fl = bytes_of({0x12, 0x0c, 0x0d, 0, 0, 0x80, 0x3f, 0x0a, 0x04, 0, 0, 0, 0x40, 0x0d, 0, 0, 0x40, 0x40});
   fl[1] = static_cast<char>(fl.size() - 2);
   ExampleView v;  // views point into the payload, which must outlive them
   std::string payload = example_with("k", fl);
@@ -110,19 +111,19 @@ TEST(ParseExample, AcceptsUnpackedAndConcatenatedLists) {
   auto vals = v.floats(*v.find("k"));
   EXPECT_EQ(std::vector<float>(vals.begin(), vals.end()), (std::vector<float>{1.0f, 2.0f, 3.0f}));
 
-  std::string il = hex_bytes({0x1a, 0x06, 0x08, 0x05, 0x0a, 0x02, 0x06, 0x07});
+  std::string il = bytes_of({0x1a, 0x06, 0x08, 0x05, 0x0a, 0x02, 0x06, 0x07});
   payload = example_with("k", il);
   ASSERT_TRUE(parse_example(payload, &v).ok());
   auto iv = v.int64s(*v.find("k"));
   EXPECT_EQ(std::vector<int64_t>(iv.begin(), iv.end()), (std::vector<int64_t>{5, 6, 7}));
 
   // The same list field twice in one Feature merges: float_list{1} float_list{2}.
-  std::string twice = hex_bytes({0x12, 0x06, 0x0a, 0x04, 0, 0, 0x80, 0x3f, 0x12, 0x06, 0x0a, 0x04, 0, 0, 0, 0x40});
+  std::string twice = bytes_of({0x12, 0x06, 0x0a, 0x04, 0, 0, 0x80, 0x3f, 0x12, 0x06, 0x0a, 0x04, 0, 0, 0, 0x40});
   payload = example_with("k", twice);
   ASSERT_TRUE(parse_example(payload, &v).ok());
   EXPECT_EQ(v.find("k")->count, 2u);
   // A different list replaces: float_list{1} then int64_list{9} -> int64 {9}.
-  std::string replaced = hex_bytes({0x12, 0x06, 0x0a, 0x04, 0, 0, 0x80, 0x3f, 0x1a, 0x03, 0x0a, 0x01, 0x09});
+  std::string replaced = bytes_of({0x12, 0x06, 0x0a, 0x04, 0, 0, 0x80, 0x3f, 0x1a, 0x03, 0x0a, 0x01, 0x09});
   payload = example_with("k", replaced);
   ASSERT_TRUE(parse_example(payload, &v).ok());
   ASSERT_EQ(v.find("k")->kind, FeatureKind::kInt64);
@@ -140,7 +141,7 @@ TEST(ParseExample, SkipsUnknownFieldsAndLastDuplicateKeyWins) {
   std::string second;
   b.serialize(&second);
   // Two Example.features fields concatenated (protobuf merge) + an unknown varint field 9.
-  std::string merged = first + second + hex_bytes({0x48, 0x2a});
+  std::string merged = first + second + bytes_of({0x48, 0x2a});
   ExampleView v;
   ASSERT_TRUE(parse_example(merged, &v).ok());
   ASSERT_EQ(v.features().size(), 1u);
@@ -154,14 +155,14 @@ TEST(ParseExample, MalformedInputsAreDataLossWithOffsets) {
     uint64_t offset;
   };
   std::vector<Bad> cases = {
-      {hex_bytes({0x0a}), "malformed tf.train.Example: truncated varint", 1},
-      {hex_bytes({0x0a, 0x05, 0x0a}), "malformed tf.train.Example: length 5 runs past the end of its message", 2},
-      {hex_bytes({0x0b}), "malformed tf.train.Example: Example.features has wire type 3", 1},
-      {hex_bytes({0x00}), "malformed tf.train.Example: field number 0", 1},
-      {hex_bytes({0x17}), "malformed tf.train.Example: unsupported wire type 7", 1},
-      {example_with("k", hex_bytes({0x12, 0x03, 0x0a, 0x01, 0x00})),
+      {bytes_of({0x0a}), "malformed tf.train.Example: truncated varint", 1},
+      {bytes_of({0x0a, 0x05, 0x0a}), "malformed tf.train.Example: length 5 runs past the end of its message", 2},
+      {bytes_of({0x0b}), "malformed tf.train.Example: Example.features has wire type 3", 1},
+      {bytes_of({0x00}), "malformed tf.train.Example: field number 0", 1},
+      {bytes_of({0x17}), "malformed tf.train.Example: unsupported wire type 7", 1},
+      {example_with("k", bytes_of({0x12, 0x03, 0x0a, 0x01, 0x00})),
        "malformed tf.train.Example: packed FloatList of 1 bytes, not a multiple of 4", 13},
-      {hex_bytes({0x10, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0x01}),
+      {bytes_of({0x10, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0x01}),
        "malformed tf.train.Example: varint longer than 10 bytes", 11},
   };
   ExampleView v;

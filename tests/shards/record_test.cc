@@ -8,23 +8,20 @@
 namespace rold::shards {
 namespace {
 
-std::string bytes(std::initializer_list<int> v) {
-  std::string s;
-  for (int b : v) s.push_back(static_cast<char>(b));
-  return s;
-}
+using testing::bytes_of;
 
 TEST(Record, HelloMatchesFormatsDoc) {
   std::string out;
   append_record("hello", &out);
   // formats.md 1.2
-  EXPECT_EQ(out, bytes({0x05, 0, 0, 0, 0, 0, 0, 0, 0xea, 0xb2, 0x04, 0x3e}) + "hello" + bytes({0xbb, 0x1f, 0x1c, 0x19}));
+  EXPECT_EQ(out, bytes_of({0x05, 0, 0, 0, 0, 0, 0, 0, 0xea, 0xb2, 0x04, 0x3e}) + "hello" +
+                     bytes_of({0xbb, 0x1f, 0x1c, 0x19}));
 }
 
 TEST(Record, EmptyPayloadMatchesFormatsDoc) {
   std::string out;
   append_record("", &out);
-  EXPECT_EQ(out, bytes({0, 0, 0, 0, 0, 0, 0, 0, 0x29, 0x03, 0x98, 0x07, 0xd8, 0xea, 0x82, 0xa2}));
+  EXPECT_EQ(out, bytes_of({0, 0, 0, 0, 0, 0, 0, 0, 0x29, 0x03, 0x98, 0x07, 0xd8, 0xea, 0x82, 0xa2}));
 }
 
 std::vector<std::string> payloads() {

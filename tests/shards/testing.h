@@ -3,6 +3,7 @@
 
 #include <filesystem>
 #include <fstream>
+#include <initializer_list>
 #include <random>
 #include <string>
 
@@ -32,6 +33,13 @@ class ScratchDir {
  private:
   std::string path_;
 };
+
+// The bytes v holds (each 0..255), for hand-written binary forms.
+inline std::string bytes_of(std::initializer_list<int> v) {
+  std::string s;
+  for (int b : v) s.push_back(static_cast<char>(b));
+  return s;
+}
 
 inline std::string slurp(const std::string& path) {
   std::ifstream in(path, std::ios::binary);
