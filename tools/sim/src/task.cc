@@ -70,32 +70,8 @@ Result<std::unique_ptr<Task>> make_task(TaskFamily family, const TaskContext& ct
   if (!task_supported(family, ctx.robot->control))
     return invalid_argument(std::string("task '") + task_family_name(family) + "' is not supported by " +
                             ctx.robot->name);
-  switch (family) {
-    case TaskFamily::kReach:
-      return detail::make_reach_task(ctx);
-    case TaskFamily::kPush:
-      return detail::make_push_task(ctx);
-    case TaskFamily::kPickPlace:
-      return detail::make_pick_task(ctx, detail::PickKind::kPickPlace);
-    case TaskFamily::kLift:
-      return detail::make_pick_task(ctx, detail::PickKind::kLift);
-    case TaskFamily::kStack:
-      return detail::make_pick_task(ctx, detail::PickKind::kStack);
-    case TaskFamily::kPickPlaceCan:
-      return detail::make_pick_task(ctx, detail::PickKind::kCan);
-    case TaskFamily::kInsertion:
-      return detail::make_pick_task(ctx, detail::PickKind::kInsertion);
-    case TaskFamily::kPressButton:
-      return detail::make_button_task(ctx);
-    case TaskFamily::kOpenDrawer:
-      return detail::make_drawer_task(ctx);
-    case TaskFamily::kOpenDoor:
-      return detail::make_door_task(ctx);
-    case TaskFamily::kNavigate:
-      return detail::make_navigate_task(ctx);
-    case TaskFamily::kBimanualLift:
-      return detail::make_bimanual_lift_task(ctx);
-  }
+  for (auto make : {detail::make_motion_task, detail::make_pick_task, detail::make_fixture_task})
+    if (auto task = make(family, ctx)) return task;
   return internal_error("make_task: unhandled family");
 }
 

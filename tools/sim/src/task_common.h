@@ -134,21 +134,10 @@ class BaseTask : public Task {
   std::string words_obj_, words_goal_;
 };
 
-// ---- one factory per task class, in the file of its family ------------------------------
-
-// tasks_motion.cc
-std::unique_ptr<Task> make_reach_task(const TaskContext& c);
-std::unique_ptr<Task> make_push_task(const TaskContext& c);
-std::unique_ptr<Task> make_navigate_task(const TaskContext& c);
-
-// tasks_pick.cc: lift, pick-place, stack, can and insertion share one object and PickScript.
-enum class PickKind { kLift, kPickPlace, kStack, kCan, kInsertion };
-std::unique_ptr<Task> make_pick_task(const TaskContext& c, PickKind kind);
-std::unique_ptr<Task> make_bimanual_lift_task(const TaskContext& c);
-
-// tasks_fixtures.cc
-std::unique_ptr<Task> make_button_task(const TaskContext& c);
-std::unique_ptr<Task> make_drawer_task(const TaskContext& c);
-std::unique_ptr<Task> make_door_task(const TaskContext& c);
+// ---- the task families' factories, one per file -------------------------------------------
+// Each makes the tasks of its file's families and returns nullptr for any other family.
+std::unique_ptr<Task> make_motion_task(TaskFamily f, const TaskContext& c);   // reach, push, navigate
+std::unique_ptr<Task> make_pick_task(TaskFamily f, const TaskContext& c);     // lift .. insertion, bimanual lift
+std::unique_ptr<Task> make_fixture_task(TaskFamily f, const TaskContext& c);  // button, drawer, door
 
 }  // namespace rold::sim::detail

@@ -280,14 +280,17 @@ class DoorTask : public BaseTask {
 
 }  // namespace
 
-std::unique_ptr<Task> make_button_task(const TaskContext& c) {
-  return std::make_unique<ButtonTask>(c);
-}
-std::unique_ptr<Task> make_drawer_task(const TaskContext& c) {
-  return std::make_unique<DrawerTask>(c);
-}
-std::unique_ptr<Task> make_door_task(const TaskContext& c) {
-  return std::make_unique<DoorTask>(c);
+std::unique_ptr<Task> make_fixture_task(TaskFamily f, const TaskContext& c) {
+  switch (f) {
+    case TaskFamily::kPressButton:
+      return std::make_unique<ButtonTask>(c);
+    case TaskFamily::kOpenDrawer:
+      return std::make_unique<DrawerTask>(c);
+    case TaskFamily::kOpenDoor:
+      return std::make_unique<DoorTask>(c);
+    default:
+      return nullptr;
+  }
 }
 
 }  // namespace rold::sim::detail

@@ -271,14 +271,17 @@ class NavigateTask : public BaseTask {
 
 }  // namespace
 
-std::unique_ptr<Task> make_reach_task(const TaskContext& c) {
-  return std::make_unique<ReachTask>(c);
-}
-std::unique_ptr<Task> make_push_task(const TaskContext& c) {
-  return std::make_unique<PushTask>(c);
-}
-std::unique_ptr<Task> make_navigate_task(const TaskContext& c) {
-  return std::make_unique<NavigateTask>(c);
+std::unique_ptr<Task> make_motion_task(TaskFamily f, const TaskContext& c) {
+  switch (f) {
+    case TaskFamily::kReach:
+      return std::make_unique<ReachTask>(c);
+    case TaskFamily::kPush:
+      return std::make_unique<PushTask>(c);
+    case TaskFamily::kNavigate:
+      return std::make_unique<NavigateTask>(c);
+    default:
+      return nullptr;
+  }
 }
 
 }  // namespace rold::sim::detail

@@ -11,6 +11,9 @@
 namespace rold::sim::detail {
 namespace {
 
+// Lift, pick-place, stack, can and insertion share one object and PickScript.
+enum class PickKind { kLift, kPickPlace, kStack, kCan, kInsertion };
+
 // ---- lift / pick-place / stack / can / insertion share one object + pick script ------------
 
 class PickTask : public BaseTask {
@@ -330,11 +333,23 @@ class BimanualLiftTask : public BaseTask {
 
 }  // namespace
 
-std::unique_ptr<Task> make_pick_task(const TaskContext& c, PickKind kind) {
-  return std::make_unique<PickTask>(c, kind);
-}
-std::unique_ptr<Task> make_bimanual_lift_task(const TaskContext& c) {
-  return std::make_unique<BimanualLiftTask>(c);
+std::unique_ptr<Task> make_pick_task(TaskFamily f, const TaskContext& c) {
+  switch (f) {
+    case TaskFamily::kLift:
+      return std::make_unique<PickTask>(c, PickKind::kLift);
+    case TaskFamily::kPickPlace:
+      return std::make_unique<PickTask>(c, PickKind::kPickPlace);
+    case TaskFamily::kStack:
+      return std::make_unique<PickTask>(c, PickKind::kStack);
+    case TaskFamily::kPickPlaceCan:
+      return std::make_unique<PickTask>(c, PickKind::kCan);
+    case TaskFamily::kInsertion:
+      return std::make_unique<PickTask>(c, PickKind::kInsertion);
+    case TaskFamily::kBimanualLift:
+      return std::make_unique<BimanualLiftTask>(c);
+    default:
+      return nullptr;
+  }
 }
 
 }  // namespace rold::sim::detail
