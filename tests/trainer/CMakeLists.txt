@@ -16,6 +16,7 @@ rold_add_test(trainer_test
     train_test.cc
     data_test.cc
     run_test.cc
+    run_methods_test.cc
   LIBS rold_trainer_internal rold_normalize
   LABEL trainer
 )

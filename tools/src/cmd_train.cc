@@ -85,9 +85,12 @@ Status write_loss_plot(const std::string& run_dir) {
     if (!train.count(ph)) {
       order.push_back(ph);
       auto kind = trainer::parse_model_kind(ph);
-      const bool ata = kind.ok() && *kind == trainer::ModelKind::kAta;
-      train[ph].name = ph + (ata ? " train (mse + w kl)" : " train (noise mse)");
-      val[ph].name = ph + (ata ? " validation (mse)" : " validation (noise mse)");
+      const bool ata = kind.ok() && trainer::is_autoencoder(*kind);
+      const bool regress = kind.ok() && *kind == trainer::ModelKind::kLpgRegress;
+      train[ph].name = ph + (ata ? " train (mse + w kl)" : regress ? " train (latent mse)" : " train (noise mse)");
+      val[ph].name = ph + (ata       ? " validation (mse)"
+                           : regress ? " validation (latent mse)"
+                                     : " validation (noise mse)");
       val[ph].dashed = true;
     }
     const double x = j["step"].get<double>();
@@ -163,8 +166,9 @@ void add_train_command(CLI::App& root, Action* action) {
     bool resume = false, quiet = false;
   };
   auto f = std::make_shared<Flags>();
-  CLI::App* c = root.add_subcommand(
-      "train", "Pre-train (ata, lpg) or fine-tune a policy from shards, with checkpoints and exact resume");
+  CLI::App* c = root.add_subcommand("train",
+                                    "Pre-train (ata, lpg), fine-tune, or train the dp / act baselines from shards, "
+                                    "with checkpoints and exact resume");
   c->add_option("--config", f->config, "Run configuration (YAML, e.g. configs/train-ata.yaml)")
       ->required()
       ->check(CLI::ExistingFile);

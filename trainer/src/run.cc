@@ -157,8 +157,10 @@ struct Trainer {
     j["n_img"] = 1;
     j["kl_weight"] = cfg.kl_weight;
     ROLD_ASSIGN_OR_RETURN(ModelConfig c, ModelConfig::from_json(j.dump()));
-    if (kind == ModelKind::kLpg && sampler->lang_dim() == 0)
-      return data_error("the LPG needs instruction embeddings, and no subset of " + cfg.data.shards + " has them");
+    const bool uses_instruction = c.task_aware || is_lpg(kind) || kind == ModelKind::kDp;
+    if (uses_instruction && sampler->lang_dim() == 0)
+      return data_error(std::string("the ") + model_kind_name(kind) + (c.task_aware ? " (task-aware)" : "") +
+                        " model needs instruction embeddings, and no subset of " + cfg.data.shards + " has them");
     ROLD_RETURN_IF_ERROR(c.validate());
     return c;
   }
@@ -193,24 +195,34 @@ struct Trainer {
       }
       log(s);
     };
-    if (kind == ModelKind::kAta && cfg.stage == "finetune") {
-      ROLD_ASSIGN_OR_RETURN(std::string path, resolve_model_path(cfg.init_ata));
-      ROLD_ASSIGN_OR_RETURN(auto fresh, load_matching(path, ps, ""));
+    // A pre-trained model of this phase's kind, with only the state token new.
+    auto init_from = [&](const std::string& init, const std::string& skip_prefix, const std::string& note) -> Status {
+      ROLD_ASSIGN_OR_RETURN(std::string path, resolve_model_path(init));
+      ROLD_ASSIGN_OR_RETURN(auto fresh, load_matching(path, ps, skip_prefix));
       ROLD_RETURN_IF_ERROR(only_state_token_is_new(path, fresh));
-      report_fresh(path, fresh);
-    } else if (kind == ModelKind::kLpg) {
+      report_fresh(path + note, fresh);
+      return Status();
+    };
+    const bool from_scratch = cfg.stage == "finetune" && cfg.init_ata == kInitNone;
+    if (kind == ModelKind::kAta && cfg.stage == "finetune") {
+      if (from_scratch)
+        log("phase ata: random initialisation (init.ata none: no pre-training)");
+      else
+        ROLD_RETURN_IF_ERROR(init_from(cfg.init_ata, "", ""));
+    } else if (is_lpg(kind)) {
       const std::string ata_path = cfg.stage == "finetune" ? previous_phase_model : cfg.init_ata;
       ROLD_ASSIGN_OR_RETURN(std::string path, resolve_model_path(ata_path));
       ROLD_ASSIGN_OR_RETURN(auto ata, load_model(path));
       ROLD_RETURN_IF_ERROR(init_lpg_from_ata(*model, *ata));
-      if (cfg.stage == "finetune") {
-        ROLD_ASSIGN_OR_RETURN(std::string lp, resolve_model_path(cfg.init_lpg));
-        ROLD_ASSIGN_OR_RETURN(auto fresh, load_matching(lp, ps, "autoencoder."));
-        ROLD_RETURN_IF_ERROR(only_state_token_is_new(lp, fresh));
-        report_fresh(lp + " (autoencoder: " + path + ")", fresh);
-      } else {
-        log("phase lpg: autoencoder (frozen) from " + path);
-      }
+      if (cfg.stage != "finetune")
+        log(std::string("phase ") + model_kind_name(kind) + ": autoencoder (frozen) from " + path);
+      else if (from_scratch)
+        log(std::string("phase ") + model_kind_name(kind) +
+            ": random initialisation (init.lpg none), autoencoder from " + path);
+      else
+        ROLD_RETURN_IF_ERROR(init_from(cfg.init_lpg, "autoencoder.", " (autoencoder: " + path + ")"));
+    } else if (!cfg.init_model.empty()) {  // dp, act
+      ROLD_RETURN_IF_ERROR(init_from(cfg.init_model, "", ""));
     }
     opt = std::make_unique<Optimizer>(ps, step_options(p));
     rng = Rng(cfg.seed * 7919 + 17 * p + 1);
@@ -229,10 +241,11 @@ struct Trainer {
   double loss_on(const Batch& b, Rng& r, bool training, double* mse, double* kl) {
     const Inputs<float> in = b.inputs();
     const ModelConfig& c = model->config();
+    if (c.kind == ModelKind::kDp) return dp_loss_on(b, r, training, mse);
     const size_t nz = size_t(b.B) * c.dz;
     noise.resize(nz);
     for (auto& v : noise) v = float(r.normal());
-    const bool ata = c.kind == ModelKind::kAta;
+    const bool ata = is_autoencoder(c.kind);
     if (!ata) {
       mean.resize(nz);
       logvar.resize(nz);
@@ -261,13 +274,33 @@ struct Trainer {
     return sums.loss;
   }
 
+  // dp: the noise-prediction loss on the noisy action chunk, t uniform in [0, 1000).
+  double dp_loss_on(const Batch& b, Rng& r, bool training, double* mse) {
+    const Inputs<float> in = b.inputs();
+    const ModelConfig& c = model->config();
+    const size_t per = size_t(c.h) * c.A;
+    tt.resize(b.B);
+    for (int i = 0; i < b.B; ++i) tt[i] = float(std::min<uint64_t>(999, uint64_t(r.uniform() * 1000)));
+    eps.resize(size_t(b.B) * per);
+    for (auto& v : eps) v = float(r.normal());
+    const auto sums = replicas->run(b.B, r, training, [&](Model<float>& m, int b0, int b1, Rng& rr) {
+      const Inputs<float> s = slice_rows(in, c, b0, b1);
+      DataParallel::Losses l;
+      l.loss = l.mse = m.dp_loss(s, s.actions, tt.data() + b0, eps.data() + size_t(b0) * per, training, training, &rr);
+      return l;
+    });
+    if (mse) *mse = sums.mse;
+    return sums.loss;
+  }
+
   double validate() {
     if (val.empty()) return std::numeric_limits<double>::quiet_NaN();
     double sum = 0;
     int n = 0;
     for (size_t i = 0; i < val.size(); ++i) {
       Rng r(0x76616c ^ (cfg.seed * 31 + i));  // the same noise at every validation
-      // ATA: the reconstruction error (the KL term depends on the weight); LPG: the noise loss.
+      // ATA, act: the reconstruction error (the KL term depends on the weight); LPG, dp: the noise
+      // loss; the non-diffusion LPG: its latent MSE.
       double mse = 0, kl = 0;
       loss_on(val[i], r, false, &mse, &kl);
       sum += mse * val[i].B;
@@ -510,7 +543,7 @@ struct Trainer {
           t_log = now;
           steps_since_log = 0;
           json m = {{"step", step}, {"phase", phase_name()}, {"loss", last_loss}, {"lr", lr}, {"grad_norm", gnorm}};
-          if (phases[phase].kind == ModelKind::kAta) {
+          if (is_autoencoder(phases[phase].kind)) {
             m["mse"] = mse;
             m["kl"] = kl;
           }

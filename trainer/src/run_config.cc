@@ -65,6 +65,12 @@ Result<RunConfig> RunConfig::from_yaml_text(const std::string& text, const std::
     shards::JsonFields f(root, "", &problems, kStrict);
     f.get("run", &c.run_dir);
     f.get("stage", &c.stage);
+    std::string lpg_kind = model_kind_name(c.lpg_kind);
+    f.get("lpg_kind", &lpg_kind);
+    if (auto k = parse_model_kind(lpg_kind); !k.ok() || !is_lpg(k.value()))
+      problems.push_back({"lpg_kind", "expected lpg or lpg_regress, got '" + lpg_kind + "'"});
+    else
+      c.lpg_kind = k.value();
     f.get("seed", &c.seed);
     f.get("threads", &c.threads);
     if (const json* d = f.sub("data")) {
@@ -88,6 +94,7 @@ Result<RunConfig> RunConfig::from_yaml_text(const std::string& text, const std::
       shards::JsonFields g(*i, "init", &problems, kStrict);
       g.get("ata", &c.init_ata);
       g.get("lpg", &c.init_lpg);
+      g.get("model", &c.init_model);
     }
     if (const json* t = f.sub("train")) {
       shards::JsonFields g(*t, "train", &problems, kStrict);
@@ -144,18 +151,31 @@ Result<RunConfig> RunConfig::from_yaml(const std::string& path) {
 
 std::vector<PhaseConfig> RunConfig::phases() const {
   if (stage == "finetune")
-    return {{ModelKind::kAta, finetune_ata_steps < 0 ? steps : finetune_ata_steps}, {ModelKind::kLpg, steps}};
-  return {{stage == "lpg" ? ModelKind::kLpg : ModelKind::kAta, steps}};  // the stage is its one phase
+    return {{ModelKind::kAta, finetune_ata_steps < 0 ? steps : finetune_ata_steps}, {lpg_kind, steps}};
+  // the stage is its one phase
+  if (stage == "lpg") return {{lpg_kind, steps}};
+  if (stage == "dp") return {{ModelKind::kDp, steps}};
+  if (stage == "act") return {{ModelKind::kAct, steps}};
+  return {{ModelKind::kAta, steps}};
 }
 
 Status RunConfig::validate() const {
   if (run_dir.empty()) return invalid_argument("run: the run directory is required");
   if (data.shards.empty()) return invalid_argument("data.shards: the shard set is required");
-  if (stage != "ata" && stage != "lpg" && stage != "finetune")
-    return invalid_argument("stage: '" + stage + "' is not ata, lpg or finetune");
-  if (stage == "lpg" && init_ata.empty()) return invalid_argument("init.ata: stage lpg needs the pre-trained ATA");
+  if (stage != "ata" && stage != "lpg" && stage != "finetune" && stage != "dp" && stage != "act")
+    return invalid_argument("stage: '" + stage + "' is not ata, lpg, finetune, dp or act");
+  if (stage == "lpg" && (init_ata.empty() || init_ata == kInitNone))
+    return invalid_argument("init.ata: stage lpg needs the pre-trained ATA");
   if (stage == "finetune" && (init_ata.empty() || init_lpg.empty()))
-    return invalid_argument("init.ata and init.lpg: stage finetune needs the pre-trained ATA and LPG");
+    return invalid_argument(
+        "init.ata and init.lpg: stage finetune needs the pre-trained ATA and LPG (or 'none' for both: random "
+        "initialisation, no pre-training)");
+  if (stage == "finetune" && (init_ata == kInitNone) != (init_lpg == kInitNone))
+    return invalid_argument("init.ata and init.lpg: 'none' is for both or neither");
+  if (!init_model.empty() && stage != "dp" && stage != "act")
+    return invalid_argument("init.model: only for stages dp and act (the ATA and LPG take init.ata and init.lpg)");
+  if ((stage == "dp" || stage == "act") && (!init_ata.empty() || !init_lpg.empty()))
+    return invalid_argument("init.ata, init.lpg: not used by stage " + stage);
   if (batch <= 0) return invalid_argument("train.batch must be > 0");
   if (steps <= 0) return invalid_argument("train.steps must be > 0");
   if (stage == "finetune" && finetune_ata_steps == 0)
@@ -185,19 +205,26 @@ json RunConfig::to_json() const {
       {"clip_norm", optim.clip_norm},      {"ema_decay", optim.ema_decay}, {"beta1", optim.adam.beta1},
       {"beta2", optim.adam.beta2},         {"eps", optim.adam.eps},        {"weight_decay", optim.adam.weight_decay},
       {"decoupled", optim.adam.decoupled}, {"kl_weight", kl_weight}};
-  return {{"run", run_dir},
-          {"stage", stage},
-          {"seed", seed},
-          {"threads", threads},
-          {"data", d},
-          {"model", model},
-          {"init", {{"ata", init_ata}, {"lpg", init_lpg}}},
-          {"train",
-           {{"batch", batch}, {"steps", steps}, {"finetune_ata_steps", finetune_ata_steps}, {"log_every", log_every}}},
-          {"optim", o},
-          {"validation", {{"every", validate_every}, {"windows", val_windows}}},
-          {"checkpoint", {{"every_steps", checkpoint_every}, {"every_minutes", checkpoint_minutes}, {"keep", keep}}},
-          {"status", {{"every_seconds", status_seconds}}}};
+  // Keys a run of the first stages (ata, lpg, finetune) did not have are written only when
+  // set, so that such a run's fingerprint stays what it was.
+  json init = {{"ata", init_ata}, {"lpg", init_lpg}};
+  if (!init_model.empty()) init["model"] = init_model;
+  json j = {
+      {"run", run_dir},
+      {"stage", stage},
+      {"seed", seed},
+      {"threads", threads},
+      {"data", d},
+      {"model", model},
+      {"init", init},
+      {"train",
+       {{"batch", batch}, {"steps", steps}, {"finetune_ata_steps", finetune_ata_steps}, {"log_every", log_every}}},
+      {"optim", o},
+      {"validation", {{"every", validate_every}, {"windows", val_windows}}},
+      {"checkpoint", {{"every_steps", checkpoint_every}, {"every_minutes", checkpoint_minutes}, {"keep", keep}}},
+      {"status", {{"every_seconds", status_seconds}}}};
+  if (lpg_kind != ModelKind::kLpg) j["lpg_kind"] = model_kind_name(lpg_kind);
+  return j;
 }
 
 json RunConfig::fingerprint() const {
