@@ -28,7 +28,8 @@ constexpr uint64_t kDemoSeed = 5;
 
 using testing::tmp_root;
 
-// lift/{ph,mh} with 2 demos each, ingested (robomimic_lift_ph only). Every test of this
+// lift/{ph,mh} with 2 demos each, ingested (robomimic_lift_ph and, with the cube's pose in
+// the state, robomimic_lift_ph_object). Every test of this
 // binary is its own process (gtest_discover_tests), so the fixture is built once per test
 // binary build and shared: made under a private name, then renamed into place.
 const std::string& fixture() {
@@ -52,7 +53,7 @@ const std::string& fixture() {
                   "/configs/robomimic.yaml";
     io.input = work + "/hdf5";
     io.output = work + "/shards";
-    io.subsets = {"robomimic_lift_ph"};
+    io.subsets = {"robomimic_lift_ph", "robomimic_lift_ph_object"};
     io.workers = 1;
     auto r = ingest::run_ingest(io);
     if (!r.ok()) ADD_FAILURE() << r.status().to_string();
@@ -192,6 +193,7 @@ TEST(Eval, RandomModelRunsEndToEndAndIsDeterministic) {
   o.episodes = 2;
   o.seed = 1000;
   o.execute_steps = 8;
+  o.max_steps = 0;  // the task's own limit
   o.sample.steps = 10;
   auto a = evaluate_policy(o);
   ASSERT_TRUE(a.ok()) << a.status().to_string();
@@ -230,6 +232,113 @@ TEST(Eval, RandomModelRunsEndToEndAndIsDeterministic) {
   o.episodes = 1;
   auto c = evaluate_policy(o);
   EXPECT_TRUE(c.ok()) << c.status().to_string();
+  fs::remove(o.checkpoint);
+}
+
+TEST(Eval, ThePapersProtocolIsTheDefault) {
+  const EvalOptions d;
+  EXPECT_EQ(d.episodes, 50);
+  EXPECT_EQ(d.max_steps, 400);
+  EXPECT_FALSE(d.allow_privileged_state);
+  // The step limit is the Env's, whatever the task's own time limit.
+  EvalOptions o;
+  o.checkpoint = save_random_model(trainer::ModelKind::kDp, 9);
+  o.shards = shards_dir();
+  o.subset = "lift_ph";
+  o.task = "lift";
+  o.episodes = 2;
+  o.max_steps = 130;  // above lift's 100
+  o.sample.steps = 5;
+  auto r = evaluate_policy(o);
+  ASSERT_TRUE(r.ok()) << r.status().to_string();
+  EXPECT_EQ(r->max_steps, 130);
+  for (const auto& ep : r->per_episode) EXPECT_TRUE(ep.success || ep.steps == 130) << ep.steps;
+  const auto j = r->to_json();
+  EXPECT_EQ(j["protocol"], "paper");
+  EXPECT_EQ(j["model_kind"], "dp");
+  EXPECT_TRUE(j["privileged_state"].empty());
+  fs::remove(o.checkpoint);
+}
+
+TEST(Eval, APolicyThatReadsTheObjectPoseIsRefusedUnlessAllowed) {
+  auto b = InputBuilder::open(shards_dir(), "lift_ph_object", "");
+  ASSERT_TRUE(b.ok()) << b.status().to_string();
+  EXPECT_EQ((*b)->spec().privileged_state, std::vector<std::string>{"obs/object"});
+  EXPECT_GT((*b)->spec().state_dim, 9);
+  auto plain = InputBuilder::open(shards_dir(), "lift_ph", "");
+  ASSERT_TRUE(plain.ok());
+  EXPECT_TRUE((*plain)->spec().privileged_state.empty());
+
+  EvalOptions o;
+  o.checkpoint = save_random_model(trainer::ModelKind::kLpg, (*b)->spec().state_dim);
+  o.shards = shards_dir();
+  o.subset = "lift_ph_object";
+  o.task = "lift";
+  o.episodes = 1;
+  o.max_steps = 20;
+  o.sample.steps = 5;
+  auto r = evaluate_policy(o);
+  ASSERT_FALSE(r.ok());
+  EXPECT_NE(r.status().message().find("includes privileged state (obs/object)"), std::string::npos)
+      << r.status().message();
+  o.allow_privileged_state = true;
+  r = evaluate_policy(o);
+  ASSERT_TRUE(r.ok()) << r.status().to_string();
+  EXPECT_EQ(r->privileged_state, std::vector<std::string>{"obs/object"});
+  EXPECT_EQ(r->to_json()["protocol"], "privileged state");
+  fs::remove(o.checkpoint);
+  // A policy that reads no state reads no object pose either.
+  o.allow_privileged_state = false;
+  o.checkpoint = save_random_model(trainer::ModelKind::kLpg, 0);
+  r = evaluate_policy(o);
+  ASSERT_TRUE(r.ok()) << r.status().to_string();
+  EXPECT_TRUE(r->privileged_state.empty());
+  fs::remove(o.checkpoint);
+}
+
+TEST(Eval, TemporalEnsembleIsTheWeightedMeanOfTheCoveringChunks) {
+  const int h = 4, A = 2;
+  const double m = 0.5;
+  TemporalEnsemble e(h, A, m);
+  // chunk k, predicted at step k: value 10 k + row, dimension 1 negated.
+  auto chunk = [&](int k) {
+    std::vector<float> c(h * A);
+    for (int r = 0; r < h; ++r) c[r * A] = float(10 * k + r), c[r * A + 1] = -float(10 * k + r);
+    return c;
+  };
+  for (int t = 0; t < 7; ++t) {
+    e.add(t, chunk(t).data());
+    const auto a = e.action(t);
+    double num = 0, den = 0;
+    int i = 0;
+    for (int k = std::max(0, t - h + 1); k <= t; ++k, ++i) {  // oldest first: i = 0
+      num += std::exp(-m * i) * (10 * k + (t - k));
+      den += std::exp(-m * i);
+    }
+    EXPECT_NEAR(a[0], num / den, 1e-4) << "step " << t;
+    EXPECT_NEAR(a[1], -num / den, 1e-4) << "step " << t;
+  }
+  e.add(0, chunk(9).data());  // a new episode forgets the old chunks
+  EXPECT_FLOAT_EQ(e.action(0)[0], 90.f);
+}
+
+TEST(Eval, ActIsEnsembledAtEveryStep) {
+  EvalOptions o;
+  o.checkpoint = save_random_model(trainer::ModelKind::kAct, 9);
+  o.shards = shards_dir();
+  o.subset = "lift_ph";
+  o.task = "lift";
+  o.episodes = 1;
+  o.max_steps = 24;
+  auto r = evaluate_policy(o);
+  ASSERT_TRUE(r.ok()) << r.status().to_string();
+  EXPECT_TRUE(r->temporal_ensemble);
+  for (const auto& ep : r->per_episode) EXPECT_EQ(ep.predictions, ep.steps);
+  o.ensemble = EvalOptions::Ensemble::kOff;
+  r = evaluate_policy(o);
+  ASSERT_TRUE(r.ok()) << r.status().to_string();
+  EXPECT_FALSE(r->temporal_ensemble);
+  for (const auto& ep : r->per_episode) EXPECT_EQ(ep.predictions, (ep.steps + 7) / 8);
   fs::remove(o.checkpoint);
 }
 

@@ -24,7 +24,8 @@ inline ModelConfig one_layer_config(ModelKind kind, const ModelSizes& s) {
           .h = s.h,
           .F = s.F,
           .T = s.T,
-          .S = s.S};
+          .S = s.S,
+          .task_aware = kind == ModelKind::kAct};  // act is the task-aware CVAE
 }
 
 }  // namespace rold::trainer::testing_support

@@ -193,17 +193,25 @@ int run_demo(const DemoFlags& f) {
     eo.task = "lift";
     eo.registry = id.registry;
     eo.episodes = f.eval_episodes;
+    // The demo's policy reads the cube's pose (the built-in encoder keeps little of where it
+    // is): not the paper's protocol, and eval.json and this line say so.
+    eo.allow_privileged_state = true;
     auto ev = eval::evaluate_policy(eo);
     if (!ev.ok()) return report_failure("demo", ev.status());
     eval_json = ev.value().to_json();
     if (Status st = shards::write_file_atomic(out + "/eval.json", eval_json.dump(2) + "\n"); !st.ok())
       return report_failure("demo", st);
-    std::printf("rold demo: lift success %d/%d (%.0f%%), %.1f ms per action chunk\n", ev.value().successes,
-                ev.value().episodes, 100.0 * ev.value().success_rate, ev.value().ms_per_prediction);
+    std::printf(
+        "rold demo: lift success %d/%d (%.0f%%) in at most %d steps, %.1f ms per action chunk (privileged state: "
+        "the cube's pose; not the paper's protocol)\n",
+        ev.value().successes, ev.value().episodes, 100.0 * ev.value().success_rate, ev.value().max_steps,
+        ev.value().ms_per_prediction);
     stage_done("evaluate", {{"checkpoint", eo.checkpoint},
                             {"successes", ev.value().successes},
                             {"episodes", ev.value().episodes},
                             {"success_rate", ev.value().success_rate},
+                            {"max_steps", ev.value().max_steps},
+                            {"privileged_state", ev.value().privileged_state},
                             {"ms_per_prediction", ev.value().ms_per_prediction}});
   }
 

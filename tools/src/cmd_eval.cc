@@ -12,11 +12,14 @@ namespace {
 
 struct EvalFlags {
   eval::EvalOptions options;
-  std::string sampler = "ddim", json_out;
+  std::string sampler = "ddim", ensemble = "auto", json_out;
 };
 
 int run_eval_command(EvalFlags f) {
   f.options.sample.sampler = trainer::parse_sampler(f.sampler).value();  // CLI checked the name
+  f.options.ensemble = f.ensemble == "on"    ? eval::EvalOptions::Ensemble::kOn
+                       : f.ensemble == "off" ? eval::EvalOptions::Ensemble::kOff
+                                             : eval::EvalOptions::Ensemble::kAuto;
   auto r = eval::evaluate_policy(f.options);
   if (!r.ok()) return report_failure("eval", r.status());
   const eval::EvalResult& e = r.value();
@@ -25,6 +28,9 @@ int run_eval_command(EvalFlags f) {
       "(%ld predictions, %.1f s, %.2f episodes/s)\n",
       e.subset.c_str(), e.task.c_str(), e.view.c_str(), e.successes, e.episodes, e.success_rate, e.mean_steps,
       e.ms_per_prediction, e.predictions, e.seconds, e.seconds > 0 ? e.episodes / e.seconds : 0.0);
+  if (!e.privileged_state.empty())
+    std::printf("rold eval: NOT the paper's protocol: the policy reads privileged state (%s)\n",
+                e.privileged_state.front().c_str());
   if (!f.json_out.empty()) {
     Status st = shards::write_file_atomic(f.json_out, e.to_json().dump(2));
     if (!st.ok()) return report_failure("eval", st);
@@ -38,16 +44,30 @@ void add_eval_command(CLI::App& root, Action* action) {
   auto f = std::make_shared<EvalFlags>();
   eval::EvalOptions& o = f->options;
   CLI::App* app = root.add_subcommand("eval", "A trained policy in closed loop in a MuJoCo downstream task");
-  app->add_option("--checkpoint", o.checkpoint, "model.safetensors (lpg, lpg_regress, dp, act), a checkpoint directory or a run directory (its newest good checkpoint)")->required();
+  app->add_option("--checkpoint", o.checkpoint,
+                  "model.safetensors (lpg, lpg_regress, dp, act), a checkpoint directory or a run directory (its "
+                  "newest good checkpoint)")
+      ->required();
   app->add_option("--shards", o.shards, "the shard set the policy was fine-tuned on")->required();
   app->add_option("--subset", o.subset, "its subset, e.g. lift_ph or robomimic_lift_ph")->required();
-  app->add_option("--task", o.task, "downstream task: lift, can, insertion, button, drawer")->required();
+  app->add_option("--task", o.task, "downstream task (docs/sim.md): lift, can, insertion, button, drawer")->required();
   app->add_option("--registry", o.registry, "the ingest's registry (default: the path its manifest records)");
   app->add_option("--view", o.view, "camera view of the image feature (default: the subset's canonical view)");
-  app->add_option("--episodes", o.episodes, "episodes")->check(CLI::Range(1, 100000));
-  app->add_option("--seed", o.seed, "episode i resets the Env with seed + i");
+  app->add_option("--episodes", o.episodes, "episodes (default 50, the paper's)")->check(CLI::Range(1, 100000));
+  app->add_option("--seed", o.seed, "episode i resets the Env with seed + i (default 1000)");
+  app->add_option("--max-steps", o.max_steps,
+                  "control steps per episode (default 400, the paper's; 0: the task's own limit)")
+      ->check(CLI::Range(0, 1000000));
+  app->add_flag("--allow-privileged-state", o.allow_privileged_state,
+                "evaluate a policy whose state input includes the object's pose (refused by default: the "
+                "paper's protocol is proprioception only); the result says so");
+  app->add_option("--ensemble", f->ensemble, "temporal ensembling of chunks (ACT's): auto (on for act), on, off")
+      ->check(CLI::IsMember({"auto", "on", "off"}));
+  app->add_option("--ensemble-m", o.ensemble_m, "the ensembling weights' decay m in exp(-m i) (default 0.01)")
+      ->check(CLI::NonNegativeNumber);
   app->add_option("--sampler", f->sampler, "ddim, ddpm, ode or dpm2m")
-      ->check(CLI::IsMember(std::vector<std::string>(std::begin(trainer::kSamplerNames), std::end(trainer::kSamplerNames))));
+      ->check(CLI::IsMember(
+          std::vector<std::string>(std::begin(trainer::kSamplerNames), std::end(trainer::kSamplerNames))));
   app->add_option("--steps", o.sample.steps, "steps of ddim or dpm2m")->check(CLI::Range(1, 100000));
   app->add_option("--tol", o.sample.tol, "relative/absolute tolerance of ode (default 0.1)")
       ->check(CLI::PositiveNumber);

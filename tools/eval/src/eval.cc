@@ -31,12 +31,13 @@ constexpr CameraKey kCameraKeys[] = {{"obs/agentview_image", sim::CameraMount::k
 struct StateKey {
   const char* key;
   const char* low_dim;
-  int dims;  // 0: task-dependent
+  int dims;         // 0: task-dependent
+  bool privileged;  // not the robot's own sensing (the paper's protocol excludes it)
 };
-constexpr StateKey kStateKeys[] = {{"obs/robot0_eef_pos", "ee_pos", 3},
-                                   {"obs/robot0_eef_quat", "ee_quat", 4},
-                                   {"obs/robot0_gripper_qpos", "gripper_qpos", 2},
-                                   {"obs/object", "object", 0}};
+constexpr StateKey kStateKeys[] = {{"obs/robot0_eef_pos", "ee_pos", 3, false},
+                                   {"obs/robot0_eef_quat", "ee_quat", 4, false},
+                                   {"obs/robot0_gripper_qpos", "gripper_qpos", 2, false},
+                                   {"obs/object", "object", 0, true}};
 
 double median(std::vector<double> v) {
   if (v.empty()) return 0;
@@ -131,6 +132,7 @@ Result<std::unique_ptr<InputBuilder>> InputBuilder::open(const std::string& shar
       if (key == k.key) sk = &k;
     if (!sk) return data_error("state key '" + key + "' of subset '" + name + "' is not an Env observation");
     s.state.push_back({sk->low_dim, sk->dims});
+    if (sk->privileged) s.privileged_state.push_back(key);
   }
   s.per_episode_instruction = !cfg->instruction_key.empty();
 
@@ -241,6 +243,11 @@ json EvalResult::to_json() const {
   return {{"subset", subset},
           {"task", task},
           {"view", view},
+          {"model_kind", model_kind},
+          {"temporal_ensemble", temporal_ensemble},
+          {"max_steps", max_steps},
+          {"privileged_state", privileged_state},
+          {"protocol", privileged_state.empty() ? "paper" : "privileged state"},
           {"episodes", episodes},
           {"successes", successes},
           {"success_rate", success_rate},
@@ -251,10 +258,33 @@ json EvalResult::to_json() const {
           {"per_episode", eps}};
 }
 
+void TemporalEnsemble::add(int t, const float* chunk) {
+  if (t == 0) chunks_.clear();  // a new episode
+  std::erase_if(chunks_, [&](const auto& c) { return t - c.first >= h_; });
+  chunks_.push_back({t, std::vector<float>(chunk, chunk + static_cast<size_t>(h_) * a_)});
+}
+
+std::vector<float> TemporalEnsemble::action(int t) const {
+  std::vector<float> a(static_cast<size_t>(a_), 0.f);
+  double wsum = 0;
+  int i = 0;
+  for (const auto& [t0, c] : chunks_) {
+    if (t < t0 || t - t0 >= h_) continue;
+    const double w = std::exp(-m_ * i++);
+    for (int j = 0; j < a_; ++j) a[j] += static_cast<float>(w * c[static_cast<size_t>(t - t0) * a_ + j]);
+    wsum += w;
+  }
+  if (wsum > 0)
+    for (float& v : a) v = static_cast<float>(v / wsum);
+  return a;
+}
+
 Result<EvalResult> evaluate_with(const EvalOptions& opt, InputBuilder& inputs, const ChunkPolicy& policy) {
   if (opt.episodes < 1) return invalid_argument("episodes must be >= 1");
   if (opt.execute_steps < 1) return invalid_argument("execute steps must be >= 1");
+  if (opt.max_steps < 0) return invalid_argument("max steps must be >= 0");
   ROLD_ASSIGN_OR_RETURN(sim::EnvConfig cfg, inputs.env_config(opt.task));
+  cfg.max_steps = opt.max_steps;
   ROLD_ASSIGN_OR_RETURN(auto env, sim::Env::create(cfg));
   const InputSpec& spec = inputs.spec();
   std::vector<float> img(static_cast<size_t>(spec.feature_dim)), state(static_cast<size_t>(spec.state_dim)),
@@ -269,6 +299,7 @@ Result<EvalResult> evaluate_with(const EvalOptions& opt, InputBuilder& inputs, c
   r.subset = spec.subset;
   r.task = opt.task;
   r.view = spec.view;
+  r.privileged_state = spec.privileged_state;
   std::vector<double> ms;
   const auto t0 = std::chrono::steady_clock::now();
   for (int i = 0; i < opt.episodes; ++i) {
@@ -295,6 +326,7 @@ Result<EvalResult> evaluate_with(const EvalOptions& opt, InputBuilder& inputs, c
     }
     ep.success = env->success();
     ep.steps = env->steps();
+    r.max_steps = env->max_steps();
     r.successes += ep.success ? 1 : 0;
     r.mean_steps += ep.steps;
     r.predictions += ep.predictions;
@@ -315,6 +347,14 @@ Result<EvalResult> evaluate_policy(const EvalOptions& opt) {
   ROLD_ASSIGN_OR_RETURN(auto model, trainer::load_model(model_path));
   const trainer::ModelConfig& mc = model->config();
   const InputSpec& spec = inputs->spec();
+  if (!spec.privileged_state.empty() && mc.S > 0 && !opt.allow_privileged_state) {
+    std::string keys;
+    for (const auto& k : spec.privileged_state) keys += (keys.empty() ? "" : ", ") + k;
+    return invalid_argument("checkpoint " + opt.checkpoint + " was trained on subset '" + spec.subset +
+                            "', whose low-dim state includes privileged state (" + keys +
+                            "): the evaluation protocol allows proprioception only; fine-tune on a subset "
+                            "without it, or allow privileged state explicitly (the result then says so)");
+  }
   auto mismatch = [&](const std::string& what) {
     return invalid_argument("checkpoint " + opt.checkpoint + " does not fit subset '" + spec.subset + "': " + what);
   };
@@ -334,7 +374,11 @@ Result<EvalResult> evaluate_policy(const EvalOptions& opt) {
   std::vector<float> zero_lang;
   std::vector<float> chunk(static_cast<size_t>(mc.h) * mc.A);
   trainer::Policy predictor(*model);
-  ChunkPolicy policy = [&](sim::Env&, const trainer::Inputs<float>& in, uint64_t pseed) -> Result<std::vector<float>> {
+  const bool ensemble = opt.ensemble == EvalOptions::Ensemble::kOn ||
+                        (opt.ensemble == EvalOptions::Ensemble::kAuto && mc.kind == trainer::ModelKind::kAct);
+  TemporalEnsemble ensembler(mc.h, mc.A, opt.ensemble_m);
+  ChunkPolicy policy = [&](sim::Env& env, const trainer::Inputs<float>& in,
+                           uint64_t pseed) -> Result<std::vector<float>> {
     trainer::Inputs<float> x = in;
     if (mc.S == 0) x.state = nullptr;  // trained without the low-dim state
     if (!x.lang) {                     // no embedding in the shards: the sampler feeds zeros
@@ -345,9 +389,15 @@ Result<EvalResult> evaluate_policy(const EvalOptions& opt) {
     so.seed = pseed;
     ROLD_RETURN_IF_ERROR(predictor.predict(x, so, chunk.data()).status());
     spec.normalization.invert(chunk.data(), mc.h);
-    return chunk;
+    if (!ensemble) return chunk;
+    ensembler.add(env.steps(), chunk.data());
+    return ensembler.action(env.steps());  // one action: the next call is at the next step
   };
-  return evaluate_with(opt, *inputs, policy);
+  ROLD_ASSIGN_OR_RETURN(EvalResult r, evaluate_with(opt, *inputs, policy));
+  r.model_kind = trainer::model_kind_name(mc.kind);
+  r.temporal_ensemble = ensemble;
+  if (mc.S == 0) r.privileged_state.clear();  // the policy never read the state
+  return r;
 }
 
 }  // namespace rold::eval

@@ -264,7 +264,7 @@ Result<Observation> Env::reset(uint64_t seed) {
     ++substeps_;
   }
   steps_ = 0;
-  max_steps_ = static_cast<int>(std::ceil(task_->time_limit_s() * hz_));
+  max_steps_ = config_.max_steps > 0 ? config_.max_steps : static_cast<int>(std::ceil(task_->time_limit_s() * hz_));
   pause_left_ = 0;
   read_ee();
   if (robot_->control == ControlKind::kJointArm) {

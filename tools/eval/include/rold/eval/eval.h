@@ -44,6 +44,10 @@ struct InputSpec {
   std::string image_encoder, text_encoder;  // specs for make_*_encoder ("builtin:1380928580")
   // The Env low_dim keys of the registry's state keys, in order, and their sizes (0: any).
   std::vector<std::pair<std::string, int>> state;
+  // The state keys that are not proprioception (the object's pose): a policy that reads them
+  // is not evaluated under the paper's protocol ("no auxiliary information ... like the pose
+  // of the target object").
+  std::vector<std::string> privileged_state;
   int state_dim = 0, feature_dim = 0, lang_dim = 0;
   std::string instruction;               // the text the stored embedding was computed from
   bool per_episode_instruction = false;  // the source had an instruction key: use the Env's
@@ -84,16 +88,46 @@ class InputBuilder {
 
 // ---- closed-loop evaluation -------------------------------------------------------------
 
+// ACT's temporal ensembling (Zhao et al. 2023, "Learning Fine-Grained Bimanual Manipulation
+// with Low-Cost Hardware"): a chunk of h actions is predicted at every step, and the action
+// executed at step t is the weighted mean of the predictions for t of every chunk that covers
+// it, weights exp(-m i) with i = 0 the oldest chunk.
+class TemporalEnsemble {
+ public:
+  TemporalEnsemble(int h, int action_dim, double m) : h_(h), a_(action_dim), m_(m) {}
+  // The chunk [h, action_dim] predicted at step t (t = 0 starts a new episode).
+  void add(int t, const float* chunk);
+  // The action of step t (after add(t, ...)): [action_dim].
+  std::vector<float> action(int t) const;
+
+ private:
+  int h_, a_;
+  double m_;
+  std::vector<std::pair<int, std::vector<float>>> chunks_;  // (step predicted at, chunk), oldest first
+};
+
 struct EvalOptions {
   std::string checkpoint;  // model.safetensors (lpg, lpg_regress, dp, act), a checkpoint or run directory
   std::string shards;      // the shard set the policy was fine-tuned on
   std::string subset;      // e.g. "lift_ph" or "robomimic_lift_ph"
   std::string task;        // lift, can, insertion, button, drawer
   std::string registry;    // "" = the path recorded by the ingest
-  int episodes = 20;
-  uint64_t seed = 1000;           // episode i starts from Env::reset(seed + i)
-  std::string view;               // "" = the subset's canonical view
-  int execute_steps = 8;          // actions of each predicted chunk executed before re-planning
+  // The paper's protocol by default: 50 episodes of at most 400 control steps from the
+  // fixed seeds seed + i (the demonstrations' seeds are 64-bit hashes of the task and
+  // attempt, tools/sim/src/robomimic.cc: disjoint from these), proprioception only.
+  int episodes = 50;
+  uint64_t seed = 1000;  // episode i starts from Env::reset(seed + i)
+  int max_steps = 400;   // control steps per episode; 0: the task's own time limit
+  // A policy whose inputs include privileged state (InputSpec::privileged_state) is refused
+  // unless this is set; its result then says so (EvalResult::privileged_state).
+  bool allow_privileged_state = false;
+  std::string view;       // "" = the subset's canonical view
+  int execute_steps = 8;  // actions of each predicted chunk executed before re-planning
+  // ACT's temporal ensembling (Zhao et al. 2023): a chunk predicted at every step, and the
+  // action executed is the mean of every earlier chunk's prediction for this step, weighted
+  // exp(-m i) with i = 0 the oldest. kAuto: on for act checkpoints, off for the others.
+  enum class Ensemble { kAuto, kOn, kOff } ensemble = Ensemble::kAuto;
+  double ensemble_m = 0.01;
   trainer::SampleOptions sample;  // DDIM 50 by default; its seed is mixed per prediction
 };
 
@@ -106,6 +140,10 @@ struct EpisodeOutcome {
 
 struct EvalResult {
   std::string subset, task, view;
+  std::string model_kind;  // of the evaluated checkpoint ("" for evaluate_with)
+  bool temporal_ensemble = false;
+  int max_steps = 0;                          // the episodes' step limit
+  std::vector<std::string> privileged_state;  // non-empty: not the paper's protocol
   int episodes = 0, successes = 0;
   double success_rate = 0;
   double mean_steps = 0;

@@ -30,6 +30,7 @@ struct EnvConfig {
   ActionSpec action;                  // must suit the embodiment's control kind
   double control_hz = 0;              // 0: the embodiment's default
   std::vector<CameraRequest> cameras; // empty: no rendering
+  int max_steps = 0;                  // control steps per episode; 0: the task's time limit
 };
 
 // Expert noise, in units of the per-step motion limit (PH: ~0.05; MH: mixed per episode).
