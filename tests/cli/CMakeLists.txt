@@ -60,6 +60,15 @@ foreach(case kill9_resume_gives_identical_losses sigterm_writes_a_checkpoint_and
   set_tests_properties(cli.train.${case} PROPERTIES LABELS cli FIXTURES_REQUIRED rold_train_shards TIMEOUT 900)
 endforeach()
 
+# `rold experiment` as a process (experiment_test.py): the smoke configuration end to end, kept
+# cells, --only runs merging into one results.json, SIGKILL and resume giving the same cells.
+set(ROLD_EXPERIMENT_DRIVER ${ROLD_CLI_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/experiment_test.py
+    --rold $<TARGET_FILE:rold> --work ${CMAKE_CURRENT_BINARY_DIR}/experiment-work --configs ${PROJECT_SOURCE_DIR}/configs)
+foreach(case smoke_experiment_writes_every_cell_and_resumes_after_sigkill bad_configuration_names_the_key)
+  add_test(NAME cli.experiment.${case} COMMAND ${ROLD_EXPERIMENT_DRIVER} ${case})
+  set_tests_properties(cli.experiment.${case} PROPERTIES LABELS cli TIMEOUT 1200)
+endforeach()
+
 # `rold ingest` against an independent computation (ingest_test.py, issue #3): RLDS subsets of
 # both OXE schema families written by the script's own TFRecord/Example writer, the unified
 # actions, masks, drops and normalization recomputed from docs/registry.md and compared value

@@ -271,8 +271,13 @@ TEST(Service, ActEqualsInProcessPredictActions) {
   std::string root = temp_dir("act");
   auto lpg_cfg = tiny_config(trainer::ModelKind::kLpg);
   auto dp_cfg = tiny_config(trainer::ModelKind::kDp);
+  // every policy kind of the paper's Table 1: act (the CVAE) and the non-diffusion LPG too
+  auto act_cfg = tiny_config(trainer::ModelKind::kAct);
+  auto reg_cfg = tiny_config(trainer::ModelKind::kLpgRegress);
   std::string lpg = make_checkpoint(root, "lpg", 1, 31, lpg_cfg);
   std::string dp = make_checkpoint(root, "dp", 1, 32, dp_cfg);
+  std::string act = make_checkpoint(root, "act", 1, 33, act_cfg);
+  std::string reg = make_checkpoint(root, "lpg_regress", 1, 34, reg_cfg);
   DdsOptions dds = test_dds("act");
   ServerThread server(server_options(root, dds));
   auto client = connect_client(dds, "actor");
@@ -281,8 +286,9 @@ TEST(Service, ActEqualsInProcessPredictActions) {
     std::string id, sampler;
     trainer::ModelConfig cfg;
   };
-  for (const Case& c : {Case{lpg, "ddim", lpg_cfg}, Case{lpg, "ode", lpg_cfg}, Case{lpg, "ddpm", lpg_cfg},
-                        Case{lpg, "dpm2m", lpg_cfg}, Case{dp, "ddim", dp_cfg}}) {
+  for (const Case& c :
+       {Case{lpg, "ddim", lpg_cfg}, Case{lpg, "ode", lpg_cfg}, Case{lpg, "ddpm", lpg_cfg}, Case{lpg, "dpm2m", lpg_cfg},
+        Case{dp, "ddim", dp_cfg}, Case{act, "ddim", act_cfg}, Case{reg, "ddim", reg_cfg}}) {
     ActInput a = act_input(c.cfg, 3);
     a.sampler = c.sampler;
     a.steps = 20;
@@ -301,10 +307,12 @@ TEST(Service, ActEqualsInProcessPredictActions) {
     std::vector<float> want(size_t(c.cfg.h) * c.cfg.A);
     ASSERT_TRUE(trainer::predict_actions(*model.value(), act_inputs(a), so, want.data()).ok());
     EXPECT_EQ(got.value().actions, want) << c.id << " " << c.sampler << ": bit for bit";
-    // The same seed again (a cached model now) gives the same chunk; another seed another one.
+    // The same seed again (a cached model now) gives the same chunk; another seed another one
+    // (act and the non-diffusion LPG are deterministic: the same one).
     EXPECT_EQ(client->act(c.id, a).value().actions, want);
     a.seed = 78;
-    EXPECT_NE(client->act(c.id, a).value().actions, want);
+    const bool sampled = c.cfg.kind == trainer::ModelKind::kLpg || c.cfg.kind == trainer::ModelKind::kDp;
+    EXPECT_EQ(client->act(c.id, a).value().actions != want, sampled);
   }
 }
 

@@ -118,7 +118,9 @@ Status write_loss_plot(const std::string& run_dir) {
 }
 
 // One training run from a configuration; used by `rold train` and `rold demo`.
-int run_train(const trainer::RunConfig& cfg, bool require_resume, bool quiet, const std::string& command) {
+int run_train(const trainer::RunConfig& cfg, bool require_resume, bool quiet, const std::string& command,
+              bool* finished) {
+  if (finished) *finished = false;
   if (require_resume) {
     auto found = trainer::find_checkpoint(cfg.run_dir);
     if (!found.ok()) return report_failure(command, invalid_argument("--resume: " + found.status().message()));
@@ -150,6 +152,7 @@ int run_train(const trainer::RunConfig& cfg, bool require_resume, bool quiet, co
   if (!r.ok()) return report_failure(command, r.status());
   (void)write_loss_plot(cfg.run_dir);
   const auto& res = r.value();
+  if (finished) *finished = res.finished;
   std::printf("rold %s: %s at step %lld (%s); best validation loss %.5g, last %.5g; %.0f samples/s; %.1f s\n",
               command.c_str(), res.finished ? "finished" : "stopped", static_cast<long long>(res.step),
               res.last_checkpoint.c_str(), res.best_val_loss, res.last_val_loss, res.samples_per_s, res.seconds);

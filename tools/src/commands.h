@@ -17,11 +17,11 @@ namespace rold::tools {
 // Exit codes of every rold command (also in README and `rold --help`).
 enum ExitCode : int {
   kExitOk = 0,
-  kExitUsage = 1,        // bad flags or arguments
-  kExitDataError = 2,    // input data is corrupt, truncated or not what was expected
-  kExitIoError = 3,      // the system refused: missing file, permission, disk full
-  kExitInternal = 4,     // a bug in rold
-  kExitInterrupted = 130 // stopped by SIGINT/SIGTERM before finishing
+  kExitUsage = 1,         // bad flags or arguments
+  kExitDataError = 2,     // input data is corrupt, truncated or not what was expected
+  kExitIoError = 3,       // the system refused: missing file, permission, disk full
+  kExitInternal = 4,      // a bug in rold
+  kExitInterrupted = 130  // stopped by SIGINT/SIGTERM before finishing
 };
 
 // Maps a failed Status to an exit code after printing "rold <command>: <status>" to stderr.
@@ -41,6 +41,7 @@ void add_serve_command(CLI::App& root, Action* action);  // serve, query, encode
 void add_tsne_command(CLI::App& root, Action* action);
 void add_eval_command(CLI::App& root, Action* action);
 void add_train_command(CLI::App& root, Action* action);
+void add_experiment_command(CLI::App& root, Action* action);
 
 }  // namespace rold::tools
 
@@ -49,9 +50,12 @@ struct RunConfig;
 }
 
 namespace rold::tools {
-// Shared by `rold train` and `rold demo` (cmd_train.cc).
+// Shared by `rold train`, `rold demo` and `rold experiment` (cmd_train.cc). run_train
+// returns the exit code; *finished (when given) says whether every phase is done (false:
+// stopped by SIGTERM/SIGINT, a checkpoint written).
 Result<trainer::RunConfig> load_train_config(const std::string& path, const std::vector<std::string>& sets);
-int run_train(const trainer::RunConfig& cfg, bool require_resume, bool quiet, const std::string& command);
+int run_train(const trainer::RunConfig& cfg, bool require_resume, bool quiet, const std::string& command,
+              bool* finished = nullptr);
 Status write_loss_plot(const std::string& run_dir);
 }  // namespace rold::tools
 

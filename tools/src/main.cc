@@ -53,6 +53,7 @@ int main(int argc, char** argv) {
   add_tsne_command(app, &action);
   add_eval_command(app, &action);
   add_train_command(app, &action);
+  add_experiment_command(app, &action);
 
   try {
     app.parse(argc, argv);

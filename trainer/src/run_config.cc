@@ -20,16 +20,16 @@ namespace {
 // A misspelt option must not be silently ignored.
 constexpr auto kStrict = shards::JsonFields::Unknown::kProblem;
 
-json yaml_to_json(const YAML::Node& n) {
+json node_to_json(const YAML::Node& n) {
   switch (n.Type()) {
     case YAML::NodeType::Map: {
       json j = json::object();
-      for (const auto& kv : n) j[kv.first.as<std::string>()] = yaml_to_json(kv.second);
+      for (const auto& kv : n) j[kv.first.as<std::string>()] = node_to_json(kv.second);
       return j;
     }
     case YAML::NodeType::Sequence: {
       json j = json::array();
-      for (const auto& v : n) j.push_back(yaml_to_json(v));
+      for (const auto& v : n) j.push_back(node_to_json(v));
       return j;
     }
     case YAML::NodeType::Scalar: {
@@ -52,13 +52,16 @@ json yaml_to_json(const YAML::Node& n) {
 
 }  // namespace
 
-Result<RunConfig> RunConfig::from_yaml_text(const std::string& text, const std::string& name) {
-  json root;
+Result<json> yaml_to_json(const std::string& text, const std::string& name) {
   try {
-    root = yaml_to_json(YAML::Load(text));
+    return node_to_json(YAML::Load(text));
   } catch (const YAML::Exception& e) {
     return invalid_argument(name + ": YAML error: " + e.what());
   }
+}
+
+Result<RunConfig> RunConfig::from_yaml_text(const std::string& text, const std::string& name) {
+  ROLD_ASSIGN_OR_RETURN(json root, yaml_to_json(text, name));
   RunConfig c;
   std::vector<shards::FieldProblem> problems;
   {

@@ -139,7 +139,8 @@ Result<std::vector<DownstreamFileReport>> write_downstream(const DownstreamOptio
       rep.path = path;
       // Collect successful demos.
       std::vector<EpisodeRecord> demos;
-      for (int attempt = 0; static_cast<int>(demos.size()) < opt.demos && attempt < opt.demos * 4; ++attempt) {
+      const int wanted = q == DemoQuality::kMixed && opt.demos_mh >= 0 ? opt.demos_mh : opt.demos;
+      for (int attempt = 0; static_cast<int>(demos.size()) < wanted && attempt < wanted * 4; ++attempt) {
         const uint64_t seed = derive_seed(opt.seed, task + "/" + qname, static_cast<uint64_t>(attempt));
         Rng rng(seed);
         RolloutOptions ro;

@@ -96,6 +96,10 @@ struct RunHooks {
   const std::atomic<bool>* stop = nullptr;  // set by SIGTERM/SIGINT: checkpoint and return
 };
 
+// A YAML document as JSON, for the configurations read key by key (scalars: quoted ones are
+// strings; true/false, null/~, integers and numbers are typed). A syntax error names `name`.
+Result<nlohmann::json> yaml_to_json(const std::string& text, const std::string& name);
+
 // Trains (or resumes) the run; returns when every phase is done or on stop.
 Result<RunResult> run_training(const RunConfig& cfg, const RunHooks& hooks = {});
 

@@ -21,11 +21,12 @@ Result<EnvConfig> downstream_env_config(const std::string& task, bool images);
 enum class DemoQuality { kProficient, kMixed };  // robomimic PH / MH
 
 struct DownstreamOptions {
-  std::string output;          // writes <output>/<task>/{ph,mh}/image.hdf5
+  std::string output;              // writes <output>/<task>/{ph,mh}/image.hdf5
   std::vector<std::string> tasks;  // empty: all five
-  int demos = 20;              // per file
+  int demos = 20;                  // per file (PH, and MH unless demos_mh says otherwise)
+  int demos_mh = -1;               // per MH file; -1: demos
   uint64_t seed = 0;
-  bool images = true;          // agentview_image + robot0_eye_in_hand_image, 84x84
+  bool images = true;  // agentview_image + robot0_eye_in_hand_image, 84x84
 };
 
 struct DownstreamFileReport {

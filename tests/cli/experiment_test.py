@@ -1,0 +1,110 @@
+#!/usr/bin/env python3
+"""End-to-end tests of `rold experiment` as a process (configs/experiments/smoke.yaml).
+
+  experiment_test.py --rold BIN --work DIR --configs DIR CASE
+  experiment_test.py --list
+"""
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import harness  # noqa: E402
+from harness import case, check  # noqa: E402
+
+# Fields that differ between two runs of the same cell: wall times.
+TIMING = {"ms_per_chunk", "train_seconds", "pretrain_seconds", "eval_seconds"}
+
+
+class Ctx:
+    def __init__(self, a):
+        self.rold = a.rold
+        self.config = os.path.join(a.configs, "experiments", "smoke.yaml")
+        self.registry = os.path.join(a.configs, "robomimic.yaml")
+        self.work = os.path.join(a.work, a.case)
+        shutil.rmtree(self.work, ignore_errors=True)
+        os.makedirs(self.work)
+
+    def args(self, out, *more):
+        return ["experiment", "--config", self.config, "--registry", self.registry, "--output", out, *more]
+
+    def run(self, out, *more, rc=0):
+        return harness.run_rold(self.rold, *self.args(out, *more), rc=rc, timeout=900)
+
+
+def results(out):
+    with open(os.path.join(out, "results.json")) as f:
+        return json.load(f)
+
+
+def untimed(cells):
+    return [{k: v for k, v in c.items() if k not in TIMING} for c in cells]
+
+
+@case
+def smoke_experiment_writes_every_cell_and_resumes_after_sigkill(ctx):
+    full = os.path.join(ctx.work, "full")
+    p = ctx.run(full)
+    r = results(full)
+    cells = r["cells"]
+    check(len(cells) == 2 and r["cells_expected"] == 2, f"cells: {cells}")
+    check({c["row"] for c in cells} == {"rold", "dp"}, f"rows: {[c['row'] for c in cells]}")
+    for c in cells:
+        check(c["episodes"] == 2 and 0 <= c["successes"] <= 2, f"cell {c}")
+        check(c["task"] == "lift" and c["data"] == "ph" and c["pretrained"], f"cell {c}")
+        lo, hi = c["ci95"]
+        check(0 <= lo <= c["success_rate"] <= hi <= 1, f"interval {c}")
+        check(os.path.exists(os.path.join(full, c["checkpoint"], "model.safetensors")), f"checkpoint {c}")
+    check(set(r["table"]) == {"rold", "dp"} and "avg" in r["table"]["rold"], f"table {r['table']}")
+    with open(os.path.join(full, "table.md")) as f:
+        md = f.read()
+    check("| RoLD |" in md and "| DP |" in md, md)
+    check("cell 2/2" in p.stdout and "ETA" in p.stdout, f"progress lines: {p.stdout[-1500:]}")
+    # Run again: everything is kept.
+    p = ctx.run(full)
+    check("0 cells run, 2 kept" in p.stdout, p.stdout[-800:])
+    # --only one cell of a fresh output: that cell and the pre-training it needs.
+    part = os.path.join(ctx.work, "part")
+    p = ctx.run(part, "--only", "dp")
+    r2 = results(part)
+    check([c["row"] for c in r2["cells"]] == ["dp"], f"--only dp: {r2['cells']}")
+    check(not any("pre-ata" in d for d in os.listdir(os.path.join(part, "runs"))), "--only dp trained an ATA")
+    check(untimed(r2["cells"]) == untimed([c for c in cells if c["row"] == "dp"]),
+          "the dp cell differs from the full run's")
+    # The rest merges into the same results.json.
+    ctx.run(part, "--only", "rold")
+    check(untimed(results(part)["cells"]) == untimed(cells), "merged cells differ from the full run's")
+    # SIGKILL in the middle of a training run, then the same command: the same cells.
+    killed = os.path.join(ctx.work, "killed")
+    proc = subprocess.Popen([ctx.rold, *ctx.args(killed)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    deadline = time.time() + 600
+    while time.time() < deadline:
+        runs = os.path.join(killed, "runs")
+        # a fine-tuning run with its first checkpoint (the end of its ATA phase): killed in its LPG phase
+        if os.path.isdir(runs) and any(d.startswith("ft-") and os.path.exists(os.path.join(runs, d, "latest"))
+                                       for d in os.listdir(runs)):
+            break
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    ctx.run(killed)
+    check(untimed(results(killed)["cells"]) == untimed(cells), "after SIGKILL: the cells differ")
+
+
+@case
+def bad_configuration_names_the_key(ctx):
+    bad = os.path.join(ctx.work, "bad.yaml")
+    with open(bad, "w") as f:
+        f.write("methods: [rold, lisa]\ntasks: [lift]\neval: {episodez: 2}\n")
+    p = harness.run_rold(ctx.rold, "experiment", "--config", bad, "--output", os.path.join(ctx.work, "o"), rc=1)
+    check("unknown method 'lisa'" in p.stderr and "eval.episodez: unknown key" in p.stderr, p.stderr)
+    p = ctx.run(os.path.join(ctx.work, "o2"), "--only", "act", rc=1)
+    check("method 'act' is not in the configuration" in p.stderr, p.stderr)
+
+
+if __name__ == "__main__":
+    sys.exit(harness.main("experiment_test", lambda a: None, Ctx, options=(("--configs", ""),)))

@@ -1,0 +1,102 @@
+// rold experiment's pure parts: the configuration, --only, the Wilson interval and the table.
+#include "rold/experiment/experiment.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+namespace rold::experiment {
+namespace {
+using nlohmann::json;
+
+constexpr const char* kConfig = R"(
+name: t
+methods: [rold, rold_scratch, dp]
+tasks: [lift, can]
+data: [ph, mh]
+seeds: [1, 2]
+eval: {episodes: 20, max_steps: 400}
+)";
+
+TEST(Experiment, ConfigurationIsReadAndChecked) {
+  auto c = ExperimentConfig::from_yaml_text(kConfig, "t.yaml");
+  ASSERT_TRUE(c.ok()) << c.status().to_string();
+  EXPECT_EQ(c->methods.size(), 3u);
+  EXPECT_EQ(c->seeds, (std::vector<uint64_t>{1, 2}));
+  EXPECT_EQ(c->eval.episodes, 20);
+  EXPECT_EQ(c->eval.max_steps, 400);
+  EXPECT_EQ(c->demos_ph, 200);  // robomimic's counts by default
+  EXPECT_EQ(c->demos_mh, 300);
+  EXPECT_TRUE(c->multi_task);
+  auto bad = ExperimentConfig::from_yaml_text(
+      "methods: [rold, lisa]\ntasks: [lift, fly]\ndata: [ph, xh]\neval: {episodez: 3}\n", "b.yaml");
+  ASSERT_FALSE(bad.ok());
+  const std::string m = bad.status().message();
+  EXPECT_NE(m.find("unknown method 'lisa'"), std::string::npos) << m;
+  EXPECT_NE(m.find("unknown downstream task 'fly'"), std::string::npos) << m;
+  EXPECT_NE(m.find("expected ph or mh, got 'xh'"), std::string::npos) << m;
+  EXPECT_NE(m.find("eval.episodez: unknown key"), std::string::npos) << m;
+}
+
+TEST(Experiment, OnlySelectsCells) {
+  auto c = ExperimentConfig::from_yaml_text(kConfig, "t.yaml").value();
+  auto s = parse_selection("dp:lift", c);
+  ASSERT_TRUE(s.ok()) << s.status().to_string();
+  EXPECT_TRUE(s->matches("dp", "lift", "ph"));
+  EXPECT_TRUE(s->matches("dp", "lift", "mh"));
+  EXPECT_FALSE(s->matches("dp", "can", "ph"));
+  EXPECT_FALSE(s->matches("rold", "lift", "ph"));
+  EXPECT_TRUE(parse_selection("", c)->matches("rold", "can", "mh"));
+  EXPECT_FALSE(parse_selection("act", c).ok());
+  EXPECT_FALSE(parse_selection("dp:drawer", c).ok());
+  EXPECT_FALSE(parse_selection("dp:lift:ph:x", c).ok());
+}
+
+TEST(Experiment, WilsonIntervalsAreRightForTheCounts) {
+  // Reference values (Wilson score, z = 1.96), e.g. statsmodels proportion_confint(method="wilson").
+  auto [lo, hi] = wilson_interval(10, 20);
+  EXPECT_NEAR(lo, 0.2993, 1e-4);
+  EXPECT_NEAR(hi, 0.7007, 1e-4);
+  std::tie(lo, hi) = wilson_interval(0, 50);
+  EXPECT_DOUBLE_EQ(lo, 0.0);
+  EXPECT_NEAR(hi, 0.0714, 1e-4);
+  std::tie(lo, hi) = wilson_interval(50, 50);
+  EXPECT_NEAR(lo, 0.9286, 1e-4);
+  EXPECT_DOUBLE_EQ(hi, 1.0);
+  std::tie(lo, hi) = wilson_interval(37, 50);
+  EXPECT_NEAR(lo, 0.6045, 1e-4);
+  EXPECT_NEAR(hi, 0.8413, 1e-4);
+}
+
+TEST(Experiment, TheTableAveragesQualitiesAndSeedsAndMarksTheBest) {
+  auto c = ExperimentConfig::from_yaml_text(kConfig, "t.yaml").value();
+  std::vector<json> cells;
+  auto cell = [&](const std::string& row, const std::string& task, const std::string& data, int k) {
+    cells.push_back(
+        {{"row", row}, {"task", task}, {"data", data}, {"successes", k}, {"episodes", 20}, {"success_rate", k / 20.0}});
+  };
+  cell("rold", "lift", "ph", 20);
+  cell("rold", "lift", "mh", 10);
+  cell("rold", "can", "ph", 8);
+  cell("rold", "can", "mh", 6);
+  cell("dp", "lift", "ph", 12);
+  cell("dp", "lift", "mh", 12);  // dp has no can cell: no average
+  const json t = summary_table(c, cells);
+  EXPECT_DOUBLE_EQ(t["rold"]["lift"], 0.75);
+  EXPECT_DOUBLE_EQ(t["rold"]["can"], 0.35);
+  EXPECT_DOUBLE_EQ(t["rold"]["avg"], 0.55);
+  EXPECT_DOUBLE_EQ(t["dp"]["lift"], 0.6);
+  EXPECT_FALSE(t["dp"].contains("avg"));
+  EXPECT_FALSE(t.contains("rold_scratch"));
+  const std::string md = table_markdown(c, cells);
+  EXPECT_NE(md.find("| method | lift | can | avg |"), std::string::npos) << md;
+  // pooled: lift 30/40 -> [0.598, 0.858], can 14/40 -> [0.221, 0.505], all 44/80 -> [0.441, 0.654]
+  EXPECT_NE(md.find("| RoLD | **0.75** [0.60, 0.86] | **0.35** [0.22, 0.50] | **0.55** [0.44, 0.65] |"),
+            std::string::npos)
+      << md;
+  EXPECT_NE(md.find("| DP | 0.60 [0.45, 0.74] | - | - |"), std::string::npos) << md;  // 24/40
+  EXPECT_NE(md.find("| RoLD w/o pre-training | - | - | - |"), std::string::npos) << md;
+}
+
+}  // namespace
+}  // namespace rold::experiment

@@ -1,0 +1,127 @@
+// `rold experiment`: the paper's Table 1 as one resumable command (docs/experiments.md).
+//
+// A configuration names the methods (RoLD, its ablations and the baselines, with and
+// without pre-training), the downstream tasks, the demonstration qualities (PH, MH) and the
+// training seeds. The runner simulates the pre-training corpus and the downstream
+// demonstrations, ingests both, pre-trains what the methods need (cells that share a
+// pre-training share it), fine-tunes (one multi-task policy per method, quality and seed by
+// default) and evaluates every (method, task, quality, seed) cell in closed loop under the
+// paper's protocol. Every step is resumable: the simulation and the ingest finish or
+// continue, training runs resume exactly, a finished cell is kept while its fingerprint (the
+// configuration it depends on and the code) still matches.
+//
+//   DIR/data/{oxe,downstream}        the simulated sources
+//   DIR/shards/{oxe,downstream}      their shard sets
+//   DIR/runs/<run>-<hash>/           every training run (rold train's run directory)
+//   DIR/cells/<cell>.json            one finished cell each
+//   DIR/results.json, DIR/table.md   every matching cell, and the paper's Table 1 layout
+#pragma once
+
+#include <atomic>
+#include <cstdint>
+#include <functional>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "rold/shards/status.h"
+#include "rold/trainer/model_kind.h"
+#include "rold/trainer/run.h"
+
+namespace rold::experiment {
+
+// One row of the table: a method of the paper, pre-trained or not.
+struct MethodSpec {
+  std::string name;    // the configuration's word: rold, rold_scratch, dp, dp_scratch, ...
+  std::string method;  // the cell's method: the name without "_scratch"
+  std::string stage;   // rold train's stage of the fine-tuning: finetune, dp or act
+  bool pretrained = true;
+  nlohmann::json model = nlohmann::json::object();  // ModelConfig settings (task_aware, ...)
+  trainer::ModelKind lpg_kind = trainer::ModelKind::kLpg;
+  std::string label;  // the table's row label
+};
+// rold, rold_scratch, rold_regress, rold_task_aware, rold_obs_agnostic, dp, dp_scratch, act,
+// act_scratch.
+const std::vector<MethodSpec>& known_methods();
+Result<MethodSpec> find_method(const std::string& name);
+
+// Training settings of one kind of run (pre-training or fine-tuning).
+struct TrainSettings {
+  int64_t steps = 1000;    // per phase; fine-tuning: the LPG's
+  int64_t ata_steps = -1;  // fine-tuning's ATA phase (-1: steps)
+  int batch = 32;
+  double peak_lr = 5e-4;
+  int64_t warmup = 50;
+};
+
+struct EvalSettings {
+  int episodes = 50;
+  int max_steps = 400;
+  uint64_t seed = 1000;
+  std::string sampler = "ddim";
+  int steps = 50;
+  int execute = 8;
+};
+
+struct ExperimentConfig {
+  std::string name;
+  nlohmann::json source;  // the configuration as read (results.json's "config")
+  std::vector<std::string> methods;
+  std::vector<std::string> tasks;
+  std::vector<std::string> data = {"ph", "mh"};
+  std::vector<uint64_t> seeds = {1};
+  int threads = 2;
+  std::string preset = "tiny";
+  int horizon = 16;
+  std::string corpus_preset = "default";
+  int demos_ph = 200, demos_mh = 300;
+  bool multi_task = true;
+  std::string registry;  // the downstream registry ("" = configs/robomimic.yaml of the source tree)
+  TrainSettings pretrain, finetune;
+  EvalSettings eval;
+
+  // YAML (configs/experiments/*.yaml); unknown keys and wrong types name the key.
+  static Result<ExperimentConfig> from_yaml_text(const std::string& text, const std::string& name);
+  static Result<ExperimentConfig> from_yaml(const std::string& path);
+};
+
+// --only METHOD[:TASK[:DATA]]; an empty part selects all.
+struct Selection {
+  std::string method, task, data;
+  bool matches(const std::string& m, const std::string& t, const std::string& d) const {
+    return (method.empty() || method == m) && (task.empty() || task == t) && (data.empty() || data == d);
+  }
+};
+Result<Selection> parse_selection(const std::string& text, const ExperimentConfig& cfg);
+
+// The Wilson score interval of k successes in n trials (z = 1.96: 95%).
+std::pair<double, double> wilson_interval(int k, int n, double z = 1.96);
+
+// results.json's "table": {row: {task: rate, "avg": rate}}, the rates averaged over the
+// qualities and seeds present; and the paper's Table 1 as markdown (rows the methods, columns
+// the tasks and the average, best in bold, each rate with its pooled Wilson interval).
+nlohmann::json summary_table(const ExperimentConfig& cfg, const std::vector<nlohmann::json>& cells);
+std::string table_markdown(const ExperimentConfig& cfg, const std::vector<nlohmann::json>& cells);
+
+struct ExperimentOptions {
+  std::string output;
+  Selection only;
+  std::string code_fingerprint;  // of the code that runs (the binary's hash)
+  std::function<void(const std::string&)> log;
+  // Runs (or resumes) one training run; false = stopped (SIGTERM/SIGINT): the experiment
+  // stops too and a re-run continues. Default: trainer::run_training.
+  std::function<Result<bool>(const trainer::RunConfig&)> train;
+  const std::atomic<bool>* stop = nullptr;
+};
+
+struct ExperimentResult {
+  int cells_run = 0, cells_kept = 0, cells_total = 0;
+  bool stopped = false;
+  nlohmann::json results;
+};
+
+Result<ExperimentResult> run_experiment(const ExperimentConfig& cfg, const ExperimentOptions& opt);
+
+}  // namespace rold::experiment

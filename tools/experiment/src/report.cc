@@ -1,0 +1,118 @@
+// The experiment's figures: Wilson intervals, the summary table and Table 1 as markdown.
+#include <cmath>
+#include <cstdio>
+#include <map>
+
+#include "rold/experiment/experiment.h"
+
+namespace rold::experiment {
+using nlohmann::json;
+
+std::pair<double, double> wilson_interval(int k, int n, double z) {
+  if (n <= 0) return {0.0, 1.0};
+  const double p = double(k) / n, z2 = z * z;
+  const double centre = (p + z2 / (2 * n)) / (1 + z2 / n);
+  const double half = z * std::sqrt(p * (1 - p) / n + z2 / (4.0 * n * n)) / (1 + z2 / n);
+  return {std::max(0.0, centre - half), std::min(1.0, centre + half)};
+}
+
+namespace {
+
+// Per row and task: the mean of the cells' rates (qualities and seeds) and the pooled counts.
+struct Agg {
+  double rate_sum = 0;
+  int cells = 0, successes = 0, episodes = 0;
+  double rate() const { return cells ? rate_sum / cells : 0; }
+};
+
+std::map<std::string, std::map<std::string, Agg>> aggregate(const std::vector<json>& cells) {
+  std::map<std::string, std::map<std::string, Agg>> a;
+  for (const auto& c : cells) {
+    Agg& g = a[c.value("row", "")][c.value("task", "")];
+    g.rate_sum += c.value("success_rate", 0.0);
+    g.cells += 1;
+    g.successes += c.value("successes", 0);
+    g.episodes += c.value("episodes", 0);
+  }
+  return a;
+}
+
+// The average over the configuration's tasks, when every task has cells.
+bool row_average(const ExperimentConfig& cfg, const std::map<std::string, Agg>& row, Agg* avg) {
+  *avg = {};
+  for (const auto& t : cfg.tasks) {
+    auto it = row.find(t);
+    if (it == row.end()) return false;
+    avg->rate_sum += it->second.rate();
+    avg->cells += 1;
+    avg->successes += it->second.successes;
+    avg->episodes += it->second.episodes;
+  }
+  return avg->cells > 0;
+}
+
+}  // namespace
+
+json summary_table(const ExperimentConfig& cfg, const std::vector<json>& cells) {
+  json t = json::object();
+  const auto a = aggregate(cells);
+  for (const auto& m : cfg.methods) {
+    auto it = a.find(m);
+    if (it == a.end()) continue;
+    json row = json::object();
+    for (const auto& task : cfg.tasks)
+      if (it->second.count(task)) row[task] = it->second.at(task).rate();
+    Agg avg;
+    if (row_average(cfg, it->second, &avg)) row["avg"] = avg.rate();
+    t[m] = row;
+  }
+  return t;
+}
+
+std::string table_markdown(const ExperimentConfig& cfg, const std::vector<json>& cells) {
+  const auto a = aggregate(cells);
+  std::vector<std::string> cols = cfg.tasks;
+  cols.push_back("avg");
+  // The best rate per column (bold; ties all bold).
+  std::map<std::string, double> best;
+  std::map<std::string, std::map<std::string, Agg>> shown;
+  for (const auto& m : cfg.methods) {
+    auto it = a.find(m);
+    if (it == a.end()) continue;
+    shown[m] = it->second;
+    Agg avg;
+    if (row_average(cfg, it->second, &avg)) shown[m]["avg"] = avg;
+    for (const auto& [col, g] : shown[m]) best[col] = std::max(best.count(col) ? best[col] : -1.0, g.rate());
+  }
+  std::string s = "| method |";
+  for (const auto& c : cols) s += " " + c + " |";
+  s += "\n|---|";
+  for (size_t i = 0; i < cols.size(); ++i) s += "---|";
+  s += "\n";
+  char buf[96];
+  for (const auto& m : cfg.methods) {
+    const MethodSpec spec = find_method(m).value();
+    s += "| " + spec.label + " |";
+    for (const auto& c : cols) {
+      auto row = shown.find(m);
+      if (row == shown.end() || !row->second.count(c)) {
+        s += " - |";
+        continue;
+      }
+      const Agg& g = row->second.at(c);
+      const auto [lo, hi] = wilson_interval(g.successes, g.episodes);
+      const bool b = g.rate() >= best[c] - 1e-12;
+      std::snprintf(buf, sizeof buf, " %s%.2f%s [%.2f, %.2f] |", b ? "**" : "", g.rate(), b ? "**" : "", lo, hi);
+      s += buf;
+    }
+    s += "\n";
+  }
+  s += "\nRates: the mean over the qualities (" + std::to_string(cfg.data.size()) + ") and training seeds (" +
+       std::to_string(cfg.seeds.size()) + ") of each cell's success rate (" + std::to_string(cfg.eval.episodes) +
+       " episodes of at most " + std::to_string(cfg.eval.max_steps) +
+       " steps, proprioception only); brackets: the 95% Wilson interval of the pooled episodes; avg: the mean "
+       "over the tasks.\n";
+  return s;
+}
+
+}  // namespace rold::experiment

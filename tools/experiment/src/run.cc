@@ -1,0 +1,381 @@
+// The experiment runner (experiment.h): data, pre-training, fine-tuning and evaluation of
+// every selected cell, each step resumable, and the results of every matching cell.
+#include <chrono>
+#include <cinttypes>
+#include <cstdio>
+#include <filesystem>
+#include <map>
+#include <set>
+
+#include "rold/eval/eval.h"
+#include "rold/experiment/experiment.h"
+#include "rold/ingest/pipeline.h"
+#include "rold/ingest/registry.h"
+#include "rold/shards/file_io.h"
+#include "rold/shards/hash.h"
+#include "rold/sim/corpus.h"
+#include "rold/sim/robomimic.h"
+#include "rold/trainer/checkpoint_dir.h"
+
+namespace rold::experiment {
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+namespace {
+
+std::string hash8(const json& j) {
+  char b[20];
+  std::snprintf(b, sizeof b, "%016" PRIx64, shards::fnv1a64(j.dump()));
+  return std::string(b).substr(0, 8);
+}
+
+// One training run of the plan; its directory name carries the hash of everything it
+// depends on (its configuration, the data and the code), so a changed input is a new run.
+struct PlannedRun {
+  std::string label;  // for logs: "pretrain ata", "finetune rold ph seed 1"
+  trainer::RunConfig config;
+};
+
+struct PlannedCell {
+  MethodSpec method;
+  std::string task, data, subset;
+  uint64_t seed = 0;
+  std::vector<size_t> runs;  // indices into Plan::runs, in training order; the last is the policy
+  std::string fingerprint, file;
+};
+
+struct Plan {
+  std::vector<PlannedRun> runs;
+  std::vector<PlannedCell> cells;
+};
+
+// The downstream subset of a task and quality in the registry: robomimic layout, the
+// task's file, proprioception only.
+Result<std::string> subset_for(const ingest::Registry& reg, const std::string& task, const std::string& data) {
+  const std::string file = task + "/" + data + "/image.hdf5";
+  for (const auto& s : reg.subsets) {
+    if (s.format != "robomimic" || s.dataset != file) continue;
+    bool privileged = false;
+    for (const auto& k : s.state_keys) privileged |= k == "obs/object";
+    if (!privileged) return s.name;
+  }
+  return invalid_argument("the downstream registry has no subset of " + file + " without privileged state");
+}
+
+trainer::RunConfig base_run(const ExperimentConfig& cfg, const TrainSettings& t, uint64_t seed) {
+  trainer::RunConfig c;
+  c.seed = seed;
+  c.threads = cfg.threads;
+  c.data.horizon = cfg.horizon;
+  c.data.val_fraction = 0.05;
+  c.data.block_episodes = 32;
+  c.data.windows_per_episode = 8;
+  c.model = {{"preset", cfg.preset}, {"dropout", 0.1}};
+  c.batch = t.batch;
+  c.steps = t.steps;
+  c.optim.peak_lr = t.peak_lr;
+  c.optim.warmup = t.warmup;
+  c.optim.clip_norm = 1.0;
+  c.kl_weight = 0.01;
+  c.log_every = 10;
+  c.validate_every = std::max<int64_t>(1, t.steps / 4);
+  c.val_windows = 256;
+  c.checkpoint_every = 250;
+  c.checkpoint_minutes = 5;
+  c.keep = 2;
+  c.status_seconds = 2;
+  return c;
+}
+
+class Planner {
+ public:
+  Planner(const ExperimentConfig& cfg, const std::string& out, const std::string& code, const json& data_fp)
+      : cfg_(cfg), out_(out), code_(code), data_fp_(data_fp) {}
+
+  Result<Plan> plan(const ingest::Registry& reg) {
+    for (const auto& name : cfg_.methods) {
+      ROLD_ASSIGN_OR_RETURN(MethodSpec m, find_method(name));
+      for (const auto& data : cfg_.data)
+        for (uint64_t seed : cfg_.seeds) {
+          std::vector<std::string> subsets;
+          for (const auto& task : cfg_.tasks) {
+            ROLD_ASSIGN_OR_RETURN(std::string s, subset_for(reg, task, data));
+            subsets.push_back(s);
+          }
+          std::vector<size_t> pre = pretraining(m, seed);
+          for (size_t ti = 0; ti < cfg_.tasks.size(); ++ti) {
+            PlannedCell c;
+            c.method = m;
+            c.task = cfg_.tasks[ti];
+            c.data = data;
+            c.subset = subsets[ti];
+            c.seed = seed;
+            c.runs = pre;
+            // One multi-task policy for all tasks of this quality, or one per task.
+            c.runs.push_back(finetuning(m, seed, data, cfg_.multi_task ? subsets : std::vector{subsets[ti]}, pre));
+            const auto& ft = plan_.runs[c.runs.back()].config;
+            const json e = {{"episodes", cfg_.eval.episodes}, {"max_steps", cfg_.eval.max_steps},
+                            {"seed", cfg_.eval.seed},         {"sampler", cfg_.eval.sampler},
+                            {"steps", cfg_.eval.steps},       {"execute", cfg_.eval.execute}};
+            c.fingerprint = hash8({{"policy", fs::path(ft.run_dir).filename().string()},
+                                   {"eval", e},
+                                   {"task", c.task},
+                                   {"subset", c.subset}}) +
+                            hash8({{"code", code_}});
+            c.file = out_ + "/cells/" + m.name + "-" + c.task + "-" + data + "-s" + std::to_string(seed) + ".json";
+            plan_.cells.push_back(std::move(c));
+          }
+        }
+    }
+    return std::move(plan_);
+  }
+
+ private:
+  // The run of `c` in the plan (once: a run several cells need is planned once). Its hash
+  // does not depend on where the output is (paths in it are relative to the output).
+  size_t add(const std::string& name, const std::string& label, trainer::RunConfig c) {
+    std::string config = c.fingerprint().dump();
+    for (size_t at; (at = config.find(out_ + "/")) != std::string::npos;) config.replace(at, out_.size(), "$OUT");
+    const json key = {{"config", config}, {"data", data_fp_}, {"code", code_}};
+    c.run_dir = out_ + "/runs/" + name + "-" + hash8(key);
+    for (size_t i = 0; i < plan_.runs.size(); ++i)
+      if (plan_.runs[i].config.run_dir == c.run_dir) return i;
+    plan_.runs.push_back({label, std::move(c)});
+    return plan_.runs.size() - 1;
+  }
+
+  trainer::RunConfig on_corpus(const MethodSpec& m, const std::string& stage, uint64_t seed) const {
+    trainer::RunConfig c = base_run(cfg_, cfg_.pretrain, seed);
+    c.stage = stage;
+    c.data.shards = out_ + "/shards/oxe";
+    for (const auto& [k, v] : m.model.items()) c.model[k] = v;
+    return c;
+  }
+
+  std::vector<size_t> pretraining(const MethodSpec& m, uint64_t seed) {
+    if (!m.pretrained) return {};
+    const std::string s = "-s" + std::to_string(seed);
+    if (m.stage != "finetune") return {add("pre-" + m.stage + s, "pre-train " + m.stage, on_corpus(m, m.stage, seed))};
+    std::string variant = m.model.empty() ? "" : "-" + m.model.begin().key();
+    const size_t ata = add("pre-ata" + variant + s, "pre-train ata" + variant, on_corpus(m, "ata", seed));
+    trainer::RunConfig lpg = on_corpus(m, "lpg", seed);
+    lpg.lpg_kind = m.lpg_kind;
+    lpg.init_ata = plan_.runs[ata].config.run_dir;
+    const std::string kind = trainer::model_kind_name(m.lpg_kind);
+    return {ata, add("pre-" + kind + variant + s, "pre-train " + kind + variant, lpg)};
+  }
+
+  size_t finetuning(const MethodSpec& m, uint64_t seed, const std::string& data,
+                    const std::vector<std::string>& subsets, const std::vector<size_t>& pre) {
+    trainer::RunConfig c = base_run(cfg_, cfg_.finetune, seed);
+    c.stage = m.stage;
+    c.data.shards = out_ + "/shards/downstream";
+    c.data.subsets = subsets;
+    c.data.use_state = true;
+    for (const auto& [k, v] : m.model.items()) c.model[k] = v;
+    c.lpg_kind = m.lpg_kind;
+    const int64_t ata_steps = cfg_.finetune.ata_steps < 0 ? cfg_.finetune.steps : cfg_.finetune.ata_steps;
+    if (m.stage == "finetune") {
+      c.finetune_ata_steps = ata_steps;
+      if (m.pretrained) {
+        c.init_ata = plan_.runs[pre[0]].config.run_dir;
+        c.init_lpg = plan_.runs[pre[1]].config.run_dir;
+      } else {
+        c.init_ata = c.init_lpg = trainer::kInitNone;
+      }
+    } else {
+      c.steps = ata_steps + cfg_.finetune.steps;  // the baselines get RoLD's two phases' budget in one
+      c.validate_every = std::max<int64_t>(1, c.steps / 4);
+      if (m.pretrained) c.init_model = plan_.runs[pre[0]].config.run_dir;
+    }
+    const std::string what = cfg_.multi_task ? "all" : subsets[0];
+    return add("ft-" + m.name + "-" + data + "-" + what + "-s" + std::to_string(seed),
+               "fine-tune " + m.name + " " + data + " seed " + std::to_string(seed), c);
+  }
+
+  const ExperimentConfig& cfg_;
+  std::string out_, code_;
+  json data_fp_;
+  Plan plan_;
+};
+
+// A run's elapsed seconds from its status file.
+double run_seconds(const std::string& run_dir) {
+  auto t = shards::read_file(run_dir + "/status.json");
+  json j = t.ok() ? json::parse(t.value(), nullptr, false) : json();
+  return j.is_object() ? j.value("elapsed_s", 0.0) : 0.0;
+}
+
+std::string rel(const std::string& p, const std::string& root) {
+  return fs::path(p).lexically_relative(root).string();
+}
+
+}  // namespace
+
+Result<ExperimentResult> run_experiment(const ExperimentConfig& cfg, const ExperimentOptions& opt) {
+  const std::string out = opt.output;
+  auto log = [&](const std::string& s) {
+    if (opt.log) opt.log(s);
+  };
+  if (cfg.registry.empty()) return invalid_argument("the experiment needs the downstream registry");
+  std::error_code ec;
+  fs::create_directories(out + "/cells", ec);
+  if (ec) return io_error("cannot create " + out + "/cells: " + ec.message());
+
+  // 1. The sources: the corpus and the downstream demonstrations of every configured task.
+  const json data_fp = {{"corpus_preset", cfg.corpus_preset}, {"tasks", cfg.tasks},     {"demos_ph", cfg.demos_ph},
+                        {"demos_mh", cfg.demos_mh},           {"horizon", cfg.horizon}, {"code", opt.code_fingerprint}};
+  const std::string marker = out + "/data/done.json";
+  auto have = shards::read_file(marker);
+  if (!have.ok() || json::parse(have.value(), nullptr, false) != data_fp) {
+    log("simulating the '" + cfg.corpus_preset + "' corpus and the downstream demonstrations");
+    fs::remove_all(out + "/data", ec);
+    fs::remove_all(out + "/shards", ec);
+    sim::GenerateOptions g;
+    g.output = out + "/data/oxe";
+    ROLD_ASSIGN_OR_RETURN(g.preset, sim::find_preset(cfg.corpus_preset));
+    g.workers = cfg.threads;
+    g.progress = false;
+    ROLD_RETURN_IF_ERROR(sim::generate_corpus(g).status());
+    sim::DownstreamOptions d;
+    d.output = out + "/data/downstream";
+    d.tasks = cfg.tasks;
+    d.demos = cfg.demos_ph;
+    d.demos_mh = cfg.demos_mh;
+    ROLD_RETURN_IF_ERROR(sim::write_downstream(d).status());
+    ROLD_RETURN_IF_ERROR(shards::write_file_atomic(marker, data_fp.dump(2) + "\n"));
+  }
+
+  // 2. Their shard sets (a finished ingest run again changes nothing).
+  ROLD_ASSIGN_OR_RETURN(ingest::Registry reg, ingest::load_registry(cfg.registry));
+  ROLD_ASSIGN_OR_RETURN(Plan plan, Planner(cfg, out, opt.code_fingerprint, data_fp).plan(reg));
+  {
+    ingest::IngestOptions io;
+    io.registry = out + "/data/oxe/registry.yaml";
+    io.input = out + "/data/oxe";
+    io.output = out + "/shards/oxe";
+    io.workers = cfg.threads;
+    if (!fs::exists(io.output + "/report.json")) log("ingesting the corpus");
+    ROLD_RETURN_IF_ERROR(ingest::run_ingest(io).status());
+    io.registry = cfg.registry;
+    io.input = out + "/data/downstream";
+    io.output = out + "/shards/downstream";
+    std::set<std::string> subsets;
+    for (const auto& c : plan.cells) subsets.insert(c.subset);
+    io.subsets.assign(subsets.begin(), subsets.end());
+    if (!fs::exists(io.output + "/report.json")) log("ingesting the downstream demonstrations");
+    ROLD_RETURN_IF_ERROR(ingest::run_ingest(io).status());
+  }
+
+  // 3. The selected cells, in order; a finished cell with the same fingerprint is kept.
+  auto train = opt.train ? opt.train : [](const trainer::RunConfig& c) -> Result<bool> {
+    ROLD_ASSIGN_OR_RETURN(trainer::RunResult r, trainer::run_training(c));
+    return r.finished;
+  };
+  ExperimentResult result;
+  std::vector<const PlannedCell*> todo;
+  for (const auto& c : plan.cells)
+    if (opt.only.matches(c.method.name, c.task, c.data)) todo.push_back(&c);
+  result.cells_total = static_cast<int>(todo.size());
+  std::set<size_t> trained;  // runs finished in this process
+  double cell_seconds = 0;
+  for (size_t i = 0; i < todo.size(); ++i) {
+    const PlannedCell& c = *todo[i];
+    const std::string id = c.method.name + ":" + c.task + ":" + c.data + " seed " + std::to_string(c.seed);
+    const std::string n = "cell " + std::to_string(i + 1) + "/" + std::to_string(todo.size()) + " " + id;
+    if (auto t = shards::read_file(c.file); t.ok()) {
+      json j = json::parse(t.value(), nullptr, false);
+      if (j.is_object() && j.value("fingerprint", "") == c.fingerprint) {
+        ++result.cells_kept;
+        continue;
+      }
+    }
+    if (opt.stop && opt.stop->load()) {
+      result.stopped = true;
+      break;
+    }
+    const auto t0 = std::chrono::steady_clock::now();
+    bool stopped = false;
+    for (size_t r : c.runs) {
+      if (trained.count(r)) continue;
+      log(n + ": " + plan.runs[r].label + " (" + rel(plan.runs[r].config.run_dir, out) + ")");
+      ROLD_ASSIGN_OR_RETURN(bool finished, train(plan.runs[r].config));
+      if (!finished) {
+        stopped = true;
+        break;
+      }
+      trained.insert(r);
+    }
+    if (stopped) {
+      result.stopped = true;
+      break;
+    }
+    const trainer::RunConfig& policy = plan.runs[c.runs.back()].config;
+    eval::EvalOptions eo;
+    eo.checkpoint = policy.run_dir;
+    eo.shards = out + "/shards/downstream";
+    eo.subset = c.subset;
+    eo.task = c.task;
+    eo.registry = cfg.registry;
+    eo.episodes = cfg.eval.episodes;
+    eo.seed = cfg.eval.seed;
+    eo.max_steps = cfg.eval.max_steps;
+    eo.execute_steps = cfg.eval.execute;
+    ROLD_ASSIGN_OR_RETURN(eo.sample.sampler, trainer::parse_sampler(cfg.eval.sampler));
+    eo.sample.steps = cfg.eval.steps;
+    log(n + ": evaluating " + std::to_string(eo.episodes) + " episodes");
+    ROLD_ASSIGN_OR_RETURN(eval::EvalResult ev, eval::evaluate_policy(eo));
+    ROLD_ASSIGN_OR_RETURN(trainer::CheckpointInfo ck, trainer::find_checkpoint(policy.run_dir));
+    double pre_seconds = 0;
+    for (size_t k = 0; k + 1 < c.runs.size(); ++k) pre_seconds += run_seconds(plan.runs[c.runs[k]].config.run_dir);
+    const auto [lo, hi] = wilson_interval(ev.successes, ev.episodes);
+    const json cell = {{"row", c.method.name},
+                       {"method", c.method.method},
+                       {"pretrained", c.method.pretrained},
+                       {"task", c.task},
+                       {"data", c.data},
+                       {"seed", c.seed},
+                       {"subset", c.subset},
+                       {"model_kind", ev.model_kind},
+                       {"episodes", ev.episodes},
+                       {"successes", ev.successes},
+                       {"success_rate", ev.success_rate},
+                       {"ci95", {lo, hi}},
+                       {"mean_steps", ev.mean_steps},
+                       {"ms_per_chunk", ev.ms_per_prediction},
+                       {"train_seconds", run_seconds(policy.run_dir)},
+                       {"pretrain_seconds", pre_seconds},
+                       {"eval_seconds", ev.seconds},
+                       {"checkpoint", rel(ck.dir, out)},
+                       {"fingerprint", c.fingerprint}};
+    ROLD_RETURN_IF_ERROR(shards::write_file_atomic(c.file, cell.dump(2) + "\n"));
+    ++result.cells_run;
+    cell_seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    const double eta = cell_seconds / result.cells_run * double(todo.size() - i - 1);
+    char b[160];
+    std::snprintf(b, sizeof b, ": %d/%d = %.2f [%.2f, %.2f], %.0f s; ETA %.0f min", ev.successes, ev.episodes,
+                  ev.success_rate, lo, hi, cell_seconds / result.cells_run, eta / 60);
+    log(n + b);
+  }
+
+  // 4. Every cell of the configuration whose fingerprint matches (this run's and earlier
+  // runs' of other selections), in the plan's order.
+  std::vector<json> cells;
+  for (const auto& c : plan.cells) {
+    auto t = shards::read_file(c.file);
+    if (!t.ok()) continue;
+    json j = json::parse(t.value(), nullptr, false);
+    if (j.is_object() && j.value("fingerprint", "") == c.fingerprint) cells.push_back(j);
+  }
+  result.results = {{"config", cfg.source},
+                    {"code", opt.code_fingerprint},
+                    {"cells_expected", plan.cells.size()},
+                    {"cells", cells},
+                    {"table", summary_table(cfg, cells)}};
+  ROLD_RETURN_IF_ERROR(shards::write_file_atomic(out + "/results.json", result.results.dump(2) + "\n"));
+  ROLD_RETURN_IF_ERROR(
+      shards::write_file_atomic(out + "/table.md", "# " + cfg.name + "\n\n" + table_markdown(cfg, cells)));
+  return result;
+}
+
+}  // namespace rold::experiment
