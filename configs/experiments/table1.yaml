@@ -1,0 +1,21 @@
+# The paper's Table 1 at the paper's settings (sized for a real machine, not this 2-core one;
+# docs/experiments.md): the paper preset (d = 512, 8 heads), robomimic's 200 PH / 300 MH
+# demonstrations per task, three training seeds, 50 episodes of at most 400 steps per cell.
+# Schedules are in steps of batch 64, chosen as the paper's proportions (a long ATA phase,
+# half as long an LPG phase: its "200 + 100 fine-tuning epochs"); not yet run here.
+#   rold experiment --config configs/experiments/table1.yaml --output table1
+name: table1
+methods: [rold, rold_scratch, rold_regress, rold_task_aware, rold_obs_agnostic, dp, dp_scratch, act, act_scratch]
+tasks: [lift, can, insertion, button, drawer]
+data: [ph, mh]
+seeds: [1, 2, 3]
+threads: 2
+preset: paper
+horizon: 16
+corpus_preset: default
+demos_ph: 200
+demos_mh: 300
+multi_task: true
+pretrain: {steps: 20000, batch: 64, peak_lr: 1.0e-4, warmup: 1000}
+finetune: {steps: 15000, ata_steps: 30000, batch: 64, peak_lr: 1.0e-4, warmup: 1000}
+eval: {episodes: 50, max_steps: 400, seed: 1000, sampler: ddim, steps: 50, execute: 8}
