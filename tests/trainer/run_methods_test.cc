@@ -5,7 +5,6 @@
 
 #include <cmath>
 #include <filesystem>
-#include <fstream>
 #include <string>
 #include <vector>
 
@@ -21,37 +20,16 @@ namespace rold::trainer {
 namespace {
 using nlohmann::json;
 
+using testing_support::metrics_of;
+
+// The daemon tests' small run, a little longer: 80 steps, validation and checkpoints every 40.
 RunConfig method_run(const std::string& run_dir, const std::string& shards, const std::string& stage) {
-  RunConfig c;
-  c.run_dir = run_dir;
-  c.stage = stage;
-  c.data.shards = shards;
-  c.data.horizon = 8;
-  c.data.val_fraction = 0.2;
-  c.data.block_episodes = 8;
-  c.data.windows_per_episode = 4;
-  c.model = {{"preset", "tiny"}, {"d", 32},         {"heads", 2}, {"enc_layers", 1}, {"cond_layers", 1},
-             {"dec_layers", 1},  {"den_layers", 2}, {"dz", 8},    {"dropout", 0.0}};
-  c.batch = 16;
+  RunConfig c = testing_support::small_run(run_dir, shards, stage);
   c.steps = 80;
-  c.optim.peak_lr = 2e-3;
-  c.optim.warmup = 10;
-  c.log_every = 5;
   c.validate_every = 40;
-  c.val_windows = 32;
   c.checkpoint_every = 40;
-  c.checkpoint_minutes = 1e9;
-  c.keep = 2;
   c.seed = 5;
   return c;
-}
-
-std::vector<json> metrics_of(const std::string& run_dir) {
-  std::vector<json> out;
-  std::ifstream in(run_dir + "/metrics.jsonl");
-  std::string line;
-  while (std::getline(in, line)) out.push_back(json::parse(line));
-  return out;
 }
 
 // Mean training loss over the first and the last four logged steps.

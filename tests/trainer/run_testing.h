@@ -4,11 +4,13 @@
 #pragma once
 
 #include <cmath>
+#include <fstream>
 #include <string>
 #include <vector>
 
 #include "rold/normalize/stats.h"
 #include "rold/shards/writer.h"
+#include "rold/trainer/run.h"
 
 namespace rold::trainer::testing_support {
 
@@ -18,8 +20,8 @@ struct SubsetSpec {
   int steps = 20;
 };
 
-inline Status write_window_set(const std::string& root, const std::vector<SubsetSpec>& subsets, int F, int E,
-                               int S, bool downstream = false) {
+inline Status write_window_set(const std::string& root, const std::vector<SubsetSpec>& subsets, int F, int E, int S,
+                               bool downstream = false) {
   ROLD_ASSIGN_OR_RETURN(auto writer, shards::ShardSetWriter::create(root));
   for (size_t si = 0; si < subsets.size(); ++si) {
     const auto& spec = subsets[si];
@@ -69,6 +71,42 @@ inline Status write_window_set(const std::string& root, const std::vector<Subset
     writer->set_section(spec.name, "filter_report", {{"excluded", false}});
   }
   return writer->finish();
+}
+
+// A small model and a short schedule for the daemon's tests: a few hundred steps run in
+// seconds.
+inline RunConfig small_run(const std::string& run_dir, const std::string& shards, const std::string& stage = "ata") {
+  RunConfig c;
+  c.run_dir = run_dir;
+  c.stage = stage;
+  c.data.shards = shards;
+  c.data.horizon = 8;
+  c.data.val_fraction = 0.2;
+  c.data.block_episodes = 8;
+  c.data.windows_per_episode = 4;
+  c.model = {{"preset", "tiny"}, {"d", 32},         {"heads", 2}, {"enc_layers", 1}, {"cond_layers", 1},
+             {"dec_layers", 1},  {"den_layers", 2}, {"dz", 8},    {"dropout", 0.0}};
+  c.batch = 16;
+  c.steps = 60;
+  c.optim.peak_lr = 2e-3;
+  c.optim.warmup = 10;
+  c.log_every = 5;
+  c.validate_every = 20;
+  c.val_windows = 32;
+  c.checkpoint_every = 20;
+  c.checkpoint_minutes = 1e9;
+  c.keep = 2;
+  c.seed = 3;
+  return c;
+}
+
+// The lines of a run's metrics.jsonl.
+inline std::vector<nlohmann::json> metrics_of(const std::string& run_dir) {
+  std::vector<nlohmann::json> out;
+  std::ifstream in(run_dir + "/metrics.jsonl");
+  std::string line;
+  while (std::getline(in, line)) out.push_back(nlohmann::json::parse(line));
+  return out;
 }
 
 }  // namespace rold::trainer::testing_support
