@@ -1,8 +1,8 @@
 # The smallest experiment that exercises every step of `rold experiment` in about a minute on
-# 2 cores (tests/cli/experiment_test.py): two methods (RoLD and DP, both pre-trained), one task,
+# 2 cores (tests/cli/experiment_test.py): three rows (RoLD and DP pre-trained, DP from scratch), one task,
 # PH data, one seed; a handful of steps and episodes. Its numbers mean nothing.
 name: smoke
-methods: [rold, dp]
+methods: [rold, dp, dp_scratch]
 tasks: [lift]
 data: [ph]
 seeds: [1]

@@ -51,22 +51,27 @@ def smoke_experiment_writes_every_cell_and_resumes_after_sigkill(ctx):
     p = ctx.run(full)
     r = results(full)
     cells = r["cells"]
-    check(len(cells) == 2 and r["cells_expected"] == 2, f"cells: {cells}")
-    check({c["row"] for c in cells} == {"rold", "dp"}, f"rows: {[c['row'] for c in cells]}")
+    check(len(cells) == 3 and r["cells_expected"] == 3, f"cells: {cells}")
+    check([c["row"] for c in cells] == ["rold", "dp", "dp_scratch"], f"rows: {[c['row'] for c in cells]}")
     for c in cells:
         check(c["episodes"] == 2 and 0 <= c["successes"] <= 2, f"cell {c}")
-        check(c["task"] == "lift" and c["data"] == "ph" and c["pretrained"], f"cell {c}")
+        check(c["task"] == "lift" and c["data"] == "ph" and c["pretrained"] == (c["row"] != "dp_scratch"), f"cell {c}")
+        check(c["method"] == ("dp" if c["row"] == "dp_scratch" else c["row"]), f"cell {c}")
         lo, hi = c["ci95"]
         check(0 <= lo <= c["success_rate"] <= hi <= 1, f"interval {c}")
         check(os.path.exists(os.path.join(full, c["checkpoint"], "model.safetensors")), f"checkpoint {c}")
-    check(set(r["table"]) == {"rold", "dp"} and "avg" in r["table"]["rold"], f"table {r['table']}")
+    check(set(r["table"]) == {"rold", "dp", "dp_scratch"} and "avg" in r["table"]["rold"], f"table {r['table']}")
     with open(os.path.join(full, "table.md")) as f:
         md = f.read()
-    check("| RoLD |" in md and "| DP |" in md, md)
-    check("cell 2/2" in p.stdout and "ETA" in p.stdout, f"progress lines: {p.stdout[-1500:]}")
+    check("| RoLD |" in md and "| DP |" in md and "| DP w/o pre-training |" in md, md)
+    for png in ("table.png", "pretrain_gain.png"):
+        check(os.path.getsize(os.path.join(full, png)) > 5000, f"{png} is missing or empty")
+    check("cell 3/3" in p.stdout and "ETA" in p.stdout, f"progress lines: {p.stdout[-1500:]}")
+    # The scratch DP trained no pre-training of its own.
+    check(sum(d.startswith("pre-dp") for d in os.listdir(os.path.join(full, "runs"))) == 1, "runs")
     # Run again: everything is kept.
     p = ctx.run(full)
-    check("0 cells run, 2 kept" in p.stdout, p.stdout[-800:])
+    check("0 cells run, 3 kept" in p.stdout, p.stdout[-800:])
     # --only one cell of a fresh output: that cell and the pre-training it needs.
     part = os.path.join(ctx.work, "part")
     p = ctx.run(part, "--only", "dp")
@@ -77,6 +82,7 @@ def smoke_experiment_writes_every_cell_and_resumes_after_sigkill(ctx):
           "the dp cell differs from the full run's")
     # The rest merges into the same results.json.
     ctx.run(part, "--only", "rold")
+    ctx.run(part, "--only", "dp_scratch:lift:ph")
     check(untimed(results(part)["cells"]) == untimed(cells), "merged cells differ from the full run's")
     # SIGKILL in the middle of a training run, then the same command: the same cells.
     killed = os.path.join(ctx.work, "killed")

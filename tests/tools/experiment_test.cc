@@ -3,7 +3,9 @@
 
 #include <gtest/gtest.h>
 
+#include <unistd.h>
 #include <cmath>
+#include <filesystem>
 
 namespace rold::experiment {
 namespace {
@@ -96,6 +98,18 @@ TEST(Experiment, TheTableAveragesQualitiesAndSeedsAndMarksTheBest) {
       << md;
   EXPECT_NE(md.find("| DP | 0.60 [0.45, 0.74] | - | - |"), std::string::npos) << md;  // 24/40
   EXPECT_NE(md.find("| RoLD w/o pre-training | - | - | - |"), std::string::npos) << md;
+
+  // The plots: the rates, and the gain from pre-training where both rows have cells.
+  const std::string dir =
+      std::filesystem::temp_directory_path() / ("rold_experiment_test_" + std::to_string(::getpid()));
+  std::filesystem::create_directories(dir);
+  ASSERT_TRUE(write_plots(c, cells, dir).ok());
+  EXPECT_GT(std::filesystem::file_size(dir + "/table.png"), 5000u);
+  EXPECT_FALSE(std::filesystem::exists(dir + "/pretrain_gain.png"));  // no rold_scratch cells yet
+  cell("rold_scratch", "lift", "ph", 4);
+  ASSERT_TRUE(write_plots(c, cells, dir).ok());
+  EXPECT_GT(std::filesystem::file_size(dir + "/pretrain_gain.png"), 5000u);
+  std::filesystem::remove_all(dir);
 }
 
 }  // namespace

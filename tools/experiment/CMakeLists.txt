@@ -6,5 +6,5 @@ rold_add_library(rold_experiment
     src/report.cc
     src/run.cc
   PUBLIC_DEPS rold_trainer rold_shards nlohmann_json::nlohmann_json
-  PRIVATE_DEPS rold_eval rold_sim rold_ingest
+  PRIVATE_DEPS rold_eval rold_sim rold_ingest rold_tsne
 )

@@ -1,9 +1,11 @@
 // The experiment's figures: Wilson intervals, the summary table and Table 1 as markdown.
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <map>
 
 #include "rold/experiment/experiment.h"
+#include "rold/tsne/plot.h"
 
 namespace rold::experiment {
 using nlohmann::json;
@@ -51,6 +53,21 @@ bool row_average(const ExperimentConfig& cfg, const std::map<std::string, Agg>& 
   return avg->cells > 0;
 }
 
+// Per configured row present in the cells: its tasks and, when every task has cells, "avg".
+std::map<std::string, std::map<std::string, Agg>> shown_rows(const ExperimentConfig& cfg,
+                                                             const std::vector<json>& cells) {
+  const auto a = aggregate(cells);
+  std::map<std::string, std::map<std::string, Agg>> shown;
+  for (const auto& m : cfg.methods) {
+    auto it = a.find(m);
+    if (it == a.end()) continue;
+    shown[m] = it->second;
+    Agg avg;
+    if (row_average(cfg, it->second, &avg)) shown[m]["avg"] = avg;
+  }
+  return shown;
+}
+
 }  // namespace
 
 json summary_table(const ExperimentConfig& cfg, const std::vector<json>& cells) {
@@ -70,20 +87,13 @@ json summary_table(const ExperimentConfig& cfg, const std::vector<json>& cells) 
 }
 
 std::string table_markdown(const ExperimentConfig& cfg, const std::vector<json>& cells) {
-  const auto a = aggregate(cells);
   std::vector<std::string> cols = cfg.tasks;
   cols.push_back("avg");
+  const auto shown = shown_rows(cfg, cells);
   // The best rate per column (bold; ties all bold).
   std::map<std::string, double> best;
-  std::map<std::string, std::map<std::string, Agg>> shown;
-  for (const auto& m : cfg.methods) {
-    auto it = a.find(m);
-    if (it == a.end()) continue;
-    shown[m] = it->second;
-    Agg avg;
-    if (row_average(cfg, it->second, &avg)) shown[m]["avg"] = avg;
-    for (const auto& [col, g] : shown[m]) best[col] = std::max(best.count(col) ? best[col] : -1.0, g.rate());
-  }
+  for (const auto& [m, row] : shown)
+    for (const auto& [col, g] : row) best[col] = std::max(best.count(col) ? best[col] : -1.0, g.rate());
   std::string s = "| method |";
   for (const auto& c : cols) s += " " + c + " |";
   s += "\n|---|";
@@ -113,6 +123,59 @@ std::string table_markdown(const ExperimentConfig& cfg, const std::vector<json>&
        " steps, proprioception only); brackets: the 95% Wilson interval of the pooled episodes; avg: the mean "
        "over the tasks.\n";
   return s;
+}
+
+Status write_plots(const ExperimentConfig& cfg, const std::vector<json>& cells, const std::string& dir) {
+  std::vector<std::string> cols = cfg.tasks;
+  cols.push_back("avg");
+  const auto shown = shown_rows(cfg, cells);
+  if (shown.empty()) return Status::ok_status();
+  const double nan = std::nan("");
+  auto cell_of = [&](const std::string& row, const std::string& col) -> const Agg* {
+    auto r = shown.find(row);
+    if (r == shown.end()) return nullptr;
+    auto c = r->second.find(col);
+    return c == r->second.end() ? nullptr : &c->second;
+  };
+  // table.png: every row's rates with their pooled Wilson intervals.
+  std::vector<tsne::BarSeries> rates;
+  for (const auto& m : cfg.methods) {
+    tsne::BarSeries b{find_method(m).value().label, {}, {}, {}};
+    for (const auto& c : cols) {
+      const Agg* g = cell_of(m, c);
+      const auto [lo, hi] = g ? wilson_interval(g->successes, g->episodes) : std::pair{nan, nan};
+      b.values.push_back(g ? g->rate() : nan);
+      b.lo.push_back(lo);
+      b.hi.push_back(hi);
+    }
+    rates.push_back(std::move(b));
+  }
+  tsne::PlotOptions o;
+  o.width = 1600;
+  o.height = 800;
+  o.title =
+      cfg.name + ": success rate per task (" + std::to_string(cfg.eval.episodes) + " episodes per cell, 95% Wilson)";
+  ROLD_RETURN_IF_ERROR(tsne::write_bars_png(dir + "/table.png", cols, rates, 0.0, 1.0, o));
+  // pretrain_gain.png (the paper's Figure 3): pre-trained minus from-scratch, per method.
+  std::vector<tsne::BarSeries> gains;
+  for (const auto& m : cfg.methods) {
+    const MethodSpec spec = find_method(m).value();
+    if (!spec.pretrained) continue;
+    const std::string scratch = spec.method + "_scratch";
+    if (!find_method(scratch).ok() || std::find(cfg.methods.begin(), cfg.methods.end(), scratch) == cfg.methods.end())
+      continue;
+    tsne::BarSeries b{spec.label, {}, {}, {}};
+    bool any = false;
+    for (const auto& c : cols) {
+      const Agg *p = cell_of(m, c), *q = cell_of(scratch, c);
+      b.values.push_back(p && q ? p->rate() - q->rate() : nan);
+      any |= p && q;
+    }
+    if (any) gains.push_back(std::move(b));
+  }
+  if (gains.empty()) return Status::ok_status();
+  o.title = cfg.name + ": success gain from pre-training (pre-trained minus from scratch)";
+  return tsne::write_bars_png(dir + "/pretrain_gain.png", cols, gains, -1.0, 1.0, o);
 }
 
 }  // namespace rold::experiment

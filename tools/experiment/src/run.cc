@@ -375,6 +375,7 @@ Result<ExperimentResult> run_experiment(const ExperimentConfig& cfg, const Exper
   ROLD_RETURN_IF_ERROR(shards::write_file_atomic(out + "/results.json", result.results.dump(2) + "\n"));
   ROLD_RETURN_IF_ERROR(
       shards::write_file_atomic(out + "/table.md", "# " + cfg.name + "\n\n" + table_markdown(cfg, cells)));
+  ROLD_RETURN_IF_ERROR(write_plots(cfg, cells, out));
   return result;
 }
 

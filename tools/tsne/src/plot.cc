@@ -179,4 +179,64 @@ Status write_curves_png(const std::string& path, const std::vector<Curve>& curve
   return Status::ok_status();
 }
 
+Status write_bars_png(const std::string& path, const std::vector<std::string>& groups,
+                      const std::vector<BarSeries>& series, double y_min, double y_max, const PlotOptions& o) {
+  if (groups.empty() || series.empty() || !(y_max > y_min)) return invalid_argument("plot: no bars to draw");
+  for (const auto& s : series)
+    if (s.values.size() != groups.size() ||
+        (!s.lo.empty() && (s.lo.size() != groups.size() || s.hi.size() != groups.size())))
+      return invalid_argument("plot: series '" + s.name + "' does not have one value per group");
+  const int legend_w = 300, margin_l = 70, margin_r = 20, margin_b = 60, title_h = o.title.empty() ? 20 : 50;
+  const int plot_w = o.width - legend_w - margin_l - margin_r, plot_h = o.height - title_h - margin_b;
+  cv::Mat img(o.height, o.width, CV_8UC3, cv::Scalar(255, 255, 255));
+  const cv::Scalar grid(215, 215, 215), text(40, 40, 40);
+  auto py = [&](double v) {
+    v = std::clamp(v, y_min, y_max);
+    return title_h + static_cast<int>(std::lround((y_max - v) / (y_max - y_min) * plot_h));
+  };
+  for (int k = 0; k <= 10; ++k) {  // y ticks
+    const double v = y_min + (y_max - y_min) * k / 10;
+    cv::line(img, cv::Point(margin_l, py(v)), cv::Point(margin_l + plot_w, py(v)), grid, 1);
+    char b[32];
+    std::snprintf(b, sizeof b, "%.2f", v);
+    cv::putText(img, b, cv::Point(8, py(v) + 5), cv::FONT_HERSHEY_SIMPLEX, 0.45, text, 1, cv::LINE_AA);
+  }
+  if (y_min < 0 && y_max > 0) cv::line(img, cv::Point(margin_l, py(0)), cv::Point(margin_l + plot_w, py(0)), text, 1);
+  const double group_w = double(plot_w) / groups.size();
+  const double bar_w = group_w * 0.8 / series.size();
+  for (size_t g = 0; g < groups.size(); ++g) {
+    const int gx = margin_l + static_cast<int>(group_w * g);
+    cv::putText(img, groups[g], cv::Point(gx + 6, title_h + plot_h + 30), cv::FONT_HERSHEY_SIMPLEX, 0.55, text, 1,
+                cv::LINE_AA);
+    for (size_t k = 0; k < series.size(); ++k) {
+      const double v = series[k].values[g];
+      if (!std::isfinite(v)) continue;
+      const int x0 = gx + static_cast<int>(group_w * 0.1 + bar_w * k), x1 = x0 + std::max(1, int(bar_w) - 2);
+      cv::rectangle(img, cv::Point(x0, std::min(py(v), py(std::max(0.0, y_min)))),
+                    cv::Point(x1, std::max(py(v), py(std::max(0.0, y_min)))), kPalette[k % kColors], cv::FILLED);
+      if (!series[k].lo.empty() && std::isfinite(series[k].lo[g])) {
+        const int xm = (x0 + x1) / 2;
+        cv::line(img, cv::Point(xm, py(series[k].lo[g])), cv::Point(xm, py(series[k].hi[g])), text, 1, cv::LINE_AA);
+        cv::line(img, cv::Point(xm - 3, py(series[k].lo[g])), cv::Point(xm + 3, py(series[k].lo[g])), text, 1);
+        cv::line(img, cv::Point(xm - 3, py(series[k].hi[g])), cv::Point(xm + 3, py(series[k].hi[g])), text, 1);
+      }
+    }
+  }
+  cv::rectangle(img, cv::Point(margin_l, title_h), cv::Point(margin_l + plot_w, title_h + plot_h), grid, 1);
+  if (!o.title.empty())
+    cv::putText(img, o.title, cv::Point(margin_l, 32), cv::FONT_HERSHEY_SIMPLEX, 0.7, text, 2, cv::LINE_AA);
+  const int lx = o.width - legend_w + 10;
+  for (size_t k = 0; k < series.size(); ++k) {
+    const int ly = title_h + 20 + 26 * static_cast<int>(k);
+    cv::rectangle(img, cv::Point(lx, ly - 12), cv::Point(lx + 22, ly + 2), kPalette[k % kColors], cv::FILLED);
+    cv::putText(img, series[k].name, cv::Point(lx + 30, ly), cv::FONT_HERSHEY_SIMPLEX, 0.5, text, 1, cv::LINE_AA);
+  }
+  try {
+    if (!cv::imwrite(path, img)) return io_error("cannot write " + path);
+  } catch (const cv::Exception& e) {
+    return io_error("cannot write " + path + ": " + e.what());
+  }
+  return Status::ok_status();
+}
+
 }  // namespace rold::tsne

@@ -15,6 +15,7 @@
 //   DIR/runs/<run>-<hash>/           every training run (rold train's run directory)
 //   DIR/cells/<cell>.json            one finished cell each
 //   DIR/results.json, DIR/table.md   every matching cell, and the paper's Table 1 layout
+//   DIR/table.png, DIR/pretrain_gain.png   the rates, and the gain from pre-training (Figure 3)
 #pragma once
 
 #include <atomic>
@@ -104,6 +105,9 @@ std::pair<double, double> wilson_interval(int k, int n, double z = 1.96);
 // the tasks and the average, best in bold, each rate with its pooled Wilson interval).
 nlohmann::json summary_table(const ExperimentConfig& cfg, const std::vector<nlohmann::json>& cells);
 std::string table_markdown(const ExperimentConfig& cfg, const std::vector<nlohmann::json>& cells);
+// table.png (every row's rates per task with their intervals) and pretrain_gain.png (the
+// paper's Figure 3: the rate of each pre-trained method minus its "_scratch" row's) in dir.
+Status write_plots(const ExperimentConfig& cfg, const std::vector<nlohmann::json>& cells, const std::string& dir);
 
 struct ExperimentOptions {
   std::string output;

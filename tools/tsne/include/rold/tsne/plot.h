@@ -16,8 +16,8 @@ struct PlotOptions {
   int point_radius = 3;
 };
 
-Status write_scatter_png(const std::string& path, const std::vector<double>& y,
-                         const std::vector<std::string>& labels, const PlotOptions& options = {});
+Status write_scatter_png(const std::string& path, const std::vector<double>& y, const std::vector<std::string>& labels,
+                         const PlotOptions& options = {});
 
 struct Curve {
   std::string name;
@@ -29,5 +29,16 @@ struct Curve {
 // axis ticks, a legend.
 Status write_curves_png(const std::string& path, const std::vector<Curve>& curves, bool log_y,
                         const PlotOptions& options = {});
+
+// Grouped bars: one group per `groups` entry, one bar per series in each (values[series][group],
+// NaN = no bar), with optional whiskers (lo/hi, the same shape, or empty), a zero line, y
+// ticks from y_min to y_max, the series in a legend.
+struct BarSeries {
+  std::string name;
+  std::vector<double> values, lo, hi;
+};
+Status write_bars_png(const std::string& path, const std::vector<std::string>& groups,
+                      const std::vector<BarSeries>& series, double y_min, double y_max,
+                      const PlotOptions& options = {});
 
 }  // namespace rold::tsne
