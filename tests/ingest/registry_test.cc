@@ -45,7 +45,7 @@ TEST(Registry, RobomimicRegistryIsDownstream) {
   auto r = load_registry(source_dir() + "/configs/robomimic.yaml");
   ASSERT_TRUE(r.ok()) << r.status().to_string();
   // robomimic's lift ph+mh+ph_object, can ph+mh, square ph+mh; the simulated suite's
-  // insertion, button and drawer ph+mh.
+  // insertion, button, drawer ph+mh.
   EXPECT_EQ(r->subsets.size(), 13u);
   for (const auto& s : r->subsets) {
     EXPECT_EQ(s.format, "robomimic");

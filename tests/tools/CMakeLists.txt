@@ -4,7 +4,8 @@ rold_add_test(sim_embodiment_test SOURCES sim_embodiment_test.cc LIBS rold_sim L
 rold_add_test(sim_task_test SOURCES sim_task_test.cc LIBS rold_sim LABEL tools)
 rold_add_test(sim_renderer_test SOURCES sim_renderer_test.cc LIBS rold_sim ${OpenCV_LIBS} LABEL tools)
 rold_add_test(sim_corpus_test SOURCES sim_corpus_test.cc LIBS rold_sim rold_ingest nlohmann_json::nlohmann_json LABEL tools)
-rold_add_test(sim_robomimic_test SOURCES sim_robomimic_test.cc LIBS rold_sim rold_ingest HDF5::HDF5 LABEL tools)
+rold_add_test(sim_robomimic_test SOURCES sim_robomimic_test.cc LIBS rold_sim rold_ingest HDF5::HDF5 nlohmann_json::nlohmann_json LABEL tools)
+target_compile_definitions(sim_robomimic_test PRIVATE ROLD_TEST_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 include(${CMAKE_CURRENT_SOURCE_DIR}/CMakeLists_tsne.cmake)
 # The benches' clocks and order statistics (tools/bench).
 rold_add_test(bench_timing_test SOURCES bench_timing_test.cc LIBS rold_bench_internal LABEL tools)

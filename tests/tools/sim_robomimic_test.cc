@@ -7,6 +7,7 @@
 
 #include <gtest/gtest.h>
 
+#include "rold/ingest/pipeline.h"
 #include "rold/ingest/robomimic.h"
 #include "rold/sim/robomimic.h"
 #include "rold/sim/rollout.h"
@@ -66,6 +67,39 @@ TEST(SimRobomimic, WritesTheRobomimicLayout) {
   fs::remove_all(dir);
 }
 
+// The suite's later tasks (square): their files are what configs/robomimic.yaml's subsets name, and
+// `rold ingest` with that registry takes every demo of each.
+TEST(SimRobomimic, LaterTasksIngestWithTheRobomimicRegistry) {
+  const std::string dir = temp_dir("ingest");
+  DownstreamOptions o;
+  o.output = dir + "/hdf5";
+  o.tasks = {"square"};
+  o.demos = 2;
+  o.seed = 3;
+  auto w = write_downstream(o);
+  ASSERT_TRUE(w.ok()) << w.status().to_string();
+  ASSERT_EQ(w->size(), 2 * o.tasks.size());
+  ingest::IngestOptions io;
+  const char* src = std::getenv("ROLD_SOURCE_DIR");
+  io.registry = std::string(src ? src : ROLD_TEST_SOURCE_DIR) + "/configs/robomimic.yaml";
+  io.input = dir + "/hdf5";
+  io.output = dir + "/shards";
+  io.workers = 1;
+  io.image_size = 64;
+  const std::vector<std::string> subsets = {"robomimic_square_ph", "robomimic_square_mh"};
+  io.subsets = subsets;
+  auto r = ingest::run_ingest(io);
+  ASSERT_TRUE(r.ok()) << r.status().to_string();
+  for (const auto& name : subsets) {
+    SCOPED_TRACE(name);
+    ASSERT_TRUE((*r)["subsets"].contains(name));
+    const auto& s = (*r)["subsets"][name];
+    EXPECT_EQ(s.value("episodes_in", 0), 2);
+    EXPECT_EQ(s.value("episodes_out", 0), 2);
+  }
+  fs::remove_all(dir);
+}
+
 TEST(SimRobomimic, SameSeedGivesByteIdenticalFiles) {
   const std::string a = temp_dir("b"), b = temp_dir("c");
   DownstreamOptions o;
@@ -109,7 +143,7 @@ TEST(SimRobomimic, ClosedLoopApiSolvesEveryDownstreamTask) {
     EXPECT_TRUE((*env)->success()) << task;
     EXPECT_LE((*env)->steps(), (*env)->max_steps());
   }
-  EXPECT_FALSE(downstream_env_config("square", false).ok());
+  EXPECT_FALSE(downstream_env_config("peg_in_hole", false).ok());
 }
 
 }  // namespace

@@ -1,5 +1,6 @@
 // The scripted experts solve their tasks at a high rate with low noise, success is read
 // from the state (holding still does not succeed), and a seed fixes everything.
+#include <cmath>
 #include <set>
 
 #include <gtest/gtest.h>
@@ -37,6 +38,77 @@ TEST_P(DownstreamExpert, SucceedsOn95PercentOf50Episodes) {
   EXPECT_GE(expert_rate(*cfg, 50), 0.95);
 }
 INSTANTIATE_TEST_SUITE_P(Tasks, DownstreamExpert, ::testing::Values("lift", "can", "insertion", "button", "drawer"));
+
+// The suite's tasks after the first five (square), with the PH demos'
+// noise (write_downstream), 20 seeded episodes each: at most one failure. 100 episodes are in
+// docs/sim.md (`rold sim rollout --task T --episodes 100 --noise 0.04 --rot-noise 0.01`).
+class DownstreamExpertPh : public ::testing::TestWithParam<std::string> {};
+TEST_P(DownstreamExpertPh, SucceedsOn19Of20Episodes) {
+  auto cfg = downstream_env_config(GetParam(), false);
+  ASSERT_TRUE(cfg.ok());
+  auto env = Env::create(*cfg);
+  ASSERT_TRUE(env.ok()) << env.status().to_string();
+  auto s = expert_success(**env, 20, 1234, ExpertNoise{0.04, 0.0, 0.01});
+  ASSERT_TRUE(s.ok());
+  EXPECT_GE(s->successes, 19) << GetParam();
+  EXPECT_LT(s->mean_steps, 0.6 * (*env)->max_steps()) << GetParam() << ": the expert needs most of the time limit";
+}
+// The same seed gives the same episode (actions, physics states, instruction), another seed
+// another scene, and a reset of the same env really resets.
+TEST_P(DownstreamExpertPh, SameSeedSameTrajectory) {
+  auto cfg = downstream_env_config(GetParam(), false);
+  ASSERT_TRUE(cfg.ok());
+  auto a = Env::create(*cfg);
+  auto b = Env::create(*cfg);
+  ASSERT_TRUE(a.ok() && b.ok());
+  RolloutOptions ro;
+  ro.keep_states = true;
+  ro.noise = {0.04, 0.0, 0.01};
+  auto ra = run_expert_episode(**a, 77, ro);
+  auto rb = run_expert_episode(**b, 77, ro);
+  ASSERT_TRUE(ra.ok() && rb.ok());
+  EXPECT_EQ(ra->actions, rb->actions);
+  EXPECT_EQ(ra->states, rb->states);
+  EXPECT_EQ(ra->instruction, rb->instruction);
+  EXPECT_EQ(ra->observations.back().low_dim, rb->observations.back().low_dim);
+  auto rc = run_expert_episode(**a, 78, ro);
+  ASSERT_TRUE(rc.ok());
+  EXPECT_NE(ra->states.front(), rc->states.front());
+  EXPECT_NE(ra->observations.front().low_dim.at("object"), rc->observations.front().low_dim.at("object"));
+  auto rd = run_expert_episode(**a, 77, ro);
+  ASSERT_TRUE(rd.ok());
+  EXPECT_EQ(ra->states, rd->states);
+}
+// Success is the task's rule on the true state, which the `object` observation also reports:
+// after the expert's episode, the object state satisfies the rule (and not at reset).
+TEST_P(DownstreamExpertPh, ObjectStateShowsTheSuccess) {
+  const std::string task = GetParam();
+  auto cfg = downstream_env_config(task, false);
+  ASSERT_TRUE(cfg.ok());
+  auto env = Env::create(*cfg);
+  ASSERT_TRUE(env.ok());
+  auto rule = [&](const std::vector<double>& o) {
+    if (task == "square")  // nut xyz, quat, peg xyz: the nut's centre over the peg, low
+      return std::fabs(o[0] - o[7]) < 0.015 && std::fabs(o[1] - o[8]) < 0.015 && o[2] < 0.03;
+    ADD_FAILURE() << "no rule for " << task;
+    return false;
+  };
+  for (uint64_t seed : {5u, 6u}) {
+    auto o = (*env)->reset(seed);
+    ASSERT_TRUE(o.ok());
+    EXPECT_FALSE(rule(o->low_dim.at("object"))) << task << " seed " << seed;
+    Rng rng(seed);
+    std::vector<double> last;
+    while (!(*env)->done() && !(*env)->success()) {
+      auto next = (*env)->step((*env)->expert_action(ExpertNoise{0.04, 0.0, 0.01}, rng, nullptr));
+      ASSERT_TRUE(next.ok());
+      last = next->low_dim.at("object");
+    }
+    ASSERT_TRUE((*env)->success()) << task << " seed " << seed;
+    EXPECT_TRUE(rule(last)) << task << " seed " << seed;
+  }
+}
+INSTANTIATE_TEST_SUITE_P(Tasks, DownstreamExpertPh, ::testing::Values("square"));
 
 // Every task family's expert on one of the embodiments that use it, 50 seeded episodes (all
 // pairs: docs/sim.md).

@@ -84,7 +84,7 @@ struct RolloutFlags {
   std::string task = "lift", policy = "expert", embodiment, frames;
   int episodes = 50;
   uint64_t seed = 0;
-  double noise = 0.05, pause = 0.0;
+  double noise = 0.05, pause = 0.0, rot_noise = 0.02;
 };
 
 int run_rollout(const RolloutFlags& f) {
@@ -111,6 +111,7 @@ int run_rollout(const RolloutFlags& f) {
   sim::RolloutOptions ro;
   ro.noise.sigma = f.noise;
   ro.noise.pause_prob = f.pause;
+  ro.noise.rot_sigma = f.rot_noise;
   ro.keep_observations = false;
   int ok = 0;
   double steps = 0;
@@ -178,9 +179,9 @@ void add_sim_command(CLI::App& root, Action* action) {
   gen->callback([g, action] { *action = [g] { return run_generate(*g); }; });
 
   auto d = std::make_shared<DownstreamFlags>();
-  CLI::App* down = sim->add_subcommand("downstream", "Write PH/MH robomimic HDF5 demos of the 5 downstream tasks");
+  CLI::App* down = sim->add_subcommand("downstream", "Write PH/MH robomimic HDF5 demos of the downstream tasks");
   down->add_option("-o,--output", d->output, "Output directory")->required();
-  down->add_option("--tasks", d->tasks, "Tasks (lift, can, insertion, button, drawer)")->delimiter(',');
+  down->add_option("--tasks", d->tasks, "Tasks (lift, can, insertion, button, drawer, square)")->delimiter(',');
   down->add_option("--demos", d->demos, "Demos per file")->check(CLI::PositiveNumber);
   down->add_option("--seed", d->seed, "Seed");
   down->add_flag("--no-images", d->no_images, "Low-dimensional observations only");
@@ -195,6 +196,8 @@ void add_sim_command(CLI::App& root, Action* action) {
   roll->add_option("--seed", r->seed, "Seed");
   roll->add_option("--noise", r->noise, "Expert noise (fraction of the per-step motion limit)");
   roll->add_option("--pause", r->pause, "Expert pause probability per step");
+  roll->add_option("--rot-noise", r->rot_noise, "Expert noise on roll/pitch/yaw, radians per step (default 0.02; "
+                   "the downstream PH demos use --noise 0.04 --rot-noise 0.01)");
   roll->add_option("--frames", r->frames, "Save the first episode's camera frames as PNG here");
   roll->callback([r, action] { *action = [r] { return run_rollout(*r); }; });
 

@@ -33,6 +33,7 @@ const std::vector<DownstreamTask>& table() {
       {"insertion", "RoldInsertion", TaskFamily::kInsertion},
       {"button", "RoldPressButton", TaskFamily::kPressButton},
       {"drawer", "RoldOpenDrawer", TaskFamily::kOpenDrawer},
+      {"square", "RoldNutAssemblySquare", TaskFamily::kNutAssemblySquare},
   };
   return kAll;
 }
@@ -116,7 +117,9 @@ Result<EnvConfig> downstream_env_config(const std::string& task, bool images) {
     if (images) c.cameras = {{CameraMount::kFront, 84, 84}, {CameraMount::kWrist, 84, 84}};
     return c;
   }
-  return invalid_argument("unknown downstream task '" + task + "' (lift, can, insertion, button, drawer)");
+  std::string names;
+  for (const auto& t : table()) names += (names.empty() ? "" : ", ") + t.name;
+  return invalid_argument("unknown downstream task '" + task + "' (" + names + ")");
 }
 
 Result<std::vector<DownstreamFileReport>> write_downstream(const DownstreamOptions& opt) {

@@ -34,6 +34,8 @@ const char* task_family_name(TaskFamily f) {
       return "navigate";
     case TaskFamily::kBimanualLift:
       return "bimanual_lift";
+    case TaskFamily::kNutAssemblySquare:
+      return "nut_assembly_square";
   }
   return "?";
 }
@@ -41,7 +43,8 @@ const char* task_family_name(TaskFamily f) {
 std::vector<TaskFamily> all_task_families() {
   return {TaskFamily::kReach,        TaskFamily::kPush,       TaskFamily::kPickPlace, TaskFamily::kLift,
           TaskFamily::kPressButton,  TaskFamily::kOpenDrawer, TaskFamily::kOpenDoor,  TaskFamily::kStack,
-          TaskFamily::kPickPlaceCan, TaskFamily::kInsertion,  TaskFamily::kNavigate,  TaskFamily::kBimanualLift};
+          TaskFamily::kPickPlaceCan, TaskFamily::kInsertion,  TaskFamily::kNavigate,  TaskFamily::kBimanualLift,
+          TaskFamily::kNutAssemblySquare};
 }
 
 Result<TaskFamily> parse_task_family(const std::string& name) {
@@ -70,7 +73,8 @@ Result<std::unique_ptr<Task>> make_task(TaskFamily family, const TaskContext& ct
   if (!task_supported(family, ctx.robot->control))
     return invalid_argument(std::string("task '") + task_family_name(family) + "' is not supported by " +
                             ctx.robot->name);
-  for (auto make : {detail::make_motion_task, detail::make_pick_task, detail::make_fixture_task})
+  for (auto make : {detail::make_motion_task, detail::make_pick_task, detail::make_fixture_task,
+                    detail::make_assembly_task})
     if (auto task = make(family, ctx)) return task;
   return internal_error("make_task: unhandled family");
 }

@@ -110,7 +110,7 @@ struct EvalOptions {
   std::string checkpoint;  // model.safetensors (lpg, lpg_regress, dp, act), a checkpoint or run directory
   std::string shards;      // the shard set the policy was fine-tuned on
   std::string subset;      // e.g. "lift_ph" or "robomimic_lift_ph"
-  std::string task;        // lift, can, insertion, button, drawer
+  std::string task;        // a downstream task (sim::downstream_tasks())
   std::string registry;    // "" = the path recorded by the ingest
   // The paper's protocol by default: 50 episodes of at most 400 control steps from the
   // fixed seeds seed + i (the demonstrations' seeds are 64-bit hashes of the task and

@@ -1,5 +1,5 @@
-// The downstream suite: 5 tasks analogous to the paper's benchmarks (lift, pick-place can,
-// insertion, press button, open drawer) on the Panda, with proficient (PH) and mixed (MH)
+// The downstream suite: 6 tasks analogous to the paper's benchmarks (lift, pick-place can,
+// insertion, press button, open drawer, square nut on a peg) on the Panda, with proficient (PH) and mixed (MH)
 // expert demonstrations written as robomimic HDF5 (formats.md 6.1):
 //   data/demo_N/{actions, rewards, dones, states, obs/<key>} + attrs, mask/train|valid.
 // Actions are robosuite-like OSC deltas normalized to [-1, 1]: [dpos/0.025 m, drot/0.15 rad,
@@ -13,7 +13,7 @@
 
 namespace rold::sim {
 
-// The downstream task names ("lift", "can", "insertion", "button", "drawer").
+// The downstream task names ("lift", "can", "insertion", "button", "drawer", "square").
 const std::vector<std::string>& downstream_tasks();
 // Env configuration of a downstream task (observation cameras included when images is true).
 Result<EnvConfig> downstream_env_config(const std::string& task, bool images);
@@ -22,7 +22,7 @@ enum class DemoQuality { kProficient, kMixed };  // robomimic PH / MH
 
 struct DownstreamOptions {
   std::string output;          // writes <output>/<task>/{ph,mh}/image.hdf5
-  std::vector<std::string> tasks;  // empty: all five
+  std::vector<std::string> tasks;  // empty: all of downstream_tasks()
   int demos = 20;              // per file
   uint64_t seed = 0;
   bool images = true;          // agentview_image + robot0_eye_in_hand_image, 84x84

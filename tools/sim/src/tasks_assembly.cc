@@ -1,0 +1,221 @@
+// The tasks that grasp a part by a handle and fit it on a fixture: put a square nut on a
+// square peg (robomimic NutAssemblySquare). Their experts hold the part by its
+// handle and steer the part itself, from its measured pose, to the fixture: whatever the part
+// turned by in the fingers, the hand's target is where the part ends up where it must be.
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "task_common.h"
+
+namespace rold::sim::detail {
+namespace {
+
+// The hand pose (xy, yaw) that puts a held part at xy `want` with yaw `want_yaw`, keeping the
+// part's measured pose relative to the hand (ee at `ee`, yaw `ee_yaw`; part at `part`, yaw
+// `part_yaw`).
+Vec3 hand_for_part(const Vec3& ee, double ee_yaw, const Vec3& part, double part_yaw, const Vec3& want,
+                   double want_yaw, double* hand_yaw) {
+  const Vec3 off = Eigen::AngleAxisd(-ee_yaw, Vec3::UnitZ()) * Vec3(part.x() - ee.x(), part.y() - ee.y(), 0);
+  *hand_yaw = ee_yaw + wrap_angle(want_yaw - part_yaw);
+  const Vec3 p = Vec3(want.x(), want.y(), 0) - Eigen::AngleAxisd(*hand_yaw, Vec3::UnitZ()) * off;
+  return Vec3(p.x(), p.y(), ee.z());
+}
+
+// The yaw a hand grasps a bar of yaw psi with (fingers across the bar), in (-pi/2, pi/2].
+double bar_grasp_yaw(double psi) {
+  double a = wrap_angle(psi);
+  if (a > M_PI / 2) a -= M_PI;
+  if (a <= -M_PI / 2) a += M_PI;
+  return a;
+}
+
+// ---- square nut on a square peg ---------------------------------------------------------
+
+// The nut: a square ring of 4 capsules with a flat handle along its local +x; the body's origin is the ring's centre, kHalfZ above the
+// table when it rests. Capsules, not boxes: MuJoCo 2.2's box-box test gave thin boxes on the
+// table bogus deep contacts that shot the nut away (9 of 100 episodes); the handle's box
+// rides 4 mm above the table for the same reason.
+class NutTask : public BaseTask {
+ public:
+  using BaseTask::BaseTask;
+  TaskFamily family() const override { return TaskFamily::kNutAssemblySquare; }
+  static constexpr double kHalfZ = 0.01;        // the nut's half height (the capsules' radius)
+  static constexpr double kSquareHole = 0.02;   // square: inner half width of the nut
+  static constexpr double kSquarePeg = 0.015;   // square: half width of the peg (5 mm clearance)
+  static constexpr double kSquarePegTop = 0.08;
+  // The ring's outer half width, and the handle's centre (where the fingers hold it).
+  double outer() const { return kSquareHole + 2 * kHalfZ; }
+  double grasp_x() const { return outer() + 0.028; }
+  std::string objects_xml() const override {
+    std::ostringstream s;
+    const std::string ring = "0.75 0.6 0.2 1";
+    s << "<body name=\"nut\" pos=\"0 0 " << f5(kHalfZ) << "\"><freejoint name=\"nut\"/>";
+    const std::string common = "\" size=\"" + f5(kHalfZ) +
+                               "\" mass=\"0.012\" friction=\"1.2 0.01 0.001\" condim=\"4\" rgba=\"" + ring + "\"/>";
+    auto capsule = [&](double x0, double y0, double x1, double y1) {
+      s << "<geom type=\"capsule\" fromto=\"" << f5(x0) << " " << f5(y0) << " 0 " << f5(x1) << " " << f5(y1)
+        << " 0" << common;
+    };
+    const double c = kSquareHole + kHalfZ;
+    for (double sg : {-1.0, 1.0}) {
+      capsule(-c, sg * c, c, sg * c);
+      capsule(sg * c, -c, sg * c, c);
+    }
+    s << "<geom type=\"box\" pos=\"" << f5(grasp_x()) << " 0 0.002\" size=\"0.03 0.01 " << f5(kHalfZ - 0.002)
+      << "\" mass=\"0.02\" friction=\"1.2 0.01 0.001\" condim=\"4\" rgba=\"0.3 0.3 0.32 1\"/></body>\n";
+    s << "<body name=\"peg\" pos=\"0 0 0\">";
+    s << "<geom type=\"box\" pos=\"0 0 " << f5(kSquarePegTop / 2) << "\" size=\"" << f5(kSquarePeg) << " "
+      << f5(kSquarePeg) << " " << f5(kSquarePegTop / 2) << "\" rgba=\"0.55 0.4 0.3 1\"/>";
+    s << "</body>\n";
+    return s.str();
+  }
+  Status bind(const mjModel* m) override {
+    ROLD_ASSIGN_OR_RETURN(nut_, id_of(m, mjOBJ_BODY, "nut"));
+    ROLD_ASSIGN_OR_RETURN(nut_joint_, id_of(m, mjOBJ_JOINT, "nut"));
+    ROLD_ASSIGN_OR_RETURN(peg_, id_of(m, mjOBJ_BODY, "peg"));
+    return {};
+  }
+  std::array<Vec3, 2> randomize(mjModel* m, mjData* d, Rng& rng) override {
+    // The nut and the peg anywhere on the table, 20 cm apart or more.
+    const Region r = table_region(e_, 0.06);
+    const auto pts = sample_apart(rng, r, 2, 0.2, 0.0);
+    set_free(m, d, nut_joint_, Vec3(pts[0].x(), pts[0].y(), kHalfZ), rng.uniform(-max_yaw(), max_yaw()));
+    peg_pos_ = Vec3(pts[1].x(), pts[1].y(), 0.0);
+    set_body(m, peg_, peg_pos_);
+    sc_.reset();
+    pick_instruction(rng, "square nut", "peg");
+    return hand_start(e_, rng);
+  }
+  Vec3 nut_pos(const TaskState& s) const { return xpos(s.d, nut_); }
+  double nut_yaw(const TaskState& s) const { return yaw_of(xquat(s.d, nut_)); }
+  // robomimic's on_peg: the nut's centre over the peg's footprint and low on it.
+  bool success(const TaskState& s) const override {
+    const Vec3 n = nut_pos(s);
+    if (n.z() > 0.03) return false;
+    return std::fabs(n.x() - peg_pos_.x()) < kSquarePeg && std::fabs(n.y() - peg_pos_.y()) < kSquarePeg;
+  }
+  // The yaw the nut must have to slide down the peg: the nearest multiple of pi/2.
+  double aligned_yaw(double yaw) const {
+    return std::round(yaw / (M_PI / 2)) * (M_PI / 2);
+  }
+  ExpertTarget expert(const TaskState& s) override {
+    ExpertTarget t;
+    HandTarget& h = t.hand[0];
+    const Vec3 n = nut_pos(s);
+    const double yaw = nut_yaw(s);
+    const Vec3 handle = n + Eigen::AngleAxisd(yaw, Vec3::UnitZ()) * Vec3(grasp_x(), 0, 0);
+    const double grasp_z = std::max(n.z() + 0.002, 0.016);
+    const double carry_z = kSquarePegTop + 0.06;
+    const double want_yaw = aligned_yaw(yaw);
+    ++sc_.steps;
+    t.phase = sc_.phase;
+    switch (sc_.phase) {
+      case 0:  // above the handle, fingers across it
+        grasp_yaw_ = ctx_.yaw_control ? bar_grasp_yaw(yaw) : 0.0;
+        h.pos = Vec3(handle.x(), handle.y(), grasp_z + 0.08);
+        h.yaw = grasp_yaw_;
+        if (reached(s, 0, h.pos, 0.012) && yaw_reached(s, 0, h.yaw, 0.08)) sc_.next();
+        break;
+      case 1:
+        h.pos = Vec3(handle.x(), handle.y(), grasp_z);
+        h.yaw = grasp_yaw_;
+        if (reached(s, 0, h.pos, 0.007)) sc_.next();
+        if (sc_.steps > 8 * s.hz) sc_.reset();
+        break;
+      case 2:
+        h.pos = Vec3(handle.x(), handle.y(), grasp_z);
+        h.yaw = grasp_yaw_;
+        h.grip = 1;
+        if (sc_.steps >= hold_steps(s, 0.4)) {
+          lift_from_ = s.ee_pos[0];
+          sc_.next();
+        }
+        break;
+      case 3:  // straight up, above the peg's top
+        h.pos = Vec3(lift_from_.x(), lift_from_.y(), carry_z);
+        h.yaw = grasp_yaw_;
+        h.grip = 1;
+        if (reached(s, 0, h.pos, 0.02)) sc_.next();
+        break;
+      case 4:    // the nut over the peg, turned to fit it
+      case 5: {  // and down around it
+        if (n.z() < s.ee_pos[0].z() - 0.05) {  // dropped: start again
+          sc_.reset();
+          break;
+        }
+        double hand_yaw = 0;
+        h.pos = hand_for_part(s.ee_pos[0], s.ee_yaw[0], n, yaw, peg_pos_, want_yaw, &hand_yaw);
+        h.yaw = ctx_.yaw_control ? hand_yaw : s.ee_yaw[0];
+        h.grip = 1;
+        const bool over = (n - peg_pos_).head<2>().norm() < 0.004 && std::fabs(wrap_angle(want_yaw - yaw)) < 0.04;
+        if (sc_.phase == 4) {
+          h.pos.z() = carry_z;
+          if (over && sc_.steps >= 2) sc_.next();
+        } else {
+          h.pos.z() = s.ee_pos[0].z() + (kHalfZ - n.z()) - 0.004;
+          h.speed = 0.4;
+          if (n.z() < kHalfZ + 0.006) sc_.next();
+          if (sc_.steps > 5 * s.hz) {  // stuck on the peg's top: lift and align again
+            sc_.phase = 3;
+            sc_.steps = 0;
+            lift_from_ = s.ee_pos[0];
+          }
+        }
+        break;
+      }
+      case 6:
+        h.pos = s.ee_pos[0];
+        h.yaw = s.ee_yaw[0];
+        if (sc_.steps >= hold_steps(s, 0.3)) {
+          lift_from_ = s.ee_pos[0];
+          sc_.next();
+        }
+        break;
+      default:
+        h.pos = lift_from_ + Vec3(0, 0, 0.08);
+        h.yaw = s.ee_yaw[0];
+        t.finished = reached(s, 0, h.pos, 0.02);
+        break;
+    }
+    return t;
+  }
+  double time_limit_s() const override { return 20; }
+  std::vector<double> object_state(const TaskState& s) const override {
+    std::vector<double> v;
+    push3(&v, nut_pos(s));
+    push4(&v, xquat(s.d, nut_));
+    push3(&v, peg_pos_);
+    push3(&v, nut_pos(s) - s.ee_pos[0]);
+    return v;
+  }
+  std::vector<std::string> paraphrases() const override {
+    return fill_all({"put the {obj} on the {goal}", "fit the {obj} onto the square {goal}",
+                     "pick up the {obj} by its handle and put it on the {goal}", "slide the {obj} down the {goal}",
+                     "place the {obj} around the {goal}"});
+  }
+
+ private:
+  int nut_ = 0, nut_joint_ = 0, peg_ = 0;
+  Vec3 peg_pos_ = Vec3::Zero();
+  Vec3 lift_from_ = Vec3::Zero();
+  double grasp_yaw_ = 0;
+  Script sc_;
+};
+
+
+}  // namespace
+
+std::unique_ptr<Task> make_assembly_task(TaskFamily f, const TaskContext& c) {
+  switch (f) {
+    case TaskFamily::kNutAssemblySquare:
+      return std::make_unique<NutTask>(c);
+    default:
+      return nullptr;
+  }
+}
+
+}  // namespace rold::sim::detail
