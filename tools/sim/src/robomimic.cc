@@ -34,6 +34,7 @@ const std::vector<DownstreamTask>& table() {
       {"button", "RoldPressButton", TaskFamily::kPressButton},
       {"drawer", "RoldOpenDrawer", TaskFamily::kOpenDrawer},
       {"square", "RoldNutAssemblySquare", TaskFamily::kNutAssemblySquare},
+      {"assembly", "RoldAssembly", TaskFamily::kAssembly},
   };
   return kAll;
 }

@@ -36,6 +36,8 @@ const char* task_family_name(TaskFamily f) {
       return "bimanual_lift";
     case TaskFamily::kNutAssemblySquare:
       return "nut_assembly_square";
+    case TaskFamily::kAssembly:
+      return "assembly";
   }
   return "?";
 }
@@ -44,7 +46,7 @@ std::vector<TaskFamily> all_task_families() {
   return {TaskFamily::kReach,        TaskFamily::kPush,       TaskFamily::kPickPlace, TaskFamily::kLift,
           TaskFamily::kPressButton,  TaskFamily::kOpenDrawer, TaskFamily::kOpenDoor,  TaskFamily::kStack,
           TaskFamily::kPickPlaceCan, TaskFamily::kInsertion,  TaskFamily::kNavigate,  TaskFamily::kBimanualLift,
-          TaskFamily::kNutAssemblySquare};
+          TaskFamily::kNutAssemblySquare, TaskFamily::kAssembly};
 }
 
 Result<TaskFamily> parse_task_family(const std::string& name) {

@@ -1,5 +1,5 @@
 // The tasks that grasp a part by a handle and fit it on a fixture: put a square nut on a
-// square peg (robomimic NutAssemblySquare). Their experts hold the part by its
+// square peg (robomimic NutAssemblySquare), a round ring on a round peg (Meta-World assembly). Their experts hold the part by its
 // handle and steer the part itself, from its measured pose, to the fixture: whatever the part
 // turned by in the fingers, the hand's target is where the part ends up where it must be.
 #include <algorithm>
@@ -33,26 +33,30 @@ double bar_grasp_yaw(double psi) {
   return a;
 }
 
-// ---- square nut on a square peg ---------------------------------------------------------
+// ---- square nut on a square peg / round ring on a round peg -----------------------------
 
-// The nut: a square ring of 4 capsules with a flat handle along its local +x; the body's origin is the ring's centre, kHalfZ above the
+// The nut: a ring of capsules (square: 4 along the sides; round: 12 along a 12-gon) with a
+// flat handle along its local +x; the body's origin is the ring's centre, kHalfZ above the
 // table when it rests. Capsules, not boxes: MuJoCo 2.2's box-box test gave thin boxes on the
 // table bogus deep contacts that shot the nut away (9 of 100 episodes); the handle's box
 // rides 4 mm above the table for the same reason.
 class NutTask : public BaseTask {
  public:
-  using BaseTask::BaseTask;
-  TaskFamily family() const override { return TaskFamily::kNutAssemblySquare; }
+  NutTask(const TaskContext& c, bool square) : BaseTask(c), square_(square) {}
+  TaskFamily family() const override { return square_ ? TaskFamily::kNutAssemblySquare : TaskFamily::kAssembly; }
   static constexpr double kHalfZ = 0.01;        // the nut's half height (the capsules' radius)
   static constexpr double kSquareHole = 0.02;   // square: inner half width of the nut
   static constexpr double kSquarePeg = 0.015;   // square: half width of the peg (5 mm clearance)
   static constexpr double kSquarePegTop = 0.08;
+  static constexpr double kRingRadius = 0.035;  // round: the capsules' centre line (inner radius 2.4 cm)
+  static constexpr double kRoundPeg = 0.016;    // round: the peg's radius (8 mm clearance)
+  static constexpr double kRoundPegTop = 0.1;
   // The ring's outer half width, and the handle's centre (where the fingers hold it).
-  double outer() const { return kSquareHole + 2 * kHalfZ; }
+  double outer() const { return square_ ? kSquareHole + 2 * kHalfZ : kRingRadius + kHalfZ; }
   double grasp_x() const { return outer() + 0.028; }
   std::string objects_xml() const override {
     std::ostringstream s;
-    const std::string ring = "0.75 0.6 0.2 1";
+    const std::string ring = square_ ? "0.75 0.6 0.2 1" : "0.2 0.55 0.75 1";
     s << "<body name=\"nut\" pos=\"0 0 " << f5(kHalfZ) << "\"><freejoint name=\"nut\"/>";
     const std::string common = "\" size=\"" + f5(kHalfZ) +
                                "\" mass=\"0.012\" friction=\"1.2 0.01 0.001\" condim=\"4\" rgba=\"" + ring + "\"/>";
@@ -60,16 +64,28 @@ class NutTask : public BaseTask {
       s << "<geom type=\"capsule\" fromto=\"" << f5(x0) << " " << f5(y0) << " 0 " << f5(x1) << " " << f5(y1)
         << " 0" << common;
     };
-    const double c = kSquareHole + kHalfZ;
-    for (double sg : {-1.0, 1.0}) {
-      capsule(-c, sg * c, c, sg * c);
-      capsule(sg * c, -c, sg * c, c);
+    if (square_) {
+      const double c = kSquareHole + kHalfZ;
+      for (double sg : {-1.0, 1.0}) {
+        capsule(-c, sg * c, c, sg * c);
+        capsule(sg * c, -c, sg * c, c);
+      }
+    } else {
+      for (int i = 0; i < 12; ++i) {
+        const double a = (i - 0.5) * M_PI / 6, b = (i + 0.5) * M_PI / 6;
+        capsule(kRingRadius * std::cos(a), kRingRadius * std::sin(a), kRingRadius * std::cos(b),
+                kRingRadius * std::sin(b));
+      }
     }
     s << "<geom type=\"box\" pos=\"" << f5(grasp_x()) << " 0 0.002\" size=\"0.03 0.01 " << f5(kHalfZ - 0.002)
       << "\" mass=\"0.02\" friction=\"1.2 0.01 0.001\" condim=\"4\" rgba=\"0.3 0.3 0.32 1\"/></body>\n";
     s << "<body name=\"peg\" pos=\"0 0 0\">";
-    s << "<geom type=\"box\" pos=\"0 0 " << f5(kSquarePegTop / 2) << "\" size=\"" << f5(kSquarePeg) << " "
-      << f5(kSquarePeg) << " " << f5(kSquarePegTop / 2) << "\" rgba=\"0.55 0.4 0.3 1\"/>";
+    if (square_)
+      s << "<geom type=\"box\" pos=\"0 0 " << f5(kSquarePegTop / 2) << "\" size=\"" << f5(kSquarePeg) << " "
+        << f5(kSquarePeg) << " " << f5(kSquarePegTop / 2) << "\" rgba=\"0.55 0.4 0.3 1\"/>";
+    else
+      s << "<geom type=\"capsule\" fromto=\"0 0 0 0 0 " << f5(kRoundPegTop - kRoundPeg) << "\" size=\""
+        << f5(kRoundPeg) << "\" rgba=\"0.8 0.25 0.2 1\"/>";
     s << "</body>\n";
     return s.str();
   }
@@ -87,7 +103,10 @@ class NutTask : public BaseTask {
     peg_pos_ = Vec3(pts[1].x(), pts[1].y(), 0.0);
     set_body(m, peg_, peg_pos_);
     sc_.reset();
-    pick_instruction(rng, "square nut", "peg");
+    if (square_)
+      pick_instruction(rng, "square nut", "peg");
+    else
+      pick_instruction(rng, "ring", "peg");
     return hand_start(e_, rng);
   }
   Vec3 nut_pos(const TaskState& s) const { return xpos(s.d, nut_); }
@@ -96,10 +115,12 @@ class NutTask : public BaseTask {
   bool success(const TaskState& s) const override {
     const Vec3 n = nut_pos(s);
     if (n.z() > 0.03) return false;
-    return std::fabs(n.x() - peg_pos_.x()) < kSquarePeg && std::fabs(n.y() - peg_pos_.y()) < kSquarePeg;
+    if (square_) return std::fabs(n.x() - peg_pos_.x()) < kSquarePeg && std::fabs(n.y() - peg_pos_.y()) < kSquarePeg;
+    return (n - peg_pos_).head<2>().norm() < kRoundPeg;
   }
-  // The yaw the nut must have to slide down the peg: the nearest multiple of pi/2.
+  // The yaw the nut must have to slide down the peg: square, the nearest multiple of pi/2.
   double aligned_yaw(double yaw) const {
+    if (!square_) return yaw;
     return std::round(yaw / (M_PI / 2)) * (M_PI / 2);
   }
   ExpertTarget expert(const TaskState& s) override {
@@ -109,7 +130,7 @@ class NutTask : public BaseTask {
     const double yaw = nut_yaw(s);
     const Vec3 handle = n + Eigen::AngleAxisd(yaw, Vec3::UnitZ()) * Vec3(grasp_x(), 0, 0);
     const double grasp_z = std::max(n.z() + 0.002, 0.016);
-    const double carry_z = kSquarePegTop + 0.06;
+    const double carry_z = (square_ ? kSquarePegTop : kRoundPegTop) + 0.06;
     const double want_yaw = aligned_yaw(yaw);
     ++sc_.steps;
     t.phase = sc_.phase;
@@ -193,12 +214,17 @@ class NutTask : public BaseTask {
     return v;
   }
   std::vector<std::string> paraphrases() const override {
-    return fill_all({"put the {obj} on the {goal}", "fit the {obj} onto the square {goal}",
-                     "pick up the {obj} by its handle and put it on the {goal}", "slide the {obj} down the {goal}",
+    if (square_)
+      return fill_all({"put the {obj} on the {goal}", "fit the {obj} onto the square {goal}",
+                       "pick up the {obj} by its handle and put it on the {goal}", "slide the {obj} down the {goal}",
+                       "place the {obj} around the {goal}"});
+    return fill_all({"put the {obj} on the {goal}", "slide the {obj} onto the round {goal}",
+                     "pick up the {obj} by its handle and put it over the {goal}", "assemble the {obj} on the {goal}",
                      "place the {obj} around the {goal}"});
   }
 
  private:
+  bool square_;
   int nut_ = 0, nut_joint_ = 0, peg_ = 0;
   Vec3 peg_pos_ = Vec3::Zero();
   Vec3 lift_from_ = Vec3::Zero();
@@ -212,7 +238,9 @@ class NutTask : public BaseTask {
 std::unique_ptr<Task> make_assembly_task(TaskFamily f, const TaskContext& c) {
   switch (f) {
     case TaskFamily::kNutAssemblySquare:
-      return std::make_unique<NutTask>(c);
+      return std::make_unique<NutTask>(c, true);
+    case TaskFamily::kAssembly:
+      return std::make_unique<NutTask>(c, false);
     default:
       return nullptr;
   }

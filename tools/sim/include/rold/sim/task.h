@@ -20,7 +20,7 @@ enum class TaskFamily {
   kPickPlaceCan, kInsertion,   // downstream suite (with kLift, kPressButton, kOpenDrawer)
   kNavigate,                   // wheeled base only
   kBimanualLift,               // bi-manual only
-  kNutAssemblySquare,  // downstream suite: square
+  kNutAssemblySquare, kAssembly,  // downstream suite: square, assembly
 };
 const char* task_family_name(TaskFamily family);
 Result<TaskFamily> parse_task_family(const std::string& name);
