@@ -35,6 +35,7 @@ const std::vector<DownstreamTask>& table() {
       {"drawer", "RoldOpenDrawer", TaskFamily::kOpenDrawer},
       {"square", "RoldNutAssemblySquare", TaskFamily::kNutAssemblySquare},
       {"assembly", "RoldAssembly", TaskFamily::kAssembly},
+      {"hammer", "RoldHammer", TaskFamily::kHammer},
   };
   return kAll;
 }

@@ -38,6 +38,8 @@ const char* task_family_name(TaskFamily f) {
       return "nut_assembly_square";
     case TaskFamily::kAssembly:
       return "assembly";
+    case TaskFamily::kHammer:
+      return "hammer";
   }
   return "?";
 }
@@ -46,7 +48,7 @@ std::vector<TaskFamily> all_task_families() {
   return {TaskFamily::kReach,        TaskFamily::kPush,       TaskFamily::kPickPlace, TaskFamily::kLift,
           TaskFamily::kPressButton,  TaskFamily::kOpenDrawer, TaskFamily::kOpenDoor,  TaskFamily::kStack,
           TaskFamily::kPickPlaceCan, TaskFamily::kInsertion,  TaskFamily::kNavigate,  TaskFamily::kBimanualLift,
-          TaskFamily::kNutAssemblySquare, TaskFamily::kAssembly};
+          TaskFamily::kNutAssemblySquare, TaskFamily::kAssembly, TaskFamily::kHammer};
 }
 
 Result<TaskFamily> parse_task_family(const std::string& name) {

@@ -1,5 +1,6 @@
-// The tasks that grasp a part by a handle and fit it on a fixture: put a square nut on a
-// square peg (robomimic NutAssemblySquare), a round ring on a round peg (Meta-World assembly). Their experts hold the part by its
+// The tasks that grasp a tool or a part by a handle and use it on a fixture: put a square nut
+// on a square peg (robomimic NutAssemblySquare), a round ring on a round peg (Meta-World
+// assembly), and hammer a nail in (Meta-World hammer). Their experts hold the part by its
 // handle and steer the part itself, from its measured pose, to the fixture: whatever the part
 // turned by in the fingers, the hand's target is where the part ends up where it must be.
 #include <algorithm>
@@ -233,6 +234,170 @@ class NutTask : public BaseTask {
 };
 
 
+// ---- hammer a nail in -------------------------------------------------------------------
+
+// Collision bits, as the fixtures have them: the board (2) touches the robot and the hammer
+// (1) but not the nail (4), which slides in it.
+constexpr const char* kBoard = "contype=\"2\" conaffinity=\"3\" rgba=\"0.6 0.5 0.4 1\"";
+constexpr const char* kNail = "contype=\"4\" conaffinity=\"1\" rgba=\"0.7 0.7 0.75 1\"";
+
+// The hammer: a handle along its local x and a heavier head at the +x end whose front face
+// strikes; the body's origin is the handle's centre, kHalfZ above the table when it rests.
+// The nail sticks out of a board towards the robot (-x) and slides into it (+x) against
+// friction; it stays where it is pushed.
+class HammerTask : public BaseTask {
+ public:
+  using BaseTask::BaseTask;
+  TaskFamily family() const override { return TaskFamily::kHammer; }
+  static constexpr double kHalfZ = 0.012;   // the handle's half height
+  static constexpr double kGraspX = 0.045;  // where the fingers hold the handle (near the centre of mass)
+  static constexpr double kFaceX = 0.102;   // the head's front face
+  static constexpr double kFaceZ = 0.006;   // the head's centre above the handle's axis
+  static constexpr double kOut = 0.054;     // how far the nail's head sticks out of the board
+  static constexpr double kDepth = 0.03;    // success: the nail driven in this far
+  std::string objects_xml() const override {
+    std::ostringstream s;
+    s << "<body name=\"hammer\" pos=\"0 0 " << f5(kHalfZ) << "\"><freejoint name=\"hammer\"/>"
+      << "<geom type=\"box\" size=\"0.07 0.01 " << f5(kHalfZ)
+      << "\" mass=\"0.03\" friction=\"1.2 0.01 0.001\" condim=\"4\" rgba=\"0.55 0.35 0.2 1\"/>"
+      << "<geom type=\"box\" pos=\"" << f5(kFaceX - 0.016) << " 0 " << f5(kFaceZ) << "\" size=\"0.016 0.035 "
+      << f5(kHalfZ + kFaceZ) << "\" mass=\"0.08\" friction=\"1.2 0.01 0.001\" condim=\"4\" rgba=\"0.3 0.3 0.33 1\"/>"
+      << "</body>\n";
+    s << "<body name=\"board\" pos=\"0 0 0\"><geom type=\"box\" pos=\"0.03 0 0.06\" size=\"0.03 0.07 0.06\" " << kBoard
+      << "/>"
+      << "<body name=\"nail\" pos=\"0 0 0.06\"><joint name=\"nail\" type=\"slide\" axis=\"1 0 0\" range=\"0 0.05\" "
+         "damping=\"4\" frictionloss=\"3\"/>"
+      << "<geom type=\"cylinder\" fromto=\"" << f5(-kOut + 0.004) << " 0 0 -0.006 0 0\" size=\"0.005\" mass=\"0.02\" "
+      << kNail << "/>"
+      << "<geom type=\"cylinder\" fromto=\"" << f5(-kOut) << " 0 0 " << f5(-kOut + 0.004)
+      << " 0 0\" size=\"0.014\" mass=\"0.01\" " << kNail << "/></body></body>\n";
+    return s.str();
+  }
+  Status bind(const mjModel* m) override {
+    ROLD_ASSIGN_OR_RETURN(hammer_, id_of(m, mjOBJ_BODY, "hammer"));
+    ROLD_ASSIGN_OR_RETURN(hammer_joint_, id_of(m, mjOBJ_JOINT, "hammer"));
+    ROLD_ASSIGN_OR_RETURN(board_, id_of(m, mjOBJ_BODY, "board"));
+    ROLD_ASSIGN_OR_RETURN(nail_body_, id_of(m, mjOBJ_BODY, "nail"));
+    ROLD_ASSIGN_OR_RETURN(nail_, id_of(m, mjOBJ_JOINT, "nail"));
+    return {};
+  }
+  std::array<Vec3, 2> randomize(mjModel* m, mjData* d, Rng& rng) override {
+    // The board beyond the hammer (+x), the nail at a random height.
+    board_pos_ = Vec3(rng.uniform(0.1, std::min(0.16, e_.workspace_hi.x() - 0.02)), rng.uniform(-0.12, 0.12), 0);
+    set_body(m, board_, board_pos_);
+    nail_z_ = rng.uniform(0.045, 0.08);
+    set_body(m, nail_body_, Vec3(0, 0, nail_z_));
+    const double yaw = rng.uniform(-std::min(0.4, max_yaw()), std::min(0.4, max_yaw()));
+    set_free(m, d, hammer_joint_, Vec3(rng.uniform(-0.17, -0.08), rng.uniform(-0.2, 0.2), kHalfZ), yaw);
+    sc_.reset();
+    pick_instruction(rng, "nail", "hammer");
+    return hand_start(e_, rng);
+  }
+  double depth(const TaskState& s) const { return jq(s.m, s.d, nail_); }
+  bool success(const TaskState& s) const override { return depth(s) >= kDepth; }
+  // Where the nail's head is now (its centre, on the face the hammer hits).
+  Vec3 nail_tip(const TaskState& s) const {
+    return Vec3(board_pos_.x() - kOut + depth(s), board_pos_.y(), nail_z_);
+  }
+  ExpertTarget expert(const TaskState& s) override {
+    ExpertTarget t;
+    HandTarget& h = t.hand[0];
+    const Vec3 o = xpos(s.d, hammer_);
+    const Quat q = xquat(s.d, hammer_);
+    const double yaw = yaw_of(q);
+    const Vec3 grasp = o + q * Vec3(kGraspX, 0, 0);
+    const Vec3 face = o + q * Vec3(kFaceX, 0, kFaceZ);
+    const double grasp_z = std::max(grasp.z() + 0.002, 0.016);
+    const Vec3 tip = nail_tip(s);
+    const double carry_z = 0.14;
+    // The hand's target that brings the head's face to `want`, the hammer along +x.
+    auto face_to = [&](const Vec3& want) {
+      double hand_yaw = 0;
+      Vec3 p = hand_for_part(s.ee_pos[0], s.ee_yaw[0], face, yaw, want, 0.0, &hand_yaw);
+      p.z() = s.ee_pos[0].z() + (want.z() - face.z());
+      h.pos = p;
+      h.yaw = ctx_.yaw_control ? hand_yaw : s.ee_yaw[0];
+      h.grip = 1;
+    };
+    ++sc_.steps;
+    t.phase = sc_.phase;
+    if (sc_.phase >= 4 && sc_.phase <= 6 && o.z() < s.ee_pos[0].z() - 0.05) sc_.reset();  // dropped it
+    switch (sc_.phase) {
+      case 0:
+        grasp_yaw_ = ctx_.yaw_control ? bar_grasp_yaw(yaw) : 0.0;
+        h.pos = Vec3(grasp.x(), grasp.y(), grasp_z + 0.08);
+        h.yaw = grasp_yaw_;
+        if (reached(s, 0, h.pos, 0.012) && yaw_reached(s, 0, h.yaw, 0.08)) sc_.next();
+        break;
+      case 1:
+        h.pos = Vec3(grasp.x(), grasp.y(), grasp_z);
+        h.yaw = grasp_yaw_;
+        if (reached(s, 0, h.pos, 0.007)) sc_.next();
+        if (sc_.steps > 8 * s.hz) sc_.reset();
+        break;
+      case 2:
+        h.pos = Vec3(grasp.x(), grasp.y(), grasp_z);
+        h.yaw = grasp_yaw_;
+        h.grip = 1;
+        if (sc_.steps >= hold_steps(s, 0.4)) {
+          lift_from_ = s.ee_pos[0];
+          sc_.next();
+        }
+        break;
+      case 3:
+        h.pos = Vec3(lift_from_.x(), lift_from_.y(), carry_z);
+        h.yaw = grasp_yaw_;
+        h.grip = 1;
+        if (reached(s, 0, h.pos, 0.02)) sc_.next();
+        break;
+      case 4: {  // in front of the nail, high, the hammer turned to point at it
+        face_to(Vec3(tip.x() - 0.05, tip.y(), carry_z));
+        if ((face - Vec3(tip.x() - 0.05, tip.y(), face.z())).norm() < 0.01 && std::fabs(wrap_angle(yaw)) < 0.05)
+          sc_.next();
+        break;
+      }
+      case 5: {  // down to the nail's height
+        const Vec3 pre(tip.x() - 0.05, tip.y(), tip.z());
+        face_to(pre);
+        if ((face - pre).norm() < 0.006 && std::fabs(wrap_angle(yaw)) < 0.05) sc_.next();
+        break;
+      }
+      case 6:  // strike through: the face to where the nail's head is driven in fully
+        face_to(Vec3(board_pos_.x() - kOut + 0.06, tip.y(), tip.z()));
+        if (depth(s) >= kDepth + 0.008 || sc_.steps > 4 * s.hz) sc_.next();
+        break;
+      default:  // back off
+        face_to(Vec3(tip.x() - 0.05, tip.y(), tip.z()));
+        t.finished = face.x() < tip.x() - 0.04;
+        break;
+    }
+    return t;
+  }
+  double time_limit_s() const override { return 16; }
+  std::vector<double> object_state(const TaskState& s) const override {
+    std::vector<double> v;
+    push3(&v, xpos(s.d, hammer_));
+    push4(&v, xquat(s.d, hammer_));
+    push3(&v, nail_tip(s));
+    v.push_back(depth(s));
+    push3(&v, xpos(s.d, hammer_) - s.ee_pos[0]);
+    return v;
+  }
+  std::vector<std::string> paraphrases() const override {
+    return fill_all({"hammer the {obj} in", "pick up the {goal} and drive the {obj} in",
+                     "use the {goal} to hit the {obj}", "knock the {obj} into the board with the {goal}",
+                     "hammer in the {obj}"});
+  }
+
+ private:
+  int hammer_ = 0, hammer_joint_ = 0, board_ = 0, nail_body_ = 0, nail_ = 0;
+  Vec3 board_pos_ = Vec3::Zero();
+  double nail_z_ = 0.06;
+  Vec3 lift_from_ = Vec3::Zero();
+  double grasp_yaw_ = 0;
+  Script sc_;
+};
+
 }  // namespace
 
 std::unique_ptr<Task> make_assembly_task(TaskFamily f, const TaskContext& c) {
@@ -241,6 +406,8 @@ std::unique_ptr<Task> make_assembly_task(TaskFamily f, const TaskContext& c) {
       return std::make_unique<NutTask>(c, true);
     case TaskFamily::kAssembly:
       return std::make_unique<NutTask>(c, false);
+    case TaskFamily::kHammer:
+      return std::make_unique<HammerTask>(c);
     default:
       return nullptr;
   }
