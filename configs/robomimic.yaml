@@ -193,3 +193,23 @@ subsets:
     views: {agentview: obs/agentview_image, eye_in_hand: obs/robot0_eye_in_hand_image}
     instruction_text: hammer the nail in
     state: [obs/robot0_eef_pos, obs/robot0_eef_quat, obs/robot0_gripper_qpos]
+  sim_bin_ph:
+    dataset: bin/ph/image.hdf5
+    format: robomimic
+    embodiment: panda
+    downstream: true
+    action: {keys: [actions], index: [0, 1, 2, 3, 4, 5, 6], rotation: euler}
+    gripper: {kind: binary, close_is_positive: true, range: [-1, 1]}
+    views: {agentview: obs/agentview_image, eye_in_hand: obs/robot0_eye_in_hand_image}
+    instruction_text: move the block into the other bin
+    state: [obs/robot0_eef_pos, obs/robot0_eef_quat, obs/robot0_gripper_qpos]
+  sim_bin_mh:
+    dataset: bin/mh/image.hdf5
+    format: robomimic
+    embodiment: panda
+    downstream: true
+    action: {keys: [actions], index: [0, 1, 2, 3, 4, 5, 6], rotation: euler}
+    gripper: {kind: binary, close_is_positive: true, range: [-1, 1]}
+    views: {agentview: obs/agentview_image, eye_in_hand: obs/robot0_eye_in_hand_image}
+    instruction_text: move the block into the other bin
+    state: [obs/robot0_eef_pos, obs/robot0_eef_quat, obs/robot0_gripper_qpos]

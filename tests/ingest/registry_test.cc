@@ -45,8 +45,8 @@ TEST(Registry, RobomimicRegistryIsDownstream) {
   auto r = load_registry(source_dir() + "/configs/robomimic.yaml");
   ASSERT_TRUE(r.ok()) << r.status().to_string();
   // robomimic's lift ph+mh+ph_object, can ph+mh, square ph+mh; the simulated suite's
-  // insertion, button, drawer, assembly, hammer ph+mh.
-  EXPECT_EQ(r->subsets.size(), 17u);
+  // insertion, button, drawer, assembly, hammer and bin ph+mh.
+  EXPECT_EQ(r->subsets.size(), 19u);
   for (const auto& s : r->subsets) {
     EXPECT_EQ(s.format, "robomimic");
     EXPECT_TRUE(s.downstream);

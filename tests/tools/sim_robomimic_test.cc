@@ -67,13 +67,13 @@ TEST(SimRobomimic, WritesTheRobomimicLayout) {
   fs::remove_all(dir);
 }
 
-// The suite's later tasks (square, assembly, hammer): their files are what configs/robomimic.yaml's subsets name, and
+// The suite's later tasks: their files are what configs/robomimic.yaml's subsets name, and
 // `rold ingest` with that registry takes every demo of each.
 TEST(SimRobomimic, LaterTasksIngestWithTheRobomimicRegistry) {
   const std::string dir = temp_dir("ingest");
   DownstreamOptions o;
   o.output = dir + "/hdf5";
-  o.tasks = {"square", "assembly", "hammer"};
+  o.tasks = {"square", "assembly", "hammer", "bin"};
   o.demos = 2;
   o.seed = 3;
   auto w = write_downstream(o);
@@ -86,7 +86,9 @@ TEST(SimRobomimic, LaterTasksIngestWithTheRobomimicRegistry) {
   io.output = dir + "/shards";
   io.workers = 1;
   io.image_size = 64;
-  const std::vector<std::string> subsets = {"robomimic_square_ph", "robomimic_square_mh", "sim_assembly_ph", "sim_assembly_mh", "sim_hammer_ph", "sim_hammer_mh"};
+  const std::vector<std::string> subsets = {"robomimic_square_ph", "robomimic_square_mh", "sim_assembly_ph",
+                                            "sim_assembly_mh",     "sim_hammer_ph",       "sim_hammer_mh",
+                                            "sim_bin_ph",          "sim_bin_mh"};
   io.subsets = subsets;
   auto r = ingest::run_ingest(io);
   ASSERT_TRUE(r.ok()) << r.status().to_string();

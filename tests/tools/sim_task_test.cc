@@ -39,7 +39,7 @@ TEST_P(DownstreamExpert, SucceedsOn95PercentOf50Episodes) {
 }
 INSTANTIATE_TEST_SUITE_P(Tasks, DownstreamExpert, ::testing::Values("lift", "can", "insertion", "button", "drawer"));
 
-// The suite's tasks after the first five (square, assembly, hammer), with the PH demos'
+// The suite's tasks after the first five (square, assembly, hammer, bin), with the PH demos'
 // noise (write_downstream), 20 seeded episodes each: at most one failure. 100 episodes are in
 // docs/sim.md (`rold sim rollout --task T --episodes 100 --noise 0.04 --rot-noise 0.01`).
 class DownstreamExpertPh : public ::testing::TestWithParam<std::string> {};
@@ -94,6 +94,8 @@ TEST_P(DownstreamExpertPh, ObjectStateShowsTheSuccess) {
       return std::hypot(o[0] - o[7], o[1] - o[8]) < 0.016 && o[2] < 0.03;
     if (task == "hammer")  // hammer xyz, quat, nail head xyz, depth
       return o[10] >= 0.03;
+    if (task == "bin")  // block xyz, quat, target bin xyz: inside the bin, below its rim
+      return std::fabs(o[0] - o[7]) < 0.08 && std::fabs(o[1] - o[8]) < 0.08 && o[2] < 0.04;
     ADD_FAILURE() << "no rule for " << task;
     return false;
   };
@@ -112,7 +114,7 @@ TEST_P(DownstreamExpertPh, ObjectStateShowsTheSuccess) {
     EXPECT_TRUE(rule(last)) << task << " seed " << seed;
   }
 }
-INSTANTIATE_TEST_SUITE_P(Tasks, DownstreamExpertPh, ::testing::Values("square", "assembly", "hammer"));
+INSTANTIATE_TEST_SUITE_P(Tasks, DownstreamExpertPh, ::testing::Values("square", "assembly", "hammer", "bin"));
 
 // Every task family's expert on one of the embodiments that use it, 50 seeded episodes (all
 // pairs: docs/sim.md).

@@ -19,6 +19,7 @@ add_library(rold_sim STATIC
   src/tasks_pick.cc
   src/tasks_fixtures.cc
   src/tasks_assembly.cc
+  src/tasks_bin.cc
   src/renderer.cc
   src/env.cc
   src/rollout.cc

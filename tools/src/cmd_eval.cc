@@ -50,7 +50,7 @@ void add_eval_command(CLI::App& root, Action* action) {
       ->required();
   app->add_option("--shards", o.shards, "the shard set the policy was fine-tuned on")->required();
   app->add_option("--subset", o.subset, "its subset, e.g. lift_ph or robomimic_lift_ph")->required();
-  app->add_option("--task", o.task, "downstream task (docs/sim.md): lift, can, insertion, button, drawer, square, assembly, hammer")->required();
+  app->add_option("--task", o.task, "downstream task (docs/sim.md): lift, can, insertion, button, drawer, square, assembly, hammer, bin")->required();
   app->add_option("--registry", o.registry, "the ingest's registry (default: the path its manifest records)");
   app->add_option("--view", o.view, "camera view of the image feature (default: the subset's canonical view)");
   app->add_option("--episodes", o.episodes, "episodes (default 50, the paper's)")->check(CLI::Range(1, 100000));

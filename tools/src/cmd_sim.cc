@@ -181,7 +181,7 @@ void add_sim_command(CLI::App& root, Action* action) {
   auto d = std::make_shared<DownstreamFlags>();
   CLI::App* down = sim->add_subcommand("downstream", "Write PH/MH robomimic HDF5 demos of the downstream tasks");
   down->add_option("-o,--output", d->output, "Output directory")->required();
-  down->add_option("--tasks", d->tasks, "Tasks (lift, can, insertion, button, drawer, square, assembly, hammer)")->delimiter(',');
+  down->add_option("--tasks", d->tasks, "Tasks (lift, can, insertion, button, drawer, square, assembly, hammer, bin)")->delimiter(',');
   down->add_option("--demos", d->demos, "Demos per file")->check(CLI::PositiveNumber);
   down->add_option("--seed", d->seed, "Seed");
   down->add_flag("--no-images", d->no_images, "Low-dimensional observations only");

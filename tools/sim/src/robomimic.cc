@@ -36,6 +36,7 @@ const std::vector<DownstreamTask>& table() {
       {"square", "RoldNutAssemblySquare", TaskFamily::kNutAssemblySquare},
       {"assembly", "RoldAssembly", TaskFamily::kAssembly},
       {"hammer", "RoldHammer", TaskFamily::kHammer},
+      {"bin", "RoldBinPicking", TaskFamily::kBinPicking},
   };
   return kAll;
 }

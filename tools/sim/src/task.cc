@@ -40,6 +40,8 @@ const char* task_family_name(TaskFamily f) {
       return "assembly";
     case TaskFamily::kHammer:
       return "hammer";
+    case TaskFamily::kBinPicking:
+      return "bin_picking";
   }
   return "?";
 }
@@ -48,7 +50,7 @@ std::vector<TaskFamily> all_task_families() {
   return {TaskFamily::kReach,        TaskFamily::kPush,       TaskFamily::kPickPlace, TaskFamily::kLift,
           TaskFamily::kPressButton,  TaskFamily::kOpenDrawer, TaskFamily::kOpenDoor,  TaskFamily::kStack,
           TaskFamily::kPickPlaceCan, TaskFamily::kInsertion,  TaskFamily::kNavigate,  TaskFamily::kBimanualLift,
-          TaskFamily::kNutAssemblySquare, TaskFamily::kAssembly, TaskFamily::kHammer};
+          TaskFamily::kNutAssemblySquare, TaskFamily::kAssembly, TaskFamily::kHammer, TaskFamily::kBinPicking};
 }
 
 Result<TaskFamily> parse_task_family(const std::string& name) {
@@ -78,7 +80,7 @@ Result<std::unique_ptr<Task>> make_task(TaskFamily family, const TaskContext& ct
     return invalid_argument(std::string("task '") + task_family_name(family) + "' is not supported by " +
                             ctx.robot->name);
   for (auto make : {detail::make_motion_task, detail::make_pick_task, detail::make_fixture_task,
-                    detail::make_assembly_task})
+                    detail::make_assembly_task, detail::make_bin_task})
     if (auto task = make(family, ctx)) return task;
   return internal_error("make_task: unhandled family");
 }

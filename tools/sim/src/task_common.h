@@ -2,8 +2,8 @@
 // access, the waypoint scripts, sampling regions (defined in task_common.cc), BaseTask, and
 // one factory per task class. The classes live by family: tasks_motion.cc (reach, push,
 // navigate), tasks_pick.cc (lift, pick-place, stack, can, insertion, bimanual lift),
-// tasks_fixtures.cc (button, drawer, door), tasks_assembly.cc (square nut, round ring, hammer);
-// task.cc names the families and makes them.
+// tasks_fixtures.cc (button, drawer, door), tasks_assembly.cc (square nut, round ring, hammer),
+// tasks_bin.cc (bin picking); task.cc names the families and makes them.
 #pragma once
 
 #include <algorithm>
@@ -141,5 +141,6 @@ std::unique_ptr<Task> make_motion_task(TaskFamily f, const TaskContext& c);   //
 std::unique_ptr<Task> make_pick_task(TaskFamily f, const TaskContext& c);     // lift .. insertion, bimanual lift
 std::unique_ptr<Task> make_fixture_task(TaskFamily f, const TaskContext& c);  // button, drawer, door
 std::unique_ptr<Task> make_assembly_task(TaskFamily f, const TaskContext& c);  // nut on a peg, ring on a peg, hammer
+std::unique_ptr<Task> make_bin_task(TaskFamily f, const TaskContext& c);       // bin picking
 
 }  // namespace rold::sim::detail

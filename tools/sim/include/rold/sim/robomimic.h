@@ -1,5 +1,6 @@
-// The downstream suite: 8 tasks analogous to the paper's benchmarks (lift, pick-place can,
-// insertion, press button, open drawer, square nut on a peg, round ring on a peg (assembly), hammer a nail) on the Panda, with proficient (PH) and mixed (MH)
+// The downstream suite: 9 tasks analogous to the paper's benchmarks (lift, pick-place can,
+// insertion, press button, open drawer, square nut on a peg, round ring on a peg (assembly),
+// hammer a nail, bin picking) on the Panda, with proficient (PH) and mixed (MH)
 // expert demonstrations written as robomimic HDF5 (formats.md 6.1):
 //   data/demo_N/{actions, rewards, dones, states, obs/<key>} + attrs, mask/train|valid.
 // Actions are robosuite-like OSC deltas normalized to [-1, 1]: [dpos/0.025 m, drot/0.15 rad,
@@ -13,7 +14,8 @@
 
 namespace rold::sim {
 
-// The downstream task names ("lift", "can", "insertion", "button", "drawer", "square", "assembly", "hammer").
+// The downstream task names ("lift", "can", "insertion", "button", "drawer", "square",
+// "assembly", "hammer", "bin").
 const std::vector<std::string>& downstream_tasks();
 // Env configuration of a downstream task (observation cameras included when images is true).
 Result<EnvConfig> downstream_env_config(const std::string& task, bool images);

@@ -20,7 +20,7 @@ enum class TaskFamily {
   kPickPlaceCan, kInsertion,   // downstream suite (with kLift, kPressButton, kOpenDrawer)
   kNavigate,                   // wheeled base only
   kBimanualLift,               // bi-manual only
-  kNutAssemblySquare, kAssembly, kHammer,  // downstream suite: square, assembly, hammer
+  kNutAssemblySquare, kAssembly, kHammer, kBinPicking,  // downstream suite: square, assembly, hammer, bin
 };
 const char* task_family_name(TaskFamily family);
 Result<TaskFamily> parse_task_family(const std::string& name);
