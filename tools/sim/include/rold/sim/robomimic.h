@@ -1,5 +1,6 @@
-// The downstream suite: 5 tasks analogous to the paper's benchmarks (lift, pick-place can,
-// insertion, press button, open drawer) on the Panda, with proficient (PH) and mixed (MH)
+// The downstream suite: 9 tasks analogous to the paper's benchmarks (lift, pick-place can,
+// insertion, press button, open drawer, square nut on a peg, round ring on a peg (assembly),
+// hammer a nail, bin picking) on the Panda, with proficient (PH) and mixed (MH)
 // expert demonstrations written as robomimic HDF5 (formats.md 6.1):
 //   data/demo_N/{actions, rewards, dones, states, obs/<key>} + attrs, mask/train|valid.
 // Actions are robosuite-like OSC deltas normalized to [-1, 1]: [dpos/0.025 m, drot/0.15 rad,
@@ -13,7 +14,8 @@
 
 namespace rold::sim {
 
-// The downstream task names ("lift", "can", "insertion", "button", "drawer").
+// The downstream task names ("lift", "can", "insertion", "button", "drawer", "square",
+// "assembly", "hammer", "bin").
 const std::vector<std::string>& downstream_tasks();
 // Env configuration of a downstream task (observation cameras included when images is true).
 Result<EnvConfig> downstream_env_config(const std::string& task, bool images);
@@ -22,7 +24,7 @@ enum class DemoQuality { kProficient, kMixed };  // robomimic PH / MH
 
 struct DownstreamOptions {
   std::string output;              // writes <output>/<task>/{ph,mh}/image.hdf5
-  std::vector<std::string> tasks;  // empty: all five
+  std::vector<std::string> tasks;  // empty: all of downstream_tasks()
   int demos = 20;                  // per file (PH, and MH unless demos_mh says otherwise)
   int demos_mh = -1;               // per MH file; -1: demos
   uint64_t seed = 0;
