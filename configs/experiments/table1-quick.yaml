@@ -1,12 +1,13 @@
-# The paper's Table 1 in miniature, sized for the 2-core machine (docs/experiments.md gives
-# its measured wall time): every method, ablation and baseline, every downstream task, PH and
-# MH, one training seed; the tiny preset, short schedules and fewer demonstrations. The
+# The paper's Table 1 in miniature, sized for the 2-core machine (docs/experiments.md: what
+# has been measured of it): every method, ablation and baseline, the paper's eight tasks, PH
+# and MH, one training seed; the tiny preset, short schedules and fewer demonstrations. The
 # protocol is the paper's: no privileged state, at most 400 steps per episode, fixed episode
 # seeds; 20 episodes per cell instead of 50.
 #   rold experiment --config configs/experiments/table1-quick.yaml --output table1-quick
 name: table1-quick
 methods: [rold, rold_scratch, rold_regress, rold_task_aware, rold_obs_agnostic, dp, dp_scratch, act, act_scratch]
-tasks: [lift, can, insertion, button, drawer]
+# the paper's columns: robomimic's Lift, Can, Square and the Meta-World-like five
+tasks: [lift, can, square, assembly, button, hammer, bin, drawer]
 data: [ph, mh]
 seeds: [1]
 threads: 2
@@ -16,6 +17,6 @@ corpus_preset: default
 demos_ph: 20
 demos_mh: 30
 multi_task: true
-pretrain: {steps: 1000, batch: 32, peak_lr: 5.0e-4, warmup: 50}
-finetune: {steps: 1000, ata_steps: 1000, batch: 32, peak_lr: 1.0e-3, warmup: 50}
+pretrain: {steps: 600, batch: 32, peak_lr: 5.0e-4, warmup: 50}
+finetune: {steps: 600, ata_steps: 600, batch: 32, peak_lr: 1.0e-3, warmup: 50}
 eval: {episodes: 20, max_steps: 400, seed: 1000, sampler: ddim, steps: 50, execute: 8}

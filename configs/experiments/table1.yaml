@@ -6,7 +6,8 @@
 #   rold experiment --config configs/experiments/table1.yaml --output table1
 name: table1
 methods: [rold, rold_scratch, rold_regress, rold_task_aware, rold_obs_agnostic, dp, dp_scratch, act, act_scratch]
-tasks: [lift, can, insertion, button, drawer]
+# the paper's columns: robomimic's Lift, Can, Square and the Meta-World-like five
+tasks: [lift, can, square, assembly, button, hammer, bin, drawer]
 data: [ph, mh]
 seeds: [1, 2, 3]
 threads: 2
