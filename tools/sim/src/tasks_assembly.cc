@@ -18,8 +18,8 @@ namespace {
 // The hand pose (xy, yaw) that puts a held part at xy `want` with yaw `want_yaw`, keeping the
 // part's measured pose relative to the hand (ee at `ee`, yaw `ee_yaw`; part at `part`, yaw
 // `part_yaw`).
-Vec3 hand_for_part(const Vec3& ee, double ee_yaw, const Vec3& part, double part_yaw, const Vec3& want,
-                   double want_yaw, double* hand_yaw) {
+Vec3 hand_for_part(const Vec3& ee, double ee_yaw, const Vec3& part, double part_yaw, const Vec3& want, double want_yaw,
+                   double* hand_yaw) {
   const Vec3 off = Eigen::AngleAxisd(-ee_yaw, Vec3::UnitZ()) * Vec3(part.x() - ee.x(), part.y() - ee.y(), 0);
   *hand_yaw = ee_yaw + wrap_angle(want_yaw - part_yaw);
   const Vec3 p = Vec3(want.x(), want.y(), 0) - Eigen::AngleAxisd(*hand_yaw, Vec3::UnitZ()) * off;
@@ -34,6 +34,39 @@ double bar_grasp_yaw(double psi) {
   return a;
 }
 
+// Phases 0-2 of taking a bar-like handle at `at` from above (the nut's, the hammer's): over
+// it with the fingers across the bar (yaw psi), down to grasp_z, close and hold. Sets h and
+// returns true while the script is in those phases; *grasp_yaw and *lift_from (where the
+// hand closed) are kept by the task for its next phases.
+bool grasp_bar(const TaskState& s, Script& sc, bool yaw_control, double psi, const Vec3& at, double grasp_z,
+               double* grasp_yaw, Vec3* lift_from, HandTarget& h) {
+  switch (sc.phase) {
+    case 0:
+      *grasp_yaw = yaw_control ? bar_grasp_yaw(psi) : 0.0;
+      h.pos = Vec3(at.x(), at.y(), grasp_z + 0.08);
+      h.yaw = *grasp_yaw;
+      if (reached(s, 0, h.pos, 0.012) && yaw_reached(s, 0, h.yaw, 0.08)) sc.next();
+      return true;
+    case 1:
+      h.pos = Vec3(at.x(), at.y(), grasp_z);
+      h.yaw = *grasp_yaw;
+      if (reached(s, 0, h.pos, 0.007)) sc.next();
+      if (sc.steps > 8 * s.hz) sc.reset();
+      return true;
+    case 2:
+      h.pos = Vec3(at.x(), at.y(), grasp_z);
+      h.yaw = *grasp_yaw;
+      h.grip = 1;
+      if (sc.steps >= hold_steps(s, 0.4)) {
+        *lift_from = s.ee_pos[0];
+        sc.next();
+      }
+      return true;
+    default:
+      return false;
+  }
+}
+
 // ---- square nut on a square peg / round ring on a round peg -----------------------------
 
 // The nut: a ring of capsules (square: 4 along the sides; round: 12 along a 12-gon) with a
@@ -45,9 +78,9 @@ class NutTask : public BaseTask {
  public:
   NutTask(const TaskContext& c, bool square) : BaseTask(c), square_(square) {}
   TaskFamily family() const override { return square_ ? TaskFamily::kNutAssemblySquare : TaskFamily::kAssembly; }
-  static constexpr double kHalfZ = 0.01;        // the nut's half height (the capsules' radius)
-  static constexpr double kSquareHole = 0.02;   // square: inner half width of the nut
-  static constexpr double kSquarePeg = 0.015;   // square: half width of the peg (5 mm clearance)
+  static constexpr double kHalfZ = 0.01;       // the nut's half height (the capsules' radius)
+  static constexpr double kSquareHole = 0.02;  // square: inner half width of the nut
+  static constexpr double kSquarePeg = 0.015;  // square: half width of the peg (5 mm clearance)
   static constexpr double kSquarePegTop = 0.08;
   static constexpr double kRingRadius = 0.035;  // round: the capsules' centre line (inner radius 2.4 cm)
   static constexpr double kRoundPeg = 0.016;    // round: the peg's radius (8 mm clearance)
@@ -62,8 +95,8 @@ class NutTask : public BaseTask {
     const std::string common = "\" size=\"" + f5(kHalfZ) +
                                "\" mass=\"0.012\" friction=\"1.2 0.01 0.001\" condim=\"4\" rgba=\"" + ring + "\"/>";
     auto capsule = [&](double x0, double y0, double x1, double y1) {
-      s << "<geom type=\"capsule\" fromto=\"" << f5(x0) << " " << f5(y0) << " 0 " << f5(x1) << " " << f5(y1)
-        << " 0" << common;
+      s << "<geom type=\"capsule\" fromto=\"" << f5(x0) << " " << f5(y0) << " 0 " << f5(x1) << " " << f5(y1) << " 0"
+        << common;
     };
     if (square_) {
       const double c = kSquareHole + kHalfZ;
@@ -85,8 +118,8 @@ class NutTask : public BaseTask {
       s << "<geom type=\"box\" pos=\"0 0 " << f5(kSquarePegTop / 2) << "\" size=\"" << f5(kSquarePeg) << " "
         << f5(kSquarePeg) << " " << f5(kSquarePegTop / 2) << "\" rgba=\"0.55 0.4 0.3 1\"/>";
     else
-      s << "<geom type=\"capsule\" fromto=\"0 0 0 0 0 " << f5(kRoundPegTop - kRoundPeg) << "\" size=\""
-        << f5(kRoundPeg) << "\" rgba=\"0.8 0.25 0.2 1\"/>";
+      s << "<geom type=\"capsule\" fromto=\"0 0 0 0 0 " << f5(kRoundPegTop - kRoundPeg) << "\" size=\"" << f5(kRoundPeg)
+        << "\" rgba=\"0.8 0.25 0.2 1\"/>";
     s << "</body>\n";
     return s.str();
   }
@@ -135,36 +168,16 @@ class NutTask : public BaseTask {
     const double want_yaw = aligned_yaw(yaw);
     ++sc_.steps;
     t.phase = sc_.phase;
+    if (grasp_bar(s, sc_, ctx_.yaw_control, yaw, handle, grasp_z, &grasp_yaw_, &lift_from_, h)) return t;
     switch (sc_.phase) {
-      case 0:  // above the handle, fingers across it
-        grasp_yaw_ = ctx_.yaw_control ? bar_grasp_yaw(yaw) : 0.0;
-        h.pos = Vec3(handle.x(), handle.y(), grasp_z + 0.08);
-        h.yaw = grasp_yaw_;
-        if (reached(s, 0, h.pos, 0.012) && yaw_reached(s, 0, h.yaw, 0.08)) sc_.next();
-        break;
-      case 1:
-        h.pos = Vec3(handle.x(), handle.y(), grasp_z);
-        h.yaw = grasp_yaw_;
-        if (reached(s, 0, h.pos, 0.007)) sc_.next();
-        if (sc_.steps > 8 * s.hz) sc_.reset();
-        break;
-      case 2:
-        h.pos = Vec3(handle.x(), handle.y(), grasp_z);
-        h.yaw = grasp_yaw_;
-        h.grip = 1;
-        if (sc_.steps >= hold_steps(s, 0.4)) {
-          lift_from_ = s.ee_pos[0];
-          sc_.next();
-        }
-        break;
       case 3:  // straight up, above the peg's top
         h.pos = Vec3(lift_from_.x(), lift_from_.y(), carry_z);
         h.yaw = grasp_yaw_;
         h.grip = 1;
         if (reached(s, 0, h.pos, 0.02)) sc_.next();
         break;
-      case 4:    // the nut over the peg, turned to fit it
-      case 5: {  // and down around it
+      case 4:                                  // the nut over the peg, turned to fit it
+      case 5: {                                // and down around it
         if (n.z() < s.ee_pos[0].z() - 0.05) {  // dropped: start again
           sc_.reset();
           break;
@@ -233,7 +246,6 @@ class NutTask : public BaseTask {
   Script sc_;
 };
 
-
 // ---- hammer a nail in -------------------------------------------------------------------
 
 // Collision bits, as the fixtures have them: the board (2) touches the robot and the hammer
@@ -296,9 +308,7 @@ class HammerTask : public BaseTask {
   double depth(const TaskState& s) const { return jq(s.m, s.d, nail_); }
   bool success(const TaskState& s) const override { return depth(s) >= kDepth; }
   // Where the nail's head is now (its centre, on the face the hammer hits).
-  Vec3 nail_tip(const TaskState& s) const {
-    return Vec3(board_pos_.x() - kOut + depth(s), board_pos_.y(), nail_z_);
-  }
+  Vec3 nail_tip(const TaskState& s) const { return Vec3(board_pos_.x() - kOut + depth(s), board_pos_.y(), nail_z_); }
   ExpertTarget expert(const TaskState& s) override {
     ExpertTarget t;
     HandTarget& h = t.hand[0];
@@ -322,28 +332,8 @@ class HammerTask : public BaseTask {
     ++sc_.steps;
     t.phase = sc_.phase;
     if (sc_.phase >= 4 && sc_.phase <= 6 && o.z() < s.ee_pos[0].z() - 0.05) sc_.reset();  // dropped it
+    if (grasp_bar(s, sc_, ctx_.yaw_control, yaw, grasp, grasp_z, &grasp_yaw_, &lift_from_, h)) return t;
     switch (sc_.phase) {
-      case 0:
-        grasp_yaw_ = ctx_.yaw_control ? bar_grasp_yaw(yaw) : 0.0;
-        h.pos = Vec3(grasp.x(), grasp.y(), grasp_z + 0.08);
-        h.yaw = grasp_yaw_;
-        if (reached(s, 0, h.pos, 0.012) && yaw_reached(s, 0, h.yaw, 0.08)) sc_.next();
-        break;
-      case 1:
-        h.pos = Vec3(grasp.x(), grasp.y(), grasp_z);
-        h.yaw = grasp_yaw_;
-        if (reached(s, 0, h.pos, 0.007)) sc_.next();
-        if (sc_.steps > 8 * s.hz) sc_.reset();
-        break;
-      case 2:
-        h.pos = Vec3(grasp.x(), grasp.y(), grasp_z);
-        h.yaw = grasp_yaw_;
-        h.grip = 1;
-        if (sc_.steps >= hold_steps(s, 0.4)) {
-          lift_from_ = s.ee_pos[0];
-          sc_.next();
-        }
-        break;
       case 3:
         h.pos = Vec3(lift_from_.x(), lift_from_.y(), carry_z);
         h.yaw = grasp_yaw_;
