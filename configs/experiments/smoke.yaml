@@ -15,3 +15,4 @@ demos_mh: 3
 pretrain: {steps: 20, batch: 16, peak_lr: 1.0e-3, warmup: 5}
 finetune: {steps: 20, ata_steps: 20, batch: 16, peak_lr: 1.0e-3, warmup: 5}
 eval: {episodes: 2, max_steps: 40, steps: 10}
+speed: {task: lift, data: ph, episodes: 1, samplers: [ddim-10, ode]}

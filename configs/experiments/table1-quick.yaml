@@ -20,3 +20,5 @@ multi_task: true
 pretrain: {steps: 600, batch: 32, peak_lr: 5.0e-4, warmup: 50}
 finetune: {steps: 600, ata_steps: 600, batch: 32, peak_lr: 1.0e-3, warmup: 50}
 eval: {episodes: 20, max_steps: 400, seed: 1000, sampler: ddim, steps: 50, execute: 8}
+# the paper's Table 2: DP and RoLD of lift PH with each sampler (speed.md)
+speed: {task: lift, data: ph, episodes: 20, samplers: [ddpm, ddim-250, ddim-100, ddim-50, ode, dpm2m-20]}

@@ -20,6 +20,10 @@ from harness import case, check  # noqa: E402
 TIMING = {"ms_per_chunk", "train_seconds", "pretrain_seconds", "eval_seconds"}
 
 
+def untimed_speed(runs):
+    return sorted((x["row"], x["sampler"], x["successes"], x["fingerprint"]) for x in runs)
+
+
 class Ctx:
     def __init__(self, a):
         self.rold = a.rold
@@ -67,6 +71,12 @@ def smoke_experiment_writes_every_cell_and_resumes_after_sigkill(ctx):
     for png in ("table.png", "pretrain_gain.png"):
         check(os.path.getsize(os.path.join(full, png)) > 5000, f"{png} is missing or empty")
     check("cell 3/3" in p.stdout and "ETA" in p.stdout, f"progress lines: {p.stdout[-1500:]}")
+    # The speed study: rold and dp with each sampler.
+    check(sorted((x["row"], x["sampler"]) for x in r["speed"]) ==
+          [("dp", "ddim-10"), ("dp", "ode"), ("rold", "ddim-10"), ("rold", "ode")], f"speed {r['speed']}")
+    with open(os.path.join(full, "speed.md")) as f:
+        sp = f.read()
+    check("| ddim-10 |" in sp and "| ode |" in sp and " - |" not in sp, sp)
     # The scratch DP trained no pre-training of its own.
     check(sum(d.startswith("pre-dp") for d in os.listdir(os.path.join(full, "runs"))) == 1, "runs")
     # Run again: everything is kept.
@@ -99,6 +109,7 @@ def smoke_experiment_writes_every_cell_and_resumes_after_sigkill(ctx):
     proc.wait()
     ctx.run(killed)
     check(untimed(results(killed)["cells"]) == untimed(cells), "after SIGKILL: the cells differ")
+    check(untimed_speed(results(killed)["speed"]) == untimed_speed(r["speed"]), "after SIGKILL: the speed runs differ")
 
 
 @case

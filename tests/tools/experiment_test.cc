@@ -40,6 +40,34 @@ TEST(Experiment, ConfigurationIsReadAndChecked) {
   EXPECT_NE(m.find("eval.episodez: unknown key"), std::string::npos) << m;
 }
 
+TEST(Experiment, TheSpeedStudyNamesItsSamplers) {
+  auto s = parse_sampler_spec("ddim-250");
+  ASSERT_TRUE(s.ok());
+  EXPECT_EQ(s->first, trainer::Sampler::kDdim);
+  EXPECT_EQ(s->second, 250);
+  EXPECT_EQ(parse_sampler_spec("ddpm")->second, 1000);
+  EXPECT_EQ(parse_sampler_spec("ode")->first, trainer::Sampler::kOde);
+  EXPECT_EQ(parse_sampler_spec("dpm2m-20")->second, 20);
+  EXPECT_FALSE(parse_sampler_spec("ddpm-10").ok());
+  EXPECT_FALSE(parse_sampler_spec("ddim-x").ok());
+  EXPECT_FALSE(parse_sampler_spec("euler").ok());
+  auto c = ExperimentConfig::from_yaml_text(std::string(kConfig) + "speed: {task: lift, samplers: [ddim-50, ode]}\n",
+                                            "t.yaml");
+  ASSERT_TRUE(c.ok()) << c.status().to_string();
+  const std::vector<json> runs = {
+      {{"row", "dp"}, {"sampler", "ddim-50"}, {"ms_per_chunk", 12.5}, {"successes", 3}, {"episodes", 20}},
+      {{"row", "rold"}, {"sampler", "ddim-50"}, {"ms_per_chunk", 4.25}, {"successes", 9}, {"episodes", 20}}};
+  const std::string md = speed_markdown(c.value(), runs);
+  EXPECT_NE(md.find("| ddim-50 | 0.0125 | 3/20 | 0.0043 | 9/20 |"), std::string::npos) << md;
+  EXPECT_NE(md.find("| ode | - | - | - | - |"), std::string::npos) << md;
+  auto bad =
+      ExperimentConfig::from_yaml_text(std::string(kConfig) + "speed: {task: drawer, samplers: [ddpm-5]}\n", "t.yaml");
+  ASSERT_FALSE(bad.ok());
+  EXPECT_NE(bad.status().message().find("speed.task: 'drawer' is not one of the configured tasks"), std::string::npos)
+      << bad.status().message();
+  EXPECT_NE(bad.status().message().find("speed.samplers"), std::string::npos);
+}
+
 TEST(Experiment, OnlySelectsCells) {
   auto c = ExperimentConfig::from_yaml_text(kConfig, "t.yaml").value();
   auto s = parse_selection("dp:lift", c);

@@ -1,5 +1,6 @@
 // The experiment's methods, configuration and selection (experiment.h).
 #include <algorithm>
+#include <cstdlib>
 
 #include "rold/experiment/experiment.h"
 #include "rold/shards/file_io.h"
@@ -86,6 +87,13 @@ Result<ExperimentConfig> ExperimentConfig::from_yaml_text(const std::string& tex
     f.get("registry", &c.registry);
     read_train(f, "pretrain", &c.pretrain, &problems);
     read_train(f, "finetune", &c.finetune, &problems);
+    if (const json* e = f.sub("speed")) {
+      shards::JsonFields g(*e, "speed", &problems, kStrict);
+      g.get("task", &c.speed.task);
+      g.get("data", &c.speed.data);
+      g.get("episodes", &c.speed.episodes);
+      g.get("samplers", &c.speed.samplers);
+    }
     if (const json* e = f.sub("eval")) {
       shards::JsonFields g(*e, "eval", &problems, kStrict);
       g.get("episodes", &c.eval.episodes);
@@ -111,6 +119,18 @@ Result<ExperimentConfig> ExperimentConfig::from_yaml_text(const std::string& tex
   if (c.threads < 1) bad("threads", "must be >= 1");
   if (c.demos_ph < 1 || c.demos_mh < 1) bad("demos_ph", "demonstration counts must be >= 1");
   if (c.eval.episodes < 1) bad("eval.episodes", "must be >= 1");
+  if (!c.speed.task.empty()) {
+    if (std::find(c.tasks.begin(), c.tasks.end(), c.speed.task) == c.tasks.end())
+      bad("speed.task", "'" + c.speed.task + "' is not one of the configured tasks");
+    if (std::find(c.data.begin(), c.data.end(), c.speed.data) == c.data.end())
+      bad("speed.data", "'" + c.speed.data + "' is not one of the configured qualities");
+    for (const auto& m : {"rold", "dp"})
+      if (std::find(c.methods.begin(), c.methods.end(), m) == c.methods.end())
+        bad("speed", std::string("the speed study compares rold and dp: '") + m + "' is not among the methods");
+    for (const auto& sp : c.speed.samplers)
+      if (auto r = parse_sampler_spec(sp); !r.ok()) bad("speed.samplers", r.status().message());
+    if (c.speed.episodes < 1) bad("speed.episodes", "must be >= 1");
+  }
   if (c.eval.max_steps < 1) bad("eval.max_steps", "must be >= 1");
   for (const TrainSettings* t : {&c.pretrain, &c.finetune})
     if (t->steps < 1 || t->batch < 1 || !(t->peak_lr > 0))
@@ -127,6 +147,20 @@ Result<ExperimentConfig> ExperimentConfig::from_yaml_text(const std::string& tex
 Result<ExperimentConfig> ExperimentConfig::from_yaml(const std::string& path) {
   ROLD_ASSIGN_OR_RETURN(std::string text, shards::read_file(path));
   return from_yaml_text(text, path);
+}
+
+Result<std::pair<trainer::Sampler, int>> parse_sampler_spec(const std::string& spec) {
+  const size_t dash = spec.find('-');
+  ROLD_ASSIGN_OR_RETURN(trainer::Sampler s, trainer::parse_sampler(spec.substr(0, dash)));
+  int steps = s == trainer::Sampler::kDdpm ? 1000 : 50;
+  if (dash != std::string::npos) {
+    char* end = nullptr;
+    const long v = std::strtol(spec.c_str() + dash + 1, &end, 10);
+    if (*end || v < 1 || v > 1000 || s == trainer::Sampler::kDdpm || s == trainer::Sampler::kOde)
+      return invalid_argument("sampler '" + spec + "': expected ddpm, ode, ddim-<steps> or dpm2m-<steps>");
+    steps = static_cast<int>(v);
+  }
+  return std::pair{s, steps};
 }
 
 Result<Selection> parse_selection(const std::string& text, const ExperimentConfig& cfg) {

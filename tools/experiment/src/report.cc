@@ -178,4 +178,30 @@ Status write_plots(const ExperimentConfig& cfg, const std::vector<json>& cells, 
   return tsne::write_bars_png(dir + "/pretrain_gain.png", cols, gains, -1.0, 1.0, o);
 }
 
+std::string speed_markdown(const ExperimentConfig& cfg, const std::vector<json>& runs) {
+  std::string s = "| sampler | DP s/chunk | DP success | RoLD s/chunk | RoLD success |\n|---|---|---|---|---|\n";
+  char buf[64];
+  for (const auto& sp : cfg.speed.samplers) {
+    s += "| " + sp + " |";
+    for (const char* m : {"dp", "rold"}) {
+      const json* r = nullptr;
+      for (const auto& j : runs)
+        if (j.value("sampler", "") == sp && j.value("row", "") == m) r = &j;
+      if (!r) {
+        s += " - | - |";
+        continue;
+      }
+      std::snprintf(buf, sizeof buf, " %.4f | %d/%d |", r->value("ms_per_chunk", 0.0) / 1000, r->value("successes", 0),
+                    r->value("episodes", 0));
+      s += buf;
+    }
+    s += "\n";
+  }
+  s += "\nThe policies of " + cfg.speed.task + " " + cfg.speed.data + ", seed " + std::to_string(cfg.seeds.front()) +
+       "; " + std::to_string(cfg.speed.episodes) +
+       " episodes each; seconds per chunk: the median wall time of one policy call (DP samples the " +
+       "action chunk, RoLD the latent and decodes it), one thread.\n";
+  return s;
+}
+
 }  // namespace rold::experiment

@@ -210,6 +210,32 @@ std::string rel(const std::string& p, const std::string& root) {
   return fs::path(p).lexically_relative(root).string();
 }
 
+// A cell's policy in closed loop under the configuration's protocol, with a given sampler.
+Result<eval::EvalResult> evaluate(const ExperimentConfig& cfg, const std::string& out, const PlannedCell& c,
+                                  const std::string& policy_dir, trainer::Sampler sampler, int steps, int episodes) {
+  eval::EvalOptions eo;
+  eo.checkpoint = policy_dir;
+  eo.shards = out + "/shards/downstream";
+  eo.subset = c.subset;
+  eo.task = c.task;
+  eo.registry = cfg.registry;
+  eo.episodes = episodes;
+  eo.seed = cfg.eval.seed;
+  eo.max_steps = cfg.eval.max_steps;
+  eo.execute_steps = cfg.eval.execute;
+  eo.sample.sampler = sampler;
+  eo.sample.steps = steps;
+  return eval::evaluate_policy(eo);
+}
+
+// The value of a finished file whose fingerprint is `fp`, or null.
+json kept(const std::string& file, const std::string& fp) {
+  auto t = shards::read_file(file);
+  if (!t.ok()) return nullptr;
+  json j = json::parse(t.value(), nullptr, false);
+  return j.is_object() && j.value("fingerprint", "") == fp ? j : json(nullptr);
+}
+
 }  // namespace
 
 Result<ExperimentResult> run_experiment(const ExperimentConfig& cfg, const ExperimentOptions& opt) {
@@ -283,12 +309,9 @@ Result<ExperimentResult> run_experiment(const ExperimentConfig& cfg, const Exper
     const PlannedCell& c = *todo[i];
     const std::string id = c.method.name + ":" + c.task + ":" + c.data + " seed " + std::to_string(c.seed);
     const std::string n = "cell " + std::to_string(i + 1) + "/" + std::to_string(todo.size()) + " " + id;
-    if (auto t = shards::read_file(c.file); t.ok()) {
-      json j = json::parse(t.value(), nullptr, false);
-      if (j.is_object() && j.value("fingerprint", "") == c.fingerprint) {
-        ++result.cells_kept;
-        continue;
-      }
+    if (!kept(c.file, c.fingerprint).is_null()) {
+      ++result.cells_kept;
+      continue;
     }
     if (opt.stop && opt.stop->load()) {
       result.stopped = true;
@@ -311,20 +334,10 @@ Result<ExperimentResult> run_experiment(const ExperimentConfig& cfg, const Exper
       break;
     }
     const trainer::RunConfig& policy = plan.runs[c.runs.back()].config;
-    eval::EvalOptions eo;
-    eo.checkpoint = policy.run_dir;
-    eo.shards = out + "/shards/downstream";
-    eo.subset = c.subset;
-    eo.task = c.task;
-    eo.registry = cfg.registry;
-    eo.episodes = cfg.eval.episodes;
-    eo.seed = cfg.eval.seed;
-    eo.max_steps = cfg.eval.max_steps;
-    eo.execute_steps = cfg.eval.execute;
-    ROLD_ASSIGN_OR_RETURN(eo.sample.sampler, trainer::parse_sampler(cfg.eval.sampler));
-    eo.sample.steps = cfg.eval.steps;
-    log(n + ": evaluating " + std::to_string(eo.episodes) + " episodes");
-    ROLD_ASSIGN_OR_RETURN(eval::EvalResult ev, eval::evaluate_policy(eo));
+    log(n + ": evaluating " + std::to_string(cfg.eval.episodes) + " episodes");
+    ROLD_ASSIGN_OR_RETURN(trainer::Sampler sampler, trainer::parse_sampler(cfg.eval.sampler));
+    ROLD_ASSIGN_OR_RETURN(eval::EvalResult ev,
+                          evaluate(cfg, out, c, policy.run_dir, sampler, cfg.eval.steps, cfg.eval.episodes));
     ROLD_ASSIGN_OR_RETURN(trainer::CheckpointInfo ck, trainer::find_checkpoint(policy.run_dir));
     double pre_seconds = 0;
     for (size_t k = 0; k + 1 < c.runs.size(); ++k) pre_seconds += run_seconds(plan.runs[c.runs[k]].config.run_dir);
@@ -358,24 +371,65 @@ Result<ExperimentResult> run_experiment(const ExperimentConfig& cfg, const Exper
     log(n + b);
   }
 
-  // 4. Every cell of the configuration whose fingerprint matches (this run's and earlier
+  // 4. The speed study (Table 2): the rold and dp policies of one task and quality with each
+  // sampler, when the selection includes them.
+  std::vector<json> speed;
+  if (!cfg.speed.task.empty()) {
+    fs::create_directories(out + "/speed", ec);
+    for (const PlannedCell& c : plan.cells) {
+      if (c.task != cfg.speed.task || c.data != cfg.speed.data || c.seed != cfg.seeds.front() ||
+          (c.method.name != "rold" && c.method.name != "dp"))
+        continue;
+      for (const auto& sp : cfg.speed.samplers) {
+        const std::string file = out + "/speed/" + c.method.name + "-" + sp + ".json";
+        const std::string fp = c.fingerprint + hash8({{"sampler", sp}, {"episodes", cfg.speed.episodes}});
+        json j = kept(file, fp);
+        if (j.is_null() && !result.stopped && opt.only.matches(c.method.name, c.task, c.data)) {
+          bool finished = true;
+          for (size_t r : c.runs)  // finished runs return at once
+            if (finished && !trained.count(r)) {
+              ROLD_ASSIGN_OR_RETURN(finished, train(plan.runs[r].config));
+              if (finished) trained.insert(r);
+            }
+          if (!finished) {
+            result.stopped = true;
+            continue;
+          }
+          ROLD_ASSIGN_OR_RETURN(auto spec, parse_sampler_spec(sp));
+          log("speed: " + c.method.name + " " + c.task + " " + c.data + " with " + sp);
+          ROLD_ASSIGN_OR_RETURN(eval::EvalResult ev, evaluate(cfg, out, c, plan.runs[c.runs.back()].config.run_dir,
+                                                              spec.first, spec.second, cfg.speed.episodes));
+          j = {{"row", c.method.name},
+               {"sampler", sp},
+               {"task", c.task},
+               {"data", c.data},
+               {"seed", c.seed},
+               {"episodes", ev.episodes},
+               {"successes", ev.successes},
+               {"success_rate", ev.success_rate},
+               {"ms_per_chunk", ev.ms_per_prediction},
+               {"fingerprint", fp}};
+          ROLD_RETURN_IF_ERROR(shards::write_file_atomic(file, j.dump(2) + "\n"));
+        }
+        if (!j.is_null()) speed.push_back(j);
+      }
+    }
+  }
+
+  // 5. Every cell of the configuration whose fingerprint matches (this run's and earlier
   // runs' of other selections), in the plan's order.
   std::vector<json> cells;
-  for (const auto& c : plan.cells) {
-    auto t = shards::read_file(c.file);
-    if (!t.ok()) continue;
-    json j = json::parse(t.value(), nullptr, false);
-    if (j.is_object() && j.value("fingerprint", "") == c.fingerprint) cells.push_back(j);
-  }
-  result.results = {{"config", cfg.source},
-                    {"code", opt.code_fingerprint},
-                    {"cells_expected", plan.cells.size()},
-                    {"cells", cells},
-                    {"table", summary_table(cfg, cells)}};
+  for (const auto& c : plan.cells)
+    if (json j = kept(c.file, c.fingerprint); !j.is_null()) cells.push_back(j);
+  result.results = {{"config", cfg.source}, {"code", opt.code_fingerprint},       {"cells_expected", plan.cells.size()},
+                    {"cells", cells},       {"table", summary_table(cfg, cells)}, {"speed", speed}};
   ROLD_RETURN_IF_ERROR(shards::write_file_atomic(out + "/results.json", result.results.dump(2) + "\n"));
   ROLD_RETURN_IF_ERROR(
       shards::write_file_atomic(out + "/table.md", "# " + cfg.name + "\n\n" + table_markdown(cfg, cells)));
   ROLD_RETURN_IF_ERROR(write_plots(cfg, cells, out));
+  if (!cfg.speed.task.empty())
+    ROLD_RETURN_IF_ERROR(shards::write_file_atomic(
+        out + "/speed.md", "# " + cfg.name + ": samplers (the paper's Table 2)\n\n" + speed_markdown(cfg, speed)));
   return result;
 }
 

@@ -16,6 +16,7 @@
 //   DIR/cells/<cell>.json            one finished cell each
 //   DIR/results.json, DIR/table.md   every matching cell, and the paper's Table 1 layout
 //   DIR/table.png, DIR/pretrain_gain.png   the rates, and the gain from pre-training (Figure 3)
+//   DIR/speed/*.json, DIR/speed.md   the sampler study (Table 2), when the config asks for it
 #pragma once
 
 #include <atomic>
@@ -29,6 +30,7 @@
 
 #include "rold/shards/status.h"
 #include "rold/trainer/model_kind.h"
+#include "rold/trainer/policy.h"
 #include "rold/trainer/run.h"
 
 namespace rold::experiment {
@@ -66,6 +68,15 @@ struct EvalSettings {
   int execute = 8;
 };
 
+// The paper's Table 2: the RoLD and DP policies of one task and quality (the first seed)
+// evaluated with each sampler: seconds per action chunk and success.
+struct SpeedSettings {
+  std::string task, data = "ph";  // task "": no speed study
+  int episodes = 20;
+  // "ddpm" (1000 steps), "ddim-<steps>", "ode" (SUNDIALS, tolerance 0.1), "dpm2m-<steps>"
+  std::vector<std::string> samplers = {"ddpm", "ddim-250", "ddim-100", "ddim-50", "ode", "dpm2m-20"};
+};
+
 struct ExperimentConfig {
   std::string name;
   nlohmann::json source;  // the configuration as read (results.json's "config")
@@ -82,6 +93,7 @@ struct ExperimentConfig {
   std::string registry;  // the downstream registry ("" = configs/robomimic.yaml of the source tree)
   TrainSettings pretrain, finetune;
   EvalSettings eval;
+  SpeedSettings speed;
 
   // YAML (configs/experiments/*.yaml); unknown keys and wrong types name the key.
   static Result<ExperimentConfig> from_yaml_text(const std::string& text, const std::string& name);
@@ -96,6 +108,11 @@ struct Selection {
   }
 };
 Result<Selection> parse_selection(const std::string& text, const ExperimentConfig& cfg);
+
+// A speed study's sampler word as the sampler and its steps.
+Result<std::pair<trainer::Sampler, int>> parse_sampler_spec(const std::string& spec);
+// speed.md: rows the samplers, for DP and RoLD the median seconds per chunk and the success.
+std::string speed_markdown(const ExperimentConfig& cfg, const std::vector<nlohmann::json>& runs);
 
 // The Wilson score interval of k successes in n trials (z = 1.96: 95%).
 std::pair<double, double> wilson_interval(int k, int n, double z = 1.96);
