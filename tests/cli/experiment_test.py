@@ -112,6 +112,27 @@ def smoke_experiment_writes_every_cell_and_resumes_after_sigkill(ctx):
     check(untimed_speed(results(killed)["speed"]) == untimed_speed(r["speed"]), "after SIGKILL: the speed runs differ")
 
 
+# The CI guard's floor: RoLD and DP together, successes out of their 2 x 10 episodes. Measured
+# 2026-12-24 on the 2-core AVX-512 machine at 119ed78: RoLD 4/10, DP 3/10 (7/20). The floor
+# leaves room for other kernels' rounding (another CPU samples other trajectories) and fails
+# on a collapse of the policy path.
+GUARD_FLOOR = 3
+
+
+@case
+def policy_path_keeps_its_success_floor(ctx):
+    out = os.path.join(ctx.work, "guard")
+    guard = os.path.join(os.path.dirname(ctx.config), "ci-guard.yaml")
+    harness.run_rold(ctx.rold, "experiment", "--config", guard, "--registry", ctx.registry, "--output", out, rc=0,
+                     timeout=1200)
+    cells = results(out)["cells"]
+    check(len(cells) == 2 and all(c["episodes"] == 10 for c in cells), f"cells {cells}")
+    got = {c["row"]: c["successes"] for c in cells}
+    print(f"ci guard: {got} (floor {GUARD_FLOOR} of 20 together)")
+    check(sum(got.values()) >= GUARD_FLOOR, f"the policy path's success fell below its floor: {got}, "
+                                             f"floor {GUARD_FLOOR} of 20 (measured 7: RoLD 4, DP 3)")
+
+
 @case
 def bad_configuration_names_the_key(ctx):
     bad = os.path.join(ctx.work, "bad.yaml")
