@@ -1,6 +1,5 @@
 // `rold experiment`: the paper's Table 1 as one resumable command (rold/experiment/experiment.h,
 // docs/experiments.md).
-#include <cinttypes>
 #include <cstdio>
 #include <ctime>
 #include <filesystem>
@@ -17,15 +16,12 @@ namespace fs = std::filesystem;
 
 struct ExperimentFlags {
   std::string config, output, only, registry;
-  bool quiet = false;
 };
 
 // The code a cell ran with: the hash of this executable.
 Result<std::string> code_fingerprint() {
   ROLD_ASSIGN_OR_RETURN(std::string exe, shards::read_file("/proc/self/exe"));
-  char b[20];
-  std::snprintf(b, sizeof b, "%016" PRIx64, shards::fnv1a64(exe));
-  return std::string(b);
+  return shards::hex64(shards::fnv1a64(exe));
 }
 
 int run_experiment_command(const ExperimentFlags& f) {

@@ -15,6 +15,7 @@
 
 #include "rold/shards/clock.h"
 #include "rold/shards/file_io.h"
+#include "rold/shards/hash.h"
 #include "rold/trainer/checkpoint.h"
 #include "rold/trainer/checkpoint_dir.h"
 #include "safetensors.h"
@@ -25,12 +26,6 @@ using nlohmann::json;
 
 // ---- checkpoint state ------------------------------------------------------------------------
 namespace {
-
-std::string hex64(uint64_t v) {
-  char b[20];
-  std::snprintf(b, sizeof b, "%016" PRIx64, v);
-  return b;
-}
 
 Result<uint64_t> parse_hex64(const json& j) {
   if (!j.is_string() || j.get<std::string>().size() != 16) return data_error("expected 16 hex digits");
@@ -45,9 +40,9 @@ json rng_to_json(const Rng& r) {
   Rng::State s = r.state();
   uint64_t spare;
   std::memcpy(&spare, &s.spare, 8);
-  return {{"s", {hex64(s.s[0]), hex64(s.s[1]), hex64(s.s[2]), hex64(s.s[3])}},
+  return {{"s", {shards::hex64(s.s[0]), shards::hex64(s.s[1]), shards::hex64(s.s[2]), shards::hex64(s.s[3])}},
           {"has_spare", s.has_spare},
-          {"spare", hex64(spare)}};
+          {"spare", shards::hex64(spare)}};
 }
 
 Status rng_from_json(const json& j, Rng* r) {

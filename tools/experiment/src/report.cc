@@ -72,17 +72,8 @@ std::map<std::string, std::map<std::string, Agg>> shown_rows(const ExperimentCon
 
 json summary_table(const ExperimentConfig& cfg, const std::vector<json>& cells) {
   json t = json::object();
-  const auto a = aggregate(cells);
-  for (const auto& m : cfg.methods) {
-    auto it = a.find(m);
-    if (it == a.end()) continue;
-    json row = json::object();
-    for (const auto& task : cfg.tasks)
-      if (it->second.count(task)) row[task] = it->second.at(task).rate();
-    Agg avg;
-    if (row_average(cfg, it->second, &avg)) row["avg"] = avg.rate();
-    t[m] = row;
-  }
+  for (const auto& [m, row] : shown_rows(cfg, cells))
+    for (const auto& [col, g] : row) t[m][col] = g.rate();
   return t;
 }
 

@@ -1,7 +1,6 @@
 // The experiment runner (experiment.h): data, pre-training, fine-tuning and evaluation of
 // every selected cell, each step resumable, and the results of every matching cell.
 #include <chrono>
-#include <cinttypes>
 #include <cstdio>
 #include <filesystem>
 #include <map>
@@ -24,9 +23,7 @@ using nlohmann::json;
 namespace {
 
 std::string hash8(const json& j) {
-  char b[20];
-  std::snprintf(b, sizeof b, "%016" PRIx64, shards::fnv1a64(j.dump()));
-  return std::string(b).substr(0, 8);
+  return shards::hex64(shards::fnv1a64(j.dump())).substr(0, 8);
 }
 
 // One training run of the plan; its directory name carries the hash of everything it
@@ -304,6 +301,17 @@ Result<ExperimentResult> run_experiment(const ExperimentConfig& cfg, const Exper
     if (opt.only.matches(c.method.name, c.task, c.data)) todo.push_back(&c);
   result.cells_total = static_cast<int>(todo.size());
   std::set<size_t> trained;  // runs finished in this process
+  // Trains (or resumes) the runs a cell needs, in order; false: stopped by a signal.
+  auto train_runs = [&](const PlannedCell& c, const std::string& n) -> Result<bool> {
+    for (size_t r : c.runs) {
+      if (trained.count(r)) continue;
+      log(n + ": " + plan.runs[r].label + " (" + rel(plan.runs[r].config.run_dir, out) + ")");
+      ROLD_ASSIGN_OR_RETURN(bool finished, train(plan.runs[r].config));
+      if (!finished) return false;
+      trained.insert(r);
+    }
+    return true;
+  };
   double cell_seconds = 0;
   for (size_t i = 0; i < todo.size(); ++i) {
     const PlannedCell& c = *todo[i];
@@ -318,18 +326,8 @@ Result<ExperimentResult> run_experiment(const ExperimentConfig& cfg, const Exper
       break;
     }
     const auto t0 = std::chrono::steady_clock::now();
-    bool stopped = false;
-    for (size_t r : c.runs) {
-      if (trained.count(r)) continue;
-      log(n + ": " + plan.runs[r].label + " (" + rel(plan.runs[r].config.run_dir, out) + ")");
-      ROLD_ASSIGN_OR_RETURN(bool finished, train(plan.runs[r].config));
-      if (!finished) {
-        stopped = true;
-        break;
-      }
-      trained.insert(r);
-    }
-    if (stopped) {
+    ROLD_ASSIGN_OR_RETURN(bool finished, train_runs(c, n));
+    if (!finished) {
       result.stopped = true;
       break;
     }
@@ -385,12 +383,8 @@ Result<ExperimentResult> run_experiment(const ExperimentConfig& cfg, const Exper
         const std::string fp = c.fingerprint + hash8({{"sampler", sp}, {"episodes", cfg.speed.episodes}});
         json j = kept(file, fp);
         if (j.is_null() && !result.stopped && opt.only.matches(c.method.name, c.task, c.data)) {
-          bool finished = true;
-          for (size_t r : c.runs)  // finished runs return at once
-            if (finished && !trained.count(r)) {
-              ROLD_ASSIGN_OR_RETURN(finished, train(plan.runs[r].config));
-              if (finished) trained.insert(r);
-            }
+          ROLD_ASSIGN_OR_RETURN(bool finished,
+                                train_runs(c, "speed " + c.method.name));  // finished runs return at once
           if (!finished) {
             result.stopped = true;
             continue;

@@ -2,7 +2,10 @@
 // same on every platform and standard library (integrity checks use crc32c.h).
 #pragma once
 
+#include <cinttypes>
 #include <cstdint>
+#include <cstdio>
+#include <string>
 #include <string_view>
 
 namespace rold::shards {
@@ -44,6 +47,13 @@ inline uint64_t fnv1a64(std::string_view s, uint64_t basis = kFnv1aBasis) {
   uint64_t h = basis;
   for (unsigned char c : s) h = (h ^ c) * 0x100000001b3ull;
   return h;
+}
+
+// A 64-bit value as 16 lower-case hex digits (seeds, fingerprints in JSON).
+inline std::string hex64(uint64_t v) {
+  char b[20];
+  std::snprintf(b, sizeof b, "%016" PRIx64, v);
+  return b;
 }
 
 }  // namespace rold::shards
