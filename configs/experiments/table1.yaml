@@ -22,3 +22,6 @@ finetune: {steps: 15000, ata_steps: 30000, batch: 64, peak_lr: 1.0e-4, warmup: 1
 eval: {episodes: 50, max_steps: 400, seed: 1000, sampler: ddim, steps: 50, execute: 8}
 # the paper's Table 2: DP and RoLD of lift PH with each sampler (speed.md)
 speed: {task: lift, data: ph, episodes: 50, samplers: [ddpm, ddim-250, ddim-100, ddim-50, ode, dpm2m-20]}
+# the paper's horizon study on the Robomimic trio (horizon.md, horizon_tsne.png): RoLD
+# pre-trained and fine-tuned at each h; h = 16 is the table's own
+horizon_study: {horizons: [4, 8, 16, 32], method: rold, tasks: [lift, can, square], data: ph, windows: 2000}

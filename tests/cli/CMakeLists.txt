@@ -62,11 +62,12 @@ endforeach()
 
 # `rold experiment` as a process (experiment_test.py): the smoke configuration end to end, kept
 # cells, --only runs merging into one results.json, SIGKILL and resume giving the same cells; the
-# CI guard (ci-guard.yaml): RoLD's and DP's success on drawer must stay above a measured floor.
+# horizon study (each h trained, its latents drawn); the CI guard (ci-guard.yaml): RoLD's and
+# DP's success on drawer must stay above a measured floor.
 set(ROLD_EXPERIMENT_DRIVER ${ROLD_CLI_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/experiment_test.py
     --rold $<TARGET_FILE:rold> --work ${CMAKE_CURRENT_BINARY_DIR}/experiment-work --configs ${PROJECT_SOURCE_DIR}/configs)
 foreach(case smoke_experiment_writes_every_cell_and_resumes_after_sigkill policy_path_keeps_its_success_floor
-             bad_configuration_names_the_key)
+             horizon_study_trains_each_h_and_draws_its_latents bad_configuration_names_the_key)
   add_test(NAME cli.experiment.${case} COMMAND ${ROLD_EXPERIMENT_DRIVER} ${case})
   set_tests_properties(cli.experiment.${case} PROPERTIES LABELS cli TIMEOUT 1200)
 endforeach()

@@ -112,6 +112,61 @@ def smoke_experiment_writes_every_cell_and_resumes_after_sigkill(ctx):
     check(untimed_speed(results(killed)["speed"]) == untimed_speed(r["speed"]), "after SIGKILL: the speed runs differ")
 
 
+# The smoke experiment with RoLD alone and the horizon study over h in {4, 8} (8 is the table's).
+HORIZON_CONFIG = """name: horizon
+methods: [rold]
+tasks: [lift]
+data: [ph]
+seeds: [1]
+threads: 1
+preset: tiny
+horizon: 8
+corpus_preset: tiny
+demos_ph: 3
+demos_mh: 3
+pretrain: {steps: 20, batch: 16, peak_lr: 1.0e-3, warmup: 5}
+finetune: {steps: 20, ata_steps: 20, batch: 16, peak_lr: 1.0e-3, warmup: 5}
+eval: {episodes: 2, max_steps: 40, steps: 10}
+horizon_study: {horizons: [4, 8], windows: 120}
+"""
+
+
+@case
+def horizon_study_trains_each_h_and_draws_its_latents(ctx):
+    cfg = os.path.join(ctx.work, "horizon.yaml")
+    with open(cfg, "w") as f:
+        f.write(HORIZON_CONFIG)
+    out = os.path.join(ctx.work, "out")
+    harness.run_rold(ctx.rold, "experiment", "--config", cfg, "--registry", ctx.registry, "--output", out, rc=0,
+                     timeout=900)
+    r = results(out)
+    check(len(r["cells"]) == 1 and r["cells"][0]["horizon"] == 8, f"table cells {r['cells']}")
+    h = r["horizon"]
+    check(sorted(c["horizon"] for c in h["cells"]) == [4, 8], f"horizon cells {h['cells']}")
+    check(untimed([c for c in h["cells"] if c["horizon"] == 8]) == untimed(r["cells"]),
+          "the study's h = 8 cell is not the table's")
+    runs = os.listdir(os.path.join(out, "runs"))
+    check(sum("-h4-" in d for d in runs) == 3 and not any("-h8" in d for d in runs), f"runs {runs}")
+    check([l["h"] for l in h["latents"]] == [4, 8], f"latents {h['latents']}")
+    for l in h["latents"]:
+        check(l["windows"] == 120 and l["skills"] == {"lift": 120}, f"latents {l}")
+        check(0 <= l["knn_skill_agreement"] <= 1, f"latents {l}")
+        with open(os.path.join(out, "horizon", f"latents-h{l['h']}.csv")) as f:
+            rows = f.read().splitlines()
+        check(rows[0].startswith("subset,episode,step,skill,instruction,z0,") and len(rows) == 121, rows[:2])
+        check(all(",lift," in row for row in rows[1:]), f"skill column: {rows[1]}")
+    with open(os.path.join(out, "horizon.md")) as f:
+        md = f.read()
+    check("| 4 |" in md and "| 8 |" in md and "(120) |" in md, md)
+    check(os.path.getsize(os.path.join(out, "horizon_tsne.png")) > 10000, "horizon_tsne.png is missing or empty")
+    # Again: everything kept, the latents too.
+    p = harness.run_rold(ctx.rold, "experiment", "--config", cfg, "--registry", ctx.registry, "--output", out, rc=0,
+                         timeout=900)
+    check("0 cells run, 2 kept" in p.stdout and "horizon study: latents" not in p.stdout, p.stdout[-800:])
+    if os.environ.get("ROLD_KEEP_WORK"):
+        shutil.copytree(out, os.environ["ROLD_KEEP_WORK"], dirs_exist_ok=True)
+
+
 # The CI guard's floor: RoLD and DP together, successes out of their 2 x 10 episodes. Measured
 # 2026-12-24 on the 2-core AVX-512 machine at 119ed78: RoLD 4/10, DP 3/10 (7/20). The floor
 # leaves room for other kernels' rounding (another CPU samples other trajectories) and fails

@@ -82,6 +82,52 @@ TEST(Experiment, OnlySelectsCells) {
   EXPECT_FALSE(parse_selection("dp:lift:ph:x", c).ok());
 }
 
+TEST(Experiment, TheHorizonStudyIsCheckedAndTabulated) {
+  auto c = ExperimentConfig::from_yaml_text(std::string(kConfig) + "horizon_study: {horizons: [4, 16], data: ph}\n",
+                                            "t.yaml");
+  ASSERT_TRUE(c.ok()) << c.status().to_string();
+  EXPECT_EQ(c->horizon_study.tasks, c->tasks);  // the configuration's tasks by default
+  EXPECT_EQ(c->horizon_study.method, "rold");
+  auto bad = ExperimentConfig::from_yaml_text(
+      std::string(kConfig) + "horizon_study: {horizons: [1, 8], method: dp, tasks: [drawer], windows: 10}\n", "t.yaml");
+  ASSERT_FALSE(bad.ok());
+  const std::string m = bad.status().message();
+  EXPECT_NE(m.find("expected h in [2, 64], got 1"), std::string::npos) << m;
+  EXPECT_NE(m.find("'dp' has no action autoencoder"), std::string::npos) << m;
+  EXPECT_NE(m.find("horizon_study.tasks: 'drawer' is not one of the configured tasks"), std::string::npos) << m;
+  EXPECT_NE(m.find("horizon_study.windows"), std::string::npos) << m;
+  // h = 4: both tasks; h = 16 (the table's): one task only, so no average.
+  const std::vector<json> cells = {
+      {{"horizon", 4}, {"task", "lift"}, {"successes", 10}, {"episodes", 20}, {"success_rate", 0.5}},
+      {{"horizon", 4}, {"task", "can"}, {"successes", 0}, {"episodes", 20}, {"success_rate", 0.0}},
+      {{"horizon", 16}, {"task", "lift"}, {"successes", 20}, {"episodes", 20}, {"success_rate", 1.0}}};
+  const std::vector<json> latents = {{{"h", 4}, {"windows", 300}, {"knn_skill_agreement", 0.8125}}};
+  const std::string md = horizon_markdown(c.value(), cells, latents);
+  EXPECT_NE(md.find("| h | lift | can | avg | latents: 10-NN same skill |"), std::string::npos) << md;
+  EXPECT_NE(md.find("| 4 | 0.50 [0.30, 0.70] | 0.00 [0.00, 0.16] | 0.25 [0.14, 0.40] | 0.812 (300) |"),
+            std::string::npos)
+      << md;
+  EXPECT_NE(md.find("| 16 | 1.00 [0.84, 1.00] | - | - | - |"), std::string::npos) << md;
+}
+
+TEST(Experiment, NeighbourAgreementMeasuresClustersBySkill) {
+  // Two tight clusters far apart: every neighbour shares the label; labels alternating inside
+  // each cluster: about half do.
+  std::vector<float> z;
+  std::vector<std::string> by_cluster, alternating;
+  for (int i = 0; i < 40; ++i) {
+    const float c = i < 20 ? 0.f : 100.f;
+    z.push_back(c + 0.01f * float(i % 20));
+    z.push_back(c - 0.02f * float(i % 7));
+    by_cluster.push_back(i < 20 ? "lift" : "open_drawer");
+    alternating.push_back(i % 2 ? "lift" : "open_drawer");
+  }
+  EXPECT_DOUBLE_EQ(knn_label_agreement(z, 40, 2, by_cluster, 5, 1), 1.0);
+  const double a = knn_label_agreement(z, 40, 2, alternating, 5, 1);
+  EXPECT_GT(a, 0.2);
+  EXPECT_LT(a, 0.8);
+}
+
 TEST(Experiment, WilsonIntervalsAreRightForTheCounts) {
   // Reference values (Wilson score, z = 1.96), e.g. statsmodels proportion_confint(method="wilson").
   auto [lo, hi] = wilson_interval(10, 20);

@@ -76,6 +76,33 @@ TEST(SimRenderer, ImagesHaveTheRequestedSizesAndShowTheScene) {
   for (size_t i = 0; i < 3; ++i) EXPECT_EQ(o3->images[i].rgb, o->images[i].rgb) << "camera " << i;
 }
 
+// advance() is step() without the frame: two Envs driven by the same actions, one observing
+// every step and one only every fourth, see the same images and state where both look.
+TEST(SimRenderer, AdvanceSkipsTheFrameButNotThePhysics) {
+  EnvConfig cfg;
+  cfg.task = TaskFamily::kLift;
+  cfg.action = default_action_spec(*find_embodiment("sim_panda").value());
+  cfg.cameras = {{CameraMount::kFront, 96, 96}};
+  auto every = Env::create(cfg), sparse = Env::create(cfg);
+  ASSERT_TRUE(every.ok() && sparse.ok());
+  ASSERT_TRUE((*every)->reset(5).ok() && (*sparse)->reset(5).ok());
+  Rng rng(3);
+  for (int t = 1; t <= 12; ++t) {
+    const std::vector<float> a = (*every)->expert_action(ExpertNoise{}, rng, nullptr);
+    auto o = (*every)->step(a);
+    ASSERT_TRUE(o.ok());
+    ASSERT_TRUE((*sparse)->advance(a).ok());
+    if (t % 4) continue;
+    auto s = (*sparse)->observe();
+    ASSERT_TRUE(s.ok());
+    EXPECT_EQ(s->images[0].rgb, o->images[0].rgb) << "step " << t;
+    EXPECT_EQ(s->low_dim, o->low_dim) << "step " << t;
+  }
+  EXPECT_EQ((*every)->frames_rendered(), 13);
+  EXPECT_EQ((*sparse)->frames_rendered(), 1 + 3);
+  EXPECT_EQ((*sparse)->physics_steps(), (*every)->physics_steps());
+}
+
 TEST(SimRenderer, EveryEmbodimentRendersItsCameras) {
   for (const auto& e : embodiments()) {
     EnvConfig cfg;

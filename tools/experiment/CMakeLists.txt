@@ -3,6 +3,7 @@
 rold_add_library(rold_experiment
   SOURCES
     src/config.cc
+    src/horizon.cc
     src/report.cc
     src/run.cc
   PUBLIC_DEPS rold_trainer rold_shards nlohmann_json::nlohmann_json

@@ -320,8 +320,10 @@ Result<EvalResult> evaluate_with(const EvalOptions& opt, InputBuilder& inputs, c
       if (chunk.empty() || chunk.size() % 7 != 0)
         return internal_error("the policy returned " + std::to_string(chunk.size()) + " values, not k x 7");
       const int k = std::min<int>(opt.execute_steps, static_cast<int>(chunk.size() / 7));
-      for (int j = 0; j < k && !env->done() && !env->success(); ++j) {
-        ROLD_ASSIGN_OR_RETURN(obs, env->step(std::span<const float>(chunk.data() + 7 * j, 7)));
+      for (int j = 0; j < k && !env->done() && !env->success(); ++j)
+        ROLD_RETURN_IF_ERROR(env->advance(std::span<const float>(chunk.data() + 7 * j, 7)));
+      if (!env->done() && !env->success()) {  // rendered only where the policy looks next
+        ROLD_ASSIGN_OR_RETURN(obs, env->observe());
       }
     }
     ep.success = env->success();

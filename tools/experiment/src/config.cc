@@ -94,6 +94,14 @@ Result<ExperimentConfig> ExperimentConfig::from_yaml_text(const std::string& tex
       g.get("episodes", &c.speed.episodes);
       g.get("samplers", &c.speed.samplers);
     }
+    if (const json* e = f.sub("horizon_study")) {
+      shards::JsonFields g(*e, "horizon_study", &problems, kStrict);
+      g.get("horizons", &c.horizon_study.horizons);
+      g.get("method", &c.horizon_study.method);
+      g.get("tasks", &c.horizon_study.tasks);
+      g.get("data", &c.horizon_study.data);
+      g.get("windows", &c.horizon_study.windows);
+    }
     if (const json* e = f.sub("eval")) {
       shards::JsonFields g(*e, "eval", &problems, kStrict);
       g.get("episodes", &c.eval.episodes);
@@ -130,6 +138,22 @@ Result<ExperimentConfig> ExperimentConfig::from_yaml_text(const std::string& tex
     for (const auto& sp : c.speed.samplers)
       if (auto r = parse_sampler_spec(sp); !r.ok()) bad("speed.samplers", r.status().message());
     if (c.speed.episodes < 1) bad("speed.episodes", "must be >= 1");
+  }
+  if (HorizonSettings& h = c.horizon_study; !h.horizons.empty()) {
+    if (h.tasks.empty()) h.tasks = c.tasks;
+    for (int v : h.horizons)
+      if (v < 2 || v > 64) bad("horizon_study.horizons", "expected h in [2, 64], got " + std::to_string(v));
+    if (auto m = find_method(h.method); !m.ok())
+      bad("horizon_study.method", m.status().message());
+    else if (m->stage != "finetune")
+      bad("horizon_study.method", "'" + h.method + "' has no action autoencoder to draw latents from (rold and its "
+                                  "ATA ablations have one)");
+    for (const auto& t : h.tasks)
+      if (std::find(c.tasks.begin(), c.tasks.end(), t) == c.tasks.end())
+        bad("horizon_study.tasks", "'" + t + "' is not one of the configured tasks");
+    if (std::find(c.data.begin(), c.data.end(), h.data) == c.data.end())
+      bad("horizon_study.data", "'" + h.data + "' is not one of the configured qualities");
+    if (h.windows < 100) bad("horizon_study.windows", "a t-SNE of fewer than 100 latents says little");
   }
   if (c.eval.max_steps < 1) bad("eval.max_steps", "must be >= 1");
   for (const TrainSettings* t : {&c.pretrain, &c.finetune})

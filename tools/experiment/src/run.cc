@@ -1,5 +1,6 @@
 // The experiment runner (experiment.h): data, pre-training, fine-tuning and evaluation of
 // every selected cell, each step resumable, and the results of every matching cell.
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
@@ -15,6 +16,7 @@
 #include "rold/sim/corpus.h"
 #include "rold/sim/robomimic.h"
 #include "rold/trainer/checkpoint_dir.h"
+#include "rold/tsne/plot.h"
 
 namespace rold::experiment {
 namespace fs = std::filesystem;
@@ -37,6 +39,8 @@ struct PlannedCell {
   MethodSpec method;
   std::string task, data, subset;
   uint64_t seed = 0;
+  int horizon = 16;
+  bool table = true;  // a cell of Table 1; false: of the horizon study alone
   std::vector<size_t> runs;  // indices into Plan::runs, in training order; the last is the policy
   std::string fingerprint, file;
 };
@@ -59,11 +63,11 @@ Result<std::string> subset_for(const ingest::Registry& reg, const std::string& t
   return invalid_argument("the downstream registry has no subset of " + file + " without privileged state");
 }
 
-trainer::RunConfig base_run(const ExperimentConfig& cfg, const TrainSettings& t, uint64_t seed) {
+trainer::RunConfig base_run(const ExperimentConfig& cfg, const TrainSettings& t, uint64_t seed, int horizon) {
   trainer::RunConfig c;
   c.seed = seed;
   c.threads = cfg.threads;
-  c.data.horizon = cfg.horizon;
+  c.data.horizon = horizon;
   c.data.val_fraction = 0.05;
   c.data.block_episodes = 32;
   c.data.windows_per_episode = 8;
@@ -93,41 +97,61 @@ class Planner {
     for (const auto& name : cfg_.methods) {
       ROLD_ASSIGN_OR_RETURN(MethodSpec m, find_method(name));
       for (const auto& data : cfg_.data)
-        for (uint64_t seed : cfg_.seeds) {
-          std::vector<std::string> subsets;
-          for (const auto& task : cfg_.tasks) {
-            ROLD_ASSIGN_OR_RETURN(std::string s, subset_for(reg, task, data));
-            subsets.push_back(s);
-          }
-          std::vector<size_t> pre = pretraining(m, seed);
-          for (size_t ti = 0; ti < cfg_.tasks.size(); ++ti) {
-            PlannedCell c;
-            c.method = m;
-            c.task = cfg_.tasks[ti];
-            c.data = data;
-            c.subset = subsets[ti];
-            c.seed = seed;
-            c.runs = pre;
-            // One multi-task policy for all tasks of this quality, or one per task.
-            c.runs.push_back(finetuning(m, seed, data, cfg_.multi_task ? subsets : std::vector{subsets[ti]}, pre));
-            const auto& ft = plan_.runs[c.runs.back()].config;
-            const json e = {{"episodes", cfg_.eval.episodes}, {"max_steps", cfg_.eval.max_steps},
-                            {"seed", cfg_.eval.seed},         {"sampler", cfg_.eval.sampler},
-                            {"steps", cfg_.eval.steps},       {"execute", cfg_.eval.execute}};
-            c.fingerprint = hash8({{"policy", fs::path(ft.run_dir).filename().string()},
-                                   {"eval", e},
-                                   {"task", c.task},
-                                   {"subset", c.subset}}) +
-                            hash8({{"code", code_}});
-            c.file = out_ + "/cells/" + m.name + "-" + c.task + "-" + data + "-s" + std::to_string(seed) + ".json";
-            plan_.cells.push_back(std::move(c));
-          }
-        }
+        for (uint64_t seed : cfg_.seeds) ROLD_RETURN_IF_ERROR(add_cells(reg, m, data, seed, cfg_.horizon, cfg_.tasks));
+    }
+    // The horizon study: its method at every other h (the table's cells serve the table's h).
+    const HorizonSettings& hs = cfg_.horizon_study;
+    const bool in_table = std::find(cfg_.methods.begin(), cfg_.methods.end(), hs.method) != cfg_.methods.end();
+    for (int h : hs.horizons) {
+      if (h == cfg_.horizon && in_table) continue;
+      ROLD_ASSIGN_OR_RETURN(MethodSpec m, find_method(hs.method));
+      ROLD_RETURN_IF_ERROR(add_cells(reg, m, hs.data, cfg_.seeds.front(), h, hs.tasks));
     }
     return std::move(plan_);
   }
 
  private:
+  // The cells of method m, quality `data` and seed at horizon h for `tasks`, and the runs
+  // they need. The policy is fine-tuned on all of the configuration's tasks (multi-task) or
+  // on the cell's task alone.
+  Status add_cells(const ingest::Registry& reg, const MethodSpec& m, const std::string& data, uint64_t seed, int h,
+                   const std::vector<std::string>& tasks) {
+    std::vector<std::string> subsets;
+    for (const auto& task : cfg_.tasks) {
+      ROLD_ASSIGN_OR_RETURN(std::string s, subset_for(reg, task, data));
+      subsets.push_back(s);
+    }
+    const bool table = h == cfg_.horizon;
+    const std::string hs = table ? "" : "-h" + std::to_string(h);
+    std::vector<size_t> pre = pretraining(m, seed, h);
+    for (const auto& task : tasks) {
+      const size_t ti = std::find(cfg_.tasks.begin(), cfg_.tasks.end(), task) - cfg_.tasks.begin();
+      PlannedCell c;
+      c.method = m;
+      c.task = task;
+      c.data = data;
+      c.subset = subsets[ti];
+      c.seed = seed;
+      c.horizon = h;
+      c.table = table;
+      c.runs = pre;
+      c.runs.push_back(finetuning(m, seed, h, data, cfg_.multi_task ? subsets : std::vector{subsets[ti]}, pre));
+      const auto& ft = plan_.runs[c.runs.back()].config;
+      const json e = {{"episodes", cfg_.eval.episodes}, {"max_steps", cfg_.eval.max_steps},
+                      {"seed", cfg_.eval.seed},         {"sampler", cfg_.eval.sampler},
+                      {"steps", cfg_.eval.steps},       {"execute", cfg_.eval.execute}};
+      c.fingerprint = hash8({{"policy", fs::path(ft.run_dir).filename().string()},
+                             {"eval", e},
+                             {"task", c.task},
+                             {"subset", c.subset}}) +
+                      hash8({{"code", code_}});
+      c.file = out_ + (table ? "/cells/" : "/horizon/") + m.name + hs + "-" + c.task + "-" + data + "-s" +
+               std::to_string(seed) + ".json";
+      plan_.cells.push_back(std::move(c));
+    }
+    return Status::ok_status();
+  }
+
   // The run of `c` in the plan (once: a run several cells need is planned once). Its hash
   // does not depend on where the output is (paths in it are relative to the output).
   size_t add(const std::string& name, const std::string& label, trainer::RunConfig c) {
@@ -141,30 +165,34 @@ class Planner {
     return plan_.runs.size() - 1;
   }
 
-  trainer::RunConfig on_corpus(const MethodSpec& m, const std::string& stage, uint64_t seed) const {
-    trainer::RunConfig c = base_run(cfg_, cfg_.pretrain, seed);
+  trainer::RunConfig on_corpus(const MethodSpec& m, const std::string& stage, uint64_t seed, int h) const {
+    trainer::RunConfig c = base_run(cfg_, cfg_.pretrain, seed, h);
     c.stage = stage;
     c.data.shards = out_ + "/shards/oxe";
     for (const auto& [k, v] : m.model.items()) c.model[k] = v;
     return c;
   }
 
-  std::vector<size_t> pretraining(const MethodSpec& m, uint64_t seed) {
+  // Run names carry "-h<h>" when h is not the configuration's horizon.
+  std::string h_suffix(int h) const { return h == cfg_.horizon ? "" : "-h" + std::to_string(h); }
+
+  std::vector<size_t> pretraining(const MethodSpec& m, uint64_t seed, int h) {
     if (!m.pretrained) return {};
-    const std::string s = "-s" + std::to_string(seed);
-    if (m.stage != "finetune") return {add("pre-" + m.stage + s, "pre-train " + m.stage, on_corpus(m, m.stage, seed))};
+    const std::string s = h_suffix(h) + "-s" + std::to_string(seed);
+    if (m.stage != "finetune")
+      return {add("pre-" + m.stage + s, "pre-train " + m.stage, on_corpus(m, m.stage, seed, h))};
     std::string variant = m.model.empty() ? "" : "-" + m.model.begin().key();
-    const size_t ata = add("pre-ata" + variant + s, "pre-train ata" + variant, on_corpus(m, "ata", seed));
-    trainer::RunConfig lpg = on_corpus(m, "lpg", seed);
+    const size_t ata = add("pre-ata" + variant + s, "pre-train ata" + variant, on_corpus(m, "ata", seed, h));
+    trainer::RunConfig lpg = on_corpus(m, "lpg", seed, h);
     lpg.lpg_kind = m.lpg_kind;
     lpg.init_ata = plan_.runs[ata].config.run_dir;
     const std::string kind = trainer::model_kind_name(m.lpg_kind);
     return {ata, add("pre-" + kind + variant + s, "pre-train " + kind + variant, lpg)};
   }
 
-  size_t finetuning(const MethodSpec& m, uint64_t seed, const std::string& data,
+  size_t finetuning(const MethodSpec& m, uint64_t seed, int h, const std::string& data,
                     const std::vector<std::string>& subsets, const std::vector<size_t>& pre) {
-    trainer::RunConfig c = base_run(cfg_, cfg_.finetune, seed);
+    trainer::RunConfig c = base_run(cfg_, cfg_.finetune, seed, h);
     c.stage = m.stage;
     c.data.shards = out_ + "/shards/downstream";
     c.data.subsets = subsets;
@@ -186,7 +214,7 @@ class Planner {
       if (m.pretrained) c.init_model = plan_.runs[pre[0]].config.run_dir;
     }
     const std::string what = cfg_.multi_task ? "all" : subsets[0];
-    return add("ft-" + m.name + "-" + data + "-" + what + "-s" + std::to_string(seed),
+    return add("ft-" + m.name + h_suffix(h) + "-" + data + "-" + what + "-s" + std::to_string(seed),
                "fine-tune " + m.name + " " + data + " seed " + std::to_string(seed), c);
   }
 
@@ -233,6 +261,66 @@ json kept(const std::string& file, const std::string& fp) {
   return j.is_object() && j.value("fingerprint", "") == fp ? j : json(nullptr);
 }
 
+// The horizon study's outputs: its cells (the table's at the table's h), the latents of each
+// h's policy once all of its cells are done (kept while the policy and code match), and
+// horizon.md and horizon_tsne.png of what there is. {"cells": [...], "latents": [...]}.
+Result<json> horizon_study(const ExperimentConfig& cfg, const ExperimentOptions& opt, const Plan& plan,
+                           const ingest::Registry& reg, bool stopped) {
+  const HorizonSettings& hs = cfg.horizon_study;
+  const std::string& out = opt.output;
+  std::vector<json> cells, latents;
+  std::vector<std::string> pngs;
+  std::map<std::string, std::string> skill_of_subset;
+  std::vector<std::string> subsets;
+  for (const auto& t : hs.tasks) {
+    ROLD_ASSIGN_OR_RETURN(std::string s, subset_for(reg, t, hs.data));
+    subsets.push_back(s);
+    skill_of_subset[s] = t;
+  }
+  for (int h : hs.horizons) {
+    const PlannedCell* policy_cell = nullptr;
+    bool all = true;
+    for (const auto& c : plan.cells) {
+      if (c.horizon != h || c.method.name != hs.method || c.data != hs.data || c.seed != cfg.seeds.front() ||
+          std::find(hs.tasks.begin(), hs.tasks.end(), c.task) == hs.tasks.end())
+        continue;
+      policy_cell = &c;
+      json j = kept(c.file, c.fingerprint);
+      all &= !j.is_null();
+      if (!j.is_null()) cells.push_back(std::move(j));
+    }
+    if (!policy_cell || !all) continue;
+    const std::string policy = plan.runs[policy_cell->runs.back()].config.run_dir;
+    const std::string prefix = out + "/horizon/latents-h" + std::to_string(h);
+    const std::string fp = policy_cell->fingerprint + hash8({{"windows", hs.windows}, {"subsets", subsets}});
+    json l = kept(prefix + ".json", fp);
+    if (l.is_null() && !stopped && opt.only.matches(hs.method, "", hs.data)) {
+      if (opt.log) opt.log("horizon study: latents and t-SNE of h = " + std::to_string(h));
+      HorizonLatentsRequest r;
+      r.policy = policy;
+      r.policy_name = rel(policy, out);
+      r.shards = out + "/shards/downstream";
+      r.subsets = subsets;
+      r.skill_of_subset = skill_of_subset;
+      r.skill_order = hs.tasks;
+      r.h = h;
+      r.windows = hs.windows;
+      r.threads = cfg.threads;
+      r.prefix = prefix;
+      r.fingerprint = fp;
+      ROLD_ASSIGN_OR_RETURN(l, horizon_latents(r));
+      ROLD_RETURN_IF_ERROR(shards::write_file_atomic(prefix + ".json", l.dump(2) + "\n"));
+    }
+    if (l.is_null()) continue;
+    latents.push_back(l);
+    pngs.push_back(prefix + ".png");
+  }
+  ROLD_RETURN_IF_ERROR(shards::write_file_atomic(
+      out + "/horizon.md", "# " + cfg.name + ": the action horizon h\n\n" + horizon_markdown(cfg, cells, latents)));
+  if (!pngs.empty()) ROLD_RETURN_IF_ERROR(tsne::write_tiled_png(out + "/horizon_tsne.png", pngs, 2));
+  return json{{"cells", cells}, {"latents", latents}};
+}
+
 }  // namespace
 
 Result<ExperimentResult> run_experiment(const ExperimentConfig& cfg, const ExperimentOptions& opt) {
@@ -242,8 +330,11 @@ Result<ExperimentResult> run_experiment(const ExperimentConfig& cfg, const Exper
   };
   if (cfg.registry.empty()) return invalid_argument("the experiment needs the downstream registry");
   std::error_code ec;
-  fs::create_directories(out + "/cells", ec);
-  if (ec) return io_error("cannot create " + out + "/cells: " + ec.message());
+  for (const char* d : {"/cells", "/horizon"}) {
+    if (std::string(d) == "/horizon" && cfg.horizon_study.horizons.empty()) continue;
+    fs::create_directories(out + d, ec);
+    if (ec) return io_error("cannot create " + out + d + ": " + ec.message());
+  }
 
   // 1. The sources: the corpus and the downstream demonstrations of every configured task.
   const json data_fp = {{"corpus_preset", cfg.corpus_preset}, {"tasks", cfg.tasks},     {"demos_ph", cfg.demos_ph},
@@ -346,6 +437,7 @@ Result<ExperimentResult> run_experiment(const ExperimentConfig& cfg, const Exper
                        {"task", c.task},
                        {"data", c.data},
                        {"seed", c.seed},
+                       {"horizon", c.horizon},
                        {"subset", c.subset},
                        {"model_kind", ev.model_kind},
                        {"episodes", ev.episodes},
@@ -414,9 +506,15 @@ Result<ExperimentResult> run_experiment(const ExperimentConfig& cfg, const Exper
   // runs' of other selections), in the plan's order.
   std::vector<json> cells;
   for (const auto& c : plan.cells)
-    if (json j = kept(c.file, c.fingerprint); !j.is_null()) cells.push_back(j);
-  result.results = {{"config", cfg.source}, {"code", opt.code_fingerprint},       {"cells_expected", plan.cells.size()},
+    if (c.table)
+      if (json j = kept(c.file, c.fingerprint); !j.is_null()) cells.push_back(j);
+  const auto expected = std::count_if(plan.cells.begin(), plan.cells.end(), [](const auto& c) { return c.table; });
+  result.results = {{"config", cfg.source}, {"code", opt.code_fingerprint},       {"cells_expected", expected},
                     {"cells", cells},       {"table", summary_table(cfg, cells)}, {"speed", speed}};
+  if (!cfg.horizon_study.horizons.empty()) {
+    ROLD_ASSIGN_OR_RETURN(json h, horizon_study(cfg, opt, plan, reg, result.stopped));
+    result.results["horizon"] = std::move(h);
+  }
   ROLD_RETURN_IF_ERROR(shards::write_file_atomic(out + "/results.json", result.results.dump(2) + "\n"));
   ROLD_RETURN_IF_ERROR(
       shards::write_file_atomic(out + "/table.md", "# " + cfg.name + "\n\n" + table_markdown(cfg, cells)));

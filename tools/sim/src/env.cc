@@ -294,6 +294,11 @@ Result<Command> Env::decode(std::span<const float> action) const {
 }
 
 Result<Observation> Env::step(std::span<const float> action) {
+  ROLD_RETURN_IF_ERROR(advance(action));
+  return observe();
+}
+
+Status Env::advance(std::span<const float> action) {
   const RobotState st = robot_state();
   ROLD_ASSIGN_OR_RETURN(Command cmd, decode_action(config_.action, action, st));
   const Vec3& lo = robot_->workspace_lo;
@@ -335,7 +340,7 @@ Result<Observation> Env::step(std::span<const float> action) {
   ++steps_;
   read_ee();
   task_->after_step(task_state());
-  return observe();
+  return Status();
 }
 
 TaskState Env::task_state() const {

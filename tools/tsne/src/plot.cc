@@ -20,6 +20,15 @@ const cv::Scalar kPalette[] = {{180, 119, 31},  {14, 127, 255},  {44, 160, 44}, 
 constexpr int kColors = sizeof(kPalette) / sizeof(kPalette[0]);
 const cv::Scalar kOther(160, 160, 160);
 
+Status write_png(const std::string& path, const cv::Mat& img) {
+  try {
+    if (!cv::imwrite(path, img)) return io_error("cannot write " + path);
+  } catch (const cv::Exception& e) {
+    return io_error("cannot write " + path + ": " + e.what());
+  }
+  return Status::ok_status();
+}
+
 }  // namespace
 
 Status write_scatter_png(const std::string& path, const std::vector<double>& y, const std::vector<std::string>& labels,
@@ -31,6 +40,12 @@ Status write_scatter_png(const std::string& path, const std::vector<double>& y, 
   for (const auto& l : labels) count[l]++;
   std::vector<std::pair<std::string, size_t>> order(count.begin(), count.end());
   std::stable_sort(order.begin(), order.end(), [](const auto& a, const auto& b) { return a.second > b.second; });
+  if (!o.label_order.empty()) {  // the caller's order (the same colours across plots), then the rest
+    auto pos = [&](const std::string& l) {
+      return std::find(o.label_order.begin(), o.label_order.end(), l) - o.label_order.begin();
+    };
+    std::stable_sort(order.begin(), order.end(), [&](const auto& a, const auto& b) { return pos(a.first) < pos(b.first); });
+  }
   std::map<std::string, int> color_of;
   size_t other = 0;
   for (size_t k = 0; k < order.size(); ++k) {
@@ -99,12 +114,26 @@ Status write_scatter_png(const std::string& path, const std::vector<double>& y, 
     cv::putText(img, "other (" + std::to_string(other) + ")", cv::Point(lx + 24, ly + row / 2 + 5),
                 cv::FONT_HERSHEY_SIMPLEX, font, cv::Scalar(30, 30, 30), 1, cv::LINE_AA);
   }
-  try {
-    if (!cv::imwrite(path, img)) return io_error("cannot write " + path);
-  } catch (const cv::Exception& e) {
-    return io_error("cannot write " + path + ": " + e.what());
+  return write_png(path, img);
+}
+
+Status write_tiled_png(const std::string& path, const std::vector<std::string>& pngs, int columns) {
+  if (pngs.empty() || columns < 1) return invalid_argument("plot: nothing to tile");
+  std::vector<cv::Mat> tiles;
+  for (const auto& p : pngs) {
+    cv::Mat m = cv::imread(p, cv::IMREAD_COLOR);
+    if (m.empty()) return io_error("cannot read " + p + " as an image");
+    if (!tiles.empty() && m.size() != tiles[0].size())
+      return invalid_argument("plot: " + p + " is not the size of " + pngs[0]);
+    tiles.push_back(m);
   }
-  return Status::ok_status();
+  const int cols = std::min<int>(columns, static_cast<int>(tiles.size()));
+  const int rows = (static_cast<int>(tiles.size()) + cols - 1) / cols;
+  const int w = tiles[0].cols, h = tiles[0].rows;
+  cv::Mat img(rows * h, cols * w, CV_8UC3, cv::Scalar(255, 255, 255));
+  for (size_t i = 0; i < tiles.size(); ++i)
+    tiles[i].copyTo(img(cv::Rect(static_cast<int>(i % cols) * w, static_cast<int>(i / cols) * h, w, h)));
+  return write_png(path, img);
 }
 
 Status write_curves_png(const std::string& path, const std::vector<Curve>& curves, bool log_y, const PlotOptions& o) {
@@ -171,12 +200,7 @@ Status write_curves_png(const std::string& path, const std::vector<Curve>& curve
     cv::line(img, cv::Point(legend_x, ly - 5), cv::Point(legend_x + 30, ly - 5), kPalette[k % kColors], 3, cv::LINE_AA);
     cv::putText(img, curves[k].name, cv::Point(legend_x + 38, ly), cv::FONT_HERSHEY_SIMPLEX, 0.5, text, 1, cv::LINE_AA);
   }
-  try {
-    if (!cv::imwrite(path, img)) return io_error("cannot write " + path);
-  } catch (const cv::Exception& e) {
-    return io_error("cannot write " + path + ": " + e.what());
-  }
-  return Status::ok_status();
+  return write_png(path, img);
 }
 
 Status write_bars_png(const std::string& path, const std::vector<std::string>& groups,
@@ -231,12 +255,7 @@ Status write_bars_png(const std::string& path, const std::vector<std::string>& g
     cv::rectangle(img, cv::Point(lx, ly - 12), cv::Point(lx + 22, ly + 2), kPalette[k % kColors], cv::FILLED);
     cv::putText(img, series[k].name, cv::Point(lx + 30, ly), cv::FONT_HERSHEY_SIMPLEX, 0.5, text, 1, cv::LINE_AA);
   }
-  try {
-    if (!cv::imwrite(path, img)) return io_error("cannot write " + path);
-  } catch (const cv::Exception& e) {
-    return io_error("cannot write " + path + ": " + e.what());
-  }
-  return Status::ok_status();
+  return write_png(path, img);
 }
 
 }  // namespace rold::tsne

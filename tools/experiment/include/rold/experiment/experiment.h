@@ -17,11 +17,13 @@
 //   DIR/results.json, DIR/table.md   every matching cell, and the paper's Table 1 layout
 //   DIR/table.png, DIR/pretrain_gain.png   the rates, and the gain from pre-training (Figure 3)
 //   DIR/speed/*.json, DIR/speed.md   the sampler study (Table 2), when the config asks for it
+//   DIR/horizon/*, DIR/horizon.md, DIR/horizon_tsne.png   the horizon study, when asked for
 #pragma once
 
 #include <atomic>
 #include <cstdint>
 #include <functional>
+#include <map>
 #include <string>
 #include <utility>
 #include <vector>
@@ -77,6 +79,18 @@ struct SpeedSettings {
   std::vector<std::string> samplers = {"ddpm", "ddim-250", "ddim-100", "ddim-50", "ode", "dpm2m-20"};
 };
 
+// The paper's horizon study: one method trained at each action horizon h (its pre-training
+// too), evaluated on some tasks, and the latents of its autoencoder over the downstream
+// windows in a t-SNE per h, coloured by skill. The configuration's own horizon reuses the
+// table's runs and cells.
+struct HorizonSettings {
+  std::vector<int> horizons;       // empty: no study
+  std::string method = "rold";     // a method with an autoencoder (rold and its ATA ablations)
+  std::vector<std::string> tasks;  // empty: the configuration's
+  std::string data = "ph";
+  int windows = 1500;  // latents per t-SNE, drawn from the tasks' downstream windows
+};
+
 struct ExperimentConfig {
   std::string name;
   nlohmann::json source;  // the configuration as read (results.json's "config")
@@ -94,6 +108,7 @@ struct ExperimentConfig {
   TrainSettings pretrain, finetune;
   EvalSettings eval;
   SpeedSettings speed;
+  HorizonSettings horizon_study;
 
   // YAML (configs/experiments/*.yaml); unknown keys and wrong types name the key.
   static Result<ExperimentConfig> from_yaml_text(const std::string& text, const std::string& name);
@@ -113,6 +128,30 @@ Result<Selection> parse_selection(const std::string& text, const ExperimentConfi
 Result<std::pair<trainer::Sampler, int>> parse_sampler_spec(const std::string& spec);
 // speed.md: rows the samplers, for DP and RoLD the median seconds per chunk and the success.
 std::string speed_markdown(const ExperimentConfig& cfg, const std::vector<nlohmann::json>& runs);
+// horizon.md: rows the horizons, columns the study's tasks and their average (each rate with
+// its Wilson interval), and per h how well the latents cluster by skill (`latents`: one
+// object per h with "h", "windows", "knn_skill_agreement", "skills", "tsne_kl").
+std::string horizon_markdown(const ExperimentConfig& cfg, const std::vector<nlohmann::json>& cells,
+                             const std::vector<nlohmann::json>& latents);
+
+// The horizon study's latents of one policy: `windows` windows of the subsets (at the
+// policy's h) through its autoencoder, written as prefix.csv (latents.csv, with the skill
+// column) and their t-SNE as prefix.png, coloured by skill (skill_order first). Returns
+// {"h", "windows", "skills": {skill: count}, "knn_skill_agreement", "tsne_kl", "policy",
+// "fingerprint"}.
+struct HorizonLatentsRequest {
+  std::string policy, policy_name;  // the policy's run directory (or checkpoint) and its name
+  std::string shards;
+  std::vector<std::string> subsets;
+  std::map<std::string, std::string> skill_of_subset;
+  std::vector<std::string> skill_order;
+  int h = 16, windows = 1500, threads = 2;
+  std::string prefix, fingerprint;
+};
+Result<nlohmann::json> horizon_latents(const HorizonLatentsRequest& r);
+// The share of the k nearest neighbours (squared L2 in z) of each row that carry its label.
+double knn_label_agreement(const std::vector<float>& z, size_t n, size_t dim, const std::vector<std::string>& labels,
+                           size_t k, int threads);
 
 // The Wilson score interval of k successes in n trials (z = 1.96: 95%).
 std::pair<double, double> wilson_interval(int k, int n, double z = 1.96);

@@ -58,6 +58,12 @@ class Env {
   Result<Observation> reset(uint64_t seed);
   // Applies one action (the config's action space) for one control period.
   Result<Observation> step(std::span<const float> action);
+  // step without the observation: no frame rendered. A closed loop that executes several
+  // actions of a chunk renders only where the policy looks (observe()); the physics, and so
+  // the next observation, are the same as step's.
+  Status advance(std::span<const float> action);
+  // The observation of the current state (what reset and step return).
+  Result<Observation> observe();
   bool success() const;
   int steps() const { return steps_; }
   int max_steps() const { return max_steps_; }
@@ -88,7 +94,6 @@ class Env {
  private:
   Env() = default;
   Status build();
-  Result<Observation> observe();
   TaskState task_state() const;
   void read_ee();
   void apply_targets(double alpha);

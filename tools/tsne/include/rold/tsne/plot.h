@@ -14,10 +14,16 @@ struct PlotOptions {
   int width = 1400, height = 1000;
   std::string title;
   int point_radius = 3;
+  // Scatter: the labels coloured in this order first (the same colour for a label across
+  // plots), then the others by frequency.
+  std::vector<std::string> label_order;
 };
 
 Status write_scatter_png(const std::string& path, const std::vector<double>& y, const std::vector<std::string>& labels,
                          const PlotOptions& options = {});
+
+// The PNGs, all of one size, side by side, `columns` per row, as one PNG.
+Status write_tiled_png(const std::string& path, const std::vector<std::string>& pngs, int columns);
 
 struct Curve {
   std::string name;
