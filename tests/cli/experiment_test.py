@@ -167,6 +167,28 @@ def horizon_study_trains_each_h_and_draws_its_latents(ctx):
         shutil.copytree(out, os.environ["ROLD_KEEP_WORK"], dirs_exist_ok=True)
 
 
+@case
+def single_task_mode_fine_tunes_one_policy_per_task(ctx):
+    cfg = os.path.join(ctx.work, "single.yaml")
+    with open(cfg, "w") as f:
+        f.write(HORIZON_CONFIG.replace("methods: [rold]", "methods: [dp]").replace("tasks: [lift]", "tasks: [lift, drawer]")
+                .replace("horizon_study: {horizons: [4, 8], windows: 120}", "multi_task: false"))
+    out = os.path.join(ctx.work, "out")
+    harness.run_rold(ctx.rold, "experiment", "--config", cfg, "--registry", ctx.registry, "--output", out, rc=0,
+                     timeout=900)
+    cells = results(out)["cells"]
+    check([(c["row"], c["task"]) for c in cells] == [("dp", "lift"), ("dp", "drawer")], f"cells {cells}")
+    runs = sorted(os.listdir(os.path.join(out, "runs")))
+    ft = [d for d in runs if d.startswith("ft-")]
+    check(len(ft) == 2 and all(any(c["subset"] in d for d in ft) for c in cells), f"runs {runs}")
+    check(sum(d.startswith("pre-dp") for d in runs) == 1, f"one shared pre-training: {runs}")
+    for c in cells:  # each policy was fine-tuned on its own task's subset alone
+        with open(os.path.join(out, os.path.dirname(c["checkpoint"]), "run.json")) as f:
+            run = json.load(f)
+        trained_on = [x["name"] for x in run["data"]["subsets"]]
+        check(trained_on == [c["subset"]], f"{c['task']}: trained on {trained_on}")
+
+
 # The CI guard's floor: RoLD and DP together, successes out of their 2 x 10 episodes. Measured
 # 2026-12-24 on the 2-core AVX-512 machine at 119ed78: RoLD 4/10, DP 3/10 (7/20). The floor
 # leaves room for other kernels' rounding (another CPU samples other trajectories) and fails
