@@ -218,6 +218,7 @@ TEST(Eval, RandomModelRunsEndToEndAndIsDeterministic) {
   EXPECT_DOUBLE_EQ(a->mean_steps, steps / 2);
   EXPECT_DOUBLE_EQ(a->success_rate, successes / 2.0);
   EXPECT_GT(a->ms_per_prediction, 0);
+  o.workers = 2;  // the episodes on two threads: the same outcomes
   auto b = evaluate_policy(o);
   ASSERT_TRUE(b.ok()) << b.status().to_string();
   auto strip = [](nlohmann::json j) {
@@ -226,6 +227,7 @@ TEST(Eval, RandomModelRunsEndToEndAndIsDeterministic) {
     return j;
   };
   EXPECT_EQ(strip(a->to_json()), strip(b->to_json()));
+  o.workers = 1;
   // A model trained without the state (S = 0) is fine: the state is not fed.
   fs::remove(o.checkpoint);
   o.checkpoint = save_random_model(trainer::ModelKind::kDp, 0);

@@ -74,6 +74,10 @@ void add_eval_command(CLI::App& root, Action* action) {
   app->add_option("--threads", o.sample.threads,
                   "threads of the inference session (default 1; 2 pays at d=512 on free cores)")
       ->check(CLI::Range(0, 64));
+  app->add_option("--workers", o.workers,
+                  "episodes run in parallel, each worker with its own Env and copy of the model (default 1); the "
+                  "result is the same for any count, the wall time per prediction is measured under their load")
+      ->check(CLI::Range(1, 64));
   app->add_option("--execute", o.execute_steps, "actions of each predicted chunk executed before re-planning")
       ->check(CLI::Range(1, 100000));
   app->add_option("--json", f->json_out, "write the result (per episode too) as JSON");

@@ -1,9 +1,12 @@
 #include "rold/eval/eval.h"
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <cmath>
+#include <mutex>
 #include <string_view>
+#include <thread>
 
 #include "rold/ingest/registry.h"
 #include "rold/normalize/observation.h"
@@ -279,10 +282,29 @@ std::vector<float> TemporalEnsemble::action(int t) const {
   return a;
 }
 
-Result<EvalResult> evaluate_with(const EvalOptions& opt, InputBuilder& inputs, const ChunkPolicy& policy) {
+namespace {
+
+Status check_loop_options(const EvalOptions& opt) {
   if (opt.episodes < 1) return invalid_argument("episodes must be >= 1");
   if (opt.execute_steps < 1) return invalid_argument("execute steps must be >= 1");
   if (opt.max_steps < 0) return invalid_argument("max steps must be >= 0");
+  if (opt.workers < 1) return invalid_argument("workers must be >= 1");
+  return Status::ok_status();
+}
+
+// What the workers share: the next episode index to run, and what each episode gave.
+struct Episodes {
+  std::atomic<int> next{0};
+  std::vector<EpisodeOutcome> outcomes;  // [episodes], by index
+  std::mutex mu;
+  std::vector<double> ms;  // every policy call's wall time
+  int max_steps = 0;
+};
+
+// One worker: episodes from the shared counter until none is left, each on this worker's
+// own Env, inputs and policy. An episode's outcome depends only on its index (the Env's seed
+// and the policy's per-step seeds come from it), not on the worker that ran it.
+Status run_episodes(const EvalOptions& opt, InputBuilder& inputs, const ChunkPolicy& policy, Episodes& all) {
   ROLD_ASSIGN_OR_RETURN(sim::EnvConfig cfg, inputs.env_config(opt.task));
   cfg.max_steps = opt.max_steps;
   ROLD_ASSIGN_OR_RETURN(auto env, sim::Env::create(cfg));
@@ -294,15 +316,8 @@ Result<EvalResult> evaluate_with(const EvalOptions& opt, InputBuilder& inputs, c
   in.img = img.data();
   in.state = spec.state_dim > 0 ? state.data() : nullptr;
   in.lang = spec.lang_dim > 0 ? lang.data() : nullptr;
-
-  EvalResult r;
-  r.subset = spec.subset;
-  r.task = opt.task;
-  r.view = spec.view;
-  r.privileged_state = spec.privileged_state;
   std::vector<double> ms;
-  const auto t0 = std::chrono::steady_clock::now();
-  for (int i = 0; i < opt.episodes; ++i) {
+  for (int i; (i = all.next.fetch_add(1)) < opt.episodes;) {
     EpisodeOutcome ep;
     ep.seed = opt.seed + static_cast<uint64_t>(i);
     ROLD_ASSIGN_OR_RETURN(sim::Observation obs, env->reset(ep.seed));
@@ -328,27 +343,83 @@ Result<EvalResult> evaluate_with(const EvalOptions& opt, InputBuilder& inputs, c
     }
     ep.success = env->success();
     ep.steps = env->steps();
-    r.max_steps = env->max_steps();
+    std::lock_guard<std::mutex> lock(all.mu);
+    all.outcomes[static_cast<size_t>(i)] = ep;
+    all.max_steps = env->max_steps();
+  }
+  std::lock_guard<std::mutex> lock(all.mu);
+  all.ms.insert(all.ms.end(), ms.begin(), ms.end());
+  return Status::ok_status();
+}
+
+// The workers' loops on threads (one worker: this thread), the first error if any.
+Status run_workers(const EvalOptions& opt, const std::vector<std::function<Status(Episodes&)>>& workers,
+                   Episodes& all) {
+  all.outcomes.assign(static_cast<size_t>(opt.episodes), {});
+  if (workers.size() == 1) return workers[0](all);
+  std::vector<Status> st(workers.size());
+  std::vector<std::thread> threads;
+  for (size_t w = 0; w < workers.size(); ++w) threads.emplace_back([&, w] { st[w] = workers[w](all); });
+  for (auto& t : threads) t.join();
+  for (const auto& s : st) ROLD_RETURN_IF_ERROR(s);
+  return Status::ok_status();
+}
+
+EvalResult summarize(const EvalOptions& opt, const InputSpec& spec, Episodes& all, double seconds) {
+  EvalResult r;
+  r.subset = spec.subset;
+  r.task = opt.task;
+  r.view = spec.view;
+  r.privileged_state = spec.privileged_state;
+  r.max_steps = all.max_steps;
+  r.per_episode = std::move(all.outcomes);
+  for (const auto& ep : r.per_episode) {
     r.successes += ep.success ? 1 : 0;
     r.mean_steps += ep.steps;
     r.predictions += ep.predictions;
-    r.per_episode.push_back(ep);
   }
-  r.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  r.seconds = seconds;
   r.episodes = opt.episodes;
   r.success_rate = static_cast<double>(r.successes) / r.episodes;
   r.mean_steps /= r.episodes;
-  r.ms_per_prediction = median(ms);
+  r.ms_per_prediction = median(all.ms);
   return r;
 }
 
+}  // namespace
+
+Result<EvalResult> evaluate_with(const EvalOptions& opt, InputBuilder& inputs, const ChunkPolicy& policy) {
+  ROLD_RETURN_IF_ERROR(check_loop_options(opt));
+  Episodes all;
+  const auto t0 = std::chrono::steady_clock::now();
+  ROLD_RETURN_IF_ERROR(run_workers(opt, {[&](Episodes& e) { return run_episodes(opt, inputs, policy, e); }}, all));
+  return summarize(opt, inputs.spec(), all,
+                   std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+}
+
+namespace {
+
+// One worker of evaluate_policy: its own inputs, model copy, predictor and ensembler (none of
+// them is thread-safe).
+struct PolicyWorker {
+  std::unique_ptr<InputBuilder> inputs;
+  std::unique_ptr<trainer::Model<float>> model;
+  std::unique_ptr<trainer::Policy> predictor;
+  std::unique_ptr<TemporalEnsemble> ensembler;
+  std::vector<float> zero_lang, chunk;
+  ChunkPolicy policy;
+};
+
+}  // namespace
+
 Result<EvalResult> evaluate_policy(const EvalOptions& opt) {
+  ROLD_RETURN_IF_ERROR(check_loop_options(opt));
   ROLD_RETURN_IF_ERROR(sim::downstream_env_config(opt.task, false).status());  // unknown task: before any I/O
   ROLD_ASSIGN_OR_RETURN(auto inputs, InputBuilder::open(opt.shards, opt.subset, opt.view, opt.registry));
   ROLD_ASSIGN_OR_RETURN(std::string model_path, trainer::resolve_model_path(opt.checkpoint));
   ROLD_ASSIGN_OR_RETURN(auto model, trainer::load_model(model_path));
-  const trainer::ModelConfig& mc = model->config();
-  const InputSpec& spec = inputs->spec();
+  const trainer::ModelConfig mc = model->config();
+  const InputSpec spec = inputs->spec();
   if (!spec.privileged_state.empty() && mc.S > 0 && !opt.allow_privileged_state) {
     std::string keys;
     for (const auto& k : spec.privileged_state) keys += (keys.empty() ? "" : ", ") + k;
@@ -373,29 +444,47 @@ Result<EvalResult> evaluate_policy(const EvalOptions& opt) {
   if (spec.lang_dim > 0 && mc.T != spec.lang_dim)
     return mismatch("T = " + std::to_string(mc.T) + ", the instruction embedding has " + std::to_string(spec.lang_dim) +
                     " values");
-  std::vector<float> zero_lang;
-  std::vector<float> chunk(static_cast<size_t>(mc.h) * mc.A);
-  trainer::Policy predictor(*model);
   const bool ensemble = opt.ensemble == EvalOptions::Ensemble::kOn ||
                         (opt.ensemble == EvalOptions::Ensemble::kAuto && mc.kind == trainer::ModelKind::kAct);
-  TemporalEnsemble ensembler(mc.h, mc.A, opt.ensemble_m);
-  ChunkPolicy policy = [&](sim::Env& env, const trainer::Inputs<float>& in,
-                           uint64_t pseed) -> Result<std::vector<float>> {
-    trainer::Inputs<float> x = in;
-    if (mc.S == 0) x.state = nullptr;  // trained without the low-dim state
-    if (!x.lang) {                     // no embedding in the shards: the sampler feeds zeros
-      zero_lang.assign(static_cast<size_t>(mc.T), 0.f);
-      x.lang = zero_lang.data();
+  const int n_workers = std::min(opt.workers, opt.episodes);
+  std::vector<PolicyWorker> pw(static_cast<size_t>(n_workers));
+  for (int w = 0; w < n_workers; ++w) {
+    PolicyWorker& p = pw[static_cast<size_t>(w)];
+    if (w == 0) {
+      p.inputs = std::move(inputs);
+      p.model = std::move(model);
+    } else {
+      ROLD_ASSIGN_OR_RETURN(p.inputs, InputBuilder::open(opt.shards, opt.subset, opt.view, opt.registry));
+      ROLD_ASSIGN_OR_RETURN(p.model, trainer::load_model(model_path));
     }
-    trainer::SampleOptions so = opt.sample;
-    so.seed = pseed;
-    ROLD_RETURN_IF_ERROR(predictor.predict(x, so, chunk.data()).status());
-    spec.normalization.invert(chunk.data(), mc.h);
-    if (!ensemble) return chunk;
-    ensembler.add(env.steps(), chunk.data());
-    return ensembler.action(env.steps());  // one action: the next call is at the next step
-  };
-  ROLD_ASSIGN_OR_RETURN(EvalResult r, evaluate_with(opt, *inputs, policy));
+    p.predictor = std::make_unique<trainer::Policy>(*p.model);
+    p.ensembler = std::make_unique<TemporalEnsemble>(mc.h, mc.A, opt.ensemble_m);
+    p.chunk.resize(static_cast<size_t>(mc.h) * mc.A);
+    p.policy = [&opt, &spec, &mc, ensemble, &p](sim::Env& env, const trainer::Inputs<float>& in,
+                                                uint64_t pseed) -> Result<std::vector<float>> {
+      trainer::Inputs<float> x = in;
+      if (mc.S == 0) x.state = nullptr;  // trained without the low-dim state
+      if (!x.lang) {                     // no embedding in the shards: the sampler feeds zeros
+        p.zero_lang.assign(static_cast<size_t>(mc.T), 0.f);
+        x.lang = p.zero_lang.data();
+      }
+      trainer::SampleOptions so = opt.sample;
+      so.seed = pseed;
+      ROLD_RETURN_IF_ERROR(p.predictor->predict(x, so, p.chunk.data()).status());
+      spec.normalization.invert(p.chunk.data(), mc.h);
+      if (!ensemble) return p.chunk;
+      p.ensembler->add(env.steps(), p.chunk.data());
+      return p.ensembler->action(env.steps());  // one action: the next call is at the next step
+    };
+  }
+  std::vector<std::function<Status(Episodes&)>> workers;
+  for (auto& p : pw)
+    workers.push_back([&opt, &p](Episodes& e) { return run_episodes(opt, *p.inputs, p.policy, e); });
+  Episodes all;
+  const auto t0 = std::chrono::steady_clock::now();
+  ROLD_RETURN_IF_ERROR(run_workers(opt, workers, all));
+  EvalResult r =
+      summarize(opt, spec, all, std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
   r.model_kind = trainer::model_kind_name(mc.kind);
   r.temporal_ensemble = ensemble;
   if (mc.S == 0) r.privileged_state.clear();  // the policy never read the state

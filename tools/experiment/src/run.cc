@@ -237,7 +237,8 @@ std::string rel(const std::string& p, const std::string& root) {
 
 // A cell's policy in closed loop under the configuration's protocol, with a given sampler.
 Result<eval::EvalResult> evaluate(const ExperimentConfig& cfg, const std::string& out, const PlannedCell& c,
-                                  const std::string& policy_dir, trainer::Sampler sampler, int steps, int episodes) {
+                                  const std::string& policy_dir, trainer::Sampler sampler, int steps, int episodes,
+                                  int workers) {
   eval::EvalOptions eo;
   eo.checkpoint = policy_dir;
   eo.shards = out + "/shards/downstream";
@@ -250,6 +251,7 @@ Result<eval::EvalResult> evaluate(const ExperimentConfig& cfg, const std::string
   eo.execute_steps = cfg.eval.execute;
   eo.sample.sampler = sampler;
   eo.sample.steps = steps;
+  eo.workers = workers;
   return eval::evaluate_policy(eo);
 }
 
@@ -426,7 +428,8 @@ Result<ExperimentResult> run_experiment(const ExperimentConfig& cfg, const Exper
     log(n + ": evaluating " + std::to_string(cfg.eval.episodes) + " episodes");
     ROLD_ASSIGN_OR_RETURN(trainer::Sampler sampler, trainer::parse_sampler(cfg.eval.sampler));
     ROLD_ASSIGN_OR_RETURN(eval::EvalResult ev,
-                          evaluate(cfg, out, c, policy.run_dir, sampler, cfg.eval.steps, cfg.eval.episodes));
+                          evaluate(cfg, out, c, policy.run_dir, sampler, cfg.eval.steps, cfg.eval.episodes,
+                                   cfg.threads));
     ROLD_ASSIGN_OR_RETURN(trainer::CheckpointInfo ck, trainer::find_checkpoint(policy.run_dir));
     double pre_seconds = 0;
     for (size_t k = 0; k + 1 < c.runs.size(); ++k) pre_seconds += run_seconds(plan.runs[c.runs[k]].config.run_dir);
@@ -484,7 +487,8 @@ Result<ExperimentResult> run_experiment(const ExperimentConfig& cfg, const Exper
           ROLD_ASSIGN_OR_RETURN(auto spec, parse_sampler_spec(sp));
           log("speed: " + c.method.name + " " + c.task + " " + c.data + " with " + sp);
           ROLD_ASSIGN_OR_RETURN(eval::EvalResult ev, evaluate(cfg, out, c, plan.runs[c.runs.back()].config.run_dir,
-                                                              spec.first, spec.second, cfg.speed.episodes));
+                                                              spec.first, spec.second, cfg.speed.episodes,
+                                                              1));  // one worker: latency without contention
           j = {{"row", c.method.name},
                {"sampler", sp},
                {"task", c.task},

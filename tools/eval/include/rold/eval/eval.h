@@ -129,6 +129,10 @@ struct EvalOptions {
   enum class Ensemble { kAuto, kOn, kOff } ensemble = Ensemble::kAuto;
   double ensemble_m = 0.01;
   trainer::SampleOptions sample;  // DDIM 50 by default; its seed is mixed per prediction
+  // Episodes run on this many threads, each with its own Env, inputs and copy of the model.
+  // An episode's outcome depends only on its index, so the result (but the wall times) is
+  // the same for any count.
+  int workers = 1;
 };
 
 struct EpisodeOutcome {
