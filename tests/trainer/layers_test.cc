@@ -270,5 +270,51 @@ TEST(Losses, MaskedMseAndKlGradients) {
   EXPECT_DOUBLE_EQ(kl_loss(zero.data(), zero.data(), B, dz, static_cast<double*>(nullptr), static_cast<double*>(nullptr), 1.0), 0.0);
 }
 
+TEST(Quantiser, NearestRowByBruteForceTiesToTheLowerIndex) {
+  Rng rng(12);
+  const int N = 9, K = 5, D = 3;
+  auto z = random_vec(rng, N * D), cb = random_vec(rng, K * D);
+  for (int j = 0; j < D; ++j) cb[4 * D + j] = cb[1 * D + j];  // rows 1 and 4 tie everywhere
+  for (int j = 0; j < D; ++j) z[0 * D + j] = cb[4 * D + j] + 1e-3;  // row 0 sits on the tie
+  std::vector<int> codes(N, -1);
+  vq_nearest(codes.data(), z.data(), cb.data(), N, K, D);
+  EXPECT_EQ(codes[0], 1) << "a tie goes to the lower index";
+  for (int n = 0; n < N; ++n) {
+    double best = 1e300;
+    int arg = -1;
+    for (int k = 0; k < K; ++k) {
+      double dist = 0;
+      for (int j = 0; j < D; ++j) dist += (z[n * D + j] - cb[k * D + j]) * (z[n * D + j] - cb[k * D + j]);
+      if (dist < best - 1e-15) best = dist, arg = k;
+    }
+    EXPECT_EQ(codes[n], arg) << "row " << n;
+  }
+}
+
+TEST(Losses, CrossEntropyGradientAndAccuracy) {
+  Rng rng(9);
+  const int N = 4, K = 6;
+  auto l = random_vec(rng, N * K, 2.0);
+  const std::vector<int> target = {0, 5, 2, 2};
+  l[1 * K + 5] = 9;  // row 1 predicts its target
+  std::vector<double> dl(N * K, 0);
+  int hits = 0;
+  const double ce = cross_entropy_loss(l.data(), target.data(), N, K, dl.data(), 1.0, 8, &hits);
+  double ref = 0;
+  for (int n = 0; n < N; ++n) {
+    double s = 0;
+    for (int k = 0; k < K; ++k) s += std::exp(l[n * K + k]);
+    ref += std::log(s) - l[n * K + target[n]];
+  }
+  EXPECT_NEAR(ce, ref / 8, 1e-12) << "normalised by the whole batch's 8 rows";
+  EXPECT_GE(hits, 1);
+  GradCheck g;
+  auto f = [&] {
+    return cross_entropy_loss(l.data(), target.data(), N, K, static_cast<double*>(nullptr), 1.0, 8);
+  };
+  check_buffer(g, "ce", l.data(), dl.data(), l.size(), f, 100);
+  EXPECT_LT(g.max_err, 1e-7) << g.worst;
+}
+
 }  // namespace
 }  // namespace rold::trainer

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <numbers>
 #include <vector>
 
@@ -330,6 +331,46 @@ double kl_loss(const T* mean, const T* logvar, int B, int dz, T* dmean, T* dlogv
   return acc / B;
 }
 
+template <class T>
+void vq_nearest(int* codes, const T* z, const T* codebook, int N, int K, int D) {
+  for (int n = 0; n < N; ++n) {
+    double best = std::numeric_limits<double>::infinity();
+    codes[n] = 0;
+    for (int k = 0; k < K; ++k) {
+      double dist = 0;
+      for (int j = 0; j < D; ++j) {
+        const double e = double(z[size_t(n) * D + j]) - double(codebook[size_t(k) * D + j]);
+        dist += e * e;
+      }
+      if (dist < best) {  // strict: the lower index keeps a tie
+        best = dist;
+        codes[n] = k;
+      }
+    }
+  }
+}
+
+template <class T>
+double cross_entropy_loss(const T* logits, const int* target, int N, int K, T* dlogits, double scale, int N_norm,
+                          int* hits) {
+  const double norm = N_norm > 0 ? N_norm : N;
+  double acc = 0;
+  for (int n = 0; n < N; ++n) {
+    const T* l = logits + size_t(n) * K;
+    const int top = int(std::max_element(l, l + K) - l);
+    if (hits && top == target[n]) ++*hits;
+    double sum = 0;
+    for (int k = 0; k < K; ++k) sum += std::exp(double(l[k]) - double(l[top]));
+    acc += double(l[top]) + std::log(sum) - double(l[target[n]]);
+    if (dlogits)
+      for (int k = 0; k < K; ++k) {
+        const double p = std::exp(double(l[k]) - double(l[top])) / sum;
+        dlogits[size_t(n) * K + k] += T(scale * (p - (k == target[n] ? 1.0 : 0.0)) / norm);
+      }
+  }
+  return acc / norm;
+}
+
 #define ROLD_INSTANTIATE(T)                                                                                           \
   template void linear_forward<T>(T*, const T*, const T*, const T*, int, int, int);                                   \
   template void linear_forward_naive<T>(T*, const T*, const T*, const T*, int, int, int);                             \
@@ -353,7 +394,9 @@ double kl_loss(const T* mean, const T* logvar, int B, int dz, T* dmean, T* dlogv
   template void position_embedding<T>(T*, int, int);                                                                  \
   template void timestep_embedding<T>(T*, double, int);                                                               \
   template double mse_loss<T>(const T*, const T*, const T*, size_t, T*, double, double);                              \
-  template double kl_loss<T>(const T*, const T*, int, int, T*, T*, double, int);
+  template double kl_loss<T>(const T*, const T*, int, int, T*, T*, double, int);                                     \
+  template void vq_nearest<T>(int*, const T*, const T*, int, int, int);                                               \
+  template double cross_entropy_loss<T>(const T*, const int*, int, int, T*, double, int, int*);
 
 ROLD_INSTANTIATE(float)
 ROLD_INSTANTIATE(double)

@@ -106,4 +106,17 @@ double mse_loss(const T* pred, const T* target, const T* mask, size_t n, T* dpre
 template <class T>
 double kl_loss(const T* mean, const T* logvar, int B, int dz, T* dmean, T* dlogvar, double scale, int B_norm = 0);
 
+// ---- vector quantisation (lisa) ---------------------------------------------------------------
+// codes[n] = argmin_k ||z[n] - codebook[k]||^2 over the K rows of codebook [K, D] for the N rows
+// of z [N, D]; a tie goes to the lower index.
+template <class T>
+void vq_nearest(int* codes, const T* z, const T* codebook, int N, int K, int D);
+// Mean cross-entropy of logits [N, K] against the classes target [N]: sum_n (logsumexp(l_n) -
+// l_n[target_n]) / N, or / N_norm > 0 (the rows of a whole batch these are a slice of). Adds
+// scale * dloss/dlogits into dlogits when not nullptr; hits (nullable) counts the rows whose
+// argmax (lower index on ties) is the target.
+template <class T>
+double cross_entropy_loss(const T* logits, const int* target, int N, int K, T* dlogits, double scale, int N_norm = 0,
+                          int* hits = nullptr);
+
 }  // namespace rold::trainer
