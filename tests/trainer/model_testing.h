@@ -25,7 +25,7 @@ inline ModelConfig one_layer_config(ModelKind kind, const ModelSizes& s) {
           .F = s.F,
           .T = s.T,
           .S = s.S,
-          .task_aware = kind == ModelKind::kAct};  // act is the task-aware CVAE
+          .task_aware = kind == ModelKind::kAct || kind == ModelKind::kLisa};  // both read the instruction
 }
 
 }  // namespace rold::trainer::testing_support

@@ -32,7 +32,10 @@ ModelConfig small_config(ModelKind kind) {
   c.S = 0;
   c.n_img = 2;
   c.dropout = 0.1;
-  if (kind == ModelKind::kAct) c.task_aware = true;
+  if (kind == ModelKind::kAct || kind == ModelKind::kLisa) c.task_aware = true;
+  c.codebook = 4;
+  c.commitment = 0.3;
+  c.code_weight = 0.7;
   return c;
 }
 
@@ -135,6 +138,166 @@ TEST(Models, DpGradients) {
   auto c = small_config(ModelKind::kDp);
   c.F = 12;
   check_model_grads(c);
+}
+
+// lisa: finite differences see the loss with its stop-gradient values held (the codes, sg[z_e],
+// sg[e], the straight-through offset), the function whose gradient the backward computes; the
+// nearest codes of every perturbed pass must stay those of the unperturbed one.
+TEST(Models, LisaGradientsWithTheStraightThroughEstimator) {
+  const ModelConfig c = small_config(ModelKind::kLisa);
+  auto m = Model<double>::create(c, 3).value();
+  randomize(*m);
+  Data data(c, 3, 17);
+  std::vector<int> codes(3), base;
+  LisaTerms t;
+  t.codes = codes.data();
+  Rng rng(1);
+  auto loss = [&](bool backward) {
+    rng = Rng(42);
+    return m->lisa_loss(data.in, true, backward, &rng, &t);
+  };
+  m->params().zero_grad();
+  const double l0 = loss(true);
+  base = codes;
+  m->hold_stop_gradients(true);
+  EXPECT_EQ(loss(false), l0) << "held values are the pass's own at the base point";
+  int flips = 0;
+  GradCheck g;
+  check_params(
+      g, m->params(),
+      [&] {
+        const double l = loss(false);
+        flips += codes != base;
+        return l;
+      },
+      6, 1e-5, 1e-4);
+  EXPECT_EQ(flips, 0) << "a perturbation moved z_e across a code boundary: choose a smaller step";
+  EXPECT_GT(g.checked, 50);
+  EXPECT_LT(g.max_err, 1e-5) << g.worst;
+  for (const char* n : {"codebook.weight", "code_head.bias", "z_down.weight", "cls"}) {
+    const auto* e = m->params().find(n);
+    ASSERT_NE(e, nullptr) << n;
+    double norm = 0;
+    for (size_t i = 0; i < e->size; ++i) norm += std::abs(m->params().grads()[e->offset + i]);
+    EXPECT_GT(norm, 0.0) << n << " gets a gradient";
+  }
+}
+
+// Without holding anything: with beta = 0 the encoder's gradient is the decoder's gradient at
+// z_q, which the loss shows when every codebook row moves by the same step (the codes stay):
+// dL/dshift_j = sum_b dL/dz_q[b, j] + the codebook term's sum_b 2 (e - z_e)[b, j] / (B dz).
+TEST(Models, LisaStraightThroughPassesTheDecodersGradientToTheEncoder) {
+  ModelConfig c = small_config(ModelKind::kLisa);
+  c.commitment = 0;
+  c.code_weight = 0;
+  auto m = Model<double>::create(c, 4).value();
+  randomize(*m);
+  const int B = 3, dz = c.dz;
+  Data data(c, B, 23);
+  std::vector<int> codes(B);
+  LisaTerms t;
+  t.codes = codes.data();
+  auto& ps = m->params();
+  ps.zero_grad();
+  m->lisa_loss(data.in, false, true, nullptr, &t);
+  const std::vector<int> base = codes;
+  std::vector<double> ze(size_t(B) * dz);
+  m->ata_encode(data.in, ze.data(), nullptr);
+  const auto* bias = ps.find("z_down.bias");
+  const auto* cb = ps.find("codebook.weight");
+  ASSERT_EQ(cb->shape, (std::vector<int64_t>{c.codebook, dz}));
+  const double h = 1e-6;
+  for (int j = 0; j < dz; ++j) {
+    auto shift = [&](double by) {
+      for (int k = 0; k < c.codebook; ++k) ps.values()[cb->offset + size_t(k) * dz + j] += by;
+    };
+    double cb_term = 0;
+    for (int b = 0; b < B; ++b)
+      cb_term += 2 * (ps.values()[cb->offset + size_t(base[b]) * dz + j] - ze[size_t(b) * dz + j]) / (B * dz);
+    shift(h);
+    const double lp = m->lisa_loss(data.in, false, false, nullptr, &t);
+    EXPECT_EQ(codes, base);
+    shift(-2 * h);
+    const double lm = m->lisa_loss(data.in, false, false, nullptr, &t);
+    EXPECT_EQ(codes, base);
+    shift(h);
+    const double analytic = ps.grads()[bias->offset + j];
+    EXPECT_NEAR(analytic, (lp - lm) / (2 * h) - cb_term, 1e-6 * (1 + std::abs(analytic))) << "dim " << j;
+  }
+}
+
+TEST(Models, LisaQuantisesToTheNearestRowAndPredictsACodebookRow) {
+  const ModelConfig c = small_config(ModelKind::kLisa);
+  auto m = Model<double>::create(c, 5).value();
+  randomize(*m);
+  const int B = 3;
+  Data data(c, B, 29);
+  std::vector<int> codes(B), predicted(B);
+  LisaTerms t;
+  t.codes = codes.data();
+  m->lisa_loss(data.in, false, false, nullptr, &t);
+  std::vector<double> ze(size_t(B) * c.dz), z(size_t(B) * c.dz);
+  m->ata_encode(data.in, ze.data(), nullptr);
+  const double* cb = m->params().values().data() + m->params().find("codebook.weight")->offset;
+  for (int b = 0; b < B; ++b) {
+    auto dist = [&](int k) {
+      double s = 0;
+      for (int j = 0; j < c.dz; ++j) s += std::pow(ze[b * c.dz + j] - cb[k * c.dz + j], 2);
+      return s;
+    };
+    for (int k = 0; k < c.codebook; ++k) EXPECT_LE(dist(codes[b]), dist(k)) << "row " << b << " code " << k;
+  }
+  m->lisa_latent(data.in, predicted.data(), z.data());
+  for (int b = 0; b < B; ++b) {
+    ASSERT_GE(predicted[b], 0);
+    ASSERT_LT(predicted[b], c.codebook);
+    for (int j = 0; j < c.dz; ++j) EXPECT_EQ(z[b * c.dz + j], cb[predicted[b] * c.dz + j]);
+  }
+}
+
+TEST(Models, LisaStateDictNamesAndConfig) {
+  const ModelConfig c = small_config(ModelKind::kLisa);
+  auto m = Model<float>::create(c).value();
+  const auto& ps = m->params();
+  EXPECT_EQ(ps.find("codebook.weight")->shape, (std::vector<int64_t>{c.codebook, c.dz}));
+  EXPECT_EQ(ps.find("code_head.weight")->shape, (std::vector<int64_t>{c.codebook, c.d}));
+  EXPECT_EQ(ps.find("code_head.bias")->shape, (std::vector<int64_t>{c.codebook}));
+  EXPECT_EQ(ps.find("z_down.weight")->shape, (std::vector<int64_t>{c.dz, c.d})) << "z_e only, no log-variance";
+  EXPECT_NE(ps.find("language_emb.weight"), nullptr);
+  auto act = Model<float>::create(small_config(ModelKind::kAct)).value();
+  for (const auto& e : act->params().entries())
+    if (e.name.rfind("z_down.", 0) != 0) EXPECT_EQ(ps.find(e.name)->shape, e.shape) << e.name;
+
+  // lisa's settings round-trip; the other kinds' JSON carries none of them (old checkpoints'
+  // configs are written as before).
+  auto l = ModelConfig::preset_config("paper", ModelKind::kLisa).value();
+  EXPECT_TRUE(l.task_aware);
+  EXPECT_EQ(l.codebook, 32);
+  EXPECT_EQ(l.commitment, 0.25);
+  EXPECT_EQ(l.code_weight, 1.0);
+  l.codebook = 7;
+  l.commitment = 0.5;
+  l.code_weight = 2;
+  auto back = ModelConfig::from_json(l.to_json());
+  ASSERT_TRUE(back.ok()) << back.status().to_string();
+  EXPECT_EQ(back->to_json(), l.to_json());
+  EXPECT_EQ(back->codebook, 7);
+  EXPECT_EQ(back->commitment, 0.5);
+  EXPECT_EQ(back->code_weight, 2.0);
+  EXPECT_EQ(ModelConfig::preset_config("tiny", ModelKind::kAct).value().to_json(),
+            R"({"A":7,"F":512,"S":0,"T":768,"cond_layers":3,"d":128,"dec_layers":6,"den_layers":6,"dropout":0.1,)"
+            R"("dz":32,"enc_layers":3,"h":16,"heads":4,"kind":"act","kl_weight":0.01,"n_img":1,)"
+            R"("obs_agnostic":false,"preset":"tiny","task_aware":true})");
+  for (ModelKind k : {ModelKind::kAta, ModelKind::kLpg, ModelKind::kLpgRegress, ModelKind::kDp}) {
+    const std::string j = ModelConfig::preset_config("small", k).value().to_json();
+    for (const char* key : {"codebook", "commitment", "code_weight"})
+      EXPECT_EQ(j.find(key), std::string::npos) << model_kind_name(k) << ": " << j;
+  }
+  EXPECT_FALSE(ModelConfig::from_json(R"({"kind":"lisa","task_aware":false})").ok());
+  auto zero = ModelConfig::from_json(R"({"kind":"lisa","task_aware":true,"codebook":0})");
+  ASSERT_FALSE(zero.ok());
+  EXPECT_NE(zero.status().message().find("codebook (the number of codes) must be >= 1"), std::string::npos);
+  EXPECT_FALSE(ModelConfig::from_json(R"({"kind":"lisa","task_aware":true,"commitment":-1})").ok());
 }
 
 TEST(Models, AtaStateDictNames) {

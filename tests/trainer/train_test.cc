@@ -89,19 +89,27 @@ DataParallel::Losses slice_loss(Model<float>& m, const Batch& bt, const Inputs<f
   const ModelConfig& c = m.config();
   const size_t oz = size_t(b0) * c.dz, oa = size_t(b0) * c.h * c.A;
   DataParallel::Losses l;
-  if (c.kind == ModelKind::kAta)
+  if (c.kind == ModelKind::kAta) {
     l.loss = m.ata_loss(in, bt.noise.data() + oz, true, true, &rng, &l.mse, &l.kl);
-  else if (c.kind == ModelKind::kDp)
+  } else if (c.kind == ModelKind::kLisa) {
+    LisaTerms t;
+    l.loss = m.lisa_loss(in, true, true, &rng, &t);
+    l.mse = t.mse;
+    l.vq = t.vq;
+    l.ce = t.ce;
+    l.accuracy = t.accuracy;
+  } else if (c.kind == ModelKind::kDp) {
     l.loss = m.dp_loss(in, bt.a.data() + oa, bt.t.data() + b0, bt.eps_act.data() + oa, true, true, &rng);
-  else
+  } else {
     l.loss = m.lpg_loss(in, bt.z.data() + oz, bt.t.data() + b0, bt.eps.data() + oz, true, true, &rng);
+  }
   return l;
 }
 
 TEST(DataParallel, SlicesAddUpToTheWholeBatch) {
   // Replicas see the batch's masks, normalisers and dropout masks: the loss and the gradient
   // equal one model's on the whole batch (dropout on, uneven splits, fewer rows than threads).
-  for (ModelKind kind : {ModelKind::kAta, ModelKind::kLpg, ModelKind::kDp}) {
+  for (ModelKind kind : {ModelKind::kAta, ModelKind::kLpg, ModelKind::kDp, ModelKind::kLisa}) {
     ModelConfig c = cfg(kind);
     c.S = 3;
     if (kind == ModelKind::kAta) c.task_aware = true;
@@ -124,6 +132,9 @@ TEST(DataParallel, SlicesAddUpToTheWholeBatch) {
       EXPECT_NEAR(sum.loss, whole.loss, 1e-5 * std::abs(whole.loss));
       EXPECT_NEAR(sum.mse, whole.mse, 1e-5 * std::abs(whole.mse) + 1e-12);
       EXPECT_NEAR(sum.kl, whole.kl, 1e-5 * std::abs(whole.kl) + 1e-12);
+      EXPECT_NEAR(sum.vq, whole.vq, 1e-5 * std::abs(whole.vq) + 1e-12);
+      EXPECT_NEAR(sum.ce, whole.ce, 1e-5 * std::abs(whole.ce) + 1e-12);
+      EXPECT_NEAR(sum.accuracy, whole.accuracy, 1e-12);
       EXPECT_EQ(r2.next_u64(), r1.next_u64()) << "the generator ends as after one pass";
       const auto& g1 = one->params().grads();
       const auto& g2 = model->params().grads();

@@ -6,7 +6,7 @@ namespace rold::trainer {
 
 namespace {
 constexpr ModelKind kKinds[] = {ModelKind::kAta, ModelKind::kAct, ModelKind::kLpg, ModelKind::kLpgRegress,
-                                ModelKind::kDp};
+                                ModelKind::kDp,  ModelKind::kLisa};
 }  // namespace
 
 const char* model_kind_name(ModelKind kind) {
@@ -21,6 +21,8 @@ const char* model_kind_name(ModelKind kind) {
       return "lpg_regress";
     case ModelKind::kDp:
       return "dp";
+    case ModelKind::kLisa:
+      return "lisa";
   }
   return "?";  // not reached: every enumerator is named above
 }

@@ -34,6 +34,11 @@ std::string ModelConfig::to_json() const {
                       {"obs_agnostic", obs_agnostic},
                       {"dropout", dropout},
                       {"kl_weight", kl_weight}};
+  if (kind == ModelKind::kLisa) {
+    j["codebook"] = codebook;
+    j["commitment"] = commitment;
+    j["code_weight"] = code_weight;
+  }
   return j.dump();
 }
 
@@ -80,12 +85,15 @@ Result<ModelConfig> ModelConfig::from_json(const std::string& text) {
                                                                          {"F", &c.F},
                                                                          {"T", &c.T},
                                                                          {"S", &c.S},
-                                                                         {"n_img", &c.n_img}})
+                                                                         {"n_img", &c.n_img},
+                                                                         {"codebook", &c.codebook}})
     ROLD_RETURN_IF_ERROR(get_int(k, *p));
   ROLD_RETURN_IF_ERROR(get_bool("task_aware", c.task_aware));
   ROLD_RETURN_IF_ERROR(get_bool("obs_agnostic", c.obs_agnostic));
   ROLD_RETURN_IF_ERROR(get_num("dropout", c.dropout));
   ROLD_RETURN_IF_ERROR(get_num("kl_weight", c.kl_weight));
+  ROLD_RETURN_IF_ERROR(get_num("commitment", c.commitment));
+  ROLD_RETURN_IF_ERROR(get_num("code_weight", c.code_weight));
   ROLD_ASSIGN_OR_RETURN(c.kind, parse_model_kind(kind));
   ROLD_RETURN_IF_ERROR(c.validate());
   return c;
@@ -101,6 +109,9 @@ Status ModelConfig::validate() const {
     return invalid_argument("layer counts must be >= 1");
   if (dropout < 0 || dropout >= 1) return invalid_argument("dropout must be in [0, 1)");
   if (kind == ModelKind::kAct && !task_aware) return invalid_argument("act is a task-aware CVAE");
+  if (kind == ModelKind::kLisa && !task_aware) return invalid_argument("lisa is a task-aware model");
+  if (codebook < 1) return invalid_argument("codebook (the number of codes) must be >= 1");
+  if (!(commitment >= 0) || !(code_weight >= 0)) return invalid_argument("commitment and code_weight must be >= 0");
   return Status();
 }
 
@@ -120,7 +131,7 @@ Result<ModelConfig> ModelConfig::preset_config(const std::string& preset, ModelK
   } else {
     return invalid_argument("unknown preset '" + preset + "' (paper, small, tiny)");
   }
-  if (kind == ModelKind::kAct) c.task_aware = true;
+  if (kind == ModelKind::kAct || kind == ModelKind::kLisa) c.task_aware = true;
   ROLD_RETURN_IF_ERROR(c.validate());
   return c;
 }
@@ -178,7 +189,8 @@ void AtaNet<T>::declare(ParamStore<T>& ps, const ModelConfig& config, const std:
   action_emb.declare(ps, pfx + "action_emb", cfg.A, d, trainable);
   cls = ps.declare(pfx + "cls", {1, d}, trainable);
   z_encoder.declare(ps, pfx + "z_encoder", d, cfg.heads, cfg.enc_layers, trainable);
-  z_down.declare(ps, pfx + "z_down", d, 2 * cfg.dz, trainable);
+  const bool vq = cfg.kind == ModelKind::kLisa;
+  z_down.declare(ps, pfx + "z_down", d, vq ? cfg.dz : 2 * cfg.dz, trainable);  // lisa: z_e, no log-variance
   z_up.declare(ps, pfx + "z_up", cfg.dz, d, trainable);
   conditioner.declare(ps, pfx + "conditioner", d, cfg.heads, cfg.cond_layers, trainable);
   decoder.declare(ps, pfx + "decoder", d, cfg.heads, cfg.dec_layers, trainable);
@@ -186,6 +198,10 @@ void AtaNet<T>::declare(ParamStore<T>& ps, const ModelConfig& config, const std:
   if (!cfg.obs_agnostic) obs.declare(ps, pfx, cfg, trainable);
   if (cfg.task_aware) language_emb.declare(ps, pfx + "language_emb", cfg.T, d, trainable);
   pe = ps.declare(pfx + "pe", {1, 2 * cfg.h, d}, /*trainable=*/false);
+  if (vq) {
+    codebook = ps.declare(pfx + "codebook.weight", {cfg.codebook, cfg.dz}, trainable);
+    code_head.declare(ps, pfx + "code_head", d, cfg.codebook, trainable);
+  }
 }
 
 template <class T>
@@ -215,7 +231,12 @@ void AtaNet<T>::encode_forward(Ctx<T>& c, const Inputs<T>& in) {
   T* y = z_encoder.forward(c, x, B, Te);
   T* first = c.arena->alloc(size_t(B) * d);  // [B, d] output at the cls position
   for (int b = 0; b < B; ++b) std::memcpy(first + size_t(b) * d, y + size_t(b) * Te * d, d * sizeof(T));
-  T* ml = z_down.forward(c, first, B);  // [B, 2dz]
+  T* ml = z_down.forward(c, first, B);  // [B, 2dz]; lisa: z_e [B, dz]
+  if (cfg.kind == ModelKind::kLisa) {
+    mean = ml;
+    logvar = logvar_raw = nullptr;
+    return;
+  }
   mean = c.arena->alloc(size_t(B) * dz);
   logvar = c.arena->alloc(size_t(B) * dz);
   logvar_raw = c.arena->alloc(size_t(B) * dz);
@@ -251,6 +272,45 @@ T* AtaNet<T>::decode_forward(Ctx<T>& c, const T* z_in) {
 }
 
 template <class T>
+T* AtaNet<T>::decode_backward(Ctx<T>& c, const T* dpred, T* dobs, T* dlang) {
+  const int d = cfg.d, h = cfg.h, dz = cfg.dz, no = cfg.n_obs();
+  T* dy = c.arena->alloc_zero(size_t(B) * h * d);
+  action_head.backward(c, dy, dpred);
+  const int Tc = (lang_tok ? 1 : 0) + no + 1;
+  T* dmem = c.arena->alloc_zero(size_t(B) * Tc * d);
+  decoder.backward(c, nullptr, dmem, dy);
+  T* dx = c.arena->alloc_zero(size_t(B) * Tc * d);
+  conditioner.backward(c, dx, dmem);
+  T* dzt = c.arena->alloc_zero(size_t(B) * d);
+  std::array<Seg<T>, 3> segs{};
+  int ns = 0;
+  if (lang_tok) segs[ns++] = Seg<T>{lang_tok, dlang, 1, false};
+  if (no > 0) segs[ns++] = Seg<T>{obs_tok, dobs, no, false};
+  segs[ns++] = Seg<T>{nullptr, dzt, 1, false};
+  cat_tokens_backward<T>(std::span<const Seg<T>>(segs.data(), ns), dx, B, d);
+  T* dzs = c.arena->alloc_zero(size_t(B) * dz);
+  z_up.backward(c, dzs, dzt);
+  return dzs;
+}
+
+template <class T>
+void AtaNet<T>::encode_backward(Ctx<T>& c, const T* dml, T* dobs) {
+  const int d = cfg.d, h = cfg.h, no = cfg.n_obs();
+  T* dfirst = c.arena->alloc_zero(size_t(B) * d);
+  z_down.backward(c, dfirst, dml);
+  const int Te = 1 + h + no;
+  T* dyenc = c.arena->alloc_zero(size_t(B) * Te * d);
+  for (int b = 0; b < B; ++b) std::memcpy(dyenc + size_t(b) * Te * d, dfirst + size_t(b) * d, d * sizeof(T));
+  T* dxenc = c.arena->alloc_zero(size_t(B) * Te * d);
+  z_encoder.backward(c, dxenc, dyenc);
+  T* dact = c.arena->alloc_zero(size_t(B) * h * d);
+  const std::array<Seg<T>, 3> segs{Seg<T>{nullptr, c.ps->grad(cls), 1, true}, Seg<T>{nullptr, dact, h, false},
+                                   Seg<T>{nullptr, dobs, no, false}};
+  cat_tokens_backward<T>(std::span<const Seg<T>>(segs.data(), no > 0 ? 3 : 2), dxenc, B, d);
+  action_emb.backward(c, nullptr, dact);
+}
+
+template <class T>
 double AtaNet<T>::loss(Ctx<T>& c, const Inputs<T>& in, const T* noise, bool backward, double* mse_out, double* kl_out) {
   const int d = cfg.d, h = cfg.h, dz = cfg.dz, A = cfg.A, no = cfg.n_obs();
   condition_forward(c, in);
@@ -269,27 +329,9 @@ double AtaNet<T>::loss(Ctx<T>& c, const Inputs<T>& in, const T* noise, bool back
   if (kl_out) *kl_out = kl;
   if (!backward) return mse + cfg.kl_weight * kl;
 
-  // decoder side
-  T* dy = c.arena->alloc_zero(size_t(B) * h * d);
-  action_head.backward(c, dy, dpred);
-  const int Tc = (lang_tok ? 1 : 0) + no + 1;
-  T* dmem = c.arena->alloc_zero(size_t(B) * Tc * d);
-  decoder.backward(c, nullptr, dmem, dy);
-  T* dx = c.arena->alloc_zero(size_t(B) * Tc * d);
-  conditioner.backward(c, dx, dmem);
   T* dobs = no > 0 ? c.arena->alloc_zero(size_t(B) * no * d) : nullptr;
   T* dlang = lang_tok ? c.arena->alloc_zero(size_t(B) * d) : nullptr;
-  T* dzt = c.arena->alloc_zero(size_t(B) * d);
-  {
-    std::array<Seg<T>, 3> segs{};
-    int ns = 0;
-    if (lang_tok) segs[ns++] = Seg<T>{lang_tok, dlang, 1, false};
-    if (no > 0) segs[ns++] = Seg<T>{obs_tok, dobs, no, false};
-    segs[ns++] = Seg<T>{nullptr, dzt, 1, false};
-    cat_tokens_backward<T>(std::span<const Seg<T>>(segs.data(), ns), dx, B, d);
-  }
-  T* dzs = c.arena->alloc_zero(size_t(B) * dz);
-  z_up.backward(c, dzs, dzt);
+  const T* dzs = decode_backward(c, dpred, dobs, dlang);
   // reparameterization and clamp
   T* dml = c.arena->alloc_zero(size_t(B) * 2 * dz);
   for (int b = 0; b < B; ++b)
@@ -303,24 +345,107 @@ double AtaNet<T>::loss(Ctx<T>& c, const Inputs<T>& in, const T* noise, bool back
       dml[size_t(b) * 2 * dz + j] = gm;
       dml[size_t(b) * 2 * dz + dz + j] = gl;
     }
-  // encoder side
-  T* dfirst = c.arena->alloc_zero(size_t(B) * d);
-  z_down.backward(c, dfirst, dml);
-  const int Te = 1 + h + no;
-  T* dyenc = c.arena->alloc_zero(size_t(B) * Te * d);
-  for (int b = 0; b < B; ++b) std::memcpy(dyenc + size_t(b) * Te * d, dfirst + size_t(b) * d, d * sizeof(T));
-  T* dxenc = c.arena->alloc_zero(size_t(B) * Te * d);
-  z_encoder.backward(c, dxenc, dyenc);
-  T* dact = c.arena->alloc_zero(size_t(B) * h * d);
-  {
-    const std::array<Seg<T>, 3> segs{Seg<T>{nullptr, c.ps->grad(cls), 1, true}, Seg<T>{nullptr, dact, h, false},
-                                     Seg<T>{nullptr, dobs, no, false}};
-    cat_tokens_backward<T>(std::span<const Seg<T>>(segs.data(), no > 0 ? 3 : 2), dxenc, B, d);
-  }
-  action_emb.backward(c, nullptr, dact);
+  encode_backward(c, dml, dobs);
   if (no > 0) obs.backward(c, dobs);
   if (lang_tok) language_emb.backward(c, nullptr, dlang);
   return mse + cfg.kl_weight * kl;
+}
+
+// ---- lisa: the VQ bottleneck and the code predictor ------------------------------------------
+template <class T>
+T* AtaNet<T>::code_forward(Ctx<T>& c) {
+  const int d = cfg.d, no = cfg.n_obs();
+  std::array<Seg<T>, 2> segs{};
+  int ns = 0;
+  if (lang_tok) segs[ns++] = Seg<T>{lang_tok, nullptr, 1, false};
+  if (no > 0) segs[ns++] = Seg<T>{obs_tok, nullptr, no, false};
+  const std::span<const Seg<T>> sp(segs.data(), ns);
+  Tp = total_tokens(sp);
+  T* x = c.arena->alloc(size_t(B) * Tp * d);
+  cat_tokens(x, sp, B, d);
+  code_conditioner = conditioner;  // the same weights, caches of their own (no allocation once sized)
+  const T* y = code_conditioner.forward(c, x, B, Tp);  // [B, Tp, d]
+  T* pooled = c.arena->alloc_zero(size_t(B) * d);
+  for (int b = 0; b < B; ++b)
+    for (int t = 0; t < Tp; ++t)
+      for (int j = 0; j < d; ++j) pooled[size_t(b) * d + j] += y[(size_t(b) * Tp + t) * d + j] / T(Tp);
+  logits = code_head.forward(c, pooled, B);  // [B, K]
+  return logits;
+}
+
+template <class T>
+void AtaNet<T>::code_backward(Ctx<T>& c, const T* dlogits, T* dobs, T* dlang) {
+  const int d = cfg.d, no = cfg.n_obs();
+  T* dpooled = c.arena->alloc_zero(size_t(B) * d);
+  code_head.backward(c, dpooled, dlogits);
+  T* dy = c.arena->alloc(size_t(B) * Tp * d);
+  for (int b = 0; b < B; ++b)
+    for (int t = 0; t < Tp; ++t)
+      for (int j = 0; j < d; ++j) dy[(size_t(b) * Tp + t) * d + j] = dpooled[size_t(b) * d + j] / T(Tp);
+  T* dx = c.arena->alloc_zero(size_t(B) * Tp * d);
+  code_conditioner.backward(c, dx, dy);
+  std::array<Seg<T>, 2> segs{};
+  int ns = 0;
+  if (lang_tok) segs[ns++] = Seg<T>{lang_tok, dlang, 1, false};
+  if (no > 0) segs[ns++] = Seg<T>{obs_tok, dobs, no, false};
+  cat_tokens_backward<T>(std::span<const Seg<T>>(segs.data(), ns), dx, B, d);
+}
+
+template <class T>
+double AtaNet<T>::vq_loss(Ctx<T>& c, const Inputs<T>& in, bool backward, LisaTerms* terms) {
+  const int d = cfg.d, h = cfg.h, dz = cfg.dz, A = cfg.A, K = cfg.codebook, no = cfg.n_obs();
+  condition_forward(c, in);  // sets B
+  encode_forward(c, in);     // mean = z_e [B, dz]
+  const size_t nz = size_t(B) * dz;
+  codes.resize(B);
+  vq_nearest(codes.data(), mean, c.ps->value(codebook), B, K, dz);
+  if (!hold || sg_codes.size() != size_t(B)) {  // the stop-gradient values of this pass
+    sg_codes = codes;
+    sg_ze.assign(mean, mean + nz);
+    sg_e.resize(nz);
+    for (int b = 0; b < B; ++b)
+      std::memcpy(sg_e.data() + size_t(b) * dz, c.ps->value(codebook) + size_t(sg_codes[b]) * dz, dz * sizeof(T));
+  }
+  // The chosen rows e [B, dz] and the decoder's input z_e + sg[e - z_e] (= e; straight-through).
+  T* e = c.arena->alloc(nz);
+  T* zq = c.arena->alloc(nz);
+  for (int b = 0; b < B; ++b)
+    std::memcpy(e + size_t(b) * dz, c.ps->value(codebook) + size_t(sg_codes[b]) * dz, dz * sizeof(T));
+  for (size_t i = 0; i < nz; ++i) zq[i] = mean[i] + (sg_e[i] - sg_ze[i]);
+  decode_forward(c, zq);
+  const size_t na = size_t(B) * h * A;
+  T* dpred = backward ? c.arena->alloc_zero(na) : nullptr;
+  const double mse = mse_loss(pred, in.actions, in.mask, na, dpred, 1.0, in.mask_all);
+  // Per latent value of the whole batch, as the KL is per row of it.
+  const double count = double(in.B_all > 0 ? in.B_all : B) * dz;
+  T* de = backward ? c.arena->alloc_zero(nz) : nullptr;
+  T* dze = backward ? c.arena->alloc_zero(nz) : nullptr;
+  const double codebook_term = mse_loss(e, sg_ze.data(), static_cast<const T*>(nullptr), nz, de, 1.0, count);
+  const double commit = mse_loss(mean, sg_e.data(), static_cast<const T*>(nullptr), nz, dze, cfg.commitment, count);
+  code_forward(c);
+  T* dlogits = backward ? c.arena->alloc_zero(size_t(B) * K) : nullptr;
+  int hits = 0;
+  const double ce = cross_entropy_loss(logits, sg_codes.data(), B, K, dlogits, cfg.code_weight, in.B_all, &hits);
+  const double loss = mse + codebook_term + cfg.commitment * commit + cfg.code_weight * ce;
+  if (terms) {
+    terms->mse = mse;
+    terms->vq = codebook_term;
+    terms->ce = ce;
+    terms->accuracy = double(hits) / (in.B_all > 0 ? in.B_all : B);
+    if (terms->codes) std::copy(codes.begin(), codes.end(), terms->codes);
+  }
+  if (!backward) return loss;
+
+  T* dobs = no > 0 ? c.arena->alloc_zero(size_t(B) * no * d) : nullptr;
+  T* dlang = lang_tok ? c.arena->alloc_zero(size_t(B) * d) : nullptr;
+  code_backward(c, dlogits, dobs, dlang);
+  add_inplace(dze, decode_backward(c, dpred, dobs, dlang), nz);  // straight-through
+  T* gcb = c.ps->grad(codebook);
+  for (int b = 0; b < B; ++b) add_inplace(gcb + size_t(sg_codes[b]) * dz, de + size_t(b) * dz, dz);
+  encode_backward(c, dze, dobs);
+  if (no > 0) obs.backward(c, dobs);
+  if (lang_tok) language_emb.backward(c, nullptr, dlang);
+  return loss;
 }
 
 // ---- the denoisers' trunk ------------------------------------------------------------------------
@@ -460,7 +585,7 @@ template <class T>
 Result<std::unique_ptr<Model<T>>> Model<T>::create(const ModelConfig& cfg, uint64_t seed) {
   ROLD_RETURN_IF_ERROR(cfg.validate());
   std::unique_ptr<Model<T>> m(new Model<T>(cfg));
-  if (is_autoencoder(cfg.kind)) {
+  if (is_autoencoder(cfg.kind) || cfg.kind == ModelKind::kLisa) {
     m->nets_->ata.declare(m->ps_, cfg, "", true);
   } else if (is_lpg(cfg.kind)) {
     m->nets_->lpg.declare(m->ps_, cfg);
@@ -471,7 +596,7 @@ Result<std::unique_ptr<Model<T>>> Model<T>::create(const ModelConfig& cfg, uint6
   m->ps_.finalize();
   Rng rng(seed);
   init_parameters(m->ps_, rng);
-  if (is_autoencoder(cfg.kind) || is_lpg(cfg.kind)) m->nets_->ata.fill_buffers(m->ps_);
+  if (cfg.kind != ModelKind::kDp) m->nets_->ata.fill_buffers(m->ps_);
   if (is_lpg(cfg.kind)) m->nets_->lpg.fill_buffers(m->ps_);
   if (cfg.kind == ModelKind::kDp) m->nets_->dp.fill_buffers(m->ps_);
   return m;
@@ -499,6 +624,7 @@ void Model<T>::ata_encode(const Inputs<T>& in, T* mean, T* logvar) {
   nets_->ata.condition_forward(c, in);
   nets_->ata.encode_forward(c, in);
   const size_t n = size_t(in.B) * cfg_.dz;
+  assert(!logvar || nets_->ata.logvar);  // lisa has none
   if (mean) std::memcpy(mean, nets_->ata.mean, n * sizeof(T));
   if (logvar) std::memcpy(logvar, nets_->ata.logvar, n * sizeof(T));
 }
@@ -518,6 +644,35 @@ double Model<T>::ata_loss(const Inputs<T>& in, const T* noise, bool training, bo
   arena_.reset();
   Ctx<T> c = ctx(training, rng, in);
   return nets_->ata.loss(c, in, noise, backward, mse, kl);
+}
+
+template <class T>
+double Model<T>::lisa_loss(const Inputs<T>& in, bool training, bool backward, Rng* rng, LisaTerms* terms) {
+  assert(cfg_.kind == ModelKind::kLisa);
+  arena_.reset();
+  Ctx<T> c = ctx(training, rng, in);
+  return nets_->ata.vq_loss(c, in, backward, terms);
+}
+
+template <class T>
+void Model<T>::lisa_latent(const Inputs<T>& in, int* codes, T* z) {
+  assert(cfg_.kind == ModelKind::kLisa);
+  arena_.reset();
+  Ctx<T> c = ctx(false, nullptr);
+  AtaNet<T>& a = nets_->ata;
+  a.condition_forward(c, in);
+  const T* logits = a.code_forward(c);
+  const int K = cfg_.codebook, dz = cfg_.dz;
+  for (int b = 0; b < in.B; ++b) {
+    const T* l = logits + size_t(b) * K;
+    codes[b] = int(std::max_element(l, l + K) - l);  // the lower index on ties
+    std::memcpy(z + size_t(b) * dz, ps_.value(a.codebook) + size_t(codes[b]) * dz, dz * sizeof(T));
+  }
+}
+
+template <class T>
+void Model<T>::hold_stop_gradients(bool hold) {
+  nets_->ata.hold = hold;
 }
 
 template <class T>

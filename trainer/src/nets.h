@@ -1,11 +1,12 @@
 // The networks of model.md as modules over the building blocks (blocks.h): observation
-// tokens, the ATA (an Ata or act model, or the frozen autoencoder of an LPG under
+// tokens, the ATA (an ata, act or lisa model, or the frozen autoencoder of an LPG under
 // `autoencoder.`), the LPG denoiser and the dp baseline. A Model owns one Nets and calls
 // them in order; the inference session reads their weights.
 #pragma once
 
 #include <array>
 #include <string>
+#include <vector>
 
 #include "blocks.h"
 #include "rold/trainer/models.h"
@@ -44,6 +45,20 @@ struct AtaNet {
   T* logvar = nullptr;
   T* z = nullptr;
   T* pred = nullptr;
+  // lisa: the codebook [K, dz] (`codebook.weight`, nn.Embedding's name) and the code predictor
+  // `code_head` [K, d] over the mean of the conditioner's outputs for [language token, obs
+  // tokens] (the conditioner without the latent token: the actions are not read).
+  typename ParamStore<T>::Id codebook = 0;
+  LinearM<T> code_head;
+  EncoderM<T> code_conditioner;  // the conditioner's code pass: its weights, its own caches
+  int Tp = 0;                 // tokens of the code predictor's conditioner pass
+  T* logits = nullptr;        // [B, K]
+  std::vector<int> codes;     // [B] the nearest codes of the last lisa pass
+  // Stop-gradient values of a lisa pass (Model::hold_stop_gradients): the codes used, sg[z_e]
+  // and sg[e] [B, dz]; kept from the last pass while `hold`.
+  std::vector<int> sg_codes;
+  std::vector<T> sg_ze, sg_e;
+  bool hold = false;
 
   void declare(ParamStore<T>& ps, const ModelConfig& config, const std::string& prefix, bool trainable);
   void fill_buffers(ParamStore<T>& ps) const;
@@ -53,6 +68,19 @@ struct AtaNet {
   void encode_forward(Ctx<T>& c, const Inputs<T>& in);
   // z [B, dz] -> this->pred [B, h, A].
   T* decode_forward(Ctx<T>& c, const T* z_in);
+  // The backward of decode_forward from dpred [B, h, A]: adds into dobs / dlang (the tokens'
+  // gradients, nullable when absent) and returns the gradient at z [B, dz].
+  T* decode_backward(Ctx<T>& c, const T* dpred, T* dobs, T* dlang);
+  // The backward of encode_forward from the gradient at z_down's output dml [B, 2dz] (lisa:
+  // [B, dz]): adds into dobs.
+  void encode_backward(Ctx<T>& c, const T* dml, T* dobs);
+  // lisa: the code predictor's logits [B, K] for the tokens of condition_forward, and their
+  // backward (adds into dobs / dlang).
+  T* code_forward(Ctx<T>& c);
+  void code_backward(Ctx<T>& c, const T* dlogits, T* dobs, T* dlang);
+  // lisa: the loss recon + ||sg[z_e] - e||^2 + beta ||z_e - sg[e]||^2 + w CE(logits, code); the
+  // decoder reads e, and its gradient there goes to z_e unchanged (straight-through).
+  double vq_loss(Ctx<T>& c, const Inputs<T>& in, bool backward, LisaTerms* terms);
   // Full CVAE loss (mse + w kl). noise [B, dz] is used when c.training (reparameterization);
   // with backward, gradients are added into the store.
   double loss(Ctx<T>& c, const Inputs<T>& in, const T* noise, bool backward, double* mse, double* kl);

@@ -84,6 +84,9 @@ DataParallel::Losses DataParallel::run(int B, Rng& rng, bool backward, const Sli
     sum.loss += p.loss;
     sum.mse += p.mse;
     sum.kl += p.kl;
+    sum.vq += p.vq;
+    sum.ce += p.ce;
+    sum.accuracy += p.accuracy;
   }
   return sum;
 }

@@ -16,14 +16,16 @@ enum class ModelKind {
   kLpg,         // "lpg": latent diffusion over a frozen ATA (DownsampleObsLDM)
   kLpgRegress,  // "lpg_regress": the same trunk regressing z (non-diffusion LPG)
   kDp,          // "dp": diffusion directly on the action chunk
+  kLisa,        // "lisa": the task-aware ATA with a VQ bottleneck and a code predictor (LISA-like)
 };
 
-// "ata", "act", "lpg", "lpg_regress" or "dp".
+// "ata", "act", "lpg", "lpg_regress", "dp" or "lisa".
 const char* model_kind_name(ModelKind kind);
 // The kind spelt `name`; invalid_argument listing the known names otherwise.
 Result<ModelKind> parse_model_kind(std::string_view name);
 
-// ata and act: a CVAE whose encoder gives a mean and a log-variance.
+// ata and act: a CVAE whose encoder gives a mean and a log-variance (not lisa: its encoder
+// gives one vector, quantised; its loss has no KL and it decodes a predicted code).
 inline bool is_autoencoder(ModelKind k) {
   return k == ModelKind::kAta || k == ModelKind::kAct;
 }

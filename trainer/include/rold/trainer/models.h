@@ -1,5 +1,5 @@
 // The networks of model.md: ATA (DownsampleCVAE) and its task-aware / obs-agnostic / `act`
-// variants, LPG (DownsampleObsLDM) with the frozen ATA under `autoencoder.`, the
+// variants, the `lisa` baseline (the task-aware ATA with a VQ bottleneck), LPG (DownsampleObsLDM) with the frozen ATA under `autoencoder.`, the
 // non-diffusion LPG, and the `dp` baseline. Parameter names and shapes are the PyTorch
 // state_dict of model.md. Each model owns one ParamStore (parameters + one contiguous
 // gradient buffer) and one activation Arena, both reused across steps.
@@ -42,6 +42,11 @@ struct ModelConfig {
   int n_img = 1;  // image feature tokens per sample
   bool task_aware = false, obs_agnostic = false;
   double dropout = 0.1, kl_weight = 0.01;
+  // lisa: K codebook rows, the commitment weight beta and the code predictor's CE weight. In
+  // the JSON of a lisa config only, so that the other kinds' configs (and checkpoints) stay as
+  // they were.
+  int codebook = 32;
+  double commitment = 0.25, code_weight = 1.0;
 
   int n_obs() const { return obs_agnostic ? 0 : n_img + (S > 0 ? 1 : 0); }
   // JSON stored under __metadata__["config"].
@@ -73,6 +78,16 @@ struct Inputs {
 template <class T>
 Inputs<T> slice_rows(const Inputs<T>& in, const ModelConfig& cfg, int b0, int b1);
 
+// The parts of a lisa loss (lisa_loss); each is its share of the whole batch's when the
+// inputs are a slice, so that slices add up.
+struct LisaTerms {
+  double mse = 0;       // reconstruction
+  double vq = 0;        // ||z_e - e||^2 per latent value: the codebook and the commitment term's value
+  double ce = 0;        // the code predictor's cross-entropy against the chosen code
+  double accuracy = 0;  // share of rows whose predicted code (argmax) is the chosen one
+  int* codes = nullptr;  // [B] the chosen codes, when not nullptr
+};
+
 // ---- models: a network + its store + its arena ---------------------------------------------
 template <class T>
 class Model {
@@ -86,12 +101,22 @@ class Model {
   Arena<T>& arena() { return arena_; }
   ~Model();
 
-  // ATA / act: eval-mode encode (z = mean) and decode.
+  // ATA / act / lisa: eval-mode encode (z = mean; lisa: z_e, and logvar must be nullptr) and
+  // decode.
   void ata_encode(const Inputs<T>& in, T* mean, T* logvar);
   void ata_decode(const Inputs<T>& in, const T* z, T* actions);
   // ATA / act loss; training uses noise [B, dz] and rng for dropout; backward adds grads.
   double ata_loss(const Inputs<T>& in, const T* noise, bool training, bool backward, Rng* rng, double* mse = nullptr,
                   double* kl = nullptr);
+  // lisa: the loss recon + codebook + commitment * commit + code_weight * CE (models.cc);
+  // training uses rng for dropout; backward adds grads.
+  double lisa_loss(const Inputs<T>& in, bool training, bool backward, Rng* rng, LisaTerms* terms = nullptr);
+  // lisa: the code predictor's code (argmax) and its codebook row z [B, dz] (eval mode).
+  void lisa_latent(const Inputs<T>& in, int* codes, T* z);
+  // Gradient checks: while held, lisa_loss reuses the stop-gradient values of the last pass
+  // before (the codes, sg[z_e], sg[e] and the straight-through offset e - z_e), so that finite
+  // differences see the function whose gradient the backward computes.
+  void hold_stop_gradients(bool hold);
   // LPG: eval-mode epsilon [B, dz]; lpg_regress: z prediction (z_t and t ignored).
   void lpg_epsilon(const Inputs<T>& in, const T* z_t, const T* t, T* eps);
   // LPG loss MSE(eps, epsilon(z_t, t)) (lpg_regress: MSE(z, f(obs))), z_t built from z.
@@ -104,7 +129,7 @@ class Model {
   double dp_loss(const Inputs<T>& in, const T* x0, const T* t, const T* eps, bool training, bool backward, Rng* rng);
 
   // The networks, for the trainer's own code (the inference session packs their weights).
-  AtaNet<T>& ata();  // for ata/act, and the autoencoder of an lpg
+  AtaNet<T>& ata();  // for ata/act/lisa, and the autoencoder of an lpg
   LpgNet<T>& lpg();
   DpNet<T>& dp();
 

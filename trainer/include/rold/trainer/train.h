@@ -57,6 +57,7 @@ class DataParallel {
   int size() const { return team_.size(); }
   struct Losses {
     double loss = 0, mse = 0, kl = 0;
+    double vq = 0, ce = 0, accuracy = 0;  // lisa (LisaTerms)
   };
   // f(replica, b0, b1, rng) evaluates rows [b0, b1) of the batch (inputs from slice_rows) and
   // returns their share of the losses; run() sums them. With `backward`, the replicas'
