@@ -217,5 +217,12 @@ TEST(InferSession, DpMatchesTheReferenceForward) {
   }
 }
 
+// The session packs lpg and dp only; the other policy kinds take the reference forward.
+TEST(InferSession, SupportsOnlyLpgAndDp) {
+  for (ModelKind k : {ModelKind::kAta, ModelKind::kAct, ModelKind::kLpgRegress, ModelKind::kLisa})
+    EXPECT_FALSE(InferSession::supports(ModelConfig::preset_config("tiny", k).value(), 1)) << model_kind_name(k);
+  EXPECT_TRUE(InferSession::supports(ModelConfig::preset_config("tiny", ModelKind::kLpg).value(), 1));
+}
+
 }  // namespace
 }  // namespace rold::trainer

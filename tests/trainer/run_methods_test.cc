@@ -1,4 +1,4 @@
-// The training daemon for every method of the paper's Table 1: the baselines (dp, act), the
+// The training daemon for every method of the paper's Table 1: the baselines (dp, act, lisa), the
 // non-diffusion LPG, the task-aware and obs-agnostic ATA ablations and fine-tuning without
 // pre-training, each trained end to end, resumed exactly and loaded for prediction.
 #include <gtest/gtest.h>
@@ -67,6 +67,11 @@ void expect_predicts(const std::string& model_file, ModelKind kind, int S) {
   for (float v : out) ASSERT_TRUE(std::isfinite(v));
 }
 
+// The one phase of a baseline stage.
+ModelKind baseline_kind(const std::string& stage) {
+  return RunConfig{.stage = stage}.phases().front().kind;
+}
+
 struct Data {
   shards::testing::ScratchDir dir;
   std::string root = dir.path(), oxe = root + "/oxe", down = root + "/down";
@@ -78,7 +83,7 @@ struct Data {
 
 TEST(RunMethods, TheBaselinesTrainLearnAndPredict) {
   Data d;
-  for (const char* stage : {"dp", "act"}) {
+  for (const char* stage : {"dp", "act", "lisa"}) {
     SCOPED_TRACE(stage);
     RunConfig c = method_run(d.root + "/" + stage, d.oxe, stage);
     auto r = run_training(c);
@@ -87,18 +92,32 @@ TEST(RunMethods, TheBaselinesTrainLearnAndPredict) {
     const auto [first, last] = first_and_last_loss(c.run_dir);
     std::printf("%s: training loss %.4g -> %.4g\n", stage, first, last);
     EXPECT_LT(last, 0.7 * first);
-    const ModelKind kind = stage == std::string("dp") ? ModelKind::kDp : ModelKind::kAct;
+    const ModelKind kind = baseline_kind(stage);
     EXPECT_TRUE(std::filesystem::exists(c.run_dir + "/" + best_pointer_name(kind)));
     expect_predicts(r.value().last_checkpoint + "/model.safetensors", kind, 0);
-    // act is a CVAE: its metrics carry the reconstruction and KL terms, as the ATA's.
+    // act is a CVAE: its metrics carry the reconstruction and KL terms, as the ATA's; lisa's
+    // its VQ terms and the codebook's usage.
     const json m0 = metrics_of(c.run_dir).front();
     EXPECT_EQ(m0.contains("kl"), kind == ModelKind::kAct) << m0.dump();
+    for (const char* k : {"mse", "codebook", "commitment", "ce", "code_accuracy", "codes_used", "perplexity"})
+      EXPECT_EQ(m0.contains(k), kind == ModelKind::kLisa || (kind == ModelKind::kAct && k == std::string("mse")))
+          << k << ": " << m0.dump();
+    if (kind == ModelKind::kLisa) {
+      const json last = metrics_of(c.run_dir)[metrics_of(c.run_dir).size() - 2];  // the last step's, before val
+      std::printf("lisa: codes used %d -> %d of 32 (perplexity %.2f -> %.2f), code accuracy %.2f -> %.2f\n",
+                  m0["codes_used"].get<int>(), last["codes_used"].get<int>(), m0["perplexity"].get<double>(),
+                  last["perplexity"].get<double>(), m0["code_accuracy"].get<double>(),
+                  last["code_accuracy"].get<double>());
+      EXPECT_GE(m0["codes_used"].get<int>(), 1);
+      EXPECT_LE(m0["codes_used"].get<int>(), 16) << "a batch of 16 uses 16 codes at most";
+      EXPECT_GE(last["perplexity"].get<double>(), 1.0);
+    }
   }
 }
 
 TEST(RunMethods, BaselinesResumeExactly) {
   Data d;
-  for (const char* stage : {"dp", "act"}) {
+  for (const char* stage : {"dp", "act", "lisa"}) {
     SCOPED_TRACE(stage);
     RunConfig full = method_run(d.root + "/full-" + stage, d.oxe, stage);
     full.threads = 2;
@@ -122,7 +141,7 @@ TEST(RunMethods, BaselinesResumeExactly) {
 
 TEST(RunMethods, BaselinesFinetuneFromTheirPretrainingWithTheStateToken) {
   Data d;
-  for (const char* stage : {"dp", "act"}) {
+  for (const char* stage : {"dp", "act", "lisa"}) {
     SCOPED_TRACE(stage);
     RunConfig pre = method_run(d.root + "/pre-" + stage, d.oxe, stage);
     pre.steps = 20;
@@ -138,7 +157,7 @@ TEST(RunMethods, BaselinesFinetuneFromTheirPretrainingWithTheStateToken) {
     for (const auto& l : log)
       said |= l.find("new parameters: low_dim_emb.weight low_dim_emb.bias") != std::string::npos;
     EXPECT_TRUE(said);
-    const ModelKind kind = stage == std::string("dp") ? ModelKind::kDp : ModelKind::kAct;
+    const ModelKind kind = baseline_kind(stage);
     expect_predicts(r.value().last_checkpoint + "/model.safetensors", kind, 5);
     // A pre-trained model of another size is refused with the tensors that do not fit.
     RunConfig bad = ft;
@@ -235,10 +254,14 @@ TEST(RunMethods, ConfigurationOfTheMethodsIsChecked) {
   EXPECT_NE(half.status().message().find("'none' is for both or neither"), std::string::npos);
   auto model_on_ata = parse("stage: ata\ninit: {model: some/run}\n");
   ASSERT_FALSE(model_on_ata.ok());
-  EXPECT_NE(model_on_ata.status().message().find("init.model: only for stages dp and act"), std::string::npos);
-  auto stage = parse("stage: lisa\n");
+  EXPECT_NE(model_on_ata.status().message().find("init.model: only for stages dp, act and lisa"), std::string::npos);
+  auto stage = parse("stage: vq\n");
   ASSERT_FALSE(stage.ok());
-  EXPECT_NE(stage.status().message().find("is not ata, lpg, finetune, dp or act"), std::string::npos);
+  EXPECT_NE(stage.status().message().find("is not ata, lpg, finetune, dp, act or lisa"), std::string::npos);
+  auto lisa = parse("stage: lisa\ninit: {model: some/run}\n");
+  ASSERT_TRUE(lisa.ok()) << lisa.status().to_string();
+  EXPECT_EQ(lisa.value().phases()[0].kind, ModelKind::kLisa);
+  EXPECT_FALSE(parse("stage: lisa\ninit: {ata: some/run}\n").ok());
   // The first stages' fingerprints carry none of the new keys (their runs resume as before).
   auto ata = parse("stage: ata\n");
   ASSERT_TRUE(ata.ok());
@@ -250,11 +273,14 @@ TEST(RunMethods, ModelsThatReadTheInstructionRefuseDataWithout) {
   shards::testing::ScratchDir dir;
   const std::string root = dir.path();
   ASSERT_TRUE(testing_support::write_window_set(root + "/s", {{"a", 6, 30}}, 16, /*E=*/0, 0).ok());
-  RunConfig c = method_run(root + "/dp", root + "/s", "dp");
-  auto r = run_training(c);
-  ASSERT_FALSE(r.ok());
-  EXPECT_NE(r.status().message().find("the dp model needs instruction embeddings"), std::string::npos)
-      << r.status().to_string();
+  for (const std::string stage : {"dp", "lisa"}) {
+    RunConfig c = method_run(root + "/" + stage, root + "/s", stage);
+    auto r = run_training(c);
+    ASSERT_FALSE(r.ok());
+    const std::string want = "the " + stage + (stage == "lisa" ? " (task-aware)" : "") +
+                             " model needs instruction embeddings";
+    EXPECT_NE(r.status().message().find(want), std::string::npos) << r.status().to_string();
+  }
 }
 
 }  // namespace

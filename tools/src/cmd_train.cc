@@ -87,8 +87,12 @@ Status write_loss_plot(const std::string& run_dir) {
       auto kind = trainer::parse_model_kind(ph);
       const bool ata = kind.ok() && trainer::is_autoencoder(*kind);
       const bool regress = kind.ok() && *kind == trainer::ModelKind::kLpgRegress;
-      train[ph].name = ph + (ata ? " train (mse + w kl)" : regress ? " train (latent mse)" : " train (noise mse)");
-      val[ph].name = ph + (ata       ? " validation (mse)"
+      const bool lisa = kind.ok() && *kind == trainer::ModelKind::kLisa;
+      train[ph].name = ph + (ata      ? " train (mse + w kl)"
+                             : lisa    ? " train (mse + vq + ce)"
+                             : regress ? " train (latent mse)"
+                                       : " train (noise mse)");
+      val[ph].name = ph + (ata || lisa ? " validation (mse)"
                            : regress ? " validation (latent mse)"
                                      : " validation (noise mse)");
       val[ph].dashed = true;
@@ -170,7 +174,7 @@ void add_train_command(CLI::App& root, Action* action) {
   };
   auto f = std::make_shared<Flags>();
   CLI::App* c = root.add_subcommand("train",
-                                    "Pre-train (ata, lpg), fine-tune, or train the dp / act baselines from shards, "
+                                    "Pre-train (ata, lpg), fine-tune, or train the dp / act / lisa baselines from shards, "
                                     "with checkpoints and exact resume");
   c->add_option("--config", f->config, "Run configuration (YAML, e.g. configs/train-ata.yaml)")
       ->required()

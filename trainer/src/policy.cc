@@ -56,6 +56,14 @@ Result<SampleStats> Policy::predict(const Inputs<float>& in, const SampleOptions
     model.ata_decode(in, z.data(), actions);
     return stats;
   }
+  if (c.kind == ModelKind::kLisa) {  // the predicted code's codebook row, decoded
+    std::vector<int> codes(B);
+    std::vector<float> z(size_t(B) * c.dz);
+    model.lisa_latent(in, codes.data(), z.data());
+    model.ata_decode(in, z.data(), actions);
+    stats.network_evals = 1;
+    return stats;
+  }
   if (c.kind == ModelKind::kLpgRegress) {
     std::vector<float> z(size_t(B) * c.dz);
     model.lpg_epsilon(in, nullptr, nullptr, z.data());
@@ -105,7 +113,7 @@ Result<SampleStats> Policy::predict(const Inputs<float>& in, const SampleOptions
     return stats;
   }
   return invalid_argument(std::string("model kind '") + model_kind_name(c.kind) +
-                          "' does not predict actions (use act, lpg, lpg_regress or dp)");
+                          "' does not predict actions (use act, lisa, lpg, lpg_regress or dp)");
 }
 
 }  // namespace rold::trainer

@@ -216,7 +216,7 @@ struct Trainer {
             ": random initialisation (init.lpg none), autoencoder from " + path);
       else
         ROLD_RETURN_IF_ERROR(init_from(cfg.init_lpg, "autoencoder.", " (autoencoder: " + path + ")"));
-    } else if (!cfg.init_model.empty()) {  // dp, act
+    } else if (!cfg.init_model.empty()) {  // dp, act, lisa
       ROLD_RETURN_IF_ERROR(init_from(cfg.init_model, "", ""));
     }
     opt = std::make_unique<Optimizer>(ps, step_options(p));
@@ -229,14 +229,16 @@ struct Trainer {
 
   // Workspace of the steps, reused.
   std::vector<float> noise, z, mean, logvar, tt, eps;
+  std::vector<int> codes;  // lisa: the chosen codes of the last batch
   Batch batch;
 
   // One loss evaluation (train: with backward and dropout) on a batch, its rows split
   // between the replicas; noise from r (drawn here, the same for any thread count).
-  double loss_on(const Batch& b, Rng& r, bool training, double* mse, double* kl) {
+  DataParallel::Losses loss_on(const Batch& b, Rng& r, bool training) {
     const Inputs<float> in = b.inputs();
     const ModelConfig& c = model->config();
-    if (c.kind == ModelKind::kDp) return dp_loss_on(b, r, training, mse);
+    if (c.kind == ModelKind::kDp) return dp_loss_on(b, r, training);
+    if (c.kind == ModelKind::kLisa) return lisa_loss_on(b, r, training);
     const size_t nz = size_t(b.B) * c.dz;
     noise.resize(nz);
     for (auto& v : noise) v = float(r.normal());
@@ -250,7 +252,7 @@ struct Trainer {
       for (int i = 0; i < b.B; ++i) tt[i] = float(std::min<uint64_t>(999, uint64_t(r.uniform() * 1000)));
       for (auto& v : eps) v = float(r.normal());
     }
-    const auto sums = replicas->run(b.B, r, training, [&](Model<float>& m, int b0, int b1, Rng& rr) {
+    return replicas->run(b.B, r, training, [&](Model<float>& m, int b0, int b1, Rng& rr) {
       const Inputs<float> s = slice_rows(in, c, b0, b1);
       const size_t o = size_t(b0) * c.dz;
       DataParallel::Losses l;
@@ -264,13 +266,28 @@ struct Trainer {
       l.loss = l.mse = m.lpg_loss(s, z.data() + o, tt.data() + b0, eps.data() + o, training, training, &rr);
       return l;
     });
-    if (mse) *mse = sums.mse;
-    if (kl) *kl = sums.kl;
-    return sums.loss;
+  }
+
+  // lisa: no noise; each replica writes its rows' codes.
+  DataParallel::Losses lisa_loss_on(const Batch& b, Rng& r, bool training) {
+    const Inputs<float> in = b.inputs();
+    const ModelConfig& c = model->config();
+    codes.resize(b.B);
+    return replicas->run(b.B, r, training, [&](Model<float>& m, int b0, int b1, Rng& rr) {
+      LisaTerms t;
+      t.codes = codes.data() + b0;
+      DataParallel::Losses l;
+      l.loss = m.lisa_loss(slice_rows(in, c, b0, b1), training, training, &rr, &t);
+      l.mse = t.mse;
+      l.vq = t.vq;
+      l.ce = t.ce;
+      l.accuracy = t.accuracy;
+      return l;
+    });
   }
 
   // dp: the noise-prediction loss on the noisy action chunk, t uniform in [0, 1000).
-  double dp_loss_on(const Batch& b, Rng& r, bool training, double* mse) {
+  DataParallel::Losses dp_loss_on(const Batch& b, Rng& r, bool training) {
     const Inputs<float> in = b.inputs();
     const ModelConfig& c = model->config();
     const size_t per = size_t(c.h) * c.A;
@@ -278,14 +295,12 @@ struct Trainer {
     for (int i = 0; i < b.B; ++i) tt[i] = float(std::min<uint64_t>(999, uint64_t(r.uniform() * 1000)));
     eps.resize(size_t(b.B) * per);
     for (auto& v : eps) v = float(r.normal());
-    const auto sums = replicas->run(b.B, r, training, [&](Model<float>& m, int b0, int b1, Rng& rr) {
+    return replicas->run(b.B, r, training, [&](Model<float>& m, int b0, int b1, Rng& rr) {
       const Inputs<float> s = slice_rows(in, c, b0, b1);
       DataParallel::Losses l;
       l.loss = l.mse = m.dp_loss(s, s.actions, tt.data() + b0, eps.data() + size_t(b0) * per, training, training, &rr);
       return l;
     });
-    if (mse) *mse = sums.mse;
-    return sums.loss;
   }
 
   double validate() {
@@ -294,14 +309,34 @@ struct Trainer {
     int n = 0;
     for (size_t i = 0; i < val.size(); ++i) {
       Rng r(0x76616c ^ (cfg.seed * 31 + i));  // the same noise at every validation
-      // ATA, act: the reconstruction error (the KL term depends on the weight); LPG, dp: the noise
-      // loss; the non-diffusion LPG: its latent MSE.
-      double mse = 0, kl = 0;
-      loss_on(val[i], r, false, &mse, &kl);
-      sum += mse * val[i].B;
+      // ATA, act, lisa: the reconstruction error (the other terms depend on their weights); LPG,
+      // dp: the noise loss; the non-diffusion LPG: its latent MSE.
+      sum += loss_on(val[i], r, false).mse * val[i].B;
       n += val[i].B;
     }
     return sum / n;
+  }
+
+  // The lisa terms and the batch's codebook usage: collapse onto a few codes is VQ's classic
+  // failure, seen here as codes_used and perplexity (exp of the codes' entropy) near 1.
+  void add_lisa_metrics(const DataParallel::Losses& l, json* m) const {
+    (*m)["mse"] = l.mse;
+    (*m)["codebook"] = l.vq;    // ||sg[z_e] - e||^2
+    (*m)["commitment"] = l.vq;  // ||z_e - sg[e]||^2: the same value, its gradient to the encoder
+    (*m)["ce"] = l.ce;
+    (*m)["code_accuracy"] = l.accuracy;
+    std::vector<int> count(model->config().codebook, 0);
+    for (int k : codes) ++count[k];
+    int used = 0;
+    double entropy = 0;
+    for (int n : count)
+      if (n > 0) {
+        ++used;
+        const double p = double(n) / double(codes.size());
+        entropy -= p * std::log(p);
+      }
+    (*m)["codes_used"] = used;
+    (*m)["perplexity"] = std::exp(entropy);
   }
 
   void write_metrics(const json& j) {
@@ -522,9 +557,9 @@ struct Trainer {
         }
         ROLD_RETURN_IF_ERROR(sampler->next(cfg.batch, &batch));
         model->params().zero_grad();
-        double mse = 0, kl = 0;
         const double lr = opt->lr();
-        last_loss = loss_on(batch, rng, true, &mse, &kl);
+        const DataParallel::Losses l = loss_on(batch, rng, true);
+        last_loss = l.loss;
         const double gnorm = opt->step(model->params());
         if (!std::isfinite(last_loss))
           return data_error("the loss became " + std::to_string(last_loss) + " at step " + std::to_string(step + 1) +
@@ -539,9 +574,10 @@ struct Trainer {
           steps_since_log = 0;
           json m = {{"step", step}, {"phase", phase_name()}, {"loss", last_loss}, {"lr", lr}, {"grad_norm", gnorm}};
           if (is_autoencoder(phases[phase].kind)) {
-            m["mse"] = mse;
-            m["kl"] = kl;
+            m["mse"] = l.mse;
+            m["kl"] = l.kl;
           }
+          if (phases[phase].kind == ModelKind::kLisa) add_lisa_metrics(l, &m);
           write_metrics(m);
         }
         const bool end = step == phase_end;

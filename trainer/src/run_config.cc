@@ -159,14 +159,16 @@ std::vector<PhaseConfig> RunConfig::phases() const {
   if (stage == "lpg") return {{lpg_kind, steps}};
   if (stage == "dp") return {{ModelKind::kDp, steps}};
   if (stage == "act") return {{ModelKind::kAct, steps}};
+  if (stage == "lisa") return {{ModelKind::kLisa, steps}};
   return {{ModelKind::kAta, steps}};
 }
 
 Status RunConfig::validate() const {
   if (run_dir.empty()) return invalid_argument("run: the run directory is required");
   if (data.shards.empty()) return invalid_argument("data.shards: the shard set is required");
-  if (stage != "ata" && stage != "lpg" && stage != "finetune" && stage != "dp" && stage != "act")
-    return invalid_argument("stage: '" + stage + "' is not ata, lpg, finetune, dp or act");
+  const bool baseline = stage == "dp" || stage == "act" || stage == "lisa";  // one phase, init.model
+  if (stage != "ata" && stage != "lpg" && stage != "finetune" && !baseline)
+    return invalid_argument("stage: '" + stage + "' is not ata, lpg, finetune, dp, act or lisa");
   if (stage == "lpg" && (init_ata.empty() || init_ata == kInitNone))
     return invalid_argument("init.ata: stage lpg needs the pre-trained ATA");
   if (stage == "finetune" && (init_ata.empty() || init_lpg.empty()))
@@ -175,9 +177,10 @@ Status RunConfig::validate() const {
         "initialisation, no pre-training)");
   if (stage == "finetune" && (init_ata == kInitNone) != (init_lpg == kInitNone))
     return invalid_argument("init.ata and init.lpg: 'none' is for both or neither");
-  if (!init_model.empty() && stage != "dp" && stage != "act")
-    return invalid_argument("init.model: only for stages dp and act (the ATA and LPG take init.ata and init.lpg)");
-  if ((stage == "dp" || stage == "act") && (!init_ata.empty() || !init_lpg.empty()))
+  if (!init_model.empty() && !baseline)
+    return invalid_argument(
+        "init.model: only for stages dp, act and lisa (the ATA and LPG take init.ata and init.lpg)");
+  if (baseline && (!init_ata.empty() || !init_lpg.empty()))
     return invalid_argument("init.ata, init.lpg: not used by stage " + stage);
   if (batch <= 0) return invalid_argument("train.batch must be > 0");
   if (steps <= 0) return invalid_argument("train.steps must be > 0");

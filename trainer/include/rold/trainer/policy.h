@@ -1,6 +1,7 @@
 // Action prediction for every model kind: the LPG samples a latent (DDPM, DDIM, the
 // SUNDIALS ODE sampler or DPM-Solver++(2M)) and the frozen ATA decodes it; dp samples the
-// action chunk directly; act decodes z = 0; the non-diffusion LPG decodes its regressed latent.
+// action chunk directly; act decodes z = 0; lisa decodes the codebook row of its predicted
+// code; the non-diffusion LPG decodes its regressed latent.
 #pragma once
 
 #include <cstdint>

@@ -1,4 +1,4 @@
-// The training daemon: one run directory, one stage (ata, lpg, finetune, dp or act), trained from a
+// The training daemon: one run directory, one stage (ata, lpg, finetune, dp, act or lisa), trained from a
 // shard set with the window sampler, checkpointed so that it can be trusted for days.
 //
 // Run directory (docs/training.md): the checkpoints and their `latest` / `best-<phase>`
@@ -12,8 +12,8 @@
 // Stages are lists of phases: ata = [ata], lpg = [lpg with the given ATA frozen], finetune =
 // [ata, lpg] started from the pre-trained ATA and LPG with the low-dim state token added (or,
 // with `init.* = none`, from random initialisation: the paper's "w/o pre-training"); the
-// baselines are one phase each, dp = [dp] and act = [act], from random initialisation or from
-// `init.model`. `lpg_kind` lpg_regress makes the LPG phases the non-diffusion LPG.
+// baselines are one phase each, dp = [dp], act = [act] and lisa = [lisa], from random
+// initialisation or from `init.model`. `lpg_kind` lpg_regress makes the LPG phases the non-diffusion LPG.
 // Resume (re-running the same command) restores model, optimizer, schedule, RNG and the
 // sampler position: the losses after a resume equal those of an uninterrupted run.
 #pragma once
@@ -44,12 +44,12 @@ inline constexpr const char* kInitNone = "none";
 
 struct RunConfig {
   std::string run_dir;
-  std::string stage = "ata";             // ata | lpg | finetune | dp | act
+  std::string stage = "ata";             // ata | lpg | finetune | dp | act | lisa
   ModelKind lpg_kind = ModelKind::kLpg;  // the kind of the lpg phases: kLpg or kLpgRegress
   WindowOptions data;
   nlohmann::json model = nlohmann::json::object();  // preset + ModelConfig overrides
   // Checkpoint dirs, run dirs (-> latest) or model files; "none" (finetune): random
-  // initialisation. init_model: the pre-trained model of a dp or act stage (empty: random).
+  // initialisation. init_model: the pre-trained model of a dp, act or lisa stage (empty: random).
   std::string init_ata, init_lpg, init_model;
   int batch = 64;
   int64_t steps = 1000;             // per phase (finetune: ata_steps and steps for lpg)
