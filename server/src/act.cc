@@ -47,7 +47,7 @@ void Service::Impl::do_act(ActJob& j) {
   if (!lm.ok()) return reply(rold_dds_ERR_IO, "cannot load model: " + lm.status().to_string());
   const trainer::ModelConfig& cfg = lm.value()->model->config();
   if (cfg.kind == trainer::ModelKind::kAta)
-    return reply(rold_dds_ERR_UNIMPLEMENTED, "an 'ata' checkpoint is not a policy (act, lpg, lpg_regress or dp)");
+    return reply(rold_dds_ERR_UNIMPLEMENTED, "an 'ata' checkpoint is not a policy (act, lisa, lpg, lpg_regress or dp)");
   trainer::SampleOptions so;
   auto sampler = trainer::parse_sampler(j.sampler);
   if (!sampler.ok()) return reply(rold_dds_ERR_BAD_REQUEST, sampler.status().message());

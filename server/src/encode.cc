@@ -89,6 +89,8 @@ void Service::Impl::do_encode(EncodeJob& j) {
     std::lock_guard<std::mutex> lock(lm.value()->mu);
     if (trainer::is_lpg(cfg.kind)) {
       lm.value()->model->lpg_encode(in, mean.data());
+    } else if (cfg.kind == trainer::ModelKind::kLisa) {  // z_e before quantisation; no variance
+      lm.value()->model->ata_encode(in, mean.data(), nullptr);
     } else {
       logvar.resize(B * cfg.dz);
       lm.value()->model->ata_encode(in, mean.data(), logvar.data());

@@ -219,8 +219,8 @@ bool Service::Impl::latents_step(LatentsJob& j) {
     std::lock_guard<std::mutex> lock(j.model->mu);
     if (trainer::is_lpg(cfg.kind))
       j.model->model->lpg_encode(in, z.data());
-    else
-      j.model->model->ata_encode(in, z.data(), logvar.data());
+    else  // lisa: z_e before quantisation, and no log-variance
+      j.model->model->ata_encode(in, z.data(), cfg.kind == trainer::ModelKind::kLisa ? nullptr : logvar.data());
   }
   const auto& subsets = j.sampler->subsets();
   std::vector<rold_dds_LatentLabel> labels(rows);

@@ -271,13 +271,15 @@ TEST(Service, ActEqualsInProcessPredictActions) {
   std::string root = temp_dir("act");
   auto lpg_cfg = tiny_config(trainer::ModelKind::kLpg);
   auto dp_cfg = tiny_config(trainer::ModelKind::kDp);
-  // every policy kind of the paper's Table 1: act (the CVAE) and the non-diffusion LPG too
+  // every policy kind of the paper's Table 1: act (the CVAE), lisa and the non-diffusion LPG too
   auto act_cfg = tiny_config(trainer::ModelKind::kAct);
   auto reg_cfg = tiny_config(trainer::ModelKind::kLpgRegress);
+  auto lisa_cfg = tiny_config(trainer::ModelKind::kLisa);
   std::string lpg = make_checkpoint(root, "lpg", 1, 31, lpg_cfg);
   std::string dp = make_checkpoint(root, "dp", 1, 32, dp_cfg);
   std::string act = make_checkpoint(root, "act", 1, 33, act_cfg);
   std::string reg = make_checkpoint(root, "lpg_regress", 1, 34, reg_cfg);
+  std::string lisa = make_checkpoint(root, "lisa", 1, 35, lisa_cfg);
   DdsOptions dds = test_dds("act");
   ServerThread server(server_options(root, dds));
   auto client = connect_client(dds, "actor");
@@ -288,7 +290,8 @@ TEST(Service, ActEqualsInProcessPredictActions) {
   };
   for (const Case& c :
        {Case{lpg, "ddim", lpg_cfg}, Case{lpg, "ode", lpg_cfg}, Case{lpg, "ddpm", lpg_cfg}, Case{lpg, "dpm2m", lpg_cfg},
-        Case{dp, "ddim", dp_cfg}, Case{act, "ddim", act_cfg}, Case{reg, "ddim", reg_cfg}}) {
+        Case{dp, "ddim", dp_cfg}, Case{act, "ddim", act_cfg}, Case{reg, "ddim", reg_cfg},
+        Case{lisa, "ddim", lisa_cfg}}) {
     ActInput a = act_input(c.cfg, 3);
     a.sampler = c.sampler;
     a.steps = 20;
@@ -308,7 +311,7 @@ TEST(Service, ActEqualsInProcessPredictActions) {
     ASSERT_TRUE(trainer::predict_actions(*model.value(), act_inputs(a), so, want.data()).ok());
     EXPECT_EQ(got.value().actions, want) << c.id << " " << c.sampler << ": bit for bit";
     // The same seed again (a cached model now) gives the same chunk; another seed another one
-    // (act and the non-diffusion LPG are deterministic: the same one).
+    // (act, lisa and the non-diffusion LPG are deterministic: the same one).
     EXPECT_EQ(client->act(c.id, a).value().actions, want);
     a.seed = 78;
     const bool sampled = c.cfg.kind == trainer::ModelKind::kLpg || c.cfg.kind == trainer::ModelKind::kDp;

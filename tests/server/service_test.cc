@@ -202,27 +202,36 @@ TEST(Service, EncodeEqualsInProcessModel) {
   std::string root = temp_dir("encode");
   auto cfg = tiny_config();
   std::string id = make_checkpoint(root, "run", 1, 11, cfg);
+  // lisa encodes to z_e, the encoder's output before quantisation; it has no log-variance.
+  auto lisa_cfg = tiny_config(trainer::ModelKind::kLisa);
+  std::string lisa = make_checkpoint(root, "lisa", 1, 12, lisa_cfg);
   DdsOptions dds = test_dds("encode");
   ServerThread server(server_options(root, dds));
   auto client = connect_client(dds, "encoder");
   ASSERT_TRUE(client);
-  EncodeInput in = encode_input(cfg, 3, 1);
-  auto got = client->encode(id, in);
-  ASSERT_TRUE(got.ok()) << got.status().to_string();
-  EXPECT_EQ(got.value().batch, 3u);
-  EXPECT_EQ(got.value().dz, uint32_t(cfg.dz));
+  for (const auto& [ck, c] : {std::pair{id, cfg}, std::pair{lisa, lisa_cfg}}) {
+    SCOPED_TRACE(ck);
+    EncodeInput in = encode_input(c, 3, 1);
+    std::vector<float> lang(size_t(3) * c.T, 0.0f);
+    if (c.task_aware) in.lang = lang;  // required; zeros, as the server fills them otherwise
+    auto got = client->encode(ck, in);
+    ASSERT_TRUE(got.ok()) << got.status().to_string();
+    EXPECT_EQ(got.value().batch, 3u);
+    EXPECT_EQ(got.value().dz, uint32_t(c.dz));
 
-  auto model = trainer::load_model(root + "/" + id + "/model.safetensors");
-  ASSERT_TRUE(model.ok());
-  std::vector<float> lang(size_t(3) * cfg.T, 0.0f), mean(3 * cfg.dz), logvar(3 * cfg.dz);
-  trainer::Inputs<float> x;
-  x.B = 3;
-  x.actions = in.actions.data();
-  x.img = in.img.data();
-  x.lang = lang.data();
-  model.value()->ata_encode(x, mean.data(), logvar.data());
-  EXPECT_EQ(got.value().mean, mean);
-  EXPECT_EQ(got.value().logvar, logvar);
+    auto model = trainer::load_model(root + "/" + ck + "/model.safetensors");
+    ASSERT_TRUE(model.ok());
+    const bool vq = c.kind == trainer::ModelKind::kLisa;
+    std::vector<float> mean(3 * c.dz), logvar(vq ? 0 : 3 * c.dz);
+    trainer::Inputs<float> x;
+    x.B = 3;
+    x.actions = in.actions.data();
+    x.img = in.img.data();
+    x.lang = lang.data();
+    model.value()->ata_encode(x, mean.data(), vq ? nullptr : logvar.data());
+    EXPECT_EQ(got.value().mean, mean);
+    EXPECT_EQ(got.value().logvar, logvar);
+  }
 
   // Round-trip latency of one window (p50/p99 over 200 requests).
   EncodeInput one = encode_input(cfg, 1, 2);
