@@ -265,8 +265,11 @@ TEST(Models, LisaStateDictNamesAndConfig) {
   EXPECT_EQ(ps.find("z_down.weight")->shape, (std::vector<int64_t>{c.dz, c.d})) << "z_e only, no log-variance";
   EXPECT_NE(ps.find("language_emb.weight"), nullptr);
   auto act = Model<float>::create(small_config(ModelKind::kAct)).value();
-  for (const auto& e : act->params().entries())
-    if (e.name.rfind("z_down.", 0) != 0) EXPECT_EQ(ps.find(e.name)->shape, e.shape) << e.name;
+  for (const auto& e : act->params().entries()) {
+    if (e.name.rfind("z_down.", 0) == 0) continue;
+    ASSERT_NE(ps.find(e.name), nullptr) << e.name;
+    EXPECT_EQ(ps.find(e.name)->shape, e.shape) << e.name;
+  }
 
   // lisa's settings round-trip; the other kinds' JSON carries none of them (old checkpoints'
   // configs are written as before).
@@ -357,27 +360,33 @@ TEST(Models, PresetsFollowTheContract) {
 }
 
 TEST(Models, TrainingStepAllocatesNothingAfterTheFirst) {
-  auto c = ModelConfig::preset_config("tiny", ModelKind::kAta).value();
-  c.enc_layers = c.cond_layers = 1;
-  c.dec_layers = 2;
-  c.F = 128;
-  auto m = Model<float>::create(c).value();
-  const int B = 4;
-  std::vector<float> a(B * c.h * c.A, 0.1f), img(B * c.F, 0.2f), noise(B * c.dz, 0.3f);
-  Inputs<float> in;
-  in.B = B;
-  in.actions = a.data();
-  in.img = img.data();
-  Rng rng(1);
-  m->params().zero_grad();
-  m->ata_loss(in, noise.data(), true, true, &rng);
-  const size_t blocks = m->arena().num_blocks(), cap = m->arena().capacity();
-  for (int i = 0; i < 3; ++i) {
-    m->params().zero_grad();
-    m->ata_loss(in, noise.data(), true, true, &rng);
+  for (ModelKind kind : {ModelKind::kAta, ModelKind::kLisa}) {
+    auto c = ModelConfig::preset_config("tiny", kind).value();
+    c.enc_layers = c.cond_layers = 1;
+    c.dec_layers = 2;
+    c.F = 128;
+    auto m = Model<float>::create(c).value();
+    const int B = 4;
+    std::vector<float> a(B * c.h * c.A, 0.1f), img(B * c.F, 0.2f), noise(B * c.dz, 0.3f), lang(B * c.T, 0.4f);
+    Inputs<float> in;
+    in.B = B;
+    in.actions = a.data();
+    in.img = img.data();
+    in.lang = lang.data();
+    Rng rng(1);
+    auto step = [&] {
+      m->params().zero_grad();
+      if (kind == ModelKind::kLisa)
+        m->lisa_loss(in, true, true, &rng);
+      else
+        m->ata_loss(in, noise.data(), true, true, &rng);
+    };
+    step();
+    const size_t blocks = m->arena().num_blocks(), cap = m->arena().capacity();
+    for (int i = 0; i < 3; ++i) step();
+    EXPECT_EQ(m->arena().num_blocks(), blocks) << model_kind_name(kind);
+    EXPECT_EQ(m->arena().capacity(), cap) << model_kind_name(kind);
   }
-  EXPECT_EQ(m->arena().num_blocks(), blocks);
-  EXPECT_EQ(m->arena().capacity(), cap);
 }
 
 TEST(Models, FloatForwardMatchesDouble) {

@@ -397,20 +397,22 @@ double AtaNet<T>::vq_loss(Ctx<T>& c, const Inputs<T>& in, bool backward, LisaTer
   condition_forward(c, in);  // sets B
   encode_forward(c, in);     // mean = z_e [B, dz]
   const size_t nz = size_t(B) * dz;
+  const T* cb = c.ps->value(codebook);
+  auto chosen_rows = [&](T* out) {  // [B, dz]: the codebook rows of sg_codes
+    for (int b = 0; b < B; ++b) std::memcpy(out + size_t(b) * dz, cb + size_t(sg_codes[b]) * dz, dz * sizeof(T));
+  };
   codes.resize(B);
-  vq_nearest(codes.data(), mean, c.ps->value(codebook), B, K, dz);
+  vq_nearest(codes.data(), mean, cb, B, K, dz);
   if (!hold || sg_codes.size() != size_t(B)) {  // the stop-gradient values of this pass
     sg_codes = codes;
     sg_ze.assign(mean, mean + nz);
     sg_e.resize(nz);
-    for (int b = 0; b < B; ++b)
-      std::memcpy(sg_e.data() + size_t(b) * dz, c.ps->value(codebook) + size_t(sg_codes[b]) * dz, dz * sizeof(T));
+    chosen_rows(sg_e.data());
   }
   // The chosen rows e [B, dz] and the decoder's input z_e + sg[e - z_e] (= e; straight-through).
   T* e = c.arena->alloc(nz);
   T* zq = c.arena->alloc(nz);
-  for (int b = 0; b < B; ++b)
-    std::memcpy(e + size_t(b) * dz, c.ps->value(codebook) + size_t(sg_codes[b]) * dz, dz * sizeof(T));
+  chosen_rows(e);
   for (size_t i = 0; i < nz; ++i) zq[i] = mean[i] + (sg_e[i] - sg_ze[i]);
   decode_forward(c, zq);
   const size_t na = size_t(B) * h * A;
