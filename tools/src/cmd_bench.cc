@@ -35,7 +35,8 @@ void add_model(CLI::App& parent, Action* action, bool infer) {
       parent.add_subcommand(infer ? "infer" : "train", infer ? "Time denoising steps and action-chunk sampling"
                                                              : "Time training steps (forward, backward, Adam)");
   m->add_option("--preset", o->preset, "paper | small | tiny")->check(CLI::IsMember({"paper", "small", "tiny"}));
-  m->add_option("--kind", *kind, "ata | lpg | dp")->check(CLI::IsMember({"ata", "lpg", "dp"}));
+  m->add_option("--kind", *kind, infer ? "lpg | dp" : "ata | act | lisa | lpg | dp")
+      ->check(CLI::IsMember({"ata", "act", "lisa", "lpg", "dp"}));
   m->add_option("--batch", o->batch, "Batch size")->check(CLI::PositiveNumber);
   m->add_option("--steps", o->steps, "Timed runs of each figure, median reported (after 3 warm-up runs)")
       ->check(CLI::PositiveNumber);

@@ -81,10 +81,11 @@ double forward_flops_per_sample(const ModelConfig& c) {
   const double enc = 24 * d2;  // per token: qkv 6d^2, out 2d^2, ff 16d^2
   const int no = c.n_obs();
   const double obs = c.n_img * (2.0 * c.F * (c.F / 4) * 2 + (c.d == c.F ? 0 : 2.0 * c.F * d));
-  if (is_autoencoder(c.kind)) {
+  if (is_autoencoder(c.kind) || c.kind == ModelKind::kLisa) {
     const int te = 1 + c.h + no, tc = no + 1 + (c.task_aware ? 1 : 0);
     const double dec = c.h * (6 * d2 + 2 * d2 + 2 * d2 + 16 * d2) + tc * 4 * d2;  // + kv of memory
-    return te * enc * c.enc_layers + tc * enc * c.cond_layers + dec * c.dec_layers + obs;
+    const int code_pass = c.kind == ModelKind::kLisa ? tc - 1 : 0;  // lisa's code predictor: no z token
+    return te * enc * c.enc_layers + (tc + code_pass) * enc * c.cond_layers + dec * c.dec_layers + obs;
   }
   const int tt = c.kind == ModelKind::kDp ? 2 + no + c.h : 3 + no;
   return tt * enc * c.den_layers + obs;
@@ -113,6 +114,8 @@ Result<TrainBench> bench_train(const BenchOptions& opt) {
       DataParallel::Losses l;
       if (is_autoencoder(c.kind))
         l.loss = rm.ata_loss(in, b.noise.data() + size_t(b0) * c.dz, true, true, &rr);
+      else if (c.kind == ModelKind::kLisa)
+        l.loss = rm.lisa_loss(in, true, true, &rr);
       else if (c.kind == ModelKind::kDp)
         l.loss = rm.dp_loss(in, b.actions.data() + size_t(b0) * c.h * c.A, b.t.data() + b0,
                             b.eps_act.data() + size_t(b0) * c.h * c.A, true, true, &rr);

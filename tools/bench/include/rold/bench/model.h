@@ -16,7 +16,7 @@ namespace rold::bench {
 
 struct BenchOptions {
   std::string preset = "tiny";  // paper | small | tiny
-  trainer::ModelKind kind = trainer::ModelKind::kAta;  // ata | lpg | dp
+  trainer::ModelKind kind = trainer::ModelKind::kAta;  // ata | act | lisa | lpg | dp (infer: lpg | dp)
   int batch = 256;
   int steps = 20;          // timed runs (median), after 3 warm-up runs
   bool cpu_time = false;   // process CPU time instead of wall time (loaded machines)
