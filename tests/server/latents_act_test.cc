@@ -288,10 +288,9 @@ TEST(Service, ActEqualsInProcessPredictActions) {
     std::string id, sampler;
     trainer::ModelConfig cfg;
   };
-  for (const Case& c :
-       {Case{lpg, "ddim", lpg_cfg}, Case{lpg, "ode", lpg_cfg}, Case{lpg, "ddpm", lpg_cfg}, Case{lpg, "dpm2m", lpg_cfg},
-        Case{dp, "ddim", dp_cfg}, Case{act, "ddim", act_cfg}, Case{reg, "ddim", reg_cfg},
-        Case{lisa, "ddim", lisa_cfg}}) {
+  for (const Case& c : {Case{lpg, "ddim", lpg_cfg}, Case{lpg, "ode", lpg_cfg}, Case{lpg, "ddpm", lpg_cfg},
+                        Case{lpg, "dpm2m", lpg_cfg}, Case{dp, "ddim", dp_cfg}, Case{act, "ddim", act_cfg},
+                        Case{reg, "ddim", reg_cfg}, Case{lisa, "ddim", lisa_cfg}}) {
     ActInput a = act_input(c.cfg, 3);
     a.sampler = c.sampler;
     a.steps = 20;

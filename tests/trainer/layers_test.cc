@@ -274,7 +274,7 @@ TEST(Quantiser, NearestRowByBruteForceTiesToTheLowerIndex) {
   Rng rng(12);
   const int N = 9, K = 5, D = 3;
   auto z = random_vec(rng, N * D), cb = random_vec(rng, K * D);
-  for (int j = 0; j < D; ++j) cb[4 * D + j] = cb[1 * D + j];  // rows 1 and 4 tie everywhere
+  for (int j = 0; j < D; ++j) cb[4 * D + j] = cb[1 * D + j];        // rows 1 and 4 tie everywhere
   for (int j = 0; j < D; ++j) z[0 * D + j] = cb[4 * D + j] + 1e-3;  // row 0 sits on the tie
   std::vector<int> codes(N, -1);
   vq_nearest(codes.data(), z.data(), cb.data(), N, K, D);
@@ -309,9 +309,7 @@ TEST(Losses, CrossEntropyGradientAndAccuracy) {
   EXPECT_NEAR(ce, ref / 8, 1e-12) << "normalised by the whole batch's 8 rows";
   EXPECT_GE(hits, 1);
   GradCheck g;
-  auto f = [&] {
-    return cross_entropy_loss(l.data(), target.data(), N, K, static_cast<double*>(nullptr), 1.0, 8);
-  };
+  auto f = [&] { return cross_entropy_loss(l.data(), target.data(), N, K, static_cast<double*>(nullptr), 1.0, 8); };
   check_buffer(g, "ce", l.data(), dl.data(), l.size(), f, 100);
   EXPECT_LT(g.max_err, 1e-7) << g.worst;
 }

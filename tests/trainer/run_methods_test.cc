@@ -277,8 +277,8 @@ TEST(RunMethods, ModelsThatReadTheInstructionRefuseDataWithout) {
     RunConfig c = method_run(root + "/" + stage, root + "/s", stage);
     auto r = run_training(c);
     ASSERT_FALSE(r.ok());
-    const std::string want = "the " + stage + (stage == "lisa" ? " (task-aware)" : "") +
-                             " model needs instruction embeddings";
+    const std::string want =
+        "the " + stage + (stage == "lisa" ? " (task-aware)" : "") + " model needs instruction embeddings";
     EXPECT_NE(r.status().message().find(want), std::string::npos) << r.status().to_string();
   }
 }

@@ -88,13 +88,13 @@ Status write_loss_plot(const std::string& run_dir) {
       const bool ata = kind.ok() && trainer::is_autoencoder(*kind);
       const bool regress = kind.ok() && *kind == trainer::ModelKind::kLpgRegress;
       const bool lisa = kind.ok() && *kind == trainer::ModelKind::kLisa;
-      train[ph].name = ph + (ata      ? " train (mse + w kl)"
+      train[ph].name = ph + (ata       ? " train (mse + w kl)"
                              : lisa    ? " train (mse + vq + ce)"
                              : regress ? " train (latent mse)"
                                        : " train (noise mse)");
       val[ph].name = ph + (ata || lisa ? " validation (mse)"
-                           : regress ? " validation (latent mse)"
-                                     : " validation (noise mse)");
+                           : regress   ? " validation (latent mse)"
+                                       : " validation (noise mse)");
       val[ph].dashed = true;
     }
     const double x = j["step"].get<double>();
@@ -173,9 +173,10 @@ void add_train_command(CLI::App& root, Action* action) {
     bool resume = false, quiet = false;
   };
   auto f = std::make_shared<Flags>();
-  CLI::App* c = root.add_subcommand("train",
-                                    "Pre-train (ata, lpg), fine-tune, or train the dp / act / lisa baselines from shards, "
-                                    "with checkpoints and exact resume");
+  CLI::App* c =
+      root.add_subcommand("train",
+                          "Pre-train (ata, lpg), fine-tune, or train the dp / act / lisa baselines from shards, "
+                          "with checkpoints and exact resume");
   c->add_option("--config", f->config, "Run configuration (YAML, e.g. configs/train-ata.yaml)")
       ->required()
       ->check(CLI::ExistingFile);

@@ -394,7 +394,7 @@ double cross_entropy_loss(const T* logits, const int* target, int N, int K, T* d
   template void position_embedding<T>(T*, int, int);                                                                  \
   template void timestep_embedding<T>(T*, double, int);                                                               \
   template double mse_loss<T>(const T*, const T*, const T*, size_t, T*, double, double);                              \
-  template double kl_loss<T>(const T*, const T*, int, int, T*, T*, double, int);                                     \
+  template double kl_loss<T>(const T*, const T*, int, int, T*, T*, double, int);                                      \
   template void vq_nearest<T>(int*, const T*, const T*, int, int, int);                                               \
   template double cross_entropy_loss<T>(const T*, const int*, int, int, T*, double, int, int*);
 

@@ -5,8 +5,8 @@
 namespace rold::trainer {
 
 namespace {
-constexpr ModelKind kKinds[] = {ModelKind::kAta, ModelKind::kAct, ModelKind::kLpg, ModelKind::kLpgRegress,
-                                ModelKind::kDp,  ModelKind::kLisa};
+constexpr ModelKind kKinds[] = {ModelKind::kAta,        ModelKind::kAct, ModelKind::kLpg,
+                                ModelKind::kLpgRegress, ModelKind::kDp,  ModelKind::kLisa};
 }  // namespace
 
 const char* model_kind_name(ModelKind kind) {

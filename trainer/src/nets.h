@@ -51,9 +51,9 @@ struct AtaNet {
   typename ParamStore<T>::Id codebook = 0;
   LinearM<T> code_head;
   EncoderM<T> code_conditioner;  // the conditioner's code pass: its weights, its own caches
-  int Tp = 0;                 // tokens of the code predictor's conditioner pass
-  T* logits = nullptr;        // [B, K]
-  std::vector<int> codes;     // [B] the nearest codes of the last lisa pass
+  int Tp = 0;                    // tokens of the code predictor's conditioner pass
+  T* logits = nullptr;           // [B, K]
+  std::vector<int> codes;        // [B] the nearest codes of the last lisa pass
   // Stop-gradient values of a lisa pass (Model::hold_stop_gradients): the codes used, sg[z_e]
   // and sg[e] [B, dz]; kept from the last pass while `hold`.
   std::vector<int> sg_codes;

@@ -84,7 +84,8 @@ double forward_flops_per_sample(const ModelConfig& c) {
   if (is_autoencoder(c.kind) || c.kind == ModelKind::kLisa) {
     const int te = 1 + c.h + no, tc = no + 1 + (c.task_aware ? 1 : 0);
     const double dec = c.h * (6 * d2 + 2 * d2 + 2 * d2 + 16 * d2) + tc * 4 * d2;  // + kv of memory
-    const int code_pass = c.kind == ModelKind::kLisa ? tc - 1 : 0;  // lisa's code predictor: no z token
+    // lisa's code predictor: a conditioner pass without the z token
+    const int code_pass = c.kind == ModelKind::kLisa ? tc - 1 : 0;
     return te * enc * c.enc_layers + (tc + code_pass) * enc * c.cond_layers + dec * c.dec_layers + obs;
   }
   const int tt = c.kind == ModelKind::kDp ? 2 + no + c.h : 3 + no;

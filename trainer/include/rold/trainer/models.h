@@ -1,8 +1,9 @@
 // The networks of model.md: ATA (DownsampleCVAE) and its task-aware / obs-agnostic / `act`
-// variants, the `lisa` baseline (the task-aware ATA with a VQ bottleneck), LPG (DownsampleObsLDM) with the frozen ATA under `autoencoder.`, the
-// non-diffusion LPG, and the `dp` baseline. Parameter names and shapes are the PyTorch
-// state_dict of model.md. Each model owns one ParamStore (parameters + one contiguous
-// gradient buffer) and one activation Arena, both reused across steps.
+// variants, the `lisa` baseline (the task-aware ATA with a VQ bottleneck), LPG
+// (DownsampleObsLDM) with the frozen ATA under `autoencoder.`, the non-diffusion LPG, and the
+// `dp` baseline. Parameter names and shapes are the PyTorch state_dict of model.md. Each model
+// owns one ParamStore (parameters + one contiguous gradient buffer) and one activation Arena,
+// both reused across steps.
 #pragma once
 
 #include <cstdint>
@@ -81,10 +82,10 @@ Inputs<T> slice_rows(const Inputs<T>& in, const ModelConfig& cfg, int b0, int b1
 // The parts of a lisa loss (lisa_loss); each is its share of the whole batch's when the
 // inputs are a slice, so that slices add up.
 struct LisaTerms {
-  double mse = 0;       // reconstruction
-  double vq = 0;        // ||z_e - e||^2 per latent value: the codebook and the commitment term's value
-  double ce = 0;        // the code predictor's cross-entropy against the chosen code
-  double accuracy = 0;  // share of rows whose predicted code (argmax) is the chosen one
+  double mse = 0;        // reconstruction
+  double vq = 0;         // ||z_e - e||^2 per latent value: the codebook and the commitment term's value
+  double ce = 0;         // the code predictor's cross-entropy against the chosen code
+  double accuracy = 0;   // share of rows whose predicted code (argmax) is the chosen one
   int* codes = nullptr;  // [B] the chosen codes, when not nullptr
 };
 
