@@ -209,7 +209,7 @@ TEST(CheckpointDir, InspectReadsTheConfigAndRejectsABadOne) {
   // A model file without a config, and one whose config is not valid.
   for (const auto& [config, reason] : std::vector<std::pair<std::string, std::string>>{
            {"", "no model config in __metadata__ (key 'config')"},
-           {R"({"kind": "xyz"})", "key 'config': unknown model kind 'xyz' (ata, act, lpg, lpg_regress, dp)"}}) {
+           {R"({"kind": "xyz"})", "key 'config': unknown model kind 'xyz' (ata, act, lpg, lpg_regress, dp, lisa)"}}) {
     std::map<std::string, std::string> meta;
     if (!config.empty()) meta["config"] = config;
     const float w = 1;
