@@ -5,7 +5,7 @@
 # seeds; 20 episodes per cell instead of 50.
 #   rold experiment --config configs/experiments/table1-quick.yaml --output table1-quick
 name: table1-quick
-methods: [rold, rold_scratch, rold_regress, rold_task_aware, rold_obs_agnostic, dp, dp_scratch, act, act_scratch]
+methods: [rold, rold_scratch, rold_regress, rold_task_aware, rold_obs_agnostic, dp, dp_scratch, act, act_scratch, lisa, lisa_scratch]
 # the paper's columns: robomimic's Lift, Can, Square and the Meta-World-like five
 tasks: [lift, can, square, assembly, button, hammer, bin, drawer]
 data: [ph, mh]

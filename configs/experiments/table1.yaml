@@ -5,7 +5,7 @@
 # half as long an LPG phase: its "200 + 100 fine-tuning epochs"); not yet run here.
 #   rold experiment --config configs/experiments/table1.yaml --output table1
 name: table1
-methods: [rold, rold_scratch, rold_regress, rold_task_aware, rold_obs_agnostic, dp, dp_scratch, act, act_scratch]
+methods: [rold, rold_scratch, rold_regress, rold_task_aware, rold_obs_agnostic, dp, dp_scratch, act, act_scratch, lisa, lisa_scratch]
 # the paper's columns: robomimic's Lift, Can, Square and the Meta-World-like five
 tasks: [lift, can, square, assembly, button, hammer, bin, drawer]
 data: [ph, mh]

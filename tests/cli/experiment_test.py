@@ -214,9 +214,9 @@ def policy_path_keeps_its_success_floor(ctx):
 def bad_configuration_names_the_key(ctx):
     bad = os.path.join(ctx.work, "bad.yaml")
     with open(bad, "w") as f:
-        f.write("methods: [rold, lisa]\ntasks: [lift]\neval: {episodez: 2}\n")
+        f.write("methods: [rold, vq_bet]\ntasks: [lift]\neval: {episodez: 2}\n")
     p = harness.run_rold(ctx.rold, "experiment", "--config", bad, "--output", os.path.join(ctx.work, "o"), rc=1)
-    check("unknown method 'lisa'" in p.stderr and "eval.episodez: unknown key" in p.stderr, p.stderr)
+    check("unknown method 'vq_bet'" in p.stderr and "eval.episodez: unknown key" in p.stderr, p.stderr)
     p = ctx.run(os.path.join(ctx.work, "o2"), "--only", "act", rc=1)
     check("method 'act' is not in the configuration" in p.stderr, p.stderr)
 

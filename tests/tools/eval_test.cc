@@ -235,6 +235,13 @@ TEST(Eval, RandomModelRunsEndToEndAndIsDeterministic) {
   auto c = evaluate_policy(o);
   EXPECT_TRUE(c.ok()) << c.status().to_string();
   fs::remove(o.checkpoint);
+  // The LISA-like baseline: the predicted code's row decoded, chunks executed as they come.
+  o.checkpoint = save_random_model(trainer::ModelKind::kLisa, 9);
+  auto d = evaluate_policy(o);
+  ASSERT_TRUE(d.ok()) << d.status().to_string();
+  EXPECT_EQ(d->model_kind, "lisa");
+  EXPECT_FALSE(d->temporal_ensemble);
+  fs::remove(o.checkpoint);
 }
 
 TEST(Eval, ThePapersProtocolIsTheDefault) {

@@ -31,10 +31,10 @@ TEST(Experiment, ConfigurationIsReadAndChecked) {
   EXPECT_EQ(c->demos_mh, 300);
   EXPECT_TRUE(c->multi_task);
   auto bad = ExperimentConfig::from_yaml_text(
-      "methods: [rold, lisa]\ntasks: [lift, fly]\ndata: [ph, xh]\neval: {episodez: 3}\n", "b.yaml");
+      "methods: [rold, vq_bet]\ntasks: [lift, fly]\ndata: [ph, xh]\neval: {episodez: 3}\n", "b.yaml");
   ASSERT_FALSE(bad.ok());
   const std::string m = bad.status().message();
-  EXPECT_NE(m.find("unknown method 'lisa'"), std::string::npos) << m;
+  EXPECT_NE(m.find("unknown method 'vq_bet'"), std::string::npos) << m;
   EXPECT_NE(m.find("unknown downstream task 'fly'"), std::string::npos) << m;
   EXPECT_NE(m.find("expected ph or mh, got 'xh'"), std::string::npos) << m;
   EXPECT_NE(m.find("eval.episodez: unknown key"), std::string::npos) << m;

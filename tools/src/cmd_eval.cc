@@ -45,7 +45,7 @@ void add_eval_command(CLI::App& root, Action* action) {
   eval::EvalOptions& o = f->options;
   CLI::App* app = root.add_subcommand("eval", "A trained policy in closed loop in a MuJoCo downstream task");
   app->add_option("--checkpoint", o.checkpoint,
-                  "model.safetensors (lpg, lpg_regress, dp, act), a checkpoint directory or a run directory (its "
+                  "model.safetensors (lpg, lpg_regress, dp, act, lisa), a checkpoint directory or a run directory (its "
                   "newest good checkpoint)")
       ->required();
   app->add_option("--shards", o.shards, "the shard set the policy was fine-tuned on")->required();

@@ -35,6 +35,8 @@ const std::vector<MethodSpec>& known_methods() {
       {"dp_scratch", "dp", "dp", false, json::object(), ModelKind::kLpg, "DP w/o pre-training"},
       {"act", "act", "act", true, json::object(), ModelKind::kLpg, "ACT"},
       {"act_scratch", "act", "act", false, json::object(), ModelKind::kLpg, "ACT w/o pre-training"},
+      {"lisa", "lisa", "lisa", true, json::object(), ModelKind::kLpg, "LISA-like"},
+      {"lisa_scratch", "lisa", "lisa", false, json::object(), ModelKind::kLpg, "LISA-like w/o pre-training"},
   };
   return m;
 }

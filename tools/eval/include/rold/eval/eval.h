@@ -107,7 +107,7 @@ class TemporalEnsemble {
 };
 
 struct EvalOptions {
-  std::string checkpoint;  // model.safetensors (lpg, lpg_regress, dp, act), a checkpoint or run directory
+  std::string checkpoint;  // model.safetensors (lpg, lpg_regress, dp, act, lisa), a checkpoint or run directory
   std::string shards;      // the shard set the policy was fine-tuned on
   std::string subset;      // e.g. "lift_ph" or "robomimic_lift_ph"
   std::string task;        // a downstream task (sim::downstream_tasks())

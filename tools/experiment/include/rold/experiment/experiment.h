@@ -41,14 +41,14 @@ namespace rold::experiment {
 struct MethodSpec {
   std::string name;    // the configuration's word: rold, rold_scratch, dp, dp_scratch, ...
   std::string method;  // the cell's method: the name without "_scratch"
-  std::string stage;   // rold train's stage of the fine-tuning: finetune, dp or act
+  std::string stage;   // rold train's stage of the fine-tuning: finetune, dp, act or lisa
   bool pretrained = true;
   nlohmann::json model = nlohmann::json::object();  // ModelConfig settings (task_aware, ...)
   trainer::ModelKind lpg_kind = trainer::ModelKind::kLpg;
   std::string label;  // the table's row label
 };
 // rold, rold_scratch, rold_regress, rold_task_aware, rold_obs_agnostic, dp, dp_scratch, act,
-// act_scratch.
+// act_scratch, lisa, lisa_scratch.
 const std::vector<MethodSpec>& known_methods();
 Result<MethodSpec> find_method(const std::string& name);
 
