@@ -96,6 +96,7 @@ Schema episode_schema(const Episode& e) {
   add(keys::kSourceFile, "string", FeatureKind::kBytes, {}, false);
   add(keys::kSourceEpisodeIndex, "int64", FeatureKind::kInt64, {}, false);
   add(keys::kEmbodiment, "string", FeatureKind::kBytes, {}, false);
+  if (!e.skill.empty()) add(keys::kSkill, "string", FeatureKind::kBytes, {}, false);
   add(keys::kNumSteps, "int64", FeatureKind::kInt64, {}, false);
   add(keys::kIsFirst, "bool", FeatureKind::kInt64, {}, true);
   add(keys::kIsLast, "bool", FeatureKind::kInt64, {}, true);
@@ -161,6 +162,10 @@ std::string schema_difference(const Schema& a, const Schema& b) {
   };
   size_t i = 0, j = 0;
   while (i < a.size() || j < b.size()) {
+    if ((j == b.size() || (i < a.size() && a[i].key < b[j].key)) && a[i].key == keys::kSkill) {
+      ++i;  // optional per episode
+      continue;
+    }
     if (j == b.size() || (i < a.size() && a[i].key < b[j].key)) return "key '" + a[i].key + "' is missing";
     if (i == a.size() || b[j].key < a[i].key) return "key '" + b[j].key + "' is not in the schema";
     if (a[i].dtype != b[j].dtype || a[i].kind != b[j].kind)
@@ -174,6 +179,14 @@ std::string schema_difference(const Schema& a, const Schema& b) {
   return "";
 }
 
+void add_optional_keys(const Schema& b, Schema* a) {
+  auto by_key = [](const KeySpec& x, std::string_view key) { return x.key < key; };
+  auto in_b = std::lower_bound(b.begin(), b.end(), keys::kSkill, by_key);
+  if (in_b == b.end() || in_b->key != keys::kSkill) return;
+  auto at = std::lower_bound(a->begin(), a->end(), keys::kSkill, by_key);
+  if (at == a->end() || at->key != keys::kSkill) a->insert(at, *in_b);
+}
+
 // ---- encoding ------------------------------------------------------------------------
 
 void EpisodeEncoder::encode(const Episode& e, std::string* out) {
@@ -183,7 +196,7 @@ void EpisodeEncoder::encode(const Episode& e, std::string* out) {
   b.clear();
   // Stable storage for everything the builder references.
   scalars_ = {e.source_episode_index, e.num_steps};
-  strings_ = {e.subset, e.source_file, e.embodiment};
+  strings_ = {e.subset, e.source_file, e.embodiment, e.skill};
   first_.assign(T, 0);
   first_[0] = 1;
   last_.assign(T, 0);
@@ -193,6 +206,7 @@ void EpisodeEncoder::encode(const Episode& e, std::string* out) {
   b.add_bytes(keys::kSubset, std::span(&strings_[0], 1));
   b.add_bytes(keys::kSourceFile, std::span(&strings_[1], 1));
   b.add_bytes(keys::kEmbodiment, std::span(&strings_[2], 1));
+  if (!e.skill.empty()) b.add_bytes(keys::kSkill, std::span(&strings_[3], 1));
   b.add_int64s(keys::kSourceEpisodeIndex, std::span(&scalars_[0], 1));
   b.add_int64s(keys::kNumSteps, std::span(&scalars_[1], 1));
   b.add_int64s(keys::kIsFirst, first_);
@@ -253,8 +267,13 @@ Result<int64_t> one_int(const ExampleView& ex, std::string_view key) {
   return ex.int64s(*f)[0];
 }
 
-Status one_string(const ExampleView& ex, std::string_view key, std::string* out) {
-  ROLD_ASSIGN_OR_RETURN(const FeatureView* f, lookup(ex, key, FeatureKind::kBytes, true));
+// A per-episode string; an absent optional key reads as "".
+Status one_string(const ExampleView& ex, std::string_view key, std::string* out, bool required = true) {
+  ROLD_ASSIGN_OR_RETURN(const FeatureView* f, lookup(ex, key, FeatureKind::kBytes, required));
+  if (f == nullptr) {
+    out->clear();
+    return {};
+  }
   if (f->count != 1) return size_error(key, f->count, 1, "one value per episode");
   out->assign(ex.bytes(*f)[0]);
   return {};
@@ -287,10 +306,15 @@ Status step_flags(const ExampleView& ex, std::string_view key, uint64_t T) {
 
 }  // namespace
 
+Status decode_episode_skill(const ExampleView& ex, std::string* skill) {
+  return one_string(ex, keys::kSkill, skill, /*required=*/false);
+}
+
 Status decode_episode(const ExampleView& ex, Episode* e) {
   ROLD_RETURN_IF_ERROR(one_string(ex, keys::kSubset, &e->subset));
   ROLD_RETURN_IF_ERROR(one_string(ex, keys::kSourceFile, &e->source_file));
   ROLD_RETURN_IF_ERROR(one_string(ex, keys::kEmbodiment, &e->embodiment));
+  ROLD_RETURN_IF_ERROR(decode_episode_skill(ex, &e->skill));
   ROLD_ASSIGN_OR_RETURN(e->source_episode_index, one_int(ex, keys::kSourceEpisodeIndex));
   ROLD_ASSIGN_OR_RETURN(e->num_steps, one_int(ex, keys::kNumSteps));
   if (e->num_steps < 1 || e->num_steps > (int64_t{1} << 32))
@@ -421,6 +445,7 @@ nlohmann::json describe_episode(const Episode& e, int preview) {
                            {"source_episode_index", e.source_episode_index},
                            {"embodiment", e.embodiment},
                            {"num_steps", T}};
+  if (!e.skill.empty()) j["episode_metadata"]["skill"] = e.skill;
   nlohmann::json steps;
   steps["action"] = summarize<float>("float32", {T, e.action_dim}, e.action, preview);
   steps["action_mask"] = summarize<uint8_t>("bool", {T, e.action_dim}, e.action_mask, preview);

@@ -110,8 +110,10 @@ struct ShardSetWriter::Impl {
     SubsetInfo& info = manifest.subsets[e.subset];
     if (info.schema.empty()) {
       info.schema = e.schema;
-    } else if (std::string diff = schema_difference(info.schema, e.schema); !diff.empty()) {
-      return data_error("episode does not match the schema of subset '" + e.subset + "': " + diff);
+    } else {
+      add_optional_keys(e.schema, &info.schema);
+      if (std::string diff = schema_difference(info.schema, e.schema); !diff.empty())
+        return data_error("episode does not match the schema of subset '" + e.subset + "': " + diff);
     }
     auto [it, fresh] = open.try_emplace(e.subset);
     OpenShard& s = it->second;

@@ -2,8 +2,11 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
+#include <functional>
 
+#include "rold/shards/crc32c.h"
 #include "rold/shards/synthetic.h"
 #include "testing.h"
 
@@ -23,6 +26,33 @@ Status round_trip(const Episode& in, Episode* out) {
   ExampleView v;
   ROLD_RETURN_IF_ERROR(parse_example(payload, &v));
   return decode_episode(v, out);
+}
+
+std::string encoded(const Episode& e) {
+  EpisodeEncoder enc;
+  std::string payload;
+  enc.encode(e, &payload);
+  return payload;
+}
+
+// Adds feature f of v to b as it is, for hand-built variants of an Example.
+void copy_feature(const ExampleView& v, const FeatureView& f, ExampleBuilder& b) {
+  switch (f.kind) {
+    case FeatureKind::kBytes: b.add_bytes(f.key, v.bytes(f)); break;
+    case FeatureKind::kFloat: b.add_floats(f.key, v.floats(f)); break;
+    case FeatureKind::kInt64: b.add_int64s(f.key, v.int64s(f)); break;
+    case FeatureKind::kNone: break;
+  }
+}
+
+// Decodes the Example b holds.
+Status decode_built(ExampleBuilder& b) {
+  std::string payload;
+  b.serialize(&payload);
+  ExampleView v;
+  ROLD_RETURN_IF_ERROR(parse_example(payload, &v));
+  Episode out;
+  return decode_episode(v, &out);
 }
 
 TEST(Episode, RoundTripIsExact) {
@@ -58,6 +88,80 @@ TEST(Episode, EncodingIsDeterministic) {
   a.encode(synthetic(5), &x);
   b.encode(synthetic(5), &y);
   EXPECT_EQ(x, y);
+}
+
+// An episode without a skill encodes as before the key existed: the CRC-32C and sizes of
+// these payloads were taken from the encoder at 0b413e5.
+TEST(Episode, WithoutSkillBytesAndSchemaAsBefore) {
+  const struct {
+    uint32_t crc;
+    size_t bytes;
+  } before[] = {{0xd3989028u, 1055}, {0x2eea013eu, 2472}, {0x7c8aa657u, 2268}, {0x6c1e3769u, 2066}};
+  EpisodeEncoder enc;
+  std::string payload;
+  for (uint64_t id = 0; id < 4; ++id) {
+    Episode e = synthetic(id);
+    ASSERT_TRUE(e.skill.empty());
+    enc.encode(e, &payload);
+    EXPECT_EQ(crc32c(payload), before[id].crc) << id;
+    EXPECT_EQ(payload.size(), before[id].bytes) << id;
+    for (const KeySpec& k : episode_schema(e)) EXPECT_NE(k.key, keys::kSkill);
+    Episode out;
+    out.skill = "stale";  // a reused buffer: an absent key reads as ""
+    ASSERT_TRUE(round_trip(e, &out).ok());
+    EXPECT_EQ(out.skill, "");
+  }
+}
+
+TEST(Episode, SkillRoundTripsAndIsInTheSchema) {
+  Episode in = synthetic(4);
+  in.skill = "open_drawer";
+  Episode out;
+  ASSERT_TRUE(round_trip(in, &out).ok());
+  EXPECT_EQ(out.skill, "open_drawer");
+  const Schema s = episode_schema(in);
+  EXPECT_EQ(episode_schema(out), s);
+  auto k = std::find_if(s.begin(), s.end(), [](const KeySpec& x) { return x.key == keys::kSkill; });
+  ASSERT_NE(k, s.end());
+  EXPECT_EQ(*k, (KeySpec{std::string(keys::kSkill), "string", FeatureKind::kBytes, {}, false}));
+  EXPECT_EQ(describe_episode(out)["episode_metadata"]["skill"], "open_drawer");
+  // Only the skill is read, as decode_episode reads it.
+  const std::string payload = encoded(in);
+  ExampleView v;
+  ASSERT_TRUE(parse_example(payload, &v).ok());
+  std::string skill;
+  ASSERT_TRUE(decode_episode_skill(v, &skill).ok());
+  EXPECT_EQ(skill, "open_drawer");
+}
+
+// A skill that is not one string is a DataError naming the key, like the other metadata.
+TEST(Episode, SkillThatIsNotOneStringNamesTheKey) {
+  Episode good = synthetic(2);
+  const std::vector<std::string> two = {"lift", "push"};
+  const std::vector<float> number = {1.0f};
+  struct Case {
+    std::function<void(ExampleBuilder&)> add;
+    std::string expect_text;
+  };
+  std::vector<Case> cases = {
+      {[&](ExampleBuilder& b) { b.add_bytes(keys::kSkill, two); }, "holds 2 values, expected 1 (one value per episode)"},
+      {[&](ExampleBuilder& b) { b.add_floats(keys::kSkill, number); }, "stored as float_list, expected bytes_list"},
+  };
+  for (const Case& c : cases) {
+    const std::string payload = encoded(good);
+    ExampleView v;
+    ASSERT_TRUE(parse_example(payload, &v).ok());
+    ExampleBuilder b;
+    for (const FeatureView& f : v.features()) {
+      copy_feature(v, f, b);
+    }
+    c.add(b);
+    Status s = decode_built(b);
+    ASSERT_FALSE(s.ok()) << c.expect_text;
+    EXPECT_EQ(s.code(), StatusCode::kDataError);
+    EXPECT_EQ(s.key(), keys::kSkill) << s.to_string();
+    EXPECT_NE(s.message().find(c.expect_text), std::string::npos) << s.to_string();
+  }
 }
 
 TEST(Episode, ValidateNamesTheKey) {
@@ -107,9 +211,7 @@ TEST(Episode, DecodeErrorsNameTheKey) {
       {"", "steps/observation/image/jpeg", "steps/observation/image/jpeg", "expected " + std::to_string(T) + " (one per step)"},
   };
   for (const Case& c : cases) {
-    EpisodeEncoder enc;
-    std::string payload;
-    enc.encode(good, &payload);
+    const std::string payload = encoded(good);
     ExampleView v;
     ASSERT_TRUE(parse_example(payload, &v).ok());
     // Rebuild the Example without / with a damaged key.
@@ -124,19 +226,9 @@ TEST(Episode, DecodeErrorsNameTheKey) {
         else b.add_floats(f.key, odd);
         continue;
       }
-      switch (f.kind) {
-        case FeatureKind::kBytes: b.add_bytes(f.key, v.bytes(f)); break;
-        case FeatureKind::kFloat: b.add_floats(f.key, v.floats(f)); break;
-        case FeatureKind::kInt64: b.add_int64s(f.key, v.int64s(f)); break;
-        case FeatureKind::kNone: break;
-      }
+      copy_feature(v, f, b);
     }
-    std::string bad;
-    b.serialize(&bad);
-    ExampleView bv;
-    ASSERT_TRUE(parse_example(bad, &bv).ok());
-    Episode out;
-    Status s = decode_episode(bv, &out);
+    Status s = decode_built(b);
     ASSERT_FALSE(s.ok()) << c.expect_key;
     EXPECT_EQ(s.code(), StatusCode::kDataError);
     EXPECT_EQ(s.key(), c.expect_key) << s.to_string();
@@ -158,6 +250,20 @@ TEST(Schema, JsonRoundTripAndDifferences) {
   other.reward.clear();
   EXPECT_EQ(schema_difference(s, episode_schema(other)), "key 'steps/reward' is missing");
   EXPECT_FALSE(schema_from_json(nlohmann::json::parse(R"([{"key":"k"}])")).ok());
+}
+
+// A subset's schema lists the skill when any episode has one; an episode without fits it.
+TEST(Schema, SkillIsOptionalPerEpisode) {
+  Episode with = synthetic(0);
+  with.skill = "lift";
+  const Schema plain = episode_schema(synthetic(0)), skilled = episode_schema(with);
+  EXPECT_EQ(schema_difference(skilled, plain), "");
+  EXPECT_EQ(schema_difference(plain, skilled), "key 'episode_metadata/skill' is not in the schema");
+  Schema grown = plain;
+  add_optional_keys(skilled, &grown);
+  EXPECT_EQ(grown, skilled);
+  add_optional_keys(plain, &grown);
+  EXPECT_EQ(grown, skilled);
 }
 
 TEST(Half, EveryHalfRoundTripsThroughFloat) {

@@ -2,10 +2,12 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <filesystem>
 
 #include "rold/shards/reader.h"
 #include "rold/shards/crc32c.h"
+#include "rold/shards/verify.h"
 #include "testing.h"
 
 namespace rold::shards {
@@ -126,6 +128,30 @@ TEST(Writer, SchemaChangeWithinASubsetIsADataErrorAndWritingGoesOn) {
   auto set = ShardSet::open(dir.path());
   ASSERT_TRUE(set.ok());
   EXPECT_EQ((*set)->manifest().subsets.at("s").episodes, 2u);
+}
+
+// The skill is optional per episode (an empty instruction gives none): a subset may mix
+// episodes with and without one, and its schema lists the key once any episode has it.
+TEST(Writer, SkillMayBeMissingFromSomeEpisodesOfASubset) {
+  testing::ScratchDir dir;
+  auto w = ShardSetWriter::create(dir.path());
+  ASSERT_TRUE(w.ok());
+  Episode e;
+  for (uint64_t id = 0; id < 3; ++id) {
+    make_synthetic_episode(id, testing::small_options("s"), &e);
+    e.skill = id == 1 ? "lift" : "";
+    ASSERT_TRUE((*w)->add(e).ok()) << id;
+  }
+  ASSERT_TRUE((*w)->finish().ok());
+  auto set = ShardSet::open(dir.path());
+  ASSERT_TRUE(set.ok());
+  const Schema& schema = (*set)->manifest().subsets.at("s").schema;
+  EXPECT_TRUE(std::any_of(schema.begin(), schema.end(), [](const KeySpec& k) { return k.key == keys::kSkill; }));
+  for (uint64_t id = 0; id < 3; ++id) {
+    ASSERT_TRUE((*set)->read_episode("s", id, &e).ok());
+    EXPECT_EQ(e.skill, id == 1 ? "lift" : "") << id;
+  }
+  EXPECT_TRUE(verify_shard_set(dir.path()).ok());
 }
 
 TEST(Writer, InvalidEpisodeIsRejectedBeforeWriting) {

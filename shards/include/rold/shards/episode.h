@@ -28,6 +28,9 @@ struct Episode {
   std::string source_file;
   int64_t source_episode_index = 0;
   std::string embodiment;
+  // The task family or skill ("lift", "pick"), "" when unknown; stored only when non-empty,
+  // so episodes without one encode as before.
+  std::string skill;
 
   int64_t num_steps = 0;  // T
   int action_dim = 7;     // A (7 for the unified action)
@@ -52,6 +55,7 @@ inline constexpr std::string_view kSubset = "episode_metadata/subset";
 inline constexpr std::string_view kSourceFile = "episode_metadata/source_file";
 inline constexpr std::string_view kSourceEpisodeIndex = "episode_metadata/source_episode_index";
 inline constexpr std::string_view kEmbodiment = "episode_metadata/embodiment";
+inline constexpr std::string_view kSkill = "episode_metadata/skill";  // optional
 inline constexpr std::string_view kNumSteps = "episode_metadata/num_steps";
 inline constexpr std::string_view kIsFirst = "steps/is_first";
 inline constexpr std::string_view kIsLast = "steps/is_last";
@@ -80,8 +84,13 @@ using Schema = std::vector<KeySpec>;  // sorted by key
 Schema episode_schema(const Episode& e);
 nlohmann::json schema_to_json(const Schema& s);
 Result<Schema> schema_from_json(const nlohmann::json& j);
-// Describes how b differs from a (first difference), or "" when equal.
+// Describes how episode schema b differs from subset schema a (first difference), or "" when
+// it fits. The optional per-episode key episode_metadata/skill of a may be absent from b:
+// a subset's schema lists the skill when any of its episodes has one.
 std::string schema_difference(const Schema& a, const Schema& b);
+// Adds to the subset schema *a the optional per-episode keys of b that it lacks (the rule
+// above; the writer grows a subset's schema with it).
+void add_optional_keys(const Schema& b, Schema* a);
 
 // Serializes episodes as tf.train.Examples; keeps its scratch buffers between calls.
 class EpisodeEncoder {
@@ -98,6 +107,9 @@ class EpisodeEncoder {
 
 // Decodes a parsed Example into *e (reusing its buffers). Errors are DataError naming the key.
 Status decode_episode(const ExampleView& ex, Episode* e);
+// Reads only episode_metadata/skill ("" when absent), checked as decode_episode checks it:
+// for a label per episode without decoding its arrays.
+Status decode_episode_skill(const ExampleView& ex, std::string* skill);
 
 // A JSON description of e: metadata, and every array as dtype, shape, min/max/mean and
 // its first `preview` values (images as count and byte sizes).
