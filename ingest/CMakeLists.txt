@@ -7,6 +7,7 @@ rold_add_library(rold_ingest
     src/units.cc
     src/state.cc
     src/episode.cc
+    src/skill.cc
     src/stages.cc
     src/commit.cc
     src/pipeline.cc

@@ -2,6 +2,8 @@
 
 #include <cmath>
 
+#include "skill.h"
+
 namespace rold::ingest {
 
 Out process_episode(const SubsetRun& s, const std::string& input_root, Job& job, WorkerContext& w) {
@@ -128,6 +130,11 @@ Out process_episode(const SubsetRun& s, const std::string& input_root, Job& job,
     }
   } else if (!cfg.instruction.empty()) {
     e.language_instruction.assign(static_cast<size_t>(T), cfg.instruction);
+  }
+  {
+    auto skill = episode_skill(*raw, e.language_instruction);
+    if (!skill.ok()) return drop("decode_error", skill.status().message(), skill.status().key());
+    e.skill = std::move(skill).value();
   }
   if (transform.settings().text_encoder == "source") {  // the source's own embedding
     if (s.resolved.language_embedding) {

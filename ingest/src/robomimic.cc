@@ -224,6 +224,10 @@ Status RobomimicFile::read_demo(size_t i, RawEpisode* out) {
   out->source_index = std::atoll(demos_[i].c_str() + 5);
   out->leaves.clear();
   out->num_steps = -1;
+  // rold's simulator labels each demo with its task family; real robomimic files have none.
+  auto skill = read_string_attr(demo.id, "skill");
+  if (!skill.ok()) return h5_error(path_, skill.status().message(), gname + "/skill");
+  out->skill = std::move(skill).value();
   for (const FeatureLeaf& leaf : spec_.leaves) {
     std::string rel = leaf.path.substr(6);
     std::string key = gname + "/" + rel;

@@ -97,10 +97,16 @@ const char* use_name(SubsetRun::Use u) {
   return "?";
 }
 
-// What an output was made from: the registry, the options, each subset's use and TFDS JSON
-// files (their content), and each source file's name, size and modification time (a content
-// hash of terabytes of input would cost a second pass; a same-size edit that keeps the mtime
-// goes unseen).
+// What a stored episode holds, for the same input: raised when that changes, so that an
+// output of an earlier ingest is neither resumed into a mix nor taken as finished.
+// 2: episode_metadata/skill.
+constexpr std::string_view kStoredEpisodeVersion = "2";
+
+// What an output was made from: the registry, the options, what an episode holds, each
+// subset's use and TFDS JSON files (their content), and each source file's name, size and
+// modification time (a content hash of terabytes of input would cost a second pass; a
+// same-size edit that keeps the mtime goes unseen).
+
 uint32_t fingerprint(const std::string& registry_text, const IngestPlan& plan, uint64_t target_shard_bytes) {
   const normalize::ObservationSettings& o = plan.observation;
   std::string s = registry_text;
@@ -109,7 +115,8 @@ uint32_t fingerprint(const std::string& registry_text, const IngestPlan& plan, u
     for (std::string_view p : parts) s.append(p);
   };
   add({"|", std::to_string(o.image_size), "|", std::to_string(o.jpeg_quality), "|", o.image_encoder, "|",
-       o.text_encoder, "|", std::to_string(target_shard_bytes), "|", o.keep_jpeg ? "1" : "0"});
+       o.text_encoder, "|", std::to_string(target_shard_bytes), "|", o.keep_jpeg ? "1" : "0", "|episode ",
+       kStoredEpisodeVersion});
   for (const auto& r : plan.runs) {
     add({"|", r.cfg->name, ":", use_name(r.use)});
     if (r.tfds) add({":", std::to_string(r.tfds->json_crc)});

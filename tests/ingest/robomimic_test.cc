@@ -48,8 +48,9 @@ void write_mask(hid_t group, const char* name, const std::vector<std::string>& d
 }
 
 // demo_N has 3 + N steps; actions[t][d] = 0.1 * N + 0.01 * t + 0.001 * d (gripper = +-1);
-// a 6x8 RGB image whose red channel is t; robot0_eef_pos = (N, t, 0).
-void write_robomimic(const std::string& path, const std::vector<int>& demos) {
+// a 6x8 RGB image whose red channel is t; robot0_eef_pos = (N, t, 0); with `skill`, each
+// demo has the attribute skill = "<skill>_N" (as rold's simulator writes; real files do not).
+void write_robomimic(const std::string& path, const std::vector<int>& demos, const std::string& skill = "") {
   hid_t f = H5Fcreate(path.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT);
   hid_t data = H5Gcreate2(f, "data", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
   write_str_attr(data, "env_args", R"({"env_name": "Lift", "type": 1, "env_kwargs": {"control_freq": 20}})");
@@ -80,6 +81,7 @@ void write_robomimic(const std::string& path, const std::vector<int>& demos) {
     H5Awrite(a, H5T_NATIVE_LLONG, &ns);
     H5Aclose(a);
     H5Sclose(space);
+    if (!skill.empty()) write_str_attr(g, "skill", skill + "_" + std::to_string(n));
     H5Gclose(obs);
     H5Gclose(g);
   }
@@ -115,6 +117,37 @@ TEST(Robomimic, ReadsDemosMasksAndAttributes) {
   EXPECT_DOUBLE_EQ(a->numbers[4 * 7 + 2], 0.1 * 10 + 0.01 * 4 + 0.001 * 2);
   EXPECT_EQ(ep.find("steps/obs/robot0_eef_pos")->numbers[3 * 3 + 1], 3.0);
   EXPECT_EQ(static_cast<uint8_t>(ep.find("steps/obs/agentview_image")->bytes[5][0]), 50);
+  EXPECT_EQ(ep.skill, "");  // a real robomimic file: no skill attribute
+  fs::remove_all(root);
+}
+
+TEST(Robomimic, ReadsTheSkillAttributeAndNamesABadOne) {
+  std::string root = testing::fresh_dir("robomimic_skill");
+  std::string path = root + "/lift.hdf5";
+  write_robomimic(path, {0, 1}, "lift");
+  {  // demo_1's skill as a number
+    hid_t f = H5Fopen(path.c_str(), H5F_ACC_RDWR, H5P_DEFAULT);
+    hid_t g = H5Gopen2(f, "data/demo_1", H5P_DEFAULT);
+    H5Adelete(g, "skill");
+    long long v = 7;
+    hid_t space = H5Screate(H5S_SCALAR);
+    hid_t a = H5Acreate2(g, "skill", H5T_NATIVE_LLONG, space, H5P_DEFAULT, H5P_DEFAULT);
+    H5Awrite(a, H5T_NATIVE_LLONG, &v);
+    H5Aclose(a);
+    H5Sclose(space);
+    H5Gclose(g);
+    H5Fclose(f);
+  }
+  auto f = RobomimicFile::open(path);
+  ASSERT_TRUE(f.ok()) << f.status().to_string();
+  RawEpisode ep;
+  ASSERT_TRUE((*f)->read_demo(0, &ep).ok());
+  EXPECT_EQ(ep.skill, "lift_0");
+  Status st = (*f)->read_demo(1, &ep);
+  ASSERT_FALSE(st.ok());
+  EXPECT_EQ(st.code(), StatusCode::kDataError);
+  EXPECT_EQ(st.key(), "data/demo_1/skill");
+  EXPECT_EQ(st.message(), "attribute skill is not a string");
   fs::remove_all(root);
 }
 
@@ -133,19 +166,18 @@ TEST(Robomimic, DownstreamPipelineKeepsTheActionDistribution) {
   std::string root = testing::fresh_dir("robomimic_pipe");
   fs::create_directories(root + "/in/lift/ph");
   write_robomimic(root + "/in/lift/ph/image.hdf5", {0, 1, 2});
-  std::ofstream(root + "/reg.yaml") << R"(version: 1
-defaults: {image_size: 16}
-subsets:
-  lift_ph:
+  const std::string lift = R"(
     dataset: lift/ph/image.hdf5
     format: robomimic
     downstream: true
     action: {keys: [actions], index: [0, 1, 2, 3, 4, 5, 6], rotation: euler}
     gripper: {kind: binary, close_is_positive: true, range: [-1, 1]}
     views: {agentview: obs/agentview_image}
-    instruction_text: lift the cube
-    state: [obs/robot0_eef_pos]
 )";
+  // lift_ph_plain: the same demos without an instruction (and without a skill attribute).
+  std::ofstream(root + "/reg.yaml") << "version: 1\ndefaults: {image_size: 16}\nsubsets:\n  lift_ph:" << lift
+                                    << "    instruction_text: lift the cube\n    state: [obs/robot0_eef_pos]\n"
+                                    << "  lift_ph_plain:" << lift;
   const IngestOptions o{.registry = root + "/reg.yaml", .input = root + "/in", .output = root + "/out", .workers = 2};
   auto rep = run_ingest(o);
   ASSERT_TRUE(rep.ok()) << rep.status().to_string();
@@ -167,7 +199,12 @@ subsets:
   }
   EXPECT_EQ(e.state_dim, 3);
   EXPECT_EQ(e.language_instruction[0], "lift the cube");
+  EXPECT_EQ(e.skill, "lift");  // no skill attribute: the instruction's verb
   EXPECT_EQ(e.views[0].jpeg.size(), 5u);
+  ASSERT_TRUE((*set)->read_episode("lift_ph_plain", 2, &e).ok());
+  EXPECT_TRUE(e.language_instruction.empty());
+  EXPECT_EQ(e.skill, "");  // neither: none, and no key in the schema
+  for (const auto& k : (*set)->manifest().subsets.at("lift_ph_plain").schema) EXPECT_NE(k.key, shards::keys::kSkill);
   fs::remove_all(root);
 }
 

@@ -2,7 +2,8 @@
 // mask/<filter key> lists of demo names, data attributes env_args (JSON) and total. Each
 // demo is read on its own (one dataset at a time, never the whole file) into the same
 // RawEpisode form the TFDS reader produces, with leaves "steps/actions", "steps/rewards",
-// "steps/dones", "steps/obs/<key>"; uint8 H x W x C observations are images ("raw").
+// "steps/dones", "steps/obs/<key>"; uint8 H x W x C observations are images ("raw"); a
+// demo's string attribute `skill` (written by rold's simulator) becomes RawEpisode::skill.
 // HDF5 is not thread-safe here: use one file object from one thread.
 #pragma once
 

@@ -113,6 +113,7 @@ struct RawEpisode {
   int64_t source_index = 0;    // index of the episode in its file
   int64_t num_steps = 0;       // T, agreed by every per-step leaf
   std::map<std::string, LeafValue, std::less<>> leaves;
+  std::string skill;  // a label the source keeps outside its leaves (robomimic's demo attribute); empty when none
   const LeafValue* find(std::string_view path) const;
 };
 
