@@ -13,7 +13,9 @@
 
 #include "rold/ingest/registry.h"
 #include "rold/ingest/tfds.h"
+#include "rold/shards/reader.h"
 #include "rold/sim/corpus.h"
+#include "rold/sim/task.h"
 #include "tools/tools_testing.h"
 
 namespace rold::sim {
@@ -174,6 +176,11 @@ TEST_F(SimCorpus, EpisodesDecodeWithTheDeclaredFeaturesAndConventions) {
         ASSERT_TRUE(instr);
         EXPECT_FALSE(instr->bytes.front().empty());
         EXPECT_EQ(instr->bytes.front(), instr->bytes.back());
+        // the task family, declared as an episode-level Text feature
+        const auto* skill = ep.find("episode_metadata/skill");
+        ASSERT_TRUE(skill);
+        ASSERT_EQ(skill->bytes.size(), 1u);
+        EXPECT_EQ(skill->bytes[0], task_family_name(s.tasks[size_t(episodes - 1) % s.tasks.size()]));
       }
     }
     EXPECT_EQ(episodes, s.include ? 2 : 1);
@@ -237,6 +244,15 @@ TEST_F(SimCorpus, IngestKeepsTheKeptAndReportsTheExcludedWithTheirReasons) {
     ASSERT_FALSE(r.is_null()) << name;
     if (s.include) {
       EXPECT_EQ(r["episodes_out"], 2) << name;
+      // Each stored episode's skill is the task family it was simulated with.
+      auto set = shards::ShardSet::open(out);
+      ASSERT_TRUE(set.ok()) << set.status().to_string();
+      for (uint64_t k = 0; k < 2; ++k) {
+        shards::Episode e;
+        ASSERT_TRUE((*set)->read_episode(name, k, &e).ok()) << name;
+        const size_t i = size_t(e.source_episode_index) % s.tasks.size();
+        EXPECT_EQ(e.skill, task_family_name(s.tasks[i])) << name << " " << k;
+      }
     } else {
       EXPECT_EQ(r["excluded"], true) << name;
       EXPECT_EQ(r["exclude_kind"], s.exclude_kind) << name;

@@ -9,6 +9,7 @@
 
 #include "rold/ingest/pipeline.h"
 #include "rold/ingest/robomimic.h"
+#include "rold/shards/reader.h"
 #include "rold/sim/robomimic.h"
 #include "rold/sim/rollout.h"
 #include "tools/tools_testing.h"
@@ -98,6 +99,17 @@ TEST(SimRobomimic, LaterTasksIngestWithTheRobomimicRegistry) {
     const auto& s = (*r)["subsets"][name];
     EXPECT_EQ(s.value("episodes_in", 0), 2);
     EXPECT_EQ(s.value("episodes_out", 0), 2);
+  }
+  // The demos' skill attribute is the stored skill: the task family, not the task's name.
+  auto set = shards::ShardSet::open(io.output);
+  ASSERT_TRUE(set.ok()) << set.status().to_string();
+  const std::map<std::string, std::string> family = {
+      {"robomimic_square_ph", "nut_assembly_square"}, {"sim_assembly_ph", "assembly"},
+      {"sim_hammer_ph", "hammer"}, {"sim_bin_ph", "bin_picking"}};
+  for (const auto& [name, skill] : family) {
+    shards::Episode e;
+    ASSERT_TRUE((*set)->read_episode(name, 1, &e).ok()) << name;
+    EXPECT_EQ(e.skill, skill) << name;
   }
   fs::remove_all(dir);
 }

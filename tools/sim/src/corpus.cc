@@ -460,6 +460,12 @@ std::vector<TfdsLeaf> leaves_of(const SubsetSpec& s, const std::vector<int>& sta
     f.description = "Path to the original data file.";
     leaves.push_back(std::move(f));
   }
+  L skill;  // what the ingest stores as episode_metadata/skill (the t-SNE's colour)
+  skill.path = "episode_metadata/skill";
+  skill.type = L::Type::kText;
+  skill.dtype = "string";
+  skill.description = "Task family of the episode (rold's simulator).";
+  leaves.push_back(std::move(skill));
   tensor("steps/reward", {}, "float32", "Reward if provided, 1 on final step for demos.");
   tensor("steps/is_first", {}, "bool", "True on first step of the episode.");
   tensor("steps/is_last", {}, "bool", "True on last step of the episode.");
@@ -501,8 +507,8 @@ std::string jpeg_or_png(const Image& im, const std::string& format) {
 }
 
 // Builds the serialized Example of one episode.
-void serialize_episode(const SubsetSpec& s, const EpisodeRecord& rec, const std::vector<std::vector<float>>& eef,
-                       const std::string& file_path, std::string* out) {
+void serialize_episode(const SubsetSpec& s, TaskFamily task, const EpisodeRecord& rec,
+                       const std::vector<std::vector<float>>& eef, const std::string& file_path, std::string* out) {
   const size_t T = rec.actions.size();
   shards::ExampleBuilder b;
   std::map<std::string, std::vector<float>> floats;
@@ -553,6 +559,7 @@ void serialize_episode(const SubsetSpec& s, const EpisodeRecord& rec, const std:
     if (!s.instruction_in_observation) floats["steps/discount"].push_back(1.0f);
   }
   if (!s.instruction_in_observation) bytes["episode_metadata/file_path"].push_back(file_path);
+  bytes["episode_metadata/skill"].push_back(task_family_name(task));
   for (auto& [k, v] : floats) b.add_floats(k, v);
   for (auto& [k, v] : ints) b.add_int64s(k, v);
   for (auto& [k, v] : bytes) b.add_bytes(k, std::span<const std::string>(v));
@@ -663,7 +670,7 @@ Result<SubsetReport> generate_subset(const SubsetSpec& s, const GenerateOptions&
         rep.defects.push_back("episode " + std::to_string(i) + ": too short (" + std::to_string(keep) + " steps)");
       }
     }
-    serialize_episode(s, rec, eef, "sim://" + s.name + "/episode_" + std::to_string(i), &payload);
+    serialize_episode(s, task, rec, eef, "sim://" + s.name + "/episode_" + std::to_string(i), &payload);
     const std::string split = (total >= 10 && i % 10 == 9) ? "val" : "train";
     ROLD_RETURN_IF_ERROR(writer->write_episode(split, payload));
     rep.bytes += payload.size();

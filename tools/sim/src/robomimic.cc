@@ -226,6 +226,8 @@ Result<std::vector<DownstreamFileReport>> write_downstream(const DownstreamOptio
         nlohmann::ordered_json meta;
         meta["lang"] = r.instruction;
         ROLD_RETURN_IF_ERROR(write_string_attr(g.id, "ep_meta", meta.dump(), path));
+        // rold's own attribute (real robomimic files have none): the ingest's skill label.
+        ROLD_RETURN_IF_ERROR(write_string_attr(g.id, "skill", task_family_name(cfg.task), path));
         total += static_cast<int64_t>(n);
         rep.samples += static_cast<int>(n);
       }
