@@ -517,6 +517,7 @@ Status Client::receive_latents(uint64_t rid, const std::function<Status(const La
           const auto& l = b.labels._buffer[i];
           v.labels[i].subset = l.subset ? l.subset : "";
           v.labels[i].instruction = l.instruction ? l.instruction : "";
+          v.labels[i].skill = l.skill ? l.skill : "";
           v.labels[i].episode = l.episode;
           v.labels[i].step = l.step;
         }

@@ -8,9 +8,11 @@
 The fixture is a tiny simulated corpus (`rold sim generate --preset tiny`) ingested with its
 own registry: real shards with normalization sections, made by rold's own commands.
 """
+import csv
 import json
 import os
 import random
+import re
 import shutil
 import signal
 import subprocess
@@ -218,6 +220,11 @@ def demo_runs_the_main_job(ctx):
     with open(os.path.join(out, "latents.csv")) as f:
         rows = f.read().splitlines()
     check(len(rows) == 201, f"latents.csv has {len(rows)} lines")
+    # The corpus is simulated: every latent's skill is its episode's task family.
+    table = list(csv.DictReader(rows))
+    skills = {r["skill"] for r in table}
+    check(all(re.fullmatch(r"[a-z_]+", s) for s in skills), f"latents.csv skills {sorted(skills)}")
+    check(len(skills) > 1, f"latents.csv has one skill only: {sorted(skills)}")
     check(os.path.getsize(os.path.join(out, "tsne.png")) > 10000, "tsne.png is missing or empty")
     # rold tsne never writes its coordinates over its input (latents.csv -> latents.png + .csv).
     lat = os.path.join(out, "latents.csv")

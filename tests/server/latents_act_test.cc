@@ -30,10 +30,11 @@ int32_t code_of(const Status& st) {
   return -1;
 }
 
-// <root>/set: subsets alpha, beta (6 episodes) and gamma (3), features F, embeddings T.
+// <root>/set: subsets alpha (6 episodes, skills as simulated episodes carry them), beta (6,
+// none, as a shard set from before skills) and gamma (3), features F, embeddings T.
 std::string make_shards(const std::string& root, const trainer::ModelConfig& cfg) {
   std::string set = root + "/set";
-  Status st = write_window_set(set, {{"alpha", 6, 20}, {"beta", 6, 20}, {"gamma", 3, 20}}, cfg.F, cfg.T, 0);
+  Status st = write_window_set(set, {{"alpha", 6, 20, "lift"}, {"beta", 6, 20}, {"gamma", 3, 20}}, cfg.F, cfg.T, 0);
   EXPECT_TRUE(st.ok()) << st.to_string();
   return set;
 }
@@ -110,6 +111,7 @@ TEST(Service, LatentsStreamIsCompleteLabelledAndEqualsTheEncoder) {
     EXPECT_LT(l.episode, 6u);
     EXPECT_LT(l.step, 22u);
     EXPECT_EQ(l.instruction, "task " + std::to_string(l.episode % 2)) << l.subset << " " << l.episode;
+    EXPECT_EQ(l.skill, l.subset == "alpha" ? "lift_" + std::to_string(l.episode % 3) : "") << l.subset << " " << l.episode;
   }
   EXPECT_EQ(subsets, (std::set<std::string>{"alpha", "beta"}));
 

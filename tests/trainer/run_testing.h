@@ -18,6 +18,7 @@ struct SubsetSpec {
   std::string name;
   int episodes = 4;
   int steps = 20;
+  std::string skill;  // non-empty: episode k's skill is "<skill>_<k % 3>"
 };
 
 inline Status write_window_set(const std::string& root, const std::vector<SubsetSpec>& subsets, int F, int E, int S,
@@ -32,6 +33,7 @@ inline Status write_window_set(const std::string& root, const std::vector<Subset
       e.source_file = spec.name + ".tfrecord";
       e.source_episode_index = k;
       e.embodiment = "test_arm";
+      if (!spec.skill.empty()) e.skill = spec.skill + "_" + std::to_string(k % 3);
       const int T = spec.steps + (k % 3);
       e.num_steps = T;
       e.action.resize(size_t(T) * 7);

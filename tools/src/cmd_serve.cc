@@ -442,7 +442,7 @@ void add_latent_rows(tsne::LatentsTable* t, const std::vector<server::LatentLabe
     t->subset.push_back(l.subset);
     t->episode.push_back(l.episode);
     t->step.push_back(l.step);
-    t->skill.push_back("");
+    t->skill.push_back(l.skill);
     t->instruction.push_back(l.instruction);
   }
   t->z.insert(t->z.end(), z.begin(), z.end());

@@ -55,7 +55,7 @@ struct LatentsQuery {
 };
 
 struct LatentLabelView {
-  std::string subset, instruction;
+  std::string subset, instruction, skill;  // skill: episode_metadata/skill, "" when none
   uint64_t episode = 0;
   uint32_t step = 0;
 };
