@@ -56,8 +56,10 @@ Status SkillLabels::open(const std::string& shard_set_path) {
 Result<const std::string*> SkillLabels::get(const std::string& subset, uint64_t episode) {
   auto [it, fresh] = cache_.try_emplace({subset, episode});
   if (!fresh) return &it->second;
-  const auto& schema = set_->manifest().subsets.at(subset).schema;
-  if (std::none_of(schema.begin(), schema.end(), [](const shards::KeySpec& k) { return k.key == shards::keys::kSkill; }))
+  auto info = set_->manifest().subsets.find(subset);
+  if (info == set_->manifest().subsets.end() ||
+      std::none_of(info->second.schema.begin(), info->second.schema.end(),
+                   [](const shards::KeySpec& k) { return k.key == shards::keys::kSkill; }))
     return &it->second;
   Status st = set_->read_payload(subset, episode, &payload_);
   if (st.ok()) st = shards::parse_example(payload_, &view_);

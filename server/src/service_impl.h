@@ -121,15 +121,13 @@ struct LoadedModel {
   std::string sha256;
 };
 
-// A latents stream: the request, then the sampler and model once the first step opened them.
-// One pool task encodes and sends one batch and re-queues the next, so a long stream shares
-// the workers with every other request instead of holding one.
 // Each episode's skill label (episode_metadata/skill), read once per episode and only that
 // key: the sampler's windows carry the instruction but not the skill. Subsets whose schema
 // has no skill (shard sets written before it) are not read.
 class SkillLabels {
  public:
-  Status open(const std::string& shard_set_path);
+  Status open(const std::string& shard_set_path);  // reads the manifest, not the shards
+  // Episode k's skill in subset ("" when none); the pointer stays valid until open().
   Result<const std::string*> get(const std::string& subset, uint64_t episode);
 
  private:
@@ -139,6 +137,9 @@ class SkillLabels {
   shards::ExampleView view_;
 };
 
+// A latents stream: the request, then the sampler and model once the first step opened them.
+// One pool task encodes and sends one batch and re-queues the next, so a long stream shares
+// the workers with every other request instead of holding one.
 struct LatentsJob {
   std::string client_id, checkpoint_id, shard_set;
   uint64_t request_id = 0, seed = 0;
