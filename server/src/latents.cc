@@ -43,33 +43,10 @@ void copy_rows(const trainer::Batch& from, int first, int n, trainer::Batch* to)
   to->episode = slice(from.episode, 1);
   to->start = slice(from.start, 1);
   to->instruction = slice(from.instruction, 1);
+  to->skill = slice(from.skill, 1);
 }
 
 }  // namespace
-
-Status SkillLabels::open(const std::string& shard_set_path) {
-  ROLD_ASSIGN_OR_RETURN(set_, shards::ShardSet::open(shard_set_path));
-  cache_.clear();
-  return Status::ok_status();
-}
-
-Result<const std::string*> SkillLabels::get(const std::string& subset, uint64_t episode) {
-  auto [it, fresh] = cache_.try_emplace({subset, episode});
-  if (!fresh) return &it->second;
-  auto info = set_->manifest().subsets.find(subset);
-  if (info == set_->manifest().subsets.end() ||
-      std::none_of(info->second.schema.begin(), info->second.schema.end(),
-                   [](const shards::KeySpec& k) { return k.key == shards::keys::kSkill; }))
-    return &it->second;
-  Status st = set_->read_payload(subset, episode, &payload_);
-  if (st.ok()) st = shards::parse_example(payload_, &view_);
-  if (st.ok()) st = shards::decode_episode_skill(view_, &it->second);
-  if (!st.ok()) {
-    cache_.erase(it);
-    return st;
-  }
-  return &it->second;
-}
 
 trainer::WindowOptions latents_window_options(const std::string& shard_set_path, const trainer::ModelConfig& cfg,
                                               const std::vector<std::string>& subsets, uint64_t seed) {
@@ -158,8 +135,6 @@ int32_t Service::Impl::open_latents(LatentsJob& j, std::string* msg) {
     return c == StatusCode::kNotFound || c == StatusCode::kInvalidArgument ? rold_dds_ERR_BAD_REQUEST : rold_dds_ERR_IO;
   }
   j.sampler = std::move(sampler).value();
-  if (Status st = j.skills.open(root.value()); !st.ok())
-    return fail(rold_dds_ERR_IO, "shard set '" + j.shard_set + "': " + st.to_string());
   const auto& s = *j.sampler;
   auto dim_err = [&](const std::string& what, int got, int want) {
     return fail(rold_dds_ERR_BAD_REQUEST, "shard set '" + j.shard_set + "' has " + what + " " + std::to_string(got) +
@@ -251,14 +226,11 @@ bool Service::Impl::latents_step(LatentsJob& j) {
   const auto& subsets = j.sampler->subsets();
   std::vector<rold_dds_LatentLabel> labels(rows);
   for (uint32_t r = 0; r < rows; ++r) {
-    const std::string& subset = subsets[b.subset[r]].name;
-    auto skill = j.skills.get(subset, b.episode[r]);  // stable: the cache's nodes do not move
-    if (!skill.ok()) return read_error(skill.status());
-    labels[r].subset = const_cast<char*>(subset.c_str());
+    labels[r].subset = const_cast<char*>(subsets[b.subset[r]].name.c_str());
     labels[r].episode = b.episode[r];
     labels[r].step = static_cast<uint32_t>(b.start[r]);
     labels[r].instruction = const_cast<char*>(b.instruction[r].c_str());
-    labels[r].skill = const_cast<char*>(skill.value()->c_str());
+    labels[r].skill = const_cast<char*>(b.skill[r].c_str());
   }
   rold_dds_LatentsBatch out{};
   out.client_id = const_cast<char*>(j.client_id.c_str());

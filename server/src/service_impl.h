@@ -121,22 +121,6 @@ struct LoadedModel {
   std::string sha256;
 };
 
-// Each episode's skill label (episode_metadata/skill), read once per episode and only that
-// key: the sampler's windows carry the instruction but not the skill. Subsets whose schema
-// has no skill (shard sets written before it) are not read.
-class SkillLabels {
- public:
-  Status open(const std::string& shard_set_path);  // reads the manifest, not the shards
-  // Episode k's skill in subset ("" when none); the pointer stays valid until open().
-  Result<const std::string*> get(const std::string& subset, uint64_t episode);
-
- private:
-  std::shared_ptr<shards::ShardSet> set_;
-  std::map<std::pair<std::string, uint64_t>, std::string> cache_;
-  std::string payload_;
-  shards::ExampleView view_;
-};
-
 // A latents stream: the request, then the sampler and model once the first step opened them.
 // One pool task encodes and sends one batch and re-queues the next, so a long stream shares
 // the workers with every other request instead of holding one.
@@ -148,7 +132,6 @@ struct LatentsJob {
   std::vector<uint64_t> episodes;  // non-empty: every window of these episodes of each subset
   std::shared_ptr<LoadedModel> model;
   std::unique_ptr<trainer::WindowSampler> sampler;
-  SkillLabels skills;
   uint32_t sent = 0, seq = 0;
   // Episodes mode: the (subset index, episode) still to read, and the windows of the current
   // episode not yet sent (rows pending_row.. of pending).

@@ -303,6 +303,7 @@ int run_encode(const ClientFlags& f) {
       labels[i].episode = b.episode[i];
       labels[i].step = static_cast<uint32_t>(b.start[i]);
       labels[i].instruction = b.instruction[i];
+      labels[i].skill = b.skill[i];
     }
     add_latent_rows(&table, labels, r.value().mean, r.value().dz);
     done += B;

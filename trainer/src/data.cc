@@ -96,7 +96,7 @@ struct WindowSampler::Impl {
     std::vector<int> subset;
     std::vector<uint64_t> episode;
     std::vector<int64_t> start;
-    std::vector<std::string> instruction;
+    std::vector<std::string> instruction, skill;
   };
   struct Built {
     uint64_t index = 0;
@@ -177,6 +177,7 @@ struct WindowSampler::Impl {
     out->episode.assign(n, 0);
     out->start.assign(n, 0);
     out->instruction.assign(n, std::string());
+    out->skill.assign(n, std::string());
     std::vector<int> order(n);
     for (int i = 0; i < n; ++i) order[i] = i;
     std::sort(order.begin(), order.end(), [&](int a, int b) {
@@ -241,6 +242,7 @@ struct WindowSampler::Impl {
     out->start[row] = start;
     if (!e.language_instruction.empty())
       out->instruction[row] = e.language_instruction[std::min<size_t>(size_t(start), e.language_instruction.size() - 1)];
+    out->skill[row] = e.skill;
   }
 
   Built build(uint64_t b) const {
@@ -332,6 +334,7 @@ struct WindowSampler::Impl {
     out->episode.resize(B);
     out->start.resize(B);
     out->instruction.resize(B);
+    out->skill.resize(B);
   }
 
   void copy_row(const Block& blk, int from, int to, Batch* out) const {
@@ -345,6 +348,7 @@ struct WindowSampler::Impl {
     out->episode[to] = blk.episode[from];
     out->start[to] = blk.start[from];
     out->instruction[to] = blk.instruction[from];
+    out->skill[to] = blk.skill[from];
   }
 
   Status seek(const SamplerPosition& p) {

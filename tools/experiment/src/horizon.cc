@@ -63,10 +63,8 @@ Result<json> horizon_latents(const HorizonLatentsRequest& r) {
   t.z = z;
   std::map<std::string, int> skills;
   for (size_t i = 0; i < n; ++i) {
-    const std::string& subset = sampler->subsets()[b.subset[i]].name;
-    auto it = r.skill_of_subset.find(subset);
-    t.subset.push_back(subset);
-    t.skill.push_back(it == r.skill_of_subset.end() ? "" : it->second);
+    t.subset.push_back(sampler->subsets()[b.subset[i]].name);
+    t.skill.push_back(b.skill[i]);
     t.episode.push_back(b.episode[i]);
     t.step.push_back(static_cast<uint32_t>(b.start[i]));
     t.instruction.push_back(b.instruction[i]);
@@ -82,7 +80,7 @@ Result<json> horizon_latents(const HorizonLatentsRequest& r) {
   po.width = 900;
   po.height = 700;
   po.title = "h = " + std::to_string(r.h) + ": " + std::to_string(n) + " latents by skill";
-  po.label_order = r.skill_order;
+  for (const auto& [skill, count] : skills) po.label_order.push_back(skill);  // one colour per skill in every h
   ROLD_RETURN_IF_ERROR(tsne::write_scatter_png(r.prefix + ".png", ts.y, t.skill, po));
   return json{{"h", r.h},
               {"windows", n},

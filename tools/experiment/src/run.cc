@@ -272,12 +272,10 @@ Result<json> horizon_study(const ExperimentConfig& cfg, const ExperimentOptions&
   const std::string& out = opt.output;
   std::vector<json> cells, latents;
   std::vector<std::string> pngs;
-  std::map<std::string, std::string> skill_of_subset;
   std::vector<std::string> subsets;
   for (const auto& t : hs.tasks) {
     ROLD_ASSIGN_OR_RETURN(std::string s, subset_for(reg, t, hs.data));
     subsets.push_back(s);
-    skill_of_subset[s] = t;
   }
   for (int h : hs.horizons) {
     const PlannedCell* policy_cell = nullptr;
@@ -303,8 +301,6 @@ Result<json> horizon_study(const ExperimentConfig& cfg, const ExperimentOptions&
       r.policy_name = rel(policy, out);
       r.shards = out + "/shards/downstream";
       r.subsets = subsets;
-      r.skill_of_subset = skill_of_subset;
-      r.skill_order = hs.tasks;
       r.h = h;
       r.windows = hs.windows;
       r.threads = cfg.threads;

@@ -59,11 +59,11 @@ struct Batch {
   std::vector<float> lang;     // [B, T]; zeros where the subset has no embedding
   std::vector<int> subset;     // index into WindowSampler::subsets(), per row
   // Where each row comes from (labels for latents; the trainer ignores them): episode index
-  // k in its subset, first step of the window, and that step's language instruction ("" when
-  // the episode has none).
+  // k in its subset, first step of the window, that step's language instruction ("" when
+  // the episode has none) and the episode's skill label (episode_metadata/skill, "" when none).
   std::vector<uint64_t> episode;
   std::vector<int64_t> start;
-  std::vector<std::string> instruction;
+  std::vector<std::string> instruction, skill;
   Inputs<float> inputs() const;  // pointers into this batch (state/lang nullptr when 0-dim)
 };
 

@@ -23,7 +23,6 @@
 #include <atomic>
 #include <cstdint>
 #include <functional>
-#include <map>
 #include <string>
 #include <utility>
 #include <vector>
@@ -136,15 +135,14 @@ std::string horizon_markdown(const ExperimentConfig& cfg, const std::vector<nloh
 
 // The horizon study's latents of one policy: `windows` windows of the subsets (at the
 // policy's h) through its autoencoder, written as prefix.csv (latents.csv, with the skill
-// column) and their t-SNE as prefix.png, coloured by skill (skill_order first). Returns
+// column: each episode's episode_metadata/skill) and their t-SNE as prefix.png, coloured by
+// skill (the same colour for a skill at every h). Returns
 // {"h", "windows", "skills": {skill: count}, "knn_skill_agreement", "tsne_kl", "policy",
 // "fingerprint"}.
 struct HorizonLatentsRequest {
   std::string policy, policy_name;  // the policy's run directory (or checkpoint) and its name
   std::string shards;
   std::vector<std::string> subsets;
-  std::map<std::string, std::string> skill_of_subset;
-  std::vector<std::string> skill_order;
   int h = 16, windows = 1500, threads = 2;
   std::string prefix, fingerprint;
 };
