@@ -2,7 +2,8 @@
 # has been measured of it): every method, ablation and baseline, the paper's eight tasks, PH
 # and MH, one training seed; the tiny preset, short schedules and fewer demonstrations. The
 # protocol is the paper's: no privileged state, at most 400 steps per episode, fixed episode
-# seeds; 20 episodes per cell instead of 50.
+# seeds; 20 episodes per cell instead of 50. The horizon study over the paper's h in
+# {4, 8, 16, 32}.
 #   rold experiment --config configs/experiments/table1-quick.yaml --output table1-quick
 name: table1-quick
 methods: [rold, rold_scratch, rold_regress, rold_task_aware, rold_obs_agnostic, dp, dp_scratch, act, act_scratch, lisa, lisa_scratch]
@@ -22,3 +23,6 @@ finetune: {steps: 600, ata_steps: 600, batch: 32, peak_lr: 1.0e-3, warmup: 50}
 eval: {episodes: 20, max_steps: 400, seed: 1000, sampler: ddim, steps: 50, execute: 8}
 # the paper's Table 2: DP and RoLD of lift PH with each sampler (speed.md)
 speed: {task: lift, data: ph, episodes: 20, samplers: [ddpm, ddim-250, ddim-100, ddim-50, ode, dpm2m-20]}
+# the paper's horizon study on the Robomimic trio (horizon.md, horizon_tsne.png): RoLD
+# pre-trained and fine-tuned at each h; h = 16 is the table's own
+horizon_study: {horizons: [4, 8, 16, 32], method: rold, tasks: [lift, can, square], data: ph, windows: 1500}

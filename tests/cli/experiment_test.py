@@ -112,9 +112,10 @@ def smoke_experiment_writes_every_cell_and_resumes_after_sigkill(ctx):
     check(untimed_speed(results(killed)["speed"]) == untimed_speed(r["speed"]), "after SIGKILL: the speed runs differ")
 
 
-# The smoke experiment with RoLD alone and the horizon study over h in {4, 8} (8 is the table's).
+# The smoke experiment with RoLD and DP, a one-sampler speed study and the horizon study over
+# h in {4, 8} (8 is the table's).
 HORIZON_CONFIG = """name: horizon
-methods: [rold]
+methods: [rold, dp]
 tasks: [lift]
 data: [ph]
 seeds: [1]
@@ -127,6 +128,7 @@ demos_mh: 3
 pretrain: {steps: 20, batch: 16, peak_lr: 1.0e-3, warmup: 5}
 finetune: {steps: 20, ata_steps: 20, batch: 16, peak_lr: 1.0e-3, warmup: 5}
 eval: {episodes: 2, max_steps: 40, steps: 10}
+speed: {task: lift, data: ph, episodes: 1, samplers: [ddim-10]}
 horizon_study: {horizons: [4, 8], windows: 120}
 """
 
@@ -140,10 +142,12 @@ def horizon_study_trains_each_h_and_draws_its_latents(ctx):
     harness.run_rold(ctx.rold, "experiment", "--config", cfg, "--registry", ctx.registry, "--output", out, rc=0,
                      timeout=900)
     r = results(out)
-    check(len(r["cells"]) == 1 and r["cells"][0]["horizon"] == 8, f"table cells {r['cells']}")
+    check([(c["row"], c["horizon"]) for c in r["cells"]] == [("rold", 8), ("dp", 8)], f"table cells {r['cells']}")
+    # The speed study samples the table's policies only, not the horizon study's.
+    check(sorted(x["row"] for x in r["speed"]) == ["dp", "rold"], f"speed {r['speed']}")
     h = r["horizon"]
     check(sorted(c["horizon"] for c in h["cells"]) == [4, 8], f"horizon cells {h['cells']}")
-    check(untimed([c for c in h["cells"] if c["horizon"] == 8]) == untimed(r["cells"]),
+    check(untimed([c for c in h["cells"] if c["horizon"] == 8]) == untimed(r["cells"][:1]),
           "the study's h = 8 cell is not the table's")
     runs = os.listdir(os.path.join(out, "runs"))
     check(sum("-h4-" in d for d in runs) == 3 and not any("-h8" in d for d in runs), f"runs {runs}")
@@ -162,7 +166,8 @@ def horizon_study_trains_each_h_and_draws_its_latents(ctx):
     # Again: everything kept, the latents too.
     p = harness.run_rold(ctx.rold, "experiment", "--config", cfg, "--registry", ctx.registry, "--output", out, rc=0,
                          timeout=900)
-    check("0 cells run, 2 kept" in p.stdout and "horizon study: latents" not in p.stdout, p.stdout[-800:])
+    check("0 cells run, 3 kept" in p.stdout and "horizon study: latents" not in p.stdout and "speed:" not in p.stdout,
+          p.stdout[-800:])
     if os.environ.get("ROLD_KEEP_WORK"):
         shutil.copytree(out, os.environ["ROLD_KEEP_WORK"], dirs_exist_ok=True)
 
@@ -171,7 +176,9 @@ def horizon_study_trains_each_h_and_draws_its_latents(ctx):
 def single_task_mode_fine_tunes_one_policy_per_task(ctx):
     cfg = os.path.join(ctx.work, "single.yaml")
     with open(cfg, "w") as f:
-        f.write(HORIZON_CONFIG.replace("methods: [rold]", "methods: [dp]").replace("tasks: [lift]", "tasks: [lift, drawer]")
+        f.write(HORIZON_CONFIG.replace("tasks: [lift]", "tasks: [lift, drawer]")
+                .replace("methods: [rold, dp]", "methods: [dp]")
+                .replace("speed: {task: lift, data: ph, episodes: 1, samplers: [ddim-10]}\n", "")
                 .replace("horizon_study: {horizons: [4, 8], windows: 120}", "multi_task: false"))
     out = os.path.join(ctx.work, "out")
     harness.run_rold(ctx.rold, "experiment", "--config", cfg, "--registry", ctx.registry, "--output", out, rc=0,

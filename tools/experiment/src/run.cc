@@ -460,13 +460,13 @@ Result<ExperimentResult> run_experiment(const ExperimentConfig& cfg, const Exper
     log(n + b);
   }
 
-  // 4. The speed study (Table 2): the rold and dp policies of one task and quality with each
-  // sampler, when the selection includes them.
+  // 4. The speed study (Table 2): the table's rold and dp policies of one task and quality
+  // with each sampler (not the horizon study's), when the selection includes them.
   std::vector<json> speed;
   if (!cfg.speed.task.empty()) {
     fs::create_directories(out + "/speed", ec);
     for (const PlannedCell& c : plan.cells) {
-      if (c.task != cfg.speed.task || c.data != cfg.speed.data || c.seed != cfg.seeds.front() ||
+      if (!c.table || c.task != cfg.speed.task || c.data != cfg.speed.data || c.seed != cfg.seeds.front() ||
           (c.method.name != "rold" && c.method.name != "dp"))
         continue;
       for (const auto& sp : cfg.speed.samplers) {
