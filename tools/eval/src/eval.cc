@@ -359,7 +359,11 @@ Status run_workers(const EvalOptions& opt, const std::vector<std::function<Statu
   if (workers.size() == 1) return workers[0](all);
   std::vector<Status> st(workers.size());
   std::vector<std::thread> threads;
-  for (size_t w = 0; w < workers.size(); ++w) threads.emplace_back([&, w] { st[w] = workers[w](all); });
+  for (size_t w = 0; w < workers.size(); ++w)
+    threads.emplace_back([&, w] {
+      st[w] = workers[w](all);
+      if (!st[w].ok()) all.next = opt.episodes;  // the others stop after their current episode
+    });
   for (auto& t : threads) t.join();
   for (const auto& s : st) ROLD_RETURN_IF_ERROR(s);
   return Status::ok_status();

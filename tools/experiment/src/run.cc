@@ -122,7 +122,6 @@ class Planner {
       subsets.push_back(s);
     }
     const bool table = h == cfg_.horizon;
-    const std::string hs = table ? "" : "-h" + std::to_string(h);
     std::vector<size_t> pre = pretraining(m, seed, h);
     for (const auto& task : tasks) {
       const size_t ti = std::find(cfg_.tasks.begin(), cfg_.tasks.end(), task) - cfg_.tasks.begin();
@@ -145,7 +144,7 @@ class Planner {
                              {"task", c.task},
                              {"subset", c.subset}}) +
                       hash8({{"code", code_}});
-      c.file = out_ + (table ? "/cells/" : "/horizon/") + m.name + hs + "-" + c.task + "-" + data + "-s" +
+      c.file = out_ + (table ? "/cells/" : "/horizon/") + m.name + h_suffix(h) + "-" + c.task + "-" + data + "-s" +
                std::to_string(seed) + ".json";
       plan_.cells.push_back(std::move(c));
     }
@@ -328,8 +327,9 @@ Result<ExperimentResult> run_experiment(const ExperimentConfig& cfg, const Exper
   };
   if (cfg.registry.empty()) return invalid_argument("the experiment needs the downstream registry");
   std::error_code ec;
-  for (const char* d : {"/cells", "/horizon"}) {
-    if (std::string(d) == "/horizon" && cfg.horizon_study.horizons.empty()) continue;
+  std::vector<std::string> dirs = {"/cells"};
+  if (!cfg.horizon_study.horizons.empty()) dirs.push_back("/horizon");
+  for (const auto& d : dirs) {
     fs::create_directories(out + d, ec);
     if (ec) return io_error("cannot create " + out + d + ": " + ec.message());
   }
