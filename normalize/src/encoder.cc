@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cctype>
 #include <cmath>
+#include <cstdio>
 #include <cstring>
 
 #include <immintrin.h>
@@ -228,24 +229,110 @@ Status ImageEncoder::encode_planes(const YCbCr420& planes, float* out) {
 
 namespace {
 
+// How an ONNX net wants its input: side x side pixels (resized, not cropped), in the given
+// channel order, each value (pixel / 255 * range - mean[c]) / std[c], NCHW.
+struct OnnxPreprocess {
+  int size = 224;
+  double mean[3] = {0, 0, 0}, std[3] = {1, 1, 1};
+  bool bgr = false;
+  double range = 1;  // 1: pixels in [0, 1]; 255: in [0, 255]
+
+  bool is_default() const {
+    const OnnxPreprocess d;
+    return size == d.size && bgr == d.bgr && range == d.range && std::equal(mean, mean + 3, d.mean) &&
+           std::equal(std, std + 3, d.std);
+  }
+  // "size=S&mean=a,b,c&std=a,b,c&order=rgb&range=1", every key, shortest round-trip numbers.
+  std::string to_query() const {
+    auto num = [](double v) {
+      char b[32];
+      std::snprintf(b, sizeof b, "%.9g", v);
+      return std::string(b);
+    };
+    auto three = [&](const double* v) { return num(v[0]) + "," + num(v[1]) + "," + num(v[2]); };
+    return "size=" + std::to_string(size) + "&mean=" + three(mean) + "&std=" + three(std) +
+           "&order=" + (bgr ? "bgr" : "rgb") + "&range=" + num(range);
+  }
+  static Result<OnnxPreprocess> parse(const std::string& query, const std::string& spec) {
+    OnnxPreprocess p;
+    auto bad = [&](const std::string& what) {
+      return invalid_argument("image encoder '" + spec + "': " + what +
+                              " (expected onnx:PATH?size=S&mean=a,b,c&std=a,b,c&order=rgb|bgr&range=1|255)");
+    };
+    auto number = [](const std::string& t, double* v) {
+      char* end = nullptr;
+      *v = std::strtod(t.c_str(), &end);
+      return !t.empty() && *end == '\0' && std::isfinite(*v);
+    };
+    size_t pos = 0;
+    while (pos <= query.size()) {
+      size_t amp = query.find('&', pos);
+      if (amp == std::string::npos) amp = query.size();
+      const std::string item = query.substr(pos, amp - pos);
+      pos = amp + 1;
+      const size_t eq = item.find('=');
+      if (eq == std::string::npos) return bad("'" + item + "' is not key=value");
+      const std::string key = item.substr(0, eq), value = item.substr(eq + 1);
+      if (key == "size") {
+        double v;
+        if (!number(value, &v) || v < 1 || v > 4096 || v != std::floor(v)) return bad("size '" + value + "'");
+        p.size = static_cast<int>(v);
+      } else if (key == "mean" || key == "std") {
+        double* dst = key == "mean" ? p.mean : p.std;
+        size_t a = 0;
+        for (int c = 0; c < 3; ++c) {
+          size_t comma = value.find(',', a);
+          if ((c < 2) != (comma != std::string::npos)) return bad(key + " '" + value + "' is not three numbers");
+          if (!number(value.substr(a, c < 2 ? comma - a : std::string::npos), &dst[c]))
+            return bad(key + " '" + value + "' is not three numbers");
+          a = comma + 1;
+        }
+        if (key == "std" && (p.std[0] <= 0 || p.std[1] <= 0 || p.std[2] <= 0)) return bad("std must be positive");
+      } else if (key == "order") {
+        if (value != "rgb" && value != "bgr") return bad("order '" + value + "'");
+        p.bgr = value == "bgr";
+      } else if (key == "range") {
+        if (value != "1" && value != "255") return bad("range '" + value + "'");
+        p.range = value == "1" ? 1 : 255;
+      } else {
+        return bad("unknown option '" + key + "'");
+      }
+    }
+    return p;
+  }
+};
+
 class OnnxEncoder final : public ImageEncoder {
  public:
-  OnnxEncoder(cv::dnn::Net net, std::string path, int dim) : net_(std::move(net)), path_(std::move(path)), dim_(dim) {}
+  OnnxEncoder(cv::dnn::Net net, std::string path, OnnxPreprocess pre, int dim)
+      : net_(std::move(net)), path_(std::move(path)), pre_(pre), dim_(dim) {}
   int dim() const override { return dim_; }
-  std::string name() const override { return "onnx:" + path_; }
+  // The path alone with the default preprocessing (as before the options existed), else the
+  // path and every option: the manifest's record rebuilds the same encoder.
+  std::string name() const override {
+    std::string n = "onnx:" + path_;
+    if (!pre_.is_default()) n.append(1, '?').append(pre_.to_query());
+    return n;
+  }
   Status encode(const cv::Mat& bgr, float* out) override {
     std::vector<float> v;
-    ROLD_RETURN_IF_ERROR(run(net_, bgr, &v));
+    ROLD_RETURN_IF_ERROR(run(net_, pre_, bgr, &v));
     if (static_cast<int>(v.size()) != dim_)
       return data_error("ONNX encoder output has " + std::to_string(v.size()) + " values, expected " +
                         std::to_string(dim_));
     std::copy(v.begin(), v.end(), out);
     return {};
   }
-  static Status run(cv::dnn::Net& net, const cv::Mat& bgr, std::vector<float>* out) {
+  static Status run(cv::dnn::Net& net, const OnnxPreprocess& pre, const cv::Mat& bgr, std::vector<float>* out) {
     try {
-      cv::Mat blob = cv::dnn::blobFromImage(bgr, 1.0 / 255.0, cv::Size(224, 224), cv::Scalar(), /*swapRB=*/true,
+      cv::Mat blob = cv::dnn::blobFromImage(bgr, 1.0, cv::Size(pre.size, pre.size), cv::Scalar(), /*swapRB=*/!pre.bgr,
                                             /*crop=*/false, CV_32F);
+      const int plane = pre.size * pre.size;
+      float* px = blob.ptr<float>();
+      for (int c = 0; c < 3; ++c) {
+        const float a = static_cast<float>(pre.range / 255.0 / pre.std[c]), b = static_cast<float>(pre.mean[c] / pre.std[c]);
+        for (int i = 0; i < plane; ++i) px[c * plane + i] = px[c * plane + i] * a - b;
+      }
       net.setInput(blob);
       cv::Mat o = net.forward();
       out->clear();
@@ -270,6 +357,7 @@ class OnnxEncoder final : public ImageEncoder {
  private:
   cv::dnn::Net net_;
   std::string path_;
+  OnnxPreprocess pre_;
   int dim_;
 };
 
@@ -353,6 +441,11 @@ Result<std::unique_ptr<ImageEncoder>> make_image_encoder(const std::string& spec
   }
   if (spec.rfind("onnx:", 0) == 0) {
     std::string path = spec.substr(5);
+    OnnxPreprocess pre;
+    if (size_t q = path.rfind('?'); q != std::string::npos) {
+      ROLD_ASSIGN_OR_RETURN(pre, OnnxPreprocess::parse(path.substr(q + 1), spec));
+      path.resize(q);
+    }
     cv::dnn::Net net;
     try {
       net = cv::dnn::readNetFromONNX(path);
@@ -362,11 +455,11 @@ Result<std::unique_ptr<ImageEncoder>> make_image_encoder(const std::string& spec
     if (net.empty()) return data_error("cannot load ONNX model").at_file(path);
     // Probe the output size once.
     std::vector<float> probe;
-    cv::Mat grey(224, 224, CV_8UC3, cv::Scalar(128, 128, 128));
-    Status st = OnnxEncoder::run(net, grey, &probe);
+    cv::Mat grey(pre.size, pre.size, CV_8UC3, cv::Scalar(128, 128, 128));
+    Status st = OnnxEncoder::run(net, pre, grey, &probe);
     if (!st.ok()) return std::move(st).at_file(path);
     if (probe.empty()) return data_error("ONNX model has an empty output").at_file(path);
-    return std::unique_ptr<ImageEncoder>(new OnnxEncoder(std::move(net), path, static_cast<int>(probe.size())));
+    return std::unique_ptr<ImageEncoder>(new OnnxEncoder(std::move(net), path, pre, static_cast<int>(probe.size())));
   }
   return invalid_argument("unknown image encoder '" + spec + "' (expected builtin, builtin:SEED or onnx:PATH)");
 }

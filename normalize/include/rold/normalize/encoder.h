@@ -48,9 +48,13 @@ std::unique_ptr<ImageEncoder> make_builtin_image_encoder(uint64_t seed = kBuilti
 // level. For tests; not thread-safe.
 int set_builtin_encoder_kernel(int level);
 
-// "builtin", "builtin:SEED", or "onnx:PATH" (the net's output is flattened; a 4-D output
-// is average-pooled over its spatial dimensions). Input to ONNX nets: 224x224 RGB in
-// [0, 1], NCHW.
+// "builtin", "builtin:SEED", or "onnx:PATH[?OPTIONS]" (the net's output is flattened; a 4-D
+// output is average-pooled over its spatial dimensions). Input to ONNX nets: the image
+// resized to size x size, NCHW, each value (pixel / 255 * range - mean[c]) / std[c] in the
+// given channel order. OPTIONS: size=S&mean=a,b,c&std=a,b,c&order=rgb|bgr&range=1|255, any
+// subset; the defaults (224, mean 0, std 1, rgb, range 1: RGB in [0, 1]) are those of
+// "onnx:PATH". ImageNet-normalized nets such as R3M's ResNet export:
+// "onnx:r3m.onnx?mean=0.485,0.456,0.406&std=0.229,0.224,0.225". name() records every option.
 Result<std::unique_ptr<ImageEncoder>> make_image_encoder(const std::string& spec);
 
 // ---- text -------------------------------------------------------------------------
