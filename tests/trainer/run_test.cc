@@ -99,6 +99,59 @@ TEST(Run, ResumeGivesTheSameLossesAsAnUninterruptedRun) {
   EXPECT_NEAR(last_loss[0], last_loss[1], 1e-3 * std::abs(last_loss[0]));
 }
 
+// With optim.ema_decay, a checkpoint's model file is the EMA of the weights (what eval and the
+// next phase read), the optimizer file keeps the raw weights, validation reads the EMA, and a
+// stopped run resumes to the same files as an uninterrupted one.
+TEST(Run, EmaWeightsAreTheCheckpointsModelAndResumeExactly) {
+  shards::testing::ScratchDir dir;
+  const std::string root = dir.path();
+  ASSERT_TRUE(testing_support::write_window_set(root + "/shards", {{"a", 6, 30}, {"b", 4, 20}}, 16, 8, 0).ok());
+  RunConfig full = small_run(root + "/full", root + "/shards");
+  full.optim.ema_decay = 0.99;
+  auto a = run_training(full);
+  ASSERT_TRUE(a.ok()) << a.status().to_string();
+  ASSERT_TRUE(a.value().finished);
+  const std::string ck = a.value().last_checkpoint;
+  auto model = load_model(ck + "/model.safetensors");
+  ASSERT_TRUE(model.ok()) << model.status().to_string();
+  Adam adam(0, {});
+  Ema ema;
+  AlignedVector<float> raw;
+  ASSERT_TRUE(load_optimizer(ck + "/optim.safetensors", (*model)->params(), &adam, &ema, &raw).ok());
+  const auto& v = (*model)->params().values();
+  ASSERT_EQ(ema.shadow().size(), raw.size());
+  size_t differ = 0;
+  for (size_t i = 0; i < raw.size(); ++i) {
+    ASSERT_EQ(v[i], ema.shadow()[i]) << i;  // the model file is the average
+    differ += raw[i] != ema.shadow()[i];
+  }
+  EXPECT_GT(differ, raw.size() / 2) << "the raw weights should differ from their average";
+
+  // Without EMA, the same run's weights are the raw ones: the average is not a no-op.
+  RunConfig plain = small_run(root + "/plain", root + "/shards");
+  auto p = run_training(plain);
+  ASSERT_TRUE(p.ok()) << p.status().to_string();
+  auto plain_model = load_model(p.value().last_checkpoint + "/model.safetensors");
+  ASSERT_TRUE(plain_model.ok());
+  size_t same_as_raw = 0;
+  for (size_t i = 0; i < raw.size(); ++i) same_as_raw += (*plain_model)->params().values()[i] == raw[i];
+  EXPECT_EQ(same_as_raw, raw.size()) << "EMA must not change the training trajectory";
+
+  RunConfig part = small_run(root + "/part", root + "/shards");
+  part.optim.ema_decay = 0.99;
+  part.stop_after = 27;
+  ASSERT_TRUE(run_training(part).ok());
+  part.stop_after = -1;
+  auto b = run_training(part);
+  ASSERT_TRUE(b.ok()) << b.status().to_string();
+  EXPECT_TRUE(b.value().resumed);
+  for (const char* f : {"/model.safetensors", "/optim.safetensors"})
+    EXPECT_TRUE(shards::read_file(ck + f).value() == shards::read_file(b.value().last_checkpoint + f).value()) << f;
+  const auto ma = metrics_of(full.run_dir), mb = metrics_of(part.run_dir);
+  ASSERT_EQ(ma.size(), mb.size());
+  for (size_t i = 0; i < ma.size(); ++i) EXPECT_EQ(ma[i].dump(), mb[i].dump()) << "line " << i;
+}
+
 TEST(Run, CorruptLatestCheckpointFallsBackToThePrevious) {
   shards::testing::ScratchDir dir;
   const std::string root = dir.path();

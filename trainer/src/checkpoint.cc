@@ -88,7 +88,8 @@ Result<std::unique_ptr<Model<float>>> load_model(const std::string& path) {
   return model;
 }
 
-Status save_optimizer(const std::string& path, const ParamStore<float>& ps, const Adam& adam, const Ema* ema) {
+Status save_optimizer(const std::string& path, const ParamStore<float>& ps, const Adam& adam, const Ema* ema,
+                      const float* raw_weights) {
   if (adam.m().size() != ps.num_trainable())
     return invalid_argument("optimizer state does not match the model's trainable size");
   if (ema && ema->shadow().size() != ps.num_trainable())
@@ -100,6 +101,8 @@ Status save_optimizer(const std::string& path, const ParamStore<float>& ps, cons
     refs.push_back(TensorRef{"exp_avg_sq." + e.name, "F32", e.shape, bytes_of(adam.v().data() + e.offset, e.size)});
     if (ema)
       refs.push_back(TensorRef{"ema." + e.name, "F32", e.shape, bytes_of(ema->shadow().data() + e.offset, e.size)});
+    if (ema && raw_weights)
+      refs.push_back(TensorRef{"weights." + e.name, "F32", e.shape, bytes_of(raw_weights + e.offset, e.size)});
   }
   const auto& o = adam.options();
   nlohmann::json opt = {{"beta1", o.beta1},
@@ -112,12 +115,16 @@ Status save_optimizer(const std::string& path, const ParamStore<float>& ps, cons
   return write_safetensors(path, refs, meta);
 }
 
-Status load_optimizer(const std::string& path, const ParamStore<float>& ps, Adam* adam, Ema* ema) {
+Status load_optimizer(const std::string& path, const ParamStore<float>& ps, Adam* adam, Ema* ema,
+                      AlignedVector<float>* raw_weights) {
   ROLD_ASSIGN_OR_RETURN(SafetensorsFile file, SafetensorsFile::read(path));
   std::vector<std::string> prefixes{"exp_avg.", "exp_avg_sq."};
-  const bool file_has_ema = std::any_of(file.tensors().begin(), file.tensors().end(),
-                                        [](const TensorInfo& t) { return t.name.rfind("ema.", 0) == 0; });
-  if (ema || file_has_ema) prefixes.push_back("ema.");
+  auto file_has = [&](const char* prefix) {
+    return std::any_of(file.tensors().begin(), file.tensors().end(),
+                       [&](const TensorInfo& t) { return t.name.rfind(prefix, 0) == 0; });
+  };
+  if (ema || file_has("ema.")) prefixes.push_back("ema.");
+  if ((ema && raw_weights) || file_has("weights.")) prefixes.push_back("weights.");
   ROLD_RETURN_IF_ERROR(check_tensors(file, ps, prefixes, true, path));
   const auto& md = file.metadata();
   auto step_it = md.find("step");
@@ -156,6 +163,14 @@ Status load_optimizer(const std::string& path, const ParamStore<float>& ps, Adam
       if (!e.trainable) continue;
       auto w = file.data(*file.find("ema." + e.name));
       std::memcpy(ema->shadow().data() + e.offset, w.data(), w.size());
+    }
+  }
+  if (ema && raw_weights) {
+    raw_weights->assign(ps.num_trainable(), 0.f);
+    for (const auto& e : ps.entries()) {
+      if (!e.trainable) continue;
+      auto w = file.data(*file.find("weights." + e.name));
+      std::memcpy(raw_weights->data() + e.offset, w.data(), w.size());
     }
   }
   return Status();

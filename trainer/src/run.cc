@@ -174,6 +174,16 @@ struct Trainer {
     replicas = std::make_unique<DataParallel>(*model, cfg.threads);
   }
 
+  // With EMA, the model's trainable values and the shadow change places: the shadow is what
+  // validation, checkpoints' model files and the next phase use; the raw weights keep
+  // training. Called in pairs.
+  void swap_ema() {
+    if (!opt || !opt->has_ema()) return;
+    auto& v = model->params().values();
+    auto& sh = opt->ema().shadow();
+    std::swap_ranges(sh.begin(), sh.end(), v.begin());
+  }
+
   // A fresh model for phase p (from its initialisation), a fresh optimizer.
   Status begin_phase(size_t p, const std::string& previous_phase_model) {
     phase = p;
@@ -305,6 +315,7 @@ struct Trainer {
 
   double validate() {
     if (val.empty()) return std::numeric_limits<double>::quiet_NaN();
+    swap_ema();  // the weights a checkpoint's model file holds
     double sum = 0;
     int n = 0;
     for (size_t i = 0; i < val.size(); ++i) {
@@ -314,6 +325,7 @@ struct Trainer {
       sum += loss_on(val[i], r, false).mse * val[i].B;
       n += val[i].B;
     }
+    swap_ema();
     return sum / n;
   }
 
@@ -374,9 +386,14 @@ struct Trainer {
 
   Status save_checkpoint(bool phase_done) {
     ROLD_ASSIGN_OR_RETURN(const std::string tmp, begin_checkpoint(cfg.run_dir, step));
-    ROLD_RETURN_IF_ERROR(save_model(tmp + "/" + kModelFile, *model));
+    // With EMA the model file holds the averaged weights (what is evaluated, served and
+    // fine-tuned from) and the optimizer file the raw ones the run resumes from.
+    swap_ema();
+    Status saved = save_model(tmp + "/" + kModelFile, *model);
+    swap_ema();
+    ROLD_RETURN_IF_ERROR(saved);
     ROLD_RETURN_IF_ERROR(save_optimizer(tmp + "/" + kOptimizerFile, model->params(), opt->adam(),
-                                        cfg.optim.ema_decay > 0 ? &opt->ema() : nullptr));
+                                        opt->has_ema() ? &opt->ema() : nullptr, model->params().values().data()));
     const bool val_now = last_val_step == step;
     json st = {{"step", step},
                {"stage", cfg.stage},
@@ -446,8 +463,11 @@ struct Trainer {
     ROLD_ASSIGN_OR_RETURN(auto loaded, load_model(info.dir + "/" + kModelFile));
     adopt(std::move(loaded));
     opt = std::make_unique<Optimizer>(model->params(), step_options(phase));
+    AlignedVector<float> raw;
     ROLD_RETURN_IF_ERROR(load_optimizer(info.dir + "/" + kOptimizerFile, model->params(), &opt->adam(),
-                                        cfg.optim.ema_decay > 0 ? &opt->ema() : nullptr));
+                                        opt->has_ema() ? &opt->ema() : nullptr, &raw));
+    if (opt->has_ema())  // the model file held the average: the raw weights go on training
+      std::copy(raw.begin(), raw.end(), model->params().values().begin());
     ROLD_RETURN_IF_ERROR(rng_from_json(st.value("rng", json()), &rng).at_file(info.dir + "/" + kStateFile));
     ROLD_ASSIGN_OR_RETURN(auto pos, SamplerPosition::from_json(st.value("sampler", json())));
     ROLD_RETURN_IF_ERROR(sampler->seek(pos));

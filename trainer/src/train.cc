@@ -39,7 +39,10 @@ double Optimizer::step(ParamStore<float>& ps) {
   // cosine_lr(0) is 0 with warm-up; step s uses the rate of s + 1 so the first step moves.
   const double rate = cosine_lr(adam_.steps() + 1, opt_.warmup, opt_.total, opt_.peak_lr, opt_.min_lr);
   adam_.step(ps.values().data(), ps.grads().data(), rate);
-  if (opt_.ema_decay > 0) ema_.update(ps.values().data(), opt_.ema_decay);
+  if (opt_.ema_decay > 0) {
+    const double warm = 1.0 - std::pow(double(adam_.steps()), -0.75);  // t = steps() - 1 earlier steps
+    ema_.update(ps.values().data(), std::min(opt_.ema_decay, warm));
+  }
   return norm;
 }
 

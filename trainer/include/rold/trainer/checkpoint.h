@@ -2,7 +2,9 @@
 // buffer under its PyTorch state_dict name (F32) and the model config as JSON under
 // __metadata__["config"]; the optimizer file holds Adam's moments per parameter
 // ("exp_avg.<name>", "exp_avg_sq.<name>"), the EMA of the weights when there is one
-// ("ema.<name>"), and the step count and options in metadata.
+// ("ema.<name>") together with the raw trainable weights it follows ("weights.<name>": a
+// training run's model file then holds the EMA, docs/training.md), and the step count and
+// options in metadata.
 #pragma once
 
 #include <memory>
@@ -25,9 +27,12 @@ Result<ModelConfig> read_model_config(const SafetensorsFile& file, const std::st
 // Rebuilds the model from __metadata__["config"], then loads its weights.
 Result<std::unique_ptr<Model<float>>> load_model(const std::string& path);
 
-Status save_optimizer(const std::string& path, const ParamStore<float>& ps, const Adam& adam, const Ema* ema = nullptr);
+// With ema, raw_weights (ps's trainable size) is stored next to it when given.
+Status save_optimizer(const std::string& path, const ParamStore<float>& ps, const Adam& adam, const Ema* ema = nullptr,
+                      const float* raw_weights = nullptr);
 // adam is resized to ps's trainable size; names and shapes must match ps. When ema is given,
-// the file must hold the EMA too.
-Status load_optimizer(const std::string& path, const ParamStore<float>& ps, Adam* adam, Ema* ema = nullptr);
+// the file must hold the EMA too; when raw_weights is given, the raw weights too (resized).
+Status load_optimizer(const std::string& path, const ParamStore<float>& ps, Adam* adam, Ema* ema = nullptr,
+                      AlignedVector<float>* raw_weights = nullptr);
 
 }  // namespace rold::trainer

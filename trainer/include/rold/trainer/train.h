@@ -18,7 +18,10 @@ struct StepOptions {
   double peak_lr = 1e-4, min_lr = 0.0;
   int64_t warmup = 1000, total = 100000;
   double clip_norm = 1.0;   // <= 0: no clipping
-  double ema_decay = 0.0;   // 0: no EMA
+  // 0: no EMA. Else the shadow follows the weights with decay min(ema_decay, 1 - (1 + t)^-0.75)
+  // after t earlier steps (diffusion_policy's EMAModel warm-up: short runs still average), and
+  // the run's checkpoints, validation and evaluation use the shadow (docs/training.md).
+  double ema_decay = 0.0;
   AdamOptions adam;
 };
 
@@ -33,6 +36,8 @@ class Optimizer {
   Adam& adam() { return adam_; }
   const Adam& adam() const { return adam_; }
   Ema& ema() { return ema_; }
+  const Ema& ema() const { return ema_; }
+  bool has_ema() const { return opt_.ema_decay > 0; }
   const StepOptions& options() const { return opt_; }
 
  private:
