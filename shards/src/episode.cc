@@ -16,6 +16,13 @@ std::string view_jpeg(std::string_view view) {
 std::string view_feature(std::string_view view) {
   return "steps/observation/" + std::string(view) + "/feature";
 }
+std::string feature_key_view(std::string_view key) {
+  static constexpr std::string_view kPrefix = "steps/observation/", kSuffix = "/feature";
+  if (key.size() <= kPrefix.size() + kSuffix.size() || key.substr(0, kPrefix.size()) != kPrefix ||
+      key.substr(key.size() - kSuffix.size()) != kSuffix)
+    return "";
+  return std::string(key.substr(kPrefix.size(), key.size() - kPrefix.size() - kSuffix.size()));
+}
 }  // namespace keys
 
 namespace {

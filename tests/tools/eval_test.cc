@@ -99,7 +99,8 @@ void check_replay(const std::string& view) {
   ASSERT_TRUE(b.ok()) << b.status().to_string();
   InputBuilder& in = **b;
   EXPECT_EQ(in.spec().subset, "robomimic_lift_ph");
-  EXPECT_EQ(in.spec().view, view);
+  EXPECT_EQ(in.spec().view_names(), view == "all" ? "agentview+eye_in_hand" : view);
+  const size_t V = in.spec().views.size();
   EXPECT_EQ(in.spec().feature_dim, 512);
   EXPECT_EQ(in.spec().state_dim, 9);
   EXPECT_EQ(in.spec().lang_dim, 768);
@@ -108,20 +109,22 @@ void check_replay(const std::string& view) {
   ASSERT_TRUE(set.ok());
   shards::Episode e;
   ASSERT_TRUE((*set)->read_episode("robomimic_lift_ph", 0, &e).ok());
-  const shards::EpisodeView* stored = nullptr;
-  for (const auto& v : e.views)
-    if (v.name == view) stored = &v;
-  ASSERT_NE(stored, nullptr);
+  std::vector<const shards::EpisodeView*> views;  // the stored views in the spec's order
+  for (const auto& vi : in.spec().views)
+    for (const auto& v : e.views)
+      if (v.name == vi.name) views.push_back(&v);
+  ASSERT_EQ(views.size(), V);
+  const shards::EpisodeView* stored = views[0];
   ASSERT_EQ(stored->feature_dim, 512);
 
   auto cfg = in.env_config("lift");
   ASSERT_TRUE(cfg.ok());
-  ASSERT_EQ(cfg->cameras.size(), 1u);
+  ASSERT_EQ(cfg->cameras.size(), V);
   auto env = sim::Env::create(*cfg);
   ASSERT_TRUE(env.ok());
   // demo_0 is the first successful attempt of "lift/ph": find its seed by the first state.
   sim::Observation obs;
-  std::vector<float> state(9), feature(512), lang(768);
+  std::vector<float> state(9), feature(512 * V), lang(768);
   bool found = false;
   for (uint64_t attempt = 0; attempt < 8 && !found; ++attempt) {
     auto o = (*env)->reset(sim::derive_seed(kDemoSeed, "lift/ph", attempt));
@@ -153,11 +156,12 @@ void check_replay(const std::string& view) {
   }
   int feature_mismatches = 0, state_mismatches = 0;
   for (int64_t t = 0; t < e.num_steps; ++t) {
-    ASSERT_EQ(obs.images.size(), 1u);
-    ASSERT_TRUE(in.image_feature(obs.images[0], feature.data()).ok());
+    ASSERT_EQ(obs.images.size(), V);
+    ASSERT_TRUE(in.image_features(obs.images, feature.data()).ok());
     ASSERT_TRUE(in.state(obs, state.data()).ok());
-    for (int i = 0; i < 512; ++i)
-      feature_mismatches += shards::float_to_half(feature[i]) != stored->feature[t * 512 + i];
+    for (size_t v = 0; v < V; ++v)
+      for (int i = 0; i < 512; ++i)
+        feature_mismatches += shards::float_to_half(feature[v * 512 + i]) != views[v]->feature[t * 512 + i];
     for (int i = 0; i < 9; ++i) state_mismatches += state[i] != e.state[t * 9 + i];
     auto next = (*env)->step(std::span<const float>(e.action.data() + t * 7, 7));
     ASSERT_TRUE(next.ok());
@@ -171,6 +175,10 @@ void check_replay(const std::string& view) {
 TEST(Eval, AgentviewFeatureAndStateEqualWhatIngestStored) {
   check_replay("agentview");
 }
+// A policy fine-tuned with data.all_views reads both cameras, in the sampler's order.
+TEST(Eval, AllViewsFeaturesEqualWhatIngestStored) {
+  check_replay("all");
+}
 TEST(Eval, EyeInHandFeatureEqualsWhatIngestStored) {
   check_replay("eye_in_hand");
 }
@@ -178,8 +186,8 @@ TEST(Eval, EyeInHandFeatureEqualsWhatIngestStored) {
 TEST(Eval, CanonicalViewIsTheDefault) {
   auto b = InputBuilder::open(shards_dir(), "robomimic_lift_ph", "");
   ASSERT_TRUE(b.ok()) << b.status().to_string();
-  EXPECT_EQ((*b)->spec().view, "agentview");
-  EXPECT_EQ((*b)->spec().camera, sim::CameraMount::kFront);
+  EXPECT_EQ((*b)->spec().view_names(), "agentview");
+  EXPECT_EQ((*b)->spec().views.at(0).camera, sim::CameraMount::kFront);
   EXPECT_EQ((*b)->spec().image_encoder, "builtin:1380928580");
   EXPECT_EQ((*b)->spec().text_encoder, "hashed:768");
 }

@@ -228,6 +228,52 @@ TEST_F(DataTest, WindowsAreTheEpisodesValuesAndPadPastTheEnd) {
   EXPECT_EQ(in.lang, b.lang.data());
 }
 
+// all_views: every sample carries each view's feature of its first step, in key order (the
+// model's n_img tokens), in training, validation and episode windows alike.
+TEST_F(DataTest, AllViewsGivesEveryViewsFeatureInOrder) {
+  ASSERT_TRUE(write_set(dir_.path(), {{.name = "a", .episodes = 12, .views = 3}, {.name = "b", .episodes = 8, .views = 3}}).ok());
+  WindowOptions o = options();
+  o.all_views = true;
+  auto s = open_ok(o);
+  ASSERT_TRUE(s);
+  EXPECT_EQ(s->views_per_sample(), 3);
+  Batch b;
+  ASSERT_TRUE(s->next(32, &b).ok());
+  EXPECT_EQ(b.V, 3);
+  ASSERT_EQ(b.img.size(), size_t(32) * 3 * 4);
+  auto check = [](const Batch& x) {
+    for (int r = 0; r < x.B; ++r)
+      for (int v = 0; v < 3; ++v) {  // the synthetic feature: t + 256 view + 0.25 f
+        const float* f = &x.img[(size_t(r) * 3 + v) * 4];
+        ASSERT_EQ(f[0], float(x.start[r] + 256 * v)) << r << " " << v;
+        ASSERT_NEAR(f[3], f[0] + 0.75f, 0.5f);  // float16 steps are 0.5 above 512
+      }
+  };
+  check(b);
+  auto val = s->validation(16, 40);
+  ASSERT_TRUE(val.ok()) << val.status().to_string();
+  ASSERT_FALSE(val.value().empty());
+  for (const auto& vb : val.value()) check(vb);
+  Batch ep;
+  ASSERT_TRUE(s->episode_windows(0, 0, &ep).ok());
+  check(ep);
+  EXPECT_EQ(s->describe()["options"]["all_views"], true);
+
+  // Without it, one view at random: V = 1.
+  auto one = open_ok(options());
+  ASSERT_TRUE(one);
+  EXPECT_EQ(one->views_per_sample(), 1);
+}
+
+TEST_F(DataTest, AllViewsNeedsTheSameNumberOfViews) {
+  ASSERT_TRUE(write_set(dir_.path(), {{.name = "a", .views = 2}, {.name = "b", .views = 3}}).ok());
+  WindowOptions o = options();
+  o.all_views = true;
+  auto s = WindowSampler::open(o);
+  ASSERT_FALSE(s.ok());
+  EXPECT_NE(s.status().message().find("all_views: 3 views, subset 'a' has 2"), std::string::npos) << s.status().to_string();
+}
+
 TEST_F(DataTest, EpisodeWindowsAreEveryStartOfOneEpisode) {
   ASSERT_TRUE(write_set(dir_.path(), {{.name = "alpha", .episodes = 6}, {.name = "beta", .episodes = 6}}).ok());
   auto s = open_ok(options());

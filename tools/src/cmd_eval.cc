@@ -52,7 +52,7 @@ void add_eval_command(CLI::App& root, Action* action) {
   app->add_option("--subset", o.subset, "its subset, e.g. lift_ph or robomimic_lift_ph")->required();
   app->add_option("--task", o.task, "downstream task (docs/sim.md): lift, can, insertion, button, drawer, square, assembly, hammer, bin")->required();
   app->add_option("--registry", o.registry, "the ingest's registry (default: the path its manifest records)");
-  app->add_option("--view", o.view, "camera view of the image feature (default: the subset's canonical view)");
+  app->add_option("--view", o.view, "camera view of the image feature, or all (default: the subset's canonical view; every view for a policy fine-tuned with data.all_views)");
   app->add_option("--episodes", o.episodes, "episodes (default 50, the paper's)")->check(CLI::Range(1, 100000));
   app->add_option("--seed", o.seed, "episode i resets the Env with seed + i (default 1000)");
   app->add_option("--max-steps", o.max_steps,

@@ -28,15 +28,6 @@ bool is_validation(uint64_t subset_hash, uint64_t k, double val_fraction) {
 // Uniform integer in [0, n), n > 0.
 uint64_t uniform_below(Rng& rng, uint64_t n) { return rng.next_u64() % n; }
 
-// "steps/observation/<view>/feature" -> "<view>", or "" for other keys.
-std::string feature_view(const std::string& key) {
-  static constexpr std::string_view kPrefix = "steps/observation/", kSuffix = "/feature";
-  if (key.size() <= kPrefix.size() + kSuffix.size() || key.compare(0, kPrefix.size(), kPrefix) != 0 ||
-      key.compare(key.size() - kSuffix.size(), kSuffix.size(), kSuffix) != 0)
-    return "";
-  return key.substr(kPrefix.size(), key.size() - kPrefix.size() - kSuffix.size());
-}
-
 Status subset_error(const std::string& subset, const std::string& what) {
   return data_error("subset '" + subset + "': " + what);
 }
@@ -106,7 +97,7 @@ struct WindowSampler::Impl {
 
   WindowOptions opt;
   std::shared_ptr<shards::ShardSet> set;
-  int h = 0, F = 0, E = 0, S = 0;
+  int h = 0, F = 0, E = 0, S = 0, V = 1;
   std::vector<Subset> subs;
   std::vector<SubsetStats> stats;
   std::vector<double> weight_cum;
@@ -170,7 +161,7 @@ struct WindowSampler::Impl {
     out->n = n;
     out->actions.assign(size_t(n) * h * kA, 0.f);
     out->mask.assign(size_t(n) * h * kA, 0.f);
-    out->img.assign(size_t(n) * F, 0.f);
+    out->img.assign(size_t(n) * V * F, 0.f);
     out->state.assign(size_t(n) * S, 0.f);
     out->lang.assign(size_t(n) * E, 0.f);
     out->subset.assign(n, 0);
@@ -232,8 +223,11 @@ struct WindowSampler::Impl {
         msk[j * kA + d] = real_step && e.action_mask[t * kA + d] ? 1.f : 0.f;
       }
     }
-    const uint16_t* feat = views[view]->feature.data() + size_t(start) * F;
-    for (int f = 0; f < F; ++f) out->img[size_t(row) * F + f] = shards::half_to_float(feat[f]);
+    float* img = out->img.data() + size_t(row) * V * F;
+    for (int v = 0; v < V; ++v) {  // V == 1: the drawn view; else every view in order
+      const uint16_t* feat = views[V == 1 ? view : v]->feature.data() + size_t(start) * F;
+      for (int f = 0; f < F; ++f) img[size_t(v) * F + f] = shards::half_to_float(feat[f]);
+    }
     if (S > 0) std::memcpy(&out->state[size_t(row) * S], &e.state[size_t(start) * S], sizeof(float) * S);
     if (sub.E > 0)
       std::memcpy(&out->lang[size_t(row) * E], &e.language_embedding[size_t(start) * E], sizeof(float) * E);
@@ -323,11 +317,12 @@ struct WindowSampler::Impl {
     out->h = h;
     out->A = kA;
     out->F = F;
+    out->V = V;
     out->T = E;
     out->S = S;
     out->actions.resize(size_t(B) * h * kA);
     out->mask.resize(size_t(B) * h * kA);
-    out->img.resize(size_t(B) * F);
+    out->img.resize(size_t(B) * V * F);
     out->state.resize(size_t(B) * S);
     out->lang.resize(size_t(B) * E);
     out->subset.resize(B);
@@ -341,7 +336,7 @@ struct WindowSampler::Impl {
     const size_t w = size_t(h) * kA;
     std::memcpy(&out->actions[to * w], &blk.actions[from * w], sizeof(float) * w);
     std::memcpy(&out->mask[to * w], &blk.mask[from * w], sizeof(float) * w);
-    std::memcpy(&out->img[size_t(to) * F], &blk.img[size_t(from) * F], sizeof(float) * F);
+    std::memcpy(&out->img[size_t(to) * V * F], &blk.img[size_t(from) * V * F], sizeof(float) * V * F);
     if (S > 0) std::memcpy(&out->state[size_t(to) * S], &blk.state[size_t(from) * S], sizeof(float) * S);
     if (E > 0) std::memcpy(&out->lang[size_t(to) * E], &blk.lang[size_t(from) * E], sizeof(float) * E);
     out->subset[to] = blk.subset[from];
@@ -454,7 +449,7 @@ struct WindowSampler::Impl {
     for (const auto& [name, w] : o.weights)
       if (!all.count(name)) return not_found("weights: unknown subset '" + name + "'");
 
-    std::string f_from, e_from, s_from;  // the subset that set each dimension first
+    std::string f_from, e_from, s_from, V_from;  // the subset that set each dimension first
     for (const std::string& name : names) {
       auto it = all.find(name);
       if (it == all.end()) return not_found("subsets: unknown subset '" + name + "'");
@@ -486,7 +481,7 @@ struct WindowSampler::Impl {
               .at_key(ks.key);
         if (ks.key == shards::keys::kLanguageEmbedding) sub.E = static_cast<int>(dim);
         if (ks.key == shards::keys::kState) sub_s = static_cast<int>(dim);
-        std::string view = feature_view(ks.key);
+        std::string view = shards::keys::feature_key_view(ks.key);
         if (view.empty() || dim <= 0) continue;
         if (sub_f != 0 && dim != sub_f)
           return subset_error(name, "view '" + view + "' has feature dimension " + std::to_string(dim) +
@@ -497,6 +492,16 @@ struct WindowSampler::Impl {
       }
       if (sub.views.empty())
         return subset_error(name, "no view with features (steps/observation/<view>/feature)");
+      if (o.all_views) {
+        if (V_from.empty()) {
+          V = static_cast<int>(sub.views.size());
+          V_from = name;
+        } else if (static_cast<int>(sub.views.size()) != V) {
+          return subset_error(name, "all_views: " + std::to_string(sub.views.size()) + " views, subset '" + V_from +
+                                        "' has " + std::to_string(V))
+              .at_key("data.all_views");
+        }
+      }
       if (F == 0) {
         F = sub_f;
         f_from = name;
@@ -611,6 +616,7 @@ struct WindowSampler::Impl {
               {"weights", opt.weights.empty() ? json("train_steps") : weights},
               {"val_fraction", opt.val_fraction},
               {"use_state", opt.use_state},
+              {"all_views", opt.all_views},
               {"block_episodes", opt.block_episodes},
               {"windows_per_episode", opt.windows_per_episode},
               {"block_windows", block_windows},
@@ -633,6 +639,7 @@ WindowSampler::~WindowSampler() = default;
 int WindowSampler::horizon() const { return impl_->h; }
 int WindowSampler::action_dim() const { return kA; }
 int WindowSampler::feature_dim() const { return impl_->F; }
+int WindowSampler::views_per_sample() const { return impl_->V; }
 int WindowSampler::lang_dim() const { return impl_->E; }
 int WindowSampler::state_dim() const { return impl_->S; }
 const std::vector<SubsetStats>& WindowSampler::subsets() const { return impl_->stats; }

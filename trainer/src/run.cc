@@ -149,7 +149,7 @@ struct Trainer {
     j["F"] = sampler->feature_dim();
     if (sampler->lang_dim() > 0) j["T"] = sampler->lang_dim();
     j["S"] = sampler->state_dim();
-    j["n_img"] = 1;
+    j["n_img"] = sampler->views_per_sample();
     j["kl_weight"] = cfg.kl_weight;
     ROLD_ASSIGN_OR_RETURN(ModelConfig c, ModelConfig::from_json(j.dump()));
     const bool uses_instruction = c.task_aware || is_lpg(kind) || kind == ModelKind::kDp;

@@ -84,6 +84,7 @@ Result<RunConfig> RunConfig::from_yaml_text(const std::string& text, const std::
       g.get("weights", &c.data.weights);
       g.get("val_fraction", &c.data.val_fraction);
       g.get("use_state", &c.data.use_state);
+      g.get("all_views", &c.data.all_views);
       g.get("block_episodes", &c.data.block_episodes);
       g.get("windows_per_episode", &c.data.windows_per_episode);
     }
@@ -213,6 +214,7 @@ json RunConfig::to_json() const {
       {"decoupled", optim.adam.decoupled}, {"kl_weight", kl_weight}};
   // Keys a run of the first stages (ata, lpg, finetune) did not have are written only when
   // set, so that such a run's fingerprint stays what it was.
+  if (data.all_views) d["all_views"] = true;
   json init = {{"ata", init_ata}, {"lpg", init_lpg}};
   if (!init_model.empty()) init["model"] = init_model;
   json j = {

@@ -115,20 +115,32 @@ Result<std::unique_ptr<InputBuilder>> InputBuilder::open(const std::string& shar
                                            "): " + reg.status().message() + " (pass --registry)");
   const ingest::SubsetConfig* cfg = reg->find(name);
   if (!cfg) return data_error("subset '" + name + "' is not in the registry " + reg_path);
-  s.view = view.empty() ? (ns.canonical_view.empty() ? cfg->canonical_view : ns.canonical_view) : view;
-  for (const auto& v : cfg->views)
-    if (v.name == s.view) s.view_key = v.key;
-  if (s.view_key.empty()) {
-    std::string have;
-    for (const auto& v : cfg->views) have += (have.empty() ? "" : ", ") + v.name;
-    return invalid_argument("view '" + s.view + "' is not a view of subset '" + name + "' (" + have + ")");
+  std::vector<std::string> names;
+  if (view == "all") {  // the sampler's order: the schema's feature keys
+    for (const shards::KeySpec& ks : it->second.schema)
+      if (std::string v = shards::keys::feature_key_view(ks.key); !v.empty()) names.push_back(v);
+    if (names.empty()) return data_error("subset '" + name + "' stores no view features");
+  } else {
+    names.push_back(view.empty() ? (ns.canonical_view.empty() ? cfg->canonical_view : ns.canonical_view) : view);
   }
-  bool known_camera = false;
-  for (const auto& c : kCameraKeys)
-    if (s.view_key == c.key) s.camera = c.mount, known_camera = true;
-  if (!known_camera)
-    return data_error("view '" + s.view + "' of subset '" + name + "' reads '" + s.view_key +
-                      "', which no downstream Env camera writes (obs/agentview_image, obs/robot0_eye_in_hand_image)");
+  for (const std::string& vn : names) {
+    ViewInput vi;
+    vi.name = vn;
+    for (const auto& v : cfg->views)
+      if (v.name == vn) vi.key = v.key;
+    if (vi.key.empty()) {
+      std::string have;
+      for (const auto& v : cfg->views) have += (have.empty() ? "" : ", ") + v.name;
+      return invalid_argument("view '" + vn + "' is not a view of subset '" + name + "' (" + have + ")");
+    }
+    bool known_camera = false;
+    for (const auto& c : kCameraKeys)
+      if (vi.key == c.key) vi.camera = c.mount, known_camera = true;
+    if (!known_camera)
+      return data_error("view '" + vn + "' of subset '" + name + "' reads '" + vi.key +
+                        "', which no downstream Env camera writes (obs/agentview_image, obs/robot0_eye_in_hand_image)");
+    s.views.push_back(vi);
+  }
   for (const auto& key : cfg->state_keys) {
     const StateKey* sk = nullptr;
     for (const auto& k : kStateKeys)
@@ -145,12 +157,17 @@ Result<std::unique_ptr<InputBuilder>> InputBuilder::open(const std::string& shar
   s.state_dim = e.state_dim;
   if (!cfg->state_keys.empty() && e.state_dim == 0)
     return data_error("subset '" + name + "': the registry declares state keys but the shards store no state");
-  const shards::EpisodeView* ev = nullptr;
-  for (const auto& v : e.views)
-    if (v.name == s.view) ev = &v;
-  if (!ev) return data_error("view '" + s.view + "' is not stored in subset '" + name + "'");
-  s.feature_dim = ev->feature_dim;
-  if (s.feature_dim == 0) return data_error("view '" + s.view + "' of subset '" + name + "' stores no features");
+  for (const ViewInput& vi : s.views) {
+    const shards::EpisodeView* ev = nullptr;
+    for (const auto& v : e.views)
+      if (v.name == vi.name) ev = &v;
+    if (!ev) return data_error("view '" + vi.name + "' is not stored in subset '" + name + "'");
+    if (ev->feature_dim == 0) return data_error("view '" + vi.name + "' of subset '" + name + "' stores no features");
+    if (s.feature_dim != 0 && ev->feature_dim != s.feature_dim)
+      return data_error("view '" + vi.name + "' of subset '" + name + "' stores " + std::to_string(ev->feature_dim) +
+                        " feature values, view '" + s.views[0].name + "' " + std::to_string(s.feature_dim));
+    s.feature_dim = ev->feature_dim;
+  }
   s.lang_dim = e.language_embedding_dim;
   if (!e.language_instruction.empty()) s.instruction = e.language_instruction[0];
 
@@ -195,6 +212,21 @@ Status InputBuilder::image_feature(const sim::Image& image, float* out) {
   return transform_->feature(out);
 }
 
+Status InputBuilder::image_features(const std::vector<sim::Image>& images, float* out) {
+  if (images.size() != spec_.views.size())
+    return internal_error("the Env rendered " + std::to_string(images.size()) + " images for the " +
+                          std::to_string(spec_.views.size()) + " views " + spec_.view_names());
+  for (size_t v = 0; v < images.size(); ++v)
+    ROLD_RETURN_IF_ERROR(image_feature(images[v], out + v * static_cast<size_t>(spec_.feature_dim)));
+  return {};
+}
+
+std::string InputSpec::view_names() const {
+  std::string n;
+  for (const auto& v : views) n += (n.empty() ? "" : "+") + v.name;
+  return n;
+}
+
 Status InputBuilder::state(const sim::Observation& obs, float* out) const {
   std::vector<normalize::StatePart> parts;
   int n_values = 0;
@@ -230,9 +262,11 @@ Status InputBuilder::language(const std::string& env_instruction, float* out) {
 Result<sim::EnvConfig> InputBuilder::env_config(const std::string& task) const {
   ROLD_ASSIGN_OR_RETURN(sim::EnvConfig c, sim::downstream_env_config(task, true));
   std::vector<sim::CameraRequest> keep;
-  for (const auto& cam : c.cameras)
-    if (cam.mount == spec_.camera) keep.push_back(cam);
-  if (keep.size() != 1) return internal_error("downstream Env of '" + task + "' has no camera for view " + spec_.view);
+  for (const ViewInput& v : spec_.views) {
+    auto cam = std::find_if(c.cameras.begin(), c.cameras.end(), [&](const auto& r) { return r.mount == v.camera; });
+    if (cam == c.cameras.end()) return internal_error("downstream Env of '" + task + "' has no camera for view " + v.name);
+    keep.push_back(*cam);
+  }
   c.cameras = keep;
   return c;
 }
@@ -309,7 +343,7 @@ Status run_episodes(const EvalOptions& opt, InputBuilder& inputs, const ChunkPol
   cfg.max_steps = opt.max_steps;
   ROLD_ASSIGN_OR_RETURN(auto env, sim::Env::create(cfg));
   const InputSpec& spec = inputs.spec();
-  std::vector<float> img(static_cast<size_t>(spec.feature_dim)), state(static_cast<size_t>(spec.state_dim)),
+  std::vector<float> img(spec.views.size() * static_cast<size_t>(spec.feature_dim)), state(static_cast<size_t>(spec.state_dim)),
       lang(static_cast<size_t>(spec.lang_dim));
   trainer::Inputs<float> in;
   in.B = 1;
@@ -323,8 +357,7 @@ Status run_episodes(const EvalOptions& opt, InputBuilder& inputs, const ChunkPol
     ROLD_ASSIGN_OR_RETURN(sim::Observation obs, env->reset(ep.seed));
     ROLD_RETURN_IF_ERROR(inputs.language(env->instruction(), lang.data()));
     while (!env->done() && !env->success()) {
-      if (obs.images.size() != 1) return internal_error("the Env rendered no image for view " + spec.view);
-      ROLD_RETURN_IF_ERROR(inputs.image_feature(obs.images[0], img.data()));
+      ROLD_RETURN_IF_ERROR(inputs.image_features(obs.images, img.data()));
       if (spec.state_dim > 0) ROLD_RETURN_IF_ERROR(inputs.state(obs, state.data()));
       const uint64_t pseed =
           sim::derive_seed(opt.sample.seed, "eval", ep.seed * 100003 + static_cast<uint64_t>(env->steps()));
@@ -373,7 +406,7 @@ EvalResult summarize(const EvalOptions& opt, const InputSpec& spec, Episodes& al
   EvalResult r;
   r.subset = spec.subset;
   r.task = opt.task;
-  r.view = spec.view;
+  r.view = spec.view_names();
   r.privileged_state = spec.privileged_state;
   r.max_steps = all.max_steps;
   r.per_episode = std::move(all.outcomes);
@@ -419,10 +452,12 @@ struct PolicyWorker {
 Result<EvalResult> evaluate_policy(const EvalOptions& opt) {
   ROLD_RETURN_IF_ERROR(check_loop_options(opt));
   ROLD_RETURN_IF_ERROR(sim::downstream_env_config(opt.task, false).status());  // unknown task: before any I/O
-  ROLD_ASSIGN_OR_RETURN(auto inputs, InputBuilder::open(opt.shards, opt.subset, opt.view, opt.registry));
   ROLD_ASSIGN_OR_RETURN(std::string model_path, trainer::resolve_model_path(opt.checkpoint));
   ROLD_ASSIGN_OR_RETURN(auto model, trainer::load_model(model_path));
   const trainer::ModelConfig mc = model->config();
+  // A policy that reads several image tokens was fine-tuned on every view (data.all_views).
+  const std::string view = opt.view.empty() && mc.n_img > 1 && !mc.obs_agnostic ? "all" : opt.view;
+  ROLD_ASSIGN_OR_RETURN(auto inputs, InputBuilder::open(opt.shards, opt.subset, view, opt.registry));
   const InputSpec spec = inputs->spec();
   if (!spec.privileged_state.empty() && mc.S > 0 && !opt.allow_privileged_state) {
     std::string keys;
@@ -437,9 +472,11 @@ Result<EvalResult> evaluate_policy(const EvalOptions& opt) {
   };
   if (mc.A != 7) return mismatch("A = " + std::to_string(mc.A) + ", the Env takes 7-D actions");
   if (!mc.obs_agnostic) {
-    if (mc.n_img != 1) return mismatch("n_img = " + std::to_string(mc.n_img) + ", evaluation feeds 1 image feature");
+    if (mc.n_img != static_cast<int>(spec.views.size()))
+      return mismatch("n_img = " + std::to_string(mc.n_img) + ", evaluation feeds " +
+                      std::to_string(spec.views.size()) + " image feature(s) (" + spec.view_names() + ")");
     if (mc.F != spec.feature_dim)
-      return mismatch("F = " + std::to_string(mc.F) + ", view '" + spec.view + "' features have " +
+      return mismatch("F = " + std::to_string(mc.F) + ", view '" + spec.view_names() + "' features have " +
                       std::to_string(spec.feature_dim) + " values");
     if (mc.S > 0 && mc.S != spec.state_dim)
       return mismatch("S = " + std::to_string(mc.S) + ", the subset's state has " + std::to_string(spec.state_dim) +
@@ -458,7 +495,7 @@ Result<EvalResult> evaluate_policy(const EvalOptions& opt) {
       p.inputs = std::move(inputs);
       p.model = std::move(model);
     } else {
-      ROLD_ASSIGN_OR_RETURN(p.inputs, InputBuilder::open(opt.shards, opt.subset, opt.view, opt.registry));
+      ROLD_ASSIGN_OR_RETURN(p.inputs, InputBuilder::open(opt.shards, opt.subset, view, opt.registry));
       ROLD_ASSIGN_OR_RETURN(p.model, trainer::load_model(model_path));
     }
     p.predictor = std::make_unique<trainer::Policy>(*p.model);

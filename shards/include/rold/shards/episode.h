@@ -68,6 +68,8 @@ inline constexpr std::string_view kLanguageInstruction = "steps/language_instruc
 inline constexpr std::string_view kLanguageEmbedding = "steps/language_embedding";
 std::string view_jpeg(std::string_view view);     // steps/observation/<view>/jpeg
 std::string view_feature(std::string_view view);  // steps/observation/<view>/feature
+// The inverse: "steps/observation/<view>/feature" -> "<view>", "" for any other key.
+std::string feature_key_view(std::string_view key);
 }  // namespace keys
 
 // One key of a subset's schema: how it is stored and its per-step (or per-episode) shape.

@@ -1,7 +1,7 @@
 // The window sampler: training samples drawn from a shard set (shards/FORMAT.md) as the
 // paper trains on them. A sample is an h-step window of one episode's normalized unified
 // actions with its mask, the frozen image feature of the window's first step from one camera
-// view chosen at random, the instruction embedding of that step and (fine-tuning) its
+// view chosen at random (or from every view: all_views), the instruction embedding of that step and (fine-tuning) its
 // low-dim state.
 //
 // Sampling. Blocks of `block_episodes` episodes are drawn: each slot picks a subset by
@@ -44,6 +44,10 @@ struct WindowOptions {
   std::map<std::string, double> weights; // empty: by train steps; else a weight per subset (others 0)
   double val_fraction = 0.05;
   bool use_state = false;                // fine-tuning: steps/observation/state as the low-dim input
+  // Every view's feature of the first step, in key order, instead of one view at random
+  // (fine-tuning on a downstream set whose subsets have the same number of views: the model
+  // then reads one image token per view, as robomimic's policies read both cameras).
+  bool all_views = false;
   int block_episodes = 32;
   int windows_per_episode = 8;
   uint64_t seed = 1;
@@ -51,10 +55,10 @@ struct WindowOptions {
 
 // A batch of B windows, row-major, ready for Inputs.
 struct Batch {
-  int B = 0, h = 0, A = 0, F = 0, T = 0, S = 0;
+  int B = 0, h = 0, A = 0, F = 0, T = 0, S = 0, V = 1;
   std::vector<float> actions;  // [B, h, A], normalized to [-1, 1] (downstream: as stored)
   std::vector<float> mask;     // [B, h, A], 1 = real dimension and real step
-  std::vector<float> img;      // [B, F]: one view's feature of the first step
+  std::vector<float> img;      // [B, V, F]: one view's (all_views: every view's) feature of the first step
   std::vector<float> state;    // [B, S] when S > 0
   std::vector<float> lang;     // [B, T]; zeros where the subset has no embedding
   std::vector<int> subset;     // index into WindowSampler::subsets(), per row
@@ -90,6 +94,7 @@ class WindowSampler {
   int horizon() const;
   int action_dim() const;   // A (7)
   int feature_dim() const;  // F
+  int views_per_sample() const;  // V: 1, or with all_views the subsets' number of views
   int lang_dim() const;     // T (0 when no subset has an embedding)
   int state_dim() const;    // S (0 unless use_state)
   const std::vector<SubsetStats>& subsets() const;

@@ -34,12 +34,18 @@ namespace rold::eval {
 
 // ---- observation -> model inputs ------------------------------------------------------
 
-// What a subset's shards record about its inputs, resolved for one camera view.
-struct InputSpec {
-  std::string subset;                                  // the full subset name in the shard set
-  std::string view;                                    // the view whose feature is computed
-  std::string view_key;                                // its source key in the registry (obs/agentview_image)
+// One camera view whose feature the policy reads.
+struct ViewInput {
+  std::string name;                                    // the stored view (agentview)
+  std::string key;                                     // its source key in the registry (obs/agentview_image)
   sim::CameraMount camera = sim::CameraMount::kFront;  // the Env camera that key was written from
+};
+
+// What a subset's shards record about its inputs, resolved for the views the policy reads.
+struct InputSpec {
+  std::string subset;            // the full subset name in the shard set
+  std::vector<ViewInput> views;  // one, or every view in the order the sampler's all_views gives them
+  std::string view_names() const;  // "agentview" or "agentview+eye_in_hand"
   int image_size = 224;
   std::string image_encoder, text_encoder;  // specs for make_*_encoder ("builtin:1380928580")
   // The Env low_dim keys of the registry's state keys, in order, and their sizes (0: any).
@@ -48,7 +54,7 @@ struct InputSpec {
   // is not evaluated under the paper's protocol ("no auxiliary information ... like the pose
   // of the target object").
   std::vector<std::string> privileged_state;
-  int state_dim = 0, feature_dim = 0, lang_dim = 0;
+  int state_dim = 0, feature_dim = 0, lang_dim = 0;  // feature_dim: per view
   std::string instruction;               // the text the stored embedding was computed from
   bool per_episode_instruction = false;  // the source had an instruction key: use the Env's
   normalize::Normalization normalization;
@@ -61,7 +67,9 @@ class InputBuilder {
   // Reads the shard set's manifest (the subset's ingest and normalization sections), its
   // first stored episode and the registry the ingest ran with (registry = "": the path the
   // ingest section records). subset may omit the "robomimic_" prefix; view "" = the
-  // subset's canonical view. Errors name the subset, view or key that does not fit.
+  // subset's canonical view, "all" = every view with stored features, in the manifest
+  // schema's key order (a policy fine-tuned with data.all_views). Errors name the subset,
+  // view or key that does not fit.
   static Result<std::unique_ptr<InputBuilder>> open(const std::string& shards, const std::string& subset,
                                                     const std::string& view, const std::string& registry = "");
   ~InputBuilder();
@@ -70,12 +78,15 @@ class InputBuilder {
   // The feature of one Env image of the spec's camera: [feature_dim], rounded to float16
   // and back as the shards store it.
   Status image_feature(const sim::Image& image, float* out);
+  // Every view's feature, [views.size(), feature_dim], from the Env's images of those views in
+  // order (what env_config renders).
+  Status image_features(const std::vector<sim::Image>& images, float* out);
   // The low-dim state [state_dim] of an observation; a missing or wrongly sized key is an
   // error naming it.
   Status state(const sim::Observation& obs, float* out) const;
   // The instruction embedding [lang_dim] (per-episode instructions: of env_instruction).
   Status language(const std::string& env_instruction, float* out);
-  // The Env configuration of a downstream task rendering only the spec's camera.
+  // The Env configuration of a downstream task rendering only the spec's cameras, in order.
   Result<sim::EnvConfig> env_config(const std::string& task) const;
 
  private:
@@ -121,7 +132,7 @@ struct EvalOptions {
   // A policy whose inputs include privileged state (InputSpec::privileged_state) is refused
   // unless this is set; its result then says so (EvalResult::privileged_state).
   bool allow_privileged_state = false;
-  std::string view;       // "" = the subset's canonical view
+  std::string view;       // "" = the subset's canonical view (every view for a policy that reads several); "all"
   int execute_steps = 8;  // actions of each predicted chunk executed before re-planning
   // ACT's temporal ensembling (Zhao et al. 2023): a chunk predicted at every step, and the
   // action executed is the mean of every earlier chunk's prediction for this step, weighted
