@@ -62,6 +62,7 @@ void read_train(shards::JsonFields& f, const char* key, TrainSettings* t, std::v
     g.get("batch", &t->batch);
     g.get("peak_lr", &t->peak_lr);
     g.get("warmup", &t->warmup);
+    g.get("ema_decay", &t->ema_decay);
   }
 }
 
@@ -86,6 +87,7 @@ Result<ExperimentConfig> ExperimentConfig::from_yaml_text(const std::string& tex
     f.get("demos_ph", &c.demos_ph);
     f.get("demos_mh", &c.demos_mh);
     f.get("multi_task", &c.multi_task);
+    f.get("all_views", &c.all_views);
     f.get("registry", &c.registry);
     read_train(f, "pretrain", &c.pretrain, &problems);
     read_train(f, "finetune", &c.finetune, &problems);
@@ -158,9 +160,11 @@ Result<ExperimentConfig> ExperimentConfig::from_yaml_text(const std::string& tex
     if (h.windows < 100) bad("horizon_study.windows", "a t-SNE of fewer than 100 latents says little");
   }
   if (c.eval.max_steps < 1) bad("eval.max_steps", "must be >= 1");
-  for (const TrainSettings* t : {&c.pretrain, &c.finetune})
+  for (const TrainSettings* t : {&c.pretrain, &c.finetune}) {
     if (t->steps < 1 || t->batch < 1 || !(t->peak_lr > 0))
       bad("pretrain/finetune", "steps, batch and peak_lr must be > 0");
+    if (!(t->ema_decay >= 0 && t->ema_decay < 1)) bad("pretrain/finetune", "ema_decay must be in [0, 1)");
+  }
   if (!problems.empty()) {
     std::string m = name + ": " + std::to_string(problems.size()) + " problem(s):";
     for (const auto& p : problems) m += "\n  " + p.to_string();

@@ -76,6 +76,7 @@ trainer::RunConfig base_run(const ExperimentConfig& cfg, const TrainSettings& t,
   c.steps = t.steps;
   c.optim.peak_lr = t.peak_lr;
   c.optim.warmup = t.warmup;
+  c.optim.ema_decay = t.ema_decay;
   c.optim.clip_norm = 1.0;
   c.kl_weight = 0.01;
   c.log_every = 10;
@@ -196,6 +197,7 @@ class Planner {
     c.data.shards = out_ + "/shards/downstream";
     c.data.subsets = subsets;
     c.data.use_state = true;
+    c.data.all_views = cfg_.all_views;
     for (const auto& [k, v] : m.model.items()) c.model[k] = v;
     c.lpg_kind = m.lpg_kind;
     const int64_t ata_steps = cfg_.finetune.ata_steps < 0 ? cfg_.finetune.steps : cfg_.finetune.ata_steps;

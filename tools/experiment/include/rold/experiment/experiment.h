@@ -58,6 +58,7 @@ struct TrainSettings {
   int batch = 32;
   double peak_lr = 5e-4;
   int64_t warmup = 50;
+  double ema_decay = 0;  // optim.ema_decay: > 0 evaluates the EMA of the weights (docs/training.md)
 };
 
 struct EvalSettings {
@@ -103,6 +104,7 @@ struct ExperimentConfig {
   std::string corpus_preset = "default";
   int demos_ph = 200, demos_mh = 300;
   bool multi_task = true;
+  bool all_views = false;  // fine-tuning reads every camera view, one image token each (data.all_views)
   std::string registry;  // the downstream registry ("" = configs/robomimic.yaml of the source tree)
   TrainSettings pretrain, finetune;
   EvalSettings eval;
