@@ -212,6 +212,17 @@ Result<std::unique_ptr<RobomimicFile>> RobomimicFile::open(const std::string& pa
   return f;
 }
 
+Result<std::string> RobomimicFile::demo_attribute(size_t i, const std::string& name) {
+  Silence quiet;
+  if (i >= demos_.size()) return invalid_argument("demo index out of range");
+  const std::string gname = "data/" + demos_[i];
+  Hid demo(H5Gopen2(static_cast<hid_t>(file_), gname.c_str(), H5P_DEFAULT), H5Gclose);
+  if (!demo.ok()) return h5_error(path_, "cannot open demo", gname);
+  auto v = read_string_attr(demo.id, name.c_str());
+  if (!v.ok()) return h5_error(path_, v.status().message(), gname + "/" + name);
+  return v;
+}
+
 Status RobomimicFile::read_demo(size_t i, RawEpisode* out) {
   Silence quiet;
   if (i >= demos_.size()) return invalid_argument("demo index out of range");

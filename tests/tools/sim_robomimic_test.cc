@@ -4,6 +4,8 @@
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
+#include <set>
+#include <string>
 
 #include <gtest/gtest.h>
 
@@ -132,6 +134,67 @@ TEST(SimRobomimic, SameSeedGivesByteIdenticalFiles) {
   }
   fs::remove_all(a);
   fs::remove_all(b);
+}
+
+// Each demo records the Env::reset seed it started from (rold's `seed` attribute): resetting a
+// fresh Env of the task with it and applying the stored actions open loop gives back every
+// stored observation exactly (low-dim and pixels) and the demo's success at its last step. So
+// the simulation is deterministic and a demo can be replayed (rold diagnose ata).
+TEST(SimRobomimic, StoredSeedAndActionsReplayTheDemo) {
+  const std::string dir = temp_dir("replay");
+  DownstreamOptions o;
+  o.output = dir;
+  o.tasks = {"lift"};
+  o.demos = 2;
+  o.demos_mh = 1;
+  o.seed = 11;
+  ASSERT_TRUE(write_downstream(o).ok());
+  auto cfg = downstream_env_config("lift", true);
+  ASSERT_TRUE(cfg.ok());
+  for (const char* q : {"ph", "mh"}) {
+    auto f = ingest::RobomimicFile::open(dir + "/lift/" + q + "/image.hdf5");
+    ASSERT_TRUE(f.ok()) << f.status().to_string();
+    std::set<std::string> seeds;
+    for (size_t i = 0; i < (*f)->demos().size(); ++i) {
+      SCOPED_TRACE(std::string(q) + " demo " + std::to_string(i));
+      auto text = (*f)->demo_attribute(i, "seed");
+      ASSERT_TRUE(text.ok()) << text.status().to_string();
+      ASSERT_FALSE(text->empty());
+      seeds.insert(*text);
+      const uint64_t seed = std::stoull(*text);
+      // The seed is one of the writer's attempt seeds.
+      bool is_attempt = false;
+      for (uint64_t a = 0; a < 16; ++a) is_attempt |= seed == derive_seed(o.seed, std::string("lift/") + q, a);
+      EXPECT_TRUE(is_attempt) << seed;
+      ingest::RawEpisode ep;
+      ASSERT_TRUE((*f)->read_demo(i, &ep).ok());
+      const auto* actions = ep.find("steps/actions");
+      const auto* eef = ep.find("steps/obs/robot0_eef_pos");
+      const auto* object = ep.find("steps/obs/object");
+      const auto* pixels = ep.find("steps/obs/agentview_image");
+      ASSERT_TRUE(actions && eef && object && pixels);
+      const size_t odim = object->numbers.size() / static_cast<size_t>(ep.num_steps);
+      auto env = Env::create(*cfg);  // a fresh Env: nothing carried over from the writer's
+      ASSERT_TRUE(env.ok());
+      auto obs = (*env)->reset(seed);
+      ASSERT_TRUE(obs.ok());
+      for (int64_t t = 0; t < ep.num_steps; ++t) {
+        for (int d = 0; d < 3; ++d) ASSERT_EQ(obs->low_dim.at("ee_pos")[d], eef->numbers[t * 3 + d]) << "step " << t;
+        for (size_t d = 0; d < odim; ++d)
+          ASSERT_EQ(obs->low_dim.at("object")[d], object->numbers[t * odim + d]) << "step " << t;
+        const Image& im = obs->images[0];
+        ASSERT_TRUE(std::string(im.rgb.begin(), im.rgb.end()) == pixels->bytes[static_cast<size_t>(t)]) << "step " << t;
+        EXPECT_FALSE((*env)->success()) << "step " << t;  // demos end at their first success
+        std::vector<float> a(7);
+        for (int d = 0; d < 7; ++d) a[d] = static_cast<float>(actions->numbers[t * 7 + d]);
+        obs = (*env)->step(a);
+        ASSERT_TRUE(obs.ok());
+      }
+      EXPECT_TRUE((*env)->success());
+    }
+    EXPECT_EQ(seeds.size(), (*f)->demos().size());  // one seed per demo
+  }
+  fs::remove_all(dir);
 }
 
 TEST(SimRobomimic, ClosedLoopApiSolvesEveryDownstreamTask) {

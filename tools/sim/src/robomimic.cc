@@ -145,6 +145,7 @@ Result<std::vector<DownstreamFileReport>> write_downstream(const DownstreamOptio
       rep.path = path;
       // Collect successful demos.
       std::vector<EpisodeRecord> demos;
+      std::vector<uint64_t> seeds;  // each demo's Env::reset seed
       const int wanted = q == DemoQuality::kMixed && opt.demos_mh >= 0 ? opt.demos_mh : opt.demos;
       for (int attempt = 0; static_cast<int>(demos.size()) < wanted && attempt < wanted * 4; ++attempt) {
         const uint64_t seed = derive_seed(opt.seed, task + "/" + qname, static_cast<uint64_t>(attempt));
@@ -165,6 +166,7 @@ Result<std::vector<DownstreamFileReport>> write_downstream(const DownstreamOptio
         if (!rec.success) continue;
         ++rep.expert_successes;
         demos.push_back(std::move(rec));
+        seeds.push_back(seed);
       }
       // Write the file.
       H5 fapl{H5Pcreate(H5P_FILE_ACCESS), H5Pclose};
@@ -228,6 +230,9 @@ Result<std::vector<DownstreamFileReport>> write_downstream(const DownstreamOptio
         ROLD_RETURN_IF_ERROR(write_string_attr(g.id, "ep_meta", meta.dump(), path));
         // rold's own attribute (real robomimic files have none): the ingest's skill label.
         ROLD_RETURN_IF_ERROR(write_string_attr(g.id, "skill", task_family_name(cfg.task), path));
+        // rold's own too: the Env::reset seed the demo started from (decimal text: a uint64
+        // does not fit HDF5's int64 attribute), so that a demo can be replayed.
+        ROLD_RETURN_IF_ERROR(write_string_attr(g.id, "seed", std::to_string(seeds[i]), path));
         total += static_cast<int64_t>(n);
         rep.samples += static_cast<int>(n);
       }

@@ -35,6 +35,9 @@ class RobomimicFile {
 
   // Reads demo i; errors name the file and the dataset.
   Status read_demo(size_t i, RawEpisode* out);
+  // The string attribute `name` of demo i ("" when the demo has none), e.g. rold's `seed`
+  // (the Env::reset seed of a simulated demo, decimal) or `skill`.
+  Result<std::string> demo_attribute(size_t i, const std::string& name);
 
  private:
   RobomimicFile() = default;
