@@ -278,6 +278,11 @@ TEST_F(DataTest, SplitIsStableDisjointAndAboutTheFraction) {
     windows += b.B;
   }
   EXPECT_EQ(uint64_t(windows), st.val_steps);
+  // The public split rule is the sampler's (rold diagnose holds out the same episodes).
+  std::set<uint64_t> val_k;
+  for (const auto& b : *v)
+    for (int r = 0; r < b.B; ++r) val_k.insert(b.episode[r]);
+  for (uint64_t k = 0; k < 200; ++k) EXPECT_EQ(is_validation_episode("alpha", k, 0.2), val_k.count(k) == 1) << k;
   // Train windows never come from validation episodes.
   for (const auto& b : take(*s, 20, 32))
     for (int r = 0; r < b.B; ++r) EXPECT_FALSE(val.count(decode(b, r, 0).first)) << decode(b, r, 0).first;

@@ -98,6 +98,39 @@ TEST(Policy, KindsAndDeterminism) {
   auto rs = predict_actions(*reg, ca.in, {}, a.data());
   ASSERT_TRUE(rs.ok());
   EXPECT_EQ(rs->network_evals, 1);
+  std::vector<float> zr(rc.dz);
+  ASSERT_TRUE(sample_latents(*reg, ca.in, {}, zr.data()).ok());
+  reg->lpg_decode(ca.in, zr.data(), ref.data());
+  EXPECT_EQ(a, ref);
+  EXPECT_EQ(sample_latents(*ata, cond.in, {}, zr.data()).status().code(), StatusCode::kInvalidArgument);
+}
+
+// sample_latents is predict's latent: decoded, it is the reference path's chunk exactly, and
+// the fast path's to float rounding.
+TEST(Policy, SampledLatentsDecodeToThePredictedChunk) {
+  auto m = load_model(kDir + "/lpg.safetensors").value();
+  const auto& c = m->config();
+  const int B = 3;
+  Cond cond(c, B);
+  const size_t n = size_t(B) * c.h * c.A;
+  std::vector<float> z(size_t(B) * c.dz), decoded(n), reference(n), fast(n);
+  SampleOptions o;
+  o.steps = 8;
+  o.seed = 21;
+  auto st = sample_latents(*m, cond.in, o, z.data());
+  ASSERT_TRUE(st.ok()) << st.status().to_string();
+  EXPECT_EQ(st->network_evals, 8);
+  m->lpg_decode(cond.in, z.data(), decoded.data());
+  o.fast_path = false;
+  ASSERT_TRUE(predict_actions(*m, cond.in, o, reference.data()).ok());
+  EXPECT_EQ(decoded, reference);
+  o.fast_path = true;
+  ASSERT_TRUE(predict_actions(*m, cond.in, o, fast.data()).ok());
+  EXPECT_LT(dist(decoded, fast), 1e-3 * (1 + dist(fast, std::vector<float>(n, 0.f))));
+  o.seed = 22;  // another seed, another latent
+  std::vector<float> z2(z.size());
+  ASSERT_TRUE(sample_latents(*m, cond.in, o, z2.data()).ok());
+  EXPECT_GT(dist(z, z2), 1e-3);
 }
 
 }  // namespace

@@ -43,6 +43,10 @@ Status subset_error(const std::string& subset, const std::string& what) {
 
 }  // namespace
 
+bool is_validation_episode(const std::string& subset, uint64_t k, double val_fraction) {
+  return is_validation(shards::fnv1a64(subset), k, val_fraction);
+}
+
 // ---- Batch / SamplerPosition ----------------------------------------------------------------
 
 Inputs<float> Batch::inputs() const {

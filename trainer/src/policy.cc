@@ -1,5 +1,6 @@
 #include "rold/trainer/policy.h"
 
+#include <algorithm>
 #include <iterator>
 #include <string>
 #include <vector>
@@ -42,6 +43,30 @@ Policy::~Policy() = default;
 Result<SampleStats> predict_actions(Model<float>& model, const Inputs<float>& in, const SampleOptions& opt,
                                     float* actions) {
   return Policy(model).predict(in, opt, actions);
+}
+
+Result<SampleStats> sample_latents(Model<float>& model, const Inputs<float>& in, const SampleOptions& opt, float* z) {
+  const ModelConfig& c = model.config();
+  SampleStats stats;
+  if (c.kind == ModelKind::kLpgRegress) {
+    model.lpg_epsilon(in, nullptr, nullptr, z);
+    stats.network_evals = 1;
+    return stats;
+  }
+  if (c.kind != ModelKind::kLpg)
+    return invalid_argument(std::string("model kind '") + model_kind_name(c.kind) +
+                            "' samples no latent (use lpg or lpg_regress)");
+  static const NoiseSchedule sched = NoiseSchedule::linear();
+  Rng rng(opt.seed);
+  const size_t n = size_t(in.B) * c.dz;
+  for (size_t i = 0; i < n; ++i) z[i] = float(rng.normal());  // predict's order
+  std::vector<float> tb(in.B);
+  const EpsFn f = [&](const float* xt, float t, float* eps) {
+    std::fill(tb.begin(), tb.end(), t);
+    model.lpg_epsilon(in, xt, tb.data(), eps);
+  };
+  ROLD_ASSIGN_OR_RETURN(stats.network_evals, run_sampler(sched, f, z, n, opt, rng));
+  return stats;
 }
 
 Result<SampleStats> Policy::predict(const Inputs<float>& in, const SampleOptions& opt, float* actions) {

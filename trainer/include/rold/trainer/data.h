@@ -79,6 +79,10 @@ struct SubsetStats {
   double weight = 0;  // normalized sampling probability
 };
 
+// The split rule above: whether episode k of `subset` is a validation episode at val_fraction
+// (what the sampler, and so a run's validation loss, holds out).
+bool is_validation_episode(const std::string& subset, uint64_t k, double val_fraction);
+
 class WindowSampler {
  public:
   // Opens the set, reads the manifest, indexes and normalizations; errors name the subset

@@ -62,6 +62,12 @@ class Policy {
   int session_B_ = 0, session_threads_ = 0;
 };
 
+// The latents an LPG samples for the conditions in `in`, before its ATA decodes them: lpg, z
+// [B, dz] from the initial noise drawn from opt.seed exactly as predict draws it, through the
+// reference forward (no session: lpg_decode of it is predict's chunk with fast_path = false);
+// lpg_regress, its regressed latent. Other kinds are an invalid_argument.
+Result<SampleStats> sample_latents(Model<float>& model, const Inputs<float>& in, const SampleOptions& opt, float* z);
+
 // One chunk through a Policy made for it (the session is not kept).
 Result<SampleStats> predict_actions(Model<float>& model, const Inputs<float>& in, const SampleOptions& opt,
                                     float* actions);
