@@ -18,6 +18,7 @@ add_executable(rold
   src/cmd_serve.cc
   src/cmd_tsne.cc
   src/cmd_eval.cc
+  src/cmd_diagnose.cc
   src/cmd_train.cc
   src/cmd_experiment.cc
 )

@@ -96,3 +96,10 @@ add_test(NAME cli.ingest.cases_registered
          COMMAND ${CMAKE_COMMAND} -DPYTHON=${ROLD_CLI_PYTHON} -DSCRIPT=${CMAKE_CURRENT_SOURCE_DIR}/ingest_test.py
                  "-DCASES=${ROLD_INGEST_CASES}" -P ${CMAKE_CURRENT_SOURCE_DIR}/check_cases.cmake)
 set_tests_properties(cli.ingest.cases_registered PROPERTIES LABELS cli)
+
+# `rold diagnose` as a process (diagnose_test.py): lift demos with seeds, ingested, a tiny ATA
+# trained a few steps; the ATA figures and the replay in --json, and two errors.
+set(ROLD_DIAGNOSE_DRIVER ${ROLD_CLI_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/diagnose_test.py
+    --rold $<TARGET_FILE:rold> --work ${CMAKE_CURRENT_BINARY_DIR}/diagnose-work --configs ${PROJECT_SOURCE_DIR}/configs)
+add_test(NAME cli.diagnose.ata_replay_figures_and_errors COMMAND ${ROLD_DIAGNOSE_DRIVER} ata_replay_figures_and_errors)
+set_tests_properties(cli.diagnose.ata_replay_figures_and_errors PROPERTIES LABELS cli TIMEOUT 300)

@@ -40,6 +40,7 @@ void add_sim_command(CLI::App& root, Action* action);
 void add_serve_command(CLI::App& root, Action* action);  // serve, query, encode, latents, act, security
 void add_tsne_command(CLI::App& root, Action* action);
 void add_eval_command(CLI::App& root, Action* action);
+void add_diagnose_command(CLI::App& root, Action* action);
 void add_train_command(CLI::App& root, Action* action);
 void add_experiment_command(CLI::App& root, Action* action);
 

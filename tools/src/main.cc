@@ -52,6 +52,7 @@ int main(int argc, char** argv) {
   add_serve_command(app, &action);
   add_tsne_command(app, &action);
   add_eval_command(app, &action);
+  add_diagnose_command(app, &action);
   add_train_command(app, &action);
   add_experiment_command(app, &action);
 
