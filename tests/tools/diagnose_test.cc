@@ -15,6 +15,9 @@
 
 #include "rold/eval/diagnose.h"
 #include "rold/ingest/pipeline.h"
+#include "rold/ingest/robomimic.h"
+#include "rold/normalize/sections.h"
+#include "rold/shards/reader.h"
 #include "rold/sim/robomimic.h"
 #include "rold/trainer/checkpoint.h"
 #include "rold/trainer/data.h"
@@ -238,6 +241,55 @@ TEST(Diagnose, TrainedAtaReconstructsAndTheRawReplayAlwaysSucceeds) {
   EXPECT_NEAR(rnd->mean_chunk.all, r->mean_chunk.all, 1e-12);  // the baseline does not depend on the model
   fs::remove(o.checkpoint);
   fs::remove_all(run);
+}
+
+// The replay loop itself: a demo's own actions, cut into chunks as the ATA replay cuts them
+// (from the shards, normalized as the sampler normalizes them and inverted as the replay
+// inverts the ATA's chunks), solve the task from the demo's seed with no drift; a chunk with
+// the gripper held open does not.
+TEST(Diagnose, ReplayOfTheDemosOwnChunksSucceedsWithoutDrift) {
+  auto file = ingest::RobomimicFile::open(hdf5_file());
+  ASSERT_TRUE(file.ok()) << file.status().to_string();
+  auto set = shards::ShardSet::open(shards_dir());
+  ASSERT_TRUE(set.ok());
+  auto sec = normalize::SubsetSections::from_json((*set)->manifest().subsets.at("robomimic_lift_ph").sections);
+  ASSERT_TRUE(sec.ok() && sec->normalization);
+  const normalize::Normalization& norm = sec->normalization->normalization;
+  auto cfg = sim::downstream_env_config("lift", false);
+  ASSERT_TRUE(cfg.ok());
+  auto env = sim::Env::create(*cfg);
+  ASSERT_TRUE(env.ok());
+  for (size_t i = 0; i < (*file)->demos().size(); ++i) {
+    SCOPED_TRACE(i);
+    ingest::RawEpisode raw;
+    ASSERT_TRUE((*file)->read_demo(i, &raw).ok());
+    shards::Episode e;
+    ASSERT_TRUE((*set)->read_episode("robomimic_lift_ph", i, &e).ok());
+    ASSERT_EQ(e.source_episode_index, raw.source_index);
+    const uint64_t seed = std::stoull((*file)->demo_attribute(i, "seed").value());
+    std::vector<float> a = e.action;
+    std::vector<uint8_t> m = e.action_mask;
+    norm.apply(a.data(), m.data(), e.num_steps);
+    const std::vector<double>& eef = raw.find("steps/obs/robot0_eef_pos")->numbers;
+    for (bool open_gripper : {false, true}) {
+      ReplayChunk chunk = [&](sim::Env&, const sim::Observation&, int t) -> Result<std::vector<float>> {
+        std::vector<float> c;
+        for (int j = t; j < std::min<int>(t + 8, static_cast<int>(e.num_steps)); ++j)
+          c.insert(c.end(), a.begin() + j * 7, a.begin() + j * 7 + 7);
+        norm.invert(c.data(), static_cast<int64_t>(c.size() / 7));
+        if (open_gripper)
+          for (size_t j = 6; j < c.size(); j += 7) c[j] = -1.f;
+        return c;
+      };
+      auto r = replay_chunks(**env, seed, static_cast<int>(e.num_steps), 4, eef, chunk);
+      ASSERT_TRUE(r.ok()) << r.status().to_string();
+      EXPECT_EQ(r->success, !open_gripper);
+      if (!open_gripper) {
+        EXPECT_EQ(r->drift, 0.0);
+        EXPECT_EQ(r->steps, e.num_steps);
+      }
+    }
+  }
 }
 
 TEST(Diagnose, LpgFiguresAndTheWrongObservationControl) {

@@ -420,7 +420,7 @@ std::string mse_header() {
   return b;
 }
 
-// ---- replay ------------------------------------------------------------------------------
+// ---- replay helpers ----------------------------------------------------------------------
 
 double ee_distance(const sim::Observation& o, const std::vector<double>& eef, int t) {
   const auto& p = o.low_dim.at("ee_pos");
@@ -429,26 +429,23 @@ double ee_distance(const sim::Observation& o, const std::vector<double>& eef, in
   return std::sqrt(s);
 }
 
-// The chunks of a replay: the demo's window at step t, encoded and decoded given an
-// observation (the stored one, or the Env's), un-normalized: [h, 7] Env actions.
-using ChunkAt = std::function<Result<std::vector<float>>(sim::Env& env, const sim::Observation& obs, int t)>;
+using ChunkAt = ReplayChunk;
 
-struct ReplayRun {
-  bool success = false;
-  int steps = 0;
-  double drift = 0;
-};
+}  // namespace
 
-// Resets from the seed and executes chunk(t) for t = 0, E, 2E, ... (at most the demo's T
-// actions in all), stopping at the first success.
+// ---- replay ------------------------------------------------------------------------------
+
 Result<ReplayRun> replay_chunks(sim::Env& env, uint64_t seed, int T, int execute, const std::vector<double>& eef,
-                                const ChunkAt& chunk) {
+                                const ReplayChunk& chunk) {
+  if (execute < 1) return invalid_argument("execute must be >= 1");
   ReplayRun r;
   ROLD_ASSIGN_OR_RETURN(sim::Observation obs, env.reset(seed));
   int t = 0;
   while (t < T && !env.success() && !env.done()) {
     r.drift = std::max(r.drift, ee_distance(obs, eef, t));
     ROLD_ASSIGN_OR_RETURN(std::vector<float> c, chunk(env, obs, t));
+    if (c.size() < size_t(kA) || c.size() % kA != 0)
+      return internal_error("a replay chunk of " + std::to_string(c.size()) + " values, not k x 7");
     const int k = std::min<int>({execute, T - t, static_cast<int>(c.size() / kA)});
     for (int j = 0; j < k && !env.success() && !env.done(); ++j) {
       ROLD_RETURN_IF_ERROR(env.advance(std::span<const float>(c.data() + size_t(j) * kA, kA)));
@@ -462,8 +459,6 @@ Result<ReplayRun> replay_chunks(sim::Env& env, uint64_t seed, int T, int execute
   r.steps = env.steps();
   return r;
 }
-
-}  // namespace
 
 // ---- rold diagnose ata -------------------------------------------------------------------
 

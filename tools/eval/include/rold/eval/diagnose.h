@@ -20,12 +20,14 @@
 #pragma once
 
 #include <cstdint>
+#include <functional>
 #include <string>
 #include <vector>
 
 #include <nlohmann/json.hpp>
 
 #include "rold/shards/status.h"
+#include "rold/sim/env.h"
 #include "rold/trainer/policy.h"
 
 namespace rold::eval {
@@ -54,6 +56,22 @@ class MseAccumulator {
 // The mean chunk [h, 7] of windows [B, h, 7]: per step and dimension the mean over the rows
 // whose mask is 1 there (0 where none is).
 std::vector<float> mean_chunk(const float* actions, const float* mask, int B, int h);
+
+// ---- replay ------------------------------------------------------------------------------
+
+struct ReplayRun {
+  bool success = false;
+  int steps = 0;     // Env steps taken
+  double drift = 0;  // max |ee_pos(Env) - eef[t]| at the steps where chunk() was asked, m
+};
+// The actions to execute from step t of a replay (row-major [k, 7], k >= 1), given the Env and
+// its current observation.
+using ReplayChunk = std::function<Result<std::vector<float>>(sim::Env& env, const sim::Observation& obs, int t)>;
+// Resets env from seed and executes the first min(execute, k, T - t) actions of chunk(t) for
+// t = 0, then the step it reached, ... until T actions, the first success or the Env's limit.
+// eef: the demo's stored end-effector positions [T, 3] (the drift's reference).
+Result<ReplayRun> replay_chunks(sim::Env& env, uint64_t seed, int T, int execute, const std::vector<double>& eef,
+                                const ReplayChunk& chunk);
 
 // ---- rold diagnose ata -------------------------------------------------------------------
 
