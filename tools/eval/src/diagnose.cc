@@ -489,6 +489,7 @@ Result<AtaDiagnosis> diagnose_ata(const AtaDiagnoseOptions& opt) {
     r.notes.push_back("the run did not train on subset '" + d.name + "': every episode of it is unseen");
 
   // (a) reconstruction of the split's windows, next to the mean chunk.
+  const int c_h = c.h;
   const std::vector<WindowRef> windows = every_window(d, pick);
   if (windows.empty())
     return invalid_argument("subset '" + d.name + "' has no episode in the " + opt.split + " split (val_fraction " +
@@ -583,6 +584,23 @@ Result<AtaDiagnosis> diagnose_ata(const AtaDiagnoseOptions& opt) {
     }
     o.raw_success = rr.success;
     o.raw_drift = rr.drift;
+    {  // the raw actions with noise of the ATA's error, as the ATA replay executes chunks
+      const double sigma[kA] = {std::sqrt(r.reconstruction.position), std::sqrt(r.reconstruction.position),
+                                std::sqrt(r.reconstruction.position), std::sqrt(r.reconstruction.rotation),
+                                std::sqrt(r.reconstruction.rotation), std::sqrt(r.reconstruction.rotation),
+                                std::sqrt(r.reconstruction.gripper)};
+      sim::Rng rng(sim::derive_seed(seed, "diagnose/noise", 0));
+      ChunkAt noisy = [&](sim::Env&, const sim::Observation&, int t) -> Result<std::vector<float>> {
+        std::vector<float> c;
+        for (int j = t; j < std::min(t + c_h, ep->T); ++j)
+          for (int k = 0; k < kA; ++k)
+            c.push_back(ep->actions[size_t(j) * kA + k] + static_cast<float>(sigma[k] * rng.normal()));
+        d.norm.invert(c.data(), static_cast<int64_t>(c.size() / kA));
+        return c;
+      };
+      ROLD_ASSIGN_OR_RETURN(ReplayRun nr, replay_chunks(*env, seed, ep->T, opt.execute, eef, noisy));
+      o.noisy_success = nr.success;
+    }
     // The ATA's reconstruction of each window, conditioned on the stored observation.
     MseAccumulator acc;
     Rows one(1, c, d.F);
@@ -655,15 +673,17 @@ json AtaDiagnosis::to_json() const {
                     {"steps", o.steps},
                     {"raw_success", o.raw_success},
                     {"raw_drift_m", o.raw_drift},
+                    {"noisy_raw_success", o.noisy_success},
                     {"ata_success", o.ata_success},
                     {"ata_steps", o.ata_steps},
                     {"ata_drift_m", o.ata_drift},
                     {"ata_mse", o.ata_mse.to_json()},
                     {"closed_loop_success", o.closed_success},
                     {"closed_loop_steps", o.closed_steps}});
-  int raw = 0, ata = 0, closed = 0, held = 0, held_ata = 0;
+  int raw = 0, ata = 0, closed = 0, held = 0, held_ata = 0, noisy = 0;
   for (const auto& o : replays) {
     raw += o.raw_success;
+    noisy += o.noisy_success;
     ata += o.ata_success;
     closed += o.closed_success;
     held += o.held_out;
@@ -691,6 +711,7 @@ json AtaDiagnosis::to_json() const {
                    {"execute", execute},
                    {"demos", replays.size()},
                    {"raw_successes", raw},
+                   {"noisy_raw_successes", noisy},
                    {"ata_successes", ata},
                    {"held_out_demos", held},
                    {"held_out_ata_successes", held_ata},
@@ -709,10 +730,11 @@ std::string AtaDiagnosis::to_text() const {
   s += mse_row("ATA reconstruction (posterior mean)", reconstruction);
   s += mse_row("mean chunk of the " + baseline_from + " (" + std::to_string(baseline_windows) + " windows)", mean_chunk);
   if (!replays.empty()) {
-    int raw = 0, ata = 0, closed = 0, held = 0, held_ata = 0;
+    int raw = 0, ata = 0, closed = 0, held = 0, held_ata = 0, noisy = 0;
     double drift = 0, ata_drift = 0;
     for (const auto& o : replays) {
       raw += o.raw_success;
+      noisy += o.noisy_success;
       ata += o.ata_success;
       closed += o.closed_success;
       held += o.held_out;
@@ -725,6 +747,7 @@ std::string AtaDiagnosis::to_text() const {
          std::to_string(execute) + " actions of each chunk:\n";
     s += "    raw demo actions, open loop:                 " + std::to_string(raw) + "/" + n +
          "  (max ee drift from the stored states " + fmt("%.3g", drift) + " m)\n";
+    s += "    raw actions + noise of the ATA's RMSE:       " + std::to_string(noisy) + "/" + n + "\n";
     s += "    ATA-reconstructed chunks, stored obs:        " + std::to_string(ata) + "/" + n + "  (held-out demos " +
          std::to_string(held_ata) + "/" + std::to_string(held) + "; max ee drift at re-planning " +
          fmt("%.3g", ata_drift) + " m)\n";

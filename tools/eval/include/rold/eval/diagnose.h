@@ -98,6 +98,9 @@ struct ReplayOutcome {
   int steps = 0;          // the demo's length
   bool raw_success = false;
   double raw_drift = 0;  // max |ee_pos(Env) - ee_pos(stored)| over the raw replay, m
+  // The raw actions plus Gaussian noise of the ATA's held-out RMSE per group (normalized
+  // units): whether errors of that size, were they random, would still solve the task open loop.
+  bool noisy_success = false;
   bool ata_success = false;
   int ata_steps = 0;
   double ata_drift = 0;  // the same at the re-planning steps of the ATA replay, m
