@@ -16,5 +16,6 @@ rold_add_library(rold_shards
     src/reader.cc
     src/verify.cc
     src/synthetic.cc
+    src/safetensors.cc
   PUBLIC_DEPS nlohmann_json::nlohmann_json
 )

@@ -11,6 +11,7 @@ rold_add_test(shards_test LABEL shards
     reader_test.cc
     verify_test.cc
     synthetic_test.cc
+    safetensors_test.cc
   LIBS rold_shards)
 
 if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/compat/CMakeLists.txt)

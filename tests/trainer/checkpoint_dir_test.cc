@@ -16,7 +16,7 @@
 #include "rold/shards/file_io.h"
 #include "rold/trainer/checkpoint.h"
 #include "shards/testing.h"
-#include "safetensors.h"
+#include "rold/shards/safetensors.h"
 
 namespace rold::trainer {
 namespace {
@@ -213,7 +213,7 @@ TEST(CheckpointDir, InspectReadsTheConfigAndRejectsABadOne) {
     std::map<std::string, std::string> meta;
     if (!config.empty()) meta["config"] = config;
     const float w = 1;
-    ASSERT_TRUE(write_safetensors(dir + "/model.safetensors",
+    ASSERT_TRUE(shards::write_safetensors(dir + "/model.safetensors",
                                   {{"w", "F32", {1}, std::string_view(reinterpret_cast<const char*>(&w), 4)}}, meta)
                     .ok());
     ASSERT_TRUE(write_checkpoint_state(dir, {{"step", 12}}, {kModelFile}).ok());

@@ -7,7 +7,7 @@
 #include <cstdio>
 #include <filesystem>
 
-#include "safetensors.h"
+#include "rold/shards/safetensors.h"
 #include "trainer/model_testing.h"
 
 namespace rold::trainer {
@@ -36,7 +36,7 @@ TEST(Checkpoint, ModelRoundTrip) {
 
 TEST(Checkpoint, ReportsEveryMismatch) {
   auto m = Model<float>::create(cfg(ModelKind::kAta), 7).value();
-  std::vector<TensorRef> refs;
+  std::vector<shards::TensorRef> refs;
   std::vector<float> junk(100000, 0.f);
   const auto& ps = m->params();
   for (const auto& e : ps.entries()) {
@@ -52,9 +52,9 @@ TEST(Checkpoint, ReportsEveryMismatch) {
     refs.push_back({e.name, dtype, shape, std::string_view(reinterpret_cast<const char*>(junk.data()), bytes)});
   }
   refs.push_back({"extra.weight", "F32", {2}, std::string_view(reinterpret_cast<const char*>(junk.data()), 8)});
-  auto bytes = serialize_safetensors(refs, {{"config", m->config().to_json()}});
+  auto bytes = shards::serialize_safetensors(refs, {{"config", m->config().to_json()}});
   ASSERT_TRUE(bytes.ok());
-  auto file = SafetensorsFile::parse(*bytes);
+  auto file = shards::SafetensorsFile::parse(*bytes);
   ASSERT_TRUE(file.ok());
   const AlignedVector<float> before = m->params().values();
   Status st = load_weights(*file, *m);
@@ -73,7 +73,7 @@ TEST(Checkpoint, MissingConfigIsAnError) {
   const float a[1] = {1.f};
   const std::string p = tmp_path("noconfig.safetensors");
   ASSERT_TRUE(
-      write_safetensors(p, {{"x", "F32", {1}, std::string_view(reinterpret_cast<const char*>(a), 4)}}, {}).ok());
+      shards::write_safetensors(p, {{"x", "F32", {1}, std::string_view(reinterpret_cast<const char*>(a), 4)}}, {}).ok());
   auto r = load_model(p);
   ASSERT_FALSE(r.ok());
   EXPECT_NE(r.status().to_string().find("config"), std::string::npos);
@@ -93,7 +93,7 @@ TEST(Checkpoint, OptimizerRoundTrip) {
   adam.set_steps(1234);
   const std::string p = tmp_path("optim.safetensors");
   ASSERT_TRUE(save_optimizer(p, ps, adam).ok());
-  auto file = SafetensorsFile::read(p);
+  auto file = shards::SafetensorsFile::read(p);
   ASSERT_TRUE(file.ok());
   EXPECT_NE(file->find("exp_avg.denoiser.ln.weight"), nullptr);
   EXPECT_EQ(file->find("exp_avg.autoencoder.cls"), nullptr);  // frozen: no state

@@ -12,7 +12,7 @@
 
 #include "rold/trainer/checkpoint.h"
 
-#include "safetensors.h"
+#include "rold/shards/safetensors.h"
 
 namespace rold::trainer {
 namespace {
@@ -22,9 +22,9 @@ namespace {
 const std::string kDir = std::getenv("ROLD_TRAINER_FIXTURES") ? std::getenv("ROLD_TRAINER_FIXTURES") : ROLD_TRAINER_FIXTURES;
 
 struct Io {
-  SafetensorsFile file;
+  shards::SafetensorsFile file;
   std::vector<float> get(const std::string& name) const {
-    const TensorInfo* t = file.find(name);
+    const shards::TensorInfo* t = file.find(name);
     EXPECT_NE(t, nullptr) << name;
     if (!t) return {};
     std::vector<float> v(t->end / 4 - t->begin / 4);
@@ -35,7 +35,7 @@ struct Io {
 };
 
 Io read_io(const std::string& kind) {
-  auto f = SafetensorsFile::read(kDir + "/" + kind + "_io.safetensors");
+  auto f = shards::SafetensorsFile::read(kDir + "/" + kind + "_io.safetensors");
   EXPECT_TRUE(f.ok()) << f.status().to_string();
   return Io{std::move(f).value()};
 }
@@ -59,7 +59,7 @@ std::unique_ptr<Model<float>> load(const std::string& kind) {
   ModelConfig c = (*m)->config();
   c.dropout = 0.0;
   auto det = Model<float>::create(c).value();
-  auto file = SafetensorsFile::read(path).value();
+  auto file = shards::SafetensorsFile::read(path).value();
   EXPECT_TRUE(load_weights(file, *det).ok());
   return det;
 }
@@ -151,7 +151,7 @@ TEST(TorchEquivalence, OurCheckpointIsByteCompatibleWithTheirs) {
   // Re-saving the PyTorch-written file gives the same tensors and shapes.
   auto m = load_model(kDir + "/ata.safetensors");
   ASSERT_TRUE(m.ok());
-  auto bytes_theirs = SafetensorsFile::read(kDir + "/ata.safetensors").value();
+  auto bytes_theirs = shards::SafetensorsFile::read(kDir + "/ata.safetensors").value();
   for (const auto& t : bytes_theirs.tensors()) {
     const auto* e = (*m)->params().find(t.name);
     ASSERT_NE(e, nullptr) << t.name;

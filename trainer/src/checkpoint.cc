@@ -6,7 +6,7 @@
 
 #include <nlohmann/json.hpp>
 
-#include "safetensors.h"
+#include "rold/shards/safetensors.h"
 
 namespace rold::trainer {
 
@@ -23,7 +23,7 @@ std::string_view bytes_of(const float* p, size_t n) {
 
 // Checks that file holds exactly the tensors `expected` (prefix + store name) as F32 with the
 // store's shapes; lists every problem.
-Status check_tensors(const SafetensorsFile& file, const ParamStore<float>& ps, const std::vector<std::string>& prefixes,
+Status check_tensors(const shards::SafetensorsFile& file, const ParamStore<float>& ps, const std::vector<std::string>& prefixes,
                      bool trainable_only, const std::string& path) {
   std::vector<std::string> problems;
   std::set<std::string> expected;
@@ -32,7 +32,7 @@ Status check_tensors(const SafetensorsFile& file, const ParamStore<float>& ps, c
     for (const auto& pfx : prefixes) {
       const std::string name = pfx + e.name;
       expected.insert(name);
-      const TensorInfo* t = file.find(name);
+      const shards::TensorInfo* t = file.find(name);
       if (!t) {
         problems.push_back("missing tensor '" + name + "' " + shape_str(e.shape));
         continue;
@@ -53,15 +53,15 @@ Status check_tensors(const SafetensorsFile& file, const ParamStore<float>& ps, c
 }  // namespace
 
 Status save_model(const std::string& path, const Model<float>& model) {
-  std::vector<TensorRef> refs;
+  std::vector<shards::TensorRef> refs;
   const auto& ps = model.params();
   for (const auto& e : ps.entries())
-    refs.push_back(TensorRef{e.name, "F32", e.shape, bytes_of(ps.values().data() + e.offset, e.size)});
+    refs.push_back(shards::TensorRef{e.name, "F32", e.shape, bytes_of(ps.values().data() + e.offset, e.size)});
   std::map<std::string, std::string> meta{{"config", model.config().to_json()}, {"format", "pt"}, {"producer", "rold"}};
-  return write_safetensors(path, refs, meta);
+  return shards::write_safetensors(path, refs, meta);
 }
 
-Status load_weights(const SafetensorsFile& file, Model<float>& model) {
+Status load_weights(const shards::SafetensorsFile& file, Model<float>& model) {
   auto& ps = model.params();
   ROLD_RETURN_IF_ERROR(check_tensors(file, ps, {""}, false, ""));
   for (const auto& e : ps.entries()) {
@@ -71,7 +71,7 @@ Status load_weights(const SafetensorsFile& file, Model<float>& model) {
   return Status();
 }
 
-Result<ModelConfig> read_model_config(const SafetensorsFile& file, const std::string& path) {
+Result<ModelConfig> read_model_config(const shards::SafetensorsFile& file, const std::string& path) {
   auto it = file.metadata().find("config");
   if (it == file.metadata().end()) return data_error("no model config in __metadata__ (key 'config')").at_file(path);
   auto cfg = ModelConfig::from_json(it->second);
@@ -80,7 +80,7 @@ Result<ModelConfig> read_model_config(const SafetensorsFile& file, const std::st
 }
 
 Result<std::unique_ptr<Model<float>>> load_model(const std::string& path) {
-  ROLD_ASSIGN_OR_RETURN(SafetensorsFile file, SafetensorsFile::read(path));
+  ROLD_ASSIGN_OR_RETURN(shards::SafetensorsFile file, shards::SafetensorsFile::read(path));
   ROLD_ASSIGN_OR_RETURN(ModelConfig cfg, read_model_config(file, path));
   ROLD_ASSIGN_OR_RETURN(auto model, Model<float>::create(cfg));
   Status st = load_weights(file, *model);
@@ -93,13 +93,13 @@ Status save_optimizer(const std::string& path, const ParamStore<float>& ps, cons
     return invalid_argument("optimizer state does not match the model's trainable size");
   if (ema && ema->shadow().size() != ps.num_trainable())
     return invalid_argument("EMA does not match the model's trainable size");
-  std::vector<TensorRef> refs;
+  std::vector<shards::TensorRef> refs;
   for (const auto& e : ps.entries()) {
     if (!e.trainable) continue;
-    refs.push_back(TensorRef{"exp_avg." + e.name, "F32", e.shape, bytes_of(adam.m().data() + e.offset, e.size)});
-    refs.push_back(TensorRef{"exp_avg_sq." + e.name, "F32", e.shape, bytes_of(adam.v().data() + e.offset, e.size)});
+    refs.push_back(shards::TensorRef{"exp_avg." + e.name, "F32", e.shape, bytes_of(adam.m().data() + e.offset, e.size)});
+    refs.push_back(shards::TensorRef{"exp_avg_sq." + e.name, "F32", e.shape, bytes_of(adam.v().data() + e.offset, e.size)});
     if (ema)
-      refs.push_back(TensorRef{"ema." + e.name, "F32", e.shape, bytes_of(ema->shadow().data() + e.offset, e.size)});
+      refs.push_back(shards::TensorRef{"ema." + e.name, "F32", e.shape, bytes_of(ema->shadow().data() + e.offset, e.size)});
   }
   const auto& o = adam.options();
   nlohmann::json opt = {{"beta1", o.beta1},
@@ -109,14 +109,14 @@ Status save_optimizer(const std::string& path, const ParamStore<float>& ps, cons
                         {"decoupled", o.decoupled}};
   std::map<std::string, std::string> meta{
       {"optimizer", "adam"}, {"step", std::to_string(adam.steps())}, {"options", opt.dump()}};
-  return write_safetensors(path, refs, meta);
+  return shards::write_safetensors(path, refs, meta);
 }
 
 Status load_optimizer(const std::string& path, const ParamStore<float>& ps, Adam* adam, Ema* ema) {
-  ROLD_ASSIGN_OR_RETURN(SafetensorsFile file, SafetensorsFile::read(path));
+  ROLD_ASSIGN_OR_RETURN(shards::SafetensorsFile file, shards::SafetensorsFile::read(path));
   std::vector<std::string> prefixes{"exp_avg.", "exp_avg_sq."};
   const bool file_has_ema = std::any_of(file.tensors().begin(), file.tensors().end(),
-                                        [](const TensorInfo& t) { return t.name.rfind("ema.", 0) == 0; });
+                                        [](const shards::TensorInfo& t) { return t.name.rfind("ema.", 0) == 0; });
   if (ema || file_has_ema) prefixes.push_back("ema.");
   ROLD_RETURN_IF_ERROR(check_tensors(file, ps, prefixes, true, path));
   const auto& md = file.metadata();

@@ -13,7 +13,7 @@
 #include "rold/shards/crc32c.h"
 #include "rold/shards/file_io.h"
 #include "rold/trainer/checkpoint.h"
-#include "safetensors.h"
+#include "rold/shards/safetensors.h"
 
 namespace rold::trainer {
 namespace fs = std::filesystem;
@@ -29,7 +29,7 @@ json entry_of(std::string_view bytes) {
 }
 
 // check_checkpoint; *model (when given) receives the parsed model file.
-Result<CheckpointInfo> check(const std::string& dir, std::optional<SafetensorsFile>* model) {
+Result<CheckpointInfo> check(const std::string& dir, std::optional<shards::SafetensorsFile>* model) {
   const std::string sp = dir + "/" + kStateFile;
   auto text = shards::read_file(sp);
   if (!text.ok()) return data_error(sp + ": cannot read (" + text.status().message() + ")");
@@ -51,7 +51,7 @@ Result<CheckpointInfo> check(const std::string& dir, std::optional<SafetensorsFi
     if (got["crc32c"] != want_crc)
       return data_error(p + ": CRC-32C " + got["crc32c"].dump() + ", state.json says " + want_crc.dump());
     if (name == kModelFile) {  // the bytes just checked, parsed as safetensors
-      auto f = SafetensorsFile::parse(std::move(bytes).value(), p);
+      auto f = shards::SafetensorsFile::parse(std::move(bytes).value(), p);
       if (!f.ok()) {
         const Status& e = f.status();
         Status located = data_error(e.message()).at_file(p);
@@ -211,7 +211,7 @@ Result<std::vector<std::string>> list_checkpoint_dirs(const std::string& root) {
 }
 
 Result<CheckpointSummary> inspect_checkpoint(const std::string& dir) {
-  std::optional<SafetensorsFile> model;
+  std::optional<shards::SafetensorsFile> model;
   ROLD_ASSIGN_OR_RETURN(CheckpointInfo info, check(dir, &model));
   CheckpointSummary s;
   ROLD_ASSIGN_OR_RETURN(s.config, read_model_config(*model, dir + "/" + kModelFile));

@@ -18,7 +18,7 @@
 #include "rold/shards/hash.h"
 #include "rold/trainer/checkpoint.h"
 #include "rold/trainer/checkpoint_dir.h"
-#include "safetensors.h"
+#include "rold/shards/safetensors.h"
 
 namespace rold::trainer {
 namespace fs = std::filesystem;
@@ -66,11 +66,11 @@ Status rng_from_json(const json& j, Rng* r) {
 // exist in ps; returns the names of ps entries that got nothing (new parameters).
 Result<std::vector<std::string>> load_matching(const std::string& path, ParamStore<float>& ps,
                                                const std::string& skip_prefix) {
-  ROLD_ASSIGN_OR_RETURN(auto file, SafetensorsFile::read(path));
+  ROLD_ASSIGN_OR_RETURN(auto file, shards::SafetensorsFile::read(path));
   std::vector<std::string> fresh;
   for (const auto& e : ps.entries()) {
     if (!skip_prefix.empty() && e.name.rfind(skip_prefix, 0) == 0) continue;
-    const TensorInfo* t = file.find(e.name);
+    const shards::TensorInfo* t = file.find(e.name);
     if (!t || t->dtype != "F32" || t->shape != e.shape) {
       fresh.push_back(e.name);
       continue;

@@ -12,16 +12,18 @@
 #include "rold/trainer/models.h"
 #include "rold/trainer/optim.h"
 
-namespace rold::trainer {
+namespace rold::shards {
+class SafetensorsFile;  // rold/shards/safetensors.h
+}
 
-class SafetensorsFile;  // trainer/src/safetensors.h
+namespace rold::trainer {
 
 Status save_model(const std::string& path, const Model<float>& model);
 // Copies a parsed file's tensors into model; every missing, unexpected, wrongly shaped or
 // wrongly typed tensor is listed in one data_error Status (nothing is copied on error).
-Status load_weights(const SafetensorsFile& file, Model<float>& model);
+Status load_weights(const shards::SafetensorsFile& file, Model<float>& model);
 // The config in a model file's __metadata__["config"]; errors name path and the key.
-Result<ModelConfig> read_model_config(const SafetensorsFile& file, const std::string& path);
+Result<ModelConfig> read_model_config(const shards::SafetensorsFile& file, const std::string& path);
 // Rebuilds the model from __metadata__["config"], then loads its weights.
 Result<std::unique_ptr<Model<float>>> load_model(const std::string& path);
 

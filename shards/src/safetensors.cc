@@ -1,4 +1,4 @@
-#include "safetensors.h"
+#include "rold/shards/safetensors.h"
 
 #include <algorithm>
 #include <cstring>
@@ -8,7 +8,7 @@
 
 #include "rold/shards/file_io.h"
 
-namespace rold::trainer {
+namespace rold::shards {
 
 namespace {
 constexpr uint64_t kMaxHeaderSize = 100'000'000;
@@ -266,4 +266,4 @@ Status write_safetensors(const std::string& path, const std::vector<TensorRef>& 
   return shards::write_file_atomic(path, bytes);
 }
 
-}  // namespace rold::trainer
+}  // namespace rold::shards

@@ -12,7 +12,7 @@
 
 #include "rold/shards/status.h"
 
-namespace rold::trainer {
+namespace rold::shards {
 
 // Bits per element of a dtype name ("F32" -> 32); 0 when the name is unknown.
 int safetensors_dtype_bits(std::string_view dtype);
@@ -57,4 +57,4 @@ Result<std::string> serialize_safetensors(const std::vector<TensorRef>& tensors,
 Status write_safetensors(const std::string& path, const std::vector<TensorRef>& tensors,
                          const std::map<std::string, std::string>& metadata);
 
-}  // namespace rold::trainer
+}  // namespace rold::shards

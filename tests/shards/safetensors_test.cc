@@ -1,12 +1,12 @@
-// trainer/src/safetensors.cc: byte layout of the writer, round trip, and a corpus of bad
+// shards/src/safetensors.cc: byte layout of the writer, round trip, and a corpus of bad
 // inputs with the error each must give (formats.md 5.4).
-#include "safetensors.h"
+#include "rold/shards/safetensors.h"
 
 #include <gtest/gtest.h>
 
 #include <cstring>
 
-namespace rold::trainer {
+namespace rold::shards {
 namespace {
 
 std::string with_header(const std::string& header, const std::string& buffer) {
@@ -141,4 +141,4 @@ TEST(Safetensors, WriterRejectsInconsistentTensors) {
 }
 
 }  // namespace
-}  // namespace rold::trainer
+}  // namespace rold::shards
