@@ -314,5 +314,134 @@ TEST(Losses, CrossEntropyGradientAndAccuracy) {
   EXPECT_LT(g.max_err, 1e-7) << g.worst;
 }
 
+// ---- image layers ---------------------------------------------------------------------------
+
+TEST(Conv2d, FastMatchesNaiveWithStrideAndPadding) {
+  Rng rng(31);
+  for (const ConvShape s : {ConvShape{2, 7, 6, 3, 5, 3, 2, 1}, ConvShape{1, 8, 8, 4, 6, 5, 2, 2},
+                            ConvShape{3, 5, 5, 2, 3, 1, 1, 0}, ConvShape{1, 6, 9, 3, 4, 3, 1, 0}}) {
+    auto x = random_vec(rng, s.in_size()), w = random_vec(rng, size_t(s.O) * s.k * s.k * s.C), b = random_vec(rng, s.O);
+    std::vector<double> fast(s.out_size()), naive(s.out_size()), col(s.col_size());
+    conv2d_forward(fast.data(), col.data(), x.data(), w.data(), b.data(), s);
+    conv2d_forward_naive(naive.data(), x.data(), w.data(), b.data(), s);
+    for (size_t i = 0; i < fast.size(); ++i) ASSERT_NEAR(fast[i], naive[i], 1e-12) << "k=" << s.k << " at " << i;
+  }
+}
+
+TEST(Conv2d, OutputSizeAndAKnownValue) {
+  // 1 image 4x4x1 of ones, a 3x3 kernel of ones, stride 2, pad 1: 2x2 outputs; the corner
+  // window covers 4 pixels, the others 6 or 9.
+  const ConvShape s{1, 4, 4, 1, 1, 3, 2, 1};
+  EXPECT_EQ(s.Ho(), 2);
+  EXPECT_EQ(s.Wo(), 2);
+  std::vector<float> x(16, 1.f), w(9, 1.f), out(4), col(s.col_size());
+  conv2d_forward(out.data(), col.data(), x.data(), w.data(), static_cast<const float*>(nullptr), s);
+  EXPECT_EQ(out, (std::vector<float>{4, 6, 6, 9}));
+}
+
+TEST(Conv2d, GradientMatchesFiniteDifferences) {
+  Rng rng(32);
+  for (const ConvShape s : {ConvShape{2, 7, 6, 3, 4, 3, 2, 1}, ConvShape{1, 6, 6, 2, 3, 5, 1, 2}}) {
+    auto x = random_vec(rng, s.in_size()), w = random_vec(rng, size_t(s.O) * s.k * s.k * s.C), b = random_vec(rng, s.O);
+    auto r = random_vec(rng, s.out_size());
+    std::vector<double> y(s.out_size()), col(s.col_size()), dcol(s.col_size());
+    auto loss = [&] {
+      conv2d_forward(y.data(), col.data(), x.data(), w.data(), b.data(), s);
+      return dot(y.data(), r.data(), y.size());
+    };
+    std::vector<double> dx(x.size(), 0), dw(w.size(), 0), db(b.size(), 0);
+    loss();
+    conv2d_backward(dx.data(), dw.data(), db.data(), r.data(), col.data(), w.data(), s, dcol.data());
+    GradCheck g;
+    check_buffers(g, {{"x", x, dx, 200}, {"w", w, dw, 200}, {"b", b, db, 10}}, loss);
+    EXPECT_LT(g.max_err, 1e-7) << g.worst;
+  }
+}
+
+TEST(Elementwise, ReluValuesAndGradient) {
+  Rng rng(33);
+  auto x = random_vec(rng, 40), r = random_vec(rng, 40);
+  std::vector<double> y(40);
+  auto loss = [&] {
+    relu_forward(y.data(), x.data(), x.size());
+    return dot(y.data(), r.data(), y.size());
+  };
+  loss();
+  for (size_t i = 0; i < x.size(); ++i) EXPECT_EQ(y[i], x[i] > 0 ? x[i] : 0.0);
+  std::vector<double> dx(40, 0);
+  relu_backward(dx.data(), r.data(), x.data(), x.size());
+  GradCheck g;
+  check_buffers(g, {{"x", x, dx, 40}}, loss);
+  EXPECT_LT(g.max_err, 1e-7) << g.worst;
+}
+
+TEST(SpatialSoftmax, APeakGivesItsPosition) {
+  // One 5x3 map (H=5, W=3), 2 channels: channel 0 peaks at (y=4, x=0), channel 1 is flat.
+  std::vector<double> x(5 * 3 * 2, 0.0), kp(4), probs(2 * 15);
+  x[(4 * 3 + 0) * 2 + 0] = 50.0;
+  spatial_softmax_forward(kp.data(), probs.data(), x.data(), 1.0, 1, 5, 3, 2);
+  EXPECT_NEAR(kp[0], -1.0, 1e-12);  // x of the left column
+  EXPECT_NEAR(kp[1], 1.0, 1e-12);   // y of the bottom row
+  EXPECT_NEAR(kp[2], 0.0, 1e-15);   // flat: the centre
+  EXPECT_NEAR(kp[3], 0.0, 1e-15);
+}
+
+TEST(SpatialSoftmax, GradientMatchesFiniteDifferencesIncludingTemperature) {
+  Rng rng(34);
+  const int N = 2, H = 4, W = 5, C = 3;
+  auto x = random_vec(rng, size_t(N) * H * W * C), r = random_vec(rng, size_t(N) * 2 * C);
+  std::vector<double> alpha{1.7}, kp(r.size()), probs(size_t(N) * C * H * W);
+  auto loss = [&] {
+    spatial_softmax_forward(kp.data(), probs.data(), x.data(), alpha[0], N, H, W, C);
+    return dot(kp.data(), r.data(), kp.size());
+  };
+  loss();
+  std::vector<double> dx(x.size(), 0), dalpha(1, 0);
+  spatial_softmax_backward(dx.data(), dalpha.data(), r.data(), probs.data(), x.data(), alpha[0], N, H, W, C);
+  GradCheck g;
+  check_buffers(g, {{"x", x, dx, 120}, {"alpha", alpha, dalpha, 1}}, loss);
+  EXPECT_LT(g.max_err, 1e-7) << g.worst;
+}
+
+TEST(AvgPool, ValuesAndGradient) {
+  Rng rng(35);
+  const int N = 2, H = 4, W = 6, C = 3, G = 2;
+  auto x = random_vec(rng, size_t(N) * H * W * C), r = random_vec(rng, size_t(N) * G * G * C);
+  std::vector<double> y(r.size());
+  auto loss = [&] {
+    avgpool_forward(y.data(), x.data(), N, H, W, C, G);
+    return dot(y.data(), r.data(), y.size());
+  };
+  loss();
+  // Cell (n=1, gy=1, gx=0, c=2): rows 2..3, columns 0..2.
+  double mean = 0;
+  for (int yy = 2; yy < 4; ++yy)
+    for (int xx = 0; xx < 3; ++xx) mean += x[((size_t(1) * H + yy) * W + xx) * C + 2] / 6.0;
+  EXPECT_NEAR(y[((size_t(1) * G + 1) * G + 0) * C + 2], mean, 1e-12);
+  std::vector<double> dx(x.size(), 0);
+  avgpool_backward(dx.data(), r.data(), N, H, W, C, G);
+  GradCheck g;
+  check_buffers(g, {{"x", x, dx, 144}}, loss);
+  EXPECT_LT(g.max_err, 1e-7) << g.worst;
+}
+
+TEST(L2Normalize, UnitRowsAndGradient) {
+  Rng rng(36);
+  const int N = 3, D = 5;
+  auto x = random_vec(rng, N * D), r = random_vec(rng, N * D);
+  std::vector<double> y(N * D), norms(N);
+  auto loss = [&] {
+    l2_normalize_forward(y.data(), norms.data(), x.data(), N, D);
+    return dot(y.data(), r.data(), y.size());
+  };
+  loss();
+  for (int n = 0; n < N; ++n) EXPECT_NEAR(dot(y.data() + n * D, y.data() + n * D, D), 1.0, 1e-12);
+  std::vector<double> dx(x.size(), 0);
+  l2_normalize_backward(dx.data(), r.data(), y.data(), norms.data(), N, D);
+  GradCheck g;
+  check_buffers(g, {{"x", x, dx, 15}}, loss);
+  EXPECT_LT(g.max_err, 1e-7) << g.worst;
+}
+
 }  // namespace
 }  // namespace rold::trainer

@@ -371,6 +371,206 @@ double cross_entropy_loss(const T* logits, const int* target, int N, int K, T* d
   return acc / norm;
 }
 
+// ---- image layers --------------------------------------------------------------------------
+template <class T>
+void im2col(T* col, const T* in, const ConvShape& s) {
+  const int Ho = s.Ho(), Wo = s.Wo(), kkc = s.k * s.k * s.C;
+  for (int n = 0; n < s.N; ++n)
+    for (int oy = 0; oy < Ho; ++oy)
+      for (int ox = 0; ox < Wo; ++ox) {
+        T* dst = col + ((size_t(n) * Ho + oy) * Wo + ox) * kkc;
+        for (int ky = 0; ky < s.k; ++ky) {
+          const int iy = oy * s.stride + ky - s.pad;
+          for (int kx = 0; kx < s.k; ++kx) {
+            const int ix = ox * s.stride + kx - s.pad;
+            T* tap = dst + (ky * s.k + kx) * s.C;
+            if (iy < 0 || iy >= s.H || ix < 0 || ix >= s.W)
+              std::fill(tap, tap + s.C, T(0));
+            else
+              std::copy_n(in + ((size_t(n) * s.H + iy) * s.W + ix) * s.C, s.C, tap);
+          }
+        }
+      }
+}
+
+template <class T>
+void col2im_add(T* din, const T* dcol, const ConvShape& s) {
+  const int Ho = s.Ho(), Wo = s.Wo(), kkc = s.k * s.k * s.C;
+  for (int n = 0; n < s.N; ++n)
+    for (int oy = 0; oy < Ho; ++oy)
+      for (int ox = 0; ox < Wo; ++ox) {
+        const T* src = dcol + ((size_t(n) * Ho + oy) * Wo + ox) * kkc;
+        for (int ky = 0; ky < s.k; ++ky) {
+          const int iy = oy * s.stride + ky - s.pad;
+          if (iy < 0 || iy >= s.H) continue;
+          for (int kx = 0; kx < s.k; ++kx) {
+            const int ix = ox * s.stride + kx - s.pad;
+            if (ix < 0 || ix >= s.W) continue;
+            const T* tap = src + (ky * s.k + kx) * s.C;
+            T* d = din + ((size_t(n) * s.H + iy) * s.W + ix) * s.C;
+            for (int c = 0; c < s.C; ++c) d[c] += tap[c];
+          }
+        }
+      }
+}
+
+template <class T>
+void conv2d_forward(T* out, T* col, const T* in, const T* w, const T* b, const ConvShape& s) {
+  im2col(col, in, s);
+  linear_forward(out, col, w, b, s.N * s.Ho() * s.Wo(), s.k * s.k * s.C, s.O);
+}
+
+template <class T>
+void conv2d_forward_naive(T* out, const T* in, const T* w, const T* b, const ConvShape& s) {
+  const int Ho = s.Ho(), Wo = s.Wo();
+  for (int n = 0; n < s.N; ++n)
+    for (int oy = 0; oy < Ho; ++oy)
+      for (int ox = 0; ox < Wo; ++ox)
+        for (int o = 0; o < s.O; ++o) {
+          double acc = b ? double(b[o]) : 0.0;
+          for (int ky = 0; ky < s.k; ++ky)
+            for (int kx = 0; kx < s.k; ++kx) {
+              const int iy = oy * s.stride + ky - s.pad, ix = ox * s.stride + kx - s.pad;
+              if (iy < 0 || iy >= s.H || ix < 0 || ix >= s.W) continue;
+              for (int c = 0; c < s.C; ++c)
+                acc += double(in[((size_t(n) * s.H + iy) * s.W + ix) * s.C + c]) *
+                       double(w[size_t(o) * s.k * s.k * s.C + (ky * s.k + kx) * s.C + c]);
+            }
+          out[((size_t(n) * Ho + oy) * Wo + ox) * s.O + o] = T(acc);
+        }
+}
+
+template <class T>
+void conv2d_backward(T* din, T* dw, T* db, const T* dout, const T* col, const T* w, const ConvShape& s, T* dcol) {
+  const int M = s.N * s.Ho() * s.Wo(), I = s.k * s.k * s.C;
+  if (din) std::fill(dcol, dcol + size_t(M) * I, T(0));
+  linear_backward(din ? dcol : static_cast<T*>(nullptr), dw, db, dout, col, w, M, I, s.O);
+  if (din) col2im_add(din, dcol, s);
+}
+
+template <class T>
+void relu_forward(T* out, const T* in, size_t n) {
+  for (size_t i = 0; i < n; ++i) out[i] = in[i] > T(0) ? in[i] : T(0);
+}
+
+template <class T>
+void relu_backward(T* din, const T* dout, const T* in, size_t n) {
+  for (size_t i = 0; i < n; ++i)
+    if (in[i] > T(0)) din[i] += dout[i];
+}
+
+namespace {
+template <class T>
+T grid_coord(int i, int n) {
+  return n > 1 ? T(2) * T(i) / T(n - 1) - T(1) : T(0);
+}
+}  // namespace
+
+template <class T>
+void spatial_softmax_forward(T* kp, T* probs, const T* in, T alpha, int N, int H, int W, int C) {
+  const int HW = H * W;
+  for (int n = 0; n < N; ++n) {
+    const T* x = in + size_t(n) * HW * C;
+    for (int c = 0; c < C; ++c) {
+      T* p = probs + (size_t(n) * C + c) * HW;
+      T top = x[c];
+      for (int i = 1; i < HW; ++i) top = std::max(top, x[size_t(i) * C + c]);
+      T sum = 0;
+      for (int i = 0; i < HW; ++i) {
+        p[i] = std::exp(alpha * (x[size_t(i) * C + c] - top));
+        sum += p[i];
+      }
+      const T inv = T(1) / sum;
+      T ex = 0, ey = 0;
+      for (int h = 0; h < H; ++h) {
+        const T yh = grid_coord<T>(h, H);
+        for (int w = 0; w < W; ++w) {
+          T& q = p[h * W + w];
+          q *= inv;
+          ex += q * grid_coord<T>(w, W);
+          ey += q * yh;
+        }
+      }
+      kp[size_t(n) * 2 * C + 2 * c] = ex;
+      kp[size_t(n) * 2 * C + 2 * c + 1] = ey;
+    }
+  }
+}
+
+template <class T>
+void spatial_softmax_backward(T* din, T* dalpha, const T* dkp, const T* probs, const T* in, T alpha, int N, int H,
+                              int W, int C) {
+  const int HW = H * W;
+  for (int n = 0; n < N; ++n) {
+    const T* x = in + size_t(n) * HW * C;
+    T* dx = din ? din + size_t(n) * HW * C : nullptr;
+    for (int c = 0; c < C; ++c) {
+      const T* p = probs + (size_t(n) * C + c) * HW;
+      const T gx = dkp[size_t(n) * 2 * C + 2 * c], gy = dkp[size_t(n) * 2 * C + 2 * c + 1];
+      // d kp / d p_i = (x_i, y_i); through the softmax: dz_i = p_i (g_i - sum_j p_j g_j).
+      T mean = 0;
+      for (int h = 0; h < H; ++h)
+        for (int w = 0; w < W; ++w) mean += p[h * W + w] * (gx * grid_coord<T>(w, W) + gy * grid_coord<T>(h, H));
+      for (int h = 0; h < H; ++h)
+        for (int w = 0; w < W; ++w) {
+          const int i = h * W + w;
+          const T dz = p[i] * (gx * grid_coord<T>(w, W) + gy * grid_coord<T>(h, H) - mean);
+          if (dx) dx[size_t(i) * C + c] += alpha * dz;
+          if (dalpha) *dalpha += x[size_t(i) * C + c] * dz;
+        }
+    }
+  }
+}
+
+template <class T>
+void avgpool_forward(T* out, const T* in, int N, int H, int W, int C, int G) {
+  const int bh = H / G, bw = W / G;
+  const T inv = T(1) / T(bh * bw);
+  std::fill(out, out + size_t(N) * G * G * C, T(0));
+  for (int n = 0; n < N; ++n)
+    for (int y = 0; y < H; ++y)
+      for (int x = 0; x < W; ++x) {
+        const T* src = in + ((size_t(n) * H + y) * W + x) * C;
+        T* dst = out + ((size_t(n) * G + y / bh) * G + x / bw) * C;
+        for (int c = 0; c < C; ++c) dst[c] += src[c] * inv;
+      }
+}
+
+template <class T>
+void avgpool_backward(T* din, const T* dout, int N, int H, int W, int C, int G) {
+  const int bh = H / G, bw = W / G;
+  const T inv = T(1) / T(bh * bw);
+  for (int n = 0; n < N; ++n)
+    for (int y = 0; y < H; ++y)
+      for (int x = 0; x < W; ++x) {
+        T* d = din + ((size_t(n) * H + y) * W + x) * C;
+        const T* g = dout + ((size_t(n) * G + y / bh) * G + x / bw) * C;
+        for (int c = 0; c < C; ++c) d[c] += g[c] * inv;
+      }
+}
+
+template <class T>
+void l2_normalize_forward(T* y, T* norms, const T* x, int N, int D) {
+  for (int n = 0; n < N; ++n) {
+    T s = 0;
+    for (int d = 0; d < D; ++d) s += x[size_t(n) * D + d] * x[size_t(n) * D + d];
+    const T r = std::max(std::sqrt(s), T(1e-12));
+    norms[n] = r;
+    for (int d = 0; d < D; ++d) y[size_t(n) * D + d] = x[size_t(n) * D + d] / r;
+  }
+}
+
+template <class T>
+void l2_normalize_backward(T* dx, const T* dy, const T* y, const T* norms, int N, int D) {
+  for (int n = 0; n < N; ++n) {
+    const T* yn = y + size_t(n) * D;
+    const T* g = dy + size_t(n) * D;
+    T dot = 0;
+    for (int d = 0; d < D; ++d) dot += yn[d] * g[d];
+    for (int d = 0; d < D; ++d) dx[size_t(n) * D + d] += (g[d] - yn[d] * dot) / norms[n];
+  }
+}
+
 #define ROLD_INSTANTIATE(T)                                                                                           \
   template void linear_forward<T>(T*, const T*, const T*, const T*, int, int, int);                                   \
   template void linear_forward_naive<T>(T*, const T*, const T*, const T*, int, int, int);                             \
@@ -387,6 +587,19 @@ double cross_entropy_loss(const T* logits, const int* target, int N, int K, T* d
   template void dropout_mask<T>(T*, size_t, double, Rng&, size_t);                                                    \
   template void dropout_backward<T>(T*, const T*, const T*, size_t);                                                  \
   template void add_inplace<T>(T*, const T*, size_t);                                                                 \
+  template void im2col<T>(T*, const T*, const ConvShape&);                                                           \
+  template void col2im_add<T>(T*, const T*, const ConvShape&);                                                       \
+  template void conv2d_forward<T>(T*, T*, const T*, const T*, const T*, const ConvShape&);                           \
+  template void conv2d_forward_naive<T>(T*, const T*, const T*, const T*, const ConvShape&);                         \
+  template void conv2d_backward<T>(T*, T*, T*, const T*, const T*, const T*, const ConvShape&, T*);                  \
+  template void relu_forward<T>(T*, const T*, size_t);                                                               \
+  template void relu_backward<T>(T*, const T*, const T*, size_t);                                                    \
+  template void spatial_softmax_forward<T>(T*, T*, const T*, T, int, int, int, int);                                 \
+  template void spatial_softmax_backward<T>(T*, T*, const T*, const T*, const T*, T, int, int, int, int);            \
+  template void avgpool_forward<T>(T*, const T*, int, int, int, int, int);                                           \
+  template void avgpool_backward<T>(T*, const T*, int, int, int, int, int);                                          \
+  template void l2_normalize_forward<T>(T*, T*, const T*, int, int);                                                 \
+  template void l2_normalize_backward<T>(T*, const T*, const T*, const T*, int, int);                                \
   template void attention_forward<T>(T*, T*, const T*, const T*, const T*, const AttnShape&, const T*);               \
   template void attention_forward_naive<T>(T*, T*, const T*, const T*, const T*, const AttnShape&);                   \
   template void attention_backward<T>(T*, T*, T*, const T*, const T*, const T*, const T*, const T*, const AttnShape&, \

@@ -64,6 +64,64 @@ void dropout_backward(T* din, const T* dout, const T* scale, size_t n);
 template <class T>
 void add_inplace(T* out, const T* a, size_t n);
 
+// ---- image layers (NHWC: row (n, y, x) of a [N*H*W, C] buffer holds the C channels of one pixel) ----
+// 2-D convolution, square kernel k, stride, zero padding pad. w[O, k*k*C] has its columns in
+// (ky, kx, c) order (a conv weight [O, C, k, k] of PyTorch, permuted to [O, k, k, C] and
+// flattened), b[O] (nullable). out[N, Ho, Wo, O], Ho = (H + 2 pad - k) / stride + 1.
+// col[N*Ho*Wo, k*k*C] receives the im2col matrix of in (saved for backward): the product is
+// linear_forward(out, col, w, b).
+struct ConvShape {
+  int N, H, W, C, O, k, stride, pad;
+  int Ho() const { return (H + 2 * pad - k) / stride + 1; }
+  int Wo() const { return (W + 2 * pad - k) / stride + 1; }
+  size_t col_size() const { return size_t(N) * Ho() * Wo() * k * k * C; }
+  size_t out_size() const { return size_t(N) * Ho() * Wo() * O; }
+  size_t in_size() const { return size_t(N) * H * W * C; }
+};
+template <class T>
+void im2col(T* col, const T* in, const ConvShape& s);
+// din[N,H,W,C] += the scatter of dcol (im2col's adjoint).
+template <class T>
+void col2im_add(T* din, const T* dcol, const ConvShape& s);
+template <class T>
+void conv2d_forward(T* out, T* col, const T* in, const T* w, const T* b, const ConvShape& s);
+template <class T>
+void conv2d_forward_naive(T* out, const T* in, const T* w, const T* b, const ConvShape& s);
+// din (nullable) += ..., dw += ..., db (nullable) += ...; col is forward's; dcol is scratch of
+// col_size() values (overwritten).
+template <class T>
+void conv2d_backward(T* din, T* dw, T* db, const T* dout, const T* col, const T* w, const ConvShape& s, T* dcol);
+
+// ReLU: out = max(in, 0); din += dout where in > 0.
+template <class T>
+void relu_forward(T* out, const T* in, size_t n);
+template <class T>
+void relu_backward(T* din, const T* dout, const T* in, size_t n);
+
+// Spatial softmax (Finn et al. 2016): for each image n and channel c of in[N, H, W, C], the
+// softmax of alpha * in over the H x W positions, and its expected position
+// kp[n, 2c] = sum p x_w, kp[n, 2c + 1] = sum p y_h, x_w = 2 w / (W - 1) - 1, y_h likewise
+// (in [-1, 1]; x to the right, y down). alpha (> 0, an inverse temperature) is one scalar.
+// probs[N, C, H*W] is saved for backward.
+template <class T>
+void spatial_softmax_forward(T* kp, T* probs, const T* in, T alpha, int N, int H, int W, int C);
+template <class T>
+void spatial_softmax_backward(T* din, T* dalpha, const T* dkp, const T* probs, const T* in, T alpha, int N, int H,
+                              int W, int C);
+
+// Average pooling of in[N, H, W, C] onto a G x G grid (H and W multiples of G):
+// out[N, G, G, C].
+template <class T>
+void avgpool_forward(T* out, const T* in, int N, int H, int W, int C, int G);
+template <class T>
+void avgpool_backward(T* din, const T* dout, int N, int H, int W, int C, int G);
+
+// Rows of x[N, D] scaled to unit L2 norm (norm floored at 1e-12): y = x / |x|; norms[N] saved.
+template <class T>
+void l2_normalize_forward(T* y, T* norms, const T* x, int N, int D);
+template <class T>
+void l2_normalize_backward(T* dx, const T* dy, const T* y, const T* norms, int N, int D);
+
 // ---- scaled dot-product attention core -------------------------------------------------------
 // q rows are B*Tq tokens with row stride sq, k/v rows B*Tk tokens with strides sk/sv; head hd
 // of a row occupies columns [hd*D/H, (hd+1)*D/H). Scores scaled by 1/sqrt(D/H), softmax over
