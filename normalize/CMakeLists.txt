@@ -7,6 +7,7 @@ rold_add_library(rold_normalize
     src/stats.cc
     src/image.cc
     src/encoder.cc
+    src/trained_encoder.cc
     src/observation.cc
     src/sections.cc
   PUBLIC_DEPS rold_shards Eigen3::Eigen ${OpenCV_LIBS}

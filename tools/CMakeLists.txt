@@ -20,6 +20,7 @@ add_executable(rold
   src/cmd_eval.cc
   src/cmd_train.cc
   src/cmd_experiment.cc
+  src/cmd_encoder.cc
 )
 target_link_libraries(rold PRIVATE rold_shards rold_ingest rold_trainer rold_sim CLI11::CLI11 ${OpenCV_LIBS})
 target_link_libraries(rold PRIVATE rold_server rold_tsne rold_eval rold_bench rold_experiment yaml-cpp)

@@ -5,12 +5,14 @@ rold_add_library(rold_trainer
   SOURCES
     src/tensor.cc
     src/layers.cc
+    src/encoder_net.cc
+    src/encoder_train.cc
+    src/encoder_probe.cc
     src/blocks.cc
     src/model_kind.cc
     src/models.cc
     src/diffusion.cc
     src/optim.cc
-    src/safetensors.cc
     src/checkpoint.cc
     src/team.cc
     src/infer.cc

@@ -351,6 +351,18 @@ Result<std::unique_ptr<ImageEncoder>> make_image_encoder(const std::string& spec
     if (*end != '\0' || spec.size() == 8) return invalid_argument("bad image encoder seed in '" + spec + "'");
     return make_builtin_image_encoder(seed);
   }
+  if (spec.rfind("trained:", 0) == 0) {
+    std::string path = spec.substr(8), crc;
+    const size_t hash = path.rfind("#crc32c=");
+    if (hash != std::string::npos) {
+      crc = path.substr(hash + 8);
+      path.resize(hash);
+      if (crc.size() != 8 || crc.find_first_not_of("0123456789abcdef") != std::string::npos)
+        return invalid_argument("bad checksum in image encoder '" + spec + "' (expected #crc32c=<8 hex digits>)");
+    }
+    if (path.empty()) return invalid_argument("image encoder '" + spec + "' names no file");
+    return load_trained_image_encoder(path, crc);
+  }
   if (spec.rfind("onnx:", 0) == 0) {
     std::string path = spec.substr(5);
     cv::dnn::Net net;
@@ -368,7 +380,7 @@ Result<std::unique_ptr<ImageEncoder>> make_image_encoder(const std::string& spec
     if (probe.empty()) return data_error("ONNX model has an empty output").at_file(path);
     return std::unique_ptr<ImageEncoder>(new OnnxEncoder(std::move(net), path, static_cast<int>(probe.size())));
   }
-  return invalid_argument("unknown image encoder '" + spec + "' (expected builtin, builtin:SEED or onnx:PATH)");
+  return invalid_argument("unknown image encoder '" + spec + "' (expected builtin, builtin:SEED, trained:PATH or onnx:PATH)");
 }
 
 std::unique_ptr<TextEncoder> make_hashed_text_encoder(int dim) { return std::make_unique<HashedText>(dim); }
@@ -419,7 +431,13 @@ Result<std::string> image_encoder_spec(const std::string& name) {
   const std::string builtin = "builtin-cnn:seed=";
   if (name.rfind(builtin, 0) == 0) return "builtin:" + name.substr(builtin.size());
   if (name.rfind("onnx:", 0) == 0) return name;
-  return data_error("image encoder '" + name + "' recorded by the ingest cannot be rebuilt (builtin-cnn, onnx)");
+  // The recorded checksum stays in the spec: the rebuilt encoder refuses a changed file.
+  if (name.rfind("trained:", 0) == 0) {
+    if (name.find("#crc32c=") == std::string::npos)
+      return data_error("trained image encoder '" + name + "' was recorded without its #crc32c= checksum");
+    return name;
+  }
+  return data_error("image encoder '" + name + "' recorded by the ingest cannot be rebuilt (builtin-cnn, trained, onnx)");
 }
 
 Result<std::string> text_encoder_spec(const std::string& name) {

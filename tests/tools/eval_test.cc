@@ -12,6 +12,7 @@
 
 #include "rold/eval/eval.h"
 #include "rold/ingest/pipeline.h"
+#include "rold/trainer/encoder_train.h"
 #include "rold/shards/episode.h"
 #include "rold/shards/reader.h"
 #include "rold/sim/robomimic.h"
@@ -94,17 +95,17 @@ std::string save_random_model(trainer::ModelKind kind, int S) {
 
 // Replays stored demo k in an Env built by the eval path and checks every step's eval
 // inputs against what ingest stored: features bit-identical (float16), state exact.
-void check_replay(const std::string& view) {
-  auto b = InputBuilder::open(shards_dir(), "lift_ph", view);
+void check_replay(const std::string& view, const std::string& root = shards_dir(), int F = 512) {
+  auto b = InputBuilder::open(root, "lift_ph", view);
   ASSERT_TRUE(b.ok()) << b.status().to_string();
   InputBuilder& in = **b;
   EXPECT_EQ(in.spec().subset, "robomimic_lift_ph");
   EXPECT_EQ(in.spec().view, view);
-  EXPECT_EQ(in.spec().feature_dim, 512);
+  EXPECT_EQ(in.spec().feature_dim, F);
   EXPECT_EQ(in.spec().state_dim, 9);
   EXPECT_EQ(in.spec().lang_dim, 768);
   EXPECT_EQ(in.spec().instruction, "lift the cube");
-  auto set = shards::ShardSet::open(shards_dir());
+  auto set = shards::ShardSet::open(root);
   ASSERT_TRUE(set.ok());
   shards::Episode e;
   ASSERT_TRUE((*set)->read_episode("robomimic_lift_ph", 0, &e).ok());
@@ -112,7 +113,7 @@ void check_replay(const std::string& view) {
   for (const auto& v : e.views)
     if (v.name == view) stored = &v;
   ASSERT_NE(stored, nullptr);
-  ASSERT_EQ(stored->feature_dim, 512);
+  ASSERT_EQ(stored->feature_dim, F);
 
   auto cfg = in.env_config("lift");
   ASSERT_TRUE(cfg.ok());
@@ -121,7 +122,7 @@ void check_replay(const std::string& view) {
   ASSERT_TRUE(env.ok());
   // demo_0 is the first successful attempt of "lift/ph": find its seed by the first state.
   sim::Observation obs;
-  std::vector<float> state(9), feature(512), lang(768);
+  std::vector<float> state(9), feature(F), lang(768);
   bool found = false;
   for (uint64_t attempt = 0; attempt < 8 && !found; ++attempt) {
     auto o = (*env)->reset(sim::derive_seed(kDemoSeed, "lift/ph", attempt));
@@ -140,7 +141,7 @@ void check_replay(const std::string& view) {
     auto differs = [&](const sim::Image& im) {
       EXPECT_TRUE(in.image_feature(im, feature.data()).ok());
       int n = 0;
-      for (int i = 0; i < 512; ++i) n += shards::float_to_half(feature[i]) != stored->feature[i];
+      for (int i = 0; i < F; ++i) n += shards::float_to_half(feature[i]) != stored->feature[i];
       return n > 0;
     };
     sim::Image flipped = obs.images[0], swapped = obs.images[0];
@@ -156,8 +157,8 @@ void check_replay(const std::string& view) {
     ASSERT_EQ(obs.images.size(), 1u);
     ASSERT_TRUE(in.image_feature(obs.images[0], feature.data()).ok());
     ASSERT_TRUE(in.state(obs, state.data()).ok());
-    for (int i = 0; i < 512; ++i)
-      feature_mismatches += shards::float_to_half(feature[i]) != stored->feature[t * 512 + i];
+    for (int i = 0; i < F; ++i)
+      feature_mismatches += shards::float_to_half(feature[i]) != stored->feature[t * F + i];
     for (int i = 0; i < 9; ++i) state_mismatches += state[i] != e.state[t * 9 + i];
     auto next = (*env)->step(std::span<const float>(e.action.data() + t * 7, 7));
     ASSERT_TRUE(next.ok());
@@ -173,6 +174,45 @@ TEST(Eval, AgentviewFeatureAndStateEqualWhatIngestStored) {
 }
 TEST(Eval, EyeInHandFeatureEqualsWhatIngestStored) {
   check_replay("eye_in_hand");
+}
+
+// The same replay through a trained encoder (image_encoder: trained:PATH): a few steps of
+// `rold encoder train` on the fixture's own JPEGs, the demos ingested again with it; eval's
+// InputBuilder rebuilds the encoder from the recorded name (path and checksum) and gives
+// the stored features bit for bit. A changed encoder file is then refused.
+TEST(Eval, TrainedEncoderFeatureEqualsWhatIngestStored) {
+  const std::string dir = tmp_file("trained");
+  fs::remove_all(dir);
+  trainer::EncoderTrainOptions t;
+  t.shards = shards_dir();
+  t.subsets = {"robomimic_lift_ph"};
+  t.output = dir + "/enc.safetensors";
+  t.steps = 3;
+  t.batch = 6;
+  auto tr = trainer::train_image_encoder(t);
+  ASSERT_TRUE(tr.ok()) << tr.status().to_string();
+  ASSERT_TRUE(tr->finished);
+  ingest::IngestOptions io;
+  io.registry = std::string(std::getenv("ROLD_SOURCE_DIR") ? std::getenv("ROLD_SOURCE_DIR") : ROLD_TEST_SOURCE_DIR) +
+                "/configs/robomimic.yaml";
+  io.input = fixture() + "/hdf5";
+  io.output = dir + "/shards";
+  io.subsets = {"robomimic_lift_ph"};
+  io.workers = 1;
+  io.image_encoder = "trained:" + t.output;
+  auto r = ingest::run_ingest(io);
+  ASSERT_TRUE(r.ok()) << r.status().to_string();
+  check_replay("agentview", dir + "/shards", 288);
+  // Another encoder at the same path: eval refuses to feed the policy its features.
+  t.seed = 2;
+  t.output = dir + "/other.safetensors";
+  ASSERT_TRUE(trainer::train_image_encoder(t).ok());
+  fs::rename(dir + "/other.safetensors", dir + "/enc.safetensors");
+  auto b = InputBuilder::open(dir + "/shards", "lift_ph", "agentview");
+  ASSERT_FALSE(b.ok());
+  EXPECT_NE(b.status().to_string().find("enc.safetensors"), std::string::npos) << b.status().to_string();
+  EXPECT_NE(b.status().to_string().find("CRC-32C"), std::string::npos) << b.status().to_string();
+  fs::remove_all(dir);
 }
 
 TEST(Eval, CanonicalViewIsTheDefault) {

@@ -3,11 +3,13 @@
 rold_add_test(trainer_test
   SOURCES
     layers_test.cc
+    encoder_net_test.cc
+    encoder_train_test.cc
+    encoder_probe_test.cc
     blocks_test.cc
     models_test.cc
     diffusion_test.cc
     optim_test.cc
-    safetensors_test.cc
     checkpoint_test.cc
     checkpoint_dir_test.cc
     torch_equivalence_test.cc

@@ -40,7 +40,7 @@ void add_ingest_command(CLI::App& root, Action* action) {
   c->add_option("--subsets", f->subsets, "Only these subsets (default: every subset of the registry)")->delimiter(',');
   c->add_option("--workers,--threads", f->options.workers, "Worker threads (default: hardware threads)")
       ->check(CLI::NonNegativeNumber);
-  c->add_option("--image-encoder", f->options.image_encoder, "builtin, builtin:SEED, onnx:PATH or none");
+  c->add_option("--image-encoder", f->options.image_encoder, "builtin, builtin:SEED, trained:PATH, onnx:PATH or none");
   c->add_option("--text-encoder", f->options.text_encoder, "hashed, hashed:DIM, table:PATH or source");
   c->add_option("--image-size", f->options.image_size, "Side of the square output images (default 224)")
       ->check(CLI::PositiveNumber);

@@ -42,6 +42,7 @@ void add_tsne_command(CLI::App& root, Action* action);
 void add_eval_command(CLI::App& root, Action* action);
 void add_train_command(CLI::App& root, Action* action);
 void add_experiment_command(CLI::App& root, Action* action);
+void add_encoder_command(CLI::App& root, Action* action);  // encoder train, encoder probe
 
 }  // namespace rold::tools
 

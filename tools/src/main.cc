@@ -54,6 +54,7 @@ int main(int argc, char** argv) {
   add_eval_command(app, &action);
   add_train_command(app, &action);
   add_experiment_command(app, &action);
+  add_encoder_command(app, &action);
 
   try {
     app.parse(argc, argv);

@@ -48,7 +48,21 @@ std::unique_ptr<ImageEncoder> make_builtin_image_encoder(uint64_t seed = kBuilti
 // level. For tests; not thread-safe.
 int set_builtin_encoder_kernel(int level);
 
-// "builtin", "builtin:SEED", or "onnx:PATH" (the net's output is flattened; a 4-D output
+// A trained encoder (`rold encoder train`; the network is trainer/src/encoder_net.h's, run
+// forward only in normalize/src/trained_encoder.cc): its input is the image resized
+// (INTER_AREA, cv::resize) to S x S, RGB bytes in (y, x, c) order, each value scaled by
+// trained_encoder_input_value. Training reads its frames through the same two functions.
+inline float trained_encoder_input_value(uint8_t v) { return (static_cast<float>(v) / 255.0f - 0.5f) * 4.0f; }
+void trained_encoder_pixels(const cv::Mat& bgr, int size, uint8_t* rgb);  // size*size*3 bytes
+
+// Opens a trained encoder's .safetensors (metadata, tensor names, dtypes and shapes checked;
+// errors name the file and key). expected_crc32c (8 hex digits, or "" for any) must be the
+// CRC-32C of the whole file: a different one is an error naming the file, the expected and
+// the actual checksum. name() is "trained:<absolute path>#crc32c=<8 hex digits>".
+Result<std::unique_ptr<ImageEncoder>> load_trained_image_encoder(const std::string& path,
+                                                                 const std::string& expected_crc32c = "");
+
+// "builtin", "builtin:SEED", "trained:PATH[#crc32c=HEX]" or "onnx:PATH" (the net's output is flattened; a 4-D output
 // is average-pooled over its spatial dimensions). Input to ONNX nets: 224x224 RGB in
 // [0, 1], NCHW.
 Result<std::unique_ptr<ImageEncoder>> make_image_encoder(const std::string& spec);
@@ -76,7 +90,7 @@ Result<std::unique_ptr<TextEncoder>> load_table_text_encoder(const std::string& 
 Result<std::unique_ptr<TextEncoder>> make_text_encoder(const std::string& spec);
 
 // The spec that rebuilds an encoder from the name() a manifest recorded:
-// "builtin-cnn:seed=N" -> "builtin:N", "onnx:PATH" as is; "hashed-ngrams:dim=N" ->
+// "builtin-cnn:seed=N" -> "builtin:N", "onnx:PATH" and "trained:PATH#crc32c=HEX" as they are; "hashed-ngrams:dim=N" ->
 // "hashed:N", "table:PATH", "source" and "none" as they are. Other names are data errors.
 Result<std::string> image_encoder_spec(const std::string& name);
 Result<std::string> text_encoder_spec(const std::string& name);
