@@ -68,7 +68,7 @@ TEST(OnnxEncoder, BadModelIsAnError) {
   EXPECT_EQ(enc.status().code(), StatusCode::kDataError);
   std::filesystem::remove(path);
   EXPECT_EQ(make_image_encoder("resnet").status().message(),
-            "unknown image encoder 'resnet' (expected builtin, builtin:SEED or onnx:PATH)");
+            "unknown image encoder 'resnet' (expected builtin, builtin:SEED, trained:PATH or onnx:PATH)");
 }
 
 }  // namespace
