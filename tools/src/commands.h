@@ -43,6 +43,7 @@ void add_eval_command(CLI::App& root, Action* action);
 void add_diagnose_command(CLI::App& root, Action* action);
 void add_train_command(CLI::App& root, Action* action);
 void add_experiment_command(CLI::App& root, Action* action);
+void add_encoder_command(CLI::App& root, Action* action);  // encoder train, encoder probe
 
 }  // namespace rold::tools
 
