@@ -196,6 +196,37 @@ def single_task_mode_fine_tunes_one_policy_per_task(ctx):
         check(trained_on == [c["subset"]], f"{c['task']}: trained on {trained_on}")
 
 
+@case
+def trained_encoder_all_views_and_ema_reach_every_method(ctx):
+    cfg = os.path.join(ctx.work, "encoder.yaml")
+    with open(cfg, "w") as f:
+        f.write(HORIZON_CONFIG.replace("speed: {task: lift, data: ph, episodes: 1, samplers: [ddim-10]}\n", "")
+                .replace("horizon_study: {horizons: [4, 8], windows: 120}",
+                         "image_encoder: {steps: 3, batch: 8}\nall_views: true")
+                .replace("warmup: 5}\neval", "warmup: 5, ema_decay: 0.9}\neval"))
+    out = os.path.join(ctx.work, "out")
+    harness.run_rold(ctx.rold, "experiment", "--config", cfg, "--registry", ctx.registry, "--output", out, rc=0,
+                     timeout=900)
+    enc = os.path.join(out, "encoder", "encoder.safetensors")
+    check(os.path.exists(enc), "no trained encoder")
+    for sset in ("oxe", "downstream"):  # both shard sets were ingested with it, checksum recorded
+        with open(os.path.join(out, "shards", sset, "manifest.json")) as f:
+            subsets = json.load(f)["subsets"]
+        names = {s["sections"]["ingest"]["image_encoder"] for s in subsets.values() if "ingest" in s["sections"]}
+        check(len(names) == 1 and next(iter(names)).startswith("trained:" + os.path.abspath(enc) + "#crc32c="),
+              f"{sset}: {names}")
+    cells = results(out)["cells"]
+    check(sorted(c["row"] for c in cells) == ["dp", "rold"] and all(c["episodes"] == 2 for c in cells), f"{cells}")
+    for c in cells:  # fine-tuned on both views with the EMA of the weights
+        with open(os.path.join(out, os.path.dirname(c["checkpoint"]), "run.json")) as f:
+            run = json.load(f)
+        check(run["config"]["data"].get("all_views") is True and run["config"]["optim"]["ema_decay"] == 0.9,
+              f"{c['row']}: {run['config']['data']} {run['config']['optim']}")
+    # The encoder's settings are in the data fingerprint: a changed encoder re-runs everything.
+    with open(os.path.join(out, "data", "done.json")) as f:
+        check(json.load(f)["image_encoder"]["steps"] == 3, "the data fingerprint lacks the encoder")
+
+
 # The CI guard's floor: RoLD and DP together, successes out of their 2 x 10 episodes. Measured
 # 2026-12-24 on the 2-core AVX-512 machine at 119ed78: RoLD 4/10, DP 3/10 (7/20). The floor
 # leaves room for other kernels' rounding (another CPU samples other trajectories) and fails

@@ -6,6 +6,7 @@
 #include "rold/shards/file_io.h"
 #include "rold/shards/json_fields.h"
 #include "rold/sim/robomimic.h"
+#include "rold/trainer/encoder_train.h"
 
 namespace rold::experiment {
 using nlohmann::json;
@@ -98,6 +99,13 @@ Result<ExperimentConfig> ExperimentConfig::from_yaml_text(const std::string& tex
       g.get("episodes", &c.speed.episodes);
       g.get("samplers", &c.speed.samplers);
     }
+    if (const json* e = f.sub("image_encoder")) {
+      shards::JsonFields g(*e, "image_encoder", &problems, kStrict);
+      g.get("objective", &c.image_encoder.objective);
+      g.get("steps", &c.image_encoder.steps);
+      g.get("batch", &c.image_encoder.batch);
+      g.get("lr", &c.image_encoder.lr);
+    }
     if (const json* e = f.sub("horizon_study")) {
       shards::JsonFields g(*e, "horizon_study", &problems, kStrict);
       g.get("horizons", &c.horizon_study.horizons);
@@ -160,6 +168,10 @@ Result<ExperimentConfig> ExperimentConfig::from_yaml_text(const std::string& tex
     if (h.windows < 100) bad("horizon_study.windows", "a t-SNE of fewer than 100 latents says little");
   }
   if (c.eval.max_steps < 1) bad("eval.max_steps", "must be >= 1");
+  if (!trainer::parse_encoder_objective(c.image_encoder.objective).ok())
+    bad("image_encoder.objective", "expected autoencoder or tcn, got '" + c.image_encoder.objective + "'");
+  if (c.image_encoder.steps < 0 || c.image_encoder.batch < 2 || !(c.image_encoder.lr > 0))
+    bad("image_encoder", "steps must be >= 0, batch >= 2 and lr > 0");
   for (const TrainSettings* t : {&c.pretrain, &c.finetune}) {
     if (t->steps < 1 || t->batch < 1 || !(t->peak_lr > 0))
       bad("pretrain/finetune", "steps, batch and peak_lr must be > 0");

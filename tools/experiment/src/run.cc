@@ -16,6 +16,7 @@
 #include "rold/sim/corpus.h"
 #include "rold/sim/robomimic.h"
 #include "rold/trainer/checkpoint_dir.h"
+#include "rold/trainer/encoder_train.h"
 #include "rold/tsne/plot.h"
 
 namespace rold::experiment {
@@ -337,8 +338,13 @@ Result<ExperimentResult> run_experiment(const ExperimentConfig& cfg, const Exper
   }
 
   // 1. The sources: the corpus and the downstream demonstrations of every configured task.
-  const json data_fp = {{"corpus_preset", cfg.corpus_preset}, {"tasks", cfg.tasks},     {"demos_ph", cfg.demos_ph},
-                        {"demos_mh", cfg.demos_mh},           {"horizon", cfg.horizon}, {"code", opt.code_fingerprint}};
+  json data_fp = {{"corpus_preset", cfg.corpus_preset}, {"tasks", cfg.tasks},     {"demos_ph", cfg.demos_ph},
+                  {"demos_mh", cfg.demos_mh},           {"horizon", cfg.horizon}, {"code", opt.code_fingerprint}};
+  if (cfg.image_encoder.enabled())  // written only when set: the built-in's fingerprints stay
+    data_fp["image_encoder"] = {{"objective", cfg.image_encoder.objective},
+                                {"steps", cfg.image_encoder.steps},
+                                {"batch", cfg.image_encoder.batch},
+                                {"lr", cfg.image_encoder.lr}};
   const std::string marker = out + "/data/done.json";
   auto have = shards::read_file(marker);
   if (!have.ok() || json::parse(have.value(), nullptr, false) != data_fp) {
@@ -369,6 +375,28 @@ Result<ExperimentResult> run_experiment(const ExperimentConfig& cfg, const Exper
     io.input = out + "/data/oxe";
     io.output = out + "/shards/oxe";
     io.workers = cfg.threads;
+    if (cfg.image_encoder.enabled()) {
+      // The corpus's frames (the built-in encoder's ingest keeps the JPEGs), the encoder
+      // trained on them (resumable), then every shard set ingested with it.
+      io.output = out + "/shards/oxe-frames";
+      if (!fs::exists(io.output + "/report.json")) log("ingesting the corpus's frames");
+      ROLD_RETURN_IF_ERROR(ingest::run_ingest(io).status());
+      trainer::EncoderTrainOptions eo;
+      eo.shards = io.output;
+      eo.output = out + "/encoder/encoder.safetensors";
+      ROLD_ASSIGN_OR_RETURN(eo.objective, trainer::parse_encoder_objective(cfg.image_encoder.objective));
+      eo.steps = cfg.image_encoder.steps;
+      eo.batch = cfg.image_encoder.batch;
+      eo.lr = cfg.image_encoder.lr;
+      eo.threads = cfg.threads;
+      eo.stop = opt.stop;
+      fs::create_directories(out + "/encoder", ec);
+      if (!fs::exists(eo.output)) log("training the image encoder (" + cfg.image_encoder.objective + ")");
+      ROLD_ASSIGN_OR_RETURN(trainer::EncoderTrainResult er, trainer::train_image_encoder(eo));
+      if (!er.finished) return Status(StatusCode::kCancelled, "stopped while training the image encoder");
+      io.image_encoder = "trained:" + eo.output;
+      io.output = out + "/shards/oxe";
+    }
     if (!fs::exists(io.output + "/report.json")) log("ingesting the corpus");
     ROLD_RETURN_IF_ERROR(ingest::run_ingest(io).status());
     io.registry = cfg.registry;

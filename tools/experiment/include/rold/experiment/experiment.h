@@ -91,6 +91,18 @@ struct HorizonSettings {
   int windows = 1500;  // latents per t-SNE, drawn from the tasks' downstream windows
 };
 
+// A trained image encoder for every method (`rold encoder train` on the corpus's frames,
+// docs/experiments.md): the corpus is ingested once with the built-in encoder for its frames,
+// the encoder trained on them, and the corpus and the downstream demonstrations ingested with
+// it. steps = 0: the built-in encoder.
+struct EncoderSettings {
+  std::string objective = "autoencoder";  // or tcn
+  int64_t steps = 0;
+  int batch = 48;
+  double lr = 1e-3;
+  bool enabled() const { return steps > 0; }
+};
+
 struct ExperimentConfig {
   std::string name;
   nlohmann::json source;  // the configuration as read (results.json's "config")
@@ -107,6 +119,7 @@ struct ExperimentConfig {
   bool all_views = false;  // fine-tuning reads every camera view, one image token each (data.all_views)
   std::string registry;  // the downstream registry ("" = configs/robomimic.yaml of the source tree)
   TrainSettings pretrain, finetune;
+  EncoderSettings image_encoder;
   EvalSettings eval;
   SpeedSettings speed;
   HorizonSettings horizon_study;
