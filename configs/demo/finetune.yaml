@@ -7,9 +7,11 @@ seed: 1
 threads: 2
 data:
   shards: rold-demo/shards/downstream
-  # lift with the cube's state in the low-dim input (configs/robomimic.yaml says why)
-  subsets: [robomimic_lift_ph_object]
+  # lift from pixels (both cameras, one token each, through the trained image encoder) and
+  # proprioception: the paper's protocol, no object state
+  subsets: [robomimic_lift_ph]
   use_state: true
+  all_views: true
   horizon: 16
   val_fraction: 0.05
   block_episodes: 32

@@ -18,6 +18,11 @@ corpus_preset: default
 demos_ph: 20
 demos_mh: 30
 multi_task: true
+# every method reads the trained spatial-softmax encoder (the built-in one keeps too little
+# of where the objects are: docs/experiments.md, "Why RoLD failed from pixels") and both
+# cameras, one token each (the probe recovers the cube best from both views)
+image_encoder: {objective: autoencoder, steps: 600, batch: 48}
+all_views: true
 pretrain: {steps: 600, batch: 32, peak_lr: 5.0e-4, warmup: 50}
 finetune: {steps: 600, ata_steps: 600, batch: 32, peak_lr: 1.0e-3, warmup: 50}
 eval: {episodes: 20, max_steps: 400, seed: 1000, sampler: ddim, steps: 50, execute: 8}

@@ -199,7 +199,7 @@ def bad_configs_name_the_key(ctx):
 
 @case
 def demo_runs_the_main_job(ctx):
-    # README command one in miniature: the same seven stages on the tiny corpus, 5 steps per
+    # README command one in miniature: the same eight stages on the tiny corpus, 5 steps per
     # training phase, 1 evaluation episode, 200 latents.
     out = os.path.join(ctx.work, "demo")
     p = ctx.run("demo", "--output", out, "--sim-preset", "tiny", "--demos", "3", "--steps", "5",
@@ -207,7 +207,8 @@ def demo_runs_the_main_job(ctx):
     with open(os.path.join(out, "report.json")) as f:
         report = json.load(f)
     stages = report["stages"]
-    want = ["simulate", "ingest", "pretrain_ata", "pretrain_lpg", "finetune", "evaluate", "serve_latents_tsne"]
+    want = ["simulate", "encoder", "ingest", "pretrain_ata", "pretrain_lpg", "finetune", "evaluate",
+            "serve_latents_tsne"]
     check(list(stages) == want or sorted(stages) == sorted(want), f"stages {list(stages)}")
     kinds = {e["kind"] for e in stages["ingest"]["excluded_subsets"]}
     check(kinds == {"navigation", "bimanual", "ambiguous_action"}, f"excluded subsets {kinds}")
@@ -215,7 +216,12 @@ def demo_runs_the_main_job(ctx):
         st = stages["pretrain_" + run if run != "finetune" else "finetune"]["status"]
         check(st["state"] == "finished" and st["step"] == step, f"{run}: {st}")
         check(os.path.exists(os.path.join(out, "runs", run, "loss.png")), f"no loss.png for {run}")
-    check(stages["evaluate"]["episodes"] == 1, f"evaluate: {stages['evaluate']}")
+    check(stages["evaluate"]["episodes"] == 1 and stages["evaluate"]["privileged_state"] == [],
+          f"evaluate: {stages['evaluate']}")  # from pixels and proprioception only
+    check(stages["encoder"]["steps"] == 5, f"encoder: {stages['encoder']}")
+    with open(os.path.join(out, "shards", "downstream", "manifest.json")) as f:
+        ing = json.load(f)["subsets"]["robomimic_lift_ph"]["sections"]["ingest"]
+    check(ing["image_encoder"].startswith("trained:"), f"downstream encoder {ing['image_encoder']}")
     check(stages["serve_latents_tsne"]["latents"] == 200, f"latents: {stages['serve_latents_tsne']}")
     with open(os.path.join(out, "latents.csv")) as f:
         rows = f.read().splitlines()

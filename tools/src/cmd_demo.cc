@@ -1,7 +1,9 @@
 // `rold demo`: the main job end to end on built-in data. Generate the simulated Open-X-style
-// corpus and the downstream lift demonstrations (MuJoCo), ingest both, pre-train the ATA
-// and the LPG, fine-tune on lift, evaluate the policy in closed loop, serve the checkpoints
-// over DDS and draw the t-SNE of streamed latents, write a report.
+// corpus and the downstream lift demonstrations (MuJoCo), train the image encoder on the
+// corpus's frames and ingest both with it, pre-train the ATA and the LPG, fine-tune on lift
+// from pixels and proprioception, evaluate the policy in closed loop under the paper's
+// protocol, serve the checkpoints over DDS and draw the t-SNE of streamed latents, write a
+// report.
 #include <unistd.h>
 
 #include <chrono>
@@ -20,6 +22,7 @@
 #include "rold/sim/corpus.h"
 #include "rold/sim/robomimic.h"
 #include "rold/trainer/checkpoint_dir.h"
+#include "rold/trainer/encoder_train.h"
 #include "rold/trainer/run.h"
 #include "rold/tsne/latents_csv.h"
 #include "rold/tsne/plot.h"
@@ -35,7 +38,8 @@ struct DemoFlags {
   std::string configs;  // folder with robomimic.yaml and demo/*.yaml
   std::string sim_preset = "default";
   int demos = 30;     // downstream lift demonstrations
-  int64_t steps = 0;  // > 0: steps of every training phase (default: the demo configs')
+  int64_t steps = 0;  // > 0: steps of every training phase and of the encoder (default: the demo configs')
+  int64_t encoder_steps = 400;  // of the image encoder (autoencoder objective, batch 48)
   int eval_episodes = 20;
   int latents = 2000;  // of the pre-training corpus, streamed by the DDS service, for t-SNE
   bool force = false, quiet = false;
@@ -81,7 +85,7 @@ int run_demo(const DemoFlags& f) {
   };
 
   // 1. The simulated corpus in TFDS/RLDS layout, and downstream demonstrations as robomimic HDF5.
-  std::printf("rold demo: [1/7] simulating the '%s' Open-X-style corpus (MuJoCo)\n", f.sim_preset.c_str());
+  std::printf("rold demo: [1/8] simulating the '%s' Open-X-style corpus (MuJoCo)\n", f.sim_preset.c_str());
   sim::GenerateOptions g;
   g.output = out + "/sim/oxe";
   auto preset = sim::find_preset(f.sim_preset);
@@ -117,13 +121,38 @@ int run_demo(const DemoFlags& f) {
                                                    "; pass the same preset, or --force to start over"));
   stage_done("simulate", sim_json);
 
-  // 2. Ingest both (the registry of the corpus is written next to it).
-  std::printf("rold demo: [2/7] ingesting the corpus and the downstream demonstrations\n");
+  // 2. The image encoder, trained on the corpus's frames (ingested once with the built-in
+  // encoder, which keeps the JPEGs): the built-in one keeps too little of where the cube is
+  // for a policy that sees only pixels (docs/experiments.md).
+  std::printf("rold demo: [2/8] training the image encoder on the corpus's frames\n");
+  std::fflush(stdout);
   ingest::IngestOptions io;
   io.registry = g.output + "/registry.yaml";
   io.input = g.output;
-  io.output = out + "/shards/oxe";
+  io.output = out + "/shards/oxe-frames";
   io.progress = f.quiet ? nullptr : stderr;
+  auto frames = ingest::run_ingest(io);
+  if (!frames.ok()) return report_failure("demo", frames.status());
+  trainer::EncoderTrainOptions enc_opt;
+  enc_opt.shards = io.output;
+  enc_opt.output = out + "/encoder/encoder.safetensors";
+  enc_opt.steps = f.steps > 0 ? f.steps : f.encoder_steps;
+  enc_opt.threads = 2;
+  fs::create_directories(out + "/encoder");
+  auto enc = trainer::train_image_encoder(enc_opt, [&](const std::string& line) {
+    if (!f.quiet) std::fprintf(stderr, "%s\n", line.c_str());
+  });
+  if (!enc.ok()) return report_failure("demo", enc.status());
+  stage_done("encoder", {{"output", enc_opt.output},
+                         {"objective", trainer::encoder_objective_name(enc_opt.objective)},
+                         {"steps", enc.value().step},
+                         {"frames", enc.value().frames},
+                         {"loss", enc.value().loss}});
+
+  // 3. Ingest both with it (the registry of the corpus is written next to it).
+  std::printf("rold demo: [3/8] ingesting the corpus and the downstream demonstrations (trained encoder)\n");
+  io.image_encoder = "trained:" + enc_opt.output;
+  io.output = out + "/shards/oxe";
   auto rep = ingest::run_ingest(io);
   if (!rep.ok()) return report_failure("demo", rep.status());
   std::printf("%s", ingest::summarize_report(rep.value()).c_str());
@@ -131,7 +160,7 @@ int run_demo(const DemoFlags& f) {
   id.registry = configs + "/robomimic.yaml";
   id.input = d.output;
   id.output = out + "/shards/downstream";
-  id.subsets = {"robomimic_lift_ph_object"};
+  id.subsets = {"robomimic_lift_ph"};
   auto rep2 = ingest::run_ingest(id);
   if (!rep2.ok()) return report_failure("demo", rep2.status());
   json excluded = json::array();
@@ -143,7 +172,7 @@ int run_demo(const DemoFlags& f) {
   stage_done("ingest",
              {{"oxe", rep.value()["totals"]}, {"downstream", rep2.value()["totals"]}, {"excluded_subsets", excluded}});
 
-  // 3-5. Pre-train the ATA, then the LPG; fine-tune both on lift.
+  // 4-6. Pre-train the ATA, then the LPG; fine-tune both on lift.
   const std::string runs = out + "/runs";
   struct Stage {
     const char* name;
@@ -158,13 +187,13 @@ int run_demo(const DemoFlags& f) {
        {"run=" + runs + "/finetune", "data.shards=" + id.output, "init.ata=" + runs + "/ata",
         "init.lpg=" + runs + "/lpg"}},
   };
-  int k = 3;
+  int k = 4;
   for (auto& s : stages) {
     if (f.steps > 0) {
       s.sets.push_back("train.steps=" + std::to_string(f.steps));
       s.sets.push_back("train.finetune_ata_steps=" + std::to_string(f.steps));
     }
-    std::printf("rold demo: [%d/7] %s (%s/demo/%s)\n", k++, s.name, configs.c_str(), s.config);
+    std::printf("rold demo: [%d/8] %s (%s/demo/%s)\n", k++, s.name, configs.c_str(), s.config);
     std::fflush(stdout);
     auto cfg = load_train_config(configs + "/demo/" + s.config, s.sets);
     if (!cfg.ok()) return report_failure("demo", cfg.status());
@@ -180,30 +209,29 @@ int run_demo(const DemoFlags& f) {
     stage_done(s.name, {{"run", cfg.value().run_dir}, {"status", status}});
   }
 
-  // 6. The fine-tuned policy in closed loop on the simulated lift task (DDIM-50).
+  // 7. The fine-tuned policy in closed loop on the simulated lift task (DDIM-50), under the
+  // paper's protocol: pixels (both cameras) and proprioception, no object state.
   json eval_json = nullptr;
   if (f.eval_episodes > 0) {
-    std::printf("rold demo: [6/7] evaluating the fine-tuned policy on lift in closed loop (%d episodes, DDIM-50)\n",
+    std::printf("rold demo: [7/8] evaluating the fine-tuned policy on lift in closed loop (%d episodes, DDIM-50)\n",
                 f.eval_episodes);
     std::fflush(stdout);
     eval::EvalOptions eo;
     eo.checkpoint = runs + "/finetune";  // its newest good checkpoint
     eo.shards = id.output;
-    eo.subset = "robomimic_lift_ph_object";
+    eo.subset = "robomimic_lift_ph";
     eo.task = "lift";
     eo.registry = id.registry;
     eo.episodes = f.eval_episodes;
-    // The demo's policy reads the cube's pose (the built-in encoder keeps little of where it
-    // is): not the paper's protocol, and eval.json and this line say so.
-    eo.allow_privileged_state = true;
+    eo.workers = 2;  // the same result for any number (docs/sim.md)
     auto ev = eval::evaluate_policy(eo);
     if (!ev.ok()) return report_failure("demo", ev.status());
     eval_json = ev.value().to_json();
     if (Status st = shards::write_file_atomic(out + "/eval.json", eval_json.dump(2) + "\n"); !st.ok())
       return report_failure("demo", st);
     std::printf(
-        "rold demo: lift success %d/%d (%.0f%%) in at most %d steps, %.1f ms per action chunk (privileged state: "
-        "the cube's pose; not the paper's protocol)\n",
+        "rold demo: lift success %d/%d (%.0f%%) in at most %d steps, %.1f ms per action chunk (from pixels and "
+        "proprioception, the paper's protocol)\n",
         ev.value().successes, ev.value().episodes, 100.0 * ev.value().success_rate, ev.value().max_steps,
         ev.value().ms_per_prediction);
     stage_done("evaluate", {{"checkpoint", eo.checkpoint},
@@ -218,7 +246,7 @@ int run_demo(const DemoFlags& f) {
   // 7. Serve the checkpoints over DDS (loopback, a partition of this process), stream the
   // latents of the pre-training corpus from the pre-trained ATA, and draw their t-SNE.
   if (f.latents > 0) {
-    std::printf("rold demo: [7/7] serving %s over DDS; %d latents of the corpus; t-SNE\n", runs.c_str(), f.latents);
+    std::printf("rold demo: [8/8] serving %s over DDS; %d latents of the corpus; t-SNE\n", runs.c_str(), f.latents);
     std::fflush(stdout);
     auto ata = trainer::find_checkpoint(runs + "/ata");
     if (!ata.ok()) return report_failure("demo", ata.status());
@@ -291,7 +319,9 @@ void add_demo_command(CLI::App& root, Action* action) {
                 "Folder with robomimic.yaml and demo/*.yaml (default: ./configs, else the source tree's)");
   c->add_option("--sim-preset", f->sim_preset, "Simulated corpus preset: tiny, default, oxe24, full");
   c->add_option("--demos", f->demos, "Downstream lift demonstrations")->check(CLI::PositiveNumber);
-  c->add_option("--steps", f->steps, "Steps of every training phase (default: the demo configs')")
+  c->add_option("--steps", f->steps, "Steps of every training phase and of the image encoder (default: the demo configs')")
+      ->check(CLI::PositiveNumber);
+  c->add_option("--encoder-steps", f->encoder_steps, "Steps of the image encoder's training (default 400)")
       ->check(CLI::PositiveNumber);
   c->add_option("--eval-episodes", f->eval_episodes, "Closed-loop evaluation episodes")->check(CLI::NonNegativeNumber);
   c->add_option("--latents", f->latents, "Latents of the corpus streamed over DDS for the t-SNE picture (0: skip)")
