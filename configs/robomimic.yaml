@@ -28,9 +28,9 @@ subsets:
     instruction_text: lift the cube
     state: [obs/robot0_eef_pos, obs/robot0_eef_quat, obs/robot0_gripper_qpos]
   # The same demonstrations with the task's object state (cube position and orientation, as
-  # robomimic's low_dim observations have it) in the low-dim input: the built-in image
-  # encoder pools its features globally and keeps little of where the cube is, so `rold demo`
-  # fine-tunes on this subset. With a spatial encoder (onnx:R3M) use robomimic_lift_ph.
+  # robomimic's low_dim observations have it) in the low-dim input: privileged state, which
+  # the paper's protocol rules out (rold eval refuses it unless allowed). For diagnosis (what
+  # a policy does when its input carries the object) and the encoder probe's target.
   robomimic_lift_ph_object:
     dataset: lift/ph/image.hdf5
     format: robomimic
