@@ -62,8 +62,8 @@ void Service::Impl::do_act(ActJob& j) {
     return reply(rold_dds_ERR_BAD_REQUEST, std::string(name) + " has " + std::to_string(got) + " floats, expected " +
                                                std::to_string(want) + " (" + shape + ")");
   };
-  bool need_img = !cfg.obs_agnostic && cfg.n_img > 0;
-  bool need_state = !cfg.obs_agnostic && cfg.S > 0;
+  bool need_img = cfg.reads_observation() && cfg.n_img > 0;
+  bool need_state = cfg.reads_observation() && cfg.S > 0;
   size_t n_img = need_img ? size_t(cfg.n_img) * cfg.F : 0, n_state = need_state ? size_t(cfg.S) : 0;
   if (j.img.size() != n_img) return shape_err("img", j.img.size(), n_img, "n_img x F");
   if (j.state.size() != n_state) return shape_err("state", j.state.size(), n_state, "S");

@@ -232,6 +232,41 @@ TEST(Eval, CanonicalViewIsTheDefault) {
   EXPECT_EQ((*b)->spec().text_encoder, "hashed:768");
 }
 
+// The obs-agnostic ATA ablation's LPG still reads the observation: fine-tuned on both
+// cameras it is fed both (it once got one view's buffer and read past it), and a policy
+// with more image tokens than the subset has views is refused.
+TEST(Eval, ObsAgnosticLpgIsFedEveryView) {
+  trainer::ModelConfig c = trainer::testing_support::one_layer_config(
+      trainer::ModelKind::kLpg, {.d = 32, .heads = 2, .dz = 8, .h = 8, .F = 512, .T = 768, .S = 9});
+  c.obs_agnostic = true;
+  ASSERT_TRUE(c.reads_observation());
+  c.n_img = 2;
+  auto m = trainer::Model<float>::create(c, 7);
+  ASSERT_TRUE(m.ok()) << m.status().to_string();
+  EvalOptions o;
+  o.checkpoint = tmp_file("lpg_obs_agnostic_2views.safetensors");
+  ASSERT_TRUE(trainer::save_model(o.checkpoint, **m).ok());
+  o.shards = shards_dir();
+  o.subset = "lift_ph";
+  o.task = "lift";
+  o.episodes = 1;
+  o.max_steps = 16;
+  o.sample.steps = 4;
+  auto r = evaluate_policy(o);
+  ASSERT_TRUE(r.ok()) << r.status().to_string();
+  EXPECT_EQ(r->view, "agentview+eye_in_hand");
+  c.n_img = 3;
+  auto m3 = trainer::Model<float>::create(c, 7);
+  ASSERT_TRUE(m3.ok());
+  ASSERT_TRUE(trainer::save_model(o.checkpoint, **m3).ok());
+  auto bad = evaluate_policy(o);
+  ASSERT_FALSE(bad.ok());
+  EXPECT_NE(bad.status().message().find("n_img = 3, evaluation feeds 2 image feature(s) (agentview+eye_in_hand)"),
+            std::string::npos)
+      << bad.status().to_string();
+  std::filesystem::remove(o.checkpoint);
+}
+
 TEST(Eval, RandomModelRunsEndToEndAndIsDeterministic) {
   EvalOptions o;
   o.checkpoint = save_random_model(trainer::ModelKind::kLpg, 9);

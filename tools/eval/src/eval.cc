@@ -456,7 +456,7 @@ Result<EvalResult> evaluate_policy(const EvalOptions& opt) {
   ROLD_ASSIGN_OR_RETURN(auto model, trainer::load_model(model_path));
   const trainer::ModelConfig mc = model->config();
   // A policy that reads several image tokens was fine-tuned on every view (data.all_views).
-  const std::string view = opt.view.empty() && mc.n_img > 1 && !mc.obs_agnostic ? "all" : opt.view;
+  const std::string view = opt.view.empty() && mc.n_img > 1 ? "all" : opt.view;
   ROLD_ASSIGN_OR_RETURN(auto inputs, InputBuilder::open(opt.shards, opt.subset, view, opt.registry));
   const InputSpec spec = inputs->spec();
   if (!spec.privileged_state.empty() && mc.S > 0 && !opt.allow_privileged_state) {
@@ -471,7 +471,7 @@ Result<EvalResult> evaluate_policy(const EvalOptions& opt) {
     return invalid_argument("checkpoint " + opt.checkpoint + " does not fit subset '" + spec.subset + "': " + what);
   };
   if (mc.A != 7) return mismatch("A = " + std::to_string(mc.A) + ", the Env takes 7-D actions");
-  if (!mc.obs_agnostic) {
+  if (mc.reads_observation()) {
     if (mc.n_img != static_cast<int>(spec.views.size()))
       return mismatch("n_img = " + std::to_string(mc.n_img) + ", evaluation feeds " +
                       std::to_string(spec.views.size()) + " image feature(s) (" + spec.view_names() + ")");

@@ -50,6 +50,10 @@ struct ModelConfig {
   double commitment = 0.25, code_weight = 1.0;
 
   int n_obs() const { return obs_agnostic ? 0 : n_img + (S > 0 ? 1 : 0); }
+  // Whether a forward pass reads the observation (n_img image features, the state): every
+  // kind but an obs-agnostic autoencoder; an LPG's denoiser reads it even when its
+  // autoencoder is obs-agnostic (the paper's obs-agnostic ATA ablation).
+  bool reads_observation() const { return !obs_agnostic || is_lpg(kind); }
   // JSON stored under __metadata__["config"].
   std::string to_json() const;
   static Result<ModelConfig> from_json(const std::string& json);
