@@ -117,6 +117,9 @@ uint32_t fingerprint(const std::string& registry_text, const IngestPlan& plan, u
   add({"|", std::to_string(o.image_size), "|", std::to_string(o.jpeg_quality), "|", o.image_encoder, "|",
        o.text_encoder, "|", std::to_string(target_shard_bytes), "|", o.keep_jpeg ? "1" : "0", "|episode ",
        kStoredEpisodeVersion});
+  // A trained encoder's recorded name carries its file's checksum: the same path with other
+  // weights is another ingest (built-in and ONNX specs are recorded as they were).
+  if (plan.image_encoder_name.rfind("trained:", 0) == 0) add({"|", plan.image_encoder_name});
   for (const auto& r : plan.runs) {
     add({"|", r.cfg->name, ":", use_name(r.use)});
     if (r.tfds) add({":", std::to_string(r.tfds->json_crc)});

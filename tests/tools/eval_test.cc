@@ -220,6 +220,11 @@ TEST(Eval, TrainedEncoderFeatureEqualsWhatIngestStored) {
   ASSERT_FALSE(b.ok());
   EXPECT_NE(b.status().to_string().find("enc.safetensors"), std::string::npos) << b.status().to_string();
   EXPECT_NE(b.status().to_string().find("CRC-32C"), std::string::npos) << b.status().to_string();
+  // ... and the ingest does not resume (or re-finish) that output with other weights.
+  auto again = ingest::run_ingest(io);
+  ASSERT_FALSE(again.ok());
+  EXPECT_NE(again.status().to_string().find("different shard set or ingest"), std::string::npos)
+      << again.status().to_string();
   fs::remove_all(dir);
 }
 

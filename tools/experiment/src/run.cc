@@ -391,9 +391,11 @@ Result<ExperimentResult> run_experiment(const ExperimentConfig& cfg, const Exper
       eo.threads = cfg.threads;
       eo.stop = opt.stop;
       fs::create_directories(out + "/encoder", ec);
-      if (!fs::exists(eo.output)) log("training the image encoder (" + cfg.image_encoder.objective + ")");
-      ROLD_ASSIGN_OR_RETURN(trainer::EncoderTrainResult er, trainer::train_image_encoder(eo));
-      if (!er.finished) return Status(StatusCode::kCancelled, "stopped while training the image encoder");
+      if (!fs::exists(eo.output)) {  // written last, atomically: a finished encoder is kept as it is
+        log("training the image encoder (" + cfg.image_encoder.objective + ")");
+        ROLD_ASSIGN_OR_RETURN(trainer::EncoderTrainResult er, trainer::train_image_encoder(eo));
+        if (!er.finished) return Status(StatusCode::kCancelled, "stopped while training the image encoder");
+      }
       io.image_encoder = "trained:" + eo.output;
       io.output = out + "/shards/oxe";
     }
