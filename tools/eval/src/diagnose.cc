@@ -99,7 +99,7 @@ Result<LoadedModel> load_rold_model(const std::string& checkpoint, bool need_lpg
                             (need_lpg ? std::string("LPG (lpg or lpg_regress: an lpg or finetune run)")
                                       : std::string("ATA (ata, or the frozen ATA of an lpg or lpg_regress model)")));
   if (m.cfg.A != kA) return invalid_argument("checkpoint " + checkpoint + " has A = " + std::to_string(m.cfg.A) + ", not 7");
-  if (!m.cfg.obs_agnostic && m.cfg.n_img != 1)
+  if (m.cfg.reads_observation() && m.cfg.n_img != 1)
     return invalid_argument("checkpoint " + checkpoint + " reads " + std::to_string(m.cfg.n_img) +
                             " image features; the shards give one per view");
   // The run's split: the val_fraction its fingerprint records (state.json beside the model).
@@ -220,7 +220,7 @@ Status check_fit(const LoadedModel& m, const SubsetData& d, const std::string& c
     return invalid_argument("checkpoint " + checkpoint + " does not fit subset '" + d.name + "': " + what);
   };
   const trainer::ModelConfig& c = m.cfg;
-  if (!c.obs_agnostic && c.F != d.F)
+  if (c.reads_observation() && c.F != d.F)
     return mismatch("F = " + std::to_string(c.F) + ", view '" + d.view + "' features have " + std::to_string(d.F));
   if (c.S > 0 && c.S != d.S)
     return mismatch("S = " + std::to_string(c.S) + ", the subset's state has " + std::to_string(d.S) + " values");
