@@ -329,6 +329,7 @@ TEST(Eval, RandomModelRunsEndToEndAndIsDeterministic) {
   ASSERT_TRUE(d.ok()) << d.status().to_string();
   EXPECT_EQ(d->model_kind, "lisa");
   EXPECT_FALSE(d->temporal_ensemble);
+  EXPECT_EQ(d->sampler, "");  // not a diffusion policy
   fs::remove(o.checkpoint);
 }
 
@@ -353,7 +354,15 @@ TEST(Eval, ThePapersProtocolIsTheDefault) {
   const auto j = r->to_json();
   EXPECT_EQ(j["protocol"], "paper");
   EXPECT_EQ(j["model_kind"], "dp");
+  EXPECT_EQ(j["sampler"], "ddim-5");
   EXPECT_TRUE(j["privileged_state"].empty());
+  // Clipping the predicted x0 (diffusers' default) is an option, recorded with the result.
+  o.episodes = 1;
+  o.sample.clip.clip_sample = true;
+  o.sample.clip.clip_range = 1.0;
+  auto c = evaluate_policy(o);
+  ASSERT_TRUE(c.ok()) << c.status().to_string();
+  EXPECT_EQ(c->sampler, "ddim-5 clip 1");
   fs::remove(o.checkpoint);
 }
 

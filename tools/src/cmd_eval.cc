@@ -69,6 +69,11 @@ void add_eval_command(CLI::App& root, Action* action) {
       ->check(CLI::IsMember(
           std::vector<std::string>(std::begin(trainer::kSamplerNames), std::end(trainer::kSamplerNames))));
   app->add_option("--steps", o.sample.steps, "steps of ddim or dpm2m")->check(CLI::Range(1, 100000));
+  app->add_option("--clip-sample", o.sample.clip.clip_range,
+                  "ddpm and ddim: clip each predicted x0 (latent or chunk) to [-R, R], as diffusers' schedulers "
+                  "do by default with R = 1 (default: no clipping)")
+      ->check(CLI::PositiveNumber)
+      ->each([&o](const std::string&) { o.sample.clip.clip_sample = true; });
   app->add_option("--tol", o.sample.tol, "relative/absolute tolerance of ode (default 0.1)")
       ->check(CLI::PositiveNumber);
   app->add_option("--threads", o.sample.threads,

@@ -273,6 +273,28 @@ Result<sim::EnvConfig> InputBuilder::env_config(const std::string& task) const {
 
 // ---- evaluation ---------------------------------------------------------------------------
 
+namespace {
+
+// "ddim-50", "ddpm-1000 clip 1", "ode tol 0.1", "dpm2m-10": what the result was sampled with.
+std::string sampler_label(const trainer::SampleOptions& o) {
+  char buf[96];
+  switch (o.sampler) {
+    case trainer::Sampler::kDdpm: std::snprintf(buf, sizeof buf, "ddpm-1000"); break;
+    case trainer::Sampler::kDdim: std::snprintf(buf, sizeof buf, "ddim-%d", o.steps); break;
+    case trainer::Sampler::kOde: std::snprintf(buf, sizeof buf, "ode tol %g", o.tol); break;
+    case trainer::Sampler::kDpm2m: std::snprintf(buf, sizeof buf, "dpm2m-%d", o.steps); break;
+  }
+  std::string s = buf;
+  const bool clips = o.sampler == trainer::Sampler::kDdpm || o.sampler == trainer::Sampler::kDdim;
+  if (clips && o.clip.clip_sample) {
+    std::snprintf(buf, sizeof buf, " clip %g", o.clip.clip_range);
+    s += buf;
+  }
+  return s;
+}
+
+}  // namespace
+
 json EvalResult::to_json() const {
   json eps = json::array();
   for (const auto& e : per_episode)
@@ -282,6 +304,7 @@ json EvalResult::to_json() const {
           {"view", view},
           {"model_kind", model_kind},
           {"temporal_ensemble", temporal_ensemble},
+          {"sampler", sampler},
           {"max_steps", max_steps},
           {"privileged_state", privileged_state},
           {"protocol", privileged_state.empty() ? "paper" : "privileged state"},
@@ -528,6 +551,8 @@ Result<EvalResult> evaluate_policy(const EvalOptions& opt) {
       summarize(opt, spec, all, std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
   r.model_kind = trainer::model_kind_name(mc.kind);
   r.temporal_ensemble = ensemble;
+  if (mc.kind == trainer::ModelKind::kLpg || mc.kind == trainer::ModelKind::kDp)
+    r.sampler = sampler_label(opt.sample);
   if (mc.S == 0) r.privileged_state.clear();  // the policy never read the state
   return r;
 }

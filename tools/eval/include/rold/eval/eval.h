@@ -157,6 +157,7 @@ struct EvalResult {
   std::string subset, task, view;
   std::string model_kind;  // of the evaluated checkpoint ("" for evaluate_with)
   bool temporal_ensemble = false;
+  std::string sampler;  // of a diffusion policy: "ddim-50", "ddpm-1000 clip 1", "ode tol 0.1" ("" otherwise)
   int max_steps = 0;                          // the episodes' step limit
   std::vector<std::string> privileged_state;  // non-empty: not the paper's protocol
   int episodes = 0, successes = 0;
