@@ -8,6 +8,7 @@ import json
 import os
 import shutil
 import signal
+import struct
 import subprocess
 import sys
 import time
@@ -197,13 +198,13 @@ def single_task_mode_fine_tunes_one_policy_per_task(ctx):
 
 
 @case
-def trained_encoder_all_views_and_ema_reach_every_method(ctx):
+def trained_encoder_all_views_ema_and_latent_scale_reach_every_method(ctx):
     cfg = os.path.join(ctx.work, "encoder.yaml")
     with open(cfg, "w") as f:
         f.write(HORIZON_CONFIG.replace("speed: {task: lift, data: ph, episodes: 1, samplers: [ddim-10]}\n", "")
                 .replace("horizon_study: {horizons: [4, 8], windows: 120}",
                          "image_encoder: {steps: 3, batch: 8}\nall_views: true")
-                .replace("warmup: 5}\neval", "warmup: 5, ema_decay: 0.9}\neval"))
+                .replace("warmup: 5}\neval", "warmup: 5, ema_decay: 0.9, scale_latents: true}\neval"))
     out = os.path.join(ctx.work, "out")
     harness.run_rold(ctx.rold, "experiment", "--config", cfg, "--registry", ctx.registry, "--output", out, rc=0,
                      timeout=900)
@@ -222,6 +223,13 @@ def trained_encoder_all_views_and_ema_reach_every_method(ctx):
             run = json.load(f)
         check(run["config"]["data"].get("all_views") is True and run["config"]["optim"]["ema_decay"] == 0.9,
               f"{c['row']}: {run['config']['data']} {run['config']['optim']}")
+        # the LPG diffuses unit-variance latents; DP has no latent and its run says nothing of it
+        scaled = run["config"]["train"].get("scale_latents", False)
+        check(scaled == (c["row"] == "rold"), f"{c['row']}: train {run['config']['train']}")
+        with open(os.path.join(out, c["checkpoint"], "model.safetensors"), "rb") as f:  # the safetensors header's model config
+            header = json.loads(f.read(struct.unpack("<Q", f.read(8))[0]))
+        scale = json.loads(header["__metadata__"]["config"]).get("latent_scale", 1.0)
+        check((scale != 1.0) == (c["row"] == "rold"), f"{c['row']}: latent_scale {scale}")
     # The encoder's settings are in the data fingerprint: a changed encoder re-runs everything.
     with open(os.path.join(out, "data", "done.json")) as f:
         check(json.load(f)["image_encoder"]["steps"] == 3, "the data fingerprint lacks the encoder")

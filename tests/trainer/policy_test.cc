@@ -133,5 +133,49 @@ TEST(Policy, SampledLatentsDecodeToThePredictedChunk) {
   EXPECT_GT(dist(z, z2), 1e-3);
 }
 
+// latent_scale s: the sampler runs in the scaled space with the same network, so a sample
+// is the unscaled model's divided by s, and predict decodes that; the loss sees s * z.
+TEST(Policy, LatentScaleDividesTheSampleAndScalesTheTrainingLatent) {
+  auto m = load_model(kDir + "/lpg.safetensors").value();
+  const ModelConfig c = m->config();
+  const int B = 3;
+  Cond cond(c, B);
+  SampleOptions o;
+  o.steps = 8;
+  o.seed = 5;
+  std::vector<float> z1(size_t(B) * c.dz), z2(z1.size());
+  ASSERT_TRUE(sample_latents(*m, cond.in, o, z1.data()).ok());
+  m->set_latent_scale(2.5);
+  ASSERT_TRUE(sample_latents(*m, cond.in, o, z2.data()).ok());
+  for (size_t i = 0; i < z1.size(); ++i) EXPECT_FLOAT_EQ(z2[i], z1[i] / 2.5f) << i;
+  const size_t n = size_t(B) * c.h * c.A;
+  std::vector<float> decoded(n), predicted(n);
+  m->lpg_decode(cond.in, z2.data(), decoded.data());
+  for (bool fast : {false, true}) {
+    o.fast_path = fast;
+    ASSERT_TRUE(predict_actions(*m, cond.in, o, predicted.data()).ok());
+    EXPECT_LT(dist(decoded, predicted), 1e-3 * (1 + dist(decoded, std::vector<float>(n, 0.f)))) << fast;
+  }
+  // The loss of z at scale 2.5 is the loss of 2.5 z at scale 1.
+  std::vector<float> z(size_t(B) * c.dz), z_scaled(z.size()), eps(z.size()), t(B, 300.f);
+  Rng r(8);
+  for (size_t i = 0; i < z.size(); ++i) {
+    z[i] = float(r.normal());
+    z_scaled[i] = 2.5f * z[i];
+    eps[i] = float(r.normal());
+  }
+  const double scaled = m->lpg_loss(cond.in, z.data(), t.data(), eps.data(), false, false, nullptr);
+  m->set_latent_scale(1.0);
+  const double plain = m->lpg_loss(cond.in, z_scaled.data(), t.data(), eps.data(), false, false, nullptr);
+  EXPECT_NEAR(scaled, plain, 1e-6 * plain);
+  // In the config JSON only when not 1, and read back.
+  ModelConfig k = c;
+  EXPECT_EQ(k.to_json().find("latent_scale"), std::string::npos);
+  k.latent_scale = 0.75;
+  EXPECT_EQ(ModelConfig::from_json(k.to_json()).value().latent_scale, 0.75);
+  k.latent_scale = -1;
+  EXPECT_FALSE(ModelConfig::from_json(k.to_json()).ok());
+}
+
 }  // namespace
 }  // namespace rold::trainer

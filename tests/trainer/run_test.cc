@@ -152,6 +152,83 @@ TEST(Run, EmaWeightsAreTheCheckpointsModelAndResumeExactly) {
   for (size_t i = 0; i < ma.size(); ++i) EXPECT_EQ(ma[i].dump(), mb[i].dump()) << "line " << i;
 }
 
+// train.scale_latents: the lpg phase measures 1 / the std of the frozen ATA's posterior
+// samples, keeps it in the checkpoint's config and trains on the same batches as without;
+// resume keeps the value and the losses.
+TEST(Run, ScaleLatentsIsMeasuredKeptAndResumedExactly) {
+  shards::testing::ScratchDir dir;
+  const std::string root = dir.path();
+  ASSERT_TRUE(testing_support::write_window_set(root + "/oxe", {{"a", 6, 30}, {"b", 6, 24}}, 16, 8, 0).ok());
+  RunConfig ata = small_run(root + "/ata", root + "/oxe");
+  ata.steps = 20;
+  ASSERT_TRUE(run_training(ata).ok());
+  auto lpg_run = [&](const std::string& name, bool scale, int64_t stop_after, std::vector<std::string>* log) {
+    RunConfig c = small_run(root + "/" + name, root + "/oxe", "lpg");
+    c.steps = 40;
+    c.init_ata = ata.run_dir;
+    c.scale_latents = scale;
+    c.stop_after = stop_after;
+    return run_training(c, {.log = [log](const std::string& s) {
+                              if (log) log->push_back(s);
+                            }});
+  };
+  std::vector<std::string> log;
+  auto full = lpg_run("full", true, -1, &log);
+  ASSERT_TRUE(full.ok()) << full.status().to_string();
+  auto m = load_model(full.value().last_checkpoint + "/model.safetensors").value();
+  const double s = m->config().latent_scale;
+  EXPECT_TRUE(s > 0 && std::isfinite(s) && s != 1.0) << s;
+  bool logged = false;
+  for (const auto& l : log) logged |= l.find("latent scale") != std::string::npos;
+  EXPECT_TRUE(logged);
+
+  // 1 / std of the posterior samples: measure it again on the ATA's own encodings of the
+  // sampler's first batches; posterior noise makes it approximate.
+  {
+    WindowOptions wo = small_run("", root + "/oxe").data;
+    auto sampler = WindowSampler::open(wo).value();
+    auto a = load_model(ata.run_dir + "/step-0000020/model.safetensors").value();
+    Rng r(99);
+    double sum = 0, sum2 = 0;
+    size_t n = 0;
+    for (int i = 0; i < 16; ++i) {
+      Batch b;
+      ASSERT_TRUE(sampler->next(16, &b).ok());
+      std::vector<float> mean(size_t(b.B) * a->config().dz), lv(mean.size());
+      a->ata_encode(b.inputs(), mean.data(), lv.data());
+      for (size_t k = 0; k < mean.size(); ++k) {
+        const double z = mean[k] + std::exp(0.5 * lv[k]) * r.normal();
+        sum += z;
+        sum2 += z * z;
+      }
+      n += mean.size();
+    }
+    const double sd = std::sqrt(sum2 / n - (sum / n) * (sum / n));
+    EXPECT_NEAR(s * sd, 1.0, 0.1) << "scale " << s << ", std " << sd;
+  }
+
+  // Without it: scale 1, and the same training batches (the first train loss of the phase
+  // differs only through the scale, so compare the sampler positions of the checkpoints).
+  auto plain = lpg_run("plain", false, -1, nullptr);
+  ASSERT_TRUE(plain.ok());
+  EXPECT_EQ(load_model(plain.value().last_checkpoint + "/model.safetensors").value()->config().latent_scale, 1.0);
+  auto state_of = [](const std::string& ck) {
+    return json::parse(shards::read_file(ck + "/" + kStateFile).value())["sampler"];
+  };
+  EXPECT_EQ(state_of(full.value().last_checkpoint), state_of(plain.value().last_checkpoint));
+  EXPECT_NE(metrics_of(root + "/full").back().dump(), metrics_of(root + "/plain").back().dump());
+
+  // Resume: the scale and every loss as the uninterrupted run's.
+  ASSERT_TRUE(lpg_run("part", true, 17, nullptr).ok());
+  auto rest = lpg_run("part", true, -1, nullptr);
+  ASSERT_TRUE(rest.ok()) << rest.status().to_string();
+  EXPECT_TRUE(rest.value().resumed);
+  EXPECT_EQ(load_model(rest.value().last_checkpoint + "/model.safetensors").value()->config().latent_scale, s);
+  const auto ma = metrics_of(root + "/full"), mb = metrics_of(root + "/part");
+  ASSERT_EQ(ma.size(), mb.size());
+  for (size_t i = 0; i < ma.size(); ++i) EXPECT_EQ(ma[i].dump(), mb[i].dump()) << "line " << i;
+}
+
 TEST(Run, CorruptLatestCheckpointFallsBackToThePrevious) {
   shards::testing::ScratchDir dir;
   const std::string root = dir.path();

@@ -39,6 +39,7 @@ std::string ModelConfig::to_json() const {
     j["commitment"] = commitment;
     j["code_weight"] = code_weight;
   }
+  if (latent_scale != 1.0) j["latent_scale"] = latent_scale;
   return j.dump();
 }
 
@@ -94,6 +95,7 @@ Result<ModelConfig> ModelConfig::from_json(const std::string& text) {
   ROLD_RETURN_IF_ERROR(get_num("kl_weight", c.kl_weight));
   ROLD_RETURN_IF_ERROR(get_num("commitment", c.commitment));
   ROLD_RETURN_IF_ERROR(get_num("code_weight", c.code_weight));
+  ROLD_RETURN_IF_ERROR(get_num("latent_scale", c.latent_scale));
   ROLD_ASSIGN_OR_RETURN(c.kind, parse_model_kind(kind));
   ROLD_RETURN_IF_ERROR(c.validate());
   return c;
@@ -112,6 +114,8 @@ Status ModelConfig::validate() const {
   if (kind == ModelKind::kLisa && !task_aware) return invalid_argument("lisa is a task-aware model");
   if (codebook < 1) return invalid_argument("codebook (the number of codes) must be >= 1");
   if (!(commitment >= 0) || !(code_weight >= 0)) return invalid_argument("commitment and code_weight must be >= 0");
+  if (!(latent_scale > 0) || !std::isfinite(latent_scale))
+    return invalid_argument("latent_scale must be a positive finite number");
   return Status();
 }
 
@@ -701,6 +705,7 @@ double Model<T>::lpg_loss(const Inputs<T>& in, const T* z, const T* t, const T* 
   T* zt = arena_.alloc(n);
   T* tt = arena_.alloc(in.B);
   const bool regress = cfg_.kind == ModelKind::kLpgRegress;
+  const double scale = cfg_.latent_scale;
   static const NoiseSchedule sched = NoiseSchedule::linear();
   for (int b = 0; b < in.B; ++b) {
     const int ti = regress ? 0 : std::clamp(int(t[b]), 0, sched.num_steps() - 1);
@@ -708,7 +713,7 @@ double Model<T>::lpg_loss(const Inputs<T>& in, const T* z, const T* t, const T* 
     const double ab = sched.alpha_bar(ti);
     for (int j = 0; j < dz; ++j) {
       const size_t i = size_t(b) * dz + j;
-      zt[i] = regress ? T(0) : T(std::sqrt(ab) * z[i] + std::sqrt(1 - ab) * eps[i]);
+      zt[i] = regress ? T(0) : T(std::sqrt(ab) * scale * z[i] + std::sqrt(1 - ab) * eps[i]);
     }
   }
   const T* pred = nets_->lpg.forward(c, in, zt, tt);

@@ -35,6 +35,13 @@ Result<long> run_sampler(const NoiseSchedule& s, const EpsFn& f, float* x, size_
   }
   return internal_error("unknown sampler");
 }
+
+// An lpg samples latent_scale * z: back to the ATA's latent space.
+void unscale_latents(const ModelConfig& c, float* x, size_t n) {
+  if (c.latent_scale == 1.0) return;
+  const float inv = float(1.0 / c.latent_scale);
+  for (size_t i = 0; i < n; ++i) x[i] *= inv;
+}
 }  // namespace
 
 Policy::Policy(Model<float>& model) : model_(model) {}
@@ -66,6 +73,7 @@ Result<SampleStats> sample_latents(Model<float>& model, const Inputs<float>& in,
     model.lpg_epsilon(in, xt, tb.data(), eps);
   };
   ROLD_ASSIGN_OR_RETURN(stats.network_evals, run_sampler(sched, f, z, n, opt, rng));
+  unscale_latents(c, z, n);
   return stats;
 }
 
@@ -117,10 +125,12 @@ Result<SampleStats> Policy::predict(const Inputs<float>& in, const SampleOptions
           session.dp_epsilon(xt, t, eps);
       };
       ROLD_ASSIGN_OR_RETURN(stats.network_evals, run_sampler(sched, f, x.data(), n, opt, rng));
-      if (lpg)
+      if (lpg) {
+        unscale_latents(c, x.data(), n);
         session.ata_decode(x.data(), actions);
-      else
+      } else {
         std::copy(x.begin(), x.end(), actions);
+      }
       return stats;
     }
     EpsFn f = [&](const float* xt, float t, float* eps) {
@@ -131,10 +141,12 @@ Result<SampleStats> Policy::predict(const Inputs<float>& in, const SampleOptions
         model.dp_epsilon(in, xt, tb.data(), eps);
     };
     ROLD_ASSIGN_OR_RETURN(stats.network_evals, run_sampler(sched, f, x.data(), n, opt, rng));
-    if (lpg)
+    if (lpg) {
+      unscale_latents(c, x.data(), n);
       model.lpg_decode(in, x.data(), actions);
-    else
+    } else {
       std::copy(x.begin(), x.end(), actions);
+    }
     return stats;
   }
   return invalid_argument(std::string("model kind '") + model_kind_name(c.kind) +

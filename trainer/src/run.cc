@@ -229,11 +229,50 @@ struct Trainer {
     } else if (!cfg.init_model.empty()) {  // dp, act, lisa
       ROLD_RETURN_IF_ERROR(init_from(cfg.init_model, "", ""));
     }
+    if (kind == ModelKind::kLpg && cfg.scale_latents) ROLD_RETURN_IF_ERROR(scale_latents());
     opt = std::make_unique<Optimizer>(ps, step_options(p));
     rng = Rng(cfg.seed * 7919 + 17 * p + 1);
     best_val = std::numeric_limits<double>::infinity();
     last_val = std::numeric_limits<double>::quiet_NaN();
     last_val_step = -1;
+    return Status();
+  }
+
+  // train.scale_latents: latent_scale = 1 / the std of the frozen ATA's posterior samples
+  // z = mean + std * noise (what the LPG trains on) of the next kScaleBatches training
+  // batches, every value of z together (latent diffusion's scale_by_std). The window stream
+  // is put back where it was, so the phase trains on the batches it would have without.
+  static constexpr int kScaleBatches = 16;
+  Status scale_latents() {
+    const SamplerPosition at = sampler->position();
+    const int dz = model->config().dz;
+    Rng r(cfg.seed * 104729 + 13 * phase + 5);
+    std::vector<float> m, lv;
+    double sum = 0, sum2 = 0;
+    size_t n = 0;
+    for (int i = 0; i < kScaleBatches; ++i) {
+      ROLD_RETURN_IF_ERROR(sampler->next(cfg.batch, &batch));
+      m.resize(size_t(batch.B) * dz);
+      lv.resize(m.size());
+      model->ata_encode(batch.inputs(), m.data(), lv.data());
+      for (size_t k = 0; k < m.size(); ++k) {
+        const double z = m[k] + std::exp(0.5 * double(lv[k])) * r.normal();
+        sum += z;
+        sum2 += z * z;
+      }
+      n += m.size();
+    }
+    ROLD_RETURN_IF_ERROR(sampler->seek(at));
+    const double mu = sum / double(n), sd = std::sqrt(std::max(0.0, sum2 / double(n) - mu * mu));
+    if (!(sd > 0) || !std::isfinite(sd))
+      return data_error("train.scale_latents: the ATA's posterior samples have std " + std::to_string(sd));
+    model->set_latent_scale(1.0 / sd);
+    replicas.reset();  // the replicas are made from the model's config
+    replicas = std::make_unique<DataParallel>(*model, cfg.threads);
+    char line[160];
+    std::snprintf(line, sizeof line, "phase lpg: latent scale %.5g (1 / the std %.5g of %zu posterior samples)",
+                  1.0 / sd, sd, n);
+    log(line);
     return Status();
   }
 

@@ -105,6 +105,7 @@ Result<RunConfig> RunConfig::from_yaml_text(const std::string& text, const std::
       g.get("batch", &c.batch);
       g.get("steps", &c.steps);
       g.get("finetune_ata_steps", &c.finetune_ata_steps);
+      g.get("scale_latents", &c.scale_latents);
       g.get("log_every", &c.log_every);
       g.get("stop_after", &c.stop_after);
     }
@@ -217,6 +218,8 @@ json RunConfig::to_json() const {
   if (data.all_views) d["all_views"] = true;
   json init = {{"ata", init_ata}, {"lpg", init_lpg}};
   if (!init_model.empty()) init["model"] = init_model;
+  json train = {{"batch", batch}, {"steps", steps}, {"finetune_ata_steps", finetune_ata_steps}, {"log_every", log_every}};
+  if (scale_latents) train["scale_latents"] = true;
   json j = {
       {"run", run_dir},
       {"stage", stage},
@@ -225,8 +228,7 @@ json RunConfig::to_json() const {
       {"data", d},
       {"model", model},
       {"init", init},
-      {"train",
-       {{"batch", batch}, {"steps", steps}, {"finetune_ata_steps", finetune_ata_steps}, {"log_every", log_every}}},
+      {"train", train},
       {"optim", o},
       {"validation", {{"every", validate_every}, {"windows", val_windows}}},
       {"checkpoint", {{"every_steps", checkpoint_every}, {"every_minutes", checkpoint_minutes}, {"keep", keep}}},

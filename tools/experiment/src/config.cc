@@ -64,6 +64,7 @@ void read_train(shards::JsonFields& f, const char* key, TrainSettings* t, std::v
     g.get("peak_lr", &t->peak_lr);
     g.get("warmup", &t->warmup);
     g.get("ema_decay", &t->ema_decay);
+    g.get("scale_latents", &t->scale_latents);
   }
 }
 

@@ -48,6 +48,11 @@ struct ModelConfig {
   // they were.
   int codebook = 32;
   double commitment = 0.25, code_weight = 1.0;
+  // lpg: the diffusion runs on latent_scale * z (the scale factor of latent diffusion,
+  // Rombach et al. 2022, 4.3.2): training noises latent_scale * z, a sample is divided by it
+  // before decoding. 1 (the paper's code) unless the run set train.scale_latents, which
+  // makes it 1 / the std of the frozen ATA's posterior samples. In the JSON only when not 1.
+  double latent_scale = 1.0;
 
   int n_obs() const { return obs_agnostic ? 0 : n_img + (S > 0 ? 1 : 0); }
   // Whether a forward pass reads the observation (n_img image features, the state): every
@@ -124,8 +129,11 @@ class Model {
   void hold_stop_gradients(bool hold);
   // LPG: eval-mode epsilon [B, dz]; lpg_regress: z prediction (z_t and t ignored).
   void lpg_epsilon(const Inputs<T>& in, const T* z_t, const T* t, T* eps);
-  // LPG loss MSE(eps, epsilon(z_t, t)) (lpg_regress: MSE(z, f(obs))), z_t built from z.
+  // LPG loss MSE(eps, epsilon(z_t, t)) (lpg_regress: MSE(z, f(obs))), z_t built from
+  // latent_scale * z.
   double lpg_loss(const Inputs<T>& in, const T* z, const T* t, const T* eps, bool training, bool backward, Rng* rng);
+  // lpg: set latent_scale (run.cc, at the start of an LPG phase, before its first step).
+  void set_latent_scale(double s) { cfg_.latent_scale = s; }
   // LPG: the frozen autoencoder's eval-mode encode / decode.
   void lpg_encode(const Inputs<T>& in, T* mean);
   void lpg_decode(const Inputs<T>& in, const T* z, T* actions);

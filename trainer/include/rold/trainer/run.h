@@ -54,6 +54,10 @@ struct RunConfig {
   int batch = 64;
   int64_t steps = 1000;             // per phase (finetune: ata_steps and steps for lpg)
   int64_t finetune_ata_steps = -1;  // -1: same as steps
+  // An lpg phase diffuses latent_scale * z with latent_scale = 1 / the std of the frozen
+  // ATA's posterior samples of the first training batches (ModelConfig::latent_scale);
+  // false: latent_scale 1, the paper's code.
+  bool scale_latents = false;
   StepOptions optim;                // peak_lr 1e-4, warmup 1000, cosine to min_lr
   double kl_weight = 0.01;
   int64_t log_every = 10;

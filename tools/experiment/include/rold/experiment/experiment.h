@@ -59,6 +59,7 @@ struct TrainSettings {
   double peak_lr = 5e-4;
   int64_t warmup = 50;
   double ema_decay = 0;  // optim.ema_decay: > 0 evaluates the EMA of the weights (docs/training.md)
+  bool scale_latents = false;  // train.scale_latents: the LPG diffuses unit-variance latents
 };
 
 struct EvalSettings {
