@@ -48,6 +48,11 @@ void example_fields(S& s, V&& v) {
       ROLD_FIELD(key), ROLD_FIELD(episodes_lost);
 }
 template <class S, class V>
+void masked_dim_fields(S& s, V&& v) {
+  ROLD_FIELD(dim), ROLD_FIELD(name), ROLD_FIELD(value), ROLD_FIELD(constant), ROLD_FIELD(min), ROLD_FIELD(max),
+      ROLD_FIELD(count);
+}
+template <class S, class V>
 void count_fields(S& s, V&& v) {
   ROLD_FIELD(episodes_in), ROLD_FIELD(episodes_out), ROLD_FIELD(steps_in), ROLD_FIELD(steps_out), ROLD_FIELD(bytes_in),
       ROLD_FIELD(gripper_values), ROLD_FIELD(gripper_violations), ROLD_FIELD(drops), ROLD_FIELD(warnings);
@@ -234,6 +239,19 @@ Result<EpisodeCounts> EpisodeCounts::from_json(const json& j) {
   });
 }
 
+json MaskedDim::to_json() const {
+  json j = json::object();
+  masked_dim_fields(*this, Put(&j));
+  return j;
+}
+
+Result<MaskedDim> MaskedDim::from_json(const json& j) {
+  return read_object<MaskedDim>(j, [](shards::JsonFields& f, MaskedDim& m) {
+    masked_dim_fields(m, getter(f));
+    return Status();
+  });
+}
+
 json FilterReport::to_json(bool with_seconds) const {
   switch (kind) {
     case Kind::kExcludedByRegistry:
@@ -257,6 +275,10 @@ json FilterReport::to_json(bool with_seconds) const {
   j["bad_episode_share"] = bad_episode_share;
   j["clipped_share"] = clipped_share;
   j["source"] = source;
+  j["lost_episodes"] = lost_episodes;
+  json masked = json::array();
+  for (const auto& m : masked_dims) masked.push_back(m.to_json());
+  j["masked_dims"] = masked;
   return j;
 }
 
@@ -272,6 +294,15 @@ Result<FilterReport> FilterReport::from_json(const json& j) {
                           f.get("bad_episode_share", &r.bad_episode_share);
                           f.get("clipped_share", &r.clipped_share);
                           f.get("source", &r.source);
+                          f.get("lost_episodes", &r.lost_episodes);
+                          const json* masked = f.sub("masked_dims");
+                          if (!masked) return Status();
+                          if (!masked->is_array()) f.fail("masked_dims", "expected an array, got " + masked->dump());
+                          for (size_t i = 0; masked->is_array() && i < masked->size(); ++i) {
+                            auto m = MaskedDim::from_json((*masked)[i]);
+                            if (!m.ok()) return nested("masked_dims[" + std::to_string(i) + "]", m.status());
+                            r.masked_dims.push_back(std::move(m).value());
+                          }
                           return Status();
                         }));
   ROLD_ASSIGN_OR_RETURN(r.counts, EpisodeCounts::from_json(j));

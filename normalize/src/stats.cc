@@ -153,11 +153,10 @@ void Normalization::invert(float* a, int64_t steps) const {
 }
 
 nlohmann::json Normalization::to_json() const {
-  static const char* kNames[kActionDim] = {"dx", "dy", "dz", "droll", "dpitch", "dyaw", "gripper"};
   nlohmann::json dj = nlohmann::json::array();
   for (int d = 0; d < kActionDim; ++d) {
     const auto& x = dims[d];
-    dj.push_back({{"name", kNames[d]},
+    dj.push_back({{"name", kActionDimNames[d]},
                   {"real", x.real},
                   {"low", x.low},
                   {"high", x.high},

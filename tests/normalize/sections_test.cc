@@ -86,7 +86,37 @@ TEST(Sections, FilterReportShapesAreTheIngestsOwn) {
   ing.bad_episode_share = 0.2;
   ing.clipped_share = {0.01, 0, 0, 0, 0, 0, 0.5};
   ing.source = "toy/1.0.0";
+  ing.lost_episodes = 5;
+  MaskedDim droll;
+  droll.dim = 3;
+  droll.name = "droll";
+  droll.count = 40;
+  ing.masked_dims.push_back(droll);
+  MaskedDim dz;
+  dz.dim = 2;
+  dz.name = "dz";
+  dz.value = 0.25;
+  dz.constant = false;
+  dz.min = 0.2;
+  dz.max = 0.3;
+  dz.count = 40;
+  ing.masked_dims.push_back(dz);
   const json j = ing.to_json();
+  EXPECT_EQ(j["lost_episodes"], 5);
+  EXPECT_EQ(j["masked_dims"], json::array({{{"dim", 3},
+                                            {"name", "droll"},
+                                            {"value", 0.0},
+                                            {"constant", true},
+                                            {"min", 0.0},
+                                            {"max", 0.0},
+                                            {"count", 40}},
+                                           {{"dim", 2},
+                                            {"name", "dz"},
+                                            {"value", 0.25},
+                                            {"constant", false},
+                                            {"min", 0.2},
+                                            {"max", 0.3},
+                                            {"count", 40}}}));
   EXPECT_FALSE(j.contains("seconds"));
   EXPECT_EQ(ing.to_json(true)["seconds"], 1.5);
   EXPECT_EQ(j["examples"][0], json({{"file", "a/b.tfrecord"},
@@ -170,6 +200,12 @@ TEST(Sections, MissingFieldsTakeDefaultsWrongTypesAreNamed) {
       {{"filter_report", {{"drops", json::object()}, {"examples", {{{"file", "x"}, {"offset", -3}}}}}}});
   ASSERT_FALSE(bad_example.ok());
   EXPECT_EQ(bad_example.status().key(), "sections.filter_report.examples[0].offset");
+  auto bad_masked = SubsetSections::from_json({{"filter_report", {{"masked_dims", {{{"dim", "droll"}}}}}}});
+  ASSERT_FALSE(bad_masked.ok());
+  EXPECT_EQ(bad_masked.status().key(), "sections.filter_report.masked_dims[0].dim");
+  auto bad_lost = SubsetSections::from_json({{"filter_report", {{"lost_episodes", -1}}}});
+  ASSERT_FALSE(bad_lost.ok());
+  EXPECT_EQ(bad_lost.status().key(), "sections.filter_report.lost_episodes");
 
   auto bad_norm = SubsetSections::from_json({{"normalization", {{"mode", "pretrain"}}}});
   ASSERT_FALSE(bad_norm.ok());

@@ -16,6 +16,8 @@ namespace rold::normalize {
 
 inline constexpr int kActionDim = 7;
 inline constexpr int kGripperSlot = 6;
+// The unified dimensions' names, as the manifest's normalization section and the report write them.
+inline constexpr const char* kActionDimNames[kActionDim] = {"dx", "dy", "dz", "droll", "dpitch", "dyaw", "gripper"};
 
 // How a source gripper signal encodes open/close.
 struct GripperConvention {

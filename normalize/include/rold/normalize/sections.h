@@ -98,6 +98,21 @@ struct EpisodeCounts {
   static Result<EpisodeCounts> from_json(const nlohmann::json& j);
 };
 
+// A dimension that holds values but that the normalization masks (`real: false`) because it
+// does not vary over the subset: exactly constant (min == max; `value` is the constant), or
+// nearly (pretraining: its quantile bounds closer than min_range, `value` the lower one;
+// downstream: min and max closer than that). The gripper is never masked this way.
+struct MaskedDim {
+  int dim = 0;       // 0..5
+  std::string name;  // kActionDimNames[dim]
+  double value = 0;
+  bool constant = true;  // exactly: min == max
+  double min = 0, max = 0;
+  uint64_t count = 0;  // values seen
+  nlohmann::json to_json() const;
+  static Result<MaskedDim> from_json(const nlohmann::json& j);
+};
+
 struct FilterReport {
   static constexpr const char* kName = "filter_report";
   enum class Kind {
@@ -115,6 +130,10 @@ struct FilterReport {
   double bad_episode_share = 0;
   std::array<double, kActionDim> clipped_share{};
   std::string source;  // relative to --input
+  // Of the dropped episodes, those whose source could not be read: lost source data
+  // (docs/ingest.md), as opposed to those a check or the registry filtered out.
+  uint64_t lost_episodes = 0;
+  std::vector<MaskedDim> masked_dims;  // in dimension order
 
   nlohmann::json to_json(bool with_seconds = false) const;
   static Result<FilterReport> from_json(const nlohmann::json& j);
