@@ -126,6 +126,8 @@ Committer::Final Committer::final_sections(const SubsetRun& r, bool complete) co
   if (fr.excluded) fr.exclude_kind = "quality";
   fr.source_episodes = r.source_episodes;
   fr.source = rel_path(r.source, plan_.input);
+  for (const auto& [reason, episodes] : c.drops)
+    if (is_lost_source_data(reason)) fr.lost_episodes += episodes;
   ns.mapping = normalize::MappingRecord{cfg.action_keys, cfg.mapping};
   for (const auto& v : cfg.views) ns.views.push_back(v.name);
   ns.canonical_view = cfg.canonical_view;
@@ -148,7 +150,7 @@ Result<json> Committer::finish(size_t units_done, bool complete, std::chrono::st
                  {"text_encoder", plan_.text_encoder_name},
                  {"subsets", json::object()}};
   std::map<std::string, Final> sections;
-  uint64_t tot_in = 0, tot_out = 0, tot_bytes = 0;
+  uint64_t tot_in = 0, tot_out = 0, tot_bytes = 0, tot_lost = 0;
   for (const auto& r : plan_.runs) {
     const std::string& name = r.cfg->name;
     json entry;
@@ -162,6 +164,7 @@ Result<json> Committer::finish(size_t units_done, bool complete, std::chrono::st
     } else {
       Final f = final_sections(r, complete);
       entry = f.filter_report.to_json(/*with_seconds=*/true);
+      tot_lost += f.filter_report.lost_episodes;
       sections[name] = std::move(f);
       tot_in += r.counts.episodes_in;
       tot_out += r.counts.episodes_out;
@@ -173,6 +176,7 @@ Result<json> Committer::finish(size_t units_done, bool complete, std::chrono::st
   const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   report["totals"] = {{"episodes_in", tot_in},
                       {"episodes_out", tot_out},
+                      {"lost_episodes", tot_lost},
                       {"bytes_in", tot_bytes},
                       {"seconds_this_run", seconds},
                       {"episodes_this_run", episodes_this_run},

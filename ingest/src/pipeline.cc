@@ -33,6 +33,16 @@ std::string format_duration(double s) {
   return buf;
 }
 
+// Keeps the first kMaxExamples drops of each kind, lost source data and filtered episodes
+// apart, so that many filtered episodes never crowd out the example of a lost one.
+void add_example(normalize::EpisodeCounts* c, normalize::DropExample&& e) {
+  const bool lost = is_lost_source_data(e.reason);
+  const auto same = std::count_if(c->examples.begin(), c->examples.end(), [&](const normalize::DropExample& x) {
+    return is_lost_source_data(x.reason) == lost;
+  });
+  if (static_cast<size_t>(same) < kMaxExamples) c->examples.push_back(std::move(e));
+}
+
 class Progress {
  public:
   Progress(std::FILE* f, double every, uint64_t total_bytes)
@@ -107,7 +117,7 @@ Result<json> run_ingest(const IngestOptions& opt) {
     if (o.kind == Job::kReadError) {  // unread episodes still count as input, and as dropped
       c.episodes_in += o.lost;
       c.drops[o.reason] += o.lost;
-      if (c.examples.size() < kMaxExamples) c.examples.push_back(std::move(o.example));
+      add_example(&c, std::move(o.example));
       return {};
     }
     c.episodes_in += 1;
@@ -119,7 +129,7 @@ Result<json> run_ingest(const IngestOptions& opt) {
     ++run_episodes;
     if (!o.keep) {
       c.drops[o.reason] += 1;
-      if (c.examples.size() < kMaxExamples) c.examples.push_back(std::move(o.example));
+      add_example(&c, std::move(o.example));
     } else {
       r.stats.add(o.action.data(), o.mask.data(), o.steps);
       ROLD_RETURN_IF_ERROR(committer->add(o.enc));
@@ -159,22 +169,71 @@ std::string summarize_report(const json& report) {
     if (s.contains("drops"))
       for (auto d = s["drops"].begin(); d != s["drops"].end(); ++d)
         drops += (drops.empty() ? "" : ", ") + d.key() + " " + std::to_string(d->get<uint64_t>());
-    std::snprintf(buf, sizeof buf, "%-40s %6llu in, %6llu out%s%s\n", it.key().c_str(),
+    const uint64_t lost = s.value("lost_episodes", uint64_t{0});
+    const std::string lost_text = lost ? "; " + std::to_string(lost) + " lost" : "";
+    std::snprintf(buf, sizeof buf, "%-40s %6llu in, %6llu out%s%s%s\n", it.key().c_str(),
                   static_cast<unsigned long long>(s.value("episodes_in", uint64_t{0})),
                   static_cast<unsigned long long>(s.value("episodes_out", uint64_t{0})),
-                  drops.empty() ? "" : "; dropped: ", drops.c_str());
+                  drops.empty() ? "" : "; dropped: ", drops.c_str(), lost_text.c_str());
     out += buf;
   }
   if (report.contains("totals")) {
     const json& t = report["totals"];
-    std::snprintf(buf, sizeof buf, "total: %llu episodes in, %llu out; this run %.1f s, %.1f episodes/s, %.1f MB/s%s\n",
+    const uint64_t lost = t.value("lost_episodes", uint64_t{0});
+    const std::string lost_text = lost ? ", " + std::to_string(lost) + " lost" : "";
+    std::snprintf(buf, sizeof buf,
+                  "total: %llu episodes in, %llu out%s; this run %.1f s, %.1f episodes/s, %.1f MB/s%s\n",
                   static_cast<unsigned long long>(t.value("episodes_in", uint64_t{0})),
-                  static_cast<unsigned long long>(t.value("episodes_out", uint64_t{0})),
+                  static_cast<unsigned long long>(t.value("episodes_out", uint64_t{0})), lost_text.c_str(),
                   t.value("seconds_this_run", 0.0), t.value("episodes_per_second", 0.0), t.value("mb_per_second", 0.0),
                   report.value("complete", false) ? "" : " (incomplete: run the same command again to resume)");
     out += buf;
   }
   return out;
+}
+
+bool is_lost_source_data(std::string_view reason) {
+  for (std::string_view r : {"corrupt_record", "read_error", "decode_error", "shape_mismatch", "image_error"})
+    if (reason == r) return true;
+  return false;
+}
+
+std::string data_loss_warning(const json& report) {
+  if (!report.contains("subsets") || !report["subsets"].is_object()) return "";
+  uint64_t lost = 0;
+  int subsets = 0;
+  std::string first;
+  for (auto it = report["subsets"].begin(); it != report["subsets"].end(); ++it) {
+    const json& s = *it;
+    uint64_t n = 0;
+    if (s.contains("drops") && s["drops"].is_object())
+      for (auto d = s["drops"].begin(); d != s["drops"].end(); ++d)
+        if (is_lost_source_data(d.key()) && d->is_number_unsigned()) n += d->get<uint64_t>();
+    if (n == 0) continue;
+    lost += n;
+    ++subsets;
+    if (!first.empty() || !s.contains("examples") || !s["examples"].is_array()) continue;
+    for (const json& e : s["examples"]) {
+      const std::string reason = e.value("reason", std::string());
+      if (!is_lost_source_data(reason)) continue;
+      first = it.key() + ", " + e.value("file", std::string("?")) + " offset " +
+              std::to_string(e.value("offset", uint64_t{0})) +
+              (e.contains("key") ? " key '" + e.value("key", std::string()) + "'" : "") + ": " +
+              e.value("message", std::string()) + " [" + reason + "]";
+      break;
+    }
+  }
+  if (lost == 0) return "";
+  return std::to_string(lost) + (lost == 1 ? " source episode" : " source episodes") + " lost" +
+         (subsets > 1 ? " in " + std::to_string(subsets) + " subsets" : "") +
+         " (first: " + (first.empty() ? "no example recorded" : first) + "); the shard set omits " +
+         (lost == 1 ? "it" : "them");
+}
+
+Status refuse_data_loss(const json& report) {
+  const std::string warning = data_loss_warning(report);
+  if (warning.empty()) return {};
+  return data_error(warning).at_file(report.value("output", std::string()));
 }
 
 }  // namespace rold::ingest

@@ -512,9 +512,9 @@ class Ctx:
     def run(self, *args, rc=None):
         return harness.run_rold(self.rold, *args, rc=rc)
 
-    def ingest(self, inp, out, rc=None, registry=None):
+    def ingest(self, inp, out, *flags, rc=None, registry=None):
         return self.run("ingest", "--registry", registry or self.registry, "--input", inp, "--output", out,
-                        "--workers", "2", "--quiet", rc=rc)
+                        "--workers", "2", "--quiet", *flags, rc=rc)
 
     def sources(self, name="in"):
         """A fresh copy of the independent datasets and where every episode is."""
@@ -866,6 +866,8 @@ def check_damaged_run(ctx, out, where, subset, rel, bad_index, bad_offset, what)
     check(fr["drops"]["corrupt_record"] == n_lost and ex[0]["episodes_lost"] == n_lost,
           f"{subset}: {what}: {fr['drops']['corrupt_record']} corrupt_record drops, example says "
           f"{ex[0].get('episodes_lost')} lost, {n_lost} records are lost")
+    check(fr["lost_episodes"] == n_lost, f"{subset}: {what}: lost_episodes {fr['lost_episodes']}, {n_lost} records "
+                                          f"are lost (docs/ingest.md: corrupt_record is lost source data)")
     check(fr["episodes_in"] == fr["source_episodes"] and
           fr["episodes_in"] - fr["episodes_out"] == sum(fr["drops"].values()),
           f"{subset}: {what}: {fr['source_episodes']} source episodes, {fr['episodes_in']} in, "
@@ -875,14 +877,29 @@ def check_damaged_run(ctx, out, where, subset, rel, bad_index, bad_offset, what)
     return fr, ex[0]
 
 
+def check_loss_warning(p, subset, rel, offset, n_lost, allowed=False):
+    """docs/ingest.md, "Lost source data": stderr ends with one WARNING line naming the loss
+    and its first example (the file and the offset TF reports)."""
+    lines = p.stderr.strip().splitlines()
+    last = lines[-1] if lines else ""
+    eps = "1 source episode" if n_lost == 1 else f"{n_lost} source episodes"
+    start = f"rold ingest: WARNING: {eps} lost (first: {subset}, {rel} offset {offset}: "
+    end = (f" [corrupt_record]); the shard set omits {'it' if n_lost == 1 else 'them'}; " +
+           ("accepted (--allow-data-loss)" if allowed else "--allow-data-loss to accept"))
+    check(last.startswith(start) and last.endswith(end),
+          f"the last line on stderr is {last!r}, expected {start!r}...{end!r}")
+    return last
+
+
 @case
 def corrupt_payload_bitflip_is_a_counted_drop(ctx):
     inp, where = ctx.sources()
     (k, off), = [r for r in records_of(where["franka_pose"], FLAT_TRAIN0) if r[0] == 1]
     flip_bit(os.path.join(inp, FLAT_TRAIN0), off + 12 + 57, 4)  # inside the payload of record 1
     out = os.path.join(ctx.work, "out")
-    ctx.ingest(inp, out, rc=0)
+    p = ctx.ingest(inp, out, rc=5)
     fr, ex = check_damaged_run(ctx, out, where, "franka_pose", FLAT_TRAIN0, 1, off + 12, "payload bit flip")
+    check_loss_warning(p, "franka_pose", FLAT_TRAIN0, off + 12, fr["lost_episodes"])
     print(f"corrupt_record: {fr['drops']['corrupt_record']} counted, example: {ex['message']}")
 
 
@@ -894,9 +911,51 @@ def truncated_shard_is_a_counted_drop(ctx):
     with open(os.path.join(inp, DICT_TRAIN1), "r+b") as f:
         f.truncate(off + 12 + 100)  # inside the last record's payload
     out = os.path.join(ctx.work, "out")
-    ctx.ingest(inp, out, rc=0)
+    p = ctx.ingest(inp, out, rc=5)
     fr, ex = check_damaged_run(ctx, out, where, "google_dict", DICT_TRAIN1, k, off + 12, "truncated shard")
+    check_loss_warning(p, "google_dict", DICT_TRAIN1, off + 12, fr["lost_episodes"])
     print(f"corrupt_record: {fr['drops']['corrupt_record']} counted, example: {ex['message']}")
+
+
+def shard_files(out):
+    """{relative path: sha256} of a shard set's shards and indexes."""
+    return {k: v for k, v in snapshot(out).items() if k.endswith((".tfrecord", ".index"))}
+
+
+@case
+def lost_data_exits_5_unless_allowed(ctx):
+    """docs/ingest.md, "Lost source data": a damaged record exits 5 with a WARNING line; with
+    --allow-data-loss the same shard set and report, the line, and exit 0; a finished output
+    run again (it prints the stored report) still exits 5. Filtered drops alone exit 0."""
+    fixture = load_json(os.path.join(ctx.fixture, "out", "report.json"))  # a NaN and a short episode per subset
+    check(fixture["totals"]["lost_episodes"] == 0 and
+          all(s["lost_episodes"] == 0 for s in fixture["subsets"].values()),
+          f"filtered drops counted as lost: {[(n, s['lost_episodes']) for n, s in fixture['subsets'].items()]}")
+    inp, where = ctx.sources()
+    (k, off), = [r for r in records_of(where["google_dict"], DICT_TRAIN1) if r[0] == 1]
+    flip_bit(os.path.join(inp, DICT_TRAIN1), off + 12 + 57, 2)  # record 1 of 3: it and record 2 are lost
+    strict, allowed = os.path.join(ctx.work, "strict"), os.path.join(ctx.work, "allowed")
+    p = ctx.ingest(inp, strict, rc=5)
+    line = check_loss_warning(p, "google_dict", DICT_TRAIN1, off + 12, 2)
+    check(any(l.startswith("google_dict ") and l.endswith("; 2 lost") for l in p.stdout.splitlines()),
+          f"the summary's google_dict line does not say '2 lost': {p.stdout}")
+    q = ctx.ingest(inp, allowed, "--allow-data-loss", rc=0)
+    check_loss_warning(q, "google_dict", DICT_TRAIN1, off + 12, 2, allowed=True)
+    ctx.run("verify", strict, rc=0)
+    check(shard_files(strict) == shard_files(allowed), "--allow-data-loss changed the shard set")
+    rs, ra = load_json(os.path.join(strict, "report.json")), load_json(os.path.join(allowed, "report.json"))
+    strip = lambda subsets: {n: {k: v for k, v in s.items() if k != "seconds"} for n, s in subsets.items()}
+    check(strip(rs["subsets"]) == strip(ra["subsets"]), "--allow-data-loss changed the report")
+    check(rs["totals"]["lost_episodes"] == 2 and rs["subsets"]["google_dict"]["lost_episodes"] == 2 and
+          rs["subsets"]["franka_pose"]["lost_episodes"] == 0, f"lost_episodes: {rs['totals']}")
+    # The finished command run again: nothing to do, but the loss stands.
+    r = ctx.ingest(inp, strict, rc=5)
+    check(check_loss_warning(r, "google_dict", DICT_TRAIN1, off + 12, 2) == line, "the re-run's warning differs")
+    ctx.ingest(inp, strict, "--allow-data-loss", rc=0)
+    h = ctx.run("ingest", "--help", rc=0)
+    check("--allow-data-loss" in h.stdout and "5 source data lost" in h.stdout,
+          f"`rold ingest --help` does not document --allow-data-loss and exit 5: {h.stdout}")
+    print(line)
 
 
 def expect_whole_run_error(ctx, inp, rcs, names, what):

@@ -115,6 +115,10 @@ TEST(Pipeline, MapsFiltersAndReports) {
   EXPECT_EQ(subs["toy_nav"]["exclude_kind"], "navigation");
   EXPECT_EQ(subs["toy_nav"]["reason"], "wheeled base, no manipulation");
   EXPECT_EQ((*report)["complete"], true);
+  // A NaN and a short episode are filtered, not lost source data.
+  EXPECT_EQ(subs["toy_dict"]["lost_episodes"], 0);
+  EXPECT_EQ((*report)["totals"]["lost_episodes"], 0);
+  EXPECT_EQ(data_loss_warning(*report), "");
 
   // The shard set: unified actions checked value by value.
   auto set = shards::ShardSet::open(f.root + "/out");
@@ -395,6 +399,72 @@ TEST(Pipeline, CorruptInputsAreCountedNotFatal) {
   EXPECT_EQ(subs["toy_dict"]["drops"]["image_error"], 1);
   EXPECT_EQ(subs["toy_dict"]["episodes_out"], 1);
   EXPECT_EQ(subs["toy_dict"]["examples"][0]["key"], "steps/observation/image");
+  // Both are lost source data: counted apart from the filtered drops, and the warning names
+  // the first (subsets in name order).
+  EXPECT_EQ(subs["toy_flat"]["lost_episodes"], 1);
+  EXPECT_EQ(subs["toy_dict"]["lost_episodes"], 1);
+  EXPECT_EQ((*report)["totals"]["lost_episodes"], 2);
+  EXPECT_EQ(
+      data_loss_warning(*report),
+      "2 source episodes lost in 2 subsets (first: toy_dict, toy_dict/0.1.0/toy_dict-train.tfrecord-00000-of-00001 "
+      "offset 0 key 'steps/observation/image': view 'image' step 0: undecodable image (705 bytes, declared jpeg) "
+      "[image_error]); the shard set omits them");
+}
+
+void truncate_file(const std::string& path, size_t bytes) {
+  auto data = *shards::read_file(path);
+  std::ofstream(path, std::ios::binary | std::ios::trunc).write(data.data(), data.size() - bytes);
+}
+
+// A script restarted after a crash must still hear of what the earlier units lost: the loss
+// is counted from the drops the resume state keeps, and a finished output's report holds it.
+TEST(Pipeline, LostDataIsReportedAfterAResume) {
+  Fixture f("pipeline_lost_resume");
+  truncate_file(f.input + "/toy_flat/0.1.0/toy_flat-train.tfrecord-00000-of-00004", 7);  // unit 1 of 5
+  auto whole = run_ingest(f.options("whole", 2));
+  ASSERT_TRUE(whole.ok()) << whole.status().to_string();
+  const std::string want = data_loss_warning(*whole);
+  EXPECT_EQ(want,
+            "1 source episode lost (first: toy_flat, toy_flat/0.1.0/toy_flat-train.tfrecord-00000-of-00004 offset 12: "
+            "truncated record payload: length 4741 plus 4 checksum bytes, but only 4738 bytes left [corrupt_record]); "
+            "the shard set omits it");
+  auto opt = f.options("parts", 2);
+  opt.stop_after_units = 2;
+  auto first = run_ingest(opt);
+  ASSERT_TRUE(first.ok()) << first.status().to_string();
+  EXPECT_EQ((*first)["complete"], false);
+  opt.stop_after_units = 0;
+  auto second = run_ingest(opt);  // units 2..4: the damaged one was committed by the first run
+  ASSERT_TRUE(second.ok()) << second.status().to_string();
+  EXPECT_EQ((*second)["totals"]["episodes_this_run"], 3);
+  EXPECT_EQ((*second)["subsets"]["toy_flat"]["lost_episodes"], 1);
+  EXPECT_EQ((*second)["totals"]["lost_episodes"], 1);
+  EXPECT_EQ(data_loss_warning(*second), want);
+  auto third = run_ingest(opt);  // finished: nothing to do, the stored report
+  ASSERT_TRUE(third.ok());
+  EXPECT_EQ((*third)["totals"]["episodes_this_run"], 0);
+  EXPECT_EQ(data_loss_warning(*third), want);
+  EXPECT_TRUE(shard_bytes(f.root + "/whole") == shard_bytes(f.root + "/parts"));
+}
+
+// Many filtered episodes do not crowd the example of a lost one out of the report.
+TEST(Pipeline, LostDataKeepsItsExampleAmongManyDrops) {
+  Fixture f("pipeline_lost_examples");
+  fs::remove_all(f.input + "/toy_dict");
+  testing::write_dataset(f.input, "toy_dict", DictFamily{}, 23, [](int e) { return e < 22 ? 2 : 4; });
+  truncate_file(f.input + "/toy_dict/0.1.0/toy_dict-train.tfrecord-00000-of-00001", 7);  // the 4-step one
+  auto opt = f.options("out", 2);
+  opt.subsets = {"toy_dict"};
+  auto report = run_ingest(opt);
+  ASSERT_TRUE(report.ok()) << report.status().to_string();
+  const auto& sub = (*report)["subsets"]["toy_dict"];
+  EXPECT_EQ(sub["drops"], nlohmann::json({{"corrupt_record", 1}, {"too_short", 22}}));
+  EXPECT_EQ(sub["lost_episodes"], 1);
+  ASSERT_EQ(sub["examples"].size(), 21u);  // the first 20 filtered, and the lost one
+  EXPECT_EQ(sub["examples"][19]["reason"], "too_short");
+  EXPECT_EQ(sub["examples"][20]["reason"], "corrupt_record");
+  const std::string warning = data_loss_warning(*report);
+  EXPECT_NE(warning.find("[corrupt_record]"), std::string::npos) << warning;
 }
 
 }  // namespace

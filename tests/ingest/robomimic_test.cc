@@ -208,5 +208,46 @@ TEST(Robomimic, DownstreamPipelineKeepsTheActionDistribution) {
   fs::remove_all(root);
 }
 
+// The robomimic subset of the tests' registries (downstream, as configs/robomimic.yaml).
+constexpr const char* kLiftRegistry = R"(version: 1
+defaults: {image_size: 16}
+subsets:
+  lift_ph:
+    dataset: lift/ph/image.hdf5
+    format: robomimic
+    downstream: true
+    action: {keys: [actions], index: [0, 1, 2, 3, 4, 5, 6], rotation: euler}
+    gripper: {kind: binary, close_is_positive: true, range: [-1, 1]}
+    views: {agentview: obs/agentview_image}
+)";
+
+// An HDF5 dataset that cannot be read is lost source data: the other demos are written, the
+// report counts the loss and the warning names the demo's dataset.
+TEST(Robomimic, DemoThatCannotBeReadIsLostSourceData) {
+  std::string root = testing::fresh_dir("robomimic_lost");
+  fs::create_directories(root + "/in/lift/ph");
+  const std::string path = root + "/in/lift/ph/image.hdf5";
+  write_robomimic(path, {0, 1, 2});
+  {
+    hid_t f = H5Fopen(path.c_str(), H5F_ACC_RDWR, H5P_DEFAULT);
+    H5Ldelete(f, "data/demo_1/actions", H5P_DEFAULT);
+    H5Fclose(f);
+  }
+  std::ofstream(root + "/reg.yaml") << kLiftRegistry;
+  const IngestOptions o{.registry = root + "/reg.yaml", .input = root + "/in", .output = root + "/out", .workers = 2};
+  auto rep = run_ingest(o);
+  ASSERT_TRUE(rep.ok()) << rep.status().to_string();
+  const auto& sub = (*rep)["subsets"]["lift_ph"];
+  EXPECT_EQ(sub["drops"], nlohmann::json({{"read_error", 1}}));
+  EXPECT_EQ(sub["episodes_out"], 2);
+  EXPECT_EQ(sub["lost_episodes"], 1);
+  EXPECT_EQ((*rep)["totals"]["lost_episodes"], 1);
+  EXPECT_EQ(data_loss_warning(*rep),
+            "1 source episode lost (first: lift_ph, lift/ph/image.hdf5 offset 0 key 'data/demo_1/actions': missing "
+            "dataset (present in demo_0) [read_error]); the shard set omits it");
+  EXPECT_EQ(refuse_data_loss(*rep).to_string(), o.output + ": " + data_loss_warning(*rep));
+  fs::remove_all(root);
+}
+
 }  // namespace
 }  // namespace rold::ingest

@@ -133,6 +133,8 @@ int run_demo(const DemoFlags& f) {
   io.progress = f.quiet ? nullptr : stderr;
   auto frames = ingest::run_ingest(io);
   if (!frames.ok()) return report_failure("demo", frames.status());
+  // The demo's data is simulated here: a record rold cannot read back is an error, not a warning.
+  if (Status st = ingest::refuse_data_loss(*frames); !st.ok()) return report_failure("demo", st);
   trainer::EncoderTrainOptions enc_opt;
   enc_opt.shards = io.output;
   enc_opt.output = out + "/encoder/encoder.safetensors";
@@ -155,6 +157,7 @@ int run_demo(const DemoFlags& f) {
   io.output = out + "/shards/oxe";
   auto rep = ingest::run_ingest(io);
   if (!rep.ok()) return report_failure("demo", rep.status());
+  if (Status st = ingest::refuse_data_loss(*rep); !st.ok()) return report_failure("demo", st);
   std::printf("%s", ingest::summarize_report(rep.value()).c_str());
   ingest::IngestOptions id = io;
   id.registry = configs + "/robomimic.yaml";
@@ -163,6 +166,7 @@ int run_demo(const DemoFlags& f) {
   id.subsets = {"robomimic_lift_ph"};
   auto rep2 = ingest::run_ingest(id);
   if (!rep2.ok()) return report_failure("demo", rep2.status());
+  if (Status st = ingest::refuse_data_loss(*rep2); !st.ok()) return report_failure("demo", st);
   json excluded = json::array();
   for (const auto& [name, s] : rep.value()["subsets"].items())
     if (s.value("excluded", false))

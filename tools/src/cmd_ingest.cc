@@ -15,6 +15,7 @@ struct IngestFlags {
   ingest::IngestOptions options;
   std::vector<std::string> subsets;
   bool quiet = false;
+  bool allow_data_loss = false;
 };
 
 int run_ingest_command(IngestFlags& f) {
@@ -24,7 +25,14 @@ int run_ingest_command(IngestFlags& f) {
   if (!report.ok()) return report_failure("ingest", report.status());
   std::printf("%s", ingest::summarize_report(*report).c_str());
   std::printf("report: %s/report.json\n", f.options.output.c_str());
-  return kExitOk;
+  // Lost source data: the shard set is written and committed all the same, but a script
+  // must notice (a resumed or finished run reports what its earlier units lost too).
+  const std::string loss = ingest::data_loss_warning(*report);
+  if (loss.empty()) return kExitOk;
+  std::fflush(stdout);
+  std::fprintf(stderr, "rold ingest: WARNING: %s; %s\n", loss.c_str(),
+               f.allow_data_loss ? "accepted (--allow-data-loss)" : "--allow-data-loss to accept");
+  return f.allow_data_loss ? kExitOk : kExitDataLoss;
 }
 
 }  // namespace
@@ -46,7 +54,15 @@ void add_ingest_command(CLI::App& root, Action* action) {
       ->check(CLI::PositiveNumber);
   c->add_option("--shard-bytes", f->options.target_shard_bytes, "Target output shard size in bytes (default 256 MiB)")
       ->check(CLI::PositiveNumber);
+  c->add_flag("--allow-data-loss", f->allow_data_loss,
+              "Exit 0 although source records could not be read (corrupt, truncated, undecodable; the "
+              "warning is still printed). Without it such a loss exits 5");
   c->add_flag("--quiet", f->quiet, "No progress line");
+  c->footer(
+      "Exit codes: 0 ok, 1 usage error, 2 data error, 3 I/O error, 4 internal error, 5 source data lost: the\n"
+      "shard set is written and committed without the records that could not be read (bad checksum,\n"
+      "truncation, undecodable Example or image, unreadable HDF5 dataset), a WARNING line on stderr names the\n"
+      "first; --allow-data-loss makes that 0. Episodes a check or the registry filters out are not a loss.");
   c->callback([f, action] { *action = [f] { return run_ingest_command(*f); }; });
 }
 

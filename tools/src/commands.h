@@ -21,6 +21,7 @@ enum ExitCode : int {
   kExitDataError = 2,     // input data is corrupt, truncated or not what was expected
   kExitIoError = 3,       // the system refused: missing file, permission, disk full
   kExitInternal = 4,      // a bug in rold
+  kExitDataLoss = 5,      // rold ingest: written without source records it could not read; 0 with --allow-data-loss
   kExitInterrupted = 130  // stopped by SIGINT/SIGTERM before finishing
 };
 

@@ -38,7 +38,8 @@ int main(int argc, char** argv) {
   app.set_version_flag("--version", std::string("rold ") + ROLD_VERSION);
   app.footer(
       "Exit codes: 0 ok, 1 usage error, 2 data error (corrupt or unexpected input),\n"
-      "3 I/O error (missing file, permission, disk), 4 internal error, 130 interrupted.\n"
+      "3 I/O error (missing file, permission, disk), 4 internal error, 5 source data lost\n"
+      "(rold ingest: written without records it could not read; --allow-data-loss), 130 interrupted.\n"
       "Run `rold <command> --help` for a command's flags.");
 
   Action action;

@@ -370,6 +370,12 @@ Result<ExperimentResult> run_experiment(const ExperimentConfig& cfg, const Exper
   ROLD_ASSIGN_OR_RETURN(ingest::Registry reg, ingest::load_registry(cfg.registry));
   ROLD_ASSIGN_OR_RETURN(Plan plan, Planner(cfg, out, opt.code_fingerprint, data_fp).plan(reg));
   {
+    // The data is rold's own: a record it cannot read back is a bug or a damaged disk, and
+    // the table must not be trained on a set that silently omits it.
+    auto ingest_generated = [](const ingest::IngestOptions& o) -> Status {
+      ROLD_ASSIGN_OR_RETURN(json report, ingest::run_ingest(o));
+      return ingest::refuse_data_loss(report);
+    };
     ingest::IngestOptions io;
     io.registry = out + "/data/oxe/registry.yaml";
     io.input = out + "/data/oxe";
@@ -380,7 +386,7 @@ Result<ExperimentResult> run_experiment(const ExperimentConfig& cfg, const Exper
       // trained on them (resumable), then every shard set ingested with it.
       io.output = out + "/shards/oxe-frames";
       if (!fs::exists(io.output + "/report.json")) log("ingesting the corpus's frames");
-      ROLD_RETURN_IF_ERROR(ingest::run_ingest(io).status());
+      ROLD_RETURN_IF_ERROR(ingest_generated(io));
       trainer::EncoderTrainOptions eo;
       eo.shards = io.output;
       eo.output = out + "/encoder/encoder.safetensors";
@@ -400,7 +406,7 @@ Result<ExperimentResult> run_experiment(const ExperimentConfig& cfg, const Exper
       io.output = out + "/shards/oxe";
     }
     if (!fs::exists(io.output + "/report.json")) log("ingesting the corpus");
-    ROLD_RETURN_IF_ERROR(ingest::run_ingest(io).status());
+    ROLD_RETURN_IF_ERROR(ingest_generated(io));
     io.registry = cfg.registry;
     io.input = out + "/data/downstream";
     io.output = out + "/shards/downstream";
@@ -408,7 +414,7 @@ Result<ExperimentResult> run_experiment(const ExperimentConfig& cfg, const Exper
     for (const auto& c : plan.cells) subsets.insert(c.subset);
     io.subsets.assign(subsets.begin(), subsets.end());
     if (!fs::exists(io.output + "/report.json")) log("ingesting the downstream demonstrations");
-    ROLD_RETURN_IF_ERROR(ingest::run_ingest(io).status());
+    ROLD_RETURN_IF_ERROR(ingest_generated(io));
   }
 
   // 3. The selected cells, in order; a finished cell with the same fingerprint is kept.

@@ -11,6 +11,7 @@
 #include <cstdio>
 #include <functional>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include <nlohmann/json.hpp>
@@ -38,12 +39,31 @@ struct IngestOptions {
 };
 
 // Runs the ingest. On success returns the report (also written to <output>/report.json):
-// per subset episodes in/out, drops by reason with examples, clipped share per dimension,
-// time; totals and rates. A source that cannot be read at all, or a registry entry that
-// does not fit its data, is an error naming the file, subset and key.
+// per subset episodes in/out, drops by reason with examples, the episodes lost, clipped share
+// per dimension, time; totals and rates.
+// A source that cannot be read at all, or a registry entry that does not fit its data, is an
+// error naming the file, subset and key. Lost source data is not an error here: the report
+// counts it and the caller decides (data_loss_warning).
 Result<nlohmann::json> run_ingest(const IngestOptions& options);
 
 // A human summary of a report (a few lines per subset).
 std::string summarize_report(const nlohmann::json& report);
+
+// ---- lost source data (docs/ingest.md) --------------------------------------------------
+
+// True for the drop reasons that are lost source data: the source's bytes could not be read
+// into the episode its own features declare (corrupt_record, read_error, decode_error,
+// shape_mismatch, image_error). Every other drop is an episode read completely and then
+// filtered by a check or the registry.
+bool is_lost_source_data(std::string_view drop_reason);
+
+// What a report says was lost, "" when nothing was: "N source episodes lost in S subsets
+// (first: <subset> <file> offset <o>: <message> [<reason>]); the shard set omits them".
+// Counted from each subset's drops, so a report of an earlier run is read the same way.
+std::string data_loss_warning(const nlohmann::json& report);
+
+// For callers that ingest data they generated themselves (rold demo, rold experiment): lost
+// source data there is a data error naming the output and the loss; ok otherwise.
+Status refuse_data_loss(const nlohmann::json& report);
 
 }  // namespace rold::ingest
