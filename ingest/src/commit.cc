@@ -1,6 +1,7 @@
 #include "commit.h"
 
 #include <algorithm>
+#include <cstdio>
 #include <filesystem>
 
 #include "rold/shards/file_io.h"
@@ -15,6 +16,52 @@ using json = nlohmann::json;
 
 std::string state_name(size_t units_done) {
   return std::string(kStateDir) + "/state-" + std::to_string(units_done) + ".json";
+}
+
+// "%g" of a number.
+std::string number(double v) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%g", v);
+  return buf;
+}
+
+// What the subset's statistics say about degenerate actions, once every unit is in: the
+// motion dimensions the normalization masks although they hold values (constant over the
+// subset), and a warning for actions that are the same at every step, or else for a
+// gripper that never changes (it stays real: its bounds are +-1 whatever the data, and a
+// policy must still command it).
+void report_degenerate_actions(const normalize::ActionStats& stats, const normalize::Normalization& n,
+                               normalize::FilterReport* fr) {
+  using normalize::kActionDim, normalize::kActionDimNames, normalize::kGripperSlot;
+  bool any = false, all_same = true;
+  std::string same;  // the one action, "dx 0.1, dy 0, ..."
+  for (int d = 0; d < kActionDim; ++d) {
+    const normalize::DimStats& s = stats.dim(d);
+    if (s.count == 0) continue;  // not mapped
+    const bool constant = s.min == s.max;
+    const double min = s.min + 0.0, max = s.max + 0.0;  // -0 reported as 0
+    any = true;
+    all_same = all_same && constant;
+    same += (same.empty() ? "" : ", ") + std::string(kActionDimNames[d]) + " " + number(min);
+    if (d == kGripperSlot || n.dims[d].real) continue;
+    normalize::MaskedDim m;
+    m.dim = d;
+    m.name = kActionDimNames[d];
+    m.value = constant ? min : n.dims[d].low + 0.0;
+    m.constant = constant;
+    m.min = min;
+    m.max = max;
+    m.count = s.count;
+    fr->masked_dims.push_back(std::move(m));
+  }
+  const normalize::DimStats& g = stats.dim(kGripperSlot);
+  if (any && all_same)
+    fr->counts.warnings.push_back("the action is the same at every step (" + same + "; " +
+                                  std::to_string(stats.steps()) + " steps)");
+  else if (g.count > 0 && g.min == g.max)
+    fr->counts.warnings.push_back("the gripper never changes: always " + number(g.min) +
+                                  (g.min > 0 ? " (closed)" : " (open)") + " over " + std::to_string(g.count) +
+                                  " steps");
 }
 
 normalize::FilterReport excluded_report(const SubsetRun& r) {
@@ -128,6 +175,7 @@ Committer::Final Committer::final_sections(const SubsetRun& r, bool complete) co
   fr.source = rel_path(r.source, plan_.input);
   for (const auto& [reason, episodes] : c.drops)
     if (is_lost_source_data(reason)) fr.lost_episodes += episodes;
+  report_degenerate_actions(r.stats, ns.normalization, &fr);
   ns.mapping = normalize::MappingRecord{cfg.action_keys, cfg.mapping};
   for (const auto& v : cfg.views) ns.views.push_back(v.name);
   ns.canonical_view = cfg.canonical_view;

@@ -43,6 +43,13 @@ void add_example(normalize::EpisodeCounts* c, normalize::DropExample&& e) {
   if (static_cast<size_t>(same) < kMaxExamples) c->examples.push_back(std::move(e));
 }
 
+// "%g" of a number.
+std::string number(double v) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%g", v);
+  return buf;
+}
+
 class Progress {
  public:
   Progress(std::FILE* f, double every, uint64_t total_bytes)
@@ -176,6 +183,16 @@ std::string summarize_report(const json& report) {
                   static_cast<unsigned long long>(s.value("episodes_out", uint64_t{0})),
                   drops.empty() ? "" : "; dropped: ", drops.c_str(), lost_text.c_str());
     out += buf;
+    for (const json& m : s.value("masked_dims", json::array())) {
+      const std::string value = number(m.value("value", 0.0)), count = std::to_string(m.value("count", uint64_t{0}));
+      out += "  masked: " + m.value("name", std::string("?")) + " is ";
+      if (m.value("constant", false))
+        out += value + " at every step (" + count + " values)\n";
+      else
+        out += "nearly constant at " + value + " (" + count + " values from " + number(m.value("min", 0.0)) + " to " +
+               number(m.value("max", 0.0)) + ")\n";
+    }
+    for (const json& w : s.value("warnings", json::array())) out += "  warning: " + w.get<std::string>() + "\n";
   }
   if (report.contains("totals")) {
     const json& t = report["totals"];

@@ -68,6 +68,9 @@ struct DictFamily {
   static float grip(int t) { return t >= 2 ? 1.f : -1.f; }
   // Hook to damage an episode before it is serialized: (episode, world vector values).
   std::function<void(int, std::vector<float>*)> damage;
+  // Hook to replace an episode's actions before it is serialized: (episode, world vector
+  // T x 3, rotation delta T x 3, gripper closedness T).
+  std::function<void(int, std::vector<float>*, std::vector<float>*, std::vector<float>*)> edit_actions;
 
   std::string episode(int e, int steps) const;
 };
@@ -94,6 +97,9 @@ inline std::string DictFamily::episode(int e, int steps) const {
     ex.floats("steps/reward").push_back(t == steps - 1 ? 1.f : 0.f);
   }
   if (damage) damage(e, &ex.floats("steps/action/world_vector"));
+  if (edit_actions)
+    edit_actions(e, &ex.floats("steps/action/world_vector"), &ex.floats("steps/action/rotation_delta"),
+                 &ex.floats("steps/action/gripper_closedness_action"));
   ex.bytes("episode_id").push_back("episode-" + std::to_string(e));
   return ex.serialize();
 }

@@ -20,6 +20,7 @@
 #include "rold/normalize/image.h"
 #include "rold/shards/file_io.h"
 #include "rold/shards/reader.h"
+#include "rold/trainer/data.h"
 
 namespace rold::ingest {
 namespace {
@@ -119,6 +120,16 @@ TEST(Pipeline, MapsFiltersAndReports) {
   EXPECT_EQ(subs["toy_dict"]["lost_episodes"], 0);
   EXPECT_EQ((*report)["totals"]["lost_episodes"], 0);
   EXPECT_EQ(data_loss_warning(*report), "");
+  EXPECT_EQ(subs["toy_dict"]["masked_dims"], nlohmann::json::array());  // every dimension varies
+  EXPECT_EQ(subs["toy_dict"]["warnings"], nlohmann::json::array());
+  // toy_flat's pose keeps z and turns about z only: dz, droll and dpitch are exactly 0.
+  auto zero = [](int dim, const char* name) {
+    return nlohmann::json{{"dim", dim}, {"name", name}, {"value", 0.0}, {"constant", true},
+                          {"min", 0.0}, {"max", 0.0},   {"count", 22}};
+  };
+  EXPECT_EQ(subs["toy_flat"]["masked_dims"],
+            nlohmann::json::array({zero(2, "dz"), zero(3, "droll"), zero(4, "dpitch")}));
+  EXPECT_EQ(subs["toy_flat"]["warnings"], nlohmann::json::array());
 
   // The shard set: unified actions checked value by value.
   auto set = shards::ShardSet::open(f.root + "/out");
@@ -465,6 +476,118 @@ TEST(Pipeline, LostDataKeepsItsExampleAmongManyDrops) {
   EXPECT_EQ(sub["examples"][20]["reason"], "corrupt_record");
   const std::string warning = data_loss_warning(*report);
   EXPECT_NE(warning.find("[corrupt_record]"), std::string::npos) << warning;
+}
+
+// toy_dict's registry entry under another name (the dataset directory of that name).
+std::string dict_entry(const std::string& name) {
+  return "  " + name + R"(:
+    action:
+      keys: [action/world_vector, action/rotation_delta, action/gripper_closedness_action]
+      index: [0, 1, 2, 3, 4, 5, 6]
+      rotation: euler
+    gripper: {kind: relative, close_is_positive: true, threshold: 0.1}
+    views: {image: observation/image}
+    instruction: observation/natural_language_instruction
+)";
+}
+
+// Degenerate actions, known once the whole subset is in. 3 episodes of 4 steps each:
+// rot_zero's droll is exactly 0 at every step (masked in the manifest, and so in training's
+// view; listed in the report); grip_open's gripper commands are all "no change", so its
+// gripper is -1 throughout (a warning, the gripper stays real); frozen's actions are the
+// same at every step (every motion dimension masked, a warning); normal has neither.
+TEST(Pipeline, ConstantDimensionsAreMaskedAndReported) {
+  using Floats = std::vector<float>;
+  const std::string root = testing::fresh_dir("pipeline_constant"), input = root + "/in";
+  DictFamily normal, rot_zero, grip_open, frozen;
+  rot_zero.edit_actions = [](int, Floats*, Floats* rot, Floats*) {
+    for (size_t i = 0; i < rot->size(); i += 3) (*rot)[i] = 0.f;
+  };
+  grip_open.edit_actions = [](int, Floats*, Floats*, Floats* grip) { std::fill(grip->begin(), grip->end(), 0.f); };
+  frozen.edit_actions = [](int, Floats* world, Floats* rot, Floats* grip) {
+    std::fill(world->begin(), world->end(), 0.5f);
+    std::fill(rot->begin(), rot->end(), 0.f);
+    std::fill(grip->begin(), grip->end(), 0.f);
+  };
+  std::string registry = "version: 1\ndefaults:\n  image_size: 32\n  checks: {min_steps: 3}\nsubsets:\n";
+  for (auto [name, fam] : {std::pair<const char*, const DictFamily*>{"normal", &normal},
+                           {"rot_zero", &rot_zero},
+                           {"grip_open", &grip_open},
+                           {"frozen", &frozen}}) {
+    ASSERT_FALSE(testing::write_dataset(input, name, *fam, 3, [](int) { return 4; }).empty());
+    registry += dict_entry(name);
+  }
+  std::ofstream(root + "/registry.yaml") << registry;
+  const IngestOptions o{.registry = root + "/registry.yaml", .input = input, .output = root + "/out", .workers = 2};
+  auto report = run_ingest(o);
+  ASSERT_TRUE(report.ok()) << report.status().to_string();
+  const auto& subs = (*report)["subsets"];
+  using nlohmann::json;
+  auto masked = [](int dim, const char* name, double value) {
+    return json{{"dim", dim},   {"name", name}, {"value", value}, {"constant", true},
+                {"min", value}, {"max", value}, {"count", 12}};
+  };
+  EXPECT_EQ(subs["normal"]["masked_dims"], json::array());
+  EXPECT_EQ(subs["normal"]["warnings"], json::array());
+  EXPECT_EQ(subs["rot_zero"]["masked_dims"], json::array({masked(3, "droll", 0.0)}));
+  EXPECT_EQ(subs["rot_zero"]["warnings"], json::array());
+  EXPECT_EQ(subs["grip_open"]["masked_dims"], json::array());
+  EXPECT_EQ(subs["grip_open"]["warnings"], json::array({"the gripper never changes: always -1 (open) over 12 steps"}));
+  EXPECT_EQ(subs["frozen"]["masked_dims"],
+            json::array({masked(0, "dx", 0.5), masked(1, "dy", 0.5), masked(2, "dz", 0.5), masked(3, "droll", 0.0),
+                         masked(4, "dpitch", 0.0), masked(5, "dyaw", 0.0)}));
+  EXPECT_EQ(subs["frozen"]["warnings"],
+            json::array({"the action is the same at every step (dx 0.5, dy 0.5, dz 0.5, droll 0, dpitch 0, dyaw 0, "
+                         "gripper -1; 12 steps)"}));
+  for (const char* name : {"normal", "rot_zero", "grip_open", "frozen"}) EXPECT_EQ(subs[name]["lost_episodes"], 0);
+  const std::string summary = summarize_report(*report);
+  EXPECT_NE(summary.find("rot_zero                                      3 in,      3 out\n"
+                         "  masked: droll is 0 at every step (12 values)\n"),
+            std::string::npos)
+      << summary;
+  EXPECT_NE(summary.find("grip_open                                     3 in,      3 out\n"
+                         "  warning: the gripper never changes: always -1 (open) over 12 steps\n"),
+            std::string::npos)
+      << summary;
+  EXPECT_NE(summary.find("normal                                        3 in,      3 out\nrot_zero"), std::string::npos)
+      << summary;
+
+  // The manifest: droll is not real (the gripper of grip_open is); the stored per-step mask
+  // is the mapping's, written before the subset's end was known.
+  auto set = shards::ShardSet::open(o.output);
+  ASSERT_TRUE(set.ok()) << set.status().to_string();
+  const auto& m = (*set)->manifest();
+  EXPECT_EQ(m.subsets.at("rot_zero").sections["normalization"]["dims"][3]["real"], false);
+  EXPECT_EQ(m.subsets.at("rot_zero").sections["normalization"]["dims"][4]["real"], true);
+  EXPECT_EQ(m.subsets.at("rot_zero").sections["filter_report"]["masked_dims"], subs["rot_zero"]["masked_dims"]);
+  EXPECT_EQ(m.subsets.at("grip_open").sections["normalization"]["dims"][6]["real"], true);
+  shards::Episode e;
+  ASSERT_TRUE((*set)->read_episode("rot_zero", 0, &e).ok());
+  for (int t = 0; t < e.num_steps; ++t) EXPECT_EQ(e.action_mask[t * 7 + 3], 1);
+
+  // Training's view: the window sampler applies the manifest's normalization, so droll is
+  // masked in every window of rot_zero, and real in normal's.
+  for (const char* name : {"rot_zero", "normal"}) {
+    trainer::WindowOptions wo;
+    wo.shards = o.output;
+    wo.horizon = 2;
+    wo.subsets = {name};
+    auto sampler = trainer::WindowSampler::open(wo);
+    ASSERT_TRUE(sampler.ok()) << sampler.status().to_string();
+    for (uint64_t k = 0; k < 3; ++k) {
+      trainer::Batch b;
+      ASSERT_TRUE((*sampler)->episode_windows(0, k, &b).ok());
+      ASSERT_EQ(b.B, 4);
+      for (int row = 0; row < b.B; ++row)
+        for (int j = 0; j < b.h; ++j) {
+          const bool real_step = row + j < 4;
+          const float* mask = b.mask.data() + (static_cast<size_t>(row) * b.h + j) * b.A;
+          EXPECT_EQ(mask[3], name == std::string("normal") && real_step ? 1.f : 0.f) << name << " " << k << " " << row;
+          EXPECT_EQ(mask[4], real_step ? 1.f : 0.f) << name;
+        }
+    }
+  }
+  fs::remove_all(root);
 }
 
 }  // namespace

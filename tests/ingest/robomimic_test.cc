@@ -50,7 +50,9 @@ void write_mask(hid_t group, const char* name, const std::vector<std::string>& d
 // demo_N has 3 + N steps; actions[t][d] = 0.1 * N + 0.01 * t + 0.001 * d (gripper = +-1);
 // a 6x8 RGB image whose red channel is t; robot0_eef_pos = (N, t, 0); with `skill`, each
 // demo has the attribute skill = "<skill>_N" (as rold's simulator writes; real files do not).
-void write_robomimic(const std::string& path, const std::vector<int>& demos, const std::string& skill = "") {
+// With zero_dim, actions[t][zero_dim] = 0 in every demo instead.
+void write_robomimic(const std::string& path, const std::vector<int>& demos, const std::string& skill = "",
+                     int zero_dim = -1) {
   hid_t f = H5Fcreate(path.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT);
   hid_t data = H5Gcreate2(f, "data", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
   write_str_attr(data, "env_args", R"({"env_name": "Lift", "type": 1, "env_kwargs": {"control_freq": 20}})");
@@ -63,7 +65,7 @@ void write_robomimic(const std::string& path, const std::vector<int>& demos, con
     std::vector<float> pos;
     std::vector<uint8_t> img;
     for (hsize_t t = 0; t < T; ++t) {
-      for (int d = 0; d < 6; ++d) actions.push_back(0.1 * n + 0.01 * t + 0.001 * d);
+      for (int d = 0; d < 6; ++d) actions.push_back(d == zero_dim ? 0.0 : 0.1 * n + 0.01 * t + 0.001 * d);
       actions.push_back(t >= 2 ? 1.0 : -1.0);
       rewards.push_back(t + 1 == T);
       dones.push_back(t + 1 == T);
@@ -220,6 +222,36 @@ subsets:
     gripper: {kind: binary, close_is_positive: true, range: [-1, 1]}
     views: {agentview: obs/agentview_image}
 )";
+
+// Downstream data is not changed silently either: a constant dimension is masked by the same
+// rule (downstream: min = max) and listed in the report; the others keep their values.
+TEST(Robomimic, DownstreamConstantDimensionIsMaskedAndReported) {
+  std::string root = testing::fresh_dir("robomimic_constant");
+  fs::create_directories(root + "/in/lift/ph");
+  write_robomimic(root + "/in/lift/ph/image.hdf5", {0, 1, 2}, "", /*zero_dim=*/5);
+  std::ofstream(root + "/reg.yaml") << kLiftRegistry;
+  const IngestOptions o{.registry = root + "/reg.yaml", .input = root + "/in", .output = root + "/out", .workers = 2};
+  auto rep = run_ingest(o);
+  ASSERT_TRUE(rep.ok()) << rep.status().to_string();
+  const auto& sub = (*rep)["subsets"]["lift_ph"];
+  EXPECT_EQ(sub["masked_dims"], nlohmann::json::array({{{"dim", 5},
+                                                        {"name", "dyaw"},
+                                                        {"value", 0.0},
+                                                        {"constant", true},
+                                                        {"min", 0.0},
+                                                        {"max", 0.0},
+                                                        {"count", 12}}}));
+  EXPECT_EQ(sub["warnings"], nlohmann::json::array());
+  EXPECT_NE(summarize_report(*rep).find("\n  masked: dyaw is 0 at every step (12 values)\n"), std::string::npos)
+      << summarize_report(*rep);
+  auto set = shards::ShardSet::open(o.output);
+  ASSERT_TRUE(set.ok());
+  const auto& norm = (*set)->manifest().subsets.at("lift_ph").sections["normalization"];
+  EXPECT_EQ(norm["mode"], "downstream");
+  EXPECT_EQ(norm["dims"][5]["real"], false);
+  EXPECT_EQ(norm["dims"][4]["real"], true);
+  fs::remove_all(root);
+}
 
 // An HDF5 dataset that cannot be read is lost source data: the other demos are written, the
 // report counts the loss and the warning names the demo's dataset.

@@ -40,7 +40,7 @@ struct IngestOptions {
 
 // Runs the ingest. On success returns the report (also written to <output>/report.json):
 // per subset episodes in/out, drops by reason with examples, the episodes lost, clipped share
-// per dimension, time; totals and rates.
+// per dimension, the dimensions masked for being constant, warnings, time; totals and rates.
 // A source that cannot be read at all, or a registry entry that does not fit its data, is an
 // error naming the file, subset and key. Lost source data is not an error here: the report
 // counts it and the caller decides (data_loss_warning).
