@@ -194,6 +194,14 @@ void add_optional_keys(const Schema& b, Schema* a) {
   if (at == a->end() || at->key != keys::kSkill) a->insert(at, *in_b);
 }
 
+std::vector<std::string> feature_views(const Schema& s) {
+  std::vector<std::string> views;
+  for (const KeySpec& ks : s)
+    if (std::string v = keys::feature_key_view(ks.key); !v.empty() && ks.shape.size() == 1 && ks.shape[0] > 0)
+      views.push_back(std::move(v));
+  return views;
+}
+
 // ---- encoding ------------------------------------------------------------------------
 
 void EpisodeEncoder::encode(const Episode& e, std::string* out) {

@@ -266,6 +266,19 @@ TEST(Schema, SkillIsOptionalPerEpisode) {
   EXPECT_EQ(grown, skilled);
 }
 
+// A policy that reads every view sees them in the schema's key order, whatever order the
+// episode lists them in; a view with only images stored is not one of them.
+TEST(Schema, FeatureViewsAreInKeyOrder) {
+  Episode e = synthetic(0);
+  const int64_t T = e.num_steps;
+  e.views = {{"wrist", {}, 2, std::vector<uint16_t>(size_t(T) * 2, 0)},
+             {"agentview", {}, 2, std::vector<uint16_t>(size_t(T) * 2, 0)},
+             {"side", std::vector<std::string>(size_t(T), "jpeg"), 0, {}}};
+  EXPECT_EQ(feature_views(episode_schema(e)), (std::vector<std::string>{"agentview", "wrist"}));
+  e.views.clear();
+  EXPECT_TRUE(feature_views(episode_schema(e)).empty());
+}
+
 TEST(Half, EveryHalfRoundTripsThroughFloat) {
   for (uint32_t h = 0; h < 65536; ++h) {
     float f = half_to_float(static_cast<uint16_t>(h));

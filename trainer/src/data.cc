@@ -492,8 +492,8 @@ struct WindowSampler::Impl {
                                         ", other views " + std::to_string(sub_f))
               .at_key(ks.key);
         sub_f = static_cast<int>(dim);
-        sub.views.push_back(view);
       }
+      sub.views = shards::feature_views(info.schema);  // all_views: the image tokens' order
       if (sub.views.empty())
         return subset_error(name, "no view with features (steps/observation/<view>/feature)");
       if (o.all_views) {

@@ -117,8 +117,7 @@ Result<std::unique_ptr<InputBuilder>> InputBuilder::open(const std::string& shar
   if (!cfg) return data_error("subset '" + name + "' is not in the registry " + reg_path);
   std::vector<std::string> names;
   if (view == "all") {  // the sampler's order: the schema's feature keys
-    for (const shards::KeySpec& ks : it->second.schema)
-      if (std::string v = shards::keys::feature_key_view(ks.key); !v.empty()) names.push_back(v);
+    names = shards::feature_views(it->second.schema);
     if (names.empty()) return data_error("subset '" + name + "' stores no view features");
   } else {
     names.push_back(view.empty() ? (ns.canonical_view.empty() ? cfg->canonical_view : ns.canonical_view) : view);

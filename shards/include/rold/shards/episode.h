@@ -93,6 +93,10 @@ std::string schema_difference(const Schema& a, const Schema& b);
 // Adds to the subset schema *a the optional per-episode keys of b that it lacks (the rule
 // above; the writer grows a subset's schema with it).
 void add_optional_keys(const Schema& b, Schema* a);
+// The views whose features a schema stores (a per-step feature key of shape [F], F > 0), in
+// its key order: the order of the image tokens of a policy that reads every view (the window
+// sampler's data.all_views, and evaluation's and diagnosis's view "all").
+std::vector<std::string> feature_views(const Schema& s);
 
 // Serializes episodes as tf.train.Examples; keeps its scratch buffers between calls.
 class EpisodeEncoder {
