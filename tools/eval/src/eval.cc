@@ -53,6 +53,11 @@ double median(std::vector<double> v) {
 
 // ---- InputBuilder ------------------------------------------------------------------------
 
+std::string policy_view(const std::string& view, const trainer::ModelConfig& c) {
+  // A policy that reads several image tokens was fine-tuned on every view (data.all_views).
+  return view.empty() && c.n_img > 1 ? "all" : view;
+}
+
 InputBuilder::~InputBuilder() = default;
 
 Result<std::unique_ptr<InputBuilder>> InputBuilder::open(const std::string& shards_root, const std::string& subset,
@@ -454,8 +459,7 @@ Result<EvalResult> evaluate_policy(const EvalOptions& opt) {
   ROLD_ASSIGN_OR_RETURN(std::string model_path, trainer::resolve_model_path(opt.checkpoint));
   ROLD_ASSIGN_OR_RETURN(auto model, trainer::load_model(model_path));
   const trainer::ModelConfig mc = model->config();
-  // A policy that reads several image tokens was fine-tuned on every view (data.all_views).
-  const std::string view = opt.view.empty() && mc.n_img > 1 ? "all" : opt.view;
+  const std::string view = policy_view(opt.view, mc);
   ROLD_ASSIGN_OR_RETURN(auto inputs, InputBuilder::open(opt.shards, opt.subset, view, opt.registry));
   const InputSpec spec = inputs->spec();
   if (!spec.privileged_state.empty() && mc.S > 0 && !opt.allow_privileged_state) {

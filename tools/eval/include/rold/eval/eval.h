@@ -60,6 +60,11 @@ struct InputSpec {
   normalize::Normalization normalization;
 };
 
+// The view argument of InputBuilder::open for a policy: view as given, or when "" every view
+// ("all") for a policy that reads several image tokens (fine-tuned with data.all_views), else
+// "" (the subset's canonical view).
+std::string policy_view(const std::string& view, const trainer::ModelConfig& c);
+
 // Builds model inputs from Env observations; one per thread (the encoders are not
 // thread-safe).
 class InputBuilder {
@@ -177,7 +182,7 @@ using ChunkPolicy = std::function<Result<std::vector<float>>(sim::Env& env, cons
 // Runs opt.episodes episodes of opt.task with the given policy and counts successes.
 Result<EvalResult> evaluate_with(const EvalOptions& opt, InputBuilder& inputs, const ChunkPolicy& policy);
 
-// Loads the checkpoint, checks it against the subset's inputs (F, S, T, n_img = 1) and
+// Loads the checkpoint, checks it against the subset's inputs (F, S, T, n_img = the views) and
 // evaluates it closed loop.
 Result<EvalResult> evaluate_policy(const EvalOptions& opt);
 
