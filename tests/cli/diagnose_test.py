@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """End-to-end test of `rold diagnose` as a process: simulated lift demos written with their
 seeds, ingested, a tiny ATA trained a few steps, then `rold diagnose ata` with a replay and
-`--json`, and the errors for a non-LPG checkpoint and an unknown subset.
+`--json`, and the errors for a non-LPG checkpoint, an unknown subset and every view given to
+a one-view model.
 
   diagnose_test.py --rold BIN --work DIR --configs DIR CASE
   diagnose_test.py --list
@@ -63,6 +64,7 @@ def ata_replay_figures_and_errors(ctx):
         j = json.load(f)
     check(j["subset"] == "robomimic_lift_ph" and j["model_kind"] == "ata", f"json head: {j}")
     check(j["val_fraction"] == 0.5 and j["val_fraction_from"] == "checkpoint", f"split: {j}")
+    check(j["view"] == "agentview", f"the canonical view by default for one image token: {j['view']}")
     rec = j["reconstruction"]
     for k in ("ata", "mean_chunk"):
         for g in ("position", "rotation", "gripper", "all"):
@@ -79,6 +81,11 @@ def ata_replay_figures_and_errors(ctx):
     check("is a ata model, not a RoLD LPG" in p.stderr, p.stderr)
     p = ctx.run("diagnose", "ata", "--checkpoint", run, "--shards", shards, "--subset", "can_ph", rc=1)
     check("subset 'can_ph' is not in the shard set" in p.stderr and "robomimic_lift_ph" in p.stderr, p.stderr)
+    # Every view for a model that reads one image token: both counts.
+    p = ctx.run("diagnose", "ata", "--checkpoint", run, "--shards", shards, "--subset", "lift_ph", "--view", "all",
+                rc=1)
+    check("does not fit subset 'robomimic_lift_ph': n_img = 1, diagnose feeds 2 image feature(s) per step "
+          "(view agentview+eye_in_hand)" in p.stderr, p.stderr)
 
 
 def make_ctx(a):

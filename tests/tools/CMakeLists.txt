@@ -14,5 +14,5 @@ rold_add_test(eval_test SOURCES eval_test.cc LIBS rold_eval rold_sim rold_ingest
 rold_add_test(experiment_test SOURCES experiment_test.cc LIBS rold_experiment LABEL tools)
 target_compile_definitions(eval_test PRIVATE ROLD_TEST_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 # rold diagnose (tools/eval/src/diagnose.cc); builds its own tiny downstream + ingest fixture once.
-rold_add_test(diagnose_test SOURCES diagnose_test.cc LIBS rold_eval rold_sim rold_ingest rold_trainer rold_shards HDF5::HDF5 LABEL tools)
+rold_add_test(diagnose_test SOURCES diagnose_test.cc LIBS rold_eval_internal rold_sim rold_ingest rold_trainer rold_shards HDF5::HDF5 LABEL tools)
 target_compile_definitions(diagnose_test PRIVATE ROLD_TEST_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

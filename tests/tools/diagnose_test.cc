@@ -3,17 +3,21 @@
 // mean-chunk baseline equal what the window sampler gives, the raw demo actions replayed from
 // the stored seeds succeed every time, a trained ATA reconstructs better than a random one and
 // than the mean chunk, the LPG's wrong-observation control differs from its real-observation
-// figure, and the errors say what is wrong.
+// figure, a policy that reads both cameras is fed both (stored and rendered) in the schema's
+// order, and the errors say what is wrong.
 #include <hdf5.h>
 #include <unistd.h>
 
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
+#include <fstream>
 
 #include <gtest/gtest.h>
 
 #include "rold/eval/diagnose.h"
+
+#include "diagnose_windows.h"
 #include "rold/ingest/pipeline.h"
 #include "rold/ingest/robomimic.h"
 #include "rold/normalize/sections.h"
@@ -80,15 +84,60 @@ std::string hdf5_file() { return fixture() + "/hdf5/lift/ph/image.hdf5"; }
 
 const testing::FreshPaths temp{"rold_diagnose_test"};
 
-std::string save_random_model(trainer::ModelKind kind, const std::string& name) {
-  const trainer::ModelConfig c = trainer::testing_support::one_layer_config(
+// A random tiny model fitting the fixture's inputs; n_img = 2: fine-tuned on both cameras.
+trainer::ModelConfig tiny_config(trainer::ModelKind kind, int n_img = 1) {
+  trainer::ModelConfig c = trainer::testing_support::one_layer_config(
       kind, {.d = 32, .heads = 2, .dz = 8, .h = 8, .F = 512, .T = 768, .S = 9});
+  c.n_img = n_img;
+  return c;
+}
+
+std::string save_random_model(trainer::ModelKind kind, const std::string& name, int n_img = 1) {
+  const trainer::ModelConfig c = tiny_config(kind, n_img);
   auto m = trainer::Model<float>::create(c, 7);
   EXPECT_TRUE(m.ok()) << m.status().to_string();
   const std::string path = temp(name) + ".safetensors";
   Status st = trainer::save_model(path, **m);
   EXPECT_TRUE(st.ok()) << st.to_string();
   return path;
+}
+
+// The fixture's lift/ph demos ingested once more with a third view, "front", that reads the
+// agentview camera again: a subset that stores 3 feature views.
+std::string three_view_shards() {
+  static const std::string dir = [] {
+    const std::string root = temp("three_views");
+    fs::create_directories(root);
+    std::ofstream(root + "/registry.yaml") << R"(version: 1
+defaults:
+  image_size: 224
+  jpeg_quality: 90
+  image_encoder: builtin
+  text_encoder: hashed
+  checks: {min_steps: 1, max_gripper_violation_share: 0.0, max_bad_episode_share: 0.5, max_clipped_share: 1.0}
+subsets:
+  robomimic_lift_ph:
+    dataset: lift/ph/image.hdf5
+    format: robomimic
+    embodiment: panda
+    downstream: true
+    action: {keys: [actions], index: [0, 1, 2, 3, 4, 5, 6], rotation: euler}
+    gripper: {kind: binary, close_is_positive: true, range: [-1, 1]}
+    views: {agentview: obs/agentview_image, eye_in_hand: obs/robot0_eye_in_hand_image, front: obs/agentview_image}
+    instruction_text: lift the cube
+    state: [obs/robot0_eef_pos, obs/robot0_eef_quat, obs/robot0_gripper_qpos]
+)";
+    ingest::IngestOptions io;
+    io.registry = root + "/registry.yaml";
+    io.input = fixture() + "/hdf5";
+    io.output = root + "/shards";
+    io.subsets = {"robomimic_lift_ph"};
+    io.workers = 1;
+    auto r = ingest::run_ingest(io);
+    if (!r.ok()) ADD_FAILURE() << r.status().to_string();
+    return root + "/shards";
+  }();
+  return dir;
 }
 
 bool finite(const GroupMse& g) {
@@ -328,6 +377,165 @@ TEST(Diagnose, LpgFiguresAndTheWrongObservationControl) {
   ASSERT_TRUE(few.ok());
   EXPECT_EQ(few->windows, 3);
   fs::remove(o.checkpoint);
+}
+
+// With view "all" a window's image row is every view's stored feature of its first step, side
+// by side in the schema's key order (agentview, then eye_in_hand), as the window sampler's
+// all_views and rold eval give them; one view's row is that view's feature alone.
+TEST(Diagnose, AllViewsRowsHoldEachViewsStoredFeatureInSchemaOrder) {
+  auto set = shards::ShardSet::open(shards_dir());
+  ASSERT_TRUE(set.ok()) << set.status().to_string();
+  EXPECT_EQ(shards::feature_views((*set)->manifest().subsets.at("robomimic_lift_ph").schema),
+            (std::vector<std::string>{"agentview", "eye_in_hand"}));
+  shards::Episode e;
+  ASSERT_TRUE((*set)->read_episode("robomimic_lift_ph", 1, &e).ok());
+  const shards::EpisodeView *agent = nullptr, *wrist = nullptr;
+  for (const auto& v : e.views) {
+    if (v.name == "agentview") agent = &v;
+    if (v.name == "eye_in_hand") wrist = &v;
+  }
+  ASSERT_TRUE(agent && wrist);
+  constexpr int F = 512, t = 5;
+  ASSERT_EQ(agent->feature_dim, F);
+  ASSERT_GT(e.num_steps, t);
+  int differ = 0;  // the views' features differ, so a swapped order shows
+  for (int f = 0; f < F; ++f) differ += agent->feature[t * F + f] != wrist->feature[t * F + f];
+  ASSERT_GT(differ, F / 4);
+
+  auto all = load_subset(shards_dir(), "lift_ph", "all", kValFraction);
+  ASSERT_TRUE(all.ok()) << all.status().to_string();
+  EXPECT_EQ(all->views, (std::vector<std::string>{"agentview", "eye_in_hand"}));
+  EXPECT_EQ(all->view, "agentview+eye_in_hand");
+  EXPECT_EQ(all->V, 2);
+  EXPECT_EQ(all->F, F);
+  const Rows rows = make_rows(*all, tiny_config(trainer::ModelKind::kAta, 2), {{0, 0}, {1, t}});
+  ASSERT_EQ(rows.img.size(), 2u * 2 * F);
+  const float* row = rows.img.data() + 2 * F;  // the window (episode 1, step t)
+  for (int f = 0; f < F; ++f) {
+    ASSERT_EQ(row[f], shards::half_to_float(agent->feature[t * F + f])) << f;
+    ASSERT_EQ(row[F + f], shards::half_to_float(wrist->feature[t * F + f])) << f;
+  }
+  ASSERT_EQ(rows.inputs(1, 2).img, row);
+
+  auto one = load_subset(shards_dir(), "lift_ph", "eye_in_hand", kValFraction);
+  ASSERT_TRUE(one.ok()) << one.status().to_string();
+  EXPECT_EQ(one->view, "eye_in_hand");
+  const Rows r1 = make_rows(*one, tiny_config(trainer::ModelKind::kAta), {{1, t}});
+  ASSERT_EQ(r1.img.size(), size_t(F));
+  for (int f = 0; f < F; ++f) ASSERT_EQ(r1.img[f], shards::half_to_float(wrist->feature[t * F + f])) << f;
+}
+
+// A policy fine-tuned on both cameras (n_img = 2) is fed both by default: its LPG and ATA
+// figures are finite, the report names both views, and the closed-loop replay renders both
+// cameras at the demo's reset into the features the shards store for them, in that order.
+TEST(Diagnose, TwoViewPolicyFiguresAndClosedLoop) {
+  LpgDiagnoseOptions l;
+  l.checkpoint = save_random_model(trainer::ModelKind::kLpg, "lpg_2views", 2);
+  l.shards = shards_dir();
+  l.subset = "lift_ph";
+  l.val_fraction = kValFraction;
+  l.samples = 2;
+  l.sample.steps = 5;
+  auto rl = diagnose_lpg(l);
+  ASSERT_TRUE(rl.ok()) << rl.status().to_string();
+  EXPECT_EQ(rl->view, "agentview+eye_in_hand");
+  EXPECT_EQ(rl->to_json()["view"], "agentview+eye_in_hand");
+  EXPECT_NE(rl->to_text().find("(view agentview+eye_in_hand)"), std::string::npos) << rl->to_text();
+  EXPECT_GT(rl->windows, 0);
+  for (const GroupMse* g :
+       {&rl->sampled, &rl->best_of_samples, &rl->reconstruction, &rl->mean_chunk, &rl->wrong_obs, &rl->prior})
+    EXPECT_TRUE(finite(*g));
+  EXPECT_TRUE(std::isfinite(rl->z_sampled) && std::isfinite(rl->z_sampled_norm) && rl->z_sampled > 0);
+  EXPECT_NE(rl->wrong_obs.all, rl->sampled.all);  // it reads the (two-view) observation
+  // The default, given: the same figures.
+  l.view = "all";
+  auto explicit_all = diagnose_lpg(l);
+  ASSERT_TRUE(explicit_all.ok()) << explicit_all.status().to_string();
+  EXPECT_EQ(explicit_all->to_json(), rl->to_json());
+
+  AtaDiagnoseOptions a;
+  a.checkpoint = save_random_model(trainer::ModelKind::kAta, "ata_2views", 2);
+  a.shards = shards_dir();
+  a.subset = "lift_ph";
+  a.val_fraction = kValFraction;
+  a.hdf5 = hdf5_file();
+  a.episodes = 2;
+  a.closed_loop = true;
+  auto ra = diagnose_ata(a);
+  ASSERT_TRUE(ra.ok()) << ra.status().to_string();
+  EXPECT_EQ(ra->view, "agentview+eye_in_hand");
+  EXPECT_EQ(ra->to_json()["view"], "agentview+eye_in_hand");
+  EXPECT_TRUE(finite(ra->reconstruction) && finite(ra->mean_chunk));
+  EXPECT_GT(ra->reconstruction.all, 0);
+  ASSERT_EQ(ra->replays.size(), 2u);
+  for (const auto& rep : ra->replays) {
+    SCOPED_TRACE(rep.demo);
+    EXPECT_TRUE(rep.raw_success);
+    EXPECT_TRUE(finite(rep.ata_mse));
+    EXPECT_GT(rep.ata_steps, 0);
+    EXPECT_GT(rep.closed_steps, 0);
+    EXPECT_EQ(rep.closed_feature_gap, 0.0);  // both cameras, in the stored order
+  }
+  EXPECT_EQ(ra->to_json()["replay"]["per_demo"][0]["closed_loop_feature_gap"], 0.0);
+  fs::remove(l.checkpoint);
+  fs::remove(a.checkpoint);
+}
+
+// The image tokens a model reads and the views a subset gives must agree, and the error names
+// the checkpoint, the subset and both counts: one view asked of a two-view policy, every view
+// of a three-view subset for a two-view policy, every view for a one-view model.
+TEST(Diagnose, ImageTokensAndViewsThatDoNotAgreeAreRefused) {
+  const std::string two = save_random_model(trainer::ModelKind::kLpg, "lpg_2views_err", 2);
+  LpgDiagnoseOptions l;
+  l.checkpoint = two;
+  l.shards = shards_dir();
+  l.subset = "lift_ph";
+  l.val_fraction = kValFraction;
+  l.view = "agentview";
+  auto r = diagnose_lpg(l);
+  ASSERT_FALSE(r.ok());
+  EXPECT_EQ(r.status().code(), StatusCode::kInvalidArgument);
+  EXPECT_EQ(r.status().message(), "checkpoint " + two +
+                                      " does not fit subset 'robomimic_lift_ph': n_img = 2, diagnose feeds 1 image "
+                                      "feature(s) per step (view agentview; --view all: every view)");
+  AtaDiagnoseOptions a;
+  a.checkpoint = two;  // its ATA
+  a.shards = shards_dir();
+  a.subset = "lift_ph";
+  a.val_fraction = kValFraction;
+  a.view = "eye_in_hand";
+  auto ra = diagnose_ata(a);
+  ASSERT_FALSE(ra.ok());
+  EXPECT_NE(ra.status().message().find("n_img = 2, diagnose feeds 1 image feature(s) per step (view eye_in_hand"),
+            std::string::npos)
+      << ra.status().to_string();
+
+  l.shards = three_view_shards();
+  l.view.clear();
+  r = diagnose_lpg(l);
+  ASSERT_FALSE(r.ok());
+  EXPECT_EQ(r.status().message(), "checkpoint " + two +
+                                      " does not fit subset 'robomimic_lift_ph': n_img = 2, diagnose feeds 3 image "
+                                      "feature(s) per step (view agentview+eye_in_hand+front)");
+  a.shards = three_view_shards();
+  a.view.clear();
+  ra = diagnose_ata(a);
+  ASSERT_FALSE(ra.ok());
+  EXPECT_NE(ra.status().message().find("n_img = 2, diagnose feeds 3 image feature(s)"), std::string::npos)
+      << ra.status().to_string();
+
+  const std::string one = save_random_model(trainer::ModelKind::kAta, "ata_1view_err");
+  a.checkpoint = one;
+  a.shards = shards_dir();
+  a.view = "all";
+  ra = diagnose_ata(a);
+  ASSERT_FALSE(ra.ok());
+  EXPECT_EQ(ra.status().message(), "checkpoint " + one +
+                                       " does not fit subset 'robomimic_lift_ph': n_img = 1, diagnose feeds 2 image "
+                                       "feature(s) per step (view agentview+eye_in_hand)");
+  fs::remove(two);
+  fs::remove(one);
+  fs::remove_all(fs::path(three_view_shards()).parent_path());
 }
 
 TEST(Diagnose, ErrorsSayWhatIsWrong) {

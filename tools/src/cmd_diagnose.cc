@@ -44,7 +44,10 @@ void add_common(CLI::App* app, std::string& checkpoint, std::string& shards, std
       ->required();
   app->add_option("--shards", shards, "the shard set the run trained on")->required();
   app->add_option("--subset", subset, "its subset, e.g. lift_ph or robomimic_lift_ph")->required();
-  app->add_option("--view", view, "camera view of the image feature (default: the subset's canonical view)");
+  app->add_option("--view", view,
+                  "camera view of the image feature, or all: every view's, side by side in the manifest schema's "
+                  "order (default: the subset's canonical view; all for a policy fine-tuned with data.all_views, "
+                  "n_img > 1, as rold eval)");
   app->add_option("--split", split,
                   "the windows' episodes: val (held out by the run's split, default), train or all")
       ->check(CLI::IsMember({"val", "train", "all"}));
@@ -75,7 +78,7 @@ void add_diagnose_command(CLI::App& root, Action* action) {
   ata->add_option("--execute", a.execute, "actions of each reconstructed chunk executed (default 8)")
       ->check(CLI::Range(1, 100000));
   ata->add_flag("--closed-loop", a.closed_loop,
-                "also replay with the ATA conditioned on the Env's own observation (rendered) instead of the "
+                "also replay with the ATA conditioned on the Env's own observation (every view it reads, rendered) instead of the "
                 "stored one");
   ata->add_option("--registry", a.registry, "closed loop: the ingest's registry (default: the path it recorded)");
   ata->callback([f, action] { *action = [f] { return run_ata(*f); }; });

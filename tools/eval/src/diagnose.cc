@@ -1,6 +1,9 @@
 #include "rold/eval/diagnose.h"
 
+#include "diagnose_windows.h"
+
 #include <algorithm>
+#include <cassert>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
@@ -98,10 +101,8 @@ Result<LoadedModel> load_rold_model(const std::string& checkpoint, bool need_lpg
                             " model, not a RoLD " +
                             (need_lpg ? std::string("LPG (lpg or lpg_regress: an lpg or finetune run)")
                                       : std::string("ATA (ata, or the frozen ATA of an lpg or lpg_regress model)")));
-  if (m.cfg.A != kA) return invalid_argument("checkpoint " + checkpoint + " has A = " + std::to_string(m.cfg.A) + ", not 7");
-  if (m.cfg.reads_observation() && m.cfg.n_img != 1)
-    return invalid_argument("checkpoint " + checkpoint + " reads " + std::to_string(m.cfg.n_img) +
-                            " image features; the shards give one per view");
+  if (m.cfg.A != kA)
+    return invalid_argument("checkpoint " + checkpoint + " has A = " + std::to_string(m.cfg.A) + ", not 7");
   // The run's split: the val_fraction its fingerprint records (state.json beside the model).
   const std::string state_path = (fs::path(m.path).parent_path() / trainer::kStateFile).string();
   if (auto text = shards::read_file(state_path); text.ok()) {
@@ -125,28 +126,29 @@ Result<LoadedModel> load_rold_model(const std::string& checkpoint, bool need_lpg
   return m;
 }
 
+// The model's inputs must be the subset's (as rold eval checks them).
+Status check_fit(const LoadedModel& m, const SubsetData& d, const std::string& checkpoint) {
+  auto mismatch = [&](const std::string& what) {
+    return invalid_argument("checkpoint " + checkpoint + " does not fit subset '" + d.name + "': " + what);
+  };
+  const trainer::ModelConfig& c = m.cfg;
+  if (c.reads_observation() && c.n_img != d.V)
+    return mismatch("n_img = " + std::to_string(c.n_img) + ", diagnose feeds " + std::to_string(d.V) +
+                    " image feature(s) per step (view " + d.view +
+                    (c.n_img > 1 && d.V == 1 ? "; --view all: every view" : "") + ")");
+  if (c.reads_observation() && c.F != d.F)
+    return mismatch("F = " + std::to_string(c.F) + ", view '" + d.view + "' features have " + std::to_string(d.F));
+  if (c.S > 0 && c.S != d.S)
+    return mismatch("S = " + std::to_string(c.S) + ", the subset's state has " + std::to_string(d.S) + " values");
+  if (d.E > 0 && c.T != d.E)
+    return mismatch("T = " + std::to_string(c.T) + ", the instruction embedding has " + std::to_string(d.E) +
+                    " values");
+  return Status::ok_status();
+}
+
+}  // namespace
+
 // ---- the subset's episodes, as the window sampler reads them -------------------------------
-
-struct StoredEpisode {
-  uint64_t k = 0;
-  bool validation = false;
-  std::string source_file;
-  int64_t source_index = 0;
-  int T = 0;
-  std::vector<float> raw;      // [T, 7] the stored unified actions
-  std::vector<float> actions;  // [T, 7] normalized (Normalization::apply, as the sampler)
-  std::vector<float> mask;     // [T, 7] 1 = real dimension
-  std::vector<float> feature;  // [T, F] the view's frozen feature
-  std::vector<float> state;    // [T, S]
-  std::vector<float> lang;     // [T, E], empty when the subset has no embedding
-};
-
-struct SubsetData {
-  std::string name, view;
-  normalize::Normalization norm;
-  int F = 0, S = 0, E = 0;
-  std::vector<StoredEpisode> episodes;  // every episode k, in order
-};
 
 Result<SubsetData> load_subset(const std::string& root, const std::string& subset, const std::string& view,
                                double val_fraction) {
@@ -171,22 +173,37 @@ Result<SubsetData> load_subset(const std::string& root, const std::string& subse
   SubsetData d;
   d.name = name;
   d.norm = sections->normalization->normalization;
-  d.view = view.empty() ? sections->normalization->canonical_view : view;
+  if (view == "all") {  // the window sampler's all_views order, as rold eval's InputBuilder
+    d.views = shards::feature_views(it->second.schema);
+    if (d.views.empty()) return data_error("subset '" + name + "' stores no view features");
+  } else if (!view.empty()) {
+    d.views = {view};
+  } else if (!sections->normalization->canonical_view.empty()) {
+    d.views = {sections->normalization->canonical_view};
+  }
   for (uint64_t k = 0; k < it->second.episodes; ++k) {
     shards::Episode e;
     ROLD_RETURN_IF_ERROR(set->read_episode(name, k, &e));
     const std::string where = "subset '" + name + "' episode " + std::to_string(k);
     if (e.action_dim != kA) return data_error(where + ": action dimension " + std::to_string(e.action_dim));
-    if (d.view.empty())  // no canonical view recorded: the first with features
+    if (d.views.empty())  // no canonical view recorded: the first with features
       for (const auto& v : e.views)
-        if (v.feature_dim > 0 && d.view.empty()) d.view = v.name;
-    const shards::EpisodeView* found = nullptr;
+        if (v.feature_dim > 0 && d.views.empty()) d.views = {v.name};
+    if (d.views.empty()) return data_error(where + ": no view stores features");
+    std::vector<const shards::EpisodeView*> found;
     std::string have;
-    for (const auto& v : e.views) {
+    for (const auto& v : e.views)
       if (v.feature_dim > 0) have += (have.empty() ? "" : ", ") + v.name;
-      if (v.name == d.view && v.feature_dim > 0) found = &v;
+    for (const std::string& vn : d.views) {
+      const shards::EpisodeView* f = nullptr;
+      for (const auto& v : e.views)
+        if (v.name == vn && v.feature_dim > 0) f = &v;
+      if (!f) return invalid_argument("view '" + vn + "' has no features in " + where + " (views: " + have + ")");
+      if (!found.empty() && f->feature_dim != found[0]->feature_dim)
+        return data_error(where + ": view '" + vn + "' has " + std::to_string(f->feature_dim) +
+                          " feature values, view '" + d.views[0] + "' " + std::to_string(found[0]->feature_dim));
+      found.push_back(f);
     }
-    if (!found) return invalid_argument("view '" + d.view + "' has no features in " + where + " (views: " + have + ")");
     StoredEpisode s;
     s.k = k;
     s.validation = trainer::is_validation_episode(name, k, val_fraction);
@@ -199,65 +216,52 @@ Result<SubsetData> load_subset(const std::string& root, const std::string& subse
     s.actions = std::move(e.action);
     s.mask.assign(mask.begin(), mask.end());
     if (k == 0) {
-      d.F = found->feature_dim;
+      d.V = static_cast<int>(found.size());
+      d.F = found[0]->feature_dim;
       d.S = e.state_dim;
       d.E = e.language_embedding_dim;
-    } else if (found->feature_dim != d.F || e.state_dim != d.S || e.language_embedding_dim != d.E) {
+    } else if (found[0]->feature_dim != d.F || e.state_dim != d.S || e.language_embedding_dim != d.E) {
       return data_error(where + ": feature, state or embedding dimension differs from episode 0's");
     }
-    s.feature.resize(found->feature.size());
-    for (size_t i = 0; i < found->feature.size(); ++i) s.feature[i] = shards::half_to_float(found->feature[i]);
+    s.feature.resize(size_t(s.T) * d.V * d.F);  // [T, V, F]: each step's views side by side
+    for (int t = 0; t < s.T; ++t)
+      for (int v = 0; v < d.V; ++v)
+        for (int f = 0; f < d.F; ++f)
+          s.feature[(size_t(t) * d.V + v) * d.F + f] =
+              shards::half_to_float(found[size_t(v)]->feature[size_t(t) * d.F + f]);
     s.state = std::move(e.state);
     s.lang = std::move(e.language_embedding);
     d.episodes.push_back(std::move(s));
   }
+  for (const std::string& v : d.views) d.view += (d.view.empty() ? "" : "+") + v;
   return d;
-}
-
-// The model's inputs must be the subset's (as rold eval checks them).
-Status check_fit(const LoadedModel& m, const SubsetData& d, const std::string& checkpoint) {
-  auto mismatch = [&](const std::string& what) {
-    return invalid_argument("checkpoint " + checkpoint + " does not fit subset '" + d.name + "': " + what);
-  };
-  const trainer::ModelConfig& c = m.cfg;
-  if (c.reads_observation() && c.F != d.F)
-    return mismatch("F = " + std::to_string(c.F) + ", view '" + d.view + "' features have " + std::to_string(d.F));
-  if (c.S > 0 && c.S != d.S)
-    return mismatch("S = " + std::to_string(c.S) + ", the subset's state has " + std::to_string(d.S) + " values");
-  if (d.E > 0 && c.T != d.E)
-    return mismatch("T = " + std::to_string(c.T) + ", the instruction embedding has " + std::to_string(d.E) + " values");
-  return Status::ok_status();
 }
 
 // ---- windows -----------------------------------------------------------------------------
 
-struct WindowRef {
-  int episode = 0;  // index into SubsetData::episodes
-  int start = 0;
-};
+Rows::Rows(int B_, const trainer::ModelConfig& c, const SubsetData& d)
+    : B(B_),
+      h(c.h),
+      img_values(d.V * d.F),
+      S(c.S),
+      T(c.T),
+      actions(size_t(B_) * c.h * kA),
+      mask(size_t(B_) * c.h * kA),
+      img(size_t(B_) * d.V * d.F),
+      state(size_t(B_) * std::max(c.S, 0)),
+      lang(size_t(B_) * c.T, 0.f) {}
 
-// Model input rows: [B, h, 7] actions and mask, [B, F] image feature, [B, S], [B, T].
-struct Rows {
-  int B = 0, h = 0, F = 0, S = 0, T = 0;
-  std::vector<float> actions, mask, img, state, lang;
-  Rows(int B_, const trainer::ModelConfig& c, int F_)
-      : B(B_), h(c.h), F(F_), S(c.S), T(c.T),
-        actions(size_t(B_) * c.h * kA), mask(size_t(B_) * c.h * kA), img(size_t(B_) * F_),
-        state(size_t(B_) * std::max(c.S, 0)), lang(size_t(B_) * c.T, 0.f) {}
-  trainer::Inputs<float> inputs(int b0, int b1) const {
-    trainer::Inputs<float> in;
-    in.B = b1 - b0;
-    in.actions = actions.data() + size_t(b0) * h * kA;
-    in.mask = mask.data() + size_t(b0) * h * kA;
-    in.img = img.data() + size_t(b0) * F;
-    in.state = S > 0 ? state.data() + size_t(b0) * S : nullptr;
-    in.lang = T > 0 ? lang.data() + size_t(b0) * T : nullptr;
-    return in;
-  }
-};
+trainer::Inputs<float> Rows::inputs(int b0, int b1) const {
+  trainer::Inputs<float> in;
+  in.B = b1 - b0;
+  in.actions = actions.data() + size_t(b0) * h * kA;
+  in.mask = mask.data() + size_t(b0) * h * kA;
+  in.img = img.data() + size_t(b0) * img_values;
+  in.state = S > 0 ? state.data() + size_t(b0) * S : nullptr;
+  in.lang = T > 0 ? lang.data() + size_t(b0) * T : nullptr;
+  return in;
+}
 
-// Row b's actions: the episode's from `start`, past its end the last action with mask 0 (the
-// window sampler's padding).
 void put_actions(const StoredEpisode& e, int start, Rows& r, int b) {
   float* act = r.actions.data() + size_t(b) * r.h * kA;
   float* msk = r.mask.data() + size_t(b) * r.h * kA;
@@ -271,15 +275,15 @@ void put_actions(const StoredEpisode& e, int start, Rows& r, int b) {
   }
 }
 
-// Row b's observation: the stored one of step t (lang: zeros when the subset has none).
 void put_obs(const SubsetData& d, const StoredEpisode& e, int t, Rows& r, int b) {
-  std::copy_n(e.feature.data() + size_t(t) * d.F, d.F, r.img.data() + size_t(b) * r.F);
+  assert(r.img_values == d.V * d.F);  // rows made for d
+  std::copy_n(e.feature.data() + size_t(t) * r.img_values, r.img_values, r.img.data() + size_t(b) * r.img_values);
   if (r.S > 0) std::copy_n(e.state.data() + size_t(t) * d.S, r.S, r.state.data() + size_t(b) * r.S);
   if (r.T > 0 && d.E > 0) std::copy_n(e.lang.data() + size_t(t) * d.E, r.T, r.lang.data() + size_t(b) * r.T);
 }
 
 Rows make_rows(const SubsetData& d, const trainer::ModelConfig& c, const std::vector<WindowRef>& w) {
-  Rows r(static_cast<int>(w.size()), c, d.F);
+  Rows r(static_cast<int>(w.size()), c, d);
   for (size_t b = 0; b < w.size(); ++b) {
     const StoredEpisode& e = d.episodes[size_t(w[b].episode)];
     put_actions(e, w[b].start, r, static_cast<int>(b));
@@ -287,6 +291,8 @@ Rows make_rows(const SubsetData& d, const trainer::ModelConfig& c, const std::ve
   }
   return r;
 }
+
+namespace {
 
 // Every start of the episodes `pick` accepts.
 template <class Pick>
@@ -467,7 +473,8 @@ Result<AtaDiagnosis> diagnose_ata(const AtaDiagnoseOptions& opt) {
   if (opt.execute < 1) return invalid_argument("execute must be >= 1");
   ROLD_ASSIGN_OR_RETURN(auto pick, split_filter(opt.split));
   ROLD_ASSIGN_OR_RETURN(LoadedModel lm, load_rold_model(opt.checkpoint, false, opt.val_fraction));
-  ROLD_ASSIGN_OR_RETURN(SubsetData d, load_subset(opt.shards, opt.subset, opt.view, lm.val_fraction));
+  const std::string view = policy_view(opt.view, lm.cfg);
+  ROLD_ASSIGN_OR_RETURN(SubsetData d, load_subset(opt.shards, opt.subset, view, lm.val_fraction));
   ROLD_RETURN_IF_ERROR(check_fit(lm, d, opt.checkpoint));
   trainer::Model<float>& model = *lm.model;
   const trainer::ModelConfig& c = lm.cfg;
@@ -511,9 +518,12 @@ Result<AtaDiagnosis> diagnose_ata(const AtaDiagnoseOptions& opt) {
   ROLD_ASSIGN_OR_RETURN(auto env, sim::Env::create(env_cfg));
   ROLD_ASSIGN_OR_RETURN(auto file, ingest::RobomimicFile::open(opt.hdf5));
   std::unique_ptr<InputBuilder> inputs;
-  std::unique_ptr<sim::Env> env_seen;  // closed loop: the Env rendering the view's camera
+  std::unique_ptr<sim::Env> env_seen;  // closed loop: the Env rendering the views' cameras
   if (opt.closed_loop) {
-    ROLD_ASSIGN_OR_RETURN(inputs, InputBuilder::open(opt.shards, d.name, d.view, opt.registry));
+    ROLD_ASSIGN_OR_RETURN(inputs, InputBuilder::open(opt.shards, d.name, view, opt.registry));
+    if (inputs->spec().view_names() != d.view)  // a canonical view the manifest does not record
+      return data_error("subset '" + d.name + "': the closed loop would render view(s) " + inputs->spec().view_names() +
+                        ", the windows read " + d.view + "; pass --view");
     if (c.S > 0 && inputs->spec().state_dim != c.S)
       return invalid_argument("the Env's state for subset '" + d.name + "' has " +
                               std::to_string(inputs->spec().state_dim) + " values, the model reads " +
@@ -603,7 +613,7 @@ Result<AtaDiagnosis> diagnose_ata(const AtaDiagnoseOptions& opt) {
     }
     // The ATA's reconstruction of each window, conditioned on the stored observation.
     MseAccumulator acc;
-    Rows one(1, c, d.F);
+    Rows one(1, c, d);
     auto reconstruct = [&](int t) {
       put_actions(*ep, t, one, 0);
       const std::vector<float> zt = encode(model, one);
@@ -625,8 +635,11 @@ Result<AtaDiagnosis> diagnose_ata(const AtaDiagnoseOptions& opt) {
     if (opt.closed_loop) {
       std::vector<float> lang(size_t(std::max(inputs->spec().lang_dim, 0)));
       ChunkAt seen = [&](sim::Env& e, const sim::Observation& obs, int t) -> Result<std::vector<float>> {
-        if (obs.images.size() != 1) return internal_error("the Env rendered no image for view " + d.view);
-        ROLD_RETURN_IF_ERROR(inputs->image_feature(obs.images[0], one.img.data()));
+        ROLD_RETURN_IF_ERROR(inputs->image_features(obs.images, one.img.data()));  // [V, F]
+        if (t == 0)  // the demo's reset: the Env renders the frames the shards store
+          for (int i = 0; i < one.img_values; ++i)
+            o.closed_feature_gap =
+                std::max(o.closed_feature_gap, double(std::fabs(one.img[size_t(i)] - ep->feature[size_t(i)])));
         if (c.S > 0) ROLD_RETURN_IF_ERROR(inputs->state(obs, one.state.data()));
         if (c.T > 0 && inputs->spec().lang_dim > 0) {
           ROLD_RETURN_IF_ERROR(inputs->language(e.instruction(), lang.data()));
@@ -651,11 +664,16 @@ Result<AtaDiagnosis> diagnose_ata(const AtaDiagnoseOptions& opt) {
       "when the Env's state drifts from the demo's (drift > 0), the stored observations no longer describe it and a "
       "failure may be the drift's, not the ATA's");
   int raw_ok = 0;
-  double drift = 0;
+  double drift = 0, gap = 0;
   for (const auto& o : r.replays) {
     raw_ok += o.raw_success ? 1 : 0;
     drift = std::max(drift, o.raw_drift);
+    gap = std::max(gap, o.closed_feature_gap);
   }
+  if (gap > 0)
+    r.notes.push_back(
+        "the Env's features at a demo's reset differ from the stored ones by up to " + fmt("%.3g", gap) +
+        ": the closed loop does not see the frames the ATA was trained on (another renderer or encoder?)");
   if (raw_ok < static_cast<int>(r.replays.size()) || drift > 1e-9)
     r.notes.push_back("the raw demo actions do not reproduce every demo (" + std::to_string(raw_ok) + "/" +
                       std::to_string(r.replays.size()) + ", drift up to " + fmt("%.3g", drift) +
@@ -679,7 +697,8 @@ json AtaDiagnosis::to_json() const {
                     {"ata_drift_m", o.ata_drift},
                     {"ata_mse", o.ata_mse.to_json()},
                     {"closed_loop_success", o.closed_success},
-                    {"closed_loop_steps", o.closed_steps}});
+                    {"closed_loop_steps", o.closed_steps},
+                    {"closed_loop_feature_gap", o.closed_feature_gap}});
   int raw = 0, ata = 0, closed = 0, held = 0, held_ata = 0, noisy = 0;
   for (const auto& o : replays) {
     raw += o.raw_success;
@@ -731,7 +750,7 @@ std::string AtaDiagnosis::to_text() const {
   s += mse_row("mean chunk of the " + baseline_from + " (" + std::to_string(baseline_windows) + " windows)", mean_chunk);
   if (!replays.empty()) {
     int raw = 0, ata = 0, closed = 0, held = 0, held_ata = 0, noisy = 0;
-    double drift = 0, ata_drift = 0;
+    double drift = 0, ata_drift = 0, gap = 0;
     for (const auto& o : replays) {
       raw += o.raw_success;
       noisy += o.noisy_success;
@@ -741,6 +760,7 @@ std::string AtaDiagnosis::to_text() const {
       held_ata += o.held_out && o.ata_success;
       drift = std::max(drift, o.raw_drift);
       ata_drift = std::max(ata_drift, o.ata_drift);
+      gap = std::max(gap, o.closed_feature_gap);
     }
     const std::string n = std::to_string(replays.size());
     s += "  replay of " + n + " demos of " + hdf5 + " (task " + task + ") from their seeds, executing " +
@@ -752,7 +772,8 @@ std::string AtaDiagnosis::to_text() const {
          std::to_string(held_ata) + "/" + std::to_string(held) + "; max ee drift at re-planning " +
          fmt("%.3g", ata_drift) + " m)\n";
     if (closed_loop)
-      s += "    ATA-reconstructed chunks, the Env's obs:     " + std::to_string(closed) + "/" + n + "\n";
+      s += "    ATA-reconstructed chunks, the Env's obs:     " + std::to_string(closed) + "/" + n +
+           "  (max |Env feature - stored| at the demos' resets " + fmt("%.3g", gap) + ")\n";
     for (const auto& o : replays) {
       char b[320];
       std::snprintf(b, sizeof b, "      %-8s episode %3llu%s %3d steps: raw %s, ata %s (MSE %.4f)%s\n", o.demo.c_str(),
@@ -773,7 +794,8 @@ Result<LpgDiagnosis> diagnose_lpg(const LpgDiagnoseOptions& opt) {
   if (opt.samples < 1) return invalid_argument("samples must be >= 1");
   ROLD_ASSIGN_OR_RETURN(auto pick, split_filter(opt.split));
   ROLD_ASSIGN_OR_RETURN(LoadedModel lm, load_rold_model(opt.checkpoint, true, opt.val_fraction));
-  ROLD_ASSIGN_OR_RETURN(SubsetData d, load_subset(opt.shards, opt.subset, opt.view, lm.val_fraction));
+  const std::string view = policy_view(opt.view, lm.cfg);
+  ROLD_ASSIGN_OR_RETURN(SubsetData d, load_subset(opt.shards, opt.subset, view, lm.val_fraction));
   ROLD_RETURN_IF_ERROR(check_fit(lm, d, opt.checkpoint));
   if (d.episodes.size() < 2)
     return invalid_argument("subset '" + d.name + "' has one episode: the wrong-observation control needs two");

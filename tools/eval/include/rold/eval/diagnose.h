@@ -14,9 +14,11 @@
 //        mean, against a draw from the prior?
 // Windows are cut from the shards as the window sampler cuts them (trainer/data.h: normalized
 // actions, the last action repeated past the episode's end with mask 0, the observation of
-// the window's first step) from one camera view (the subset's canonical view by default,
-// the one rold eval feeds), and held out by the run's own split (is_validation_episode with
-// the val_fraction its checkpoint records).
+// the window's first step) with the views rold eval feeds the policy: by default the subset's
+// canonical view for a policy with one image token, and for one fine-tuned on every view
+// (data.all_views, n_img > 1) every view's stored feature side by side, in the manifest
+// schema's key order, as the image input [B, V, F]; and held out by the run's own split
+// (is_validation_episode with the val_fraction its checkpoint records).
 #pragma once
 
 #include <cstdint>
@@ -81,7 +83,7 @@ struct AtaDiagnoseOptions {
   std::string subset;      // e.g. "lift_ph" or "robomimic_lift_ph"
   std::string hdf5;        // the robomimic HDF5 file the subset was ingested from ("": no replay)
   std::string task;        // the downstream task; "" = inferred from the subset's name
-  std::string view;        // "" = the subset's canonical view
+  std::string view;        // "" = the canonical view, or "all" for a model with n_img > 1 (eval.h policy_view)
   std::string registry;    // closed loop only: "" = the path the ingest recorded
   std::string split = "val";  // windows of the val split, the train split or all episodes
   double val_fraction = -1;   // < 0: the checkpoint's (state.json), else 0.05 with a note
@@ -107,10 +109,14 @@ struct ReplayOutcome {
   GroupMse ata_mse;      // of the reconstructed chunks it executed from
   bool closed_success = false;  // with closed_loop
   int closed_steps = 0;
+  // max |feature(Env's rendering) - stored feature| at the demo's reset, over every view fed:
+  // 0 when the closed loop sees the frames the ATA was trained on.
+  double closed_feature_gap = 0;
 };
 
 struct AtaDiagnosis {
-  std::string checkpoint, model_kind, subset, view, split, task, hdf5;
+  std::string checkpoint, model_kind, subset, split, task, hdf5;
+  std::string view;  // the views fed, joined by '+': "agentview+eye_in_hand"
   double val_fraction = 0;
   std::string val_fraction_from;  // "checkpoint", "option" or "default"
   int h = 0, execute = 0;
@@ -130,7 +136,8 @@ Result<AtaDiagnosis> diagnose_ata(const AtaDiagnoseOptions& opt);
 
 struct LpgDiagnoseOptions {
   std::string checkpoint;  // an lpg or lpg_regress model (a finetune or lpg run)
-  std::string shards, subset, view;
+  std::string shards, subset;
+  std::string view;  // "" = the canonical view, or "all" for a model with n_img > 1 (eval.h policy_view)
   std::string split = "val";
   double val_fraction = -1;
   int windows = 256;  // at most this many windows, spread evenly over the split's steps
@@ -139,7 +146,8 @@ struct LpgDiagnoseOptions {
 };
 
 struct LpgDiagnosis {
-  std::string checkpoint, model_kind, subset, view, split;
+  std::string checkpoint, model_kind, subset, split;
+  std::string view;     // the views fed, joined by '+'
   std::string sampler;  // "ddim 50", "ode tol 0.1", "ddpm 1000", "regression"
   double val_fraction = 0;
   std::string val_fraction_from;
