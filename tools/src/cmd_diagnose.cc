@@ -78,8 +78,8 @@ void add_diagnose_command(CLI::App& root, Action* action) {
   ata->add_option("--execute", a.execute, "actions of each reconstructed chunk executed (default 8)")
       ->check(CLI::Range(1, 100000));
   ata->add_flag("--closed-loop", a.closed_loop,
-                "also replay with the ATA conditioned on the Env's own observation (every view it reads, rendered) instead of the "
-                "stored one");
+                "also replay with the ATA conditioned on the Env's own observation (every view it reads, rendered) "
+                "instead of the stored one");
   ata->add_option("--registry", a.registry, "closed loop: the ingest's registry (default: the path it recorded)");
   ata->callback([f, action] { *action = [f] { return run_ata(*f); }; });
 
