@@ -53,6 +53,11 @@ double median(std::vector<double> v) {
 
 // ---- InputBuilder ------------------------------------------------------------------------
 
+std::string policy_view(const std::string& view, const trainer::ModelConfig& c) {
+  // A policy that reads several image tokens was fine-tuned on every view (data.all_views).
+  return view.empty() && c.n_img > 1 ? "all" : view;
+}
+
 InputBuilder::~InputBuilder() = default;
 
 Result<std::unique_ptr<InputBuilder>> InputBuilder::open(const std::string& shards_root, const std::string& subset,
@@ -117,8 +122,7 @@ Result<std::unique_ptr<InputBuilder>> InputBuilder::open(const std::string& shar
   if (!cfg) return data_error("subset '" + name + "' is not in the registry " + reg_path);
   std::vector<std::string> names;
   if (view == "all") {  // the sampler's order: the schema's feature keys
-    for (const shards::KeySpec& ks : it->second.schema)
-      if (std::string v = shards::keys::feature_key_view(ks.key); !v.empty()) names.push_back(v);
+    names = shards::feature_views(it->second.schema);
     if (names.empty()) return data_error("subset '" + name + "' stores no view features");
   } else {
     names.push_back(view.empty() ? (ns.canonical_view.empty() ? cfg->canonical_view : ns.canonical_view) : view);
@@ -478,8 +482,7 @@ Result<EvalResult> evaluate_policy(const EvalOptions& opt) {
   ROLD_ASSIGN_OR_RETURN(std::string model_path, trainer::resolve_model_path(opt.checkpoint));
   ROLD_ASSIGN_OR_RETURN(auto model, trainer::load_model(model_path));
   const trainer::ModelConfig mc = model->config();
-  // A policy that reads several image tokens was fine-tuned on every view (data.all_views).
-  const std::string view = opt.view.empty() && mc.n_img > 1 ? "all" : opt.view;
+  const std::string view = policy_view(opt.view, mc);
   ROLD_ASSIGN_OR_RETURN(auto inputs, InputBuilder::open(opt.shards, opt.subset, view, opt.registry));
   const InputSpec spec = inputs->spec();
   if (!spec.privileged_state.empty() && mc.S > 0 && !opt.allow_privileged_state) {
