@@ -218,6 +218,38 @@ TEST(Run, ScaleLatentsIsMeasuredKeptAndResumedExactly) {
   EXPECT_EQ(state_of(full.value().last_checkpoint), state_of(plain.value().last_checkpoint));
   EXPECT_NE(metrics_of(root + "/full").back().dump(), metrics_of(root + "/plain").back().dump());
 
+  // train.lpg_latent: mean: the LPG learns the posterior means, and the scale is exactly 1 /
+  // their std over the same batches.
+  {
+    RunConfig c = small_run(root + "/mean", root + "/oxe", "lpg");
+    c.steps = 20;
+    c.init_ata = ata.run_dir;
+    c.scale_latents = true;
+    c.lpg_on_mean = true;
+    auto r = run_training(c);
+    ASSERT_TRUE(r.ok()) << r.status().to_string();
+    const double sm = load_model(r.value().last_checkpoint + "/model.safetensors").value()->config().latent_scale;
+    auto sampler = WindowSampler::open(c.data).value();
+    auto a = load_model(ata.run_dir + "/step-0000020/model.safetensors").value();
+    double sum = 0, sum2 = 0;
+    size_t n = 0;
+    for (int i = 0; i < 16; ++i) {
+      Batch b;
+      ASSERT_TRUE(sampler->next(16, &b).ok());
+      std::vector<float> mu(size_t(b.B) * a->config().dz), lv(mu.size());
+      a->ata_encode(b.inputs(), mu.data(), lv.data());
+      for (float v : mu) {
+        sum += v;
+        sum2 += double(v) * v;
+      }
+      n += mu.size();
+    }
+    const double sd = std::sqrt(sum2 / n - (sum / n) * (sum / n));
+    EXPECT_NEAR(sm * sd, 1.0, 1e-4) << "scale " << sm << ", std of the means " << sd;
+    EXPECT_GT(sm, s) << "the means spread less than the posterior samples";
+    EXPECT_NE(metrics_of(root + "/mean").front().dump(), metrics_of(root + "/full").front().dump());
+  }
+
   // Resume: the scale and every loss as the uninterrupted run's.
   ASSERT_TRUE(lpg_run("part", true, 17, nullptr).ok());
   auto rest = lpg_run("part", true, -1, nullptr);
@@ -383,6 +415,15 @@ TEST(Run, ConfigurationErrorsNameTheKey) {
   ASSERT_FALSE(typo.ok());
   EXPECT_NE(typo.status().message().find("data.horizn: unknown key"), std::string::npos) << typo.status().to_string();
   EXPECT_NE(typo.status().message().find("train.steps: expected an integer"), std::string::npos);
+  auto target = RunConfig::from_yaml_text("run: r\ndata: {shards: s}\ntrain: {lpg_latent: median}\n", "t.yaml");
+  ASSERT_FALSE(target.ok());
+  EXPECT_NE(target.status().message().find("train.lpg_latent: expected sample or mean, got 'median'"), std::string::npos)
+      << target.status().to_string();
+  auto mean = RunConfig::from_yaml_text("run: r\ndata: {shards: s}\ntrain: {lpg_latent: mean}\n", "t.yaml");
+  ASSERT_TRUE(mean.ok()) << mean.status().to_string();
+  EXPECT_TRUE(mean.value().lpg_on_mean);
+  EXPECT_EQ(mean.value().to_json()["train"]["lpg_latent"], "mean");
+  EXPECT_FALSE(ok.value().to_json()["train"].contains("lpg_latent"));  // the default leaves fingerprints alone
   auto lpg = RunConfig::from_yaml_text("run: r\nstage: lpg\ndata: {shards: s}\n", "t.yaml");
   ASSERT_FALSE(lpg.ok());
   EXPECT_NE(lpg.status().message().find("init.ata"), std::string::npos);

@@ -238,9 +238,9 @@ struct Trainer {
     return Status();
   }
 
-  // train.scale_latents: latent_scale = 1 / the std of the frozen ATA's posterior samples
-  // z = mean + std * noise (what the LPG trains on) of the next kScaleBatches training
-  // batches, every value of z together (latent diffusion's scale_by_std). The window stream
+  // train.scale_latents: latent_scale = 1 / the std of the latents the LPG trains on (the
+  // frozen ATA's posterior samples z = mean + std * noise, or with lpg_latent: mean the
+  // means) of the next kScaleBatches training batches, every value of z together (latent diffusion's scale_by_std). The window stream
   // is put back where it was, so the phase trains on the batches it would have without.
   static constexpr int kScaleBatches = 16;
   Status scale_latents() {
@@ -256,7 +256,8 @@ struct Trainer {
       lv.resize(m.size());
       model->ata_encode(batch.inputs(), m.data(), lv.data());
       for (size_t k = 0; k < m.size(); ++k) {
-        const double z = m[k] + std::exp(0.5 * double(lv[k])) * r.normal();
+        const double noise = r.normal();  // drawn either way: one stream whatever the target
+        const double z = cfg.lpg_on_mean ? double(m[k]) : m[k] + std::exp(0.5 * double(lv[k])) * noise;
         sum += z;
         sum2 += z * z;
       }
@@ -309,9 +310,11 @@ struct Trainer {
         l.loss = m.ata_loss(s, noise.data() + o, training, training, &rr, &l.mse, &l.kl);
         return l;
       }
-      // z drawn from the frozen ATA's posterior of this slice's chunks
+      // z drawn from the frozen ATA's posterior of this slice's chunks (train.lpg_latent: mean,
+      // the posterior mean)
       m.ata_encode(s, mean.data() + o, logvar.data() + o);
-      for (size_t i = o; i < o + size_t(s.B) * c.dz; ++i) z[i] = mean[i] + std::exp(0.5f * logvar[i]) * noise[i];
+      for (size_t i = o; i < o + size_t(s.B) * c.dz; ++i)
+        z[i] = cfg.lpg_on_mean ? mean[i] : mean[i] + std::exp(0.5f * logvar[i]) * noise[i];
       l.loss = l.mse = m.lpg_loss(s, z.data() + o, tt.data() + b0, eps.data() + o, training, training, &rr);
       return l;
     });

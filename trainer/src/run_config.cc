@@ -106,6 +106,11 @@ Result<RunConfig> RunConfig::from_yaml_text(const std::string& text, const std::
       g.get("steps", &c.steps);
       g.get("finetune_ata_steps", &c.finetune_ata_steps);
       g.get("scale_latents", &c.scale_latents);
+      std::string lpg_latent = "sample";
+      g.get("lpg_latent", &lpg_latent);
+      if (lpg_latent != "sample" && lpg_latent != "mean")
+        problems.push_back({"train.lpg_latent", "expected sample or mean, got '" + lpg_latent + "'"});
+      c.lpg_on_mean = lpg_latent == "mean";
       g.get("log_every", &c.log_every);
       g.get("stop_after", &c.stop_after);
     }
@@ -220,6 +225,7 @@ json RunConfig::to_json() const {
   if (!init_model.empty()) init["model"] = init_model;
   json train = {{"batch", batch}, {"steps", steps}, {"finetune_ata_steps", finetune_ata_steps}, {"log_every", log_every}};
   if (scale_latents) train["scale_latents"] = true;
+  if (lpg_on_mean) train["lpg_latent"] = "mean";
   json j = {
       {"run", run_dir},
       {"stage", stage},

@@ -76,6 +76,7 @@ trainer::RunConfig base_run(const ExperimentConfig& cfg, const TrainSettings& t,
   c.batch = t.batch;
   c.steps = t.steps;
   c.scale_latents = t.scale_latents;
+  c.lpg_on_mean = t.lpg_latent == "mean";
   c.optim.peak_lr = t.peak_lr;
   c.optim.warmup = t.warmup;
   c.optim.ema_decay = t.ema_decay;
@@ -157,10 +158,11 @@ class Planner {
   // The run of `c` in the plan (once: a run several cells need is planned once). Its hash
   // does not depend on where the output is (paths in it are relative to the output).
   size_t add(const std::string& name, const std::string& label, trainer::RunConfig c) {
-    // scale_latents reaches only the runs with a latent-diffusion phase (the others' run.json
-    // and fingerprint stay as without it)
+    // scale_latents reaches only the runs with a latent-diffusion phase, lpg_latent those with
+    // an lpg phase (the others' run.json and fingerprint stay as without them)
     const bool lpg_phase = c.stage == "lpg" || c.stage == "finetune";
     if (!lpg_phase || c.lpg_kind != trainer::ModelKind::kLpg) c.scale_latents = false;
+    if (!lpg_phase) c.lpg_on_mean = false;
     std::string config = c.fingerprint().dump();
     for (size_t at; (at = config.find(out_ + "/")) != std::string::npos;) config.replace(at, out_.size(), "$OUT");
     const json key = {{"config", config}, {"data", data_fp_}, {"code", code_}};

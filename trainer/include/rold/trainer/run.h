@@ -58,6 +58,10 @@ struct RunConfig {
   // ATA's posterior samples of the first training batches (ModelConfig::latent_scale);
   // false: latent_scale 1, the paper's code.
   bool scale_latents = false;
+  // train.lpg_latent: what the lpg phases learn to produce for a window: "sample", a draw
+  // z = mean + std * noise of the frozen ATA's posterior (the paper's code), or "mean", the
+  // posterior mean (lpg_on_mean).
+  bool lpg_on_mean = false;
   StepOptions optim;                // peak_lr 1e-4, warmup 1000, cosine to min_lr
   double kl_weight = 0.01;
   int64_t log_every = 10;

@@ -60,6 +60,7 @@ struct TrainSettings {
   int64_t warmup = 50;
   double ema_decay = 0;  // optim.ema_decay: > 0 evaluates the EMA of the weights (docs/training.md)
   bool scale_latents = false;  // train.scale_latents: the LPG diffuses unit-variance latents
+  std::string lpg_latent = "sample";  // train.lpg_latent: sample (the paper's code) or mean
 };
 
 struct EvalSettings {
