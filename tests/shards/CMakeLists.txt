@@ -2,6 +2,7 @@ rold_add_test(shards_test LABEL shards
   SOURCES
     status_test.cc
     crc32c_test.cc
+    dir_lock_test.cc
     record_test.cc
     example_test.cc
     episode_test.cc
