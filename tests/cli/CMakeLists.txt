@@ -55,6 +55,7 @@ set(ROLD_TRAIN_DRIVER ${ROLD_CLI_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/train_test.
 add_test(NAME cli.train_fixture COMMAND ${ROLD_TRAIN_DRIVER} --make-fixture)
 set_tests_properties(cli.train_fixture PROPERTIES LABELS cli FIXTURES_SETUP rold_train_shards TIMEOUT 300)
 foreach(case kill9_resume_gives_identical_losses sigterm_writes_a_checkpoint_and_exits_zero bad_configs_name_the_key
+             second_train_on_a_running_run_is_refused killed_run_lock_is_taken_over_and_resumes
              demo_runs_the_main_job)
   add_test(NAME cli.train.${case} COMMAND ${ROLD_TRAIN_DRIVER} ${case})
   set_tests_properties(cli.train.${case} PROPERTIES LABELS cli FIXTURES_REQUIRED rold_train_shards TIMEOUT 900)

@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""End-to-end tests of `rold train` as a process: kill -9 and resume, SIGTERM, bad configs.
+"""End-to-end tests of `rold train` as a process: kill -9 and resume, SIGTERM, bad configs, one
+writer per run directory.
 
   train_test.py --rold BIN --work DIR CASE     run one case (exit 0 = pass)
   train_test.py --rold BIN --work DIR --make-fixture
@@ -177,6 +178,106 @@ def sigterm_writes_a_checkpoint_and_exits_zero(ctx):
     # (a different step count is allowed: it only changes the schedule of the remaining steps)
     r = ctx.run(*ctx.args(cfg2, run)[:-1], rc=0)
     check(f"resuming from {os.path.abspath(run)}/step-{step:07d}" in r.stderr, f"resume: {r.stderr[-1500:]}")
+
+
+def lock_holder(path):
+    """The pid the lock file <dir>/.rold.lock names, None while there is none."""
+    try:
+        with open(os.path.join(path, ".rold.lock")) as f:
+            return json.load(f)["pid"]
+    except (OSError, ValueError, KeyError):
+        return None
+
+
+def snapshot(root):
+    """{relative path: bytes} of every file under root."""
+    out = {}
+    for d, _, files in os.walk(root):
+        for name in files:
+            with open(os.path.join(d, name), "rb") as f:
+                out[os.path.relpath(os.path.join(d, name), root)] = f.read()
+    return out
+
+
+def final_files(run):
+    """What a finished run leaves: its metric lines and the last checkpoint's files."""
+    with open(os.path.join(run, "latest")) as f:
+        last = f.read().strip()
+    files = {name: open(os.path.join(run, last, name), "rb").read()
+             for name in ("model.safetensors", "optim.safetensors")}
+    return metrics(run), last, files
+
+
+@case
+def second_train_on_a_running_run_is_refused(ctx):
+    """Issue: a second `rold train` on a run directory while the first runs is refused at
+    start with the holder's pid, leaves every file of the first as it was, and the first
+    ends exactly as an undisturbed run."""
+    cfg = ctx.config(400)  # a few seconds: long enough to be caught running
+    ref, run = os.path.join(ctx.work, "ref"), os.path.join(ctx.work, "run")
+    ctx.run(*ctx.args(cfg, ref), rc=0)
+    check(not os.path.exists(os.path.join(ref, ".rold.lock")), "a finished run leaves its lock file")
+    p = ctx.start(*ctx.args(cfg, run))
+    try:
+        # Past its first checkpoint, then held still, so that the files compared below can
+        # change only through the second writer.
+        wait_until(lambda: (latest_step(run) >= 10 and lock_holder(run) == p.pid) or p.poll() is not None, 120,
+                   "the first run's lock and checkpoint")
+        check(p.poll() is None, "the first run ended before the second could start")
+        os.kill(p.pid, signal.SIGSTOP)
+        before = snapshot(run)
+        t0 = time.time()
+        second = ctx.run(*ctx.args(cfg, run)[:-1], timeout=60)
+        took = time.time() - t0
+        after = snapshot(run)
+        os.kill(p.pid, signal.SIGCONT)
+        check(second.returncode == 3, f"the second run exited {second.returncode}, expected 3: {second.stderr[-1500:]}")
+        check(took < 20, f"the refusal took {took:.1f} s")
+        want = f"is in use: another rold train (pid {p.pid}, started "
+        check(want in second.stderr and f"kill {p.pid}" in second.stderr and
+              os.path.join(run, ".rold.lock") in second.stderr, f"the refusal does not name the holder: {second.stderr!r}")
+        check("resuming" not in second.stderr, f"the second run read the first's checkpoints: {second.stderr!r}")
+        changed = sorted(k for k in set(before) | set(after) if before.get(k) != after.get(k))
+        check(changed == [], f"the refused run changed {changed} of the first run's files")
+        out, err = p.communicate(timeout=300)
+    finally:
+        if p.poll() is None:
+            os.kill(p.pid, signal.SIGCONT)
+            p.kill()
+            p.wait()
+    check(p.returncode == 0, f"the first run exited {p.returncode}: {err[-1500:]}")
+    got, want_got = final_files(run), final_files(ref)
+    check(got[0] == want_got[0], "the first run's metrics differ from an undisturbed run's")
+    check(got[1:] == want_got[1:], f"the first run's last checkpoint {got[1]} differs from an undisturbed run's")
+    check(not os.path.exists(os.path.join(run, ".rold.lock")), "the first run left its lock file")
+
+
+@case
+def killed_run_lock_is_taken_over_and_resumes(ctx):
+    """Issue: the stale lock of a killed `rold train` is taken over by the next one, which
+    resumes and says whose lock it took."""
+    cfg = ctx.config(300)
+    ref, run = os.path.join(ctx.work, "ref"), os.path.join(ctx.work, "run")
+    ctx.run(*ctx.args(cfg, ref), rc=0)
+    p = ctx.start(*ctx.args(cfg, run))
+    try:
+        wait_until(lambda: latest_step(run) >= 20 or p.poll() is not None, 120, "a checkpoint")
+        check(p.poll() is None, "the run ended before it could be killed")
+        os.kill(p.pid, signal.SIGKILL)
+    finally:
+        p.wait(timeout=60)
+        p.stdout.close()
+        p.stderr.close()
+    check(lock_holder(run) == p.pid, f"the killed run's lock file does not name pid {p.pid}: {lock_holder(run)}")
+    r = ctx.run(*ctx.args(cfg, run)[:-1], timeout=300)  # without --quiet: the takeover is logged
+    check(r.returncode == 0, f"the run after kill -9 exited {r.returncode}: {r.stderr[-1500:]}")
+    check(f"took over the stale lock {os.path.abspath(run)}/.rold.lock of rold train (pid {p.pid}," in r.stderr or
+          f"took over the stale lock {run}/.rold.lock of rold train (pid {p.pid}," in r.stderr,
+          f"no word of the stale lock: {r.stderr[-1500:]}")
+    check(f"pid {p.pid} is no longer running" in r.stderr, f"the stale pid is not said dead: {r.stderr[-1500:]}")
+    check("resuming from" in r.stderr, f"the run after kill -9 did not resume: {r.stderr[-1500:]}")
+    check(final_files(run) == final_files(ref), "the resumed run ends unlike an undisturbed one")
+    check(not os.path.exists(os.path.join(run, ".rold.lock")), "the resumed run left its lock file")
 
 
 @case

@@ -186,7 +186,9 @@ void add_train_command(CLI::App& root, Action* action) {
   c->footer(
       "The run directory (`run:`) receives step-NNNNNNN/ checkpoints, latest, best-<phase>,\n"
       "metrics.jsonl, status.json, run.json and loss.png (docs/training.md). SIGTERM/SIGINT\n"
-      "write a checkpoint and exit 0; the same command then continues exactly where it stopped.");
+      "write a checkpoint and exit 0; the same command then continues exactly where it stopped.\n"
+      "One writer per run directory: while a run holds <run>/.rold.lock, a second one there exits 3\n"
+      "naming the holder's pid; a killed run's lock is taken over by the next.");
   c->callback([f, action] {
     *action = [f] {
       auto cfg = load_train_config(f->config, f->sets);

@@ -24,6 +24,7 @@
 #include "rold/normalize/encoder.h"
 #include "rold/normalize/image.h"
 #include "rold/shards/crc32c.h"
+#include "rold/shards/dir_lock.h"
 #include "rold/shards/file_io.h"
 #include "rold/shards/hash.h"
 #include "rold/shards/reader.h"
@@ -363,6 +364,16 @@ Result<EncoderTrainResult> train_image_encoder(const EncoderTrainOptions& o,
   auto say = [&](const std::string& s) {
     if (progress) progress(s);
   };
+  const std::string run_dir = o.output + ".run";
+  const std::string state_path = run_dir + "/state.safetensors";
+  {
+    std::error_code ec;
+    fs::create_directories(run_dir, ec);
+    if (ec) return io_error("cannot create the run directory: " + ec.message()).at_file(run_dir);
+  }
+  // One writer per run directory (and so per output), held until the encoder is written.
+  ROLD_ASSIGN_OR_RETURN(shards::DirLock lock, shards::DirLock::acquire(run_dir, "rold encoder train"));
+  if (!lock.takeover_message().empty()) say("encoder train: " + lock.takeover_message());
   const auto t_load = std::chrono::steady_clock::now();
   ROLD_ASSIGN_OR_RETURN(Frames frames, load_frames(o));
   say("encoder train: " + std::to_string(frames.count()) + " frames in " + std::to_string(frames.clips.size()) +
@@ -378,8 +389,6 @@ Result<EncoderTrainResult> train_image_encoder(const EncoderTrainOptions& o,
   EncoderTrainResult result;
   result.frames = frames.count();
 
-  const std::string run_dir = o.output + ".run";
-  const std::string state_path = run_dir + "/state.safetensors";
   const std::string fingerprint = options_fingerprint(o);
   std::error_code ec;
   if (fs::exists(state_path, ec)) {
@@ -387,9 +396,6 @@ Result<EncoderTrainResult> train_image_encoder(const EncoderTrainOptions& o,
     result.resumed = true;
     result.resumed_from = ck.step;
     say("encoder train: resumed at step " + std::to_string(ck.step) + " from " + state_path);
-  } else {
-    fs::create_directories(run_dir, ec);
-    if (ec) return io_error("cannot create the run directory: " + ec.message()).at_file(run_dir);
   }
 
   EncoderModel<float>::Batch batch;

@@ -14,6 +14,7 @@
 #include <set>
 
 #include "rold/shards/clock.h"
+#include "rold/shards/dir_lock.h"
 #include "rold/shards/file_io.h"
 #include "rold/shards/hash.h"
 #include "rold/trainer/checkpoint.h"
@@ -122,6 +123,7 @@ struct Trainer {
   std::FILE* metrics = nullptr;
   std::vector<double> rates;
   RunResult result;
+  shards::DirLock lock;  // of cfg.run_dir, from the start of run() until the Trainer is gone
 
   std::chrono::steady_clock::time_point t_start = std::chrono::steady_clock::now();
   std::chrono::steady_clock::time_point t_ckpt = t_start, t_status = t_start;
@@ -547,6 +549,9 @@ struct Trainer {
     std::error_code ec;
     fs::create_directories(cfg.run_dir, ec);
     if (ec) return io_error("cannot create " + cfg.run_dir + ": " + ec.message());
+    // One writer per run directory: before anything in it is removed, renamed or written.
+    ROLD_ASSIGN_OR_RETURN(lock, shards::DirLock::acquire(cfg.run_dir, "rold train"));
+    if (!lock.takeover_message().empty()) log(lock.takeover_message());
     remove_unfinished_checkpoints(cfg.run_dir);
     set_compute_threads(1);  // the threads run data-parallel replicas (DataParallel)
     ROLD_ASSIGN_OR_RETURN(sampler, WindowSampler::open(cfg.data));
