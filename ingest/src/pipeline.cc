@@ -6,9 +6,11 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <filesystem>
 #include <thread>
 
 #include "commit.h"
+#include "rold/shards/dir_lock.h"
 #include "stages.h"
 #include "units.h"
 
@@ -85,6 +87,14 @@ class Progress {
 Result<json> run_ingest(const IngestOptions& opt) {
   const auto t0 = Clock::now();
   ROLD_ASSIGN_OR_RETURN(std::unique_ptr<IngestPlan> plan, plan_ingest(opt));
+  // One writer per output, held until everything below (the committer too) is gone: taken
+  // before the output's manifest and state are read, so that what they say stays true.
+  std::error_code ec;
+  std::filesystem::create_directories(opt.output, ec);
+  if (ec) return io_error("cannot create " + opt.output + ": " + ec.message());
+  ROLD_ASSIGN_OR_RETURN(shards::DirLock lock, shards::DirLock::acquire(opt.output, "rold ingest"));
+  if (opt.progress && !lock.takeover_message().empty())
+    std::fprintf(opt.progress, "rold ingest: %s\n", lock.takeover_message().c_str());
   ROLD_ASSIGN_OR_RETURN(ResumePoint resume, find_resume_point(opt.output, plan.get()));
   if (resume.finished) {  // returned with this run's (empty) figures
     json report = std::move(*resume.finished);

@@ -37,9 +37,11 @@ import math
 import os
 import random
 import shutil
+import signal
 import struct
 import subprocess
 import sys
+import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import tfrecord_decode as td  # noqa: E402  (reader of rold's output only)
@@ -1057,6 +1059,68 @@ def rerun_of_finished_ingest_changes_nothing(ctx):
     changed = sorted(k for k in set(first) | set(now) if first.get(k) != now.get(k))
     check(changed == [], f"re-running the finished ingest rewrote {changed} (docs/ingest.md: 'Running a finished "
                          f"command again changes nothing')")
+
+
+def lock_holder(out):
+    """The pid the lock file <out>/.rold.lock names, None while there is none."""
+    try:
+        with open(os.path.join(out, ".rold.lock")) as f:
+            return json.load(f)["pid"]
+    except (OSError, ValueError, KeyError):
+        return None
+
+
+@case
+def second_ingest_on_a_running_output_is_refused(ctx):
+    """Issue: a second `rold ingest` on an output while the first runs is refused at start
+    with the holder's pid, leaves every file of the first as it was, and the first ends with
+    the shard set of an undisturbed run."""
+    inp, _ = ctx.sources()
+    ref = os.path.join(ctx.work, "ref")
+    ctx.ingest(inp, ref, rc=0)
+    check(not os.path.exists(os.path.join(ref, ".rold.lock")), "a finished ingest leaves its lock file")
+    args = ["ingest", "--registry", ctx.registry, "--input", inp, "--workers", "2", "--quiet"]
+    # The ingest is short: caught holding its lock within a few tries, then held still, so
+    # that the files compared below can change only through the second writer.
+    for attempt in range(10):
+        out = os.path.join(ctx.work, f"out-{attempt}")
+        p = subprocess.Popen([ctx.rold, *args, "--output", out], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                             text=True)
+        end = time.time() + 60
+        while p.poll() is None and lock_holder(out) != p.pid and time.time() < end:
+            time.sleep(0.0005)
+        if p.poll() is None and lock_holder(out) == p.pid:
+            os.kill(p.pid, signal.SIGSTOP)
+            break
+        p.communicate(timeout=60)
+    else:
+        raise Failure("the first ingest was never caught running (10 tries)")
+    try:
+        before = snapshot(out)
+        t0 = time.time()
+        second = ctx.run(*args, "--output", out)
+        took = time.time() - t0
+        after = snapshot(out)
+        os.kill(p.pid, signal.SIGCONT)
+        check(second.returncode == 3, f"the second ingest exited {second.returncode}, expected 3: {second.stderr!r}")
+        check(took < 20, f"the refusal took {took:.1f} s")
+        check(f"{out} is in use: another rold ingest (pid {p.pid}, started " in second.stderr and
+              f"kill {p.pid}" in second.stderr, f"the refusal does not name the holder: {second.stderr!r}")
+        changed = sorted(k for k in set(before) | set(after) if before.get(k) != after.get(k))
+        check(changed == [], f"the refused ingest changed {changed} of the first one's files")
+        _, err = p.communicate(timeout=120)
+    finally:
+        if p.poll() is None:
+            os.kill(p.pid, signal.SIGCONT)
+            p.kill()
+            p.wait()
+    check(p.returncode == 0, f"the first ingest exited {p.returncode}: {err[-1500:]}")
+    check(shard_files(out) == shard_files(ref), "the first ingest's shards differ from an undisturbed run's")
+    check(load_json(os.path.join(out, "manifest.json"))["subsets"] == load_json(os.path.join(ref, "manifest.json"))["subsets"],
+          "the first ingest's manifest differs from an undisturbed run's")
+    check(not os.path.exists(os.path.join(out, ".rold.lock")), "the first ingest left its lock file")
+    ctx.run("verify", out, rc=0)
+    print(f"caught the first ingest at try {attempt + 1}; refused in {took:.2f} s: {second.stderr.strip()}")
 
 
 @case

@@ -62,7 +62,9 @@ void add_ingest_command(CLI::App& root, Action* action) {
       "Exit codes: 0 ok, 1 usage error, 2 data error, 3 I/O error, 4 internal error, 5 source data lost: the\n"
       "shard set is written and committed without the records that could not be read (bad checksum,\n"
       "truncation, undecodable Example or image, unreadable HDF5 dataset), a WARNING line on stderr names the\n"
-      "first; --allow-data-loss makes that 0. Episodes a check or the registry filters out are not a loss.");
+      "first; --allow-data-loss makes that 0. Episodes a check or the registry filters out are not a loss.\n"
+      "One writer per output: while an ingest holds <output>/.rold.lock, a second one there exits 3\n"
+      "naming the holder's pid; a killed ingest's lock is taken over by the next.");
   c->callback([f, action] { *action = [f] { return run_ingest_command(*f); }; });
 }
 
