@@ -9,6 +9,7 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <map>
 
 #include <gtest/gtest.h>
 
@@ -18,6 +19,7 @@
 #include "ingest/oxe_fixture.h"
 #include "rold/normalize/encoder.h"
 #include "rold/normalize/image.h"
+#include "rold/shards/dir_lock.h"
 #include "rold/shards/file_io.h"
 #include "rold/shards/reader.h"
 #include "rold/trainer/data.h"
@@ -293,6 +295,37 @@ TEST(Pipeline, ResumeAfterStopEqualsUninterrupted) {
   ASSERT_TRUE(third.ok());
   EXPECT_EQ((*third)["totals"]["episodes_this_run"], 0);
   EXPECT_TRUE(shard_bytes(f.root + "/parts") == a);
+}
+
+// {relative path: bytes} of every file under dir.
+std::map<std::string, std::string> all_bytes(const std::string& dir) {
+  std::map<std::string, std::string> out;
+  for (const auto& e : fs::recursive_directory_iterator(dir))
+    if (e.is_regular_file()) out[fs::relative(e.path(), dir).string()] = *shards::read_file(e.path().string());
+  return out;
+}
+
+TEST(Pipeline, AnOutputAnotherWriterHoldsIsRefusedAndLeftAsItWas) {
+  Fixture f("pipeline_locked");
+  auto opt = f.options("out", 2);
+  opt.stop_after_units = 2;
+  ASSERT_TRUE(run_ingest(opt).ok());
+  EXPECT_FALSE(fs::exists(opt.output + "/.rold.lock")) << "released at the end of the ingest";
+  opt.stop_after_units = 0;
+  {
+    auto other = shards::DirLock::acquire(opt.output, "rold ingest");  // another open file: another writer
+    ASSERT_TRUE(other.ok()) << other.status().to_string();
+    const auto before = all_bytes(opt.output);
+    auto r = run_ingest(opt);
+    ASSERT_FALSE(r.ok());
+    EXPECT_EQ(r.status().code(), StatusCode::kAlreadyExists);
+    const std::string want = opt.output + " is in use: another rold ingest (pid " + std::to_string(::getpid()) + ",";
+    EXPECT_EQ(r.status().message().rfind(want, 0), 0u) << r.status().message();
+    EXPECT_TRUE(all_bytes(opt.output) == before) << "the refused ingest changed the holder's files";
+  }
+  auto r = run_ingest(opt);  // released: the ingest goes on from its last unit
+  ASSERT_TRUE(r.ok()) << r.status().to_string();
+  EXPECT_EQ((*r)["complete"], true);
 }
 
 TEST(Pipeline, KillNineAtRandomPointsThenResume) {

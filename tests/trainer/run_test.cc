@@ -1,17 +1,21 @@
-// The training daemon: overfitting, exact resume, corrupt-checkpoint fallback, stop with a
-// loadable checkpoint, fine-tuning with the state token, configuration errors.
+// The training daemon: overfitting, exact resume, corrupt-checkpoint fallback, one writer per
+// run directory, stop with a loadable checkpoint, fine-tuning with the state token,
+// configuration errors.
 #include "rold/trainer/run.h"
 
 #include <gtest/gtest.h>
+#include <unistd.h>
 
 #include <atomic>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <thread>
 #include <vector>
 
 #include "rold/normalize/stats.h"
+#include "rold/shards/dir_lock.h"
 #include "rold/shards/file_io.h"
 #include "rold/shards/writer.h"
 #include "rold/trainer/checkpoint.h"
@@ -281,6 +285,41 @@ TEST(Run, CorruptLatestCheckpointFallsBackToThePrevious) {
   EXPECT_EQ(r.value().resumed_from, fs::absolute(c.run_dir + "/step-0000020").lexically_normal().string());
   ASSERT_FALSE(r.value().messages.empty());
   EXPECT_NE(r.value().messages[0].find("rejected"), std::string::npos);
+}
+
+// {relative path: bytes} of every file under root.
+std::map<std::string, std::string> files_under(const std::string& root) {
+  std::map<std::string, std::string> out;
+  for (const auto& e : fs::recursive_directory_iterator(root))
+    if (e.is_regular_file()) out[fs::relative(e.path(), root).string()] = *shards::read_file(e.path().string());
+  return out;
+}
+
+TEST(Run, ARunDirectoryAnotherWriterHoldsIsRefusedAndLeftAsItWas) {
+  shards::testing::ScratchDir dir;
+  const std::string root = dir.path();
+  ASSERT_TRUE(testing_support::write_window_set(root + "/shards", {{"a", 6, 30}}, 16, 8, 0).ok());
+  RunConfig c = small_run(root + "/run", root + "/shards");
+  c.stop_after = 20;
+  ASSERT_TRUE(run_training(c).ok());
+  EXPECT_FALSE(fs::exists(c.run_dir + "/.rold.lock")) << "released at the end of the run";
+  c.stop_after = -1;
+  {
+    auto other = shards::DirLock::acquire(c.run_dir, "rold train");  // another open file: another writer
+    ASSERT_TRUE(other.ok()) << other.status().to_string();
+    const auto before = files_under(c.run_dir);
+    auto r = run_training(c);
+    ASSERT_FALSE(r.ok());
+    EXPECT_EQ(r.status().code(), StatusCode::kAlreadyExists);
+    EXPECT_NE(r.status().message().find("is in use: another rold train (pid " + std::to_string(::getpid()) + ","),
+              std::string::npos)
+        << r.status().message();
+    EXPECT_TRUE(files_under(c.run_dir) == before) << "the refused run changed the holder's files";
+  }
+  auto r = run_training(c);  // released: the run goes on from its checkpoint
+  ASSERT_TRUE(r.ok()) << r.status().to_string();
+  EXPECT_TRUE(r.value().resumed);
+  EXPECT_TRUE(r.value().finished);
 }
 
 TEST(Run, StopRequestWritesALoadableCheckpoint) {
