@@ -55,6 +55,7 @@ set(ROLD_TRAIN_DRIVER ${ROLD_CLI_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/train_test.
 add_test(NAME cli.train_fixture COMMAND ${ROLD_TRAIN_DRIVER} --make-fixture)
 set_tests_properties(cli.train_fixture PROPERTIES LABELS cli FIXTURES_SETUP rold_train_shards TIMEOUT 300)
 foreach(case kill9_resume_gives_identical_losses sigterm_writes_a_checkpoint_and_exits_zero bad_configs_name_the_key
+             second_train_on_a_running_run_is_refused killed_run_lock_is_taken_over_and_resumes
              demo_runs_the_main_job)
   add_test(NAME cli.train.${case} COMMAND ${ROLD_TRAIN_DRIVER} ${case})
   set_tests_properties(cli.train.${case} PROPERTIES LABELS cli FIXTURES_REQUIRED rold_train_shards TIMEOUT 900)
@@ -87,7 +88,7 @@ set(ROLD_INGEST_CASES
   features_json_that_does_not_parse_is_a_whole_run_error dataset_info_that_does_not_parse_is_a_whole_run_error
   missing_listed_shard_is_a_whole_run_error finished_output_survives_changed_and_damaged_inputs
   rerun_of_finished_ingest_changes_nothing finished_output_refuses_same_size_damage
-  sim_corpus_is_read_by_an_independent_rlds_reader)
+  sim_corpus_is_read_by_an_independent_rlds_reader second_ingest_on_a_running_output_is_refused)
 foreach(case IN LISTS ROLD_INGEST_CASES)
   add_test(NAME cli.ingest.${case} COMMAND ${ROLD_INGEST_DRIVER} ${case})
   set_tests_properties(cli.ingest.${case} PROPERTIES LABELS cli FIXTURES_REQUIRED rold_ingest_sources TIMEOUT 120)
