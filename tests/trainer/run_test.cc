@@ -186,30 +186,30 @@ TEST(Run, ScaleLatentsIsMeasuredKeptAndResumedExactly) {
   for (const auto& l : log) logged |= l.find("latent scale") != std::string::npos;
   EXPECT_TRUE(logged);
 
-  // 1 / std of the posterior samples: measure it again on the ATA's own encodings of the
-  // sampler's first batches; posterior noise makes it approximate.
-  {
-    WindowOptions wo = small_run("", root + "/oxe").data;
-    auto sampler = WindowSampler::open(wo).value();
+  // The std of the ATA's latents of the sampler's first 16 batches: its posterior samples
+  // (rng given: approximate, the noise is not the run's) or its means (exact).
+  auto latent_std = [&](Rng* r) {
+    auto sampler = WindowSampler::open(small_run("", root + "/oxe").data).value();
     auto a = load_model(ata.run_dir + "/step-0000020/model.safetensors").value();
-    Rng r(99);
     double sum = 0, sum2 = 0;
     size_t n = 0;
     for (int i = 0; i < 16; ++i) {
       Batch b;
-      ASSERT_TRUE(sampler->next(16, &b).ok());
+      EXPECT_TRUE(sampler->next(16, &b).ok());
       std::vector<float> mean(size_t(b.B) * a->config().dz), lv(mean.size());
       a->ata_encode(b.inputs(), mean.data(), lv.data());
       for (size_t k = 0; k < mean.size(); ++k) {
-        const double z = mean[k] + std::exp(0.5 * lv[k]) * r.normal();
+        const double z = r ? mean[k] + std::exp(0.5 * lv[k]) * r->normal() : double(mean[k]);
         sum += z;
         sum2 += z * z;
       }
       n += mean.size();
     }
-    const double sd = std::sqrt(sum2 / n - (sum / n) * (sum / n));
-    EXPECT_NEAR(s * sd, 1.0, 0.1) << "scale " << s << ", std " << sd;
-  }
+    return std::sqrt(sum2 / n - (sum / n) * (sum / n));
+  };
+  Rng r(99);
+  const double sd = latent_std(&r);
+  EXPECT_NEAR(s * sd, 1.0, 0.1) << "scale " << s << ", std " << sd;
 
   // Without it: scale 1, and the same training batches (the first train loss of the phase
   // differs only through the scale, so compare the sampler positions of the checkpoints).
@@ -233,23 +233,8 @@ TEST(Run, ScaleLatentsIsMeasuredKeptAndResumedExactly) {
     auto r = run_training(c);
     ASSERT_TRUE(r.ok()) << r.status().to_string();
     const double sm = load_model(r.value().last_checkpoint + "/model.safetensors").value()->config().latent_scale;
-    auto sampler = WindowSampler::open(c.data).value();
-    auto a = load_model(ata.run_dir + "/step-0000020/model.safetensors").value();
-    double sum = 0, sum2 = 0;
-    size_t n = 0;
-    for (int i = 0; i < 16; ++i) {
-      Batch b;
-      ASSERT_TRUE(sampler->next(16, &b).ok());
-      std::vector<float> mu(size_t(b.B) * a->config().dz), lv(mu.size());
-      a->ata_encode(b.inputs(), mu.data(), lv.data());
-      for (float v : mu) {
-        sum += v;
-        sum2 += double(v) * v;
-      }
-      n += mu.size();
-    }
-    const double sd = std::sqrt(sum2 / n - (sum / n) * (sum / n));
-    EXPECT_NEAR(sm * sd, 1.0, 1e-4) << "scale " << sm << ", std of the means " << sd;
+    const double sd_means = latent_std(nullptr);
+    EXPECT_NEAR(sm * sd_means, 1.0, 1e-4) << "scale " << sm << ", std of the means " << sd_means;
     EXPECT_GT(sm, s) << "the means spread less than the posterior samples";
     EXPECT_NE(metrics_of(root + "/mean").front().dump(), metrics_of(root + "/full").front().dump());
   }
