@@ -23,6 +23,7 @@
 #include "rold/shards/file_io.h"
 #include "rold/shards/reader.h"
 #include "rold/trainer/data.h"
+#include "shards/testing.h"
 
 namespace rold::ingest {
 namespace {
@@ -297,14 +298,6 @@ TEST(Pipeline, ResumeAfterStopEqualsUninterrupted) {
   EXPECT_TRUE(shard_bytes(f.root + "/parts") == a);
 }
 
-// {relative path: bytes} of every file under dir.
-std::map<std::string, std::string> all_bytes(const std::string& dir) {
-  std::map<std::string, std::string> out;
-  for (const auto& e : fs::recursive_directory_iterator(dir))
-    if (e.is_regular_file()) out[fs::relative(e.path(), dir).string()] = *shards::read_file(e.path().string());
-  return out;
-}
-
 TEST(Pipeline, AnOutputAnotherWriterHoldsIsRefusedAndLeftAsItWas) {
   Fixture f("pipeline_locked");
   auto opt = f.options("out", 2);
@@ -315,13 +308,13 @@ TEST(Pipeline, AnOutputAnotherWriterHoldsIsRefusedAndLeftAsItWas) {
   {
     auto other = shards::DirLock::acquire(opt.output, "rold ingest");  // another open file: another writer
     ASSERT_TRUE(other.ok()) << other.status().to_string();
-    const auto before = all_bytes(opt.output);
+    const auto before = shards::testing::files_under(opt.output);
     auto r = run_ingest(opt);
     ASSERT_FALSE(r.ok());
     EXPECT_EQ(r.status().code(), StatusCode::kAlreadyExists);
     const std::string want = opt.output + " is in use: another rold ingest (pid " + std::to_string(::getpid()) + ",";
     EXPECT_EQ(r.status().message().rfind(want, 0), 0u) << r.status().message();
-    EXPECT_TRUE(all_bytes(opt.output) == before) << "the refused ingest changed the holder's files";
+    EXPECT_TRUE(shards::testing::files_under(opt.output) == before) << "the refused ingest changed the holder's files";
   }
   auto r = run_ingest(opt);  // released: the ingest goes on from its last unit
   ASSERT_TRUE(r.ok()) << r.status().to_string();

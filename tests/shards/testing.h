@@ -4,6 +4,7 @@
 #include <filesystem>
 #include <fstream>
 #include <initializer_list>
+#include <map>
 #include <random>
 #include <string>
 
@@ -48,6 +49,16 @@ inline std::string slurp(const std::string& path) {
 inline void spit(const std::string& path, const std::string& data) {
   std::ofstream out(path, std::ios::binary | std::ios::trunc);
   out.write(data.data(), static_cast<std::streamsize>(data.size()));
+}
+
+// {relative path: bytes} of every file under root, to see that a command left a directory
+// as it was.
+inline std::map<std::string, std::string> files_under(const std::string& root) {
+  namespace fs = std::filesystem;
+  std::map<std::string, std::string> out;
+  for (const auto& e : fs::recursive_directory_iterator(root))
+    if (e.is_regular_file()) out[fs::relative(e.path(), root).string()] = slurp(e.path().string());
+  return out;
 }
 
 inline SyntheticOptions small_options(const std::string& subset) {

@@ -304,14 +304,6 @@ TEST(Run, CorruptLatestCheckpointFallsBackToThePrevious) {
   EXPECT_NE(r.value().messages[0].find("rejected"), std::string::npos);
 }
 
-// {relative path: bytes} of every file under root.
-std::map<std::string, std::string> files_under(const std::string& root) {
-  std::map<std::string, std::string> out;
-  for (const auto& e : fs::recursive_directory_iterator(root))
-    if (e.is_regular_file()) out[fs::relative(e.path(), root).string()] = *shards::read_file(e.path().string());
-  return out;
-}
-
 TEST(Run, ARunDirectoryAnotherWriterHoldsIsRefusedAndLeftAsItWas) {
   shards::testing::ScratchDir dir;
   const std::string root = dir.path();
@@ -324,14 +316,14 @@ TEST(Run, ARunDirectoryAnotherWriterHoldsIsRefusedAndLeftAsItWas) {
   {
     auto other = shards::DirLock::acquire(c.run_dir, "rold train");  // another open file: another writer
     ASSERT_TRUE(other.ok()) << other.status().to_string();
-    const auto before = files_under(c.run_dir);
+    const auto before = shards::testing::files_under(c.run_dir);
     auto r = run_training(c);
     ASSERT_FALSE(r.ok());
     EXPECT_EQ(r.status().code(), StatusCode::kAlreadyExists);
     EXPECT_NE(r.status().message().find("is in use: another rold train (pid " + std::to_string(::getpid()) + ","),
               std::string::npos)
         << r.status().message();
-    EXPECT_TRUE(files_under(c.run_dir) == before) << "the refused run changed the holder's files";
+    EXPECT_TRUE(shards::testing::files_under(c.run_dir) == before) << "the refused run changed the holder's files";
   }
   auto r = run_training(c);  // released: the run goes on from its checkpoint
   ASSERT_TRUE(r.ok()) << r.status().to_string();
