@@ -242,8 +242,9 @@ struct Trainer {
 
   // train.scale_latents: latent_scale = 1 / the std of the latents the LPG trains on (the
   // frozen ATA's posterior samples z = mean + std * noise, or with lpg_latent: mean the
-  // means) of the next kScaleBatches training batches, every value of z together (latent diffusion's scale_by_std). The window stream
-  // is put back where it was, so the phase trains on the batches it would have without.
+  // means) of the next kScaleBatches training batches, every value of z together (latent
+  // diffusion's scale_by_std). The window stream is put back where it was, so the phase
+  // trains on the batches it would have without.
   static constexpr int kScaleBatches = 16;
   Status scale_latents() {
     const SamplerPosition at = sampler->position();
@@ -267,14 +268,15 @@ struct Trainer {
     }
     ROLD_RETURN_IF_ERROR(sampler->seek(at));
     const double mu = sum / double(n), sd = std::sqrt(std::max(0.0, sum2 / double(n) - mu * mu));
+    const char* what = cfg.lpg_on_mean ? "posterior means" : "posterior samples";
     if (!(sd > 0) || !std::isfinite(sd))
-      return data_error("train.scale_latents: the ATA's posterior samples have std " + std::to_string(sd));
+      return data_error(std::string("train.scale_latents: the ATA's ") + what + " have std " + std::to_string(sd));
     model->set_latent_scale(1.0 / sd);
     replicas.reset();  // the replicas are made from the model's config
     replicas = std::make_unique<DataParallel>(*model, cfg.threads);
     char line[160];
-    std::snprintf(line, sizeof line, "phase lpg: latent scale %.5g (1 / the std %.5g of %zu posterior samples)",
-                  1.0 / sd, sd, n);
+    std::snprintf(line, sizeof line, "phase lpg: latent scale %.5g (1 / the std %.5g of %zu %s)", 1.0 / sd, sd, n,
+                  what);
     log(line);
     return Status();
   }

@@ -60,6 +60,11 @@ Result<json> yaml_to_json(const std::string& text, const std::string& name) {
   }
 }
 
+Result<bool> parse_lpg_latent(const std::string& name) {
+  if (name == "sample" || name == "mean") return name == "mean";
+  return invalid_argument("expected sample or mean, got '" + name + "'");
+}
+
 Result<RunConfig> RunConfig::from_yaml_text(const std::string& text, const std::string& name) {
   ROLD_ASSIGN_OR_RETURN(json root, yaml_to_json(text, name));
   RunConfig c;
@@ -108,9 +113,10 @@ Result<RunConfig> RunConfig::from_yaml_text(const std::string& text, const std::
       g.get("scale_latents", &c.scale_latents);
       std::string lpg_latent = "sample";
       g.get("lpg_latent", &lpg_latent);
-      if (lpg_latent != "sample" && lpg_latent != "mean")
-        problems.push_back({"train.lpg_latent", "expected sample or mean, got '" + lpg_latent + "'"});
-      c.lpg_on_mean = lpg_latent == "mean";
+      if (auto on_mean = parse_lpg_latent(lpg_latent); on_mean.ok())
+        c.lpg_on_mean = *on_mean;
+      else
+        problems.push_back({"train.lpg_latent", on_mean.status().message()});
       g.get("log_every", &c.log_every);
       g.get("stop_after", &c.stop_after);
     }

@@ -178,8 +178,8 @@ Result<ExperimentConfig> ExperimentConfig::from_yaml_text(const std::string& tex
     if (t->steps < 1 || t->batch < 1 || !(t->peak_lr > 0))
       bad("pretrain/finetune", "steps, batch and peak_lr must be > 0");
     if (!(t->ema_decay >= 0 && t->ema_decay < 1)) bad("pretrain/finetune", "ema_decay must be in [0, 1)");
-    if (t->lpg_latent != "sample" && t->lpg_latent != "mean")
-      bad("pretrain/finetune", "lpg_latent must be sample or mean, got '" + t->lpg_latent + "'");
+    if (auto on_mean = trainer::parse_lpg_latent(t->lpg_latent); !on_mean.ok())
+      bad("pretrain/finetune", "lpg_latent: " + on_mean.status().message());
   }
   if (!problems.empty()) {
     std::string m = name + ": " + std::to_string(problems.size()) + " problem(s):";

@@ -76,7 +76,7 @@ trainer::RunConfig base_run(const ExperimentConfig& cfg, const TrainSettings& t,
   c.batch = t.batch;
   c.steps = t.steps;
   c.scale_latents = t.scale_latents;
-  c.lpg_on_mean = t.lpg_latent == "mean";
+  c.lpg_on_mean = trainer::parse_lpg_latent(t.lpg_latent).value();  // checked by the config reader
   c.optim.peak_lr = t.peak_lr;
   c.optim.warmup = t.warmup;
   c.optim.ema_decay = t.ema_decay;

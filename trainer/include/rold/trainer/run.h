@@ -104,6 +104,11 @@ struct RunHooks {
   const std::atomic<bool>* stop = nullptr;  // set by SIGTERM/SIGINT: checkpoint and return
 };
 
+// train.lpg_latent (and the experiment's pretrain/finetune lpg_latent): "sample" -> false,
+// "mean" -> true (RunConfig::lpg_on_mean); InvalidArgument "expected sample or mean, got ..."
+// otherwise.
+Result<bool> parse_lpg_latent(const std::string& name);
+
 // A YAML document as JSON, for the configurations read key by key (scalars: quoted ones are
 // strings; true/false, null/~, integers and numbers are typed). A syntax error names `name`.
 Result<nlohmann::json> yaml_to_json(const std::string& text, const std::string& name);
