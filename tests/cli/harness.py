@@ -3,6 +3,8 @@
 Each script runs as its own process, so CASES holds that script's cases only.
 """
 import argparse
+import hashlib
+import os
 import shutil
 import subprocess
 import sys
@@ -22,6 +24,17 @@ class Failure(Exception):
 def check(cond, what):
     if not cond:
         raise Failure(what)
+
+
+def snapshot(root):
+    """{relative path: sha256} of every file under root, to see that a command left it as it was."""
+    out = {}
+    for d, _, files in os.walk(root):
+        for name in files:
+            p = os.path.join(d, name)
+            with open(p, "rb") as f:
+                out[os.path.relpath(p, root)] = hashlib.sha256(f.read()).hexdigest()
+    return out
 
 
 def run_rold(rold, *args, rc=None, timeout=120):

@@ -31,7 +31,6 @@ section of the manifest is compared with exact percentiles of these values. Corr
 the independent input check the documented errors (docs/ingest.md "Errors") and that a
 finished output directory is never touched by a refused or failing re-run.
 """
-import hashlib
 import json
 import math
 import os
@@ -46,7 +45,7 @@ import time
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import tfrecord_decode as td  # noqa: E402  (reader of rold's output only)
 import harness  # noqa: E402
-from harness import Failure, case, check  # noqa: E402
+from harness import Failure, case, check, snapshot  # noqa: E402
 
 REL_TOL, ABS_TOL = 1e-5, 1e-6  # float32 storage of the unified action
 MIN_STEPS = 8
@@ -560,17 +559,6 @@ def read_output(out):
 def load_json(path):
     with open(path, encoding="utf-8") as f:
         return json.load(f)
-
-
-def snapshot(root):
-    """{relative path: sha256} of every file under root."""
-    out = {}
-    for d, _, files in os.walk(root):
-        for name in files:
-            p = os.path.join(d, name)
-            with open(p, "rb") as f:
-                out[os.path.relpath(p, root)] = hashlib.sha256(f.read()).hexdigest()
-    return out
 
 
 # ---- the comparisons --------------------------------------------------------------------------

@@ -22,7 +22,7 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import harness  # noqa: E402
-from harness import Failure, case, check  # noqa: E402
+from harness import Failure, case, check, snapshot  # noqa: E402
 
 # A small model and schedule: a few seconds per run, checkpoints every 10 steps.
 CONFIG = """\
@@ -187,16 +187,6 @@ def lock_holder(path):
             return json.load(f)["pid"]
     except (OSError, ValueError, KeyError):
         return None
-
-
-def snapshot(root):
-    """{relative path: bytes} of every file under root."""
-    out = {}
-    for d, _, files in os.walk(root):
-        for name in files:
-            with open(os.path.join(d, name), "rb") as f:
-                out[os.path.relpath(os.path.join(d, name), root)] = f.read()
-    return out
 
 
 def final_files(run):
