@@ -69,7 +69,7 @@ set(ROLD_EXPERIMENT_DRIVER ${ROLD_CLI_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/experi
     --rold $<TARGET_FILE:rold> --work ${CMAKE_CURRENT_BINARY_DIR}/experiment-work --configs ${PROJECT_SOURCE_DIR}/configs)
 foreach(case smoke_experiment_writes_every_cell_and_resumes_after_sigkill policy_path_keeps_its_success_floor
              horizon_study_trains_each_h_and_draws_its_latents single_task_mode_fine_tunes_one_policy_per_task
-             bad_configuration_names_the_key trained_encoder_all_views_ema_and_latent_scale_reach_every_method)
+             bad_configuration_names_the_key trained_encoder_all_views_ema_latent_scale_and_prediction_reach_every_method)
   add_test(NAME cli.experiment.${case} COMMAND ${ROLD_EXPERIMENT_DRIVER} ${case})
   set_tests_properties(cli.experiment.${case} PROPERTIES LABELS cli TIMEOUT 1200)
 endforeach()

@@ -198,13 +198,14 @@ def single_task_mode_fine_tunes_one_policy_per_task(ctx):
 
 
 @case
-def trained_encoder_all_views_ema_and_latent_scale_reach_every_method(ctx):
+def trained_encoder_all_views_ema_latent_scale_and_prediction_reach_every_method(ctx):
     cfg = os.path.join(ctx.work, "encoder.yaml")
     with open(cfg, "w") as f:
         f.write(HORIZON_CONFIG.replace("speed: {task: lift, data: ph, episodes: 1, samplers: [ddim-10]}\n", "")
                 .replace("horizon_study: {horizons: [4, 8], windows: 120}",
                          "image_encoder: {steps: 3, batch: 8}\nall_views: true")
-                .replace("warmup: 5}\neval", "warmup: 5, ema_decay: 0.9, scale_latents: true}\neval"))
+                .replace("warmup: 5}\nfinetune", "warmup: 5, prediction: sample}\nfinetune")
+                .replace("warmup: 5}\neval", "warmup: 5, ema_decay: 0.9, scale_latents: true, prediction: sample}\neval"))
     out = os.path.join(ctx.work, "out")
     harness.run_rold(ctx.rold, "experiment", "--config", cfg, "--registry", ctx.registry, "--output", out, rc=0,
                      timeout=900)
@@ -228,8 +229,11 @@ def trained_encoder_all_views_ema_and_latent_scale_reach_every_method(ctx):
         check(scaled == (c["row"] == "rold"), f"{c['row']}: train {run['config']['train']}")
         with open(os.path.join(out, c["checkpoint"], "model.safetensors"), "rb") as f:  # the safetensors header's model config
             header = json.loads(f.read(struct.unpack("<Q", f.read(8))[0]))
-        scale = json.loads(header["__metadata__"]["config"]).get("latent_scale", 1.0)
+        model = json.loads(header["__metadata__"]["config"])
+        scale = model.get("latent_scale", 1.0)
         check((scale != 1.0) == (c["row"] == "rold"), f"{c['row']}: latent_scale {scale}")
+        # both denoisers (the LPG's and DP's) predict x0
+        check(model.get("prediction") == "sample", f"{c['row']}: prediction {model.get('prediction')}")
     # The encoder's settings are in the data fingerprint: a changed encoder re-runs everything.
     with open(os.path.join(out, "data", "done.json")) as f:
         check(json.load(f)["image_encoder"]["steps"] == 3, "the data fingerprint lacks the encoder")

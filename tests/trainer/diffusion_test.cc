@@ -23,6 +23,43 @@ TEST(Schedule, LinearBetasAndAlphaBar) {
     EXPECT_NEAR(s.t_of_sigma(s.sigma(t)), t, 1e-9);
 }
 
+TEST(Schedule, AlphaBarAtARealTimestep) {
+  const auto s = NoiseSchedule::linear();
+  for (int t : {0, 1, 500, 999}) EXPECT_EQ(s.alpha_bar_at(t), s.alpha_bar(t));
+  const double mid = s.alpha_bar_at(10.5);
+  EXPECT_LT(mid, s.alpha_bar(10));
+  EXPECT_GT(mid, s.alpha_bar(11));
+  EXPECT_NEAR(1.0 / (1.0 + std::pow(s.sigma(10.5), 2)), mid, 1e-15);
+}
+
+// Every target converts back to the noise it was made with, at both ends of the schedule.
+TEST(Prediction, TargetsConvertBackToEpsilon) {
+  const auto s = NoiseSchedule::linear();
+  for (Prediction p : {Prediction::kEpsilon, Prediction::kSample, Prediction::kV}) {
+    for (int t : {0, 1, 480, 999}) {
+      const double ab = s.alpha_bar(t);
+      const std::vector<double> x0{0.3, -1.7, 4.0}, eps{1.1, 0.2, -2.5};
+      std::vector<double> target(3), x_t(3);
+      prediction_target(p, ab, x0.data(), eps.data(), target.data(), 3);
+      for (int i = 0; i < 3; ++i) x_t[i] = std::sqrt(ab) * x0[i] + std::sqrt(1 - ab) * eps[i];
+      if (p == Prediction::kSample) {
+        EXPECT_EQ(target, x0);
+      } else if (p == Prediction::kEpsilon) {
+        EXPECT_EQ(target, eps);
+      } else {
+        EXPECT_NEAR(target[0], std::sqrt(ab) * 1.1 - std::sqrt(1 - ab) * 0.3, 1e-15);
+      }
+      to_epsilon(p, ab, x_t.data(), target.data(), 3);
+      for (int i = 0; i < 3; ++i) EXPECT_NEAR(target[i], eps[i], 1e-9) << kPredictionNames[int(p)] << " t=" << t;
+    }
+  }
+  EXPECT_EQ(parse_prediction("v_prediction").value(), Prediction::kV);
+  EXPECT_EQ(parse_prediction("sample").value(), Prediction::kSample);
+  const auto bad = parse_prediction("x0");
+  ASSERT_FALSE(bad.ok());
+  EXPECT_NE(bad.status().message().find("epsilon, sample or v_prediction, got 'x0'"), std::string::npos);
+}
+
 TEST(Ddim, LeadingSpacing) {
   const auto s = NoiseSchedule::linear();
   const auto ts = ddim_timesteps(s, 50);

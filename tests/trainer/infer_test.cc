@@ -112,9 +112,11 @@ struct Case {
 };
 
 // A model of `kind` shaped by k, every parameter but pe moved off its initialisation.
-std::unique_ptr<Model<float>> noisy_model(ModelKind kind, const Case& k, Rng& rng) {
+std::unique_ptr<Model<float>> noisy_model(ModelKind kind, const Case& k, Rng& rng,
+                                          Prediction prediction = Prediction::kEpsilon) {
   ModelConfig c;
   c.kind = kind;
+  c.prediction = prediction;
   c.d = k.d;
   c.heads = k.heads;
   c.n_img = k.n_img;
@@ -213,6 +215,45 @@ TEST(InferSession, DpMatchesTheReferenceForward) {
       for (size_t i = 0; i < got.size(); ++i)
         ASSERT_NEAR(got[i], want[i], 1e-4f * (1 + std::abs(want[i])))
             << "dp d=" << k.d << " B=" << B << " t=" << t << " at " << i;
+    }
+  }
+}
+
+// A denoiser trained for x0 or v: the session and the reference forward both return epsilon,
+// the network's output converted once (the same weights as an epsilon model give the raw
+// output).
+TEST(InferSession, ConvertsTheConfiguredPredictionToEpsilon) {
+  const Case k{32, 4, 1, 0, 64, 3, 2, false, false};
+  static const NoiseSchedule sched = NoiseSchedule::linear();
+  for (ModelKind kind : {ModelKind::kLpg, ModelKind::kDp}) {
+    for (Prediction p : {Prediction::kSample, Prediction::kV}) {
+      Rng r_raw(8), r(8);
+      auto raw = noisy_model(kind, k, r_raw);
+      auto m = noisy_model(kind, k, r, p);
+      const ModelConfig& c = m->config();
+      const Conditions cond(c, k.B, r);
+      const int n = kind == ModelKind::kLpg ? c.dz : c.h * c.A;
+      const auto x = normal_vec(r, size_t(k.B) * n);
+      InferSession s(*m, k.B, k.threads);
+      s.set_condition(cond.in);
+      std::vector<float> out(x.size()), want(x.size()), got(x.size());
+      for (float t : {0.f, 500.f, 999.f}) {
+        const std::vector<float> tb(k.B, t);
+        if (kind == ModelKind::kLpg) {
+          raw->lpg_epsilon(cond.in, x.data(), tb.data(), out.data());
+          m->lpg_epsilon(cond.in, x.data(), tb.data(), want.data());
+          s.lpg_epsilon(x.data(), t, got.data());
+        } else {
+          raw->dp_epsilon(cond.in, x.data(), tb.data(), out.data());
+          m->dp_epsilon(cond.in, x.data(), tb.data(), want.data());
+          s.dp_epsilon(x.data(), t, got.data());
+        }
+        to_epsilon(p, sched.alpha_bar(int(t)), x.data(), out.data(), out.size());
+        for (size_t i = 0; i < x.size(); ++i) {
+          ASSERT_NEAR(want[i], out[i], 1e-4f * (1 + std::abs(out[i]))) << kPredictionNames[int(p)] << " t=" << t;
+          ASSERT_NEAR(got[i], out[i], 1e-4f * (1 + std::abs(out[i]))) << kPredictionNames[int(p)] << " t=" << t;
+        }
+      }
     }
   }
 }

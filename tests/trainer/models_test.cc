@@ -130,6 +130,86 @@ TEST(Models, LpgGradients) {
   check_model_grads(c);
 }
 
+TEST(Models, DenoiserGradientsForEveryPrediction) {
+  for (ModelKind k : {ModelKind::kLpg, ModelKind::kDp})
+    for (Prediction p : {Prediction::kSample, Prediction::kV}) {
+      auto c = small_config(k);
+      c.prediction = p;
+      c.latent_scale = 1.5;
+      SCOPED_TRACE(std::string(model_kind_name(k)) + " " + kPredictionNames[int(p)]);
+      check_model_grads(c);
+    }
+}
+
+// The loss is the MSE between the network's raw output and the configured target, and
+// lpg_epsilon / dp_epsilon give that same output converted to epsilon: recovered from it, the
+// prediction reproduces the loss.
+TEST(Models, DenoiserLossIsTheMseToItsPredictionTarget) {
+  static const NoiseSchedule sched = NoiseSchedule::linear();
+  for (ModelKind k : {ModelKind::kLpg, ModelKind::kDp})
+    for (Prediction p : {Prediction::kEpsilon, Prediction::kSample, Prediction::kV}) {
+      auto c = small_config(k);
+      c.prediction = p;
+      c.latent_scale = k == ModelKind::kLpg ? 2.0 : 1.0;
+      auto m = Model<double>::create(c, 3).value();
+      randomize(*m);
+      const int B = 3;
+      Data data(c, B, 19);
+      const bool lpg = k == ModelKind::kLpg;
+      const int n = lpg ? c.dz : c.h * c.A;
+      const double* x0 = lpg ? data.z.data() : data.actions.data();
+      std::vector<double> xt(size_t(B) * n), pred(xt.size());
+      for (int b = 0; b < B; ++b) {
+        const double ab = sched.alpha_bar(int(data.t[b]));
+        for (int j = 0; j < n; ++j) {
+          const size_t i = size_t(b) * n + j;
+          xt[i] = std::sqrt(ab) * c.latent_scale * x0[i] + std::sqrt(1 - ab) * data.eps[i];
+        }
+      }
+      double loss = 0;
+      if (lpg) {
+        loss = m->lpg_loss(data.in, data.z.data(), data.t.data(), data.eps.data(), false, false, nullptr);
+        m->lpg_epsilon(data.in, xt.data(), data.t.data(), pred.data());
+      } else {
+        data.in.mask = nullptr;
+        loss = m->dp_loss(data.in, data.actions.data(), data.t.data(), data.eps.data(), false, false, nullptr);
+        m->dp_epsilon(data.in, xt.data(), data.t.data(), pred.data());
+      }
+      double want = 0;
+      for (int b = 0; b < B; ++b) {
+        const double ab = sched.alpha_bar(int(data.t[b])), a = std::sqrt(ab), s = std::sqrt(1 - ab);
+        for (int j = 0; j < n; ++j) {
+          const size_t i = size_t(b) * n + j;
+          const double e = pred[i], x = c.latent_scale * x0[i];
+          double out = e, target = data.eps[i];  // epsilon
+          if (p == Prediction::kSample) out = (xt[i] - s * e) / a, target = x;
+          if (p == Prediction::kV) out = (e - s * xt[i]) / a, target = a * data.eps[i] - s * x;
+          want += (out - target) * (out - target);
+        }
+      }
+      EXPECT_NEAR(loss, want / (double(B) * n), 1e-9 * (1 + loss))
+          << model_kind_name(k) << " " << kPredictionNames[int(p)];
+    }
+}
+
+TEST(Models, PredictionIsInTheConfigOfDenoisersOnly) {
+  for (ModelKind k : {ModelKind::kAta, ModelKind::kLpg, ModelKind::kLpgRegress, ModelKind::kDp}) {
+    ModelConfig c = ModelConfig::preset_config("tiny", k).value();
+    EXPECT_EQ(c.to_json().find("prediction"), std::string::npos) << model_kind_name(k);  // epsilon: as before
+    c.prediction = Prediction::kSample;
+    const bool denoiser = k == ModelKind::kLpg || k == ModelKind::kDp;
+    EXPECT_EQ(c.to_json().find(R"("prediction":"sample")") != std::string::npos, denoiser) << model_kind_name(k);
+    if (denoiser) {
+      EXPECT_EQ(ModelConfig::from_json(c.to_json()).value().prediction, Prediction::kSample);
+    }
+  }
+  const auto bad = ModelConfig::from_json(R"({"kind":"lpg","prediction":"x0"})");
+  ASSERT_FALSE(bad.ok());
+  EXPECT_NE(bad.status().message().find("config 'prediction': prediction must be epsilon, sample or v_prediction"),
+            std::string::npos)
+      << bad.status().message();
+}
+
 TEST(Models, NonDiffusionLpgGradients) {
   check_model_grads(small_config(ModelKind::kLpgRegress));
 }

@@ -5,9 +5,11 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdio>
 #include <vector>
 
 #include "rold/trainer/checkpoint.h"
+#include "rold/trainer/train.h"
 
 namespace rold::trainer {
 namespace {
@@ -175,6 +177,72 @@ TEST(Policy, LatentScaleDividesTheSampleAndScalesTheTrainingLatent) {
   EXPECT_EQ(ModelConfig::from_json(k.to_json()).value().latent_scale, 0.75);
   k.latent_scale = -1;
   EXPECT_FALSE(ModelConfig::from_json(k.to_json()).ok());
+}
+
+// Trained and sampled end to end on a latent the observation determines (z = M x, var(z) ~ 1):
+// an LPG that predicts x0 learns it, and its DDIM samples land on it. (With the paper's
+// epsilon target the same network's samples run away, norm ~8x the latent's: the final
+// LayerNorm bounds the output while eps at large t is x_t itself; docs/experiments.md.)
+double trained_toy_lpg_sample_mse(Prediction prediction, double* target_var) {
+  ModelConfig c = ModelConfig::preset_config("tiny", ModelKind::kLpg).value();
+  c.d = 64;
+  c.den_layers = 2;
+  c.dz = 8;
+  c.F = 16;
+  c.T = 4;
+  c.prediction = prediction;
+  auto m = Model<float>::create(c, 7).value();
+  Rng rng(11);
+  std::vector<float> M(size_t(c.dz) * c.F);
+  for (auto& v : M) v = float(rng.normal() / std::sqrt(double(c.F)));
+  std::vector<float> img, z, lang;
+  auto make = [&](int B) {
+    img.resize(size_t(B) * c.F);
+    z.assign(size_t(B) * c.dz, 0.f);
+    lang.assign(size_t(B) * c.T, 0.f);
+    for (auto& v : img) v = float(rng.normal());
+    for (int b = 0; b < B; ++b)
+      for (int j = 0; j < c.dz; ++j)
+        for (int k = 0; k < c.F; ++k) z[size_t(b) * c.dz + j] += M[size_t(j) * c.F + k] * img[size_t(b) * c.F + k];
+    Inputs<float> in;
+    in.B = B;
+    in.img = img.data();
+    in.lang = lang.data();
+    return in;
+  };
+  StepOptions so;
+  so.peak_lr = 1e-3;
+  so.warmup = 50;
+  so.total = 300;
+  Optimizer opt(m->params(), so);
+  const int B = 32;
+  std::vector<float> t(B), eps(size_t(B) * c.dz);
+  for (int s = 0; s < so.total; ++s) {
+    const Inputs<float> in = make(B);
+    for (auto& v : t) v = float(std::min<uint64_t>(999, uint64_t(rng.uniform() * 1000)));
+    for (auto& v : eps) v = float(rng.normal());
+    m->params().zero_grad();
+    m->lpg_loss(in, z.data(), t.data(), eps.data(), true, true, &rng);
+    opt.step(m->params());
+  }
+  const Inputs<float> in = make(64);
+  std::vector<float> zs(z.size());
+  EXPECT_TRUE(sample_latents(*m, in, SampleOptions{}, zs.data()).ok());
+  double err = 0, var = 0;
+  for (size_t i = 0; i < z.size(); ++i) {
+    err += (zs[i] - z[i]) * (zs[i] - z[i]);
+    var += z[i] * z[i];
+  }
+  *target_var = var / double(z.size());
+  return err / double(z.size());
+}
+
+TEST(Policy, AnLpgPredictingX0LearnsALatentTheObservationDetermines) {
+  double var = 0;
+  const double mse = trained_toy_lpg_sample_mse(Prediction::kSample, &var);
+  EXPECT_GT(var, 0.5);
+  std::printf("x0 LPG: sample MSE %.4f, latent variance %.4f\n", mse, var);
+  EXPECT_LT(mse, 0.1 * var) << "DDIM-50 samples of the trained x0-predicting LPG miss the latent";
 }
 
 }  // namespace

@@ -421,6 +421,27 @@ TEST(Run, PretrainThenFinetuneAddsTheStateToken) {
   auto rb = run_training(bad);
   ASSERT_FALSE(rb.ok());
   EXPECT_NE(rb.status().message().find("does not fit"), std::string::npos) << rb.status().to_string();
+  // So is an LPG trained for another target: same shapes, another function.
+  RunConfig x0 = ft;
+  x0.run_dir = root + "/ft-x0";
+  x0.model["prediction"] = "sample";
+  auto rx = run_training(x0);
+  ASSERT_FALSE(rx.ok());
+  EXPECT_NE(rx.status().message().find("model.safetensors predicts epsilon, and this run's model.prediction is sample"),
+            std::string::npos)
+      << rx.status().to_string();
+  // model.prediction serves the finetune run's two phases: its ATA ignores it, its LPG learns x0.
+  RunConfig lpg_x0 = lpg;
+  lpg_x0.run_dir = root + "/lpg-x0";
+  lpg_x0.model["prediction"] = "sample";
+  ASSERT_TRUE(run_training(lpg_x0).ok());
+  x0.init_lpg = lpg_x0.run_dir;
+  x0.run_dir = root + "/ft-x0-2";
+  auto rx2 = run_training(x0);
+  ASSERT_TRUE(rx2.ok()) << rx2.status().to_string();
+  EXPECT_EQ(load_model(root + "/ft-x0-2/step-0000020/model.safetensors").value()->config().kind, ModelKind::kAta);
+  EXPECT_EQ(load_model(rx2.value().last_checkpoint + "/model.safetensors").value()->config().prediction,
+            Prediction::kSample);
 }
 
 TEST(Run, ConfigurationErrorsNameTheKey) {

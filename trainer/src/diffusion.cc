@@ -2,6 +2,8 @@
 
 #include <algorithm>
 #include <cmath>
+#include <iterator>
+#include <string>
 #include <vector>
 
 #include <cvode/cvode.h>
@@ -45,6 +47,45 @@ double NoiseSchedule::t_of_sigma(double sigma) const {
   const int i = int(std::upper_bound(log_sigma_.begin(), log_sigma_.end(), ls) - log_sigma_.begin()) - 1;
   return i + (ls - log_sigma_[i]) / (log_sigma_[i + 1] - log_sigma_[i]);
 }
+
+double NoiseSchedule::alpha_bar_at(double t) const {
+  if (t == std::floor(t) && t >= 0 && t < num_steps()) return alpha_bar_[int(t)];
+  const double sg = sigma(t);
+  return 1.0 / (1.0 + sg * sg);
+}
+
+// ---- predictions -------------------------------------------------------------------------------
+Result<Prediction> parse_prediction(std::string_view name) {
+  for (int i = 0; i < int(std::size(kPredictionNames)); ++i)
+    if (name == kPredictionNames[i]) return static_cast<Prediction>(i);
+  return invalid_argument("prediction must be epsilon, sample or v_prediction, got '" + std::string(name) + "'");
+}
+
+template <class T>
+void prediction_target(Prediction p, double ab, const T* x0, const T* eps, T* target, size_t n) {
+  const double a = std::sqrt(ab), b = std::sqrt(1.0 - ab);
+  for (size_t i = 0; i < n; ++i) {
+    switch (p) {
+      case Prediction::kEpsilon: target[i] = eps[i]; break;
+      case Prediction::kSample: target[i] = x0[i]; break;
+      case Prediction::kV: target[i] = T(a * double(eps[i]) - b * double(x0[i])); break;
+    }
+  }
+}
+
+template <class T>
+void to_epsilon(Prediction p, double ab, const T* x_t, T* pred, size_t n) {
+  const double a = std::sqrt(ab), b = std::sqrt(1.0 - ab);
+  if (p == Prediction::kSample)  // x_t = a x0 + b eps
+    for (size_t i = 0; i < n; ++i) pred[i] = T((double(x_t[i]) - a * double(pred[i])) / b);
+  else if (p == Prediction::kV)  // eps = a v + b x_t
+    for (size_t i = 0; i < n; ++i) pred[i] = T(a * double(pred[i]) + b * double(x_t[i]));
+}
+
+template void prediction_target<float>(Prediction, double, const float*, const float*, float*, size_t);
+template void prediction_target<double>(Prediction, double, const double*, const double*, double*, size_t);
+template void to_epsilon<float>(Prediction, double, const float*, float*, size_t);
+template void to_epsilon<double>(Prediction, double, const double*, double*, size_t);
 
 // ---- DDPM ---------------------------------------------------------------------------------------
 void ddpm_step(const NoiseSchedule& s, int t, const float* eps, const float* noise, float* x,

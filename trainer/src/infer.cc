@@ -166,6 +166,13 @@ struct InferSession::Impl {
     AlignedVector<float> a, ctx, p, mean, rstd;
   };
   std::vector<Scratch> scratch;
+
+  // The denoiser's output for the B rows of n values at x_t (timestep t) becomes epsilon.
+  void to_epsilon(const float* x_t, float t, float* out, int n) const {
+    if (cfg.prediction == Prediction::kEpsilon) return;
+    static const NoiseSchedule sched = NoiseSchedule::linear();
+    trainer::to_epsilon(cfg.prediction, sched.alpha_bar_at(double(t)), x_t, out, size_t(B) * n);
+  }
   // Every product's weight, packed once per session (pack_weight) into one arena, in the order
   // a network evaluation reads them, and found by the weight's address in the model.
   struct FreeArena {
@@ -496,6 +503,7 @@ void InferSession::lpg_epsilon(const float* z_t, float t, float* eps) {
     m.linear(&s.x[size_t(Tt - 1) * d], z_t, s.lpg.z_up, s.B, Epilogue::kStore, Tt * d);
     m.linear(eps, m.denoise(s.lpg.denoiser), s.lpg.z_down, s.B, Epilogue::kStore);  // the last token
   });
+  s.to_epsilon(z_t, t, eps, s.cfg.dz);
 }
 
 void InferSession::dp_epsilon(const float* x_t, float t, float* eps) {
@@ -521,6 +529,7 @@ void InferSession::dp_epsilon(const float* x_t, float t, float* eps) {
     s.team.barrier();
     m.linear(eps, m.denoise(s.dp.denoiser), s.dp.action_head, s.B * h, Epilogue::kStore);  // the h action tokens
   });
+  s.to_epsilon(x_t, t, eps, h * s.cfg.A);
 }
 
 void InferSession::ata_decode(const float* z, float* actions) {

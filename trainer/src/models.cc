@@ -40,6 +40,8 @@ std::string ModelConfig::to_json() const {
     j["code_weight"] = code_weight;
   }
   if (latent_scale != 1.0) j["latent_scale"] = latent_scale;
+  if (prediction != Prediction::kEpsilon && diffuses())
+    j["prediction"] = kPredictionNames[static_cast<int>(prediction)];
   return j.dump();
 }
 
@@ -96,6 +98,11 @@ Result<ModelConfig> ModelConfig::from_json(const std::string& text) {
   ROLD_RETURN_IF_ERROR(get_num("commitment", c.commitment));
   ROLD_RETURN_IF_ERROR(get_num("code_weight", c.code_weight));
   ROLD_RETURN_IF_ERROR(get_num("latent_scale", c.latent_scale));
+  std::string prediction = kPredictionNames[0];
+  ROLD_RETURN_IF_ERROR(get_str("prediction", prediction));
+  auto pr = parse_prediction(prediction);
+  if (!pr.ok()) return data_error("config 'prediction': " + pr.status().message());
+  c.prediction = pr.value();
   ROLD_ASSIGN_OR_RETURN(c.kind, parse_model_kind(kind));
   ROLD_RETURN_IF_ERROR(c.validate());
   return c;
@@ -144,6 +151,16 @@ namespace {
 template <class T>
 void fill_pe(ParamStore<T>& ps, typename ParamStore<T>::Id id, int P, int d) {
   position_embedding(ps.value(id), P, d);
+}
+
+// A denoiser's output for B rows of n values at x_t, row b at timestep t[b], becomes epsilon.
+template <class T>
+void to_epsilon_rows(const ModelConfig& cfg, int B, int n, const T* x_t, const T* t, T* out) {
+  if (cfg.prediction == Prediction::kEpsilon) return;
+  static const NoiseSchedule sched = NoiseSchedule::linear();
+  for (int b = 0; b < B; ++b)
+    to_epsilon(cfg.prediction, sched.alpha_bar_at(double(t[b])), x_t + size_t(b) * n, out + size_t(b) * n,
+               size_t(n));
 }
 
 }  // namespace
@@ -693,6 +710,7 @@ void Model<T>::lpg_epsilon(const Inputs<T>& in, const T* z_t, const T* t, T* eps
   }
   const T* e = nets_->lpg.forward(c, in, z_t, t);
   std::memcpy(eps, e, size_t(in.B) * cfg_.dz * sizeof(T));
+  if (cfg_.kind == ModelKind::kLpg) to_epsilon_rows(cfg_, in.B, cfg_.dz, z_t, t, eps);
 }
 
 template <class T>
@@ -707,6 +725,7 @@ double Model<T>::lpg_loss(const Inputs<T>& in, const T* z, const T* t, const T* 
   const bool regress = cfg_.kind == ModelKind::kLpgRegress;
   const double scale = cfg_.latent_scale;
   static const NoiseSchedule sched = NoiseSchedule::linear();
+  T* target = regress || cfg_.prediction == Prediction::kEpsilon ? nullptr : arena_.alloc(n);
   for (int b = 0; b < in.B; ++b) {
     const int ti = regress ? 0 : std::clamp(int(t[b]), 0, sched.num_steps() - 1);
     tt[b] = regress ? T(0) : t[b];
@@ -715,11 +734,16 @@ double Model<T>::lpg_loss(const Inputs<T>& in, const T* z, const T* t, const T* 
       const size_t i = size_t(b) * dz + j;
       zt[i] = regress ? T(0) : T(std::sqrt(ab) * scale * z[i] + std::sqrt(1 - ab) * eps[i]);
     }
+    if (target) {  // x0 = scale * z
+      T* x0 = target + size_t(b) * dz;
+      for (int j = 0; j < dz; ++j) x0[j] = T(scale * z[size_t(b) * dz + j]);
+      prediction_target(cfg_.prediction, ab, x0, eps + size_t(b) * dz, x0, size_t(dz));
+    }
   }
   const T* pred = nets_->lpg.forward(c, in, zt, tt);
   T* dpred = backward ? arena_.alloc_zero(n) : nullptr;
-  const double l =
-      mse_loss(pred, regress ? z : eps, static_cast<const T*>(nullptr), n, dpred, 1.0, double(in.B_all) * dz);
+  const double l = mse_loss(pred, regress ? z : target ? target : eps, static_cast<const T*>(nullptr), n, dpred, 1.0,
+                            double(in.B_all) * dz);
   if (backward) nets_->lpg.backward(c, dpred);
   return l;
 }
@@ -740,6 +764,7 @@ void Model<T>::dp_epsilon(const Inputs<T>& in, const T* x_t, const T* t, T* eps)
   Ctx<T> c = ctx(false, nullptr);
   const T* e = nets_->dp.forward(c, in, x_t, t);
   std::memcpy(eps, e, size_t(in.B) * cfg_.h * cfg_.A * sizeof(T));
+  to_epsilon_rows(cfg_, in.B, cfg_.h * cfg_.A, x_t, t, eps);
 }
 
 template <class T>
@@ -751,16 +776,21 @@ double Model<T>::dp_loss(const Inputs<T>& in, const T* x0, const T* t, const T* 
   const size_t n = size_t(in.B) * ha;
   static const NoiseSchedule sched = NoiseSchedule::linear();
   T* xt = arena_.alloc(n);
+  T* target = cfg_.prediction == Prediction::kEpsilon ? nullptr : arena_.alloc(n);
   for (int b = 0; b < in.B; ++b) {
     const double ab = sched.alpha_bar(std::clamp(int(t[b]), 0, sched.num_steps() - 1));
     for (int j = 0; j < ha; ++j) {
       const size_t i = size_t(b) * ha + j;
       xt[i] = T(std::sqrt(ab) * x0[i] + std::sqrt(1 - ab) * eps[i]);
     }
+    if (target) {
+      const size_t o = size_t(b) * ha;
+      prediction_target(cfg_.prediction, ab, x0 + o, eps + o, target + o, size_t(ha));
+    }
   }
   const T* pred = nets_->dp.forward(c, in, xt, t);
   T* dpred = backward ? arena_.alloc_zero(n) : nullptr;
-  const double l = mse_loss(pred, eps, in.mask, n, dpred, 1.0, in.mask_all);
+  const double l = mse_loss(pred, target ? target : eps, in.mask, n, dpred, 1.0, in.mask_all);
   if (backward) nets_->dp.backward(c, dpred);
   return l;
 }

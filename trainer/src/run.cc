@@ -65,9 +65,17 @@ Status rng_from_json(const json& j, Rng* r) {
 
 // Copies every tensor of a model file whose name (not starting with `skip_prefix`) and shape
 // exist in ps; returns the names of ps entries that got nothing (new parameters).
-Result<std::vector<std::string>> load_matching(const std::string& path, ParamStore<float>& ps,
+Result<std::vector<std::string>> load_matching(const std::string& path, Model<float>& model,
                                                const std::string& skip_prefix) {
   ROLD_ASSIGN_OR_RETURN(auto file, shards::SafetensorsFile::read(path));
+  ParamStore<float>& ps = model.params();
+  // A denoiser trained for another target has the same shapes and would be read as this one.
+  if (model.config().diffuses()) {
+    ROLD_ASSIGN_OR_RETURN(ModelConfig init, read_model_config(file, path));
+    if (init.prediction != model.config().prediction)
+      return data_error(path + " predicts " + kPredictionNames[int(init.prediction)] + ", and this run's model." +
+                        "prediction is " + kPredictionNames[int(model.config().prediction)]);
+  }
   std::vector<std::string> fresh;
   for (const auto& e : ps.entries()) {
     if (!skip_prefix.empty() && e.name.rfind(skip_prefix, 0) == 0) continue;
@@ -143,7 +151,9 @@ struct Trainer {
     json j = json::parse(base.to_json());
     for (const auto& [k, v] : cfg.model.items())
       if (k != "preset") {
-        if (!j.contains(k) || k == "kind") return invalid_argument("model." + k + ": not a model setting");
+        // prediction is in the JSON of lpg and dp configs only (ModelConfig::to_json)
+        if ((!j.contains(k) && k != "prediction") || k == "kind")
+          return invalid_argument("model." + k + ": not a model setting");
         j[k] = v;
       }
     j["h"] = sampler->horizon();
@@ -205,7 +215,7 @@ struct Trainer {
     // A pre-trained model of this phase's kind, with only the state token new.
     auto init_from = [&](const std::string& init, const std::string& skip_prefix, const std::string& note) -> Status {
       ROLD_ASSIGN_OR_RETURN(std::string path, resolve_model_path(init));
-      ROLD_ASSIGN_OR_RETURN(auto fresh, load_matching(path, ps, skip_prefix));
+      ROLD_ASSIGN_OR_RETURN(auto fresh, load_matching(path, *model, skip_prefix));
       ROLD_RETURN_IF_ERROR(only_state_token_is_new(path, fresh));
       report_fresh(path + note, fresh);
       return Status();

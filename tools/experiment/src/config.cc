@@ -66,6 +66,7 @@ void read_train(shards::JsonFields& f, const char* key, TrainSettings* t, std::v
     g.get("ema_decay", &t->ema_decay);
     g.get("scale_latents", &t->scale_latents);
     g.get("lpg_latent", &t->lpg_latent);
+    g.get("prediction", &t->prediction);
   }
 }
 
@@ -180,7 +181,11 @@ Result<ExperimentConfig> ExperimentConfig::from_yaml_text(const std::string& tex
     if (!(t->ema_decay >= 0 && t->ema_decay < 1)) bad("pretrain/finetune", "ema_decay must be in [0, 1)");
     if (auto on_mean = trainer::parse_lpg_latent(t->lpg_latent); !on_mean.ok())
       bad("pretrain/finetune", "lpg_latent: " + on_mean.status().message());
+    if (auto p = trainer::parse_prediction(t->prediction); !p.ok())
+      bad("pretrain/finetune", "prediction: " + p.status().message());
   }
+  if (c.pretrain.prediction != c.finetune.prediction)  // a fine-tuning starts from the pre-trained denoiser
+    bad("finetune.prediction", "must be pretrain's ('" + c.pretrain.prediction + "'), got '" + c.finetune.prediction + "'");
   if (!problems.empty()) {
     std::string m = name + ": " + std::to_string(problems.size()) + " problem(s):";
     for (const auto& p : problems) m += "\n  " + p.to_string();

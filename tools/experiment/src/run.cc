@@ -73,6 +73,7 @@ trainer::RunConfig base_run(const ExperimentConfig& cfg, const TrainSettings& t,
   c.data.block_episodes = 32;
   c.data.windows_per_episode = 8;
   c.model = {{"preset", cfg.preset}, {"dropout", 0.1}};
+  if (t.prediction != trainer::kPredictionNames[0]) c.model["prediction"] = t.prediction;
   c.batch = t.batch;
   c.steps = t.steps;
   c.scale_latents = t.scale_latents;
@@ -163,6 +164,8 @@ class Planner {
     const bool lpg_phase = c.stage == "lpg" || c.stage == "finetune";
     if (!lpg_phase || c.lpg_kind != trainer::ModelKind::kLpg) c.scale_latents = false;
     if (!lpg_phase) c.lpg_on_mean = false;
+    // and prediction those with a diffusion (the lpg phases of lpg kind, dp)
+    if (!(lpg_phase && c.lpg_kind == trainer::ModelKind::kLpg) && c.stage != "dp") c.model.erase("prediction");
     std::string config = c.fingerprint().dump();
     for (size_t at; (at = config.find(out_ + "/")) != std::string::npos;) config.replace(at, out_.size(), "$OUT");
     const json key = {{"config", config}, {"data", data_fp_}, {"code", code_}};

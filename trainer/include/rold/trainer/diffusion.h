@@ -5,6 +5,7 @@
 
 #include <cstdint>
 #include <functional>
+#include <string_view>
 #include <vector>
 
 #include "rold/shards/status.h"
@@ -27,10 +28,31 @@ class NoiseSchedule {
   double sigma(double t) const;
   // The inverse of sigma(t) on [sigma(0), sigma(num_steps - 1)].
   double t_of_sigma(double sigma) const;
+  // alpha_bar at a real t (the samplers of the ODE evaluate between timesteps):
+  // 1 / (1 + sigma(t)^2), alpha_bar(t) itself at an integer t.
+  double alpha_bar_at(double t) const;
 
  private:
   std::vector<double> betas_, alpha_bar_, log_sigma_;
 };
+
+// ---- what the denoiser predicts ---------------------------------------------------------------
+// diffusers' prediction_type: the noise eps (the paper's code), the clean sample x0
+// ("sample"), or v = sqrt(ab) eps - sqrt(1 - ab) x0 (Salimans & Ho 2022, "v_prediction").
+// The samplers below take eps; to_epsilon converts a prediction made at x_t. A denoiser
+// whose output passes a final LayerNorm (ours, model.md) has an output of bounded size, while
+// eps at large t is x_t itself: its eps errors there reach x0 multiplied by 1 / sqrt(ab)
+// (about 140 at t = 980), so DDIM's early steps can run away (docs/experiments.md). x0 and v
+// are bounded targets.
+enum class Prediction { kEpsilon, kSample, kV };
+inline constexpr const char* kPredictionNames[] = {"epsilon", "sample", "v_prediction"};
+Result<Prediction> parse_prediction(std::string_view name);
+// The training target for clean values x0 noised with eps at alpha_bar ab (n values).
+template <class T>
+void prediction_target(Prediction p, double ab, const T* x0, const T* eps, T* target, size_t n);
+// pred (n values, predicted at x_t with alpha_bar ab) becomes eps, in place.
+template <class T>
+void to_epsilon(Prediction p, double ab, const T* x_t, T* pred, size_t n);
 
 // The network: eps[B*n] = f(x_t[B*n], t) for one timestep shared by the whole batch.
 using EpsFn = std::function<void(const float* x_t, float t, float* eps)>;

@@ -11,6 +11,7 @@
 #include <string>
 
 #include "rold/shards/status.h"
+#include "rold/trainer/diffusion.h"
 #include "rold/trainer/model_kind.h"
 #include "rold/trainer/tensor.h"
 
@@ -53,7 +54,14 @@ struct ModelConfig {
   // before decoding. 1 (the paper's code) unless the run set train.scale_latents, which
   // makes it 1 / the std of the frozen ATA's posterior samples. In the JSON only when not 1.
   double latent_scale = 1.0;
+  // lpg and dp: what the denoiser is trained to predict (diffusion.h): epsilon (the paper's
+  // code), sample (x0) or v_prediction. lpg_epsilon / dp_epsilon return epsilon whatever it
+  // is, so the samplers do not change. In the JSON of an lpg or dp config only when not
+  // epsilon; ignored by the other kinds (a finetune run's model settings serve its ATA too).
+  Prediction prediction = Prediction::kEpsilon;
 
+  // lpg and dp run a diffusion (their prediction matters); the others do not.
+  bool diffuses() const { return kind == ModelKind::kLpg || kind == ModelKind::kDp; }
   int n_obs() const { return obs_agnostic ? 0 : n_img + (S > 0 ? 1 : 0); }
   // Whether a forward pass reads the observation (n_img image features, the state): every
   // kind but an obs-agnostic autoencoder; an LPG's denoiser reads it even when its
@@ -127,17 +135,19 @@ class Model {
   // before (the codes, sg[z_e], sg[e] and the straight-through offset e - z_e), so that finite
   // differences see the function whose gradient the backward computes.
   void hold_stop_gradients(bool hold);
-  // LPG: eval-mode epsilon [B, dz]; lpg_regress: z prediction (z_t and t ignored).
+  // LPG: eval-mode epsilon [B, dz] (converted from the config's prediction); lpg_regress: z
+  // prediction (z_t and t ignored).
   void lpg_epsilon(const Inputs<T>& in, const T* z_t, const T* t, T* eps);
-  // LPG loss MSE(eps, epsilon(z_t, t)) (lpg_regress: MSE(z, f(obs))), z_t built from
-  // latent_scale * z.
+  // LPG loss MSE(target, f(z_t, t)) with the config's prediction target (eps, latent_scale * z
+  // or v) (lpg_regress: MSE(z, f(obs))), z_t built from latent_scale * z.
   double lpg_loss(const Inputs<T>& in, const T* z, const T* t, const T* eps, bool training, bool backward, Rng* rng);
   // lpg: set latent_scale (run.cc, at the start of an LPG phase, before its first step).
   void set_latent_scale(double s) { cfg_.latent_scale = s; }
   // LPG: the frozen autoencoder's eval-mode encode / decode.
   void lpg_encode(const Inputs<T>& in, T* mean);
   void lpg_decode(const Inputs<T>& in, const T* z, T* actions);
-  // dp: eval-mode noise prediction [B, h, A]; loss on a noisy chunk.
+  // dp: eval-mode noise prediction [B, h, A] (converted from the config's prediction); loss on
+  // a noisy chunk against the prediction target.
   void dp_epsilon(const Inputs<T>& in, const T* x_t, const T* t, T* eps);
   double dp_loss(const Inputs<T>& in, const T* x0, const T* t, const T* eps, bool training, bool backward, Rng* rng);
 

@@ -61,6 +61,7 @@ struct TrainSettings {
   double ema_decay = 0;  // optim.ema_decay: > 0 evaluates the EMA of the weights (docs/training.md)
   bool scale_latents = false;  // train.scale_latents: the LPG diffuses unit-variance latents
   std::string lpg_latent = "sample";  // train.lpg_latent: sample (the paper's code) or mean
+  std::string prediction = "epsilon";  // model.prediction of the lpg and dp runs: epsilon, sample, v_prediction
 };
 
 struct EvalSettings {
