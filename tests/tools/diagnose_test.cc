@@ -352,8 +352,10 @@ TEST(Diagnose, LpgFiguresAndTheWrongObservationControl) {
   auto r = diagnose_lpg(o);
   ASSERT_TRUE(r.ok()) << r.status().to_string();
   for (const GroupMse* g : {&r->sampled, &r->best_of_samples, &r->reconstruction, &r->mean_chunk, &r->wrong_obs,
-                            &r->prior})
+                            &r->prior, &r->prior_mean})
     EXPECT_TRUE(finite(*g));
+  EXPECT_NE(r->prior_mean.all, r->prior.all);  // z = 0 is not a draw
+  EXPECT_NE(r->to_text().find("prior mean z = 0, decoded (ACT's inference)"), std::string::npos);
   EXPECT_GT(r->windows, 0);
   EXPECT_LE(r->best_of_samples.all, r->sampled.all + 1e-12);
   // The random LPG reads its observation: another episode's gives other chunks and latents.
@@ -371,6 +373,7 @@ TEST(Diagnose, LpgFiguresAndTheWrongObservationControl) {
   ASSERT_TRUE(other.ok());
   EXPECT_NE(other->sampled.all, r->sampled.all);
   EXPECT_EQ(other->reconstruction.all, r->reconstruction.all);  // the posterior mean has no noise
+  EXPECT_EQ(other->prior_mean.all, r->prior_mean.all);  // nor has z = 0
   // --windows caps the windows.
   o.windows = 3;
   auto few = diagnose_lpg(o);

@@ -858,6 +858,7 @@ Result<LpgDiagnosis> diagnose_lpg(const LpgDiagnoseOptions& opt) {
     r.prior = mse_of(decode(model, rows, z), rows);
     r.z_prior = mean_distance(z, z_post, c.dz);
     r.z_prior_norm = mean_distance(z, std::vector<float>(z.size(), 0.f), c.dz);
+    r.prior_mean = mse_of(decode(model, rows, std::vector<float>(z.size(), 0.f)), rows);
   }
   MseAccumulator sampled, wrong_obs, best;
   std::vector<double> best_mse(size_t(rows.B), std::numeric_limits<double>::infinity());
@@ -915,7 +916,8 @@ json LpgDiagnosis::to_json() const {
             {"mean_chunk_of", baseline_from},
             {"mean_chunk_windows", baseline_windows},
             {"wrong_observation", wrong_obs.to_json()},
-            {"prior_sample", prior.to_json()}}},
+            {"prior_sample", prior.to_json()},
+            {"prior_mean", prior_mean.to_json()}}},
           {"latent",
            {{"sampled_to_posterior", z_sampled},
             {"wrong_observation_to_posterior", z_wrong_obs},
@@ -939,6 +941,7 @@ std::string LpgDiagnosis::to_text() const {
   s += mse_row("mean chunk of the " + baseline_from, mean_chunk);
   s += mse_row("LPG given another episode's observation", wrong_obs);
   s += mse_row("prior draw z ~ N(0, I), decoded", prior);
+  s += mse_row("prior mean z = 0, decoded (ACT's inference)", prior_mean);
   s += "  latent distance to the ATA's posterior mean (L2, mean):\n";
   s += "    LPG sample " + fmt("%.3f", z_sampled) + ", LPG with another episode's observation " +
        fmt("%.3f", z_wrong_obs) + ", prior draw " + fmt("%.3f", z_prior) + "\n";
@@ -946,6 +949,8 @@ std::string LpgDiagnosis::to_text() const {
        fmt("%.3f", z_sampled_norm) + ", prior draw " + fmt("%.3f", z_prior_norm) + "\n";
   if (z_sampled_norm > 3 * std::max(z_prior_norm, z_posterior_norm))
     s += "  reading: the LPG's samples lie far outside both the posterior's and the prior's scale\n";
+  if (prior_mean.all <= sampled.all)
+    s += "  reading: z = 0 decodes at least as well as the LPG's sample: the LPG adds nothing to the decoder\n";
   if (wrong_obs.all <= sampled.all * 1.1)
     s += "  reading: the wrong observation does (about) as well as the right one: the LPG ignores its observation\n";
   for (const auto& n : notes) s += "  note: " + n + "\n";

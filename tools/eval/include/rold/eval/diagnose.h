@@ -159,6 +159,7 @@ struct LpgDiagnosis {
   GroupMse mean_chunk;      // the train split's mean chunk
   GroupMse wrong_obs;       // the whole policy given another episode's observation
   GroupMse prior;           // decode(z ~ N(0, I) | the demo's observation)
+  GroupMse prior_mean;      // decode(z = 0 | the demo's observation): ACT's inference on this decoder
   // Latent distances (L2, averaged over windows and samples) to the ATA's posterior mean.
   double z_sampled = 0, z_wrong_obs = 0, z_prior = 0;
   // Their norms (mean L2): the posterior mean's, the LPG sample's and the prior draw's.
