@@ -23,8 +23,10 @@ multi_task: true
 # cameras, one token each (the probe recovers the cube best from both views)
 image_encoder: {objective: autoencoder, steps: 600, batch: 48}
 all_views: true
-pretrain: {steps: 600, batch: 32, peak_lr: 5.0e-4, warmup: 50}
-finetune: {steps: 600, ata_steps: 600, batch: 32, peak_lr: 1.0e-3, warmup: 50}
+# the denoisers (RoLD's LPG, DP) predict x0: with epsilon they run away (docs/experiments.md
+# point 7: DP on lift 4/50 with epsilon, 40/50 with x0; RoLD 31 and 27)
+pretrain: {steps: 600, batch: 32, peak_lr: 5.0e-4, warmup: 50, prediction: sample}
+finetune: {steps: 600, ata_steps: 600, batch: 32, peak_lr: 1.0e-3, warmup: 50, prediction: sample}
 eval: {episodes: 20, max_steps: 400, seed: 1000, sampler: ddim, steps: 50, execute: 8}
 # the paper's Table 2: DP and RoLD of lift PH with each sampler (speed.md)
 speed: {task: lift, data: ph, episodes: 20, samplers: [ddpm, ddim-250, ddim-100, ddim-50, ode, dpm2m-20]}

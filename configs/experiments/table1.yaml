@@ -17,8 +17,9 @@ corpus_preset: default
 demos_ph: 200
 demos_mh: 300
 multi_task: true
-pretrain: {steps: 20000, batch: 64, peak_lr: 1.0e-4, warmup: 1000}
-finetune: {steps: 15000, ata_steps: 30000, batch: 64, peak_lr: 1.0e-4, warmup: 1000}
+# the denoisers predict x0 (docs/experiments.md point 7)
+pretrain: {steps: 20000, batch: 64, peak_lr: 1.0e-4, warmup: 1000, prediction: sample}
+finetune: {steps: 15000, ata_steps: 30000, batch: 64, peak_lr: 1.0e-4, warmup: 1000, prediction: sample}
 eval: {episodes: 50, max_steps: 400, seed: 1000, sampler: ddim, steps: 50, execute: 8}
 # the paper's Table 2: DP and RoLD of lift PH with each sampler (speed.md)
 speed: {task: lift, data: ph, episodes: 50, samplers: [ddpm, ddim-250, ddim-100, ddim-50, ode, dpm2m-20]}

@@ -40,6 +40,31 @@ TEST(Experiment, ConfigurationIsReadAndChecked) {
   EXPECT_NE(m.find("eval.episodez: unknown key"), std::string::npos) << m;
 }
 
+// The committed configurations are valid, and the tables' denoisers predict x0 in both phases
+// (docs/experiments.md point 7); a pre-training and a fine-tuning that disagree are refused.
+TEST(Experiment, TheCommittedConfigurationsAreValid) {
+  const std::string dir = std::string(ROLD_TEST_SOURCE_DIR) + "/configs/experiments/";
+  for (const char* f : {"table1.yaml", "table1-quick.yaml", "smoke.yaml", "ci-guard.yaml"}) {
+    auto c = ExperimentConfig::from_yaml(dir + f);
+    ASSERT_TRUE(c.ok()) << f << ": " << c.status().to_string();
+    if (std::string(f).starts_with("table1")) {
+      EXPECT_EQ(c->pretrain.prediction, "sample") << f;
+      EXPECT_EQ(c->finetune.prediction, "sample") << f;
+    }
+  }
+  auto bad = ExperimentConfig::from_yaml_text(std::string(kConfig) + "pretrain: {prediction: sample}\n", "p.yaml");
+  ASSERT_FALSE(bad.ok());
+  EXPECT_NE(bad.status().message().find("finetune.prediction: must be pretrain's ('sample'), got 'epsilon'"),
+            std::string::npos)
+      << bad.status().message();
+  auto unknown = ExperimentConfig::from_yaml_text(
+      std::string(kConfig) + "pretrain: {prediction: x0}\nfinetune: {prediction: x0}\n", "u.yaml");
+  ASSERT_FALSE(unknown.ok());
+  EXPECT_NE(unknown.status().message().find("prediction must be epsilon, sample or v_prediction, got 'x0'"),
+            std::string::npos)
+      << unknown.status().message();
+}
+
 TEST(Experiment, TheSpeedStudyNamesItsSamplers) {
   auto s = parse_sampler_spec("ddim-250");
   ASSERT_TRUE(s.ok());
