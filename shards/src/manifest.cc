@@ -47,19 +47,44 @@ uint64_t Manifest::total_bytes() const {
   return n;
 }
 
+json shard_info_to_json(const ShardInfo& sh) {
+  return {{"file", sh.file},
+          {"bytes", sh.bytes},
+          {"episodes", sh.episodes},
+          {"steps", sh.steps},
+          {"crc32c", hex32(sh.crc32c)},
+          {"index", sh.index},
+          {"index_bytes", sh.index_bytes},
+          {"index_crc32c", hex32(sh.index_crc32c)}};
+}
+
+Result<ShardInfo> shard_info_from_json(const json& sh) {
+  auto u64 = [](const json& o, const char* k, uint64_t* out) {
+    if (!o.contains(k) || !o[k].is_number_unsigned()) return false;
+    *out = o[k].get<uint64_t>();
+    return true;
+  };
+  ShardInfo si;
+  if (!sh.is_object() || !sh.contains("file") || !sh["file"].is_string() || !sh.contains("index") ||
+      !sh["index"].is_string() || !u64(sh, "bytes", &si.bytes) || !u64(sh, "episodes", &si.episodes) ||
+      !u64(sh, "steps", &si.steps) || !u64(sh, "index_bytes", &si.index_bytes) ||
+      !parse_hex32(sh.value("crc32c", json()), &si.crc32c) ||
+      !parse_hex32(sh.value("index_crc32c", json()), &si.index_crc32c))
+    return data_error("shard entry needs file, bytes, episodes, steps, crc32c, index, index_bytes, index_crc32c: " +
+                      sh.dump());
+  si.file = sh["file"].get<std::string>();
+  si.index = sh["index"].get<std::string>();
+  if (si.file.find("..") != std::string::npos || si.file.starts_with("/") ||
+      si.index.find("..") != std::string::npos || si.index.starts_with("/"))
+    return data_error("shard paths must be relative and stay inside the set: " + si.file);
+  return si;
+}
+
 std::string manifest_to_string(const Manifest& m) {
   json subsets = json::object();
   for (const auto& [name, s] : m.subsets) {
     json shards = json::array();
-    for (const ShardInfo& sh : s.shards)
-      shards.push_back({{"file", sh.file},
-                        {"bytes", sh.bytes},
-                        {"episodes", sh.episodes},
-                        {"steps", sh.steps},
-                        {"crc32c", hex32(sh.crc32c)},
-                        {"index", sh.index},
-                        {"index_bytes", sh.index_bytes},
-                        {"index_crc32c", hex32(sh.index_crc32c)}});
+    for (const ShardInfo& sh : s.shards) shards.push_back(shard_info_to_json(sh));
     subsets[name] = {{"episodes", s.episodes}, {"steps", s.steps},   {"bytes", s.bytes},
                      {"schema", schema_to_json(s.schema)},          {"shards", shards},
                      {"sections", s.sections}};
@@ -116,19 +141,9 @@ Result<Manifest> parse_manifest(std::string_view text, const std::string& path) 
     if (s.contains("sections")) info.sections = s["sections"];
     uint64_t episodes = 0, steps = 0, bytes = 0;
     for (const auto& sh : s["shards"]) {
-      ShardInfo si;
-      if (!sh.is_object() || !sh.contains("file") || !sh["file"].is_string() || !sh.contains("index") ||
-          !sh["index"].is_string() || !u64(sh, "bytes", &si.bytes) || !u64(sh, "episodes", &si.episodes) ||
-          !u64(sh, "steps", &si.steps) || !u64(sh, "index_bytes", &si.index_bytes) ||
-          !parse_hex32(sh.value("crc32c", json()), &si.crc32c) ||
-          !parse_hex32(sh.value("index_crc32c", json()), &si.index_crc32c))
-        return bad(where + "shard entry needs file, bytes, episodes, steps, crc32c, index, index_bytes, index_crc32c: " +
-                   sh.dump());
-      si.file = sh["file"].get<std::string>();
-      si.index = sh["index"].get<std::string>();
-      if (si.file.find("..") != std::string::npos || si.file.starts_with("/") ||
-          si.index.find("..") != std::string::npos || si.index.starts_with("/"))
-        return bad(where + "shard paths must be relative and stay inside the set: " + si.file);
+      auto parsed = shard_info_from_json(sh);
+      if (!parsed.ok()) return bad(where + parsed.status().message());
+      ShardInfo si = std::move(parsed).value();
       episodes += si.episodes;
       steps += si.steps;
       bytes += si.bytes;

@@ -7,6 +7,7 @@
 #include <cstdio>
 #include <cstring>
 #include <ctime>
+#include <filesystem>
 #include <optional>
 
 #include "rold/shards/clock.h"
@@ -19,6 +20,8 @@
 namespace rold::shards {
 namespace {
 
+namespace fs = std::filesystem;
+
 // mkdir -p.
 Status make_dir(const std::string& path) {
   for (size_t slash = path.find('/', 1);; slash = path.find('/', slash + 1)) {
@@ -29,10 +32,16 @@ Status make_dir(const std::string& path) {
   }
 }
 
-std::string shard_name(int n, const char* ext) {
-  char buf[32];
-  std::snprintf(buf, sizeof buf, "shard-%05d.%s", n, ext);
+std::string hex32(uint32_t v) {
+  char buf[16];
+  std::snprintf(buf, sizeof buf, "%08x", v);
   return buf;
+}
+
+std::string shard_name(const std::string& prefix, int n, const char* ext) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%05d.%s", n, ext);
+  return prefix + buf;
 }
 
 }  // namespace
@@ -76,8 +85,8 @@ struct ShardSetWriter::Impl {
   Status open_shard(const std::string& subset, OpenShard* s) {
     ROLD_RETURN_IF_ERROR(make_dir(abs(subset)));
     s->number = next_number[subset]++;
-    s->file = subset + "/" + shard_name(s->number, "tfrecord");
-    s->index_file = subset + "/" + shard_name(s->number, "index");
+    s->file = subset + "/" + shard_name(options.name_prefix, s->number, "tfrecord");
+    s->index_file = subset + "/" + shard_name(options.name_prefix, s->number, "index");
     ROLD_ASSIGN_OR_RETURN(s->out, AtomicFile::create(abs(s->file)));
     return {};
   }
@@ -107,14 +116,7 @@ struct ShardSetWriter::Impl {
 
   Status add(const EncodedEpisode& e) {
     if (finished) return internal_error("ShardSetWriter used after finish()");
-    SubsetInfo& info = manifest.subsets[e.subset];
-    if (info.schema.empty()) {
-      info.schema = e.schema;
-    } else {
-      add_optional_keys(e.schema, &info.schema);
-      if (std::string diff = schema_difference(info.schema, e.schema); !diff.empty())
-        return data_error("episode does not match the schema of subset '" + e.subset + "': " + diff);
-    }
+    ROLD_RETURN_IF_ERROR(check_schema(e.subset, e.schema));
     auto [it, fresh] = open.try_emplace(e.subset);
     OpenShard& s = it->second;
     if (fresh) ROLD_RETURN_IF_ERROR(open_shard(e.subset, &s));
@@ -140,6 +142,91 @@ struct ShardSetWriter::Impl {
       return st;
     }
     return {};
+  }
+
+  // Closes the subset's open shard, if any (what comes next follows its episodes).
+  Status close_open(const std::string& subset) {
+    auto it = open.find(subset);
+    if (it == open.end()) return {};
+    Status st = close_shard(subset, &it->second);
+    open.erase(it);
+    return st;
+  }
+
+  // The subset's schema extended by (and checked against) an episode's or a shard's.
+  Status check_schema(const std::string& subset, const Schema& schema) {
+    SubsetInfo& info = manifest.subsets[subset];
+    if (info.schema.empty()) {
+      info.schema = schema;
+      return {};
+    }
+    add_optional_keys(schema, &info.schema);
+    if (std::string diff = schema_difference(info.schema, schema); !diff.empty())
+      return data_error("episode does not match the schema of subset '" + subset + "': " + diff);
+    return {};
+  }
+
+  // from (relative) to the name `to`, or already there with `bytes` bytes.
+  Status move_into_place(const std::string& from, const std::string& to, uint64_t bytes) {
+    std::error_code ec;
+    if (!fs::exists(abs(from), ec) && fs::is_regular_file(abs(to), ec) && fs::file_size(abs(to), ec) == bytes)
+      return {};
+    if (::rename(abs(from).c_str(), abs(to).c_str()) != 0)
+      return io_error(std::string("cannot rename to ") + to + ": " + std::strerror(errno)).at_file(abs(from));
+    return {};
+  }
+
+  Status adopt_shard(const std::string& subset, const Schema& schema, const ShardInfo& info) {
+    if (finished) return internal_error("ShardSetWriter used after finish()");
+    ROLD_RETURN_IF_ERROR(check_schema(subset, schema));
+    ROLD_RETURN_IF_ERROR(close_open(subset));
+    const int number = next_number[subset]++;
+    ShardInfo sh = info;
+    sh.file = subset + "/" + shard_name(options.name_prefix, number, "tfrecord");
+    sh.index = subset + "/" + shard_name(options.name_prefix, number, "index");
+    ROLD_RETURN_IF_ERROR(move_into_place(info.file, sh.file, info.bytes));
+    ROLD_RETURN_IF_ERROR(move_into_place(info.index, sh.index, info.index_bytes));
+    ROLD_RETURN_IF_ERROR(fsync_dir(abs(subset)));
+    SubsetInfo& s = manifest.subsets[subset];
+    s.episodes += sh.episodes;
+    s.steps += sh.steps;
+    s.bytes += sh.bytes;
+    s.shards.push_back(std::move(sh));
+    return {};
+  }
+
+  Status add_shard_copy(const std::string& subset, const Schema& schema, const std::string& src_root,
+                        const ShardInfo& src) {
+    if (finished) return internal_error("ShardSetWriter used after finish()");
+    ROLD_RETURN_IF_ERROR(check_schema(subset, schema));
+    ROLD_RETURN_IF_ERROR(close_open(subset));
+    OpenShard s;
+    ROLD_RETURN_IF_ERROR(open_shard(subset, &s));
+    const std::string from = src_root + "/" + src.file;
+    ROLD_ASSIGN_OR_RETURN(InputFile in, InputFile::open(from));
+    in.advise_sequential();
+    std::string buf(1 << 20, '\0');
+    for (;;) {
+      ROLD_ASSIGN_OR_RETURN(size_t n, in.read(buf.data(), buf.size()));
+      if (n == 0) break;
+      ROLD_RETURN_IF_ERROR(s.out.append(std::string_view(buf.data(), n)));
+      s.crc = crc32c_extend(s.crc, buf.data(), n);
+    }
+    if (s.out.bytes_written() != src.bytes || s.crc != src.crc32c)
+      return data_error("shard does not match its manifest entry (" + std::to_string(s.out.bytes_written()) +
+                        " bytes, crc32c " + hex32(s.crc) + "; the manifest says " + std::to_string(src.bytes) +
+                        " bytes, crc32c " + hex32(src.crc32c) + ")")
+          .at_file(from);
+    const std::string index_from = src_root + "/" + src.index;
+    ROLD_ASSIGN_OR_RETURN(std::string index_bytes, read_file(index_from));
+    if (index_bytes.size() != src.index_bytes || crc32c(index_bytes) != src.index_crc32c)
+      return data_error("index does not match its manifest entry").at_file(index_from);
+    ROLD_ASSIGN_OR_RETURN(s.index, parse_index(index_bytes, index_from));
+    if (s.index.shard_bytes != src.bytes || s.index.entries.size() != src.episodes ||
+        encode_index(s.index) != index_bytes)
+      return data_error("index does not describe the shard its manifest entry names").at_file(index_from);
+    s.steps = src.steps;
+    return close_shard(subset, &s);  // writes the index anew: encode_index gives the same bytes
   }
 };
 
@@ -184,6 +271,21 @@ Status ShardSetWriter::add(const EncodedEpisode& e) {
   return s;
 }
 
+Status ShardSetWriter::add_shard_copy(const std::string& subset, const Schema& schema, const std::string& src_root,
+                                      const ShardInfo& src) {
+  if (!impl_->failed.ok()) return impl_->failed;
+  Status s = impl_->add_shard_copy(subset, schema, src_root, src);
+  if (!s.ok() && s.code() != StatusCode::kDataError) impl_->failed = s;
+  return s;
+}
+
+Status ShardSetWriter::adopt_shard(const std::string& subset, const Schema& schema, const ShardInfo& info) {
+  if (!impl_->failed.ok()) return impl_->failed;
+  Status s = impl_->adopt_shard(subset, schema, info);
+  if (!s.ok() && s.code() != StatusCode::kDataError) impl_->failed = s;
+  return s;
+}
+
 void ShardSetWriter::set_section(const std::string& subset, const std::string& name, nlohmann::json value) {
   impl_->manifest.subsets[subset].sections[name] = std::move(value);
 }
@@ -193,7 +295,8 @@ Status ShardSetWriter::finish() {
   for (auto& [subset, shard] : impl_->open) ROLD_RETURN_IF_ERROR(impl_->close_shard(subset, &shard));
   impl_->open.clear();
   impl_->manifest.created_at = utc_now();
-  ROLD_RETURN_IF_ERROR(write_file_atomic(impl_->root + "/" + kManifestName, manifest_to_string(impl_->manifest)));
+  if (impl_->options.write_manifest)
+    ROLD_RETURN_IF_ERROR(write_file_atomic(impl_->root + "/" + kManifestName, manifest_to_string(impl_->manifest)));
   impl_->finished = true;
   return {};
 }

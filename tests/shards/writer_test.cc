@@ -183,6 +183,57 @@ TEST(Writer, SectionsAreStoredPerSubsetEvenWithoutEpisodes) {
   EXPECT_EQ((*set)->manifest().subsets.at("kept").sections["normalization"]["scale"][2], 3);
 }
 
+// A shard of another set is added as it is: the same bytes under the next name, after the
+// subset's episodes written so far; one that does not match its manifest entry is refused.
+TEST(Writer, ShardCopiesKeepTheirBytesAndTakeTheNextName) {
+  testing::ScratchDir dir;
+  const std::string src = dir.path() + "/src", dst = dir.path() + "/dst";
+  ASSERT_TRUE(testing::write_set(src, {"alpha"}, 30, /*shard_bytes=*/4096).ok());
+  auto in = ShardSet::open(src);
+  ASSERT_TRUE(in.ok());
+  const SubsetInfo& info = (*in)->manifest().subsets.at("alpha");
+  ASSERT_GE(info.shards.size(), 2u);
+  auto w = ShardSetWriter::create(dst);
+  ASSERT_TRUE(w.ok());
+  Episode e;
+  make_synthetic_episode(1000, testing::small_options("alpha"), &e);
+  ASSERT_TRUE((*w)->add(e).ok());  // an open shard: closed before the copy
+  for (const ShardInfo& sh : info.shards) ASSERT_TRUE((*w)->add_shard_copy("alpha", info.schema, src, sh).ok());
+  ASSERT_TRUE((*w)->finish().ok());
+  auto out = ShardSet::open(dst);
+  ASSERT_TRUE(out.ok()) << out.status().to_string();
+  const SubsetInfo& got = (*out)->manifest().subsets.at("alpha");
+  ASSERT_EQ(got.shards.size(), info.shards.size() + 1);
+  EXPECT_EQ(got.episodes, info.episodes + 1);
+  for (size_t i = 0; i < info.shards.size(); ++i) {
+    const ShardInfo &a = info.shards[i], &b = got.shards[i + 1];
+    char want[64];
+    std::snprintf(want, sizeof want, "alpha/shard-%05zu.tfrecord", i + 1);
+    EXPECT_EQ(b.file, want);
+    EXPECT_EQ(testing::slurp(dst + "/" + b.file), testing::slurp(src + "/" + a.file));
+    EXPECT_EQ(testing::slurp(dst + "/" + b.index), testing::slurp(src + "/" + a.index));
+    EXPECT_EQ(b.crc32c, a.crc32c);
+    EXPECT_EQ(b.steps, a.steps);
+  }
+  EXPECT_TRUE(verify_shard_set(dst).ok());
+
+  // A flipped byte, or a manifest entry that names another size: a data error naming the file.
+  std::string bytes = testing::slurp(src + "/" + info.shards[0].file);
+  bytes[bytes.size() / 3] ^= 1;
+  testing::spit(src + "/" + info.shards[0].file, bytes);
+  auto w2 = ShardSetWriter::create(dir.path() + "/dst2");
+  ASSERT_TRUE(w2.ok());
+  Status st = (*w2)->add_shard_copy("alpha", info.schema, src, info.shards[0]);
+  EXPECT_EQ(st.code(), StatusCode::kDataError);
+  EXPECT_EQ(st.file(), src + "/" + info.shards[0].file);
+  EXPECT_NE(st.message().find("does not match its manifest entry"), std::string::npos) << st.to_string();
+  ShardInfo other = info.shards[1];
+  other.index_crc32c ^= 1;
+  st = (*w2)->add_shard_copy("alpha", info.schema, src, other);
+  EXPECT_EQ(st.code(), StatusCode::kDataError);
+  EXPECT_EQ(st.file(), src + "/" + other.index);
+}
+
 TEST(Writer, WriteErrorsNameTheFile) {
   testing::ScratchDir dir;
   testing::spit(dir / "blocker", "x");  // a file where the subset directory should go

@@ -44,6 +44,11 @@ struct Manifest {
   uint64_t total_bytes() const;
 };
 
+// A shard's entry as the manifest writes it (FORMAT.md 5), and back (a data error saying
+// what is missing; paths must stay inside the set).
+nlohmann::json shard_info_to_json(const ShardInfo& shard);
+Result<ShardInfo> shard_info_from_json(const nlohmann::json& j);
+
 // Serializes with the manifest_crc32c seal (FORMAT.md 5).
 std::string manifest_to_string(const Manifest& m);
 // Parses and checks structure, seal and count sums; errors name `path`.

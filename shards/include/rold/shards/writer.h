@@ -24,6 +24,11 @@ struct WriterOptions {
   // otherwise the root must not contain a manifest yet.
   bool append = false;
   std::string created_by;  // e.g. "rold 0.1.0 ingest"; defaults to "rold <version>"
+  // Shards are <subset>/<name_prefix>NNNNN.tfrecord (+ .index). Another prefix and no
+  // manifest: a partitioned ingest's rank writes its units' shards under names no other
+  // rank uses, and finish() makes them durable without a manifest (rank 0 adopts them).
+  std::string name_prefix = "shard-";
+  bool write_manifest = true;
 };
 
 // An episode already serialized (the CPU-heavy part, done on worker threads).
@@ -48,11 +53,27 @@ class ShardSetWriter {
   Status add(const Episode& e);
   Status add(const EncodedEpisode& e);
 
+  // Adds a shard of another set as it is: its .tfrecord and .index copied byte for byte from
+  // src_root (src names them, relative to src_root) into this set's next shard of `subset`,
+  // whose schema `schema` must match the subset's (as add() checks); the copies are checked
+  // against src's sizes and checksums while they are written (a mismatch is a DataError
+  // naming the source file). An open shard of the subset is closed first, so the order of
+  // episodes is the order of the calls.
+  Status add_shard_copy(const std::string& subset, const Schema& schema, const std::string& src_root,
+                        const ShardInfo& src);
+
+  // Takes a shard already in this root under another name (written with another
+  // name_prefix) as the subset's next shard: the .tfrecord and .index named by `info` are
+  // renamed to the next shard-NNNNN names and listed with info's sizes and checksums. A shard
+  // no longer under its old name but under its new one with info's size (an adoption that a
+  // crash interrupted, done again) is taken as it is.
+  Status adopt_shard(const std::string& subset, const Schema& schema, const ShardInfo& info);
+
   // Sets a free-form section ("normalization", "filter_report", ...) of a subset's manifest
   // entry. The subset need not have episodes (e.g. a fully filtered subset).
   void set_section(const std::string& subset, const std::string& name, nlohmann::json value);
 
-  // Closes open shards and writes manifest.json.
+  // Closes open shards and writes manifest.json (without write_manifest: closes them only).
   Status finish();
 
   const Manifest& manifest() const;  // as it will be written (so far)
