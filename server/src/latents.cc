@@ -51,7 +51,7 @@ void copy_rows(const trainer::Batch& from, int first, int n, trainer::Batch* to)
 trainer::WindowOptions latents_window_options(const std::string& shard_set_path, const trainer::ModelConfig& cfg,
                                               const std::vector<std::string>& subsets, uint64_t seed) {
   trainer::WindowOptions wo;
-  wo.shards = shard_set_path;
+  wo.shards = {shard_set_path};
   wo.horizon = cfg.h;
   wo.subsets = subsets;
   wo.val_fraction = 0;  // latents of every episode, train and validation alike

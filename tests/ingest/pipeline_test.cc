@@ -32,39 +32,7 @@ namespace fs = std::filesystem;
 using testing::DictFamily;
 using testing::FlatFamily;
 
-const char* kRegistry = R"(version: 1
-defaults:
-  image_size: 32
-  jpeg_quality: 90
-  checks: {min_steps: 3, max_position_jump: 5.0}
-subsets:
-  toy_dict:
-    embodiment: toy_arm
-    action:
-      keys: [action/world_vector, action/rotation_delta, action/gripper_closedness_action]
-      index: [0, 1, 2, 3, 4, 5, 6]
-      rotation: euler
-    gripper: {kind: relative, close_is_positive: true, threshold: 0.1}
-    views: {image: observation/image}
-    instruction: observation/natural_language_instruction
-    language_embedding: observation/natural_language_embedding
-    state: [observation/state]
-  toy_flat:
-    action:
-      keys: [action]
-      index: [0, 1, 2, null, null, null, 7]
-      rotation: quaternion_xyzw
-      rotation_offset: 3
-      absolute: true
-    gripper: {kind: binary, close_is_positive: true, range: [0, 1]}
-    views: {front: observation/image, wrist: observation/wrist_image}
-    canonical_view: front
-    instruction: language_instruction
-  toy_nav:
-    include: false
-    exclude_kind: navigation
-    reason: wheeled base, no manipulation
-)";
+const char* kRegistry = testing::kToyRegistry;
 
 struct Fixture {
   std::string root, input, registry;
@@ -595,7 +563,7 @@ TEST(Pipeline, ConstantDimensionsAreMaskedAndReported) {
   // masked in every window of rot_zero, and real in normal's.
   for (const char* name : {"rot_zero", "normal"}) {
     trainer::WindowOptions wo;
-    wo.shards = o.output;
+    wo.shards = {o.output};
     wo.horizon = 2;
     wo.subsets = {name};
     auto sampler = trainer::WindowSampler::open(wo);

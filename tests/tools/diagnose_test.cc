@@ -196,7 +196,7 @@ TEST(Diagnose, MeanChunkBaselineIsTheSamplersTrainWindowsMean) {
   auto r = diagnose_ata(o);
   ASSERT_TRUE(r.ok()) << r.status().to_string();
   trainer::WindowOptions wo;
-  wo.shards = shards_dir();
+  wo.shards = {shards_dir()};
   wo.subsets = {"robomimic_lift_ph"};
   wo.horizon = 8;
   wo.val_fraction = kValFraction;

@@ -106,7 +106,7 @@ class DataTest : public ::testing::Test {
  protected:
   WindowOptions options(int horizon = 4) {
     WindowOptions o;
-    o.shards = dir_.path();
+    o.shards = {dir_.path()};
     o.horizon = horizon;
     o.block_episodes = 4;
     o.windows_per_episode = 4;
@@ -306,7 +306,7 @@ TEST_F(DataTest, SplitIsStableDisjointAndAboutTheFraction) {
     return ids;
   };
   WindowOptions o = options();
-  o.shards = small;
+  o.shards = {small};
   auto s = open_ok(o);
   ASSERT_TRUE(s);
   const SubsetStats& st = s->subsets().at(0);
@@ -344,7 +344,7 @@ TEST_F(DataTest, SplitIsStableDisjointAndAboutTheFraction) {
   for (size_t i = 0; i < few->size(); ++i) EXPECT_TRUE(same((*few)[i], (*few2)[i]));
   EXPECT_GT(val_ids(*few).size(), 10u);  // spread over the episodes
   // Appending episodes keeps the split of the old ones.
-  o.shards = grown;
+  o.shards = {grown};
   auto g = open_ok(o);
   ASSERT_TRUE(g);
   auto gv = g->validation(32, 100000);
@@ -450,12 +450,65 @@ TEST_F(DataTest, PretrainNormalizationIsApplied) {
   EXPECT_TRUE(inside);
 }
 
+// Several roots: the subsets of both, read from their own sets, are the stream of one set
+// that holds them all (the same episodes: the same windows, batch for batch, in training,
+// validation and describe()); a subset in two roots is refused naming both.
+TEST_F(DataTest, SeveralRootsAreSampledAsOneSet) {
+  ScratchDir d;
+  const std::vector<SubsetSpec> a = {{.name = "alpha", .episodes = 12}, {.name = "gamma", .episodes = 6}};
+  const std::vector<SubsetSpec> b = {{.name = "beta", .episodes = 9, .norm = "pretrain"}};
+  ASSERT_TRUE(write_set(d.path() + "/a", a).ok());
+  ASSERT_TRUE(write_set(d.path() + "/b", b).ok());
+  ASSERT_TRUE(write_set(d.path() + "/ab", {a[0], a[1], b[0]}).ok());
+  WindowOptions two = options(), one = options();
+  two.shards = {d.path() + "/a", d.path() + "/b"};
+  one.shards = {d.path() + "/ab"};
+  auto s2 = open_ok(two), s1 = open_ok(one);
+  ASSERT_TRUE(s1 && s2);
+  ASSERT_EQ(s2->subsets().size(), 3u);
+  EXPECT_EQ(s2->subsets()[1].name, "beta");
+  std::set<int> seen;
+  const auto x = take(*s2, 12, 16), y = take(*s1, 12, 16);
+  for (size_t i = 0; i < x.size(); ++i) {
+    EXPECT_TRUE(same(x[i], y[i])) << "batch " << i;
+    seen.insert(x[i].subset.begin(), x[i].subset.end());
+  }
+  EXPECT_EQ(seen, (std::set<int>{0, 1, 2}));  // windows of both roots
+  // beta's pretrain normalization came with it from b: its dims 5 and 6 are masked.
+  for (const Batch& bt : x)
+    for (int r = 0; r < bt.B; ++r)
+      if (bt.subset[r] == 1) EXPECT_EQ(bt.mask[(size_t(r) * bt.h) * 7 + 5], 0.f);
+  auto v2 = s2->validation(8, 40), v1 = s1->validation(8, 40);
+  ASSERT_TRUE(v1.ok() && v2.ok());
+  ASSERT_EQ(v2->size(), v1->size());
+  for (size_t i = 0; i < v1->size(); ++i) EXPECT_TRUE(same((*v2)[i], (*v1)[i]));
+  const nlohmann::json desc = s2->describe();
+  EXPECT_EQ(desc["shards"], nlohmann::json::array({d.path() + "/a", d.path() + "/b"}));
+  EXPECT_EQ(s1->describe()["shards"], d.path() + "/ab");  // one root: its path, as before
+  nlohmann::json rest2 = desc, rest1 = s1->describe();
+  rest2.erase("shards");
+  rest1.erase("shards");
+  EXPECT_EQ(rest2, rest1);
+
+  // The same subset in two roots.
+  ASSERT_TRUE(write_set(d.path() + "/c", {{.name = "beta", .episodes = 3}}).ok());
+  WindowOptions clash = options();
+  clash.shards = {d.path() + "/a", d.path() + "/b", d.path() + "/c"};
+  auto bad = WindowSampler::open(clash);
+  ASSERT_FALSE(bad.ok());
+  EXPECT_EQ(bad.status().message(), "subset 'beta' is in two shard sets, " + d.path() + "/b and " + d.path() +
+                                        "/c: merge them into one with rold merge, or give one of them");
+  EXPECT_EQ(bad.status().key(), "data.shards");
+  clash.shards = {};
+  EXPECT_EQ(WindowSampler::open(clash).status().code(), StatusCode::kInvalidArgument);
+}
+
 TEST_F(DataTest, BadInputsNameTheSubset) {
   {
     ScratchDir d;
     ASSERT_TRUE(write_set(d.path() + "/n", {{.name = "good"}, {.name = "raw", .norm = ""}}).ok());
     WindowOptions o = options();
-    o.shards = d.path() + "/n";
+    o.shards = {d.path() + "/n"};
     auto s = WindowSampler::open(o);
     ASSERT_FALSE(s.ok());
     EXPECT_EQ(s.status().code(), StatusCode::kDataError);
@@ -470,7 +523,7 @@ TEST_F(DataTest, BadInputsNameTheSubset) {
     ScratchDir d;
     ASSERT_TRUE(write_set(d.path() + "/f", {{.name = "four"}, {.name = "six", .F = 6}}).ok());
     WindowOptions o = options();
-    o.shards = d.path() + "/f";
+    o.shards = {d.path() + "/f"};
     auto s = WindowSampler::open(o);
     ASSERT_FALSE(s.ok());
     EXPECT_NE(s.status().message().find("'six'"), std::string::npos) << s.status().to_string();
@@ -480,7 +533,7 @@ TEST_F(DataTest, BadInputsNameTheSubset) {
     ScratchDir d;
     ASSERT_TRUE(write_set(d.path() + "/e", {{.name = "e2"}, {.name = "e0", .E = 0}, {.name = "e5", .E = 5}}).ok());
     WindowOptions o = options();
-    o.shards = d.path() + "/e";
+    o.shards = {d.path() + "/e"};
     auto s = WindowSampler::open(o);
     ASSERT_FALSE(s.ok());
     EXPECT_NE(s.status().message().find("'e5'"), std::string::npos) << s.status().to_string();
@@ -498,7 +551,7 @@ TEST_F(DataTest, BadInputsNameTheSubset) {
     ScratchDir d;
     ASSERT_TRUE(write_set(d.path() + "/s", {{.name = "with"}, {.name = "without", .S = 0}}).ok());
     WindowOptions o = options();
-    o.shards = d.path() + "/s";
+    o.shards = {d.path() + "/s"};
     EXPECT_TRUE(WindowSampler::open(o).ok());
     o.use_state = true;
     auto s = WindowSampler::open(o);

@@ -461,5 +461,44 @@ TEST(Run, ConfigurationErrorsNameTheKey) {
   EXPECT_EQ(metrics_of(c.run_dir).size(), lines);
 }
 
+// data.shards: a list of roots is one run's data: both roots' subsets are trained on, and
+// run.json and the fingerprint (the checkpoints' state.json) name both; a single root is
+// still its path.
+TEST(Run, SeveralShardRootsAreOneRunsData) {
+  shards::testing::ScratchDir dir;
+  const std::string root = dir.path();
+  ASSERT_TRUE(testing_support::write_window_set(root + "/a", {{"a", 4, 20}}, 16, 8, 0).ok());
+  ASSERT_TRUE(testing_support::write_window_set(root + "/b", {{"b", 3, 20}}, 16, 8, 0).ok());
+  auto one = RunConfig::from_yaml_text("run: r\ndata: {shards: s}\n", "t.yaml");
+  ASSERT_TRUE(one.ok()) << one.status().to_string();
+  EXPECT_EQ(one->data.shards, std::vector<std::string>{"s"});
+  EXPECT_EQ(one->to_json()["data"]["shards"], "s");
+  for (const char* bad : {"[]", "[a, [b]]", "{a: b}", "['']"}) {
+    auto r = RunConfig::from_yaml_text(std::string("run: r\ndata: {shards: ") + bad + "}\n", "t.yaml");
+    ASSERT_FALSE(r.ok()) << bad;
+    EXPECT_NE(r.status().message().find("data.shards"), std::string::npos) << r.status().to_string();
+  }
+  auto cfg = RunConfig::from_yaml_text("run: " + root + "/run\ndata: {shards: [" + root + "/a, " + root +
+                                           "/b], horizon: 8, val_fraction: 0.2, block_episodes: 8, "
+                                           "windows_per_episode: 4}\ntrain: {steps: 6, batch: 4}\n"
+                                           "model: {preset: tiny, d: 32, heads: 2, enc_layers: 1, cond_layers: 1, "
+                                           "dec_layers: 1, den_layers: 2, dz: 8}\n"
+                                           "checkpoint: {every_steps: 6}\nvalidation: {every: 6}\n",
+                                       "t.yaml");
+  ASSERT_TRUE(cfg.ok()) << cfg.status().to_string();
+  const json roots = json::array({root + "/a", root + "/b"});
+  EXPECT_EQ(cfg->fingerprint()["data"]["shards"], roots);
+  auto r = run_training(*cfg);
+  ASSERT_TRUE(r.ok()) << r.status().to_string();
+  const json run = json::parse(shards::read_file(root + "/run/run.json").value());
+  EXPECT_EQ(run["config"]["data"]["shards"], roots);
+  EXPECT_EQ(run["data"]["shards"], roots);
+  ASSERT_EQ(run["data"]["subsets"].size(), 2u);
+  EXPECT_EQ(run["data"]["subsets"][0]["name"], "a");
+  EXPECT_EQ(run["data"]["subsets"][1]["name"], "b");
+  const json state = json::parse(shards::read_file(root + "/run/step-0000006/state.json").value());
+  EXPECT_EQ(state["fingerprint"]["data"]["shards"], roots);
+}
+
 }  // namespace
 }  // namespace rold::trainer

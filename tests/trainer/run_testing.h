@@ -81,7 +81,7 @@ inline RunConfig small_run(const std::string& run_dir, const std::string& shards
   RunConfig c;
   c.run_dir = run_dir;
   c.stage = stage;
-  c.data.shards = shards;
+  c.data.shards = {shards};
   c.data.horizon = 8;
   c.data.val_fraction = 0.2;
   c.data.block_episodes = 8;

@@ -273,7 +273,7 @@ int run_encode(const ClientFlags& f) {
   auto cfg = catalog_config(*c.value(), f.checkpoint);
   if (!cfg.ok()) return report_failure("encode", cfg.status());
   trainer::WindowOptions wo;
-  wo.shards = f.shards;
+  wo.shards = {f.shards};
   wo.horizon = f.horizon > 0 ? f.horizon : cfg.value().h;
   wo.subsets = f.subsets;
   wo.val_fraction = 0;

@@ -63,11 +63,22 @@ Result<SamplerPosition> SamplerPosition::from_json(const nlohmann::json& j) {
   return p;
 }
 
+json shard_roots_json(const std::vector<std::string>& roots) {
+  return roots.size() == 1 ? json(roots.front()) : json(roots);
+}
+
+std::string shard_roots_text(const std::vector<std::string>& roots) {
+  std::string s;
+  for (const auto& r : roots) s += (s.empty() ? "" : ", ") + r;
+  return s;
+}
+
 // ---- the sampler ------------------------------------------------------------------------------
 
 struct WindowSampler::Impl {
   struct Subset {
     std::string name;
+    size_t set = 0;                     // index into sets: the root it is read from
     uint64_t hash = 0;                  // fnv1a64(name)
     normalize::Normalization norm;
     int E = 0;                          // 0: no embedding
@@ -100,7 +111,7 @@ struct WindowSampler::Impl {
   };
 
   WindowOptions opt;
-  std::shared_ptr<shards::ShardSet> set;
+  std::vector<std::shared_ptr<shards::ShardSet>> sets;  // one per root, in opt.shards order
   int h = 0, F = 0, E = 0, S = 0, V = 1;
   std::vector<Subset> subs;
   std::vector<SubsetStats> stats;
@@ -193,7 +204,7 @@ struct WindowSampler::Impl {
   // Reads episode k of sub, normalizes its actions in place and finds its candidate views.
   Status prepare_episode(const Subset& sub, uint64_t k, shards::Episode* e,
                          std::vector<const shards::EpisodeView*>* views) const {
-    ROLD_RETURN_IF_ERROR(set->read_episode(sub.name, k, e));
+    ROLD_RETURN_IF_ERROR(sets[sub.set]->read_episode(sub.name, k, e));
     const std::string where = "subset '" + sub.name + "' episode " + std::to_string(k) + ": ";
     if (e->num_steps != static_cast<int64_t>(sub.steps[k]) || e->action_dim != kA)
       return data_error(where + "steps or action dimension differ from the index and schema");
@@ -443,11 +454,23 @@ struct WindowSampler::Impl {
     if (!(o.val_fraction >= 0 && o.val_fraction <= 1)) return invalid_argument("val_fraction must be in [0, 1]");
     h = o.horizon;
     block_windows = static_cast<uint64_t>(o.block_episodes) * static_cast<uint64_t>(o.windows_per_episode);
-    ROLD_ASSIGN_OR_RETURN(set, shards::ShardSet::open(o.shards));
-    const auto& all = set->manifest().subsets;
+    if (o.shards.empty()) return invalid_argument("no shard set to sample (data.shards is empty)");
+    // Every root's subsets by name; a name in two roots is refused.
+    std::map<std::string, std::pair<size_t, const shards::SubsetInfo*>> all;
+    for (size_t r = 0; r < o.shards.size(); ++r) {
+      ROLD_ASSIGN_OR_RETURN(std::shared_ptr<shards::ShardSet> set, shards::ShardSet::open(o.shards[r]));
+      sets.push_back(set);
+      for (const auto& [name, info] : set->manifest().subsets) {
+        auto [it, fresh] = all.try_emplace(name, r, &info);
+        if (!fresh)
+          return invalid_argument("subset '" + name + "' is in two shard sets, " + o.shards[it->second.first] +
+                                  " and " + o.shards[r] + ": merge them into one with rold merge, or give one of them")
+              .at_key("data.shards");
+      }
+    }
     std::vector<std::string> names = o.subsets;
     if (names.empty())
-      for (const auto& [name, info] : all) names.push_back(name);
+      for (const auto& [name, where] : all) names.push_back(name);
     std::sort(names.begin(), names.end());
     names.erase(std::unique(names.begin(), names.end()), names.end());
     for (const auto& [name, w] : o.weights)
@@ -457,7 +480,7 @@ struct WindowSampler::Impl {
     for (const std::string& name : names) {
       auto it = all.find(name);
       if (it == all.end()) return not_found("subsets: unknown subset '" + name + "'");
-      const shards::SubsetInfo& info = it->second;
+      const shards::SubsetInfo& info = *it->second.second;
       auto sections = normalize::SubsetSections::from_json(info.sections);
       if (!sections.ok()) return subset_error(name, sections.status().message()).at_key(sections.status().key());
       if (sections->excluded()) {
@@ -473,6 +496,7 @@ struct WindowSampler::Impl {
       }
       Subset sub;
       sub.name = name;
+      sub.set = it->second.first;
       sub.hash = shards::fnv1a64(name);
       if (!sections->normalization)
         return subset_error(name, "no normalization section in the manifest").at_key("sections.normalization");
@@ -538,7 +562,7 @@ struct WindowSampler::Impl {
       }
       // Episode lengths from the indexes, and the split.
       for (size_t shard = 0; shard < info.shards.size(); ++shard) {
-        ROLD_ASSIGN_OR_RETURN(const shards::ShardIndex* index, set->index(name, shard));
+        ROLD_ASSIGN_OR_RETURN(const shards::ShardIndex* index, sets[sub.set]->index(name, shard));
         for (const auto& entry : index->entries) sub.steps.push_back(entry.num_steps);
       }
       SubsetStats st;
@@ -560,7 +584,7 @@ struct WindowSampler::Impl {
       subs.push_back(std::move(sub));
       stats.push_back(st);
     }
-    if (subs.empty()) return not_found("no subset left to sample in " + o.shards);
+    if (subs.empty()) return not_found("no subset left to sample in " + shard_roots_text(o.shards));
 
     // Weights: train steps, or configured (others 0); then normalized.
     for (const auto& [name, w] : o.weights) {
@@ -607,7 +631,7 @@ struct WindowSampler::Impl {
     }
     json weights = json::object();
     for (const auto& [name, w] : opt.weights) weights[name] = w;
-    return {{"shards", opt.shards},
+    return {{"shards", shard_roots_json(opt.shards)},
             {"horizon", h},
             {"action_dim", kA},
             {"feature_dim", F},

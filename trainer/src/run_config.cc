@@ -2,6 +2,7 @@
 // checks, the JSON of run.json and the fingerprint a resume must match.
 #include "rold/trainer/run.h"
 
+#include <algorithm>
 #include <cstdlib>
 #include <set>
 #include <stdexcept>
@@ -83,7 +84,22 @@ Result<RunConfig> RunConfig::from_yaml_text(const std::string& text, const std::
     f.get("threads", &c.threads);
     if (const json* d = f.sub("data")) {
       shards::JsonFields g(*d, "data", &problems, kStrict);
-      g.get("shards", &c.data.shards);
+      if (const json* s = g.sub("shards")) {  // a root, or a list of roots
+        if (s->is_string()) {
+          c.data.shards = {s->get<std::string>()};
+        } else {
+          std::vector<std::string> roots;
+          bool ok = s->is_array() && !s->empty();
+          for (const json& r : ok ? *s : json::array()) {
+            ok = ok && r.is_string() && !r.get<std::string>().empty();
+            if (ok) roots.push_back(r.get<std::string>());
+          }
+          if (ok)
+            c.data.shards = std::move(roots);
+          else
+            g.fail("shards", "expected a shard set root or a non-empty list of roots, got " + s->dump());
+        }
+      }
       g.get("horizon", &c.data.horizon);
       g.get("subsets", &c.data.subsets);
       g.get("weights", &c.data.weights);
@@ -178,7 +194,8 @@ std::vector<PhaseConfig> RunConfig::phases() const {
 
 Status RunConfig::validate() const {
   if (run_dir.empty()) return invalid_argument("run: the run directory is required");
-  if (data.shards.empty()) return invalid_argument("data.shards: the shard set is required");
+  if (data.shards.empty() || std::find(data.shards.begin(), data.shards.end(), "") != data.shards.end())
+    return invalid_argument("data.shards: the shard set is required");
   const bool baseline = stage == "dp" || stage == "act" || stage == "lisa";  // one phase, init.model
   if (stage != "ata" && stage != "lpg" && stage != "finetune" && !baseline)
     return invalid_argument("stage: '" + stage + "' is not ata, lpg, finetune, dp, act or lisa");
@@ -211,7 +228,7 @@ Status RunConfig::validate() const {
 }
 
 json RunConfig::to_json() const {
-  json d = {{"shards", data.shards},
+  json d = {{"shards", shard_roots_json(data.shards)},
             {"horizon", data.horizon},
             {"subsets", data.subsets},
             {"weights", data.weights},

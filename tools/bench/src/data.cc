@@ -48,7 +48,7 @@ Status time_runs(const DataBenchOptions& opt, const std::string& root) {
   std::vector<double> rates;
   for (int run = 0; run < opt.runs; ++run) {
     trainer::WindowOptions o;
-    o.shards = root;
+    o.shards = {root};
     o.seed = uint64_t(run + 1);
     ROLD_ASSIGN_OR_RETURN(auto s, trainer::WindowSampler::open(o));
     trainer::Batch b;

@@ -28,7 +28,7 @@ double knn_label_agreement(const std::vector<float>& z, size_t n, size_t dim, co
 
 Result<json> horizon_latents(const HorizonLatentsRequest& r) {
   trainer::WindowOptions wo;
-  wo.shards = r.shards;
+  wo.shards = {r.shards};
   wo.horizon = r.h;
   wo.subsets = r.subsets;
   wo.use_state = true;

@@ -176,7 +176,7 @@ class Planner {
   trainer::RunConfig on_corpus(const MethodSpec& m, const std::string& stage, uint64_t seed, int h) const {
     trainer::RunConfig c = base_run(cfg_, cfg_.pretrain, seed, h);
     c.stage = stage;
-    c.data.shards = out_ + "/shards/oxe";
+    c.data.shards = {out_ + "/shards/oxe"};
     for (const auto& [k, v] : m.model.items()) c.model[k] = v;
     return c;
   }
@@ -202,7 +202,7 @@ class Planner {
                     const std::vector<std::string>& subsets, const std::vector<size_t>& pre) {
     trainer::RunConfig c = base_run(cfg_, cfg_.finetune, seed, h);
     c.stage = m.stage;
-    c.data.shards = out_ + "/shards/downstream";
+    c.data.shards = {out_ + "/shards/downstream"};
     c.data.subsets = subsets;
     c.data.use_state = true;
     c.data.all_views = cfg_.all_views;

@@ -20,6 +20,10 @@
 // splitmix64(fnv1a64(subset) ^ k) / 2^64 < val_fraction, so the split is stable across runs,
 // thread counts and appends to a subset. Subsets whose manifest filter_report says
 // excluded are skipped (and listed by describe()).
+//
+// Several roots: the subsets of every root, in name order as for one root, each read from
+// its own root with its own normalization; describe() names every root (a single root as a
+// string, as before).
 #pragma once
 
 #include <cstdint>
@@ -38,7 +42,9 @@ namespace rold::trainer {
 enum class Split { kTrain, kValidation };
 
 struct WindowOptions {
-  std::string shards;                    // root of the shard set
+  // The shard set roots: one, or several sampled as one set (their subsets together; a
+  // subset name in two roots is an error naming both: rold merge makes one set of them).
+  std::vector<std::string> shards;
   int horizon = 16;                      // h
   std::vector<std::string> subsets;      // empty: every subset not excluded
   std::map<std::string, double> weights; // empty: by train steps; else a weight per subset (others 0)
@@ -83,15 +89,21 @@ struct SubsetStats {
   double weight = 0;  // normalized sampling probability
 };
 
+// The roots as configurations and run.json write them: one root as its path (as before there
+// could be several), several as a list; and as text for messages ("a", "a, b").
+nlohmann::json shard_roots_json(const std::vector<std::string>& roots);
+std::string shard_roots_text(const std::vector<std::string>& roots);
+
 // The split rule above: whether episode k of `subset` is a validation episode at val_fraction
 // (what the sampler, and so a run's validation loss, holds out).
 bool is_validation_episode(const std::string& subset, uint64_t k, double val_fraction);
 
 class WindowSampler {
  public:
-  // Opens the set, reads the manifest, indexes and normalizations; errors name the subset
+  // Opens the sets, reads the manifests, indexes and normalizations; errors name the subset
   // and key (no subset left, feature or embedding dims that differ between subsets, a
-  // configured weight for an unknown subset, missing state when use_state, ...).
+  // configured weight for an unknown subset, missing state when use_state, a subset in two
+  // roots, ...).
   static Result<std::unique_ptr<WindowSampler>> open(const WindowOptions& opt);
   ~WindowSampler();
 
