@@ -7,6 +7,7 @@ set(ROLD_SANITIZE "" CACHE STRING "Sanitizers to build with, e.g. address,undefi
 option(ROLD_WERROR "Treat warnings as errors" OFF)
 option(ROLD_FUZZ "Build libFuzzer targets (needs clang)" OFF)
 option(ROLD_BUILD_TESTS "Build the test suite" ON)
+option(ROLD_MPI "Build with MPI (data-parallel training across processes) when an MPI library is found" ON)
 
 if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
   set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)

@@ -14,6 +14,8 @@ packages=(
   libprotobuf-dev protobuf-compiler libhdf5-dev libyaml-cpp-dev
   nlohmann-json3-dev libcli11-dev libzstd-dev zlib1g-dev libjpeg62-turbo-dev libssl-dev openssl
   libopenblas-dev
+  # MPI (optional at build time; multi-process training and ingest)
+  openmpi-bin libopenmpi-dev
   # tests and benchmarks
   libgtest-dev libgmock-dev libbenchmark-dev python3
 )

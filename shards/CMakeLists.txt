@@ -18,5 +18,13 @@ rold_add_library(rold_shards
     src/verify.cc
     src/synthetic.cc
     src/safetensors.cc
+    src/comm.cc
   PUBLIC_DEPS nlohmann_json::nlohmann_json
 )
+# MPI is used by comm.cc alone (its header has no MPI type), so only that file sees it.
+if(ROLD_HAVE_MPI)
+  set_source_files_properties(src/comm.cc PROPERTIES COMPILE_DEFINITIONS ROLD_HAVE_MPI=1)
+  target_link_libraries(rold_shards PRIVATE MPI::MPI_C)
+else()
+  set_source_files_properties(src/comm.cc PROPERTIES COMPILE_DEFINITIONS ROLD_HAVE_MPI=0)
+endif()

@@ -13,6 +13,7 @@ rold_add_test(shards_test LABEL shards
     verify_test.cc
     synthetic_test.cc
     safetensors_test.cc
+    comm_test.cc
   LIBS rold_shards)
 
 if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/compat/CMakeLists.txt)
