@@ -11,6 +11,8 @@ rold_add_library(rold_ingest
     src/stages.cc
     src/commit.cc
     src/pipeline.cc
+    src/merge.cc
+    src/partition.cc
   PUBLIC_DEPS rold_normalize rold_shards
   PRIVATE_DEPS yaml-cpp HDF5::HDF5 ZLIB::ZLIB Threads::Threads
 )

@@ -14,6 +14,7 @@ add_executable(rold
   src/cmd_synth.cc
   src/cmd_bench.cc
   src/cmd_ingest.cc
+  src/cmd_merge.cc
   src/cmd_sim.cc
   src/cmd_serve.cc
   src/cmd_tsne.cc

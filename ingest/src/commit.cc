@@ -14,10 +14,6 @@ namespace {
 namespace fs = std::filesystem;
 using json = nlohmann::json;
 
-std::string state_name(size_t units_done) {
-  return std::string(kStateDir) + "/state-" + std::to_string(units_done) + ".json";
-}
-
 // "%g" of a number.
 std::string number(double v) {
   char buf[32];
@@ -64,17 +60,55 @@ void report_degenerate_actions(const normalize::ActionStats& stats, const normal
                                   " steps");
 }
 
-normalize::FilterReport excluded_report(const SubsetRun& r) {
+constexpr size_t kMaxExamples = 20;
+
+}  // namespace
+
+std::string state_name(size_t units_done) {
+  return std::string(kStateDir) + "/state-" + std::to_string(units_done) + ".json";
+}
+
+normalize::FilterReport excluded_report(const SubsetConfig& cfg, uint64_t source_episodes) {
   normalize::FilterReport fr;
   fr.kind = normalize::FilterReport::Kind::kExcludedByRegistry;
   fr.excluded = true;
-  fr.exclude_kind = r.cfg->exclude_kind;
-  fr.reason = r.cfg->exclude_reason;
-  fr.counts.episodes_in = r.source_episodes;
+  fr.exclude_kind = cfg.exclude_kind;
+  fr.reason = cfg.exclude_reason;
+  fr.counts.episodes_in = source_episodes;
   return fr;
 }
 
-}  // namespace
+void add_drop_example(normalize::EpisodeCounts* c, normalize::DropExample&& e) {
+  const bool lost = is_lost_source_data(e.reason);
+  const auto same = std::count_if(c->examples.begin(), c->examples.end(), [&](const normalize::DropExample& x) {
+    return is_lost_source_data(x.reason) == lost;
+  });
+  if (static_cast<size_t>(same) < kMaxExamples) c->examples.push_back(std::move(e));
+}
+
+void add_counts(normalize::EpisodeCounts* into, const normalize::EpisodeCounts& o) {
+  into->episodes_in += o.episodes_in;
+  into->episodes_out += o.episodes_out;
+  into->steps_in += o.steps_in;
+  into->steps_out += o.steps_out;
+  into->bytes_in += o.bytes_in;
+  into->gripper_values += o.gripper_values;
+  into->gripper_violations += o.gripper_violations;
+  for (const auto& [reason, episodes] : o.drops) into->drops[reason] += episodes;
+  for (normalize::DropExample e : o.examples) add_drop_example(into, std::move(e));
+  into->warnings.insert(into->warnings.end(), o.warnings.begin(), o.warnings.end());
+  into->seconds += o.seconds;
+}
+
+json finished_report(json report, std::chrono::steady_clock::time_point start) {
+  json& t = report["totals"];
+  t["seconds_this_run"] = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  t["episodes_this_run"] = 0;
+  t["bytes_this_run"] = 0;
+  t["episodes_per_second"] = 0.0;
+  t["mb_per_second"] = 0.0;
+  return report;
+}
 
 Result<std::unique_ptr<Committer>> Committer::open(const IngestOptions& options, const IngestPlan& plan,
                                                    const ResumePoint& resume) {
@@ -102,7 +136,7 @@ normalize::IngestSection Committer::ingest_section(size_t units_done, bool compl
   return s;
 }
 
-Status Committer::write(size_t units_done, bool complete, const std::map<std::string, Final>* final_sections) {
+Status Committer::write(size_t units_done, bool complete, const std::map<std::string, Final>* finals) {
   IngestState state;
   state.fingerprint = plan_.fingerprint;
   state.units_done = units_done;
@@ -117,10 +151,10 @@ Status Committer::write(size_t units_done, bool complete, const std::map<std::st
     const std::string& name = r.cfg->name;
     writer_->set_section(name, normalize::IngestSection::kName, ingest);
     if (r.use == SubsetRun::Use::kExcluded)
-      writer_->set_section(name, normalize::FilterReport::kName, excluded_report(r).to_json());
-    if (!final_sections) continue;
-    auto it = final_sections->find(name);
-    if (it == final_sections->end()) continue;
+      writer_->set_section(name, normalize::FilterReport::kName, excluded_report(*r.cfg, r.source_episodes).to_json());
+    if (!finals) continue;
+    auto it = finals->find(name);
+    if (it == finals->end()) continue;
     const Final& f = it->second;
     if (f.normalization) writer_->set_section(name, normalize::NormalizationSection::kName, f.normalization->to_json());
     writer_->set_section(name, normalize::FilterReport::kName, f.filter_report.to_json());
@@ -139,27 +173,23 @@ Status Committer::commit(size_t units_done) {
   return {};
 }
 
-// An ingested subset's normalization and filter report: the statistics' quantile bounds,
-// and the quality exclusions (too many bad episodes, too much clipping, nothing readable
-// once every unit was read).
-Committer::Final Committer::final_sections(const SubsetRun& r, bool complete) const {
-  const SubsetConfig& cfg = *r.cfg;
-  const RegistryDefaults& def = plan_.registry.defaults;
-  Final f;
+FinalSections final_sections(const SubsetConfig& cfg, const RegistryDefaults& def, const normalize::ActionStats& stats,
+                             const normalize::EpisodeCounts& c, uint64_t source_episodes, const std::string& source,
+                             const normalize::RobomimicSection* robomimic, bool complete) {
+  FinalSections f;
   normalize::NormalizationOptions nopt;
   nopt.low_quantile = def.low_quantile;
   nopt.high_quantile = def.high_quantile;
   nopt.downstream = cfg.downstream;
   normalize::NormalizationSection ns;
-  ns.normalization = normalize::compute_normalization(r.stats, nopt);
+  ns.normalization = normalize::compute_normalization(stats, nopt);
   normalize::FilterReport& fr = f.filter_report;
-  fr.counts = r.counts;
+  fr.counts = c;
   double max_clipped = 0;
   for (int d = 0; d < normalize::kActionDim; ++d) {
     fr.clipped_share[d] = ns.normalization.dims[d].clipped_share;
     max_clipped = std::max(max_clipped, fr.clipped_share[d]);
   }
-  const normalize::EpisodeCounts& c = r.counts;
   const uint64_t bad = c.episodes_in - c.episodes_out;
   fr.bad_episode_share = c.episodes_in ? static_cast<double>(bad) / static_cast<double>(c.episodes_in) : 0.0;
   if (c.episodes_in > 0 && fr.bad_episode_share > cfg.checks.max_bad_episode_share)
@@ -168,20 +198,20 @@ Committer::Final Committer::final_sections(const SubsetRun& r, bool complete) co
   else if (!cfg.downstream && max_clipped > cfg.checks.max_clipped_share)
     fr.reason = "clipped share " + std::to_string(max_clipped) + " > max_clipped_share " +
                 std::to_string(cfg.checks.max_clipped_share);
-  if (complete && c.episodes_in == 0 && r.source_episodes > 0) fr.reason = "no episode could be read";
+  if (complete && c.episodes_in == 0 && source_episodes > 0) fr.reason = "no episode could be read";
   fr.excluded = !fr.reason.empty();
   if (fr.excluded) fr.exclude_kind = "quality";
-  fr.source_episodes = r.source_episodes;
-  fr.source = rel_path(r.source, plan_.input);
+  fr.source_episodes = source_episodes;
+  fr.source = source;
   for (const auto& [reason, episodes] : c.drops)
     if (is_lost_source_data(reason)) fr.lost_episodes += episodes;
-  report_degenerate_actions(r.stats, ns.normalization, &fr);
+  report_degenerate_actions(stats, ns.normalization, &fr);
   ns.mapping = normalize::MappingRecord{cfg.action_keys, cfg.mapping};
   for (const auto& v : cfg.views) ns.views.push_back(v.name);
   ns.canonical_view = cfg.canonical_view;
   ns.proprioception_for_pretraining = false;
   f.normalization = std::move(ns);
-  if (cfg.format == "robomimic") f.robomimic = r.robomimic;
+  if (cfg.format == "robomimic" && robomimic) f.robomimic = *robomimic;
   return f;
 }
 
@@ -203,14 +233,15 @@ Result<json> Committer::finish(size_t units_done, bool complete, std::chrono::st
     const std::string& name = r.cfg->name;
     json entry;
     if (r.use == SubsetRun::Use::kExcluded) {
-      entry = excluded_report(r).to_json();
+      entry = excluded_report(*r.cfg, r.source_episodes).to_json();
     } else if (r.use == SubsetRun::Use::kMissingInput) {
       Final f;
       f.filter_report.kind = normalize::FilterReport::Kind::kMissingInput;
       entry = f.filter_report.to_json();
       sections[name] = std::move(f);
     } else {
-      Final f = final_sections(r, complete);
+      Final f = final_sections(*r.cfg, plan_.registry.defaults, r.stats, r.counts, r.source_episodes,
+                               rel_path(r.source, plan_.input), &r.robomimic, complete);
       entry = f.filter_report.to_json(/*with_seconds=*/true);
       tot_lost += f.filter_report.lost_episodes;
       sections[name] = std::move(f);

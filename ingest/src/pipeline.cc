@@ -10,6 +10,8 @@
 #include <thread>
 
 #include "commit.h"
+#include "partition.h"
+#include "rold/shards/comm.h"
 #include "rold/shards/dir_lock.h"
 #include "stages.h"
 #include "units.h"
@@ -19,8 +21,6 @@ namespace {
 
 using json = nlohmann::json;
 using Clock = std::chrono::steady_clock;
-
-constexpr size_t kMaxExamples = 20;
 
 std::string format_duration(double s) {
   if (!std::isfinite(s) || s < 0) return "?";
@@ -33,16 +33,6 @@ std::string format_duration(double s) {
   else
     std::snprintf(buf, sizeof buf, "%ds", t);
   return buf;
-}
-
-// Keeps the first kMaxExamples drops of each kind, lost source data and filtered episodes
-// apart, so that many filtered episodes never crowd out the example of a lost one.
-void add_example(normalize::EpisodeCounts* c, normalize::DropExample&& e) {
-  const bool lost = is_lost_source_data(e.reason);
-  const auto same = std::count_if(c->examples.begin(), c->examples.end(), [&](const normalize::DropExample& x) {
-    return is_lost_source_data(x.reason) == lost;
-  });
-  if (static_cast<size_t>(same) < kMaxExamples) c->examples.push_back(std::move(e));
 }
 
 // "%g" of a number.
@@ -85,6 +75,7 @@ class Progress {
 }  // namespace
 
 Result<json> run_ingest(const IngestOptions& opt) {
+  if (opt.comm && opt.comm->size() > 1) return run_partitioned_ingest(opt);
   const auto t0 = Clock::now();
   ROLD_ASSIGN_OR_RETURN(std::unique_ptr<IngestPlan> plan, plan_ingest(opt));
   // One writer per output, held until everything below (the committer too) is gone: taken
@@ -96,16 +87,7 @@ Result<json> run_ingest(const IngestOptions& opt) {
   if (opt.progress && !lock.takeover_message().empty())
     std::fprintf(opt.progress, "rold ingest: %s\n", lock.takeover_message().c_str());
   ROLD_ASSIGN_OR_RETURN(ResumePoint resume, find_resume_point(opt.output, plan.get()));
-  if (resume.finished) {  // returned with this run's (empty) figures
-    json report = std::move(*resume.finished);
-    json& t = report["totals"];
-    t["seconds_this_run"] = std::chrono::duration<double>(Clock::now() - t0).count();
-    t["episodes_this_run"] = 0;
-    t["bytes_this_run"] = 0;
-    t["episodes_per_second"] = 0.0;
-    t["mb_per_second"] = 0.0;
-    return report;
-  }
+  if (resume.finished) return finished_report(std::move(*resume.finished), t0);
   ROLD_ASSIGN_OR_RETURN(std::unique_ptr<Committer> committer, Committer::open(opt, *plan, resume));
 
   StageOptions stages;
@@ -121,39 +103,26 @@ Result<json> run_ingest(const IngestOptions& opt) {
   uint64_t run_episodes = 0, run_bytes = 0;
   size_t committed = resume.units_done;
   auto unit_start = Clock::now();
+  // A unit's statistics are its own until its end, then merged into its subset's in unit
+  // order: the same merges, in the same order, as a partitioned ingest's rank 0 makes.
+  normalize::ActionStats unit_stats;
   Status st = run_stages(*plan, resume.units_done, stop_at, stages, [&](Out& o) -> Status {
     SubsetRun& r = plan->runs[o.subset];
-    normalize::EpisodeCounts& c = r.counts;
     if (o.kind == Job::kUnitEnd) {
-      c.seconds += std::chrono::duration<double>(Clock::now() - unit_start).count();
+      r.counts.seconds += std::chrono::duration<double>(Clock::now() - unit_start).count();
       unit_start = Clock::now();
+      r.stats.merge(unit_stats);
+      unit_stats = normalize::ActionStats();
       ROLD_RETURN_IF_ERROR(committer->commit(o.unit + 1));
       committed = o.unit + 1;
       return {};
     }
-    if (o.kind == Job::kReadError) {  // unread episodes still count as input, and as dropped
-      c.episodes_in += o.lost;
-      c.drops[o.reason] += o.lost;
-      add_example(&c, std::move(o.example));
-      return {};
+    if (o.kind == Job::kEpisode) {
+      run_bytes += o.bytes;
+      ++run_episodes;
     }
-    c.episodes_in += 1;
-    c.steps_in += static_cast<uint64_t>(std::max<int64_t>(o.steps, 0));
-    c.bytes_in += o.bytes;
-    c.gripper_values += o.gripper_values;
-    c.gripper_violations += o.gripper_violations;
-    run_bytes += o.bytes;
-    ++run_episodes;
-    if (!o.keep) {
-      c.drops[o.reason] += 1;
-      add_example(&c, std::move(o.example));
-    } else {
-      r.stats.add(o.action.data(), o.mask.data(), o.steps);
-      ROLD_RETURN_IF_ERROR(committer->add(o.enc));
-      c.episodes_out += 1;
-      c.steps_out += static_cast<uint64_t>(o.steps);
-    }
-    progress.update(run_episodes, run_bytes);
+    if (account_outcome(o, &r.counts, &unit_stats)) ROLD_RETURN_IF_ERROR(committer->add(o.enc));
+    if (o.kind == Job::kEpisode) progress.update(run_episodes, run_bytes);
     return {};
   });
   if (!st.ok()) return st;

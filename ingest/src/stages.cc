@@ -1,5 +1,6 @@
 #include "stages.h"
 
+#include <algorithm>
 #include <condition_variable>
 #include <deque>
 #include <map>
@@ -10,6 +11,7 @@
 
 #include <opencv2/core.hpp>
 
+#include "commit.h"
 #include "rold/ingest/robomimic.h"
 #include "rold/shards/record.h"
 
@@ -23,10 +25,10 @@ class Stages {
       : plan_(plan), cap_(std::max<size_t>(1, opt.queue_episodes)) {}
 
   // Reader: every unit's records or demos as jobs, then a kUnitEnd job per unit.
-  void read(size_t first, size_t last) {
+  void read(const std::vector<size_t>& units) {
     std::unique_ptr<RobomimicFile> robo;
     std::string robo_path;
-    for (size_t ui = first; ui < last; ++ui) {
+    for (size_t ui : units) {
       const Unit& u = plan_.units[ui];
       const SubsetRun& r = plan_.runs[u.subset];
       if (r.cfg->format == "tfds") {
@@ -222,12 +224,42 @@ class Stages {
 
 }  // namespace
 
+bool account_outcome(Out& o, normalize::EpisodeCounts* c, normalize::ActionStats* unit_stats) {
+  if (o.kind == Job::kReadError) {  // unread episodes still count as input, and as dropped
+    c->episodes_in += o.lost;
+    c->drops[o.reason] += o.lost;
+    add_drop_example(c, std::move(o.example));
+    return false;
+  }
+  c->episodes_in += 1;
+  c->steps_in += static_cast<uint64_t>(std::max<int64_t>(o.steps, 0));
+  c->bytes_in += o.bytes;
+  c->gripper_values += o.gripper_values;
+  c->gripper_violations += o.gripper_violations;
+  if (!o.keep) {
+    c->drops[o.reason] += 1;
+    add_drop_example(c, std::move(o.example));
+    return false;
+  }
+  unit_stats->add(o.action.data(), o.mask.data(), o.steps);
+  c->episodes_out += 1;
+  c->steps_out += static_cast<uint64_t>(o.steps);
+  return true;
+}
+
 Status run_stages(const IngestPlan& plan, size_t first, size_t last, const StageOptions& options,
+                  const std::function<Status(Out&)>& sink) {
+  std::vector<size_t> units;
+  for (size_t u = first; u < last; ++u) units.push_back(u);
+  return run_stages(plan, units, options, sink);
+}
+
+Status run_stages(const IngestPlan& plan, const std::vector<size_t>& units, const StageOptions& options,
                   const std::function<Status(Out&)>& sink) {
   const int prev_cv_threads = cv::getNumThreads();
   cv::setNumThreads(1);  // parallelism comes from the workers
   Stages stages(plan, options);
-  std::thread reader([&] { stages.read(first, last); });
+  std::thread reader([&] { stages.read(units); });
   std::vector<std::thread> pool;
   for (int i = 0; i < std::max(1, options.workers); ++i) pool.emplace_back([&] { stages.work(); });
   Status st = stages.deliver(sink);

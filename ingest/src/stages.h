@@ -7,6 +7,7 @@
 
 #include <cstddef>
 #include <functional>
+#include <vector>
 
 #include "episode.h"
 #include "units.h"
@@ -24,5 +25,13 @@ struct StageOptions {
 // fatal status, or sink's; the threads are joined before it returns.
 Status run_stages(const IngestPlan& plan, size_t first, size_t last, const StageOptions& options,
                   const std::function<Status(Out& outcome)>& sink);
+// The same over a list of units, in the list's order (a partitioned ingest's share).
+Status run_stages(const IngestPlan& plan, const std::vector<size_t>& units, const StageOptions& options,
+                  const std::function<Status(Out& outcome)>& sink);
+
+// An episode's or a read error's outcome (not kUnitEnd) into its subset's counts and its
+// unit's statistics (an episode that is kept: its actions); true when the episode is kept,
+// to be written. The one accounting of the ingest, whichever process writes the unit.
+bool account_outcome(Out& outcome, normalize::EpisodeCounts* counts, normalize::ActionStats* unit_stats);
 
 }  // namespace rold::ingest

@@ -88,7 +88,8 @@ set(ROLD_INGEST_CASES
   features_json_that_does_not_parse_is_a_whole_run_error dataset_info_that_does_not_parse_is_a_whole_run_error
   missing_listed_shard_is_a_whole_run_error finished_output_survives_changed_and_damaged_inputs
   rerun_of_finished_ingest_changes_nothing finished_output_refuses_same_size_damage
-  sim_corpus_is_read_by_an_independent_rlds_reader second_ingest_on_a_running_output_is_refused)
+  sim_corpus_is_read_by_an_independent_rlds_reader second_ingest_on_a_running_output_is_refused
+  merge_of_separate_ingests_equals_one_run)
 foreach(case IN LISTS ROLD_INGEST_CASES)
   add_test(NAME cli.ingest.${case} COMMAND ${ROLD_INGEST_DRIVER} ${case})
   set_tests_properties(cli.ingest.${case} PROPERTIES LABELS cli FIXTURES_REQUIRED rold_ingest_sources TIMEOUT 120)

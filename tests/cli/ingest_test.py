@@ -1049,6 +1049,59 @@ def rerun_of_finished_ingest_changes_nothing(ctx):
                          f"command again changes nothing')")
 
 
+def shard_files(out):
+    """{relative path: bytes} of a shard set's .tfrecord and .index files."""
+    return {k: v for k, v in snapshot(out).items() if k.endswith((".tfrecord", ".index"))}
+
+
+@case
+def merge_of_separate_ingests_equals_one_run(ctx):
+    """`rold merge A B -o C` (docs/ingest.md "Merging shard sets"): the two subsets ingested
+    apart and merged are the shard set of one ingest of both: the same files byte for byte
+    (disjoint subsets keep their shard names), the same normalization and filter report, the
+    same episodes by the independent decoder; bad inputs exit with their code, writing nothing."""
+    inp, where = ctx.sources()
+    one = os.path.join(ctx.work, "one")
+    ctx.ingest(inp, one, rc=0)
+    parts = {}
+    for name, dataset in (("a", FLAT), ("b", DICT)):
+        d = os.path.join(ctx.work, "in_" + name)
+        shutil.copytree(os.path.join(inp, dataset), os.path.join(d, dataset))
+        parts[name] = os.path.join(ctx.work, name)
+        ctx.ingest(d, parts[name], rc=0)
+    merged = os.path.join(ctx.work, "merged")
+    p = ctx.run("merge", parts["a"], parts["b"], "-o", merged, "--quiet", rc=0)
+    check("report: " + merged + "/report.json" in p.stdout, f"merge's summary: {p.stdout!r}")
+    ctx.run("verify", merged, rc=0)
+    check(shard_files(merged) == shard_files(one), "the merged shard files are not the one run's")
+    m, o = load_json(os.path.join(merged, "manifest.json")), load_json(os.path.join(one, "manifest.json"))
+    check(sorted(m["subsets"]) == sorted(o["subsets"]), f"subsets {sorted(m['subsets'])}")
+    for subset in o["subsets"]:
+        for section in ("normalization", "filter_report"):
+            got, want = m["subsets"][subset]["sections"].get(section), o["subsets"][subset]["sections"].get(section)
+            check(got == want, f"{subset}: the merged {section} differs from the one run's:\n{got}\n{want}")
+    check(read_output(merged).keys() == read_output(one).keys(), "the decoder finds other episodes")
+    compare_subset(read_output(merged), "franka_pose", where["franka_pose"])
+    report = load_json(os.path.join(merged, "report.json"))
+    check(report["merged_from"] == [parts["a"], parts["b"]], f"merged_from {report['merged_from']}")
+
+    # Refusals: nothing is written, and each exits with its code.
+    bad = os.path.join(ctx.work, "bad")
+    p = ctx.run("merge", parts["a"], "-o", bad, rc=1)  # one input: a usage error
+    p = ctx.run("merge", parts["a"], os.path.join(ctx.work, "nowhere"), "-o", bad, rc=3)
+    check("nowhere/manifest.json" in p.stderr and "no manifest.json" in p.stderr, p.stderr)
+    d64 = os.path.join(ctx.work, "in_a")
+    ctx.ingest(d64, os.path.join(ctx.work, "a64"), "--image-size", "64", rc=0)
+    p = ctx.run("merge", parts["a"], os.path.join(ctx.work, "a64"), "-o", bad, rc=2)
+    check(f"ingested with other settings in {parts['a']} and {os.path.join(ctx.work, 'a64')} (image_size 224 vs 64)"
+          in p.stderr, p.stderr)
+    check(not os.path.exists(bad), "a refused merge left its output")
+    before = snapshot(merged)
+    p = ctx.run("merge", parts["a"], parts["b"], "-o", merged, rc=3)
+    check("the output exists" in p.stderr, p.stderr)
+    check(snapshot(merged) == before, "a refused merge changed the existing output")
+
+
 def lock_holder(out):
     """The pid the lock file <out>/.rold.lock names, None while there is none."""
     try:

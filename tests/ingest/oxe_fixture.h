@@ -155,6 +155,42 @@ struct FlatFamily {
   }
 };
 
+// The registry of the toy datasets: toy_dict (DictFamily), toy_flat (FlatFamily, two views)
+// and toy_nav, which the registry excludes.
+inline constexpr const char* kToyRegistry = R"(version: 1
+defaults:
+  image_size: 32
+  jpeg_quality: 90
+  checks: {min_steps: 3, max_position_jump: 5.0}
+subsets:
+  toy_dict:
+    embodiment: toy_arm
+    action:
+      keys: [action/world_vector, action/rotation_delta, action/gripper_closedness_action]
+      index: [0, 1, 2, 3, 4, 5, 6]
+      rotation: euler
+    gripper: {kind: relative, close_is_positive: true, threshold: 0.1}
+    views: {image: observation/image}
+    instruction: observation/natural_language_instruction
+    language_embedding: observation/natural_language_embedding
+    state: [observation/state]
+  toy_flat:
+    action:
+      keys: [action]
+      index: [0, 1, 2, null, null, null, 7]
+      rotation: quaternion_xyzw
+      rotation_offset: 3
+      absolute: true
+    gripper: {kind: binary, close_is_positive: true, range: [0, 1]}
+    views: {front: observation/image, wrist: observation/wrist_image}
+    canonical_view: front
+    instruction: language_instruction
+  toy_nav:
+    include: false
+    exclude_kind: navigation
+    reason: wheeled base, no manipulation
+)";
+
 // Writes `episodes` episodes of `steps_of(e)` steps to <root>/<name>/0.1.0, `per_shard` per
 // shard file (by a tiny target size and explicit rotation through the writer's option).
 template <typename Family>

@@ -7,6 +7,7 @@
 
 #include "commands.h"
 #include "rold/ingest/pipeline.h"
+#include "rold/shards/comm.h"
 
 namespace rold::tools {
 namespace {
@@ -20,9 +21,14 @@ struct IngestFlags {
 
 int run_ingest_command(IngestFlags& f) {
   f.options.subsets = f.subsets;
-  if (!f.quiet) f.options.progress = stderr;
+  // Under mpirun or srun, the job's ranks partition the ingest; rank 0 alone reports.
+  shards::Comm& comm = shards::Comm::world();
+  if (!comm.warning().empty() && comm.is_root()) std::fprintf(stderr, "rold ingest: %s\n", comm.warning().c_str());
+  f.options.comm = &comm;
+  if (!f.quiet && comm.is_root()) f.options.progress = stderr;
   auto report = ingest::run_ingest(f.options);
-  if (!report.ok()) return report_failure("ingest", report.status());
+  if (!report.ok()) return report_failure(comm.size() > 1 ? "ingest (rank " + std::to_string(comm.rank()) + ")" : "ingest", report.status());
+  if (!comm.is_root()) return kExitOk;
   std::printf("%s", ingest::summarize_report(*report).c_str());
   std::printf("report: %s/report.json\n", f.options.output.c_str());
   // Lost source data: the shard set is written and committed all the same, but a script
@@ -64,7 +70,11 @@ void add_ingest_command(CLI::App& root, Action* action) {
       "truncation, undecodable Example or image, unreadable HDF5 dataset), a WARNING line on stderr names the\n"
       "first; --allow-data-loss makes that 0. Episodes a check or the registry filters out are not a loss.\n"
       "One writer per output: while an ingest holds <output>/.rold.lock, a second one there exits 3\n"
-      "naming the holder's pid; a killed ingest's lock is taken over by the next.");
+      "naming the holder's pid; a killed ingest's lock is taken over by the next.\n"
+      "Under mpirun -np N (or srun) the units are split between the ranks (unit i is rank i mod N's), each\n"
+      "rank writes its units' shards into the one output, rank 0 holds the lock, gathers the statistics and\n"
+      "writes the one manifest last: the shard set of one process. A failed or killed job leaves no manifest\n"
+      "and the same command resumes it (docs/ingest.md, Partitioned ingest).");
   c->callback([f, action] { *action = [f] { return run_ingest_command(*f); }; });
 }
 

@@ -37,6 +37,7 @@ void add_bench_command(CLI::App& root, Action* action);
 void add_demo_command(CLI::App& root, Action* action);
 void add_synth_command(CLI::App& root, Action* action);
 void add_ingest_command(CLI::App& root, Action* action);
+void add_merge_command(CLI::App& root, Action* action);
 void add_sim_command(CLI::App& root, Action* action);
 void add_serve_command(CLI::App& root, Action* action);  // serve, query, encode, latents, act, security
 void add_tsne_command(CLI::App& root, Action* action);

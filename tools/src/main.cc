@@ -49,6 +49,7 @@ int main(int argc, char** argv) {
   add_verify_command(app, &action);
   add_bench_command(app, &action);
   add_ingest_command(app, &action);
+  add_merge_command(app, &action);
   add_sim_command(app, &action);
   add_serve_command(app, &action);
   add_tsne_command(app, &action);

@@ -18,6 +18,10 @@
 
 #include "rold/shards/status.h"
 
+namespace rold::shards {
+class Comm;
+}
+
 namespace rold::ingest {
 
 struct IngestOptions {
@@ -36,6 +40,11 @@ struct IngestOptions {
   double progress_seconds = 10.0;
   // Stop after committing this many units (tests of resume); 0 = no limit.
   uint64_t stop_after_units = 0;
+  // The process group of an MPI job (shards/comm.h). With more than one rank the ingest is
+  // partitioned: unit i is rank i mod N's, each rank writes its units' shards into the
+  // output, rank 0 holds the output's lock, gathers the ranks' statistics and writes the one
+  // manifest last (docs/ingest.md "Partitioned ingest"). nullptr or one rank: one process.
+  shards::Comm* comm = nullptr;
 };
 
 // Runs the ingest. On success returns the report (also written to <output>/report.json):
