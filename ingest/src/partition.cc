@@ -190,7 +190,8 @@ Result<json> finish_on_root(const IngestOptions& opt, IngestPlan* plan, const st
     if (j.contains("error")) return status_from_json(j["error"], "rank " + std::to_string(r) + ": ");
     episodes += j.value("episodes_this_run", uint64_t{0});
     bytes += j.value("bytes_this_run", uint64_t{0});
-    for (const json& rec : j.value("records", json::array())) {
+    if (!j.contains("records") || !j["records"].is_array()) return internal_error("rank " + std::to_string(r) + " sent no records");
+    for (const json& rec : j["records"]) {  // by reference: by_unit points into per_rank
       const uint64_t u = rec.value("unit", uint64_t{n});
       if (u >= n || u % per_rank.size() != r) return internal_error("rank " + std::to_string(r) + " sent unit " + std::to_string(u));
       by_unit[u] = &rec;
