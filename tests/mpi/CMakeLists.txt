@@ -27,3 +27,18 @@ foreach(np 2 3)
            COMMAND ${ROLD_MPIRUN} -np ${np} -x ROLD_TEST_RANKS=${np} $<TARGET_FILE:comm_mpi_test>)
   set_tests_properties(mpi.comm.np${np} PROPERTIES LABELS mpi TIMEOUT 120 ENVIRONMENT "${ROLD_MPI_ENV}")
 endforeach()
+
+# Partitioned `rold ingest` (ingest_mpi_test.py): -np 1, 2, 3 against one process on the
+# simulated corpus, and SIGKILL of one rank, then the same command.
+if(Python3_EXECUTABLE)
+  string(REPLACE ";" " " rold_mpirun_text "${ROLD_MPIRUN}")
+  set(ROLD_INGEST_MPI_DRIVER ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/ingest_mpi_test.py
+      --rold $<TARGET_FILE:rold> --work ${CMAKE_CURRENT_BINARY_DIR}/ingest-work --mpirun "${rold_mpirun_text}")
+  add_test(NAME mpi.ingest_fixture COMMAND ${ROLD_INGEST_MPI_DRIVER} --make-fixture)
+  set_tests_properties(mpi.ingest_fixture PROPERTIES LABELS mpi FIXTURES_SETUP rold_ingest_mpi TIMEOUT 600)
+  foreach(case ranks_give_the_one_process_shard_set killed_rank_fails_the_job_and_the_same_command_resumes)
+    add_test(NAME mpi.ingest.${case} COMMAND ${ROLD_INGEST_MPI_DRIVER} ${case})
+    set_tests_properties(mpi.ingest.${case} PROPERTIES LABELS mpi FIXTURES_REQUIRED rold_ingest_mpi TIMEOUT 900
+                         ENVIRONMENT "${ROLD_MPI_ENV}")
+  endforeach()
+endif()

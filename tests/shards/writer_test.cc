@@ -234,6 +234,58 @@ TEST(Writer, ShardCopiesKeepTheirBytesAndTakeTheNextName) {
   EXPECT_EQ(st.file(), src + "/" + other.index);
 }
 
+// A partitioned ingest's rank: shards under another prefix and no manifest; then rank 0's
+// writer adopts them as the next shard-NNNNN (renamed, same bytes), also when a crash left
+// one already renamed.
+TEST(Writer, ShardsOfAnotherPrefixAreAdoptedUnderTheNextNames) {
+  testing::ScratchDir dir;
+  const std::string root = dir.path();
+  WriterOptions wo;
+  wo.name_prefix = "unit-000007-";
+  wo.write_manifest = false;
+  wo.target_shard_bytes = 2048;
+  auto rank = ShardSetWriter::create(root, wo);
+  ASSERT_TRUE(rank.ok());
+  Episode e;
+  for (uint64_t i = 0; i < 12; ++i) {
+    make_synthetic_episode(i, testing::small_options("alpha"), &e);
+    ASSERT_TRUE((*rank)->add(e).ok());
+  }
+  ASSERT_TRUE((*rank)->finish().ok());
+  EXPECT_FALSE(fs::exists(dir / "manifest.json"));
+  const SubsetInfo written = (*rank)->manifest().subsets.at("alpha");
+  ASSERT_GE(written.shards.size(), 2u);
+  EXPECT_EQ(written.shards[0].file, "alpha/unit-000007-00000.tfrecord");
+  std::vector<std::string> bytes;
+  for (const auto& sh : written.shards) bytes.push_back(testing::slurp(dir / sh.file));
+  // A crash after the first rename: that shard is under its new name already.
+  fs::rename(dir / written.shards[0].file, dir / "alpha/shard-00000.tfrecord");
+  fs::rename(dir / written.shards[0].index, dir / "alpha/shard-00000.index");
+  auto w = ShardSetWriter::create(root);
+  ASSERT_TRUE(w.ok());
+  for (const auto& sh : written.shards) ASSERT_TRUE((*w)->adopt_shard("alpha", written.schema, sh).ok());
+  ASSERT_TRUE((*w)->finish().ok());
+  auto set = ShardSet::open(root);
+  ASSERT_TRUE(set.ok()) << set.status().to_string();
+  const SubsetInfo& got = (*set)->manifest().subsets.at("alpha");
+  ASSERT_EQ(got.shards.size(), written.shards.size());
+  EXPECT_EQ(got.episodes, 12u);
+  for (size_t i = 0; i < got.shards.size(); ++i) {
+    char want[64];
+    std::snprintf(want, sizeof want, "alpha/shard-%05zu.tfrecord", i);
+    EXPECT_EQ(got.shards[i].file, want);
+    EXPECT_EQ(testing::slurp(dir / got.shards[i].file), bytes[i]);
+    EXPECT_FALSE(fs::exists(dir / written.shards[i].file));
+  }
+  EXPECT_TRUE(verify_shard_set(root).ok());
+  // A shard that is nowhere: an I/O error naming it.
+  auto w2 = ShardSetWriter::create(dir.path() + "/other");
+  ASSERT_TRUE(w2.ok());
+  Status st = (*w2)->adopt_shard("alpha", written.schema, written.shards[1]);
+  EXPECT_EQ(st.code(), StatusCode::kIoError);
+  EXPECT_NE(st.file().find("unit-000007-00001.tfrecord"), std::string::npos) << st.to_string();
+}
+
 TEST(Writer, WriteErrorsNameTheFile) {
   testing::ScratchDir dir;
   testing::spit(dir / "blocker", "x");  // a file where the subset directory should go

@@ -477,7 +477,9 @@ TEST_F(DataTest, SeveralRootsAreSampledAsOneSet) {
   // beta's pretrain normalization came with it from b: its dims 5 and 6 are masked.
   for (const Batch& bt : x)
     for (int r = 0; r < bt.B; ++r)
-      if (bt.subset[r] == 1) EXPECT_EQ(bt.mask[(size_t(r) * bt.h) * 7 + 5], 0.f);
+      if (bt.subset[r] == 1) {
+        EXPECT_EQ(bt.mask[(size_t(r) * bt.h) * 7 + 5], 0.f);
+      }
   auto v2 = s2->validation(8, 40), v1 = s1->validation(8, 40);
   ASSERT_TRUE(v1.ok() && v2.ok());
   ASSERT_EQ(v2->size(), v1->size());
