@@ -18,5 +18,6 @@ rold_add_library(rold_shards
     src/verify.cc
     src/synthetic.cc
     src/safetensors.cc
+    src/utf8.cc
   PUBLIC_DEPS nlohmann_json::nlohmann_json
 )

@@ -7,6 +7,7 @@
 #include <nlohmann/json.hpp>
 
 #include "rold/shards/file_io.h"
+#include "rold/shards/utf8.h"
 
 namespace rold::shards {
 
@@ -36,31 +37,6 @@ uint64_t read_le64(const char* p) {
   uint64_t v = 0;
   for (int i = 7; i >= 0; --i) v = (v << 8) | static_cast<unsigned char>(p[i]);
   return v;
-}
-
-bool valid_utf8(std::string_view s) {
-  size_t i = 0;
-  while (i < s.size()) {
-    const unsigned char c = s[i];
-    int n = 0;
-    uint32_t cp = 0;
-    if (c < 0x80) { ++i; continue; }
-    if ((c & 0xE0) == 0xC0) { n = 1; cp = c & 0x1F; }
-    else if ((c & 0xF0) == 0xE0) { n = 2; cp = c & 0x0F; }
-    else if ((c & 0xF8) == 0xF0) { n = 3; cp = c & 0x07; }
-    else return false;
-    for (int k = 1; k <= n; ++k) {
-      if (i + k >= s.size()) return false;
-      const unsigned char cc = s[i + k];
-      if ((cc & 0xC0) != 0x80) return false;
-      cp = (cp << 6) | (cc & 0x3F);
-    }
-    if ((n == 1 && cp < 0x80) || (n == 2 && cp < 0x800) || (n == 3 && cp < 0x10000) ||
-        cp > 0x10FFFF || (cp >= 0xD800 && cp <= 0xDFFF))
-      return false;
-    i += n + 1;
-  }
-  return true;
 }
 
 // prod(shape) * bits, or false on overflow.
@@ -98,7 +74,8 @@ Result<SafetensorsFile> SafetensorsFile::parse(std::string bytes, const std::str
                           " runs past the end of the file (" + std::to_string(bytes.size()) +
                           " bytes)").at_offset(0));
   const std::string_view header(bytes.data() + 8, n);
-  if (!valid_utf8(header)) return fail(data_loss("InvalidHeader: header is not UTF-8").at_offset(8));
+  if (const size_t bad = utf8_invalid_at(header); bad != std::string_view::npos)
+    return fail(data_loss("InvalidHeader: header is not UTF-8").at_offset(8 + bad));
 
   std::set<std::string> seen;
   bool duplicate = false;
