@@ -6,6 +6,7 @@
 #include <yaml-cpp/yaml.h>
 
 #include "rold/shards/file_io.h"
+#include "rold/shards/utf8.h"
 
 namespace rold::ingest {
 namespace {
@@ -226,6 +227,9 @@ Result<Registry> load_registry(const std::string& path) {
 Result<Registry> parse_registry(const std::string& text, const std::string& path) {
   Registry reg;
   reg.path = path;
+  // Its strings end up in the manifest's JSON, which must be UTF-8.
+  if (const size_t bad = shards::utf8_invalid_at(text); bad != std::string::npos)
+    return invalid_argument("registry: not UTF-8 text (byte " + std::to_string(bad) + ")").at_file(path).at_offset(bad);
   YAML::Node root;
   try {
     root = YAML::Load(text);

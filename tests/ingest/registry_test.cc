@@ -53,6 +53,18 @@ TEST(Registry, RobomimicRegistryIsDownstream) {
   }
 }
 
+// The gap run_config_fuzz found, in the registry (registry_fuzz checks it since): its strings
+// go into manifest.json, whose writer throws on bytes that are not UTF-8; such a registry is
+// refused at parse time with the offset.
+TEST(Registry, TextThatIsNotUtf8IsRefusedWithItsOffset) {
+  auto r = parse_registry("subsets:\n  a: {include: false, exclude_kind: other, reason: caf\xe9}\n", "r.yaml");
+  ASSERT_FALSE(r.ok());
+  EXPECT_EQ(r.status().code(), StatusCode::kInvalidArgument);
+  EXPECT_EQ(r.status().file(), "r.yaml");
+  EXPECT_EQ(r.status().offset(), std::optional<uint64_t>(63));
+  EXPECT_EQ(r.status().message(), "registry: not UTF-8 text (byte 63)");
+}
+
 TEST(Registry, Errors) {
   struct Case {
     const char* text;

@@ -423,6 +423,24 @@ TEST(Run, PretrainThenFinetuneAddsTheStateToken) {
   EXPECT_NE(rb.status().message().find("does not fit"), std::string::npos) << rb.status().to_string();
 }
 
+// Found by run_config_fuzz (tests/fuzz/corpus/run_config/): nan, inf and 1e999 were taken as
+// numbers (written to run.json as null, so a resume failed), an integer out of range was
+// clamped, and text that is not UTF-8 made writing run.json throw.
+TEST(Run, ConfigurationNumbersThatAreNotFiniteAndTextThatIsNotUtf8AreErrors) {
+  for (const char* v : {"nan", ".inf", "inf", "1e999"}) {
+    auto r = RunConfig::from_yaml_text(std::string("run: r\ndata: {shards: s}\noptim: {min_lr: ") + v + "}\n", "t.yaml");
+    ASSERT_FALSE(r.ok()) << v;
+    EXPECT_NE(r.status().message().find("optim.min_lr: expected a number"), std::string::npos) << r.status().to_string();
+  }
+  auto big = RunConfig::from_yaml_text("run: r\ndata: {shards: s}\ntrain: {steps: 99999999999999999999}\n", "t.yaml");
+  ASSERT_FALSE(big.ok());
+  EXPECT_NE(big.status().message().find("train.steps: expected an integer"), std::string::npos)
+      << big.status().to_string();
+  auto latin1 = RunConfig::from_yaml_text("run: caf\xe9\ndata: {shards: s}\n", "t.yaml");
+  ASSERT_FALSE(latin1.ok());
+  EXPECT_EQ(latin1.status().message(), "t.yaml: not UTF-8 text (byte 8)");
+}
+
 TEST(Run, ConfigurationErrorsNameTheKey) {
   auto ok = RunConfig::from_yaml_text("run: r\nstage: ata\ndata: {shards: s}\ntrain: {steps: 10}\n", "t.yaml");
   ASSERT_TRUE(ok.ok()) << ok.status().to_string();

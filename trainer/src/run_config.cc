@@ -2,6 +2,8 @@
 // checks, the JSON of run.json and the fingerprint a resume must match.
 #include "rold/trainer/run.h"
 
+#include <cerrno>
+#include <cmath>
 #include <cstdlib>
 #include <set>
 #include <stdexcept>
@@ -11,6 +13,7 @@
 
 #include "rold/shards/file_io.h"
 #include "rold/shards/json_fields.h"
+#include "rold/shards/utf8.h"
 
 namespace rold::trainer {
 using nlohmann::json;
@@ -38,11 +41,15 @@ json node_to_json(const YAML::Node& n) {
       if (s == "true" || s == "True") return true;
       if (s == "false" || s == "False") return false;
       if (s == "null" || s == "~") return nullptr;
+      // An integer out of range, and nan, inf or 1e999, stay text (so reading the key as a
+      // number is an error naming it): clamped, or written to run.json as null, they would
+      // change the run silently.
       char* end = nullptr;
+      errno = 0;
       long long i = std::strtoll(s.c_str(), &end, 10);
-      if (!s.empty() && *end == 0) return i;
+      if (!s.empty() && *end == 0 && errno == 0) return i;
       double d = std::strtod(s.c_str(), &end);
-      if (!s.empty() && *end == 0) return d;
+      if (!s.empty() && *end == 0 && std::isfinite(d)) return d;
       return s;
     }
     default:
@@ -53,6 +60,9 @@ json node_to_json(const YAML::Node& n) {
 }  // namespace
 
 Result<json> yaml_to_json(const std::string& text, const std::string& name) {
+  // The JSON is written back (run.json, the resume fingerprint) and must be UTF-8.
+  if (const size_t bad = shards::utf8_invalid_at(text); bad != std::string::npos)
+    return invalid_argument(name + ": not UTF-8 text (byte " + std::to_string(bad) + ")");
   try {
     return node_to_json(YAML::Load(text));
   } catch (const YAML::Exception& e) {

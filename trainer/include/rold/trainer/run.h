@@ -110,7 +110,8 @@ struct RunHooks {
 Result<bool> parse_lpg_latent(const std::string& name);
 
 // A YAML document as JSON, for the configurations read key by key (scalars: quoted ones are
-// strings; true/false, null/~, integers and numbers are typed). A syntax error names `name`.
+// strings; true/false, null/~, integers and numbers are typed). A syntax error, or text that
+// is not UTF-8 (the JSON is written back), names `name`.
 Result<nlohmann::json> yaml_to_json(const std::string& text, const std::string& name);
 
 // Trains (or resumes) the run; returns when every phase is done or on stop.
