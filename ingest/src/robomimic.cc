@@ -40,6 +40,28 @@ Status h5_error(const std::string& file, const std::string& what, const std::str
   return s;
 }
 
+// zlib's largest compression ratio (about 1032:1); szip's is below it.
+constexpr uint64_t kMaxCompressionRatio = 1032;
+
+// Before a dataset of `elements` values of `element_bytes` each is read into memory: a corrupt
+// (or hostile) file can declare any extent in a few bytes, so the extent must be one the
+// file's storage can hold (compressed at most kMaxCompressionRatio:1; a dataset never written
+// reads as its fill value, allowed up to 64 KiB). Otherwise a 20 KB file asks for terabytes.
+Status check_extent(hid_t file, hid_t ds, const std::vector<hsize_t>& dims, uint64_t element_bytes) {
+  uint64_t need = element_bytes;
+  for (hsize_t d : dims) {
+    if (d != 0 && need > ~uint64_t{0} / d) return data_error("dataset extent overflows");
+    need *= d;
+  }
+  hsize_t file_size = 0;
+  if (H5Fget_filesize(file, &file_size) < 0) return data_error("cannot read the file size");
+  const uint64_t stored = std::min<uint64_t>(H5Dget_storage_size(ds), file_size);
+  if (need > (uint64_t{1} << 16) && need / kMaxCompressionRatio > stored)
+    return data_error("dataset declares " + std::to_string(need) + " bytes but the file stores " +
+                      std::to_string(stored) + " bytes of it");
+  return {};
+}
+
 Result<std::string> read_string_attr(hid_t obj, const char* name) {
   if (H5Aexists(obj, name) <= 0) return std::string();
   Hid attr(H5Aopen(obj, name, H5P_DEFAULT), H5Aclose);
@@ -63,12 +85,14 @@ Result<std::string> read_string_attr(hid_t obj, const char* name) {
   return s;
 }
 
-Result<std::vector<std::string>> read_string_dataset(hid_t ds) {
+Result<std::vector<std::string>> read_string_dataset(hid_t file, hid_t ds) {
   Hid type(H5Dget_type(ds), H5Tclose);
   Hid space(H5Dget_space(ds), H5Sclose);
   hssize_t n = H5Sget_simple_extent_npoints(space.id);
   std::vector<std::string> out;
   if (H5Tget_class(type.id) != H5T_STRING) return data_error("mask is not a string dataset");
+  if (n < 0) return data_error("cannot read the mask's extent");
+  ROLD_RETURN_IF_ERROR(check_extent(file, ds, {static_cast<hsize_t>(n)}, H5Tget_size(type.id)));
   if (H5Tis_variable_str(type.id) > 0) {
     Hid mem(H5Tcopy(H5T_C_S1), H5Tclose);
     H5Tset_size(mem.id, H5T_VARIABLE);
@@ -145,12 +169,31 @@ RobomimicFile::~RobomimicFile() {
 
 Result<std::unique_ptr<RobomimicFile>> RobomimicFile::open(const std::string& path) {
   Silence quiet;
-  std::unique_ptr<RobomimicFile> f(new RobomimicFile());
-  f->path_ = path;
   if (H5Fis_hdf5(path.c_str()) <= 0) return h5_error(path, "not a readable HDF5 file");
   hid_t id = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
   if (id < 0) return h5_error(path, "cannot open HDF5 file");
-  f->file_ = id;
+  return from_id(id, path);
+}
+
+Result<std::unique_ptr<RobomimicFile>> RobomimicFile::open_image(const std::string& bytes, const std::string& name) {
+  Silence quiet;
+  static constexpr char kSignature[] = "\x89HDF\r\n\x1a\n";  // the superblock's, at offset 0 (no user block)
+  if (bytes.compare(0, 8, kSignature, 8) != 0) return h5_error(name, "not a readable HDF5 file");
+  Hid fapl(H5Pcreate(H5P_FILE_ACCESS), H5Pclose);
+  if (!fapl.ok() || H5Pset_fapl_core(fapl.id, 1 << 16, 0) < 0 ||
+      H5Pset_file_image(fapl.id, const_cast<char*>(bytes.data()), bytes.size()) < 0)
+    return h5_error(name, "cannot set up an in-memory HDF5 file");
+  hid_t id = H5Fopen(name.c_str(), H5F_ACC_RDONLY, fapl.id);
+  if (id < 0) return h5_error(name, "cannot open HDF5 file");
+  return from_id(id, name);
+}
+
+Result<std::unique_ptr<RobomimicFile>> RobomimicFile::from_id(long long file_id, const std::string& path) {
+  Silence quiet;
+  std::unique_ptr<RobomimicFile> f(new RobomimicFile());
+  f->path_ = path;
+  f->file_ = file_id;
+  const hid_t id = static_cast<hid_t>(file_id);
   if (H5Lexists(id, "data", H5P_DEFAULT) <= 0) return h5_error(path, "no /data group (not a robomimic file)", "data");
   Hid data(H5Gopen2(id, "data", H5P_DEFAULT), H5Gclose);
   auto env = read_string_attr(data.id, "env_args");
@@ -161,10 +204,12 @@ Result<std::unique_ptr<RobomimicFile>> RobomimicFile::open(const std::string& pa
   }
   // Demos, numerically ordered.
   H5G_info_t ginfo;
-  H5Gget_info(data.id, &ginfo);
+  if (!data.ok() || H5Gget_info(data.id, &ginfo) < 0) return h5_error(path, "data is not a readable group", "data");
   for (hsize_t i = 0; i < ginfo.nlinks; ++i) {
     char name[256];
-    if (H5Lget_name_by_idx(data.id, ".", H5_INDEX_NAME, H5_ITER_INC, i, name, sizeof name, H5P_DEFAULT) < 0) continue;
+    // A link that cannot be read ends the listing: a corrupt group may count 2^64 links.
+    if (H5Lget_name_by_idx(data.id, ".", H5_INDEX_NAME, H5_ITER_INC, i, name, sizeof name, H5P_DEFAULT) < 0)
+      return h5_error(path, "cannot read link " + std::to_string(i) + " of data", "data");
     std::string n = name;
     if (n.rfind("demo_", 0) == 0 && n.size() > 5 &&
         std::all_of(n.begin() + 5, n.end(), [](char c) { return c >= '0' && c <= '9'; }))
@@ -179,7 +224,7 @@ Result<std::unique_ptr<RobomimicFile>> RobomimicFile::open(const std::string& pa
     Hid mask(H5Gopen2(id, "mask", H5P_DEFAULT), H5Gclose);
     for (const auto& name : list_datasets(mask.id)) {
       Hid ds(H5Dopen2(mask.id, name.c_str(), H5P_DEFAULT), H5Dclose);
-      auto v = read_string_dataset(ds.id);
+      auto v = read_string_dataset(id, ds.id);
       if (!v.ok()) return h5_error(path, v.status().message(), "mask/" + name);
       f->masks_[name] = std::move(v).value();
     }
@@ -197,7 +242,14 @@ Result<std::unique_ptr<RobomimicFile>> RobomimicFile::open(const std::string& pa
     FeatureLeaf leaf;
     leaf.path = "steps/" + rel;
     leaf.per_step = true;
-    for (size_t k = 1; k < d->dims.size(); ++k) leaf.shape.push_back(static_cast<int64_t>(d->dims[k]));
+    int64_t per = 1;
+    for (size_t k = 1; k < d->dims.size(); ++k) {
+      if (d->dims[k] > static_cast<hsize_t>(kMaxElementsPerStep) ||
+          (per *= static_cast<int64_t>(d->dims[k])) > kMaxElementsPerStep)
+        return h5_error(path, "more than " + std::to_string(kMaxElementsPerStep) + " values per step",
+                        first + "/" + rel);
+      leaf.shape.push_back(static_cast<int64_t>(d->dims[k]));
+    }
     if (is_image(*d)) {
       leaf.kind = FeatureLeaf::Kind::kImage;
       leaf.dtype = "uint8";
@@ -257,6 +309,7 @@ Status RobomimicFile::read_demo(size_t i, RawEpisode* out) {
       return h5_error(path_, "has " + std::to_string(T) + " steps, other datasets of the demo have " +
                                  std::to_string(out->num_steps), key);
     Hid ds(H5Dopen2(demo.id, rel.c_str(), H5P_DEFAULT), H5Dclose);
+    if (Status st = check_extent(fid, ds.id, d->dims, d->size); !st.ok()) return h5_error(path_, st.message(), key);
     LeafValue v;
     v.spec = &leaf;
     v.steps = T;

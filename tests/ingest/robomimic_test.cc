@@ -8,6 +8,7 @@
 #include <gtest/gtest.h>
 
 #include "ingest/oxe_fixture.h"
+#include "ingest/robomimic_fixture.h"
 #include "rold/ingest/pipeline.h"
 #include "rold/shards/reader.h"
 
@@ -16,36 +17,10 @@ namespace {
 
 namespace fs = std::filesystem;
 
-void write_ds(hid_t group, const char* name, hid_t type, std::vector<hsize_t> dims, const void* data) {
-  hid_t space = H5Screate_simple(static_cast<int>(dims.size()), dims.data(), nullptr);
-  hid_t ds = H5Dcreate2(group, name, type, space, H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
-  H5Dwrite(ds, type, H5S_ALL, H5S_ALL, H5P_DEFAULT, data);
-  H5Dclose(ds);
-  H5Sclose(space);
-}
-
-void write_str_attr(hid_t obj, const char* name, const std::string& value) {
-  hid_t type = H5Tcopy(H5T_C_S1);
-  H5Tset_size(type, value.size() + 1);
-  hid_t space = H5Screate(H5S_SCALAR);
-  hid_t a = H5Acreate2(obj, name, type, space, H5P_DEFAULT, H5P_DEFAULT);
-  H5Awrite(a, type, value.c_str());
-  H5Aclose(a);
-  H5Sclose(space);
-  H5Tclose(type);
-}
-
-void write_mask(hid_t group, const char* name, const std::vector<std::string>& demos) {
-  size_t len = 0;
-  for (const auto& d : demos) len = std::max(len, d.size());
-  std::string buf(len * demos.size(), '\0');
-  for (size_t i = 0; i < demos.size(); ++i) std::copy(demos[i].begin(), demos[i].end(), buf.begin() + i * len);
-  hid_t type = H5Tcopy(H5T_C_S1);
-  H5Tset_size(type, len);
-  H5Tset_strpad(type, H5T_STR_NULLPAD);
-  write_ds(group, name, type, {demos.size()}, buf.data());
-  H5Tclose(type);
-}
+using testing::h5_write_dataset;
+using testing::h5_write_int_attr;
+using testing::h5_write_mask;
+using testing::h5_write_string_attr;
 
 // demo_N has 3 + N steps; actions[t][d] = 0.1 * N + 0.01 * t + 0.001 * d (gripper = +-1);
 // a 6x8 RGB image whose red channel is t; robot0_eef_pos = (N, t, 0); with `skill`, each
@@ -55,7 +30,7 @@ void write_robomimic(const std::string& path, const std::vector<int>& demos, con
                      int zero_dim = -1) {
   hid_t f = H5Fcreate(path.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT);
   hid_t data = H5Gcreate2(f, "data", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
-  write_str_attr(data, "env_args", R"({"env_name": "Lift", "type": 1, "env_kwargs": {"control_freq": 20}})");
+  h5_write_string_attr(data, "env_args", R"({"env_name": "Lift", "type": 1, "env_kwargs": {"control_freq": 20}})");
   for (int n : demos) {
     std::string name = "demo_" + std::to_string(n);
     hid_t g = H5Gcreate2(data, name.c_str(), H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
@@ -72,25 +47,20 @@ void write_robomimic(const std::string& path, const std::vector<int>& demos, con
       pos.insert(pos.end(), {static_cast<float>(n), static_cast<float>(t), 0.f});
       for (int p = 0; p < 6 * 8; ++p) img.insert(img.end(), {static_cast<uint8_t>(10 * t), 0, 200});
     }
-    write_ds(g, "actions", H5T_NATIVE_DOUBLE, {T, 7}, actions.data());
-    write_ds(g, "rewards", H5T_NATIVE_DOUBLE, {T}, rewards.data());
-    write_ds(g, "dones", H5T_NATIVE_DOUBLE, {T}, dones.data());
-    write_ds(obs, "robot0_eef_pos", H5T_NATIVE_FLOAT, {T, 3}, pos.data());
-    write_ds(obs, "agentview_image", H5T_NATIVE_UINT8, {T, 6, 8, 3}, img.data());
-    long long ns = static_cast<long long>(T);
-    hid_t space = H5Screate(H5S_SCALAR);
-    hid_t a = H5Acreate2(g, "num_samples", H5T_NATIVE_LLONG, space, H5P_DEFAULT, H5P_DEFAULT);
-    H5Awrite(a, H5T_NATIVE_LLONG, &ns);
-    H5Aclose(a);
-    H5Sclose(space);
-    if (!skill.empty()) write_str_attr(g, "skill", skill + "_" + std::to_string(n));
+    h5_write_dataset(g, "actions", H5T_NATIVE_DOUBLE, {T, 7}, actions.data());
+    h5_write_dataset(g, "rewards", H5T_NATIVE_DOUBLE, {T}, rewards.data());
+    h5_write_dataset(g, "dones", H5T_NATIVE_DOUBLE, {T}, dones.data());
+    h5_write_dataset(obs, "robot0_eef_pos", H5T_NATIVE_FLOAT, {T, 3}, pos.data());
+    h5_write_dataset(obs, "agentview_image", H5T_NATIVE_UINT8, {T, 6, 8, 3}, img.data());
+    h5_write_int_attr(g, "num_samples", static_cast<long long>(T));
+    if (!skill.empty()) h5_write_string_attr(g, "skill", skill + "_" + std::to_string(n));
     H5Gclose(obs);
     H5Gclose(g);
   }
   H5Gclose(data);
   hid_t mask = H5Gcreate2(f, "mask", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
-  write_mask(mask, "train", {"demo_0", "demo_10"});
-  write_mask(mask, "valid", {"demo_1"});
+  h5_write_mask(mask, "train", {"demo_0", "demo_10"});
+  h5_write_mask(mask, "valid", {"demo_1"});
   H5Gclose(mask);
   H5Fclose(f);
 }
@@ -278,6 +248,45 @@ TEST(Robomimic, DemoThatCannotBeReadIsLostSourceData) {
             "1 source episode lost (first: lift_ph, lift/ph/image.hdf5 offset 0 key 'data/demo_1/actions': missing "
             "dataset (present in demo_0) [read_error]); the shard set omits it");
   EXPECT_EQ(refuse_data_loss(*rep).to_string(), o.output + ": " + data_loss_warning(*rep));
+  fs::remove_all(root);
+}
+
+// Found by robomimic_fuzz: a few bytes can declare any extent, and the reader allocated what a
+// dataset declared before reading it (a mask of 2^40 names, a demo of 2^40 steps), and looped
+// over every link a corrupt data group counted. Refused now, naming the dataset; the same
+// checks hold over a file image in memory (open_image, the fuzz target's way in).
+TEST(Robomimic, ExtentsTheFileCannotHoldAreRefusedBeforeReading) {
+  std::string root = testing::fresh_dir("robomimic_extent");
+  std::string path = root + "/lift.hdf5";
+  write_robomimic(path, {0, 1});
+  {  // demo_1's rewards: 2^40 steps declared, never written (a fill value, no storage)
+    hid_t f = H5Fopen(path.c_str(), H5F_ACC_RDWR, H5P_DEFAULT);
+    hid_t g = H5Gopen2(f, "data/demo_1", H5P_DEFAULT);
+    H5Ldelete(g, "rewards", H5P_DEFAULT);
+    hsize_t dims[1] = {hsize_t{1} << 40};
+    hid_t space = H5Screate_simple(1, dims, nullptr);
+    hid_t ds = H5Dcreate2(g, "rewards", H5T_NATIVE_DOUBLE, space, H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
+    H5Dclose(ds);
+    H5Sclose(space);
+    H5Gclose(g);
+    H5Fclose(f);
+  }
+  std::ifstream in(path, std::ios::binary);
+  const std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  for (bool image : {false, true}) {
+    auto f = image ? RobomimicFile::open_image(bytes, "mem.hdf5") : RobomimicFile::open(path);
+    ASSERT_TRUE(f.ok()) << f.status().to_string();
+    RawEpisode ep;
+    EXPECT_TRUE((*f)->read_demo(0, &ep).ok());
+    rold::Status st = (*f)->read_demo(1, &ep);
+    EXPECT_EQ(st.code(), StatusCode::kDataError);
+    EXPECT_EQ(st.file(), image ? "mem.hdf5" : path);
+    EXPECT_EQ(st.key(), "data/demo_1/rewards");
+    EXPECT_EQ(st.message(), "dataset declares 8796093022208 bytes but the file stores 0 bytes of it");
+  }
+  auto junk = RobomimicFile::open_image("not an HDF5 file", "mem.hdf5");
+  ASSERT_FALSE(junk.ok());
+  EXPECT_EQ(junk.status().to_string(), "mem.hdf5: not a readable HDF5 file");
   fs::remove_all(root);
 }
 

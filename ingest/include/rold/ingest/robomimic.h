@@ -22,6 +22,9 @@ namespace rold::ingest {
 class RobomimicFile {
  public:
   static Result<std::unique_ptr<RobomimicFile>> open(const std::string& path);
+  // The same over a file image in memory (HDF5's core driver, nothing written to disk);
+  // name labels errors as the path does (the fuzz target reads its inputs so).
+  static Result<std::unique_ptr<RobomimicFile>> open_image(const std::string& bytes, const std::string& name);
   ~RobomimicFile();
 
   const std::string& path() const { return path_; }
@@ -41,6 +44,8 @@ class RobomimicFile {
 
  private:
   RobomimicFile() = default;
+  // Reads the layout of an opened file (id: its hid_t, owned from here on).
+  static Result<std::unique_ptr<RobomimicFile>> from_id(long long id, const std::string& path);
   std::string path_;
   long long file_ = -1;  // hid_t
   FeatureSpec spec_;
