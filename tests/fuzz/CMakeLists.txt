@@ -1,5 +1,6 @@
 # tests/fuzz: fuzz targets for the parsers of untrusted bytes (label fuzz): TFRecord framing,
-# tf.train.Example, TFDS features.json and the Example -> episode decoder.
+# tf.train.Example, TFDS features.json and the Example -> episode decoder, safetensors,
+# latents.csv, the subset registry, the training configuration, robomimic HDF5.
 #  * always: <target>_fuzz_replay = target + fuzz_driver.cc (seed corpus made by code +
 #    20k deterministic mutations), run by ctest, so every build exercises the parsers;
 #  * -DROLD_FUZZ=ON with clang: the real libFuzzer binaries <target>_fuzz (ASan + UBSan);
@@ -7,23 +8,9 @@
 #    this build dir and runs each libFuzzer target for a short bounded time.
 include(${CMAKE_CURRENT_SOURCE_DIR}/fuzz_targets.cmake)
 
-# The parsers' own sources, for the sanitized libFuzzer objects: shards/, ingest's TFDS
-# reader and the TFDS writer the seeds are made with (tools/sim).
-set(parser_sources)
-set(parser_includes)
-foreach(lib rold_shards rold_ingest rold_sim_tfds)
-  get_target_property(dir ${lib} SOURCE_DIR)
-  get_target_property(srcs ${lib} SOURCES)
-  foreach(src IN LISTS srcs)
-    if(NOT IS_ABSOLUTE ${src})
-      set(src ${dir}/${src})
-    endif()
-    if(lib STREQUAL "rold_shards" OR src MATCHES "/tfds(_writer)?\\.cc$")
-      list(APPEND parser_sources ${src})
-    endif()
-  endforeach()
-  list(APPEND parser_includes ${dir}/include)
-endforeach()
+# The parsers' own sources, for the sanitized libFuzzer objects (fuzz_targets.cmake).
+list(TRANSFORM ROLD_FUZZ_PARSER_SOURCES PREPEND ${PROJECT_SOURCE_DIR}/ OUTPUT_VARIABLE parser_sources)
+list(TRANSFORM ROLD_FUZZ_INCLUDES PREPEND ${PROJECT_SOURCE_DIR}/ OUTPUT_VARIABLE parser_includes)
 
 set(libfuzzer)
 if(ROLD_FUZZ)
@@ -35,19 +22,34 @@ if(ROLD_FUZZ)
   endif()
 endif()
 rold_add_fuzz_targets(${libfuzzer} SOURCES ${parser_sources} INCLUDES ${parser_includes}
-                      REPLAY_LIBS rold_ingest rold_sim_tfds rold_shards ZLIB::ZLIB)
+                      REPLAY_LIBS rold_ingest rold_sim_tfds rold_trainer rold_tsne rold_shards ZLIB::ZLIB
+                                  HDF5::HDF5)
+if(TARGET rold_fuzz_seeds)
+  target_link_libraries(rold_fuzz_seeds PRIVATE rold_options)
+endif()
 foreach(t IN LISTS ROLD_FUZZ_TARGETS)
   if(TARGET rold_fuzz_parsers)
     target_link_libraries(rold_fuzz_parsers PUBLIC rold_options)
   else()
     target_link_libraries(${t}_fuzz_replay PRIVATE rold_options)
   endif()
-  # The Example parser is cheap per input, so it gets more mutations than the record reader.
+  # The Example parser is cheap per input, so it gets more mutations than the record reader;
+  # the YAML parsers and HDF5 (libhdf5 opens every input) are dearer.
   set(iterations 20000)
   if(t STREQUAL "example_parser" OR t STREQUAL "tfds_episode")
     set(iterations 100000)
+  elseif(t STREQUAL "registry" OR t STREQUAL "run_config")
+    set(iterations 10000)
+  elseif(t STREQUAL "robomimic")
+    set(iterations 2000)
   endif()
-  add_test(NAME fuzz.${t}_replay COMMAND ${t}_fuzz_replay --iterations ${iterations} --max-seconds 40)
+  # The corpus kept in the repository (tests/fuzz/corpus/<target>/: inputs that reached new
+  # code in the long runs, and every input that crashed a parser) is replayed and mutated too.
+  set(kept)
+  if(IS_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/corpus/${t})
+    set(kept --corpus ${CMAKE_CURRENT_SOURCE_DIR}/corpus/${t})
+  endif()
+  add_test(NAME fuzz.${t}_replay COMMAND ${t}_fuzz_replay --iterations ${iterations} --max-seconds 40 ${kept})
   set_tests_properties(fuzz.${t}_replay PROPERTIES LABELS fuzz TIMEOUT 120)
 endforeach()
 

@@ -5,8 +5,11 @@
 // A crash or a failed FUZZ_CHECK aborts the process, which fails the test.
 //
 //   <target>_replay [--iterations N] [--seed S] [--max-seconds T]   seeds + N mutations
+//                   [--corpus DIR]...   with the files of DIR (the kept corpus, regression
+//                                       inputs) replayed and mutated as seeds too
 //   <target>_replay FILE...                                         replay saved inputs
 //   <target>_replay --write-seeds DIR                               write the seeds as files
+#include <algorithm>
 #include <chrono>
 #include <cstdint>
 #include <cstdio>
@@ -136,7 +139,7 @@ std::string slurp(const std::filesystem::path& p) {
 int main(int argc, char** argv) {
   uint64_t iterations = 20000, seed = 20261213;
   double max_seconds = 60;
-  std::vector<std::string> files;
+  std::vector<std::string> files, corpus_dirs;
   std::string write_dir;
   for (int i = 1; i < argc; ++i) {
     std::string a = argv[i];
@@ -153,6 +156,8 @@ int main(int argc, char** argv) {
       seed = std::stoull(value());
     else if (a == "--max-seconds")
       max_seconds = std::stod(value());
+    else if (a == "--corpus")
+      corpus_dirs.push_back(value());
     else if (a == "--write-seeds")
       write_dir = value();
     else if (a.starts_with("-")) {
@@ -162,7 +167,7 @@ int main(int argc, char** argv) {
       files.push_back(a);
     }
   }
-  const std::vector<std::string> seeds = rold::fuzz::ROLD_FUZZ_SEEDS();
+  std::vector<std::string> seeds = rold::fuzz::ROLD_FUZZ_SEEDS();
   if (!write_dir.empty()) {
     std::filesystem::create_directories(write_dir);
     for (size_t i = 0; i < seeds.size(); ++i) {
@@ -178,6 +183,14 @@ int main(int argc, char** argv) {
       run(slurp(f));
     }
     return 0;
+  }
+  const size_t made = seeds.size();
+  for (const std::string& dir : corpus_dirs) {
+    std::vector<std::filesystem::path> kept;  // sorted: the same order on every machine
+    for (const auto& e : std::filesystem::directory_iterator(dir))
+      if (e.is_regular_file()) kept.push_back(e.path());
+    std::sort(kept.begin(), kept.end());
+    for (const auto& p : kept) seeds.push_back(slurp(p));
   }
   const auto t0 = std::chrono::steady_clock::now();
   for (const std::string& s : seeds) run(s);
@@ -197,7 +210,8 @@ int main(int argc, char** argv) {
     return 1;
   }
   const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  std::printf("%zu seeds and %llu mutations (seed %llu) ran clean in %.2f s\n", seeds.size(),
+  std::printf("%zu seeds, %zu kept inputs and %llu mutations (seed %llu) ran clean in %.2f s\n", made,
+              seeds.size() - made,
               static_cast<unsigned long long>(done), static_cast<unsigned long long>(seed), secs);
   return 0;
 }

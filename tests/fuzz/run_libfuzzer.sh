@@ -1,37 +1,30 @@
 #!/bin/sh
 # run_libfuzzer.sh SOURCE_DIR BUILD_DIR SECONDS [CMAKE] [GENERATOR]
 # Builds tests/fuzz/standalone with clang++ in BUILD_DIR, writes each target's seed corpus
-# (made by code), and runs each libFuzzer target for SECONDS. Exit 77 (skip) without clang++;
+# (made by code), and runs each libFuzzer target for SECONDS over its seeds and the corpus
+# kept in the repository (tests/fuzz/corpus/<target>/, read only). Exit 77 (skip) without clang++;
 # non-zero when a target crashes, leaks, trips a sanitizer or fails a FUZZ_CHECK.
 set -u
 src=$1 build=$2 seconds=$3 cmake=${4:-cmake} generator=${5:-Ninja}
-clang=$(command -v clang++) || { echo "no clang++: skipped"; exit 77; }
-mkdir -p "$build"
-if ! "$cmake" -S "$src/tests/fuzz/standalone" -B "$build/tree" -G "$generator" -DCMAKE_BUILD_TYPE=None \
-     -DCMAKE_CXX_COMPILER="$clang" -DROLD_SOURCE_DIR="$src" > "$build/configure.log" 2>&1; then
-  cat "$build/configure.log"; echo "FAIL: configuring the clang fuzz build"; exit 1
-fi
-if ! "$cmake" --build "$build/tree" > "$build/build.log" 2>&1; then
-  tail -50 "$build/build.log"; echo "FAIL: building the clang fuzz targets"; exit 1
-fi
-if grep -q "warning:" "$build/build.log"; then
-  grep -A3 "warning:" "$build/build.log"; echo "FAIL: warnings in the clang fuzz build"; exit 1
-fi
+. "$src/tests/fuzz/build_standalone.sh"
 status=0
-for t in record_reader example_parser features_json tfds_episode; do
+for t in $targets; do
   corpus=$build/corpus/$t
   rm -rf "$corpus" && mkdir -p "$corpus/new" "$build/artifacts"
   "$build/tree/${t}_fuzz_replay" --write-seeds "$corpus/seeds" || { echo "FAIL: seeds of $t"; exit 1; }
   # The seeds and deterministic mutations first, under ASan + UBSan: reproducible findings.
-  # (Few for the record reader: each input costs it an 8 MiB buffer, slow under ASan.)
-  iterations=20000; [ "$t" = record_reader ] && iterations=100
-  if ! "$build/tree/${t}_fuzz_replay" --iterations $iterations --max-seconds 60 > "$build/$t.replay.log" 2>&1; then
+  # (Few for the record reader: each input costs it an 8 MiB buffer, slow under ASan; and for
+  # robomimic, whose every input is an HDF5 file opened by libhdf5.)
+  iterations=20000; [ "$t" = record_reader ] && iterations=100; [ "$t" = robomimic ] && iterations=1000
+  kept=; [ -d "$src/tests/fuzz/corpus/$t" ] && kept=$src/tests/fuzz/corpus/$t
+  if ! "$build/tree/${t}_fuzz_replay" --iterations $iterations --max-seconds 60 ${kept:+--corpus "$kept"} \
+       > "$build/$t.replay.log" 2>&1; then
     tail -30 "$build/$t.replay.log"; echo "FAIL: $t replay under ASan + UBSan"; status=1; continue
   fi
   tail -1 "$build/$t.replay.log"
   echo "== $t: libFuzzer for $seconds s"
   if "$build/tree/${t}_fuzz" -max_total_time="$seconds" -timeout=10 -rss_limit_mb=2048 -max_len=65536 \
-       -print_final_stats=1 -artifact_prefix="$build/artifacts/$t-" "$corpus/new" "$corpus/seeds" \
+       -print_final_stats=1 -artifact_prefix="$build/artifacts/$t-" "$corpus/new" "$corpus/seeds" $kept \
        > "$build/$t.log" 2>&1; then
     grep -E "^(#[0-9]+ *DONE|stat::number_of_executed_units|stat::peak_rss_mb)" "$build/$t.log"
   else
