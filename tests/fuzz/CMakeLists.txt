@@ -53,9 +53,19 @@ foreach(t IN LISTS ROLD_FUZZ_TARGETS)
   set_tests_properties(fuzz.${t}_replay PROPERTIES LABELS fuzz TIMEOUT 120)
 endforeach()
 
+# The server's request handlers, without DDS transport (server_requests_fuzz.cc): a replay
+# driver only, since the clang libFuzzer build compiles neither the trainer nor the server.
+add_executable(server_requests_fuzz_replay server_requests_fuzz.cc fuzz_driver.cc)
+target_link_libraries(server_requests_fuzz_replay PRIVATE rold_fuzz_seeds rold_server_internal rold_trainer rold_options)
+target_link_options(server_requests_fuzz_replay PRIVATE -Wl,--wrap=dds_write)  # the replies, captured
+target_compile_definitions(server_requests_fuzz_replay PRIVATE ROLD_FUZZ_SEEDS=server_request_seeds ROLD_FUZZ_FRAMED=0)
+add_test(NAME fuzz.server_requests_replay COMMAND server_requests_fuzz_replay --iterations 4000 --max-seconds 40)
+set_tests_properties(fuzz.server_requests_replay PROPERTIES LABELS fuzz TIMEOUT 120)
+
 # The short libFuzzer run in a separate tiny clang build (skipped, exit 77, without clang++).
 set(ROLD_FUZZ_SECONDS 10 CACHE STRING "Seconds each libFuzzer target runs in the fuzz.libfuzzer test")
 add_test(NAME fuzz.libfuzzer
          COMMAND sh ${CMAKE_CURRENT_SOURCE_DIR}/run_libfuzzer.sh ${PROJECT_SOURCE_DIR}
                  ${CMAKE_CURRENT_BINARY_DIR}/clang ${ROLD_FUZZ_SECONDS} ${CMAKE_COMMAND} ${CMAKE_GENERATOR})
-set_tests_properties(fuzz.libfuzzer PROPERTIES LABELS fuzz SKIP_RETURN_CODE 77 TIMEOUT 900)
+# (TIMEOUT: the clang build of nine targets takes 4-8 minutes on 2 shared cores.)
+set_tests_properties(fuzz.libfuzzer PROPERTIES LABELS fuzz SKIP_RETURN_CODE 77 TIMEOUT 1500)

@@ -35,4 +35,8 @@ std::vector<std::string> robomimic_seeds();
 std::vector<std::string> registry_seeds();
 std::vector<std::string> run_config_seeds();
 
+// Requests of each type the server handles (fetch, encode, latents, act), in
+// server_requests_fuzz.cc's byte layout (defined there: that target alone links the server).
+std::vector<std::string> server_request_seeds();
+
 }  // namespace rold::fuzz

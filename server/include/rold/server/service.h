@@ -68,6 +68,9 @@ class Service {
 
  private:
   struct Impl;
+  // White-box access to Impl (server/src/service_impl.h) for tests/fuzz/server_requests_fuzz.cc,
+  // which calls the request handlers without DDS transport.
+  friend struct ServiceInternals;
   std::unique_ptr<Impl> impl_;
 };
 
