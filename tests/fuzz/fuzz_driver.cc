@@ -7,6 +7,8 @@
 //   <target>_replay [--iterations N] [--seed S] [--max-seconds T]   seeds + N mutations
 //                   [--corpus DIR]...   with the files of DIR (the kept corpus, regression
 //                                       inputs) replayed and mutated as seeds too
+//                   [--save-last FILE]  each input written to FILE before it runs: after
+//                                       a crash or a hang, FILE holds the culprit
 //   <target>_replay FILE...                                         replay saved inputs
 //   <target>_replay --write-seeds DIR                               write the seeds as files
 #include <algorithm>
@@ -36,7 +38,10 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size);
 
 namespace {
 
+std::string g_save_last;
+
 void run(const std::string& input) {
+  if (!g_save_last.empty()) std::ofstream(g_save_last, std::ios::binary | std::ios::trunc) << input;
   // A copy of exactly the input's size, so that reads past its end are caught by sanitizers.
   std::vector<uint8_t> buf(input.begin(), input.end());
   LLVMFuzzerTestOneInput(buf.empty() ? nullptr : buf.data(), buf.size());
@@ -156,6 +161,8 @@ int main(int argc, char** argv) {
       seed = std::stoull(value());
     else if (a == "--max-seconds")
       max_seconds = std::stod(value());
+    else if (a == "--save-last")
+      g_save_last = value();
     else if (a == "--corpus")
       corpus_dirs.push_back(value());
     else if (a == "--write-seeds")
