@@ -41,9 +41,10 @@ foreach(t IN LISTS ROLD_FUZZ_TARGETS)
   elseif(t STREQUAL "registry" OR t STREQUAL "run_config")
     set(iterations 10000)
   elseif(t STREQUAL "robomimic")
-    # Not more: mutation ~1100 of the default seed is a file on which libhdf5 itself hangs
-    # (a variable-length string in a corrupt global heap; tests/fuzz/known/, docs/reliability.md).
-    set(iterations 1000)
+    # Not more: a mutation between 500 and 1000 of the default seed is a file on which libhdf5
+    # itself hangs (a variable-length string in a corrupt global heap; tests/fuzz/known/,
+    # docs/reliability.md).
+    set(iterations 500)
   endif()
   # The corpus kept in the repository (tests/fuzz/corpus/<target>/: inputs that reached new
   # code in the long runs, and every input that crashed a parser) is replayed and mutated too.

@@ -31,13 +31,17 @@ std::string file_image(const Layout& l) {
   hid_t fapl = H5Pcreate(H5P_FILE_ACCESS);
   H5Pset_fapl_core(fapl, 1 << 16, 0);
   hid_t f = H5Fcreate("seed.hdf5", H5F_ACC_TRUNC, H5P_DEFAULT, fapl);
-  hid_t data = H5Gcreate2(f, "data", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
+  // No object times: the same bytes on every run, so the replay's mutations are the same too.
+  hid_t gcpl = H5Pcreate(H5P_GROUP_CREATE), dcpl = H5Pcreate(H5P_DATASET_CREATE);
+  H5Pset_obj_track_times(gcpl, false);
+  H5Pset_obj_track_times(dcpl, false);
+  hid_t data = H5Gcreate2(f, "data", H5P_DEFAULT, gcpl, H5P_DEFAULT);
   h5_write_string_attr(data, "env_args", R"({"env_name": "Lift", "type": 1, "env_kwargs": {"control_freq": 20}})",
                  l.variable_strings);
   for (int n : l.demos) {
     const std::string name = "demo_" + std::to_string(n);
-    hid_t g = H5Gcreate2(data, name.c_str(), H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
-    hid_t obs = H5Gcreate2(g, "obs", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
+    hid_t g = H5Gcreate2(data, name.c_str(), H5P_DEFAULT, gcpl, H5P_DEFAULT);
+    hid_t obs = H5Gcreate2(g, "obs", H5P_DEFAULT, gcpl, H5P_DEFAULT);
     const hsize_t T = 2 + static_cast<hsize_t>(n);
     std::vector<double> actions, rewards, dones;
     std::vector<float> factions, pos;
@@ -52,13 +56,13 @@ std::string file_image(const Layout& l) {
     }
     for (double a : actions) factions.push_back(static_cast<float>(a));
     if (l.float_actions)
-      h5_write_dataset(g, "actions", H5T_NATIVE_FLOAT, {T, 7}, factions.data());
+      h5_write_dataset(g, "actions", H5T_NATIVE_FLOAT, {T, 7}, factions.data(), dcpl);
     else
-      h5_write_dataset(g, "actions", H5T_NATIVE_DOUBLE, {T, 7}, actions.data());
-    h5_write_dataset(g, "rewards", H5T_NATIVE_DOUBLE, {T}, rewards.data());
-    h5_write_dataset(g, "dones", H5T_NATIVE_DOUBLE, {T}, dones.data());
-    h5_write_dataset(obs, "robot0_eef_pos", H5T_NATIVE_FLOAT, {T, 3}, pos.data());
-    if (l.image) h5_write_dataset(obs, "agentview_image", H5T_NATIVE_UINT8, {T, 3, 4, 3}, img.data());
+      h5_write_dataset(g, "actions", H5T_NATIVE_DOUBLE, {T, 7}, actions.data(), dcpl);
+    h5_write_dataset(g, "rewards", H5T_NATIVE_DOUBLE, {T}, rewards.data(), dcpl);
+    h5_write_dataset(g, "dones", H5T_NATIVE_DOUBLE, {T}, dones.data(), dcpl);
+    h5_write_dataset(obs, "robot0_eef_pos", H5T_NATIVE_FLOAT, {T, 3}, pos.data(), dcpl);
+    if (l.image) h5_write_dataset(obs, "agentview_image", H5T_NATIVE_UINT8, {T, 3, 4, 3}, img.data(), dcpl);
     h5_write_int_attr(g, "num_samples", static_cast<long long>(T));
     if (l.skill) h5_write_string_attr(g, "skill", "lift_" + std::to_string(n), l.variable_strings);
     H5Gclose(obs);
@@ -66,9 +70,9 @@ std::string file_image(const Layout& l) {
   }
   H5Gclose(data);
   if (l.masks) {
-    hid_t mask = H5Gcreate2(f, "mask", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
-    h5_write_mask(mask, "train", {"demo_0", "demo_10"}, l.variable_strings);
-    h5_write_mask(mask, "valid", {"demo_1"}, l.variable_strings);
+    hid_t mask = H5Gcreate2(f, "mask", H5P_DEFAULT, gcpl, H5P_DEFAULT);
+    h5_write_mask(mask, "train", {"demo_0", "demo_10"}, l.variable_strings, dcpl);
+    h5_write_mask(mask, "valid", {"demo_1"}, l.variable_strings, dcpl);
     H5Gclose(mask);
   }
   H5Fflush(f, H5F_SCOPE_GLOBAL);
@@ -76,6 +80,8 @@ std::string file_image(const Layout& l) {
   std::string bytes(n > 0 ? static_cast<size_t>(n) : 0, '\0');
   if (n > 0) H5Fget_file_image(f, bytes.data(), bytes.size());
   H5Fclose(f);
+  H5Pclose(dcpl);
+  H5Pclose(gcpl);
   H5Pclose(fapl);
   return bytes;
 }

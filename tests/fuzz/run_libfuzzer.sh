@@ -14,9 +14,9 @@ for t in $targets; do
   "$build/tree/${t}_fuzz_replay" --write-seeds "$corpus/seeds" || { echo "FAIL: seeds of $t"; exit 1; }
   # The seeds and deterministic mutations first, under ASan + UBSan: reproducible findings.
   # (Few for the record reader: each input costs it an 8 MiB buffer, slow under ASan; and for
-  # robomimic, whose every input is an HDF5 file opened by libhdf5, which hangs on mutation
-  # ~1100: tests/fuzz/known/, docs/reliability.md.)
-  iterations=20000; [ "$t" = record_reader ] && iterations=100; [ "$t" = robomimic ] && iterations=1000
+  # robomimic, whose every input is an HDF5 file opened by libhdf5, which hangs on a mutation
+  # between 500 and 1000: tests/fuzz/known/, docs/reliability.md.)
+  iterations=20000; [ "$t" = record_reader ] && iterations=100; [ "$t" = robomimic ] && iterations=500
   kept=; [ -d "$src/tests/fuzz/corpus/$t" ] && kept=$src/tests/fuzz/corpus/$t
   if ! "$build/tree/${t}_fuzz_replay" --iterations $iterations --max-seconds 60 ${kept:+--corpus "$kept"} \
        > "$build/$t.replay.log" 2>&1; then

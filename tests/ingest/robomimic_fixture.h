@@ -10,9 +10,11 @@
 
 namespace rold::testing {
 
-inline void h5_write_dataset(hid_t group, const char* name, hid_t type, std::vector<hsize_t> dims, const void* data) {
+// dcpl: H5P_DEFAULT, or one without object times (the fuzz seeds: the same bytes every run).
+inline void h5_write_dataset(hid_t group, const char* name, hid_t type, std::vector<hsize_t> dims, const void* data,
+                             hid_t dcpl = H5P_DEFAULT) {
   hid_t space = H5Screate_simple(static_cast<int>(dims.size()), dims.data(), nullptr);
-  hid_t ds = H5Dcreate2(group, name, type, space, H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
+  hid_t ds = H5Dcreate2(group, name, type, space, H5P_DEFAULT, dcpl, H5P_DEFAULT);
   H5Dwrite(ds, type, H5S_ALL, H5S_ALL, H5P_DEFAULT, data);
   H5Dclose(ds);
   H5Sclose(space);
@@ -45,13 +47,14 @@ inline void h5_write_int_attr(hid_t obj, const char* name, long long value) {
 
 // A mask/<key> list of demo names: fixed-length NUL-padded strings (robomimic's own files) or
 // variable-length ones (h5py's default for str).
-inline void h5_write_mask(hid_t group, const char* name, const std::vector<std::string>& demos, bool variable = false) {
+inline void h5_write_mask(hid_t group, const char* name, const std::vector<std::string>& demos, bool variable = false,
+                          hid_t dcpl = H5P_DEFAULT) {
   hid_t type = H5Tcopy(H5T_C_S1);
   if (variable) {
     H5Tset_size(type, H5T_VARIABLE);
     std::vector<const char*> ptrs;
     for (const auto& d : demos) ptrs.push_back(d.c_str());
-    h5_write_dataset(group, name, type, {demos.size()}, ptrs.data());
+    h5_write_dataset(group, name, type, {demos.size()}, ptrs.data(), dcpl);
   } else {
     size_t len = 0;
     for (const auto& d : demos) len = std::max(len, d.size());
@@ -59,7 +62,7 @@ inline void h5_write_mask(hid_t group, const char* name, const std::vector<std::
     for (size_t i = 0; i < demos.size(); ++i) demos[i].copy(buf.data() + i * len, demos[i].size());
     H5Tset_size(type, len);
     H5Tset_strpad(type, H5T_STR_NULLPAD);
-    h5_write_dataset(group, name, type, {demos.size()}, buf.data());
+    h5_write_dataset(group, name, type, {demos.size()}, buf.data(), dcpl);
   }
   H5Tclose(type);
 }
