@@ -259,13 +259,13 @@ TEST(Robomimic, ExtentsTheFileCannotHoldAreRefusedBeforeReading) {
   std::string root = testing::fresh_dir("robomimic_extent");
   std::string path = root + "/lift.hdf5";
   write_robomimic(path, {0, 1});
-  {  // demo_1's rewards: 2^40 steps declared, never written (a fill value, no storage)
+  {  // demo_1's actions (the first dataset read): 2^40 steps declared, never written (a fill value, no storage)
     hid_t f = H5Fopen(path.c_str(), H5F_ACC_RDWR, H5P_DEFAULT);
     hid_t g = H5Gopen2(f, "data/demo_1", H5P_DEFAULT);
-    H5Ldelete(g, "rewards", H5P_DEFAULT);
-    hsize_t dims[1] = {hsize_t{1} << 40};
-    hid_t space = H5Screate_simple(1, dims, nullptr);
-    hid_t ds = H5Dcreate2(g, "rewards", H5T_NATIVE_DOUBLE, space, H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
+    H5Ldelete(g, "actions", H5P_DEFAULT);
+    hsize_t dims[2] = {hsize_t{1} << 40, 7};
+    hid_t space = H5Screate_simple(2, dims, nullptr);
+    hid_t ds = H5Dcreate2(g, "actions", H5T_NATIVE_DOUBLE, space, H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
     H5Dclose(ds);
     H5Sclose(space);
     H5Gclose(g);
@@ -281,8 +281,8 @@ TEST(Robomimic, ExtentsTheFileCannotHoldAreRefusedBeforeReading) {
     rold::Status st = (*f)->read_demo(1, &ep);
     EXPECT_EQ(st.code(), StatusCode::kDataError);
     EXPECT_EQ(st.file(), image ? "mem.hdf5" : path);
-    EXPECT_EQ(st.key(), "data/demo_1/rewards");
-    EXPECT_EQ(st.message(), "dataset declares 8796093022208 bytes but the file stores 0 bytes of it");
+    EXPECT_EQ(st.key(), "data/demo_1/actions");
+    EXPECT_EQ(st.message(), "dataset declares 61572651155456 bytes but the file stores 0 bytes of it");
   }
   auto junk = RobomimicFile::open_image("not an HDF5 file", "mem.hdf5");
   ASSERT_FALSE(junk.ok());
