@@ -23,6 +23,10 @@ for t in $targets; do
     tail -30 "$build/$t.replay.log"; echo "FAIL: $t replay under ASan + UBSan"; status=1; continue
   fi
   tail -1 "$build/$t.replay.log"
+  # libhdf5 1.10 itself hangs, overflows a heap buffer or allocates gigabytes on corrupt files
+  # within seconds (docs/reliability.md): robomimic's libFuzzer run is fuzz_hours.sh's, not
+  # this test's, which would fail on libhdf5 at random.
+  if [ "$t" = robomimic ]; then echo "== $t: no libFuzzer run here (libhdf5; tests/reliability/fuzz_hours.sh)"; continue; fi
   echo "== $t: libFuzzer for $seconds s"
   if "$build/tree/${t}_fuzz" -max_total_time="$seconds" -timeout=10 -rss_limit_mb=2048 -max_len=65536 \
        -print_final_stats=1 -artifact_prefix="$build/artifacts/$t-" "$corpus/new" "$corpus/seeds" $kept \
