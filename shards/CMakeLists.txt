@@ -19,6 +19,7 @@ rold_add_library(rold_shards
     src/synthetic.cc
     src/safetensors.cc
     src/comm.cc
+    src/utf8.cc
   PUBLIC_DEPS nlohmann_json::nlohmann_json
 )
 # MPI is used by comm.cc alone (its header has no MPI type), so only that file sees it.
