@@ -5,6 +5,7 @@ rold_add_library(rold_shards
     src/status.cc
     src/crc32c.cc
     src/file_io.cc
+    src/fault.cc
     src/dir_lock.cc
     src/clock.cc
     src/json_fields.cc

@@ -1,5 +1,6 @@
 #include "rold/shards/clock.h"
 
+#include <cstdlib>
 #include <ctime>
 
 namespace rold::shards {
@@ -13,6 +14,12 @@ std::string utc_iso8601(int64_t unix_seconds) {
   return buf;
 }
 
-std::string utc_now() { return utc_iso8601(static_cast<int64_t>(std::time(nullptr))); }
+// SOURCE_DATE_EPOCH (reproducible-builds.org), when set, stands for the current time: two
+// runs of one command then write byte-identical manifests (tests/reliability compares them).
+std::string utc_now() {
+  if (const char* fixed = std::getenv("SOURCE_DATE_EPOCH"); fixed && *fixed)
+    return utc_iso8601(std::strtoll(fixed, nullptr, 10));
+  return utc_iso8601(static_cast<int64_t>(std::time(nullptr)));
+}
 
 }  // namespace rold::shards

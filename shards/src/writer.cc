@@ -11,6 +11,7 @@
 
 #include "rold/shards/clock.h"
 #include "rold/shards/crc32c.h"
+#include "rold/shards/fault.h"
 #include "rold/shards/file_io.h"
 #include "rold/shards/index.h"
 #include "rold/shards/record.h"
@@ -86,8 +87,10 @@ struct ShardSetWriter::Impl {
   Status close_shard(const std::string& subset, OpenShard* s) {
     s->index.shard_bytes = s->out.bytes_written();
     ROLD_RETURN_IF_ERROR(s->out.commit());
+    fault_point("shards.shard_committed");  // the shard under its name, no index, not in the manifest
     std::string index_bytes = encode_index(s->index);
     ROLD_RETURN_IF_ERROR(write_file_atomic(abs(s->index_file), index_bytes));
+    fault_point("shards.index_written");
     SubsetInfo& info = manifest.subsets[subset];
     ShardInfo sh;
     sh.file = s->file;
@@ -193,7 +196,9 @@ Status ShardSetWriter::finish() {
   for (auto& [subset, shard] : impl_->open) ROLD_RETURN_IF_ERROR(impl_->close_shard(subset, &shard));
   impl_->open.clear();
   impl_->manifest.created_at = utc_now();
+  fault_point("shards.before_manifest");  // every shard closed, the old manifest in place
   ROLD_RETURN_IF_ERROR(write_file_atomic(impl_->root + "/" + kManifestName, manifest_to_string(impl_->manifest)));
+  fault_point("shards.manifest_written");
   impl_->finished = true;
   return {};
 }

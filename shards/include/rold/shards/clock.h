@@ -8,6 +8,6 @@
 namespace rold::shards {
 
 std::string utc_iso8601(int64_t unix_seconds);
-std::string utc_now();  // utc_iso8601 of the current time
+std::string utc_now();  // utc_iso8601 of the current time, or of $SOURCE_DATE_EPOCH when set
 
 }  // namespace rold::shards
