@@ -4,6 +4,7 @@
 #include <cstdio>
 #include <filesystem>
 
+#include "rold/shards/fault.h"
 #include "rold/shards/file_io.h"
 #include "rold/version.h"
 #include "state.h"
@@ -106,12 +107,18 @@ Status Committer::write(size_t units_done, bool complete, const std::map<std::st
   IngestState state;
   state.fingerprint = plan_.fingerprint;
   state.units_done = units_done;
+  // The statistics go on from exactly what the state records, as a resumed run's do: their
+  // sketches are compacted here, not only the copies serialized.
   for (const auto& r : plan_.runs)
-    if (r.use == SubsetRun::Use::kIngest) state.subsets[r.cfg->name] = {r.stats, r.counts};
+    if (r.use == SubsetRun::Use::kIngest) {
+      r.stats.compact();
+      state.subsets[r.cfg->name] = {r.stats, r.counts};
+    }
   std::error_code ec;
   fs::create_directories(opt_.output + "/" + kStateDir, ec);
   const std::string rel = state_name(units_done);
   ROLD_RETURN_IF_ERROR(shards::write_file_atomic(opt_.output + "/" + rel, state.to_string()));
+  shards::fault_point("ingest.state_written");  // the new state beside the old, the manifest still old
   const json ingest = ingest_section(units_done, complete).to_json();
   for (const auto& r : plan_.runs) {
     const std::string& name = r.cfg->name;
@@ -127,6 +134,7 @@ Status Committer::write(size_t units_done, bool complete, const std::map<std::st
     if (f.robomimic) writer_->set_section(name, normalize::RobomimicSection::kName, f.robomimic->to_json());
   }
   ROLD_RETURN_IF_ERROR(writer_->finish());
+  shards::fault_point("ingest.manifest_written");  // the new manifest, the old state not yet removed
   // Older states are no longer referenced.
   for (const auto& e : fs::directory_iterator(opt_.output + "/" + kStateDir, ec))
     if (e.path().filename() != fs::path(rel).filename()) fs::remove(e.path(), ec);

@@ -48,6 +48,10 @@ void ActionStats::add(const float* action, const uint8_t* mask, int64_t steps) {
   steps_ += static_cast<uint64_t>(steps);
 }
 
+void ActionStats::compact() const {
+  for (const DimStats& d : dims_) d.sketch.compact();
+}
+
 void ActionStats::merge(const ActionStats& o) {
   for (int d = 0; d < kActionDim; ++d) dims_[d].merge(o.dims_[d]);
   steps_ += o.steps_;

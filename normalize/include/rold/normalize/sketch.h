@@ -30,6 +30,10 @@ class QuantileSketch {
   // Fraction of the values strictly below x (interpolated).
   double cdf(double x) const;
   size_t centroid_count() const;
+  // Merges the pending points into the centroids, as to_json does: a sketch compacted where
+  // its JSON is written continues exactly as the one restored from that JSON (an ingest
+  // resumed from its state computes the bounds of an uninterrupted one).
+  void compact() const { flush(); }
 
   nlohmann::json to_json() const;
   static Result<QuantileSketch> from_json(const nlohmann::json& j);

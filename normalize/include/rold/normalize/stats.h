@@ -34,6 +34,7 @@ class ActionStats {
   const DimStats& dim(int d) const { return dims_[d]; }
   uint64_t steps() const { return steps_; }
   nlohmann::json to_json() const;  // includes the sketches (for a later merge)
+  void compact() const;             // QuantileSketch::compact of every dimension
   static Result<ActionStats> from_json(const nlohmann::json& j);
 
  private:
