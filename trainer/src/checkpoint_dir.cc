@@ -11,6 +11,7 @@
 #include <optional>
 
 #include "rold/shards/crc32c.h"
+#include "rold/shards/fault.h"
 #include "rold/shards/file_io.h"
 #include "rold/trainer/checkpoint.h"
 #include "rold/shards/safetensors.h"
@@ -52,12 +53,12 @@ Result<CheckpointInfo> check(const std::string& dir, std::optional<shards::Safet
       return data_error(p + ": CRC-32C " + got["crc32c"].dump() + ", state.json says " + want_crc.dump());
     if (name == kModelFile) {  // the bytes just checked, parsed as safetensors
       auto f = shards::SafetensorsFile::parse(std::move(bytes).value(), p);
-      if (!f.ok()) {
+      if (!f.ok()) {  // the file named in the message, as in the rejections above
         const Status& e = f.status();
         Status located = data_error(e.message()).at_file(p);
         if (e.offset()) located.at_offset(*e.offset());
         if (!e.key().empty()) located.at_key(e.key());
-        return located;
+        return data_error(located.to_string());
       }
       if (model) *model = std::move(f).value();
     }
@@ -102,7 +103,9 @@ std::string read_pointer(const std::string& path) {
 }
 
 Status write_pointer(const std::string& run_dir, const std::string& pointer, const std::string& name) {
-  return shards::write_file_atomic(run_dir + "/" + pointer, name + "\n");
+  ROLD_RETURN_IF_ERROR(shards::write_file_atomic(run_dir + "/" + pointer, name + "\n"));
+  shards::fault_point("checkpoint.pointer." + pointer);  // "checkpoint.pointer.latest", ".best-ata", ...
+  return {};
 }
 
 // ---- checks --------------------------------------------------------------------------------
@@ -158,17 +161,21 @@ Result<std::string> begin_checkpoint(const std::string& run_dir, int64_t step) {
   fs::remove_all(tmp, ec);
   fs::create_directories(tmp, ec);
   if (ec) return io_error("cannot create " + tmp + ": " + ec.message());
+  shards::fault_point("checkpoint.begun");  // an empty .tmp-step-N
   return tmp;
 }
 
 Status write_checkpoint_state(const std::string& dir, json state, const std::vector<std::string>& files) {
+  shards::fault_point("checkpoint.files_written");  // the model and optimizer files in .tmp-step-N, no state
   json entries = json::object();
   for (const auto& f : files) {
     ROLD_ASSIGN_OR_RETURN(std::string bytes, shards::read_file(dir + "/" + f));
     entries[f] = entry_of(bytes);
   }
   state["files"] = entries;
-  return shards::write_file_atomic(dir + "/" + kStateFile, state.dump(2) + "\n");
+  ROLD_RETURN_IF_ERROR(shards::write_file_atomic(dir + "/" + kStateFile, state.dump(2) + "\n"));
+  shards::fault_point("checkpoint.state_written");  // a complete .tmp-step-N, not renamed
+  return {};
 }
 
 Result<std::string> commit_checkpoint(const std::string& run_dir, int64_t step) {
@@ -179,6 +186,7 @@ Result<std::string> commit_checkpoint(const std::string& run_dir, int64_t step) 
   fs::rename(tmp, final_dir, ec);
   if (ec) return io_error("cannot rename " + tmp + " to " + final_dir + ": " + ec.message());
   ROLD_RETURN_IF_ERROR(shards::fsync_dir(run_dir));
+  shards::fault_point("checkpoint.committed");  // step-N under its name, the pointers still old
   return final_dir;
 }
 

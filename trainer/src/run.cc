@@ -138,14 +138,8 @@ struct Trainer {
   }
 
   Result<ModelConfig> model_config(ModelKind kind) const {
-    std::string preset = cfg.model.value("preset", std::string("tiny"));
-    ROLD_ASSIGN_OR_RETURN(ModelConfig base, ModelConfig::preset_config(preset, kind));
+    ROLD_ASSIGN_OR_RETURN(ModelConfig base, cfg.model_base(kind));
     json j = json::parse(base.to_json());
-    for (const auto& [k, v] : cfg.model.items())
-      if (k != "preset") {
-        if (!j.contains(k) || k == "kind") return invalid_argument("model." + k + ": not a model setting");
-        j[k] = v;
-      }
     j["h"] = sampler->horizon();
     j["A"] = sampler->action_dim();
     j["F"] = sampler->feature_dim();
@@ -488,8 +482,12 @@ struct Trainer {
       auto t = shards::read_file(d + "/" + kStateFile);
       json st = t.ok() ? json::parse(t.value(), nullptr, false) : json();
       if (st.is_object() && st.value("phase_done", false)) continue;
+      // Out of sight first (a .tmp- name: removed at every start, entered by no reader), so
+      // that a crash during the removal leaves no half checkpoint under a step-* name.
       std::error_code ec;
-      fs::remove_all(d, ec);
+      const std::string gone = cfg.run_dir + "/.tmp-pruned-" + fs::path(d).filename().string();
+      fs::rename(d, gone, ec);
+      fs::remove_all(ec ? d : gone, ec);
     }
   }
 
@@ -683,8 +681,16 @@ struct Trainer {
 
 Result<RunResult> run_training(const RunConfig& cfg, const RunHooks& hooks) {
   ROLD_RETURN_IF_ERROR(cfg.validate());
-  Trainer t{cfg, hooks};
-  return t.run();
+  std::error_code ec;
+  const bool existed = fs::exists(cfg.run_dir, ec);
+  Result<RunResult> r = [&] {
+    Trainer t{cfg, hooks};
+    return t.run();
+  }();  // the Trainer, and with it the lock file, gone
+  // A run refused before it wrote anything (a bad init checkpoint, data that does not open)
+  // leaves no directory behind: remove() takes an empty directory only.
+  if (!r.ok() && !existed) fs::remove(cfg.run_dir, ec);
+  return r;
 }
 
 }  // namespace rold::trainer

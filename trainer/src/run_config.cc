@@ -207,7 +207,25 @@ Status RunConfig::validate() const {
   if (keep < 1) return invalid_argument("checkpoint.keep must be >= 1");
   if (threads < 1) return invalid_argument("threads must be >= 1");
   if (val_windows < 0) return invalid_argument("validation.windows must be >= 0");
+  if (!(data.val_fraction >= 0 && data.val_fraction <= 1)) return invalid_argument("data.val_fraction must be in [0, 1]");
+  for (const PhaseConfig& p : phases()) ROLD_RETURN_IF_ERROR(model_base(p.kind).status());
   return Status();
+}
+
+Result<ModelConfig> RunConfig::model_base(ModelKind kind) const {
+  const json* preset = model.contains("preset") ? &model["preset"] : nullptr;
+  if (preset && !preset->is_string()) return invalid_argument("model.preset: expected a string");
+  auto base = ModelConfig::preset_config(preset ? preset->get<std::string>() : "tiny", kind);
+  if (!base.ok()) return invalid_argument("model.preset: " + base.status().message());
+  json j = json::parse(base->to_json());
+  for (const auto& [k, v] : model.items())
+    if (k != "preset") {
+      if (!j.contains(k) || k == "kind") return invalid_argument("model." + k + ": not a model setting");
+      j[k] = v;
+    }
+  auto c = ModelConfig::from_json(j.dump());
+  if (!c.ok()) return invalid_argument("model: " + c.status().message());
+  return c;
 }
 
 json RunConfig::to_json() const {

@@ -84,6 +84,9 @@ struct RunConfig {
   // What must not change between a run and its resume (the losses would differ otherwise).
   nlohmann::json fingerprint() const;
   Status validate() const;
+  // The model section applied to its preset for a phase of this kind: the configuration
+  // before the data's dimensions (h, A, F, T, S, n_img) are set; errors name model.<key>.
+  Result<ModelConfig> model_base(ModelKind kind) const;
 };
 
 struct RunResult {
