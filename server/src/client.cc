@@ -318,17 +318,21 @@ Result<FetchResult> Client::fetch(const std::string& checkpoint_id, const std::s
     if (same) have = fs::file_size(part, ec);
     if (ec || !same) have = 0;
   }
+  // A write that fails (disk full, read-only) is an I/O error naming the file and why.
+  auto cannot = [](const char* what, const std::string& path) {
+    return io_error(std::string(what) + ": " + std::strerror(errno)).at_file(path);
+  };
   FILE* m = std::fopen(meta_path.c_str(), "wb");
-  if (!m) return io_error("cannot write " + meta_path);
-  std::fwrite(entry->sha256.data(), 1, entry->sha256.size(), m);
-  std::fclose(m);
+  if (!m) return cannot("cannot write", meta_path);
+  const bool meta_ok = std::fwrite(entry->sha256.data(), 1, entry->sha256.size(), m) == entry->sha256.size();
+  if (std::fclose(m) != 0 || !meta_ok) return cannot("cannot write", meta_path);
   FetchResult res;
   res.bytes = size;
   uint32_t next = static_cast<uint32_t>(have / kChunkBytes);  // whole chunks only
   if (have == size && size > 0) next = count;
   res.resumed_from = next;
   FILE* out = std::fopen(part.c_str(), have ? "r+b" : "wb");
-  if (!out) return io_error("cannot open " + part);
+  if (!out) return cannot("cannot open", part);
   int retries = fo.retries;
   Status error;
   while (next < count && error.ok()) {
@@ -363,7 +367,7 @@ Result<FetchResult> Client::fetch(const std::string& checkpoint_id, const std::s
           uint64_t off = uint64_t(c.index) * kChunkBytes;
           if (std::fseek(out, static_cast<long>(off), SEEK_SET) != 0 ||
               std::fwrite(c.data._buffer, 1, c.data._length, out) != c.data._length) {
-            error = io_error("cannot write " + part);
+            error = cannot("cannot write", part);
             return true;
           }
           ++next;
@@ -375,8 +379,9 @@ Result<FetchResult> Client::fetch(const std::string& checkpoint_id, const std::s
       if (retries-- <= 0) error = io_error("fetch: no reply from the server for chunk " + std::to_string(next));
     }
   }
-  std::fflush(out);
-  std::fclose(out);
+  // The buffered tail: its failure too is the error (the chunks before it stay resumable).
+  if ((std::fflush(out) != 0 || std::ferror(out)) && error.ok()) error = cannot("cannot write", part);
+  if (std::fclose(out) != 0 && error.ok()) error = cannot("cannot write", part);
   ROLD_RETURN_IF_ERROR(error);
   if (next < count) return res;  // stopped early on purpose: resumable
   fs::resize_file(part, size, ec);

@@ -44,6 +44,9 @@ void Service::Impl::do_fetch(const FetchJob& j) {
   if (j.first_chunk >= count)
     return fetch_error(j, rold_dds_ERR_BAD_REQUEST,
                        "first_chunk " + std::to_string(j.first_chunk) + " >= chunk_count " + std::to_string(count));
+  // Each chunk is read from the file as the catalog checked it: a file changed on disk since
+  // the scan gets an error, not its new bytes under the old sha256 (issue 17).
+  if (Status st = still_as_catalogued(*f); !st.ok()) return fetch_error(j, rold_dds_ERR_IO, st.message());
   int fd = ::open(f->path.c_str(), O_RDONLY | O_CLOEXEC);
   if (fd < 0) return fetch_error(j, rold_dds_ERR_IO, "cannot open " + f->name + ": " + std::strerror(errno));
   std::vector<uint8_t> buf(kChunkBytes);
@@ -52,6 +55,10 @@ void Service::Impl::do_fetch(const FetchJob& j) {
     uint64_t off = uint64_t(i) * kChunkBytes;
     size_t want = static_cast<size_t>(std::min<uint64_t>(kChunkBytes, f->size - std::min(f->size, off)));
     ssize_t got = want ? ::pread(fd, buf.data(), want, static_cast<off_t>(off)) : 0;
+    if (Status st = still_as_catalogued(*f); !st.ok()) {
+      ::close(fd);
+      return fetch_error(j, rold_dds_ERR_IO, st.message());
+    }
     if (got != static_cast<ssize_t>(want)) {
       ::close(fd);
       return fetch_error(j, rold_dds_ERR_IO, f->name + " changed or is unreadable at chunk " + std::to_string(i));

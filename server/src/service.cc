@@ -133,6 +133,18 @@ bool Service::Impl::submit(const std::string& client, std::function<void()> task
   return ok;
 }
 
+namespace detail {
+Status still_as_catalogued(const CheckpointFile& f) {
+  std::error_code ec;
+  const uint64_t size = fs::file_size(f.path, ec);
+  if (ec) return io_error(f.path + ": gone since it was catalogued (" + ec.message() + "); not served");
+  if (size != f.size || shards::mtime_ns(f.path) != f.mtime_ns)
+    return data_error(f.path + ": changed since it was catalogued (" + std::to_string(size) + " bytes, catalogued " +
+                      std::to_string(f.size) + "); not served until the catalog has checked it again");
+  return {};
+}
+}  // namespace detail
+
 // ---- models ----
 Result<std::shared_ptr<LoadedModel>> Service::Impl::model_for(const CheckpointMeta& meta) {
   {
@@ -143,8 +155,17 @@ Result<std::shared_ptr<LoadedModel>> Service::Impl::model_for(const CheckpointMe
         return models.front().second;
       }
   }
+  // The model loaded is the file catalogued: its size, mtime and content as the scan checked
+  // them, before and after the load (a file changed since is not served: issue 17).
+  const CheckpointFile& mf = meta.files[0];  // model.safetensors (the files are in name order)
+  ROLD_RETURN_IF_ERROR(still_as_catalogued(mf));
+  ROLD_ASSIGN_OR_RETURN(std::string sha, sha256_file(mf.path));
+  if (sha != mf.sha256)
+    return data_error(mf.path + ": changed since it was catalogued (sha256 " + sha.substr(0, 16) + ", catalogued " +
+                      mf.sha256.substr(0, 16) + "); not served until the catalog has checked it again");
   auto lm = std::make_shared<LoadedModel>();
-  ROLD_ASSIGN_OR_RETURN(lm->model, trainer::load_model(meta.files[0].path));
+  ROLD_ASSIGN_OR_RETURN(lm->model, trainer::load_model(mf.path));
+  ROLD_RETURN_IF_ERROR(still_as_catalogued(mf));
   lm->sha256 = meta.sha256;
   std::lock_guard<std::mutex> lock(models_mu);
   models.remove_if([&](const auto& p) { return p.first == meta.id; });

@@ -141,6 +141,10 @@ struct LatentsJob {
   int pending_row = 0;
 };
 
+// A served file as the catalog checked it: an error naming it when its size or mtime differ
+// now (changed on disk since the scan; the next scan checks it again). Cheap: one stat.
+Status still_as_catalogued(const CheckpointFile& f);
+
 struct ActJob {
   std::string client_id, checkpoint_id, sampler;
   uint64_t request_id = 0, seed = 0;
