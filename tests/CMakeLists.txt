@@ -13,7 +13,7 @@ function(rold_add_test name)
                        ENVIRONMENT "ROLD_BINARY=$<TARGET_FILE:rold>;ROLD_SOURCE_DIR=${PROJECT_SOURCE_DIR}")
 endfunction()
 
-foreach(area setup shards normalize ingest trainer server tools cli fuzz bench)
+foreach(area setup shards normalize ingest trainer server tools cli fuzz bench reliability)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${area}/CMakeLists.txt)
     add_subdirectory(${area})
   endif()
