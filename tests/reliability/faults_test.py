@@ -294,8 +294,11 @@ def reference_run(ctx, steps):
 # The write protocol of a checkpoint (trainer/checkpoint_dir.h): an empty .tmp-step-N, its
 # files without state.json, a complete .tmp-step-N, step-N under its name with the old
 # pointers, best-<phase> new and latest old, latest new before the old checkpoints are pruned.
-CHECKPOINT_POINTS = ["checkpoint.begun", "checkpoint.files_written", "checkpoint.state_written",
-                     "checkpoint.committed", "checkpoint.pointer.best-ata", "checkpoint.pointer.latest"]
+# best-ata first and at its first pass: it is written only when a validation improves on the
+# best so far, which the fresh run's first validation (step 20) always does, and a resumed
+# one's need not (ROLD_TEST_SEED=81201 once drew pass 3, and the run finished first).
+CHECKPOINT_POINTS = ["checkpoint.pointer.best-ata", "checkpoint.begun", "checkpoint.files_written",
+                     "checkpoint.state_written", "checkpoint.committed", "checkpoint.pointer.latest"]
 
 
 @case
@@ -309,9 +312,7 @@ def train_kill9_inside_checkpoint_writing_gives_identical_losses(ctx):
     run = os.path.join(ctx.work, "cut")
     hits = []
     for point in CHECKPOINT_POINTS:
-        # best-ata is written at validations only (every 20 steps, 2 checkpoints); keep the
-        # pass within the run's remaining checkpoints.
-        n = rng.randrange(1, 4)
+        n = 1 if point == "checkpoint.pointer.best-ata" else rng.randrange(1, 4)
         p = ctx.start(*train_args(ctx, cfg, run), env=dict(ENV, ROLD_FAULT=f"{point}@{n}"))
         p.wait(timeout=300)
         err = p.stderr.read()
