@@ -149,6 +149,18 @@ def kill9_resume_gives_identical_losses(ctx):
           f"{len(got)} lines identical after resume")
 
 
+def stopped_at_checkpoint(run, err):
+    """After SIGTERM: the word about it, status.json "stopped" at the latest checkpoint; returns
+    that step and its state.json."""
+    check("after SIGTERM" in err, f"no word about the signal: {err[-1500:]}")
+    step = latest_step(run)
+    with open(os.path.join(run, "status.json")) as f:
+        status = json.load(f)
+    check(status["state"] == "stopped" and status["step"] == step, f"status after SIGTERM: {status} (latest {step})")
+    with open(os.path.join(run, f"step-{step:07d}", "state.json")) as f:
+        return step, json.load(f)
+
+
 @case
 def sigterm_writes_a_checkpoint_and_exits_zero(ctx):
     cfg = ctx.config(100000)
@@ -164,13 +176,7 @@ def sigterm_writes_a_checkpoint_and_exits_zero(ctx):
             p.kill()
             p.wait()
     check(p.returncode == 0, f"exit {p.returncode} after SIGTERM, expected 0: {err[-1500:]}")
-    check("after SIGTERM" in err, f"no word about the signal: {err[-1500:]}")
-    step = latest_step(run)
-    with open(os.path.join(run, "status.json")) as f:
-        status = json.load(f)
-    check(status["state"] == "stopped" and status["step"] == step, f"status after SIGTERM: {status}")
-    with open(os.path.join(run, f"step-{step:07d}", "state.json")) as f:
-        state = json.load(f)
+    step, state = stopped_at_checkpoint(run, err)
     check(state["step"] == step and set(state["files"]) == {"model.safetensors", "optim.safetensors"},
           f"state.json of the last checkpoint: {state}")
     # The checkpoint loads: a run with more steps resumes from exactly there.

@@ -22,8 +22,34 @@ set(ROLD_MPI_ENV OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 OMPI_
 
 add_executable(comm_mpi_test comm_mpi_test.cc)
 target_link_libraries(comm_mpi_test PRIVATE rold_options rold_shards GTest::gtest GTest::gtest_main)
+add_executable(data_parallel_mpi_test data_parallel_mpi_test.cc)
+target_link_libraries(data_parallel_mpi_test PRIVATE rold_options rold_trainer GTest::gtest GTest::gtest_main)
+target_include_directories(data_parallel_mpi_test PRIVATE ${PROJECT_SOURCE_DIR}/tests)
+foreach(np 2 3)
+  add_test(NAME mpi.data_parallel.np${np}
+           COMMAND ${ROLD_MPIRUN} -np ${np} -x ROLD_TEST_RANKS=${np} $<TARGET_FILE:data_parallel_mpi_test>)
+  set_tests_properties(mpi.data_parallel.np${np} PROPERTIES LABELS mpi TIMEOUT 120 ENVIRONMENT "${ROLD_MPI_ENV}")
+endforeach()
 foreach(np 2 3)
   add_test(NAME mpi.comm.np${np}
            COMMAND ${ROLD_MPIRUN} -np ${np} -x ROLD_TEST_RANKS=${np} $<TARGET_FILE:comm_mpi_test>)
   set_tests_properties(mpi.comm.np${np} PROPERTIES LABELS mpi TIMEOUT 120 ENVIRONMENT "${ROLD_MPI_ENV}")
+endforeach()
+
+# `rold train` on 1, 2 and 3 ranks (train_mpi_test.py), on the tiny corpus of tests/cli's
+# train fixture (rold_train_shards).
+if(NOT Python3_EXECUTABLE)
+  message(STATUS "tests/mpi: no python3: the mpi training tests are not registered")
+  return()
+endif()
+list(JOIN ROLD_MPIRUN " " mpirun_line)
+set(ROLD_TRAIN_MPI_DRIVER ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/train_mpi_test.py
+    --rold $<TARGET_FILE:rold> --work ${PROJECT_BINARY_DIR}/tests/cli/train-work --mpirun "${mpirun_line}")
+foreach(case ranks_give_the_one_process_losses same_ranks_twice_are_bit_identical
+             sigterm_to_one_rank_stops_the_job_at_a_checkpoint
+             sigkill_of_one_rank_fails_the_job_and_the_same_command_resumes
+             a_batch_smaller_than_the_ranks_ends_the_job_naming_the_rank)
+  add_test(NAME mpi.train.${case} COMMAND ${ROLD_TRAIN_MPI_DRIVER} ${case})
+  set_tests_properties(mpi.train.${case} PROPERTIES LABELS mpi FIXTURES_REQUIRED rold_train_shards TIMEOUT 600
+                       ENVIRONMENT "${ROLD_MPI_ENV}")
 endforeach()

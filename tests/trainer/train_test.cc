@@ -9,10 +9,14 @@
 #include <cmath>
 #include <vector>
 
+#include "trainer/data_parallel_testing.h"
 #include "trainer/model_testing.h"
 
 namespace rold::trainer {
 namespace {
+
+using testing_support::Batch;
+using testing_support::slice_loss;
 
 ModelConfig cfg(ModelKind kind) {
   ModelConfig c = testing_support::one_layer_config(kind, {.d = 32, .heads = 4, .dz = 8, .h = 4, .F = 32, .T = 8});
@@ -52,60 +56,6 @@ TEST(Train, AtaFitsAFixedBatch) {
   EXPECT_NE(opt.ema().shadow()[0], m->params().values()[0]);
 }
 
-// One batch of every input a model may read, with a mask of varying real dimensions.
-struct Batch {
-  std::vector<float> a, mask, img, state, lang, noise, z, t, eps, eps_act;
-  Inputs<float> in;
-  Batch(const ModelConfig& c, int B, uint64_t seed) {
-    Rng rng(seed);
-    auto fill = [&](std::vector<float>& v, size_t n) {
-      v.resize(n);
-      for (auto& x : v) x = float(rng.normal() * 0.5);
-    };
-    fill(a, size_t(B) * c.h * c.A);
-    fill(img, size_t(B) * c.n_img * c.F);
-    fill(state, size_t(B) * c.S);
-    fill(lang, size_t(B) * c.T);
-    fill(noise, size_t(B) * c.dz);
-    fill(z, size_t(B) * c.dz);
-    fill(eps, size_t(B) * c.dz);
-    fill(eps_act, a.size());
-    mask.resize(a.size());
-    for (int b = 0; b < B; ++b)  // sample b has 2 + b % 6 real dimensions
-      for (int s = 0; s < c.h; ++s)
-        for (int j = 0; j < c.A; ++j) mask[(size_t(b) * c.h + s) * c.A + j] = j < 2 + b % 6 ? 1.f : 0.f;
-    for (int b = 0; b < B; ++b) t.push_back(float((b * 131) % 1000));
-    in.B = B;
-    in.actions = a.data();
-    in.mask = mask.data();
-    in.img = img.data();
-    in.state = state.data();
-    in.lang = lang.data();
-  }
-};
-
-// The training loss of a kind on rows [b0, b1) (the whole batch when not a slice).
-DataParallel::Losses slice_loss(Model<float>& m, const Batch& bt, const Inputs<float>& in, int b0, Rng& rng) {
-  const ModelConfig& c = m.config();
-  const size_t oz = size_t(b0) * c.dz, oa = size_t(b0) * c.h * c.A;
-  DataParallel::Losses l;
-  if (c.kind == ModelKind::kAta) {
-    l.loss = m.ata_loss(in, bt.noise.data() + oz, true, true, &rng, &l.mse, &l.kl);
-  } else if (c.kind == ModelKind::kLisa) {
-    LisaTerms t;
-    l.loss = m.lisa_loss(in, true, true, &rng, &t);
-    l.mse = t.mse;
-    l.vq = t.vq;
-    l.ce = t.ce;
-    l.accuracy = t.accuracy;
-  } else if (c.kind == ModelKind::kDp) {
-    l.loss = m.dp_loss(in, bt.a.data() + oa, bt.t.data() + b0, bt.eps_act.data() + oa, true, true, &rng);
-  } else {
-    l.loss = m.lpg_loss(in, bt.z.data() + oz, bt.t.data() + b0, bt.eps.data() + oz, true, true, &rng);
-  }
-  return l;
-}
-
 TEST(DataParallel, SlicesAddUpToTheWholeBatch) {
   // Replicas see the batch's masks, normalisers and dropout masks: the loss and the gradient
   // equal one model's on the whole batch (dropout on, uneven splits, fewer rows than threads).
@@ -117,35 +67,17 @@ TEST(DataParallel, SlicesAddUpToTheWholeBatch) {
       SCOPED_TRACE(model_kind_name(kind) + std::string(" B=") + std::to_string(B) +
                    " threads=" + std::to_string(threads));
       Batch bt(c, B, 5);
-      auto one = Model<float>::create(c, 9).value();
-      Rng r1(21);
-      one->params().zero_grad();
-      const auto whole = slice_loss(*one, bt, bt.in, 0, r1);
+      testing_support::WholeBatchPass ref(c, bt);
 
       auto model = Model<float>::create(c, 9).value();
       DataParallel dp(*model, threads);
       Rng r2(21);
       model->params().zero_grad();
-      const auto sum = dp.run(B, r2, true, [&](Model<float>& m, int b0, int b1, Rng& rng) {
+      const auto run = dp.run(B, r2, true, [&](Model<float>& m, int b0, int b1, Rng& rng) {
         return slice_loss(m, bt, slice_rows(bt.in, c, b0, b1), b0, rng);
       });
-      EXPECT_NEAR(sum.loss, whole.loss, 1e-5 * std::abs(whole.loss));
-      EXPECT_NEAR(sum.mse, whole.mse, 1e-5 * std::abs(whole.mse) + 1e-12);
-      EXPECT_NEAR(sum.kl, whole.kl, 1e-5 * std::abs(whole.kl) + 1e-12);
-      EXPECT_NEAR(sum.vq, whole.vq, 1e-5 * std::abs(whole.vq) + 1e-12);
-      EXPECT_NEAR(sum.ce, whole.ce, 1e-5 * std::abs(whole.ce) + 1e-12);
-      EXPECT_NEAR(sum.accuracy, whole.accuracy, 1e-12);
-      EXPECT_EQ(r2.next_u64(), r1.next_u64()) << "the generator ends as after one pass";
-      const auto& g1 = one->params().grads();
-      const auto& g2 = model->params().grads();
-      ASSERT_EQ(g1.size(), g2.size());
-      double gmax = 0, dmax = 0;
-      for (size_t i = 0; i < g1.size(); ++i) {
-        gmax = std::max(gmax, double(std::abs(g1[i])));
-        dmax = std::max(dmax, double(std::abs(g1[i] - g2[i])));
-      }
-      EXPECT_GT(gmax, 0.0);
-      EXPECT_LT(dmax, 1e-5 * gmax) << "largest gradient " << gmax;
+      ASSERT_TRUE(run.ok()) << run.status().to_string();
+      testing_support::expect_whole_batch(*run, *model, r2, ref.losses, *ref.one, ref.rng);
     }
   }
 }
@@ -160,9 +92,9 @@ TEST(DataParallel, IsBitIdenticalForAThreadCount) {
     Rng rng(3);
     for (int step = 0; step < 2; ++step) {  // the second run refreshes the replica's values
       model->params().zero_grad();
-      dp.run(9, rng, true, [&](Model<float>& m, int b0, int b1, Rng& r) {
-        return slice_loss(m, bt, slice_rows(bt.in, c, b0, b1), b0, r);
-      });
+      ASSERT_TRUE(dp.run(9, rng, true, [&](Model<float>& m, int b0, int b1, Rng& r) {
+                      return slice_loss(m, bt, slice_rows(bt.in, c, b0, b1), b0, r);
+                    }).ok());
       for (auto& v : model->params().values()) v *= 0.99f;
     }
     g.assign(model->params().grads().begin(), model->params().grads().end());

@@ -13,6 +13,7 @@
 #include <nlohmann/json.hpp>
 
 #include "commands.h"
+#include "rold/shards/comm.h"
 #include "rold/shards/file_io.h"
 #include "rold/trainer/checkpoint_dir.h"
 #include "rold/trainer/run.h"
@@ -121,13 +122,23 @@ Status write_loss_plot(const std::string& run_dir) {
   return tsne::write_curves_png(run_dir + "/loss.png", curves, true, o);
 }
 
-// One training run from a configuration; used by `rold train` and `rold demo`.
+// One training run from a configuration; used by `rold train` and `rold demo`. Under an MPI
+// launcher every rank runs this: rank 0 prints and plots; a failure on any rank is printed
+// with its rank and ends the whole job (Comm::abort) with the failure's exit status.
 int run_train(const trainer::RunConfig& cfg, bool require_resume, bool quiet, const std::string& command,
               bool* finished) {
   if (finished) *finished = false;
+  shards::Comm& comm = shards::Comm::world();
+  const bool root = comm.is_root();
+  auto fail = [&](const Status& st) {
+    if (comm.size() == 1) return report_failure(command, st);
+    std::fprintf(stderr, "rold %s: rank %d of %d: %s\n", command.c_str(), comm.rank(), comm.size(),
+                 st.to_string().c_str());
+    comm.abort(exit_code_for(st));
+  };
   if (require_resume) {
     auto found = trainer::find_checkpoint(cfg.run_dir);
-    if (!found.ok()) return report_failure(command, invalid_argument("--resume: " + found.status().message()));
+    if (!found.ok()) return fail(invalid_argument("--resume: " + found.status().message()));
   }
   struct sigaction sa {};
   sa.sa_handler = on_train_signal;
@@ -139,8 +150,9 @@ int run_train(const trainer::RunConfig& cfg, bool require_resume, bool quiet, co
   g_train_stop = false;
   trainer::RunHooks hooks;
   hooks.stop = &g_train_stop;
+  hooks.comm = &comm;
   hooks.log = [&](const std::string& s) {
-    if (quiet) return;
+    if (quiet || !root) return;
     std::time_t t = std::time(nullptr);
     char b[16];
     std::strftime(b, sizeof b, "%H:%M:%S", std::localtime(&t));
@@ -150,19 +162,33 @@ int run_train(const trainer::RunConfig& cfg, bool require_resume, bool quiet, co
     Status st = write_loss_plot(cfg.run_dir);
     if (!st.ok()) hooks.log("loss plot: " + st.to_string());
   };
+  if (!comm.warning().empty()) hooks.log(comm.warning());
   auto r = trainer::run_training(cfg, hooks);
   sigaction(SIGTERM, &old_term, nullptr);
   sigaction(SIGINT, &old_int, nullptr);
-  if (!r.ok()) return report_failure(command, r.status());
-  (void)write_loss_plot(cfg.run_dir);
+  if (!r.ok()) return fail(r.status());
   const auto& res = r.value();
   if (finished) *finished = res.finished;
+  const std::string who = comm.size() > 1 ? "rank " + std::to_string(comm.rank()) + " of " +
+                                                std::to_string(comm.size()) + ": "
+                                          : "";
+  const char* signal_name = g_train_signal == SIGINT ? "SIGINT" : "SIGTERM";
+  if (!root) {
+    if (!res.finished && g_train_signal != 0)
+      std::fprintf(stderr, "rold %s: %severy rank stopped at step %lld after %s\n", command.c_str(), who.c_str(),
+                   static_cast<long long>(res.step), signal_name);
+    return kExitOk;
+  }
+  (void)write_loss_plot(cfg.run_dir);
   std::printf("rold %s: %s at step %lld (%s); best validation loss %.5g, last %.5g; %.0f samples/s; %.1f s\n",
               command.c_str(), res.finished ? "finished" : "stopped", static_cast<long long>(res.step),
               res.last_checkpoint.c_str(), res.best_val_loss, res.last_val_loss, res.samples_per_s, res.seconds);
   if (!res.finished && g_train_signal != 0)
-    std::fprintf(stderr, "rold %s: checkpoint written after %s; run the same command to resume\n", command.c_str(),
-                 g_train_signal == SIGINT ? "SIGINT" : "SIGTERM");
+    std::fprintf(stderr, "rold %s: %scheckpoint written after %s; run the same command to resume\n", command.c_str(),
+                 who.c_str(), signal_name);
+  else if (!res.finished && res.stop_requested)
+    std::fprintf(stderr, "rold %s: %scheckpoint written after a stop request on another rank; run the same command "
+                 "to resume\n", command.c_str(), who.c_str());
   return kExitOk;
 }
 
@@ -188,7 +214,10 @@ void add_train_command(CLI::App& root, Action* action) {
       "metrics.jsonl, status.json, run.json and loss.png (docs/training.md). SIGTERM/SIGINT\n"
       "write a checkpoint and exit 0; the same command then continues exactly where it stopped.\n"
       "One writer per run directory: while a run holds <run>/.rold.lock, a second one there exits 3\n"
-      "naming the holder's pid; a killed run's lock is taken over by the next.");
+      "naming the holder's pid; a killed run's lock is taken over by the next.\n"
+      "Data-parallel on N processes: `mpirun -np N rold train ...` or `srun rold train ...` (docs/training.md):\n"
+      "the global batch is split between the ranks, gradients are summed with MPI_Allreduce, rank 0\n"
+      "writes the run directory; SIGTERM to any rank stops every rank at one checkpoint.");
   c->callback([f, action] {
     *action = [f] {
       auto cfg = load_train_config(f->config, f->sets);

@@ -11,9 +11,11 @@
 #include <ctime>
 #include <filesystem>
 #include <fstream>
+#include <optional>
 #include <set>
 
 #include "rold/shards/clock.h"
+#include "rold/shards/comm.h"
 #include "rold/shards/dir_lock.h"
 #include "rold/shards/file_io.h"
 #include "rold/shards/hash.h"
@@ -132,6 +134,23 @@ struct Trainer {
   void log(const std::string& s) const {
     if (hooks.log) hooks.log(s);
   }
+  // An MPI job's ranks (hooks.comm): rank 0 alone writes the run directory; every rank
+  // trains its rows of every batch (DataParallel) and takes the same decisions.
+  shards::Comm* comm() const { return hooks.comm && hooks.comm->size() > 1 ? hooks.comm : nullptr; }
+  bool root() const { return !comm() || comm()->is_root(); }
+  int ranks() const { return comm() ? comm()->size() : 1; }
+  // Rank 0's verdict on every rank: "ok:<text>" or "error:<message>" (one-process: as given).
+  Result<std::string> agree_with_root(Status root_status, std::string text) {
+    if (!comm()) {
+      if (!root_status.ok()) return root_status;
+      return text;
+    }
+    std::string v = root() ? (root_status.ok() ? "ok:" + text : "error:" + root_status.to_string()) : std::string();
+    ROLD_RETURN_IF_ERROR(comm()->broadcast(v, 0));
+    if (root() && !root_status.ok()) return root_status;
+    if (v.rfind("ok:", 0) == 0) return v.substr(3);
+    return Status(StatusCode::kCancelled, "rank 0 failed: " + v.substr(6));
+  }
   const char* phase_name() const { return model_kind_name(phases[phase].kind); }
   double elapsed() const {
     return elapsed_before + std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
@@ -173,7 +192,7 @@ struct Trainer {
   void adopt(std::unique_ptr<Model<float>> m) {
     replicas.reset();
     model = std::move(m);
-    replicas = std::make_unique<DataParallel>(*model, cfg.threads);
+    replicas = std::make_unique<DataParallel>(*model, cfg.threads, comm());
   }
 
   // With EMA, the model's trainable values and the shadow change places: the shadow is what
@@ -273,7 +292,7 @@ struct Trainer {
       return data_error(std::string("train.scale_latents: the ATA's ") + what + " have std " + std::to_string(sd));
     model->set_latent_scale(1.0 / sd);
     replicas.reset();  // the replicas are made from the model's config
-    replicas = std::make_unique<DataParallel>(*model, cfg.threads);
+    replicas = std::make_unique<DataParallel>(*model, cfg.threads, comm());
     char line[160];
     std::snprintf(line, sizeof line, "phase lpg: latent scale %.5g (1 / the std %.5g of %zu %s)", 1.0 / sd, sd, n,
                   what);
@@ -288,7 +307,7 @@ struct Trainer {
 
   // One loss evaluation (train: with backward and dropout) on a batch, its rows split
   // between the replicas; noise from r (drawn here, the same for any thread count).
-  DataParallel::Losses loss_on(const Batch& b, Rng& r, bool training) {
+  Result<DataParallel::Losses> loss_on(const Batch& b, Rng& r, bool training) {
     const Inputs<float> in = b.inputs();
     const ModelConfig& c = model->config();
     if (c.kind == ModelKind::kDp) return dp_loss_on(b, r, training);
@@ -325,11 +344,11 @@ struct Trainer {
   }
 
   // lisa: no noise; each replica writes its rows' codes.
-  DataParallel::Losses lisa_loss_on(const Batch& b, Rng& r, bool training) {
+  Result<DataParallel::Losses> lisa_loss_on(const Batch& b, Rng& r, bool training) {
     const Inputs<float> in = b.inputs();
     const ModelConfig& c = model->config();
-    codes.resize(b.B);
-    return replicas->run(b.B, r, training, [&](Model<float>& m, int b0, int b1, Rng& rr) {
+    codes.assign(b.B, 0);
+    auto losses = replicas->run(b.B, r, training, [&](Model<float>& m, int b0, int b1, Rng& rr) {
       LisaTerms t;
       t.codes = codes.data() + b0;
       DataParallel::Losses l;
@@ -340,10 +359,16 @@ struct Trainer {
       l.accuracy = t.accuracy;
       return l;
     });
+    if (losses.ok() && comm()) {  // every rank's codes, for the codebook metrics (small integers: exact)
+      std::vector<double> all(codes.begin(), codes.end());
+      ROLD_RETURN_IF_ERROR(comm()->allreduce_sum(all.data(), all.size()));
+      for (int i = 0; i < b.B; ++i) codes[i] = int(all[i]);
+    }
+    return losses;
   }
 
   // dp: the noise-prediction loss on the noisy action chunk, t uniform in [0, 1000).
-  DataParallel::Losses dp_loss_on(const Batch& b, Rng& r, bool training) {
+  Result<DataParallel::Losses> dp_loss_on(const Batch& b, Rng& r, bool training) {
     const Inputs<float> in = b.inputs();
     const ModelConfig& c = model->config();
     const size_t per = size_t(c.h) * c.A;
@@ -359,7 +384,7 @@ struct Trainer {
     });
   }
 
-  double validate() {
+  Result<double> validate() {
     if (val.empty()) return std::numeric_limits<double>::quiet_NaN();
     swap_ema();  // the weights a checkpoint's model file holds
     double sum = 0;
@@ -368,7 +393,12 @@ struct Trainer {
       Rng r(0x76616c ^ (cfg.seed * 31 + i));  // the same noise at every validation
       // ATA, act, lisa: the reconstruction error (the other terms depend on their weights); LPG,
       // dp: the noise loss; the non-diffusion LPG: its latent MSE.
-      sum += loss_on(val[i], r, false).mse * val[i].B;
+      auto l = loss_on(val[i], r, false);
+      if (!l.ok()) {
+        swap_ema();
+        return l.status();
+      }
+      sum += l->mse * val[i].B;
       n += val[i].B;
     }
     swap_ema();
@@ -397,7 +427,7 @@ struct Trainer {
     (*m)["perplexity"] = std::exp(entropy);
   }
 
-  void write_metrics(const json& j) {
+  void write_metrics(const json& j) {  // rank 0 alone has the file open
     if (!metrics) return;
     std::string s = j.dump() + "\n";
     std::fwrite(s.data(), 1, s.size(), metrics);
@@ -405,6 +435,7 @@ struct Trainer {
   }
 
   void write_status(const std::string& state) {
+    if (!root()) return;
     const double el = elapsed();
     const int64_t total = total_steps();
     double rate = rates.empty() ? 0 : rates.back();
@@ -430,7 +461,25 @@ struct Trainer {
     t_status = std::chrono::steady_clock::now();
   }
 
+  // Rank 0 writes the checkpoint; the other ranks wait for its name (or its failure), so
+  // that a following phase or a resume reads a complete checkpoint on every rank.
   Status save_checkpoint(bool phase_done) {
+    const bool val_now = last_val_step == step;
+    const bool new_best = val_now && std::isfinite(last_val) && last_val <= best_val;
+    std::string final_dir;
+    Status written = root() ? write_checkpoint(phase_done, val_now, new_best, &final_dir) : Status();
+    ROLD_ASSIGN_OR_RETURN(final_dir, agree_with_root(written, final_dir));
+    if (new_best) best_val = last_val;
+    last_checkpoint = final_dir;
+    t_ckpt = std::chrono::steady_clock::now();
+    if (!root()) return Status();
+    prune();
+    log("checkpoint " + final_dir + (val_now ? " (val " + std::to_string(last_val) + ")" : ""));
+    if (hooks.on_checkpoint) hooks.on_checkpoint(final_dir);
+    return Status();
+  }
+
+  Status write_checkpoint(bool phase_done, bool val_now, bool new_best, std::string* final_dir) {
     ROLD_ASSIGN_OR_RETURN(const std::string tmp, begin_checkpoint(cfg.run_dir, step));
     // With EMA the model file holds the averaged weights (what is evaluated, served and
     // fine-tuned from) and the optimizer file the raw ones the run resumes from.
@@ -440,7 +489,6 @@ struct Trainer {
     ROLD_RETURN_IF_ERROR(saved);
     ROLD_RETURN_IF_ERROR(save_optimizer(tmp + "/" + kOptimizerFile, model->params(), opt->adam(),
                                         opt->has_ema() ? &opt->ema() : nullptr, model->params().values().data()));
-    const bool val_now = last_val_step == step;
     json st = {{"step", step},
                {"stage", cfg.stage},
                {"phase", phase_name()},
@@ -454,22 +502,15 @@ struct Trainer {
                {"rng", rng_to_json(rng)},
                {"sampler", sampler->position().to_json()},
                {"samples_seen", step * cfg.batch},
+               {"ranks", ranks()},
                {"elapsed_s", elapsed()},
                {"created_at", shards::utc_now()},
                {"fingerprint", cfg.fingerprint()}};
     ROLD_RETURN_IF_ERROR(write_checkpoint_state(tmp, std::move(st), {kModelFile, kOptimizerFile}));
-    ROLD_ASSIGN_OR_RETURN(const std::string final_dir, commit_checkpoint(cfg.run_dir, step));
+    ROLD_ASSIGN_OR_RETURN(*final_dir, commit_checkpoint(cfg.run_dir, step));
     const std::string name = checkpoint_name(step);
-    if (val_now && std::isfinite(last_val) && last_val <= best_val) {
-      best_val = last_val;
-      ROLD_RETURN_IF_ERROR(write_pointer(cfg.run_dir, best_pointer_name(phases[phase].kind), name));
-    }
+    if (new_best) ROLD_RETURN_IF_ERROR(write_pointer(cfg.run_dir, best_pointer_name(phases[phase].kind), name));
     ROLD_RETURN_IF_ERROR(write_pointer(cfg.run_dir, kLatestPointer, name));
-    last_checkpoint = final_dir;
-    t_ckpt = std::chrono::steady_clock::now();
-    prune();
-    log("checkpoint " + final_dir + (val_now ? " (val " + std::to_string(last_val) + ")" : ""));
-    if (hooks.on_checkpoint) hooks.on_checkpoint(final_dir);
     return Status();
   }
 
@@ -549,52 +590,89 @@ struct Trainer {
     return Status();
   }
 
+  // Rank 0 resolves the checkpoint to continue from and the other ranks restore that one:
+  // "dir:<checkpoint>", "none" (a fresh run) or an error.
+  Result<std::optional<CheckpointInfo>> resolve_start() {
+    std::optional<CheckpointInfo> info;
+    Status failed;
+    std::string verdict = "none";
+    if (root()) {
+      std::vector<std::string> messages;
+      auto found = find_checkpoint(cfg.run_dir, &messages);
+      for (const auto& m : messages) log(m);
+      result.messages = messages;
+      if (found.ok()) {
+        info = found.value();
+        verdict = "dir:" + info->dir;
+      } else if (found.status().code() != StatusCode::kNotFound) {
+        failed = found.status();
+      } else if (!messages.empty()) {
+        // Checkpoints exist but none passes its checks: starting over would overwrite them.
+        std::string m = cfg.run_dir + " holds checkpoints, and none is usable:";
+        for (const auto& x : messages) m += "\n  " + x;
+        failed = data_error(m + "\nmove them away or choose another run directory");
+      }
+    }
+    ROLD_ASSIGN_OR_RETURN(verdict, agree_with_root(failed, verdict));
+    if (!root() && verdict.rfind("dir:", 0) == 0) {
+      ROLD_ASSIGN_OR_RETURN(CheckpointInfo c, check_checkpoint(verdict.substr(4)));
+      info = std::move(c);
+    }
+    return info;
+  }
+
   Result<RunResult> run() {
     phases = cfg.phases();
-    std::error_code ec;
-    fs::create_directories(cfg.run_dir, ec);
-    if (ec) return io_error("cannot create " + cfg.run_dir + ": " + ec.message());
-    // One writer per run directory: before anything in it is removed, renamed or written.
-    ROLD_ASSIGN_OR_RETURN(lock, shards::DirLock::acquire(cfg.run_dir, "rold train"));
-    if (!lock.takeover_message().empty()) log(lock.takeover_message());
-    remove_unfinished_checkpoints(cfg.run_dir);
+    if (root()) {
+      std::error_code ec;
+      fs::create_directories(cfg.run_dir, ec);
+      if (ec) return io_error("cannot create " + cfg.run_dir + ": " + ec.message());
+      // One writer per run directory: before anything in it is removed, renamed or written.
+      ROLD_ASSIGN_OR_RETURN(lock, shards::DirLock::acquire(cfg.run_dir, "rold train"));
+      if (!lock.takeover_message().empty()) log(lock.takeover_message());
+      remove_unfinished_checkpoints(cfg.run_dir);
+    }
+    if (cfg.batch < ranks())
+      return invalid_argument("train.batch " + std::to_string(cfg.batch) + " is smaller than the " +
+                              std::to_string(ranks()) + " ranks of the job: every rank needs a row of every batch");
+    if (comm())
+      log(std::to_string(ranks()) + " ranks x " + std::to_string(cfg.threads) + " threads: every rank trains " +
+          std::to_string(cfg.batch / ranks()) + "-" + std::to_string((cfg.batch + ranks() - 1) / ranks()) +
+          " rows of every batch of " + std::to_string(cfg.batch) + "; rank 0 writes the run directory");
     set_compute_threads(1);  // the threads run data-parallel replicas (DataParallel)
     ROLD_ASSIGN_OR_RETURN(sampler, WindowSampler::open(cfg.data));
     ROLD_ASSIGN_OR_RETURN(val, sampler->validation(cfg.batch, cfg.val_windows));
-    std::vector<std::string> messages;
-    auto found = find_checkpoint(cfg.run_dir, &messages);
-    for (const auto& m : messages) log(m);
-    result.messages = messages;
+    ROLD_ASSIGN_OR_RETURN(std::optional<CheckpointInfo> found, resolve_start());
     int64_t resumed_at = -1;
-    if (found.ok()) {
-      ROLD_RETURN_IF_ERROR(restore(found.value()));
+    if (found) {
+      ROLD_RETURN_IF_ERROR(restore(*found));
       result.resumed = true;
-      result.resumed_from = found.value().dir;
+      result.resumed_from = found->dir;
       resumed_at = step;
-      log("resuming from " + found.value().dir + " (step " + std::to_string(step) + ", phase " + phase_name() + ")");
-      if (found.value().state.value("phase_done", false)) {
+      log("resuming from " + found->dir + " (step " + std::to_string(step) + ", phase " + phase_name() + ")");
+      const int then = found->state.value("ranks", 1);
+      if (then != ranks())
+        log("the checkpoint was written by a job of " + std::to_string(then) + " ranks, this one has " +
+            std::to_string(ranks()) + ": the losses from here on equal the uninterrupted run's to float rounding only");
+      if (found->state.value("phase_done", false)) {
         if (phase + 1 >= phases.size()) {
           log("the run is already complete");
           result.finished = true;
         } else {
-          ROLD_RETURN_IF_ERROR(begin_phase(phase + 1, found.value().dir));
+          ROLD_RETURN_IF_ERROR(begin_phase(phase + 1, found->dir));
         }
       }
-    } else if (found.status().code() != StatusCode::kNotFound) {
-      return found.status();
-    } else if (!messages.empty()) {
-      // Checkpoints exist but none passes its checks: starting over would overwrite them.
-      std::string m = cfg.run_dir + " holds checkpoints, and none is usable:";
-      for (const auto& x : messages) m += "\n  " + x;
-      return data_error(m + "\nmove them away or choose another run directory");
     } else {
       ROLD_RETURN_IF_ERROR(begin_phase(0, ""));
     }
-    // Written only now: a refused resume must leave the existing run's files as they were.
-    json desc = {{"config", cfg.to_json()}, {"data", sampler->describe()}, {"phases", json::array()}};
-    for (const auto& p : phases) desc["phases"].push_back({{"kind", model_kind_name(p.kind)}, {"steps", p.steps}});
-    ROLD_RETURN_IF_ERROR(shards::write_file_atomic(cfg.run_dir + "/run.json", desc.dump(2) + "\n"));
-    ROLD_RETURN_IF_ERROR(open_metrics(resumed_at));
+    if (root()) {
+      // Written only now: a refused resume must leave the existing run's files as they were.
+      json desc = {{"config", cfg.to_json()}, {"data", sampler->describe()}, {"phases", json::array()}};
+      desc["ranks"] = ranks();
+      for (const auto& p : phases) desc["phases"].push_back({{"kind", model_kind_name(p.kind)}, {"steps", p.steps}});
+      ROLD_RETURN_IF_ERROR(shards::write_file_atomic(cfg.run_dir + "/run.json", desc.dump(2) + "\n"));
+      ROLD_RETURN_IF_ERROR(open_metrics(resumed_at));
+    }
     if (!result.finished) ROLD_RETURN_IF_ERROR(loop());
     if (metrics) std::fclose(metrics);
     metrics = nullptr;
@@ -613,21 +691,37 @@ struct Trainer {
     return result;
   }
 
+  // The decisions every rank must take together, agreed once per step (one allreduce of an
+  // int, max): a stop request (SIGTERM on any rank) and rank 0's clock saying a timed
+  // checkpoint is due. Without ranks: this process's own.
+  static constexpr int kAgreeCheckpoint = 1, kAgreeStop = 2;
+  Result<int> agree(bool timed_checkpoint_due) {
+    int mine = (hooks.stop && hooks.stop->load()) ? kAgreeStop : 0;
+    if (root() && timed_checkpoint_due) mine |= kAgreeCheckpoint;
+    if (!comm()) return mine;
+    return comm()->allreduce_max(mine);  // a stop (2 or 3) outranks a timed checkpoint (1)
+  }
+
   Status loop() {
     auto t_log = std::chrono::steady_clock::now();
     int64_t steps_since_log = 0;
+    int flags = -1;  // agree()'d at the end of the last step; -1: not yet
     for (;;) {
       const int64_t phase_end = phase_offset(phase + 1);
       while (step < phase_end) {
-        if (hooks.stop && hooks.stop->load()) {
+        if (flags < 0) {
+          ROLD_ASSIGN_OR_RETURN(flags, agree(false));
+        }
+        if (flags >= kAgreeStop) {
           log("stop requested at step " + std::to_string(step) + ": writing a checkpoint");
+          result.stop_requested = true;
           ROLD_RETURN_IF_ERROR(save_checkpoint(false));
           return Status();
         }
         ROLD_RETURN_IF_ERROR(sampler->next(cfg.batch, &batch));
         model->params().zero_grad();
         const double lr = opt->lr();
-        const DataParallel::Losses l = loss_on(batch, rng, true);
+        ROLD_ASSIGN_OR_RETURN(const DataParallel::Losses l, loss_on(batch, rng, true));
         last_loss = l.loss;
         const double gnorm = opt->step(model->params());
         if (!std::isfinite(last_loss))
@@ -651,7 +745,7 @@ struct Trainer {
         }
         const bool end = step == phase_end;
         if (step % cfg.validate_every == 0 || end) {
-          last_val = validate();
+          ROLD_ASSIGN_OR_RETURN(last_val, validate());
           last_val_step = step;
           if (std::isfinite(last_val)) write_metrics({{"step", step}, {"phase", phase_name()}, {"val_loss", last_val}});
           log("step " + std::to_string(step) + "/" + std::to_string(total_steps()) + " " + phase_name() + " loss " +
@@ -659,8 +753,10 @@ struct Trainer {
               (rates.empty() ? "" : " (" + std::to_string(int(rates.back())) + " samples/s)"));
         }
         const double since_ckpt = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_ckpt).count();
+        ROLD_ASSIGN_OR_RETURN(flags, agree(since_ckpt > cfg.checkpoint_minutes * 60));
+        const bool timed = flags == kAgreeCheckpoint;
         const bool stop_here = cfg.stop_after >= 0 && step >= cfg.stop_after;
-        if (end || step % cfg.checkpoint_every == 0 || since_ckpt > cfg.checkpoint_minutes * 60 || stop_here)
+        if (end || step % cfg.checkpoint_every == 0 || timed || stop_here)
           ROLD_RETURN_IF_ERROR(save_checkpoint(end));
         if (std::chrono::duration<double>(std::chrono::steady_clock::now() - t_status).count() >= cfg.status_seconds)
           write_status("running");

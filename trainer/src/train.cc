@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cassert>
+#include <chrono>
 #include <cmath>
 #include <cstring>
 
@@ -46,7 +47,8 @@ double Optimizer::step(ParamStore<float>& ps) {
   return norm;
 }
 
-DataParallel::DataParallel(Model<float>& model, int threads) : model_(model), team_(std::max(1, threads)) {
+DataParallel::DataParallel(Model<float>& model, int threads, shards::Comm* comm)
+    : model_(model), team_(std::max(1, threads)), comm_(comm && comm->size() > 1 ? comm : nullptr) {
   for (int t = 1; t < team_.size(); ++t) {
     auto r = Model<float>::create(model.config());
     assert(r.ok());  // the model itself was made from this configuration
@@ -54,13 +56,24 @@ DataParallel::DataParallel(Model<float>& model, int threads) : model_(model), te
   }
 }
 
-DataParallel::Losses DataParallel::run(int B, Rng& rng, bool backward, const Slice& f) {
-  const int n = std::clamp(B, 1, size());  // every replica used gets a row at least
+std::pair<int, int> DataParallel::rank_rows(int B) const {
+  if (!comm_) return {0, B};
+  const int64_t r = comm_->rank(), n = comm_->size();
+  return {int(int64_t(B) * r / n), int(int64_t(B) * (r + 1) / n)};
+}
+
+Result<DataParallel::Losses> DataParallel::run(int B, Rng& rng, bool backward, const Slice& f) {
+  const auto [r0, r1] = rank_rows(B);
+  const int rows = r1 - r0;
+  if (rows == 0 && backward)
+    return invalid_argument("a batch of " + std::to_string(B) + " rows leaves rank " + std::to_string(comm_->rank()) +
+                            " of " + std::to_string(ranks()) + " without a row to train on");
+  const int n = std::clamp(rows, 1, size());  // every replica used gets a row at least
   std::vector<Losses> part(n);
   std::vector<Rng> rngs(n, rng);
   auto& values = model_.params().values();
   team_.run([&](int t) {
-    if (t >= n) return;
+    if (t >= n || rows == 0) return;
     Model<float>& m = t == 0 ? model_ : *replicas_[t - 1];
     if (t > 0) {
       auto& ps = m.params();
@@ -68,7 +81,7 @@ DataParallel::Losses DataParallel::run(int B, Rng& rng, bool backward, const Sli
       std::memcpy(ps.values().data(), values.data(), values.size() * sizeof(float));
       if (backward) ps.zero_grad();
     }
-    part[t] = f(m, int(int64_t(B) * t / n), int(int64_t(B) * (t + 1) / n), rngs[t]);
+    part[t] = f(m, r0 + int(int64_t(rows) * t / n), r0 + int(int64_t(rows) * (t + 1) / n), rngs[t]);
   });
   rng = rngs[0];
   if (backward && n > 1) {
@@ -90,6 +103,26 @@ DataParallel::Losses DataParallel::run(int B, Rng& rng, bool backward, const Sli
     sum.vq += p.vq;
     sum.ce += p.ce;
     sum.accuracy += p.accuracy;
+  }
+  stats_ = {};
+  if (comm_) {  // one level above the threads' sum: the ranks'
+    const auto t0 = std::chrono::steady_clock::now();
+    if (backward) {
+      float* g = model_.params().grads().data();
+      const size_t N = model_.params().num_trainable();
+      for (size_t i = 0; i < N; i += bucket_) {
+        const size_t len = std::min(bucket_, N - i);
+        ROLD_RETURN_IF_ERROR(comm_->allreduce_sum(g + i, len));
+        stats_.allreduce_bytes += len * sizeof(float);
+        ++stats_.messages;
+      }
+    }
+    double l[6] = {sum.loss, sum.mse, sum.kl, sum.vq, sum.ce, sum.accuracy};
+    ROLD_RETURN_IF_ERROR(comm_->allreduce_sum(l, 6));
+    stats_.allreduce_bytes += sizeof l;
+    ++stats_.messages;
+    sum = {l[0], l[1], l[2], l[3], l[4], l[5]};
+    stats_.allreduce_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   }
   return sum;
 }

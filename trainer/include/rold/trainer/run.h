@@ -89,6 +89,7 @@ struct RunConfig {
 struct RunResult {
   int64_t step = 0;
   bool finished = false;  // every phase done (false: stopped by a signal or stop_after)
+  bool stop_requested = false;  // stopped by RunHooks::stop (on any rank of an MPI job)
   bool resumed = false;
   std::string resumed_from;  // checkpoint dir
   std::string last_checkpoint;
@@ -102,6 +103,13 @@ struct RunHooks {
   std::function<void(const std::string& line)> log;  // one line per event
   std::function<void(const std::string& checkpoint_dir)> on_checkpoint;
   const std::atomic<bool>* stop = nullptr;  // set by SIGTERM/SIGINT: checkpoint and return
+  // The ranks of an MPI job (shards::Comm::world() in `rold train`); nullptr or one process:
+  // this process alone. With N > 1 ranks every rank runs run_training with the same
+  // configuration: each trains its rows of every batch (DataParallel), rank 0 alone holds the
+  // run directory's lock and writes checkpoints, metrics, status and run.json (and calls
+  // on_checkpoint), every rank restores the checkpoint rank 0 resolved, and a stop set on any
+  // rank stops every rank at the same step (agreed every step).
+  shards::Comm* comm = nullptr;
 };
 
 // train.lpg_latent (and the experiment's pretrain/finetune lpg_latent): "sample" -> false,
