@@ -44,6 +44,13 @@ void add_model(CLI::App& parent, Action* action, bool infer) {
   m->add_option("--threads", o->threads,
                 infer ? "Inference-session threads (0 = one)"
                       : "Data-parallel replicas, one thread each with single-threaded BLAS (0 = hardware threads)");
+  if (!infer) {
+    m->add_flag("--mpi", o->mpi,
+                "Data-parallel over the ranks of an MPI job (mpirun -np N rold bench train --mpi): --batch is "
+                "the global batch; prints compute and MPI_Allreduce time and bytes per step");
+    m->add_option("--bucket-mib", o->bucket_mib, "--mpi: MPI_Allreduce bucket size in MiB")
+        ->check(CLI::PositiveNumber);
+  }
   if (infer)
     m->add_flag("!--no-sweep", o->sweep, "Only the step, decode and DDIM-50 figures (no ODE, no sampler sweep)");
   if (infer)

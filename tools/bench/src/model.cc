@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <cstdio>
 #include <memory>
 #include <thread>
@@ -10,6 +11,7 @@
 #include <vector>
 
 #include "timing.h"
+#include "rold/shards/comm.h"
 #include "rold/trainer/checkpoint.h"
 #include "rold/trainer/infer.h"
 #include "rold/trainer/policy.h"
@@ -96,6 +98,11 @@ double forward_flops_per_sample(const ModelConfig& c) {
 Result<TrainBench> bench_train(const BenchOptions& opt) {
   ROLD_ASSIGN_OR_RETURN(ModelConfig c, ModelConfig::preset_config(opt.preset, opt.kind));
   if (opt.batch < 1 || opt.steps < 1) return invalid_argument("batch and steps must be >= 1");
+  shards::Comm* comm = opt.mpi ? &shards::Comm::world() : nullptr;
+  const int ranks = comm ? comm->size() : 1;
+  if (opt.batch < ranks)
+    return invalid_argument("--batch " + std::to_string(opt.batch) + " is smaller than the " + std::to_string(ranks) +
+                            " ranks");
   ROLD_ASSIGN_OR_RETURN(auto m, Model<float>::create(c));
   Batch b(c, opt.batch);
   StepOptions so;
@@ -103,14 +110,17 @@ Result<TrainBench> bench_train(const BenchOptions& opt) {
   Optimizer optim(m->params(), so);
   const int threads = opt.threads > 0 ? opt.threads : int(std::max(1u, std::thread::hardware_concurrency()));
   set_compute_threads(1);
-  DataParallel replicas(*m, threads);
+  DataParallel replicas(*m, threads, comm);
+  replicas.set_allreduce_bucket(size_t(std::max(1.0, opt.bucket_mib * 1048576.0 / sizeof(float))));
   Rng rng(7);
   auto& ps = m->params();
   TrainBench r;
   r.threads = threads;
-  r.ms_per_step = median_ms(opt.steps, opt.cpu_time, [&] {
+  r.ranks = ranks;
+  Status failed;
+  auto step = [&] {
     ps.zero_grad();
-    (void)replicas.run(opt.batch, rng, true, [&](Model<float>& rm, int b0, int b1, Rng& rr) {
+    auto l = replicas.run(opt.batch, rng, true, [&](Model<float>& rm, int b0, int b1, Rng& rr) {
       const Inputs<float> in = slice_rows(b.in, c, b0, b1);
       DataParallel::Losses l;
       if (is_autoencoder(c.kind))
@@ -125,8 +135,51 @@ Result<TrainBench> bench_train(const BenchOptions& opt) {
                              true, true, &rr);
       return l;
     });
+    if (!l.ok() && failed.ok()) failed = l.status();
     optim.step(ps);
-  });
+  };
+  if (comm) ROLD_RETURN_IF_ERROR(comm->barrier());
+  for (int i = 0; i < 3; ++i) step();
+  std::vector<double> total, reduce;
+  for (int i = 0; i < opt.steps; ++i) {
+    const double a = now_ms(opt.cpu_time);
+    step();
+    total.push_back(now_ms(opt.cpu_time) - a);
+    reduce.push_back(replicas.last_comm().allreduce_seconds * 1000.0);
+  }
+  ROLD_RETURN_IF_ERROR(failed);
+  if (comm && ranks > 1) {  // the same buckets alone, after a barrier: transfer without waiting
+    std::vector<double> alone;
+    float* g = ps.grads().data();
+    const size_t n = ps.num_trainable(), bucket = size_t(std::max(1.0, opt.bucket_mib * 1048576.0 / sizeof(float)));
+    for (int i = 0; i < opt.steps; ++i) {
+      ROLD_RETURN_IF_ERROR(comm->barrier());
+      const double a = now_ms(false);
+      for (size_t k = 0; k < n; k += bucket) ROLD_RETURN_IF_ERROR(comm->allreduce_sum(g + k, std::min(bucket, n - k)));
+      alone.push_back(now_ms(false) - a);
+    }
+    r.ms_allreduce_alone = median(std::move(alone));
+  }
+  std::vector<double> compute(total.size());
+  for (size_t i = 0; i < total.size(); ++i) compute[i] = total[i] - reduce[i];
+  r.ms_per_step = median(std::move(total));
+  r.ms_compute = median(std::move(compute));
+  r.ms_allreduce = median(std::move(reduce));
+  r.allreduce_bytes = replicas.last_comm().allreduce_bytes;
+  r.allreduce_messages = replicas.last_comm().messages;
+  r.max_ms_compute = r.ms_compute;
+  r.max_ms_allreduce = r.ms_allreduce;
+  if (comm && ranks > 1) {  // the slowest rank's medians, on every rank
+    double t[2] = {r.ms_compute, r.ms_allreduce};
+    auto parts = comm->gather(std::string(reinterpret_cast<const char*>(t), sizeof t), 0);
+    if (!parts.ok()) return parts.status();
+    for (const auto& p : *parts) {
+      double u[2];
+      std::memcpy(u, p.data(), sizeof u);
+      r.max_ms_compute = std::max(r.max_ms_compute, u[0]);
+      r.max_ms_allreduce = std::max(r.max_ms_allreduce, u[1]);
+    }
+  }
   r.samples_per_s = opt.batch * 1000.0 / r.ms_per_step;
   r.gflops = 3.0 * forward_flops_per_sample(c) * opt.batch / (r.ms_per_step * 1e6);
   r.trainable_params = ps.num_trainable();
@@ -255,11 +308,30 @@ void print_header(const BenchOptions& o, const char* what) {
 }  // namespace
 
 Status run_train_bench(const BenchOptions& o) {
-  print_header(o, "train");
+  const bool root = !o.mpi || shards::Comm::world().is_root();  // one report per job
+  if (root) print_header(o, "train");
   ROLD_ASSIGN_OR_RETURN(TrainBench r, bench_train(o));
+  if (!root) return {};
   std::printf(
       "  %zu trainable parameters, %d data-parallel replica%s\n  %8.2f ms per step, %8.1f samples/s, %6.1f GFLOP/s\n",
       r.trainable_params, r.threads, r.threads == 1 ? "" : "s", r.ms_per_step, r.samples_per_s, r.gflops);
+  if (o.mpi) {
+    const double ms_per_sample = r.max_ms_compute * r.ranks * r.threads / o.batch;
+    std::printf(
+        "  mpi: %d rank%s x %d thread%s, global batch %d (%d-%d rows per rank)\n"
+        "  compute   %8.2f ms per step (rank 0; slowest rank %.2f): %.3f ms per sample and core\n"
+        "  allreduce %8.3f ms per step (rank 0; slowest rank %.3f): %zu bytes in %d message%s (buckets of %g MiB)\n",
+        r.ranks, r.ranks == 1 ? "" : "s", r.threads, r.threads == 1 ? "" : "s", o.batch, o.batch / r.ranks,
+        (o.batch + r.ranks - 1) / r.ranks, r.ms_compute, r.max_ms_compute, ms_per_sample, r.ms_allreduce,
+        r.max_ms_allreduce, r.allreduce_bytes, r.allreduce_messages, r.allreduce_messages == 1 ? "" : "s",
+        o.bucket_mib);
+    if (r.ranks == 1)
+      std::printf("  (one process: no MPI_Allreduce; run under mpirun -np N for N ranks)\n");
+    else
+      std::printf("  allreduce %8.3f ms of the gradient buckets alone after a barrier (the step's figure also "
+                  "waits for the slowest rank)\n",
+                  r.ms_allreduce_alone);
+  }
   return {};
 }
 

@@ -24,6 +24,11 @@ struct BenchOptions {
   int threads = 0;         // infer: inference-session threads (0 = one); train: data-parallel
                            // replicas, one thread each (0 = the hardware's threads)
   bool sweep = true;       // infer: also the ODE chunk and the samplers' error sweep
+  // train: data-parallel over the ranks of the MPI job this process belongs to (mpirun -np N
+  // rold bench train --mpi): `batch` is the global batch, each rank computes its share, the
+  // gradients are summed with MPI_Allreduce in buckets of bucket_mib MiB.
+  bool mpi = false;
+  double bucket_mib = 32;  // DataParallel::kAllreduceBucket
 };
 
 // ---- training steps -------------------------------------------------------------------
@@ -33,7 +38,15 @@ struct TrainBench {
   double samples_per_s = 0;
   double gflops = 0;  // achieved, from the counted matrix-product FLOPs
   size_t trainable_params = 0;
-  int threads = 1;  // data-parallel replicas
+  int threads = 1;  // data-parallel replicas (per rank)
+  // --mpi: medians over the timed steps, this rank's; the slowest rank's as max_*.
+  int ranks = 1;
+  double ms_compute = 0;    // the step without the ranks' sum: forward, backward, thread sum, Adam
+  double ms_allreduce = 0;  // the gradient buckets' and the losses' MPI_Allreduce
+  double max_ms_compute = 0, max_ms_allreduce = 0;
+  double ms_allreduce_alone = 0;  // the same buckets after a barrier: the transfer, no waiting
+  size_t allreduce_bytes = 0;  // payload per rank per step
+  int allreduce_messages = 0;
 };
 // Times forward + backward + clip + Adam on a synthetic batch of the preset's model.
 Result<TrainBench> bench_train(const BenchOptions& opt);
