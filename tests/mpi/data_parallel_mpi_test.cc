@@ -56,7 +56,8 @@ TEST(DataParallelMpi, TheRanksSumIsTheWholeBatchOnEveryRank) {
       auto model = Model<float>::create(c, 9).value();
       DataParallel dp(*model, threads, &comm);
       EXPECT_EQ(dp.ranks(), comm.size());
-      const auto [r0, r_end] = dp.rank_rows(B);
+      const std::pair<int, int> rows = dp.rank_rows(B);
+      const int r0 = rows.first, r_end = rows.second;
       EXPECT_EQ(r0, B * comm.rank() / comm.size());
       EXPECT_EQ(r_end, B * (comm.rank() + 1) / comm.size());
       Rng r2(21);
