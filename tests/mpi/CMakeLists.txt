@@ -45,7 +45,8 @@ endif()
 list(JOIN ROLD_MPIRUN " " mpirun_line)
 set(ROLD_TRAIN_MPI_DRIVER ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/train_mpi_test.py
     --rold $<TARGET_FILE:rold> --work ${PROJECT_BINARY_DIR}/tests/cli/train-work --mpirun "${mpirun_line}")
-foreach(case ranks_give_the_one_process_losses same_ranks_twice_are_bit_identical
+foreach(case ranks_give_the_one_process_losses finetune_phases_scale_latents_and_ema_stay_in_step
+             same_ranks_twice_are_bit_identical
              sigterm_to_one_rank_stops_the_job_at_a_checkpoint
              sigkill_of_one_rank_fails_the_job_and_the_same_command_resumes
              a_batch_smaller_than_the_ranks_ends_the_job_naming_the_rank)

@@ -144,6 +144,27 @@ def ranks_give_the_one_process_losses(ctx):
 
 
 @case
+def finetune_phases_scale_latents_and_ema_stay_in_step(ctx):
+    """Two phases in one run (the LPG initialised from the ATA checkpoint rank 0 just wrote),
+    the latent scale measured on the next batches, EMA weights: -np 2 against 1 process."""
+    cfg = os.path.join(ctx.work, "finetune.yaml")
+    with open(cfg, "w") as f:
+        f.write(train_test.CONFIG.replace("STEPS", "30").replace("stage: ata", "stage: finetune\ninit: {ata: none, lpg: none}")
+                .replace("log_every: 1}", "log_every: 1, scale_latents: true}")
+                .replace("warmup: 10}", "warmup: 10, ema_decay: 0.99}"))
+    one, two = os.path.join(ctx.work, "one"), os.path.join(ctx.work, "np2")
+    ctx.run(*ctx.args(cfg, one), rc=0)
+    p = ctx.run_mpi(2, *ctx.args(cfg, two)[:-1], rc=0)
+    check("latent scale" in p.stderr and "autoencoder from " + os.path.abspath(two) in p.stderr,
+          f"no lpg phase from the run's own ATA checkpoint: {p.stderr[-1500:]}")
+    ref = metrics(one)
+    check({m["phase"] for m in ref} == {"ata", "lpg"}, f"phases {sorted({m['phase'] for m in ref})}")
+    worst, where = largest_difference(ref, metrics(two), "finetune -np 2")
+    check(worst <= LOSS_BOUND, f"finetune -np 2: relative difference {worst:.3g} > {LOSS_BOUND} at {where}")
+    print(f"finetune (ata, lpg with scale_latents and EMA) -np 2: largest relative difference {worst:.2e}")
+
+
+@case
 def same_ranks_twice_are_bit_identical(ctx):
     cfg = ctx.config(STEPS)
     runs = [os.path.join(ctx.work, f"np2-{i}") for i in range(2)]
