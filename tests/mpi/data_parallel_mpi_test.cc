@@ -113,9 +113,10 @@ TEST(DataParallelMpi, ARankWithoutRowsCannotTrain) {
   auto f = [&](Model<float>& m, int b0, int b1, Rng& r) {
     return slice_loss(m, bt, slice_rows(bt.in, c, b0, b1), b0, r);
   };
-  const auto [r0, r1] = dp.rank_rows(B);
-  EXPECT_EQ(r0 == r1, comm.rank() == 0);
-  if (r0 == r1) {  // returns before any collective
+  const std::pair<int, int> rows = dp.rank_rows(B);
+  const bool no_rows = rows.first == rows.second;
+  EXPECT_EQ(no_rows, comm.rank() == 0);
+  if (no_rows) {  // returns before any collective
     auto run = dp.run(B, rng, true, f);
     EXPECT_EQ(run.status().code(), StatusCode::kInvalidArgument);
     EXPECT_NE(run.status().message().find("without a row to train on"), std::string::npos) << run.status().message();
