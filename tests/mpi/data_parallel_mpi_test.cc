@@ -2,6 +2,8 @@
 // under `mpirun -np N` with ROLD_TEST_RANKS=N. Every rank also computes the whole batch on one
 // model of its own (no MPI): the ranks' sum must be that to float rounding, and every rank
 // must hold the same bits.
+#include <algorithm>
+#include <cmath>
 #include <cstdlib>
 #include <cstring>
 #include <string>
@@ -80,7 +82,7 @@ TEST(DataParallelMpi, TheRanksSumIsTheWholeBatchOnEveryRank) {
   }
 }
 
-TEST(DataParallelMpi, SmallBucketsGiveTheSameBits) {
+TEST(DataParallelMpi, SmallBucketsGiveTheSameSum) {
   shards::Comm& comm = shards::Comm::world();
   const ModelConfig c = cfg(ModelKind::kAta);
   Batch bt(c, 9, 6);
@@ -99,7 +101,18 @@ TEST(DataParallelMpi, SmallBucketsGiveTheSameBits) {
     messages[k] = dp.last_comm().messages;
   }
   EXPECT_EQ(messages[1], int((grads[1].size() + 999) / 1000) + 1);
-  EXPECT_EQ(grads[0], grads[1]) << "an element-wise sum does not depend on the bucketing";
+  // Open MPI picks its reduction algorithm by message size: with 3 or more ranks the order
+  // of the additions (and so the last bits) may change with the bucket; with 2, a + b = b + a.
+  if (comm.size() == 2) {
+    EXPECT_EQ(grads[0], grads[1]) << "two ranks: the same bits whatever the bucketing";
+  } else {
+    double gmax = 0, dmax = 0;
+    for (size_t i = 0; i < grads[0].size(); ++i) {
+      gmax = std::max(gmax, double(std::abs(grads[0][i])));
+      dmax = std::max(dmax, double(std::abs(grads[0][i] - grads[1][i])));
+    }
+    EXPECT_LT(dmax, 1e-6 * gmax) << "the bucketing changes the sum beyond rounding";
+  }
 }
 
 TEST(DataParallelMpi, ARankWithoutRowsCannotTrain) {
