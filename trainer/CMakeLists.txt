@@ -10,6 +10,7 @@ rold_add_library(rold_trainer
     src/encoder_probe.cc
     src/blocks.cc
     src/model_kind.cc
+    src/model_config.cc
     src/models.cc
     src/diffusion.cc
     src/optim.cc

@@ -28,7 +28,7 @@ set(ROLD_FUZZ_PARSER_SOURCES
     shards/src/utf8.cc
     normalize/src/action.cc normalize/src/rotation.cc
     ingest/src/tfds.cc ingest/src/registry.cc ingest/src/robomimic.cc
-    trainer/src/run_config.cc trainer/src/model_kind.cc
+    trainer/src/run_config.cc trainer/src/model_config.cc trainer/src/model_kind.cc
     tools/tsne/src/latents_csv.cc tools/sim/src/tfds_writer.cc)
 set(ROLD_FUZZ_INCLUDES shards/include normalize/include ingest/include trainer/include tools/tsne/include
                        tools/sim/include)

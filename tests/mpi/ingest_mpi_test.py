@@ -183,7 +183,10 @@ def killed_rank_fails_the_job_and_the_same_command_resumes(ctx):
         check(not os.path.exists(os.path.join(out, "manifest.json")),
               f"killing rank {victim} left a manifest (it would name a partial set)")
         done = len(records(out))
-        check(0 < done < total, f"{done} of {total} unit records after killing rank {victim}")
+        # rank 1 dies among the units; rank 0, on the resumed job's few remaining units, may die
+        # after the last unit record and before the manifest (its commit), which is mid-run too
+        check(0 < done < total or (victim == 0 and done == total),
+              f"{done} of {total} unit records after killing rank {victim}")
         print(f"rank {victim} killed: the job exited {p.returncode}, {done} of {total} units recorded, no manifest")
     ctx.run_mpi(3, *ctx.ingest_args(out), rc=0)
     check_same_set(ctx, out, "resumed after SIGKILL")

@@ -63,9 +63,6 @@ Result<SamplerPosition> SamplerPosition::from_json(const nlohmann::json& j) {
   return p;
 }
 
-json shard_roots_json(const std::vector<std::string>& roots) {
-  return roots.size() == 1 ? json(roots.front()) : json(roots);
-}
 
 std::string shard_roots_text(const std::vector<std::string>& roots) {
   std::string s;

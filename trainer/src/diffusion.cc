@@ -55,12 +55,6 @@ double NoiseSchedule::alpha_bar_at(double t) const {
 }
 
 // ---- predictions -------------------------------------------------------------------------------
-Result<Prediction> parse_prediction(std::string_view name) {
-  for (int i = 0; i < int(std::size(kPredictionNames)); ++i)
-    if (name == kPredictionNames[i]) return static_cast<Prediction>(i);
-  return invalid_argument("prediction must be epsilon, sample or v_prediction, got '" + std::string(name) + "'");
-}
-
 template <class T>
 void prediction_target(Prediction p, double ab, const T* x0, const T* eps, T* target, size_t n) {
   const double a = std::sqrt(ab), b = std::sqrt(1.0 - ab);

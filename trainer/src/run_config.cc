@@ -71,6 +71,10 @@ Result<json> yaml_to_json(const std::string& text, const std::string& name) {
   }
 }
 
+json shard_roots_json(const std::vector<std::string>& roots) {
+  return roots.size() == 1 ? json(roots.front()) : json(roots);
+}
+
 Result<bool> parse_lpg_latent(const std::string& name) {
   if (name == "sample" || name == "mean") return name == "mean";
   return invalid_argument("expected sample or mean, got '" + name + "'");

@@ -5,6 +5,7 @@
 
 #include <cstdint>
 #include <functional>
+#include <string>
 #include <string_view>
 #include <vector>
 
@@ -46,7 +47,11 @@ class NoiseSchedule {
 // are bounded targets.
 enum class Prediction { kEpsilon, kSample, kV };
 inline constexpr const char* kPredictionNames[] = {"epsilon", "sample", "v_prediction"};
-Result<Prediction> parse_prediction(std::string_view name);
+inline Result<Prediction> parse_prediction(std::string_view name) {
+  for (int i = 0; i < 3; ++i)
+    if (name == kPredictionNames[i]) return static_cast<Prediction>(i);
+  return invalid_argument("prediction must be epsilon, sample or v_prediction, got '" + std::string(name) + "'");
+}
 // The training target for clean values x0 noised with eps at alpha_bar ab (n values).
 template <class T>
 void prediction_target(Prediction p, double ab, const T* x0, const T* eps, T* target, size_t n);
