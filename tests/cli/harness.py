@@ -81,3 +81,23 @@ def main(name, make_fixture, make_ctx, failures=(), options=()):
     shutil.rmtree(ctx.work, ignore_errors=True)
     print(f"ok {a.case}")
     return 0
+
+
+def rank_pids(mpirun_pid):
+    """{rank: pid} of the rold processes mpirun started (its children, by their environment)."""
+    out = {}
+    for d in os.listdir("/proc"):
+        if not d.isdigit():
+            continue
+        try:
+            with open(f"/proc/{d}/stat") as f:
+                ppid = int(f.read().rsplit(")", 1)[1].split()[1])
+            if ppid != mpirun_pid:
+                continue
+            with open(f"/proc/{d}/environ", "rb") as f:
+                env = dict(kv.split(b"=", 1) for kv in f.read().split(b"\0") if b"=" in kv)
+            if b"OMPI_COMM_WORLD_RANK" in env:
+                out[int(env[b"OMPI_COMM_WORLD_RANK"])] = int(d)
+        except (OSError, ValueError, IndexError):
+            continue
+    return out

@@ -26,7 +26,7 @@ import time
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "cli"))
 import harness  # noqa: E402
-from harness import Failure, case, check, snapshot  # noqa: E402
+from harness import Failure, case, check, rank_pids, snapshot  # noqa: E402
 
 
 class Ctx:
@@ -128,26 +128,6 @@ def ranks_give_the_one_process_shard_set(ctx):
     before = snapshot(out)
     ctx.run_mpi(2, *ctx.ingest_args(out), rc=0)
     check(snapshot(out) == before, "a finished partitioned ingest run again changed its output")
-
-
-def rank_pids(mpirun_pid):
-    """{rank: pid} of the rold processes mpirun started (its children, by their environment)."""
-    out = {}
-    for d in os.listdir("/proc"):
-        if not d.isdigit():
-            continue
-        try:
-            with open(f"/proc/{d}/stat") as f:
-                ppid = int(f.read().rsplit(")", 1)[1].split()[1])
-            if ppid != mpirun_pid:
-                continue
-            with open(f"/proc/{d}/environ", "rb") as f:
-                env = dict(kv.split(b"=", 1) for kv in f.read().split(b"\0") if b"=" in kv)
-            if b"OMPI_COMM_WORLD_RANK" in env:
-                out[int(env[b"OMPI_COMM_WORLD_RANK"])] = int(d)
-        except (OSError, ValueError, IndexError):
-            continue
-    return out
 
 
 def records(out):

@@ -23,7 +23,7 @@ import time
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "cli"))
 import harness  # noqa: E402
 import train_test  # noqa: E402  (the fixture, Ctx and the metric helpers)
-from harness import Failure, case, check  # noqa: E402
+from harness import Failure, case, check, rank_pids  # noqa: E402
 from train_test import latest_step, metrics, stopped_at_checkpoint, wait_until  # noqa: E402
 
 harness.CASES.clear()  # train_test's own cases are run by tests/cli, not by this script
@@ -81,26 +81,6 @@ def largest_difference(ref, got, what):
             if d > worst:
                 worst, where = d, (i, k, v, b[k])
     return worst, where
-
-
-def rank_pids(mpirun_pid):
-    """{rank: pid} of the rold processes mpirun started (its children, by their environment)."""
-    out = {}
-    for d in os.listdir("/proc"):
-        if not d.isdigit():
-            continue
-        try:
-            with open(f"/proc/{d}/stat") as f:
-                ppid = int(f.read().rsplit(")", 1)[1].split()[1])
-            if ppid != mpirun_pid:
-                continue
-            with open(f"/proc/{d}/environ", "rb") as f:
-                env = dict(kv.split(b"=", 1) for kv in f.read().split(b"\0") if b"=" in kv)
-            if b"OMPI_COMM_WORLD_RANK" in env:
-                out[int(env[b"OMPI_COMM_WORLD_RANK"])] = int(d)
-        except (OSError, ValueError, IndexError):
-            continue
-    return out
 
 
 def alive(pid):
