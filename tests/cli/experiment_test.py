@@ -5,6 +5,7 @@
   experiment_test.py --list
 """
 import json
+import math
 import os
 import shutil
 import signal
@@ -65,10 +66,15 @@ def smoke_experiment_writes_every_cell_and_resumes_after_sigkill(ctx):
         lo, hi = c["ci95"]
         check(0 <= lo <= c["success_rate"] <= hi <= 1, f"interval {c}")
         check(os.path.exists(os.path.join(full, c["checkpoint"], "model.safetensors")), f"checkpoint {c}")
+        with open(os.path.join(full, c["checkpoint"], "model.safetensors"), "rb") as f:  # counted independently
+            header = json.loads(f.read(struct.unpack("<Q", f.read(8))[0]))
+        counted = sum(math.prod(t["shape"]) for k, t in header.items() if k != "__metadata__")
+        check(c["parameters"] == counted, f"{c['row']}: parameters {c['parameters']}, the header has {counted}")
     check(set(r["table"]) == {"rold", "dp", "dp_scratch"} and "avg" in r["table"]["rold"], f"table {r['table']}")
     with open(os.path.join(full, "table.md")) as f:
         md = f.read()
     check("| RoLD |" in md and "| DP |" in md and "| DP w/o pre-training |" in md, md)
+    check("| method | parameters | of RoLD's |" in md and "| RoLD | " in md.split("| method | parameters |")[1], md)
     for png in ("table.png", "pretrain_gain.png"):
         check(os.path.getsize(os.path.join(full, png)) > 5000, f"{png} is missing or empty")
     check("cell 3/3" in p.stdout and "ETA" in p.stdout, f"progress lines: {p.stdout[-1500:]}")

@@ -197,6 +197,16 @@ TEST(Experiment, TheTableAveragesQualitiesAndSeedsAndMarksTheBest) {
       << md;
   EXPECT_NE(md.find("| DP | 0.60 [0.45, 0.74] | - | - |"), std::string::npos) << md;  // 24/40
   EXPECT_NE(md.find("| RoLD w/o pre-training | - | - | - |"), std::string::npos) << md;
+  EXPECT_EQ(md.find("| parameters |"), std::string::npos) << "no cell counted its parameters";
+  cells[0]["parameters"] = 4257463;
+  cells[4]["parameters"] = 1374447;
+  cells[5]["parameters"] = 1374447;
+  const std::string withp = table_markdown(c, cells);
+  EXPECT_NE(withp.find("| method | parameters | of RoLD's |"), std::string::npos) << withp;
+  EXPECT_NE(withp.find("| RoLD | 4.26 M | 1.00 |"), std::string::npos) << withp;
+  EXPECT_NE(withp.find("| DP | 1.37 M | 0.32 (unequal) |"), std::string::npos) << withp;
+  cells[4]["parameters"] = 4000000;  // within 10%: not marked
+  EXPECT_NE(table_markdown(c, cells).find("| DP | 4.00 M | 0.94 |"), std::string::npos);
 
   // The plots: the rates, and the gain from pre-training where both rows have cells.
   const std::string dir =

@@ -113,7 +113,32 @@ std::string table_markdown(const ExperimentConfig& cfg, const std::vector<json>&
        " episodes of at most " + std::to_string(cfg.eval.max_steps) +
        " steps, proprioception only); brackets: the 95% Wilson interval of the pooled episodes; avg: the mean "
        "over the tasks.\n";
-  return s;
+  return s + parameters_markdown(cfg, cells);
+}
+
+// The equal budgets: each row's policy size against RoLD's (its cells' "parameters":
+// every tensor of the policy's checkpoint; RoLD's includes its ATA, whose encoder does not
+// run at inference). Rows more than 10% from RoLD's are marked.
+std::string parameters_markdown(const ExperimentConfig& cfg, const std::vector<json>& cells) {
+  std::map<std::string, int64_t> params;
+  for (const auto& c : cells)
+    if (c.contains("parameters")) params[c.value("row", "")] = std::max(params[c.value("row", "")], c["parameters"].get<int64_t>());
+  if (params.empty()) return "";
+  const int64_t rold = params.count("rold") ? params["rold"] : 0;
+  std::string s = "\n| method | parameters | of RoLD's |\n|---|---|---|\n";
+  char buf[128];
+  for (const auto& m : cfg.methods) {
+    auto it = params.find(m);
+    if (it == params.end()) continue;
+    const double r = rold > 0 ? double(it->second) / double(rold) : 0;
+    if (rold > 0)
+      std::snprintf(buf, sizeof buf, " %.2f M | %.2f%s |\n", it->second / 1e6, r, std::abs(r - 1) > 0.1 ? " (unequal)" : "");
+    else
+      std::snprintf(buf, sizeof buf, " %.2f M | - |\n", it->second / 1e6);
+    s += "| " + find_method(m).value().label + " |" + buf;
+  }
+  return s + "\nParameters: every tensor of the policy's checkpoint (RoLD's includes its ATA, whose encoder does "
+             "not run at inference); \"(unequal)\": more than 10% from RoLD's.\n";
 }
 
 Status write_plots(const ExperimentConfig& cfg, const std::vector<json>& cells, const std::string& dir) {

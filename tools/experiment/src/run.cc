@@ -13,6 +13,7 @@
 #include "rold/ingest/registry.h"
 #include "rold/shards/file_io.h"
 #include "rold/shards/hash.h"
+#include "rold/shards/safetensors.h"
 #include "rold/sim/corpus.h"
 #include "rold/sim/robomimic.h"
 #include "rold/trainer/checkpoint_dir.h"
@@ -247,6 +248,18 @@ std::string rel(const std::string& p, const std::string& root) {
   return fs::path(p).lexically_relative(root).string();
 }
 
+// The number of values in a checkpoint's model file (every tensor).
+Result<int64_t> checkpoint_parameters(const std::string& checkpoint_dir) {
+  ROLD_ASSIGN_OR_RETURN(shards::SafetensorsFile f, shards::SafetensorsFile::read(checkpoint_dir + "/model.safetensors"));
+  int64_t n = 0;
+  for (const auto& t : f.tensors()) {
+    int64_t k = 1;
+    for (int64_t d : t.shape) k *= d;
+    n += k;
+  }
+  return n;
+}
+
 // A cell's policy in closed loop under the configuration's protocol, with a given sampler.
 Result<eval::EvalResult> evaluate(const ExperimentConfig& cfg, const std::string& out, const PlannedCell& c,
                                   const std::string& policy_dir, trainer::Sampler sampler, int steps, int episodes,
@@ -475,6 +488,7 @@ Result<ExperimentResult> run_experiment(const ExperimentConfig& cfg, const Exper
                           evaluate(cfg, out, c, policy.run_dir, sampler, cfg.eval.steps, cfg.eval.episodes,
                                    cfg.threads));
     ROLD_ASSIGN_OR_RETURN(trainer::CheckpointInfo ck, trainer::find_checkpoint(policy.run_dir));
+    ROLD_ASSIGN_OR_RETURN(int64_t parameters, checkpoint_parameters(ck.dir));
     double pre_seconds = 0;
     for (size_t k = 0; k + 1 < c.runs.size(); ++k) pre_seconds += run_seconds(plan.runs[c.runs[k]].config.run_dir);
     const auto [lo, hi] = wilson_interval(ev.successes, ev.episodes);
@@ -496,6 +510,7 @@ Result<ExperimentResult> run_experiment(const ExperimentConfig& cfg, const Exper
                        {"train_seconds", run_seconds(policy.run_dir)},
                        {"pretrain_seconds", pre_seconds},
                        {"eval_seconds", ev.seconds},
+                       {"parameters", parameters},
                        {"checkpoint", rel(ck.dir, out)},
                        {"fingerprint", c.fingerprint}};
     ROLD_RETURN_IF_ERROR(shards::write_file_atomic(c.file, cell.dump(2) + "\n"));

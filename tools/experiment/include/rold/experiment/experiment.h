@@ -177,6 +177,8 @@ std::pair<double, double> wilson_interval(int k, int n, double z = 1.96);
 // the tasks and the average, best in bold, each rate with its pooled Wilson interval).
 nlohmann::json summary_table(const ExperimentConfig& cfg, const std::vector<nlohmann::json>& cells);
 std::string table_markdown(const ExperimentConfig& cfg, const std::vector<nlohmann::json>& cells);
+// Each row's policy size against RoLD's (the cells' "parameters"); "" when no cell has one.
+std::string parameters_markdown(const ExperimentConfig& cfg, const std::vector<nlohmann::json>& cells);
 // table.png (every row's rates per task with their intervals) and pretrain_gain.png (the
 // paper's Figure 3: the rate of each pre-trained method minus its "_scratch" row's) in dir.
 Status write_plots(const ExperimentConfig& cfg, const std::vector<nlohmann::json>& cells, const std::string& dir);
