@@ -107,7 +107,7 @@ void Service::Impl::act_reply(const std::string& client, uint64_t rid, int32_t c
   std::vector<float> empty;
   r.actions = seq_view(actions ? *actions : empty);
   if (code != rold_dds_ERR_OK) ++counters.replies_error;
-  dds_write(w_act, &r);
+  dds_write(reply_writer(w_act, &IdentityWriters::act, client), &r);
 }
 
 }  // namespace rold::server

@@ -111,11 +111,17 @@ struct Client::Impl {
 
   Status create() {
     ROLD_ASSIGN_OR_RETURN(participant, create_participant(opt.dds));
+    // The catalog and status are in the served partition; requests and replies too, or, under
+    // DDS Security, in this identity's own partition (docs/server.md, "Security").
+    const std::string own = own_partition();
     dds_qos_t* pq = partition_qos(opt.dds.partition);
-    dds_entity_t pub = dds_create_publisher(participant, pq, nullptr);
-    dds_entity_t sub = dds_create_subscriber(participant, pq, nullptr);
+    dds_qos_t* oq = partition_qos(own);
+    dds_entity_t sub_public = dds_create_subscriber(participant, pq, nullptr);
+    dds_entity_t pub = dds_create_publisher(participant, oq, nullptr);
+    dds_entity_t sub = dds_create_subscriber(participant, oq, nullptr);
     dds_delete_qos(pq);
-    if (pub < 0 || sub < 0) return io_error("cannot create publisher/subscriber");
+    dds_delete_qos(oq);
+    if (pub < 0 || sub < 0 || sub_public < 0) return io_error("cannot create publisher/subscriber in partition " + own);
     auto reader = [&](const dds_topic_descriptor_t* d, const char* name, dds_qos_t* q, bool filtered,
                       dds_entity_t* out) -> Status {
       auto t = create_topic(participant, d, name);
@@ -124,7 +130,7 @@ struct Client::Impl {
         return t.status();
       }
       if (filtered) dds_set_topic_filter_and_arg(t.value(), own_reply, const_cast<char*>(id.c_str()));
-      *out = dds_create_reader(sub, t.value(), q, nullptr);
+      *out = dds_create_reader(filtered ? sub : sub_public, t.value(), q, nullptr);
       dds_delete_qos(q);
       return *out < 0 ? dds_status(*out, std::string("dds_create_reader ") + name) : Status::ok_status();
     };
@@ -149,6 +155,10 @@ struct Client::Impl {
     return Status::ok_status();
   }
 
+  std::string own_partition() const {
+    return opt.dds.security_dir.empty() ? opt.dds.partition : identity_partition(opt.dds.partition, opt.dds.identity);
+  }
+
   // Waits until the server matched every request writer and every reply reader, so that no
   // request or reply is sent into the void (volatile topics).
   Status wait_for_server() {
@@ -166,7 +176,9 @@ struct Client::Impl {
       if (all) return Status::ok_status();
       if (now_ms() > deadline)
         return not_found("no rold server on domain " + std::to_string(opt.dds.domain_id) + ", partition '" +
-                         opt.dds.partition + "' within " + std::to_string(opt.timeout_ms) + " ms");
+                         opt.dds.partition + "'" +
+                         (opt.dds.security_dir.empty() ? std::string() : " (requests in '" + own_partition() + "')") +
+                         " within " + std::to_string(opt.timeout_ms) + " ms");
       std::this_thread::sleep_for(std::chrono::milliseconds(10));
     }
   }
@@ -223,7 +235,12 @@ Result<std::unique_ptr<Client>> Client::connect(const ClientOptions& options) {
   std::unique_ptr<Client> c(new Client());
   c->impl_ = std::make_unique<Impl>();
   c->impl_->opt = options;
-  c->impl_->id = options.client_id.empty() ? default_client_id() : options.client_id;
+  // Under DDS Security a client_id names its identity before a '/': the server drops a
+  // request whose client_id names another identity than its sender's.
+  const bool secured = !options.dds.security_dir.empty();
+  c->impl_->id = !options.client_id.empty() ? options.client_id
+                 : secured                  ? options.dds.identity + "/" + default_client_id()
+                                            : default_client_id();
   ROLD_RETURN_IF_ERROR(c->impl_->create());
   ROLD_RETURN_IF_ERROR(c->impl_->wait_for_server());
   return c;

@@ -113,7 +113,7 @@ void Service::Impl::encode_reply(const std::string& client, uint64_t rid, int32_
   r.mean = seq_view(mean ? *mean : empty);
   r.logvar = seq_view(logvar ? *logvar : empty);
   if (code != rold_dds_ERR_OK) ++counters.replies_error;
-  dds_write(w_encode, &r);
+  dds_write(reply_writer(w_encode, &IdentityWriters::encode, client), &r);
 }
 
 }  // namespace rold::server

@@ -79,7 +79,7 @@ void Service::Impl::do_fetch(const FetchJob& j) {
     c.data._maximum = c.data._length = static_cast<uint32_t>(want);
     c.data._buffer = buf.data();
     c.data._release = false;
-    dds_return_t rc = dds_write(w_chunk, &c);
+    dds_return_t rc = dds_write(reply_writer(w_chunk, &IdentityWriters::chunk, j.client_id), &c);
     if (rc < 0) {
       log("fetch " + j.checkpoint_id + "/" + j.file + " for " + j.client_id + ": write failed: " + dds_strretcode(rc));
       break;
@@ -100,7 +100,7 @@ void Service::Impl::fetch_error(const FetchJob& j, int32_t code, const std::stri
   c.file_sha256 = const_cast<char*>("");
   c.last_in_reply = true;
   ++counters.replies_error;
-  dds_write(w_chunk, &c);
+  dds_write(reply_writer(w_chunk, &IdentityWriters::chunk, j.client_id), &c);
 }
 
 }  // namespace rold::server

@@ -244,7 +244,7 @@ bool Service::Impl::latents_step(LatentsJob& j) {
   out.labels._maximum = out.labels._length = rows;
   out.labels._buffer = labels.data();
   out.labels._release = false;
-  dds_return_t rc = dds_write(w_latents, &out);
+  dds_return_t rc = dds_write(reply_writer(w_latents, &IdentityWriters::latents, j.client_id), &out);
   if (rc < 0) {  // the client is gone or stopped reading for the writer's blocking time
     log("latents for " + j.client_id + ": write failed after " + std::to_string(j.sent) +
         " latents: " + dds_strretcode(rc));
@@ -277,7 +277,7 @@ void Service::Impl::latents_error(const std::string& client, uint64_t rid, uint3
   b.seq = seq;
   b.end_of_stream = true;
   ++counters.replies_error;
-  dds_write(w_latents, &b);
+  dds_write(reply_writer(w_latents, &IdentityWriters::latents, client), &b);
 }
 
 }  // namespace rold::server

@@ -7,6 +7,26 @@
 
 namespace rold::server {
 
+std::string identity_partition(const std::string& base, const std::string& identity) {
+  return base + kIdentityPartitionInfix + identity;
+}
+
+std::string partition_identity(const std::string& base, const std::string& partition) {
+  const std::string prefix = base + kIdentityPartitionInfix;
+  if (partition.compare(0, prefix.size(), prefix) != 0) return "";
+  std::string id = partition.substr(prefix.size());
+  return valid_identity_name(id) ? id : "";
+}
+
+std::string client_id_identity(const std::string& client_id) {
+  return client_id.substr(0, client_id.find('/'));
+}
+
+bool valid_identity_name(const std::string& name) {
+  return !name.empty() && name.size() <= 64 &&
+         name.find_first_not_of("abcdefghijklmnopqrstuvwxyz0123456789_-") == std::string::npos;
+}
+
 std::string cyclone_config_xml(const DdsOptions& o) {
   std::string xml = "<CycloneDDS><Domain id=\"any\">";
   if (o.loopback_only) {

@@ -29,6 +29,49 @@ namespace {
 
 constexpr size_t kMaxStatusBytes = 64 * 1024;
 constexpr int kTakeBatch = 16;
+constexpr size_t kMaxIdentities = 1024;        // identity partitions served (each: 4 writers)
+constexpr size_t kMaxSenderCache = 4096;       // request writers whose identity is remembered
+
+// The partitions of a writer's or reader's QoS.
+std::vector<std::string> partitions_of(const dds_qos_t* q) {
+  uint32_t n = 0;
+  char** names = nullptr;
+  std::vector<std::string> out;
+  if (q && dds_qget_partition(q, &n, &names)) {
+    for (uint32_t i = 0; i < n; ++i) {
+      out.emplace_back(names[i]);
+      dds_free(names[i]);
+    }
+    dds_free(names);
+  }
+  return out;
+}
+
+// The one partition of a writer's or reader's QoS; "" when it has none or several.
+std::string single_partition(const dds_qos_t* q) {
+  std::vector<std::string> p = partitions_of(q);
+  return p.size() == 1 ? p[0] : "";
+}
+
+// Takes every sample of reader, in batches, and calls each(sample, info) on each.
+template <class F>
+void take_each(dds_entity_t reader, F&& each) {
+  void* samples[kTakeBatch] = {nullptr};
+  dds_sample_info_t infos[kTakeBatch];
+  for (;;) {
+    dds_return_t n = dds_take(reader, samples, infos, kTakeBatch, kTakeBatch);
+    if (n <= 0) break;
+    for (dds_return_t i = 0; i < n; ++i) each(samples[i], infos[i]);
+    dds_return_loan(reader, samples, n);
+    if (n < kTakeBatch) break;
+  }
+}
+
+bool is_reply_topic(const char* t) {
+  for (const char* r : {kFetchChunkTopic, kEncodeReplyTopic, kLatentsBatchTopic, kActReplyTopic})
+    if (std::strcmp(t, r) == 0) return true;
+  return false;
+}
 
 std::string guid_hex(const dds_guid_t& g) {
   char hex[2 * sizeof g.v + 1];
@@ -45,41 +88,24 @@ std::string guid_hex(const dds_guid_t& g) {
 // applies to it. Returns the participant GUIDs of the rivals newly seen.
 std::vector<std::string> Service::Impl::poll_rivals() {
   std::vector<std::string> fresh;
-  void* samples[kTakeBatch] = {nullptr};
-  dds_sample_info_t infos[kTakeBatch];
-  for (;;) {
-    dds_return_t n = dds_take(r_publications, samples, infos, kTakeBatch, kTakeBatch);
-    if (n <= 0) break;
-    for (dds_return_t i = 0; i < n; ++i) {
-      const auto* w = static_cast<const dds_builtintopic_endpoint_t*>(samples[i]);
-      if (!infos[i].valid_data || infos[i].instance_state != DDS_IST_ALIVE) {
-        rivals.erase(infos[i].instance_handle);  // gone
-        continue;
-      }
-      if (std::strcmp(w->topic_name, kCatalogTopic) != 0 ||
-          std::memcmp(&w->participant_key, &own_guid, sizeof own_guid) == 0 || !on_our_partition(w->qos))
-        continue;
-      std::string guid = guid_hex(w->participant_key);
-      if (rivals.emplace(infos[i].instance_handle, guid).second) fresh.push_back(guid);
+  take_each(r_publications, [&](const void* sample, const dds_sample_info_t& info) {
+    const auto* w = static_cast<const dds_builtintopic_endpoint_t*>(sample);
+    if (!info.valid_data || info.instance_state != DDS_IST_ALIVE) {
+      rivals.erase(info.instance_handle);  // gone
+      return;
     }
-    dds_return_loan(r_publications, samples, n);
-    if (n < kTakeBatch) break;
-  }
+    if (std::strcmp(w->topic_name, kCatalogTopic) != 0 ||
+        std::memcmp(&w->participant_key, &own_guid, sizeof own_guid) == 0 || !on_our_partition(w->qos))
+      return;
+    std::string guid = guid_hex(w->participant_key);
+    if (rivals.emplace(info.instance_handle, guid).second) fresh.push_back(guid);
+  });
   return fresh;
 }
 
 bool Service::Impl::on_our_partition(const dds_qos_t* q) const {
-  uint32_t n = 0;
-  char** names = nullptr;
-  bool ours = false;
-  if (q && dds_qget_partition(q, &n, &names)) {
-    for (uint32_t i = 0; i < n; ++i) {
-      ours = ours || opt.dds.partition == names[i];
-      dds_free(names[i]);
-    }
-    dds_free(names);
-  }
-  return ours;
+  std::vector<std::string> p = partitions_of(q);
+  return std::find(p.begin(), p.end(), opt.dds.partition) != p.end();
 }
 
 std::string Service::Impl::where() const {
@@ -103,6 +129,95 @@ Status Service::Impl::refuse_if_rival() {
     std::this_thread::sleep_for(std::chrono::milliseconds(20));
   }
   return Status::ok_status();
+}
+
+// ---- DDS Security: identities ----
+// A secured client's reply readers are in its identity partition, which only that identity
+// may read (the permissions). Their discovery (DCPSSubscription, like the rival check's
+// DCPSPublication) makes the server's reply writers there, so the client's wait for its
+// readers' match ends once the server can answer it. Writers stay until the server stops.
+void Service::Impl::poll_identity_readers() {
+  take_each(r_subscriptions, [&](const void* sample, const dds_sample_info_t& info) {
+    const auto* r = static_cast<const dds_builtintopic_endpoint_t*>(sample);
+    if (!info.valid_data || info.instance_state != DDS_IST_ALIVE || !is_reply_topic(r->topic_name)) return;
+    std::string identity = partition_identity(opt.dds.partition, single_partition(r->qos));
+    if (identity.empty()) return;
+    {
+      std::lock_guard<std::mutex> lock(identities_mu);
+      if (identity_writers.count(identity)) return;
+      if (identity_writers.size() >= kMaxIdentities) {
+        warn("identity '" + identity + "' not served: already " + std::to_string(kMaxIdentities) + " identities");
+        return;
+      }
+    }
+    if (Status st = make_identity_writers(identity); !st.ok()) warn("identity '" + identity + "': " + st.to_string());
+  });
+}
+
+Status Service::Impl::make_identity_writers(const std::string& identity) {
+  const std::string partition = identity_partition(opt.dds.partition, identity);
+  dds_qos_t* pq = partition_qos(partition);
+  dds_entity_t pub = dds_create_publisher(participant, pq, nullptr);
+  dds_delete_qos(pq);
+  if (pub < 0) return dds_status(pub, "dds_create_publisher " + partition);
+  IdentityWriters w;
+  auto make = [&](const dds_topic_descriptor_t* d, const char* name, dds_entity_t* out) -> Status {
+    ROLD_ASSIGN_OR_RETURN(dds_entity_t t, create_topic(participant, d, name));
+    dds_qos_t* q = reply_qos();
+    *out = dds_create_writer(pub, t, q, nullptr);
+    dds_delete_qos(q);
+    return *out < 0 ? dds_status(*out, std::string("dds_create_writer ") + name + " in " + partition)
+                    : Status::ok_status();
+  };
+  Status st = make(&rold_dds_FetchChunk_desc, kFetchChunkTopic, &w.chunk);
+  if (st.ok()) st = make(&rold_dds_EncodeReply_desc, kEncodeReplyTopic, &w.encode);
+  if (st.ok()) st = make(&rold_dds_LatentsBatch_desc, kLatentsBatchTopic, &w.latents);
+  if (st.ok()) st = make(&rold_dds_ActReply_desc, kActReplyTopic, &w.act);
+  if (!st.ok()) {
+    dds_delete(pub);
+    return st;
+  }
+  std::lock_guard<std::mutex> lock(identities_mu);
+  identity_writers[identity] = w;
+  log("identity '" + identity + "': replies in partition '" + partition + "'");
+  return st;
+}
+
+// Access control lets only identity <cn> write in <base>.id.<cn>, so the partition of a
+// request's writer is its sender's authenticated identity, whatever the payload says.
+const std::string& Service::Impl::identity_of_sender(dds_entity_t reader, dds_instance_handle_t writer) {
+  auto key = std::make_pair(reader, writer);
+  auto it = sender_identity.find(key);
+  if (it != sender_identity.end()) return it->second;
+  if (sender_identity.size() >= kMaxSenderCache) sender_identity.clear();
+  std::string identity;
+  if (dds_builtintopic_endpoint_t* w = dds_get_matched_publication_data(reader, writer)) {
+    identity = partition_identity(opt.dds.partition, single_partition(w->qos));
+    dds_builtintopic_free_endpoint(w);
+  }
+  return sender_identity.emplace(key, identity).first->second;
+}
+
+bool Service::Impl::client_id_is_senders(dds_entity_t reader, const dds_sample_info_t& info,
+                                         const std::string& client_id) {
+  const std::string& sender = identity_of_sender(reader, info.publication_handle);
+  if (!sender.empty() && client_id_identity(client_id) == sender) return true;
+  // Dropped, not answered: an error reply would go to the identity the client_id names (a
+  // reply to a request id it may have pending) or tell the sender nothing it needs.
+  const uint64_t n = ++counters.refused_identity;
+  if (n == 1 || n == 10 || n == 100 || n % 1000 == 0)
+    warn("refused " + std::to_string(n) + " request(s) so far whose client_id is not the sender's identity; last: '" +
+         client_id.substr(0, kMaxIdLength) + "' from identity '" + (sender.empty() ? "(none)" : sender) + "'");
+  return false;
+}
+
+dds_entity_t Service::Impl::reply_writer(dds_entity_t shared, dds_entity_t IdentityWriters::*own,
+                                         const std::string& client_id) {
+  if (!secured()) return shared;
+  std::lock_guard<std::mutex> lock(identities_mu);
+  auto it = identity_writers.find(client_id_identity(client_id));
+  if (it == identity_writers.end()) return 0;  // no reply readers of that identity seen
+  return it->second.*own;
 }
 
 // ---- admission: per-client in-flight limit ----
@@ -245,29 +360,27 @@ void Service::Impl::relay_status() {
 // ---- request intake (the WaitSet thread) ----
 template <class T, class F>
 void Service::Impl::take_all(dds_entity_t reader, F&& handle) {
-  void* samples[kTakeBatch] = {nullptr};
-  dds_sample_info_t infos[kTakeBatch];
-  for (;;) {
-    dds_return_t n = dds_take(reader, samples, infos, kTakeBatch, kTakeBatch);
-    if (n <= 0) break;
-    for (dds_return_t i = 0; i < n; ++i)
-      if (infos[i].valid_data) {
-        ++counters.requests;
-        handle(*static_cast<const T*>(samples[i]));
-      }
-    dds_return_loan(reader, samples, n);
-    if (n < kTakeBatch) break;
-  }
+  take_each(reader, [&](const void* sample, const dds_sample_info_t& info) {
+    if (!info.valid_data) return;
+    ++counters.requests;
+    const T& r = *static_cast<const T*>(sample);
+    if (secured() && !client_id_is_senders(reader, info, str(r.client_id))) return;
+    handle(r);
+  });
 }
 
 // ---- entities ----
 Status Service::Impl::create_entities() {
   ROLD_ASSIGN_OR_RETURN(participant, create_participant(opt.dds));
   ROLD_RETURN_IF_ERROR(refuse_if_rival());
+  // Requests are read in the served partition, or under DDS Security in every identity
+  // partition (a wildcard: one reader for all identities); replies go back per identity.
   dds_qos_t* pq = partition_qos(opt.dds.partition);
+  dds_qos_t* rq = partition_qos(secured() ? opt.dds.partition + kIdentityPartitionInfix + "*" : opt.dds.partition);
   dds_entity_t pub = dds_create_publisher(participant, pq, nullptr);
-  dds_entity_t sub = dds_create_subscriber(participant, pq, nullptr);
+  dds_entity_t sub = dds_create_subscriber(participant, rq, nullptr);
   dds_delete_qos(pq);
+  dds_delete_qos(rq);
   if (pub < 0) return dds_status(pub, "dds_create_publisher");
   if (sub < 0) return dds_status(sub, "dds_create_subscriber");
   auto writer = [&](const dds_topic_descriptor_t* d, const char* name, dds_qos_t* q, dds_entity_t* out) -> Status {
@@ -278,6 +391,10 @@ Status Service::Impl::create_entities() {
     }
     *out = dds_create_writer(pub, t.value(), q, nullptr);
     dds_delete_qos(q);
+    if (*out == DDS_RETCODE_NOT_ALLOWED_BY_SECURITY)
+      return dds_status(*out, std::string("dds_create_writer ") + name + " in partition '" + opt.dds.partition +
+                                  "' (the permissions grant other partitions: was " + opt.dds.security_dir +
+                                  " made by `rold security init --partition " + opt.dds.partition + "`?)");
     return *out < 0 ? dds_status(*out, std::string("dds_create_writer ") + name) : Status::ok_status();
   };
   auto reader = [&](const dds_topic_descriptor_t* d, const char* name, dds_entity_t* out) -> Status {
@@ -293,10 +410,15 @@ Status Service::Impl::create_entities() {
   };
   ROLD_RETURN_IF_ERROR(writer(&rold_dds_CheckpointInfo_desc, kCatalogTopic, catalog_qos(), &w_catalog));
   ROLD_RETURN_IF_ERROR(writer(&rold_dds_TrainingStatus_desc, kStatusTopic, status_qos(), &w_status));
-  ROLD_RETURN_IF_ERROR(writer(&rold_dds_FetchChunk_desc, kFetchChunkTopic, reply_qos(), &w_chunk));
-  ROLD_RETURN_IF_ERROR(writer(&rold_dds_EncodeReply_desc, kEncodeReplyTopic, reply_qos(), &w_encode));
-  ROLD_RETURN_IF_ERROR(writer(&rold_dds_LatentsBatch_desc, kLatentsBatchTopic, reply_qos(), &w_latents));
-  ROLD_RETURN_IF_ERROR(writer(&rold_dds_ActReply_desc, kActReplyTopic, reply_qos(), &w_act));
+  if (!secured()) {
+    ROLD_RETURN_IF_ERROR(writer(&rold_dds_FetchChunk_desc, kFetchChunkTopic, reply_qos(), &w_chunk));
+    ROLD_RETURN_IF_ERROR(writer(&rold_dds_EncodeReply_desc, kEncodeReplyTopic, reply_qos(), &w_encode));
+    ROLD_RETURN_IF_ERROR(writer(&rold_dds_LatentsBatch_desc, kLatentsBatchTopic, reply_qos(), &w_latents));
+    ROLD_RETURN_IF_ERROR(writer(&rold_dds_ActReply_desc, kActReplyTopic, reply_qos(), &w_act));
+  } else {
+    r_subscriptions = dds_create_reader(participant, DDS_BUILTIN_TOPIC_DCPSSUBSCRIPTION, nullptr, nullptr);
+    if (r_subscriptions < 0) return dds_status(r_subscriptions, "dds_create_reader DCPSSubscription");
+  }
   ROLD_RETURN_IF_ERROR(reader(&rold_dds_FetchRequest_desc, kFetchRequestTopic, &r_fetch));
   ROLD_RETURN_IF_ERROR(reader(&rold_dds_EncodeRequest_desc, kEncodeRequestTopic, &r_encode));
   ROLD_RETURN_IF_ERROR(reader(&rold_dds_LatentsRequest_desc, kLatentsRequestTopic, &r_latents));
@@ -305,8 +427,8 @@ Status Service::Impl::create_entities() {
   stop_guard = dds_create_guardcondition(participant);
   if (waitset < 0 || stop_guard < 0) return io_error("cannot create waitset");
   dds_waitset_attach(waitset, stop_guard, 0);
-  dds_entity_t rs[] = {r_fetch, r_encode, r_latents, r_act, r_publications};
-  for (dds_entity_t r : rs) {
+  for (dds_entity_t r : {r_fetch, r_encode, r_latents, r_act, r_publications, r_subscriptions}) {
+    if (r == 0) continue;  // DCPSSubscription: secured only
     dds_entity_t rc = dds_create_readcondition(r, DDS_ANY_STATE);
     if (rc < 0) return dds_status(rc, "dds_create_readcondition");
     dds_waitset_attach(waitset, rc, r);
@@ -352,7 +474,9 @@ Status Service::start() {
   m.rescan();
   m.log("serving " + m.opt.checkpoints_dir + " on domain " + std::to_string(m.opt.dds.domain_id) + ", partition '" +
         m.opt.dds.partition + "'" + (m.opt.dds.loopback_only ? ", loopback only" : "") +
-        (m.opt.dds.security_dir.empty() ? "" : ", DDS Security on"));
+        (m.secured() ? ", DDS Security on (requests and replies per identity in '" + m.opt.dds.partition +
+                             kIdentityPartitionInfix + "<identity>')"
+                       : std::string()));
   return Status::ok_status();
 }
 
@@ -383,6 +507,8 @@ Status Service::run() {
         m.take_all<rold_dds_LatentsRequest>(r, [&](const auto& s) { m.on_latents(s); });
       else if (r == m.r_act)
         m.take_all<rold_dds_ActRequest>(r, [&](const auto& s) { m.on_act(s); });
+      else if (r == m.r_subscriptions)
+        m.poll_identity_readers();
       else if (r == m.r_publications)
         for (const auto& guid : m.poll_rivals()) {
           ++m.counters.rival_servers_seen;
@@ -392,6 +518,9 @@ Status Service::run() {
     }
   }
   m.log("stopping: finishing queued requests, disposing the catalog");
+  if (m.counters.refused_identity > 0)
+    m.warn("refused " + std::to_string(m.counters.refused_identity.load()) +
+           " request(s) whose client_id was not the sender's identity");
   m.stopping = true;
   m.pool->shutdown();
   m.dispose_all();

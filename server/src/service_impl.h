@@ -166,6 +166,18 @@ struct Service::Impl {
   dds_entity_t r_fetch = 0, r_encode = 0, r_latents = 0, r_act = 0;
   dds_entity_t r_publications = 0;  // built-in topic: the writers discovery knows of
 
+  // ---- DDS Security: identities (service.cc; docs/server.md, "Security") ----
+  // The reply writers of one identity, in its partition <base>.id.<identity>.
+  struct IdentityWriters {
+    dds_entity_t chunk = 0, encode = 0, latents = 0, act = 0;
+  };
+  dds_entity_t r_subscriptions = 0;  // built-in topic: the readers discovery knows of (secured)
+  std::mutex identities_mu;          // identity_writers is read by the workers
+  std::map<std::string, IdentityWriters> identity_writers;
+  // (request reader, writer's instance handle) -> the writer's identity ("" = none); the
+  // WaitSet thread's alone.
+  std::map<std::pair<dds_entity_t, dds_instance_handle_t>, std::string> sender_identity;
+
   dds_guid_t own_guid{};
   std::map<dds_instance_handle_t, std::string> rivals;  // catalog writer -> its participant
 
@@ -202,6 +214,19 @@ struct Service::Impl {
   std::string where() const;                        // "domain D, partition 'P'" for messages
   // already_exists when another server's catalog writer shows within rival_check_ms.
   Status refuse_if_rival();
+
+  // ---- DDS Security: identities (service.cc) ----
+  bool secured() const { return !opt.dds.security_dir.empty(); }
+  // Makes the reply writers of every identity whose reply readers discovery newly shows.
+  void poll_identity_readers();
+  Status make_identity_writers(const std::string& identity);
+  // The identity of the writer of a request taken from reader: the one of its partition.
+  const std::string& identity_of_sender(dds_entity_t reader, dds_instance_handle_t writer);
+  // True when client_id names the sender's identity; otherwise counts and (sparsely) logs it.
+  bool client_id_is_senders(dds_entity_t reader, const dds_sample_info_t& info, const std::string& client_id);
+  // Where a reply to client_id goes: `shared` without security, else the writer of that
+  // topic in client_id's identity partition (0 when that identity has no reply readers).
+  dds_entity_t reply_writer(dds_entity_t shared, dds_entity_t IdentityWriters::*own, const std::string& client_id);
 
   // ---- admission: per-client in-flight limit (service.cc) ----
   bool admit(const std::string& client);

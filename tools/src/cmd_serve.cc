@@ -430,8 +430,8 @@ int run_act(const ClientFlags& f) {
 // ---- security -----------------------------------------------------------------------------
 
 struct SecurityFlags {
-  std::string dir;
-  std::vector<std::string> clients = {"client1", "client2"};
+  std::string dir, name;
+  server::SecurityInitOptions init;
 };
 
 }  // namespace
@@ -549,15 +549,31 @@ void add_serve_command(CLI::App& root, Action* action) {
   sec->require_subcommand(1);
   CLI::App* init = sec->add_subcommand("init", "create a CA, identities and signed governance/permissions");
   init->add_option("dir", s->dir, "output directory (new or empty)")->required();
-  init->add_option("--clients", s->clients, "client identity names")->delimiter(',');
+  init->add_option("--clients", s->init.clients, "client identity names")->delimiter(',');
+  init->add_option("--partition", s->init.partition,
+                   "the partition `rold serve --partition` will serve: each client's grants are "
+                   "PARTITION (catalog, status) and PARTITION.id.<client> (its requests and replies)");
+  init->add_option("--days", s->init.days, "validity of the certificates and grants, from now")
+      ->check(CLI::PositiveNumber);
   init->callback([s, action] {
     *action = [s] {
-      server::SecurityInitOptions o;
-      o.clients = s->clients;
-      Status st = server::security_init(s->dir, o);
+      Status st = server::security_init(s->dir, s->init);
       if (!st.ok()) return report_failure("security init", st);
-      std::printf("%s: ca.pem, server.pem/.key, %zu client identities, governance.p7s, permissions.p7s\n",
-                  s->dir.c_str(), s->clients.size());
+      std::printf("%s: ca.pem, server.pem/.key, %zu client identities, governance.p7s, permissions.p7s "
+                  "(partition '%s', %d days)\n",
+                  s->dir.c_str(), s->init.clients.size(), s->init.partition.c_str(), s->init.days);
+      return static_cast<int>(kExitOk);
+    };
+  });
+  CLI::App* revoke = sec->add_subcommand(
+      "revoke", "add an identity's certificate to DIR/crl.pem; servers started afterwards refuse it");
+  revoke->add_option("dir", s->dir, "directory made by `rold security init`")->required();
+  revoke->add_option("name", s->name, "identity to revoke")->required();
+  revoke->callback([s, action] {
+    *action = [s] {
+      Status st = server::security_revoke(s->dir, s->name);
+      if (!st.ok()) return report_failure("security revoke", st);
+      std::printf("%s: %s revoked in crl.pem (restart the server to apply)\n", s->dir.c_str(), s->name.c_str());
       return static_cast<int>(kExitOk);
     };
   });

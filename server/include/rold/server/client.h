@@ -16,7 +16,10 @@ namespace rold::server {
 
 struct ClientOptions {
   DdsOptions dds;
-  std::string client_id;       // empty = "<hostname>-<pid>"
+  // empty = "<hostname>-<pid>"; under DDS Security "<identity>/<hostname>-<pid>". A secured
+  // server serves only ids "<identity>" or "<identity>/..." of the sender's identity; the
+  // client does not check (tests send others on purpose).
+  std::string client_id;
   int64_t timeout_ms = 10000;  // for matching and for each reply
 };
 

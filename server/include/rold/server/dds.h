@@ -35,6 +35,19 @@ struct DdsOptions {
   std::string identity = "server";  // identity under security_dir: server, client1, ...
 };
 
+// ---- identities under DDS Security (docs/server.md, "Security") ----------------------------
+// A secured client writes its requests and reads its replies in the partition
+// "<base>.id.<identity>", which the permissions grant to that identity alone; the server
+// learns a request's sender from the partition its writer is in.
+inline constexpr const char* kIdentityPartitionInfix = ".id.";
+std::string identity_partition(const std::string& base, const std::string& identity);
+// The identity in an identity partition of base, or "" when partition is not one.
+std::string partition_identity(const std::string& base, const std::string& partition);
+// The identity a client_id names: the part before its first '/' (all of it without one).
+std::string client_id_identity(const std::string& client_id);
+// Identity names: 1..64 lower-case letters, digits, '_' and '-'.
+bool valid_identity_name(const std::string& name);
+
 // The Cyclone XML the domain is created with.
 std::string cyclone_config_xml(const DdsOptions& options);
 // Creates (or joins, when this process already made it) the domain with our configuration and

@@ -43,7 +43,10 @@ struct ServiceOptions {
 
 struct ServiceCounters {
   std::atomic<uint64_t> requests{0}, replies_error{0}, busy{0}, chunks_sent{0}, catalog_published{0},
-      latents_batches_sent{0}, rival_servers_seen{0};
+      latents_batches_sent{0}, rival_servers_seen{0},
+      // DDS Security: requests dropped because their client_id names another identity than
+      // the sender's (docs/server.md, "Security").
+      refused_identity{0};
 };
 
 class Service {
