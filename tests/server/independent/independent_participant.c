@@ -2,7 +2,15 @@
  * Cyclone's C API and the types idlc generates from server/idl/rold.idl, no rold library.
  *
  *   independent_participant DOMAIN PARTITION [--security DIR --identity NAME]
- *                           [--checkpoint ID] [--timeout-ms N]
+ *                           [--checkpoint ID] [--timeout-ms N] [--client-id ID]
+ *                           [--spy PARTITION]... [--listen-ms N]
+ *
+ * With --security it writes its requests and reads its replies in its identity's partition
+ * PARTITION.id.NAME (PROTOCOL.md, "Security"), its client_id is NAME/independent-PID unless
+ * --client-id says otherwise (a request under another identity's id: the server drops it).
+ * Each --spy makes readers of every reply topic in that partition, unfiltered, at the start
+ * (access control may refuse them: "created": false); after the encode exchange it says
+ * "listening" on stderr and counts for --listen-ms what they receive.
  *
  * It joins late and reads the catalog (TRANSIENT_LOCAL), learns the chosen checkpoint's shapes
  * from the config in the header of its model.safetensors (fetched by chunks, each CRC-32C
@@ -25,6 +33,7 @@
 #include "rold.h"
 
 #define MAX_CATALOG 64
+#define MAX_SPIES 4
 #define SETTLE_MS 500 /* the catalog is complete when no new entry came for this long */
 
 static const char* kPlugins = "/usr/lib/x86_64-linux-gnu/libddsc0debian";
@@ -253,10 +262,18 @@ int main(int argc, char** argv) {
     return 1;
   }
   uint32_t domain = (uint32_t)strtoul(argv[1], NULL, 10);
-  const char *partition = argv[2], *security = NULL, *identity = "client1", *want = NULL;
-  int64_t timeout_ms = 10000;
+  const char *partition = argv[2], *security = NULL, *identity = "client1", *want = NULL, *forced_id = NULL;
+  const char* spy_partitions[MAX_SPIES];
+  int n_spies = 0;
+  int64_t timeout_ms = 10000, listen_ms = 0;
   for (int i = 3; i + 1 < argc; i += 2) {
-    if (strcmp(argv[i], "--security") == 0)
+    if (strcmp(argv[i], "--client-id") == 0)
+      forced_id = argv[i + 1];
+    else if (strcmp(argv[i], "--spy") == 0 && n_spies < MAX_SPIES)
+      spy_partitions[n_spies++] = argv[i + 1];
+    else if (strcmp(argv[i], "--listen-ms") == 0)
+      listen_ms = strtoll(argv[i + 1], NULL, 10);
+    else if (strcmp(argv[i], "--security") == 0)
       security = argv[i + 1];
     else if (strcmp(argv[i], "--identity") == 0)
       identity = argv[i + 1];
@@ -277,16 +294,57 @@ int main(int argc, char** argv) {
   check(dds_create_domain(domain, xml), "dds_create_domain");
   dds_qos_t* pq = dds_create_qos();
   if (security) add_security(pq, security, identity);
-  char client_id[64];
-  snprintf(client_id, sizeof client_id, "independent-%ld", (long)getpid());
+  char client_id[300], own[300];
+  if (forced_id)
+    snprintf(client_id, sizeof client_id, "%s", forced_id);
+  else if (security)
+    snprintf(client_id, sizeof client_id, "%s/independent-%ld", identity, (long)getpid());
+  else
+    snprintf(client_id, sizeof client_id, "independent-%ld", (long)getpid());
+  /* PROTOCOL.md, "Security": requests and replies in the identity's own partition. */
+  if (security)
+    snprintf(own, sizeof own, "%s.id.%s", partition, identity);
+  else
+    snprintf(own, sizeof own, "%s", partition);
   Dds d = {check(dds_create_participant(domain, pq, NULL), "dds_create_participant"), 0, 0, client_id};
   dds_delete_qos(pq);
   pq = dds_create_qos();
-  dds_qset_partition1(pq, partition);
+  dds_qset_partition1(pq, own);
   d.pub = check(dds_create_publisher(d.participant, pq, NULL), "publisher");
   d.sub = check(dds_create_subscriber(d.participant, pq, NULL), "subscriber");
+  dds_qset_partition1(pq, partition);
+  dds_entity_t sub_public = check(dds_create_subscriber(d.participant, pq, NULL), "subscriber");
   dds_delete_qos(pq);
-  dds_entity_t r_catalog = reader(&d, &rold_dds_CheckpointInfo_desc, "rold_catalog", false, true);
+
+  /* Spies: unfiltered readers of the replies in other partitions, made before the server
+   * answers anyone. Access control may refuse them (then "created": false). */
+  static const dds_topic_descriptor_t* spy_desc[3] = {&rold_dds_FetchChunk_desc, &rold_dds_EncodeReply_desc,
+                                                      &rold_dds_ActReply_desc};
+  static const char* spy_topic[3] = {"rold_fetch_chunk", "rold_encode_reply", "rold_act_reply"};
+  dds_entity_t spy_reader[MAX_SPIES][3];
+  const char* spy_error[MAX_SPIES];
+  for (int k = 0; k < n_spies; ++k) {
+    spy_error[k] = NULL;
+    dds_qos_t* sq = dds_create_qos();
+    dds_qset_partition1(sq, spy_partitions[k]);
+    dds_entity_t spy_sub = dds_create_subscriber(d.participant, sq, NULL);
+    dds_delete_qos(sq);
+    for (int t = 0; t < 3; ++t) {
+      spy_reader[k][t] = -1;
+      if (spy_sub < 0) {
+        spy_error[k] = dds_strretcode(spy_sub);
+        continue;
+      }
+      dds_entity_t topic = check(dds_create_topic(d.participant, spy_desc[t], spy_topic[t], NULL, NULL), "spy topic");
+      dds_qos_t* q = qos(false);
+      spy_reader[k][t] = dds_create_reader(spy_sub, topic, q, NULL);
+      dds_delete_qos(q);
+      if (spy_reader[k][t] < 0) spy_error[k] = dds_strretcode(spy_reader[k][t]);
+    }
+  }
+  Dds pub_d = d;
+  pub_d.sub = sub_public;
+  dds_entity_t r_catalog = reader(&pub_d, &rold_dds_CheckpointInfo_desc, "rold_catalog", false, true);
   dds_entity_t r_chunk = reader(&d, &rold_dds_FetchChunk_desc, "rold_fetch_chunk", true, false);
   dds_entity_t r_encode = reader(&d, &rold_dds_EncodeReply_desc, "rold_encode_reply", true, false);
   dds_entity_t w_fetch = writer(&d, &rold_dds_FetchRequest_desc, "rold_fetch_request");
@@ -412,7 +470,43 @@ int main(int argc, char** argv) {
     }
     dds_return_loan(r_encode, &s, 1);
   }
-  printf(", \"encode_replies\": %d}\n", replies);
+  printf(", \"encode_replies\": %d", replies);
+
+  /* What the spies received while the test's other client worked: samples, and how many of
+   * them were addressed to another client_id than ours. */
+  if (n_spies > 0) {
+    fprintf(stderr, "listening\n");
+    fflush(stderr);
+  }
+  int spy_samples[MAX_SPIES] = {0}, spy_foreign[MAX_SPIES] = {0};
+  for (int64_t end = now_ms() + listen_ms; n_spies > 0 && now_ms() < end;) {
+    bool any = false;
+    for (int k = 0; k < n_spies; ++k)
+      for (int t = 0; t < 3; ++t) {
+        if (spy_reader[k][t] < 0) continue;
+        void* s[1] = {NULL};
+        dds_sample_info_t info;
+        dds_return_t n = dds_take(spy_reader[k][t], s, &info, 1, 1);
+        if (n <= 0) continue;
+        any = true;
+        if (info.valid_data) {
+          ++spy_samples[k];
+          const char* id = *(char* const*)s[0];
+          if (!id || strcmp(id, client_id) != 0) ++spy_foreign[k];
+        }
+        dds_return_loan(spy_reader[k][t], s, n);
+      }
+    if (!any) sleep_ms(5);
+  }
+  printf(", \"spies\": [");
+  for (int k = 0; k < n_spies; ++k) {
+    printf("%s{\"partition\": ", k ? ", " : "");
+    json_string(spy_partitions[k]);
+    printf(", \"created\": %s, \"error\": ", spy_error[k] ? "false" : "true");
+    json_string(spy_error[k] ? spy_error[k] : "");
+    printf(", \"samples\": %d, \"foreign\": %d}", spy_samples[k], spy_foreign[k]);
+  }
+  printf("]}\n");
   free(actions);
   free(img);
   free(state);
