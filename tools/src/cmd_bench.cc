@@ -87,6 +87,8 @@ void add_serve(CLI::App& parent, Action* action) {
   s->add_option("--clients", o.clients, "concurrent clients")->check(CLI::Range(1, 48));
   s->add_option("--seconds", o.seconds, "duration of the concurrent phase")->check(CLI::PositiveNumber);
   s->add_option("--samples", o.samples, "round trips per sequential figure")->check(CLI::Range(10, 100000));
+  s->add_flag("--security", o.security,
+              "DDS Security: material made for the run, every client as identity client1 (no ping-pong)");
   s->add_flag("--echo", f->echo, "internal: the ping-pong's echo process")->group("");
   s->add_option("--domain", f->domain, "internal: --echo's domain")->group("");
   s->add_option("--partition", f->partition, "internal: --echo's partition")->group("");

@@ -23,6 +23,7 @@
 #include "timing.h"
 #include "rold/server/client.h"
 #include "rold/server/dds.h"
+#include "rold/server/security.h"
 #include "rold/shards/file_io.h"
 #include "rold/trainer/checkpoint.h"
 #include "rold/trainer/checkpoint_dir.h"
@@ -262,17 +263,27 @@ Status run_serve_bench(ServeBenchOptions f) {
       "serve",       "--checkpoints", f.checkpoints, "--domain", std::to_string(dds.domain_id),
       "--partition", dds.partition,   "--quiet"};
   if (!f.shards.empty()) serve.insert(serve.end(), {"--shards", f.shards});
-  Child server(serve, scratch + "/serve.log");
-  if (server.pid() <= 0) return io_error("cannot start rold serve");
   server::ClientOptions co;
   co.dds = dds;
-  co.client_id = "bench-main";
+  const std::string id_prefix = f.security ? "client1/" : "";
+  if (f.security) {
+    server::SecurityInitOptions so;
+    so.partition = dds.partition;
+    so.clients = {"client1"};
+    ROLD_RETURN_IF_ERROR(server::security_init(scratch + "/sec", so));
+    serve.insert(serve.end(), {"--security", scratch + "/sec"});
+    co.dds.security_dir = scratch + "/sec";
+    co.dds.identity = "client1";
+  }
+  Child server(serve, scratch + "/serve.log");
+  if (server.pid() <= 0) return io_error("cannot start rold serve");
+  co.client_id = id_prefix + "bench-main";
   co.timeout_ms = 30000;
   auto client = server::Client::connect(co);
   if (!client.ok()) return client.status();
   auto& c = *client.value();
-  std::printf("rold bench serve: `rold serve` child process over loopback, domain %u, partition '%s', 2 workers\n",
-              dds.domain_id, dds.partition.c_str());
+  std::printf("rold bench serve: `rold serve` child process over loopback, domain %u, partition '%s', 2 workers%s\n",
+              dds.domain_id, dds.partition.c_str(), f.security ? ", DDS Security (identity client1)" : "");
   std::printf("  encode: %s (%s d=%d h=%d A=%d F=%d T=%d dz=%d); act: %s (%s)\n", f.encode_id.c_str(),
               trainer::model_kind_name(enc.kind), enc.d, enc.h, enc.A, enc.F, enc.T, enc.dz, f.act_id.c_str(),
               trainer::model_kind_name(act.kind));
@@ -291,9 +302,24 @@ Status run_serve_bench(ServeBenchOptions f) {
     }
     print_latency(B == 1 ? "encode, 1 window" : "encode, batch of 256 windows", ms);
   }
-  auto pp = ping_pong(dds, f.samples, scratch);
-  if (!pp.ok()) return pp.status();
-  print_latency("Cyclone ping-pong, 4 KiB (reference)", pp.value());
+  {
+    std::vector<double> ms;
+    for (int i = 0; i <= f.samples; ++i) {
+      auto t0 = Clock::now();
+      auto r = c.raw_fetch(f.encode_id, trainer::kModelFile, 0, 1);
+      if (!r.ok()) return r.status();
+      if (r.value().first != rold_dds_ERR_OK) return server::reply_status(r.value().first, r.value().second);
+      if (i > 0) ms.push_back(ms_since(t0));
+    }
+    print_latency("fetch, 1 chunk of 60 KiB", ms);
+  }
+  if (f.security) {
+    std::printf("  Cyclone ping-pong: not measured under --security\n");
+  } else {
+    auto pp = ping_pong(dds, f.samples, scratch);
+    if (!pp.ok()) return pp.status();
+    print_latency("Cyclone ping-pong, 4 KiB (reference)", pp.value());
+  }
 
   if (f.shards.empty()) {
     std::printf("  latents/s: not measured (give --shards ROOT --shard-set SET)\n");
@@ -340,7 +366,7 @@ Status run_serve_bench(ServeBenchOptions f) {
   // ---- concurrent clients, each with its own participant and client id ----
   std::vector<std::unique_ptr<server::Client>> clients;
   for (int k = 0; k < f.clients; ++k) {
-    co.client_id = "bench-" + std::to_string(k);
+    co.client_id = id_prefix + "bench-" + std::to_string(k);
     co.timeout_ms = 10000;
     auto ck = server::Client::connect(co);
     if (!ck.ok()) return ck.status();

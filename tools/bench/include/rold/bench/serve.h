@@ -1,5 +1,6 @@
 // `rold bench serve`: a `rold serve` child process on a private domain and partition over
 // loopback, measured with the client library: encode round trips (one window, 256 windows),
+// fetch round trips of one 60 KiB chunk,
 // Cyclone's own round trip for a 4 KiB payload (ping-pong with an echo child process),
 // streamed latents/s, act latency (DDIM-50, ODE), and 16 concurrent clients. Figures are
 // printed, not asserted (docs/server.md).
@@ -23,6 +24,10 @@ struct ServeBenchOptions {
   int samples = 100;        // round trips per sequential figure
   double seconds = 5;       // duration of the concurrent phase
   uint32_t latents = 4096;  // latents per stream
+  // DDS Security: `rold security init` material in the scratch directory, the server as
+  // `server`, every client as identity client1 (ids client1/bench-*); no ping-pong then
+  // (Cyclone 0.10 has no unsecured participant in a process with a secured one).
+  bool security = false;
 };
 
 // Runs the bench and prints its figures to stdout. The children are this binary
