@@ -208,10 +208,10 @@ TEST(Security, ClientSeesNoneOfAnotherClientsReplies) {
 
   const std::string a_partition = identity_partition(s.dds.partition, "client1");
   const std::string b_partition = identity_partition(s.dds.partition, "client2");
-  const std::string b_out = s.root + "/b.json";
+  const std::string b_out = s.root + "/b.json", a_done = s.root + "/a-done";
   pid_t b = spawn({ROLD_INDEPENDENT_PARTICIPANT, std::to_string(s.dds.domain_id), s.dds.partition, "--security", s.sec,
                    "--identity", "client2", "--checkpoint", ata, "--timeout-ms", "10000", "--spy", a_partition,
-                   "--spy", s.dds.partition, "--spy", b_partition, "--listen-ms", "8000"},
+                   "--spy", s.dds.partition, "--spy", b_partition, "--listen-ms", "60000", "--until", a_done},
                   b_out, b_out + ".stderr");
   ASSERT_GT(b, 0);
   bool listening = false;
@@ -245,8 +245,11 @@ TEST(Security, ClientSeesNoneOfAnotherClientsReplies) {
   act.steps = 5;
   auto chunk = a->act(lpg, act);
   EXPECT_TRUE(chunk.ok()) << chunk.status().to_string();
+  // A's replies have all arrived at A; a moment more for any copy on its way to B, then B stops.
+  std::this_thread::sleep_for(std::chrono::milliseconds(500));
+  ASSERT_TRUE(shards::write_file_atomic(a_done, "").ok());
 
-  ASSERT_EQ(wait_exit(b, 30000), 0) << text_of(b_out + ".stderr");
+  ASSERT_EQ(wait_exit(b, 70000), 0) << text_of(b_out + ".stderr");
   auto j = nlohmann::json::parse(shards::read_file(b_out).value(), nullptr, false);
   ASSERT_TRUE(j.is_object()) << text_of(b_out);
   // B itself is served, under its own identity.

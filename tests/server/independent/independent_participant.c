@@ -3,14 +3,14 @@
  *
  *   independent_participant DOMAIN PARTITION [--security DIR --identity NAME]
  *                           [--checkpoint ID] [--timeout-ms N] [--client-id ID]
- *                           [--spy PARTITION]... [--listen-ms N]
+ *                           [--spy PARTITION]... [--listen-ms N [--until FILE]]
  *
  * With --security it writes its requests and reads its replies in its identity's partition
  * PARTITION.id.NAME (PROTOCOL.md, "Security"), its client_id is NAME/independent-PID unless
  * --client-id says otherwise (a request under another identity's id: the server drops it).
  * Each --spy makes readers of every reply topic in that partition, unfiltered, at the start
  * (access control may refuse them: "created": false); after the encode exchange it says
- * "listening" on stderr and counts for --listen-ms what they receive.
+ * "listening" on stderr and counts what they receive for --listen-ms, or until FILE exists.
  *
  * It joins late and reads the catalog (TRANSIENT_LOCAL), learns the chosen checkpoint's shapes
  * from the config in the header of its model.safetensors (fetched by chunks, each CRC-32C
@@ -262,7 +262,8 @@ int main(int argc, char** argv) {
     return 1;
   }
   uint32_t domain = (uint32_t)strtoul(argv[1], NULL, 10);
-  const char *partition = argv[2], *security = NULL, *identity = "client1", *want = NULL, *forced_id = NULL;
+  const char *partition = argv[2], *security = NULL, *identity = "client1", *want = NULL, *forced_id = NULL,
+             *until = NULL;
   const char* spy_partitions[MAX_SPIES];
   int n_spies = 0;
   int64_t timeout_ms = 10000, listen_ms = 0;
@@ -273,6 +274,8 @@ int main(int argc, char** argv) {
       spy_partitions[n_spies++] = argv[i + 1];
     else if (strcmp(argv[i], "--listen-ms") == 0)
       listen_ms = strtoll(argv[i + 1], NULL, 10);
+    else if (strcmp(argv[i], "--until") == 0)
+      until = argv[i + 1];
     else if (strcmp(argv[i], "--security") == 0)
       security = argv[i + 1];
     else if (strcmp(argv[i], "--identity") == 0)
@@ -479,7 +482,7 @@ int main(int argc, char** argv) {
     fflush(stderr);
   }
   int spy_samples[MAX_SPIES] = {0}, spy_foreign[MAX_SPIES] = {0};
-  for (int64_t end = now_ms() + listen_ms; n_spies > 0 && now_ms() < end;) {
+  for (int64_t end = now_ms() + listen_ms; n_spies > 0 && now_ms() < end && !(until && access(until, F_OK) == 0);) {
     bool any = false;
     for (int k = 0; k < n_spies; ++k)
       for (int t = 0; t < 3; ++t) {
