@@ -202,6 +202,10 @@ Status security_revoke(const std::string& dir, const std::string& name, const st
   if (!fs::exists(d + "index.txt")) ROLD_RETURN_IF_ERROR(write_file_atomic(d + "index.txt", ""));
   if (!fs::exists(d + "serial.txt")) ROLD_RETURN_IF_ERROR(write_file_atomic(d + "serial.txt", "1000\n"));
   if (!fs::exists(d + "crlnumber.txt")) ROLD_RETURN_IF_ERROR(write_file_atomic(d + "crlnumber.txt", "01\n"));
+  // index.txt: one line per revoked certificate, "R<TAB>...<TAB><subject>".
+  auto index = shards::read_file(d + "index.txt");
+  if (index.ok() && index.value().find("\t" + subject(name) + "\n") != std::string::npos)
+    return Status(StatusCode::kAlreadyExists, name + " is already revoked in " + d + "crl.pem");
   ROLD_RETURN_IF_ERROR(run({openssl, "ca", "-batch", "-config", d + "ca.cnf", "-revoke", d + name + ".pem"}));
   return run({openssl, "ca", "-batch", "-config", d + "ca.cnf", "-gencrl", "-out", d + "crl.pem"});
 }

@@ -334,6 +334,7 @@ TEST(Security, RevokedOrExpiredCertificateIsRefused) {
   ASSERT_TRUE(security_revoke(s.sec, "client2").ok());
   EXPECT_TRUE(fs::exists(s.sec + "/crl.pem"));
   EXPECT_EQ(security_revoke(s.sec, "nobody").code(), StatusCode::kNotFound);
+  EXPECT_EQ(security_revoke(s.sec, "client2").code(), StatusCode::kAlreadyExists);
   std::string expired = temp_dir("sec-revoke-exp") + "/sec";  // client3 re-signed, expired
   fs::copy(s.sec, expired, fs::copy_options::recursive);
   fs::remove(expired + "/crl.pem");
