@@ -28,6 +28,9 @@ using shards::read_file;
 namespace {
 
 constexpr size_t kMaxStatusBytes = 64 * 1024;
+// The largest sample the server writes is a status (64 KiB of JSON) or a fetch chunk (60 KiB).
+// Above, Cyclone's own bound (2^31 - 1).
+constexpr size_t kMinRequestBytes = size_t(1) << 20, kMaxRequestBytes = size_t(2047) << 20;
 constexpr int kTakeBatch = 16;
 
 std::string guid_hex(const dds_guid_t& g) {
@@ -347,6 +350,12 @@ Status Service::start() {
     return not_found("checkpoints directory " + m.opt.checkpoints_dir + " does not exist");
   if (m.opt.workers < 1 || m.opt.queue_capacity < 1 || m.opt.max_inflight_per_client < 1)
     return invalid_argument("workers, queue capacity and in-flight limit must be >= 1");
+  if (m.opt.max_request_bytes < kMinRequestBytes || m.opt.max_request_bytes > kMaxRequestBytes)
+    return invalid_argument("max_request_bytes must be " + std::to_string(kMinRequestBytes) + ".." +
+                            std::to_string(kMaxRequestBytes) + ", got " + std::to_string(m.opt.max_request_bytes));
+  // Before the user's Cyclone XML, which may set it otherwise.
+  m.opt.dds.config_xml = "<Domain id=\"any\"><Internal><MaxSampleSize>" + std::to_string(m.opt.max_request_bytes) +
+                         " B</MaxSampleSize></Internal></Domain>" + m.opt.dds.config_xml;
   ROLD_RETURN_IF_ERROR(m.create_entities());
   m.pool = std::make_unique<detail::WorkerPool>(m.opt.workers, m.opt.queue_capacity);
   m.rescan();

@@ -332,6 +332,21 @@ TEST(Service, FloodIsAnsweredWithinInFlightLimits) {
               ms);
 }
 
+// The limit itself is exercised by tests/reliability/flood_test.cc (samples over it are
+// dropped by DDS, in another process); here its range.
+TEST(Service, RefusesARequestSizeLimitOutOfRange) {
+  std::string root = temp_dir("max-request");
+  for (size_t bytes : {size_t(0), (size_t(1) << 20) - 1, (size_t(2047) << 20) + 1}) {
+    ServiceOptions so = server_options(root, test_dds("max-request"));
+    so.max_request_bytes = bytes;
+    Service service(so);
+    Status st = service.start();
+    EXPECT_EQ(st.code(), StatusCode::kInvalidArgument);
+    EXPECT_EQ(st.message(),
+              "max_request_bytes must be 1048576..2146435072, got " + std::to_string(bytes));
+  }
+}
+
 TEST(Service, RelaysTrainingStatus) {
   std::string root = temp_dir("status");
   std::string status = root + "/status.json";

@@ -73,8 +73,8 @@ struct ServeFlags {
   std::string config;
 };
 
-// YAML: domain, partition, workers, queue_capacity, max_inflight_per_client, rescan_ms,
-// max_cached_models, loopback_only, cyclone_xml (docs/server.md). Flags given on the
+// YAML: domain, partition, workers, queue_capacity, max_inflight_per_client, max_request_mib,
+// rescan_ms, max_cached_models, loopback_only, cyclone_xml (docs/server.md). Flags given on the
 // command line win over the file.
 Status apply_config(const std::string& path, ServeFlags* f, CLI::App* app) {
   YAML::Node y;
@@ -87,7 +87,7 @@ Status apply_config(const std::string& path, ServeFlags* f, CLI::App* app) {
   static const char* known[] = {
       "domain",    "partition",         "workers",       "queue_capacity", "max_inflight_per_client",
       "rescan_ms", "max_cached_models", "loopback_only", "cyclone_xml",    "status",
-      "shards"};
+      "shards",    "max_request_mib"};
   try {
     for (const auto& kv : y) {
       std::string k = kv.first.as<std::string>();
@@ -101,6 +101,8 @@ Status apply_config(const std::string& path, ServeFlags* f, CLI::App* app) {
     if (y["queue_capacity"]) o.queue_capacity = y["queue_capacity"].as<size_t>();
     if (y["max_inflight_per_client"] && app->count("--max-inflight") == 0)
       o.max_inflight_per_client = y["max_inflight_per_client"].as<int>();
+    if (y["max_request_mib"] && app->count("--max-request-mib") == 0)
+      o.max_request_bytes = y["max_request_mib"].as<size_t>() << 20;
     if (y["rescan_ms"]) o.rescan_ms = y["rescan_ms"].as<int>();
     if (y["max_cached_models"]) o.max_cached_models = y["max_cached_models"].as<size_t>();
     if (y["loopback_only"]) f->dds.any_interface = !y["loopback_only"].as<bool>();
@@ -463,6 +465,11 @@ void add_serve_command(CLI::App& root, Action* action) {
   serve->add_option("--workers", f->options.workers, "worker threads")->check(CLI::Range(1, 64));
   serve->add_option("--max-inflight", f->options.max_inflight_per_client, "in-flight requests per client")
       ->check(CLI::Range(1, 1024));
+  serve
+      ->add_option_function<size_t>(
+          "--max-request-mib", [f](size_t mib) { f->options.max_request_bytes = mib << 20; },
+          "requests larger than this are dropped by DDS on arrival (default 16)")
+      ->check(CLI::Range(1, 2047));
   serve->add_flag(
       "--quiet", [f](int64_t) { f->options.log = false; }, "no event lines on stderr");
   add_dds_flags(serve, &f->dds, "server");

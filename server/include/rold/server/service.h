@@ -33,6 +33,11 @@ struct ServiceOptions {
   int workers = 2;
   size_t queue_capacity = 64;          // queued requests beyond this are answered ERR_BUSY
   int max_inflight_per_client = 8;     // queued + running per client id, then ERR_BUSY
+  // A request sample whose serialized size exceeds this is dropped by DDS as it arrives
+  // (Cyclone's Internal/MaxSampleSize, logged, no reply): what a flood of huge payloads can
+  // make the server hold is bounded by it. The largest request rold sends, an encode of 1024
+  // windows of a paper-preset model, is about 6 MiB.
+  size_t max_request_bytes = size_t(16) << 20;
   int rescan_ms = 1000;                // catalog and status file poll period
   size_t max_cached_models = 4;
   // start() watches discovery this long for another server's catalog writer on the domain and
