@@ -8,12 +8,29 @@
 #   hostile_test.py         the hostile-input corpus of files: TFRecord, Example, features.json,
 #                           dataset_info.json, robomimic HDF5, registry, training config, checkpoints
 #   hostile_requests_test   the corpus of server requests (GoogleTest, one test per request)
+#   flood_test              the server under load: K flooder processes (flooder.cc) send 10,000
+#                           malformed and oversized requests while a good client acts
 
 rold_add_test(hostile_requests_test SOURCES hostile_requests_test.cc changed_under_server_test.cc
   LIBS rold_server rold_trainer rold_shards nlohmann_json::nlohmann_json LABEL reliability)
 # server/server_testing.h names the independent participant of tests/server (not run here).
 target_compile_definitions(hostile_requests_test PRIVATE
   ROLD_INDEPENDENT_PARTICIPANT="$<TARGET_FILE:independent_participant>")
+
+# The flooding processes of flood_test: plain DDS over server/PROTOCOL.md's types.
+add_executable(flooder flooder.cc)
+target_link_libraries(flooder PRIVATE rold_options rold_server nlohmann_json::nlohmann_json)
+# It measures latency: RUN_SERIAL, so that ctest -j does not put other tests beside it.
+add_executable(flood_test flood_test.cc)
+target_link_libraries(flood_test PRIVATE rold_options rold_server rold_trainer rold_shards
+  nlohmann_json::nlohmann_json GTest::gtest GTest::gtest_main)
+target_include_directories(flood_test PRIVATE ${PROJECT_SOURCE_DIR}/tests)
+target_compile_definitions(flood_test PRIVATE ROLD_FLOODER="$<TARGET_FILE:flooder>"
+  ROLD_INDEPENDENT_PARTICIPANT="$<TARGET_FILE:independent_participant>")
+add_dependencies(flood_test flooder)
+gtest_discover_tests(flood_test DISCOVERY_MODE PRE_TEST DISCOVERY_TIMEOUT 60
+                     PROPERTIES LABELS reliability RUN_SERIAL TRUE TIMEOUT 240
+                     ENVIRONMENT "ROLD_BINARY=$<TARGET_FILE:rold>;ROLD_SOURCE_DIR=${PROJECT_SOURCE_DIR}")
 
 if(NOT Python3_EXECUTABLE)
   message(STATUS "tests/reliability: no python3, only the request corpus")
