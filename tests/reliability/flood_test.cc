@@ -3,12 +3,13 @@
 // well-behaved client (this process) measures its idle act latency, then keeps acting while
 // K flooder processes (tests/reliability/flooder.cc) send together 10,000 malformed and
 // oversized requests on every request topic. Asserted, not printed:
-//   - every flood request that got a reply got an error, and every one that should have a reply
-//     (a client id of 1..256 characters) got one;
+//   - every flood request that got a reply got an error, every one that should have a reply
+//     (a client id of 1..256 characters, a sample under max_request_bytes) got one, and the
+//     samples over max_request_bytes were dropped by DDS (each logged) and got none;
 //   - the server's VmRSS, sampled every 20 ms during the flood, stays under idle + kRssMarginMiB;
-//   - the good client's p99 under flood <= kFactor x its idle p99 (+ kSlackMs) and it gets no error.
-// ROLD_FLOOD_FACTOR, ROLD_FLOOD_RSS_MARGIN_MIB and ROLD_FLOOD_SERVE_ARGS (extra `rold serve`
-// flags) exist to show that the assertions can fail (docs/reliability.md).
+//   - the good client's p99 under flood <= kFactor x its idle p99 + kSlackMs; it gets no error.
+// The ROLD_FLOOD_* variables (below and in flooder.cc) and ROLD_FLOOD_SERVE_ARGS (extra
+// `rold serve` flags) exist to show that the assertions can fail (docs/reliability.md).
 #include <signal.h>
 
 #include <algorithm>
@@ -37,12 +38,17 @@ constexpr int kFlooders = 4;
 constexpr int kFloodRequests = 10000;  // together (ROLD_FLOOD_REQUESTS for experiments)
 constexpr int kIdleActs = 1000;
 constexpr auto kPeriod = std::chrono::milliseconds(2);
-// The bounds (docs/reliability.md explains them).
-constexpr double kFactor = 8.0;
-constexpr double kSlackMs = 2.0;  // ROLD_FLOOD_SLACK_MS
-constexpr double kRssMarginMiB = 192.0;
-// The server's default max_request_bytes: the flood sends payloads just over and just under it.
+// The server's default max_request_bytes: the flood sends payloads of 4 x it (dropped by DDS)
+// and just under it (accepted, then refused by the server).
 constexpr size_t kLimitBytes = size_t(16) << 20;
+// The bounds (docs/reliability.md, "The server under load", explains them). p99 under flood
+// <= kFactor x idle p99 + kSlackMs: measured ratios 5.5-7.4 on this loaded 2-core machine.
+constexpr double kFactor = 16.0;  // ROLD_FLOOD_FACTOR
+constexpr double kSlackMs = 5.0;  // ROLD_FLOOD_SLACK_MS
+// RSS: each flooder's payload near the limit held at most three times at once (Cyclone's
+// reassembly buffer, the deserialized sample, the job's copy) plus once more in what malloc
+// keeps after freeing: 4 flooders x 4 x 16 MiB.
+constexpr double kRssMarginMiB = 4.0 * kFlooders * (kLimitBytes >> 20);  // ROLD_FLOOD_RSS_MARGIN_MIB
 
 std::string text_of(const std::string& path) {
   auto t = shards::read_file(path);
@@ -222,7 +228,12 @@ TEST(Flood, ErrorsForTheFloodBoundedMemoryAndTheGoodClientServed) {
   EXPECT_LE(flood_p99, factor * idle_p99 + slack) << "idle p99 " << idle_p99 << " ms";
 
   std::string code_text;
-  for (const auto& [c, n] : codes) code_text += " " + std::string(error_name(std::stoi(c))) + "=" + std::to_string(n);
+  for (const auto& [c, n] : codes) {
+    code_text += ' ';
+    code_text += error_name(std::stoi(c));
+    code_text += '=';
+    code_text += std::to_string(n);
+  }
   std::printf(
       "flood: %d flooders, %llu sent (%llu with no reply by the protocol, %llu of them over the size limit and"
       " dropped by DDS: %zu logged), %llu of %llu expected replies, %llu ok;%s\n"

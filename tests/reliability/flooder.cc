@@ -11,8 +11,9 @@
 // does one whose sample exceeds the server's max_request_bytes (LIMIT_BYTES: DDS drops it on
 // arrival); both are no_reply_expected (the latter also over_limit). Every other one should get
 // exactly one error (one FetchChunk or LatentsBatch with last_in_reply / end_of_stream, one
-// EncodeReply or ActReply). Every 500th request is a payload just over LIMIT_BYTES, every
-// 500th (shifted by 250) one just under it.
+// EncodeReply or ActReply). Every 500th request is a payload of 4 x LIMIT_BYTES (a server
+// without the limit would hold it: docs/reliability.md), every 500th (shifted by 250) one
+// just under LIMIT_BYTES.
 #include <unistd.h>
 
 #include <chrono>
@@ -163,8 +164,8 @@ int main(int argc, char** argv) {
   std::vector<float> small(act_shape.img, 0.5f), short_img(act_shape.img - 1, 0.5f), nan_img(act_shape.img, 0.5f);
   nan_img[3] = kNaN;
   std::vector<float> huge(huge_floats(), 0.25f), lang(act_shape.T, 0.f), empty;
-  // The sample's other fields are a few hundred bytes: 1 Ki floats off the limit either way.
-  std::vector<float> over(limit_floats + 1024, 0.25f), under(limit_floats - 1024, 0.25f);
+  // The sample's other fields are a few hundred bytes: under is 1 Ki floats below the limit.
+  std::vector<float> over(4 * limit_floats, 0.25f), under(limit_floats - 1024, 0.25f);
   const std::string long_id(5000, 'x'), id_257(257, 'c');
   // batch 1024 (MAX_ENCODE_BATCH) with 1024 x 1 x 16 images and no actions: at the bound, wrong.
   std::vector<float> bound_img(size_t(rold_dds_MAX_ENCODE_BATCH) * act_shape.img, 0.5f);
