@@ -28,8 +28,9 @@ using shards::read_file;
 namespace {
 
 constexpr size_t kMaxStatusBytes = 64 * 1024;
-// The largest sample the server writes is a status (64 KiB of JSON) or a fetch chunk (60 KiB).
-// Above, Cyclone's own bound (2^31 - 1).
+// max_request_bytes' range: the limit applies to what the server writes too, whose largest
+// samples are a status (64 KiB of JSON) and a fetch chunk (60 KiB); the top stays under
+// Cyclone's own bound (2^31 - 1).
 constexpr size_t kMinRequestBytes = size_t(1) << 20, kMaxRequestBytes = size_t(2047) << 20;
 constexpr int kTakeBatch = 16;
 
