@@ -28,6 +28,10 @@ using shards::read_file;
 namespace {
 
 constexpr size_t kMaxStatusBytes = 64 * 1024;
+// max_request_bytes' range: the limit applies to what the server writes too, whose largest
+// samples are a status (64 KiB of JSON) and a fetch chunk (60 KiB); the top stays under
+// Cyclone's own bound (2^31 - 1).
+constexpr size_t kMinRequestBytes = size_t(1) << 20, kMaxRequestBytes = size_t(2047) << 20;
 constexpr int kTakeBatch = 16;
 constexpr size_t kMaxIdentities = 1024;        // identity partitions served (each: 4 writers)
 constexpr size_t kMaxSenderCache = 4096;       // request writers whose identity is remembered
@@ -469,6 +473,12 @@ Status Service::start() {
     return not_found("checkpoints directory " + m.opt.checkpoints_dir + " does not exist");
   if (m.opt.workers < 1 || m.opt.queue_capacity < 1 || m.opt.max_inflight_per_client < 1)
     return invalid_argument("workers, queue capacity and in-flight limit must be >= 1");
+  if (m.opt.max_request_bytes < kMinRequestBytes || m.opt.max_request_bytes > kMaxRequestBytes)
+    return invalid_argument("max_request_bytes must be " + std::to_string(kMinRequestBytes) + ".." +
+                            std::to_string(kMaxRequestBytes) + ", got " + std::to_string(m.opt.max_request_bytes));
+  // Before the user's Cyclone XML, which may set it otherwise.
+  m.opt.dds.config_xml = "<Domain id=\"any\"><Internal><MaxSampleSize>" + std::to_string(m.opt.max_request_bytes) +
+                         " B</MaxSampleSize></Internal></Domain>" + m.opt.dds.config_xml;
   ROLD_RETURN_IF_ERROR(m.create_entities());
   m.pool = std::make_unique<detail::WorkerPool>(m.opt.workers, m.opt.queue_capacity);
   m.rescan();
