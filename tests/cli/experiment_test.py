@@ -117,6 +117,23 @@ def smoke_experiment_writes_every_cell_and_resumes_after_sigkill(ctx):
     ctx.run(killed)
     check(untimed(results(killed)["cells"]) == untimed(cells), "after SIGKILL: the cells differ")
     check(untimed_speed(results(killed)["speed"]) == untimed_speed(r["speed"]), "after SIGKILL: the speed runs differ")
+    # SIGTERM while a cell is evaluated (outside any training run): the cell in hand is
+    # finished, the run stops before the next one with exit 130, and the same command ends
+    # with the same cells.
+    termed = os.path.join(ctx.work, "termed")
+    proc = subprocess.Popen([ctx.rold, *ctx.args(termed)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    seen = ""
+    for line in proc.stdout:
+        seen += line
+        if "cell 1/3" in line and "evaluating" in line:
+            proc.send_signal(signal.SIGTERM)
+            break
+    seen += proc.stdout.read()
+    rc = proc.wait(timeout=600)
+    check(rc == 130 and "stopped; run the same command to continue" in seen, f"SIGTERM in evaluation: exit {rc}: {seen[-1500:]}")
+    check("cell 3/3" not in seen, f"SIGTERM in evaluation: it went on to the last cell: {seen[-1500:]}")
+    ctx.run(termed)
+    check(untimed(results(termed)["cells"]) == untimed(cells), "after SIGTERM: the cells differ")
 
 
 # The smoke experiment with RoLD and DP, a one-sampler speed study and the horizon study over

@@ -1,8 +1,5 @@
 // `rold encoder train` and `rold encoder probe`: flags over trainer/encoder_train.h and
 // trainer/encoder_probe.h.
-#include <signal.h>
-
-#include <atomic>
 #include <cstdio>
 #include <sstream>
 
@@ -14,9 +11,6 @@
 
 namespace rold::tools {
 namespace {
-
-std::atomic<bool> g_encoder_stop{false};
-void on_encoder_signal(int) { g_encoder_stop = true; }
 
 std::vector<std::string> split_commas(const std::string& s) {
   std::vector<std::string> out;
@@ -32,20 +26,11 @@ int run_encoder_train(const trainer::EncoderTrainOptions& opt_in, const std::str
   auto obj = trainer::parse_encoder_objective(objective);
   if (!obj.ok()) return report_failure("encoder train", obj.status());
   opt.objective = obj.value();
-  struct sigaction sa {};
-  sa.sa_handler = on_encoder_signal;
-  sigemptyset(&sa.sa_mask);
-  struct sigaction old_term {
-  }, old_int{};
-  sigaction(SIGTERM, &sa, &old_term);
-  sigaction(SIGINT, &sa, &old_int);
-  g_encoder_stop = false;
-  opt.stop = &g_encoder_stop;
+  StopSignals signals;
+  opt.stop = signals.flag();
   auto r = trainer::train_image_encoder(opt, [quiet](const std::string& s) {
     if (!quiet) std::fprintf(stderr, "%s\n", s.c_str());
   });
-  sigaction(SIGTERM, &old_term, nullptr);
-  sigaction(SIGINT, &old_int, nullptr);
   if (!r.ok()) return report_failure("encoder train", r.status());
   const auto& res = r.value();
   nlohmann::json j = {{"finished", res.finished}, {"step", res.step},       {"loss", res.loss},

@@ -38,7 +38,11 @@ int run_experiment_command(const ExperimentFlags& f) {
   if (!only.ok()) return report_failure("experiment", only.status());
   auto code = code_fingerprint();
   if (!code.ok()) return report_failure("experiment", code.status());
+  // SIGTERM/SIGINT stop at the next safe point: inside a training run its next checkpoint
+  // (rold train's own handler), elsewhere before the next cell or in the encoder's training.
+  StopSignals signals;
   experiment::ExperimentOptions o;
+  o.stop = signals.flag();
   o.output = f.output;
   o.only = only.value();
   o.code_fingerprint = code.value();

@@ -3,6 +3,9 @@
 // flags, call a library, and map its Status to an exit code.
 #pragma once
 
+#include <signal.h>
+
+#include <atomic>
 #include <cstdint>
 #include <functional>
 #include <string>
@@ -28,6 +31,25 @@ enum ExitCode : int {
 // Maps a failed Status to an exit code after printing "rold <command>: <status>" to stderr.
 int report_failure(const std::string& command, const Status& status);
 int exit_code_for(const Status& status);
+
+// While it lives, SIGTERM and SIGINT set flag() instead of killing the process; the handlers
+// before it are restored when it ends. For commands that stop cleanly at their next safe
+// point (exit 130). A handler installed inside its life (rold train's, within rold
+// experiment) must save and restore it, as sigaction's old action does; instances nest.
+class StopSignals {
+ public:
+  StopSignals();
+  ~StopSignals();
+  StopSignals(const StopSignals&) = delete;
+  StopSignals& operator=(const StopSignals&) = delete;
+  const std::atomic<bool>* flag() const { return &stop_; }
+  void request_stop() { stop_.store(true); }  // what the handler does (async-signal-safe)
+
+ private:
+  std::atomic<bool> stop_{false};
+  StopSignals* outer_;
+  struct sigaction old_term_ {}, old_int_{};
+};
 
 using Action = std::function<int()>;
 

@@ -28,6 +28,28 @@ int report_failure(const std::string& command, const Status& status) {
   return exit_code_for(status);
 }
 
+namespace {
+StopSignals* g_stop_signals = nullptr;
+void on_stop_signals(int) {
+  if (g_stop_signals) g_stop_signals->request_stop();
+}
+}  // namespace
+
+StopSignals::StopSignals() : outer_(g_stop_signals) {
+  struct sigaction sa {};
+  sa.sa_handler = on_stop_signals;
+  sigemptyset(&sa.sa_mask);
+  g_stop_signals = this;
+  sigaction(SIGTERM, &sa, &old_term_);
+  sigaction(SIGINT, &sa, &old_int_);
+}
+
+StopSignals::~StopSignals() {
+  sigaction(SIGTERM, &old_term_, nullptr);
+  sigaction(SIGINT, &old_int_, nullptr);
+  g_stop_signals = outer_;
+}
+
 }  // namespace rold::tools
 
 int main(int argc, char** argv) {

@@ -536,6 +536,7 @@ Result<ExperimentResult> run_experiment(const ExperimentConfig& cfg, const Exper
         const std::string file = out + "/speed/" + c.method.name + "-" + sp + ".json";
         const std::string fp = c.fingerprint + hash8({{"sampler", sp}, {"episodes", cfg.speed.episodes}});
         json j = kept(file, fp);
+        if (opt.stop && opt.stop->load()) result.stopped = true;
         if (j.is_null() && !result.stopped && opt.only.matches(c.method.name, c.task, c.data)) {
           ROLD_ASSIGN_OR_RETURN(bool finished,
                                 train_runs(c, "speed " + c.method.name));  // finished runs return at once
