@@ -1,12 +1,9 @@
 // `rold serve`: the DDS service (server/PROTOCOL.md); `rold query checkpoints|fetch|status`,
 // `rold encode`, `rold latents`, `rold act`: its clients; `rold security init`: the CA,
 // identities and signed documents for DDS Security. Thin over rold_server.
-#include <signal.h>
-
 #include <atomic>
 #include <chrono>
 #include <cmath>
-#include <csignal>
 #include <cstdio>
 #include <ctime>
 #include <filesystem>
@@ -116,12 +113,6 @@ Status apply_config(const std::string& path, ServeFlags* f, CLI::App* app) {
   return Status::ok_status();
 }
 
-// The one process-wide datum a signal handler may touch.
-volatile std::sig_atomic_t g_stop_signal = 0;
-extern "C" void on_stop_signal(int signo) {
-  g_stop_signal = signo;
-}
-
 int run_serve(ServeFlags& f, CLI::App* app) {
   if (!f.config.empty()) {
     Status st = apply_config(f.config, &f, app);
@@ -134,18 +125,14 @@ int run_serve(ServeFlags& f, CLI::App* app) {
   // service.stop() (orderly: finish queued requests, dispose the catalog, exit 0). A handler
   // rather than a blocked mask: libraries loaded before main (OpenBLAS) own threads that
   // would otherwise take the signal with its default action.
-  struct sigaction sa {};
-  sa.sa_handler = on_stop_signal;
-  sigemptyset(&sa.sa_mask);
-  sigaction(SIGTERM, &sa, nullptr);
-  sigaction(SIGINT, &sa, nullptr);
+  StopSignals signals;
   server::Service service(f.options);
   Status st = service.start();
   if (!st.ok()) return report_failure("serve", st);
   std::atomic<bool> done{false};
   std::thread waiter([&] {
     while (!done) {
-      if (g_stop_signal != 0) {
+      if (signals.signal() != 0) {
         service.stop();
         return;
       }
@@ -156,7 +143,7 @@ int run_serve(ServeFlags& f, CLI::App* app) {
   done = true;
   waiter.join();
   if (!st.ok()) return report_failure("serve", st);
-  std::fprintf(stderr, "rold serve: exit after %s\n", g_stop_signal == SIGINT ? "SIGINT" : "SIGTERM");
+  std::fprintf(stderr, "rold serve: exit after %s\n", signals.signal_name());
   return kExitOk;
 }
 

@@ -1,9 +1,6 @@
 // rold train: the training daemon (trainer/run.h) with signals, config overrides and the
 // loss-curve plot.
-#include <signal.h>
-
 #include <atomic>
-#include <csignal>
 #include <cstdio>
 #include <ctime>
 #include <filesystem>
@@ -21,13 +18,6 @@
 
 namespace rold::tools {
 namespace {
-
-std::atomic<bool> g_train_stop{false};
-volatile std::sig_atomic_t g_train_signal = 0;
-extern "C" void on_train_signal(int signo) {
-  g_train_signal = signo;
-  g_train_stop.store(true);
-}
 
 // key.sub.key=value (value parsed as YAML) applied to the loaded configuration.
 Status apply_override(YAML::Node& root, const std::string& kv) {
@@ -140,16 +130,9 @@ int run_train(const trainer::RunConfig& cfg, bool require_resume, bool quiet, co
     auto found = trainer::find_checkpoint(cfg.run_dir);
     if (!found.ok()) return fail(invalid_argument("--resume: " + found.status().message()));
   }
-  struct sigaction sa {};
-  sa.sa_handler = on_train_signal;
-  sigemptyset(&sa.sa_mask);
-  struct sigaction old_term {
-  }, old_int{};
-  sigaction(SIGTERM, &sa, &old_term);
-  sigaction(SIGINT, &sa, &old_int);
-  g_train_stop = false;
+  StopSignals signals;
   trainer::RunHooks hooks;
-  hooks.stop = &g_train_stop;
+  hooks.stop = signals.flag();
   hooks.comm = &comm;
   hooks.log = [&](const std::string& s) {
     if (quiet || !root) return;
@@ -164,17 +147,15 @@ int run_train(const trainer::RunConfig& cfg, bool require_resume, bool quiet, co
   };
   if (!comm.warning().empty()) hooks.log(comm.warning());
   auto r = trainer::run_training(cfg, hooks);
-  sigaction(SIGTERM, &old_term, nullptr);
-  sigaction(SIGINT, &old_int, nullptr);
   if (!r.ok()) return fail(r.status());
   const auto& res = r.value();
   if (finished) *finished = res.finished;
   const std::string who = comm.size() > 1 ? "rank " + std::to_string(comm.rank()) + " of " +
                                                 std::to_string(comm.size()) + ": "
                                           : "";
-  const char* signal_name = g_train_signal == SIGINT ? "SIGINT" : "SIGTERM";
+  const char* signal_name = signals.signal_name();
   if (!root) {
-    if (!res.finished && g_train_signal != 0)
+    if (!res.finished && signals.signal() != 0)
       std::fprintf(stderr, "rold %s: %severy rank stopped at step %lld after %s\n", command.c_str(), who.c_str(),
                    static_cast<long long>(res.step), signal_name);
     return kExitOk;
@@ -183,7 +164,7 @@ int run_train(const trainer::RunConfig& cfg, bool require_resume, bool quiet, co
   std::printf("rold %s: %s at step %lld (%s); best validation loss %.5g, last %.5g; %.0f samples/s; %.1f s\n",
               command.c_str(), res.finished ? "finished" : "stopped", static_cast<long long>(res.step),
               res.last_checkpoint.c_str(), res.best_val_loss, res.last_val_loss, res.samples_per_s, res.seconds);
-  if (!res.finished && g_train_signal != 0)
+  if (!res.finished && signals.signal() != 0)
     std::fprintf(stderr, "rold %s: %scheckpoint written after %s; run the same command to resume\n", command.c_str(),
                  who.c_str(), signal_name);
   else if (!res.finished && res.stop_requested)

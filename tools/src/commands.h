@@ -34,8 +34,8 @@ int exit_code_for(const Status& status);
 
 // While it lives, SIGTERM and SIGINT set flag() instead of killing the process; the handlers
 // before it are restored when it ends. For commands that stop cleanly at their next safe
-// point (exit 130). A handler installed inside its life (rold train's, within rold
-// experiment) must save and restore it, as sigaction's old action does; instances nest.
+// point (exit 130). Instances nest (rold train's inside rold experiment's): the inner one
+// takes the signals while it lives.
 class StopSignals {
  public:
   StopSignals();
@@ -43,10 +43,16 @@ class StopSignals {
   StopSignals(const StopSignals&) = delete;
   StopSignals& operator=(const StopSignals&) = delete;
   const std::atomic<bool>* flag() const { return &stop_; }
-  void request_stop() { stop_.store(true); }  // what the handler does (async-signal-safe)
+  int signal() const { return signo_.load(); }  // SIGTERM or SIGINT once one came, else 0
+  const char* signal_name() const { return signal() == SIGINT ? "SIGINT" : "SIGTERM"; }
+  void request_stop(int signo) {  // what the handler does (async-signal-safe)
+    signo_.store(signo);
+    stop_.store(true);
+  }
 
  private:
   std::atomic<bool> stop_{false};
+  std::atomic<int> signo_{0};
   StopSignals* outer_;
   struct sigaction old_term_ {}, old_int_{};
 };

@@ -30,8 +30,8 @@ int report_failure(const std::string& command, const Status& status) {
 
 namespace {
 StopSignals* g_stop_signals = nullptr;
-void on_stop_signals(int) {
-  if (g_stop_signals) g_stop_signals->request_stop();
+void on_stop_signals(int signo) {
+  if (g_stop_signals) g_stop_signals->request_stop(signo);
 }
 }  // namespace
 
