@@ -63,6 +63,16 @@ TEST(Registry, TextThatIsNotUtf8IsRefusedWithItsOffset) {
   EXPECT_EQ(r.status().file(), "r.yaml");
   EXPECT_EQ(r.status().offset(), std::optional<uint64_t>(63));
   EXPECT_EQ(r.status().message(), "registry: not UTF-8 text (byte 63)");
+  // UTF-8 text whose escapes (\_ and \N) yaml-cpp decodes to single bytes that are not UTF-8.
+  auto esc = parse_registry("subsets:\n  a: {include: false, exclude_kind: other, reason: \"x\\_\"}\n", "r.yaml");
+  ASSERT_FALSE(esc.ok());
+  EXPECT_EQ(esc.status().file(), "r.yaml");
+  EXPECT_EQ(esc.status().message(),
+            "registry: line 2, column 52: the scalar is not UTF-8 once its escapes are decoded (\\N and \\_ are not "
+            "supported; write the character itself)");
+  auto key = parse_registry("subsets:\n  \"a\\N\": {include: false, exclude_kind: other, reason: x}\n", "r.yaml");
+  ASSERT_FALSE(key.ok());
+  EXPECT_NE(key.status().message().find("registry: line 2, column 3: "), std::string::npos) << key.status().to_string();
 }
 
 TEST(Registry, Errors) {

@@ -460,6 +460,18 @@ TEST(Run, ConfigurationNumbersThatAreNotFiniteAndTextThatIsNotUtf8AreErrors) {
   auto latin1 = RunConfig::from_yaml_text("run: caf\xe9\ndata: {shards: s}\n", "t.yaml");
   ASSERT_FALSE(latin1.ok());
   EXPECT_EQ(latin1.status().message(), "t.yaml: not UTF-8 text (byte 8)");
+  // UTF-8 text whose escapes yaml-cpp decodes to bytes that are not (found by the fuzz check in
+  // CI: the error message for a key of the wrong type threw while writing the value).
+  for (const char* text : {"run: r\ndata: {shards: s}\ntrain: {steps: \"1\\_\"}\n",
+                           "run: r\ndata: {shards: s, \"k\\N\": 1}\n"}) {
+    auto escaped = RunConfig::from_yaml_text(text, "t.yaml");
+    ASSERT_FALSE(escaped.ok()) << text;
+    EXPECT_EQ(escaped.status().code(), StatusCode::kInvalidArgument);
+    EXPECT_NE(escaped.status().message().find("t.yaml: YAML error: yaml-cpp: error at line "), std::string::npos)
+        << escaped.status().to_string();
+    EXPECT_NE(escaped.status().message().find("not UTF-8 once its escapes are decoded"), std::string::npos)
+        << escaped.status().to_string();
+  }
 }
 
 TEST(Run, ConfigurationErrorsNameTheKey) {

@@ -66,7 +66,7 @@ class JsonFields {
   template <class T>
   void get(std::string_view key, T* out) {
     const nlohmann::json* v = sub(key);
-    if (v && !read(*v, out)) fail(key, "expected " + expected<T>() + ", got " + v->dump());
+    if (v && !read(*v, out)) fail(key, "expected " + expected<T>() + ", got " + dump_for_message(*v));
   }
   // A field's JSON, marked as read; nullptr when it is missing or null.
   const nlohmann::json* sub(std::string_view key);
@@ -116,6 +116,10 @@ class JsonFields {
     return true;
   }
 
+  // A value as JSON text for a message; bytes that are not UTF-8 become U+FFFD, not a throw.
+  static std::string dump_for_message(const nlohmann::json& v) {
+    return v.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace);
+  }
   template <class T>
   static std::string expected() {
     if constexpr (std::is_same_v<T, bool>)
