@@ -17,3 +17,5 @@ demos_mh: 2
 pretrain: {steps: 300, batch: 32, peak_lr: 5.0e-4, warmup: 30}
 finetune: {steps: 400, ata_steps: 400, batch: 32, peak_lr: 1.0e-3, warmup: 30}
 eval: {episodes: 10, max_steps: 400, seed: 1000, sampler: ddim, steps: 50, execute: 8}
+# the floor was measured at the preset's widths for both (DP is not sized to RoLD's count here)
+equal_parameters: false

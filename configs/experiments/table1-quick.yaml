@@ -23,6 +23,9 @@ multi_task: true
 # cameras, one token each (the probe recovers the cube best from both views)
 image_encoder: {objective: autoencoder, steps: 600, batch: 48}
 all_views: true
+# the baselines at RoLD's parameter count (equal_parameters, the default: each gets the
+# width d whose count is nearest RoLD's; docs/experiments.md)
+equal_parameters: true
 # the denoisers (RoLD's LPG, DP) predict x0: with epsilon they run away (docs/experiments.md
 # point 7: DP on lift 4/50 with epsilon, 40/50 with x0; RoLD 31 and 27)
 pretrain: {steps: 600, batch: 32, peak_lr: 5.0e-4, warmup: 50, prediction: sample}

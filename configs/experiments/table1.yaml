@@ -17,6 +17,9 @@ corpus_preset: default
 demos_ph: 200
 demos_mh: 300
 multi_task: true
+# the baselines at RoLD's parameter count (equal_parameters, the default: each gets the
+# width d whose count is nearest RoLD's; docs/experiments.md)
+equal_parameters: true
 # the denoisers predict x0 (docs/experiments.md point 7)
 pretrain: {steps: 20000, batch: 64, peak_lr: 1.0e-4, warmup: 1000, prediction: sample}
 finetune: {steps: 15000, ata_steps: 30000, batch: 64, peak_lr: 1.0e-4, warmup: 1000, prediction: sample}

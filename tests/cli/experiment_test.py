@@ -160,8 +160,8 @@ horizon_study: {horizons: [4, 8], windows: 120}
 @case
 def horizon_study_trains_each_h_and_draws_its_latents(ctx):
     cfg = os.path.join(ctx.work, "horizon.yaml")
-    with open(cfg, "w") as f:
-        f.write(HORIZON_CONFIG)
+    with open(cfg, "w") as f:  # the preset's widths: the table says the budgets are unequal
+        f.write(HORIZON_CONFIG + "equal_parameters: false\n")
     out = os.path.join(ctx.work, "out")
     harness.run_rold(ctx.rold, "experiment", "--config", cfg, "--registry", ctx.registry, "--output", out, rc=0,
                      timeout=900)
@@ -169,6 +169,10 @@ def horizon_study_trains_each_h_and_draws_its_latents(ctx):
     check([(c["row"], c["horizon"]) for c in r["cells"]] == [("rold", 8), ("dp", 8)], f"table cells {r['cells']}")
     # The speed study samples the table's policies only, not the horizon study's.
     check(sorted(x["row"] for x in r["speed"]) == ["dp", "rold"], f"speed {r['speed']}")
+    params = {c["row"]: c["parameters"] for c in r["cells"]}
+    check(params["dp"] < 0.9 * params["rold"], f"parameters {params}")
+    with open(os.path.join(out, "table.md")) as f:
+        check("(unequal) |" in f.read(), "table.md does not mark DP's budget as unequal")
     h = r["horizon"]
     check(sorted(c["horizon"] for c in h["cells"]) == [4, 8], f"horizon cells {h['cells']}")
     check(untimed([c for c in h["cells"] if c["horizon"] == 8]) == untimed(r["cells"][:1]),
@@ -257,6 +261,11 @@ def trained_encoder_all_views_ema_latent_scale_and_prediction_reach_every_method
         check((scale != 1.0) == (c["row"] == "rold"), f"{c['row']}: latent_scale {scale}")
         # both denoisers (the LPG's and DP's) predict x0
         check(model.get("prediction") == "sample", f"{c['row']}: prediction {model.get('prediction')}")
+    # Equal budgets (equal_parameters, the default): DP at the width whose count is RoLD's.
+    params = {c["row"]: c["parameters"] for c in cells}
+    check(abs(params["dp"] / params["rold"] - 1) <= 0.1, f"parameters {params}")
+    with open(os.path.join(out, "table.md")) as f:
+        check("(unequal) |" not in f.read(), "table.md marks an unequal budget")
     # The encoder's settings are in the data fingerprint: a changed encoder re-runs everything.
     with open(os.path.join(out, "data", "done.json")) as f:
         check(json.load(f)["image_encoder"]["steps"] == 3, "the data fingerprint lacks the encoder")

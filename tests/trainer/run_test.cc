@@ -17,6 +17,7 @@
 #include "rold/normalize/stats.h"
 #include "rold/shards/dir_lock.h"
 #include "rold/shards/file_io.h"
+#include "rold/shards/safetensors.h"
 #include "rold/shards/writer.h"
 #include "rold/trainer/checkpoint.h"
 #include "rold/trainer/checkpoint_dir.h"
@@ -402,6 +403,28 @@ TEST(Run, PretrainThenFinetuneAddsTheStateToken) {
   auto fm = load_model(rf.value().last_checkpoint + "/model.safetensors").value();
   EXPECT_EQ(fm->config().kind, ModelKind::kLpg);
   EXPECT_EQ(fm->config().S, 5);
+  // final_model_config: the model a run ends with, from the data alone; its count is that of
+  // the model file (the fine-tuned LPG with its autoencoder; the ATA of the ata stage).
+  auto file_values = [](const std::string& path) {
+    int64_t n = 0;
+    for (const auto& t : shards::SafetensorsFile::read(path).value().tensors()) {
+      int64_t k = 1;
+      for (int64_t d : t.shape) k *= d;
+      n += k;
+    }
+    return n;
+  };
+  for (const auto& [run, ckpt] : {std::pair(ft, rf.value().last_checkpoint), std::pair(ata, ata.run_dir + "/step-0000020")}) {
+    auto fc = final_model_config(run);
+    ASSERT_TRUE(fc.ok()) << fc.status().to_string();
+    EXPECT_EQ(fc->kind, run.stage == "finetune" ? ModelKind::kLpg : ModelKind::kAta);
+    EXPECT_EQ(fc->S, run.stage == "finetune" ? 5 : 0);
+    EXPECT_EQ(parameter_count(*fc), file_values(ckpt + "/model.safetensors")) << run.stage;
+  }
+  ModelConfig wider = final_model_config(ft).value();
+  const int64_t at_preset = parameter_count(wider);
+  wider.d += wider.heads * 2;
+  EXPECT_GT(parameter_count(wider), at_preset);
   bool said_new = false;
   for (const auto& l : log)
     said_new |= l.find("new parameters: low_dim_emb.weight low_dim_emb.bias") != std::string::npos;

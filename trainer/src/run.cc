@@ -105,6 +105,26 @@ Status only_state_token_is_new(const std::string& path, const std::vector<std::s
                     bad);
 }
 
+// A phase's model: the run's model section on its preset, with the data's dimensions.
+Result<ModelConfig> model_config_for(const RunConfig& cfg, const WindowSampler& sampler, ModelKind kind) {
+  ROLD_ASSIGN_OR_RETURN(ModelConfig base, cfg.model_base(kind));
+  json j = json::parse(base.to_json());
+  j["h"] = sampler.horizon();
+  j["A"] = sampler.action_dim();
+  j["F"] = sampler.feature_dim();
+  if (sampler.lang_dim() > 0) j["T"] = sampler.lang_dim();
+  j["S"] = sampler.state_dim();
+  j["n_img"] = sampler.views_per_sample();
+  j["kl_weight"] = cfg.kl_weight;
+  ROLD_ASSIGN_OR_RETURN(ModelConfig c, ModelConfig::from_json(j.dump()));
+  const bool uses_instruction = c.task_aware || is_lpg(kind) || kind == ModelKind::kDp;
+  if (uses_instruction && sampler.lang_dim() == 0)
+    return data_error(std::string("the ") + model_kind_name(kind) + (c.task_aware ? " (task-aware)" : "") +
+                      " model needs instruction embeddings, and no subset of " + shard_roots_text(cfg.data.shards) + " has them");
+  ROLD_RETURN_IF_ERROR(c.validate());
+  return c;
+}
+
 struct Trainer {
   const RunConfig& cfg;
   const RunHooks& hooks;
@@ -164,24 +184,7 @@ struct Trainer {
     return elapsed_before + std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
   }
 
-  Result<ModelConfig> model_config(ModelKind kind) const {
-    ROLD_ASSIGN_OR_RETURN(ModelConfig base, cfg.model_base(kind));
-    json j = json::parse(base.to_json());
-    j["h"] = sampler->horizon();
-    j["A"] = sampler->action_dim();
-    j["F"] = sampler->feature_dim();
-    if (sampler->lang_dim() > 0) j["T"] = sampler->lang_dim();
-    j["S"] = sampler->state_dim();
-    j["n_img"] = sampler->views_per_sample();
-    j["kl_weight"] = cfg.kl_weight;
-    ROLD_ASSIGN_OR_RETURN(ModelConfig c, ModelConfig::from_json(j.dump()));
-    const bool uses_instruction = c.task_aware || is_lpg(kind) || kind == ModelKind::kDp;
-    if (uses_instruction && sampler->lang_dim() == 0)
-      return data_error(std::string("the ") + model_kind_name(kind) + (c.task_aware ? " (task-aware)" : "") +
-                        " model needs instruction embeddings, and no subset of " + shard_roots_text(cfg.data.shards) + " has them");
-    ROLD_RETURN_IF_ERROR(c.validate());
-    return c;
-  }
+  Result<ModelConfig> model_config(ModelKind kind) const { return model_config_for(cfg, *sampler, kind); }
 
   StepOptions step_options(size_t p) const {
     StepOptions so = cfg.optim;
@@ -782,6 +785,17 @@ struct Trainer {
 };
 
 }  // namespace
+
+Result<ModelConfig> final_model_config(const RunConfig& cfg) {
+  ROLD_RETURN_IF_ERROR(cfg.validate());
+  ROLD_ASSIGN_OR_RETURN(auto sampler, WindowSampler::open(cfg.data));
+  return model_config_for(cfg, *sampler, cfg.phases().back().kind);
+}
+
+int64_t parameter_count(const ModelConfig& c) {
+  auto m = Model<float>::create(c);
+  return m.ok() ? int64_t(m.value()->params().values().size()) : -1;
+}
 
 Result<RunResult> run_training(const RunConfig& cfg, const RunHooks& hooks) {
   ROLD_RETURN_IF_ERROR(cfg.validate());

@@ -5,6 +5,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <map>
+#include <numeric>
 #include <set>
 
 #include "rold/eval/eval.h"
@@ -181,8 +182,16 @@ class Planner {
     trainer::RunConfig c = base_run(cfg_, cfg_.pretrain, seed, h);
     c.stage = stage;
     c.data.shards = {out_ + "/shards/oxe"};
-    for (const auto& [k, v] : m.model.items()) c.model[k] = v;
+    apply_model(m, &c);
     return c;
+  }
+
+  // The method's model settings: its own (MethodSpec::model), then the widths equal_parameters
+  // chose for it.
+  void apply_model(const MethodSpec& m, trainer::RunConfig* c) const {
+    for (const auto& [k, v] : m.model.items()) c->model[k] = v;
+    if (auto it = cfg_.method_model.find(m.method); it != cfg_.method_model.end())
+      for (const auto& [k, v] : it->second.items()) c->model[k] = v;
   }
 
   // Run names carry "-h<h>" when h is not the configuration's horizon.
@@ -210,7 +219,7 @@ class Planner {
     c.data.subsets = subsets;
     c.data.use_state = true;
     c.data.all_views = cfg_.all_views;
-    for (const auto& [k, v] : m.model.items()) c.model[k] = v;
+    apply_model(m, &c);
     c.lpg_kind = m.lpg_kind;
     const int64_t ata_steps = cfg_.finetune.ata_steps < 0 ? cfg_.finetune.steps : cfg_.finetune.ata_steps;
     if (m.stage == "finetune") {
@@ -236,6 +245,54 @@ class Planner {
   json data_fp_;
   Plan plan_;
 };
+
+bool is_baseline(const MethodSpec& m) { return m.stage == "dp" || m.stage == "act" || m.stage == "lisa"; }
+
+// equal_parameters: for each baseline of the plan, the width d (a multiple of its heads) whose
+// policy has the parameter count nearest RoLD's, at the data and settings of the baseline's
+// first fine-tuning run; RoLD's count is that of the same run as RoLD's (its LPG with its
+// autoencoder, the model file the table counts). Needs the downstream shards (the dimensions).
+Result<std::map<std::string, json>> equal_parameter_widths(const ExperimentConfig& cfg, const Plan& plan,
+                                                           const std::function<void(const std::string&)>& log) {
+  std::map<std::string, json> widths;
+  for (const auto& cell : plan.cells) {
+    const MethodSpec& m = cell.method;
+    if (!cell.table || !is_baseline(m) || widths.count(m.method)) continue;
+    const trainer::RunConfig& own = plan.runs[cell.runs.back()].config;
+    trainer::RunConfig rold = own;  // the same run as RoLD's
+    rold.stage = "finetune";
+    rold.lpg_kind = trainer::ModelKind::kLpg;
+    rold.init_model.clear();
+    rold.init_ata = rold.init_lpg = trainer::kInitNone;
+    rold.finetune_ata_steps = own.steps;
+    rold.model = {{"preset", cfg.preset}, {"dropout", own.model.value("dropout", 0.1)}};
+    ROLD_ASSIGN_OR_RETURN(trainer::ModelConfig rc, trainer::final_model_config(rold));
+    ROLD_ASSIGN_OR_RETURN(trainer::ModelConfig mc, trainer::final_model_config(own));
+    const int64_t target = trainer::parameter_count(rc);
+    const int step = std::lcm(mc.heads, 2);
+    auto count_at = [&](int d) {
+      trainer::ModelConfig c = mc;
+      c.d = d;
+      return trainer::parameter_count(c);
+    };
+    // The count grows with d: the last d at or below the target, or the first above it.
+    int lo = 1, hi = std::max(2, 8 * mc.d / step);
+    while (lo < hi) {
+      const int mid = (lo + hi + 1) / 2;
+      if (count_at(mid * step) <= target) lo = mid; else hi = mid - 1;
+    }
+    int d = lo * step;
+    if (std::abs(count_at(d + step) - target) < std::abs(count_at(d) - target)) d += step;
+    const int64_t n = count_at(d);
+    if (n <= 0) return internal_error("equal_parameters: no " + m.method + " model of width " + std::to_string(d));
+    widths[m.method] = {{"d", d}};
+    char line[200];
+    std::snprintf(line, sizeof line, "equal budgets: %s at d = %d (preset %d): %.3f M parameters, RoLD's %.3f M (%+.1f%%)",
+                  m.method.c_str(), d, mc.d, n / 1e6, target / 1e6, 100.0 * (double(n) / double(target) - 1));
+    if (log) log(line);
+  }
+  return widths;
+}
 
 // A run's elapsed seconds from its status file.
 double run_seconds(const std::string& run_dir) {
@@ -440,7 +497,16 @@ Result<ExperimentResult> run_experiment(const ExperimentConfig& cfg, const Exper
     ROLD_RETURN_IF_ERROR(ingest_generated(io));
   }
 
-  // 3. The selected cells, in order; a finished cell with the same fingerprint is kept.
+  // 3. Equal budgets: the baselines planned again at the widths that match RoLD's size.
+  if (cfg.equal_parameters) {
+    ExperimentConfig sized = cfg;
+    ROLD_ASSIGN_OR_RETURN(sized.method_model, equal_parameter_widths(cfg, plan, opt.log));
+    if (!sized.method_model.empty()) {
+      ROLD_ASSIGN_OR_RETURN(plan, Planner(sized, out, opt.code_fingerprint, data_fp).plan(reg));
+    }
+  }
+
+  // 4. The selected cells, in order; a finished cell with the same fingerprint is kept.
   auto train = opt.train ? opt.train : [](const trainer::RunConfig& c) -> Result<bool> {
     ROLD_ASSIGN_OR_RETURN(trainer::RunResult r, trainer::run_training(c));
     return r.finished;
@@ -523,7 +589,7 @@ Result<ExperimentResult> run_experiment(const ExperimentConfig& cfg, const Exper
     log(n + b);
   }
 
-  // 4. The speed study (Table 2): the table's rold and dp policies of one task and quality
+  // 5. The speed study (Table 2): the table's rold and dp policies of one task and quality
   // with each sampler (not the horizon study's), when the selection includes them.
   std::vector<json> speed;
   if (!cfg.speed.task.empty()) {
@@ -566,7 +632,7 @@ Result<ExperimentResult> run_experiment(const ExperimentConfig& cfg, const Exper
     }
   }
 
-  // 5. Every cell of the configuration whose fingerprint matches (this run's and earlier
+  // 6. Every cell of the configuration whose fingerprint matches (this run's and earlier
   // runs' of other selections), in the plan's order.
   std::vector<json> cells;
   for (const auto& c : plan.cells)

@@ -128,4 +128,12 @@ Result<nlohmann::json> yaml_to_json(const std::string& text, const std::string& 
 // Trains (or resumes) the run; returns when every phase is done or on stop.
 Result<RunResult> run_training(const RunConfig& cfg, const RunHooks& hooks = {});
 
+// The configuration of the model a run ends with, the one its checkpoints' model file holds
+// (for a finetune run: the LPG with its autoencoder), with the data's dimensions read from its
+// shards; nothing is trained or written.
+Result<ModelConfig> final_model_config(const RunConfig& cfg);
+// The number of values of a model of this configuration (every tensor of its model file);
+// -1 when the configuration makes no model.
+int64_t parameter_count(const ModelConfig& c);
+
 }  // namespace rold::trainer

@@ -23,6 +23,7 @@
 #include <atomic>
 #include <cstdint>
 #include <functional>
+#include <map>
 #include <string>
 #include <utility>
 #include <vector>
@@ -120,6 +121,14 @@ struct ExperimentConfig {
   int demos_ph = 200, demos_mh = 300;
   bool multi_task = true;
   bool all_views = false;  // fine-tuning reads every camera view, one image token each (data.all_views)
+  // The equal budgets: each baseline (dp, act, lisa, with or without pre-training) is
+  // given the model width d whose parameter count is nearest RoLD's at the same data (every
+  // tensor of the policy's model file, RoLD's ATA encoder included, as the table reports them);
+  // false: the preset's width for every method.
+  bool equal_parameters = true;
+  // Model settings added to a method's (by MethodSpec::method): the widths equal_parameters
+  // chose; set by the harness, not read from the configuration.
+  std::map<std::string, nlohmann::json> method_model;
   std::string registry;  // the downstream registry ("" = configs/robomimic.yaml of the source tree)
   TrainSettings pretrain, finetune;
   EncoderSettings image_encoder;
