@@ -56,6 +56,7 @@ trainer::WindowOptions latents_window_options(const std::string& shard_set_path,
   wo.subsets = subsets;
   wo.val_fraction = 0;  // latents of every episode, train and validation alike
   wo.use_state = !cfg.obs_agnostic && cfg.S > 0;
+  wo.all_views = !cfg.obs_agnostic && cfg.n_img > 1;  // a policy fine-tuned on every view (data.all_views)
   wo.block_episodes = 64;  // 4 windows from each of 64 episodes per block: varied, bounded
   wo.windows_per_episode = 4;
   wo.seed = seed;
@@ -140,7 +141,8 @@ int32_t Service::Impl::open_latents(LatentsJob& j, std::string* msg) {
     return fail(rold_dds_ERR_BAD_REQUEST, "shard set '" + j.shard_set + "' has " + what + " " + std::to_string(got) +
                                               ", the model expects " + std::to_string(want));
   };
-  if (!cfg.obs_agnostic && cfg.n_img != 1) return dim_err("one image feature per window: n_img", 1, cfg.n_img);
+  if (!cfg.obs_agnostic && s.views_per_sample() != cfg.n_img)
+    return dim_err("image views per window", s.views_per_sample(), cfg.n_img);
   if (!cfg.obs_agnostic && s.feature_dim() != cfg.F) return dim_err("feature dimension", s.feature_dim(), cfg.F);
   if (s.lang_dim() > 0 && s.lang_dim() != cfg.T) return dim_err("language embedding dimension", s.lang_dim(), cfg.T);
   if (s.lang_dim() == 0 && cfg.task_aware)

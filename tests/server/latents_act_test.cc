@@ -206,6 +206,45 @@ TEST(Service, LatentsOfChosenEpisodesAreEveryWindowInOrder) {
   EXPECT_NE(both.status().message().find("give n or episodes, not both"), std::string::npos);
 }
 
+// A policy fine-tuned on every camera (data.all_views, n_img = 2) encodes windows with both
+// views' features, in the sampler's order; a shard set with one view per episode is refused.
+TEST(Service, LatentsOfAPolicyOfEveryViewReadEveryView) {
+  std::string root = temp_dir("latents-views");
+  auto cfg = tiny_config();
+  cfg.n_img = 2;
+  std::string id = make_checkpoint(root + "/ckpt", "run", 1, 29, cfg);
+  ASSERT_TRUE(write_window_set(root + "/shards/two", {{.name = "alpha", .episodes = 4, .views = 2}}, cfg.F, cfg.T, 0).ok());
+  make_shards(root + "/shards", cfg);  // "set": one view
+  DdsOptions dds = test_dds("latents-views");
+  ServerThread server(server_options(root + "/ckpt", dds, root + "/shards"));
+  auto client = connect_client(dds, "latents-views");
+  ASSERT_TRUE(client);
+  LatentsQuery q;
+  q.shard_set = "two";
+  q.n = 40;
+  q.seed = 3;
+  auto got = client->latents(id, q);
+  ASSERT_TRUE(got.ok()) << got.status().to_string();
+  ASSERT_EQ(got.value().labels.size(), 40u);
+  auto model = trainer::load_model(root + "/ckpt/" + id + "/model.safetensors");
+  ASSERT_TRUE(model.ok());
+  trainer::WindowOptions wo = latents_window_options(root + "/shards/two", cfg, {}, q.seed);
+  EXPECT_TRUE(wo.all_views);
+  auto sampler = trainer::WindowSampler::open(wo);
+  ASSERT_TRUE(sampler.ok()) << sampler.status().to_string();
+  ASSERT_EQ(sampler.value()->views_per_sample(), 2);
+  trainer::Batch b;
+  ASSERT_TRUE(sampler.value()->next(40, &b).ok());
+  std::vector<float> mean(size_t(b.B) * cfg.dz), logvar(mean.size());
+  model.value()->ata_encode(b.inputs(), mean.data(), logvar.data());
+  EXPECT_EQ(got.value().z, mean);
+  q.shard_set = "set";
+  auto one = client->latents(id, q);
+  ASSERT_FALSE(one.ok());
+  EXPECT_NE(one.status().message().find("BAD_REQUEST: shard set 'set' has"), std::string::npos)
+      << one.status().to_string();
+}
+
 TEST(Service, LatentsErrorsAreDocumented) {
   std::string root = temp_dir("latents-err");
   auto cfg = tiny_config();

@@ -11,7 +11,7 @@ include(${CMAKE_CURRENT_SOURCE_DIR}/CMakeLists_tsne.cmake)
 rold_add_test(bench_timing_test SOURCES bench_timing_test.cc LIBS rold_bench_internal LABEL tools)
 # Closed-loop evaluation (tools/eval); builds a tiny downstream + ingest fixture once.
 rold_add_test(eval_test SOURCES eval_test.cc LIBS rold_eval rold_sim rold_ingest rold_trainer rold_shards LABEL tools)
-rold_add_test(experiment_test SOURCES experiment_test.cc LIBS rold_experiment LABEL tools)
+rold_add_test(experiment_test SOURCES experiment_test.cc LIBS rold_experiment rold_normalize LABEL tools)
 target_compile_definitions(experiment_test PRIVATE ROLD_TEST_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 target_compile_definitions(eval_test PRIVATE ROLD_TEST_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 # rold diagnose (tools/eval/src/diagnose.cc); builds its own tiny downstream + ingest fixture once.

@@ -7,6 +7,10 @@
 #include <cmath>
 #include <filesystem>
 
+#include "rold/shards/file_io.h"
+#include "rold/trainer/checkpoint.h"
+#include "trainer/run_testing.h"
+
 namespace rold::experiment {
 namespace {
 using nlohmann::json;
@@ -133,6 +137,50 @@ TEST(Experiment, TheHorizonStudyIsCheckedAndTabulated) {
             std::string::npos)
       << md;
   EXPECT_NE(md.find("| 16 | 1.00 [0.84, 1.00] | - | - | - |"), std::string::npos) << md;
+}
+
+// The horizon study draws a policy's latents from the windows it was fine-tuned on: for a
+// policy of every camera (data.all_views, n_img = 2), every view's feature; a shard set that
+// gives fewer views is refused (before: one view was read where the model reads two).
+TEST(Experiment, HorizonLatentsOfAPolicyOfEveryViewReadEveryView) {
+  namespace fs = std::filesystem;
+  const std::string root = (fs::temp_directory_path() / ("rold-hl-" + std::to_string(getpid()))).string();
+  fs::remove_all(root);
+  using trainer::testing_support::write_window_set;
+  ASSERT_TRUE(write_window_set(root + "/two", {{.name = "a", .episodes = 12, .steps = 30, .skill = "lift", .views = 2}}, 8, 4, 3).ok());
+  ASSERT_TRUE(write_window_set(root + "/one", {{.name = "a", .episodes = 12, .steps = 30, .skill = "lift"}}, 8, 4, 3).ok());
+  auto mc = trainer::ModelConfig::preset_config("tiny", trainer::ModelKind::kAta).value();
+  mc.d = 32;
+  mc.heads = 2;
+  mc.enc_layers = mc.cond_layers = mc.dec_layers = mc.den_layers = 1;
+  mc.dz = 8;
+  mc.h = 8;
+  mc.F = 8;
+  mc.T = 4;
+  mc.n_img = 2;
+  mc.S = 3;
+  auto model = trainer::Model<float>::create(mc, 3);
+  ASSERT_TRUE(model.ok()) << model.status().to_string();
+  ASSERT_TRUE(trainer::save_model(root + "/model.safetensors", *model.value()).ok());
+  HorizonLatentsRequest r;
+  r.policy = root + "/model.safetensors";
+  r.policy_name = "rold";
+  r.shards = root + "/two";
+  r.h = 8;
+  r.windows = 120;
+  r.threads = 1;
+  r.prefix = root + "/latents";
+  auto got = horizon_latents(r);
+  ASSERT_TRUE(got.ok()) << got.status().to_string();
+  EXPECT_EQ(got.value()["windows"], 120);
+  EXPECT_TRUE(fs::exists(root + "/latents.csv"));
+  r.shards = root + "/one";
+  auto one = horizon_latents(r);
+  ASSERT_FALSE(one.ok());
+  EXPECT_NE(one.status().message().find("reads 2 image feature(s) of 8 values, and " + root + "/one gives 1 of 8"),
+            std::string::npos)
+      << one.status().to_string();
+  fs::remove_all(root);
 }
 
 TEST(Experiment, NeighbourAgreementMeasuresClustersBySkill) {

@@ -407,7 +407,8 @@ TEST(Run, PretrainThenFinetuneAddsTheStateToken) {
   // the model file (the fine-tuned LPG with its autoencoder; the ATA of the ata stage).
   auto file_values = [](const std::string& path) {
     int64_t n = 0;
-    for (const auto& t : shards::SafetensorsFile::read(path).value().tensors()) {
+    const auto file = shards::SafetensorsFile::read(path);
+    for (const auto& t : file.value().tensors()) {
       int64_t k = 1;
       for (int64_t d : t.shape) k *= d;
       n += k;

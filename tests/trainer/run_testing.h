@@ -1,5 +1,5 @@
 // Small shard sets for the training tests: smooth 7-D action trajectories (6 continuous
-// dimensions and a +-1 gripper), one feature view, instruction embeddings, optional state,
+// dimensions and a +-1 gripper), feature views (one by default), instruction embeddings, optional state,
 // and the normalization section ingest would write.
 #pragma once
 
@@ -19,6 +19,7 @@ struct SubsetSpec {
   int episodes = 4;
   int steps = 20;
   std::string skill;  // non-empty: episode k's skill is "<skill>_<k % 3>"
+  int views = 1;      // camera views: "image", then "image2", "image3", ... (view v's feature shifted by v)
 };
 
 inline Status write_window_set(const std::string& root, const std::vector<SubsetSpec>& subsets, int F, int E, int S,
@@ -43,14 +44,16 @@ inline Status write_window_set(const std::string& root, const std::vector<Subset
         for (int d = 0; d < 6; ++d) e.action[t * 7 + d] = float(0.05 * std::sin(0.25 * t + phase + d));
         e.action[t * 7 + 6] = (t / 6 + k) % 2 ? 1.f : -1.f;
       }
-      shards::EpisodeView v;
-      v.name = "image";
-      v.feature_dim = F;
-      v.feature.resize(size_t(T) * F);
-      for (int t = 0; t < T; ++t)
-        for (int f = 0; f < F; ++f)
-          v.feature[size_t(t) * F + f] = shards::float_to_half(float(std::cos(0.2 * t + 0.5 * f + phase)));
-      e.views.push_back(std::move(v));
+      for (int view = 0; view < spec.views; ++view) {
+        shards::EpisodeView v;
+        v.name = view == 0 ? "image" : "image" + std::to_string(view + 1);
+        v.feature_dim = F;
+        v.feature.resize(size_t(T) * F);
+        for (int t = 0; t < T; ++t)
+          for (int f = 0; f < F; ++f)
+            v.feature[size_t(t) * F + f] = shards::float_to_half(float(std::cos(0.2 * t + 0.5 * f + phase) + view));
+        e.views.push_back(std::move(v));
+      }
       if (E > 0) {
         e.language_instruction.assign(T, "task " + std::to_string(k % 2));
         e.language_embedding_dim = E;

@@ -27,15 +27,6 @@ double knn_label_agreement(const std::vector<float>& z, size_t n, size_t dim, co
 }
 
 Result<json> horizon_latents(const HorizonLatentsRequest& r) {
-  trainer::WindowOptions wo;
-  wo.shards = {r.shards};
-  wo.horizon = r.h;
-  wo.subsets = r.subsets;
-  wo.use_state = true;
-  wo.seed = 7;  // the same windows' starts for every policy of one h
-  ROLD_ASSIGN_OR_RETURN(auto sampler, trainer::WindowSampler::open(wo));
-  trainer::Batch b;
-  ROLD_RETURN_IF_ERROR(sampler->next(r.windows, &b));
   ROLD_ASSIGN_OR_RETURN(std::string path, trainer::resolve_model_path(r.policy));
   ROLD_ASSIGN_OR_RETURN(auto model, trainer::load_model(path));
   const trainer::ModelConfig& mc = model->config();
@@ -44,6 +35,20 @@ Result<json> horizon_latents(const HorizonLatentsRequest& r) {
                             " model has no action autoencoder to draw latents from");
   if (mc.h != r.h) return invalid_argument(r.policy + ": trained at h = " + std::to_string(mc.h) + ", not " +
                                            std::to_string(r.h));
+  trainer::WindowOptions wo;
+  wo.shards = {r.shards};
+  wo.horizon = r.h;
+  wo.subsets = r.subsets;
+  wo.use_state = true;
+  wo.all_views = mc.n_img > 1;  // a policy fine-tuned on every view reads them all (data.all_views)
+  wo.seed = 7;  // the same windows' starts for every policy of one h
+  ROLD_ASSIGN_OR_RETURN(auto sampler, trainer::WindowSampler::open(wo));
+  if (!mc.obs_agnostic && (sampler->views_per_sample() != mc.n_img || sampler->feature_dim() != mc.F))
+    return invalid_argument(r.policy + ": reads " + std::to_string(mc.n_img) + " image feature(s) of " +
+                            std::to_string(mc.F) + " values, and " + r.shards + " gives " +
+                            std::to_string(sampler->views_per_sample()) + " of " + std::to_string(sampler->feature_dim()));
+  trainer::Batch b;
+  ROLD_RETURN_IF_ERROR(sampler->next(r.windows, &b));
   trainer::Inputs<float> in = b.inputs();
   std::vector<float> lang_zero;
   if (b.T == 0) {  // no embedding in the shards: as the sampler feeds the model
