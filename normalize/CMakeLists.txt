@@ -17,4 +17,5 @@ rold_add_library(rold_normalize
 # compiled for several instruction sets (target_clones or a run-time choice); no FMA
 # contraction keeps their results identical. GCC 12 warns falsely inside its own AVX-512
 # headers.
-set_source_files_properties(src/image.cc src/encoder.cc PROPERTIES COMPILE_OPTIONS "-ffp-contract=off;-Wno-maybe-uninitialized")
+set_source_files_properties(src/image.cc src/encoder.cc PROPERTIES COMPILE_OPTIONS
+                            "-ffp-contract=off;$<$<CXX_COMPILER_ID:GNU>:-Wno-maybe-uninitialized>")

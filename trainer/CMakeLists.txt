@@ -36,7 +36,7 @@ option(ROLD_TRAINER_NATIVE "Compile the trainer with -march=native" ON)
 if(ROLD_TRAINER_NATIVE)
   # GCC 12 reports false -Wmaybe-uninitialized inside its own avx512fintrin.h when Eigen's
   # AVX-512 packet code is inlined (GCC bug 105593); silence only that, only here.
-  target_compile_options(rold_trainer PRIVATE -march=native -Wno-maybe-uninitialized)
+  target_compile_options(rold_trainer PRIVATE -march=native $<$<CXX_COMPILER_ID:GNU>:-Wno-maybe-uninitialized>)
 endif()
 option(ROLD_TRAINER_OPENMP "Let Eigen's matrix products use OpenMP threads" OFF)
 if(ROLD_TRAINER_OPENMP)

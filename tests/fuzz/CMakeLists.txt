@@ -56,13 +56,30 @@ foreach(t IN LISTS ROLD_FUZZ_TARGETS)
   set_tests_properties(fuzz.${t}_replay PROPERTIES LABELS fuzz TIMEOUT 120)
 endforeach()
 
-# The server's request handlers, without DDS transport (server_requests_fuzz.cc): a replay
-# driver only, since the clang libFuzzer build compiles neither the trainer nor the server.
+# The server's request handlers, without DDS transport (server_requests_fuzz.cc): the replay
+# driver always; the libFuzzer binary too when the whole project is compiled for it (clang,
+# ROLD_FUZZ=ON and ROLD_SANITIZE=address,undefined,fuzzer-no-link, so that the server and the
+# trainer are instrumented: tests/fuzz/build_server_fuzz.sh, which fuzz_hours.sh runs).
+set(server_fuzz_targets server_requests_fuzz_replay)
 add_executable(server_requests_fuzz_replay server_requests_fuzz.cc fuzz_driver.cc)
-target_link_libraries(server_requests_fuzz_replay PRIVATE rold_fuzz_seeds rold_server_internal rold_trainer rold_options)
-target_link_options(server_requests_fuzz_replay PRIVATE -Wl,--wrap=dds_write)  # the replies, captured
-target_compile_definitions(server_requests_fuzz_replay PRIVATE ROLD_FUZZ_SEEDS=server_request_seeds ROLD_FUZZ_FRAMED=0)
-add_test(NAME fuzz.server_requests_replay COMMAND server_requests_fuzz_replay --iterations 4000 --max-seconds 40)
+if(libfuzzer AND ROLD_SANITIZE MATCHES "fuzzer-no-link")
+  add_executable(server_requests_fuzz server_requests_fuzz.cc)
+  target_link_options(server_requests_fuzz PRIVATE -fsanitize=fuzzer)
+  list(APPEND server_fuzz_targets server_requests_fuzz)
+endif()
+foreach(t IN LISTS server_fuzz_targets)
+  # (the driver includes the seeds' headers, which name ingest's: its headers, not the library)
+  target_include_directories(${t} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR} ${CMAKE_CURRENT_SOURCE_DIR}/..
+                                          $<TARGET_PROPERTY:rold_ingest,INTERFACE_INCLUDE_DIRECTORIES>)
+  target_link_libraries(${t} PRIVATE rold_server_internal rold_trainer rold_shards rold_options)
+  target_link_options(${t} PRIVATE -Wl,--wrap=dds_write)  # the replies, captured
+  target_compile_definitions(${t} PRIVATE ROLD_FUZZ_SEEDS=server_request_seeds ROLD_FUZZ_FRAMED=0)
+endforeach()
+set(kept)
+if(IS_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/corpus/server_requests)
+  set(kept --corpus ${CMAKE_CURRENT_SOURCE_DIR}/corpus/server_requests)
+endif()
+add_test(NAME fuzz.server_requests_replay COMMAND server_requests_fuzz_replay --iterations 4000 --max-seconds 40 ${kept})
 set_tests_properties(fuzz.server_requests_replay PROPERTIES LABELS fuzz TIMEOUT 120)
 
 # The short libFuzzer run in a separate tiny clang build (skipped, exit 77, without clang++).

@@ -1,5 +1,6 @@
-// Fuzz target (replay driver only, gcc: the libFuzzer build does not compile the trainer and
-// the server): every request type the server handles, on requests built from the bytes,
+// Fuzz target (the replay driver in every build; the libFuzzer binary in the whole project's
+// sanitized clang build, tests/fuzz/build_server_fuzz.sh): every request type the server
+// handles, on requests built from the bytes,
 // without DDS transport. The handlers are Service::Impl's on_fetch, on_encode, on_latents and
 // on_act (server/src/service_impl.h), called as the WaitSet thread calls them, over a catalog
 // of two tiny checkpoints (an ATA, an ACT policy) written at first use; their work runs on the Impl's own pool,

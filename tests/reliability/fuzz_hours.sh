@@ -1,7 +1,9 @@
 #!/bin/sh
 # fuzz_hours.sh SOURCE_DIR BUILD_DIR [SECONDS] [RUNS] [TARGET...]   (issue 17, item 4)
 # The long libFuzzer run: builds tests/fuzz/standalone with clang++ (ASan + UBSan) in
-# BUILD_DIR, then runs each target (default: every one the build lists) one at a time under
+# BUILD_DIR (and, for server_requests, the whole project sanitized in BUILD_DIR/server:
+# tests/fuzz/build_server_fuzz.sh), then runs each target (default: every one the builds list,
+# server_requests last) one at a time under
 # `nice -n 19` until RUNS executions (default 10,000,000) or SECONDS (default 3600), whichever
 # comes first, over the seeds made by code and the corpus kept in tests/fuzz/corpus/<target>/.
 # Prints one row per target: executions, seconds, libFuzzer's cov: and ft:, crashes; the rows
@@ -14,8 +16,10 @@ set -u
 src=$(cd "$1" && pwd) build=$2 seconds=${3:-3600} runs=${4:-10000000}
 shift 2; [ $# -gt 0 ] && shift; [ $# -gt 0 ] && shift
 cmake=${CMAKE:-cmake} generator=${GENERATOR:-Ninja}
-if [ "${FUZZ_NO_BUILD:-0}" = 1 ]; then targets=$*; else . "$src/tests/fuzz/build_standalone.sh"; fi
+if [ "${FUZZ_NO_BUILD:-0}" = 1 ]; then targets=$*; else . "$src/tests/fuzz/build_standalone.sh"; targets="$targets server_requests"; fi
 [ $# -gt 0 ] && targets=$*
+# The server's requests need the whole project compiled with the sanitizers (a build of its own).
+case " $targets " in *" server_requests "*) [ "${FUZZ_NO_BUILD:-0}" = 1 ] || . "$src/tests/fuzz/build_server_fuzz.sh" ;; esac
 out=$build/hours
 mkdir -p "$out/artifacts"
 [ -f "$out/table.md" ] || printf '| target | executions | seconds | cov | ft | crashes |\n|---|---|---|---|---|---|\n' > "$out/table.md"

@@ -63,8 +63,8 @@ std::pair<int, int> DataParallel::rank_rows(int B) const {
 }
 
 Result<DataParallel::Losses> DataParallel::run(int B, Rng& rng, bool backward, const Slice& f) {
-  const auto [r0, r1] = rank_rows(B);
-  const int rows = r1 - r0;
+  const std::pair<int, int> rr = rank_rows(B);
+  const int r0 = rr.first, rows = rr.second - rr.first;  // (clang 14 cannot capture a structured binding)
   if (rows == 0 && backward)
     return invalid_argument("a batch of " + std::to_string(B) + " rows leaves rank " + std::to_string(comm_->rank()) +
                             " of " + std::to_string(ranks()) + " without a row to train on");
