@@ -1,5 +1,6 @@
 # shards/: the record format, index, manifest, writer and reader (FORMAT.md), and the few
-# primitives every layer uses (Status, file I/O with atomic finalize). No project deps.
+# primitives every layer uses (Status, file I/O with atomic finalize, typed JSON fields, the
+# check of untrusted YAML). No project deps.
 rold_add_library(rold_shards
   SOURCES
     src/status.cc
@@ -21,7 +22,9 @@ rold_add_library(rold_shards
     src/safetensors.cc
     src/comm.cc
     src/utf8.cc
+    src/yaml_tree.cc
   PUBLIC_DEPS nlohmann_json::nlohmann_json
+  PRIVATE_DEPS yaml-cpp
 )
 # MPI is used by comm.cc alone (its header has no MPI type), so only that file sees it.
 if(ROLD_HAVE_MPI)

@@ -1,13 +1,13 @@
 #include "rold/ingest/registry.h"
 
 #include <algorithm>
-#include <optional>
 #include <set>
 
 #include <yaml-cpp/yaml.h>
 
 #include "rold/shards/file_io.h"
 #include "rold/shards/utf8.h"
+#include "rold/shards/yaml_tree.h"
 
 namespace rold::ingest {
 namespace {
@@ -34,19 +34,6 @@ Status check_fields(const Ctx& c, const YAML::Node& n, const std::string& prefix
     }
   }
   return {};
-}
-
-// yaml-cpp decodes the escapes \N and \_ to the single bytes 0x85 and 0xA0, not to UTF-8: where
-// the first scalar (key or value) that is not UTF-8 once decoded stands.
-std::optional<YAML::Mark> non_utf8_scalar(const YAML::Node& n) {
-  if (n.IsScalar())
-    return shards::utf8_invalid_at(n.Scalar()) == std::string::npos ? std::nullopt : std::optional(n.Mark());
-  for (auto it = n.begin(); it != n.end(); ++it) {
-    auto bad = n.IsMap() ? non_utf8_scalar(it->first) : non_utf8_scalar(*it);
-    if (!bad && n.IsMap()) bad = non_utf8_scalar(it->second);
-    if (bad) return bad;
-  }
-  return std::nullopt;
 }
 
 template <typename T>
@@ -250,12 +237,8 @@ Result<Registry> parse_registry(const std::string& text, const std::string& path
   } catch (const YAML::Exception& e) {
     return invalid_argument("registry: not valid YAML: " + std::string(e.what())).at_file(path);
   }
-  if (const auto bad = non_utf8_scalar(root))
-    return invalid_argument("registry: line " + std::to_string(bad->line + 1) + ", column " +
-                            std::to_string(bad->column + 1) +
-                            ": the scalar is not UTF-8 once its escapes are decoded (\\N and \\_ are not "
-                            "supported; write the character itself)")
-        .at_file(path);
+  if (Status t = shards::check_yaml_tree(root); !t.ok())
+    return invalid_argument("registry: " + t.message()).at_file(path);
   try {
     Ctx top{path, "top level"};
     ROLD_RETURN_IF_ERROR(check_fields(top, root, "", {"version", "defaults", "subsets"}));

@@ -25,7 +25,7 @@ set(ROLD_FUZZ_SEED_SOURCES ${ROLD_FUZZ_DIR}/seed_corpus.cc ${ROLD_FUZZ_DIR}/tfds
 set(ROLD_FUZZ_PARSER_SOURCES
     shards/src/status.cc shards/src/crc32c.cc shards/src/file_io.cc shards/src/record.cc shards/src/example.cc
     shards/src/episode.cc shards/src/synthetic.cc shards/src/safetensors.cc shards/src/json_fields.cc
-    shards/src/utf8.cc
+    shards/src/utf8.cc shards/src/yaml_tree.cc
     normalize/src/action.cc normalize/src/rotation.cc
     ingest/src/tfds.cc ingest/src/registry.cc ingest/src/robomimic.cc
     trainer/src/run_config.cc trainer/src/model_config.cc trainer/src/model_kind.cc

@@ -565,6 +565,10 @@ REGISTRY_EDITS = [  # (case, exit status, message, text of the file, replaced by
     ('registry_scale_of_wrong_length', 1,
      "rold ingest: {W}/registry.yaml: key 'action.scale': registry: subset 'franka_pose': must be a number or a list of 6 (or 7) numbers",
      'scale: [0.001, 0.001, 0.001, 1, 1, 1]', 'scale: [0.001, 0.001]'),
+    ('registry_alias_inside_its_anchor', 1,  # found by registry_fuzz: the stack overflowed
+     "rold ingest: {W}/registry.yaml: registry: line 10, column 16: nested deeper than 64 levels (an alias inside "
+     "its own anchor?)",
+     '  franka_pose:\n', '  franka_pose: &loop\n    loop: *loop\n'),
 ]
 for _name, _rc, _message, _old, _new in REGISTRY_EDITS:
     register("registry", _name, _rc, _message, lambda ctx, old=_old, new=_new: ctx.ingest(ctx.registry_edit(old, new)))
@@ -601,6 +605,11 @@ CONFIG_EDITS = [  # (case, exit status, message, text of the file, replaced by)
     ('config_val_fraction_above_1', 1,
      'rold train: {cfg}: data.val_fraction must be in [0, 1]',
      "val_fraction: 0.1", "val_fraction: 1.5"),
+    ('config_aliases_of_aliases', 1,  # a few hundred bytes a reader would expand to 10^10 nodes
+     'rold train: {cfg}: line 3, column 5: more than 1000000 nodes once its aliases are expanded (aliases of '
+     'aliases multiply)',
+     "seed: 5", "seed: 5\n" + "".join(f"l{i}: &l{i} [{', '.join([f'*l{i - 1}' if i else 'a'] * 10)}]\n"
+                                       for i in range(10))),
 ]
 for _name, _rc, _message, _old, _new in CONFIG_EDITS:
     register("train config", _name, _rc, _message, lambda ctx, old=_old, new=_new: ctx.config_edit(old, new))

@@ -14,7 +14,8 @@ rold_add_test(shards_test LABEL shards
     synthetic_test.cc
     safetensors_test.cc
     comm_test.cc
-  LIBS rold_shards)
+    yaml_tree_test.cc
+  LIBS rold_shards yaml-cpp)
 
 if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/compat/CMakeLists.txt)
   add_subdirectory(compat)

@@ -491,8 +491,7 @@ TEST(Run, ConfigurationNumbersThatAreNotFiniteAndTextThatIsNotUtf8AreErrors) {
     auto escaped = RunConfig::from_yaml_text(text, "t.yaml");
     ASSERT_FALSE(escaped.ok()) << text;
     EXPECT_EQ(escaped.status().code(), StatusCode::kInvalidArgument);
-    EXPECT_NE(escaped.status().message().find("t.yaml: YAML error: yaml-cpp: error at line "), std::string::npos)
-        << escaped.status().to_string();
+    EXPECT_EQ(escaped.status().message().rfind("t.yaml: line ", 0), 0u) << escaped.status().to_string();
     EXPECT_NE(escaped.status().message().find("not UTF-8 once its escapes are decoded"), std::string::npos)
         << escaped.status().to_string();
   }

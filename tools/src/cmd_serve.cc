@@ -20,6 +20,7 @@
 #include "rold/server/service.h"
 #include "rold/shards/clock.h"
 #include "rold/shards/file_io.h"
+#include "rold/shards/yaml_tree.h"
 #include "rold/trainer/data.h"
 #include "rold/trainer/models.h"
 #include "rold/trainer/policy.h"
@@ -80,6 +81,7 @@ Status apply_config(const std::string& path, ServeFlags* f, CLI::App* app) {
   } catch (const std::exception& e) {
     return invalid_argument("config " + path + ": " + e.what());
   }
+  if (Status t = shards::check_yaml_tree(y); !t.ok()) return invalid_argument("config " + path + ": " + t.message());
   if (!y.IsMap()) return invalid_argument("config " + path + ": expected a mapping");
   static const char* known[] = {
       "domain",    "partition",         "workers",       "queue_capacity", "max_inflight_per_client",

@@ -12,6 +12,7 @@
 #include "commands.h"
 #include "rold/shards/comm.h"
 #include "rold/shards/file_io.h"
+#include "rold/shards/yaml_tree.h"
 #include "rold/trainer/checkpoint_dir.h"
 #include "rold/trainer/run.h"
 #include "rold/tsne/plot.h"
@@ -36,6 +37,7 @@ Status apply_override(YAML::Node& root, const std::string& kv) {
   } catch (const YAML::Exception& ex) {
     return invalid_argument("--set '" + kv + "': " + ex.what());
   }
+  if (Status t = shards::check_yaml_tree(value); !t.ok()) return invalid_argument("--set '" + kv + "': " + t.message());
   std::vector<YAML::Node> chain{root};
   for (size_t i = 0; i + 1 < path.size(); ++i) {
     YAML::Node next = chain.back()[path[i]];
@@ -57,6 +59,8 @@ Result<trainer::RunConfig> load_train_config(const std::string& path, const std:
   } catch (const YAML::Exception& e) {
     return invalid_argument(path + ": YAML error: " + e.what());
   }
+  // before the overrides and the emitter walk it (a cyclic alias would overflow the stack)
+  if (Status t = shards::check_yaml_tree(root); !t.ok()) return invalid_argument(path + ": " + t.message());
   if (!root.IsMap()) return invalid_argument(path + ": expected a mapping at the top");
   for (const auto& s : sets) ROLD_RETURN_IF_ERROR(apply_override(root, s));
   YAML::Emitter out;

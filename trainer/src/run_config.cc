@@ -15,6 +15,7 @@
 #include "rold/shards/file_io.h"
 #include "rold/shards/json_fields.h"
 #include "rold/shards/utf8.h"
+#include "rold/shards/yaml_tree.h"
 
 namespace rold::trainer {
 using nlohmann::json;
@@ -24,21 +25,11 @@ namespace {
 // A misspelt option must not be silently ignored.
 constexpr auto kStrict = shards::JsonFields::Unknown::kProblem;
 
-// yaml-cpp decodes the escapes \N and \_ to the single bytes 0x85 and 0xA0, not to UTF-8: a
-// scalar that is not UTF-8 after decoding is refused where it stands (the JSON must be UTF-8).
-std::string utf8_scalar(const YAML::Node& n) {
-  std::string s = n.as<std::string>();  // a key that is not a scalar throws
-  if (shards::utf8_invalid_at(s) != std::string::npos)
-    throw YAML::ParserException(n.Mark(), "the scalar is not UTF-8 once its escapes are decoded (\\N and \\_ "
-                                          "are not supported; write the character itself)");
-  return s;
-}
-
 json node_to_json(const YAML::Node& n) {
   switch (n.Type()) {
     case YAML::NodeType::Map: {
       json j = json::object();
-      for (const auto& kv : n) j[utf8_scalar(kv.first)] = node_to_json(kv.second);
+      for (const auto& kv : n) j[kv.first.as<std::string>()] = node_to_json(kv.second);
       return j;
     }
     case YAML::NodeType::Sequence: {
@@ -47,7 +38,7 @@ json node_to_json(const YAML::Node& n) {
       return j;
     }
     case YAML::NodeType::Scalar: {
-      const std::string s = utf8_scalar(n);
+      const std::string s = n.Scalar();
       if (n.Tag() == "!") return s;  // quoted
       if (s == "true" || s == "True") return true;
       if (s == "false" || s == "False") return false;
@@ -75,7 +66,9 @@ Result<json> yaml_to_json(const std::string& text, const std::string& name) {
   if (const size_t bad = shards::utf8_invalid_at(text); bad != std::string::npos)
     return invalid_argument(name + ": not UTF-8 text (byte " + std::to_string(bad) + ")");
   try {
-    return node_to_json(YAML::Load(text));
+    const YAML::Node root = YAML::Load(text);
+    if (Status t = shards::check_yaml_tree(root); !t.ok()) return invalid_argument(name + ": " + t.message());
+    return node_to_json(root);
   } catch (const YAML::Exception& e) {
     return invalid_argument(name + ": YAML error: " + e.what());
   }
