@@ -21,8 +21,9 @@ Status walk(const YAML::Node& n, int depth, int64_t* visited) {
                      " nodes once its aliases are expanded (aliases of aliases multiply)");
   if (n.IsScalar()) {
     if (utf8_invalid_at(n.Scalar()) != std::string::npos)
-      return at(n, "the scalar is not UTF-8 once its escapes are decoded (\\N and \\_ are not supported; write the "
-                   "character itself)");
+      return at(n,
+                "the scalar is not UTF-8 once its escapes are decoded (\\N and \\_ are not supported; write the "
+                "character itself)");
     return Status::ok_status();
   }
   if (!n.IsMap() && !n.IsSequence()) return Status::ok_status();

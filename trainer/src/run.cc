@@ -120,7 +120,8 @@ Result<ModelConfig> model_config_for(const RunConfig& cfg, const WindowSampler& 
   const bool uses_instruction = c.task_aware || is_lpg(kind) || kind == ModelKind::kDp;
   if (uses_instruction && sampler.lang_dim() == 0)
     return data_error(std::string("the ") + model_kind_name(kind) + (c.task_aware ? " (task-aware)" : "") +
-                      " model needs instruction embeddings, and no subset of " + shard_roots_text(cfg.data.shards) + " has them");
+                      " model needs instruction embeddings, and no subset of " + shard_roots_text(cfg.data.shards) +
+                      " has them");
   ROLD_RETURN_IF_ERROR(c.validate());
   return c;
 }

@@ -46,7 +46,8 @@ Result<json> horizon_latents(const HorizonLatentsRequest& r) {
   if (!mc.obs_agnostic && (sampler->views_per_sample() != mc.n_img || sampler->feature_dim() != mc.F))
     return invalid_argument(r.policy + ": reads " + std::to_string(mc.n_img) + " image feature(s) of " +
                             std::to_string(mc.F) + " values, and " + r.shards + " gives " +
-                            std::to_string(sampler->views_per_sample()) + " of " + std::to_string(sampler->feature_dim()));
+                            std::to_string(sampler->views_per_sample()) + " of " +
+                            std::to_string(sampler->feature_dim()));
   trainer::Batch b;
   ROLD_RETURN_IF_ERROR(sampler->next(r.windows, &b));
   trainer::Inputs<float> in = b.inputs();

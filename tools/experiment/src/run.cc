@@ -246,7 +246,9 @@ class Planner {
   Plan plan_;
 };
 
-bool is_baseline(const MethodSpec& m) { return m.stage == "dp" || m.stage == "act" || m.stage == "lisa"; }
+bool is_baseline(const MethodSpec& m) {
+  return m.stage == "dp" || m.stage == "act" || m.stage == "lisa";
+}
 
 // equal_parameters: for each baseline of the plan, the width d (a multiple of its heads) whose
 // policy has the parameter count nearest RoLD's, at the data and settings of the baseline's
@@ -279,7 +281,10 @@ Result<std::map<std::string, json>> equal_parameter_widths(const ExperimentConfi
     int lo = 1, hi = std::max(2, 8 * mc.d / step);
     while (lo < hi) {
       const int mid = (lo + hi + 1) / 2;
-      if (count_at(mid * step) <= target) lo = mid; else hi = mid - 1;
+      if (count_at(mid * step) <= target)
+        lo = mid;
+      else
+        hi = mid - 1;
     }
     int d = lo * step;
     if (std::abs(count_at(d + step) - target) < std::abs(count_at(d) - target)) d += step;
@@ -287,7 +292,8 @@ Result<std::map<std::string, json>> equal_parameter_widths(const ExperimentConfi
     if (n <= 0) return internal_error("equal_parameters: no " + m.method + " model of width " + std::to_string(d));
     widths[m.method] = {{"d", d}};
     char line[200];
-    std::snprintf(line, sizeof line, "equal budgets: %s at d = %d (preset %d): %.3f M parameters, RoLD's %.3f M (%+.1f%%)",
+    std::snprintf(line, sizeof line,
+                  "equal budgets: %s at d = %d (preset %d): %.3f M parameters, RoLD's %.3f M (%+.1f%%)",
                   m.method.c_str(), d, mc.d, n / 1e6, target / 1e6, 100.0 * (double(n) / double(target) - 1));
     if (log) log(line);
   }
