@@ -32,8 +32,8 @@ if(ROLD_CLANG_FORMAT)
   set(globs "'*.cc' '*.h'")
   add_custom_target(format
     COMMAND sh -c "git ls-files -z -- ${globs} | xargs -0 ${ROLD_CLANG_FORMAT} -i"
-    WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
+    WORKING_DIRECTORY ${PROJECT_SOURCE_DIR} VERBATIM)
   add_custom_target(format-check
     COMMAND sh -c "git ls-files -z -- ${globs} | xargs -0 ${ROLD_CLANG_FORMAT} --dry-run -Werror"
-    WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
+    WORKING_DIRECTORY ${PROJECT_SOURCE_DIR} VERBATIM)
 endif()
