@@ -606,7 +606,7 @@ CONFIG_EDITS = [  # (case, exit status, message, text of the file, replaced by)
      'rold train: {cfg}: data.val_fraction must be in [0, 1]',
      "val_fraction: 0.1", "val_fraction: 1.5"),
     ('config_aliases_of_aliases', 1,  # a few hundred bytes a reader would expand to 10^10 nodes
-     'rold train: {cfg}: line 3, column 5: more than 1000000 nodes once its aliases are expanded (aliases of '
+     'rold train: {cfg}: line 3, column 10: more than 100000 nodes once its aliases are expanded (aliases of '
      'aliases multiply)',
      "seed: 5", "seed: 5\n" + "".join(f"l{i}: &l{i} [{', '.join([f'*l{i - 1}' if i else 'a'] * 10)}]\n"
                                        for i in range(10))),

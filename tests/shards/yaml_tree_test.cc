@@ -42,9 +42,9 @@ TEST(YamlTree, AliasesOfAliasesThatMultiplyAreRefused) {
     text += "]\n";
   }
   const std::string m = check(text);
-  EXPECT_NE(m.find("more than 1000000 nodes once its aliases are expanded"), std::string::npos) << m;
-  // five levels (10^5 nodes) are a document like another
-  EXPECT_EQ(check(text.substr(0, text.find("l5:"))), "ok");
+  EXPECT_NE(m.find("more than 100000 nodes once its aliases are expanded"), std::string::npos) << m;
+  // four levels (10^4 nodes) are a document like another
+  EXPECT_EQ(check(text.substr(0, text.find("l4:"))), "ok");
 }
 
 TEST(YamlTree, NestingIsBounded) {

@@ -17,8 +17,9 @@ class Node;
 
 namespace rold::shards {
 
-constexpr int kYamlMaxDepth = 64;             // nesting of mappings and sequences
-constexpr int64_t kYamlMaxNodes = 1'000'000;  // nodes a reader visits, aliases expanded
+constexpr int kYamlMaxDepth = 64;  // nesting of mappings and sequences
+constexpr int64_t kYamlMaxNodes =
+    100'000;  // nodes a reader visits, aliases expanded (a registry of 70 subsets: ~5,000)
 
 // Walks the tree as a reader does (aliases expanded) and refuses, as an InvalidArgument whose
 // message starts with "line L, column C: " (1-based) where the problem is: nesting deeper than
