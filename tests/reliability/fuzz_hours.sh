@@ -11,6 +11,10 @@
 # a crashing input is in BUILD_DIR/hours/artifacts/. With FUZZ_MERGE=1 the inputs that add
 # coverage beyond the seeds and the kept corpus are merged (-merge=1) into the kept corpus.
 # FUZZ_NO_BUILD=1 runs the binaries already in BUILD_DIR/tree (TARGETs then required).
+# FUZZ_FORK=1 runs each target in libFuzzer's fork mode, going on past crashes, timeouts and
+# out-of-memory inputs (each still saved in artifacts/ and counted): for robomimic, whose
+# runs libhdf5's own hangs and overflows would otherwise end within minutes
+# (docs/reliability.md); every saved input is then triaged by hand.
 # Exit 1 when a target crashed, leaked, timed out or failed a FUZZ_CHECK.
 set -u
 src=$(cd "$1" && pwd) build=$2 seconds=${3:-3600} runs=${4:-10000000}
@@ -33,7 +37,8 @@ for t in $targets; do
   dirs="$seeds"; [ -d "$kept" ] && dirs="$dirs $kept"
   rm -f "$out/artifacts/$t-"*
   start=$(date +%s)
-  nice -n 19 "$bin" -runs="$runs" -max_total_time="$seconds" -timeout=10 -rss_limit_mb=2048 -max_len=65536 \
+  fork=; [ "${FUZZ_FORK:-0}" = 1 ] && fork="-fork=1 -ignore_crashes=1 -ignore_timeouts=1 -ignore_ooms=1"
+  nice -n 19 "$bin" -runs="$runs" -max_total_time="$seconds" -timeout=10 -rss_limit_mb=2048 -max_len=65536 $fork \
     -print_final_stats=1 -artifact_prefix="$out/artifacts/$t-" "$work" $dirs > "$out/$t.log" 2>&1
   rc=$?
   took=$(( $(date +%s) - start ))
