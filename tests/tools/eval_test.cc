@@ -316,10 +316,21 @@ TEST(Eval, RandomModelRunsEndToEndAndIsDeterministic) {
   };
   EXPECT_EQ(strip(a->to_json()), strip(b->to_json()));
   o.workers = 1;
+  // --zero-latent: the LPG left out, its ATA decodes z = 0; the result says so
+  o.sample.zero_latent = true;
+  auto z = evaluate_policy(o);
+  ASSERT_TRUE(z.ok()) << z.status().to_string();
+  EXPECT_EQ(z->sampler, "none: z = 0 decoded");
+  EXPECT_EQ(z->episodes, 2);
+  EXPECT_EQ(a->sampler, "ddim-10");
   // A model trained without the state (S = 0) is fine: the state is not fed.
   fs::remove(o.checkpoint);
   o.checkpoint = save_random_model(trainer::ModelKind::kDp, 0);
   o.episodes = 1;
+  auto no_latent = evaluate_policy(o);  // still zero_latent: DP has no latent to set
+  ASSERT_FALSE(no_latent.ok());
+  EXPECT_EQ(no_latent.status().message(), "zero_latent: a dp policy does not sample a latent (lpg policies do)");
+  o.sample.zero_latent = false;
   auto c = evaluate_policy(o);
   EXPECT_TRUE(c.ok()) << c.status().to_string();
   fs::remove(o.checkpoint);

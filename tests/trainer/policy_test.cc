@@ -133,6 +133,19 @@ TEST(Policy, SampledLatentsDecodeToThePredictedChunk) {
   std::vector<float> z2(z.size());
   ASSERT_TRUE(sample_latents(*m, cond.in, o, z2.data()).ok());
   EXPECT_GT(dist(z, z2), 1e-3);
+
+  // zero_latent: the LPG left out, the ATA decodes z = 0 (both paths), whatever the seed
+  std::vector<float> zero(z.size(), 0.f), at_zero(n), zero_ref(n);
+  m->lpg_decode(cond.in, zero.data(), at_zero.data());
+  o.zero_latent = true;
+  for (bool fast_path : {true, false}) {
+    o.fast_path = fast_path;
+    auto zs = predict_actions(*m, cond.in, o, zero_ref.data());
+    ASSERT_TRUE(zs.ok()) << zs.status().to_string();
+    EXPECT_EQ(zs->network_evals, 0);
+    EXPECT_EQ(zero_ref, at_zero);
+  }
+  EXPECT_GT(dist(at_zero, fast), 1e-3);
 }
 
 // latent_scale s: the sampler runs in the scaled space with the same network, so a sample

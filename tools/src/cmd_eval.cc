@@ -85,6 +85,9 @@ void add_eval_command(CLI::App& root, Action* action) {
       ->check(CLI::Range(1, 64));
   app->add_option("--execute", o.execute_steps, "actions of each predicted chunk executed before re-planning")
       ->check(CLI::Range(1, 100000));
+  app->add_flag("--zero-latent", o.sample.zero_latent,
+                "lpg: decode z = 0 with the policy's ATA instead of sampling the LPG (ACT's inference): what the "
+                "LPG adds, in closed loop");
   app->add_option("--json", f->json_out, "write the result (per episode too) as JSON");
   app->callback([f, action] { *action = [f] { return run_eval_command(*f); }; });
 }

@@ -104,6 +104,11 @@ Result<SampleStats> Policy::predict(const Inputs<float>& in, const SampleOptions
     stats.network_evals = 1;
     return stats;
   }
+  if (c.kind == ModelKind::kLpg && opt.zero_latent) {  // the LPG left out: its ATA decodes z = 0
+    std::vector<float> z(size_t(B) * c.dz, 0.f);
+    model.lpg_decode(in, z.data(), actions);
+    return stats;
+  }
   if (c.kind == ModelKind::kLpg || c.kind == ModelKind::kDp) {
     const bool lpg = c.kind == ModelKind::kLpg;
     const size_t n = size_t(B) * (lpg ? c.dz : c.h * c.A);

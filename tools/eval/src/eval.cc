@@ -281,6 +281,7 @@ namespace {
 
 // "ddim-50", "ddpm-1000 clip 1", "ode tol 0.1", "dpm2m-10": what the result was sampled with.
 std::string sampler_label(const trainer::SampleOptions& o) {
+  if (o.zero_latent) return "none: z = 0 decoded";
   char buf[96];
   switch (o.sampler) {
     case trainer::Sampler::kDdpm: std::snprintf(buf, sizeof buf, "ddpm-1000"); break;
@@ -482,6 +483,9 @@ Result<EvalResult> evaluate_policy(const EvalOptions& opt) {
   ROLD_ASSIGN_OR_RETURN(std::string model_path, trainer::resolve_model_path(opt.checkpoint));
   ROLD_ASSIGN_OR_RETURN(auto model, trainer::load_model(model_path));
   const trainer::ModelConfig mc = model->config();
+  if (opt.sample.zero_latent && mc.kind != trainer::ModelKind::kLpg)
+    return invalid_argument(std::string("zero_latent: a ") + trainer::model_kind_name(mc.kind) +
+                            " policy does not sample a latent (lpg policies do)");
   const std::string view = policy_view(opt.view, mc);
   ROLD_ASSIGN_OR_RETURN(auto inputs, InputBuilder::open(opt.shards, opt.subset, view, opt.registry));
   const InputSpec spec = inputs->spec();

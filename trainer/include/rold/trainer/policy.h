@@ -33,6 +33,9 @@ struct SampleOptions {
   // false = the reference forward every step.
   bool fast_path = true;
   int threads = 0;
+  // lpg: decode z = 0 (the prior's mean, as ACT infers) instead of the LPG's sample, so that
+  // a closed loop measures what the LPG adds to the decoder's own reading of the observation.
+  bool zero_latent = false;
 };
 
 struct SampleStats {
