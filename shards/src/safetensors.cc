@@ -173,6 +173,16 @@ Result<SafetensorsFile> SafetensorsFile::parse(std::string bytes, const std::str
   return f;
 }
 
+int64_t SafetensorsFile::values() const {
+  int64_t n = 0;
+  for (const auto& t : tensors_) {  // no overflow: parse checked prod(shape) * bits
+    int64_t k = 1;
+    for (int64_t d : t.shape) k *= d;
+    n += k;
+  }
+  return n;
+}
+
 const TensorInfo* SafetensorsFile::find(const std::string& name) const {
   auto it = std::lower_bound(tensors_.begin(), tensors_.end(), name,
                              [](const TensorInfo& t, const std::string& n) { return t.name < n; });

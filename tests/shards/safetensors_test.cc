@@ -61,6 +61,7 @@ TEST(Safetensors, WriterLayoutIsTheReferenceOne) {
   std::memcpy(back, f->data(*f->find("a")).data(), 8);
   EXPECT_EQ(back[1], 2.f);
   EXPECT_EQ(f->data(*f->find("b")).size(), 6u);
+  EXPECT_EQ(f->values(), 2 + 1 + 3);
 }
 
 TEST(Safetensors, AcceptsNameOrderedUnpaddedFilesAndEmptyTensors) {
@@ -70,6 +71,7 @@ TEST(Safetensors, AcceptsNameOrderedUnpaddedFilesAndEmptyTensors) {
   ASSERT_TRUE(f.ok()) << f.status().to_string();
   EXPECT_EQ(f->tensors().size(), 3u);
   EXPECT_EQ(f->data(*f->find("s")), "c");
+  EXPECT_EQ(f->values(), 2 + 0 + 1);  // a scalar (shape []) is one value, an empty tensor none
 }
 
 struct BadCase {

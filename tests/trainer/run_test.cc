@@ -405,22 +405,13 @@ TEST(Run, PretrainThenFinetuneAddsTheStateToken) {
   EXPECT_EQ(fm->config().S, 5);
   // final_model_config: the model a run ends with, from the data alone; its count is that of
   // the model file (the fine-tuned LPG with its autoencoder; the ATA of the ata stage).
-  auto file_values = [](const std::string& path) {
-    int64_t n = 0;
-    const auto file = shards::SafetensorsFile::read(path);
-    for (const auto& t : file.value().tensors()) {
-      int64_t k = 1;
-      for (int64_t d : t.shape) k *= d;
-      n += k;
-    }
-    return n;
-  };
   for (const auto& [run, ckpt] : {std::pair(ft, rf.value().last_checkpoint), std::pair(ata, ata.run_dir + "/step-0000020")}) {
     auto fc = final_model_config(run);
     ASSERT_TRUE(fc.ok()) << fc.status().to_string();
     EXPECT_EQ(fc->kind, run.stage == "finetune" ? ModelKind::kLpg : ModelKind::kAta);
     EXPECT_EQ(fc->S, run.stage == "finetune" ? 5 : 0);
-    EXPECT_EQ(parameter_count(*fc), file_values(ckpt + "/model.safetensors")) << run.stage;
+    EXPECT_EQ(parameter_count(*fc), shards::SafetensorsFile::read(ckpt + "/model.safetensors").value().values())
+        << run.stage;
   }
   ModelConfig wider = final_model_config(ft).value();
   const int64_t at_preset = parameter_count(wider);

@@ -287,8 +287,11 @@ Result<std::map<std::string, json>> equal_parameter_widths(const ExperimentConfi
         hi = mid - 1;
     }
     int d = lo * step;
-    if (std::abs(count_at(d + step) - target) < std::abs(count_at(d) - target)) d += step;
-    const int64_t n = count_at(d);
+    int64_t n = count_at(d);
+    if (const int64_t above = count_at(d + step); std::abs(above - target) < std::abs(n - target)) {
+      d += step;
+      n = above;
+    }
     if (n <= 0) return internal_error("equal_parameters: no " + m.method + " model of width " + std::to_string(d));
     widths[m.method] = {{"d", d}};
     char line[200];
@@ -314,13 +317,7 @@ std::string rel(const std::string& p, const std::string& root) {
 // The number of values in a checkpoint's model file (every tensor).
 Result<int64_t> checkpoint_parameters(const std::string& checkpoint_dir) {
   ROLD_ASSIGN_OR_RETURN(shards::SafetensorsFile f, shards::SafetensorsFile::read(checkpoint_dir + "/model.safetensors"));
-  int64_t n = 0;
-  for (const auto& t : f.tensors()) {
-    int64_t k = 1;
-    for (int64_t d : t.shape) k *= d;
-    n += k;
-  }
-  return n;
+  return f.values();
 }
 
 // A cell's policy in closed loop under the configuration's protocol, with a given sampler.

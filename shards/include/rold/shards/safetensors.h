@@ -34,6 +34,8 @@ class SafetensorsFile {
   const std::map<std::string, std::string>& metadata() const { return metadata_; }
   const std::vector<TensorInfo>& tensors() const { return tensors_; }  // by name
   const TensorInfo* find(const std::string& name) const;
+  // The number of values of every tensor together (a model file's parameter count).
+  int64_t values() const;
   std::string_view data(const TensorInfo& t) const;
 
  private:
