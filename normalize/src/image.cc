@@ -395,6 +395,14 @@ cv::Mat center_crop_resize(const cv::Mat& image, int size) {
   return out;
 }
 
+cv::Mat shift_image(const cv::Mat& image, int dx, int dy) {
+  const int px = std::abs(dx), py = std::abs(dy);
+  cv::Mat padded;
+  cv::copyMakeBorder(image, padded, py, py, px, px, cv::BORDER_REPLICATE);
+  // Output pixel (x, y) is input (x - dx, y - dy): padded (x - dx + px, y - dy + py).
+  return padded(cv::Rect(px - dx, py - dy, image.cols, image.rows)).clone();
+}
+
 // ---- the JPEG path in YCbCr planes -----------------------------------------------
 
 namespace {

@@ -53,6 +53,11 @@ Status ObservationTransform::load_image(const SourceImage& image) {
   return {};
 }
 
+void ObservationTransform::shift(int dx, int dy) {
+  if (planes_) pixels_ = to_bgr(planes_image_), planes_ = false;
+  pixels_ = shift_image(pixels_, dx, dy);
+}
+
 Result<std::string> ObservationTransform::jpeg() const {
   return planes_ ? encode_jpeg(planes_image_, settings_.jpeg_quality) : encode_jpeg(pixels_, settings_.jpeg_quality);
 }

@@ -27,8 +27,10 @@ for t in $targets; do
   # within seconds (docs/reliability.md): robomimic's libFuzzer run is fuzz_hours.sh's, not
   # this test's, which would fail on libhdf5 at random.
   if [ "$t" = robomimic ]; then echo "== $t: no libFuzzer run here (libhdf5; tests/reliability/fuzz_hours.sh)"; continue; fi
-  echo "== $t: libFuzzer for $seconds s"
-  if "$build/tree/${t}_fuzz" -max_total_time="$seconds" -timeout=10 -rss_limit_mb=2048 -max_len=65536 \
+  # A fixed -seed: each run walks the same sequence of mutations, so what it finds (within
+  # SECONDS' prefix of it) reproduces; the random search is fuzz_hours.sh's.
+  echo "== $t: libFuzzer for $seconds s (seed 1)"
+  if "$build/tree/${t}_fuzz" -seed=1 -max_total_time="$seconds" -timeout=10 -rss_limit_mb=2048 -max_len=65536 \
        -print_final_stats=1 -artifact_prefix="$build/artifacts/$t-" "$corpus/new" "$corpus/seeds" $kept \
        > "$build/$t.log" 2>&1; then
     grep -E "^(#[0-9]+ *DONE|stat::number_of_executed_units|stat::peak_rss_mb)" "$build/$t.log"

@@ -2,6 +2,7 @@
 
 #include <unistd.h>
 
+#include <algorithm>
 #include <cstdio>
 #include <cstdlib>
 #include <fstream>
@@ -35,6 +36,23 @@ TEST(Image, CropKeepsTheCenterUndistorted) {
   ASSERT_EQ(out.cols, 10);
   for (int y = 0; y < 10; ++y)
     for (int x = 0; x < 10; ++x) EXPECT_EQ(out.at<cv::Vec3b>(y, x), cv::Vec3b(0, 255, 0));
+}
+
+// Output pixel (x, y) is input (x - dx, y - dy), clamped to the image (the border replicated).
+TEST(Image, ShiftImageMovesThePixelsAndReplicatesTheBorder) {
+  cv::Mat img(6, 8, CV_8UC3);
+  for (int y = 0; y < img.rows; ++y)
+    for (int x = 0; x < img.cols; ++x) img.at<cv::Vec3b>(y, x) = cv::Vec3b(uint8_t(x), uint8_t(y), uint8_t(10 * x + y));
+  for (auto [dx, dy] : std::vector<std::pair<int, int>>{{0, 0}, {2, 0}, {0, -3}, {-4, 5}, {7, -5}}) {
+    cv::Mat out = shift_image(img, dx, dy);
+    ASSERT_EQ(out.size(), img.size());
+    ASSERT_EQ(out.type(), img.type());
+    for (int y = 0; y < img.rows; ++y)
+      for (int x = 0; x < img.cols; ++x) {
+        const int sx = std::clamp(x - dx, 0, img.cols - 1), sy = std::clamp(y - dy, 0, img.rows - 1);
+        ASSERT_EQ(out.at<cv::Vec3b>(y, x), img.at<cv::Vec3b>(sy, sx)) << dx << "," << dy << " at " << x << "," << y;
+      }
+  }
 }
 
 TEST(Image, AreaDownscaleMatchesOpenCv) {

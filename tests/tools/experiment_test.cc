@@ -34,6 +34,10 @@ TEST(Experiment, ConfigurationIsReadAndChecked) {
   EXPECT_EQ(c->demos_ph, 200);  // robomimic's counts by default
   EXPECT_EQ(c->demos_mh, 300);
   EXPECT_TRUE(c->multi_task);
+  EXPECT_EQ(c->image_shift, 0);
+  auto shifted = ExperimentConfig::from_yaml_text(std::string(kConfig) + "image_shift: 10\n", "s.yaml");
+  ASSERT_TRUE(shifted.ok()) << shifted.status().to_string();
+  EXPECT_EQ(shifted->image_shift, 10);
   auto bad = ExperimentConfig::from_yaml_text(
       "methods: [rold, vq_bet]\ntasks: [lift, fly]\ndata: [ph, xh]\neval: {episodez: 3}\n", "b.yaml");
   ASSERT_FALSE(bad.ok());

@@ -6,6 +6,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <filesystem>
@@ -14,7 +15,12 @@
 #include <set>
 #include <thread>
 
+#include "rold/normalize/encoder.h"
+#include "rold/normalize/image.h"
+#include "rold/normalize/observation.h"
+#include "rold/normalize/sections.h"
 #include "rold/normalize/stats.h"
+#include "rold/shards/reader.h"
 #include "rold/shards/synthetic.h"
 #include "rold/shards/writer.h"
 #include "shards/testing.h"
@@ -263,6 +269,151 @@ TEST_F(DataTest, AllViewsGivesEveryViewsFeatureInOrder) {
   auto one = open_ok(options());
   ASSERT_TRUE(one);
   EXPECT_EQ(one->views_per_sample(), 1);
+}
+
+// data.image_shift: a set whose views store 32x32 JPEGs (a pattern of episode, view and step)
+// beside the synthetic features, with the ingest section of the built-in encoder.
+Status write_jpeg_set(const std::string& root, bool jpegs, bool ingest_section = true) {
+  auto w = shards::ShardSetWriter::create(root, {});
+  if (!w.ok()) return w.status();
+  shards::SyntheticOptions o;
+  o.subset = "a";
+  o.min_steps = 6;
+  o.max_steps = 10;
+  o.views = 2;
+  o.images = jpegs;
+  o.feature_dim = 512;
+  o.state_dim = 3;
+  o.language_embedding_dim = 0;
+  o.image_encoder = [](uint64_t id, int v, int64_t t) {
+    cv::Mat img(32, 32, CV_8UC3);
+    for (int y = 0; y < 32; ++y)
+      for (int x = 0; x < 32; ++x)
+        img.at<cv::Vec3b>(y, x) = cv::Vec3b(uint8_t((x * 7 + y * 3 + id * 11 + t * 5 + v * 50) % 256),
+                                            uint8_t(x * 8), uint8_t((y * 8 + 40 * t) % 256));
+    return normalize::encode_jpeg(img, 95).value();
+  };
+  shards::Episode e;
+  for (int i = 0; i < 12; ++i) {
+    shards::make_synthetic_episode(static_cast<uint64_t>(i), o, &e);
+    ROLD_RETURN_IF_ERROR((*w)->add(e));
+  }
+  (*w)->set_section("a", "normalization", normalization_json("downstream"));
+  if (ingest_section) {
+    normalize::IngestSection ing;
+    ing.image_encoder = normalize::make_builtin_image_encoder()->name();
+    ing.image_size = 32;
+    ing.complete = true;
+    (*w)->set_section("a", normalize::IngestSection::kName, ing.to_json());
+  }
+  return (*w)->finish();
+}
+
+// Every training row's feature is the built-in encoder's on its own step's stored JPEG moved
+// by some (dx, dy) in [-3, 3]^2, the shifts vary, the stream is a function of the seed and
+// resumes exactly; validation and episode windows keep the stored features.
+TEST_F(DataTest, ImageShiftEncodesTheShiftedStoredJpegsOfTrainingWindowsOnly) {
+  ASSERT_TRUE(write_jpeg_set(dir_.path(), true).ok());
+  WindowOptions o = options();
+  o.all_views = true;
+  o.image_shift = 3;
+  auto s = open_ok(o);
+  ASSERT_TRUE(s);
+  EXPECT_EQ(s->describe()["options"]["image_shift"], 3);
+  Batch b;
+  ASSERT_TRUE(s->next(24, &b).ok());
+  ASSERT_EQ(b.F, 512);
+  ASSERT_EQ(b.V, 2);
+
+  // The expected features, by the ingest's transform rebuilt here.
+  normalize::ObservationSettings settings;
+  settings.image_size = 32;
+  settings.text_encoder = "source";
+  auto tr = normalize::ObservationTransform::create(settings);
+  ASSERT_TRUE(tr.ok()) << tr.status().to_string();
+  auto sets = shards::ShardSet::open(dir_.path());
+  ASSERT_TRUE(sets.ok());
+  std::set<std::pair<int, int>> shifts;
+  std::vector<float> want(512);
+  shards::Episode e;
+  for (int r = 0; r < b.B; ++r) {
+    ASSERT_TRUE((*sets)->read_episode("a", b.episode[r], &e).ok());
+    for (int v = 0; v < 2; ++v) {
+      const float* got = &b.img[(size_t(r) * 2 + v) * 512];
+      int found = 0;
+      for (int dy = -3; dy <= 3; ++dy)
+        for (int dx = -3; dx <= 3; ++dx) {
+          normalize::SourceImage src;
+          src.bytes = e.views[v].jpeg[b.start[r]];
+          src.format = "jpeg";
+          ASSERT_TRUE((*tr)->load_image(src).ok());
+          if (dx != 0 || dy != 0) (*tr)->shift(dx, dy);
+          ASSERT_TRUE((*tr)->feature(want.data()).ok());
+          if (std::equal(want.begin(), want.end(), got)) ++found, shifts.insert({dx, dy});
+        }
+      ASSERT_EQ(found, 1) << "row " << r << " view " << v << ": one shift in [-3, 3]^2 gives its feature";
+    }
+  }
+  EXPECT_GE(shifts.size(), 10u) << "48 windows' images drew " << shifts.size() << " distinct shifts";
+
+  // The same seed, the same stream; seek resumes it.
+  auto again = open_ok(o);
+  ASSERT_TRUE(again);
+  Batch b2, b3;
+  ASSERT_TRUE(again->next(24, &b2).ok());
+  EXPECT_EQ(b2.img, b.img);
+  ASSERT_TRUE(again->next(5, &b2).ok());
+  const SamplerPosition at = again->position();
+  ASSERT_TRUE(again->next(7, &b2).ok());
+  ASSERT_TRUE(again->seek(at).ok());
+  ASSERT_TRUE(again->next(7, &b3).ok());
+  EXPECT_EQ(b3.img, b2.img);
+
+  // Validation and episode windows: the stored (synthetic) features, t + 256 view.
+  auto stored = [](const Batch& x) {
+    for (int r = 0; r < x.B; ++r)
+      for (int v = 0; v < 2; ++v) ASSERT_EQ(x.img[(size_t(r) * 2 + v) * 512], float(x.start[r] + 256 * v)) << r;
+  };
+  auto val = s->validation(16, 20);
+  ASSERT_TRUE(val.ok()) << val.status().to_string();
+  ASSERT_FALSE(val.value().empty());
+  for (const auto& vb : val.value()) stored(vb);
+  Batch ep;
+  ASSERT_TRUE(s->episode_windows(0, 0, &ep).ok());
+  stored(ep);
+
+  // Off (0), the stored features in training too.
+  o.image_shift = 0;
+  auto off = open_ok(o);
+  ASSERT_TRUE(off);
+  ASSERT_TRUE(off->next(8, &b).ok());
+  stored(b);
+  EXPECT_FALSE(off->describe()["options"].contains("image_shift"));
+}
+
+TEST_F(DataTest, ImageShiftNeedsTheJpegsAnEncoderAndAShiftBelowHalfTheImage) {
+  auto refused = [&](const std::string& root, int shift, const std::string& what, const std::string& key) {
+    WindowOptions o = options();
+    o.shards = {root};
+    o.image_shift = shift;
+    auto s = WindowSampler::open(o);
+    ASSERT_FALSE(s.ok()) << what;
+    EXPECT_NE(s.status().message().find(what), std::string::npos) << s.status().to_string();
+    EXPECT_EQ(s.status().key(), key) << s.status().to_string();
+  };
+  const std::string with = dir_.path() + "/with", without = dir_.path() + "/without", bare = dir_.path() + "/bare";
+  ASSERT_TRUE(write_jpeg_set(with, true).ok());
+  ASSERT_TRUE(write_jpeg_set(without, false).ok());
+  ASSERT_TRUE(write_jpeg_set(bare, true, false).ok());
+  refused(with, -1, "image_shift must be 0 (off) or a number of pixels, got -1", "data.image_shift");
+  refused(with, 16, "data.image_shift 16 is not below half the 32-pixel stored image", "data.image_shift");
+  refused(without, 2, "subset 'a': data.image_shift needs the stored JPEGs, and view 'image' has none",
+          "steps/observation/image/jpeg");
+  refused(bare, 2, "subset 'a': data.image_shift: no ingest section in the manifest", "data.image_shift");
+  WindowOptions o = options();
+  o.shards = {with};
+  o.image_shift = 15;
+  EXPECT_TRUE(open_ok(o));
 }
 
 TEST_F(DataTest, AllViewsNeedsTheSameNumberOfViews) {

@@ -505,6 +505,15 @@ TEST(Run, ConfigurationErrorsNameTheKey) {
   EXPECT_TRUE(mean.value().lpg_on_mean);
   EXPECT_EQ(mean.value().to_json()["train"]["lpg_latent"], "mean");
   EXPECT_FALSE(ok.value().to_json()["train"].contains("lpg_latent"));  // the default leaves fingerprints alone
+  auto shift = RunConfig::from_yaml_text("run: r\ndata: {shards: s, image_shift: 10}\n", "t.yaml");
+  ASSERT_TRUE(shift.ok()) << shift.status().to_string();
+  EXPECT_EQ(shift->data.image_shift, 10);
+  EXPECT_EQ(shift->to_json()["data"]["image_shift"], 10);
+  EXPECT_FALSE(ok.value().to_json()["data"].contains("image_shift"));
+  auto negative = RunConfig::from_yaml_text("run: r\ndata: {shards: s, image_shift: -2}\n", "t.yaml");
+  ASSERT_FALSE(negative.ok());
+  EXPECT_NE(negative.status().message().find("data.image_shift must be >= 0"), std::string::npos)
+      << negative.status().to_string();
   auto lpg = RunConfig::from_yaml_text("run: r\nstage: lpg\ndata: {shards: s}\n", "t.yaml");
   ASSERT_FALSE(lpg.ok());
   EXPECT_NE(lpg.status().message().find("init.ata"), std::string::npos);

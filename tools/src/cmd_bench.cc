@@ -116,11 +116,16 @@ void add_ingest(CLI::App& parent, Action* action) {
 
 void add_data(CLI::App& parent, Action* action) {
   auto d = std::make_shared<bench::DataBenchOptions>();
-  CLI::App* c = parent.add_subcommand("data", "Window-sampler throughput (windows/s of next()) on a synthetic set");
+  CLI::App* c = parent.add_subcommand("data", "Window-sampler throughput (windows/s of next()) on a synthetic set or --shards");
   c->add_option("--episodes", d->episodes, "Episodes per subset (2 subsets)")->check(CLI::PositiveNumber);
   c->add_option("--batch", d->batch, "Windows per batch")->check(CLI::PositiveNumber);
   c->add_option("--batches", d->batches, "Batches per run")->check(CLI::PositiveNumber);
   c->add_option("--runs", d->runs, "Runs; the median is reported")->check(CLI::PositiveNumber);
+  c->add_option("--shards", d->shards, "Sample this shard set instead of the synthetic one");
+  c->add_option("--subsets", d->subsets, "Subsets of --shards (default: all)");
+  c->add_flag("--all-views", d->all_views, "Every view's feature per window (data.all_views)");
+  c->add_option("--image-shift", d->image_shift, "Random-shift augmentation in pixels (data.image_shift)")
+      ->check(CLI::NonNegativeNumber);
   c->callback([d, action] { *action = [d] { return to_exit_code("bench data", bench::run_data_bench(*d)); }; });
 }
 

@@ -9,6 +9,7 @@
 #include <string_view>
 #include <thread>
 
+#include "rold/normalize/observation.h"
 #include "rold/normalize/sections.h"
 #include "rold/normalize/stats.h"
 #include "rold/shards/reader.h"
@@ -83,13 +84,17 @@ struct WindowSampler::Impl {
     std::vector<uint32_t> steps;        // T of episode k
     std::vector<uint64_t> train, val;   // episode indices k
     std::vector<uint64_t> train_cum;    // cumulative T over `train`
+    // image_shift > 0: the ingest's transform, which encodes the shifted stored JPEGs.
+    std::unique_ptr<normalize::ObservationTransform> shift_transform;
   };
-  // A planned window: episode `k` of subset `s`, start step, view index.
+  // A planned window: episode `k` of subset `s`, start step, view index; with image_shift,
+  // the seed of its images' shifts (0: the stored features).
   struct Plan {
     int s = 0;
     uint64_t k = 0;
     int64_t start = 0;
     int view = 0;
+    uint64_t shift_seed = 0;
   };
   // Windows, materialized (the only thing kept of the episodes read).
   struct Block {
@@ -111,6 +116,7 @@ struct WindowSampler::Impl {
   std::vector<std::shared_ptr<shards::ShardSet>> sets;  // one per root, in opt.shards order
   int h = 0, F = 0, E = 0, S = 0, V = 1;
   std::vector<Subset> subs;
+  mutable std::mutex shift_mu;  // the subsets' shift_transform
   std::vector<SubsetStats> stats;
   std::vector<double> weight_cum;
   json skipped = json::array();
@@ -160,6 +166,7 @@ struct WindowSampler::Impl {
         p.k = k;
         p.start = static_cast<int64_t>(uniform_below(rng, T));
         p.view = static_cast<int>(uniform_below(rng, sub.views.size()));
+        if (opt.image_shift > 0) p.shift_seed = rng.next_u64() | 1;
         plan.push_back(p);
       }
     }
@@ -193,7 +200,7 @@ struct WindowSampler::Impl {
       const Subset& sub = subs[first.s];
       ROLD_RETURN_IF_ERROR(prepare_episode(sub, first.k, &e, &views));
       for (; i < order.size() && plan[order[i]].s == first.s && plan[order[i]].k == first.k; ++i)
-        cut_window(sub, first.s, first.k, e, views, plan[order[i]].start, plan[order[i]].view, order[i], out);
+        ROLD_RETURN_IF_ERROR(cut_window(sub, e, views, plan[order[i]], order[i], out));
     }
     return {};
   }
@@ -221,10 +228,11 @@ struct WindowSampler::Impl {
     return {};
   }
 
-  void cut_window(const Subset& sub, int s, uint64_t k, const shards::Episode& e,
-                  const std::vector<const shards::EpisodeView*>& views, int64_t start, int view, int row,
-                  Block* out) const {
-    const int64_t T = e.num_steps;
+  Status cut_window(const Subset& sub, const shards::Episode& e, const std::vector<const shards::EpisodeView*>& views,
+                    const Plan& p, int row, Block* out) const {
+    const int s = p.s;
+    const uint64_t k = p.k;
+    const int64_t start = p.start, T = e.num_steps;
     float* act = out->actions.data() + size_t(row) * h * kA;
     float* msk = out->mask.data() + size_t(row) * h * kA;
     for (int j = 0; j < h; ++j) {
@@ -237,7 +245,12 @@ struct WindowSampler::Impl {
     }
     float* img = out->img.data() + size_t(row) * V * F;
     for (int v = 0; v < V; ++v) {  // V == 1: the drawn view; else every view in order
-      const uint16_t* feat = views[V == 1 ? view : v]->feature.data() + size_t(start) * F;
+      const shards::EpisodeView& ev = *views[V == 1 ? p.view : v];
+      if (p.shift_seed != 0) {
+        ROLD_RETURN_IF_ERROR(shifted_feature(sub, k, ev, start, splitmix64(p.shift_seed + v), img + size_t(v) * F));
+        continue;
+      }
+      const uint16_t* feat = ev.feature.data() + size_t(start) * F;
       for (int f = 0; f < F; ++f) img[size_t(v) * F + f] = shards::half_to_float(feat[f]);
     }
     if (S > 0) std::memcpy(&out->state[size_t(row) * S], &e.state[size_t(start) * S], sizeof(float) * S);
@@ -249,6 +262,26 @@ struct WindowSampler::Impl {
     if (!e.language_instruction.empty())
       out->instruction[row] = e.language_instruction[std::min<size_t>(size_t(start), e.language_instruction.size() - 1)];
     out->skill[row] = e.skill;
+    return {};
+  }
+
+  // The feature of step t's stored JPEG of view ev moved by the shift that r draws.
+  Status shifted_feature(const Subset& sub, uint64_t k, const shards::EpisodeView& ev, int64_t t, uint64_t r,
+                         float* out) const {
+    const uint64_t n = 2 * static_cast<uint64_t>(opt.image_shift) + 1;
+    const int dx = static_cast<int>(r % n) - opt.image_shift, dy = static_cast<int>((r >> 32) % n) - opt.image_shift;
+    const std::string where = "subset '" + sub.name + "' episode " + std::to_string(k) + " view '" + ev.name +
+                              "' step " + std::to_string(t) + ": ";
+    if (static_cast<size_t>(t) >= ev.jpeg.size())
+      return data_error(where + "no stored JPEG to shift (data.image_shift)").at_key(shards::keys::view_jpeg(ev.name));
+    normalize::ObservationTransform& tr = *sub.shift_transform;
+    std::lock_guard<std::mutex> lk(shift_mu);  // one transform per subset, not thread-safe
+    normalize::SourceImage src;
+    src.bytes = ev.jpeg[static_cast<size_t>(t)];
+    src.format = "jpeg";
+    if (Status st = tr.load_image(src); !st.ok()) return data_error(where + st.message()).at_key(shards::keys::view_jpeg(ev.name));
+    if (dx != 0 || dy != 0) tr.shift(dx, dy);
+    return tr.feature(out);
   }
 
   Built build(uint64_t b) const {
@@ -449,6 +482,9 @@ struct WindowSampler::Impl {
     if (o.block_episodes < 1 || o.windows_per_episode < 1)
       return invalid_argument("block_episodes and windows_per_episode must be at least 1");
     if (!(o.val_fraction >= 0 && o.val_fraction <= 1)) return invalid_argument("val_fraction must be in [0, 1]");
+    if (o.image_shift < 0)
+      return invalid_argument("image_shift must be 0 (off) or a number of pixels, got " + std::to_string(o.image_shift))
+          .at_key("data.image_shift");
     h = o.horizon;
     block_windows = static_cast<uint64_t>(o.block_episodes) * static_cast<uint64_t>(o.windows_per_episode);
     if (o.shards.empty()) return invalid_argument("no shard set to sample (data.shards is empty)");
@@ -517,6 +553,7 @@ struct WindowSampler::Impl {
       sub.views = shards::feature_views(info.schema);  // all_views: the image tokens' order
       if (sub.views.empty())
         return subset_error(name, "no view with features (steps/observation/<view>/feature)");
+      if (o.image_shift > 0) ROLD_RETURN_IF_ERROR(open_shift_transform(name, *sections, info.schema, sub_f, &sub));
       if (o.all_views) {
         if (V_from.empty()) {
           V = static_cast<int>(sub.views.size());
@@ -612,6 +649,38 @@ struct WindowSampler::Impl {
     return {};
   }
 
+  // The ingest's transform of subset `name` for data.image_shift, checked against its shards:
+  // the JPEG of every view stored, the encoder's dimension the stored one's.
+  Status open_shift_transform(const std::string& name, const normalize::SubsetSections& sections,
+                              const shards::Schema& schema, int sub_f, Subset* sub) const {
+    if (!sections.ingest) return subset_error(name, "data.image_shift: no ingest section in the manifest").at_key("data.image_shift");
+    ROLD_ASSIGN_OR_RETURN(normalize::ObservationSettings settings, sections.ingest->observation());
+    if (settings.image_encoder == "none")
+      return subset_error(name, "data.image_shift: ingested without an image encoder").at_key("data.image_shift");
+    if (2 * opt.image_shift >= settings.image_size)
+      return subset_error(name, "data.image_shift " + std::to_string(opt.image_shift) + " is not below half the " +
+                                    std::to_string(settings.image_size) + "-pixel stored image")
+          .at_key("data.image_shift");
+    for (const std::string& view : sub->views) {
+      const std::string key = shards::keys::view_jpeg(view);
+      bool stored = false;
+      for (const shards::KeySpec& ks : schema) stored |= ks.key == key;
+      if (!stored)
+        return subset_error(name, "data.image_shift needs the stored JPEGs, and view '" + view +
+                                      "' has none (ingested with keep_jpeg: false)")
+            .at_key(key);
+    }
+    settings.text_encoder = "source";  // images only
+    auto tr = normalize::ObservationTransform::create(settings);
+    if (!tr.ok()) return subset_error(name, "data.image_shift: " + tr.status().message()).at_key("data.image_shift");
+    if ((*tr)->feature_dim() != sub_f)
+      return subset_error(name, "data.image_shift: image encoder " + settings.image_encoder + " gives " +
+                                    std::to_string((*tr)->feature_dim()) + " values, the shards store " + std::to_string(sub_f))
+          .at_key("data.image_shift");
+    sub->shift_transform = std::move(*tr);
+    return {};
+  }
+
   json describe() const {
     json subsets = json::array();
     for (size_t s = 0; s < subs.size(); ++s) {
@@ -628,7 +697,7 @@ struct WindowSampler::Impl {
     }
     json weights = json::object();
     for (const auto& [name, w] : opt.weights) weights[name] = w;
-    return {{"shards", shard_roots_json(opt.shards)},
+    json d = {{"shards", shard_roots_json(opt.shards)},
             {"horizon", h},
             {"action_dim", kA},
             {"feature_dim", F},
@@ -646,6 +715,8 @@ struct WindowSampler::Impl {
               {"windows_per_episode", opt.windows_per_episode},
               {"block_windows", block_windows},
               {"seed", opt.seed}}}};
+    if (opt.image_shift > 0) d["options"]["image_shift"] = opt.image_shift;  // (absent: off, as before it existed)
+    return d;
   }
 };
 

@@ -123,6 +123,7 @@ Result<RunConfig> RunConfig::from_yaml_text(const std::string& text, const std::
       g.get("val_fraction", &c.data.val_fraction);
       g.get("use_state", &c.data.use_state);
       g.get("all_views", &c.data.all_views);
+      g.get("image_shift", &c.data.image_shift);
       g.get("block_episodes", &c.data.block_episodes);
       g.get("windows_per_episode", &c.data.windows_per_episode);
     }
@@ -234,6 +235,7 @@ Status RunConfig::validate() const {
   if (stage == "finetune" && finetune_ata_steps == 0)
     return invalid_argument("train.finetune_ata_steps must be > 0 or -1");
   if (data.horizon <= 0) return invalid_argument("data.horizon must be > 0");
+  if (data.image_shift < 0) return invalid_argument("data.image_shift must be >= 0 (0: off)");
   if (!(optim.peak_lr > 0)) return invalid_argument("optim.peak_lr must be > 0");
   if (optim.warmup < 0) return invalid_argument("optim.warmup must be >= 0");
   if (log_every <= 0 || validate_every <= 0 || checkpoint_every <= 0)
@@ -281,6 +283,7 @@ json RunConfig::to_json() const {
   // Keys a run of the first stages (ata, lpg, finetune) did not have are written only when
   // set, so that such a run's fingerprint stays what it was.
   if (data.all_views) d["all_views"] = true;
+  if (data.image_shift != 0) d["image_shift"] = data.image_shift;
   json init = {{"ata", init_ata}, {"lpg", init_lpg}};
   if (!init_model.empty()) init["model"] = init_model;
   json train = {{"batch", batch}, {"steps", steps}, {"finetune_ata_steps", finetune_ata_steps}, {"log_every", log_every}};

@@ -49,6 +49,9 @@ Status time_runs(const DataBenchOptions& opt, const std::string& root) {
   for (int run = 0; run < opt.runs; ++run) {
     trainer::WindowOptions o;
     o.shards = {root};
+    o.subsets = opt.subsets;
+    o.all_views = opt.all_views;
+    o.image_shift = opt.image_shift;
     o.seed = uint64_t(run + 1);
     ROLD_ASSIGN_OR_RETURN(auto s, trainer::WindowSampler::open(o));
     trainer::Batch b;
@@ -56,8 +59,9 @@ Status time_runs(const DataBenchOptions& opt, const std::string& root) {
     for (int i = 0; i < opt.batches; ++i) ROLD_RETURN_IF_ERROR(s->next(opt.batch, &b));
     double sec = seconds_since(t0);
     rates.push_back(double(opt.batch) * opt.batches / sec);
-    std::printf("run %d: %.0f windows/s (%d batches of %d, h 16, F 512, E 512)\n", run, rates.back(), opt.batches,
-                opt.batch);
+    std::printf("run %d: %.0f windows/s (%d batches of %d, h %d, F %d, V %d, E %d, image_shift %d)\n", run,
+                rates.back(), opt.batches, opt.batch, s->horizon(), s->feature_dim(), s->views_per_sample(),
+                s->lang_dim(), opt.image_shift);
   }
   std::printf("median: %.0f windows/s\n", median(rates));
   return {};
@@ -66,6 +70,7 @@ Status time_runs(const DataBenchOptions& opt, const std::string& root) {
 }  // namespace
 
 Status run_data_bench(const DataBenchOptions& opt) {
+  if (!opt.shards.empty()) return time_runs(opt, opt.shards);
   const std::string root =
       (std::filesystem::temp_directory_path() / ("rold-data-bench-" + std::to_string(::getpid()))).string();
   std::filesystem::remove_all(root);

@@ -92,6 +92,7 @@ Result<ExperimentConfig> ExperimentConfig::from_yaml_text(const std::string& tex
     f.get("demos_mh", &c.demos_mh);
     f.get("multi_task", &c.multi_task);
     f.get("all_views", &c.all_views);
+    f.get("image_shift", &c.image_shift);
     f.get("equal_parameters", &c.equal_parameters);
     f.get("registry", &c.registry);
     read_train(f, "pretrain", &c.pretrain, &problems);

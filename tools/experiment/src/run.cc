@@ -219,6 +219,7 @@ class Planner {
     c.data.subsets = subsets;
     c.data.use_state = true;
     c.data.all_views = cfg_.all_views;
+    c.data.image_shift = cfg_.image_shift;
     apply_model(m, &c);
     c.lpg_kind = m.lpg_kind;
     const int64_t ata_steps = cfg_.finetune.ata_steps < 0 ? cfg_.finetune.steps : cfg_.finetune.ata_steps;

@@ -33,6 +33,11 @@ CropRect center_crop_rect(int width, int height);
 // Center-crops to the shorter edge, then resizes to size x size (INTER_AREA).
 cv::Mat center_crop_resize(const cv::Mat& image, int size);
 
+// The image moved by (dx, dy) pixels (positive: right, down), the uncovered border replicated
+// from the edge, the same size: the random-shift augmentation of training (DrQ's pad-and-crop,
+// robomimic's crop randomizer). |dx| and |dy| must be below the image's sides.
+cv::Mat shift_image(const cv::Mat& image, int dx, int dy);
+
 // INTER_AREA downscaling of an 8-bit 3-channel image (each output pixel the overlap-weighted
 // mean of the input pixels it covers), separable; matches cv::resize(INTER_AREA) within 1
 // level and is several times faster for non-integer ratios such as 256 -> 224.

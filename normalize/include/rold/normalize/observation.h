@@ -67,6 +67,9 @@ class ObservationTransform {
   // image: YCbCr 4:2:0 JPEGs in their own planes (crop_resize_jpeg), everything else as
   // pixels. An image that cannot be decoded is a data error saying why.
   Status load_image(const SourceImage& image);
+  // Moves the current image by (dx, dy) pixels, its border replicated (shift_image): the
+  // training-time augmentation of a stored image, then encoded by feature().
+  void shift(int dx, int dy);
   // The current image as the stored JPEG (settings().jpeg_quality).
   Result<std::string> jpeg() const;
   // The frozen feature of the current image: feature_dim() float16 values, as the shards

@@ -54,6 +54,13 @@ struct WindowOptions {
   // (fine-tuning on a downstream set whose subsets have the same number of views: the model
   // then reads one image token per view, as robomimic's policies read both cameras).
   bool all_views = false;
+  // Random-shift augmentation (DrQ's pad-and-crop, robomimic's crop randomizer; DP and ACT
+  // train with it): each training window's image feature is computed afresh from the stored
+  // JPEG, moved by (dx, dy) drawn uniformly in [-image_shift, image_shift]^2 pixels of the
+  // stored square (border replicated), by the ingest's own image encoder (the manifest's
+  // name and checksum). Validation and episode windows, and evaluation, keep the stored
+  // features. 0: off (the stored features only). Needs the JPEGs (keep_jpeg) in the shards.
+  int image_shift = 0;
   int block_episodes = 32;
   int windows_per_episode = 8;
   uint64_t seed = 1;

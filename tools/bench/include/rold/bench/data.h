@@ -1,7 +1,11 @@
 // `rold bench data`: throughput of trainer's window sampler (WindowSampler::next with its
 // prefetch thread) over a synthetic shard set (2 subsets, 20..60 steps, 2 views of F = 512
-// features, E = 512), far above what training consumes (docs/training.md).
+// features, E = 512), far above what training consumes (docs/training.md); or over a shard
+// set of the user's, with the sampler's view and augmentation options (data.image_shift).
 #pragma once
+
+#include <string>
+#include <vector>
 
 #include "rold/shards/status.h"
 
@@ -12,6 +16,10 @@ struct DataBenchOptions {
   int batch = 256;     // windows per next()
   int batches = 100;   // next() calls per run
   int runs = 5;        // each with its own seed; the median is reported
+  std::string shards;  // a shard set to sample instead of the synthetic one ("": synthetic)
+  std::vector<std::string> subsets;  // of `shards` (empty: all)
+  bool all_views = false;            // data.all_views
+  int image_shift = 0;               // data.image_shift
 };
 
 // Writes the set to a temporary directory, times `runs` runs of `batches` batches and prints

@@ -121,6 +121,7 @@ struct ExperimentConfig {
   int demos_ph = 200, demos_mh = 300;
   bool multi_task = true;
   bool all_views = false;  // fine-tuning reads every camera view, one image token each (data.all_views)
+  int image_shift = 0;     // fine-tuning's random-shift augmentation, every method alike (data.image_shift)
   // The equal budgets: each baseline (dp, act, lisa, with or without pre-training) is
   // given the model width d whose parameter count is nearest RoLD's at the same data (every
   // tensor of the policy's model file, RoLD's ATA encoder included, as the table reports them);
