@@ -1,10 +1,15 @@
 #include "rold/ingest/robomimic.h"
 
 #include <hdf5.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
 
 #include <algorithm>
+#include <chrono>
 #include <cstdlib>
 #include <cstring>
+#include <thread>
 
 namespace rold::ingest {
 namespace {
@@ -336,6 +341,57 @@ Status RobomimicFile::read_demo(size_t i, RawEpisode* out) {
                       gname + "/num_samples");
   }
   if (out->num_steps < 0) out->num_steps = 0;
+  return {};
+}
+
+double robomimic_check_seconds(uint64_t file_bytes) {
+  return 120.0 + static_cast<double>(file_bytes) / static_cast<double>(8 << 20);
+}
+
+Status check_robomimic_file_in_child(const std::string& path, double seconds) {
+  if (!(seconds > 0)) return {};
+  const pid_t pid = ::fork();
+  if (pid < 0) return io_error("cannot fork to check the HDF5 file: " + std::string(std::strerror(errno))).at_file(path);
+  if (pid == 0) {  // the child: read everything, then leave without running any destructor
+    auto f = RobomimicFile::open(path);
+    if (f.ok()) {
+      RawEpisode ep;
+      for (size_t i = 0; i < (*f)->demos().size(); ++i) {
+        (void)(*f)->demo_attribute(i, "seed");
+        (void)(*f)->read_demo(i, &ep);
+      }
+    }
+    ::_exit(0);
+  }
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration<double>(seconds);
+  int status = 0;
+  for (auto pause = std::chrono::milliseconds(1);; pause = std::min(pause * 2, std::chrono::milliseconds(50))) {
+    const pid_t r = ::waitpid(pid, &status, WNOHANG);
+    if (r == pid) break;
+    if (r < 0 && errno != EINTR) return io_error("waiting for the HDF5 check: " + std::string(std::strerror(errno))).at_file(path);
+    if (std::chrono::steady_clock::now() > deadline) {
+      ::kill(pid, SIGKILL);
+      while (::waitpid(pid, &status, 0) < 0 && errno == EINTR) {
+      }
+      char what[160];
+      std::snprintf(what, sizeof what,
+                    "libhdf5 did not finish reading the file within %g s (it hangs on some corrupt files): "
+                    "not ingested",
+                    seconds);
+      return data_error(what).at_file(path);
+    }
+    std::this_thread::sleep_for(pause);
+  }
+  if (WIFSIGNALED(status)) {
+    const int sig = WTERMSIG(status);
+    return data_error("libhdf5 crashed reading the file (signal " + std::to_string(sig) + ", " + ::strsignal(sig) +
+                      "): the file is corrupt; not ingested")
+        .at_file(path);
+  }
+  if (!WIFEXITED(status) || WEXITSTATUS(status) != 0)
+    return data_error("the HDF5 check of the file ended with status " + std::to_string(WEXITSTATUS(status)) +
+                      ": not ingested")
+        .at_file(path);
   return {};
 }
 

@@ -134,6 +134,30 @@ TEST(Robomimic, Errors) {
   fs::remove_all(root);
 }
 
+// The child that reads a file first: a good file (and a file HDF5 refuses with an error of
+// its own) passes, for the caller to read and report; a file libhdf5 crashes on, or that
+// outlives the deadline, is a DataError naming it. The crash input is a fuzzing find
+// (tests/fuzz/known/, docs/reliability.md).
+TEST(Robomimic, CheckInChildTurnsLibhdf5CrashesAndDeadlinesIntoErrors) {
+  std::string root = testing::fresh_dir("robomimic_child");
+  const std::string good = root + "/good.hdf5", crash = root + "/crash.hdf5";
+  write_robomimic(good, {0, 1, 2});
+  EXPECT_TRUE(check_robomimic_file_in_child(good, 30).ok());
+  std::ofstream(root + "/not.hdf5") << "plain text";
+  EXPECT_TRUE(check_robomimic_file_in_child(root + "/not.hdf5", 30).ok()) << "the read itself reports it";
+  fs::copy_file(std::string(ROLD_TEST_SOURCE_DIR) + "/tests/fuzz/known/robomimic-libhdf5-segv-accum-read", crash);
+  Status st = check_robomimic_file_in_child(crash, 30);
+  EXPECT_EQ(st.code(), StatusCode::kDataError);
+  EXPECT_EQ(st.to_string(), crash + ": libhdf5 crashed reading the file (signal 11, Segmentation fault): the file is "
+                                    "corrupt; not ingested");
+  EXPECT_TRUE(check_robomimic_file_in_child(crash, 0).ok()) << "0: no check";
+  st = check_robomimic_file_in_child(good, 1e-6);  // no full read in a microsecond
+  EXPECT_EQ(st.to_string(), good + ": libhdf5 did not finish reading the file within 1e-06 s (it hangs on some "
+                                   "corrupt files): not ingested");
+  EXPECT_DOUBLE_EQ(robomimic_check_seconds(80 << 20), 130.0);
+  fs::remove_all(root);
+}
+
 TEST(Robomimic, DownstreamPipelineKeepsTheActionDistribution) {
   std::string root = testing::fresh_dir("robomimic_pipe");
   fs::create_directories(root + "/in/lift/ph");

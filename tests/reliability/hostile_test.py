@@ -509,6 +509,35 @@ def robomimic_superblock_bitflip(ctx):
     return robomimic(ctx, lambda p: flip(p, 9, 2))
 
 
+# Files on which libhdf5 1.10 itself crashes or hangs (found by the fuzzing hours; kept in
+# tests/fuzz/known/): the child that reads each robomimic file first turns them into errors.
+KNOWN = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "fuzz", "known")
+
+
+def robomimic_known(ctx, name, *args):
+    r = robomimic(ctx, lambda p: shutil.copyfile(os.path.join(KNOWN, name), p))
+    r.args += list(args)
+    return r
+
+
+@hostile("robomimic", 2, "rold ingest: {h5}: libhdf5 crashed reading the file (signal 11, Segmentation fault): "
+                         "the file is corrupt; not ingested")
+def robomimic_libhdf5_segfaults_in_its_metadata_cache(ctx):
+    return robomimic_known(ctx, "robomimic-libhdf5-segv-accum-read")
+
+
+@hostile("robomimic", 2, "rold ingest: {h5}: libhdf5 crashed reading the file (signal 11, Segmentation fault): "
+                         "the file is corrupt; not ingested")
+def robomimic_libhdf5_segfaults_on_a_vlen_attribute(ctx):
+    return robomimic_known(ctx, "robomimic-libhdf5-vlen-negative-memcpy")
+
+
+@hostile("robomimic", 2, "rold ingest: {h5}: libhdf5 did not finish reading the file within 3 s (it hangs on some "
+                         "corrupt files): not ingested")
+def robomimic_libhdf5_hangs_on_a_global_heap(ctx):
+    return robomimic_known(ctx, "robomimic-vlen-attribute-global-heap-hang", "--hdf5-check-seconds", "3")
+
+
 @hostile("robomimic", 3, "rold ingest: {h5}: no robomimic HDF5 file for subset 'lift_ph'")
 def robomimic_file_missing_of_a_subset_asked_for(ctx):
     r = robomimic(ctx, os.remove)

@@ -58,6 +58,10 @@ void add_ingest_command(CLI::App& root, Action* action) {
   c->add_option("--text-encoder", f->options.text_encoder, "hashed, hashed:DIM, table:PATH or source");
   c->add_option("--image-size", f->options.image_size, "Side of the square output images (default 224)")
       ->check(CLI::PositiveNumber);
+  c->add_option("--hdf5-check-seconds", f->options.hdf5_check_seconds,
+                 "Deadline of the child process that reads each robomimic file first, which libhdf5's crashes and "
+                 "hangs on corrupt files cannot take down (default: 120 s + 1 s per 8 MiB; 0: no check)")
+      ->check(CLI::NonNegativeNumber);
   c->add_option("--shard-bytes", f->options.target_shard_bytes, "Target output shard size in bytes (default 256 MiB)")
       ->check(CLI::PositiveNumber);
   c->add_flag("--allow-data-loss", f->allow_data_loss,

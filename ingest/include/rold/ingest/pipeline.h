@@ -45,6 +45,10 @@ struct IngestOptions {
   // output, rank 0 holds the output's lock, gathers the ranks' statistics and writes the one
   // manifest last (docs/ingest.md "Partitioned ingest"). nullptr or one rank: one process.
   shards::Comm* comm = nullptr;
+  // robomimic files are read once in a child process first, which libhdf5's crashes and
+  // hangs on corrupt files cannot take down (check_robomimic_file_in_child): its deadline
+  // in seconds; < 0: robomimic_check_seconds of the file's size; 0: no check.
+  double hdf5_check_seconds = -1;
 };
 
 // Runs the ingest. On success returns the report (also written to <output>/report.json):

@@ -54,4 +54,17 @@ class RobomimicFile {
   std::map<std::string, std::vector<std::string>> masks_;
 };
 
+// libhdf5 1.10 (Debian's) can crash, hang or allocate without bound on a corrupt file
+// (docs/reliability.md, "libhdf5 on corrupt files"), which no check of ours can precede.
+// So before a robomimic file is read in this process, a forked child opens it and reads all
+// of it (every demo's attributes and datasets) once. A child killed by a signal, or still
+// running after `seconds` (then killed), makes the file a DataError naming it and what
+// happened; a child that finishes lets the caller go on, whatever data errors it met (the
+// caller meets them again and reports them as usual). seconds <= 0: no check. Call it
+// before starting threads that could hold locks the child needs (rold ingest: at planning).
+Status check_robomimic_file_in_child(const std::string& path, double seconds);
+// The deadline check_robomimic_file_in_child gets by default: 120 s plus 1 s per 8 MiB of
+// the file (the full read takes far less: docs/ingest.md).
+double robomimic_check_seconds(uint64_t file_bytes);
+
 }  // namespace rold::ingest
