@@ -270,16 +270,18 @@ struct WindowSampler::Impl {
                          float* out) const {
     const uint64_t n = 2 * static_cast<uint64_t>(opt.image_shift) + 1;
     const int dx = static_cast<int>(r % n) - opt.image_shift, dy = static_cast<int>((r >> 32) % n) - opt.image_shift;
-    const std::string where = "subset '" + sub.name + "' episode " + std::to_string(k) + " view '" + ev.name +
-                              "' step " + std::to_string(t) + ": ";
-    if (static_cast<size_t>(t) >= ev.jpeg.size())
-      return data_error(where + "no stored JPEG to shift (data.image_shift)").at_key(shards::keys::view_jpeg(ev.name));
+    auto error = [&](const std::string& what) {
+      return data_error("subset '" + sub.name + "' episode " + std::to_string(k) + " view '" + ev.name + "' step " +
+                        std::to_string(t) + ": " + what)
+          .at_key(shards::keys::view_jpeg(ev.name));
+    };
+    if (static_cast<size_t>(t) >= ev.jpeg.size()) return error("no stored JPEG to shift (data.image_shift)");
     normalize::ObservationTransform& tr = *sub.shift_transform;
     std::lock_guard<std::mutex> lk(shift_mu);  // one transform per subset, not thread-safe
     normalize::SourceImage src;
     src.bytes = ev.jpeg[static_cast<size_t>(t)];
     src.format = "jpeg";
-    if (Status st = tr.load_image(src); !st.ok()) return data_error(where + st.message()).at_key(shards::keys::view_jpeg(ev.name));
+    if (Status st = tr.load_image(src); !st.ok()) return error(st.message());
     if (dx != 0 || dy != 0) tr.shift(dx, dy);
     return tr.feature(out);
   }
