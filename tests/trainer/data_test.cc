@@ -273,7 +273,7 @@ TEST_F(DataTest, AllViewsGivesEveryViewsFeatureInOrder) {
 
 // data.image_shift: a set whose views store 32x32 JPEGs (a pattern of episode, view and step)
 // beside the synthetic features, with the ingest section of the built-in encoder.
-Status write_jpeg_set(const std::string& root, bool jpegs, bool ingest_section = true) {
+Status write_jpeg_set(const std::string& root, bool jpegs, bool ingest_section = true, bool garbage = false) {
   auto w = shards::ShardSetWriter::create(root, {});
   if (!w.ok()) return w.status();
   shards::SyntheticOptions o;
@@ -285,7 +285,8 @@ Status write_jpeg_set(const std::string& root, bool jpegs, bool ingest_section =
   o.feature_dim = 512;
   o.state_dim = 3;
   o.language_embedding_dim = 0;
-  o.image_encoder = [](uint64_t id, int v, int64_t t) {
+  o.image_encoder = [garbage](uint64_t id, int v, int64_t t) {
+    if (garbage) return std::string("\xff\xd8 not the rest of a JPEG");
     cv::Mat img(32, 32, CV_8UC3);
     for (int y = 0; y < 32; ++y)
       for (int x = 0; x < 32; ++x)
@@ -414,6 +415,19 @@ TEST_F(DataTest, ImageShiftNeedsTheJpegsAnEncoderAndAShiftBelowHalfTheImage) {
   o.shards = {with};
   o.image_shift = 15;
   EXPECT_TRUE(open_ok(o));
+  // A stored JPEG that does not decode: next() names the episode, view, step and key.
+  const std::string bad = dir_.path() + "/bad";
+  ASSERT_TRUE(write_jpeg_set(bad, true, true, true).ok());
+  o.shards = {bad};
+  auto s = open_ok(o);
+  ASSERT_TRUE(s);
+  Batch b;
+  Status st = s->next(4, &b);
+  ASSERT_FALSE(st.ok());
+  EXPECT_EQ(st.code(), StatusCode::kDataError);
+  EXPECT_NE(st.message().find("subset 'a' episode "), std::string::npos) << st.to_string();
+  EXPECT_NE(st.message().find("' step "), std::string::npos) << st.to_string();
+  EXPECT_EQ(st.key().rfind("steps/observation/", 0), 0u) << st.to_string();
 }
 
 TEST_F(DataTest, AllViewsNeedsTheSameNumberOfViews) {
