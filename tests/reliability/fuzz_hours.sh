@@ -14,7 +14,10 @@
 # FUZZ_FORK=1 runs each target in libFuzzer's fork mode, going on past crashes, timeouts and
 # out-of-memory inputs (each still saved in artifacts/ and counted): for robomimic, whose
 # runs libhdf5's own hangs and overflows would otherwise end within minutes
-# (docs/reliability.md); every saved input is then triaged by hand.
+# (docs/reliability.md); every saved input is then triaged by hand. FUZZ_TIMEOUT (default 10)
+# is libFuzzer's -timeout in seconds, which is wall time: on a machine whose cores other
+# work takes, a starved process can time out on an input that runs in a second alone (re-run
+# each timeout input alone before calling it a hang).
 # Exit 1 when a target crashed, leaked, timed out or failed a FUZZ_CHECK.
 set -u
 src=$(cd "$1" && pwd) build=$2 seconds=${3:-3600} runs=${4:-10000000}
@@ -38,7 +41,7 @@ for t in $targets; do
   rm -f "$out/artifacts/$t-"*
   start=$(date +%s)
   fork=; [ "${FUZZ_FORK:-0}" = 1 ] && fork="-fork=1 -ignore_crashes=1 -ignore_timeouts=1 -ignore_ooms=1"
-  nice -n 19 "$bin" -runs="$runs" -max_total_time="$seconds" -timeout=10 -rss_limit_mb=2048 -max_len=65536 $fork \
+  nice -n 19 "$bin" -runs="$runs" -max_total_time="$seconds" -timeout="${FUZZ_TIMEOUT:-10}" -rss_limit_mb=2048 -max_len=65536 $fork \
     -print_final_stats=1 -artifact_prefix="$out/artifacts/$t-" "$work" $dirs > "$out/$t.log" 2>&1
   rc=$?
   took=$(( $(date +%s) - start ))
