@@ -136,7 +136,7 @@ TEST(Robomimic, Errors) {
 
 // The child that reads a file first: a good file (and a file HDF5 refuses with an error of
 // its own) passes, for the caller to read and report; a file libhdf5 crashes on, or that
-// outlives the deadline, is a DataError naming it. The crash input is a fuzzing find
+// outlives the deadline, is a DataError naming it. The inputs are fuzzing finds
 // (tests/fuzz/known/, docs/reliability.md).
 TEST(Robomimic, CheckInChildTurnsLibhdf5CrashesAndDeadlinesIntoErrors) {
   std::string root = testing::fresh_dir("robomimic_child");
@@ -151,8 +151,10 @@ TEST(Robomimic, CheckInChildTurnsLibhdf5CrashesAndDeadlinesIntoErrors) {
   EXPECT_EQ(st.to_string(), crash + ": libhdf5 crashed reading the file (signal 11, Segmentation fault): the file is "
                                     "corrupt; not ingested");
   EXPECT_TRUE(check_robomimic_file_in_child(crash, 0).ok()) << "0: no check";
-  st = check_robomimic_file_in_child(good, 1e-6);  // no full read in a microsecond
-  EXPECT_EQ(st.to_string(), good + ": libhdf5 did not finish reading the file within 1e-06 s (it hangs on some "
+  const std::string hang = root + "/hang.hdf5";  // libhdf5 loops for ever in its global heap
+  fs::copy_file(std::string(ROLD_TEST_SOURCE_DIR) + "/tests/fuzz/known/robomimic-vlen-attribute-global-heap-hang", hang);
+  st = check_robomimic_file_in_child(hang, 1.5);
+  EXPECT_EQ(st.to_string(), hang + ": libhdf5 did not finish reading the file within 1.5 s (it hangs on some "
                                    "corrupt files): not ingested");
   EXPECT_DOUBLE_EQ(robomimic_check_seconds(80 << 20), 130.0);
   fs::remove_all(root);
