@@ -7,6 +7,8 @@
 //   <target>_replay [--iterations N] [--seed S] [--max-seconds T]   seeds + N mutations
 //                   [--corpus DIR]...   with the files of DIR (the kept corpus, regression
 //                                       inputs) replayed and mutated as seeds too
+//                   [--replay DIR]...   the files of DIR replayed, not mutated (robomimic:
+//                                       mutations of its corrupt files reach libhdf5's hangs)
 //                   [--save-last FILE]  each input written to FILE before it runs: after
 //                                       a crash or a hang, FILE holds the culprit
 //   <target>_replay FILE...                                         replay saved inputs
@@ -144,7 +146,7 @@ std::string slurp(const std::filesystem::path& p) {
 int main(int argc, char** argv) {
   uint64_t iterations = 20000, seed = 20261213;
   double max_seconds = 60;
-  std::vector<std::string> files, corpus_dirs;
+  std::vector<std::string> files, corpus_dirs, replay_dirs;
   std::string write_dir;
   for (int i = 1; i < argc; ++i) {
     std::string a = argv[i];
@@ -165,6 +167,8 @@ int main(int argc, char** argv) {
       g_save_last = value();
     else if (a == "--corpus")
       corpus_dirs.push_back(value());
+    else if (a == "--replay")
+      replay_dirs.push_back(value());
     else if (a == "--write-seeds")
       write_dir = value();
     else if (a.starts_with("-")) {
@@ -192,15 +196,19 @@ int main(int argc, char** argv) {
     return 0;
   }
   const size_t made = seeds.size();
-  for (const std::string& dir : corpus_dirs) {
+  auto read_dir = [](const std::string& dir, std::vector<std::string>* out) {
     std::vector<std::filesystem::path> kept;  // sorted: the same order on every machine
     for (const auto& e : std::filesystem::directory_iterator(dir))
       if (e.is_regular_file()) kept.push_back(e.path());
     std::sort(kept.begin(), kept.end());
-    for (const auto& p : kept) seeds.push_back(slurp(p));
-  }
+    for (const auto& p : kept) out->push_back(slurp(p));
+  };
+  for (const std::string& dir : corpus_dirs) read_dir(dir, &seeds);
+  std::vector<std::string> replayed;
+  for (const std::string& dir : replay_dirs) read_dir(dir, &replayed);
   const auto t0 = std::chrono::steady_clock::now();
   for (const std::string& s : seeds) run(s);
+  for (const std::string& s : replayed) run(s);
   Mutator m(seed);
   uint64_t done = 0;
   for (; done < iterations; ++done) {
@@ -218,7 +226,7 @@ int main(int argc, char** argv) {
   }
   const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   std::printf("%zu seeds, %zu kept inputs and %llu mutations (seed %llu) ran clean in %.2f s\n", made,
-              seeds.size() - made,
+              seeds.size() - made + replayed.size(),
               static_cast<unsigned long long>(done), static_cast<unsigned long long>(seed), secs);
   return 0;
 }

@@ -18,7 +18,8 @@ for t in $targets; do
   # between 500 and 1000: tests/fuzz/known/, docs/reliability.md.)
   iterations=20000; [ "$t" = record_reader ] && iterations=100; [ "$t" = robomimic ] && iterations=500
   kept=; [ -d "$src/tests/fuzz/corpus/$t" ] && kept=$src/tests/fuzz/corpus/$t
-  if ! "$build/tree/${t}_fuzz_replay" --iterations $iterations --max-seconds 60 ${kept:+--corpus "$kept"} \
+  how=--corpus; [ "$t" = robomimic ] && how=--replay  # its kept files replayed, not mutated (tests/fuzz/CMakeLists.txt)
+  if ! "$build/tree/${t}_fuzz_replay" --iterations $iterations --max-seconds 60 ${kept:+$how "$kept"} \
        > "$build/$t.replay.log" 2>&1; then
     tail -30 "$build/$t.replay.log"; echo "FAIL: $t replay under ASan + UBSan"; status=1; continue
   fi
