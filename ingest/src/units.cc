@@ -44,7 +44,7 @@ Status locate(const std::string& input, SubsetRun* run) {
 
 // Lists a located subset's units (and reads what the whole subset needs: the TFDS JSON
 // files, or the robomimic file's demos and metadata).
-Status add_units(int subset, SubsetRun* r, double hdf5_check_seconds, std::vector<Unit>* units) {
+Status add_units(int subset, SubsetRun* r, std::vector<Unit>* units) {
   if (r->cfg->format == "tfds") {
     ROLD_ASSIGN_OR_RETURN(TfdsDataset ds, TfdsDataset::open(r->source));
     r->tfds = std::move(ds);
@@ -62,11 +62,6 @@ Status add_units(int subset, SubsetRun* r, double hdf5_check_seconds, std::vecto
     }
     return {};
   }
-  std::error_code ec;
-  const uint64_t fbytes = fs::file_size(r->source, ec);
-  // libhdf5 may crash or hang on a corrupt file: a child reads it first (robomimic.h).
-  ROLD_RETURN_IF_ERROR(check_robomimic_file_in_child(
-      r->source, hdf5_check_seconds < 0 ? robomimic_check_seconds(fbytes) : hdf5_check_seconds));
   ROLD_ASSIGN_OR_RETURN(auto file, RobomimicFile::open(r->source));
   r->robomimic_spec = file->features();
   r->robomimic_demos = file->demos();
@@ -74,6 +69,8 @@ Status add_units(int subset, SubsetRun* r, double hdf5_check_seconds, std::vecto
   r->source_episodes = r->robomimic_demos.size();
   r->robomimic.env_args = file->env_args();
   r->robomimic.masks = file->masks();
+  std::error_code ec;
+  const uint64_t fbytes = fs::file_size(r->source, ec);
   const size_t n = r->robomimic_demos.size();
   for (size_t b = 0; b < n; b += kRobomimicDemosPerUnit) {
     Unit u;
@@ -180,6 +177,7 @@ Result<std::unique_ptr<IngestPlan>> plan_ingest(const IngestOptions& opt) {
     r.cfg = &cfg;
     p.runs.push_back(std::move(r));
   }
+  std::set<std::string> hdf5_checked;  // subsets may share a robomimic file: each is read once
   for (size_t i = 0; i < p.runs.size(); ++i) {
     SubsetRun& r = p.runs[i];
     const SubsetConfig& cfg = *r.cfg;
@@ -197,7 +195,14 @@ Result<std::unique_ptr<IngestPlan>> plan_ingest(const IngestOptions& opt) {
       r.use = SubsetRun::Use::kMissingInput;
       continue;
     }
-    ROLD_RETURN_IF_ERROR(add_units(static_cast<int>(i), &r, opt.hdf5_check_seconds, &p.units));
+    if (cfg.format != "tfds" && hdf5_checked.insert(r.source).second) {
+      // libhdf5 may crash or hang on a corrupt file: a child reads it first (robomimic.h).
+      std::error_code ec;
+      const double seconds = opt.hdf5_check_seconds >= 0 ? opt.hdf5_check_seconds
+                                                        : robomimic_check_seconds(fs::file_size(r.source, ec));
+      ROLD_RETURN_IF_ERROR(check_robomimic_file_in_child(r.source, seconds));
+    }
+    ROLD_RETURN_IF_ERROR(add_units(static_cast<int>(i), &r, &p.units));
     auto res = resolve_subset(cfg, *r.spec);
     if (!res.ok()) {
       Status st = res.status();

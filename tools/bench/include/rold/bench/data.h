@@ -22,8 +22,8 @@ struct DataBenchOptions {
   int image_shift = 0;               // data.image_shift
 };
 
-// Writes the set to a temporary directory, times `runs` runs of `batches` batches and prints
-// windows/s per run and their median to stdout.
+// Writes the synthetic set to a temporary directory (or samples options.shards), times `runs`
+// runs of `batches` batches and prints windows/s per run and their median to stdout.
 Status run_data_bench(const DataBenchOptions& options);
 
 }  // namespace rold::bench
