@@ -67,19 +67,42 @@ Status check_extent(hid_t file, hid_t ds, const std::vector<hsize_t>& dims, uint
   return {};
 }
 
+// H5Aread writes the attribute's whole extent into the buffer it is given, so an attribute
+// read into one value must hold one element (a scalar or a one-element array): a corrupt
+// file's larger extent would write past the buffer.
+Status check_one_element(hid_t attr, const char* name) {
+  Hid space(H5Aget_space(attr), H5Sclose);
+  const hssize_t n = space.ok() ? H5Sget_simple_extent_npoints(space.id) : -1;
+  if (n != 1)
+    return data_error(std::string("attribute ") + name + " holds " +
+                      (n < 0 ? "an unreadable number of" : std::to_string(n)) + " elements, expected one");
+  return {};
+}
+
+// An integer type that libhdf5 converts safely: 1 to 8 bytes whose value bits (precision,
+// from offset) lie inside them. A corrupt type's offset makes libhdf5's integer conversion
+// read before its own buffer (valgrind: H5T__bit_find under H5T__conv_i_i), so the value
+// read would depend on whatever lies there.
+bool sane_integer_type(hid_t type) {
+  if (H5Tget_class(type) != H5T_INTEGER) return false;
+  const size_t size = H5Tget_size(type), precision = H5Tget_precision(type);
+  const int offset = H5Tget_offset(type);
+  return size >= 1 && size <= 8 && precision >= 1 && offset >= 0 && static_cast<size_t>(offset) + precision <= 8 * size;
+}
+
 Result<std::string> read_string_attr(hid_t obj, const char* name) {
   if (H5Aexists(obj, name) <= 0) return std::string();
   Hid attr(H5Aopen(obj, name, H5P_DEFAULT), H5Aclose);
   if (!attr.ok()) return data_error(std::string("cannot open attribute ") + name);
   Hid type(H5Aget_type(attr.id), H5Tclose);
   if (H5Tget_class(type.id) != H5T_STRING) return data_error(std::string("attribute ") + name + " is not a string");
+  ROLD_RETURN_IF_ERROR(check_one_element(attr.id, name));
   if (H5Tis_variable_str(type.id) > 0) {
     Hid mem(H5Tcopy(H5T_C_S1), H5Tclose);
     H5Tset_size(mem.id, H5T_VARIABLE);
     char* p = nullptr;
     if (H5Aread(attr.id, mem.id, &p) < 0) return data_error(std::string("cannot read attribute ") + name);
     std::string s = p ? p : "";
-    Hid space(H5Aget_space(attr.id), H5Sclose);
     H5free_memory(p);
     return s;
   }
@@ -335,6 +358,11 @@ Status RobomimicFile::read_demo(size_t i, RawEpisode* out) {
   // num_samples, when present, must agree.
   if (H5Aexists(demo.id, "num_samples") > 0) {
     Hid attr(H5Aopen(demo.id, "num_samples", H5P_DEFAULT), H5Aclose);
+    Hid type(attr.ok() ? H5Aget_type(attr.id) : hid_t{-1}, H5Tclose);
+    if (!type.ok() || !sane_integer_type(type.id))
+      return h5_error(path_, "num_samples is not an integer of 1 to 8 bytes", gname + "/num_samples");
+    if (Status st = check_one_element(attr.id, "num_samples"); !st.ok())
+      return h5_error(path_, st.message(), gname + "/num_samples");
     long long n = -1;
     if (H5Aread(attr.id, H5T_NATIVE_LLONG, &n) >= 0 && n != out->num_steps)
       return h5_error(path_, "num_samples " + std::to_string(n) + " != " + std::to_string(out->num_steps) + " steps",

@@ -134,6 +134,59 @@ TEST(Robomimic, Errors) {
   fs::remove_all(root);
 }
 
+// H5Aread writes an attribute's whole extent, and converts integers by their stored bit
+// layout: an attribute read into one value must hold one element of a sane type, or the read
+// would write past the value (an array) or read before libhdf5's own buffer (a corrupt
+// integer type, a fuzzing find whose value then depended on the heap: a second read of the
+// same demo disagreed with the first on another machine).
+TEST(Robomimic, AttributesReadIntoOneValueHoldOneElementOfASaneType) {
+  std::string root = testing::fresh_dir("robomimic_attr_extent");
+  std::string path = root + "/lift.hdf5";
+  write_robomimic(path, {0, 1, 2}, "lift");
+  {
+    hid_t f = H5Fopen(path.c_str(), H5F_ACC_RDWR, H5P_DEFAULT);
+    auto rewrite = [&](const char* group, const char* name, hid_t type, hsize_t n, const void* values) {
+      hid_t g = H5Gopen2(f, group, H5P_DEFAULT);
+      H5Adelete(g, name);
+      hid_t space = H5Screate_simple(1, &n, nullptr);
+      hid_t a = H5Acreate2(g, name, type, space, H5P_DEFAULT, H5P_DEFAULT);
+      H5Awrite(a, type, values);
+      H5Aclose(a);
+      H5Sclose(space);
+      H5Gclose(g);
+    };
+    const long long three[3] = {4, 4, 4};
+    rewrite("data/demo_1", "num_samples", H5T_NATIVE_LLONG, 3, three);
+    const double steps = 5;
+    rewrite("data/demo_2", "num_samples", H5T_NATIVE_DOUBLE, 1, &steps);
+    hid_t vlen = H5Tcopy(H5T_C_S1);
+    H5Tset_size(vlen, H5T_VARIABLE);
+    const char* skills[2] = {"lift_0", "lift_0"};
+    rewrite("data/demo_0", "skill", vlen, 2, skills);
+    H5Tclose(vlen);
+    H5Fclose(f);
+  }
+  auto f = RobomimicFile::open(path);
+  ASSERT_TRUE(f.ok()) << f.status().to_string();
+  RawEpisode ep;
+  EXPECT_EQ((*f)->read_demo(0, &ep).to_string(),
+            path + ": key 'data/demo_0/skill': attribute skill holds 2 elements, expected one");
+  EXPECT_EQ((*f)->read_demo(1, &ep).to_string(),
+            path + ": key 'data/demo_1/num_samples': attribute num_samples holds 3 elements, expected one");
+  EXPECT_EQ((*f)->read_demo(2, &ep).to_string(),
+            path + ": key 'data/demo_2/num_samples': num_samples is not an integer of 1 to 8 bytes");
+
+  const std::string bits = root + "/bits.hdf5";  // num_samples' stored type: bits outside its bytes
+  const std::string known = std::string(ROLD_TEST_SOURCE_DIR) + "/tests/fuzz/known/";
+  fs::copy_file(known + "robomimic-libhdf5-int-conversion-reads-before-buffer", bits);
+  auto g = RobomimicFile::open(bits);
+  ASSERT_TRUE(g.ok()) << g.status().to_string();
+  const Status first = (*g)->read_demo(0, &ep);
+  EXPECT_EQ(first.to_string(), bits + ": key 'data/demo_0/num_samples': num_samples is not an integer of 1 to 8 bytes");
+  EXPECT_EQ((*g)->read_demo(0, &ep).to_string(), first.to_string());
+  fs::remove_all(root);
+}
+
 // The child that reads a file first: a good file (and a file HDF5 refuses with an error of
 // its own) passes, for the caller to read and report; a file libhdf5 crashes on, or that
 // outlives the deadline, is a DataError naming it. The inputs are fuzzing finds
