@@ -79,16 +79,24 @@ Status check_one_element(hid_t attr, const char* name) {
   return {};
 }
 
-// An integer type that libhdf5 converts safely: 1 to 8 bytes whose value bits (precision,
-// from offset) lie inside them. A corrupt type's offset makes libhdf5's integer conversion
-// read before its own buffer (valgrind: H5T__bit_find under H5T__conv_i_i), so the value
-// read would depend on whatever lies there.
-bool sane_integer_type(hid_t type) {
-  if (H5Tget_class(type) != H5T_INTEGER) return false;
-  const size_t size = H5Tget_size(type), precision = H5Tget_precision(type);
+// A number type that libhdf5 converts safely: an integer of 1 to 8 bytes or a float of 2 to
+// 16, whose value bits (precision from offset; a float's sign, exponent and mantissa) lie
+// inside its bytes. A corrupt type's offset makes libhdf5's conversion read before its own
+// buffer (valgrind: H5T__bit_find under H5T__conv_i_i), so the value read would depend on
+// whatever lies there.
+bool sane_number_type(hid_t type) {
+  const H5T_class_t cls = H5Tget_class(type);
+  const size_t size = H5Tget_size(type), precision = H5Tget_precision(type), bits = 8 * size;
   const int offset = H5Tget_offset(type);
-  return size >= 1 && size <= 8 && precision >= 1 && offset >= 0 && static_cast<size_t>(offset) + precision <= 8 * size;
+  if (precision < 1 || offset < 0 || static_cast<size_t>(offset) + precision > bits) return false;
+  if (cls == H5T_INTEGER) return size >= 1 && size <= 8;
+  if (cls != H5T_FLOAT || size < 2 || size > 16) return false;
+  size_t spos = 0, epos = 0, esize = 0, mpos = 0, msize = 0;
+  return H5Tget_fields(type, &spos, &epos, &esize, &mpos, &msize) >= 0 && spos < bits && esize >= 1 &&
+         msize >= 1 && epos + esize <= bits && mpos + msize <= bits;
 }
+
+constexpr const char* kBadNumberType = "not a number type whose value bits lie inside its bytes";
 
 Result<std::string> read_string_attr(hid_t obj, const char* name) {
   if (H5Aexists(obj, name) <= 0) return std::string();
@@ -147,6 +155,7 @@ struct DsInfo {
   H5T_class_t cls;
   size_t size;
   bool is_signed;
+  bool sane;  // a number type libhdf5 converts safely (sane_number_type)
 };
 
 herr_t collect(hid_t, const char* name, const H5O_info_t* info, void* data) {
@@ -175,6 +184,7 @@ Result<DsInfo> describe(hid_t group, const std::string& rel) {
   d.cls = H5Tget_class(type.id);
   d.size = H5Tget_size(type.id);
   d.is_signed = d.cls == H5T_INTEGER && H5Tget_sign(type.id) == H5T_SGN_2;
+  d.sane = sane_number_type(type.id);
   return d;
 }
 
@@ -267,6 +277,7 @@ Result<std::unique_ptr<RobomimicFile>> RobomimicFile::from_id(long long file_id,
     if (!d.ok()) return h5_error(path, d.status().message(), first + "/" + rel);
     if (d->dims.empty()) return h5_error(path, "per-step dataset is a scalar", first + "/" + rel);
     if (d->cls != H5T_FLOAT && d->cls != H5T_INTEGER) continue;  // e.g. strings: not per-step numbers
+    if (!d->sane) return h5_error(path, kBadNumberType, first + "/" + rel);
     FeatureLeaf leaf;
     leaf.path = "steps/" + rel;
     leaf.per_step = true;
@@ -327,6 +338,7 @@ Status RobomimicFile::read_demo(size_t i, RawEpisode* out) {
       return h5_error(path_, "missing dataset (present in " + demos_[0] + ")", key);
     auto d = describe(demo.id, rel);
     if (!d.ok()) return h5_error(path_, d.status().message(), key);
+    if (!d->sane) return h5_error(path_, kBadNumberType, key);
     std::vector<int64_t> shape;
     for (size_t k = 1; k < d->dims.size(); ++k) shape.push_back(static_cast<int64_t>(d->dims[k]));
     if (d->dims.empty() || shape != leaf.shape)
@@ -359,7 +371,7 @@ Status RobomimicFile::read_demo(size_t i, RawEpisode* out) {
   if (H5Aexists(demo.id, "num_samples") > 0) {
     Hid attr(H5Aopen(demo.id, "num_samples", H5P_DEFAULT), H5Aclose);
     Hid type(attr.ok() ? H5Aget_type(attr.id) : hid_t{-1}, H5Tclose);
-    if (!type.ok() || !sane_integer_type(type.id))
+    if (!type.ok() || H5Tget_class(type.id) != H5T_INTEGER || !sane_number_type(type.id))
       return h5_error(path_, "num_samples is not an integer of 1 to 8 bytes", gname + "/num_samples");
     if (Status st = check_one_element(attr.id, "num_samples"); !st.ok())
       return h5_error(path_, st.message(), gname + "/num_samples");
