@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <unistd.h>
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 
@@ -52,10 +53,15 @@ TEST(Experiment, ConfigurationIsReadAndChecked) {
 // (docs/experiments.md point 7); a pre-training and a fine-tuning that disagree are refused.
 TEST(Experiment, TheCommittedConfigurationsAreValid) {
   const std::string dir = std::string(ROLD_TEST_SOURCE_DIR) + "/configs/experiments/";
-  for (const char* f : {"table1.yaml", "table1-quick.yaml", "smoke.yaml", "ci-guard.yaml"}) {
+  std::vector<std::string> names;  // every committed one, so a new configuration is checked too
+  for (const auto& e : std::filesystem::directory_iterator(dir))
+    if (e.path().extension() == ".yaml") names.push_back(e.path().filename().string());
+  std::sort(names.begin(), names.end());
+  ASSERT_GE(names.size(), 5u);
+  for (const std::string& f : names) {
     auto c = ExperimentConfig::from_yaml(dir + f);
     ASSERT_TRUE(c.ok()) << f << ": " << c.status().to_string();
-    if (std::string(f).starts_with("table1")) {
+    if (f.starts_with("table1") || f.starts_with("lift-")) {
       EXPECT_EQ(c->pretrain.prediction, "sample") << f;
       EXPECT_EQ(c->finetune.prediction, "sample") << f;
     }
