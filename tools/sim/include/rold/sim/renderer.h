@@ -19,11 +19,13 @@ struct Image {
   std::vector<uint8_t> rgb;  // height * width * 3, row-major, top row first
 };
 
-// Held while a model is compiled (mj_loadXML) and while a renderer's GL context and objects
-// are made or freed. Neither MuJoCo 2.2's compiler nor Mesa's context set-up is documented as
-// safe to run on several threads at once, and a 2-worker `rold sim generate` crashed (twice in
-// about 20 CI runs, never locally) right when both workers set up their next subset.
-// Rendering and stepping run without it.
+// Held while a model is compiled (mj_loadXML), while a renderer's GL context and objects are
+// made or freed, and while it renders. Neither MuJoCo 2.2's compiler nor Mesa's context set-up
+// is documented as safe to run on several threads at once, and a 2-worker `rold sim generate`
+// crashed (twice in about 20 CI runs, never locally) right when both workers set up their next
+// subset; with set-up locked it still crashed inside libOSMesa when one thread uploaded a
+// texture while another read pixels (llvmpipe's screen is shared by every context). Stepping
+// runs without it.
 std::recursive_mutex& setup_mutex();  // recursive: a failed create destroys its renderer under it
 
 class Renderer {
