@@ -97,11 +97,7 @@ Status Renderer::render(const mjModel* m, mjData* d, int camera_id, int width, i
   if (width > p.max_w || height > p.max_h || width <= 0 || height <= 0)
     return invalid_argument("image size outside the renderer's buffer");
   if (camera_id < 0 || camera_id >= m->ncam) return invalid_argument("no such camera");
-  // Under the setup lock too: Mesa's llvmpipe shares one screen between the threads' OSMesa
-  // contexts, and a texture upload in one thread's Renderer::create while another thread
-  // read pixels crashed inside libOSMesa (SIGSEGV in `rold sim generate --workers 2`, about
-  // 1 run in 40 under load). llvmpipe renders each frame on its own threads, so this costs
-  // little (docs/sim.md).
+  // Under the setup lock too (renderer.h: llvmpipe's shared screen); its cost is in docs/sim.md.
   std::lock_guard<std::recursive_mutex> lock(setup_mutex());
   ROLD_RETURN_IF_ERROR(p.make_current());
   mjr_setBuffer(mjFB_OFFSCREEN, &p.context);
